@@ -1,0 +1,213 @@
+"""EduBal as a Drake ``MultibodyPlant``, built from the URDF in ``urdf/``.
+
+The URDF is the one description of the robot. :func:`render_urdf` replaces
+its inertial values and wheel geometry by those of a :class:`~edubal_drake.params.Params`,
+so the YAML parameters reach every plant through the model itself (the
+default context holds them, and scalar-converted copies keep them).
+
+Two variants are rendered from it:
+
+``"full"``
+    The real robot: floating body, two wheels on actuated revolute joints.
+``"planar"``
+    The paper's analysis model (Section 2): world -> prismatic x (the axle
+    position p) -> massless axle -> revolute theta (pitch about +y) -> body.
+    Wheels are weightless and welded (rolling without slip is expressed by
+    the torque map of :func:`planar_torque_map`); no friction.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+from .params import Params
+
+__all__ = [
+    "urdf_path",
+    "render_urdf",
+    "PlanarPlant",
+    "add_planar_plant",
+    "find_equilibrium_tilt",
+    "planar_torque_map",
+]
+
+Variant = Literal["full", "planar"]
+# Keep Drake's URDF extensions spelled "drake:..." when the tree is written back.
+ET.register_namespace("drake", "http://drake.mit.edu")
+_WHEELS = ("left_wheel", "right_wheel")
+
+
+def urdf_path() -> Path:
+    """Path of the installed ``edubal.urdf`` (shipped as package data)."""
+    return Path(str(resources.files("edubal_drake.urdf").joinpath("edubal.urdf")))
+
+
+def _fmt(x: float) -> str:
+    return repr(float(x))
+
+
+def _set_inertial(link: ET.Element, mass: float, com: tuple[float, float, float],
+                  inertia: tuple[float, float, float]) -> None:
+    inertial = link.find("inertial")
+    origin = inertial.find("origin")
+    if origin is None:
+        origin = ET.SubElement(inertial, "origin")
+    origin.set("xyz", " ".join(_fmt(c) for c in com))
+    origin.set("rpy", "0 0 0")
+    inertial.find("mass").set("value", _fmt(mass))
+    el = inertial.find("inertia")
+    for key, value in zip(("ixx", "iyy", "izz"), inertia):
+        el.set(key, _fmt(value))
+    for key in ("ixy", "ixz", "iyz"):
+        el.set(key, "0")
+
+
+def render_urdf(params: Params, variant: Variant = "full") -> str:
+    """URDF text of EduBal with the values of ``params``.
+
+    Parameters
+    ----------
+    params : Params
+        Validated parameters.
+    variant : {"full", "planar"}
+        ``"full"`` is the real robot, ``"planar"`` the paper's analysis model
+        (see the module docstring).
+
+    Returns
+    -------
+    str
+        URDF XML, to be parsed with ``Parser.AddModelsFromString(text, "urdf")``.
+    """
+    if variant not in ("full", "planar"):
+        raise ValueError(f"variant: unknown URDF variant {variant!r}; use 'full' or 'planar'")
+    rp = params.robot
+    tree = ET.parse(urdf_path())
+    robot = tree.getroot()
+    links = {link.get("name"): link for link in robot.findall("link")}
+    joints = {joint.get("name"): joint for joint in robot.findall("joint")}
+
+    _set_inertial(links["body"], rp.m, rp.com_in_body, (rp.roll_inertia, rp.pitch_inertia, rp.yaw_inertia))
+
+    planar = variant == "planar"
+    w_mass = 0.0 if planar else rp.wheel_mass
+    w_radial = w_mass * (3 * rp.r**2 + rp.wheel_width**2) / 12.0
+    w_axial = w_mass * rp.r**2 / 2.0
+    for side, name in zip((+1, -1), _WHEELS):
+        link = links[name]
+        _set_inertial(link, w_mass, (0.0, 0.0, 0.0), (w_radial, w_axial, w_radial))
+        for tag in ("visual", "collision"):
+            for el in link.findall(tag):
+                cyl = el.find("geometry/cylinder")
+                if cyl is not None and el.get("name") in ("tyre", "tyre_collision"):
+                    cyl.set("radius", _fmt(rp.r))
+                    cyl.set("length", _fmt(rp.wheel_width))
+        joint = joints[f"{name}_joint"]
+        joint.find("origin").set("xyz", f"0 {_fmt(side * rp.track_width / 2)} 0")
+        if planar:
+            joint.set("type", "fixed")
+            joint.remove(joint.find("axis"))
+
+    if planar:
+        for transmission in robot.findall("transmission"):
+            robot.remove(transmission)
+        ET.SubElement(robot, "link", name="axle")
+        slide = ET.SubElement(robot, "joint", name="x", type="prismatic")
+        ET.SubElement(slide, "parent", link="world")
+        ET.SubElement(slide, "child", link="axle")
+        ET.SubElement(slide, "origin", xyz=f"0 0 {_fmt(rp.r)}")
+        ET.SubElement(slide, "axis", xyz="1 0 0")
+        ET.SubElement(slide, "limit", lower="-1e6", upper="1e6", effort="0", velocity="1e6")
+        pitch = ET.SubElement(robot, "joint", name="theta", type="continuous")
+        ET.SubElement(pitch, "parent", link="axle")
+        ET.SubElement(pitch, "child", link="body")
+        ET.SubElement(pitch, "axis", xyz="0 1 0")
+    return ET.tostring(robot, encoding="unicode")
+
+
+def planar_torque_map(params: Params) -> list[list[float]]:
+    """Generalized force per unit combined motor torque T on the planar plant.
+
+    The motors act on the wheel angle relative to the body,
+    phi = p / r - theta, so by virtual work Q = T * dphi/dq = T * (1/r, -1)
+    in the coordinates (p, theta) (paper Eqs. 3-4).
+
+    Returns
+    -------
+    list of list of float
+        The 2x1 matrix ``[[1/r], [-1]]``.
+    """
+    return [[1.0 / params.robot.r], [-1.0]]
+
+
+@dataclass
+class PlanarPlant:
+    """The planar analysis plant and the indices of its coordinates.
+
+    Attributes
+    ----------
+    plant : MultibodyPlant
+        Continuous-time plant with state (p, theta, p_dot, theta_dot).
+    p_index, theta_index : int
+        Position indices of the axle position p [m] and pitch theta [rad].
+    """
+
+    plant: object
+    p_index: int
+    theta_index: int
+
+
+def add_planar_plant(params: Params, builder=None, with_scene_graph: bool = False) -> PlanarPlant:
+    """Add the finalized planar analysis plant to ``builder`` (or make a standalone one).
+
+    Parameters
+    ----------
+    params : Params
+        Robot parameters; they reach the plant through the rendered URDF
+        (inertia, geometry) and the gravity field (``robot.g``).
+    builder : DiagramBuilder, optional
+        If given, the plant is added to it (with a SceneGraph when
+        ``with_scene_graph``); otherwise a standalone plant is returned.
+    with_scene_graph : bool
+        Register geometry with a SceneGraph (for visualization).
+    """
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+
+    if builder is not None and with_scene_graph:
+        plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    else:
+        plant = MultibodyPlant(time_step=0.0)
+        if builder is not None:
+            builder.AddSystem(plant)
+    Parser(plant).AddModelsFromString(render_urdf(params, "planar"), "urdf")
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -params.robot.g])
+    plant.Finalize()
+    plant.set_name("edubal_planar")
+    p_joint = plant.GetJointByName("x")
+    theta_joint = plant.GetJointByName("theta")
+    return PlanarPlant(plant, p_joint.position_start(), theta_joint.position_start())
+
+
+def find_equilibrium_tilt(planar: PlanarPlant, bracket_rad: float = math.radians(60)) -> float:
+    """Pitch angle at which gravity exerts no torque on the body [rad].
+
+    Found from the plant's own gravity generalized forces (so from the URDF's
+    centre of mass), by Brent's method on the bracket +-``bracket_rad``.
+    """
+    from scipy.optimize import brentq
+
+    plant = planar.plant
+    context = plant.CreateDefaultContext()
+
+    def gravity_torque(theta: float) -> float:
+        q = plant.GetPositions(context)
+        q[planar.theta_index] = theta
+        plant.SetPositions(context, q)
+        return float(plant.CalcGravityGeneralizedForces(context)[planar.theta_index])
+
+    return brentq(gravity_torque, -bracket_rad, bracket_rad, xtol=1e-15, rtol=1e-15)

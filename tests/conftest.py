@@ -1,0 +1,27 @@
+"""Shared fixtures: tests are offline, headless, deterministic."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def paper_reproduction():
+    """The reproduction with the paper's parameters (computed once per session)."""
+    from edubal_drake.analysis.reproduce import reproduce
+
+    return reproduce()
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run ``python -m edubal_drake ARGS`` and capture its output."""
+    return subprocess.run([sys.executable, "-m", "edubal_drake", *args], capture_output=True,
+                          text=True, cwd=cwd or REPO, timeout=300)

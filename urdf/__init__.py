@@ -1,0 +1,1 @@
+"""EduBal robot description (URDF), shipped as package data ``edubal_drake.urdf``."""
