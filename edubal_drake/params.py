@@ -35,6 +35,12 @@ __all__ = [
     "params_from_yaml_text",
     "dump_params",
     "replace",
+    "FirmwareParams",
+    "SupervisorParams",
+    "SensorParams",
+    "BatteryParams",
+    "ControllerConfig",
+    "load_controller",
 ]
 
 
@@ -156,12 +162,35 @@ class MotorParams:
     tau : float
         Mechanical time constant [s] (paper: 0.038).
     voltage_limit : float
-        Supply voltage limit [V] (12 V motors).
+        Supply voltage limit [V] (12 V motors on the 12 V line of the power board).
+    gear_ratio : float
+        Gearbox reduction (paper Sec. 4.1: 30:1).
+    rotor_inertia : float
+        Rotor inertia on the motor shaft [kg m^2] (assumption). With the
+        identified gain and time constant it fixes the electrical constants:
+        back-EMF constant k = 1/gain, resistance R = k^2 tau / J, J the wheel
+        plus reflected rotor inertia (docs/modeling.md).
+    backlash_deg : float
+        Total gearbox backlash at the wheel [deg] (assumption; the paper
+        reports "significant backlash" without a number).
     """
 
     gain: float = 2.6
     tau: float = 0.038
     voltage_limit: float = 12.0
+    gear_ratio: float = 30.0
+    rotor_inertia: float = 1.0e-6
+    backlash_deg: float = 0.5
+
+    @property
+    def reflected_inertia(self) -> float:
+        """Rotor inertia seen at the wheel, N^2 J_rotor [kg m^2]."""
+        return self.gear_ratio**2 * self.rotor_inertia
+
+    @property
+    def backlash(self) -> float:
+        """Total backlash at the wheel [rad]."""
+        return math.radians(self.backlash_deg)
 
 
 @dc.dataclass
@@ -186,6 +215,151 @@ class PiDesignSpec:
 
 
 @dc.dataclass
+class SensorParams:
+    """Encoders and IMU (assumptions where the paper is silent; docs/modeling.md).
+
+    Attributes
+    ----------
+    encoder_counts_per_rev : float
+        Encoder counts per wheel revolution (assumption: a 12-bit magnetic
+        angle sensor on the motor shaft, 4096 x 30:1 = 122880; a 1 kHz PI
+        speed loop cannot work with the 1440 counts of a Hall encoder).
+    imu_position : list of float
+        IMU position in the body frame [m] (on the logic board).
+    accel_noise_std : float
+        Accelerometer white-noise standard deviation per sample [m/s^2].
+    gyro_noise_std : float
+        Gyro white-noise standard deviation per sample [rad/s].
+    gyro_bias : list of float
+        Constant gyro bias (x, y, z) [rad/s].
+    imu_rate_hz : float
+        IMU sample rate [Hz].
+    accel_filter_hz : float
+        Cut-off of the accelerometer's digital low-pass filter [Hz]
+        (assumption; MEMS IMUs offer 5-200 Hz).
+    """
+
+    encoder_counts_per_rev: float = 122880.0
+    imu_position: typing.List[float] = dc.field(default_factory=lambda: [0.034, 0.0, 0.09])
+    accel_noise_std: float = 0.05
+    gyro_noise_std: float = 0.005
+    gyro_bias: typing.List[float] = dc.field(default_factory=lambda: [0.0, 0.02, 0.0])
+    imu_rate_hz: float = 1000.0
+    accel_filter_hz: float = 20.0
+
+
+@dc.dataclass
+class BatteryParams:
+    """The 3-cell 9.9 V 2100 mAh LiFePO4 battery (paper Sec. 4.1) and its monitor thresholds.
+
+    Attributes
+    ----------
+    cells : int
+        Number of cells in series.
+    capacity_ah : float
+        Capacity [A h].
+    initial_soc : float
+        Initial state of charge [0..1].
+    internal_resistance : float
+        Internal resistance per cell [ohm].
+    quiescent_current : float
+        Current drawn by the electronics at the battery [A].
+    converter_efficiency : float
+        Efficiency of the 12 V motor supply and H-bridges [-].
+    warning_cell_voltage : float
+        Per-cell voltage below which the monitor warns [V].
+    cutoff_cell_voltage : float
+        Per-cell voltage below which the motors are switched off [V].
+    """
+
+    cells: int = 3
+    capacity_ah: float = 2.1
+    initial_soc: float = 0.9
+    internal_resistance: float = 0.03
+    quiescent_current: float = 0.15
+    converter_efficiency: float = 0.85
+    warning_cell_voltage: float = 3.0
+    cutoff_cell_voltage: float = 2.8
+
+
+@dc.dataclass
+class FirmwareParams:
+    """Rates and filters of the firmware (the Simulink model on the robot).
+
+    Attributes
+    ----------
+    pi_rate_hz : float
+        Rate of the wheel-speed PI loops and the odometry [Hz].
+    speed_filter_hz : float
+        Cut-off of the first-order filter on the encoder speed [Hz].
+    estimator : str
+        Tilt estimator: ``"complementary"`` or ``"kalman"``.
+    complementary_time_constant : float
+        Cross-over time constant of the complementary filter [s].
+    kalman_gyro_noise : float
+        Gyro noise density assumed by the Kalman filter [rad/s per sample].
+    kalman_bias_walk : float
+        Gyro bias random walk assumed by the Kalman filter [rad/s per sqrt(s)].
+    kalman_accel_angle_noise : float
+        Noise of the accelerometer tilt, body accelerations included [rad].
+    """
+
+    pi_rate_hz: float = 1000.0
+    speed_filter_hz: float = 40.0
+    estimator: str = "kalman"
+    complementary_time_constant: float = 0.5
+    kalman_gyro_noise: float = 0.005
+    kalman_bias_walk: float = 0.002
+    kalman_accel_angle_noise: float = 0.05
+
+
+@dc.dataclass
+class SupervisorParams:
+    """Safety supervisor (paper Sec. 4.4) thresholds.
+
+    Attributes
+    ----------
+    theta_min_deg, theta_max_deg : float
+        Angle limiter: motors off outside this body-axis pitch range [deg]
+        (paper: -30 and 40).
+    slip_threshold : float
+        Wheel-slip / pick-up monitor: |p_dd_IMU - r phi_dd| above this
+        [m/s^2], after a low-pass filter, ...
+    slip_filter_hz : float
+        ... filtered at this cut-off [Hz] ...
+    slip_persistence : float
+        ... for at least this long [s], trips the monitor.
+    rearm_angle_deg : float
+        Re-arm needs |theta - theta_eq| below this [deg] ...
+    rearm_rate : float
+        ... and |theta_dot| and |phi_dot| below this [rad/s] ...
+    rearm_time : float
+        ... for this long [s], or a press of ``rearm_button`` inside the angle limits.
+    rearm_button : int
+        Index of the re-arm button.
+    soft_start_time : float
+        Motor voltage ramps from 0 to full over this time after arming [s].
+    battery_persistence : float
+        A cell must stay below the cut-off this long to trip [s].
+    start_armed : bool
+        Start enabled (the robot is switched on while held upright).
+    """
+
+    theta_min_deg: float = -30.0
+    theta_max_deg: float = 40.0
+    slip_threshold: float = 4.0
+    slip_filter_hz: float = 10.0
+    slip_persistence: float = 0.05
+    rearm_angle_deg: float = 3.0
+    rearm_rate: float = 0.3
+    rearm_time: float = 1.0
+    rearm_button: int = 0
+    soft_start_time: float = 0.3
+    battery_persistence: float = 0.5
+    start_armed: bool = False
+
+
+@dc.dataclass
 class Params:
     """All parameters of one EduBal configuration."""
 
@@ -193,11 +367,108 @@ class Params:
     servo: ServoParams = dc.field(default_factory=ServoParams)
     motor: MotorParams = dc.field(default_factory=MotorParams)
     pi_design: PiDesignSpec = dc.field(default_factory=PiDesignSpec)
+    sensors: SensorParams = dc.field(default_factory=SensorParams)
+    battery: BatteryParams = dc.field(default_factory=BatteryParams)
+    firmware: FirmwareParams = dc.field(default_factory=FirmwareParams)
+    supervisor: SupervisorParams = dc.field(default_factory=SupervisorParams)
 
     def validate(self) -> "Params":
         """Check physical plausibility; raise :class:`ParamsError` naming the key."""
         _validate(self)
         return self
+
+
+@dc.dataclass
+class ControllerConfig:
+    """A state-feedback controller for the firmware, from a controller YAML file::
+
+        controller: {type: lqr4, K: [-0.1, -2.04, -90.23, -14.97], rate_hz: 200, delay_samples: 1}
+
+    Attributes
+    ----------
+    type : str
+        ``"lqr4"`` (full state, paper Sec. 3.2) or ``"lqr3_siso"`` (3-state
+        LQR with the P position loop, Sec. 3.1).
+    K : list of float
+        Feedback gains (u = -K x, the paper's convention). Empty: designed
+        from the paper's weights (see ``design``). Given gains are used as
+        they are at the sample rate (a continuous design sampled by ZOH is an
+        approximation valid for rate_hz much above the loop bandwidth).
+    kp_position : float
+        P gain of the position loop [rad/m] (``lqr3_siso``; paper Fig. 5: 0.58).
+    rate_hz : float
+        Controller sample rate [Hz].
+    delay_samples : int
+        0, or 1 for a one-sample compute delay.
+    design : str
+        When ``K`` is empty: ``"dlqr"`` (discrete LQR of the ZOH-sampled model,
+        delay-augmented when delay_samples is 1) or ``"continuous"`` (the
+        paper's continuous gains, sampled).
+    """
+
+    type: str = "lqr4"
+    K: typing.List[float] = dc.field(default_factory=list)
+    kp_position: float = 0.58
+    rate_hz: float = 200.0
+    delay_samples: int = 0
+    design: str = "dlqr"
+
+    def validate(self) -> "ControllerConfig":
+        """Check the configuration; raise :class:`ParamsError` naming the key."""
+        if self.type not in ("lqr4", "lqr3_siso"):
+            raise ParamsError(f"controller.type: got {self.type!r}, use 'lqr4' or 'lqr3_siso'")
+        if self.design not in ("dlqr", "continuous"):
+            raise ParamsError(f"controller.design: got {self.design!r}, use 'dlqr' or 'continuous'")
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ParamsError(f"controller.rate_hz: got {self.rate_hz}, must be > 0")
+        if self.delay_samples not in (0, 1):
+            raise ParamsError(f"controller.delay_samples: got {self.delay_samples}, use 0 or 1")
+        if not math.isfinite(self.kp_position):
+            raise ParamsError("controller.kp_position: expected a finite number")
+        if self.K:
+            n = 4 if self.type == "lqr4" else 3
+            if len(self.K) not in (n, n + 1) or not all(math.isfinite(k) for k in self.K):
+                raise ParamsError(f"controller.K: {self.type} needs {n} finite gains "
+                                  f"({n + 1} with the delayed input), got {self.K}")
+            if len(self.K) == n + 1 and self.delay_samples != 1:
+                raise ParamsError(f"controller.K: {n + 1} gains include the delayed input; "
+                                  "set delay_samples: 1")
+        return self
+
+
+@dc.dataclass
+class ControllerFile:
+    """The top level of a controller YAML file."""
+
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+
+
+def load_controller(path: typing.Union[str, Path, None] = None,
+                    text: typing.Optional[str] = None) -> ControllerConfig:
+    """Load a :class:`ControllerConfig` from a YAML file (or ``text``); ``None`` gives the default."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    if path is None and text is None:
+        return ControllerConfig().validate()
+    source = "<string>" if path is None else str(path)
+    if text is None:
+        try:
+            text = Path(path).read_text()
+        except FileNotFoundError:
+            raise ParamsError(f"{path}: no such controller file; check the --controller path") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise ParamsError(f"{path}: cannot read controller file ({err.__class__.__name__})") from None
+    data = _safe_yaml(text, source)
+    try:
+        _check_against_schema(data, ControllerFile, "")
+    except ParamsError as err:
+        raise ParamsError(f"{source}: {err}") from None
+    loaded = yaml_load_typed(schema=ControllerFile, data=yaml.safe_dump(data),
+                             defaults=ControllerFile())
+    try:
+        return loaded.controller.validate()
+    except ParamsError as err:
+        raise ParamsError(f"{source}: {err}") from None
 
 
 # --------------------------------------------------------------------------
@@ -223,6 +494,37 @@ _RULES: dict[str, tuple[str, typing.Callable[[float], bool]]] = {
     "pi_design.settling_time": _POSITIVE,
     "pi_design.settling_band": ("must be within (0, 1)", lambda v: 0 < v < 1),
     "pi_design.natural_frequency_max": _POSITIVE,
+    "motor.gear_ratio": _POSITIVE,
+    "motor.rotor_inertia": _POSITIVE,
+    "motor.backlash_deg": ("must be >= 0", lambda v: v >= 0),
+    "sensors.encoder_counts_per_rev": _POSITIVE,
+    "sensors.accel_noise_std": ("must be >= 0", lambda v: v >= 0),
+    "sensors.gyro_noise_std": ("must be >= 0", lambda v: v >= 0),
+    "sensors.imu_rate_hz": _POSITIVE,
+    "sensors.accel_filter_hz": _POSITIVE,
+    "battery.cells": _POSITIVE,
+    "supervisor.rearm_button": ("must be >= 0", lambda v: v >= 0),
+    "battery.capacity_ah": _POSITIVE,
+    "battery.initial_soc": ("must be within [0, 1]", lambda v: 0 <= v <= 1),
+    "battery.internal_resistance": ("must be >= 0", lambda v: v >= 0),
+    "battery.quiescent_current": ("must be >= 0", lambda v: v >= 0),
+    "battery.converter_efficiency": ("must be within (0, 1]", lambda v: 0 < v <= 1),
+    "battery.warning_cell_voltage": _POSITIVE,
+    "battery.cutoff_cell_voltage": _POSITIVE,
+    "firmware.pi_rate_hz": _POSITIVE,
+    "firmware.speed_filter_hz": _POSITIVE,
+    "firmware.complementary_time_constant": _POSITIVE,
+    "firmware.kalman_gyro_noise": _POSITIVE,
+    "firmware.kalman_bias_walk": _POSITIVE,
+    "firmware.kalman_accel_angle_noise": _POSITIVE,
+    "supervisor.slip_threshold": _POSITIVE,
+    "supervisor.slip_filter_hz": _POSITIVE,
+    "supervisor.slip_persistence": ("must be >= 0", lambda v: v >= 0),
+    "supervisor.rearm_angle_deg": _POSITIVE,
+    "supervisor.rearm_rate": _POSITIVE,
+    "supervisor.rearm_time": ("must be >= 0", lambda v: v >= 0),
+    "supervisor.soft_start_time": ("must be >= 0", lambda v: v >= 0),
+    "supervisor.battery_persistence": ("must be >= 0", lambda v: v >= 0),
 }
 
 
@@ -245,6 +547,22 @@ def _validate(params: Params) -> None:
                 "robot.Ixx/Iyy/Izz: principal inertias "
                 f"{I} violate the triangle inequality; choose physically possible values"
             )
+    for key in ("imu_position", "gyro_bias"):
+        vec = getattr(params.sensors, key)
+        if len(vec) != 3 or not all(math.isfinite(v) for v in vec):
+            raise ParamsError(f"sensors.{key}: expected a list of 3 finite numbers, got {vec}")
+    b = params.battery
+    if b.cutoff_cell_voltage >= b.warning_cell_voltage:
+        raise ParamsError("battery.cutoff_cell_voltage: must be below battery.warning_cell_voltage")
+    if params.firmware.estimator not in ("complementary", "kalman"):
+        raise ParamsError(f"firmware.estimator: got {params.firmware.estimator!r}, "
+                          "use 'complementary' or 'kalman'")
+    sv = params.supervisor
+    if not sv.theta_min_deg < rp.equilibrium_tilt_deg < sv.theta_max_deg:
+        raise ParamsError("supervisor.theta_min_deg/theta_max_deg: the equilibrium tilt must lie "
+                          "inside the angle limits")
+    if not 0 <= sv.rearm_button < 4:
+        raise ParamsError(f"supervisor.rearm_button: got {sv.rearm_button}, use 0..3")
     if rp.wheel_width >= rp.track_width:
         raise ParamsError("robot.wheel_width: must be smaller than robot.track_width")
 
@@ -265,9 +583,8 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
                 f"{key_path}: unknown key; valid keys here are {', '.join(sorted(fields))}"
             )
         hint = hints[key]
-        args = typing.get_args(hint)
-        optional = type(None) in args
-        base = next((a for a in args if a is not type(None)), hint) if args else hint
+        optional = typing.get_origin(hint) is typing.Union and type(None) in typing.get_args(hint)
+        base = next(a for a in typing.get_args(hint) if a is not type(None)) if optional else hint
         if dc.is_dataclass(base):
             _check_against_schema(value, base, key_path)
         elif value is None:
@@ -276,6 +593,31 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
         elif base is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParamsError(f"{key_path}: expected a number, got {value!r}")
+        elif base is bool:
+            if not isinstance(value, bool):
+                raise ParamsError(f"{key_path}: expected true or false, got {value!r}")
+        elif base is str:
+            if not isinstance(value, str):
+                raise ParamsError(f"{key_path}: expected a string, got {value!r}")
+        elif base is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ParamsError(f"{key_path}: expected a whole number, got {value!r}")
+        elif typing.get_origin(base) in (list, typing.List):
+            if not isinstance(value, list) or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                raise ParamsError(f"{key_path}: expected a list of numbers, got {value!r}")
+
+
+def _safe_yaml(text: str, source: str) -> object:
+    """Parse YAML text; an empty document is an empty mapping."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(err, "problem", None) or "invalid syntax"
+        raise ParamsError(f"{source}: malformed YAML{at}: {problem}") from None
+    return {} if data is None else data
 
 
 def params_from_yaml_text(text: str, source: str = "<string>") -> Params:
@@ -290,15 +632,7 @@ def params_from_yaml_text(text: str, source: str = "<string>") -> Params:
     """
     from pydrake.common.yaml import yaml_load_typed
 
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(err, "problem", None) or "invalid syntax"
-        raise ParamsError(f"{source}: malformed YAML{at}: {problem}") from None
-    if data is None:
-        data = {}
+    data = _safe_yaml(text, source)
     try:
         _check_against_schema(data, Params, "")
     except ParamsError as err:

@@ -14,6 +14,13 @@ Two variants are rendered from it:
     position p) -> massless axle -> revolute theta (pitch about +y) -> body.
     Wheels are weightless and welded (rolling without slip is expressed by
     the torque map of :func:`planar_torque_map`); no friction.
+``"rolling"``
+    The planar simulation model with real wheel and rotor inertia: world ->
+    prismatic x -> massless axle -> revolute psi (both wheels as one, absolute
+    angle) -> revolute phi about -y (the body; phi is the wheel angle relative
+    to the body, the motor joint). Rolling without slip is the coupler
+    constraint x = r psi (:func:`add_station_plant`), so the plant is discrete
+    (SAP). One actuator carries both motors.
 """
 
 from __future__ import annotations
@@ -36,9 +43,10 @@ __all__ = [
     "planar_torque_map",
 ]
 
-Variant = Literal["full", "planar"]
+Variant = Literal["full", "planar", "rolling"]
 # Keep Drake's URDF extensions spelled "drake:..." when the tree is written back.
-ET.register_namespace("drake", "http://drake.mit.edu")
+_DRAKE_NS = "http://drake.mit.edu"
+ET.register_namespace("drake", _DRAKE_NS)
 _WHEELS = ("left_wheel", "right_wheel")
 
 
@@ -74,59 +82,113 @@ def render_urdf(params: Params, variant: Variant = "full") -> str:
     ----------
     params : Params
         Validated parameters.
-    variant : {"full", "planar"}
-        ``"full"`` is the real robot, ``"planar"`` the paper's analysis model
-        (see the module docstring).
+    variant : {"full", "planar", "rolling"}
+        ``"full"`` is the real robot, ``"planar"`` the paper's analysis model,
+        ``"rolling"`` the planar simulation model (see the module docstring).
 
     Returns
     -------
     str
         URDF XML, to be parsed with ``Parser.AddModelsFromString(text, "urdf")``.
     """
-    if variant not in ("full", "planar"):
-        raise ValueError(f"variant: unknown URDF variant {variant!r}; use 'full' or 'planar'")
-    rp = params.robot
+    if variant not in ("full", "planar", "rolling"):
+        raise ValueError(f"variant: unknown URDF variant {variant!r}; "
+                         "use 'full', 'planar' or 'rolling'")
+    rp, mp = params.robot, params.motor
     tree = ET.parse(urdf_path())
     robot = tree.getroot()
     links = {link.get("name"): link for link in robot.findall("link")}
     joints = {joint.get("name"): joint for joint in robot.findall("joint")}
 
-    _set_inertial(links["body"], rp.m, rp.com_in_body, (rp.roll_inertia, rp.pitch_inertia, rp.yaw_inertia))
+    _set_inertial(links["body"], rp.m, rp.com_in_body,
+                  (rp.roll_inertia, rp.pitch_inertia, rp.yaw_inertia))
+    for actuator in robot.iter("actuator"):
+        _set_drake(actuator, "gear_ratio", mp.gear_ratio)
+        _set_drake(actuator, "rotor_inertia", mp.rotor_inertia)
 
-    planar = variant == "planar"
-    w_mass = 0.0 if planar else rp.wheel_mass
-    w_radial = w_mass * (3 * rp.r**2 + rp.wheel_width**2) / 12.0
-    w_axial = w_mass * rp.r**2 / 2.0
+    w_mass = 0.0 if variant == "planar" else rp.wheel_mass
     for side, name in zip((+1, -1), _WHEELS):
         link = links[name]
-        _set_inertial(link, w_mass, (0.0, 0.0, 0.0), (w_radial, w_axial, w_radial))
-        for tag in ("visual", "collision"):
-            for el in link.findall(tag):
-                cyl = el.find("geometry/cylinder")
-                if cyl is not None and el.get("name") in ("tyre", "tyre_collision"):
-                    cyl.set("radius", _fmt(rp.r))
-                    cyl.set("length", _fmt(rp.wheel_width))
-        joint = joints[f"{name}_joint"]
-        joint.find("origin").set("xyz", f"0 {_fmt(side * rp.track_width / 2)} 0")
-        if planar:
-            joint.set("type", "fixed")
-            joint.remove(joint.find("axis"))
+        _set_inertial(link, w_mass, (0.0, 0.0, 0.0), _wheel_inertia(w_mass, rp.r, rp.wheel_width))
+        for el in [*link.findall("visual"), *link.findall("collision")]:
+            cyl = el.find("geometry/cylinder")
+            if cyl is not None and el.get("name") in ("tyre", "tyre_collision"):
+                cyl.set("radius", _fmt(rp.r))
+                cyl.set("length", _fmt(rp.wheel_width))
+        joints[f"{name}_joint"].find("origin").set("xyz", f"0 {_fmt(side * rp.track_width / 2)} 0")
 
-    if planar:
+    if variant == "planar":
         for transmission in robot.findall("transmission"):
             robot.remove(transmission)
-        ET.SubElement(robot, "link", name="axle")
-        slide = ET.SubElement(robot, "joint", name="x", type="prismatic")
-        ET.SubElement(slide, "parent", link="world")
-        ET.SubElement(slide, "child", link="axle")
-        ET.SubElement(slide, "origin", xyz=f"0 0 {_fmt(rp.r)}")
-        ET.SubElement(slide, "axis", xyz="1 0 0")
-        ET.SubElement(slide, "limit", lower="-1e6", upper="1e6", effort="0", velocity="1e6")
-        pitch = ET.SubElement(robot, "joint", name="theta", type="continuous")
-        ET.SubElement(pitch, "parent", link="axle")
-        ET.SubElement(pitch, "child", link="body")
-        ET.SubElement(pitch, "axis", xyz="0 1 0")
+        for name in _WHEELS:
+            joint = joints[f"{name}_joint"]
+            joint.set("type", "fixed")
+            joint.remove(joint.find("axis"))
+        _add_slide(robot, rp.r)
+        _add_joint(robot, "theta", "continuous", "axle", "body", axis="0 1 0")
+    elif variant == "rolling":
+        _make_rolling(robot, links, joints, params)
     return ET.tostring(robot, encoding="unicode")
+
+
+def _set_drake(element: ET.Element, tag: str, value: float) -> None:
+    """Set (or add) ``<drake:TAG value=.../>`` under ``element``."""
+    child = element.find(f"{{{_DRAKE_NS}}}{tag}")
+    if child is None:
+        child = ET.SubElement(element, f"{{{_DRAKE_NS}}}{tag}")
+    child.set("value", _fmt(value))
+
+
+def _wheel_inertia(mass: float, radius: float, width: float) -> tuple[float, float, float]:
+    """Principal inertia (radial, axial, radial) of a solid cylinder [kg m^2]."""
+    radial = mass * (3 * radius**2 + width**2) / 12.0
+    return (radial, mass * radius**2 / 2.0, radial)
+
+
+def _add_joint(robot: ET.Element, name: str, kind: str, parent: str, child: str,
+               axis: str, origin: str | None = None) -> ET.Element:
+    joint = ET.SubElement(robot, "joint", name=name, type=kind)
+    ET.SubElement(joint, "parent", link=parent)
+    ET.SubElement(joint, "child", link=child)
+    if origin is not None:
+        ET.SubElement(joint, "origin", xyz=origin)
+    ET.SubElement(joint, "axis", xyz=axis)
+    return joint
+
+
+def _add_slide(robot: ET.Element, wheel_radius: float) -> None:
+    """A massless ``axle`` link on a prismatic joint ``x`` along the world x axis, at height r."""
+    ET.SubElement(robot, "link", name="axle")
+    slide = _add_joint(robot, "x", "prismatic", "world", "axle", axis="1 0 0",
+                       origin=f"0 0 {_fmt(wheel_radius)}")
+    ET.SubElement(slide, "limit", lower="-1e6", upper="1e6", effort="0", velocity="1e6")
+
+
+def _make_rolling(robot: ET.Element, links: dict, joints: dict, params: Params) -> None:
+    """Turn the full robot into the planar rolling tree (see the module docstring)."""
+    rp = params.robot
+    # Both wheels become one wheel link on the axle, with twice the inertia.
+    robot.remove(links["right_wheel"])
+    for name in _WHEELS:
+        robot.remove(joints[f"{name}_joint"])
+    wheel = links["left_wheel"]
+    wheel.set("name", "wheels")
+    m2 = 2 * rp.wheel_mass
+    _set_inertial(wheel, m2, (0.0, 0.0, 0.0), _wheel_inertia(m2, rp.r, rp.wheel_width))
+    for transmission in robot.findall("transmission"):
+        robot.remove(transmission)
+    _add_slide(robot, rp.r)
+    _add_joint(robot, "psi", "continuous", "axle", "wheels", axis="0 1 0")
+    # Axis -y: the joint coordinate is phi = psi - theta, the wheel angle relative to the body.
+    _add_joint(robot, "phi", "continuous", "wheels", "body", axis="0 -1 0")
+    transmission = ET.SubElement(robot, "transmission", name="motors")
+    ET.SubElement(transmission, "type").text = "transmission_interface/SimpleTransmission"
+    tj = ET.SubElement(transmission, "joint", name="phi")
+    ET.SubElement(tj, "hardwareInterface").text = "hardware_interface/EffortJointInterface"
+    actuator = ET.SubElement(transmission, "actuator", name="motors")
+    # Two rotors act on the one joint: twice the rotor inertia.
+    _set_drake(actuator, "gear_ratio", params.motor.gear_ratio)
+    _set_drake(actuator, "rotor_inertia", 2 * params.motor.rotor_inertia)
 
 
 def planar_torque_map(params: Params) -> list[list[float]]:

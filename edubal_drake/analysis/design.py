@@ -30,6 +30,10 @@ __all__ = [
     "tf_coefficients",
     "reduced_model",
     "motor_pi_for",
+    "zoh_discretize",
+    "delay_augment",
+    "dlqr",
+    "controller_gains",
     "critical_gain",
     "MotorPiDesign",
     "design_motor_pi",
@@ -191,3 +195,68 @@ def design_motor_pi(motor: MotorParams, spec: PiDesignSpec,
 def motor_pi_for(params: Params) -> MotorPiDesign:
     """:func:`design_motor_pi` for the motor and specification in ``params``."""
     return design_motor_pi(params.motor, params.pi_design)
+
+
+def zoh_discretize(A: np.ndarray, B: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold sampling of (A, B) with Drake's ``DiscreteTimeApproximation``."""
+    from pydrake.systems.analysis import DiscreteTimeApproximation
+    from pydrake.systems.primitives import LinearSystem
+
+    n, m = B.shape
+    sampled = DiscreteTimeApproximation(
+        LinearSystem(A, B, np.zeros((0, n)), np.zeros((0, m))), period)
+    return np.asarray(sampled.A()), np.asarray(sampled.B())
+
+
+def delay_augment(Ad: np.ndarray, Bd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Model of a one-sample input delay: z = (x, u_applied), z+ = [[Ad, Bd], [0, 0]] z + [0; 1] u."""
+    n, m = Bd.shape
+    A = np.block([[Ad, Bd], [np.zeros((m, n)), np.zeros((m, m))]])
+    B = np.vstack([np.zeros((n, m)), np.eye(m)])
+    return A, B
+
+
+def dlqr(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Discrete LQR gain K (u = -K x) from Drake's ``DiscreteTimeLinearQuadraticRegulator``."""
+    from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator
+
+    K, _S = DiscreteTimeLinearQuadraticRegulator(Ad, Bd, Q, R)
+    return np.asarray(K)
+
+
+def controller_gains(config, model: LinearModel):
+    """Gains for the firmware's state feedback from a ``ControllerConfig``.
+
+    Explicit ``config.K`` is used as given. Otherwise the paper's weights are
+    used: ``design: continuous`` takes the continuous LQR (sampled by the
+    firmware), ``design: dlqr`` the discrete LQR of the ZOH-sampled model,
+    augmented with the delayed input when ``delay_samples`` is 1. The
+    continuous Q, R serve as the discrete weights (scaling both by the sample
+    time leaves the gain unchanged).
+
+    Returns
+    -------
+    FeedbackGains
+    """
+    from ..systems.controllers import FeedbackGains
+
+    period = 1.0 / config.rate_hz
+    if config.K:
+        K = np.asarray(config.K, dtype=float)
+    else:
+        if config.type == "lqr4":
+            A, B = model.A, model.B
+            Q, R = LQR4_WEIGHTS
+        else:
+            A, B = reduced_model(model)
+            Q, R = LQR3_WEIGHTS
+        if config.design == "continuous":
+            K = lqr(A, B, Q, R).ravel()
+        else:
+            Ad, Bd = zoh_discretize(A, B, period)
+            if config.delay_samples:
+                Ad, Bd = delay_augment(Ad, Bd)
+                Q = np.block([[Q, np.zeros((len(Q), 1))], [np.zeros((1, len(Q))), np.zeros((1, 1))]])
+            K = dlqr(Ad, Bd, Q, R).ravel()
+    return FeedbackGains(kind=config.type, K=K, kp_position=config.kp_position, period=period,
+                         delay_samples=config.delay_samples)

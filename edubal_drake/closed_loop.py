@@ -1,0 +1,171 @@
+"""Station + firmware + command schedule + logging: the closed loop that scenarios simulate."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .params import ControllerConfig, Params
+from .station import TRUE_STATE_NAMES, StationOptions, make_station
+from .systems.controllers import COMMAND_NAMES
+from .systems.supervisor import STATUS_NAMES
+
+__all__ = ["LOGGED_SIGNALS", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate"]
+
+#: Signals logged in every simulation: name -> (element names).
+LOGGED_SIGNALS = {
+    "true_state": TRUE_STATE_NAMES,
+    "estimated_state": ("phi_hat", "phi_dot_hat", "theta_dev_hat", "theta_dot_hat"),
+    "tilt": ("theta_hat", "theta_dot_hat_raw"),
+    "wheel_speed_ref": ("phi_dot_ref",),
+    "motor_voltage": ("voltage_left", "voltage_right"),
+    "motor_current": ("current_left", "current_right"),
+    "status": STATUS_NAMES,
+    "command": COMMAND_NAMES,
+    "battery_cell_voltage": ("cell_1", "cell_2", "cell_3"),
+    "state_of_charge": ("soc",),
+}
+
+
+@dataclass
+class SimulationResult:
+    """Logged signals of one simulation.
+
+    Attributes
+    ----------
+    time : array, shape (N,)
+        Log times [s].
+    signals : dict of str -> array (N, k)
+        Every entry of :data:`LOGGED_SIGNALS`.
+    """
+
+    time: np.ndarray
+    signals: dict = field(default_factory=dict)
+
+    def get(self, name: str) -> np.ndarray:
+        """One logged element by its name (e.g. ``"theta"``), shape (N,)."""
+        for signal, names in LOGGED_SIGNALS.items():
+            if name in names and signal in self.signals:
+                return self.signals[signal][:, names.index(name)]
+        raise KeyError(f"no logged signal named {name!r}")
+
+    def columns(self) -> list[str]:
+        """All column names in CSV order."""
+        return ["time", *[f"{s}.{n}" for s, names in LOGGED_SIGNALS.items()
+                          if s in self.signals for n in names]]
+
+    def write_csv(self, path: str | Path) -> None:
+        """Write every logged signal as CSV (one row per log time, SI units)."""
+        data = np.column_stack([self.time, *[self.signals[s] for s in LOGGED_SIGNALS
+                                             if s in self.signals]])
+        with open(path, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(self.columns())
+            writer.writerows(np.round(data, 9).tolist())
+
+
+@dataclass
+class ClosedLoop:
+    """A built closed-loop diagram."""
+
+    diagram: object
+    station: object
+    firmware: object
+    loggers: dict
+
+
+def _command_source(command_schedule):
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    schedule = sorted(command_schedule or [(0.0, [0.0, 0.0, 0.0, 0.0])], key=lambda item: item[0])
+    times = [t for t, _ in schedule]
+    values = [np.asarray(v, dtype=float) for _, v in schedule]
+    if times[0] > 0:
+        times.insert(0, 0.0)
+        values.insert(0, np.zeros(4))
+    times.append(times[-1] + 1e6)
+    values.append(values[-1])
+    return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(np.array(times), np.column_stack(values)))
+
+
+def build_closed_loop(params: Params, controller: ControllerConfig,
+                      station_options: StationOptions | None = None,
+                      command_schedule: list | None = None, log_period: float = 0.005) -> ClosedLoop:
+    """Wire station and firmware; log every signal of :data:`LOGGED_SIGNALS`.
+
+    Parameters
+    ----------
+    params : Params
+    controller : ControllerConfig
+        The state-feedback controller; its gains are designed on the paper's
+        linear model unless given explicitly.
+    station_options : StationOptions, optional
+    command_schedule : list of (t [s], [theta_ref, position_ref, velocity_ref, yaw_rate])
+        Piecewise-constant commands.
+    log_period : float
+        Sample time of the log sinks [s].
+    """
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LogVectorOutput
+
+    from .analysis.design import controller_gains, motor_pi_for
+    from .analysis.linearize import linearize_servo_plant
+    from .firmware import FIRMWARE_INPUTS, make_firmware
+
+    gains = controller_gains(controller, linearize_servo_plant(params))
+    pi = motor_pi_for(params)
+    station = make_station(params, station_options)
+    firmware = make_firmware(params, gains, (pi.kp, pi.ki))
+    builder = DiagramBuilder()
+    st = builder.AddNamedSystem("station", station.diagram)
+    fw = builder.AddNamedSystem("firmware", firmware.diagram)
+    commands = builder.AddNamedSystem("commands", _command_source(command_schedule))
+    for name in FIRMWARE_INPUTS[:-1]:
+        builder.Connect(st.GetOutputPort(name), fw.GetInputPort(name))
+    builder.Connect(commands.get_output_port(), fw.GetInputPort("command"))
+    builder.Connect(fw.GetOutputPort("motor_voltage"), st.GetInputPort("motor_voltage"))
+    sources = {"true_state": st, "battery_cell_voltage": st, "state_of_charge": st,
+               "motor_current": st, "estimated_state": fw, "tilt": fw, "wheel_speed_ref": fw,
+               "motor_voltage": fw, "status": fw}
+    loggers = {name: LogVectorOutput(system.GetOutputPort(name), builder, log_period)
+               for name, system in sources.items()}
+    loggers["command"] = LogVectorOutput(commands.get_output_port(), builder, log_period)
+    diagram = builder.Build()
+    diagram.set_name("edubal_closed_loop")
+    return ClosedLoop(diagram, station, firmware, loggers)
+
+
+def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,
+             meshcat=None) -> SimulationResult:
+    """Simulate ``loop`` for ``duration`` seconds from the station's initial state.
+
+    With a ``meshcat`` the run is recorded for :meth:`Meshcat.StaticHtml`.
+    """
+    from pydrake.systems.analysis import Simulator
+
+    context = loop.diagram.CreateDefaultContext()
+    loop.station.set_initial_state(context)
+    simulator = Simulator(loop.diagram, context)
+    simulator.set_target_realtime_rate(realtime_rate)
+    simulator.Initialize()
+    visualizer = None
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer
+
+        visualizer = next((s for s in loop.station.diagram.GetSystems()
+                           if isinstance(s, MeshcatVisualizer)), None)
+        if visualizer is not None:
+            visualizer.StartRecording(False)
+    simulator.AdvanceTo(duration)
+    if visualizer is not None:
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+    logs = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
+    n = min(log.sample_times().size for log in logs.values())
+    time = logs["true_state"].sample_times()[:n]
+    signals = {name: log.data()[:, :n].T.copy() for name, log in logs.items()}
+    return SimulationResult(time, signals)

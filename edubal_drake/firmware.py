@@ -1,0 +1,140 @@
+"""The EduBal *firmware*: estimators, wheel-speed PI loops, state feedback and the safety supervisor.
+
+This is the diagram that the paper's Simulink model implements on the
+robot. It talks only through the station's sensor ports, so it runs
+unchanged against the simulated station, the emulator or the robot.
+
+Input ports
+-----------
+wheel_angle : 2, imu_accel : 3, imu_gyro : 3, battery_cell_voltage : 3, buttons : 4
+    The station's sensor outputs (see :mod:`edubal_drake.station`).
+command : 4
+    (theta_ref [rad], position_ref [m], velocity_ref [m/s], yaw_rate [rad/s]).
+
+Output ports
+------------
+motor_voltage : 2
+    Armature voltage commands [V].
+status : 8
+    Supervisor status, see :data:`edubal_drake.systems.supervisor.STATUS_NAMES`.
+estimated_state : 4
+    (phi, phi_dot, theta - theta_eq, theta_dot) as the controller sees it.
+tilt : 2
+    Estimated body-axis pitch and rate [rad, rad/s].
+wheel_speed_ref : 1
+    The controller output phi_dot_ref [rad/s].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import Params
+
+__all__ = ["Firmware", "make_firmware", "FIRMWARE_INPUTS"]
+
+FIRMWARE_INPUTS = ("wheel_angle", "imu_accel", "imu_gyro", "battery_cell_voltage", "buttons",
+                   "command")
+
+
+@dataclass
+class Firmware:
+    """A built firmware diagram and its parts."""
+
+    diagram: object
+    gains: object
+    pi_gains: tuple[float, float]
+
+
+def make_firmware(params: Params, gains, pi_gains: tuple[float, float]) -> Firmware:
+    """Build the firmware diagram.
+
+    Parameters
+    ----------
+    params : Params
+        Robot, firmware and supervisor parameters.
+    gains : FeedbackGains
+        State-feedback gains (see :func:`edubal_drake.analysis.design.controller_gains`).
+    pi_gains : (kp, ki)
+        Wheel-speed PI gains [V s/rad, V/rad] (see
+        :func:`edubal_drake.analysis.design.design_motor_pi`).
+    """
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import MatrixGain, Multiplexer, PassThrough
+
+    from .systems.controllers import StateFeedbackController
+    from .systems.estimators import (
+        ComplementaryFilter,
+        KalmanTiltFilter,
+        WheelOdometry,
+        kalman_tilt_gain,
+    )
+    from .systems.pi import WheelSpeedPi
+    from .systems.supervisor import SafetySupervisor
+
+    fw = params.firmware
+    rp = params.robot
+    builder = DiagramBuilder()
+    inputs = {name: builder.AddNamedSystem(f"in_{name}", PassThrough(size))
+              for name, size in zip(FIRMWARE_INPUTS, (2, 3, 3, params.battery.cells, 4, 4))}
+    for name, system in inputs.items():
+        builder.ExportInput(system.get_input_port(), name)
+
+    pi_period = 1.0 / fw.pi_rate_hz
+    imu_period = 1.0 / params.sensors.imu_rate_hz
+    odometry = builder.AddNamedSystem("odometry", WheelOdometry(pi_period, fw.speed_filter_hz))
+    builder.Connect(inputs["wheel_angle"].get_output_port(), odometry.get_input_port())
+
+    if fw.estimator == "complementary":
+        tilt = ComplementaryFilter(imu_period, fw.complementary_time_constant, rp.equilibrium_tilt)
+    else:
+        L = kalman_tilt_gain(imu_period, fw.kalman_gyro_noise, fw.kalman_bias_walk,
+                             fw.kalman_accel_angle_noise)
+        tilt = KalmanTiltFilter(imu_period, L, rp.equilibrium_tilt)
+    tilt = builder.AddNamedSystem("tilt_estimator", tilt)
+    builder.Connect(inputs["imu_accel"].get_output_port(), tilt.GetInputPort("imu_accel"))
+    builder.Connect(inputs["imu_gyro"].get_output_port(), tilt.GetInputPort("imu_gyro"))
+
+    supervisor = builder.AddNamedSystem("supervisor", SafetySupervisor(
+        params.supervisor, rp.equilibrium_tilt, rp.r, params.battery.warning_cell_voltage,
+        params.battery.cutoff_cell_voltage, pi_period, cells=params.battery.cells))
+    builder.Connect(tilt.GetOutputPort("tilt"), supervisor.GetInputPort("tilt"))
+    builder.Connect(odometry.get_output_port(), supervisor.GetInputPort("wheel"))
+    for name in ("imu_accel", "battery_cell_voltage", "buttons"):
+        builder.Connect(inputs[name].get_output_port(), supervisor.GetInputPort(name))
+
+    controller = builder.AddNamedSystem(
+        "controller", StateFeedbackController(gains, rp.equilibrium_tilt, rp.r))
+    builder.Connect(odometry.get_output_port(), controller.GetInputPort("wheel"))
+    builder.Connect(tilt.GetOutputPort("tilt"), controller.GetInputPort("tilt"))
+    builder.Connect(inputs["command"].get_output_port(), controller.GetInputPort("command"))
+    builder.Connect(supervisor.GetOutputPort("enable"), controller.GetInputPort("enable"))
+
+    # Per-wheel speed references: u -+ yaw_rate * track / (2 r) (left wheel on +y).
+    mux = builder.AddNamedSystem("speed_ref_mux", Multiplexer([1, 4]))
+    builder.Connect(controller.GetOutputPort("wheel_speed_ref"), mux.get_input_port(0))
+    builder.Connect(inputs["command"].get_output_port(), mux.get_input_port(1))
+    yaw = rp.track_width / (2 * rp.r)
+    mixer = builder.AddNamedSystem("speed_ref_mixer", MatrixGain(np.array(
+        [[1.0, 0, 0, 0, -yaw], [1.0, 0, 0, 0, yaw]])))
+    builder.Connect(mux.get_output_port(), mixer.get_input_port())
+
+    kp, ki = pi_gains
+    pi = builder.AddNamedSystem("wheel_speed_pi",
+                                WheelSpeedPi(kp, ki, pi_period, params.motor.voltage_limit))
+    builder.Connect(mixer.get_output_port(), pi.GetInputPort("wheel_speed_ref"))
+    wheel_speeds = builder.AddNamedSystem("wheel_speeds", MatrixGain(np.eye(6)[3:5]))
+    builder.Connect(odometry.get_output_port(), wheel_speeds.get_input_port())
+    builder.Connect(wheel_speeds.get_output_port(), pi.GetInputPort("wheel_speed"))
+    builder.Connect(supervisor.GetOutputPort("enable"), pi.GetInputPort("enable"))
+
+    builder.ExportOutput(pi.GetOutputPort("motor_voltage"), "motor_voltage")
+    builder.ExportOutput(supervisor.GetOutputPort("status"), "status")
+    builder.ExportOutput(controller.GetOutputPort("estimated_state"), "estimated_state")
+    builder.ExportOutput(tilt.GetOutputPort("tilt"), "tilt")
+    builder.ExportOutput(controller.GetOutputPort("wheel_speed_ref"), "wheel_speed_ref")
+    diagram = builder.Build()
+    diagram.set_name("edubal_firmware")
+    return Firmware(diagram, gains, pi_gains)

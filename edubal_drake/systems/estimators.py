@@ -1,0 +1,169 @@
+"""Discrete estimators of the firmware: body tilt from the IMU, wheel angle and speed from encoders.
+
+Tilt from the accelerometer: the specific force in the body frame of a robot
+at rest is R^T (0, 0, g) = (-g sin theta, 0, g cos theta), so
+``theta_acc = atan2(-a_x, a_z)``; body accelerations corrupt it, which is why
+it is fused with the gyro.
+
+* :class:`ComplementaryFilter` — theta = a (theta + h w) + (1 - a) theta_acc
+  with a = T / (T + h). No bias estimate: a gyro bias b leaves an offset b T.
+* :class:`KalmanTiltFilter` — state (theta, gyro bias), steady-state gain
+  from Drake's ``DiscreteTimeSteadyStateKalmanFilter``.
+* :class:`WheelOdometry` — mean wheel angle and a filtered finite-difference
+  speed and acceleration.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+__all__ = ["accel_tilt", "ComplementaryFilter", "KalmanTiltFilter", "kalman_tilt_gain",
+           "WheelOdometry"]
+
+
+def accel_tilt(accel: np.ndarray) -> float:
+    """Body-axis pitch from the specific force in the body frame [rad]."""
+    return math.atan2(-accel[0], accel[2])
+
+
+class _TiltFilterBase(LeafSystem):
+    """Common ports: inputs ``imu_accel`` [3], ``imu_gyro`` [3]; output ``tilt`` [2] = (theta, theta_dot)."""
+
+    def __init__(self, period: float, state0: np.ndarray):
+        super().__init__()
+        self._h = period
+        self._accel = self.DeclareVectorInputPort("imu_accel", 3)
+        self._gyro = self.DeclareVectorInputPort("imu_gyro", 3)
+        # State: filter state, then the last (theta, theta_dot) estimate.
+        self._n = len(state0)
+        self._state = self.DeclareDiscreteState(BasicVector(np.concatenate([state0, [state0[0], 0.0]])))
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("tilt", 2, self._calc,
+                                     prerequisites_of_calc={self.xd_ticket()})
+
+    def _calc(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[self._n:])
+
+
+
+class ComplementaryFilter(_TiltFilterBase):
+    """Complementary filter of gyro rate and accelerometer tilt at ``period``.
+
+    Parameters
+    ----------
+    period : float
+        Sample time h [s].
+    time_constant : float
+        Cross-over time constant T [s].
+    theta0 : float
+        Initial estimate [rad]; the first sample replaces it by the
+        accelerometer tilt.
+    """
+
+    def __init__(self, period: float, time_constant: float, theta0: float = 0.0):
+        # State: theta, started flag.
+        super().__init__(period, np.array([theta0, 0.0]))
+        self._a = time_constant / (time_constant + period)
+
+    def _update(self, context, state):
+        x = context.get_discrete_state(self._state).get_value().copy()
+        w = self._gyro.Eval(context)[1]
+        theta_acc = accel_tilt(self._accel.Eval(context))
+        theta = theta_acc if x[1] == 0.0 else self._a * (x[0] + self._h * w) + (1 - self._a) * theta_acc
+        state.get_mutable_vector(self._state).SetFromVector([theta, 1.0, theta, w])
+
+
+def kalman_tilt_gain(period: float, gyro_noise: float, bias_walk: float,
+                     accel_angle_noise: float) -> np.ndarray:
+    """Steady-state Kalman gain L (2x1) for x = (theta, b), x+ = A x + h w_gyro, y = theta_acc.
+
+    A = [[1, -h], [0, 1]]; process noise: gyro white noise enters theta as
+    h * gyro_noise, the bias walks with bias_walk * sqrt(h); measurement noise
+    accel_angle_noise. Solved by Drake's ``DiscreteTimeSteadyStateKalmanFilter``.
+    """
+    from pydrake.systems.estimators import DiscreteTimeSteadyStateKalmanFilter
+
+    h = period
+    A = np.array([[1.0, -h], [0.0, 1.0]])
+    C = np.array([[1.0, 0.0]])
+    W = np.diag([(h * gyro_noise) ** 2, bias_walk**2 * h])
+    V = np.array([[accel_angle_noise**2]])
+    return np.asarray(DiscreteTimeSteadyStateKalmanFilter(A, C, W, V))
+
+
+class KalmanTiltFilter(_TiltFilterBase):
+    """Kalman filter of tilt and gyro bias (steady-state gain) at ``period``.
+
+    The predictor-corrector form: predict theta^- = theta + h (w - b), then
+    correct both states with L (theta_acc - theta^-).
+    """
+
+    def __init__(self, period: float, gain: np.ndarray, theta0: float = 0.0):
+        # State: theta, bias, started flag.
+        super().__init__(period, np.array([theta0, 0.0, 0.0]))
+        self._L = np.asarray(gain, dtype=float).reshape(2)
+
+    def _update(self, context, state):
+        x = context.get_discrete_state(self._state).get_value()
+        theta, bias, started = x[0], x[1], x[2]
+        w = self._gyro.Eval(context)[1]
+        theta_acc = accel_tilt(self._accel.Eval(context))
+        if started == 0.0:
+            theta = theta_acc
+        else:
+            theta_pred = theta + self._h * (w - bias)
+            innovation = theta_acc - theta_pred
+            theta = theta_pred + self._L[0] * innovation
+            bias = bias + self._L[1] * innovation
+        state.get_mutable_vector(self._state).SetFromVector([theta, bias, 1.0, theta, w - bias])
+
+
+class WheelOdometry(LeafSystem):
+    """Mean wheel angle, filtered speed and acceleration from the encoder angles.
+
+    Input ports
+    -----------
+    wheel_angle : 2
+        Encoder angles (left, right) [rad].
+
+    Output ports
+    ------------
+    wheel : 6
+        (phi, phi_dot, phi_ddot) of the mean and (phi_dot_left,
+        phi_dot_right, unused 0) [rad, rad/s, rad/s^2].
+
+    The speed is the finite difference through a first-order low-pass
+    filter with cut-off ``cutoff_hz``; the acceleration is the filtered
+    difference of that speed.
+    """
+
+    def __init__(self, period: float, cutoff_hz: float):
+        super().__init__()
+        self._h = period
+        self._beta = math.exp(-2 * math.pi * cutoff_hz * period)
+        self._angle = self.DeclareVectorInputPort("wheel_angle", 2)
+        # State: last angles [2], filtered speeds [2], filtered mean accel, started.
+        self._state = self.DeclareDiscreteState(6)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareVectorOutputPort("wheel", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
+
+    def _update(self, context, state):
+        x = context.get_discrete_state(self._state).get_value()
+        angle = self._angle.Eval(context)
+        new = x.copy()
+        if x[5] == 0.0:
+            new[0:2], new[5] = angle, 1.0
+        else:
+            b = self._beta
+            speed = b * x[2:4] + (1 - b) * (angle - x[0:2]) / self._h
+            accel_raw = (np.mean(speed) - np.mean(x[2:4])) / self._h
+            new[0:2], new[2:4] = angle, speed
+            new[4] = b * x[4] + (1 - b) * accel_raw
+        state.get_mutable_vector(self._state).SetFromVector(new)
+
+    def _calc(self, context, output):
+        x = context.get_discrete_state(self._state).get_value()
+        output.SetFromVector([np.mean(x[0:2]), np.mean(x[2:4]), x[4], x[2], x[3], 0.0])

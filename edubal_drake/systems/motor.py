@@ -1,0 +1,162 @@
+"""DC gearmotors with voltage limit and gearbox backlash (one system for both wheels).
+
+Electrical model (armature inductance neglected, all quantities referred to
+the wheel side of the 30:1 gearbox):
+
+    T = k (U - k w_m) / R,   i = (U - k w_m) / R,
+
+with back-EMF/torque constant ``k = 1 / gain`` [V s/rad] and resistance
+``R = k^2 tau / J`` [ohm], where ``gain`` and ``tau`` are the identified
+``G_EM = gain / (tau s + 1)`` (paper Eq. 5) and ``J`` is the wheel inertia plus
+the reflected rotor inertia N^2 J_rotor. A wheel spinning freely then responds
+to voltage exactly as G_EM (tested by simulation and a least-squares fit).
+
+Backlash: a gap of total width ``b`` between the gearbox output and the
+wheel. The gap position ``g`` (output side minus wheel angle, in
+[-b/2, b/2]) is state. While engaged on one side and pushing, the motor and
+wheel move together and the full torque is transmitted. When the motor
+torque reverses, the gearbox output leaves the flank: no torque reaches the
+wheel and the rotor moves freely (inertia N^2 J_rotor, back-EMF damping)
+until it reaches the other flank, where it re-engages inelastically. The
+encoders sit on the motor shaft, so they measure ``phi + g``.
+
+The plant keeps the reflected rotor inertia on the wheel joint even during
+the free phase; that approximation is documented in docs/modeling.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from ..params import MotorParams
+
+__all__ = ["MotorConstants", "motor_constants", "Gearmotors"]
+
+
+class MotorConstants:
+    """Electrical constants derived from the identified motor model.
+
+    Attributes
+    ----------
+    k : float
+        Torque and back-EMF constant at the wheel [N m/A = V s/rad].
+    R : float
+        Armature resistance [ohm].
+    J : float
+        Inertia used for the identification (wheel + reflected rotor) [kg m^2].
+    """
+
+    def __init__(self, k: float, R: float, J: float):
+        self.k, self.R, self.J = k, R, J
+
+    def torque(self, voltage, speed):
+        """Motor torque at the wheel for armature ``voltage`` [V] and rotor ``speed`` [rad/s]."""
+        return self.k * (voltage - self.k * speed) / self.R
+
+    def current(self, voltage, speed):
+        """Armature current [A]."""
+        return (voltage - self.k * speed) / self.R
+
+
+def motor_constants(motor: MotorParams, wheel_inertia: float) -> MotorConstants:
+    """Derive k, R from gain, tau and the wheel-side inertia ``wheel_inertia + N^2 J_rotor``."""
+    k = 1.0 / motor.gain
+    J = wheel_inertia + motor.reflected_inertia
+    return MotorConstants(k=k, R=k * k * motor.tau / J, J=J)
+
+
+class Gearmotors(LeafSystem):
+    """Both wheel motors with voltage saturation and backlash, discrete at ``period``.
+
+    Input ports
+    -----------
+    motor_voltage : 2
+        Commanded armature voltages (left, right) [V]; saturated at
+        +-``voltage_limit``.
+    wheel_speed : 2
+        Wheel speeds relative to the body (left, right) [rad/s].
+
+    Output ports
+    ------------
+    wheel_torque : 2
+        Torque on each wheel joint [N m] (held over the period).
+    motor_current : 2
+        Armature currents [A].
+    gearbox_output_angle_offset : 2
+        Gap position g = (gearbox output angle) - (wheel angle) [rad].
+
+    State (discrete, per wheel): gap position g [rad], rotor speed w_m at the
+    output [rad/s], and the transmitted torque and current of the last step.
+    """
+
+    def __init__(self, motor: MotorParams, wheel_inertia: float, period: float,
+                 substeps: int = 10):
+        super().__init__()
+        self._c = motor_constants(motor, wheel_inertia)
+        self._limit = motor.voltage_limit
+        self._half_gap = 0.5 * motor.backlash
+        self._J_free = max(motor.reflected_inertia, 1e-12)
+        self._h = period / substeps
+        self._substeps = substeps
+        self._voltage = self.DeclareVectorInputPort("motor_voltage", 2)
+        self._speed = self.DeclareVectorInputPort("wheel_speed", 2)
+        # State: [g_L, g_R, w_L, w_R, T_L, T_R, i_L, i_R]; start engaged on the + flank.
+        x0 = np.zeros(8)
+        x0[:2] = self._half_gap
+        self._state = self.DeclareDiscreteState(BasicVector(x0))
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareStateOutputPort("motor_state", self._state)
+        self.DeclareVectorOutputPort("wheel_torque", 2, self._calc_torque,
+                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("motor_current", 2, self._calc_current,
+                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("gearbox_output_angle_offset", 2, self._calc_gap,
+                                     prerequisites_of_calc={self.xd_ticket()})
+
+    @property
+    def constants(self) -> MotorConstants:
+        """The derived electrical constants."""
+        return self._c
+
+    def _update(self, context, state):
+        x = context.get_discrete_state(self._state).get_value()
+        U = np.clip(self._voltage.Eval(context), -self._limit, self._limit)
+        w_wheel = self._speed.Eval(context)
+        new = x.copy()
+        c, hg = self._c, self._half_gap
+        for j in range(2):
+            g, w = x[j], x[2 + j]
+            T_em = c.torque(U[j], w_wheel[j])
+            engaged = hg == 0.0 or (g >= hg and T_em >= 0.0) or (g <= -hg and T_em <= 0.0)
+            if engaged:
+                # Motor and wheel move together: transmit the full torque.
+                new[j], new[2 + j] = (hg if g >= hg else -hg) if hg else 0.0, w_wheel[j]
+                new[4 + j], new[6 + j] = T_em, c.current(U[j], w_wheel[j])
+                continue
+            # Free flight across the gap (rotor inertia, back-EMF damping), semi-implicit.
+            if g >= hg or g <= -hg:
+                w = w_wheel[j]  # leaving the flank at the wheel's speed
+            current = 0.0
+            for _ in range(self._substeps):
+                i_m = c.current(U[j], w)
+                w = (w + self._h * c.k * U[j] / (c.R * self._J_free)) / (
+                    1.0 + self._h * c.k * c.k / (c.R * self._J_free))
+                g += self._h * (w - w_wheel[j])
+                current += i_m / self._substeps
+                if g >= hg or g <= -hg:
+                    g = float(np.clip(g, -hg, hg))
+                    w = w_wheel[j]  # inelastic re-engagement
+                    break
+            new[j], new[2 + j] = g, w
+            new[4 + j], new[6 + j] = 0.0, current
+        state.get_mutable_vector(self._state).SetFromVector(new)
+
+    def _calc_torque(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[4:6])
+
+    def _calc_current(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[6:8])
+
+    def _calc_gap(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[0:2])

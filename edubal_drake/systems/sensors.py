@@ -1,0 +1,121 @@
+"""Sensors of EduBal: quantized motor-shaft encoders and the IMU.
+
+The IMU is built from Drake's own ``Accelerometer`` and ``Gyroscope`` (specific
+force and angular velocity of the sensor frame, in the sensor frame), with
+white noise from ``RandomSource`` and a constant gyro bias added by C++
+primitives, so nothing here runs Python on the simulation's hot path except
+the encoder quantization.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from ..params import SensorParams
+
+__all__ = ["EncoderQuantizer", "ImuPorts", "add_imu"]
+
+
+class EncoderQuantizer(LeafSystem):
+    """Magnetic encoders on the motor shafts, reported as wheel angles.
+
+    Input ports
+    -----------
+    wheel_angle : 2
+        True wheel angles relative to the body (left, right) [rad].
+    gearbox_offset : 2
+        Gearbox output minus wheel angle (backlash gap position) [rad]; the
+        encoder sits on the motor side.
+
+    Output ports
+    ------------
+    wheel_angle_measured : 2
+        ``floor((phi + g) / q) * q`` with q = 2 pi / counts per revolution [rad].
+    """
+
+    def __init__(self, counts_per_rev: float):
+        super().__init__()
+        self._q = 2 * np.pi / counts_per_rev
+        self._angle = self.DeclareVectorInputPort("wheel_angle", 2)
+        self._offset = self.DeclareVectorInputPort("gearbox_offset", 2)
+        self.DeclareVectorOutputPort("wheel_angle_measured", 2, self._calc)
+
+    @property
+    def resolution(self) -> float:
+        """Angle per count [rad]."""
+        return self._q
+
+    def _calc(self, context, output):
+        motor_side = self._angle.Eval(context) + self._offset.Eval(context)
+        output.SetFromVector(np.floor(motor_side / self._q) * self._q)
+
+
+@dataclass
+class ImuPorts:
+    """Output ports of the IMU subsystem: ``accel`` [3] m/s^2 and ``gyro`` [3] rad/s."""
+
+    accel: object
+    gyro: object
+
+
+def add_imu(builder, plant, body, sensors: SensorParams, gravity: float) -> ImuPorts:
+    """Add accelerometer and gyroscope on ``body`` with noise and bias.
+
+    The sensor frame is aligned with the body frame at ``sensors.imu_position``.
+    The accelerometer passes the IMU's digital low-pass filter (first order
+    at ``sensors.accel_filter_hz``, sampled at the IMU rate), as configured on
+    MEMS IMUs against vibration; the gyro is not filtered (its lag would
+    cost phase margin in the balance loop).
+    The accelerometer reports specific force (acceleration minus gravity), so
+    body accelerations corrupt a tilt estimate from it, as on the robot.
+    """
+    from pydrake.common import RandomDistribution
+    from pydrake.math import RigidTransform
+    from pydrake.systems.primitives import (
+        Adder,
+        ConstantVectorSource,
+        Demultiplexer,
+        Gain,
+        LinearSystem,
+        RandomSource,
+    )
+    from pydrake.systems.sensors import Accelerometer, Gyroscope
+
+    X_BS = RigidTransform(np.asarray(sensors.imu_position, dtype=float))
+    accel = builder.AddNamedSystem("accelerometer",
+                                   Accelerometer(body, X_BS, np.array([0.0, 0.0, -gravity])))
+    gyro = builder.AddNamedSystem("gyroscope", Gyroscope(body, X_BS))
+    for sensor in (accel, gyro):
+        builder.Connect(plant.get_body_poses_output_port(), sensor.get_body_poses_input_port())
+        builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                        sensor.get_body_velocities_input_port())
+    builder.Connect(plant.get_body_spatial_accelerations_output_port(),
+                    accel.get_body_accelerations_input_port())
+
+    period = 1.0 / sensors.imu_rate_hz
+    noise = builder.AddNamedSystem(
+        "imu_noise", RandomSource(RandomDistribution.kGaussian, 6, period))
+    scale = builder.AddNamedSystem("imu_noise_scale", Gain(np.array(
+        [sensors.accel_noise_std] * 3 + [sensors.gyro_noise_std] * 3)))
+    builder.Connect(noise.get_output_port(), scale.get_input_port())
+    split = builder.AddNamedSystem("imu_noise_split", Demultiplexer([3, 3]))
+    builder.Connect(scale.get_output_port(), split.get_input_port())
+    bias = builder.AddNamedSystem("gyro_bias", ConstantVectorSource(
+        np.asarray(sensors.gyro_bias, dtype=float)))
+    accel_sum = builder.AddNamedSystem("imu_accel_sum", Adder(2, 3))
+    gyro_sum = builder.AddNamedSystem("imu_gyro_sum", Adder(3, 3))
+    builder.Connect(accel.get_measurement_output_port(), accel_sum.get_input_port(0))
+    builder.Connect(split.get_output_port(0), accel_sum.get_input_port(1))
+    # The accelerometer's digital low-pass filter (first order, at the IMU rate).
+    beta = math.exp(-2 * math.pi * sensors.accel_filter_hz * period)
+    dlpf = builder.AddNamedSystem("imu_accel_dlpf", LinearSystem(
+        beta * np.eye(3), (1 - beta) * np.eye(3), np.eye(3), np.zeros((3, 3)), period))
+    builder.Connect(gyro.get_measurement_output_port(), gyro_sum.get_input_port(0))
+    builder.Connect(split.get_output_port(1), gyro_sum.get_input_port(1))
+    builder.Connect(bias.get_output_port(), gyro_sum.get_input_port(2))
+    builder.Connect(accel_sum.get_output_port(), dlpf.get_input_port())
+    return ImuPorts(dlpf.get_output_port(), gyro_sum.get_output_port())
