@@ -231,7 +231,8 @@ class SensorParams:
     gyro_noise_std : float
         Gyro white-noise standard deviation per sample [rad/s].
     gyro_bias : list of float
-        Constant gyro bias (x, y, z) [rad/s].
+        Constant gyro bias (x, y, z) [rad/s] left after the IMU calibration
+        (assumption: 0.1 deg/s on the pitch axis).
     imu_rate_hz : float
         IMU sample rate [Hz].
     accel_filter_hz : float
@@ -243,7 +244,7 @@ class SensorParams:
     imu_position: typing.List[float] = dc.field(default_factory=lambda: [0.034, 0.0, 0.09])
     accel_noise_std: float = 0.05
     gyro_noise_std: float = 0.005
-    gyro_bias: typing.List[float] = dc.field(default_factory=lambda: [0.0, 0.02, 0.0])
+    gyro_bias: typing.List[float] = dc.field(default_factory=lambda: [0.0, 0.002, 0.0])
     imu_rate_hz: float = 1000.0
     accel_filter_hz: float = 20.0
 
@@ -301,7 +302,8 @@ class FirmwareParams:
     kalman_bias_walk : float
         Gyro bias random walk assumed by the Kalman filter [rad/s per sqrt(s)].
     kalman_accel_angle_noise : float
-        Noise of the accelerometer tilt, body accelerations included [rad].
+        Noise of the accelerometer tilt, body accelerations included [rad]
+        (0.3: horizontal accelerations of 1-3 m/s^2 while driving).
     """
 
     pi_rate_hz: float = 1000.0
@@ -310,7 +312,7 @@ class FirmwareParams:
     complementary_time_constant: float = 0.5
     kalman_gyro_noise: float = 0.005
     kalman_bias_walk: float = 0.002
-    kalman_accel_angle_noise: float = 0.05
+    kalman_accel_angle_noise: float = 0.3
 
 
 @dc.dataclass
@@ -329,12 +331,17 @@ class SupervisorParams:
         ... filtered at this cut-off [Hz] ...
     slip_persistence : float
         ... for at least this long [s], trips the monitor.
+    slip_model : str
+        ``"full"``: the expected IMU acceleration includes the body rotation
+        (r theta_dd and the IMU lever arm); ``"paper"``: r phi_dd only, as in
+        the paper (false trips in hard manoeuvres, docs/modeling.md).
     rearm_angle_deg : float
         Re-arm needs |theta - theta_eq| below this [deg] ...
     rearm_rate : float
         ... and |theta_dot| and |phi_dot| below this [rad/s] ...
     rearm_time : float
-        ... for this long [s], or a press of ``rearm_button`` inside the angle limits.
+        ... for this long [s] (not after a slip or battery fault), or a press
+        of ``rearm_button`` inside the angle limits.
     rearm_button : int
         Index of the re-arm button.
     soft_start_time : float
@@ -350,6 +357,7 @@ class SupervisorParams:
     slip_threshold: float = 4.0
     slip_filter_hz: float = 10.0
     slip_persistence: float = 0.05
+    slip_model: str = "full"
     rearm_angle_deg: float = 3.0
     rearm_rate: float = 0.3
     rearm_time: float = 1.0
@@ -561,6 +569,8 @@ def _validate(params: Params) -> None:
     if not sv.theta_min_deg < rp.equilibrium_tilt_deg < sv.theta_max_deg:
         raise ParamsError("supervisor.theta_min_deg/theta_max_deg: the equilibrium tilt must lie "
                           "inside the angle limits")
+    if sv.slip_model not in ("full", "paper"):
+        raise ParamsError(f"supervisor.slip_model: got {sv.slip_model!r}, use 'full' or 'paper'")
     if not 0 <= sv.rearm_button < 4:
         raise ParamsError(f"supervisor.rearm_button: got {sv.rearm_button}, use 0..3")
     if rp.wheel_width >= rp.track_width:

@@ -65,9 +65,11 @@ class StationOptions:
         Coulomb friction coefficient wheel/ground (contact plant).
     button_presses : list of (t_start, t_end, button)
         Scheduled button presses [s].
-    wrench : callable, optional
-        ``wrench(t) -> (force_W[3], point_in_body[3])`` applied to the body
-        (pushes, lifting); ``None`` for none.
+    disturbance : callable, optional
+        ``disturbance(t, X_WB, V_WB) -> (torque_W[3], force_W[3], point_B[3])``:
+        a wrench on the body at a point fixed in it, from the time and the
+        body's pose and spatial velocity (pushes, a hand lifting the robot);
+        ``None`` for none.
     initial_theta : float
         Initial body-axis pitch [rad] (default: the equilibrium tilt).
     initial_phi : float
@@ -80,7 +82,7 @@ class StationOptions:
     time_step: float = 1e-3
     friction: float = 0.9
     button_presses: list = field(default_factory=list)
-    wrench: Callable | None = None
+    disturbance: Callable | None = None
     initial_theta: float | None = None
     initial_phi: float = 0.0
     meshcat: object | None = None
@@ -177,13 +179,15 @@ class _TrueState:
                     X = p.EvalBodyPoseInWorld(self._ctx, self._body)
                     V = p.EvalBodySpatialVelocityInWorld(self._ctx, self._body)
                     R = X.rotation().matrix()
-                    yaw = math.atan2(R[1, 0], R[0, 0])
-                    # Pitch of the body axis in the vertical plane of the heading.
-                    heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-                    lateral = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-                    z_b = R[:, 2]
+                    # Heading from the wheel axle (body y), so the pitch stays continuous
+                    # through +-90 deg when the robot falls over.
+                    y_b, z_b = R[:, 1], R[:, 2]
+                    lateral = np.array([y_b[0], y_b[1], 0.0])
+                    lateral /= max(np.linalg.norm(lateral), 1e-12)
+                    heading = np.array([lateral[1], -lateral[0], 0.0])
+                    yaw = math.atan2(heading[1], heading[0])
                     theta = math.atan2(z_b @ heading, z_b[2])
-                    roll = math.atan2(-(z_b @ lateral), z_b[2])
+                    roll = math.asin(float(np.clip(y_b[2], -1.0, 1.0)))
                     w = V.rotational()
                     v = V.translational()
                     out[0:3] = [X.translation()[0], X.translation()[1], yaw]
@@ -201,33 +205,40 @@ class _TrueState:
         return TrueState()
 
 
-class _Wrench:
-    """An ``ExternallyAppliedSpatialForce`` on the body from a schedule ``wrench(t)``."""
+class _Disturbance:
+    """An ``ExternallyAppliedSpatialForce`` on the body from ``disturbance(t, X_WB, V_WB)``."""
 
-    def __new__(cls, plant, wrench: Callable):
+    def __new__(cls, plant, disturbance: Callable):
         from pydrake.common.value import AbstractValue
-        from pydrake.multibody.math import SpatialForce
+        from pydrake.math import RigidTransform
+        from pydrake.multibody.math import SpatialForce, SpatialVelocity
         from pydrake.multibody.plant import ExternallyAppliedSpatialForce
         from pydrake.systems.framework import LeafSystem
 
-        body_index = plant.GetBodyByName("body").index()
+        body = plant.GetBodyByName("body")
 
-        class Wrench(LeafSystem):
+        class Disturbance(LeafSystem):
             def __init__(self):
                 super().__init__()
+                self._poses = self.DeclareAbstractInputPort(
+                    "body_poses", AbstractValue.Make([RigidTransform()]))
+                self._velocities = self.DeclareAbstractInputPort(
+                    "body_spatial_velocities", AbstractValue.Make([SpatialVelocity()]))
                 self.DeclareAbstractOutputPort(
                     "spatial_forces",
                     lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]), self._calc)
 
             def _calc(self, context, output):
-                force, point = wrench(context.get_time())
+                X_WB = self._poses.Eval(context)[body.index()]
+                V_WB = self._velocities.Eval(context)[body.index()]
+                torque, force, point = disturbance(context.get_time(), X_WB, V_WB)
                 f = ExternallyAppliedSpatialForce()
-                f.body_index = body_index
+                f.body_index = body.index()
                 f.p_BoBq_B = np.asarray(point, dtype=float)
-                f.F_Bq_W = SpatialForce(np.zeros(3), np.asarray(force, dtype=float))
+                f.F_Bq_W = SpatialForce(np.asarray(torque, dtype=float), np.asarray(force, dtype=float))
                 output.set_value([f])
 
-        return Wrench()
+        return Disturbance()
 
 
 def _add_plant(builder, params: Params, options: StationOptions):
@@ -339,9 +350,12 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
     true_state = builder.AddNamedSystem("true_state", _TrueState(plant, options.plant, params.robot.r))
     builder.Connect(plant.get_state_output_port(), true_state.get_input_port())
 
-    if options.wrench is not None:
-        wrench = builder.AddNamedSystem("disturbance", _Wrench(plant, options.wrench))
-        builder.Connect(wrench.get_output_port(), plant.get_applied_spatial_force_input_port())
+    if options.disturbance is not None:
+        disturbance = builder.AddNamedSystem("disturbance", _Disturbance(plant, options.disturbance))
+        builder.Connect(plant.get_body_poses_output_port(), disturbance.GetInputPort("body_poses"))
+        builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                        disturbance.GetInputPort("body_spatial_velocities"))
+        builder.Connect(disturbance.get_output_port(), plant.get_applied_spatial_force_input_port())
 
     if options.meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams

@@ -8,14 +8,23 @@ RUNNING -> OFF, immediately:
     * angle limiter: estimated body-axis pitch outside (theta_min, theta_max);
     * sensor fault: a non-finite input;
 RUNNING -> OFF, after a persistence time:
-    * wheel slip / pick-up: |LPF(p_dd_IMU - r phi_dd)| > slip_threshold, with
-      p_dd_IMU the IMU specific force rotated into the world frame by the
+    * wheel slip / pick-up: |LPF(a_IMU - a_wheels)| > slip_threshold, with
+      a_IMU the IMU specific force rotated into the world frame by the
       estimated pitch (the paper's transformation; gravity has no horizontal
-      component, and the theta_dd lever-arm term is neglected as in the paper);
+      component) and a_wheels the horizontal acceleration of the IMU expected
+      from rolling without slip. ``slip_model = "paper"`` uses the paper's
+      a_wheels = r phi_dd; ``"full"`` adds the body rotation,
+      r theta_dd + theta_dd (l_z cos theta - l_x sin theta)
+      - theta_d^2 (l_x cos theta + l_z sin theta) for the IMU at (l_x, l_z),
+      with theta_dd differentiated from the gyro rate (the 10 Hz filter on the
+      difference takes its noise). The paper's form trips during hard but
+      recoverable manoeuvres (docs/modeling.md);
     * battery: a cell below the cut-off voltage.
 OFF -> RUNNING (re-arm, clears the faults):
     * upright (|theta - theta_eq| < rearm_angle) and still (|theta_dot|,
-      |phi_dot| < rearm_rate) continuously for rearm_time, or
+      |phi_dot| < rearm_rate) continuously for rearm_time, unless a slip or
+      battery fault is latched: a robot held still in the air after a
+      pick-up looks exactly like one standing upright, so those faults need
     * the re-arm button pressed while inside the angle limits;
     and in both cases no cell below the cut-off.
 While RUNNING the enable scale ramps from 0 to 1 over soft_start_time
@@ -53,8 +62,9 @@ class Fault:
 
 
 # State layout.
-_MODE, _F0, _WARN, _RUN_T, _STILL_T, _SLIP_T, _BATT_T, _SLIP_F, _BUTTON_PREV = 0, 1, 5, 6, 7, 8, 9, 10, 11
-_N_STATE = 12
+_MODE, _F0, _WARN, _RUN_T, _STILL_T, _SLIP_T, _BATT_T, _SLIP_F, _BUTTON_PREV, _RATE_PREV = (
+    0, 1, 5, 6, 7, 8, 9, 10, 11, 12)
+_N_STATE = 13
 
 
 class SafetySupervisor(LeafSystem):
@@ -83,9 +93,10 @@ class SafetySupervisor(LeafSystem):
 
     def __init__(self, params: SupervisorParams, theta_eq: float, wheel_radius: float,
                  warning_cell_voltage: float, cutoff_cell_voltage: float, period: float,
-                 cells: int = 3):
+                 cells: int = 3, imu_position: tuple[float, float, float] = (0.0, 0.0, 0.0)):
         super().__init__()
         self._p = params
+        self._lx, self._lz = float(imu_position[0]), float(imu_position[2])
         self._theta_eq = theta_eq
         self._r = wheel_radius
         self._warn_v = warning_cell_voltage
@@ -128,9 +139,15 @@ class SafetySupervisor(LeafSystem):
         battery_empty = x[_BATT_T] >= p.battery_persistence
         # Slip monitor: world-horizontal IMU acceleration against wheel acceleration.
         if sensor_ok:
-            p_dd_imu = accel[0] * math.cos(theta) + accel[2] * math.sin(theta)
-            delta = p_dd_imu - self._r * wheel[2]
-            x[_SLIP_F] = self._beta * x[_SLIP_F] + (1 - self._beta) * delta
+            c, s = math.cos(theta), math.sin(theta)
+            a_imu = accel[0] * c + accel[2] * s
+            a_wheels = self._r * wheel[2]
+            if p.slip_model == "full":
+                theta_dd = (theta_dot - x[_RATE_PREV]) / h
+                a_wheels += (theta_dd * (self._r + self._lz * c - self._lx * s)
+                             - theta_dot**2 * (self._lx * c + self._lz * s))
+            x[_RATE_PREV] = theta_dot
+            x[_SLIP_F] = self._beta * x[_SLIP_F] + (1 - self._beta) * (a_imu - a_wheels)
         button = bool(sensor_ok and buttons[p.rearm_button] > 0.5)
         pressed = button and x[_BUTTON_PREV] < 0.5
         x[_BUTTON_PREV] = 1.0 if button else 0.0
@@ -153,7 +170,8 @@ class SafetySupervisor(LeafSystem):
         still = sensor_ok and abs(theta_dot) < p.rearm_rate and abs(wheel[1]) < p.rearm_rate
         x[_STILL_T] = x[_STILL_T] + h if upright and still else 0.0
         battery_ok = sensor_ok and np.min(cells) >= self._cut_v
-        if battery_ok and (x[_STILL_T] >= p.rearm_time or (pressed and inside)):
+        auto_ok = x[_F0 + Fault.SLIP] == 0.0 and x[_F0 + Fault.BATTERY] == 0.0
+        if battery_ok and ((auto_ok and x[_STILL_T] >= p.rearm_time) or (pressed and inside)):
             x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T], x[_SLIP_F] = Mode.RUNNING, 0.0, 0.0, 0.0, 0.0
             x[_F0:_F0 + 4] = 0.0
         return x
@@ -174,13 +192,9 @@ class SafetySupervisor(LeafSystem):
 
     def initial_state(self) -> np.ndarray:
         """The state at boot."""
-        return self.get_discrete_state_vector_default()
+        return self.CreateDefaultContext().get_discrete_state(self._state).get_value().copy()
 
     # -- Drake plumbing --------------------------------------------------------------
-    def get_discrete_state_vector_default(self) -> np.ndarray:
-        context = self.CreateDefaultContext()
-        return context.get_discrete_state(self._state).get_value().copy()
-
     def _update(self, context, state):
         x = context.get_discrete_state(self._state).get_value()
         new = self.step(x, self._tilt.Eval(context), self._wheel.Eval(context),

@@ -1,0 +1,445 @@
+"""Scenarios of the paper (Sections 3-4), each with pass criteria.
+
+A :class:`Scenario` says how to set the robot up (parameters, controller,
+station, commands, duration) and how to judge the run (:class:`Check`).
+Criteria compare against something independent where one exists: the
+linear model's prediction (paper's A - B K), the non-minimum-phase step
+response of the paper's G(s), or a run of the same scenario without the
+effect under study.
+
+``paper-fig7``  LQR 4-state from x0 = (-55 deg, 0, 5 deg, 0): recovers with an
+                overshoot in phi (paper Fig. 7). No backlash, as in the
+                paper's simulation.
+``siso-step``   P position loop (Kp = 0.58) around the 3-state LQR, 0.2 m step:
+                the undershoot of the non-minimum-phase zero (Sec. 3.1).
+``push``        a 0.1 s horizontal push on the body while balancing.
+``fall``        a 15 N shove for 0.2 s topples the robot (the LQR recovers from any
+                tilt inside the limits): the angle limiter trips, the motors stay
+                off (contact model, so the bumpers hit the ground).
+``pickup``      contact model lifted by a hand: the slip monitor trips before it
+                is set down, and the motors stay off after set-down.
+``low-battery`` a nearly empty (small) battery: warning, then cut-off.
+``backlash``    gearbox backlash while balancing: a sustained limit cycle, absent
+                without backlash.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .closed_loop import SimulationResult, build_closed_loop, simulate
+from .params import ControllerConfig, Params
+from .station import StationOptions
+
+__all__ = ["Check", "Scenario", "ScenarioRun", "SCENARIOS", "get_scenario", "run_scenario"]
+
+
+@dataclass
+class Check:
+    """One pass criterion and its outcome."""
+
+    name: str
+    passed: bool
+    detail: str
+
+
+@dataclass
+class Scenario:
+    """A scenario: setup and pass criteria.
+
+    Attributes
+    ----------
+    name, description : str
+    duration : float
+        Default simulated time [s].
+    configure : callable(Params) -> None
+        Adjusts a copy of the user's parameters for the scenario.
+    controller : ControllerConfig
+        Default controller (a user's controller file replaces it).
+    station : callable(Params) -> StationOptions
+    commands : list of (t, [theta_ref, position_ref, velocity_ref, yaw_rate])
+    checks : callable(SimulationResult, Params, ControllerConfig) -> list of Check
+    """
+
+    name: str
+    description: str
+    duration: float
+    configure: Callable
+    controller: ControllerConfig
+    station: Callable
+    checks: Callable
+    commands: list = field(default_factory=list)
+
+
+@dataclass
+class ScenarioRun:
+    """The outcome of one scenario run."""
+
+    scenario: Scenario
+    result: SimulationResult
+    checks: list
+    params: Params
+    controller: ControllerConfig
+
+    @property
+    def passed(self) -> bool:
+        """True when every check passed."""
+        return all(c.passed for c in self.checks)
+
+
+def _copy(params: Params) -> Params:
+    return Params(**{f.name: dc.replace(getattr(params, f.name)) for f in dc.fields(params)})
+
+
+def _theta_dev(result: SimulationResult, params: Params) -> np.ndarray:
+    return result.get("theta") - params.robot.equilibrium_tilt
+
+
+def _first(result: SimulationResult, flag: str) -> float | None:
+    idx = np.flatnonzero(result.get(flag) > 0.5)
+    return float(result.time[idx[0]]) if idx.size else None
+
+
+def _motors_off_after(result: SimulationResult, t: float) -> bool:
+    after = result.time > t + 0.01  # one PI period for the command to reach zero
+    voltages = np.abs(result.signals["motor_voltage"][after])
+    return bool(after.any() and np.all(voltages == 0.0))
+
+
+# ---------------------------------------------------------------------------- paper-fig7
+FIG7_X0_DEG = (-55.0, 0.0, 5.0, 0.0)
+
+
+def _linear_prediction(params: Params, x0: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """States of the paper's linear closed loop A - B K_LQR4 from x0 (paper coordinates)."""
+    from scipy.linalg import expm
+
+    from .analysis.design import design_lqr4
+    from .analysis.linearize import linearize_servo_plant
+
+    model = linearize_servo_plant(params)
+    Acl = model.A - model.B @ design_lqr4(model)
+    return np.array([expm(Acl * ti) @ x0 for ti in t])
+
+
+def _checks_fig7(result: SimulationResult, params: Params, _c) -> list[Check]:
+    phi = result.get("phi_left")
+    theta = _theta_dev(result, params)
+    t = result.time
+    x0 = np.radians(FIG7_X0_DEG)
+    linear = _linear_prediction(params, x0, t)
+    t_peak_lin = t[np.argmax(linear[:, 0])]
+    t_peak = t[np.argmax(phi)]
+    late = t > 1.5
+    return [
+        Check("no safety fault", _first(result, "fault_angle") is None and
+              _first(result, "fault_slip") is None, "supervisor stayed armed"),
+        Check("overshoot in phi (paper Fig. 7)", phi.max() > 0.0,
+              f"phi peaks at {math.degrees(phi.max()):+.1f} deg at {t_peak:.2f} s "
+              f"(linear model: {math.degrees(linear[:, 0].max()):+.1f} deg at {t_peak_lin:.2f} s)"),
+        Check("phi peak timing matches the linear model within 0.5 s",
+              abs(t_peak - t_peak_lin) < 0.5, f"{t_peak:.2f} s vs {t_peak_lin:.2f} s"),
+        Check("theta settles within 1 deg after 1.5 s", np.all(np.abs(theta[late]) < math.radians(1)),
+              f"max |theta| after 1.5 s: {math.degrees(np.abs(theta[late]).max()):.2f} deg"),
+        Check("recovers: |phi(end)| < |phi0| / 2", abs(phi[-1]) < abs(x0[0]) / 2,
+              f"phi(end) = {math.degrees(phi[-1]):+.1f} deg"),
+    ]
+
+
+# ---------------------------------------------------------------------------- siso-step
+SISO_STEP_M = 0.2
+SISO_STEP_TIME = 1.0
+
+
+def _checks_siso(result: SimulationResult, params: Params, controller: ControllerConfig):
+    import control
+
+    from .analysis.design import design_lqr3, siso_plant
+    from .analysis.linearize import linearize_servo_plant
+
+    t = result.time
+    # Axle position relative to the start: p = r (phi + theta), as the paper's output.
+    p = result.get("x") - result.get("x")[0]
+    model = linearize_servo_plant(params)
+    G = siso_plant(model, design_lqr3(model))
+    kp = controller.kp_position
+    loop = control.feedback(kp * G, 1)
+    tl = t[t >= SISO_STEP_TIME] - SISO_STEP_TIME
+    predicted = SISO_STEP_M * np.squeeze(control.step_response(loop, T=tl).outputs)
+    after = t >= SISO_STEP_TIME
+    undershoot = -np.min(p[after])
+    undershoot_lin = -np.min(predicted)
+    final = p[-1]
+    return [
+        Check("no safety fault", _first(result, "fault_angle") is None, "supervisor stayed armed"),
+        Check("non-minimum-phase undershoot before moving", undershoot > 0.002,
+              f"p dips to {-undershoot * 1e3:.1f} mm (linear model {-undershoot_lin * 1e3:.1f} mm)"),
+        Check("undershoot within a factor 2 of the linear model",
+              0.5 < undershoot / undershoot_lin < 2.0, f"ratio {undershoot / undershoot_lin:.2f}"),
+        Check("reaches the target within 10 %", abs(final - SISO_STEP_M) < 0.1 * SISO_STEP_M,
+              f"p(end) = {final * 1e3:.1f} mm for a {SISO_STEP_M * 1e3:.0f} mm step"),
+    ]
+
+
+# ---------------------------------------------------------------------------- push
+PUSH_FORCE_N = 4.0
+PUSH_TIME, PUSH_LENGTH = 1.0, 0.1
+
+
+def _push(t: float, _X_WB=None, _V_WB=None):
+    force = PUSH_FORCE_N if PUSH_TIME <= t < PUSH_TIME + PUSH_LENGTH else 0.0
+    return np.zeros(3), np.array([force, 0.0, 0.0]), np.array([0.0, 0.0, 0.12])
+
+
+def _checks_push(result: SimulationResult, params: Params, _c):
+    theta = _theta_dev(result, params)
+    t = result.time
+    during = (t > PUSH_TIME) & (t < PUSH_TIME + 1.0)
+    late = t > PUSH_TIME + 2.0
+    return [
+        Check("the push tilts the robot", np.abs(theta[during]).max() > math.radians(1.0),
+              f"max |theta| {math.degrees(np.abs(theta[during]).max()):.1f} deg"),
+        Check("no safety fault", _first(result, "fault_angle") is None, "supervisor stayed armed"),
+        Check("back within 1.5 deg 2 s after the push", np.all(np.abs(theta[late]) < math.radians(1.5)),
+              f"max |theta| after {PUSH_TIME + 2:.0f} s: {math.degrees(np.abs(theta[late]).max()):.2f} deg"),
+    ]
+
+
+# ---------------------------------------------------------------------------- fall
+SHOVE_FORCE_N, SHOVE_TIME, SHOVE_LENGTH = 15.0, 0.5, 0.2
+
+
+def _shove(t: float, _X_WB=None, _V_WB=None):
+    force = SHOVE_FORCE_N if SHOVE_TIME <= t < SHOVE_TIME + SHOVE_LENGTH else 0.0
+    return np.zeros(3), np.array([force, 0.0, 0.0]), np.array([0.0, 0.0, 0.15])
+
+
+def _checks_fall(result: SimulationResult, params: Params, _c):
+    t_trip = _first(result, "fault_angle")
+    theta = _theta_dev(result, params)
+    lo, hi = (math.radians(params.supervisor.theta_min_deg), math.radians(params.supervisor.theta_max_deg))
+    estimate = result.get("theta_hat")
+    crossed = np.flatnonzero((estimate <= lo) | (estimate >= hi))
+    t_cross = float(result.time[crossed[0]]) if crossed.size else None
+    return [
+        Check("the angle limiter trips", t_trip is not None,
+              f"trip at {t_trip:.3f} s" if t_trip is not None else "never tripped"),
+        Check("trips within 10 ms of the estimate leaving the range",
+              t_trip is not None and t_cross is not None and abs(t_trip - t_cross) <= 0.01,
+              f"estimate left ({params.supervisor.theta_min_deg:.0f}, "
+              f"{params.supervisor.theta_max_deg:.0f}) deg at {t_cross} s"),
+        Check("motors stay off after the trip", t_trip is not None and _motors_off_after(result, t_trip),
+              "all motor voltages are 0 after the trip"),
+        Check("the robot is down", abs(theta[-1]) > math.radians(60),
+              f"theta(end) = {math.degrees(theta[-1]):.0f} deg from upright"),
+    ]
+
+
+# ---------------------------------------------------------------------------- pickup
+PICKUP_GRAB, PICKUP_LIFTED, PICKUP_SETDOWN, PICKUP_RELEASE = 1.0, 1.5, 3.0, 3.5
+PICKUP_HEIGHT = 0.15
+
+
+class _Hand:
+    """A hand that grabs the body, lifts it, holds it, and puts it back down (impedance control)."""
+
+    def __init__(self, params: Params):
+        self._m = params.robot.m + 2 * params.robot.wheel_mass
+        self._g = params.robot.g
+        self._r = params.robot.r
+        self._com = np.array(params.robot.com_in_body)
+        tilt = params.robot.equilibrium_tilt
+        self._axis_up = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
+
+    def target_height(self, t: float) -> float:
+        if t < PICKUP_GRAB or t >= PICKUP_RELEASE:
+            return 0.0
+        if t < PICKUP_LIFTED:
+            return PICKUP_HEIGHT * (t - PICKUP_GRAB) / (PICKUP_LIFTED - PICKUP_GRAB)
+        if t < PICKUP_SETDOWN:
+            return PICKUP_HEIGHT
+        return PICKUP_HEIGHT * max(0.0, 1 - (t - PICKUP_SETDOWN) / (PICKUP_RELEASE - PICKUP_SETDOWN - 0.1))
+
+    def __call__(self, t: float, X_WB, V_WB):
+        if not PICKUP_GRAB <= t < PICKUP_RELEASE:
+            return np.zeros(3), np.zeros(3), self._com
+        p = X_WB.translation()
+        v = V_WB.translational()
+        w = V_WB.rotational()
+        z_target = self._r + self.target_height(t)
+        force = np.array([-20.0 * v[0], -20.0 * v[1],
+                          self._m * self._g + 400.0 * (z_target - p[2]) - 40.0 * v[2]])
+        # Hold the body axis at the equilibrium tilt (a rotational spring-damper).
+        axis = X_WB.rotation().matrix()[:, 2]
+        torque = 2.0 * np.cross(axis, self._axis_up) - 0.1 * w
+        return torque, force, np.zeros(3)
+
+
+def _checks_pickup(result: SimulationResult, params: Params, _c):
+    t_trip = _first(result, "fault_slip")
+    height = result.get("axle_height")
+    lifted = float(np.max(height) - params.robot.r)
+    lift_start = result.time[np.flatnonzero(height > params.robot.r + 0.005)]
+    t_lift = float(lift_start[0]) if lift_start.size else None
+    return [
+        Check("the robot is lifted", lifted > 0.1, f"axle raised by {lifted * 1e3:.0f} mm"),
+        Check("the slip monitor trips before set-down",
+              t_trip is not None and PICKUP_GRAB < t_trip < PICKUP_SETDOWN,
+              f"trip at {t_trip:.3f} s" if t_trip is not None else "never tripped"),
+        Check("detected within 0.2 s of leaving the ground",
+              t_trip is not None and t_lift is not None and t_trip - t_lift < 0.2,
+              f"left the ground at {t_lift} s"),
+        Check("motors stay off after the trip, through set-down (no auto re-arm)",
+              t_trip is not None and _motors_off_after(result, t_trip),
+              "all motor voltages are 0 after the trip"),
+    ]
+
+
+# ---------------------------------------------------------------------------- low-battery
+def _configure_low_battery(p: Params) -> None:
+    # A 10 mAh battery at 7 % charge: discharges within the run (documented).
+    p.battery.capacity_ah = 0.01
+    p.battery.initial_soc = 0.07
+
+
+def _checks_low_battery(result: SimulationResult, params: Params, _c):
+    t_warn = _first(result, "battery_warning")
+    t_trip = _first(result, "fault_battery")
+    cells = result.signals["battery_cell_voltage"]
+    return [
+        Check("warning before the cut-off", t_warn is not None and (t_trip is None or t_warn < t_trip),
+              f"warning at {t_warn} s, cut-off at {t_trip} s"),
+        Check("the cut-off trips", t_trip is not None, f"min cell {cells.min():.3f} V"),
+        Check("trips only after a cell stays below the cut-off",
+              t_trip is not None and bool(np.all(cells[result.time < t_trip - params.supervisor.battery_persistence]
+                                                 .min(axis=1) > params.battery.cutoff_cell_voltage - 0.05)),
+              f"persistence {params.supervisor.battery_persistence} s"),
+        Check("motors stay off after the cut-off", t_trip is not None and _motors_off_after(result, t_trip),
+              "all motor voltages are 0 after the trip"),
+    ]
+
+
+# ---------------------------------------------------------------------------- backlash
+def limit_cycle(result: SimulationResult, t_from: float) -> tuple[float, float]:
+    """(RMS amplitude [rad/s], dominant frequency [Hz]) of the wheel speed after ``t_from``."""
+    keep = result.time >= t_from
+    v = result.get("phi_dot_left")[keep]
+    v = v - np.mean(v)
+    dt = float(np.mean(np.diff(result.time)))
+    spectrum = np.abs(np.fft.rfft(v * np.hanning(len(v))))
+    freqs = np.fft.rfftfreq(len(v), dt)
+    spectrum[freqs < 1.0] = 0.0
+    return float(np.sqrt(np.mean(v**2))), float(freqs[np.argmax(spectrum)])
+
+
+def _checks_backlash(result: SimulationResult, params: Params, controller: ControllerConfig):
+    # Reference: the same run without backlash.
+    ref_params = _copy(params)
+    ref_params.motor.backlash_deg = 0.0
+    reference = _simulate(SCENARIOS["backlash"], ref_params, controller, result.time[-1], None)
+    amp, freq = limit_cycle(result, 2.0)
+    amp0, _ = limit_cycle(reference, 2.0)
+    return [
+        Check("no safety fault", _first(result, "fault_angle") is None, "supervisor stayed armed"),
+        Check("sustained oscillation of the wheel speed", amp > 0.2,
+              f"RMS {amp:.2f} rad/s at {freq:.1f} Hz"),
+        Check("caused by backlash: 5x the run without it", amp > 5 * amp0,
+              f"RMS {amp:.2f} vs {amp0:.3f} rad/s without backlash"),
+    ]
+
+
+# ---------------------------------------------------------------------------- registry
+def _armed(p: Params) -> None:
+    p.supervisor.start_armed = True
+
+
+def _chain(*fns):
+    def configure(p: Params) -> None:
+        for fn in fns:
+            fn(p)
+    return configure
+
+
+def _no_backlash(p: Params) -> None:
+    p.motor.backlash_deg = 0.0
+
+
+def _backlash_1deg(p: Params) -> None:
+    p.motor.backlash_deg = max(p.motor.backlash_deg, 1.0)
+
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
+    Scenario("paper-fig7", "LQR 4-state recovers from x0 = (-55 deg, 0, 5 deg, 0) (paper Fig. 7)",
+             12.0, _chain(_armed, _no_backlash), ControllerConfig(type="lqr4"),
+             lambda p: StationOptions(plant="rolling",
+                                      initial_theta=p.robot.equilibrium_tilt + math.radians(FIG7_X0_DEG[2]),
+                                      initial_phi=math.radians(FIG7_X0_DEG[0])),
+             _checks_fig7),
+    Scenario("siso-step", "P position loop (Kp = 0.58) on the 3-state LQR: 0.2 m step (Sec. 3.1)",
+             10.0, _armed, ControllerConfig(type="lqr3_siso"),
+             lambda p: StationOptions(plant="rolling"), _checks_siso,
+             commands=[(0.0, [0, 0, 0, 0]), (SISO_STEP_TIME, [0, SISO_STEP_M, 0, 0])]),
+    Scenario("push", "a 4 N push for 0.1 s at 12 cm while balancing (LQR 4-state)",
+             5.0, _armed, ControllerConfig(type="lqr4"),
+             lambda p: StationOptions(plant="rolling", disturbance=_push), _checks_push),
+    Scenario("fall", "a 15 N shove topples the robot: the angle limiter trips, motors stay off",
+             2.5, _armed, ControllerConfig(type="lqr4"),
+             lambda p: StationOptions(plant="contact", disturbance=_shove), _checks_fall),
+    Scenario("pickup", "lifted by a hand while balancing: the slip monitor trips (contact model)",
+             5.0, _armed, ControllerConfig(type="lqr4"),
+             lambda p: StationOptions(plant="contact", disturbance=_Hand(p)), _checks_pickup),
+    Scenario("low-battery", "a nearly empty battery: warning, then cut-off",
+             8.0, _chain(_armed, _configure_low_battery), ControllerConfig(type="lqr4"),
+             lambda p: StationOptions(plant="rolling"), _checks_low_battery),
+    Scenario("backlash", "1 deg gearbox backlash while balancing: a limit cycle",
+             6.0, _chain(_armed, _backlash_1deg), ControllerConfig(type="lqr4"),
+             lambda p: StationOptions(plant="rolling"), _checks_backlash),
+]}
+
+
+def get_scenario(name: str) -> Scenario:
+    """The scenario called ``name``; ValueError listing the valid names otherwise."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ValueError(f"scenario: unknown {name!r}; choose one of {', '.join(SCENARIOS)}") from None
+
+
+def _simulate(scenario: Scenario, params: Params, controller: ControllerConfig, duration: float,
+              meshcat) -> SimulationResult:
+    options = scenario.station(params)
+    options.meshcat = meshcat
+    loop = build_closed_loop(params, controller, options, scenario.commands)
+    return simulate(loop, duration, meshcat=meshcat)
+
+
+def run_scenario(name: str, params: Params | None = None, controller: ControllerConfig | None = None,
+                 duration: float | None = None, meshcat=None) -> ScenarioRun:
+    """Run a scenario and judge it.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SCENARIOS`.
+    params : Params, optional
+        Base parameters (the scenario adjusts a copy).
+    controller : ControllerConfig, optional
+        Replaces the scenario's controller (its type must fit the scenario's
+        checks: ``siso-step`` needs ``lqr3_siso``).
+    duration : float, optional
+        Simulated time [s] (default: the scenario's).
+    meshcat : Meshcat, optional
+        Record the run for an HTML export.
+    """
+    scenario = get_scenario(name)
+    params = _copy(params or Params())
+    scenario.configure(params)
+    params.validate()
+    controller = controller or scenario.controller
+    result = _simulate(scenario, params, controller, duration or scenario.duration, meshcat)
+    return ScenarioRun(scenario, result, scenario.checks(result, params, controller), params, controller)
