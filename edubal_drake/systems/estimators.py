@@ -82,7 +82,9 @@ def kalman_tilt_gain(period: float, gyro_noise: float, bias_walk: float,
 
     A = [[1, -h], [0, 1]]; process noise: gyro white noise enters theta as
     h * gyro_noise, the bias walks with bias_walk * sqrt(h); measurement noise
-    accel_angle_noise. Solved by Drake's ``DiscreteTimeSteadyStateKalmanFilter``.
+    accel_angle_noise. Drake's ``DiscreteTimeSteadyStateKalmanFilter`` gives
+    the predictor-form gain A K; the filter corrects the prediction, so it
+    needs K = A^-1 (A K), which is returned.
     """
     from pydrake.systems.estimators import DiscreteTimeSteadyStateKalmanFilter
 
@@ -91,7 +93,7 @@ def kalman_tilt_gain(period: float, gyro_noise: float, bias_walk: float,
     C = np.array([[1.0, 0.0]])
     W = np.diag([(h * gyro_noise) ** 2, bias_walk**2 * h])
     V = np.array([[accel_angle_noise**2]])
-    return np.asarray(DiscreteTimeSteadyStateKalmanFilter(A, C, W, V))
+    return np.linalg.solve(A, np.asarray(DiscreteTimeSteadyStateKalmanFilter(A, C, W, V)))
 
 
 class KalmanTiltFilter(_TiltFilterBase):

@@ -1,0 +1,109 @@
+"""Sampled controllers: discrete LQR design, delay handling, PI anti-windup."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from edubal_drake.analysis.design import (
+    controller_gains,
+    delay_augment,
+    design_lqr4,
+    zoh_discretize,
+)
+from edubal_drake.analysis.linearize import linearize_servo_plant
+from edubal_drake.params import ControllerConfig, Params
+from edubal_drake.systems.controllers import FeedbackGains, StateFeedbackController
+from edubal_drake.systems.pi import WheelSpeedPi
+
+
+def step(system, context, n: int = 1) -> None:
+    """Apply ``n`` periodic discrete updates of ``system`` to ``context``."""
+    for _ in range(n):
+        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+
+MODEL = linearize_servo_plant(Params())
+
+
+def test_zoh_matches_matrix_exponential():
+    from scipy.linalg import expm
+
+    h = 0.005
+    Ad, Bd = zoh_discretize(MODEL.A, MODEL.B, h)
+    M = expm(np.block([[MODEL.A, MODEL.B], [np.zeros((1, 5))]]) * h)
+    assert Ad == pytest.approx(M[:4, :4], rel=1e-9, abs=1e-12)
+    assert Bd == pytest.approx(M[:4, 4:], rel=1e-9, abs=1e-12)
+
+
+def test_discrete_lqr_tends_to_the_continuous_gain():
+    continuous = design_lqr4(MODEL).ravel()
+    fast = controller_gains(ControllerConfig(type="lqr4", rate_hz=5000.0), MODEL).K
+    assert fast == pytest.approx(continuous, rel=5e-3)
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_discrete_closed_loop_is_stable(delay):
+    cfg = ControllerConfig(type="lqr4", rate_hz=200.0, delay_samples=delay)
+    gains = controller_gains(cfg, MODEL)
+    Ad, Bd = zoh_discretize(MODEL.A, MODEL.B, gains.period)
+    if delay:
+        Ad, Bd = delay_augment(Ad, Bd)
+    assert len(gains.K) == 4 + delay
+    eig = np.linalg.eigvals(Ad - Bd @ gains.K.reshape(1, -1))
+    assert np.max(np.abs(eig)) < 1.0
+
+
+def test_explicit_gains_are_used_as_given():
+    cfg = ControllerConfig(type="lqr4", K=[-0.1, -2.04, -90.23, -14.97])
+    assert controller_gains(cfg, MODEL).K.tolist() == [-0.1, -2.04, -90.23, -14.97]
+
+
+def _controller_outputs(delay: int, n: int):
+    gains = FeedbackGains("lqr4", np.array([0.0, 0.0, -10.0, 0.0]), 0.0, 0.005, delay)
+    ctrl = StateFeedbackController(gains, theta_eq=0.0, wheel_radius=0.04)
+    context = ctrl.CreateDefaultContext()
+    ctrl.GetInputPort("wheel").FixValue(context, np.zeros(6))
+    ctrl.GetInputPort("command").FixValue(context, np.zeros(4))
+    ctrl.GetInputPort("enable").FixValue(context, [1.0])
+    out = []
+    for k in range(n):
+        ctrl.GetInputPort("tilt").FixValue(context, [0.1 * (k + 1), 0.0])
+        step(ctrl, context)
+        out.append(ctrl.GetOutputPort("wheel_speed_ref").Eval(context)[0])
+    return np.array(out)
+
+
+def test_one_sample_compute_delay():
+    now = _controller_outputs(0, 4)
+    late = _controller_outputs(1, 4)
+    assert now == pytest.approx([1.0, 2.0, 3.0, 4.0])  # u = -K x = 10 theta
+    assert late == pytest.approx([0.0, 1.0, 2.0, 3.0])
+
+
+def _pi_run(kp, ki, ref, speed, n, enable=1.0):
+    pi = WheelSpeedPi(kp, ki, 1e-3, 12.0)
+    context = pi.CreateDefaultContext()
+    pi.GetInputPort("wheel_speed_ref").FixValue(context, [ref, ref])
+    pi.GetInputPort("wheel_speed").FixValue(context, [speed, speed])
+    pi.GetInputPort("enable").FixValue(context, [enable])
+    for _ in range(n):
+        step(pi, context)
+    return pi.get_output_port().Eval(context), context.get_discrete_state_vector().CopyToVector()
+
+
+def test_pi_integrates_and_holds_at_saturation():
+    v, x = _pi_run(1.0, 10.0, 1.0, 0.0, 100)
+    assert v[0] == pytest.approx(1.0 + 10.0 * 1e-3 * 99, rel=1e-9)  # kp e + ki h sum(e)
+    v, x = _pi_run(1.0, 10.0, 100.0, 0.0, 5000)
+    assert v[0] == 12.0
+    assert x[0] == 0.0  # saturated from the first sample: the integrator never wound up
+
+
+def test_pi_disabled_gives_zero_and_resets():
+    v, x = _pi_run(1.0, 10.0, 5.0, 0.0, 100, enable=0.0)
+    assert np.all(v == 0.0) and np.all(x == 0.0)
+
+
+def test_controller_rejects_wrong_gain_count():
+    with pytest.raises(ValueError, match="controller.K"):
+        StateFeedbackController(FeedbackGains("lqr4", np.zeros(3), 0.0, 0.005, 0), 0.0, 0.04)

@@ -1,0 +1,28 @@
+"""Every scenario of the registry passes its criteria (paper Sections 3-4)."""
+
+from __future__ import annotations
+
+import pytest
+
+from edubal_drake.params import ControllerConfig, Params
+from edubal_drake.scenarios import SCENARIOS, get_scenario, run_scenario
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_scenario_passes(name):
+    run = run_scenario(name)
+    failed = [f"{c.name}: {c.detail}" for c in run.checks if not c.passed]
+    assert not failed, failed
+    assert len(run.checks) >= 3
+
+
+def test_unknown_scenario_lists_the_valid_ones():
+    with pytest.raises(ValueError, match="paper-fig7"):
+        get_scenario("moonwalk")
+
+
+def test_a_bad_controller_fails_fig7():
+    """A too-weak tilt gain cannot recover the paper's initial state: the checks say so."""
+    weak = ControllerConfig(type="lqr4", K=[-0.1, -2.0, -20.0, -3.0])
+    run = run_scenario("paper-fig7", params=Params(), controller=weak, duration=3.0)
+    assert not run.passed

@@ -1,0 +1,127 @@
+"""The station: plants against closed-form mechanics and against each other, sensors, ports."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from edubal_drake.params import Params, replace
+from edubal_drake.station import BUTTON_COUNT, TRUE_STATE_NAMES, StationOptions, make_station
+
+EQ = Params().robot.equilibrium_tilt
+
+
+def free_run(params: Params, kind: str, theta0: float, duration: float, voltage=(0.0, 0.0)):
+    from pydrake.systems.analysis import Simulator
+
+    station = make_station(params, StationOptions(plant=kind, initial_theta=theta0))
+    context = station.diagram.CreateDefaultContext()
+    station.set_initial_state(context)
+    station.diagram.GetInputPort("motor_voltage").FixValue(context, list(voltage))
+    sim = Simulator(station.diagram, context)
+    out = []
+    for t in np.arange(0.0, duration + 1e-9, 0.05):
+        sim.AdvanceTo(t)
+        out.append(station.diagram.GetOutputPort("true_state").Eval(context).copy())
+    return station, context, np.array(out)
+
+
+def test_ports():
+    station = make_station(Params())
+    d = station.diagram
+    sizes = {"wheel_angle": 2, "imu_accel": 3, "imu_gyro": 3, "battery_cell_voltage": 3,
+             "buttons": BUTTON_COUNT, "true_state": len(TRUE_STATE_NAMES)}
+    for name, size in sizes.items():
+        assert d.GetOutputPort(name).size() == size
+    assert d.GetInputPort("motor_voltage").size() == 2
+
+
+def test_rolling_and_contact_plants_agree_while_falling():
+    """Coupler-constrained rolling and friction contact give the same fall (no slip at mu 0.9)."""
+    th = EQ + math.radians(2)
+    _, _, rolling = free_run(Params(), "rolling", th, 0.5)
+    _, _, contact = free_run(Params(), "contact", th, 0.5)
+    i = TRUE_STATE_NAMES.index
+    for name in ("theta", "x", "phi_left", "theta_dot"):
+        assert rolling[:, i(name)] == pytest.approx(contact[:, i(name)], abs=2e-3 + 1e-2 * np.abs(
+            rolling[:, i(name)]).max()), name
+
+
+def test_rolling_plant_initial_fall_acceleration_closed_form():
+    """theta_dd at rest from the Lagrangian with wheel and reflected rotor inertia:
+    M = [[m + m_w + J_w/r^2 + J_R/r^2, m l c - J_R/r], [m l c - J_R/r, m l^2 + I + J_R]],
+    Q = (0, m g l sin(dtheta)); both wheels' masses m_w, inertias J_w, rotors J_R = 2 N^2 J_rotor.
+    The plant alone (no motors, whose shorted back-EMF would brake phi), one 1 ms step."""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from edubal_drake.plant import render_urdf
+
+    p = Params()
+    rp = p.robot
+    d = math.radians(3.0)
+    m, l, r, g, I = rp.m, rp.l, rp.r, rp.g, rp.pitch_inertia
+    mw = 2 * rp.wheel_mass
+    Jw = mw * r**2 / 2
+    JR = 2 * p.motor.reflected_inertia
+    M = np.array([[m + mw + Jw / r**2 + JR / r**2, m * l * math.cos(d) - JR / r],
+                  [m * l * math.cos(d) - JR / r, m * l**2 + I + JR]])
+    qdd = np.linalg.solve(M, [0.0, m * g * l * math.sin(d)])
+
+    plant = MultibodyPlant(time_step=1e-3)
+    Parser(plant).AddModelsFromString(render_urdf(p, "rolling"), "urdf")
+    plant.AddCouplerConstraint(plant.GetJointByName("x"), plant.GetJointByName("psi"), r, 0.0)
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    psi = EQ + d  # phi = 0: theta = psi
+    plant.GetJointByName("x").set_translation(context, r * psi)
+    plant.GetJointByName("psi").set_angle(context, psi)
+    plant.get_actuation_input_port().FixValue(context, [0.0])
+    from pydrake.systems.analysis import Simulator
+
+    Simulator(plant, context).AdvanceTo(1e-3)
+    v = plant.GetVelocities(context)
+    psi_d, phi_d = v[plant.GetJointByName("psi").velocity_start()], v[plant.GetJointByName("phi").velocity_start()]
+    x_d = v[plant.GetJointByName("x").velocity_start()]
+    assert (psi_d - phi_d) / 1e-3 == pytest.approx(qdd[1], rel=0.01)  # theta_dd
+    assert x_d / 1e-3 == pytest.approx(qdd[0], rel=0.01)  # p_dd
+    # Rolling without slip, up to the compliance of SAP's near-rigid coupler constraint.
+    assert x_d == pytest.approx(r * psi_d, rel=2e-3)
+
+
+def test_imu_at_rest_measures_gravity_and_bias():
+    from pydrake.systems.analysis import Simulator
+
+    params = replace(Params(), **{"sensors.gyro_bias": [0.0, 0.01, 0.0]})
+    station = make_station(params, StationOptions(plant="contact"))
+    context = station.diagram.CreateDefaultContext()
+    station.set_initial_state(context)
+    station.diagram.GetInputPort("motor_voltage").FixValue(context, [0.0, 0.0])
+    sim = Simulator(station.diagram, context)
+    accel, gyro = [], []
+    for t in np.arange(0.001, 0.2, 0.001):  # the robot is at its equilibrium: it stays put
+        sim.AdvanceTo(t)
+        accel.append(station.diagram.GetOutputPort("imu_accel").Eval(context).copy())
+        gyro.append(station.diagram.GetOutputPort("imu_gyro").Eval(context).copy())
+    accel, gyro = np.array(accel[50:]), np.array(gyro[50:])
+    g = params.robot.g
+    assert accel.mean(axis=0) == pytest.approx([-g * math.sin(EQ), 0, g * math.cos(EQ)], abs=0.05)
+    assert gyro.mean(axis=0) == pytest.approx([0.0, 0.01, 0.0], abs=2e-3)
+    assert gyro.std(axis=0) == pytest.approx([params.sensors.gyro_noise_std] * 3, rel=0.2)
+
+
+def test_encoders_are_quantized():
+    params = replace(Params(), **{"sensors.encoder_counts_per_rev": 360.0})
+    station, context, _ = free_run(params, "rolling", EQ + 0.05, 0.3)
+    angles = station.diagram.GetOutputPort("wheel_angle").Eval(context)
+    q = 2 * math.pi / 360.0
+    assert np.allclose(angles / q, np.round(angles / q))
+
+
+def test_bad_station_options():
+    with pytest.raises(ValueError, match="plant"):
+        make_station(Params(), StationOptions(plant="hover"))
+    with pytest.raises(ValueError, match="button"):
+        make_station(Params(), StationOptions(button_presses=[(0.0, 1.0, 7)]))
