@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv test test-slow verify paper figures bench clean
+.PHONY: venv test test-slow verify paper figures scenarios screenshot chromium bench clean
 
 venv: $(STAMP)
 
@@ -28,7 +28,19 @@ paper: venv
 figures: venv
 	MPLBACKEND=Agg $(PY) analysis/paper_figures.py --out $(OUT)
 
-verify: paper figures
+scenarios: venv
+	MPLBACKEND=Agg $(PY) analysis/run_scenarios.py --out $(OUT)
+
+# Headless Chromium (Debian's package) renders a Meshcat recording for the screenshot check.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  echo "installing chromium (Debian package)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+
+screenshot: venv chromium
+	MPLBACKEND=Agg $(PY) analysis/screenshot_recording.py --out $(OUT)
+
+verify: paper figures scenarios screenshot
 
 bench: venv
 	$(PY) benchmarks/run.py

@@ -89,6 +89,72 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _load_controller(path: str | None):
+    from .params import ParamsError, load_controller
+
+    if path is None:
+        return None
+    try:
+        return load_controller(path)
+    except ParamsError as err:
+        raise InputError(str(err)) from None
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .scenarios import SCENARIOS, run_scenario
+
+    if args.scenario not in SCENARIOS:
+        raise InputError(f"--scenario: unknown {args.scenario!r}; choose one of {', '.join(SCENARIOS)}")
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration: got {args.duration}, must be > 0 seconds")
+    params = _load_params(args.params)
+    controller = _load_controller(args.controller)
+    for flag, path in (("--html", args.html), ("--csv", args.csv), ("--png", args.png)):
+        if path:
+            _writable(flag, Path(path))
+    meshcat = None
+    if args.html:
+        from .viz.recording import make_meshcat
+
+        meshcat = make_meshcat()
+    try:
+        run = run_scenario(args.scenario, params, controller, args.duration, meshcat)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    print(f"scenario {run.scenario.name}: {run.scenario.description}")
+    for check in run.checks:
+        print(f"  [{'pass' if check.passed else 'FAIL'}] {check.name}: {check.detail}")
+    if args.html:
+        from .viz.recording import save_html
+
+        print(f"wrote {save_html(meshcat, args.html)}")
+    if args.csv:
+        run.result.write_csv(args.csv)
+        print(f"wrote {args.csv}")
+    if args.png:
+        from .viz.plots import plot_run
+
+        plot_run(run.result, run.params, f"{run.scenario.name}: {run.scenario.description}", args.png)
+        print(f"wrote {args.png}")
+    print("PASS" if run.passed else "FAIL")
+    return EXIT_OK if run.passed else EXIT_FAILED
+
+
+def _writable(flag: str, path: Path) -> None:
+    """Fail early, before a long simulation, when an output path cannot be written."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise InputError(f"{flag}: {path} is a folder; give a file name")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"{flag}: cannot create {folder} ({err.strerror})") from None
+    import os
+
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"{flag}: {folder} is not writable; choose another path")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``edubal``."""
     parser = argparse.ArgumentParser(
@@ -105,6 +171,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's values)")
     p.add_argument("--json", action="store_true", help="print JSON (keys A, B, C, D, state)")
     p.set_defaults(func=_cmd_linearize)
+
+    from .scenarios import SCENARIOS
+
+    p = sub.add_parser("simulate", help="simulate a scenario of the paper and judge it")
+    p.add_argument("--scenario", required=True, metavar="NAME",
+                   help=f"one of: {', '.join(SCENARIOS)}")
+    p.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's values)")
+    p.add_argument("--controller", metavar="FILE", help="controller YAML (default: the scenario's)")
+    p.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
+    p.add_argument("--html", metavar="FILE", help="write the Meshcat recording as standalone HTML")
+    p.add_argument("--csv", metavar="FILE", help="write every logged signal as CSV")
+    p.add_argument("--png", metavar="FILE", help="write time-series plots (PNG or SVG by suffix)")
+    p.set_defaults(func=_cmd_simulate)
     return parser
 
 

@@ -167,12 +167,23 @@ def _add_slide(robot: ET.Element, wheel_radius: float) -> None:
 def _make_rolling(robot: ET.Element, links: dict, joints: dict, params: Params) -> None:
     """Turn the full robot into the planar rolling tree (see the module docstring)."""
     rp = params.robot
-    # Both wheels become one wheel link on the axle, with twice the inertia.
-    robot.remove(links["right_wheel"])
-    for name in _WHEELS:
+    # Both wheels become one wheel link on the axle, with twice the inertia; each
+    # wheel's visuals and collision shapes keep their place at +-track/2.
+    wheel = ET.SubElement(robot, "link", name="wheels")
+    inertial = ET.SubElement(wheel, "inertial")
+    ET.SubElement(inertial, "mass")
+    ET.SubElement(inertial, "inertia")
+    for side, name in zip((+1, -1), _WHEELS):
+        for el in [*links[name].findall("visual"), *links[name].findall("collision")]:
+            origin = el.find("origin")
+            if origin is None:
+                origin = ET.SubElement(el, "origin")
+            x, y, z = (float(v) for v in (origin.get("xyz") or "0 0 0").split())
+            origin.set("xyz", f"{_fmt(x)} {_fmt(y + side * rp.track_width / 2)} {_fmt(z)}")
+            el.set("name", f"{name}_{el.get('name')}")
+            wheel.append(el)
+        robot.remove(links[name])
         robot.remove(joints[f"{name}_joint"])
-    wheel = links["left_wheel"]
-    wheel.set("name", "wheels")
     m2 = 2 * rp.wheel_mass
     _set_inertial(wheel, m2, (0.0, 0.0, 0.0), _wheel_inertia(m2, rp.r, rp.wheel_width))
     for transmission in robot.findall("transmission"):

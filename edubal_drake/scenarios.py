@@ -96,6 +96,15 @@ def _copy(params: Params) -> Params:
     return Params(**{f.name: dc.replace(getattr(params, f.name)) for f in dc.fields(params)})
 
 
+def _max_abs(values: np.ndarray, mask: np.ndarray) -> float:
+    """max |values[mask]|, or NaN when the run does not reach the window (the check then fails)."""
+    return float(np.abs(values[mask]).max()) if np.any(mask) else float("nan")
+
+
+def _too_short(value: float, what: str) -> str:
+    return what if np.isfinite(value) else "the run ends before this window; simulate longer"
+
+
 def _theta_dev(result: SimulationResult, params: Params) -> np.ndarray:
     return result.get("theta") - params.robot.equilibrium_tilt
 
@@ -144,8 +153,9 @@ def _checks_fig7(result: SimulationResult, params: Params, _c) -> list[Check]:
               f"(linear model: {math.degrees(linear[:, 0].max()):+.1f} deg at {t_peak_lin:.2f} s)"),
         Check("phi peak timing matches the linear model within 0.5 s",
               abs(t_peak - t_peak_lin) < 0.5, f"{t_peak:.2f} s vs {t_peak_lin:.2f} s"),
-        Check("theta settles within 1 deg after 1.5 s", np.all(np.abs(theta[late]) < math.radians(1)),
-              f"max |theta| after 1.5 s: {math.degrees(np.abs(theta[late]).max()):.2f} deg"),
+        Check("theta settles within 1 deg after 1.5 s", _max_abs(theta, late) < math.radians(1),
+              _too_short(_max_abs(theta, late),
+                         f"max |theta| after 1.5 s: {math.degrees(_max_abs(theta, late)):.2f} deg")),
         Check("recovers: |phi(end)| < |phi0| / 2", abs(phi[-1]) < abs(x0[0]) / 2,
               f"phi(end) = {math.degrees(phi[-1]):+.1f} deg"),
     ]
@@ -163,6 +173,9 @@ def _checks_siso(result: SimulationResult, params: Params, controller: Controlle
     from .analysis.linearize import linearize_servo_plant
 
     t = result.time
+    after = t >= SISO_STEP_TIME
+    if after.sum() < 2:
+        return [Check("the step is applied", False, "the run ends before the step; simulate longer")]
     # Axle position relative to the start: p = r (phi + theta), as the paper's output.
     p = result.get("x") - result.get("x")[0]
     model = linearize_servo_plant(params)
@@ -171,7 +184,6 @@ def _checks_siso(result: SimulationResult, params: Params, controller: Controlle
     loop = control.feedback(kp * G, 1)
     tl = t[t >= SISO_STEP_TIME] - SISO_STEP_TIME
     predicted = SISO_STEP_M * np.squeeze(control.step_response(loop, T=tl).outputs)
-    after = t >= SISO_STEP_TIME
     undershoot = -np.min(p[after])
     undershoot_lin = -np.min(predicted)
     final = p[-1]
@@ -201,12 +213,13 @@ def _checks_push(result: SimulationResult, params: Params, _c):
     t = result.time
     during = (t > PUSH_TIME) & (t < PUSH_TIME + 1.0)
     late = t > PUSH_TIME + 2.0
+    tilt, rest = _max_abs(theta, during), _max_abs(theta, late)
     return [
-        Check("the push tilts the robot", np.abs(theta[during]).max() > math.radians(1.0),
-              f"max |theta| {math.degrees(np.abs(theta[during]).max()):.1f} deg"),
+        Check("the push tilts the robot", tilt > math.radians(1.0),
+              _too_short(tilt, f"max |theta| {math.degrees(tilt):.1f} deg")),
         Check("no safety fault", _first(result, "fault_angle") is None, "supervisor stayed armed"),
-        Check("back within 1.5 deg 2 s after the push", np.all(np.abs(theta[late]) < math.radians(1.5)),
-              f"max |theta| after {PUSH_TIME + 2:.0f} s: {math.degrees(np.abs(theta[late]).max()):.2f} deg"),
+        Check("back within 1.5 deg 2 s after the push", rest < math.radians(1.5),
+              _too_short(rest, f"max |theta| after {PUSH_TIME + 2:.0f} s: {math.degrees(rest):.2f} deg")),
     ]
 
 
@@ -328,6 +341,8 @@ def _checks_low_battery(result: SimulationResult, params: Params, _c):
 def limit_cycle(result: SimulationResult, t_from: float) -> tuple[float, float]:
     """(RMS amplitude [rad/s], dominant frequency [Hz]) of the wheel speed after ``t_from``."""
     keep = result.time >= t_from
+    if keep.sum() < 16:
+        return float("nan"), float("nan")
     v = result.get("phi_dot_left")[keep]
     v = v - np.mean(v)
     dt = float(np.mean(np.diff(result.time)))
@@ -347,7 +362,7 @@ def _checks_backlash(result: SimulationResult, params: Params, controller: Contr
     return [
         Check("no safety fault", _first(result, "fault_angle") is None, "supervisor stayed armed"),
         Check("sustained oscillation of the wheel speed", amp > 0.2,
-              f"RMS {amp:.2f} rad/s at {freq:.1f} Hz"),
+              _too_short(amp, f"RMS {amp:.2f} rad/s at {freq:.1f} Hz")),
         Check("caused by backlash: 5x the run without it", amp > 5 * amp0,
               f"RMS {amp:.2f} vs {amp0:.3f} rad/s without backlash"),
     ]

@@ -261,8 +261,8 @@ def _add_plant(builder, params: Params, options: StationOptions):
         mu = options.friction
         plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform(), HalfSpace(),
                                         "ground", CoulombFriction(mu, mu))
-        plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([0, 0, -0.005]),
-                                     _ground_box(), "ground_visual", np.array([0.8, 0.8, 0.75, 1]))
+    plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([0, 0, -0.005]),
+                                 _ground_box(), "ground_visual", np.array([0.8, 0.8, 0.75, 1]))
     plant.Finalize()
     plant.set_name("edubal")
     return plant, scene_graph

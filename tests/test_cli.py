@@ -53,3 +53,45 @@ def test_unknown_command_exit_2():
     result = run_cli("fly")
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
+
+
+def test_simulate_writes_html_csv_png(tmp_path):
+    html, csv_path, png = tmp_path / "r.html", tmp_path / "r.csv", tmp_path / "r.png"
+    result = run_cli("simulate", "--scenario", "push", "--duration", "1.5", "--html", str(html),
+                     "--csv", str(csv_path), "--png", str(png))
+    assert result.returncode in (0, 1), result.stderr  # 1.5 s is too short for every check
+    assert "the run ends before this window" in result.stdout
+    assert html.stat().st_size > 100_000 and "meshcat" in html.read_text().lower()
+    import csv
+
+    with open(csv_path) as f:
+        rows = list(csv.reader(f))
+    header = rows[0]
+    assert header[0] == "time" and "true_state.theta" in header and "status.enabled" in header
+    times = [float(r[0]) for r in rows[1:]]
+    assert times[0] == 0.0 and abs(times[-1] - 1.5) < 0.01
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_simulate_passing_scenario_exit_0():
+    result = run_cli("simulate", "--scenario", "fall")
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.strip().endswith("PASS")
+
+
+def test_simulate_bad_inputs_exit_2(tmp_path):
+    bad_controller = tmp_path / "c.yaml"
+    bad_controller.write_text("controller: {type: lqr4, K: [1, 2]}\n")
+    cases = [
+        (["--scenario", "moonwalk"], "--scenario"),
+        (["--scenario", "push", "--duration", "-1"], "--duration"),
+        (["--scenario", "push", "--controller", str(bad_controller)], "controller.K"),
+        (["--scenario", "push", "--controller", str(tmp_path / "missing.yaml")], "no such controller"),
+        (["--scenario", "push", "--csv", str(tmp_path)], "--csv"),
+    ]
+    for args, expected in cases:
+        result = run_cli("simulate", *args)
+        assert result.returncode == 2, (args, result.stderr)
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and expected in lines[0], (args, result.stderr)
+        assert "Traceback" not in result.stderr

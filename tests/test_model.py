@@ -99,3 +99,36 @@ def test_paper_eigenvalues_closed_form():
     lam = np.sort(np.linalg.eigvals(A).real)
     w = math.sqrt(p.robot.g * p.robot.l * p.robot.m / (p.robot.r * eta(p)))
     assert lam == pytest.approx(np.sort([0.0, -1 / p.servo.t_em, w, -w]), abs=1e-9)
+
+
+@pytest.mark.parametrize("changes", OTHER_PARAMS[:3], ids=lambda c: ",".join(c) or "paper")
+def test_paper_nonlinear_equations_equal_drake_multibody(changes):
+    """The paper's Eqs. 3-4 + servo, written out, against the Drake diagram (plant + servo)
+    at random states far from upright (seeded)."""
+    from edubal_drake.analysis.nonlinear import paper_dynamics
+    from edubal_drake.servo_plant import make_servo_plant
+
+    params = replace(Params(), **changes)
+    sp = make_servo_plant(params)
+    diagram, plant = sp.diagram, sp.planar.plant
+    context = diagram.CreateDefaultContext()
+    pc = plant.GetMyMutableContextFromRoot(context)
+    r = params.robot.r
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        phi, phi_d, theta, theta_d = rng.uniform([-3, -20, -1.2, -8], [3, 20, 1.2, 8])
+        u = rng.uniform(-20, 20)
+        theta_body = theta + sp.theta_eq
+        q = np.zeros(2)
+        v = np.zeros(2)
+        q[sp.planar.p_index], q[sp.planar.theta_index] = r * (phi + theta_body), theta_body
+        v[sp.planar.p_index], v[sp.planar.theta_index] = r * (phi_d + theta_d), theta_d
+        plant.SetPositions(pc, q)
+        plant.SetVelocities(pc, v)
+        diagram.get_input_port(0).FixValue(context, [u])
+        vdot = diagram.EvalTimeDerivatives(context).get_vector().CopyToVector()[2:]
+        theta_dd = vdot[sp.planar.theta_index]
+        phi_dd = vdot[sp.planar.p_index] / r - theta_dd
+        f = paper_dynamics(params, [phi, phi_d, theta, theta_d], u)
+        assert phi_dd == pytest.approx(f[1], rel=1e-9, abs=1e-9)
+        assert theta_dd == pytest.approx(f[3], rel=1e-9, abs=1e-9)

@@ -1,0 +1,61 @@
+"""Run every scenario and write its artefacts: OUT/scenarios/NAME.{html,csv,png} and a summary.
+
+Usage::
+
+    python analysis/run_scenarios.py [--out DIR] [--params FILE] [--no-html]
+
+Exit 0 when every scenario passes, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from edubal_drake.params import ParamsError, load_params
+from edubal_drake.scenarios import SCENARIOS, run_scenario
+from edubal_drake.viz.plots import plot_run
+from edubal_drake.viz.recording import make_meshcat, save_html
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="out", metavar="DIR")
+    parser.add_argument("--params", metavar="FILE")
+    parser.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")
+    args = parser.parse_args(argv)
+    try:
+        params = load_params(args.params)
+    except ParamsError as err:
+        print(f"run_scenarios: error: {err}", file=sys.stderr)
+        return 2
+    folder = Path(args.out) / "scenarios"
+    folder.mkdir(parents=True, exist_ok=True)
+    summary, lines = {}, ["# Scenarios", "", "| scenario | result | checks | wall time |",
+                          "|---|---|---|---|"]
+    for name, scenario in SCENARIOS.items():
+        meshcat = None if args.no_html else make_meshcat()
+        start = time.perf_counter()
+        run = run_scenario(name, params, meshcat=meshcat)
+        wall = time.perf_counter() - start
+        if meshcat is not None:
+            save_html(meshcat, folder / f"{name}.html")
+        run.result.write_csv(folder / f"{name}.csv")
+        plot_run(run.result, run.params, f"{name}: {scenario.description}", folder / f"{name}.png")
+        summary[name] = {"passed": run.passed, "wall_time_s": wall,
+                         "checks": [c.__dict__ for c in run.checks]}
+        detail = "<br>".join(f"{'pass' if c.passed else 'FAIL'}: {c.name} ({c.detail})"
+                             for c in run.checks)
+        lines.append(f"| {name} | {'PASS' if run.passed else 'FAIL'} | {detail} | {wall:.1f} s |")
+        print(f"{name:12s} {'PASS' if run.passed else 'FAIL'}  ({wall:.1f} s)")
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (folder / "summary.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {folder}/")
+    return 0 if all(s["passed"] for s in summary.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

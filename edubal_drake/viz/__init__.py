@@ -1,0 +1,1 @@
+"""Visualization: headless Meshcat recordings (standalone HTML) and time-series plots."""
