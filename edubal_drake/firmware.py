@@ -100,7 +100,8 @@ def make_firmware(params: Params, gains, pi_gains: tuple[float, float]) -> Firmw
     supervisor = builder.AddNamedSystem("supervisor", SafetySupervisor(
         params.supervisor, rp.equilibrium_tilt, rp.r, params.battery.warning_cell_voltage,
         params.battery.cutoff_cell_voltage, pi_period, cells=params.battery.cells,
-        imu_position=tuple(params.sensors.imu_position)))
+        imu_position=tuple(params.sensors.imu_position),
+        accel_filter_hz=params.sensors.accel_filter_hz))
     builder.Connect(tilt.GetOutputPort("tilt"), supervisor.GetInputPort("tilt"))
     builder.Connect(odometry.get_output_port(), supervisor.GetInputPort("wheel"))
     for name in ("imu_accel", "battery_cell_voltage", "buttons"):

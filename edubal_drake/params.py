@@ -237,7 +237,8 @@ class SensorParams:
         IMU sample rate [Hz].
     accel_filter_hz : float
         Cut-off of the accelerometer's digital low-pass filter [Hz]
-        (assumption; MEMS IMUs offer 5-200 Hz).
+        (assumption; MEMS IMUs offer 5-200 Hz; 5 Hz keeps the backlash
+        vibration out of the tilt, docs/modeling.md).
     """
 
     encoder_counts_per_rev: float = 122880.0
@@ -246,7 +247,7 @@ class SensorParams:
     gyro_noise_std: float = 0.005
     gyro_bias: typing.List[float] = dc.field(default_factory=lambda: [0.0, 0.002, 0.0])
     imu_rate_hz: float = 1000.0
-    accel_filter_hz: float = 20.0
+    accel_filter_hz: float = 5.0
 
 
 @dc.dataclass

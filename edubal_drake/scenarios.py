@@ -47,6 +47,9 @@ class Check:
     passed: bool
     detail: str
 
+    def __post_init__(self):
+        self.passed = bool(self.passed)  # numpy comparisons give numpy booleans
+
 
 @dataclass
 class Scenario:
@@ -365,6 +368,9 @@ def _checks_backlash(result: SimulationResult, params: Params, controller: Contr
               _too_short(amp, f"RMS {amp:.2f} rad/s at {freq:.1f} Hz")),
         Check("caused by backlash: 5x the run without it", amp > 5 * amp0,
               f"RMS {amp:.2f} vs {amp0:.3f} rad/s without backlash"),
+        Check("no runaway: stays within 0.3 m of its start",
+              float(np.abs(result.get("x") - result.get("x")[0]).max()) < 0.3,
+              f"max distance {float(np.abs(result.get('x') - result.get('x')[0]).max()):.2f} m"),
     ]
 
 

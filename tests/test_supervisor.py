@@ -228,3 +228,22 @@ def test_fault_index_layout():
     assert STATUS_NAMES[2 + Fault.SLIP] == "fault_slip"
     assert STATUS_NAMES[2 + Fault.BATTERY] == "fault_battery"
     assert STATUS_NAMES[2 + Fault.SENSOR] == "fault_sensor"
+
+
+def test_imu_filter_is_matched_on_the_wheel_side():
+    """A sudden, consistent 20 m/s^2 acceleration: the IMU reports it through its 5 Hz filter.
+    Filtering the wheel side the same way keeps the two equal; without it, a false trip."""
+    f_c, a = 5.0, 20.0
+    beta = math.exp(-2 * math.pi * f_c * H)
+    for matched, trips in ((True, False), (False, True)):
+        sup = SafetySupervisor(SupervisorParams(start_armed=True), EQ, P.robot.r,
+                               P.battery.warning_cell_voltage, P.battery.cutoff_cell_voltage, H,
+                               imu_position=P.sensors.imu_position,
+                               accel_filter_hz=f_c if matched else None)
+        x, a_imu = sup.initial_state(), 0.0
+        for _ in range(300):
+            a_imu = beta * a_imu + (1 - beta) * a
+            accel = rest_accel(EQ) + a_imu * np.array([math.cos(EQ), 0, math.sin(EQ)])
+            x = sup.step(x, [EQ, 0.0], np.array([0, 0, a / P.robot.r, 0, 0, 0]), accel,
+                         GOOD_CELLS, NO_BUTTON)
+        assert bool(status(sup, x)["fault_slip"] == 1.0) is trips, matched

@@ -17,8 +17,10 @@ RUNNING -> OFF, after a persistence time:
       r theta_dd + theta_dd (l_z cos theta - l_x sin theta)
       - theta_d^2 (l_x cos theta + l_z sin theta) for the IMU at (l_x, l_z),
       with theta_dd differentiated from the gyro rate (the 10 Hz filter on the
-      difference takes its noise). The paper's form trips during hard but
-      recoverable manoeuvres (docs/modeling.md);
+      difference takes its noise). a_wheels first passes the same first-order
+      filter as the IMU's accelerometer (``accel_filter_hz``), so that like is
+      compared with like. The paper's form trips during hard but recoverable
+      manoeuvres (docs/modeling.md);
     * battery: a cell below the cut-off voltage.
 OFF -> RUNNING (re-arm, clears the faults):
     * upright (|theta - theta_eq| < rearm_angle) and still (|theta_dot|,
@@ -62,9 +64,9 @@ class Fault:
 
 
 # State layout.
-_MODE, _F0, _WARN, _RUN_T, _STILL_T, _SLIP_T, _BATT_T, _SLIP_F, _BUTTON_PREV, _RATE_PREV = (
-    0, 1, 5, 6, 7, 8, 9, 10, 11, 12)
-_N_STATE = 13
+_MODE, _F0, _WARN, _RUN_T, _STILL_T, _SLIP_T, _BATT_T, _SLIP_F, _BUTTON_PREV, _RATE_PREV, _AW_F = (
+    0, 1, 5, 6, 7, 8, 9, 10, 11, 12, 13)
+_N_STATE = 14
 
 
 class SafetySupervisor(LeafSystem):
@@ -93,7 +95,8 @@ class SafetySupervisor(LeafSystem):
 
     def __init__(self, params: SupervisorParams, theta_eq: float, wheel_radius: float,
                  warning_cell_voltage: float, cutoff_cell_voltage: float, period: float,
-                 cells: int = 3, imu_position: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+                 cells: int = 3, imu_position: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                 accel_filter_hz: float | None = None):
         super().__init__()
         self._p = params
         self._lx, self._lz = float(imu_position[0]), float(imu_position[2])
@@ -105,6 +108,8 @@ class SafetySupervisor(LeafSystem):
         self._lo = math.radians(params.theta_min_deg)
         self._hi = math.radians(params.theta_max_deg)
         self._beta = math.exp(-2 * math.pi * params.slip_filter_hz * period)
+        self._beta_imu = (0.0 if accel_filter_hz is None
+                          else math.exp(-2 * math.pi * accel_filter_hz * period))
         self._tilt = self.DeclareVectorInputPort("tilt", 2)
         self._wheel = self.DeclareVectorInputPort("wheel", 6)
         self._accel = self.DeclareVectorInputPort("imu_accel", 3)
@@ -147,7 +152,8 @@ class SafetySupervisor(LeafSystem):
                 a_wheels += (theta_dd * (self._r + self._lz * c - self._lx * s)
                              - theta_dot**2 * (self._lx * c + self._lz * s))
             x[_RATE_PREV] = theta_dot
-            x[_SLIP_F] = self._beta * x[_SLIP_F] + (1 - self._beta) * (a_imu - a_wheels)
+            x[_AW_F] = self._beta_imu * x[_AW_F] + (1 - self._beta_imu) * a_wheels
+            x[_SLIP_F] = self._beta * x[_SLIP_F] + (1 - self._beta) * (a_imu - x[_AW_F])
         button = bool(sensor_ok and buttons[p.rearm_button] > 0.5)
         pressed = button and x[_BUTTON_PREV] < 0.5
         x[_BUTTON_PREV] = 1.0 if button else 0.0
@@ -172,7 +178,7 @@ class SafetySupervisor(LeafSystem):
         battery_ok = sensor_ok and np.min(cells) >= self._cut_v
         auto_ok = x[_F0 + Fault.SLIP] == 0.0 and x[_F0 + Fault.BATTERY] == 0.0
         if battery_ok and ((auto_ok and x[_STILL_T] >= p.rearm_time) or (pressed and inside)):
-            x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T], x[_SLIP_F] = Mode.RUNNING, 0.0, 0.0, 0.0, 0.0
+            x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T] = Mode.RUNNING, 0.0, 0.0, 0.0
             x[_F0:_F0 + 4] = 0.0
         return x
 
