@@ -19,6 +19,7 @@ $(STAMP): pyproject.toml
 test: venv
 	$(PY) -m pytest -n 2
 
+# Seed sweeps and other long studies (about 2 minutes on 2 cores); CI runs them too.
 test-slow: venv
 	$(PY) -m pytest -n 2 -m slow
 

@@ -34,8 +34,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     folder = Path(args.out) / "scenarios"
     folder.mkdir(parents=True, exist_ok=True)
-    summary, lines = {}, ["# Scenarios", "", "| scenario | result | checks | wall time |",
-                          "|---|---|---|---|"]
+    summary, lines = {}, ["# Scenarios", "",
+                          "| scenario | result | checks | tilt estimate RMS error | wall time |",
+                          "|---|---|---|---|---|"]
     for name, scenario in SCENARIOS.items():
         meshcat = None if args.no_html else make_meshcat()
         start = time.perf_counter()
@@ -45,11 +46,13 @@ def main(argv: list[str] | None = None) -> int:
             save_html(meshcat, folder / f"{name}.html")
         run.result.write_csv(folder / f"{name}.csv")
         plot_run(run.result, run.params, f"{name}: {scenario.description}", folder / f"{name}.png")
-        summary[name] = {"passed": run.passed, "wall_time_s": wall,
+        errors = run.estimator_errors()
+        summary[name] = {"passed": run.passed, "wall_time_s": wall, "estimator_rms": errors,
                          "checks": [c.__dict__ for c in run.checks]}
         detail = "<br>".join(f"{'pass' if c.passed else 'FAIL'}: {c.name} ({c.detail})"
                              for c in run.checks)
-        lines.append(f"| {name} | {'PASS' if run.passed else 'FAIL'} | {detail} | {wall:.1f} s |")
+        lines.append(f"| {name} | {'PASS' if run.passed else 'FAIL'} | {detail} | "
+                     f"{errors['tilt_deg']:.2f} deg | {wall:.1f} s |")
         print(f"{name:12s} {'PASS' if run.passed else 'FAIL'}  ({wall:.1f} s)")
     (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (folder / "summary.md").write_text("\n".join(lines) + "\n")

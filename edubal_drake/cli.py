@@ -124,6 +124,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(f"scenario {run.scenario.name}: {run.scenario.description}")
     for check in run.checks:
         print(f"  [{'pass' if check.passed else 'FAIL'}] {check.name}: {check.detail}")
+    errors = run.estimator_errors()
+    print(f"  estimator RMS error against truth ({run.params.firmware.estimator}): tilt "
+          f"{errors['tilt_deg']:.3f} deg, tilt rate {errors['tilt_rate_deg_s']:.2f} deg/s, "
+          f"wheel speed {errors['wheel_speed_rad_s']:.3f} rad/s")
     if args.html:
         from .viz.recording import save_html
 

@@ -145,9 +145,13 @@ def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,
 
     With a ``meshcat`` the run is recorded for :meth:`Meshcat.StaticHtml`.
     """
+    from pydrake.common import RandomGenerator
     from pydrake.systems.analysis import Simulator
 
     context = loop.diagram.CreateDefaultContext()
+    # Seed the sensor noise explicitly: RandomSource's default seed comes from a
+    # process-wide counter, which would make a run depend on what ran before it.
+    loop.diagram.SetRandomContext(context, RandomGenerator(loop.station.params.sensors.noise_seed))
     loop.station.set_initial_state(context)
     simulator = Simulator(loop.diagram, context)
     simulator.set_target_realtime_rate(realtime_rate)

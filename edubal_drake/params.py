@@ -235,6 +235,9 @@ class SensorParams:
         (assumption: 0.1 deg/s on the pitch axis).
     imu_rate_hz : float
         IMU sample rate [Hz].
+    noise_seed : int
+        Seed of the sensor noise (``Diagram.SetRandomContext``), so a
+        simulation does not depend on what else the process built before.
     accel_filter_hz : float
         Cut-off of the accelerometer's digital low-pass filter [Hz]
         (assumption; MEMS IMUs offer 5-200 Hz; 5 Hz keeps the backlash
@@ -248,6 +251,7 @@ class SensorParams:
     gyro_bias: typing.List[float] = dc.field(default_factory=lambda: [0.0, 0.002, 0.0])
     imu_rate_hz: float = 1000.0
     accel_filter_hz: float = 5.0
+    noise_seed: int = 0
 
 
 @dc.dataclass
@@ -332,6 +336,11 @@ class SupervisorParams:
         ... filtered at this cut-off [Hz] ...
     slip_persistence : float
         ... for at least this long [s], trips the monitor.
+    slip_speed_threshold : float
+        ... or when the slip speed, a leaky integral of the same difference,
+        exceeds this [m/s] (slow slip on a slippery floor) ...
+    slip_speed_window : float
+        ... with this leak time constant [s].
     slip_model : str
         ``"full"``: the expected IMU acceleration includes the body rotation
         (r theta_dd and the IMU lever arm); ``"paper"``: r phi_dd only, as in
@@ -357,7 +366,9 @@ class SupervisorParams:
     theta_max_deg: float = 40.0
     slip_threshold: float = 4.0
     slip_filter_hz: float = 10.0
-    slip_persistence: float = 0.05
+    slip_persistence: float = 0.1
+    slip_speed_threshold: float = 0.4
+    slip_speed_window: float = 0.5
     slip_model: str = "full"
     rearm_angle_deg: float = 3.0
     rearm_rate: float = 0.3
@@ -513,6 +524,7 @@ _RULES: dict[str, tuple[str, typing.Callable[[float], bool]]] = {
     "sensors.accel_filter_hz": _POSITIVE,
     "battery.cells": _POSITIVE,
     "supervisor.rearm_button": ("must be >= 0", lambda v: v >= 0),
+    "sensors.noise_seed": ("must be >= 0", lambda v: v >= 0),
     "battery.capacity_ah": _POSITIVE,
     "battery.initial_soc": ("must be within [0, 1]", lambda v: 0 <= v <= 1),
     "battery.internal_resistance": ("must be >= 0", lambda v: v >= 0),
@@ -529,6 +541,8 @@ _RULES: dict[str, tuple[str, typing.Callable[[float], bool]]] = {
     "supervisor.slip_threshold": _POSITIVE,
     "supervisor.slip_filter_hz": _POSITIVE,
     "supervisor.slip_persistence": ("must be >= 0", lambda v: v >= 0),
+    "supervisor.slip_speed_threshold": _POSITIVE,
+    "supervisor.slip_speed_window": _POSITIVE,
     "supervisor.rearm_angle_deg": _POSITIVE,
     "supervisor.rearm_rate": _POSITIVE,
     "supervisor.rearm_time": ("must be >= 0", lambda v: v >= 0),

@@ -18,6 +18,9 @@ effect under study.
                 off (contact model, so the bumpers hit the ground).
 ``pickup``      contact model lifted by a hand: the slip monitor trips before it
                 is set down, and the motors stay off after set-down.
+``slippery``    a drive command on a slippery floor (mu = 0.1): the wheels slip and
+                the slip monitor trips promptly (contact model).
+``uneven``      driving over two 2 mm bumps: no false slip trip, stays up (contact).
 ``low-battery`` a nearly empty (small) battery: warning, then cut-off.
 ``backlash``    gearbox backlash while balancing: a sustained limit cycle, absent
                 without backlash.
@@ -93,6 +96,25 @@ class ScenarioRun:
     def passed(self) -> bool:
         """True when every check passed."""
         return all(c.passed for c in self.checks)
+
+    def estimator_errors(self) -> dict[str, float]:
+        """RMS errors of the firmware's estimates against the simulated truth.
+
+        Keys: ``tilt_deg`` (body pitch), ``tilt_rate_deg_s`` (pitch rate),
+        ``wheel_speed_rad_s`` (mean wheel speed from the encoders). The first
+        logged sample precedes the firmware's first update and is left out.
+        """
+        r = self.result
+
+        def rms(a, b):
+            return float(np.sqrt(np.mean((a[1:] - b[1:]) ** 2)))
+
+        wheel_true = 0.5 * (r.get("phi_dot_left") + r.get("phi_dot_right"))
+        return {
+            "tilt_deg": math.degrees(rms(r.get("theta_hat"), r.get("theta"))),
+            "tilt_rate_deg_s": math.degrees(rms(r.get("theta_dot_hat_raw"), r.get("theta_dot"))),
+            "wheel_speed_rad_s": rms(r.get("phi_dot_hat"), wheel_true),
+        }
 
 
 def _copy(params: Params) -> Params:
@@ -316,6 +338,64 @@ def _checks_pickup(result: SimulationResult, params: Params, _c):
     ]
 
 
+# ---------------------------------------------------------------------------- slippery
+SLIPPERY_MU, DRIVE_TIME, DRIVE_SPEED = 0.1, 1.0, 1.0
+
+
+def _true_slip_speed(result: SimulationResult, params: Params) -> np.ndarray:
+    """Axle speed minus the rolling speed r (phi_dot + theta_dot) (heading direction)."""
+    v = result.get("x_dot") * np.cos(result.get("yaw")) + result.get("y_dot") * np.sin(result.get("yaw"))
+    rolling = params.robot.r * (0.5 * (result.get("phi_dot_left") + result.get("phi_dot_right"))
+                                + result.get("theta_dot"))
+    return v - rolling
+
+
+def _checks_slippery(result: SimulationResult, params: Params, _c):
+    slip = np.abs(_true_slip_speed(result, params))
+    t_trip = _first(result, "fault_slip")
+    slipping = np.flatnonzero(slip > 0.1)
+    t_slip = float(result.time[slipping[0]]) if slipping.size else None
+    return [
+        Check("the wheels really slip", float(slip.max()) > 0.2,
+              f"max true slip speed {slip.max():.2f} m/s"),
+        Check("the slip monitor trips within 0.3 s of the slip",
+              t_trip is not None and t_slip is not None and t_trip - t_slip < 0.3,
+              f"slip above 0.1 m/s at {t_slip} s, trip at {t_trip} s"),
+        Check("motors stay off after the trip", t_trip is not None and _motors_off_after(result, t_trip),
+              "all motor voltages are 0 after the trip"),
+    ]
+
+
+# ---------------------------------------------------------------------------- uneven
+BUMPS = [(0.3, 0.002, 0.2), (0.8, 0.002, 0.2)]  # (x, height, length) [m]
+UNEVEN_SPEED = 0.3
+
+
+def _checks_uneven(result: SimulationResult, params: Params, controller: ControllerConfig):
+    theta = _theta_dev(result, params)
+    # Reference: the same drive on a flat floor.
+    flat = SCENARIOS["uneven"]
+    options = flat.station(params)
+    options.bumps = []
+    reference = simulate(build_closed_loop(params, controller, options, flat.commands),
+                         float(result.time[-1]))
+    n = min(len(reference.time), len(result.time))
+    extra = float(np.abs(theta[:n] - _theta_dev(reference, params)[:n]).max())
+    travelled = float(result.get("x")[-1] - result.get("x")[0])
+    climbed = float(result.get("axle_height").max() - params.robot.r)
+    end = BUMPS[-1][0] + BUMPS[-1][2] / 2
+    return [
+        Check("drives over both bumps", travelled > end + 0.1 and climbed > 0.75 * BUMPS[0][1],
+              f"travelled {travelled:.2f} m, axle raised by up to {climbed * 1e3:.1f} mm"),
+        Check("no safety fault", all(_first(result, f) is None for f in ("fault_angle", "fault_slip")),
+              "supervisor stayed armed"),
+        Check("the bumps tilt it less than 3 deg beyond the flat-floor drive",
+              extra < math.radians(3),
+              f"max tilt difference {math.degrees(extra):.1f} deg "
+              f"(max |theta| {math.degrees(np.abs(theta).max()):.1f} deg)"),
+    ]
+
+
 # ---------------------------------------------------------------------------- low-battery
 def _configure_low_battery(p: Params) -> None:
     # A 10 mAh battery at 7 % charge: discharges within the run (documented).
@@ -414,6 +494,14 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
     Scenario("pickup", "lifted by a hand while balancing: the slip monitor trips (contact model)",
              5.0, _armed, ControllerConfig(type="lqr4"),
              lambda p: StationOptions(plant="contact", disturbance=_Hand(p)), _checks_pickup),
+    Scenario("slippery", "a 1 m/s drive command on a slippery floor (mu 0.1): the slip monitor trips",
+             3.0, _armed, ControllerConfig(type="lqr4"),
+             lambda p: StationOptions(plant="contact", friction=SLIPPERY_MU), _checks_slippery,
+             commands=[(0.0, [0, 0, 0, 0]), (DRIVE_TIME, [0, 0, DRIVE_SPEED, 0])]),
+    Scenario("uneven", "driving at 0.3 m/s over two 2 mm bumps (contact model)",
+             5.5, _armed, ControllerConfig(type="lqr4"),
+             lambda p: StationOptions(plant="contact", bumps=list(BUMPS)), _checks_uneven,
+             commands=[(0.0, [0, 0, 0, 0]), (0.5, [0, 0, UNEVEN_SPEED, 0])]),
     Scenario("low-battery", "a nearly empty battery: warning, then cut-off",
              8.0, _chain(_armed, _configure_low_battery), ControllerConfig(type="lqr4"),
              lambda p: StationOptions(plant="rolling"), _checks_low_battery),

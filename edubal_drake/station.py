@@ -74,6 +74,8 @@ class StationOptions:
         Initial body-axis pitch [rad] (default: the equilibrium tilt).
     initial_phi : float
         Initial wheel angle relative to the body [rad].
+    bumps : list of (x [m], height [m], length [m])
+        Boxes across the floor (contact plant), for uneven ground.
     meshcat : Meshcat, optional
         If given, a ``MeshcatVisualizer`` is attached.
     """
@@ -85,6 +87,7 @@ class StationOptions:
     disturbance: Callable | None = None
     initial_theta: float | None = None
     initial_phi: float = 0.0
+    bumps: list = field(default_factory=list)
     meshcat: object | None = None
 
 
@@ -242,7 +245,7 @@ class _Disturbance:
 
 
 def _add_plant(builder, params: Params, options: StationOptions):
-    from pydrake.geometry import HalfSpace
+    from pydrake.geometry import Box, HalfSpace
     from pydrake.math import RigidTransform
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
@@ -261,6 +264,13 @@ def _add_plant(builder, params: Params, options: StationOptions):
         mu = options.friction
         plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform(), HalfSpace(),
                                         "ground", CoulombFriction(mu, mu))
+        for k, (x, height, length) in enumerate(options.bumps):
+            X = RigidTransform([x, 0.0, height / 2])
+            box = Box(length, 1.0, height)
+            plant.RegisterCollisionGeometry(plant.world_body(), X, box, f"bump_{k}",
+                                            CoulombFriction(mu, mu))
+            plant.RegisterVisualGeometry(plant.world_body(), X, box, f"bump_{k}_visual",
+                                         np.array([0.55, 0.45, 0.35, 1]))
     plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([0, 0, -0.005]),
                                  _ground_box(), "ground_visual", np.array([0.8, 0.8, 0.75, 1]))
     plant.Finalize()
@@ -287,6 +297,8 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
     options = options or StationOptions()
     if options.plant not in ("rolling", "contact"):
         raise ValueError(f"plant: unknown station plant {options.plant!r}; use 'rolling' or 'contact'")
+    if options.bumps and options.plant != "contact":
+        raise ValueError("bumps: uneven ground needs the contact plant")
     builder = DiagramBuilder()
     plant, scene_graph = _add_plant(builder, params, options)
     nx = plant.num_multibody_states()

@@ -26,3 +26,33 @@ def test_a_bad_controller_fails_fig7():
     weak = ControllerConfig(type="lqr4", K=[-0.1, -2.0, -20.0, -3.0])
     run = run_scenario("paper-fig7", params=Params(), controller=weak, duration=3.0)
     assert not run.passed
+
+
+def test_runs_do_not_depend_on_what_ran_before():
+    """Sensor noise is seeded per run (not from Drake's process-wide seed counter)."""
+    import numpy as np
+
+    first = run_scenario("push").result
+    run_scenario("fall")
+    again = run_scenario("push").result
+    assert np.array_equal(first.get("theta"), again.get("theta"))
+
+
+def test_noise_seed_changes_the_noise():
+    import numpy as np
+
+    p = Params()
+    p.sensors.noise_seed = 1
+    other = run_scenario("push", params=p, duration=1.0).result
+    base = run_scenario("push", duration=1.0).result
+    assert not np.array_equal(base.get("theta_hat"), other.get("theta_hat"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_scenario_passes_for_other_noise_seeds(name, seed):
+    params = Params()
+    params.sensors.noise_seed = seed
+    run = run_scenario(name, params=params)
+    assert run.passed, [f"{c.name}: {c.detail}" for c in run.checks if not c.passed]

@@ -247,3 +247,18 @@ def test_imu_filter_is_matched_on_the_wheel_side():
             x = sup.step(x, [EQ, 0.0], np.array([0, 0, a / P.robot.r, 0, 0, 0]), accel,
                          GOOD_CELLS, NO_BUTTON)
         assert bool(status(sup, x)["fault_slip"] == 1.0) is trips, matched
+
+
+def test_slow_slip_trips_the_speed_channel():
+    """A sustained 1.5 m/s^2 mismatch never reaches the 4 m/s^2 acceleration threshold,
+    but the slip speed (leaky integral, 0.5 s) crosses 0.4 m/s after about 0.36 s."""
+    sup, x = armed()
+    a = 1.5
+    wheel = np.array([0, 0, a / P.robot.r, 0, 0, 0])  # wheels accelerate, the body does not
+    x = run(sup, x, 300, wheel=wheel)
+    assert status(sup, x)["mode"] == Mode.RUNNING
+    # Leaky integral: v(t) = a tau (1 - exp(-t / tau)) = 0.4 at t = -tau ln(1 - 0.4 / (a tau)).
+    tau = SupervisorParams().slip_speed_window
+    t_trip = -tau * math.log(1 - 0.4 / (a * tau))
+    x = run(sup, x, int(t_trip / H) - 300 + 20, wheel=wheel)
+    assert status(sup, x)["fault_slip"] == 1.0

@@ -20,7 +20,10 @@ RUNNING -> OFF, after a persistence time:
       difference takes its noise). a_wheels first passes the same first-order
       filter as the IMU's accelerometer (``accel_filter_hz``), so that like is
       compared with like. The paper's form trips during hard but recoverable
-      manoeuvres (docs/modeling.md);
+      manoeuvres (docs/modeling.md). A second channel catches slow slip,
+      where the acceleration mismatch never peaks but the speed mismatch
+      grows (wheels spinning up on a slippery floor): a leaky integral of the
+      same difference, |v_slip| > slip_speed_threshold;
     * battery: a cell below the cut-off voltage.
 OFF -> RUNNING (re-arm, clears the faults):
     * upright (|theta - theta_eq| < rearm_angle) and still (|theta_dot|,
@@ -64,9 +67,9 @@ class Fault:
 
 
 # State layout.
-_MODE, _F0, _WARN, _RUN_T, _STILL_T, _SLIP_T, _BATT_T, _SLIP_F, _BUTTON_PREV, _RATE_PREV, _AW_F = (
-    0, 1, 5, 6, 7, 8, 9, 10, 11, 12, 13)
-_N_STATE = 14
+(_MODE, _F0, _WARN, _RUN_T, _STILL_T, _SLIP_T, _BATT_T, _SLIP_F, _BUTTON_PREV, _RATE_PREV, _AW_F,
+ _SLIP_V) = (0, 1, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14)
+_N_STATE = 15
 
 
 class SafetySupervisor(LeafSystem):
@@ -110,6 +113,7 @@ class SafetySupervisor(LeafSystem):
         self._beta = math.exp(-2 * math.pi * params.slip_filter_hz * period)
         self._beta_imu = (0.0 if accel_filter_hz is None
                           else math.exp(-2 * math.pi * accel_filter_hz * period))
+        self._leak = math.exp(-period / params.slip_speed_window)
         self._tilt = self.DeclareVectorInputPort("tilt", 2)
         self._wheel = self.DeclareVectorInputPort("wheel", 6)
         self._accel = self.DeclareVectorInputPort("imu_accel", 3)
@@ -154,6 +158,7 @@ class SafetySupervisor(LeafSystem):
             x[_RATE_PREV] = theta_dot
             x[_AW_F] = self._beta_imu * x[_AW_F] + (1 - self._beta_imu) * a_wheels
             x[_SLIP_F] = self._beta * x[_SLIP_F] + (1 - self._beta) * (a_imu - x[_AW_F])
+            x[_SLIP_V] = self._leak * x[_SLIP_V] + h * (a_imu - x[_AW_F])
         button = bool(sensor_ok and buttons[p.rearm_button] > 0.5)
         pressed = button and x[_BUTTON_PREV] < 0.5
         x[_BUTTON_PREV] = 1.0 if button else 0.0
@@ -162,9 +167,9 @@ class SafetySupervisor(LeafSystem):
         if x[_MODE] == Mode.RUNNING:
             x[_RUN_T] += h
             x[_SLIP_T] = x[_SLIP_T] + h if abs(x[_SLIP_F]) > p.slip_threshold else 0.0
+            slipping = x[_SLIP_T] >= p.slip_persistence or abs(x[_SLIP_V]) > p.slip_speed_threshold
             faults = {Fault.SENSOR: not sensor_ok, Fault.ANGLE: sensor_ok and not inside,
-                      Fault.SLIP: x[_SLIP_T] >= p.slip_persistence and p.slip_persistence >= 0,
-                      Fault.BATTERY: battery_empty}
+                      Fault.SLIP: bool(sensor_ok and slipping), Fault.BATTERY: battery_empty}
             if any(faults.values()):
                 for bit, active in faults.items():
                     x[_F0 + bit] = 1.0 if active else 0.0
@@ -178,7 +183,7 @@ class SafetySupervisor(LeafSystem):
         battery_ok = sensor_ok and np.min(cells) >= self._cut_v
         auto_ok = x[_F0 + Fault.SLIP] == 0.0 and x[_F0 + Fault.BATTERY] == 0.0
         if battery_ok and ((auto_ok and x[_STILL_T] >= p.rearm_time) or (pressed and inside)):
-            x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T] = Mode.RUNNING, 0.0, 0.0, 0.0
+            x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T], x[_SLIP_V] = Mode.RUNNING, 0.0, 0.0, 0.0, 0.0
             x[_F0:_F0 + 4] = 0.0
         return x
 
