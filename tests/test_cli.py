@@ -9,7 +9,7 @@ import numpy as np
 from edubal_drake.analysis.linearize import closed_form_model
 from edubal_drake.params import Params
 
-from .conftest import run_cli
+from .conftest import REPO, run_cli
 
 PAPER_JSON_KEYS = {"A", "B", "C", "eigenvalues_A", "controllability_rank", "K_lqr4", "K_lqr3",
                    "G_num", "G_den", "critical_gain", "equilibrium_tilt_deg", "motor_pi"}
@@ -95,3 +95,12 @@ def test_simulate_bad_inputs_exit_2(tmp_path):
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and expected in lines[0], (args, result.stderr)
         assert "Traceback" not in result.stderr
+
+
+def test_example_controllers(tmp_path):
+    """The shipped controller files load and their scenarios pass."""
+    examples = REPO / "examples" / "controllers"
+    for name, scenario in (("paper_lqr4.yaml", "paper-fig7"), ("dlqr4_delay.yaml", "paper-fig7"),
+                           ("paper_siso.yaml", "siso-step")):
+        result = run_cli("simulate", "--scenario", scenario, "--controller", str(examples / name))
+        assert result.returncode == 0, (name, result.stdout + result.stderr)

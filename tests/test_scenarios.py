@@ -56,3 +56,19 @@ def test_scenario_passes_for_other_noise_seeds(name, seed):
     params.sensors.noise_seed = seed
     run = run_scenario(name, params=params)
     assert run.passed, [f"{c.name}: {c.detail}" for c in run.checks if not c.passed]
+
+
+def test_compute_delay_enlarges_the_backlash_limit_cycle():
+    """With the default 0.5 deg backlash, a one-sample (5 ms) compute delay turns the small
+    limit cycle into a large one: the push scenario no longer settles (docs/modeling.md)."""
+    import numpy as np
+
+    from edubal_drake.scenarios import limit_cycle
+
+    now = run_scenario("push")
+    late = run_scenario("push", controller=ControllerConfig(type="lqr4", delay_samples=1))
+    amp_now, _ = limit_cycle(now.result, 3.0)
+    amp_late, _ = limit_cycle(late.result, 3.0)
+    assert now.passed and not late.passed
+    assert amp_late > 2 * amp_now
+    assert np.isfinite(amp_late)
