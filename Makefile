@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv test test-slow verify paper figures scenarios screenshot chromium bench clean
+.PHONY: venv lint test test-slow verify paper figures scenarios screenshot chromium bench clean
 
 venv: $(STAMP)
 
@@ -16,7 +16,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	@touch $(STAMP)
 
-test: venv
+lint: venv
+	$(VENV)/bin/ruff check edubal_drake tests analysis benchmarks
+
+test: venv lint
 	$(PY) -m pytest -n 2
 
 # Seed sweeps and other long studies (about 2 minutes on 2 cores); CI runs them too.

@@ -407,13 +407,14 @@ def _checks_low_battery(result: SimulationResult, params: Params, _c):
     t_warn = _first(result, "battery_warning")
     t_trip = _first(result, "fault_battery")
     cells = result.signals["battery_cell_voltage"]
+    before = (result.time < t_trip - params.supervisor.battery_persistence) if t_trip is not None else None
     return [
         Check("warning before the cut-off", t_warn is not None and (t_trip is None or t_warn < t_trip),
               f"warning at {t_warn} s, cut-off at {t_trip} s"),
         Check("the cut-off trips", t_trip is not None, f"min cell {cells.min():.3f} V"),
         Check("trips only after a cell stays below the cut-off",
-              t_trip is not None and bool(np.all(cells[result.time < t_trip - params.supervisor.battery_persistence]
-                                                 .min(axis=1) > params.battery.cutoff_cell_voltage - 0.05)),
+              t_trip is not None and bool(np.all(
+                  cells[before].min(axis=1) > params.battery.cutoff_cell_voltage - 0.05)),
               f"persistence {params.supervisor.battery_persistence} s"),
         Check("motors stay off after the cut-off", t_trip is not None and _motors_off_after(result, t_trip),
               "all motor voltages are 0 after the trip"),

@@ -25,3 +25,9 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """Run ``python -m edubal_drake ARGS`` and capture its output."""
     return subprocess.run([sys.executable, "-m", "edubal_drake", *args], capture_output=True,
                           text=True, cwd=cwd or REPO, timeout=300)
+
+
+def step(system, context, n: int = 1) -> None:
+    """Apply ``n`` periodic discrete updates of ``system`` to ``context``."""
+    for _ in range(n):
+        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))

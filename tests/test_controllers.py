@@ -16,11 +16,7 @@ from edubal_drake.params import ControllerConfig, Params
 from edubal_drake.systems.controllers import FeedbackGains, StateFeedbackController
 from edubal_drake.systems.pi import WheelSpeedPi
 
-
-def step(system, context, n: int = 1) -> None:
-    """Apply ``n`` periodic discrete updates of ``system`` to ``context``."""
-    for _ in range(n):
-        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+from .conftest import step
 
 MODEL = linearize_servo_plant(Params())
 

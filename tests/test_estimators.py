@@ -14,11 +14,7 @@ from edubal_drake.systems.estimators import (
     kalman_tilt_gain,
 )
 
-
-def step(system, context, n: int = 1) -> None:
-    """Apply ``n`` periodic discrete updates of ``system`` to ``context``."""
-    for _ in range(n):
-        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+from .conftest import step
 
 H = 1e-3
 G = 9.81
@@ -38,7 +34,8 @@ def run_filter(system, theta: float, rate_bias: float, n: int, rng=None, noise=0
 
 
 def test_complementary_filter_bias_offset_is_bias_times_time_constant():
-    """Steady state of theta+ = a (theta + h b) + (1 - a) theta_acc: theta - theta_acc = a h b / (1 - a) = T b."""
+    """Steady state of theta+ = a (theta + h b) + (1 - a) theta_acc:
+    theta - theta_acc = a h b / (1 - a) = T b."""
     T, b, theta = 0.5, 0.02, 0.2
     out = run_filter(ComplementaryFilter(H, T, 0.0), theta, b, 8000)
     assert out[-1, 0] - theta == pytest.approx(T * b, rel=1e-3)

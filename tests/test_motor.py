@@ -116,4 +116,5 @@ def test_derived_constants():
     assert c.k == pytest.approx(1 / 2.6)
     # tau = J R / k^2 by construction; stall torque at 12 V is k 12 / R.
     assert c.J * c.R / c.k**2 == pytest.approx(0.038)
-    assert 0.3 < c.k * 12 / c.R < 1.5  # N m: plausible for a 30:1 gearmotor (paper: 0.18 N m at max efficiency)
+    # Stall torque [N m]: plausible for a 30:1 gearmotor (paper: 0.18 N m at maximum efficiency).
+    assert 0.3 < c.k * 12 / c.R < 1.5

@@ -83,8 +83,7 @@ def test_rolling_plant_initial_fall_acceleration_closed_form():
 
     Simulator(plant, context).AdvanceTo(1e-3)
     v = plant.GetVelocities(context)
-    psi_d, phi_d = v[plant.GetJointByName("psi").velocity_start()], v[plant.GetJointByName("phi").velocity_start()]
-    x_d = v[plant.GetJointByName("x").velocity_start()]
+    x_d, psi_d, phi_d = (v[plant.GetJointByName(name).velocity_start()] for name in ("x", "psi", "phi"))
     assert (psi_d - phi_d) / 1e-3 == pytest.approx(qdd[1], rel=0.01)  # theta_dd
     assert x_d / 1e-3 == pytest.approx(qdd[0], rel=0.01)  # p_dd
     # Rolling without slip, up to the compliance of SAP's near-rigid coupler constraint.

@@ -186,7 +186,8 @@ def design_motor_pi(motor: MotorParams, spec: PiDesignSpec,
     t = np.linspace(0.0, fit_duration, fit_samples)
     resp = control.step_response(T_cl, T=t)
     fit = identify_first_order(t, np.ones_like(t), np.squeeze(resp.outputs))
-    return MotorPiDesign(kp=float(kp), ki=float(ki), poles=(-float(sigma1), -float(sigma2)), zero=-float(ki / kp),
+    return MotorPiDesign(kp=float(kp), ki=float(ki), poles=(-float(sigma1), -float(sigma2)),
+                         zero=-float(ki / kp),
                          natural_frequency=float(wn),
                          dc_gain=float(control.dcgain(T_cl)), fitted_gain=fit.gain, fitted_t_em=fit.tau,
                          dominant_time_constant=1.0 / sigma1)

@@ -67,7 +67,7 @@ def FirstOrderVelocityServo_(T):
             self._servo = servo
             self._r = float(wheel_radius)
             plant = planar_plant.plant
-            self._plant = plant if T == float else plant.ToAutoDiffXd()
+            self._plant = plant if T is float else plant.ToAutoDiffXd()
             self._plant_context = self._plant.CreateDefaultContext()
             nv = plant.num_velocities()
             self._S = np.zeros(nv)
