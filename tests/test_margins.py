@@ -1,0 +1,126 @@
+"""Stability margins against closed forms, python-control and closed-loop eigenvalues."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+
+from edubal_drake.analysis.design import controller_gains, delay_augment, design_lqr4, zoh_discretize
+from edubal_drake.analysis.linearize import linearize_servo_plant
+from edubal_drake.analysis.margins import (
+    _multiloop_disk_margin,
+    analyse_margins,
+    closed_loop_stable,
+    frequency_grid,
+    loop_margins,
+)
+from edubal_drake.params import ControllerConfig, Params
+
+MODEL = linearize_servo_plant(Params())
+K4 = design_lqr4(MODEL)
+
+
+@pytest.fixture(scope="module")
+def continuous():
+    return analyse_margins(MODEL, K4)
+
+
+def test_first_order_unstable_loop_closed_form():
+    """L = k / (s - a): stable iff k > a; lower GM a/k, no upper GM;
+    crossover w = sqrt(k^2 - a^2), PM = atan(w / a), delay margin PM / w."""
+    a, k = 2.0, 5.0
+    m = loop_margins("test", np.array([[a]]), np.array([[1.0]]), np.array([[k]]), 0.0)
+    w = math.sqrt(k**2 - a**2)
+    assert m.gain_margin_lower == pytest.approx(a / k, rel=1e-4)
+    assert math.isinf(m.gain_margin_upper)
+    assert m.phase_margin_deg == pytest.approx(math.degrees(math.atan(w / a)), abs=0.05)
+    assert m.phase_crossover_frequency == pytest.approx(w, rel=1e-3)
+    assert m.delay_margin_s == pytest.approx(math.atan(w / a) / w, rel=2e-3)
+
+
+def test_plant_input_matches_python_control(continuous):
+    gm, pm, _sm, _wpc, wgc, _ = control.stability_margins(control.ss(MODEL.A, MODEL.B, K4, 0))
+    loop = continuous.loops[0]
+    assert loop.loop == "plant input"
+    assert loop.gain_margin_lower == pytest.approx(gm, rel=1e-3)  # the lower margin of this loop
+    assert loop.phase_margin_deg == pytest.approx(pm, abs=0.05)
+    assert loop.phase_crossover_frequency == pytest.approx(wgc, rel=1e-3)
+
+
+def test_single_loop_disk_margin_matches_python_control(continuous):
+    omega = frequency_grid(MODEL.A, 0.0)
+    dm, _, _ = control.disk_margins(control.ss(MODEL.A, MODEL.B, K4, 0), omega, skew=0.0)
+    assert continuous.loops[0].disk_margin == pytest.approx(float(dm), rel=1e-9)
+    # Disk-based margins never exceed the classical ones.
+    for loop in continuous.loops:
+        assert loop.disk_gain_margin_lower >= loop.gain_margin_lower - 1e-9
+        assert loop.disk_gain_margin_upper <= loop.gain_margin_upper + 1e-9
+
+
+@pytest.mark.parametrize("index", range(5))
+def test_gain_interval_edges_by_eigenvalues(continuous, index):
+    """Just inside the reported gain interval the loop is stable, just outside it is not."""
+    from edubal_drake.analysis.margins import _loop_systems
+
+    loops, _ = _loop_systems(MODEL, K4, None, 0)
+    _, A, B, K = loops[index]
+    m = continuous.loops[index]
+    if m.gain_margin_lower > 0:
+        assert closed_loop_stable(A, B, K, 0.0, m.gain_margin_lower * 1.01)
+        assert not closed_loop_stable(A, B, K, 0.0, m.gain_margin_lower * 0.99)
+    if math.isfinite(m.gain_margin_upper):
+        assert closed_loop_stable(A, B, K, 0.0, m.gain_margin_upper * 0.99)
+        assert not closed_loop_stable(A, B, K, 0.0, m.gain_margin_upper * 1.01)
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_sampled_delay_margin_is_a_lower_bound(delay):
+    """Add whole samples of delay at the plant input until the loop goes unstable."""
+    gains = controller_gains(ControllerConfig(delay_samples=delay), MODEL)
+    h = gains.period
+    report = analyse_margins(MODEL, gains.K, h, delay)
+    bound = report.loops[0].delay_margin_samples
+    Ad, Bd = zoh_discretize(MODEL.A, MODEL.B, h)
+    for _ in range(delay):
+        Ad, Bd = delay_augment(Ad, Bd)
+    K = np.concatenate([gains.K, np.zeros(Ad.shape[0] - len(gains.K))]).reshape(1, -1)
+    extra = 0
+    while True:
+        A_e, B_e = Ad, Bd
+        for _ in range(extra):
+            A_e, B_e = delay_augment(A_e, B_e)
+        K_e = np.hstack([K, np.zeros((1, A_e.shape[0] - K.shape[1]))])
+        # The extra delay sits between the controller and the plant input: feed the
+        # controller's output into the first delay state, the plant reads the last.
+        if not closed_loop_stable(A_e, B_e, K_e, h):
+            break
+        extra += 1
+    assert bound <= extra + 1e-9
+    assert bound > extra - 1.5  # and it is not far off (a single dominant crossover)
+
+
+def test_unstable_controller_gives_zero_margins():
+    report = analyse_margins(MODEL, -K4)  # positive feedback
+    assert all(not loop.stable and loop.disk_margin == 0.0 for loop in report.loops)
+    assert report.multiloop_disk_margin == 0.0
+
+
+def test_multiloop_disk_margin_bounds(continuous):
+    """unstructured bound <= structured (D-scaled) bound <= every loop-at-a-time margin."""
+    n = 4
+    A_r, B = MODEL.A, MODEL.B @ K4
+    omega = frequency_grid(MODEL.A, 0.0, points=300)
+    unstructured = _multiloop_disk_margin(A_r, B, np.eye(n), omega, 0.0, 0.0, scaled=False)
+    assert unstructured <= continuous.multiloop_disk_margin + 1e-12
+    assert continuous.multiloop_disk_margin <= min(l.disk_margin for l in continuous.loops[1:]) + 1e-9
+
+
+def test_sampling_costs_margin(continuous):
+    sampled = analyse_margins(MODEL, controller_gains(ControllerConfig(delay_samples=1), MODEL).K,
+                              0.005, 1)
+    assert sampled.loops[0].phase_margin_deg < continuous.loops[0].phase_margin_deg
+    assert math.isfinite(sampled.loops[0].gain_margin_upper)  # sampling bounds the upper GM
+    assert math.isinf(continuous.loops[0].gain_margin_upper)
