@@ -1,0 +1,350 @@
+"""Parametric robustness of a state-feedback controller: Monte Carlo, worst case, stability maps.
+
+The linear checks are batched in numpy: for N parameter samples the
+closed-form paper matrices A(p), B(p) (N x 4 x 4, the same formulas that
+Drake's linearization is tested against) are built at once, sampled by ZOH
+(batched ``scipy.linalg.expm``) when a sample rate is given, augmented with
+the compute delay, and judged by the eigenvalues of A - B K: the spectral
+abscissa max Re(lambda) for the continuous loop, the spectral radius for
+the sampled one. ``stability_measure`` < 0 means stable in both cases
+(radius - 1 for sampled loops).
+
+Uncertain parameters are dotted parameter keys (``robot.l``, ``servo.t_em``,
+...) plus ``controller.rate_hz`` and ``controller.delay_samples``, each with
+a range (uniform, or the box of the worst-case search) or a normal
+distribution.
+
+Long sweeps run in chunks on any ``concurrent.futures.Executor`` (a process
+pool, or ``distributed.Client(address).get_executor()`` for a Dask cluster),
+with an optional progress callback.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..params import Params
+
+__all__ = ["Uncertain", "UNCERTAIN_KEYS", "stability_measure", "monte_carlo", "worst_case",
+           "stability_map", "MonteCarloResult", "WorstCaseResult"]
+
+#: Keys that can be uncertain and the default range used when only a name is given.
+UNCERTAIN_KEYS = ("robot.m", "robot.l", "robot.r", "robot.g", "servo.K", "servo.t_em",
+                  "controller.rate_hz", "controller.delay_samples")
+
+
+@dataclass
+class Uncertain:
+    """An uncertain parameter.
+
+    Attributes
+    ----------
+    key : str
+        One of :data:`UNCERTAIN_KEYS`.
+    low, high : float
+        Range (uniform sampling, and the worst-case box).
+    distribution : str
+        ``"uniform"`` or ``"normal"`` (mean (low + high) / 2, ``std``; clipped to the range).
+    std : float, optional
+        Standard deviation for ``"normal"``.
+    """
+
+    key: str
+    low: float
+    high: float
+    distribution: str = "uniform"
+    std: float | None = None
+
+    def __post_init__(self):
+        if self.key not in UNCERTAIN_KEYS:
+            raise ValueError(f"uncertainty.{self.key}: not an uncertain parameter; use one of "
+                             f"{', '.join(UNCERTAIN_KEYS)}")
+        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low <= self.high):
+            raise ValueError(f"uncertainty.{self.key}: need finite low <= high, got "
+                             f"[{self.low}, {self.high}]")
+        if self.distribution not in ("uniform", "normal"):
+            raise ValueError(f"uncertainty.{self.key}.distribution: use 'uniform' or 'normal'")
+        if self.distribution == "normal" and not (self.std and self.std > 0):
+            raise ValueError(f"uncertainty.{self.key}.std: a normal distribution needs std > 0")
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        if self.distribution == "uniform":
+            values = rng.uniform(self.low, self.high, n)
+        else:
+            values = np.clip(rng.normal(0.5 * (self.low + self.high), self.std, n), self.low, self.high)
+        if self.key == "controller.delay_samples":
+            values = np.round(values)
+        return values
+
+
+def _nominal(params: Params, key: str, rate_hz: float | None, delay: int) -> float:
+    if key == "controller.rate_hz":
+        return rate_hz if rate_hz is not None else math.nan
+    if key == "controller.delay_samples":
+        return float(delay)
+    section, name = key.split(".")
+    return float(getattr(getattr(params, section), name))
+
+
+def _columns(params: Params, values: dict[str, np.ndarray], n: int, rate_hz, delay):
+    """Full parameter columns (N,) for every key, nominal where not uncertain."""
+    return {k: np.asarray(values[k], dtype=float) if k in values
+            else np.full(n, _nominal(params, k, rate_hz, delay)) for k in UNCERTAIN_KEYS}
+
+
+def _batched_model(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's closed-form A (N, 4, 4), B (N, 4, 1) (Sec. 2.3; B[3] with the servo gain K)."""
+    m, r, l, g = cols["robot.m"], cols["robot.r"], cols["robot.l"], cols["robot.g"]
+    K, t = cols["servo.K"], cols["servo.t_em"]
+    n = len(m)
+    eta = 2 * m * l + m * r + 2 * m * l**2 / r
+    coupling = (l * m + r * m) / (t * eta)
+    A = np.zeros((n, 4, 4))
+    A[:, 0, 1] = 1.0
+    A[:, 1, 1] = -1.0 / t
+    A[:, 2, 3] = 1.0
+    A[:, 3, 1] = coupling
+    A[:, 3, 2] = g * l * m / (r * eta)
+    B = np.zeros((n, 4, 1))
+    B[:, 1, 0] = K / t
+    B[:, 3, 0] = -coupling * K
+    return A, B
+
+
+def _closed_loop_matrices(cols, K: np.ndarray, sampled: bool):
+    """Closed-loop matrices per sample; the delay may differ between samples."""
+    from scipy.linalg import expm
+
+    A, B = _batched_model(cols)
+    n = len(A)
+    K = np.asarray(K, dtype=float).ravel()
+    if not sampled:
+        return [A - B @ K[:4].reshape(1, 4)], [np.arange(n)]
+    h = 1.0 / cols["controller.rate_hz"]
+    M = np.zeros((n, 5, 5))
+    M[:, :4, :4] = A * h[:, None, None]
+    M[:, :4, 4:] = B * h[:, None, None]
+    E = expm(M)
+    Ad, Bd = E[:, :4, :4], E[:, :4, 4:]
+    delays = cols["controller.delay_samples"].astype(int)
+    out, index = [], []
+    for d in np.unique(delays):
+        sel = np.flatnonzero(delays == d)
+        size = 4 + d
+        Acl = np.zeros((len(sel), size, size))
+        Acl[:, :4, :4] = Ad[sel]
+        Bfull = np.zeros((len(sel), size, 1))
+        if d == 0:
+            Bfull[:, :4] = Bd[sel]
+        else:
+            Acl[:, :4, 4:5] = Bd[sel]  # the plant reads the oldest delayed input
+            for j in range(d - 1):
+                Acl[:, 4 + j, 5 + j] = 1.0
+            Bfull[:, size - 1, 0] = 1.0
+        Kfull = np.zeros(size)
+        Kfull[:min(len(K), size)] = K[:min(len(K), size)]
+        out.append(Acl - Bfull @ Kfull.reshape(1, size))
+        index.append(sel)
+    return out, index
+
+
+def stability_measure(params: Params, values: dict[str, np.ndarray], K: np.ndarray,
+                      rate_hz: float | None = None, delay_samples: int = 0) -> np.ndarray:
+    """Per sample: max Re(eig) (continuous) or max |eig| - 1 (sampled); < 0 is stable.
+
+    Parameters
+    ----------
+    params : Params
+        Nominal parameters.
+    values : dict of key -> array (N,)
+        Sampled values of the uncertain keys.
+    K : array
+        Feedback gain (u = -K x; 5 entries for a delay-augmented discrete design).
+    rate_hz : float, optional
+        Controller rate; ``None`` for the continuous loop.
+    delay_samples : int
+        Nominal compute delay (sampled loop).
+    """
+    n = len(next(iter(values.values()))) if values else 1
+    cols = _columns(params, values, n, rate_hz, delay_samples)
+    sampled = rate_hz is not None or "controller.rate_hz" in values
+    if sampled and not np.all(np.isfinite(cols["controller.rate_hz"])):
+        raise ValueError("controller.rate_hz: a sampled analysis needs a rate")
+    mats, index = _closed_loop_matrices(cols, K, sampled)
+    out = np.empty(n)
+    for M, sel in zip(mats, index):
+        eig = np.linalg.eigvals(M)
+        out[sel] = (np.abs(eig).max(axis=1) - 1.0) if sampled else eig.real.max(axis=1)
+    return out
+
+
+# ---------------------------------------------------------------------------- Monte Carlo
+@dataclass
+class MonteCarloResult:
+    """Outcome of a Monte Carlo sweep."""
+
+    samples: dict
+    measure: np.ndarray
+    n: int
+    seed: int
+    margins: dict = field(default_factory=dict)
+
+    @property
+    def stable(self) -> np.ndarray:
+        return self.measure < 0
+
+    @property
+    def stability_probability(self) -> float:
+        return float(np.mean(self.stable))
+
+    def confidence_interval(self, z: float = 1.96) -> tuple[float, float]:
+        """Wilson score interval of the stability probability."""
+        p, n = self.stability_probability, self.n
+        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+        half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+        return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _chunk_measure(args):
+    params, chunk, K, rate_hz, delay = args
+    return stability_measure(params, chunk, K, rate_hz, delay)
+
+
+def monte_carlo(params: Params, uncertain: list[Uncertain], K: np.ndarray, n: int = 10000,
+                seed: int = 0, rate_hz: float | None = None, delay_samples: int = 0,
+                executor=None, chunk_size: int = 5000, progress: Callable | None = None,
+                margin_samples: int = 0) -> MonteCarloResult:
+    """Sample the uncertain parameters and check closed-loop stability of every sample.
+
+    ``executor`` (any ``concurrent.futures.Executor``) receives the chunks;
+    ``progress(done, total)`` is called after each chunk. With
+    ``margin_samples`` > 0, the plant-input gain, phase and disk margins of
+    the first samples are computed too (``margins``: key -> array).
+    """
+    rng = np.random.default_rng(seed)
+    samples = {u.key: u.sample(rng, n) for u in uncertain}
+    starts = list(range(0, n, chunk_size))
+    jobs = [(params, {k: v[s:s + chunk_size] for k, v in samples.items()}, K, rate_hz, delay_samples)
+            for s in starts]
+    results = []
+    mapper = executor.map if executor is not None else map
+    for i, part in enumerate(mapper(_chunk_measure, jobs)):
+        results.append(part)
+        if progress is not None:
+            progress(min((i + 1) * chunk_size, n), n)
+    measure = np.concatenate(results) if results else np.zeros(0)
+    result = MonteCarloResult(samples, measure, n, seed)
+    if margin_samples:
+        result.margins = _margin_samples(params, samples, K, rate_hz, delay_samples, margin_samples)
+    return result
+
+
+def _margin_samples(params, samples, K, rate_hz, delay, count):
+    from .margins import analyse_margins
+    from .linearize import closed_form_model
+
+    out = {"gain_margin_lower_db": [], "gain_margin_upper_db": [], "phase_margin_deg": [],
+           "disk_margin": []}
+    for i in range(min(count, len(next(iter(samples.values()))))):
+        p = _params_with(params, {k: v[i] for k, v in samples.items() if not k.startswith("controller.")})
+        rate = samples.get("controller.rate_hz", [rate_hz])[i if "controller.rate_hz" in samples else 0]
+        d = int(samples.get("controller.delay_samples", [delay])[i if "controller.delay_samples" in samples else 0])
+        loop = analyse_margins(closed_form_model(p), K, None if rate is None else 1.0 / rate,
+                               d if rate is not None else 0).loops[0]
+        out["gain_margin_lower_db"].append(loop.gain_margin_lower_db)
+        out["gain_margin_upper_db"].append(loop.gain_margin_upper_db)
+        out["phase_margin_deg"].append(loop.phase_margin_deg)
+        out["disk_margin"].append(loop.disk_margin)
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _params_with(params: Params, changes: dict[str, float]) -> Params:
+    sections = {f.name: dc.replace(getattr(params, f.name)) for f in dc.fields(params)}
+    for key, value in changes.items():
+        section, name = key.split(".")
+        setattr(sections[section], name, float(value))
+    return Params(**sections)
+
+
+# ---------------------------------------------------------------------------- worst case
+@dataclass
+class WorstCaseResult:
+    """The least stable point of the box (like robstab's wcu)."""
+
+    values: dict
+    measure: float
+    destabilizing: bool
+    evaluations: int
+
+
+def worst_case(params: Params, uncertain: list[Uncertain], K: np.ndarray,
+               rate_hz: float | None = None, delay_samples: int = 0, seed: int = 0,
+               random_samples: int = 2000, local_starts: int = 5) -> WorstCaseResult:
+    """Maximize the stability measure over the box of the uncertain parameters.
+
+    Every corner of the box, ``random_samples`` points (batched), then
+    ``local_starts`` bounded local optimizations (L-BFGS-B on the continuous
+    keys; the integer delay is enumerated over its range) from the worst
+    points found. Returns the worst values and whether they destabilize.
+    """
+    import itertools
+
+    from scipy.optimize import minimize
+
+    keys = [u.key for u in uncertain]
+    lows = np.array([u.low for u in uncertain])
+    highs = np.array([u.high for u in uncertain])
+    corners = np.array(list(itertools.product(*zip(lows, highs)))) if keys else np.zeros((1, 0))
+    rng = np.random.default_rng(seed)
+    random = lows + (highs - lows) * rng.random((random_samples, len(keys)))
+    points = np.vstack([corners, random])
+    if "controller.delay_samples" in keys:
+        j = keys.index("controller.delay_samples")
+        points[:, j] = np.round(points[:, j])
+
+    def evaluate(P):
+        return stability_measure(params, {k: P[:, i] for i, k in enumerate(keys)}, K, rate_hz,
+                                 delay_samples)
+
+    measure = evaluate(points)
+    evaluations = len(points)
+    order = np.argsort(-measure)[:local_starts]
+    best_x, best = points[order[0]].copy(), float(measure[order[0]])
+    continuous = [i for i, k in enumerate(keys) if k != "controller.delay_samples"]
+    for start in points[order]:
+        fixed = start.copy()
+
+        def objective(z):
+            x = fixed.copy()
+            x[continuous] = lows[continuous] + (highs[continuous] - lows[continuous]) * z
+            return -float(evaluate(x[None, :])[0])
+
+        span = highs[continuous] - lows[continuous]
+        z0 = np.where(span > 0, (start[continuous] - lows[continuous]) / np.where(span > 0, span, 1), 0.0)
+        res = minimize(objective, z0, method="L-BFGS-B", bounds=[(0, 1)] * len(continuous))
+        evaluations += res.nfev
+        if -res.fun > best:
+            best = -res.fun
+            best_x = fixed.copy()
+            best_x[continuous] = lows[continuous] + span * res.x
+    return WorstCaseResult({k: float(best_x[i]) for i, k in enumerate(keys)}, best, best >= 0,
+                           evaluations)
+
+
+# ---------------------------------------------------------------------------- 2-D maps
+def stability_map(params: Params, x: Uncertain, y: Uncertain, K: np.ndarray,
+                  rate_hz: float | None = None, delay_samples: int = 0, points: int = 80):
+    """Stability measure on a ``points`` x ``points`` grid over two parameters.
+
+    Returns (x_values, y_values, measure[len(y), len(x)]).
+    """
+    xs = np.linspace(x.low, x.high, points)
+    ys = np.linspace(y.low, y.high, points)
+    X, Y = np.meshgrid(xs, ys)
+    values = {x.key: X.ravel(), y.key: Y.ravel()}
+    return xs, ys, stability_measure(params, values, K, rate_hz, delay_samples).reshape(X.shape)

@@ -1,0 +1,100 @@
+"""Parametric robustness: batched checks against Drake, boundaries against margins."""
+
+from __future__ import annotations
+
+import concurrent.futures
+
+import numpy as np
+import pytest
+
+from edubal_drake.analysis.design import controller_gains, design_lqr4
+from edubal_drake.analysis.linearize import linearize_servo_plant
+from edubal_drake.analysis.margins import analyse_margins
+from edubal_drake.analysis.robustness import (
+    Uncertain,
+    monte_carlo,
+    stability_map,
+    stability_measure,
+    worst_case,
+)
+from edubal_drake.params import ControllerConfig, Params, replace
+
+P = Params()
+MODEL = linearize_servo_plant(P)
+K4 = design_lqr4(MODEL).ravel()
+BOX = [Uncertain("robot.l", 0.04, 0.2), Uncertain("servo.t_em", 0.03, 0.4),
+       Uncertain("robot.r", 0.03, 0.05)]
+
+
+def test_batched_measure_equals_drake_linearization():
+    """Each sample's eigenvalues from the batched closed form against Drake's Linearize."""
+    mc = monte_carlo(P, BOX, K4, n=12, seed=5)
+    for i in range(12):
+        changes = {k: float(v[i]) for k, v in mc.samples.items()}
+        model = linearize_servo_plant(replace(P, **changes))
+        drake = np.linalg.eigvals(model.A - model.B @ K4.reshape(1, 4)).real.max()
+        assert mc.measure[i] == pytest.approx(drake, rel=1e-7, abs=1e-9)
+
+
+def test_sampled_measure_with_delay_equals_the_firmware_design_model():
+    from edubal_drake.analysis.design import delay_augment, zoh_discretize
+
+    gains = controller_gains(ControllerConfig(delay_samples=1), MODEL)
+    Ad, Bd = delay_augment(*zoh_discretize(MODEL.A, MODEL.B, gains.period))
+    expected = np.abs(np.linalg.eigvals(Ad - Bd @ gains.K.reshape(1, -1))).max() - 1
+    got = stability_measure(P, {"robot.l": np.array([P.robot.l])}, gains.K, 200.0, 1)[0]
+    assert got == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_servo_gain_boundary_is_the_lower_gain_margin():
+    """Scaling the servo gain K scales the loop at the plant input: the destabilizing K
+    found by the eigenvalue sweep equals the frequency-domain lower gain margin."""
+    lower = analyse_margins(MODEL, K4).loops[0].gain_margin_lower
+    lo, hi = 0.05, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        stable = stability_measure(P, {"servo.K": np.array([mid])}, K4)[0] < 0
+        lo, hi = (lo, mid) if stable else (mid, hi)
+    assert hi == pytest.approx(lower, rel=1e-3)
+
+
+def test_worst_case_finds_the_destabilizing_corner():
+    box = [Uncertain("servo.K", 0.3, 1.5), Uncertain("robot.l", 0.07, 0.1)]
+    result = worst_case(P, box, K4, seed=1)
+    assert result.destabilizing
+    assert result.values["servo.K"] == pytest.approx(0.3, abs=1e-6)  # weakest actuator
+    nominal_box = [Uncertain("servo.K", 0.9, 1.1), Uncertain("robot.l", 0.08, 0.09)]
+    assert not worst_case(P, nominal_box, K4, seed=1).destabilizing
+
+
+def test_monte_carlo_is_seeded_and_executor_agrees():
+    serial = monte_carlo(P, BOX, K4, n=3000, seed=11, chunk_size=700)
+    again = monte_carlo(P, BOX, K4, n=3000, seed=11, chunk_size=1000)
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        pooled = monte_carlo(P, BOX, K4, n=3000, seed=11, chunk_size=500, executor=pool)
+    assert np.array_equal(serial.measure, again.measure)
+    assert np.array_equal(serial.measure, pooled.measure)
+    lo, hi = serial.confidence_interval()
+    assert lo <= serial.stability_probability <= hi
+
+
+def test_progress_is_reported():
+    calls = []
+    monte_carlo(P, BOX, K4, n=1000, chunk_size=300, progress=lambda done, total: calls.append(done))
+    assert calls == [300, 600, 900, 1000]
+
+
+def test_stability_map_shape_and_nominal_point():
+    xs, ys, m = stability_map(P, Uncertain("robot.l", 0.05, 0.15), Uncertain("servo.t_em", 0.05, 0.2),
+                              K4, points=21)
+    assert m.shape == (21, 21)
+    i = np.argmin(abs(ys - P.servo.t_em))
+    j = np.argmin(abs(xs - P.robot.l))
+    assert m[i, j] < 0
+
+
+@pytest.mark.parametrize("bad", [dict(key="robot.mass", low=0, high=1), dict(key="robot.l", low=2, high=1),
+                                 dict(key="robot.l", low=0, high=1, distribution="normal")])
+def test_bad_uncertainty_is_named(bad):
+    with pytest.raises(ValueError, match="uncertainty"):
+        Uncertain(**bad)
