@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify paper figures scenarios screenshot chromium bench clean
+.PHONY: venv lint test test-slow verify paper figures scenarios screenshot chromium robust bench clean
 
 venv: $(STAMP)
 
@@ -44,7 +44,12 @@ chromium:
 screenshot: venv chromium
 	MPLBACKEND=Agg $(PY) analysis/screenshot_recording.py --out $(OUT)
 
-verify: paper figures scenarios screenshot
+# The robustness verification of the paper's controllers (edubal verify), reports in out/verify.
+robust: venv
+	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_lqr4.yaml --out $(OUT)/verify
+	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_siso.yaml --out $(OUT)/verify
+
+verify: paper figures scenarios screenshot robust
 
 bench: venv
 	$(PY) benchmarks/run.py

@@ -144,6 +144,35 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK if run.passed else EXIT_FAILED
 
 
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from .params import ParamsError
+    from .verify import load_spec, run_verification
+
+    try:
+        spec = load_spec(args.spec)
+    except ParamsError as err:
+        raise InputError(str(err)) from None
+    out = Path(args.out)
+    for flag, path in (("--json", args.json), ("--junit", args.junit)):
+        if path:
+            _writable(flag, Path(path))
+    _writable("--out", out / "report.md")
+    result = run_verification(spec, out)
+    width = max(len(r.name) for r in result.requirements)
+    print(f"verify {spec.name}:")
+    for r in result.requirements:
+        print(f"  [{'pass' if r.passed else 'FAIL'}] {r.name:<{width}}  {r.value}  (limit {r.limit})")
+    stem = out / spec.name
+    _write(stem.with_suffix(".md"), result.to_markdown())
+    _write(stem.with_suffix(".html"), result.to_html())
+    _write(Path(args.json) if args.json else stem.with_suffix(".json"),
+           json.dumps(result.to_json(), indent=2, default=float) + "\n")
+    _write(Path(args.junit) if args.junit else out / f"{spec.name}.junit.xml", result.to_junit())
+    print(f"wrote {stem}.md, .html, .json and the JUnit XML")
+    print("PASS" if result.passed else "FAIL")
+    return EXIT_OK if result.passed else EXIT_FAILED
+
+
 def _writable(flag: str, path: Path) -> None:
     """Fail early, before a long simulation, when an output path cannot be written."""
     folder = path.parent if str(path.parent) else Path(".")
@@ -188,6 +217,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", metavar="FILE", help="write every logged signal as CSV")
     p.add_argument("--png", metavar="FILE", help="write time-series plots (PNG or SVG by suffix)")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("verify", help="check a controller against its requirements (CI)")
+    p.add_argument("spec", nargs="?", metavar="SPEC",
+                   help="spec YAML (default: the paper's LQR 4-state with standard requirements)")
+    p.add_argument("--json", metavar="FILE", help="JSON result (default OUT/NAME.json)")
+    p.add_argument("--junit", metavar="FILE", help="JUnit XML (default OUT/NAME.junit.xml)")
+    p.add_argument("--out", default="out/verify", metavar="DIR",
+                   help="report folder: NAME.md, NAME.html, figures (default out/verify)")
+    p.set_defaults(func=_cmd_verify)
     return parser
 
 

@@ -628,9 +628,16 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ParamsError(f"{key_path}: expected a whole number, got {value!r}")
         elif typing.get_origin(base) in (list, typing.List):
-            if not isinstance(value, list) or not all(
-                    isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-                raise ParamsError(f"{key_path}: expected a list of numbers, got {value!r}")
+            (item,) = typing.get_args(base)
+            if not isinstance(value, list):
+                raise ParamsError(f"{key_path}: expected a list, got {value!r}")
+            for i, v in enumerate(value):
+                if dc.is_dataclass(item):
+                    _check_against_schema(v, item, f"{key_path}[{i}]")
+                elif item is str and not isinstance(v, str):
+                    raise ParamsError(f"{key_path}[{i}]: expected a string, got {v!r}")
+                elif item is float and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                    raise ParamsError(f"{key_path}: expected a list of numbers, got {value!r}")
 
 
 def _safe_yaml(text: str, source: str) -> object:

@@ -103,3 +103,19 @@ def test_pi_disabled_gives_zero_and_resets():
 def test_controller_rejects_wrong_gain_count():
     with pytest.raises(ValueError, match="controller.K"):
         StateFeedbackController(FeedbackGains("lqr4", np.zeros(3), 0.0, 0.005, 0), 0.0, 0.04)
+
+
+def test_equivalent_state_feedback_of_the_siso_loop():
+    """The closed loop of LQR3 + P position loop (paper Fig. 3) built two ways:
+    the SISO transfer function G(s) closed by Kp, and the equivalent 4-state gain."""
+    import control
+
+    from edubal_drake.analysis.design import design_lqr3, equivalent_state_feedback, siso_plant
+
+    K3 = design_lqr3(MODEL).ravel()
+    gains = FeedbackGains("lqr3_siso", K3, 0.58, 0.005, 0)
+    K = equivalent_state_feedback(gains, 0.04).reshape(1, 4)
+    eig_state = np.sort_complex(np.linalg.eigvals(MODEL.A - MODEL.B @ K))
+    G = siso_plant(MODEL, K3)
+    eig_tf = np.sort_complex(control.poles(control.feedback(0.58 * G, 1)))
+    assert eig_state == pytest.approx(eig_tf, rel=1e-6, abs=1e-9)

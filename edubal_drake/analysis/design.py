@@ -34,6 +34,7 @@ __all__ = [
     "delay_augment",
     "dlqr",
     "controller_gains",
+    "equivalent_state_feedback",
     "critical_gain",
     "MotorPiDesign",
     "design_motor_pi",
@@ -261,3 +262,19 @@ def controller_gains(config, model: LinearModel):
             K = dlqr(Ad, Bd, Q, R).ravel()
     return FeedbackGains(kind=config.type, K=K, kp_position=config.kp_position, period=period,
                          delay_samples=config.delay_samples)
+
+
+def equivalent_state_feedback(gains, wheel_radius: float) -> np.ndarray:
+    """The 4-state gain (u = -K x, x = (phi, phi_d, theta, theta_d)) that a controller applies.
+
+    ``lqr4`` is already one. ``lqr3_siso`` applies
+    u = -K3 (phi_d, theta - theta_ref, theta_d) with theta_ref = Kp (p_ref - r (phi + theta)),
+    i.e. K = (K3[1] Kp r, K3[0], K3[1] (1 + Kp r), K3[2]) for p_ref = 0. A delayed-input
+    entry (delay-augmented design) is kept at the end.
+    """
+    K = np.asarray(gains.K, dtype=float).ravel()
+    if gains.kind == "lqr4":
+        return K
+    kp, r = gains.kp_position, wheel_radius
+    K4 = np.array([K[1] * kp * r, K[0], K[1] * (1 + kp * r), K[2]])
+    return np.concatenate([K4, K[3:]])

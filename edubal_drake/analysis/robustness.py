@@ -245,21 +245,25 @@ def monte_carlo(params: Params, uncertain: list[Uncertain], K: np.ndarray, n: in
 
 
 def _margin_samples(params, samples, K, rate_hz, delay, count):
-    from .margins import analyse_margins
+    """Plant-input margins (gain, phase, disk) of the first ``count`` samples."""
     from .linearize import closed_form_model
+    from .margins import _loop_systems, loop_margins
 
     out = {"gain_margin_lower_db": [], "gain_margin_upper_db": [], "phase_margin_deg": [],
            "disk_margin": []}
-    for i in range(min(count, len(next(iter(samples.values()))))):
+    n = len(next(iter(samples.values())))
+    for i in range(min(count, n)):
         p = _params_with(params, {k: v[i] for k, v in samples.items() if not k.startswith("controller.")})
-        rate = samples.get("controller.rate_hz", [rate_hz])[i if "controller.rate_hz" in samples else 0]
-        d = int(samples.get("controller.delay_samples", [delay])[i if "controller.delay_samples" in samples else 0])
-        loop = analyse_margins(closed_form_model(p), K, None if rate is None else 1.0 / rate,
-                               d if rate is not None else 0).loops[0]
-        out["gain_margin_lower_db"].append(loop.gain_margin_lower_db)
-        out["gain_margin_upper_db"].append(loop.gain_margin_upper_db)
-        out["phase_margin_deg"].append(loop.phase_margin_deg)
-        out["disk_margin"].append(loop.disk_margin)
+        rate = float(samples["controller.rate_hz"][i]) if "controller.rate_hz" in samples else rate_hz
+        d = int(samples["controller.delay_samples"][i]) if "controller.delay_samples" in samples else delay
+        period = None if rate is None else 1.0 / rate
+        loops, _ = _loop_systems(closed_form_model(p), K, period, d if period else 0)
+        _, A, B, Kl = loops[0]
+        m = loop_margins("plant input", A, B, Kl, period or 0.0)
+        out["gain_margin_lower_db"].append(m.gain_margin_lower_db)
+        out["gain_margin_upper_db"].append(m.gain_margin_upper_db)
+        out["phase_margin_deg"].append(m.phase_margin_deg)
+        out["disk_margin"].append(m.disk_margin)
     return {k: np.array(v) for k, v in out.items()}
 
 

@@ -1,0 +1,454 @@
+"""``edubal verify``: a controller and its requirements -> pass/fail checks and a report.
+
+A SPEC (YAML) names the controller, the parameters and their uncertainty,
+and the requirements::
+
+    name: paper-lqr4
+    controller: {type: lqr4, rate_hz: 200, delay_samples: 1}
+    params: {robot: {l: 0.0857}}            # optional, same keys as a parameter file
+    uncertainty:
+      - {key: robot.l, low: 0.080, high: 0.095}
+      - {key: servo.t_em, low: 0.08, high: 0.12}
+    monte_carlo: {samples: 20000, seed: 0}
+    requirements:
+      gain_margin_upper_db: 6        # at the plant input, sampled-data loop
+      gain_margin_lower_db: 3        # tolerated gain reduction, dB (the plant is unstable)
+      phase_margin_deg: 30
+      delay_margin_samples: 1
+      disk_margin: 0.3
+      multiloop_disk_margin: 0.1
+      stable_over_box: true          # worst-case search over the uncertainty box
+      min_stability_probability: 0.99
+      scenarios: [paper-fig7]
+
+Margins are those of the loop the firmware really runs: sampled at the
+controller rate with its compute delay (``analysis.margins``). Every
+requirement becomes one :class:`Requirement` check; the report lists the
+value, the limit and the verdict, in Markdown, HTML (with figures), JSON
+and JUnit XML. Exit codes of the CLI: 0 all pass, 1 any fails, 2 bad input.
+
+No ``from __future__ import annotations`` here: Drake's YAML loader reads the
+spec dataclasses' field types at run time.
+"""
+
+
+import dataclasses as dc
+import html
+import json
+import math
+import time
+import typing
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .params import ControllerConfig, Params, ParamsError
+
+__all__ = ["Spec", "load_spec", "run_verification", "VerificationResult", "Requirement",
+           "DEFAULT_SPEC"]
+
+
+@dc.dataclass
+class UncertainSpec:
+    key: str = ""
+    low: float = 0.0
+    high: float = 0.0
+    distribution: str = "uniform"
+    std: typing.Optional[float] = None
+
+
+@dc.dataclass
+class MonteCarloSpec:
+    samples: int = 10000
+    seed: int = 0
+
+
+@dc.dataclass
+class Requirements:
+    gain_margin_upper_db: typing.Optional[float] = None
+    gain_margin_lower_db: typing.Optional[float] = None
+    phase_margin_deg: typing.Optional[float] = None
+    delay_margin_samples: typing.Optional[float] = None
+    disk_margin: typing.Optional[float] = None
+    multiloop_disk_margin: typing.Optional[float] = None
+    stable_over_box: bool = False
+    min_stability_probability: typing.Optional[float] = None
+    scenarios: typing.List[str] = dc.field(default_factory=list)
+
+
+@dc.dataclass
+class Spec:
+    """A verification specification (see the module docstring)."""
+
+    name: str = "controller"
+    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
+    params: typing.Dict[str, typing.Dict[str, typing.Any]] = dc.field(default_factory=dict)
+    uncertainty: typing.List[UncertainSpec] = dc.field(default_factory=list)
+    monte_carlo: MonteCarloSpec = dc.field(default_factory=MonteCarloSpec)
+    requirements: Requirements = dc.field(default_factory=Requirements)
+
+
+#: The spec ``make verify`` uses without a SPEC: the paper's full-state controller.
+DEFAULT_SPEC = """
+name: paper-lqr4
+controller: {type: lqr4, rate_hz: 200, delay_samples: 1, design: dlqr}
+uncertainty:
+  - {key: robot.l, low: 0.075, high: 0.095}
+  - {key: robot.m, low: 0.85, high: 1.05}
+  - {key: servo.t_em, low: 0.085, high: 0.115}
+  - {key: servo.K, low: 0.9, high: 1.1}
+monte_carlo: {samples: 20000, seed: 0}
+requirements:
+  gain_margin_upper_db: 6
+  gain_margin_lower_db: 3
+  phase_margin_deg: 30
+  delay_margin_samples: 1
+  disk_margin: 0.3
+  multiloop_disk_margin: 0.1
+  stable_over_box: true
+  min_stability_probability: 0.999
+  scenarios: [paper-fig7]
+"""
+
+
+def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
+    """Load and validate a spec; :class:`ParamsError` names the bad key."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    from .params import _check_against_schema, _safe_yaml
+
+    source = "<default spec>" if path is None else str(path)
+    if text is None:
+        if path is None:
+            text = DEFAULT_SPEC
+        else:
+            try:
+                text = Path(path).read_text()
+            except FileNotFoundError:
+                raise ParamsError(f"{path}: no such spec file; check the path") from None
+            except (OSError, UnicodeDecodeError) as err:
+                raise ParamsError(f"{path}: cannot read spec ({err.__class__.__name__})") from None
+    data = _safe_yaml(text, source)
+    if not isinstance(data, dict):
+        raise ParamsError(f"{source}: expected a mapping at the top level")
+    params_data = data.get("params", {}) or {}
+    rest = {k: v for k, v in data.items() if k != "params"}
+    try:
+        _check_against_schema(rest, Spec, "")
+        _check_against_schema(params_data, Params, "params")
+    except ParamsError as err:
+        raise ParamsError(f"{source}: {err}") from None
+    spec = yaml_load_typed(schema=Spec, data=yaml.safe_dump(rest), defaults=Spec())
+    spec.params = params_data
+    try:
+        spec.controller.validate()
+        _build_params(spec)
+        _uncertain(spec)
+        from .scenarios import SCENARIOS
+
+        for name in spec.requirements.scenarios:
+            if name not in SCENARIOS:
+                raise ParamsError(f"requirements.scenarios: unknown {name!r}; "
+                                  f"choose from {', '.join(SCENARIOS)}")
+        if spec.monte_carlo.samples < 1:
+            raise ParamsError("monte_carlo.samples: must be >= 1")
+        if spec.requirements.min_stability_probability is not None and not spec.uncertainty:
+            raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")
+        if spec.requirements.stable_over_box and not spec.uncertainty:
+            raise ParamsError("requirements.stable_over_box: needs an uncertainty list")
+    except ParamsError as err:
+        raise ParamsError(f"{source}: {err}") from None
+    return spec
+
+
+def _build_params(spec: Spec) -> Params:
+    from .params import params_from_yaml_text
+
+    return params_from_yaml_text(yaml.safe_dump(spec.params), source="params")
+
+
+def _uncertain(spec: Spec):
+    from .analysis.robustness import Uncertain
+
+    out = []
+    for i, u in enumerate(spec.uncertainty):
+        try:
+            out.append(Uncertain(u.key, u.low, u.high, u.distribution, u.std))
+        except ValueError as err:
+            raise ParamsError(f"uncertainty[{i}]: {err}") from None
+    return out
+
+
+@dc.dataclass
+class Requirement:
+    """One checked requirement."""
+
+    name: str
+    value: str
+    limit: str
+    passed: bool
+    detail: str = ""
+    seconds: float = 0.0
+
+
+@dc.dataclass
+class VerificationResult:
+    """All checks of one spec, and the data behind them."""
+
+    spec: Spec
+    requirements: list
+    data: dict
+    figures: dict = dc.field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return all(r.passed for r in self.requirements)
+
+    # ---------------------------------------------------------------- reports
+    def to_json(self) -> dict:
+        return {"name": self.spec.name, "passed": self.passed,
+                "requirements": [dc.asdict(r) for r in self.requirements], "data": self.data}
+
+    def to_markdown(self) -> str:
+        lines = [f"# Verification: {self.spec.name}", "",
+                 f"**{'PASS' if self.passed else 'FAIL'}**: "
+                 f"{sum(r.passed for r in self.requirements)} of {len(self.requirements)} "
+                 "requirements hold.", "",
+                 f"Controller: `{json.dumps(dc.asdict(self.spec.controller))}`", "",
+                 "| requirement | value | limit | verdict | detail |", "|---|---|---|---|---|"]
+        for r in self.requirements:
+            lines.append(f"| {r.name} | {r.value} | {r.limit} | {'pass' if r.passed else '**FAIL**'} "
+                         f"| {r.detail} |")
+        margins = self.data.get("margins", {})
+        if margins:
+            lines += ["", "## Margins at every loop-breaking point (sampled-data loop)", "",
+                      "| loop | GM lower [dB] | GM upper [dB] | PM [deg] | delay margin [s] | "
+                      "[samples] | disk margin |", "|---|---|---|---|---|---|---|"]
+            for loop in margins["loops"]:
+                samples = loop["delay_margin_samples"]
+                lines.append(
+                    f"| {loop['loop']} | {loop['gain_margin_lower_db']:.2f} | "
+                    f"{loop['gain_margin_upper_db']:.2f} | {loop['phase_margin_deg']:.1f} | "
+                    f"{loop['delay_margin_s']:.4f} | "
+                    f"{'' if samples is None else f'{samples:.2f}'} | {loop['disk_margin']:.3f} |")
+            lines.append(f"\nMulti-loop disk margin (D-scaled bound): "
+                         f"{margins['multiloop_disk_margin']:.3f}")
+        for title, name in self.figures.items():
+            lines += ["", f"![{title}]({name})"]
+        return "\n".join(lines) + "\n"
+
+    def to_html(self) -> str:
+        rows = "".join(
+            f"<tr class='{'ok' if r.passed else 'bad'}'><td>{html.escape(r.name)}</td>"
+            f"<td>{html.escape(r.value)}</td><td>{html.escape(r.limit)}</td>"
+            f"<td>{'pass' if r.passed else 'FAIL'}</td><td>{html.escape(r.detail)}</td></tr>"
+            for r in self.requirements)
+        figures = "".join(f"<figure><img src='{html.escape(n)}' alt='{html.escape(t)}'>"
+                          f"<figcaption>{html.escape(t)}</figcaption></figure>"
+                          for t, n in self.figures.items())
+        verdict = "PASS" if self.passed else "FAIL"
+        return f"""<!doctype html><html><head><meta charset="utf-8">
+<title>EduBal verification: {html.escape(self.spec.name)}</title>
+<style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:4px 8px}} tr.ok td:nth-child(4){{color:#1a7f37}}
+tr.bad td:nth-child(4){{color:#cf222e;font-weight:bold}} img{{max-width:640px}}</style></head>
+<body><h1>EduBal verification: {html.escape(self.spec.name)} - {verdict}</h1>
+<table><tr><th>requirement</th><th>value</th><th>limit</th><th>verdict</th><th>detail</th></tr>
+{rows}</table>{figures}</body></html>
+"""
+
+    def to_junit(self) -> str:
+        suite = ET.Element("testsuite", name=f"edubal-verify.{self.spec.name}",
+                           tests=str(len(self.requirements)),
+                           failures=str(sum(not r.passed for r in self.requirements)),
+                           time=f"{sum(r.seconds for r in self.requirements):.3f}")
+        for r in self.requirements:
+            case = ET.SubElement(suite, "testcase", classname=f"edubal.verify.{self.spec.name}",
+                                 name=r.name, time=f"{r.seconds:.3f}")
+            if not r.passed:
+                failure = ET.SubElement(case, "failure", message=f"{r.value} (limit {r.limit})")
+                failure.text = r.detail
+        suites = ET.Element("testsuites")
+        suites.append(suite)
+        return ET.tostring(suites, encoding="unicode", xml_declaration=True)
+
+
+def _fmt(x: float, unit: str = "") -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    if isinstance(x, float) and math.isinf(x):
+        return "inf"
+    return f"{x + 0.0:.4g}{unit}"  # + 0.0 turns -0 into 0
+
+
+def run_verification(spec: Spec, out: Path | None = None) -> VerificationResult:
+    """Evaluate every requirement of ``spec``; with ``out``, write figures there."""
+    from .analysis.design import controller_gains, equivalent_state_feedback
+    from .analysis.linearize import linearize_servo_plant
+    from .analysis.margins import analyse_margins
+    from .analysis.robustness import monte_carlo, worst_case
+
+    params = _build_params(spec)
+    ctrl = spec.controller
+    req = spec.requirements
+    model = linearize_servo_plant(params)
+    gains = controller_gains(ctrl, model)
+    K = equivalent_state_feedback(gains, params.robot.r)
+    checks: list[Requirement] = []
+    data: dict = {"gains": gains.K.tolist(), "equivalent_state_feedback": K.tolist()}
+
+    start = time.perf_counter()
+    margins = analyse_margins(model, K, gains.period, gains.delay_samples)
+    t_margins = time.perf_counter() - start
+    data["margins"] = margins.to_dict()
+    loop = margins.loops[0]
+    stable = loop.stable
+    checks.append(Requirement("nominal closed loop stable (sampled-data)", "stable" if stable
+                              else "UNSTABLE", "stable", stable, "all margins are gated by it",
+                              t_margins))
+
+    def margin_check(name, value, limit, unit, higher_is_better=True):
+        ok = stable and (value >= limit if higher_is_better else value <= limit)
+        checks.append(Requirement(name, _fmt(value, unit), f">= {limit:g}{unit}", bool(ok),
+                                  f"plant input, {1 / gains.period:g} Hz, delay "
+                                  f"{gains.delay_samples} sample(s)"))
+
+    if req.gain_margin_upper_db is not None:
+        margin_check("upper gain margin", loop.gain_margin_upper_db, req.gain_margin_upper_db, " dB")
+    if req.gain_margin_lower_db is not None:
+        margin_check("lower gain margin (gain reduction tolerated)", -loop.gain_margin_lower_db,
+                     req.gain_margin_lower_db, " dB")
+    if req.phase_margin_deg is not None:
+        margin_check("phase margin", loop.phase_margin_deg, req.phase_margin_deg, " deg")
+    if req.delay_margin_samples is not None:
+        margin_check("delay margin", loop.delay_margin_samples or 0.0, req.delay_margin_samples,
+                     " samples")
+    if req.disk_margin is not None:
+        margin_check("disk margin (plant input)", loop.disk_margin, req.disk_margin, "")
+    if req.multiloop_disk_margin is not None:
+        margin_check("multi-loop disk margin (all measured states)", margins.multiloop_disk_margin,
+                     req.multiloop_disk_margin, "")
+
+    uncertain = _uncertain(spec)
+    rate = 1.0 / gains.period
+    if req.stable_over_box:
+        start = time.perf_counter()
+        wc = worst_case(params, uncertain, K, rate,
+                        gains.delay_samples, seed=spec.monte_carlo.seed)
+        data["worst_case"] = {"values": wc.values, "measure": wc.measure,
+                              "evaluations": wc.evaluations}
+        checks.append(Requirement(
+            "stable over the uncertainty box (worst case)",
+            f"spectral radius - 1 = {wc.measure:.4g}", "< 0", not wc.destabilizing,
+            "worst point: " + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
+            time.perf_counter() - start))
+    mc = None
+    if req.min_stability_probability is not None or (uncertain and out is not None):
+        start = time.perf_counter()
+        mc = monte_carlo(params, uncertain, K,
+                         spec.monte_carlo.samples, spec.monte_carlo.seed, rate, gains.delay_samples,
+                         margin_samples=200 if out is not None else 0)
+        lo, hi = mc.confidence_interval()
+        data["monte_carlo"] = {"samples": mc.n, "seed": mc.seed,
+                               "stability_probability": mc.stability_probability,
+                               "confidence_interval_95": [lo, hi]}
+        if req.min_stability_probability is not None:
+            checks.append(Requirement(
+                "stability probability (Monte Carlo)", f"{mc.stability_probability:.5f}",
+                f">= {req.min_stability_probability:g}",
+                mc.stability_probability >= req.min_stability_probability,
+                f"{mc.n} samples, seed {mc.seed}, 95 % interval [{lo:.5f}, {hi:.5f}]",
+                time.perf_counter() - start))
+
+    if req.scenarios:
+        from .scenarios import run_scenario
+
+        for name in req.scenarios:
+            start = time.perf_counter()
+            run = run_scenario(name, params, ctrl)
+            failed = [c for c in run.checks if not c.passed]
+            checks.append(Requirement(
+                f"scenario {name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
+                "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
+                time.perf_counter() - start))
+
+    result = VerificationResult(spec, checks, data)
+    if out is not None:
+        result.figures = _figures(result, model, K, gains, mc, params, out)
+    return result
+
+
+def _figures(result, model, K, gains, mc, params, out: Path) -> dict:
+    """Nyquist of the sampled plant-input loop, Monte Carlo margin histograms, stability map."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .analysis.margins import _loop_systems, _response, frequency_grid
+    from .analysis.robustness import Uncertain, stability_map
+
+    out.mkdir(parents=True, exist_ok=True)
+    figures = {}
+    name = result.spec.name
+    loops, _ = _loop_systems(model, K, gains.period, gains.delay_samples)
+    _, A, B, Kl = loops[0]
+    omega = frequency_grid(A, gains.period)
+    L = _response(A, B, Kl, omega, gains.period)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.plot(L.real, L.imag, label="omega > 0")
+    ax.plot(L.real, -L.imag, "--", alpha=0.6, label="omega < 0")
+    ax.plot([-1], [0], "r+", ms=12, mew=2)
+    ax.set_xlim(-3, 1)
+    ax.set_ylim(-2.5, 2.5)
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.set_title(f"{name}: Nyquist at the plant input ({1 / gains.period:g} Hz, "
+                 f"delay {gains.delay_samples})", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / f"{name}_nyquist.png", dpi=110)
+    plt.close(fig)
+    figures["Nyquist diagram of the sampled-data loop at the plant input"] = f"{name}_nyquist.png"
+
+    if mc is not None and mc.margins:
+        fig, axes = plt.subplots(1, 3, figsize=(10, 3.2))
+        for ax, (key, label) in zip(axes, (("gain_margin_lower_db", "lower GM [dB]"),
+                                           ("phase_margin_deg", "phase margin [deg]"),
+                                           ("disk_margin", "disk margin"))):
+            values = mc.margins[key]
+            ax.hist(values[np.isfinite(values)], bins=30)
+            ax.set_xlabel(label)
+        axes[0].set_ylabel("samples")
+        fig.suptitle(f"{name}: margins over {len(mc.margins['disk_margin'])} Monte Carlo samples",
+                     fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out / f"{name}_margin_histograms.png", dpi=110)
+        plt.close(fig)
+        figures["Margin distributions (Monte Carlo)"] = f"{name}_margin_histograms.png"
+
+    xs, ys, m = stability_map(params, Uncertain("robot.l", 0.02, 0.3),
+                              Uncertain("servo.t_em", 0.02, 0.5), K, 1 / gains.period,
+                              gains.delay_samples, points=90)
+    from matplotlib.colors import TwoSlopeNorm
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    span = float(np.max(np.abs(m)))
+    cs = ax.contourf(xs, ys, m, levels=30, cmap="coolwarm",
+                     norm=TwoSlopeNorm(vmin=-span, vcenter=0.0, vmax=span))
+    ax.contour(xs, ys, m, levels=[0.0], colors="k", linewidths=2)
+    ax.contourf(xs, ys, m, levels=[0.0, span + 1], colors="none", hatches=["//"])
+    ax.plot(params.robot.l, params.servo.t_em, "w*", ms=12, mec="k", label="nominal")
+    fig.colorbar(cs, ax=ax, label="spectral radius - 1 (blue stable, red hatched unstable)")
+    ax.set_xlabel("l [m]")
+    ax.set_ylabel("t_EM [s]")
+    ax.set_title(f"{name}: stability map (black: boundary)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / f"{name}_stability_map.png", dpi=110)
+    plt.close(fig)
+    figures["Stability over l and t_EM"] = f"{name}_stability_map.png"
+    return figures

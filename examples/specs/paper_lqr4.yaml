@@ -1,0 +1,20 @@
+# The paper's full-state LQR (Sec. 3.2) as the firmware runs it: discrete LQR at 200 Hz with a
+# one-sample compute delay, checked over +-10 % parameter uncertainty.
+name: paper-lqr4
+controller: {type: lqr4, rate_hz: 200, delay_samples: 1, design: dlqr}
+uncertainty:
+  - {key: robot.l, low: 0.075, high: 0.095}
+  - {key: robot.m, low: 0.85, high: 1.05}
+  - {key: servo.t_em, low: 0.085, high: 0.115}
+  - {key: servo.K, low: 0.9, high: 1.1}
+monte_carlo: {samples: 20000, seed: 0}
+requirements:
+  gain_margin_upper_db: 6
+  gain_margin_lower_db: 3
+  phase_margin_deg: 30
+  delay_margin_samples: 1
+  disk_margin: 0.3
+  multiloop_disk_margin: 0.1
+  stable_over_box: true
+  min_stability_probability: 0.999
+  scenarios: [paper-fig7]
