@@ -157,7 +157,14 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         if path:
             _writable(flag, Path(path))
     _writable("--out", out / "report.md")
-    result = run_verification(spec, out)
+    if args.dask:
+        client = _dask_client(args.dask)
+        try:
+            result = run_verification(spec, out, executor=client.get_executor())
+        finally:
+            client.close()
+    else:
+        result = run_verification(spec, out)
     width = max(len(r.name) for r in result.requirements)
     print(f"verify {spec.name}:")
     for r in result.requirements:
@@ -171,6 +178,19 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     print(f"wrote {stem}.md, .html, .json and the JUnit XML")
     print("PASS" if result.passed else "FAIL")
     return EXIT_OK if result.passed else EXIT_FAILED
+
+
+def _dask_client(address: str):
+    """A Dask client for ``address``; one clear line when Dask or the scheduler is missing."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError("--dask: Dask is not installed; pip install 'edubal-drake[dask]'") from None
+    try:
+        return Client(address, timeout=10)
+    except (OSError, TimeoutError) as err:
+        raise InputError(f"--dask: no Dask scheduler at {address} ({err.__class__.__name__}); "
+                         "start one with 'dask scheduler' and 'dask worker'") from None
 
 
 def _writable(flag: str, path: Path) -> None:
@@ -225,6 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--junit", metavar="FILE", help="JUnit XML (default OUT/NAME.junit.xml)")
     p.add_argument("--out", default="out/verify", metavar="DIR",
                    help="report folder: NAME.md, NAME.html, figures (default out/verify)")
+    p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
+                   help="run the Monte Carlo sweep on a Dask cluster, e.g. tcp://host:8786")
     p.set_defaults(func=_cmd_verify)
     return parser
 

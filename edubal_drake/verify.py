@@ -283,8 +283,12 @@ def _fmt(x: float, unit: str = "") -> str:
     return f"{x + 0.0:.4g}{unit}"  # + 0.0 turns -0 into 0
 
 
-def run_verification(spec: Spec, out: Path | None = None) -> VerificationResult:
-    """Evaluate every requirement of ``spec``; with ``out``, write figures there."""
+def run_verification(spec: Spec, out: Path | None = None, executor=None) -> VerificationResult:
+    """Evaluate every requirement of ``spec``; with ``out``, write figures there.
+
+    ``executor`` (any ``concurrent.futures.Executor``, e.g. a Dask client's)
+    runs the Monte Carlo chunks.
+    """
     from .analysis.design import controller_gains, equivalent_state_feedback
     from .analysis.linearize import linearize_servo_plant
     from .analysis.margins import analyse_margins
@@ -349,7 +353,7 @@ def run_verification(spec: Spec, out: Path | None = None) -> VerificationResult:
         start = time.perf_counter()
         mc = monte_carlo(params, uncertain, K,
                          spec.monte_carlo.samples, spec.monte_carlo.seed, rate, gains.delay_samples,
-                         margin_samples=200 if out is not None else 0)
+                         executor=executor, margin_samples=200 if out is not None else 0)
         lo, hi = mc.confidence_interval()
         data["monte_carlo"] = {"samples": mc.n, "seed": mc.seed,
                                "stability_probability": mc.stability_probability,

@@ -98,3 +98,17 @@ def test_stability_map_shape_and_nominal_point():
 def test_bad_uncertainty_is_named(bad):
     with pytest.raises(ValueError, match="uncertainty"):
         Uncertain(**bad)
+
+
+def test_monte_carlo_on_a_local_dask_cluster():
+    """The same sweep on a Dask cluster (workers in other processes, over TCP) gives
+    bit-identical results."""
+    import distributed
+    serial = monte_carlo(P, BOX, K4, n=4000, seed=2, chunk_size=1000)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            assert cluster.scheduler_address.startswith("tcp://127.0.0.1")
+            on_dask = monte_carlo(P, BOX, K4, n=4000, seed=2, chunk_size=1000,
+                                  executor=client.get_executor())
+    assert np.array_equal(serial.measure, on_dask.measure)

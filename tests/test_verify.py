@@ -100,3 +100,9 @@ def test_cli_bad_spec_exit_2(tmp_path):
 def test_paper_specs_pass(tmp_path, name):
     result = run_cli("verify", str(SPECS / f"{name}.yaml"), "--out", str(tmp_path))
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_cli_dask_address_unreachable_exit_2(tmp_path):
+    result = run_cli("verify", "--dask", "tcp://127.0.0.1:9", "--out", str(tmp_path))
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "--dask" in result.stderr and "Traceback" not in result.stderr

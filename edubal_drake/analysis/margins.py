@@ -340,7 +340,6 @@ def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = No
     skew : float
         Disk-margin skew sigma (0 balanced, 1 sensitivity S, -1 complementary T).
     """
-    import control
 
     loops, (Ab, Bb, Kb, dt) = _loop_systems(model, K, period, delay_samples)
     results = [loop_margins(name, A, B, Kl, dt, skew) for name, A, B, Kl in loops]
