@@ -130,12 +130,85 @@ def bench_reduced_loop(duration: float = 10.0) -> None:
           f"max state difference {diff:.1e}")
 
 
+def bench_robustness() -> None:
+    """Batched linear stability checks per second (continuous and 200 Hz with a 1-sample delay)."""
+    from edubal_drake.analysis.design import controller_gains, design_lqr4
+    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.analysis.robustness import Uncertain, monte_carlo
+    from edubal_drake.params import ControllerConfig, Params
+
+    params = Params()
+    model = linearize_servo_plant(params)
+    box = [Uncertain("robot.l", 0.06, 0.11), Uncertain("servo.t_em", 0.07, 0.13),
+           Uncertain("robot.m", 0.8, 1.1)]
+    n = 100_000
+    for label, K, rate, delay in (
+            ("continuous", design_lqr4(model).ravel(), None, 0),
+            ("sampled 200 Hz, delay 1",
+             controller_gains(ControllerConfig(delay_samples=1), model).K, 200.0, 1)):
+        t = _best_of(lambda: monte_carlo(params, box, K, n=n, rate_hz=rate, delay_samples=delay,
+                                         chunk_size=20_000), repeat=2)
+        print(f"linear robustness checks, {label}: {n / t:10.0f} per second (target 50000)")
+
+
+def bench_nonlinear_monte_carlo(samples: int = 40, duration: float = 5.0) -> None:
+    """Nonlinear simulations (paper model, sampled LQR, C++ systems) per minute."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import MatrixGain, ZeroOrderHold
+
+    from edubal_drake.analysis.design import design_lqr4
+    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.analysis.nonlinear import paper_symbolic_system
+    from edubal_drake.params import Params, replace
+
+    nominal = Params()
+    K = design_lqr4(linearize_servo_plant(nominal)).ravel()
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    diverged = 0
+    for _ in range(samples):
+        p = replace(nominal, **{"robot.l": rng.uniform(0.07, 0.1), "servo.t_em": rng.uniform(0.08, 0.12)})
+        builder = DiagramBuilder()
+        plant = builder.AddSystem(paper_symbolic_system(p))
+        gain = builder.AddSystem(MatrixGain(-K.reshape(1, 4)))
+        hold = builder.AddSystem(ZeroOrderHold(5e-3, 1))
+        builder.Connect(plant.get_output_port(), gain.get_input_port())
+        builder.Connect(gain.get_output_port(), hold.get_input_port())
+        builder.Connect(hold.get_output_port(), plant.get_input_port())
+        simulator = Simulator(builder.Build())
+        x0 = np.radians([rng.uniform(-60, 60), 0.0, rng.uniform(-15, 15), 0.0])
+        simulator.get_mutable_context().SetContinuousState(x0)
+        simulator.AdvanceTo(duration)
+        diverged += int(abs(simulator.get_context().get_continuous_state_vector().GetAtIndex(2)) > 1)
+    wall = time.perf_counter() - start
+    print(f"nonlinear Monte Carlo ({duration:.0f} s each): {samples / wall * 60:8.0f} simulations "
+          f"per minute ({diverged} of {samples} fell)")
+
+
+def bench_verify() -> None:
+    """Wall time of `edubal verify` on the default spec (target 60 s)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "edubal_drake", "verify", "--out", out], check=True,
+                       capture_output=True)
+        print(f"edubal verify (default spec): {time.perf_counter() - start:6.1f} s wall (target 60 s)")
+
+
 def main() -> None:
     print("edubal-drake benchmarks (ratios are against a reference in this run)")
     bench_linearization()
     bench_reproduction()
     bench_reduced_loop()
     bench_full_loop()
+    bench_robustness()
+    bench_nonlinear_monte_carlo()
+    bench_verify()
+    print("region-of-attraction certificate: not implemented yet (see the issue tracker)")
 
 
 if __name__ == "__main__":
