@@ -89,15 +89,33 @@ def _numpy_reduced_loop(params, K, x0, duration, h=1e-3, control_period=5e-3):
     return out
 
 
-def bench_reduced_loop(duration: float = 10.0) -> None:
-    """Drake (SymbolicVectorSystem + ZeroOrderHold + MatrixGain, all C++) against numpy RK4."""
+def _reduced_loop(params, K, x0, log_period=None):
+    """Simulator of the paper's nonlinear model (C++ SymbolicVectorSystem) with u = -K x held
+    at 200 Hz (ZeroOrderHold, MatrixGain), from x0; and the state logger (or None)."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput, MatrixGain, ZeroOrderHold
 
+    from edubal_drake.analysis.nonlinear import paper_symbolic_system
+
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(paper_symbolic_system(params))
+    gain = builder.AddSystem(MatrixGain(-np.asarray(K).reshape(1, 4)))
+    hold = builder.AddSystem(ZeroOrderHold(5e-3, 1))
+    builder.Connect(plant.get_output_port(), gain.get_input_port())
+    builder.Connect(gain.get_output_port(), hold.get_input_port())
+    builder.Connect(hold.get_output_port(), plant.get_input_port())
+    log = LogVectorOutput(plant.get_output_port(), builder, log_period) if log_period else None
+    simulator = Simulator(builder.Build())
+    simulator.get_mutable_context().SetContinuousState(x0)
+    return simulator, log
+
+
+def bench_reduced_loop(duration: float = 10.0) -> None:
+    """Drake (SymbolicVectorSystem + ZeroOrderHold + MatrixGain, all C++) against numpy RK4."""
+
     from edubal_drake.analysis.design import design_lqr4
     from edubal_drake.analysis.linearize import linearize_servo_plant
-    from edubal_drake.analysis.nonlinear import paper_symbolic_system
     from edubal_drake.params import Params
 
     params = Params()
@@ -105,17 +123,7 @@ def bench_reduced_loop(duration: float = 10.0) -> None:
     x0 = np.radians([-55.0, 0.0, 5.0, 0.0])
 
     def drake_run():
-        builder = DiagramBuilder()
-        plant = builder.AddSystem(paper_symbolic_system(params))
-        gain = builder.AddSystem(MatrixGain(-K.reshape(1, 4)))
-        hold = builder.AddSystem(ZeroOrderHold(5e-3, 1))
-        builder.Connect(plant.get_output_port(), gain.get_input_port())
-        builder.Connect(gain.get_output_port(), hold.get_input_port())
-        builder.Connect(hold.get_output_port(), plant.get_input_port())
-        log = LogVectorOutput(plant.get_output_port(), builder, 5e-3)
-        diagram = builder.Build()
-        simulator = Simulator(diagram)
-        simulator.get_mutable_context().SetContinuousState(x0)
+        simulator, log = _reduced_loop(params, K, x0, log_period=5e-3)
         simulator.AdvanceTo(duration)
         return log.FindLog(simulator.get_context())
 
@@ -153,13 +161,9 @@ def bench_robustness() -> None:
 
 def bench_nonlinear_monte_carlo(samples: int = 40, duration: float = 5.0) -> None:
     """Nonlinear simulations (paper model, sampled LQR, C++ systems) per minute."""
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import MatrixGain, ZeroOrderHold
 
     from edubal_drake.analysis.design import design_lqr4
     from edubal_drake.analysis.linearize import linearize_servo_plant
-    from edubal_drake.analysis.nonlinear import paper_symbolic_system
     from edubal_drake.params import Params, replace
 
     nominal = Params()
@@ -169,16 +173,8 @@ def bench_nonlinear_monte_carlo(samples: int = 40, duration: float = 5.0) -> Non
     diverged = 0
     for _ in range(samples):
         p = replace(nominal, **{"robot.l": rng.uniform(0.07, 0.1), "servo.t_em": rng.uniform(0.08, 0.12)})
-        builder = DiagramBuilder()
-        plant = builder.AddSystem(paper_symbolic_system(p))
-        gain = builder.AddSystem(MatrixGain(-K.reshape(1, 4)))
-        hold = builder.AddSystem(ZeroOrderHold(5e-3, 1))
-        builder.Connect(plant.get_output_port(), gain.get_input_port())
-        builder.Connect(gain.get_output_port(), hold.get_input_port())
-        builder.Connect(hold.get_output_port(), plant.get_input_port())
-        simulator = Simulator(builder.Build())
         x0 = np.radians([rng.uniform(-60, 60), 0.0, rng.uniform(-15, 15), 0.0])
-        simulator.get_mutable_context().SetContinuousState(x0)
+        simulator, _ = _reduced_loop(p, K, x0)
         simulator.AdvanceTo(duration)
         diverged += int(abs(simulator.get_context().get_continuous_state_vector().GetAtIndex(2)) > 1)
     wall = time.perf_counter() - start

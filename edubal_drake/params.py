@@ -472,12 +472,7 @@ def load_controller(path: typing.Union[str, Path, None] = None,
         return ControllerConfig().validate()
     source = "<string>" if path is None else str(path)
     if text is None:
-        try:
-            text = Path(path).read_text()
-        except FileNotFoundError:
-            raise ParamsError(f"{path}: no such controller file; check the --controller path") from None
-        except (OSError, UnicodeDecodeError) as err:
-            raise ParamsError(f"{path}: cannot read controller file ({err.__class__.__name__})") from None
+        text = read_yaml_file(path, "controller file", "check the --controller path")
     data = _safe_yaml(text, source)
     try:
         _check_against_schema(data, ControllerFile, "")
@@ -640,6 +635,19 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
                     raise ParamsError(f"{key_path}: expected a list of numbers, got {value!r}")
 
 
+def read_yaml_file(path: typing.Union[str, Path], what: str, fix: str) -> str:
+    """Text of a YAML file; :class:`ParamsError` in one line when it is missing or unreadable.
+
+    ``what`` names the file's role ("parameter file"), ``fix`` the remedy for a missing one.
+    """
+    try:
+        return Path(path).read_text()
+    except FileNotFoundError:
+        raise ParamsError(f"{path}: no such {what}; {fix}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ParamsError(f"{path}: cannot read {what} ({err.__class__.__name__})") from None
+
+
 def _safe_yaml(text: str, source: str) -> object:
     """Parse YAML text; an empty document is an empty mapping."""
     try:
@@ -686,13 +694,7 @@ def load_params(path: str | Path | None = None) -> Params:
     """
     if path is None:
         return Params().validate()
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ParamsError(f"{path}: no such parameter file; check the --params path") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ParamsError(f"{path}: cannot read parameter file ({err.__class__.__name__})") from None
+    text = read_yaml_file(path, "parameter file", "check the --params path")
     return params_from_yaml_text(text, source=str(path))
 
 

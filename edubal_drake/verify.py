@@ -117,19 +117,11 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     """Load and validate a spec; :class:`ParamsError` names the bad key."""
     from pydrake.common.yaml import yaml_load_typed
 
-    from .params import _check_against_schema, _safe_yaml
+    from .params import _check_against_schema, _safe_yaml, read_yaml_file
 
     source = "<default spec>" if path is None else str(path)
     if text is None:
-        if path is None:
-            text = DEFAULT_SPEC
-        else:
-            try:
-                text = Path(path).read_text()
-            except FileNotFoundError:
-                raise ParamsError(f"{path}: no such spec file; check the path") from None
-            except (OSError, UnicodeDecodeError) as err:
-                raise ParamsError(f"{path}: cannot read spec ({err.__class__.__name__})") from None
+        text = DEFAULT_SPEC if path is None else read_yaml_file(path, "spec file", "check the path")
     data = _safe_yaml(text, source)
     if not isinstance(data, dict):
         raise ParamsError(f"{source}: expected a mapping at the top level")
