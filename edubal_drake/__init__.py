@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import importlib
 
-from .params import Params, ParamsError, load_params
+from .params import ControllerConfig, Params, ParamsError, load_controller, load_params
 
 __version__ = "0.1.0"
 
@@ -33,9 +33,25 @@ _LAZY = {
     "design_motor_pi": "edubal_drake.analysis.design",
     "identify_first_order": "edubal_drake.analysis.identify",
     "reproduce": "edubal_drake.analysis.reproduce",
+    "controller_gains": "edubal_drake.analysis.design",
+    "analyse_margins": "edubal_drake.analysis.margins",
+    "Uncertain": "edubal_drake.analysis.robustness",
+    "monte_carlo": "edubal_drake.analysis.robustness",
+    "worst_case": "edubal_drake.analysis.robustness",
+    "stability_map": "edubal_drake.analysis.robustness",
+    "make_station": "edubal_drake.station",
+    "StationOptions": "edubal_drake.station",
+    "make_firmware": "edubal_drake.firmware",
+    "build_closed_loop": "edubal_drake.closed_loop",
+    "simulate": "edubal_drake.closed_loop",
+    "SCENARIOS": "edubal_drake.scenarios",
+    "run_scenario": "edubal_drake.scenarios",
+    "load_spec": "edubal_drake.verify",
+    "run_verification": "edubal_drake.verify",
 }
 
-__all__ = ["Params", "ParamsError", "load_params", "__version__", *_LAZY]
+__all__ = ["Params", "ParamsError", "ControllerConfig", "load_params", "load_controller",
+           "__version__", *_LAZY]
 
 
 def __getattr__(name: str):

@@ -108,3 +108,10 @@ def test_shipped_template_is_the_papers():
 
     text = resources.files("edubal_drake.data").joinpath("paper.yaml").read_text()
     assert params_from_yaml_text(text) == Params()
+
+
+def test_public_api_resolves():
+    import edubal_drake
+
+    for name in edubal_drake.__all__:
+        assert getattr(edubal_drake, name) is not None, name
