@@ -17,6 +17,7 @@ and the requirements::
       delay_margin_samples: 1
       disk_margin: 0.3
       multiloop_disk_margin: 0.1
+      disk_skew: 0.0                 # 0 balanced, 1 sensitivity S, -1 complementary T
       stable_over_box: true          # worst-case search over the uncertainty box
       min_stability_probability: 0.99
       scenarios: [paper-fig7]
@@ -67,6 +68,7 @@ class MonteCarloSpec:
 
 @dc.dataclass
 class Requirements:
+    disk_skew: float = 0.0
     gain_margin_upper_db: typing.Optional[float] = None
     gain_margin_lower_db: typing.Optional[float] = None
     phase_margin_deg: typing.Optional[float] = None
@@ -144,6 +146,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
             if name not in SCENARIOS:
                 raise ParamsError(f"requirements.scenarios: unknown {name!r}; "
                                   f"choose from {', '.join(SCENARIOS)}")
+        if not -1.0 <= spec.requirements.disk_skew <= 1.0:
+            raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
         if spec.monte_carlo.samples < 1:
             raise ParamsError("monte_carlo.samples: must be >= 1")
         if spec.requirements.min_stability_probability is not None and not spec.uncertainty:
@@ -296,7 +300,7 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     data: dict = {"gains": gains.K.tolist(), "equivalent_state_feedback": K.tolist()}
 
     start = time.perf_counter()
-    margins = analyse_margins(model, K, gains.period, gains.delay_samples)
+    margins = analyse_margins(model, K, gains.period, gains.delay_samples, skew=req.disk_skew)
     t_margins = time.perf_counter() - start
     data["margins"] = margins.to_dict()
     loop = margins.loops[0]

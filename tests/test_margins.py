@@ -124,3 +124,11 @@ def test_sampling_costs_margin(continuous):
     assert sampled.loops[0].phase_margin_deg < continuous.loops[0].phase_margin_deg
     assert math.isfinite(sampled.loops[0].gain_margin_upper)  # sampling bounds the upper GM
     assert math.isinf(continuous.loops[0].gain_margin_upper)
+
+
+def test_disk_margin_with_skew_one_is_the_inverse_sensitivity_peak():
+    """sigma = 1: alpha = 1 / max_w |S(j w)|, S = 1 / (1 + L), computed here independently."""
+    report = analyse_margins(MODEL, K4, skew=1.0)
+    omega = frequency_grid(MODEL.A, 0.0)
+    L = np.array([(K4 @ np.linalg.solve(1j * w * np.eye(4) - MODEL.A, MODEL.B))[0, 0] for w in omega])
+    assert report.loops[0].disk_margin == pytest.approx(1 / np.max(np.abs(1 / (1 + L))), rel=1e-9)

@@ -79,6 +79,7 @@ def test_bad_controller_fails_with_exit_1(tmp_path):
     ("requirements: {scenarios: [moonwalk]}\n", "requirements.scenarios"),
     ("requirements: {stable_over_box: true}\n", "stable_over_box"),
     ("name: x\nbogus: 1\n", "bogus"),
+    ("requirements: {disk_skew: 2}\n", "disk_skew"),
 ])
 def test_bad_specs_name_the_key(text, key):
     with pytest.raises(ParamsError, match=key.replace("[", r"\[").replace("]", r"\]")):
