@@ -35,6 +35,7 @@ __all__ = [
     "params_from_yaml_text",
     "dump_params",
     "replace",
+    "copy_params",
     "FirmwareParams",
     "SupervisorParams",
     "SensorParams",
@@ -705,11 +706,20 @@ def dump_params(params: Params) -> str:
     return yaml_dump_typed(params)
 
 
-def replace(params: Params, **changes: float) -> Params:
-    """Return a copy with dotted-key changes, e.g. ``replace(p, **{"robot.l": 0.09})``."""
-    sections = {f.name: getattr(params, f.name) for f in dc.fields(params)}
-    for dotted, value in changes.items():
+def copy_params(params: Params, changes: typing.Optional[dict] = None) -> Params:
+    """An independent copy (every section copied) with dotted-key changes, not validated.
+
+    ``copy_params(p, {"robot.l": 0.09})``; scenarios and sweeps then modify
+    the copy without touching the caller's parameters.
+    """
+    sections = {f.name: dc.replace(getattr(params, f.name)) for f in dc.fields(params)}
+    for dotted, value in (changes or {}).items():
         section, key = dotted.split(".")
         sections[section] = dc.replace(sections[section], **{key: value})
-    return Params(**sections).validate()
+    return Params(**sections)
+
+
+def replace(params: Params, **changes: float) -> Params:
+    """A validated copy with dotted-key changes, e.g. ``replace(p, **{"robot.l": 0.09})``."""
+    return copy_params(params, changes).validate()
 

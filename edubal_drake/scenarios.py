@@ -36,7 +36,7 @@ from typing import Callable
 import numpy as np
 
 from .closed_loop import SimulationResult, build_closed_loop, simulate
-from .params import ControllerConfig, Params
+from .params import ControllerConfig, Params, copy_params
 from .station import StationOptions
 
 __all__ = ["Check", "Scenario", "ScenarioRun", "SCENARIOS", "get_scenario", "run_scenario"]
@@ -115,10 +115,6 @@ class ScenarioRun:
             "tilt_rate_deg_s": math.degrees(rms(r.get("theta_dot_hat_raw"), r.get("theta_dot"))),
             "wheel_speed_rad_s": rms(r.get("phi_dot_hat"), wheel_true),
         }
-
-
-def _copy(params: Params) -> Params:
-    return Params(**{f.name: dc.replace(getattr(params, f.name)) for f in dc.fields(params)})
 
 
 def _max_abs(values: np.ndarray, mask: np.ndarray) -> float:
@@ -374,11 +370,8 @@ UNEVEN_SPEED = 0.3
 def _checks_uneven(result: SimulationResult, params: Params, controller: ControllerConfig):
     theta = _theta_dev(result, params)
     # Reference: the same drive on a flat floor.
-    flat = SCENARIOS["uneven"]
-    options = flat.station(params)
-    options.bumps = []
-    reference = simulate(build_closed_loop(params, controller, options, flat.commands),
-                         float(result.time[-1]))
+    reference = _simulate(SCENARIOS["uneven"], params, controller, float(result.time[-1]), None,
+                          bumps=[])
     n = min(len(reference.time), len(result.time))
     extra = float(np.abs(theta[:n] - _theta_dev(reference, params)[:n]).max())
     travelled = float(result.get("x")[-1] - result.get("x")[0])
@@ -438,7 +431,7 @@ def limit_cycle(result: SimulationResult, t_from: float) -> tuple[float, float]:
 
 def _checks_backlash(result: SimulationResult, params: Params, controller: ControllerConfig):
     # Reference: the same run without backlash.
-    ref_params = _copy(params)
+    ref_params = copy_params(params)
     ref_params.motor.backlash_deg = 0.0
     reference = _simulate(SCENARIOS["backlash"], ref_params, controller, result.time[-1], None)
     amp, freq = limit_cycle(result, 2.0)
@@ -521,9 +514,9 @@ def get_scenario(name: str) -> Scenario:
 
 
 def _simulate(scenario: Scenario, params: Params, controller: ControllerConfig, duration: float,
-              meshcat) -> SimulationResult:
-    options = scenario.station(params)
-    options.meshcat = meshcat
+              meshcat, **station_changes) -> SimulationResult:
+    """Simulate ``scenario``; ``station_changes`` override its station options (references)."""
+    options = dc.replace(scenario.station(params), meshcat=meshcat, **station_changes)
     loop = build_closed_loop(params, controller, options, scenario.commands)
     return simulate(loop, duration, meshcat=meshcat)
 
@@ -547,7 +540,7 @@ def run_scenario(name: str, params: Params | None = None, controller: Controller
         Record the run for an HTML export.
     """
     scenario = get_scenario(name)
-    params = _copy(params or Params())
+    params = copy_params(params or Params())
     scenario.configure(params)
     params.validate()
     controller = controller or scenario.controller

@@ -100,7 +100,6 @@ class Station:
     scene_graph: object
     options: StationOptions
     params: Params
-    motors: object
 
     def set_initial_state(self, root_context) -> None:
         """Place the robot on the ground at the options' initial pitch and wheel angle.
@@ -134,12 +133,20 @@ class Station:
             [-g * math.sin(theta), 0.0, g * math.cos(theta)])
 
 
+def _not_deformable_warning(record) -> bool:
+    return "deformable" not in record.getMessage().lower()
+
+
 def _quiet_drake_warnings():
-    """Drake warns about deformable contact when a HalfSpace is registered; harmless here."""
+    """Drake warns about deformable contact when a HalfSpace is registered; harmless here.
+
+    Installs the filter once, however many stations are built.
+    """
     import logging
 
-    logging.getLogger("drake").addFilter(
-        lambda record: "deformable" not in record.getMessage().lower())
+    drake_log = logging.getLogger("drake")
+    if _not_deformable_warning not in drake_log.filters:
+        drake_log.addFilter(_not_deformable_warning)
     warnings.filterwarnings("ignore", message=".*deformable.*")
 
 
@@ -390,4 +397,4 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
     builder.ExportOutput(motors.GetOutputPort("motor_current"), "motor_current")
     diagram = builder.Build()
     diagram.set_name("edubal_station")
-    return Station(diagram, plant, scene_graph, options, params, motors)
+    return Station(diagram, plant, scene_graph, options, params)

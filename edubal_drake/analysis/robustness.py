@@ -21,14 +21,13 @@ with an optional progress callback.
 
 from __future__ import annotations
 
-import dataclasses as dc
 import math
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from ..params import Params
+from ..params import Params, copy_params
 
 __all__ = ["Uncertain", "UNCERTAIN_KEYS", "stability_measure", "monte_carlo", "worst_case",
            "stability_map", "MonteCarloResult", "WorstCaseResult"]
@@ -253,7 +252,8 @@ def _margin_samples(params, samples, K, rate_hz, delay, count):
            "disk_margin": []}
     n = len(next(iter(samples.values())))
     for i in range(min(count, n)):
-        p = _params_with(params, {k: v[i] for k, v in samples.items() if not k.startswith("controller.")})
+        p = copy_params(params, {k: float(v[i]) for k, v in samples.items()
+                                 if not k.startswith("controller.")})
         rate = float(samples["controller.rate_hz"][i]) if "controller.rate_hz" in samples else rate_hz
         d = int(samples["controller.delay_samples"][i]) if "controller.delay_samples" in samples else delay
         period = None if rate is None else 1.0 / rate
@@ -265,14 +265,6 @@ def _margin_samples(params, samples, K, rate_hz, delay, count):
         out["phase_margin_deg"].append(m.phase_margin_deg)
         out["disk_margin"].append(m.disk_margin)
     return {k: np.array(v) for k, v in out.items()}
-
-
-def _params_with(params: Params, changes: dict[str, float]) -> Params:
-    sections = {f.name: dc.replace(getattr(params, f.name)) for f in dc.fields(params)}
-    for key, value in changes.items():
-        section, name = key.split(".")
-        setattr(sections[section], name, float(value))
-    return Params(**sections)
 
 
 # ---------------------------------------------------------------------------- worst case

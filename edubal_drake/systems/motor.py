@@ -106,18 +106,12 @@ class Gearmotors(LeafSystem):
         x0[:2] = self._half_gap
         self._state = self.DeclareDiscreteState(BasicVector(x0))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareStateOutputPort("motor_state", self._state)
         self.DeclareVectorOutputPort("wheel_torque", 2, self._calc_torque,
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("motor_current", 2, self._calc_current,
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("gearbox_output_angle_offset", 2, self._calc_gap,
                                      prerequisites_of_calc={self.xd_ticket()})
-
-    @property
-    def constants(self) -> MotorConstants:
-        """The derived electrical constants."""
-        return self._c
 
     def _update(self, context, state):
         x = context.get_discrete_state(self._state).get_value()

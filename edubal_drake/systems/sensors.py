@@ -44,11 +44,6 @@ class EncoderQuantizer(LeafSystem):
         self._offset = self.DeclareVectorInputPort("gearbox_offset", 2)
         self.DeclareVectorOutputPort("wheel_angle_measured", 2, self._calc)
 
-    @property
-    def resolution(self) -> float:
-        """Angle per count [rad]."""
-        return self._q
-
     def _calc(self, context, output):
         motor_side = self._angle.Eval(context) + self._offset.Eval(context)
         output.SetFromVector(np.floor(motor_side / self._q) * self._q)
