@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify paper figures scenarios screenshot chromium robust bench clean
+.PHONY: venv lint test test-slow verify paper figures scenarios screenshot chromium robust roa bench clean
 
 venv: $(STAMP)
 
@@ -49,7 +49,11 @@ robust: venv
 	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_lqr4.yaml --out $(OUT)/verify
 	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_siso.yaml --out $(OUT)/verify
 
-verify: paper figures scenarios screenshot robust
+# The certified region of attraction of the paper's LQR against simulation -> out/roa_slices.png.
+roa: venv
+	MPLBACKEND=Agg $(PY) analysis/region_of_attraction.py --out $(OUT)
+
+verify: paper figures scenarios screenshot robust roa
 
 bench: venv
 	$(PY) benchmarks/run.py

@@ -195,6 +195,65 @@ def bench_verify() -> None:
         print(f"edubal verify (default spec): {time.perf_counter() - start:6.1f} s wall (target 60 s)")
 
 
+def _drake_roa_taylor(params, K, P):
+    """Drake's RegionOfAttraction on the Taylor-3 closed loop (no saturation), same quadratic V."""
+    import math
+
+    from pydrake.symbolic import TaylorExpand, Variable, cos, sin
+    from pydrake.systems.analysis import RegionOfAttraction, RegionOfAttractionOptions
+    from pydrake.systems.primitives import SymbolicVectorSystem
+
+    from edubal_drake.analysis.nonlinear import paper_dynamics
+
+    x = [Variable(n) for n in ("phi", "phi_d", "theta", "theta_d")]
+    u = -sum(K[i] * x[i] for i in range(4))
+    f = paper_dynamics(params, x, u, sin=sin, cos=cos)
+    env = {xi: 0.0 for xi in x}
+    f3 = [TaylorExpand(fi, env, 3) for fi in f]
+    system = SymbolicVectorSystem(state=x, dynamics=f3)
+    options = RegionOfAttractionOptions()
+    options.lyapunov_candidate = sum(P[i, j] * x[i] * x[j] for i in range(4) for j in range(4))
+    options.state_variables = x
+    V = RegionOfAttraction(system, system.CreateDefaultContext(), options)
+    # V is normalized to a level of 1: the certified tilt is 1/sqrt of its theta coefficient
+    return 1.0 / math.sqrt(V.Substitute({x[0]: 0, x[1]: 0, x[3]: 0, x[2]: 1}).Evaluate())
+
+
+def bench_roa() -> None:
+    """SOS region-of-attraction certificate: time (target 5 s), certified/simulated (target 0.5).
+
+    Reference in the same run: Drake's RegionOfAttraction on the Taylor-3
+    polynomial closed loop (no saturation, a truncation rather than the true
+    dynamics) with the same quadratic Lyapunov function.
+    """
+    import math
+
+    from edubal_drake.analysis.design import controller_gains
+    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.analysis.roa import ClosedLoopSimulator, certify_roa
+    from edubal_drake.params import ControllerConfig, Params
+
+    params = Params()
+    K = controller_gains(ControllerConfig(type="lqr4", design="continuous"),
+                         linearize_servo_plant(params)).K
+    for saturation in (True, False):
+        start = time.perf_counter()
+        cert = certify_roa(params, K, saturation=saturation)
+        seconds = time.perf_counter() - start
+        sim = ClosedLoopSimulator(params, K, cert.u_max)
+        simulated = sim.boundary_along([0, 0, 1, 0], limit=math.pi / 2 - 1e-3)
+        print(f"ROA certificate ({'saturated' if saturation else 'unsaturated'}): {seconds:5.1f} s "
+              f"(target 5 s), {cert.solves} SDPs; certified {math.degrees(cert.certified_tilt):5.1f}"
+              f" deg / simulated {math.degrees(simulated):5.1f} deg = "
+              f"{cert.certified_tilt / simulated:4.2f} (target 0.5)")
+    start = time.perf_counter()
+    tilt = _drake_roa_taylor(params, K, cert.P)
+    t_drake = time.perf_counter() - start
+    print(f"  reference: Drake RegionOfAttraction (Taylor-3, same V shape): {t_drake:5.1f} s, "
+          f"tilt {math.degrees(tilt):5.1f} deg; own unsaturated certificate {seconds / t_drake:5.2f}x "
+          "its time")
+
+
 def main() -> None:
     print("edubal-drake benchmarks (ratios are against a reference in this run)")
     bench_linearization()
@@ -203,8 +262,8 @@ def main() -> None:
     bench_full_loop()
     bench_robustness()
     bench_nonlinear_monte_carlo()
+    bench_roa()
     bench_verify()
-    print("region-of-attraction certificate: not implemented yet (see the issue tracker)")
 
 
 if __name__ == "__main__":

@@ -38,6 +38,8 @@ _LAZY = {
     "Uncertain": "edubal_drake.analysis.robustness",
     "monte_carlo": "edubal_drake.analysis.robustness",
     "worst_case": "edubal_drake.analysis.robustness",
+    "certify_roa": "edubal_drake.analysis.roa",
+    "check_roa": "edubal_drake.analysis.roa",
     "stability_map": "edubal_drake.analysis.robustness",
     "make_station": "edubal_drake.station",
     "StationOptions": "edubal_drake.station",

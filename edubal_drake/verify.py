@@ -20,13 +20,21 @@ and the requirements::
       disk_skew: 0.0                 # 0 balanced, 1 sensitivity S, -1 complementary T
       stable_over_box: true          # worst-case search over the uncertainty box
       min_stability_probability: 0.99
+      min_certified_tilt_deg: 10     # region of attraction (SOS), confirmed by simulation
       scenarios: [paper-fig7]
+    roa: {saturation: true, samples: 100, rays: 8, seed: 0}
 
 Margins are those of the loop the firmware really runs: sampled at the
 controller rate with its compute delay (``analysis.margins``). Every
 requirement becomes one :class:`Requirement` check; the report lists the
 value, the limit and the verdict, in Markdown, HTML (with figures), JSON
 and JUnit XML. Exit codes of the CLI: 0 all pass, 1 any fails, 2 bad input.
+
+The region of attraction (``analysis.roa``) is certified for the
+continuous-time nonlinear loop (a delay-augmented gain replaced by its
+continuous equivalent); ``min_certified_tilt_deg`` holds when the certified
+tilt from rest reaches the limit and every simulated sample of the certified
+set converges.
 
 No ``from __future__ import annotations`` here: Drake's YAML loader reads the
 spec dataclasses' field types at run time.
@@ -67,6 +75,14 @@ class MonteCarloSpec:
 
 
 @dc.dataclass
+class RoaSpec:
+    saturation: bool = True
+    samples: int = 100
+    rays: int = 8
+    seed: int = 0
+
+
+@dc.dataclass
 class Requirements:
     disk_skew: float = 0.0
     gain_margin_upper_db: typing.Optional[float] = None
@@ -77,6 +93,7 @@ class Requirements:
     multiloop_disk_margin: typing.Optional[float] = None
     stable_over_box: bool = False
     min_stability_probability: typing.Optional[float] = None
+    min_certified_tilt_deg: typing.Optional[float] = None
     scenarios: typing.List[str] = dc.field(default_factory=list)
 
 
@@ -89,6 +106,7 @@ class Spec:
     params: typing.Dict[str, typing.Dict[str, typing.Any]] = dc.field(default_factory=dict)
     uncertainty: typing.List[UncertainSpec] = dc.field(default_factory=list)
     monte_carlo: MonteCarloSpec = dc.field(default_factory=MonteCarloSpec)
+    roa: RoaSpec = dc.field(default_factory=RoaSpec)
     requirements: Requirements = dc.field(default_factory=Requirements)
 
 
@@ -111,6 +129,7 @@ requirements:
   multiloop_disk_margin: 0.1
   stable_over_box: true
   min_stability_probability: 0.999
+  min_certified_tilt_deg: 10
   scenarios: [paper-fig7]
 """
 
@@ -150,6 +169,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
             raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
         if spec.monte_carlo.samples < 1:
             raise ParamsError("monte_carlo.samples: must be >= 1")
+        if spec.roa.samples < 1 or spec.roa.rays < 1:
+            raise ParamsError("roa.samples, roa.rays: must be >= 1")
         if spec.requirements.min_stability_probability is not None and not spec.uncertainty:
             raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")
         if spec.requirements.stable_over_box and not spec.uncertainty:
@@ -362,6 +383,10 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
                 f"{mc.n} samples, seed {mc.seed}, 95 % interval [{lo:.5f}, {hi:.5f}]",
                 time.perf_counter() - start))
 
+    roa_check = None
+    if req.min_certified_tilt_deg is not None:
+        roa_check = _roa_requirement(spec, params, K, checks, data)
+
     if req.scenarios:
         from .scenarios import run_scenario
 
@@ -376,12 +401,40 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
 
     result = VerificationResult(spec, checks, data)
     if out is not None:
-        result.figures = _figures(result, model, K, gains, mc, params, out)
+        result.figures = _figures(result, model, K, gains, mc, params, out, roa_check)
     return result
 
 
-def _figures(result, model, K, gains, mc, params, out: Path) -> dict:
-    """Nyquist of the sampled plant-input loop, Monte Carlo margin histograms, stability map."""
+def _roa_requirement(spec: Spec, params: Params, K: np.ndarray, checks: list, data: dict):
+    """The certified region of attraction and its confirmation by simulation."""
+    from .analysis.roa import certify_roa, check_roa
+
+    limit = spec.requirements.min_certified_tilt_deg
+    start = time.perf_counter()
+    try:
+        cert = certify_roa(params, K, saturation=spec.roa.saturation)
+    except (RuntimeError, ValueError) as err:
+        checks.append(Requirement("certified tilt (region of attraction, SOS)", "none",
+                                  f">= {limit:g} deg", False, str(err),
+                                  time.perf_counter() - start))
+        return None
+    check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
+                      seed=spec.roa.seed)
+    data["region_of_attraction"] = check.to_dict()
+    tilt = math.degrees(cert.certified_tilt)
+    ok = tilt >= limit and check.all_samples_converged
+    sat = f"input saturated at {cert.u_max:.3g} rad/s" if cert.u_max else "no input saturation"
+    checks.append(Requirement(
+        "certified tilt (region of attraction, SOS)", f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
+        f"{sat}; {int(check.converged.sum())}/{len(check.converged)} sampled states of the set "
+        f"converge in simulation; simulated boundary from rest {math.degrees(check.simulated_tilt):.1f}"
+        f" deg (ratio {check.ratio:.2f}); certificate {cert.seconds:.1f} s, {cert.solves} SDPs",
+        time.perf_counter() - start))
+    return check
+
+
+def _figures(result, model, K, gains, mc, params, out: Path, roa_check=None) -> dict:
+    """Nyquist, Monte Carlo margin histograms, stability map, region-of-attraction slice."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -451,4 +504,16 @@ def _figures(result, model, K, gains, mc, params, out: Path) -> dict:
     fig.savefig(out / f"{name}_stability_map.png", dpi=110)
     plt.close(fig)
     figures["Stability over l and t_EM"] = f"{name}_stability_map.png"
+
+    if roa_check is not None:
+        from .analysis.roa import plot_roa_slice
+
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        plot_roa_slice(roa_check, ax)
+        ax.set_title(f"{name}: region of attraction, slice phi = phi_d = 0", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out / f"{name}_roa_slice.png", dpi=110)
+        plt.close(fig)
+        figures["Region of attraction: certified set, simulated boundary, samples"] = \
+            f"{name}_roa_slice.png"
     return figures

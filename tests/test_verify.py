@@ -80,10 +80,32 @@ def test_bad_controller_fails_with_exit_1(tmp_path):
     ("requirements: {stable_over_box: true}\n", "stable_over_box"),
     ("name: x\nbogus: 1\n", "bogus"),
     ("requirements: {disk_skew: 2}\n", "disk_skew"),
+    ("roa: {samples: 0}\n", "roa.samples"),
+    ("roa: {saturate: true}\n", "roa.saturate"),
 ])
 def test_bad_specs_name_the_key(text, key):
     with pytest.raises(ParamsError, match=key.replace("[", r"\[").replace("]", r"\]")):
         load_spec(text=text)
+
+
+ROA_SPEC = """
+name: roa
+controller: {type: lqr4, design: continuous}
+roa: {samples: 30, rays: 2}
+requirements: {min_certified_tilt_deg: LIMIT}
+"""
+
+
+def test_roa_requirement_against_the_simulated_boundary(tmp_path):
+    """10 deg is certified; 40 deg cannot be: the simulated boundary from rest is below it."""
+    ok = run_verification(load_spec(text=ROA_SPEC.replace("LIMIT", "10")), out=tmp_path)
+    check = next(r for r in ok.requirements if r.name.startswith("certified tilt"))
+    assert check.passed and "30/30 sampled states" in check.detail
+    data = ok.data["region_of_attraction"]
+    assert data["certified_tilt_deg"] < data["simulated_tilt_deg"] < 40
+    assert (tmp_path / "roa_roa_slice.png").exists()
+    too_much = run_verification(load_spec(text=ROA_SPEC.replace("LIMIT", "40")))
+    assert not too_much.passed
 
 
 def test_cli_bad_spec_exit_2(tmp_path):

@@ -18,19 +18,29 @@ import numpy as np
 
 from ..params import Params
 
-__all__ = ["paper_dynamics", "paper_symbolic_system"]
+__all__ = ["paper_dynamics", "paper_dynamics_rational", "paper_symbolic_system"]
+
+
+def paper_dynamics_rational(params: Params, x, u, s, c):
+    """The model with sin(theta) = s and cos(theta) = c given: (x_dot with theta_dd * D, D).
+
+    Returns ``([phi_d, phi_dd, theta_d, N], D)`` with theta_dd = N / D and
+    D = m (2 l^2 + 2 r l c + r^2) > 0 for |c| <= 1: polynomial in (x, u, s, c),
+    the form the sums-of-squares programs need.
+    """
+    rp, sp = params.robot, params.servo
+    m, r, l, g = rp.m, rp.r, rp.l, rp.g
+    phi_d, theta_d = x[1], x[3]
+    phi_dd = (sp.K * u - phi_d) / sp.t_em
+    N = g * l * m * s + r * l * m * theta_d**2 * s - r * m * (l * c + r) * phi_dd
+    D = m * (2 * l**2 + 2 * r * l * c + r**2)
+    return [phi_d, phi_dd, theta_d, N], D
 
 
 def paper_dynamics(params: Params, x, u, sin=np.sin, cos=np.cos):
     """x_dot of the paper's nonlinear model; ``sin``/``cos`` select the scalar type's functions."""
-    rp, sp = params.robot, params.servo
-    m, r, l, g = rp.m, rp.r, rp.l, rp.g
-    phi_d, theta, theta_d = x[1], x[2], x[3]
-    phi_dd = (sp.K * u - phi_d) / sp.t_em
-    s, c = sin(theta), cos(theta)
-    theta_dd = (g * l * m * s + r * l * m * theta_d**2 * s - r * m * (l * c + r) * phi_dd) / (
-        m * (2 * l**2 + 2 * r * l * c + r**2))
-    return [phi_d, phi_dd, theta_d, theta_dd]
+    f, D = paper_dynamics_rational(params, x, u, sin(x[2]), cos(x[2]))
+    return [f[0], f[1], f[2], f[3] / D]
 
 
 def paper_symbolic_system(params: Params):

@@ -11,4 +11,5 @@ requirements:
   phase_margin_deg: 30
   disk_margin: 0.3
   stable_over_box: true
+  min_certified_tilt_deg: 10
   scenarios: [paper-fig7]

@@ -17,4 +17,5 @@ requirements:
   multiloop_disk_margin: 0.1
   stable_over_box: true
   min_stability_probability: 0.999
+  min_certified_tilt_deg: 10
   scenarios: [paper-fig7]

@@ -11,4 +11,5 @@ requirements:
   phase_margin_deg: 25
   delay_margin_samples: 1
   stable_over_box: true
+  min_certified_tilt_deg: 10
   scenarios: [siso-step]

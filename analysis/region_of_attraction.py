@@ -1,0 +1,74 @@
+"""Region of attraction of the paper's LQR: SOS certificates with and without saturation, against simulation.
+
+For the paper's continuous LQR (Sec. 3.2) on the nonlinear model, certify
+the region of attraction with the input saturated at the no-load wheel
+speed and without saturation, confirm each with Drake simulations of
+samples of the certified set, estimate the true boundary along rays, and
+write ``roa_slices.{png,svg}`` (the (theta, theta_d) slices) and
+``roa.json`` (certified against simulated) into ``--out``.
+
+Usage::
+
+    python analysis/region_of_attraction.py [--params FILE] [--out DIR] [--samples N] [--rays N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from edubal_drake.analysis.design import controller_gains  # noqa: E402
+from edubal_drake.analysis.linearize import linearize_servo_plant  # noqa: E402
+from edubal_drake.analysis.roa import certify_roa, check_roa, plot_roa_slice  # noqa: E402
+from edubal_drake.params import ControllerConfig, ParamsError, load_params  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's)")
+    parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    parser.add_argument("--samples", type=int, default=300, help="simulated samples per set")
+    parser.add_argument("--rays", type=int, default=16, help="rays in the (theta, theta_d) plane")
+    args = parser.parse_args(argv)
+    try:
+        params = load_params(args.params)
+    except ParamsError as err:
+        print(f"region_of_attraction: error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    K = controller_gains(ControllerConfig(type="lqr4", design="continuous"),
+                         linearize_servo_plant(params)).K
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    report = {}
+    for ax, saturation in zip(axes, (True, False)):
+        cert = certify_roa(params, K, saturation=saturation)
+        check = check_roa(params, cert, samples=args.samples, rays=args.rays)
+        key = "saturated" if saturation else "unsaturated"
+        report[key] = check.to_dict()
+        plot_roa_slice(check, ax)
+        ax.set_title(f"paper LQR, {'|u| <= %.3g rad/s' % cert.u_max if saturation else 'no saturation'}"
+                     f": certified {math.degrees(cert.certified_tilt):.1f} deg vs simulated "
+                     f"{math.degrees(check.simulated_tilt):.1f} deg", fontsize=9)
+        print(f"{key}: certified tilt {math.degrees(cert.certified_tilt):.2f} deg in "
+              f"{cert.seconds:.1f} s ({cert.solves} SDPs); simulated {math.degrees(check.simulated_tilt):.2f}"
+              f" deg; ratio {check.ratio:.2f}; {int(check.converged.sum())}/{len(check.converged)} "
+              "samples converge")
+    fig.tight_layout()
+    for ext in ("png", "svg"):
+        fig.savefig(out / f"roa_slices.{ext}", dpi=110)
+    (out / "roa.json").write_text(json.dumps(report, indent=2))
+    print(f"wrote {out / 'roa_slices.png'}, .svg and {out / 'roa.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

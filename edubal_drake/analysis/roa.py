@@ -1,0 +1,614 @@
+"""Region of attraction of the balancing loop: a sums-of-squares certificate, checked by simulation.
+
+The closed loop is the paper's nonlinear model (``analysis.nonlinear``: Eqs.
+3-4 with the first-order servo, Eq. 6) under state feedback
+u = sat(-K x), x = (phi, phi_d, theta, theta_d), u the wheel-speed
+reference, optionally saturated at the no-load wheel speed
+``motor.gain * motor.voltage_limit`` (the fastest reference the servo can
+follow). The certificate is a quadratic V(x) = x' P x and a level rho with
+
+    V_dot(x) < 0  for all x != 0 with V(x) <= rho,
+
+proved for the true trigonometric dynamics, not a Taylor truncation:
+
+* sin(theta) and cos(theta) are indeterminates s, c tied to theta by the
+  unit circle s^2 + c^2 = 1 and by four polynomial inequalities that hold for
+  every real theta: theta (theta - s) >= 0, theta (s - theta + theta^3/6) >= 0,
+  c >= 1 - theta^2/2 and c <= 1 - theta^2/2 + theta^4/24. The true graph
+  (theta, sin theta, cos theta) lies in this semialgebraic set, so a
+  certificate on the set holds for the true model.
+* theta_dd has the denominator D(c) = m (2 l^2 + 2 r l c + r^2) > 0 for
+  |c| <= 1; the condition is multiplied by D (same sign), which keeps it
+  polynomial (degree 4).
+* The saturation splits the state space into the linear region
+  (K x)^2 <= u_max^2 and the saturated region -K x >= u_max (u = u_max); the
+  other saturated region follows by the odd symmetry of the closed loop
+  (f(-x) = -f(x), V even). Each region is a separate S-procedure condition
+  sharing V and rho.
+
+The S-procedure: for each region j,
+
+    -D V_dot_j - eps |z|^2 - lambda_j (rho - V) - sum_i sigma_ij g_i - mu_j h - tau_j r_j   is SOS,
+
+with SOS multipliers lambda, sigma, tau (degree 2, or constants for the
+degree-4 constraints) and a free multiplier mu of the circle equality h.
+Everything is written in scaled coordinates z = x / scale (``DEFAULT_SCALE``,
+a physical box), where the SDPs are well conditioned.
+
+Search (``certify_roa``): start from the best-conditioned quadratic
+Lyapunov function of the linearized closed loop (min cond(P) subject to
+A' P + P A <= -2 alpha P, an SDP); then alternate (a) bisection on rho with
+V fixed and (b) with the multipliers lambda_j of the last feasible rho
+fixed, a search over P that minimizes V at a unit tilt from rest (so that
+the certified set reaches furthest along the theta axis), until the certified
+tilt stops growing. Clarabel solves every SDP (license free, in Drake).
+
+Confirmation (``check_roa``): initial states sampled uniformly in the
+certified ellipsoid are simulated with the nonlinear Drake model
+(``SymbolicVectorSystem`` plus a ``Saturation``); the true boundary is
+estimated along rays by bisection on the initial condition, in particular
+the largest recoverable tilt from rest, against which the certified tilt is
+reported.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import Params
+from .nonlinear import paper_dynamics_rational
+
+__all__ = ["DEFAULT_SCALE", "RoaCertificate", "RoaCheck", "certify_roa", "check_roa",
+           "wheel_speed_limit", "continuous_equivalent_gain", "ClosedLoopSimulator",
+           "plot_roa_slice"]
+
+#: Scale of each state for the SOS programs: (phi [rad], phi_d [rad/s], theta [rad], theta_d [rad/s]).
+DEFAULT_SCALE = (5.0, 30.0, 0.5, 5.0)
+
+
+def wheel_speed_limit(params: Params) -> float:
+    """Largest wheel-speed reference the servo can follow: the no-load speed at full voltage [rad/s]."""
+    return params.motor.gain * params.motor.voltage_limit
+
+
+def continuous_equivalent_gain(K: np.ndarray) -> np.ndarray:
+    """The 4-state continuous-time gain equivalent to a firmware gain.
+
+    A delay-augmented gain (5 entries: u_k = -K4 x_k - k5 u_(k-1)) becomes
+    K4 / (1 + k5), its steady-state equivalent; a 4-entry gain is returned as is.
+    """
+    K = np.asarray(K, dtype=float).ravel()
+    if K.size == 5:
+        return K[:4] / (1.0 + K[4])
+    if K.size != 4:
+        raise ValueError(f"state-feedback gain: expected 4 or 5 entries, got {K.size}")
+    return K
+
+
+@dataclass
+class RoaCertificate:
+    """A certified region of attraction {x : x' P x <= rho}.
+
+    Attributes
+    ----------
+    P : ndarray, shape (4, 4)
+        The quadratic Lyapunov function in physical units, x = (phi, phi_d, theta, theta_d).
+    rho : float
+        The certified level.
+    K : ndarray, shape (4,)
+        The gain it certifies (u = sat(-K x)).
+    u_max : float or None
+        Wheel-speed reference saturation [rad/s]; None without saturation.
+    certified_tilt : float
+        Largest |theta_0| [rad] with (0, 0, theta_0, 0) in the set.
+    tilt_history : list of float
+        Certified tilt after each alternation step [rad].
+    solves : int
+        SDPs solved.
+    seconds : float
+        Wall time of the search.
+    """
+
+    P: np.ndarray
+    rho: float
+    K: np.ndarray
+    u_max: float | None
+    certified_tilt: float
+    tilt_history: list[float] = field(default_factory=list)
+    solves: int = 0
+    seconds: float = 0.0
+
+    @property
+    def largest_input(self) -> float:
+        """max |K x| over the certified set [rad/s]: beyond ``u_max``, the set reaches saturation."""
+        return math.sqrt(self.rho * float(self.K @ np.linalg.solve(self.P, self.K)))
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        """V(x) for one state (4,) or a batch (N, 4)."""
+        x = np.atleast_2d(x)
+        return np.einsum("ni,ij,nj->n", x, self.P, x)
+
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        """Whether states lie in the certified set."""
+        return self.value(x) <= self.rho
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n states uniformly distributed in the certified ellipsoid, shape (n, 4)."""
+        d = rng.standard_normal((n, 4))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        radius = rng.random(n) ** 0.25
+        L = np.linalg.cholesky(self.P / self.rho)
+        return np.linalg.solve(L.T, (d * radius[:, None]).T).T
+
+
+def sector_box(theta_max: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Ranges of sin(theta)/theta and (1 - cos(theta))/theta^2 over |theta| <= theta_max.
+
+    Both are even and decrease on [0, pi] (so their extremes are at 0 and
+    theta_max); limits 1 and 1/2 at theta = 0.
+    """
+    t = min(float(theta_max), math.pi)
+    if t < 1e-6:
+        return (1.0, 1.0), (0.5, 0.5)
+    return (math.sin(t) / t, 1.0), ((1 - math.cos(t)) / t**2, 0.5)
+
+
+class _Problem:
+    """The closed-loop polynomial data in scaled coordinates, shared by all SDPs.
+
+    With s = theta sigma and 1 - c = theta^2 kappa, D x_dot (x_dot with
+    theta_dd multiplied by the denominator D > 0) is affine in (sigma, kappa)
+    without a sigma kappa product, so -D V_dot >= 0 holds for every
+    (sigma, kappa) in a box iff it holds at the four corners.
+    """
+
+    def __init__(self, params: Params, K: np.ndarray, u_max: float | None, scale):
+        from pydrake.symbolic import Polynomial, Variable, Variables
+
+        self.scale = np.asarray(scale, dtype=float)
+        self.K = np.asarray(K, dtype=float)
+        self.u_max = u_max
+        sc = self.scale
+        self.z = np.array([Variable(n) for n in ("z_phi", "z_phi_d", "z_theta", "z_theta_d")])
+        self.vars = Variables(self.z)
+        self._sigma, self._kappa = Variable("sigma"), Variable("kappa")
+        x = [sc[i] * self.z[i] for i in range(4)]
+        theta = x[2]
+        s = theta * self._sigma
+        c = 1 - theta**2 * self._kappa
+
+        def scaled_field(u):
+            """D z_dot as polynomials in z (coefficients in sigma, kappa), for reference u."""
+            f, D = paper_dynamics_rational(params, x, u, s, c)
+            Dxdot = [D * f[0], D * f[1], D * f[2], f[3]]
+            return [Polynomial((Dxdot[i] / sc[i]).Expand(), self.vars) for i in range(4)]
+
+        u_lin = -sum(self.K[i] * x[i] for i in range(4))
+        self.regions = []  # (D z_dot, region constraint >= 0 or None)
+        if u_max is None:
+            self.regions.append((scaled_field(u_lin), None))
+        else:
+            self.regions.append((scaled_field(u_lin),
+                                 Polynomial((1 - (u_lin / u_max) ** 2).Expand(), self.vars)))
+            self.regions.append((scaled_field(u_max + 0 * theta),
+                                 Polynomial(((-u_lin - u_max) / u_max).Expand(), self.vars)))
+        self.zz = Polynomial(sum(zi * zi for zi in self.z), self.vars)
+
+    def corners(self, theta_max: float):
+        """The region fields at the four corners of the sector box, as polynomials in z."""
+        (s_lo, s_hi), (k_lo, k_hi) = sector_box(theta_max)
+        out = []
+        for Dzdot, region in self.regions:
+            for sv in (s_lo, s_hi):
+                for kv in (k_lo, k_hi):
+                    env = {self._sigma: sv, self._kappa: kv}
+                    out.append(([p.EvaluatePartial(env) for p in Dzdot], region))
+        return out
+
+    def quadratic(self, P):
+        from pydrake.symbolic import Polynomial
+
+        z = self.z
+        return Polynomial(sum(P[i, j] * z[i] * z[j] for i in range(4) for j in range(4)), self.vars)
+
+    def add_conditions(self, prog, V, rho, theta_max, lambdas=None, eps=1e-4):
+        """Add the S-procedure SOS condition of every region and corner; return the lambdas."""
+        from pydrake.symbolic import Polynomial
+
+        prog.AddIndeterminates(self.z)
+        grad = [V.Differentiate(zi) for zi in self.z]
+        out = []
+        for j, (Dzdot, region) in enumerate(self.corners(theta_max)):
+            DVdot = sum(grad[i] * Dzdot[i] for i in range(4))
+            lam = prog.NewSosPolynomial(self.vars, 2)[0] if lambdas is None else lambdas[j]
+            expr = -DVdot - eps * self.zz - lam * (Polynomial(rho) - V)
+            if region is not None:
+                expr -= prog.NewSosPolynomial(self.vars, 2)[0] * region
+            prog.AddSosConstraint(expr)
+            out.append(lam)
+        return out
+
+
+def _solve(prog):
+    from pydrake.solvers import ClarabelSolver
+
+    return ClarabelSolver().Solve(prog)
+
+
+def _initial_lyapunov(A: np.ndarray, alpha: float) -> np.ndarray:
+    """min cond(P) s.t. P >= I, A' P + P A <= -2 alpha P (scaled coordinates), normalized P_33 = 1."""
+    from pydrake.solvers import MathematicalProgram
+
+    prog = MathematicalProgram()
+    P = prog.NewSymmetricContinuousVariables(4, "P")
+    t = prog.NewContinuousVariables(1, "t")[0]
+    with np.errstate(invalid="ignore"):  # numpy flags object (symbolic) arithmetic spuriously
+        prog.AddPositiveSemidefiniteConstraint(P - np.eye(4))
+        prog.AddPositiveSemidefiniteConstraint(t * np.eye(4) - P)
+        prog.AddPositiveSemidefiniteConstraint(-(A.T @ P + P @ A + 2 * alpha * P))
+    prog.AddLinearCost(t)
+    res = _solve(prog)
+    if not res.is_success():
+        raise RuntimeError("no quadratic Lyapunov function for the linearized closed loop: "
+                           "is the controller stabilizing?")
+    P = res.GetSolution(P)
+    return P / P[2, 2]
+
+
+def _theta_extent(P: np.ndarray, rho: float) -> float:
+    """max |z_theta| over {z' P z <= rho} (scaled units)."""
+    return math.sqrt(rho * np.linalg.inv(P)[2, 2])
+
+
+def _feasible(problem: _Problem, P: np.ndarray, rho: float):
+    """Multipliers certifying {z' P z <= rho}, or None."""
+    from pydrake.solvers import MathematicalProgram
+
+    prog = MathematicalProgram()
+    theta_max = problem.scale[2] * _theta_extent(P, rho)
+    lams = problem.add_conditions(prog, problem.quadratic(P), rho, theta_max)
+    res = _solve(prog)
+    if not res.is_success():
+        return None
+    return [res.GetSolution(lam) for lam in lams]
+
+
+def _improve_lyapunov(problem: _Problem, lambdas, rho: float, P_now: np.ndarray,
+                      growth: float):
+    """With the multipliers fixed, the P (scaled) minimizing V at unit tilt; None if infeasible.
+
+    The new set may reach ``growth`` times further in theta than the current
+    one (a linear matrix inequality in P, by Schur complement); the sector box
+    is that of the larger reach.
+    """
+    from pydrake.solvers import MathematicalProgram
+    from pydrake.symbolic import Polynomial
+
+    prog = MathematicalProgram()
+    P = prog.NewSymmetricContinuousVariables(4, "P")
+    extent = growth * _theta_extent(P_now, rho)
+    e3 = np.zeros((4, 1))
+    e3[2] = 1.0
+    with np.errstate(invalid="ignore"):  # numpy flags object (symbolic) arithmetic spuriously
+        prog.AddPositiveSemidefiniteConstraint(
+            P - 1e-3 * np.min(np.linalg.eigvalsh(P_now)) * np.eye(4))
+        prog.AddPositiveSemidefiniteConstraint(
+            np.block([[P, e3], [e3.T, np.array([[extent**2 / rho]])]]))
+    z = problem.z
+    V = Polynomial(sum(z[i] * P[i, j] * z[j] for i in range(4) for j in range(4)), problem.vars)
+    problem.add_conditions(prog, V, rho, problem.scale[2] * extent, lambdas=lambdas)
+    prog.AddLinearCost(P[2, 2])
+    res = _solve(prog)
+    if not res.is_success():
+        return None
+    return res.GetSolution(P)
+
+
+def _largest_level(problem: _Problem, P: np.ndarray, lo: float, hi: float, steps: int,
+                   lam_lo=None):
+    """Geometric bisection for the largest feasible rho in [lo, hi].
+
+    ``lam_lo``: multipliers certifying ``lo`` (lo = 0: search a feasible start).
+    Returns (rho, multipliers, solves); rho = 0 and None when nothing is feasible.
+    """
+    solves = 0
+    if lo <= 0:  # find a feasible start by shrinking
+        lo = hi
+        while lo > hi * 1e-6:
+            lam_lo = _feasible(problem, P, lo)
+            solves += 1
+            if lam_lo is not None:
+                break
+            lo /= 8
+        else:
+            return 0.0, None, solves
+        hi = 8 * lo
+    while True:  # make sure hi is infeasible
+        lam = _feasible(problem, P, hi)
+        solves += 1
+        if lam is None:
+            break
+        lo, lam_lo, hi = hi, lam, 4 * hi
+    for _ in range(steps):
+        mid = math.sqrt(lo * hi)
+        lam = _feasible(problem, P, mid)
+        solves += 1
+        if lam is None:
+            hi = mid
+        else:
+            lo, lam_lo = mid, lam
+    return lo, lam_lo, solves
+
+
+def certify_roa(params: Params, K: np.ndarray, saturation: bool = True,
+                scale=DEFAULT_SCALE, iterations: int = 6, bisection_steps: int = 4,
+                growth: float = 1.0, alpha: float | None = None) -> RoaCertificate:
+    """Certify a region of attraction of the nonlinear closed loop (see the module docstring).
+
+    Parameters
+    ----------
+    params : Params
+        Robot and servo parameters (and motor ones for the saturation).
+    K : array_like, shape (4,) or (5,)
+        State feedback u = -K x (a delay-augmented gain is replaced by its
+        continuous equivalent, :func:`continuous_equivalent_gain`).
+    saturation : bool
+        Saturate u at :func:`wheel_speed_limit`.
+    scale : sequence of 4 float
+        State scaling of the SOS programs.
+    iterations : int
+        Largest number of alternations between the level bisection and the
+        Lyapunov search (it stops earlier when the tilt grows by under 1 %).
+    bisection_steps : int
+        Geometric bisection steps on rho per alternation.
+    growth : float
+        How much further in theta the Lyapunov search may reach per alternation.
+    alpha : float, optional
+        Decay rate of the initial Lyapunov function [1/s]; default a fifth of
+        the slowest closed-loop pole.
+
+    Returns
+    -------
+    RoaCertificate
+    """
+    from .linearize import closed_form_model
+
+    start = time.perf_counter()
+    K = continuous_equivalent_gain(K)
+    u_max = wheel_speed_limit(params) if saturation else None
+    sc = np.asarray(scale, dtype=float)
+    model = closed_form_model(params)
+    Acl = model.A - model.B @ K.reshape(1, -1)
+    poles = np.linalg.eigvals(Acl)
+    if np.max(poles.real) >= 0:
+        raise ValueError("the linearized closed loop is unstable: no region of attraction")
+    if alpha is None:
+        alpha = 0.2 * float(np.min(-poles.real))
+    P = _initial_lyapunov(np.diag(1 / sc) @ Acl @ np.diag(sc), alpha)
+    problem = _Problem(params, K, u_max, sc)
+    solves = 1
+    history: list[float] = []
+    best = (P, 0.0)
+    rho, hi, lambdas = 0.0, 1.0, None
+
+    for _ in range(iterations):
+        rho, lambdas, n = _largest_level(problem, P, rho, hi, bisection_steps, lambdas)
+        solves += n
+        if lambdas is None:
+            break
+        tilt = sc[2] * math.sqrt(rho / P[2, 2])
+        history.append(tilt)
+        if tilt > best[1]:
+            best = (P.copy(), rho)
+        if len(history) > 1 and history[-1] < history[-2] * 1.01:
+            break
+        P_new = _improve_lyapunov(problem, lambdas, rho, P, growth)
+        solves += 1
+        if P_new is None:
+            break
+        P, hi = P_new, growth**2 * rho
+
+    P, rho = best
+    if rho <= 0:
+        raise RuntimeError("no certified level: the SOS program is infeasible even near the origin")
+    P_phys = np.diag(1 / sc) @ P @ np.diag(1 / sc)
+    return RoaCertificate(P=P_phys, rho=rho, K=K, u_max=u_max,
+                          certified_tilt=math.sqrt(rho / P_phys[2, 2]), tilt_history=history,
+                          solves=solves, seconds=time.perf_counter() - start)
+
+
+class ClosedLoopSimulator:
+    """The nonlinear closed loop in Drake: the paper model (SymbolicVectorSystem), u = sat(-K x).
+
+    ``converges(x0)`` simulates from x0 and reports whether the trajectory
+    reaches a small neighbourhood of the upright equilibrium (every scaled
+    state within ``tolerance``) within ``horizon`` seconds without falling
+    over (|theta| < ``fall_angle``).
+    """
+
+    def __init__(self, params: Params, K: np.ndarray, u_max: float | None,
+                 horizon: float = 200.0, tolerance: float = 1e-2, fall_angle: float = math.pi / 2,
+                 scale=DEFAULT_SCALE):
+        from pydrake.systems.analysis import Simulator
+        from pydrake.systems.framework import DiagramBuilder
+        from pydrake.systems.primitives import MatrixGain, Saturation
+
+        from .nonlinear import paper_symbolic_system
+
+        builder = DiagramBuilder()
+        plant = builder.AddSystem(paper_symbolic_system(params))
+        gain = builder.AddSystem(MatrixGain(-np.asarray(K, dtype=float).reshape(1, 4)))
+        builder.Connect(plant.get_output_port(0), gain.get_input_port(0))
+        if u_max is None:
+            builder.Connect(gain.get_output_port(0), plant.get_input_port(0))
+        else:
+            sat = builder.AddSystem(Saturation([-u_max], [u_max]))
+            builder.Connect(gain.get_output_port(0), sat.get_input_port(0))
+            builder.Connect(sat.get_output_port(0), plant.get_input_port(0))
+        self._diagram = builder.Build()
+        self._simulator = Simulator(self._diagram)
+        self._context = self._simulator.get_mutable_context()
+        self._plant = plant
+        self._scale = np.asarray(scale, dtype=float)
+        self.horizon, self.tolerance, self.fall_angle = horizon, tolerance, fall_angle
+        self._simulator.get_mutable_integrator().set_target_accuracy(1e-6)
+        self._simulator.set_monitor(self._monitor)
+        self._outcome = None
+
+    def _monitor(self, context):
+        from pydrake.systems.framework import EventStatus
+
+        x = context.get_continuous_state_vector().CopyToVector()
+        if abs(x[2]) > self.fall_angle or not np.all(np.isfinite(x)):
+            self._outcome = False
+            return EventStatus.ReachedTermination(self._diagram, "fell")
+        return EventStatus.Succeeded()
+
+    def converges(self, x0) -> bool:
+        """Whether the closed loop from x0 = (phi, phi_d, theta, theta_d) reaches the equilibrium."""
+        self._outcome = None
+        self._context.SetTime(0.0)
+        self._context.SetContinuousState(np.asarray(x0, dtype=float))
+        self._simulator.Initialize()
+        try:
+            self._simulator.AdvanceTo(self.horizon)
+        except RuntimeError:
+            return False
+        if self._outcome is False:
+            return False
+        x = self._context.get_continuous_state_vector().CopyToVector()
+        return bool(np.max(np.abs(x / self._scale)) < self.tolerance)
+
+    def boundary_along(self, direction, limit: float, steps: int = 12) -> float:
+        """Largest a in [0, limit] (bisection) with converges(a * direction), assuming one crossing."""
+        direction = np.asarray(direction, dtype=float)
+        if self.converges(limit * direction):
+            return limit
+        lo, hi = 0.0, limit
+        for _ in range(steps):
+            mid = 0.5 * (lo + hi)
+            if self.converges(mid * direction):
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+
+@dataclass
+class RoaCheck:
+    """A certificate against simulation.
+
+    Attributes
+    ----------
+    certificate : RoaCertificate
+    samples : ndarray, shape (N, 4)
+        Initial states sampled uniformly in the certified set.
+    converged : ndarray of bool, shape (N,)
+        Whether each sample converged in the Drake simulation.
+    simulated_tilt : float
+        Largest recoverable tilt from rest found by bisection [rad] (one sign:
+        the closed loop is odd, f(-x) = -f(x)).
+    ray_angles : ndarray
+        Directions in the (theta, theta_d) plane (phi = phi_d = 0), angle of
+        (theta / scale, theta_d / scale) [rad].
+    ray_radii_certified, ray_radii_simulated : ndarray
+        Distance along each ray (scaled units) to the certified and the
+        simulated boundary.
+    seconds : float
+        Wall time of the simulations.
+    """
+
+    certificate: RoaCertificate
+    samples: np.ndarray
+    converged: np.ndarray
+    simulated_tilt: float
+    ray_angles: np.ndarray
+    ray_radii_certified: np.ndarray
+    ray_radii_simulated: np.ndarray
+    scale: np.ndarray
+    seconds: float = 0.0
+
+    @property
+    def all_samples_converged(self) -> bool:
+        return bool(np.all(self.converged))
+
+    @property
+    def ratio(self) -> float:
+        """Certified tilt / simulated tilt (1 would be a tight certificate)."""
+        return self.certificate.certified_tilt / self.simulated_tilt
+
+    def to_dict(self) -> dict:
+        c = self.certificate
+        return {"certified_tilt_deg": math.degrees(c.certified_tilt),
+                "simulated_tilt_deg": math.degrees(self.simulated_tilt),
+                "ratio": self.ratio, "rho": c.rho, "P": c.P.tolist(),
+                "saturation_rad_s": c.u_max, "largest_input_rad_s": c.largest_input,
+                "samples": int(len(self.samples)),
+                "samples_converged": int(np.sum(self.converged)),
+                "certificate_seconds": c.seconds, "sdp_solves": c.solves,
+                "simulation_seconds": self.seconds,
+                "tilt_history_deg": [math.degrees(t) for t in c.tilt_history]}
+
+
+def check_roa(params: Params, certificate: RoaCertificate, samples: int = 200, rays: int = 16,
+              seed: int = 0, scale=DEFAULT_SCALE) -> RoaCheck:
+    """Simulate samples of the certified set and estimate the true boundary along rays."""
+    start = time.perf_counter()
+    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max, scale=scale)
+    rng = np.random.default_rng(seed)
+    X0 = certificate.sample(samples, rng)
+    converged = np.array([sim.converges(x0) for x0 in X0], dtype=bool)
+    # the closed loop is odd (f(-x) = -f(x)): one sign per ray suffices
+    tilt = sim.boundary_along([0, 0, 1, 0], limit=math.pi / 2 - 1e-3)
+    sc = np.asarray(scale, dtype=float)
+    angles = np.linspace(0, np.pi, rays, endpoint=False)
+    r_cert, r_sim = [], []
+    for a in angles:
+        d_scaled = np.array([0.0, 0.0, math.cos(a), math.sin(a)])
+        d = d_scaled * sc
+        r_cert.append(math.sqrt(certificate.rho / float(d @ certificate.P @ d)))
+        limit = (math.pi / 2 - 1e-3) / max(abs(d[2]), 1e-9)
+        r_sim.append(sim.boundary_along(d, limit=min(limit, 20.0)))
+    return RoaCheck(certificate, X0, converged, tilt, angles, np.array(r_cert), np.array(r_sim),
+                    sc, time.perf_counter() - start)
+
+
+def plot_roa_slice(check: RoaCheck, ax) -> None:
+    """The (theta, theta_d) slice at phi = phi_d = 0: certified set, simulated boundary, samples.
+
+    Samples are drawn from the whole 4-D certified set and shown projected.
+    """
+    sc = check.scale
+    c = check.certificate
+    t = np.linspace(0, 2 * np.pi, 400)
+    P2 = c.P[2:, 2:]
+    L = np.linalg.cholesky(P2 / c.rho)
+    ell = np.linalg.solve(L.T, np.vstack([np.cos(t), np.sin(t)]))
+    ax.fill(np.degrees(ell[0]), np.degrees(ell[1]), color="tab:green", alpha=0.25,
+            label=f"certified (SOS), tilt {math.degrees(c.certified_tilt):.1f} deg")
+    shadow = np.linalg.cholesky(np.linalg.inv(np.linalg.inv(c.P)[2:, 2:]) / c.rho)
+    proj = np.linalg.solve(shadow.T, np.vstack([np.cos(t), np.sin(t)]))
+    ax.plot(np.degrees(proj[0]), np.degrees(proj[1]), "--", color="tab:green", lw=1,
+            label="certified set, projection of 4-D")
+    ang = np.concatenate([check.ray_angles, check.ray_angles + np.pi, check.ray_angles[:1]])
+    rad = np.concatenate([check.ray_radii_simulated, check.ray_radii_simulated,
+                          check.ray_radii_simulated[:1]])
+    # the boundary is symmetric (odd closed loop): the rays' radii serve both halves
+    th = rad * np.cos(ang) * sc[2]
+    thd = rad * np.sin(ang) * sc[3]
+    ax.plot(np.degrees(th), np.degrees(thd), "k.-", lw=1,
+            label=f"simulated boundary, tilt {math.degrees(check.simulated_tilt):.1f} deg")
+    ok = check.converged
+    ax.plot(np.degrees(check.samples[ok, 2]), np.degrees(check.samples[ok, 3]), ".",
+            color="tab:blue", ms=3, alpha=0.6, label=f"samples (projected), converged ({ok.sum()})")
+    if (~ok).any():
+        ax.plot(np.degrees(check.samples[~ok, 2]), np.degrees(check.samples[~ok, 3]), "rx",
+                label=f"samples (projected), not converged ({(~ok).sum()})")
+    ax.set_xlabel("theta [deg]")
+    ax.set_ylabel("theta_d [deg/s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")

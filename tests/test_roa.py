@@ -1,0 +1,114 @@
+"""Region of attraction: the SOS certificate against the true dynamics and Drake simulation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from edubal_drake.analysis import roa
+from edubal_drake.analysis.design import controller_gains
+from edubal_drake.analysis.linearize import linearize_servo_plant
+from edubal_drake.analysis.nonlinear import paper_dynamics
+from edubal_drake.params import ControllerConfig, Params
+
+P = Params()
+K = controller_gains(ControllerConfig(type="lqr4", design="continuous"),
+                     linearize_servo_plant(P)).K
+
+
+@pytest.fixture(scope="module")
+def certificate():
+    return roa.certify_roa(P, K, saturation=True)
+
+
+def true_vdot(cert: roa.RoaCertificate, X: np.ndarray) -> np.ndarray:
+    """V_dot = 2 x' P f(x) with the trigonometric model and the saturated feedback (numpy)."""
+    u = -X @ cert.K
+    if cert.u_max is not None:
+        u = np.clip(u, -cert.u_max, cert.u_max)
+    f = np.array(paper_dynamics(P, X.T, u)).T
+    return 2 * np.einsum("ni,ij,nj->n", X, cert.P, f)
+
+
+def test_sector_box_bounds_the_true_functions():
+    for tmax in (0.1, 0.5, 1.0, 2.0):
+        (s_lo, s_hi), (k_lo, k_hi) = roa.sector_box(tmax)
+        th = np.linspace(-tmax, tmax, 20001)
+        th = th[th != 0]
+        sig, kap = np.sin(th) / th, 2 * np.sin(th / 2) ** 2 / th**2  # no cancellation
+        assert sig.min() >= s_lo - 1e-12 and sig.max() <= s_hi + 1e-12
+        assert kap.min() >= k_lo - 1e-12 and kap.max() <= k_hi + 1e-12
+        assert sig.min() == pytest.approx(s_lo, abs=1e-6)  # and tight
+        assert kap.min() == pytest.approx(k_lo, abs=1e-6)
+
+
+def test_corner_polynomials_enclose_the_true_field():
+    """At random states, D z_dot of the true model lies between the box corners' values."""
+    from edubal_drake.analysis.nonlinear import paper_dynamics_rational
+
+    problem = roa._Problem(P, K, None, roa.DEFAULT_SCALE)
+    sc = problem.scale
+    tmax = 0.8
+    corners = problem.corners(tmax)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        x = rng.uniform(-1, 1, 4) * np.array([3, 20, tmax, 4])
+        u = -K @ x
+        f, D = paper_dynamics_rational(P, x, u, math.sin(x[2]), math.cos(x[2]))
+        true = np.array([D * f[0], D * f[1], D * f[2], f[3]]) / sc
+        env = {v: x[i] / sc[i] for i, v in enumerate(problem.z)}
+        values = np.array([[p.Evaluate(env) for p in Dzdot] for Dzdot, _ in corners])
+        assert np.all(values.min(axis=0) <= true + 1e-9)
+        assert np.all(values.max(axis=0) >= true - 1e-9)
+
+
+def test_certificate_holds_on_dense_samples_of_the_true_dynamics(certificate):
+    """V_dot < 0 in the certified set, checked point by point with sin/cos and saturation."""
+    c = certificate
+    rng = np.random.default_rng(0)
+    inside = c.sample(100000, rng)
+    boundary = inside / np.sqrt(c.value(inside) / c.rho)[:, None]  # scaled onto V = rho
+    for X in (inside, boundary):
+        X = X[np.linalg.norm(X, axis=1) > 1e-6]
+        assert np.all(true_vdot(c, X) < 0)
+    assert np.all(np.linalg.eigvalsh(c.P) > 0)
+    assert c.certified_tilt == pytest.approx(math.sqrt(c.rho / c.P[2, 2]))
+    # the Lyapunov search improved on the first quadratic
+    assert c.tilt_history[-1] > c.tilt_history[0]
+
+
+def test_largest_input_in_the_set(certificate):
+    """max |K x| over the ellipsoid in closed form, against samples on its boundary."""
+    X = certificate.sample(20000, np.random.default_rng(2))
+    X /= np.sqrt(certificate.value(X) / certificate.rho)[:, None]
+    u = np.abs(X @ certificate.K)
+    assert u.max() <= certificate.largest_input * (1 + 1e-9)
+    assert u.max() == pytest.approx(certificate.largest_input, rel=0.02)
+
+
+def test_simulation_confirms_the_certificate(certificate):
+    check = roa.check_roa(P, certificate, samples=60, rays=4, seed=3)
+    assert check.all_samples_converged
+    # the certified set lies inside the simulated region: along every ray and from rest
+    assert np.all(check.ray_radii_certified <= check.ray_radii_simulated)
+    assert certificate.certified_tilt < check.simulated_tilt < math.pi / 2
+    assert 0 < check.ratio < 1
+
+
+def test_simulated_boundary_is_a_boundary():
+    """Just inside the bisected tilt the loop recovers; just outside it falls (saturated loop)."""
+    sim = roa.ClosedLoopSimulator(P, K, roa.wheel_speed_limit(P))
+    tilt = sim.boundary_along([0, 0, 1, 0], limit=1.5)
+    assert sim.converges([0, 0, 0.98 * tilt, 0])
+    assert not sim.converges([0, 0, 1.02 * tilt, 0])
+    # without saturation the same loop recovers from far beyond it
+    free = roa.ClosedLoopSimulator(P, K, None)
+    assert free.converges([0, 0, 1.5 * tilt, 0])
+
+
+def test_delay_augmented_gain_and_unstable_loop():
+    assert roa.continuous_equivalent_gain([1, 2, 3, 4, 1.0]) == pytest.approx([0.5, 1, 1.5, 2])
+    with pytest.raises(ValueError, match="unstable"):
+        roa.certify_roa(P, np.zeros(4))
