@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify paper figures scenarios screenshot chromium robust roa bench clean
+.PHONY: venv lint test test-slow verify paper figures scenarios screenshot chromium robust roa limit-cycles bench clean
 
 venv: $(STAMP)
 
@@ -53,7 +53,11 @@ robust: venv
 roa: venv
 	MPLBACKEND=Agg $(PY) analysis/region_of_attraction.py --out $(OUT)
 
-verify: paper figures scenarios screenshot robust roa
+# Backlash limit cycles of the PI loop: describing function against hybrid simulation.
+limit-cycles: venv
+	MPLBACKEND=Agg $(PY) analysis/backlash_limit_cycles.py --out $(OUT)
+
+verify: paper figures scenarios screenshot robust roa limit-cycles
 
 bench: venv
 	$(PY) benchmarks/run.py
