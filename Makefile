@@ -19,8 +19,10 @@ $(STAMP): pyproject.toml
 lint: venv
 	$(VENV)/bin/ruff check edubal_drake tests analysis benchmarks
 
+# Wall-clock tests (the emulator over loopback) run alone after the parallel part.
 test: venv lint
-	$(PY) -m pytest -n 2
+	$(PY) -m pytest -n 2 -m 'not slow and not realtime'
+	$(PY) -m pytest -m 'realtime and not slow'
 
 # Seed sweeps and other long studies (about 2 minutes on 2 cores); CI runs them too.
 test-slow: venv

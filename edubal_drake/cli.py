@@ -208,6 +208,123 @@ def _writable(flag: str, path: Path) -> None:
         raise InputError(f"{flag}: {folder} is not writable; choose another path")
 
 
+def _key(args) -> bytes | None:
+    """The signing key: --key TEXT or --key-file FILE (its bytes, trailing newline stripped)."""
+    if getattr(args, "key_file", None):
+        try:
+            return Path(args.key_file).read_bytes().rstrip(b"\r\n") or None
+        except OSError as err:
+            raise InputError(f"--key-file: cannot read {args.key_file} ({err.strerror})") from None
+    return args.key.encode() if getattr(args, "key", None) else None
+
+
+def _address(text: str, flag: str):
+    from .hardware.transport import parse_address
+
+    try:
+        return parse_address(text, flag)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+
+
+def _open_transport(args, bind_default: str):
+    """UDP (``--bind``, optional peer) or serial (``--serial``); InputError on failure."""
+    from .hardware.transport import SerialTransport, TransportError, UdpTransport
+
+    try:
+        if getattr(args, "serial", None):
+            return SerialTransport(args.serial, args.baud)
+        peer = _address(args.robot, "--robot") if getattr(args, "robot", None) else None
+        return UdpTransport(_address(args.bind or bind_default, "--bind"), peer)
+    except TransportError as err:
+        raise InputError(str(err)) from None
+
+
+def _cmd_emulate(args: argparse.Namespace) -> int:
+    from .hardware.emulator import RobotConfig, run_emulator
+    from .hardware.impairment import Impairments
+
+    try:
+        imp = Impairments(args.loss, args.delay, args.jitter, args.corrupt, args.duplicate,
+                          args.reorder, args.impair_after).validate()
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    if not 5 <= args.command_timeout <= 1000:
+        raise InputError("--command-timeout: milliseconds in [5, 1000]")
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration: got {args.duration}, must be > 0 seconds")
+    params = _load_params(args.params)
+    if args.csv:
+        _writable("--csv", Path(args.csv))
+    transport = _open_transport(args, "127.0.0.1:9750")
+    config = RobotConfig(robot_id=args.robot_id, key=_key(args),
+                         command_timeout_ms=args.command_timeout,
+                         voltage_limit=params.motor.voltage_limit, impairments=imp, seed=args.seed)
+    import math
+
+    run_emulator(params, transport, config, duration=args.duration or math.inf,
+                 wait_for_host=args.wait if args.wait is not None else math.inf,
+                 csv_path=args.csv)
+    return EXIT_OK
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import math
+
+    from .hardware.interface import HardwareInterface, LinkConfig
+    from .hardware.run import build_hardware_loop, run_hardware_loop, write_csv
+
+    if bool(args.robot) == bool(args.serial):
+        raise InputError("give exactly one of --robot HOST:PORT or --serial DEVICE")
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration: got {args.duration}, must be > 0 seconds")
+    if not args.watchdog_ms > 0:
+        raise InputError("--watchdog-ms: must be > 0")
+    params = _load_params(args.params)
+    params.supervisor.start_armed = True
+    from .params import ControllerConfig
+
+    controller = _load_controller(args.controller) or ControllerConfig(type="lqr4")
+    if args.csv:
+        _writable("--csv", Path(args.csv))
+    transport = _open_transport(args, "127.0.0.1:0")
+    config = LinkConfig(robot_id=args.robot_id, key=_key(args),
+                        watchdog_periods=max(1, round(args.watchdog_ms * 1e-3 / LinkConfig.period)))
+    interface = HardwareInterface(params, transport, config)
+    controls = None
+    if args.meshcat:
+        from .hardware.controls import MeshcatControls
+
+        controls = MeshcatControls(params)
+    loop = build_hardware_loop(params, controller, interface,
+                               command_source=controls.source if controls else None)
+    where = args.robot or args.serial
+    print(f"edubal run: firmware diagram against {where} (robot id {args.robot_id}); "
+          "Ctrl-C stops (motors off)", flush=True)
+    on_step = None
+    if controls is not None:
+        print(f"edubal run: Meshcat at {controls.meshcat.web_url()}", flush=True)
+        on_step = controls.make_on_step(loop)
+    from .hardware.run import RobotNotAnswering
+
+    try:
+        t, signals = run_hardware_loop(loop, args.duration or math.inf, on_step=on_step,
+                                       connect_timeout=args.connect_timeout)
+    except RobotNotAnswering as err:
+        raise InputError(f"{where}: {err}") from None
+    stats = signals["link_stats"][-1] if len(t) else None
+    if stats is not None:
+        print("edubal run: link: telemetry {:.0f} accepted, {:.0f} dropped, loss {:.1%}, "
+              "RTT median {:.2f} ms (p95 {:.2f}), jitter {:.3f} ms, {:.0f} Hz".format(*stats[:7]))
+    if interface.watchdog_trips:
+        print(f"edubal run: WATCHDOG tripped ({interface.watchdog_trips}x): motors were set to 0",
+              flush=True)
+    if args.csv:
+        write_csv(args.csv, t, signals)
+        print(f"wrote {args.csv}")
+    return EXIT_FAILED if interface.watchdog_trips else EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``edubal``."""
     parser = argparse.ArgumentParser(
@@ -248,6 +365,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
                    help="run the Monte Carlo sweep on a Dask cluster, e.g. tcp://host:8786")
     p.set_defaults(func=_cmd_verify)
+
+    def link_options(p):
+        p.add_argument("--robot-id", type=int, default=1, metavar="N", help="robot id (default 1)")
+        p.add_argument("--key", metavar="TEXT", help="per-robot signing key (frames must be signed)")
+        p.add_argument("--key-file", metavar="FILE", help="read the signing key from FILE")
+        p.add_argument("--serial", metavar="DEVICE", help="use a serial line (COBS framing)")
+        p.add_argument("--baud", type=int, default=921600, help="serial baud rate (default 921600)")
+        p.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's)")
+        p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+        p.add_argument("--csv", metavar="FILE", help="write a CSV log at the end")
+
+    p = sub.add_parser("emulate", help="run the simulated robot in real time behind the protocol")
+    p.add_argument("--bind", metavar="HOST:PORT", help="UDP address (default 127.0.0.1:9750; port 0"
+                   " picks a free one)")
+    for name, helptext in (("loss", "drop probability"), ("corrupt", "bit-flip probability"),
+                           ("duplicate", "duplication probability"),
+                           ("reorder", "reordering probability")):
+        p.add_argument(f"--{name}", type=float, default=0.0, metavar="P", help=helptext)
+    p.add_argument("--delay", type=float, default=0.0, metavar="MS", help="one-way delay [ms]")
+    p.add_argument("--jitter", type=float, default=0.0, metavar="MS", help="extra uniform delay [ms]")
+    p.add_argument("--impair-after", type=float, default=0.0, metavar="S",
+                   help="start the impairments S s after the host connects (default 0)")
+    p.add_argument("--command-timeout", type=float, default=50.0, metavar="MS",
+                   help="robot-side command timeout: motors off (default 50 ms)")
+    p.add_argument("--wait", type=float, metavar="S", help="give up if no host talks within S s")
+    p.add_argument("--seed", type=int, default=0, help="seed of the impairments")
+    link_options(p)
+    p.set_defaults(func=_cmd_emulate)
+
+    p = sub.add_parser("run", help="run the firmware diagram against a robot or the emulator")
+    p.add_argument("--robot", metavar="HOST:PORT", help="the robot's UDP address")
+    p.add_argument("--bind", metavar="HOST:PORT", help="local UDP address (default 127.0.0.1:0)")
+    p.add_argument("--controller", metavar="FILE", help="controller YAML (default: paper LQR)")
+    p.add_argument("--watchdog-ms", type=float, default=50.0, metavar="MS",
+                   help="no telemetry for MS ms: motors to 0, fault (default 50)")
+    p.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="give up when the robot sends no telemetry within S s (default 5)")
+    p.add_argument("--meshcat", action="store_true",
+                   help="Meshcat view with sliders (references, gains) and keys to drive")
+    link_options(p)
+    p.set_defaults(func=_cmd_run)
     return parser
 
 

@@ -96,6 +96,8 @@ class StateFeedbackController(LeafSystem):
         self._enable = self.DeclareVectorInputPort("enable", 1)
         # State: u_out, u_pending, phi origin, integrated velocity reference, x_hat[4].
         self._state = self.DeclareDiscreteState(BasicVector(np.zeros(8)))
+        # The gains are a numeric parameter, so they can be tuned live (set_gains).
+        self._gains_index = self.DeclareNumericParameter(BasicVector(self._K))
         self.DeclarePeriodicDiscreteUpdateEvent(gains.period, 0.0, self._update)
         self.DeclareVectorOutputPort("wheel_speed_ref", 1, self._calc_u,
                                      prerequisites_of_calc={self.xd_ticket()})
@@ -125,16 +127,29 @@ class StateFeedbackController(LeafSystem):
             p = self._r * (x[0] + x[2])
             theta_cmd = theta_ref + self._g.kp_position * (target - p)
             error = np.array([x[1], x[2] - theta_cmd, x[3]])
-        if len(self._K) == self._n + 1:
+        K = context.get_numeric_parameter(self._gains_index).get_value()
+        if len(K) == self._n + 1:
             # The augmented state: the input computed last sample, applied during this one.
             error = np.append(error, s[1])
-        u = -float(self._K @ error)
+        u = -float(K @ error)
         if self._g.delay_samples:
             s[0], s[1] = s[1], u
         else:
             s[0] = u
         s[4:8] = x
         state.get_mutable_vector(self._state).SetFromVector(s)
+
+    @property
+    def nominal_gains(self) -> np.ndarray:
+        """The gains the controller was built with."""
+        return self._K.copy()
+
+    def set_gains(self, context, K) -> None:
+        """Replace the gains in ``context`` (this system's context) for live tuning."""
+        K = np.asarray(K, dtype=float).ravel()
+        if K.shape != self._K.shape or not np.all(np.isfinite(K)):
+            raise ValueError(f"controller gains: expected {self._K.size} finite values")
+        context.get_mutable_numeric_parameter(self._gains_index).SetFromVector(K)
 
     def _calc_u(self, context, output):
         output.SetAtIndex(0, context.get_discrete_state(self._state).get_value()[0])

@@ -1,0 +1,249 @@
+"""Hardware interface and emulator over loopback: balance, loss, watchdogs, rejection, serial."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from edubal_drake.hardware import protocol as P
+from edubal_drake.hardware.interface import LINK_STATS_NAMES, HardwareInterface, LinkConfig
+from edubal_drake.hardware.run import build_hardware_loop, run_hardware_loop
+from edubal_drake.hardware.transport import SerialTransport, UdpTransport
+from edubal_drake.params import ControllerConfig, Params
+
+from .conftest import REPO, run_cli
+
+KEY = b"lab-robot-3"
+
+
+def start_emulator(*args: str, duration: float = 8.0):
+    """``edubal emulate`` on a free loopback port; returns (process, port)."""
+    proc = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--bind",
+                             "127.0.0.1:0", "--duration", str(duration), "--wait", "30", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    line = proc.stdout.readline()
+    match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
+    assert match, line + proc.stderr.read()
+    return proc, int(match.group(1))
+
+
+def host_loop(port: int, key: bytes | None = None, watchdog_periods: int = 50):
+    params = Params()
+    params.supervisor.start_armed = True
+    transport = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port))
+    interface = HardwareInterface(params, transport, LinkConfig(key=key,
+                                                                watchdog_periods=watchdog_periods))
+    return build_hardware_loop(params, ControllerConfig(type="lqr4"), interface)
+
+
+def read_true_state(path):
+    rows = list(csv.reader(open(path)))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("loss", [0.0, 0.1])
+def test_balances_through_the_emulator(tmp_path, loss):
+    """5 s of balancing with the firmware on the host, the station behind the protocol."""
+    proc, port = start_emulator("--loss", str(loss), "--csv", str(tmp_path / "truth.csv"),
+                                "--key", KEY.decode(), duration=6.0)
+    try:
+        loop = host_loop(port, KEY)
+        t, signals = run_hardware_loop(loop, 5.0)
+    finally:
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    names, truth = read_true_state(tmp_path / "truth.csv")
+    held = truth[truth[:, 0] <= 4.9]  # the host stops (and disarms) at 5 s
+    theta = held[:, names.index("theta")]
+    eq = Params().robot.equilibrium_tilt
+    assert held[-1, 0] > 4.8
+    assert np.max(np.abs(theta - eq)) < math.radians(3.0)
+    # The link adds about two periods to the 1 kHz wheel-speed loop, which enlarges the backlash
+    # limit cycle and its drift (docs/protocol.md): the simulated loop drifts 0.04 m without
+    # delay and 0.6 m with one 5 ms sample of delay; through the link it stays under a metre.
+    assert np.max(np.abs(held[:, names.index("x")])) < 1.0
+    stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
+    assert stats["telemetry_loss"] == pytest.approx(loss, abs=0.03)  # robot -> host direction
+    assert stats["rtt_median_ms"] < 5.0
+    assert loop.interface.watchdog_trips == 0
+    if loss == 0:  # (with loss, the final disarm may be lost and the timeout stops it instead)
+        assert "command timeouts 0" in out
+
+
+def spy_on_commands(loop) -> list:
+    """Record (wall time, voltages) of every motor command the interface sends."""
+    sent = []
+    transport = loop.interface.transport
+    original = transport.send
+
+    def spy(frame, address=None):
+        f = P.decode_frame(frame)
+        if f.type == P.MsgType.MOTOR_COMMAND:
+            sent.append((time.monotonic(), f.message().voltage))
+        original(frame, address)
+
+    transport.send = spy
+    return sent
+
+
+@pytest.mark.realtime
+def test_cut_link_trips_the_host_watchdog_within_its_time(tmp_path):
+    """The emulator stops at 3 s (a cut link): within the watchdog time (30 ms) the host's
+    commands are zero and ``status`` reports the fault; it stays latched."""
+    proc, port = start_emulator(duration=3.0)
+    try:
+        loop = host_loop(port, watchdog_periods=30)
+        sent = spy_on_commands(loop)
+        t, signals = run_hardware_loop(loop, 4.0)
+    finally:
+        proc.communicate(timeout=60)
+    status = signals["link_status"]
+    tripped = np.nonzero(status[:, 0] > 0.5)[0]
+    assert tripped.size and 2.9 < t[tripped[0]] < 3.2
+    assert np.all(status[tripped[0]:, 0] > 0.5)  # latched
+    assert loop.interface.watchdog_trips == 1
+    # the last telemetry arrived at most 30 ms + one update before the first zero command
+    last_telemetry = loop.interface._last_tel_time
+    first_zero = next(ts for ts, v in sent if ts > last_telemetry and v == (0.0, 0.0))
+    assert first_zero - last_telemetry <= 0.030 + 0.002
+    assert all(v == (0.0, 0.0) for ts, v in sent if ts > first_zero)
+
+
+@pytest.mark.realtime
+def test_high_loss_trips_both_watchdogs():
+    """Balancing, then 97 % loss each way from 1 s on: the host's watchdog zeroes its commands,
+    and the robot's own command timeout stops the motors as well."""
+    proc, port = start_emulator("--loss", "0.97", "--impair-after", "1.0", duration=4.0)
+    try:
+        loop = host_loop(port, watchdog_periods=30)
+        t, signals = run_hardware_loop(loop, 3.0)
+    finally:
+        out, _ = proc.communicate(timeout=60)
+    assert loop.interface.watchdog_trips == 1
+    tripped = np.nonzero(signals["link_status"][:, 0] > 0.5)[0]
+    assert 1.0 < t[tripped[0]] < 1.5
+    timeouts = int(re.search(r"command timeouts (\d+)", out).group(1))
+    assert timeouts >= 1
+
+
+def test_robot_side_command_timeout_and_frame_rejection():
+    """The emulator's robot link, driven step by step with a fake clock and a raw host socket."""
+    from pydrake.systems.analysis import Simulator
+
+    from edubal_drake.hardware.emulator import RobotConfig, build_emulator
+
+    now = [0.0]
+    robot_udp = UdpTransport(("127.0.0.1", 0))
+    host = UdpTransport(("127.0.0.1", 0), robot_udp.address)
+    config = RobotConfig(robot_id=3, key=KEY, command_timeout_ms=20.0)
+    diagram, station, link, _ = build_emulator(Params(), robot_udp, config, clock=lambda: now[0])
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    station.set_initial_state(context)
+    seq = [100]
+
+    def send(message, robot_id=3, key=KEY, seq_value=None):
+        seq[0] += 1
+        host.send(P.encode_frame(message, robot_id, seq[0] if seq_value is None else seq_value,
+                                 0, key))
+
+    def step(dt=0.001):
+        now[0] += dt
+        time.sleep(0.0003)  # let loopback deliver
+        simulator.AdvanceTo(now[0])
+
+    voltage = lambda: link.get_output_port().Eval(link.GetMyContextFromRoot(context))  # noqa: E731
+    send(P.Arm(1))
+    step()
+    for _ in range(50):
+        send(P.MotorCommand((3.0, 3.0)))
+        step()
+    assert voltage() == pytest.approx([3.0, 3.0]) and link.armed
+    last_valid = now[0]  # the time of the last accepted command
+    # rejected: foreign id, unsigned, wrong key, duplicate/old sequence, corrupted
+    send(P.MotorCommand((9.0, 9.0)), robot_id=4)
+    send(P.MotorCommand((9.0, 9.0)), key=None)
+    send(P.MotorCommand((9.0, 9.0)), key=b"wrong laptop")
+    send(P.MotorCommand((9.0, 9.0)), seq_value=seq[0] - 3)
+    bad = bytearray(P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, seq[0] + 50, 0, KEY))
+    bad[23] ^= 0x10
+    host.send(bytes(bad))
+    step()
+    assert voltage() == pytest.approx([3.0, 3.0])
+    assert link.receiver.counters.dropped == {"robot_id": 1, "unsigned": 1, "signature": 1,
+                                              "stale": 1, "crc": 1}
+    # the host goes silent: after 20 ms the robot stops its motors and disarms itself
+    while link.armed and now[0] < last_valid + 0.1:
+        step()
+    assert not link.armed and voltage() == pytest.approx([0.0, 0.0])
+    assert 0.020 < now[0] - last_valid <= 0.022  # the first tick after the 20 ms timeout
+    telemetry = [P.decode_frame(d, KEY) for d, _ in host.receive()]
+    last = [f.message() for f in telemetry if f.type == P.MsgType.TELEMETRY][-1]
+    assert last.status & P.STATUS_COMMAND_TIMEOUT and not last.status & P.STATUS_ARMED
+    # commands without a new ARM are ignored
+    send(P.MotorCommand((3.0, 3.0)))
+    step()
+    assert voltage() == pytest.approx([0.0, 0.0])
+    # live parameters: set, get, reject out of range
+    send(P.ParamSet(1, 80.0))
+    send(P.ParamSet(3, 50.0))
+    send(P.ParamGet(1))
+    step()
+    step()
+    replies = [f.message() for f in (P.decode_frame(d, KEY) for d, _ in host.receive())
+               if f.type == P.MsgType.PARAM_VALUE]
+    assert replies == [P.ParamValue(1, 80.0, 1), P.ParamValue(3, 12.0, 0), P.ParamValue(1, 80.0, 1)]
+
+
+def test_serial_round_trip_over_a_pty():
+    """COBS frames through a pseudo-terminal: pyserial on one end, raw bytes on the other."""
+    master, slave = os.openpty()
+    try:
+        robot = SerialTransport(os.ttyname(slave))
+        command = P.encode_frame(P.MotorCommand((1.0, -1.0)), 1, 7, 0)
+        os.write(master, b"\x13\x37garbage\x00" + P.cobs_encode(command) + b"\x00")
+        received = []
+        for _ in range(100):
+            received += robot.receive()
+            if received:
+                break
+            time.sleep(0.01)
+        assert [P.decode_frame(d).message() for d, _ in received] == [P.MotorCommand((1.0, -1.0))]
+        assert robot.framing_errors == 1
+        telemetry = P.encode_frame(P.Telemetry(wheel_angle=(0.5, 0.25)), 1, 8, 1000)
+        robot.send(telemetry)
+        data = b""
+        while not data.endswith(b"\x00"):
+            data += os.read(master, 4096)
+        assert P.cobs_decode(data[:-1]) == telemetry
+        robot.close()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_cli_bad_input_exit_2():
+    holder = UdpTransport(("127.0.0.1", 0))
+    try:
+        busy = run_cli("emulate", "--bind", f"127.0.0.1:{holder.address[1]}", "--duration", "1")
+    finally:
+        holder.close()
+    assert busy.returncode == 2 and "in use" in busy.stderr
+    assert len(busy.stderr.strip().splitlines()) == 1 and "Traceback" not in busy.stderr
+    for args, word in ((("emulate", "--loss", "2"), "--loss"),
+                       (("emulate", "--bind", "nonsense"), "--bind"),
+                       (("run",), "--robot"),
+                       (("run", "--robot", "127.0.0.1:9", "--connect-timeout", "0.3",
+                         "--duration", "1"), "no telemetry")):
+        result = run_cli(*args)
+        assert result.returncode == 2, result.stderr
+        assert word in result.stderr and "Traceback" not in result.stderr
