@@ -254,6 +254,86 @@ def bench_roa() -> None:
           "its time")
 
 
+def bench_link(seconds: float = 3.0) -> None:
+    """Loopback link: round trip through the emulator against a raw UDP echo, telemetry rate.
+
+    Targets: 1 kHz sustained telemetry, under 1 ms median added latency. The
+    reference is a bare UDP echo process measured in the same run; the
+    protocol round trip (a heartbeat echoed by the emulator's robot link)
+    includes waiting for the robot's next 1 ms tick.
+    """
+    import re
+    import subprocess
+    import sys
+
+    from edubal_drake.hardware import protocol as P
+    from edubal_drake.hardware.transport import UdpTransport
+
+    echo_code = ("import socket;s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);"
+                 "s.bind(('127.0.0.1',0));print(s.getsockname()[1],flush=True)\n"
+                 "while True:\n d,a=s.recvfrom(4096);s.sendto(d,a)")
+    echo = subprocess.Popen([sys.executable, "-c", echo_code], stdout=subprocess.PIPE, text=True)
+    port = int(echo.stdout.readline())
+    sock = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port))
+
+    def round_trips(transport, make, is_reply, n=2000):
+        out = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            transport.send(make(t0))
+            got = False
+            while not got and time.perf_counter() - t0 < 0.1:
+                got = any(is_reply(d) for d, _ in transport.receive())
+            if got:
+                out.append(time.perf_counter() - t0)
+            time.sleep(0.0005)
+        return np.array(out)
+
+    frame = P.encode_frame(P.Heartbeat(0), 1, 1, 0)
+    raw = round_trips(sock, lambda t: frame, lambda d: d == frame)
+    echo.kill()
+    sock.close()
+
+    emu = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--bind", "127.0.0.1:0",
+                            "--duration", str(seconds + 6), "--wait", "30"],
+                           stdout=subprocess.PIPE, text=True)
+    port = int(re.search(r":(\d+) ", emu.stdout.readline()).group(1))
+    link = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port))
+    seq = [0]
+
+    def heartbeat(t):
+        seq[0] += 1
+        return P.encode_frame(P.Heartbeat(seq[0]), 1, seq[0], 0)
+
+    def is_echo(d):
+        try:
+            f = P.decode_frame(d)
+        except P.ProtocolError:
+            return False
+        return f.type == P.MsgType.HEARTBEAT and f.message().time_us == seq[0]
+
+    proto = round_trips(link, heartbeat, is_echo)
+    # sustained telemetry while commanding at 1 kHz
+    count, start = 0, time.perf_counter()
+    next_send = start
+    while time.perf_counter() - start < seconds:
+        now = time.perf_counter()
+        if now >= next_send:
+            seq[0] += 1
+            link.send(P.encode_frame(P.MotorCommand((0.0, 0.0)), 1, seq[0], 0))
+            next_send += 0.001
+        count += sum(1 for d, _ in link.receive() if d[3] == P.MsgType.TELEMETRY)
+        time.sleep(0.0001)
+    rate = count / seconds
+    emu.kill()
+    link.close()
+    added = (np.median(proto) - np.median(raw)) * 1e3
+    print(f"link round trip: raw UDP echo median {np.median(raw) * 1e3:6.3f} ms; through the "
+          f"emulator {np.median(proto) * 1e3:6.3f} ms (p95 {np.percentile(proto, 95) * 1e3:.3f}); "
+          f"added {added:6.3f} ms (target < 1 ms), {np.median(proto) / np.median(raw):5.1f}x raw")
+    print(f"telemetry: {rate:7.1f} frames/s sustained over {seconds:g} s (target 1000)")
+
+
 def main() -> None:
     print("edubal-drake benchmarks (ratios are against a reference in this run)")
     bench_linearization()
@@ -263,6 +343,7 @@ def main() -> None:
     bench_robustness()
     bench_nonlinear_monte_carlo()
     bench_roa()
+    bench_link()
     bench_verify()
 
 
