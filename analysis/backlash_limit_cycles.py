@@ -14,16 +14,15 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _study import study_setup  # noqa: E402
 
 from edubal_drake.analysis.backlash import (  # noqa: E402
     gear_loop,
@@ -31,21 +30,10 @@ from edubal_drake.analysis.backlash import (  # noqa: E402
     predict_limit_cycles,
     simulate_gear_loop,
 )
-from edubal_drake.params import ParamsError, load_params  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's)")
-    parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
-    args = parser.parse_args(argv)
-    try:
-        params = load_params(args.params)
-    except ParamsError as err:
-        print(f"backlash_limit_cycles: error: {err}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    _, params, out = study_setup("backlash_limit_cycles", __doc__, argv)
     fig, axes = plt.subplots(2, 2, figsize=(12, 7))
     report = {}
     for row, encoder in zip(axes, ("motor", "load")):

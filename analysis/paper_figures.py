@@ -10,9 +10,7 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
 import matplotlib
 
@@ -20,11 +18,11 @@ matplotlib.use("Agg")
 import control  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _study import study_setup  # noqa: E402
 
 from edubal_drake.analysis.design import critical_gain, design_lqr3, siso_plant  # noqa: E402
 from edubal_drake.analysis.linearize import linearize_servo_plant  # noqa: E402
 from edubal_drake.paper import KP_NYQUIST  # noqa: E402
-from edubal_drake.params import ParamsError, load_params  # noqa: E402
 
 
 def root_locus_figure(G, k_crit: float):
@@ -84,17 +82,7 @@ def nyquist_figure(G, kp: float):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's)")
-    parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
-    args = parser.parse_args(argv)
-    try:
-        params = load_params(args.params)
-    except ParamsError as err:
-        print(f"paper_figures: error: {err}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    _, params, out = study_setup("paper_figures", __doc__, argv)
     model = linearize_servo_plant(params)
     G = siso_plant(model, design_lqr3(model))
     k_crit = critical_gain(G)

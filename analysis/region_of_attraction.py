@@ -14,37 +14,29 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from _study import study_setup  # noqa: E402
 
 from edubal_drake.analysis.design import controller_gains  # noqa: E402
 from edubal_drake.analysis.linearize import linearize_servo_plant  # noqa: E402
 from edubal_drake.analysis.roa import certify_roa, check_roa, plot_roa_slice  # noqa: E402
-from edubal_drake.params import ControllerConfig, ParamsError, load_params  # noqa: E402
+from edubal_drake.params import ControllerConfig  # noqa: E402
+
+
+def _arguments(parser) -> None:
+    parser.add_argument("--samples", type=int, default=300, help="simulated samples per set")
+    parser.add_argument("--rays", type=int, default=16, help="rays in the (theta, theta_d) plane")
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's)")
-    parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
-    parser.add_argument("--samples", type=int, default=300, help="simulated samples per set")
-    parser.add_argument("--rays", type=int, default=16, help="rays in the (theta, theta_d) plane")
-    args = parser.parse_args(argv)
-    try:
-        params = load_params(args.params)
-    except ParamsError as err:
-        print(f"region_of_attraction: error: {err}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    args, params, out = study_setup("region_of_attraction", __doc__, argv, _arguments)
     K = controller_gains(ControllerConfig(type="lqr4", design="continuous"),
                          linearize_servo_plant(params)).K
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))

@@ -9,31 +9,23 @@ Exit 0 when every scenario passes, 1 otherwise.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
-from edubal_drake.params import ParamsError, load_params
+from _study import study_setup
+
 from edubal_drake.scenarios import SCENARIOS, run_scenario
 from edubal_drake.viz.plots import plot_run
 from edubal_drake.viz.recording import make_meshcat, save_html
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out", metavar="DIR")
-    parser.add_argument("--params", metavar="FILE")
+def _arguments(parser) -> None:
     parser.add_argument("--no-html", action="store_true", help="skip the Meshcat recordings")
-    args = parser.parse_args(argv)
-    try:
-        params = load_params(args.params)
-    except ParamsError as err:
-        print(f"run_scenarios: error: {err}", file=sys.stderr)
-        return 2
-    folder = Path(args.out) / "scenarios"
-    folder.mkdir(parents=True, exist_ok=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, params, folder = study_setup("run_scenarios", __doc__, argv, _arguments, "scenarios")
     summary, lines = {}, ["# Scenarios", "",
                           "| scenario | result | checks | tilt estimate RMS error | wall time |",
                           "|---|---|---|---|---|"]

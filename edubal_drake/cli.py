@@ -292,10 +292,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
                         watchdog_periods=max(1, round(args.watchdog_ms * 1e-3 / LinkConfig.period)))
     interface = HardwareInterface(params, transport, config)
     controls = None
+    if args.plot and not args.meshcat:
+        raise InputError("--plot: needs --meshcat")
     if args.meshcat:
-        from .hardware.controls import MeshcatControls
+        from .hardware.controls import DEFAULT_PLOTS, MeshcatControls, resolve_plots
 
-        controls = MeshcatControls(params)
+        try:
+            plots = resolve_plots(args.plot or DEFAULT_PLOTS)
+        except ValueError as err:
+            raise InputError(str(err)) from None
+        controls = MeshcatControls(params, plots=[p[0] for p in plots])
     loop = build_hardware_loop(params, controller, interface,
                                command_source=controls.source if controls else None)
     where = args.robot or args.serial
@@ -404,6 +410,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="give up when the robot sends no telemetry within S s (default 5)")
     p.add_argument("--meshcat", action="store_true",
                    help="Meshcat view with sliders (references, gains) and keys to drive")
+    p.add_argument("--plot", nargs="+", metavar="SIGNAL",
+                   help="live-plot these signals in Meshcat (e.g. theta_hat voltage_left rtt_median_ms)")
     link_options(p)
     p.set_defaults(func=_cmd_run)
     return parser

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
+import pytest
 
 from edubal_drake.analysis.linearize import closed_form_model
 from edubal_drake.params import Params
@@ -104,3 +107,15 @@ def test_example_controllers(tmp_path):
                            ("paper_siso.yaml", "siso-step")):
         result = run_cli("simulate", "--scenario", scenario, "--controller", str(examples / name))
         assert result.returncode == 0, (name, result.stdout + result.stderr)
+
+
+@pytest.mark.parametrize("script", ["paper_figures", "run_scenarios", "region_of_attraction",
+                                    "backlash_limit_cycles"])
+def test_study_scripts_bad_input_exit_2(tmp_path, script):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot: {m: -1}\n")
+    result = subprocess.run([sys.executable, str(REPO / "analysis" / f"{script}.py"), "--params",
+                             str(bad), "--out", str(tmp_path)], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"{script}: error: {bad}: robot.m: got -1.0, must be > 0"

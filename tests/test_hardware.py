@@ -247,3 +247,39 @@ def test_cli_bad_input_exit_2():
         result = run_cli(*args)
         assert result.returncode == 2, result.stderr
         assert word in result.stderr and "Traceback" not in result.stderr
+
+
+class NullTransport:
+    """A link that never answers (for building the loop without a robot)."""
+
+    peer = None
+
+    def send(self, frame, address=None):
+        pass
+
+    def receive(self):
+        return []
+
+
+def test_meshcat_controls_sliders_and_live_gain_tuning():
+    from edubal_drake.hardware.controls import MeshcatControls, resolve_plots
+
+    params = Params()
+    controls = MeshcatControls(params, plots=["theta_hat", "rtt_median_ms", "velocity_ref"])
+    loop = build_hardware_loop(params, ControllerConfig(type="lqr4"),
+                               HardwareInterface(params, NullTransport()),
+                               command_source=controls.source)
+    context = loop.diagram.CreateDefaultContext()
+    controls.meshcat.SetSliderValue("velocity [m/s]", 0.2)
+    controls.meshcat.SetSliderValue("theta_ref [deg]", 2.0)
+    assert controls.command() == pytest.approx([math.radians(2.0), 0.0, 0.2, 0.0])
+    controller = loop.firmware.diagram.GetSubsystemByName("controller")
+    K0 = controller.nominal_gains
+    controls.meshcat.SetSliderValue("gain scale", 1.2)
+    on_step = controls.make_on_step(loop)
+    on_step(context)
+    on_step(context)
+    tuned = controller.GetMyContextFromRoot(context).get_numeric_parameter(0).get_value()
+    assert tuned == pytest.approx(1.2 * K0)
+    with pytest.raises(ValueError, match="unknown signal 'tilt_deg'"):
+        resolve_plots(["tilt_deg"])

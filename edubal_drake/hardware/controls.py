@@ -6,8 +6,10 @@
 * Keys: ArrowUp/ArrowDown change the velocity by 0.05 m/s, ArrowLeft/ArrowRight
   the yaw rate by 0.25 rad/s, Space stops (both back to 0).
 * The robot drawn from the estimated state (body pitch, wheel angle) and, beside
-  it, live plots of the last 10 s of the estimated tilt, the motor voltage and
-  the link's round-trip time, redrawn every step of ``run_hardware_loop``.
+  it, live plots of the last 10 s of up to four chosen signals (element names of
+  ``hardware.run.HARDWARE_SIGNALS``; default the estimated tilt, the left motor
+  voltage and the link's round-trip time), each strip scaled to its range,
+  redrawn every step of ``run_hardware_loop``.
 """
 
 from __future__ import annotations
@@ -23,9 +25,26 @@ __all__ = ["MeshcatControls"]
 
 KEYS = (("faster", "ArrowUp"), ("slower", "ArrowDown"), ("left", "ArrowLeft"),
         ("right", "ArrowRight"), ("stop", "Space"))
-PLOTS = (("tilt [deg]", "tilt", 0, np.degrees, (1, 0, 0, 1)),
-         ("voltage [V]", "motor_voltage", 0, lambda v: v, (0, 0, 1, 1)),
-         ("RTT [ms]", "link_stats", 3, lambda v: v, (0, 0.6, 0, 1)))
+#: Plotted by default: element names of ``hardware.run.HARDWARE_SIGNALS``.
+DEFAULT_PLOTS = ("theta_hat", "voltage_left", "rtt_median_ms")
+COLORS = ((1, 0, 0, 1), (0, 0, 1, 1), (0, 0.6, 0, 1), (0.8, 0.5, 0, 1))
+
+
+def resolve_plots(names) -> list[tuple[str, str, int]]:
+    """(element, signal, index) for each element name; ValueError naming the unknown one."""
+    from .run import HARDWARE_SIGNALS
+
+    out = []
+    for name in names:
+        found = [(name, signal, elements.index(name)) for signal, elements in HARDWARE_SIGNALS.items()
+                 if name in elements]
+        if not found:
+            known = ", ".join(e for elements in HARDWARE_SIGNALS.values() for e in elements)
+            raise ValueError(f"--plot: unknown signal {name!r}; choose from {known}")
+        out.append(found[0])
+    if len(out) > len(COLORS):
+        raise ValueError(f"--plot: at most {len(COLORS)} signals")
+    return out
 
 
 class _CommandSource(LeafSystem):
@@ -43,7 +62,7 @@ class _CommandSource(LeafSystem):
 class MeshcatControls:
     """See the module docstring."""
 
-    def __init__(self, params: Params, meshcat=None, window: float = 10.0):
+    def __init__(self, params: Params, meshcat=None, window: float = 10.0, plots=DEFAULT_PLOTS):
         from pydrake.geometry import Box, Cylinder, Meshcat, Rgba
 
         self.meshcat = meshcat or Meshcat()
@@ -64,6 +83,7 @@ class MeshcatControls:
         self._history: deque = deque(maxlen=int(window / 0.05) + 1)
         self.source = _CommandSource(self)
         self._scale = 1.0
+        self._plots = resolve_plots(plots)
 
     def command(self) -> np.ndarray:
         m = self.meshcat
@@ -106,14 +126,24 @@ class MeshcatControls:
             R = RotationMatrix.MakeYRotation(theta)
             self.meshcat.SetTransform("/robot/body", RigidTransform(
                 R, [p, 0, self._r] + R.multiply([0, 0, self._l + 0.02])))
-            values = {"tilt": tilt,
-                      "motor_voltage": loop.firmware.diagram.GetOutputPort("motor_voltage").Eval(fw_ctx),
-                      "link_stats": loop.interface.GetOutputPort("link_stats").Eval(
-                          loop.interface.GetMyContextFromRoot(context))}
+            values = {}
+            for _, signal, _ in self._plots:
+                if signal not in values:
+                    values[signal] = self._evaluate(loop, signal, context)
             self._history.append((context.get_time(), values))
             self._draw_plots()
 
         return on_step
+
+    @staticmethod
+    def _evaluate(loop, signal: str, context) -> np.ndarray:
+        if signal in ("link_status", "link_stats"):
+            port = loop.interface.GetOutputPort("status" if signal == "link_status" else signal)
+            return port.Eval(loop.interface.GetMyContextFromRoot(context))
+        if signal == "command":
+            return loop.command.get_output_port().Eval(loop.command.GetMyContextFromRoot(context))
+        fw = loop.firmware.diagram
+        return fw.GetOutputPort(signal).Eval(fw.GetMyContextFromRoot(context))
 
     def _draw_plots(self) -> None:
         from pydrake.geometry import Rgba
@@ -121,8 +151,9 @@ class MeshcatControls:
         if len(self._history) < 2:
             return
         t = np.array([h[0] for h in self._history])
-        for row, (label, name, index, convert, color) in enumerate(PLOTS):
-            y = np.array([float(convert(h[1][name][index])) for h in self._history])
+        for row, (label, name, index) in enumerate(self._plots):
+            color = COLORS[row]
+            y = np.array([float(h[1][name][index]) for h in self._history])
             y = np.nan_to_num(y)
             span = max(float(np.max(np.abs(y))), 1e-6)
             # a 1 m x 0.2 m strip per signal, 0.3 m behind the robot, scaled to its range
