@@ -14,7 +14,9 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -30,11 +32,23 @@ def screenshot(html: Path, png: Path, size=(1000, 700), wait_ms: int = 8000) -> 
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:
         raise FileNotFoundError("chromium")
-    with tempfile.TemporaryDirectory() as profile:
-        subprocess.run([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
-                        f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={wait_ms}",
-                        f"--screenshot={png}", html.resolve().as_uri()],
-                       check=True, capture_output=True, timeout=180)
+    # Headless Chromium occasionally hangs (seen once in CI while other jobs loaded both
+    # cores): give each attempt 60 s, kill its whole process group, and try again.
+    for attempt in range(3):
+        with tempfile.TemporaryDirectory() as profile:
+            proc = subprocess.Popen([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                                     f"--window-size={size[0]},{size[1]}",
+                                     f"--virtual-time-budget={wait_ms}", f"--screenshot={png}",
+                                     html.resolve().as_uri()],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    start_new_session=True)
+            try:
+                if proc.wait(timeout=60) == 0:
+                    return
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+    raise RuntimeError("chromium did not render the recording in 3 attempts")
 
 
 def robot_pixels(png: Path) -> dict[str, int]:

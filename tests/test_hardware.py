@@ -168,7 +168,6 @@ def test_robot_side_command_timeout_and_frame_rejection():
         send(P.MotorCommand((3.0, 3.0)))
         step()
     assert voltage() == pytest.approx([3.0, 3.0]) and link.armed
-    last_valid = now[0]  # the time of the last accepted command
     # rejected: foreign id, unsigned, wrong key, duplicate/old sequence, corrupted
     send(P.MotorCommand((9.0, 9.0)), robot_id=4)
     send(P.MotorCommand((9.0, 9.0)), key=None)
@@ -177,10 +176,18 @@ def test_robot_side_command_timeout_and_frame_rejection():
     bad = bytearray(P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, seq[0] + 50, 0, KEY))
     bad[23] ^= 0x10
     host.send(bytes(bad))
+    intruder = UdpTransport(("127.0.0.1", 0), robot_udp.address)  # another laptop, right key
+    intruder.send(P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, seq[0] + 60, 0, KEY))
+    step()
+    seq[0] += 1
+    duplicate = P.encode_frame(P.MotorCommand((3.0, 3.0)), 3, seq[0], 0, KEY)
+    host.send(duplicate)
+    host.send(duplicate)
     step()
     assert voltage() == pytest.approx([3.0, 3.0])
     assert link.receiver.counters.dropped == {"robot_id": 1, "unsigned": 1, "signature": 1,
-                                              "stale": 1, "crc": 1}
+                                              "stale": 2, "crc": 1, "source": 1}
+    last_valid = now[0]  # the time of the last accepted command (the duplicate's original)
     # the host goes silent: after 20 ms the robot stops its motors and disarms itself
     while link.armed and now[0] < last_valid + 0.1:
         step()
@@ -278,8 +285,60 @@ def test_meshcat_controls_sliders_and_live_gain_tuning():
     controls.meshcat.SetSliderValue("gain scale", 1.2)
     on_step = controls.make_on_step(loop)
     on_step(context)
+    gains = lambda: controller.GetMyContextFromRoot(context).get_numeric_parameter(0).get_value()  # noqa: E731
+    assert gains() == pytest.approx(1.2 * K0, rel=1e-6)
+    controls.meshcat.SetSliderValue("K[2]", 0.5 * K0[2])  # a weaker tilt gain, live
     on_step(context)
-    tuned = controller.GetMyContextFromRoot(context).get_numeric_parameter(0).get_value()
-    assert tuned == pytest.approx(1.2 * K0)
+    assert gains()[2] == pytest.approx(1.2 * 0.5 * K0[2], rel=1e-3)
     with pytest.raises(ValueError, match="unknown signal 'tilt_deg'"):
         resolve_plots(["tilt_deg"])
+
+
+@pytest.mark.realtime
+def test_balances_over_a_serial_line(tmp_path):
+    """The whole stack over COBS serial: emulator on one pty, host on another, bytes bridged."""
+    import select
+    import threading
+
+    ends = [os.openpty() for _ in range(2)]  # (master, slave) for the robot and the host
+    stop = threading.Event()
+    for master, _ in ends:
+        os.set_blocking(master, False)
+
+    def bridge():
+        a, b = ends[0][0], ends[1][0]
+        while not stop.is_set():
+            ready, _, _ = select.select([a, b], [], [], 0.05)
+            for fd in ready:
+                try:
+                    data = os.read(fd, 65536)
+                    os.write(b if fd == a else a, data)
+                except (BlockingIOError, OSError):  # a full line drops bytes, like a real UART
+                    pass
+
+    thread = threading.Thread(target=bridge, daemon=True)
+    thread.start()
+    proc = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--serial",
+                             os.ttyname(ends[0][1]), "--duration", "4", "--wait", "30", "--csv",
+                             str(tmp_path / "truth.csv")], stdout=subprocess.PIPE, text=True,
+                            cwd=REPO)
+    try:
+        assert "listening on" in proc.stdout.readline()
+        params = Params()
+        params.supervisor.start_armed = True
+        interface = HardwareInterface(params, SerialTransport(os.ttyname(ends[1][1])))
+        loop = build_hardware_loop(params, ControllerConfig(type="lqr4"), interface)
+        t, signals = run_hardware_loop(loop, 3.0)
+    finally:
+        proc.communicate(timeout=60)
+        stop.set()
+        thread.join()
+        for master, slave in ends:
+            os.close(master)
+            os.close(slave)
+    names, truth = read_true_state(tmp_path / "truth.csv")
+    held = truth[truth[:, 0] <= 2.9]
+    eq = Params().robot.equilibrium_tilt
+    assert np.max(np.abs(held[:, names.index("theta")] - eq)) < math.radians(3.0)
+    stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
+    assert stats["telemetry_rate_hz"] > 950 and interface.watchdog_trips == 0

@@ -1,8 +1,9 @@
 """Meshcat controls for ``edubal run``: sliders, key bindings, a live robot view and live plots.
 
-* Sliders: theta reference [deg], velocity reference [m/s], yaw rate [rad/s]
-  and a gain scale that multiplies the LQR gains (live tuning: written into
-  the controller's numeric parameter).
+* Sliders: theta reference [deg], velocity reference [m/s], yaw rate [rad/s],
+  one slider per state-feedback gain (0 to twice its designed value) and a
+  gain scale that multiplies them all (live tuning: written into the
+  controller's numeric parameter).
 * Keys: ArrowUp/ArrowDown change the velocity by 0.05 m/s, ArrowLeft/ArrowRight
   the yaw rate by 0.25 rad/s, Space stops (both back to 0).
 * The robot drawn from the estimated state (body pitch, wheel angle) and, beside
@@ -82,7 +83,6 @@ class MeshcatControls:
         self._l = rp.l
         self._history: deque = deque(maxlen=int(window / 0.05) + 1)
         self.source = _CommandSource(self)
-        self._scale = 1.0
         self._plots = resolve_plots(plots)
 
     def command(self) -> np.ndarray:
@@ -111,12 +111,18 @@ class MeshcatControls:
 
         controller = loop.firmware.diagram.GetSubsystemByName("controller")
         K0 = controller.nominal_gains
+        names = [f"K[{i}]" for i in range(len(K0))]
+        for name, k in zip(names, K0):
+            lo, hi = sorted((0.0, 2.0 * float(k)))
+            self.meshcat.AddSlider(name, lo, hi, max(abs(float(k)) / 100.0, 1e-6), float(k))
+        applied = [None]
 
         def on_step(context):
-            scale = self.meshcat.GetSliderValue("gain scale")
-            if scale != self._scale:
-                controller.set_gains(controller.GetMyMutableContextFromRoot(context), K0 * scale)
-                self._scale = scale
+            K = np.array([self.meshcat.GetSliderValue(n) for n in names])
+            K *= self.meshcat.GetSliderValue("gain scale")
+            if applied[0] is None or not np.array_equal(K, applied[0]):
+                controller.set_gains(controller.GetMyMutableContextFromRoot(context), K)
+                applied[0] = K
             fw_ctx = loop.firmware.diagram.GetMyContextFromRoot(context)
             tilt = loop.firmware.diagram.GetOutputPort("tilt").Eval(fw_ctx)
             x_hat = loop.firmware.diagram.GetOutputPort("estimated_state").Eval(fw_ctx)

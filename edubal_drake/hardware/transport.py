@@ -99,6 +99,11 @@ class SerialTransport:
         except (serial.SerialException, OSError) as err:
             raise TransportError(f"cannot open serial device {device}: {err}; check the path "
                                  "and permissions (dialout group)") from None
+        fd = getattr(self._port, "fd", None)
+        if fd is not None:  # POSIX: never block in write() when the line does not drain
+            import os
+
+            os.set_blocking(fd, False)
         self._buffer = bytearray()
         self.framing_errors = 0
         self.send_errors = 0
