@@ -112,7 +112,7 @@ def test_cut_link_trips_the_host_watchdog_within_its_time(tmp_path):
     assert np.all(status[tripped[0]:, 0] > 0.5)  # latched
     assert loop.interface.watchdog_trips == 1
     # the last telemetry arrived at most 30 ms + one update before the first zero command
-    last_telemetry = loop.interface._last_tel_time
+    last_telemetry = loop.interface.last_telemetry_time
     first_zero = next(ts for ts, v in sent if ts > last_telemetry and v == (0.0, 0.0))
     assert first_zero - last_telemetry <= 0.030 + 0.002
     assert all(v == (0.0, 0.0) for ts, v in sent if ts > first_zero)
@@ -209,6 +209,15 @@ def test_robot_side_command_timeout_and_frame_rejection():
     replies = [f.message() for f in (P.decode_frame(d, KEY) for d, _ in host.receive())
                if f.type == P.MsgType.PARAM_VALUE]
     assert replies == [P.ParamValue(1, 80.0, 1), P.ParamValue(3, 12.0, 0), P.ParamValue(1, 80.0, 1)]
+    # the telemetry period: 5 ms means one telemetry frame every fifth 1 ms update
+    send(P.ParamSet(2, 5000.0))
+    send(P.ParamSet(2, 700.0))  # faster than the link's update: rejected
+    step()
+    host.receive()
+    for _ in range(40):
+        step()
+    frames = [P.decode_frame(d, KEY) for d, _ in host.receive()]
+    assert sum(f.type == P.MsgType.TELEMETRY for f in frames) == 8
 
 
 def test_serial_round_trip_over_a_pty():

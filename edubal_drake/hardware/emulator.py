@@ -87,7 +87,7 @@ class RobotLink(LeafSystem):
         rng = np.random.default_rng(self.config.seed)
         self.inbound = ImpairedQueue(self.config.impairments, rng)
         self.outbound = ImpairedQueue(self.config.impairments, rng)
-        self.params = {1: self.config.command_timeout_ms, 2: self.config.telemetry_period_us,
+        self.robot_params = {1: self.config.command_timeout_ms, 2: self.config.telemetry_period_us,
                        3: self.config.voltage_limit}
         self._seq = 0
         self._voltage = np.zeros(2)
@@ -99,6 +99,7 @@ class RobotLink(LeafSystem):
         self.setpoints = 0
         self.timeouts = 0
         self._loop_max_us = 0
+        self._tick = 0
         self._started = None
 
     def _calc(self, context, output):
@@ -134,7 +135,7 @@ class RobotLink(LeafSystem):
             self._last_command = now
             self._ack = frame.seq
             if self._armed:
-                limit = self.params[3]
+                limit = self.robot_params[3]
                 self._voltage = np.clip(np.nan_to_num(frame.message().voltage), -limit, limit)
         elif kind == P.MsgType.ARM:
             self._armed = bool(frame.message().arm)
@@ -146,15 +147,19 @@ class RobotLink(LeafSystem):
             self._send(frame.message(), now)  # echo
         elif kind == P.MsgType.PARAM_GET:
             pid = frame.message().id
-            self._send(P.ParamValue(pid, float(self.params.get(pid, math.nan)), int(pid in self.params)),
+            self._send(P.ParamValue(pid, float(self.robot_params.get(pid, math.nan)),
+                                     int(pid in self.robot_params)),
                        now)
         elif kind == P.MsgType.PARAM_SET:
             msg = frame.message()
             spec = P.PARAMS.get(msg.id)
             ok = spec is not None and spec[2] <= msg.value <= spec[3]
+            if msg.id == 2:  # the telemetry period: whole multiples of this link's update period
+                ok = ok and msg.value >= self.config.telemetry_period_us
             if ok:
-                self.params[msg.id] = float(msg.value)
-            self._send(P.ParamValue(msg.id, float(self.params.get(msg.id, math.nan)), int(ok)), now)
+                self.robot_params[msg.id] = float(msg.value)
+            self._send(P.ParamValue(msg.id, float(self.robot_params.get(msg.id, math.nan)), int(ok)),
+                       now)
         elif kind == P.MsgType.SETPOINT:
             self.setpoints += 1
 
@@ -164,7 +169,7 @@ class RobotLink(LeafSystem):
         if self._started is None:
             self._started = now
         self.poll(now)
-        timeout = self.params[1] * 1e-3
+        timeout = self.robot_params[1] * 1e-3
         if self._armed and (self._last_command is None or now - self._last_command > timeout):
             # Robot-side safety: no command in time -> motors off, disarmed until ARM.
             self._armed, self._timed_out = False, True
@@ -173,21 +178,27 @@ class RobotLink(LeafSystem):
         if not self._armed:
             self._voltage = np.zeros(2)
         ev = {name: port.Eval(context) for name, port in self._ports.items()}
+        loop_us = int((time.perf_counter() - start) * 1e6)
+        self._loop_max_us = max(self._loop_max_us, loop_us)
+        self._tick += 1
+        divider = max(1, round(self.robot_params[2] / self.config.telemetry_period_us))
+        if self._tick % divider == 0:
+            self._send_telemetry(ev, now, loop_us)
+        for data, dest in self.outbound.due(now):
+            if dest is not None:
+                self.transport.send(data, dest)
+        state.get_mutable_vector(self._state).SetFromVector(self._voltage)
+
+    def _send_telemetry(self, ev: dict, now: float, loop_us: int) -> None:
         cells = np.zeros(4)
         cells[:self._cells] = ev["battery_cell_voltage"][:4]
         buttons = sum(1 << i for i, b in enumerate(ev["buttons"]) if b > 0.5)
         status = (P.STATUS_ARMED if self._armed else 0) | (
             P.STATUS_COMMAND_TIMEOUT if self._timed_out else 0)
-        loop_us = int((time.perf_counter() - start) * 1e6)
-        self._loop_max_us = max(self._loop_max_us, loop_us)
         self._send(P.Telemetry(tuple(ev["wheel_angle"]), tuple(ev["imu_accel"]),
                                tuple(ev["imu_gyro"]), tuple(cells), tuple(ev["motor_current"]),
                                buttons, status, self._cells, min(loop_us, 65535),
                                min(self._loop_max_us, 65535), self._ack), now)
-        for data, dest in self.outbound.due(now):
-            if dest is not None:
-                self.transport.send(data, dest)
-        state.get_mutable_vector(self._state).SetFromVector(self._voltage)
 
 
 def build_emulator(params: Params, transport, config: RobotConfig | None = None,

@@ -194,6 +194,16 @@ class HardwareInterface(LeafSystem):
         """Queue a protocol message (setpoint, parameter set/get, arm) for the next update."""
         self._outbox.append(message)
 
+    def disarm(self) -> None:
+        """Send ARM(0) now (outside the simulation, e.g. when the run stops)."""
+        now = self._clock()
+        self.transport.send(self._frame(P.Arm(0), now))
+
+    @property
+    def last_telemetry_time(self) -> float | None:
+        """Clock time of the newest accepted telemetry [s], None before the first."""
+        return self._last_tel_time
+
     def _frame(self, message, now: float) -> bytes:
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         return P.encode_frame(message, self.config.robot_id, self._seq, int(now * 1e6),

@@ -112,10 +112,7 @@ def run_hardware_loop(loop: HardwareLoop, duration: float = math.inf, realtime_r
     except KeyboardInterrupt:
         pass
     finally:
-        # motors off on the way out: the robot's command timeout would do it too
-        from . import protocol as P
-
-        loop.interface.transport.send(loop.interface._frame(P.Arm(0), 0.0))
+        loop.interface.disarm()  # motors off on the way out (the robot's timeout would too)
     logs = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
     n = min(log.sample_times().size for log in logs.values())
     time = logs["tilt"].sample_times()[:n]
