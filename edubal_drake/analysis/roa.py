@@ -64,7 +64,7 @@ from .nonlinear import paper_dynamics_rational
 
 __all__ = ["DEFAULT_SCALE", "RoaCertificate", "RoaCheck", "certify_roa", "check_roa",
            "wheel_speed_limit", "continuous_equivalent_gain", "ClosedLoopSimulator",
-           "plot_roa_slice"]
+           "plot_roa_slice", "sector_box"]
 
 #: Scale of each state for the SOS programs: (phi [rad], phi_d [rad/s], theta [rad], theta_d [rad/s]).
 DEFAULT_SCALE = (5.0, 30.0, 0.5, 5.0)
@@ -234,9 +234,18 @@ class _Problem:
 
 
 def _solve(prog):
+    """Clarabel; its INFO lines on infeasible levels (expected in a bisection) are muted."""
+    import logging
+
     from pydrake.solvers import ClarabelSolver
 
-    return ClarabelSolver().Solve(prog)
+    log = logging.getLogger("drake")
+    level = log.level
+    log.setLevel(max(level, logging.WARNING))
+    try:
+        return ClarabelSolver().Solve(prog)
+    finally:
+        log.setLevel(level)
 
 
 def _initial_lyapunov(A: np.ndarray, alpha: float) -> np.ndarray:
@@ -518,6 +527,8 @@ class RoaCheck:
     ray_radii_certified, ray_radii_simulated : ndarray
         Distance along each ray (scaled units) to the certified and the
         simulated boundary.
+    scale : ndarray
+        The state scaling of the rays (:data:`DEFAULT_SCALE`).
     seconds : float
         Wall time of the simulations.
     """
