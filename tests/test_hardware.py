@@ -79,9 +79,10 @@ def test_balances_through_the_emulator(tmp_path, loss):
         assert "command timeouts 0" in out
 
 
-def spy_on_commands(loop) -> list:
-    """Record (wall time, voltages) of every motor command the interface sends."""
-    sent = []
+def spy_on_commands(loop) -> tuple[list, list]:
+    """Record (wall time, voltages) of every motor command and (wall time, arm) of every ARM
+    the interface sends."""
+    sent, arms = [], []
     transport = loop.interface.transport
     original = transport.send
 
@@ -89,20 +90,22 @@ def spy_on_commands(loop) -> list:
         f = P.decode_frame(frame)
         if f.type == P.MsgType.MOTOR_COMMAND:
             sent.append((time.monotonic(), f.message().voltage))
+        elif f.type == P.MsgType.ARM:
+            arms.append((time.monotonic(), f.message().arm))
         original(frame, address)
 
     transport.send = spy
-    return sent
+    return sent, arms
 
 
 @pytest.mark.realtime
 def test_cut_link_trips_the_host_watchdog_within_its_time(tmp_path):
     """The emulator stops at 3 s (a cut link): within the watchdog time (30 ms) the host's
-    commands are zero and ``status`` reports the fault; it stays latched."""
+    commands are zero, an ARM(0) goes out and ``status`` reports the fault; it stays latched."""
     proc, port = start_emulator(duration=3.0)
     try:
         loop = host_loop(port, watchdog_periods=30)
-        sent = spy_on_commands(loop)
+        sent, arms = spy_on_commands(loop)
         t, signals = run_hardware_loop(loop, 4.0)
     finally:
         proc.communicate(timeout=60)
@@ -116,6 +119,7 @@ def test_cut_link_trips_the_host_watchdog_within_its_time(tmp_path):
     first_zero = next(ts for ts, v in sent if ts > last_telemetry and v == (0.0, 0.0))
     assert first_zero - last_telemetry <= 0.030 + 0.002
     assert all(v == (0.0, 0.0) for ts, v in sent if ts > first_zero)
+    assert [a for ts, a in arms if ts > last_telemetry][0] == 0  # it disarms as well
 
 
 @pytest.mark.realtime

@@ -10,7 +10,7 @@ Every ``period`` a discrete update polls the transport without blocking,
 keeps the newest accepted telemetry (latest-sample semantics), sends the
 motor command and, every ``heartbeat_period``, a heartbeat. The watchdog:
 when no fresh telemetry arrived for ``watchdog_periods`` periods (or none
-yet), the interface sends zero voltage and reports a fault on ``status``;
+yet), the interface sends zero voltage (and one ARM(0)) and reports a fault on ``status``;
 the fault latches until :meth:`HardwareInterface.reset_watchdog` (motors
 stay off after a cut link until a person re-arms). Arming is a handshake:
 ARM is repeated every heartbeat period until the robot's telemetry reports
@@ -234,6 +234,7 @@ class HardwareInterface(LeafSystem):
         if not fresh and self._last_tel_time is not None and not self._latched:
             self._latched = True
             self.watchdog_trips += 1
+            self.transport.send(self._frame(P.Arm(0), now))  # and disarm, should it still hear
         robot_status = int(x[n + 2])
         if robot_status & P.STATUS_ARMED:
             self._robot_armed_seen = True
