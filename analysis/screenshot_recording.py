@@ -67,7 +67,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="out", metavar="DIR")
     args = parser.parse_args(argv)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        print(f"screenshot_recording: error: cannot create {out} ({err.strerror}); choose a "
+              "writable --out", file=sys.stderr)
+        return 2
     if shutil.which("chromium") is None and shutil.which("chromium-browser") is None:
         print("screenshot_recording: error: chromium not found; install it with "
               "'apt-get install chromium' (make screenshot does)", file=sys.stderr)
@@ -80,7 +85,11 @@ def main(argv: list[str] | None = None) -> int:
     run_scenario("paper-fig7", duration=1.0, meshcat=meshcat)
     html = save_html(meshcat, out / "recording.html")
     png = out / "recording.png"
-    screenshot(html, png)
+    try:
+        screenshot(html, png)
+    except RuntimeError as err:
+        print(f"screenshot_recording: error: {err}", file=sys.stderr)
+        return 1
     counts = robot_pixels(png)
     ok = counts["orange"] > 300 and counts["green"] > 100
     print(f"wrote {png}: robot pixels {counts} -> {'robot visible' if ok else 'ROBOT NOT VISIBLE'}")

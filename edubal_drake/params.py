@@ -126,6 +126,11 @@ class RobotParams:
         return math.radians(self.equilibrium_tilt_deg)
 
     @property
+    def wheel_inertia(self) -> float:
+        """Spin inertia of one wheel (a uniform disc, m_w r^2 / 2) [kg m^2]."""
+        return self.wheel_mass * self.r**2 / 2.0
+
+    @property
     def com_in_body(self) -> tuple[float, float, float]:
         """Centre of mass in the body frame (origin on the axle, z along the body axis) [m].
 

@@ -37,9 +37,17 @@ import numpy as np
 from .params import Params
 from .plant import render_urdf
 
-__all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "BUTTON_COUNT"]
+__all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "BUTTON_COUNT",
+           "sensor_port_sizes"]
 
 BUTTON_COUNT = 4
+
+
+def sensor_port_sizes(params: Params) -> dict[str, int]:
+    """The station's measured outputs and their sizes (what a real robot reports too)."""
+    return {"wheel_angle": 2, "imu_accel": 3, "imu_gyro": 3,
+            "battery_cell_voltage": params.battery.cells, "buttons": BUTTON_COUNT,
+            "motor_current": 2}
 #: Layout of the ``true_state`` port (SI units, radians).
 TRUE_STATE_NAMES = (
     "x", "y", "yaw", "theta", "phi_left", "phi_right",
@@ -326,7 +334,7 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
     builder.Connect(plant.get_state_output_port(), wheel_q.get_input_port())
     builder.Connect(plant.get_state_output_port(), wheel_v.get_input_port())
 
-    wheel_inertia = params.robot.wheel_mass * params.robot.r**2 / 2.0
+    wheel_inertia = params.robot.wheel_inertia
     motors = builder.AddNamedSystem(
         "motors", Gearmotors(params.motor, wheel_inertia, period=options.time_step))
     builder.Connect(wheel_v.get_output_port(), motors.GetInputPort("wheel_speed"))

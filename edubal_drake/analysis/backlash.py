@@ -90,14 +90,13 @@ def gear_loop(params: Params, contact_frequency_hz: float = 300.0,
     resonance is at ``contact_frequency_hz`` (an assumption: the station's
     gap model re-engages inelastically, i.e. infinitely stiff).
     """
+    from ..plant import add_planar_plant
     from ..systems.motor import motor_constants
     from .design import motor_pi_for
 
     rp = params.robot
-    wheel_inertia = rp.wheel_mass * rp.r**2 / 2.0
+    wheel_inertia = rp.wheel_inertia
     c = motor_constants(params.motor, wheel_inertia)
-    from ..plant import add_planar_plant
-
     planar = add_planar_plant(params)
     M = np.array(planar.plant.CalcMassMatrix(planar.plant.CreateDefaultContext()))
     M[0, 0] += 2 * (rp.wheel_mass + wheel_inertia / rp.r**2)  # both wheels roll with p

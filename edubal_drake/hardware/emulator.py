@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import Params
-from ..station import BUTTON_COUNT
+from ..station import sensor_port_sizes
 from . import protocol as P
 from .impairment import ImpairedQueue, Impairments
 
@@ -74,10 +74,8 @@ class RobotLink(LeafSystem):
         self.transport = transport
         self._clock = clock
         self._cells = params.battery.cells
-        self._ports = {name: self.DeclareVectorInputPort(name, size) for name, size in (
-            ("wheel_angle", 2), ("imu_accel", 3), ("imu_gyro", 3),
-            ("battery_cell_voltage", self._cells), ("buttons", BUTTON_COUNT),
-            ("motor_current", 2))}
+        self._ports = {name: self.DeclareVectorInputPort(name, size)
+                       for name, size in sensor_port_sizes(params).items()}
         self._state = self.DeclareDiscreteState(BasicVector(np.zeros(2)))
         period = self.config.telemetry_period_us * 1e-6
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
@@ -177,12 +175,12 @@ class RobotLink(LeafSystem):
             self.timeouts += 1
         if not self._armed:
             self._voltage = np.zeros(2)
-        ev = {name: port.Eval(context) for name, port in self._ports.items()}
         loop_us = int((time.perf_counter() - start) * 1e6)
         self._loop_max_us = max(self._loop_max_us, loop_us)
         self._tick += 1
         divider = max(1, round(self.robot_params[2] / self.config.telemetry_period_us))
         if self._tick % divider == 0:
+            ev = {name: port.Eval(context) for name, port in self._ports.items()}
             self._send_telemetry(ev, now, loop_us)
         for data, dest in self.outbound.due(now):
             if dest is not None:
@@ -217,8 +215,7 @@ def build_emulator(params: Params, transport, config: RobotConfig | None = None,
     builder = DiagramBuilder()
     st = builder.AddNamedSystem("station", station.diagram)
     link = builder.AddNamedSystem("robot_link", RobotLink(params, transport, config, clock))
-    for name in ("wheel_angle", "imu_accel", "imu_gyro", "battery_cell_voltage", "buttons",
-                 "motor_current"):
+    for name in sensor_port_sizes(params):
         builder.Connect(st.GetOutputPort(name), link.GetInputPort(name))
     builder.Connect(link.get_output_port(), st.GetInputPort("motor_voltage"))
     logger = LogVectorOutput(st.GetOutputPort("true_state"), builder, log_period)

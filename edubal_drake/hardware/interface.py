@@ -32,7 +32,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import Params
-from ..station import BUTTON_COUNT, TRUE_STATE_NAMES
+from ..station import BUTTON_COUNT, TRUE_STATE_NAMES, sensor_port_sizes
 from . import protocol as P
 
 __all__ = ["LinkConfig", "HardwareInterface", "LINK_STATUS_NAMES", "LINK_STATS_NAMES"]
@@ -66,6 +66,8 @@ class LinkConfig:
         Send ARM to the robot when its first telemetry arrives.
     phase : float
         Offset of the interface's update within the period, as a fraction of it.
+    stats_period : float
+        How often ``link_stats`` is recomputed [s].
     """
 
     robot_id: int = 1
@@ -75,6 +77,7 @@ class LinkConfig:
     heartbeat_period: float = 0.1
     arm: bool = True
     phase: float = 0.9
+    stats_period: float = 0.05
 
 
 class HardwareInterface(LeafSystem):
@@ -89,9 +92,7 @@ class HardwareInterface(LeafSystem):
         self._cells = params.battery.cells
         self.receiver = P.Receiver(self.config.robot_id, self.config.key,
                                    source=getattr(transport, "peer", None))
-        self._sizes = {"wheel_angle": 2, "imu_accel": 3, "imu_gyro": 3,
-                       "battery_cell_voltage": self._cells, "buttons": BUTTON_COUNT,
-                       "motor_current": 2}
+        self._sizes = sensor_port_sizes(params)
         offsets, n = {}, 0
         for name, size in self._sizes.items():
             offsets[name] = (n, n + size)
@@ -135,11 +136,13 @@ class HardwareInterface(LeafSystem):
         self._tel_accepted = 0
         self._last_tel_time: float | None = None
         self._last_heartbeat = -math.inf
+        self._last_stats = -math.inf
         self._latched = False
         self._robot_armed_seen = False
         self._last_arm = -math.inf
         self._commands_sent = 0
         self.param_values: dict[int, tuple[float, bool]] = {}
+        self._connect_state: np.ndarray | None = None
         self.watchdog_trips = 0
         self._outbox: list = []
 
@@ -166,23 +169,17 @@ class HardwareInterface(LeafSystem):
         while self._clock() < deadline:
             now = self._clock()
             self.transport.send(self._frame(P.Heartbeat(int(now * 1e6)), now))
-            end = now + 0.01
-            while self._clock() < end:
-                for data, source in self.transport.receive():
-                    frame = self.receiver.accept(data, source, int(self._clock() * 1e6))
-                    if frame is not None:
-                        self._count_frame(frame.seq)
-                    if frame is not None and frame.type == P.MsgType.TELEMETRY:
-                        self._telemetry(frame, self._clock(), x)
-                        x[self._n_sensors:self._n_sensors + 2] = (0.0, 0.0)  # fresh: no fault
-                        self._connect_state = x
-                        return True
+            while self._clock() < now + 0.01:
+                if self._receive(self._clock(), x):
+                    x[self._n_sensors:self._n_sensors + 2] = (0.0, 0.0)  # fresh: no fault
+                    self._connect_state = x
+                    return True
                 time.sleep(0.0002)
         return False
 
     def initialize_context(self, root_context) -> None:
         """Start the outputs from the telemetry received by :meth:`connect`."""
-        if getattr(self, "_connect_state", None) is not None:
+        if self._connect_state is not None:
             self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(self._connect_state)
 
     def reset_watchdog(self) -> None:
@@ -215,20 +212,7 @@ class HardwareInterface(LeafSystem):
         now = self._clock()
         x = context.get_discrete_state(self._state).get_value().copy()
         n = self._n_sensors
-        for data, source in self.transport.receive():
-            frame = self.receiver.accept(data, source, int(now * 1e6))
-            if frame is None:
-                continue
-            self._count_frame(frame.seq)
-            if frame.type == P.MsgType.TELEMETRY:
-                self._telemetry(frame, now, x)
-            elif frame.type == P.MsgType.PARAM_VALUE:
-                msg = frame.message()
-                self.param_values[msg.id] = (msg.value, bool(msg.ok))
-            elif frame.type == P.MsgType.HEARTBEAT:
-                sent = frame.message().time_us * 1e-6
-                if 0 <= now - sent < 10.0:
-                    self._rtt.append(now - sent)
+        self._receive(now, x)
         age = math.inf if self._last_tel_time is None else now - self._last_tel_time
         fresh = age <= cfg.watchdog_periods * cfg.period
         if not fresh and self._last_tel_time is not None and not self._latched:
@@ -263,8 +247,33 @@ class HardwareInterface(LeafSystem):
             self.transport.send(self._frame(message, now))
         self._outbox.clear()
         x[n:n + 4] = (float(fault), age, x[n + 2], x[n + 3])
-        x[n + 4:] = self._stats()
+        if now - self._last_stats >= cfg.stats_period:  # medians of 2000 samples: not per tick
+            x[n + 4:] = self._stats()
+            self._last_stats = now
         state.get_mutable_vector(self._state).SetFromVector(x)
+
+    def _receive(self, now: float, x: np.ndarray) -> bool:
+        """Handle every frame that arrived; the newest telemetry goes into ``x``.
+
+        Returns whether any telemetry was accepted.
+        """
+        telemetry = False
+        for data, source in self.transport.receive():
+            frame = self.receiver.accept(data, source, int(now * 1e6))
+            if frame is None:
+                continue
+            self._count_frame(frame.seq)
+            if frame.type == P.MsgType.TELEMETRY:
+                self._telemetry(frame, now, x)
+                telemetry = True
+            elif frame.type == P.MsgType.PARAM_VALUE:
+                msg = frame.message()
+                self.param_values[msg.id] = (msg.value, bool(msg.ok))
+            elif frame.type == P.MsgType.HEARTBEAT:
+                sent = frame.message().time_us * 1e-6
+                if 0 <= now - sent < 10.0:
+                    self._rtt.append(now - sent)
+        return telemetry
 
     def _telemetry(self, frame, now: float, x: np.ndarray) -> None:
         tel = frame.message()
