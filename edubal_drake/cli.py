@@ -173,7 +173,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     _write(stem.with_suffix(".md"), result.to_markdown())
     _write(stem.with_suffix(".html"), result.to_html())
     _write(Path(args.json) if args.json else stem.with_suffix(".json"),
-           json.dumps(result.to_json(), indent=2, default=float) + "\n")
+           json.dumps(result.to_json(), indent=2, allow_nan=False) + "\n")
     _write(Path(args.junit) if args.junit else out / f"{spec.name}.junit.xml", result.to_junit())
     print(f"wrote {stem}.md, .html, .json and the JUnit XML")
     print("PASS" if result.passed else "FAIL")

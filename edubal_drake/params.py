@@ -403,6 +403,15 @@ class Params:
         _validate(self)
         return self
 
+    @property
+    def back_emf_damping(self) -> float:
+        """Back-EMF damping of one motor at its wheel, b = k^2 / R = J / tau [N m s/rad].
+
+        J is the wheel plus reflected rotor inertia the motor was identified
+        with (``G_EM = gain / (tau s + 1)`` of a free wheel, paper Eq. 5).
+        """
+        return (self.robot.wheel_inertia + self.motor.reflected_inertia) / self.motor.tau
+
 
 @dc.dataclass
 class ControllerConfig:

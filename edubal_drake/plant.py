@@ -116,6 +116,9 @@ def render_urdf(params: Params, variant: Variant = "full") -> str:
                 cyl.set("radius", _fmt(rp.r))
                 cyl.set("length", _fmt(rp.wheel_width))
         joints[f"{name}_joint"].find("origin").set("xyz", f"0 {_fmt(side * rp.track_width / 2)} 0")
+        if variant == "full":
+            # The motor's back-EMF, continuous physics: damping of the wheel joint.
+            _set_damping(joints[f"{name}_joint"], params.back_emf_damping)
 
     if variant == "planar":
         for transmission in robot.findall("transmission"):
@@ -137,6 +140,14 @@ def _set_drake(element: ET.Element, tag: str, value: float) -> None:
     if child is None:
         child = ET.SubElement(element, f"{{{_DRAKE_NS}}}{tag}")
     child.set("value", _fmt(value))
+
+
+def _set_damping(joint: ET.Element, damping: float) -> None:
+    """Set the joint's viscous damping ``<dynamics damping=.../>`` [N m s/rad]."""
+    dynamics = joint.find("dynamics")
+    if dynamics is None:
+        dynamics = ET.SubElement(joint, "dynamics")
+    dynamics.set("damping", _fmt(damping))
 
 
 def _wheel_inertia(mass: float, radius: float, width: float) -> tuple[float, float, float]:
@@ -191,7 +202,9 @@ def _make_rolling(robot: ET.Element, links: dict, joints: dict, params: Params) 
     _add_slide(robot, rp.r)
     _add_joint(robot, "psi", "continuous", "axle", "wheels", axis="0 1 0")
     # Axis -y: the joint coordinate is phi = psi - theta, the wheel angle relative to the body.
-    _add_joint(robot, "phi", "continuous", "wheels", "body", axis="0 -1 0")
+    phi = _add_joint(robot, "phi", "continuous", "wheels", "body", axis="0 -1 0")
+    # Both motors' back-EMF on the one motor joint.
+    _set_damping(phi, 2 * params.back_emf_damping)
     transmission = ET.SubElement(robot, "transmission", name="motors")
     ET.SubElement(transmission, "type").text = "transmission_interface/SimpleTransmission"
     tj = ET.SubElement(transmission, "joint", name="phi")

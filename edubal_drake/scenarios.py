@@ -391,9 +391,9 @@ def _checks_uneven(result: SimulationResult, params: Params, controller: Control
 
 # ---------------------------------------------------------------------------- low-battery
 def _configure_low_battery(p: Params) -> None:
-    # A 10 mAh battery at 7 % charge: discharges within the run (documented).
+    # A 10 mAh battery at 5 % charge: discharges within the run (documented).
     p.battery.capacity_ah = 0.01
-    p.battery.initial_soc = 0.07
+    p.battery.initial_soc = 0.05
 
 
 def _checks_low_battery(result: SimulationResult, params: Params, _c):

@@ -11,12 +11,12 @@ and the requirements::
       - {key: servo.t_em, low: 0.08, high: 0.12}
     monte_carlo: {samples: 20000, seed: 0}
     requirements:
-      gain_margin_upper_db: 6        # at the plant input, sampled-data loop
+      gain_margin_upper_db: 6        # a number: every loop-breaking point of the as-run model
       gain_margin_lower_db: 3        # tolerated gain reduction, dB (the plant is unstable)
-      phase_margin_deg: 30
-      delay_margin_samples: 1
+      phase_margin_deg: {min: 30, at: [plant_input, "sensor:theta"], model: ideal}
+      delay_margin_samples: 1        # extra delay tolerated, in controller samples
       disk_margin: 0.3
-      multiloop_disk_margin: 0.1
+      multiloop_disk_margin: 0.1     # ideal model only
       disk_skew: 0.0                 # 0 balanced, 1 sensitivity S, -1 complementary T
       stable_over_box: true          # worst-case search over the uncertainty box
       min_stability_probability: 0.99
@@ -24,9 +24,17 @@ and the requirements::
       scenarios: [paper-fig7]
     roa: {saturation: true, samples: 100, rays: 8, seed: 0}
 
-Margins are those of the loop the firmware really runs: sampled at the
-controller rate with its compute delay (``analysis.margins``). Every
-requirement becomes one :class:`Requirement` check; the report lists the
+Margins are computed on two models (``analysis.margins``): ``ideal``, the
+paper's linear model sampled at the controller rate with its compute delay,
+and ``as_run``, the lifted linear model of the firmware as it runs on the
+station (``analysis.as_run``: motors, sensors, estimators, 1 kHz PI loops,
+the controller and its delay). A margin requirement is a number (it applies
+to every loop-breaking point of the as-run model) or a mapping ``{min, at,
+model}`` (``at``: a list of points, default all; ``model``: ``as_run``,
+``ideal`` or ``both``); each point and model is one :class:`Requirement`
+check. Points: ``plant_input``, ``controller_output`` (as-run only) and
+``sensor:phi``, ``sensor:phi_dot``, ``sensor:theta``, ``sensor:theta_dot``.
+Every requirement becomes one :class:`Requirement` check; the report lists the
 value, the limit and the verdict, in Markdown, HTML (with figures), JSON
 and JUnit XML. Exit codes of the CLI: 0 all pass, 1 any fails, 2 bad input.
 
@@ -134,6 +142,89 @@ requirements:
 """
 
 
+#: Margin requirement keys: (check name, unit, LoopMargins value getter).
+MARGIN_KEYS = {
+    "gain_margin_upper_db": ("upper gain margin", " dB", lambda m, period: m.gain_margin_upper_db),
+    "gain_margin_lower_db": ("lower gain margin (gain reduction tolerated)", " dB",
+                             lambda m, period: -m.gain_margin_lower_db),
+    "phase_margin_deg": ("phase margin", " deg", lambda m, period: m.phase_margin_deg),
+    "delay_margin_samples": ("delay margin", " controller samples",
+                             lambda m, period: m.delay_margin_s / period),
+    "disk_margin": ("disk margin", "", lambda m, period: m.disk_margin),
+}
+MODELS = ("as_run", "ideal")
+_POINTS = {"as_run": ("plant input", "controller output", "sensor phi", "sensor phi_dot",
+                      "sensor theta", "sensor theta_dot"),
+           "ideal": ("plant input", "sensor phi", "sensor phi_dot", "sensor theta",
+                     "sensor theta_dot")}
+
+
+@dc.dataclass
+class MarginRequirement:
+    """A margin requirement: ``key`` >= ``minimum`` at ``points`` (None: all) of ``models``."""
+
+    key: str
+    minimum: float
+    points: typing.Optional[typing.List[str]]
+    models: typing.Tuple[str, ...]
+
+
+def _point_name(text: str) -> str:
+    """``plant_input`` / ``sensor:theta`` / ``sensor theta`` -> the model's point name."""
+    name = str(text).strip().lower().replace(":", " ")
+    for spaced in ("plant input", "controller output"):
+        if name == spaced.replace(" ", "_"):
+            return spaced
+    if name.startswith("sensor_"):
+        name = "sensor " + name[len("sensor_"):]
+    return " ".join(name.split())
+
+
+def _margin_requirement(key: str, value) -> MarginRequirement:
+    where = f"requirements.{key}"
+    if isinstance(value, dict):
+        unknown = set(value) - {"min", "at", "model"}
+        if unknown:
+            raise ParamsError(f"{where}.{sorted(unknown)[0]}: unknown key; use min, at, model")
+        if "min" not in value:
+            raise ParamsError(f"{where}.min: missing; give the smallest acceptable value")
+        minimum, at, model = value["min"], value.get("at"), value.get("model", "as_run")
+    else:
+        minimum, at, model = value, None, "as_run"
+    if isinstance(minimum, bool) or not isinstance(minimum, (int, float)) or not math.isfinite(minimum):
+        raise ParamsError(f"{where}: expected a finite number (or a mapping with min), got {minimum!r}")
+    if model not in (*MODELS, "both"):
+        raise ParamsError(f"{where}.model: got {model!r}, use as_run, ideal or both")
+    models = MODELS if model == "both" else (model,)
+    points = None
+    if at is not None:
+        if isinstance(at, str):
+            at = [at]
+        if not isinstance(at, list) or not at:
+            raise ParamsError(f"{where}.at: expected a list of loop-breaking points")
+        points = [_point_name(p) for p in at]
+        for m in models:
+            for raw, p in zip(at, points):
+                if p not in _POINTS[m]:
+                    raise ParamsError(
+                        f"{where}.at: {raw!r} is not a loop-breaking point of the {m} model; use "
+                        + ", ".join(q.replace(" ", "_", 1) if not q.startswith("sensor")
+                                    else q.replace(" ", ":") for q in _POINTS[m]))
+    return MarginRequirement(key, float(minimum), points, models)
+
+
+def margin_requirements(spec: Spec) -> list:
+    """The spec's margin requirements (numbers and mappings), in the order of MARGIN_KEYS."""
+    mappings = getattr(spec, "margin_mappings", {})
+    out = []
+    for key in MARGIN_KEYS:
+        if key in mappings:
+            out.append(_margin_requirement(key, mappings[key]))
+        elif getattr(spec.requirements, key) is not None:
+            out.append(_margin_requirement(key, getattr(spec.requirements, key)))
+    return out
+
+
 def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     """Load and validate a spec; :class:`ParamsError` names the bad key."""
     from pydrake.common.yaml import yaml_load_typed
@@ -148,6 +239,14 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         raise ParamsError(f"{source}: expected a mapping at the top level")
     params_data = data.get("params", {}) or {}
     rest = {k: v for k, v in data.items() if k != "params"}
+    # Margin requirements may be mappings {min, at, model}: parsed here, not by the typed loader.
+    mappings = {}
+    if isinstance(rest.get("requirements"), dict):
+        req_data = dict(rest["requirements"])
+        for key in MARGIN_KEYS:
+            if isinstance(req_data.get(key), dict):
+                mappings[key] = req_data.pop(key)
+        rest["requirements"] = req_data
     try:
         _check_against_schema(rest, Spec, "")
         _check_against_schema(params_data, Params, "params")
@@ -155,7 +254,9 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         raise ParamsError(f"{source}: {err}") from None
     spec = yaml_load_typed(schema=Spec, data=yaml.safe_dump(rest), defaults=Spec())
     spec.params = params_data
+    spec.margin_mappings = mappings
     try:
+        margin_requirements(spec)
         spec.controller.validate()
         _build_params(spec)
         _uncertain(spec)
@@ -225,8 +326,29 @@ class VerificationResult:
 
     # ---------------------------------------------------------------- reports
     def to_json(self) -> dict:
-        return {"name": self.spec.name, "passed": self.passed,
-                "requirements": [dc.asdict(r) for r in self.requirements], "data": self.data}
+        """The result as strict JSON data (RFC 8259: no NaN or Infinity; unbounded -> null)."""
+        return strict_json({"name": self.spec.name, "passed": self.passed,
+                            "requirements": [dc.asdict(r) for r in self.requirements],
+                            "data": self.data})
+
+    def margin_table(self) -> list[list[str]]:
+        """Rows (point, then GM lower/upper [dB], PM [deg], delay [s], disk for ideal and as-run)."""
+        margins = self.data.get("margins", {})
+        by_model = {m: {lp["loop"]: lp for lp in margins.get(m, {}).get("loops", [])} for m in MODELS}
+        points = list(dict.fromkeys([*by_model["as_run"], *by_model["ideal"]]))
+
+        def cells(loop):
+            if loop is None:
+                return ["-"] * 5
+            if not loop["stable"]:
+                return ["unstable"] + [""] * 4
+            return [_num(loop["gain_margin_lower_db"], "{:.2f}", "-inf"),
+                    _num(loop["gain_margin_upper_db"], "{:.2f}"),
+                    _num(loop["phase_margin_deg"], "{:.1f}"), _num(loop["delay_margin_s"], "{:.4f}"),
+                    _num(loop["disk_margin"], "{:.3f}")]
+
+        return [[p, *cells(by_model["ideal"].get(p)), *cells(by_model["as_run"].get(p))]
+                for p in points]
 
     def to_markdown(self) -> str:
         lines = [f"# Verification: {self.spec.name}", "",
@@ -240,18 +362,16 @@ class VerificationResult:
                          f"| {r.detail} |")
         margins = self.data.get("margins", {})
         if margins:
-            lines += ["", "## Margins at every loop-breaking point (sampled-data loop)", "",
-                      "| loop | GM lower [dB] | GM upper [dB] | PM [deg] | delay margin [s] | "
-                      "[samples] | disk margin |", "|---|---|---|---|---|---|---|"]
-            for loop in margins["loops"]:
-                samples = loop["delay_margin_samples"]
-                lines.append(
-                    f"| {loop['loop']} | {loop['gain_margin_lower_db']:.2f} | "
-                    f"{loop['gain_margin_upper_db']:.2f} | {loop['phase_margin_deg']:.1f} | "
-                    f"{loop['delay_margin_s']:.4f} | "
-                    f"{'' if samples is None else f'{samples:.2f}'} | {loop['disk_margin']:.3f} |")
-            lines.append(f"\nMulti-loop disk margin (D-scaled bound): "
-                         f"{margins['multiloop_disk_margin']:.3f}")
+            lines += ["", "## Margins at every loop-breaking point, ideal and as-run", "",
+                      f"Ideal: {_MODEL_TEXT['ideal']}. As-run: {_MODEL_TEXT['as_run']}. "
+                      "Unbounded margins: inf; `-` not a point of that model.", "",
+                      "| point | " + " | ".join(f"{m}: {c}" for m in ("ideal", "as-run") for c in
+                                                _MARGIN_COLUMNS) + " |",
+                      "|---" * (1 + 2 * len(_MARGIN_COLUMNS)) + "|"]
+            lines += ["| " + " | ".join(row) + " |" for row in self.margin_table()]
+            dm = margins.get("ideal", {}).get("multiloop_disk_margin")
+            if dm is not None:
+                lines.append(f"\nMulti-loop disk margin, ideal model (D-scaled bound): {dm:.3f}")
         for title, name in self.figures.items():
             lines += ["", f"![{title}]({name})"]
         return "\n".join(lines) + "\n"
@@ -266,6 +386,12 @@ class VerificationResult:
                           f"<figcaption>{html.escape(t)}</figcaption></figure>"
                           for t, n in self.figures.items())
         verdict = "PASS" if self.passed else "FAIL"
+        header = "".join(f"<th>{m}: {html.escape(c)}</th>" for m in ("ideal", "as-run")
+                         for c in _MARGIN_COLUMNS)
+        margin_rows = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
+                              for row in self.margin_table())
+        margins = (f"<h2>Margins at every loop-breaking point</h2><table><tr><th>point</th>{header}"
+                   f"</tr>{margin_rows}</table>") if self.data.get("margins") else ""
         return f"""<!doctype html><html><head><meta charset="utf-8">
 <title>EduBal verification: {html.escape(self.spec.name)}</title>
 <style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse}}
@@ -273,7 +399,7 @@ td,th{{border:1px solid #ccc;padding:4px 8px}} tr.ok td:nth-child(4){{color:#1a7
 tr.bad td:nth-child(4){{color:#cf222e;font-weight:bold}} img{{max-width:640px}}</style></head>
 <body><h1>EduBal verification: {html.escape(self.spec.name)} - {verdict}</h1>
 <table><tr><th>requirement</th><th>value</th><th>limit</th><th>verdict</th><th>detail</th></tr>
-{rows}</table>{figures}</body></html>
+{rows}</table>{margins}{figures}</body></html>
 """
 
     def to_junit(self) -> str:
@@ -292,12 +418,45 @@ tr.bad td:nth-child(4){{color:#cf222e;font-weight:bold}} img{{max-width:640px}}<
         return ET.tostring(suites, encoding="unicode", xml_declaration=True)
 
 
+_MARGIN_COLUMNS = ("GM lower [dB]", "GM upper [dB]", "PM [deg]", "delay [s]", "disk")
+
+
+def _num(x, pattern: str, none: str = "inf") -> str:
+    """A table cell: ``none`` for an unbounded (null) margin."""
+    return none if x is None else pattern.format(x)
+
+
+def strict_json(obj):
+    """``obj`` with numpy values as Python numbers and every NaN/inf as None (RFC 8259)."""
+    if isinstance(obj, dict):
+        return {str(k): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
 def _fmt(x: float, unit: str = "") -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
     if isinstance(x, float) and math.isinf(x):
         return "inf"
     return f"{x + 0.0:.4g}{unit}"  # + 0.0 turns -0 into 0
+
+
+_MODEL_TEXT = {
+    "ideal": "ideal model (the paper's first-order servo and exact states, sampled at the controller "
+             "rate with its compute delay)",
+    "as_run": "as-run model (station motors and sensors, estimators, 1 kHz PI loops, controller and "
+              "delay, lifted; not in it: saturation, backlash, quantization, noise, supervisor)",
+}
 
 
 def run_verification(spec: Spec, out: Path | None = None, executor=None) -> VerificationResult:
@@ -308,7 +467,8 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     """
     from .analysis.design import controller_gains, equivalent_state_feedback
     from .analysis.linearize import linearize_servo_plant
-    from .analysis.margins import analyse_margins
+    from .analysis.as_run import as_run_model
+    from .analysis.margins import analyse_as_run_margins, analyse_margins
     from .analysis.robustness import monte_carlo, worst_case
 
     params = _build_params(spec)
@@ -321,36 +481,39 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     data: dict = {"gains": gains.K.tolist(), "equivalent_state_feedback": K.tolist()}
 
     start = time.perf_counter()
-    margins = analyse_margins(model, K, gains.period, gains.delay_samples, skew=req.disk_skew)
+    as_run = as_run_model(params, gains)
+    reports = {
+        "ideal": analyse_margins(model, K, gains.period, gains.delay_samples, skew=req.disk_skew),
+        "as_run": analyse_as_run_margins(as_run, gains, skew=req.disk_skew),
+    }
     t_margins = time.perf_counter() - start
-    data["margins"] = margins.to_dict()
-    loop = margins.loops[0]
-    stable = loop.stable
-    checks.append(Requirement("nominal closed loop stable (sampled-data)", "stable" if stable
-                              else "UNSTABLE", "stable", stable, "all margins are gated by it",
-                              t_margins))
+    data["margins"] = {name: report.to_dict() for name, report in reports.items()}
+    stable = {}
+    for name in ("as_run", "ideal"):
+        stable[name] = reports[name].loops[0].stable
+        checks.append(Requirement(
+            f"nominal closed loop stable [{name}]", "stable" if stable[name] else "UNSTABLE",
+            "stable", stable[name], f"{_MODEL_TEXT[name]}; its margins are gated by it",
+            t_margins / 2))
 
-    def margin_check(name, value, limit, unit, higher_is_better=True):
-        ok = stable and (value >= limit if higher_is_better else value <= limit)
-        checks.append(Requirement(name, _fmt(value, unit), f">= {limit:g}{unit}", bool(ok),
-                                  f"plant input, {1 / gains.period:g} Hz, delay "
-                                  f"{gains.delay_samples} sample(s)"))
-
-    if req.gain_margin_upper_db is not None:
-        margin_check("upper gain margin", loop.gain_margin_upper_db, req.gain_margin_upper_db, " dB")
-    if req.gain_margin_lower_db is not None:
-        margin_check("lower gain margin (gain reduction tolerated)", -loop.gain_margin_lower_db,
-                     req.gain_margin_lower_db, " dB")
-    if req.phase_margin_deg is not None:
-        margin_check("phase margin", loop.phase_margin_deg, req.phase_margin_deg, " deg")
-    if req.delay_margin_samples is not None:
-        margin_check("delay margin", loop.delay_margin_samples or 0.0, req.delay_margin_samples,
-                     " samples")
-    if req.disk_margin is not None:
-        margin_check("disk margin (plant input)", loop.disk_margin, req.disk_margin, "")
+    for mr in margin_requirements(spec):
+        label, unit, value_of = MARGIN_KEYS[mr.key]
+        for name in mr.models:
+            report = reports[name]
+            for point in (mr.points or [lp.loop for lp in report.loops]):
+                loop = report.loop(point)
+                value = value_of(loop, gains.period)
+                ok = stable[name] and loop.stable and value >= mr.minimum
+                checks.append(Requirement(
+                    f"{label} [{name}, {point}]", _fmt(value, unit), f">= {mr.minimum:g}{unit}",
+                    bool(ok), f"{_MODEL_TEXT[name]}; loop broken at {point}"))
     if req.multiloop_disk_margin is not None:
-        margin_check("multi-loop disk margin (all measured states)", margins.multiloop_disk_margin,
-                     req.multiloop_disk_margin, "")
+        dm = reports["ideal"].multiloop_disk_margin
+        checks.append(Requirement(
+            "multi-loop disk margin [ideal, all measured states]", _fmt(dm), 
+            f">= {req.multiloop_disk_margin:g}", bool(stable["ideal"] and dm >= req.multiloop_disk_margin),
+            "D-scaled bound, every measured state perturbed at once; not computed for the as-run "
+            "model"))
 
     uncertain = _uncertain(spec)
     rate = 1.0 / gains.period
@@ -361,9 +524,10 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
         data["worst_case"] = {"values": wc.values, "measure": wc.measure,
                               "evaluations": wc.evaluations}
         checks.append(Requirement(
-            "stable over the uncertainty box (worst case)",
+            "stable over the uncertainty box (worst case) [ideal]",
             f"spectral radius - 1 = {wc.measure:.4g}", "< 0", not wc.destabilizing,
-            "worst point: " + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
+            "ideal model only (not checked on the as-run model); worst point: "
+            + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
             time.perf_counter() - start))
     mc = None
     if req.min_stability_probability is not None or (uncertain and out is not None):
@@ -377,10 +541,11 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
                                "confidence_interval_95": [lo, hi]}
         if req.min_stability_probability is not None:
             checks.append(Requirement(
-                "stability probability (Monte Carlo)", f"{mc.stability_probability:.5f}",
+                "stability probability (Monte Carlo) [ideal]", f"{mc.stability_probability:.5f}",
                 f">= {req.min_stability_probability:g}",
                 mc.stability_probability >= req.min_stability_probability,
-                f"{mc.n} samples, seed {mc.seed}, 95 % interval [{lo:.5f}, {hi:.5f}]",
+                f"ideal model only (not checked on the as-run model); {mc.n} samples, seed {mc.seed}, "
+                f"95 % interval [{lo:.5f}, {hi:.5f}]",
                 time.perf_counter() - start))
 
     roa_check = None
@@ -401,7 +566,12 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
 
     result = VerificationResult(spec, checks, data)
     if out is not None:
-        result.figures = _figures(result, model, K, gains, mc, params, out, roa_check)
+        from .analysis.margins import ideal_loops
+
+        nyquist = {"ideal model, plant input u": ideal_loops(model, K, gains.period,
+                                                             gains.delay_samples)[0],
+                   "as-run model, controller output u": as_run.broken("controller output")}
+        result.figures = _figures(result, nyquist, K, gains, mc, params, out, roa_check)
     return result
 
 
@@ -433,39 +603,38 @@ def _roa_requirement(spec: Spec, params: Params, K: np.ndarray, checks: list, da
     return check
 
 
-def _figures(result, model, K, gains, mc, params, out: Path, roa_check=None) -> dict:
+def _figures(result, nyquist: dict, K, gains, mc, params, out: Path, roa_check=None) -> dict:
     """Nyquist, Monte Carlo margin histograms, stability map, region-of-attraction slice."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .analysis.margins import _loop_systems, _response, frequency_grid
+    from .analysis.margins import frequency_grid, loop_response
     from .analysis.robustness import Uncertain, stability_map
 
     out.mkdir(parents=True, exist_ok=True)
     figures = {}
     name = result.spec.name
-    loops, _ = _loop_systems(model, K, gains.period, gains.delay_samples)
-    _, A, B, Kl = loops[0]
-    omega = frequency_grid(A, gains.period)
-    L = _response(A, B, Kl, omega, gains.period)
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.plot(L.real, L.imag, label="omega > 0")
-    ax.plot(L.real, -L.imag, "--", alpha=0.6, label="omega < 0")
+    for (label, loop), color in zip(nyquist.items(), ("C0", "C1")):
+        omega = frequency_grid(loop.A, loop.dt)
+        L = loop_response(loop, omega)[:, 0, 0]
+        ax.plot(L.real, L.imag, color=color, label=f"{label} (omega > 0)")
+        ax.plot(L.real, -L.imag, "--", color=color, alpha=0.5)
     ax.plot([-1], [0], "r+", ms=12, mew=2)
     ax.set_xlim(-3, 1)
     ax.set_ylim(-2.5, 2.5)
-    ax.set_xlabel("Re L")
-    ax.set_ylabel("Im L")
-    ax.set_title(f"{name}: Nyquist at the plant input ({1 / gains.period:g} Hz, "
-                 f"delay {gains.delay_samples})", fontsize=9)
+    ax.set_xlabel("Re L [-]")
+    ax.set_ylabel("Im L [-]")
+    ax.set_title(f"{name}: Nyquist of the loop broken at the wheel-speed reference u "
+                 f"({1 / gains.period:g} Hz, delay {gains.delay_samples})", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / f"{name}_nyquist.png", dpi=110)
     plt.close(fig)
-    figures["Nyquist diagram of the sampled-data loop at the plant input"] = f"{name}_nyquist.png"
+    figures["Nyquist diagram at the wheel-speed reference, ideal and as-run"] = f"{name}_nyquist.png"
 
     if mc is not None and mc.margins:
         fig, axes = plt.subplots(1, 3, figsize=(10, 3.2))

@@ -30,4 +30,7 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
 def step(system, context, n: int = 1) -> None:
     """Apply ``n`` periodic discrete updates of ``system`` to ``context``."""
     for _ in range(n):
-        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+        if hasattr(system, "take_sample"):  # a SampledBlock (unrestricted update)
+            system.take_sample(context)
+        else:
+            context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))

@@ -59,8 +59,9 @@ def test_scenario_passes_for_other_noise_seeds(name, seed):
 
 
 def test_compute_delay_enlarges_the_backlash_limit_cycle():
-    """With the default 0.5 deg backlash, a one-sample (5 ms) compute delay turns the small
-    limit cycle into a large one: the push scenario no longer settles (docs/modeling.md)."""
+    """With the default 0.5 deg backlash, a one-sample (5 ms) compute delay enlarges the limit
+    cycle (docs/modeling.md). With the firmware's stage-by-stage 1 ms delays removed (zero-latency
+    sampled blocks) the robot still settles after the push, as on the real robot."""
     import numpy as np
 
     from edubal_drake.scenarios import limit_cycle
@@ -69,6 +70,6 @@ def test_compute_delay_enlarges_the_backlash_limit_cycle():
     late = run_scenario("push", controller=ControllerConfig(type="lqr4", delay_samples=1))
     amp_now, _ = limit_cycle(now.result, 3.0)
     amp_late, _ = limit_cycle(late.result, 3.0)
-    assert now.passed and not late.passed
+    assert now.passed and late.passed
     assert amp_late > 2 * amp_now
     assert np.isfinite(amp_late)

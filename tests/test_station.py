@@ -53,7 +53,8 @@ def test_rolling_plant_initial_fall_acceleration_closed_form():
     """theta_dd at rest from the Lagrangian with wheel and reflected rotor inertia:
     M = [[m + m_w + J_w/r^2 + J_R/r^2, m l c - J_R/r], [m l c - J_R/r, m l^2 + I + J_R]],
     Q = (0, m g l sin(dtheta)); both wheels' masses m_w, inertias J_w, rotors J_R = 2 N^2 J_rotor.
-    The plant alone (no motors, whose shorted back-EMF would brake phi), one 1 ms step."""
+    The plant alone (no motor torque), one 10 us step: the back-EMF joint damping acts on the
+    velocity only, so over so short a step from rest it changes the result by < 0.1 %."""
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
 
@@ -70,7 +71,8 @@ def test_rolling_plant_initial_fall_acceleration_closed_form():
                   [m * l * math.cos(d) - JR / r, m * l**2 + I + JR]])
     qdd = np.linalg.solve(M, [0.0, m * g * l * math.sin(d)])
 
-    plant = MultibodyPlant(time_step=1e-3)
+    h = 1e-5
+    plant = MultibodyPlant(time_step=h)
     Parser(plant).AddModelsFromString(render_urdf(p, "rolling"), "urdf")
     plant.AddCouplerConstraint(plant.GetJointByName("x"), plant.GetJointByName("psi"), r, 0.0)
     plant.Finalize()
@@ -81,11 +83,11 @@ def test_rolling_plant_initial_fall_acceleration_closed_form():
     plant.get_actuation_input_port().FixValue(context, [0.0])
     from pydrake.systems.analysis import Simulator
 
-    Simulator(plant, context).AdvanceTo(1e-3)
+    Simulator(plant, context).AdvanceTo(h)
     v = plant.GetVelocities(context)
     x_d, psi_d, phi_d = (v[plant.GetJointByName(name).velocity_start()] for name in ("x", "psi", "phi"))
-    assert (psi_d - phi_d) / 1e-3 == pytest.approx(qdd[1], rel=0.01)  # theta_dd
-    assert x_d / 1e-3 == pytest.approx(qdd[0], rel=0.01)  # p_dd
+    assert (psi_d - phi_d) / h == pytest.approx(qdd[1], rel=0.01)  # theta_dd
+    assert x_d / h == pytest.approx(qdd[0], rel=0.01)  # p_dd
     # Rolling without slip, up to the compliance of SAP's near-rigid coupler constraint.
     assert x_d == pytest.approx(r * psi_d, rel=2e-3)
 

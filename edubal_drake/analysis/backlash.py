@@ -130,7 +130,9 @@ def sampled_loop_matrix(loop: GearLoop, stiffness: float) -> np.ndarray:
     """One-period map of the sampled-data loop with a linear twist spring (8 states).
 
     X = (x (4), last angle, filtered speed, integrator, held voltage); the
-    controller updates as the firmware's WheelOdometry and WheelSpeedPi do.
+    controller updates as the firmware's WheelOdometry and WheelSpeedPi do,
+    within the sample (zero-latency sampled blocks): the voltage computed
+    from the sample drives the plant over the following period.
     """
     from .design import zoh_discretize
 
@@ -138,13 +140,15 @@ def sampled_loop_matrix(loop: GearLoop, stiffness: float) -> np.ndarray:
     Ad, Bd = zoh_discretize(A, B, loop.period)
     h, beta, kp, ki = loop.period, loop.beta, loop.kp, loop.ki
     T = np.zeros((8, 8))
-    # controller rows from the pre-update values (y = theta_m, or theta_L for a load encoder)
-    # v+ = kp (-s) + zi ; zi+ = zi + ki h (-s) ; s+ = beta s + (1 - beta)(y - last)/h ; last+ = y
+    # y = theta_m, or theta_L for a load encoder; within the sample:
+    # s+ = beta s + (1 - beta)(y - last)/h ; v = kp (-s+) + zi ; zi+ = zi + ki h (-s+) ; last+ = y
     y = 0 if loop.encoder == "motor" else 2
     T[4, y] = 1.0
     T[5, 5], T[5, y], T[5, 4] = beta, (1 - beta) / h, -(1 - beta) / h
-    T[6, 6], T[6, 5] = 1.0, -ki * h
-    T[7, 5], T[7, 6] = -kp, 1.0
+    T[6] = -ki * h * T[5]
+    T[6, 6] += 1.0
+    T[7] = -kp * T[5]
+    T[7, 6] += 1.0
     # plant over the period with the new voltage v+
     T[0:4, 0:4] = Ad
     T[0:4, :] += Bd @ T[7:8, :]
@@ -279,8 +283,10 @@ def simulate_gear_loop(loop: GearLoop, duration: float = 3.0, load_speed0: float
             super().__init__()
             self.DeclareContinuousState(4)
             self._u = self.DeclareVectorInputPort("voltage", 1)
-            self.DeclareVectorOutputPort("encoders", 2, self._encoders)
-            self.DeclareVectorOutputPort("signals", 3, self._signals)
+            self.DeclareVectorOutputPort("encoders", 2, self._encoders,
+                                         prerequisites_of_calc={self.xc_ticket()})
+            self.DeclareVectorOutputPort("signals", 3, self._signals,
+                                         prerequisites_of_calc={self.xc_ticket()})
 
         def DoCalcTimeDerivatives(self, context, derivatives):
             th_m, w_m, th_l, w_l = context.get_continuous_state_vector().CopyToVector()

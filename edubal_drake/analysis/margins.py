@@ -1,40 +1,42 @@
-"""Stability margins of EduBal's state-feedback loops, continuous and sampled-data.
+"""Stability margins at every loop-breaking point, of any linear loop broken at one signal.
 
-The loop is the paper's linear model x_dot = A x + B u with state feedback
-u = -K x (the firmware measures all four states: encoders and IMU). Loops
-are broken one at a time:
+A loop is broken at a signal (:class:`~edubal_drake.analysis.as_run.BrokenLoop`):
+``x+ = A x + B w, s = C x + D w`` (or ``x_dot = ...`` when continuous), where
+``s`` is the signal computed upstream of the cut and ``w`` the value used
+downstream; the loop closes with ``w = s``. The loop transfer function in the
+negative-feedback convention is ``L = -(C (zI - A)^-1 B + D)``. A cut may
+carry several samples per frame (a fast signal lifted to a slower frame):
+then ``L`` is a matrix and its eigenvalues are the loop's characteristic
+loci.
 
-* at the plant input: L(s) = K (sI - A)^-1 B;
-* at measured state i: the feedback of x_i is cut while the other channels
-  stay closed, L_i(s) = K_i e_i^T (sI - A + B K_(-i))^-1 B,
-
-and, for the sampled-data loop, the same with the ZOH-sampled model at the
-controller rate, optionally with a d-sample compute delay (z^-d at the cut).
-
-For every broken loop (:class:`LoopMargins`):
+Every margin is defined by a *constant scalar perturbation* ``c`` at the cut,
+``w = c s``, and computed from the closed loop it gives,
+``A + c B (I - c D)^-1 C``:
 
 * ``gain_margin_lower``/``_upper``: the interval (k_lo, k_hi) around 1 of
-  loop gains k for which the closed loop stays stable. The plant is open-loop
-  unstable, so reducing the gain destabilizes too. Candidates come from the
-  negative-real-axis crossings of the frequency response; each interval is
-  confirmed by the eigenvalues of the closed loop with gain k.
-* ``phase_margin_deg`` at each gain crossover |L| = 1: the smallest phase
-  rotation, either way, that puts the crossing on -1; the minimum over the
-  crossovers is reported with its frequency.
-* ``delay_margin``: min over crossovers of (the lag that reaches -1) /
-  omega [s], i.e. PM / omega where the crossing lies above -180 deg and
-  (360 deg - |PM|) / omega where it lies below; a valid lower bound on the
-  tolerable extra loop delay, also in controller samples.
-* ``disk_margin`` (alpha) and the disk-based gain and phase margins, from
-  python-control's ``disk_margins`` with skew sigma; multi-loop disk margins
-  use the 4x4 loop at the plant outputs (all channels perturbed at once).
+  real gains c = k with a stable loop (the plant is open-loop unstable, so
+  reducing the gain destabilizes too): a scan of k and bisection of the
+  eigenvalues.
+* ``phase_margin_deg``: the smallest rotation phi, either way, for which
+  c = e^(j phi) destabilizes the loop (for a SISO LTI loop the classical
+  phase margin at the worst gain crossover); ``phase_crossover_frequency``
+  is the frequency of the closed-loop eigenvalue that reaches the stability
+  boundary there (folded into the frame's Nyquist band for a lifted loop).
+* ``delay_margin_samples``: the largest whole number of extra samples of
+  the cut signal that the loop tolerates (a delay line at the cut, exact);
+  ``delay_margin_s``: for a single-rate loop the smallest lag phi / omega
+  over every unit-circle crossing as the rotation grows to 360 deg (the
+  classical delay margin); for a lifted fast signal the whole-sample value
+  times its period (a lower bound).
+* ``disk_margin`` (alpha, skew sigma): the largest disk of complex gains
+  c = (1 + (1 - sigma) delta / 2) / (1 - (1 + sigma) delta / 2), |delta| <= alpha,
+  that keeps the loop stable, from the characteristic loci on a frequency
+  grid (refined locally); for a SISO loop it is python-control's
+  ``disk_margins``. The disk-based gain and phase margins follow from alpha.
 
-Everything is gated by nominal stability: an unstable closed loop has all
-margins zero, instead of numbers that look healthy.
-
-Frequency grids are placed from the loop's own poles and zeros (a decade
-below the slowest to a decade above the fastest, densified around each), up
-to the Nyquist frequency for sampled loops.
+Everything is gated by nominal stability: an unstable closed loop has
+``stable = False`` and all margins zero, instead of numbers that look
+healthy. Unbounded margins are ``inf`` in Python and ``null`` in JSON.
 """
 
 from __future__ import annotations
@@ -46,13 +48,30 @@ import numpy as np
 
 from .linearize import LinearModel
 
-__all__ = ["LoopMargins", "MarginReport", "loop_margins", "analyse_margins", "frequency_grid",
-           "closed_loop_stable"]
+INF = math.inf
+
+__all__ = ["LoopMargins", "MarginReport", "loop_margins", "broken_loop_margins", "analyse_margins",
+           "ideal_loops", "analyse_as_run_margins", "frequency_grid", "closed_loop_stable",
+           "loop_response", "SENSOR_LOOPS"]
+
+
+def _finite_or_none(x):
+    """JSON-safe value: finite floats as they are, inf/NaN as None (RFC 8259 has neither)."""
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    return x
 
 
 @dataclass
 class LoopMargins:
-    """Margins of one broken loop (see the module docstring). Frequencies in rad/s."""
+    """Margins of one broken loop (see the module docstring). Frequencies in rad/s.
+
+    ``inf`` marks an unbounded margin (``null`` in :meth:`to_dict`).
+    """
 
     loop: str
     stable: bool
@@ -66,90 +85,277 @@ class LoopMargins:
     disk_gain_margin_lower: float
     disk_gain_margin_upper: float
     disk_phase_margin_deg: float
+    sample_period: float = 0.0
 
     @property
     def gain_margin_lower_db(self) -> float:
-        """Lower gain margin in dB (negative)."""
-        return 20 * math.log10(self.gain_margin_lower) if self.gain_margin_lower > 0 else -math.inf
+        """Lower gain margin in dB (negative; -inf when any gain reduction is tolerated)."""
+        return 20 * math.log10(self.gain_margin_lower) if self.gain_margin_lower > 0 else -INF
 
     @property
     def gain_margin_upper_db(self) -> float:
         """Upper gain margin in dB (positive, inf when unbounded)."""
         return 20 * math.log10(self.gain_margin_upper) if math.isfinite(self.gain_margin_upper) \
-            else math.inf
+            else INF
 
     def to_dict(self) -> dict:
+        """Strict-JSON mapping (unbounded margins are None)."""
         d = asdict(self)
         d["gain_margin_lower_db"] = self.gain_margin_lower_db
         d["gain_margin_upper_db"] = self.gain_margin_upper_db
-        return d
+        return {k: _finite_or_none(v) for k, v in d.items()}
 
 
 @dataclass
 class MarginReport:
-    """Margins of all loops of one controller, plus the multi-loop disk margin."""
+    """Margins of every loop-breaking point of one model of one controller.
+
+    Attributes
+    ----------
+    model : str
+        ``"ideal"`` (the paper's linear model, sampled at the controller rate
+        with its compute delay) or ``"as_run"`` (:mod:`~edubal_drake.analysis.as_run`).
+    sampled : bool
+    period : float or None
+        Controller period [s].
+    delay_samples : int
+        The controller's compute delay [samples].
+    loops : list of LoopMargins
+    multiloop_disk_margin : float or None
+        Disk margin with every measured state perturbed at once (ideal model only).
+    """
 
     sampled: bool
     period: float | None
     delay_samples: int
     loops: list
-    multiloop_disk_margin: float
-    multiloop_disk_gain_margin: tuple
-    multiloop_disk_phase_margin_deg: float
+    multiloop_disk_margin: float | None
+    multiloop_disk_gain_margin: tuple | None
+    multiloop_disk_phase_margin_deg: float | None
     skew: float
+    model: str = "ideal"
+
+    def loop(self, name: str) -> LoopMargins:
+        """The margins at the loop-breaking point ``name``."""
+        for loop in self.loops:
+            if loop.loop == name:
+                return loop
+        raise KeyError(f"no loop-breaking point {name!r} in the {self.model} model; "
+                       f"use one of {', '.join(lp.loop for lp in self.loops)}")
 
     def worst(self, field: str) -> float:
-        """Minimum of ``field`` over the loops (the margin the requirement checks)."""
+        """Minimum of ``field`` over the loops."""
         return min(getattr(loop, field) for loop in self.loops)
 
     def to_dict(self) -> dict:
-        return {"sampled": self.sampled, "period": self.period, "delay_samples": self.delay_samples,
-                "skew": self.skew, "loops": [loop.to_dict() for loop in self.loops],
-                "multiloop_disk_margin": self.multiloop_disk_margin,
-                "multiloop_disk_gain_margin": list(self.multiloop_disk_gain_margin),
-                "multiloop_disk_phase_margin_deg": self.multiloop_disk_phase_margin_deg}
+        """Strict-JSON mapping."""
+        return {"model": self.model, "sampled": self.sampled, "period": self.period,
+                "delay_samples": self.delay_samples, "skew": self.skew,
+                "loops": [loop.to_dict() for loop in self.loops],
+                "multiloop_disk_margin": _finite_or_none(self.multiloop_disk_margin),
+                "multiloop_disk_gain_margin": (None if self.multiloop_disk_gain_margin is None else
+                                               [_finite_or_none(v) for v in
+                                                self.multiloop_disk_gain_margin]),
+                "multiloop_disk_phase_margin_deg": _finite_or_none(self.multiloop_disk_phase_margin_deg)}
 
 
-# ----------------------------------------------------------------------------- building loops
-def _sampled(A, B, period, delay):
-    from .design import delay_augment, zoh_discretize
-
-    Ad, Bd = zoh_discretize(A, B, period)
-    for _ in range(delay):
-        Ad, Bd = delay_augment(Ad, Bd)
-    return Ad, Bd
+# ----------------------------------------------------------------------------- the engine
+def _closed(loop, c) -> np.ndarray:
+    """Closed-loop matrix with the constant gain ``c`` at the cut (w = c s)."""
+    m = loop.D.shape[0]
+    return loop.A + c * loop.B @ np.linalg.solve(np.eye(m) - c * loop.D, loop.C)
 
 
-def _loop_systems(model: LinearModel, K: np.ndarray, period: float | None, delay: int):
-    """(name, A_cut, B_cut, K_cut, dt) for every loop-breaking point.
+def _instability(A: np.ndarray, dt: float) -> float:
+    """Spectral radius - 1 (sampled) or spectral abscissa (continuous): < 0 is stable."""
+    eig = np.linalg.eigvals(A)
+    return float(np.max(np.abs(eig)) - 1.0) if dt else float(np.max(eig.real))
 
-    The loop L = K_cut (sI - A_cut)^-1 B_cut (or z for dt > 0) has negative
-    feedback u = -L e at the cut. K may carry extra entries for delayed inputs
-    (a delay-augmented discrete design); measured-state cuts are on the first
-    four entries.
+
+def _stable(loop, c=1.0) -> bool:
+    return _instability(_closed(loop, c), loop.dt) < -1e-12
+
+
+def _bisect(f_stable, a: float, b: float, iterations: int = 50) -> float:
+    """Boundary between a (stable) and b (unstable) of a scalar parameter."""
+    for _ in range(iterations):
+        m = 0.5 * (a + b)
+        a, b = (m, b) if f_stable(m) else (a, m)
+    return 0.5 * (a + b)
+
+
+def _gain_margins(loop) -> tuple[float, float]:
+    def stable_at(logk):
+        return _stable(loop, math.exp(logk))
+
+    upper, lower = INF, 0.0
+    grid = np.linspace(0.0, math.log(1e4), 400)
+    for a, b in zip(grid[:-1], grid[1:]):
+        if not stable_at(b):
+            upper = math.exp(_bisect(stable_at, a, b))
+            break
+    for a, b in zip(-grid[:-1], -grid[1:]):
+        if not stable_at(b):
+            lower = math.exp(_bisect(stable_at, a, b))
+            break
+    return lower, upper
+
+
+def _boundary_frequency(A: np.ndarray, dt: float) -> float:
+    """Frequency of the eigenvalue closest to the stability boundary [rad/s]."""
+    eig = np.linalg.eigvals(A)
+    if dt:
+        lam = eig[np.argmin(np.abs(np.abs(eig) - 1.0))]
+        return abs(math.atan2(lam.imag, lam.real)) / dt
+    lam = eig[np.argmin(np.abs(eig.real))]
+    return abs(lam.imag)
+
+
+def _phase_scan(loop, points: int = 721):
+    """Rotations phi in (0, 2 pi) where c = e^(-j phi) moves an eigenvalue across the boundary.
+
+    Returns the list of (phi, frequency) of every crossing, in order of phi.
     """
-    A, B = model.A, model.B
-    n = A.shape[0]
-    K = np.asarray(K, dtype=float).reshape(1, -1)
-    if period is None:
-        if K.shape[1] != n or delay:
-            raise ValueError("K: a continuous loop takes a 4-entry K and no delay")
-        Ab, Bb, dt = A, B, 0.0
+    def measure(phi):
+        return _instability(_closed(loop, np.exp(-1j * phi)), loop.dt)
+
+    phis = np.linspace(0.0, 2 * math.pi, points)
+    values = [measure(phi) for phi in phis]
+    crossings = []
+    for i in range(1, len(phis)):
+        if (values[i - 1] < 0) != (values[i] < 0):
+            a, b = phis[i - 1], phis[i]
+            sa = values[i - 1] < 0
+            for _ in range(50):
+                m = 0.5 * (a + b)
+                if (measure(m) < 0) == sa:
+                    a = m
+                else:
+                    b = m
+            phi = 0.5 * (a + b)
+            crossings.append((phi, _boundary_frequency(_closed(loop, np.exp(-1j * phi)), loop.dt)))
+    return crossings
+
+
+def _delay_line_stable(loop, d: int) -> bool:
+    """Stability with ``d`` extra samples of delay at the cut (a delay line, exact)."""
+    if d == 0:
+        return _stable(loop)
+    m = loop.D.shape[0]
+    n = loop.A.shape[0]
+    # Sequence [z (d old samples), s (m new samples)]; w = seq[:m], z+ = seq[m:].
+    E = np.eye(d + m)
+    Pz, Ps = E[:m, :d], E[:m, d:]
+    Rz, Rs = E[m:, :d], E[m:, d:]
+    # s = C x + D w = C x + D (Pz z + Ps s)  ->  s = (I - D Ps)^-1 (C x + D Pz z)
+    Minv = np.linalg.inv(np.eye(m) - loop.D @ Ps)
+    Sx, Sz = Minv @ loop.C, Minv @ loop.D @ Pz
+    Wx, Wz = Ps @ Sx, Pz + Ps @ Sz
+    top = np.hstack([loop.A + loop.B @ Wx, loop.B @ Wz])
+    bottom = np.hstack([Rs @ Sx, Rz + Rs @ Sz])
+    return _instability(np.vstack([top, bottom]), loop.dt) < -1e-12 if n + d else True
+
+
+def loop_response(loop, omega: np.ndarray) -> np.ndarray:
+    """L(e^(j omega dt)) (or L(j omega)) at each frequency, shape (len(omega), m, m)."""
+    n = loop.A.shape[0]
+    z = np.exp(1j * omega * loop.dt) if loop.dt else 1j * omega
+    out = np.empty((len(omega), loop.D.shape[0], loop.D.shape[0]), dtype=complex)
+    for k, zk in enumerate(z):
+        out[k] = -(loop.C @ np.linalg.solve(zk * np.eye(n) - loop.A, loop.B) + loop.D)
+    return out
+
+
+def _disk_alpha(L_eigs: np.ndarray, skew: float) -> float:
+    """Smallest disk size |delta| of the destabilizing gains c = -1/lambda."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = -1.0 / L_eigs
+        delta = (c - 1.0) / (0.5 * (1 - skew) + 0.5 * (1 + skew) * c)
+    a = np.abs(delta)
+    a = a[np.isfinite(a)]
+    return float(a.min()) if a.size else INF
+
+
+def _disk_margin(loop, skew: float) -> float:
+    from scipy.optimize import minimize_scalar
+
+    top = math.pi / loop.dt if loop.dt else None
+    omega = frequency_grid(loop.A, loop.dt, points=1500)
+    if loop.dt:
+        omega = np.unique(np.concatenate([omega, np.linspace(0.0, top, 800)[1:]]))
     else:
-        Ab, Bb = _sampled(A, B, period, delay)
-        dt = period
-        if K.shape[1] < Ab.shape[0]:
-            K = np.hstack([K, np.zeros((1, Ab.shape[0] - K.shape[1]))])
-    loops = [("plant input", Ab, Bb, K)]
-    for i, name in enumerate(model.state):
-        others = K.copy()
-        others[0, i] = 0.0
-        Ki = np.zeros_like(K)
-        Ki[0, i] = K[0, i]
-        loops.append((f"measured {name}", Ab - Bb @ others, Bb, Ki))
-    return loops, (Ab, Bb, K, dt)
+        omega = np.concatenate([[1e-9], omega])
+
+    def alpha(w):
+        return _disk_alpha(np.linalg.eigvals(loop_response(loop, np.array([w]))[0]), skew)
+
+    values = np.array([alpha(w) for w in omega])
+    best = float(values.min())
+    for i in np.argsort(values)[:3]:
+        lo = omega[max(i - 1, 0)]
+        hi = omega[min(i + 1, len(omega) - 1)]
+        if hi > lo:
+            res = minimize_scalar(alpha, bounds=(lo, hi), method="bounded",
+                                  options={"xatol": 1e-10 * max(hi, 1.0)})
+            best = min(best, float(res.fun))
+    return best
 
 
+def _disk_gain_interval(dm: float, skew: float) -> tuple[float, float]:
+    """Disk-based gain margin interval [(2 - (1 - s) a) / (2 + (1 + s) a), (2 + (1 - s) a) / (2 - (1 + s) a)]."""
+    lower = (2 - (1 - skew) * dm) / (2 + (1 + skew) * dm)
+    den = 2 - (1 + skew) * dm
+    upper = (2 + (1 - skew) * dm) / den if den > 0 else INF
+    return lower, upper
+
+
+def broken_loop_margins(loop, skew: float = 0.0, max_delay_samples: int = 60) -> LoopMargins:
+    """Margins of a loop broken at one point (see the module docstring), gated by nominal stability.
+
+    Parameters
+    ----------
+    loop : BrokenLoop
+        The loop, lifted to its frame (:meth:`AsRunModel.broken` or :func:`ideal_loops`).
+    skew : float
+        Disk-margin skew sigma (0 balanced, 1 sensitivity S, -1 complementary T).
+    max_delay_samples : int
+        The delay-line search stops here (the margin is reported as at least this).
+    """
+    sample_period = loop.sample_period or loop.dt
+    if not _stable(loop):
+        return LoopMargins(loop.name, False,
+                           1.0, 1.0, 0.0, math.nan, 0.0, 0.0 if loop.dt else None, 0.0, 1.0, 1.0,
+                           0.0, sample_period)
+    lower, upper = _gain_margins(loop)
+    crossings = _phase_scan(loop)
+    if crossings:
+        # Stability is symmetric in +-phi for a real loop: the margin is the nearest crossing.
+        pm_rad, w_pm = min(((phi if phi <= math.pi else 2 * math.pi - phi), w)
+                           for phi, w in crossings)
+        pm, w_pm = math.degrees(pm_rad), w_pm
+        lags = [phi / w for phi, w in crossings if w > 0]
+        delay_phase = min(lags) if lags else INF
+    else:
+        pm, w_pm, delay_phase = INF, math.nan, INF
+    if loop.dt:
+        d = 0
+        while d < max_delay_samples and _delay_line_stable(loop, d + 1):
+            d += 1
+        delay_samples = float(d) if d < max_delay_samples else INF
+        delay_s = delay_phase if loop.samples == 1 else delay_samples * sample_period
+    else:
+        delay_samples, delay_s = None, delay_phase
+    dm = _disk_margin(loop, skew)
+    dlo, dhi = _disk_gain_interval(dm, skew)
+    return LoopMargins(
+        loop=loop.name, stable=True, gain_margin_lower=lower, gain_margin_upper=upper,
+        phase_margin_deg=pm, phase_crossover_frequency=w_pm, delay_margin_s=delay_s,
+        delay_margin_samples=delay_samples, disk_margin=dm, disk_gain_margin_lower=dlo,
+        disk_gain_margin_upper=dhi, disk_phase_margin_deg=_disk_phase_margin(dm, skew),
+        sample_period=sample_period)
+
+
+# ----------------------------------------------------------------------------- the ideal model
 def closed_loop_stable(A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float, gain: float = 1.0) -> bool:
     """Stability of x+ or x_dot = (A - gain B K) x (continuous when dt = 0)."""
     eig = np.linalg.eigvals(A - gain * B @ K)
@@ -175,99 +381,66 @@ def frequency_grid(A: np.ndarray, dt: float, points: int = 4000) -> np.ndarray:
     return grid[(grid > 0) & (grid <= hi)]
 
 
-def _response(A, B, K, omega, dt):
-    s = np.exp(1j * omega * dt) if dt else 1j * omega
+def _sampled(A, B, period, delay):
+    from .design import delay_augment, zoh_discretize
+
+    Ad, Bd = zoh_discretize(A, B, period)
+    for _ in range(delay):
+        Ad, Bd = delay_augment(Ad, Bd)
+    return Ad, Bd
+
+
+#: Names of the ideal model's measured-state cuts, in the paper's state order.
+SENSOR_LOOPS = ("sensor phi", "sensor phi_dot", "sensor theta", "sensor theta_dot")
+
+
+def _loop_systems(model: LinearModel, K: np.ndarray, period: float | None, delay: int):
+    """(name, A_cut, B_cut, K_cut) of every cut of the ideal loop, and the closed-loop pieces.
+
+    The loop L = K_cut (sI - A_cut)^-1 B_cut (or z for dt > 0) has negative
+    feedback u = -L e at the cut. K may carry extra entries for delayed inputs
+    (a delay-augmented discrete design); measured-state cuts are on the first
+    four entries.
+    """
+    A, B = model.A, model.B
     n = A.shape[0]
-    out = np.empty(len(omega), dtype=complex)
-    for k, sk in enumerate(s):
-        out[k] = (K @ np.linalg.solve(sk * np.eye(n) - A, B))[0, 0]
-    return out
+    K = np.asarray(K, dtype=float).reshape(1, -1)
+    if period is None:
+        if K.shape[1] != n or delay:
+            raise ValueError("K: a continuous loop takes a 4-entry K and no delay")
+        Ab, Bb, dt = A, B, 0.0
+    else:
+        Ab, Bb = _sampled(A, B, period, delay)
+        dt = period
+        if K.shape[1] < Ab.shape[0]:
+            K = np.hstack([K, np.zeros((1, Ab.shape[0] - K.shape[1]))])
+    loops = [("plant input", Ab, Bb, K)]
+    for i, name in enumerate(SENSOR_LOOPS[:n]):
+        others = K.copy()
+        others[0, i] = 0.0
+        Ki = np.zeros_like(K)
+        Ki[0, i] = K[0, i]
+        loops.append((name, Ab - Bb @ others, Bb, Ki))
+    return loops, (Ab, Bb, K, dt)
 
 
-def _gain_interval(A, B, K, dt, L):
-    """(k_lo, k_hi) around 1 with a stable closed loop, from real-axis crossings, confirmed."""
-    crossings = []
-    sign = np.sign(L.imag)
-    idx = np.flatnonzero(np.diff(sign) != 0)
-    for i in idx:
-        # linear interpolation of the crossing
-        t = L.imag[i] / (L.imag[i] - L.imag[i + 1])
-        re = L.real[i] + t * (L.real[i + 1] - L.real[i])
-        if re < 0:
-            crossings.append(-1.0 / re)
-    # Low- and high-frequency ends of the Nyquist curve on the real axis.
-    for end in (L[0], L[-1]):
-        if abs(end.imag) < 1e-9 * max(abs(end), 1e-300) and end.real < 0:
-            crossings.append(-1.0 / end.real)
-    candidates = sorted({k for k in crossings if k > 0} | {0.0})
-    lo, hi = 0.0, math.inf
-    for k in candidates:
-        if k < 1.0:
-            lo = max(lo, k)
-        elif k > 1.0:
-            hi = min(hi, k)
-    # Confirm (the crossings only bound where stability can change).
-    def stable(k):
-        return closed_loop_stable(A, B, K, dt, k)
+def _as_broken(name: str, A, B, K, dt: float):
+    from .as_run import BrokenLoop
 
-    for _ in range(3):
-        probe_lo = lo * 1.0001 if lo > 0 else 1e-6
-        probe_hi = hi / 1.0001 if math.isfinite(hi) else 1e6
-        if stable(probe_lo) and stable(probe_hi):
-            break
-        # A crossing was missed by the grid: bisect towards 1 on the failing side.
-        if not stable(probe_lo):
-            a, b = probe_lo, 1.0
-            for _ in range(60):
-                m = math.sqrt(a * b)
-                a, b = (m, b) if not stable(m) else (a, m)
-            lo = a
-        if not stable(probe_hi):
-            a, b = 1.0, probe_hi
-            for _ in range(60):
-                m = math.sqrt(a * b)
-                a, b = (a, m) if not stable(m) else (m, b)
-            hi = b
-    return lo, hi
+    # L = K (zI - A)^-1 B  <=>  s = -K x, x+ = A x + B w.
+    return BrokenLoop(name, A, B, -np.asarray(K).reshape(1, -1), np.zeros((1, 1)), dt, 1, dt)
+
+
+def ideal_loops(model: LinearModel, K: np.ndarray, period: float | None = None,
+                delay_samples: int = 0) -> list:
+    """The ideal loop broken at the plant input and at each measured state (BrokenLoop objects)."""
+    loops, (_A, _B, _K, dt) = _loop_systems(model, K, period, delay_samples)
+    return [_as_broken(name, A, B, Kl, dt) for name, A, B, Kl in loops]
 
 
 def loop_margins(name: str, A, B, K, dt: float, skew: float = 0.0) -> LoopMargins:
     """Margins of the loop L = K (sI - A)^-1 B (or discrete with dt), gated by nominal stability."""
-    import control
-
-    if not closed_loop_stable(A, B, K, dt):
-        return LoopMargins(name, False, 1.0, 1.0, 0.0, math.nan, 0.0, 0.0 if dt else None,
-                           0.0, 1.0, 1.0, 0.0)
-    omega = frequency_grid(A, dt)
-    L = _response(A, B, K, omega, dt)
-    lo, hi = _gain_interval(A, B, K, dt, L)
-    mag = np.abs(L)
-    cross = np.flatnonzero(np.diff(np.sign(mag - 1.0)) != 0)
-    pm, w_pm, delay = math.inf, math.nan, math.inf
-    for i in cross:
-        t = (1.0 - mag[i]) / (mag[i + 1] - mag[i])
-        w = omega[i] + t * (omega[i + 1] - omega[i])
-        Lc = L[i] + t * (L[i + 1] - L[i])
-        # Phase distance to -180 deg, either way; a delay only adds lag, so it must
-        # rotate the crossing by (margin mod 360) to reach -1.
-        margin = math.degrees(math.atan2(Lc.imag, Lc.real)) + 180.0
-        margin = (margin + 180.0) % 360.0 - 180.0
-        if abs(margin) < abs(pm):
-            pm, w_pm = abs(margin), w
-        delay = min(delay, math.radians(margin % 360.0) / w)
-    sys = control.ss(A, B, K, np.zeros((1, 1)), dt if dt else 0)
-    dm, dgm, dpm = control.disk_margins(sys, omega, skew=skew)
-    dm = float(np.squeeze(dm))
-    # Disk gain margin interval [(2 - (1 - s) a) / (2 + (1 + s) a), (2 + (1 - s) a) / (2 - (1 + s) a)].
-    lower = (2 - (1 - skew) * dm) / (2 + (1 + skew) * dm)
-    upper_den = 2 - (1 + skew) * dm
-    upper = (2 + (1 - skew) * dm) / upper_den if upper_den > 0 else math.inf
-    return LoopMargins(
-        loop=name, stable=True, gain_margin_lower=lo, gain_margin_upper=hi,
-        phase_margin_deg=pm if math.isfinite(pm) else math.inf, phase_crossover_frequency=w_pm,
-        delay_margin_s=delay, delay_margin_samples=(delay / dt if dt else None),
-        disk_margin=dm, disk_gain_margin_lower=lower, disk_gain_margin_upper=upper,
-        disk_phase_margin_deg=float(np.squeeze(dpm)))
+    return broken_loop_margins(_as_broken(name, A, B, K, dt), skew)
 
 
 def _multiloop_disk_margin(A, B, C, omega, dt, skew, scaled: bool = True):
@@ -325,7 +498,7 @@ def _disk_phase_margin(alpha: float, skew: float) -> float:
 
 def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = None,
                     delay_samples: int = 0, skew: float = 0.0) -> MarginReport:
-    """Margins at every loop-breaking point, continuous (period None) or sampled-data.
+    """Margins of the ideal loop at every loop-breaking point, continuous or sampled-data.
 
     Parameters
     ----------
@@ -340,7 +513,6 @@ def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = No
     skew : float
         Disk-margin skew sigma (0 balanced, 1 sensitivity S, -1 complementary T).
     """
-
     loops, (Ab, Bb, Kb, dt) = _loop_systems(model, K, period, delay_samples)
     results = [loop_margins(name, A, B, Kl, dt, skew) for name, A, B, Kl in loops]
     if closed_loop_stable(Ab, Bb, Kb, dt):
@@ -356,11 +528,17 @@ def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = No
             A_r = Ab - Bb @ np.hstack([np.zeros((1, n)), Kb[:, n:]])
         omega = frequency_grid(Ab, dt, points=300)
         dm = _multiloop_disk_margin(A_r, Bb @ np.ones((1, n)) @ Kd, C, omega, dt, skew)
-        lower = (2 - (1 - skew) * dm) / (2 + (1 + skew) * dm)
-        den = 2 - (1 + skew) * dm
-        upper = (2 + (1 - skew) * dm) / den if den > 0 else math.inf
-        multi = (dm, (lower, upper), _disk_phase_margin(dm, skew))
+        multi = (dm, _disk_gain_interval(dm, skew), _disk_phase_margin(dm, skew))
     else:
         multi = (0.0, (1.0, 1.0), 0.0)
     return MarginReport(period is not None, period, delay_samples, results, multi[0], multi[1],
-                        multi[2], skew)
+                        multi[2], skew, model="ideal")
+
+
+def analyse_as_run_margins(as_run, gains, skew: float = 0.0, points=None) -> MarginReport:
+    """Margins of the as-run model (:class:`~edubal_drake.analysis.as_run.AsRunModel`) at its points."""
+    from .as_run import BREAK_POINTS
+
+    results = [broken_loop_margins(as_run.broken(name), skew) for name in (points or BREAK_POINTS)]
+    return MarginReport(True, gains.period, gains.delay_samples, results, None, None, None, skew,
+                        model="as_run")

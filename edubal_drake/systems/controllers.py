@@ -5,8 +5,10 @@
 * ``lqr3_siso`` — 3-state LQR on (phi_d, theta - theta_ref, theta_d) with the
   P position loop theta_ref = Kp (p_ref - p) around it (Sec. 3.1, Fig. 3).
 
-Both run at their own rate; with ``delay_samples = 1`` the value computed at
-one sample is applied at the next (the compute delay). A gain with
+Both run at their own rate as zero-latency sampled blocks
+(:mod:`edubal_drake.systems.sampled`): with ``delay_samples = 0`` the value
+computed at a sample is applied at once, with ``delay_samples = 1`` at the
+next sample (the compute delay). A gain with
 ``len(K) == n + 1`` includes the delayed input as an extra state (a discrete
 LQR designed on the delay-augmented model).
 """
@@ -16,7 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
+
+from .sampled import SampledBlock
 
 __all__ = ["COMMAND_NAMES", "FeedbackGains", "StateFeedbackController"]
 
@@ -49,7 +53,7 @@ class FeedbackGains:
     delay_samples: int
 
 
-class StateFeedbackController(LeafSystem):
+class StateFeedbackController(SampledBlock):
     """Discrete state feedback with references, at ``gains.period``.
 
     Input ports
@@ -73,7 +77,8 @@ class StateFeedbackController(LeafSystem):
     """
 
     def __init__(self, gains: FeedbackGains, theta_eq: float, wheel_radius: float):
-        super().__init__()
+        # State: u_out, u_pending, phi origin, integrated velocity reference, x_hat[4].
+        super().__init__(gains.period, np.zeros(8))
         if gains.kind not in ("lqr4", "lqr3_siso"):
             raise ValueError(f"controller.type: unknown {gains.kind!r}; use 'lqr4' or 'lqr3_siso'")
         n = 4 if gains.kind == "lqr4" else 3
@@ -94,18 +99,12 @@ class StateFeedbackController(LeafSystem):
         self._tilt = self.DeclareVectorInputPort("tilt", 2)
         self._command = self.DeclareVectorInputPort("command", 4)
         self._enable = self.DeclareVectorInputPort("enable", 1)
-        # State: u_out, u_pending, phi origin, integrated velocity reference, x_hat[4].
-        self._state = self.DeclareDiscreteState(BasicVector(np.zeros(8)))
         # The gains are a numeric parameter, so they can be tuned live (set_gains).
         self._gains_index = self.DeclareNumericParameter(BasicVector(self._K))
-        self.DeclarePeriodicDiscreteUpdateEvent(gains.period, 0.0, self._update)
-        self.DeclareVectorOutputPort("wheel_speed_ref", 1, self._calc_u,
-                                     prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("estimated_state", 4, self._calc_x,
-                                     prerequisites_of_calc={self.xd_ticket()})
+        self.declare_sampled_output("wheel_speed_ref", 1, lambda s: s[0:1])
+        self.declare_sampled_output("estimated_state", 4, lambda s: s[4:8])
 
-    def _update(self, context, state):
-        s = context.get_discrete_state(self._state).get_value().copy()
+    def _step(self, context, s):
         wheel = self._wheel.Eval(context)
         theta, theta_dot = self._tilt.Eval(context)
         theta_ref, p_ref, v_ref, _yaw = self._command.Eval(context)
@@ -115,8 +114,7 @@ class StateFeedbackController(LeafSystem):
             s[:] = 0.0
             s[2] = phi
             s[4:8] = [0.0, phi_dot, theta - self._theta_eq, theta_dot]
-            state.get_mutable_vector(self._state).SetFromVector(s)
-            return
+            return s
         h = self._g.period
         s[3] += v_ref * h
         target = p_ref + s[3]
@@ -137,7 +135,7 @@ class StateFeedbackController(LeafSystem):
         else:
             s[0] = u
         s[4:8] = x
-        state.get_mutable_vector(self._state).SetFromVector(s)
+        return s
 
     @property
     def nominal_gains(self) -> np.ndarray:
@@ -150,9 +148,3 @@ class StateFeedbackController(LeafSystem):
         if K.shape != self._K.shape or not np.all(np.isfinite(K)):
             raise ValueError(f"controller gains: expected {self._K.size} finite values")
         context.get_mutable_numeric_parameter(self._gains_index).SetFromVector(K)
-
-    def _calc_u(self, context, output):
-        output.SetAtIndex(0, context.get_discrete_state(self._state).get_value()[0])
-
-    def _calc_x(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[4:8])

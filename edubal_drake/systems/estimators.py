@@ -18,7 +18,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+
+from .sampled import SampledBlock
 
 __all__ = ["accel_tilt", "ComplementaryFilter", "KalmanTiltFilter", "kalman_tilt_gain",
            "WheelOdometry"]
@@ -29,24 +30,21 @@ def accel_tilt(accel: np.ndarray) -> float:
     return math.atan2(-accel[0], accel[2])
 
 
-class _TiltFilterBase(LeafSystem):
-    """Common ports: inputs ``imu_accel`` [3], ``imu_gyro`` [3]; output ``tilt`` [2] = (theta, theta_dot)."""
+class _TiltFilterBase(SampledBlock):
+    """Common ports: inputs ``imu_accel`` [3], ``imu_gyro`` [3]; output ``tilt`` [2] = (theta, theta_dot).
+
+    A zero-latency sampled block: the estimate of a sample is available to the
+    controller at the same sample (:mod:`edubal_drake.systems.sampled`).
+    """
 
     def __init__(self, period: float, state0: np.ndarray):
-        super().__init__()
+        # State: filter state, then the last (theta, theta_dot) estimate.
+        self._n = len(state0)
+        super().__init__(period, np.concatenate([state0, [state0[0], 0.0]]))
         self._h = period
         self._accel = self.DeclareVectorInputPort("imu_accel", 3)
         self._gyro = self.DeclareVectorInputPort("imu_gyro", 3)
-        # State: filter state, then the last (theta, theta_dot) estimate.
-        self._n = len(state0)
-        self._state = self.DeclareDiscreteState(BasicVector(np.concatenate([state0, [state0[0], 0.0]])))
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("tilt", 2, self._calc,
-                                     prerequisites_of_calc={self.xd_ticket()})
-
-    def _calc(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[self._n:])
-
+        self.declare_sampled_output("tilt", 2, lambda x: x[self._n:])
 
 
 class ComplementaryFilter(_TiltFilterBase):
@@ -68,12 +66,11 @@ class ComplementaryFilter(_TiltFilterBase):
         super().__init__(period, np.array([theta0, 0.0]))
         self._a = time_constant / (time_constant + period)
 
-    def _update(self, context, state):
-        x = context.get_discrete_state(self._state).get_value().copy()
+    def _step(self, context, x):
         w = self._gyro.Eval(context)[1]
         theta_acc = accel_tilt(self._accel.Eval(context))
         theta = theta_acc if x[1] == 0.0 else self._a * (x[0] + self._h * w) + (1 - self._a) * theta_acc
-        state.get_mutable_vector(self._state).SetFromVector([theta, 1.0, theta, w])
+        return np.array([theta, 1.0, theta, w])
 
 
 def kalman_tilt_gain(period: float, gyro_noise: float, bias_walk: float,
@@ -108,8 +105,7 @@ class KalmanTiltFilter(_TiltFilterBase):
         super().__init__(period, np.array([theta0, 0.0, 0.0]))
         self._L = np.asarray(gain, dtype=float).reshape(2)
 
-    def _update(self, context, state):
-        x = context.get_discrete_state(self._state).get_value()
+    def _step(self, context, x):
         theta, bias, started = x[0], x[1], x[2]
         w = self._gyro.Eval(context)[1]
         theta_acc = accel_tilt(self._accel.Eval(context))
@@ -120,10 +116,10 @@ class KalmanTiltFilter(_TiltFilterBase):
             innovation = theta_acc - theta_pred
             theta = theta_pred + self._L[0] * innovation
             bias = bias + self._L[1] * innovation
-        state.get_mutable_vector(self._state).SetFromVector([theta, bias, 1.0, theta, w - bias])
+        return np.array([theta, bias, 1.0, theta, w - bias])
 
 
-class WheelOdometry(LeafSystem):
+class WheelOdometry(SampledBlock):
     """Mean wheel angle, filtered speed and acceleration from the encoder angles.
 
     Input ports
@@ -139,21 +135,20 @@ class WheelOdometry(LeafSystem):
 
     The speed is the finite difference through a first-order low-pass
     filter with cut-off ``cutoff_hz``; the acceleration is the filtered
-    difference of that speed.
+    difference of that speed. A zero-latency sampled block
+    (:mod:`edubal_drake.systems.sampled`).
     """
 
     def __init__(self, period: float, cutoff_hz: float):
-        super().__init__()
+        # State: last angles [2], filtered speeds [2], filtered mean accel, started.
+        super().__init__(period, np.zeros(6))
         self._h = period
         self._beta = math.exp(-2 * math.pi * cutoff_hz * period)
         self._angle = self.DeclareVectorInputPort("wheel_angle", 2)
-        # State: last angles [2], filtered speeds [2], filtered mean accel, started.
-        self._state = self.DeclareDiscreteState(6)
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("wheel", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self.declare_sampled_output(
+            "wheel", 6, lambda x: np.array([np.mean(x[0:2]), np.mean(x[2:4]), x[4], x[2], x[3], 0.0]))
 
-    def _update(self, context, state):
-        x = context.get_discrete_state(self._state).get_value()
+    def _step(self, context, x):
         angle = self._angle.Eval(context)
         new = x.copy()
         if x[5] == 0.0:
@@ -164,8 +159,4 @@ class WheelOdometry(LeafSystem):
             accel_raw = (np.mean(speed) - np.mean(x[2:4])) / self._h
             new[0:2], new[2:4] = angle, speed
             new[4] = b * x[4] + (1 - b) * accel_raw
-        state.get_mutable_vector(self._state).SetFromVector(new)
-
-    def _calc(self, context, output):
-        x = context.get_discrete_state(self._state).get_value()
-        output.SetFromVector([np.mean(x[0:2]), np.mean(x[2:4]), x[4], x[2], x[3], 0.0])
+        return new

@@ -3,21 +3,33 @@
 Electrical model (armature inductance neglected, all quantities referred to
 the wheel side of the 30:1 gearbox):
 
-    T = k (U - k w_m) / R,   i = (U - k w_m) / R,
+    T = k (U - k w_m) / R = (k / R) U - b w_m,   i = (U - k w_m) / R,
 
-with back-EMF/torque constant ``k = 1 / gain`` [V s/rad] and resistance
-``R = k^2 tau / J`` [ohm], where ``gain`` and ``tau`` are the identified
+with back-EMF/torque constant ``k = 1 / gain`` [V s/rad], resistance
+``R = k^2 tau / J`` [ohm] and back-EMF damping ``b = k^2 / R = J / tau``
+[N m s/rad], where ``gain`` and ``tau`` are the identified
 ``G_EM = gain / (tau s + 1)`` (paper Eq. 5) and ``J`` is the wheel inertia plus
 the reflected rotor inertia N^2 J_rotor. A wheel spinning freely then responds
-to voltage exactly as G_EM (tested by simulation and a least-squares fit).
+to voltage exactly as G_EM (tested by simulation against the closed form).
 
-Backlash: a gap of total width ``b`` between the gearbox output and the
+The back-EMF is physics, continuous in time: it is not computed here from a
+sampled speed but lives in the plant as the joint damping ``b`` of each wheel
+joint (:func:`edubal_drake.plant.render_urdf`), which Drake's discrete solver
+integrates implicitly. This system supplies the voltage-driven part
+``(k / R) U`` of the torque, a direct feedthrough of the held voltage, so the
+torque the plant integrates over a step is the one of the voltage applied
+during that step, whatever the plant's time step.
+
+Backlash: a gap of total width ``b_gap`` between the gearbox output and the
 wheel. The gap position ``g`` (output side minus wheel angle, in
-[-b/2, b/2]) is state. While engaged on one side and pushing, the motor and
-wheel move together and the full torque is transmitted. When the motor
-torque reverses, the gearbox output leaves the flank: no torque reaches the
-wheel and the rotor moves freely (inertia N^2 J_rotor, back-EMF damping)
-until it reaches the other flank, where it re-engages inelastically. The
+[-b_gap/2, b_gap/2]) is state. While engaged on one side and pushing, the
+motor and wheel move together and the full torque is transmitted. When the
+motor torque reverses, the gearbox output leaves the flank: no torque
+reaches the wheel and the rotor moves freely (inertia N^2 J_rotor, back-EMF
+damping) until it reaches the other flank, where it re-engages
+inelastically. During the free phase the torque output is ``+b w_wheel``,
+which cancels the plant's joint damping (the wheel feels no back-EMF while
+disengaged; this cancellation uses the speed at the start of the step). The
 encoders sit on the motor shaft, so they measure ``phi + g``.
 
 The plant keeps the reflected rotor inertia on the wheel joint even during
@@ -50,6 +62,11 @@ class MotorConstants:
     def __init__(self, k: float, R: float, J: float):
         self.k, self.R, self.J = k, R, J
 
+    @property
+    def damping(self) -> float:
+        """Back-EMF damping b = k^2 / R at the wheel [N m s/rad]."""
+        return self.k * self.k / self.R
+
     def torque(self, voltage, speed):
         """Motor torque at the wheel for armature ``voltage`` [V] and rotor ``speed`` [rad/s]."""
         return self.k * (voltage - self.k * speed) / self.R
@@ -67,7 +84,11 @@ def motor_constants(motor: MotorParams, wheel_inertia: float) -> MotorConstants:
 
 
 class Gearmotors(LeafSystem):
-    """Both wheel motors with voltage saturation and backlash, discrete at ``period``.
+    """Both wheel motors with voltage saturation and backlash.
+
+    The back-EMF damping ``b`` must be in the plant (joint damping of the
+    wheel joints, see the module docstring); the gap and the free rotor are
+    updated at ``period``.
 
     Input ports
     -----------
@@ -80,14 +101,16 @@ class Gearmotors(LeafSystem):
     Output ports
     ------------
     wheel_torque : 2
-        Torque on each wheel joint [N m] (held over the period).
+        Voltage-driven torque on each wheel joint [N m]: ``(k / R) U`` while
+        engaged, ``+b w_wheel`` while the gap is open (cancelling the plant's
+        damping).
     motor_current : 2
         Armature currents [A].
     gearbox_output_angle_offset : 2
         Gap position g = (gearbox output angle) - (wheel angle) [rad].
 
-    State (discrete, per wheel): gap position g [rad], rotor speed w_m at the
-    output [rad/s], and the transmitted torque and current of the last step.
+    State (discrete, per wheel): gap position g [rad] and rotor speed w_m at
+    the output [rad/s] (meaningful while the gap is open).
     """
 
     def __init__(self, motor: MotorParams, wheel_inertia: float, period: float,
@@ -101,56 +124,60 @@ class Gearmotors(LeafSystem):
         self._substeps = substeps
         self._voltage = self.DeclareVectorInputPort("motor_voltage", 2)
         self._speed = self.DeclareVectorInputPort("wheel_speed", 2)
-        # State: [g_L, g_R, w_L, w_R, T_L, T_R, i_L, i_R]; start engaged on the + flank.
-        x0 = np.zeros(8)
+        # State: [g_L, g_R, w_L, w_R]; start engaged on the + flank.
+        x0 = np.zeros(4)
         x0[:2] = self._half_gap
         self._state = self.DeclareDiscreteState(BasicVector(x0))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("wheel_torque", 2, self._calc_torque,
-                                     prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("motor_current", 2, self._calc_current,
-                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("wheel_torque", 2, self._calc_torque)
+        self.DeclareVectorOutputPort("motor_current", 2, self._calc_current)
         self.DeclareVectorOutputPort("gearbox_output_angle_offset", 2, self._calc_gap,
                                      prerequisites_of_calc={self.xd_ticket()})
 
-    def _update(self, context, state):
-        x = context.get_discrete_state(self._state).get_value()
+    def _engaged(self, g: float, U: float, w_wheel: float) -> bool:
+        hg = self._half_gap
+        T_em = self._c.torque(U, w_wheel)
+        return hg == 0.0 or (g >= hg and T_em >= 0.0) or (g <= -hg and T_em <= 0.0)
+
+    def _inputs(self, context):
         U = np.clip(self._voltage.Eval(context), -self._limit, self._limit)
-        w_wheel = self._speed.Eval(context)
+        return U, self._speed.Eval(context), context.get_discrete_state(self._state).get_value()
+
+    def _update(self, context, state):
+        U, w_wheel, x = self._inputs(context)
         new = x.copy()
         c, hg = self._c, self._half_gap
         for j in range(2):
             g, w = x[j], x[2 + j]
-            T_em = c.torque(U[j], w_wheel[j])
-            engaged = hg == 0.0 or (g >= hg and T_em >= 0.0) or (g <= -hg and T_em <= 0.0)
-            if engaged:
-                # Motor and wheel move together: transmit the full torque.
+            if self._engaged(g, U[j], w_wheel[j]):
+                # Motor and wheel move together.
                 new[j], new[2 + j] = (hg if g >= hg else -hg) if hg else 0.0, w_wheel[j]
-                new[4 + j], new[6 + j] = T_em, c.current(U[j], w_wheel[j])
                 continue
             # Free flight across the gap (rotor inertia, back-EMF damping), semi-implicit.
             if g >= hg or g <= -hg:
                 w = w_wheel[j]  # leaving the flank at the wheel's speed
-            current = 0.0
             for _ in range(self._substeps):
-                i_m = c.current(U[j], w)
                 w = (w + self._h * c.k * U[j] / (c.R * self._J_free)) / (
                     1.0 + self._h * c.k * c.k / (c.R * self._J_free))
                 g += self._h * (w - w_wheel[j])
-                current += i_m / self._substeps
                 if g >= hg or g <= -hg:
                     g = float(np.clip(g, -hg, hg))
                     w = w_wheel[j]  # inelastic re-engagement
                     break
             new[j], new[2 + j] = g, w
-            new[4 + j], new[6 + j] = 0.0, current
         state.get_mutable_vector(self._state).SetFromVector(new)
 
     def _calc_torque(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[4:6])
+        U, w_wheel, x = self._inputs(context)
+        c = self._c
+        torque = [c.k * U[j] / c.R if self._engaged(x[j], U[j], w_wheel[j])
+                  else c.damping * w_wheel[j] for j in range(2)]
+        output.SetFromVector(torque)
 
     def _calc_current(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[6:8])
+        U, w_wheel, x = self._inputs(context)
+        rotor = [w_wheel[j] if self._engaged(x[j], U[j], w_wheel[j]) else x[2 + j] for j in range(2)]
+        output.SetFromVector(self._c.current(U, np.asarray(rotor)))
 
     def _calc_gap(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._state).get_value()[0:2])

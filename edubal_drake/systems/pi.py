@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+
+from .sampled import SampledBlock
 
 __all__ = ["WheelSpeedPi"]
 
 
-class WheelSpeedPi(LeafSystem):
+class WheelSpeedPi(SampledBlock):
     """PI speed control of both wheels at ``period`` with anti-windup and an enable scale.
 
     V = kp e + z, z+ = z + ki h e, e = speed_ref - speed; the integrator holds
     while the output saturates in the direction of e (conditional
     integration). The voltage is multiplied by the supervisor's enable scale
     (0 = motors off, ramping to 1 in the soft start); at 0 the integrators
-    reset.
+    reset. A zero-latency sampled block (:mod:`edubal_drake.systems.sampled`):
+    the voltage computed from a sample's speeds is applied from that sample on
+    and held for the period, as the interrupt writes the PWM duty cycle.
 
     Input ports
     -----------
@@ -33,30 +36,22 @@ class WheelSpeedPi(LeafSystem):
     """
 
     def __init__(self, kp: float, ki: float, period: float, voltage_limit: float):
-        super().__init__()
+        # State: integrators [2], output voltages [2].
+        super().__init__(period, np.zeros(4))
         self._kp, self._ki, self._h, self._limit = kp, ki, period, voltage_limit
         self._ref = self.DeclareVectorInputPort("wheel_speed_ref", 2)
         self._speed = self.DeclareVectorInputPort("wheel_speed", 2)
         self._enable = self.DeclareVectorInputPort("enable", 1)
-        # State: integrators [2], output voltages [2].
-        self._state = self.DeclareDiscreteState(BasicVector(np.zeros(4)))
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("motor_voltage", 2, self._calc,
-                                     prerequisites_of_calc={self.xd_ticket()})
+        self.declare_sampled_output("motor_voltage", 2, lambda x: x[2:4])
 
-    def _update(self, context, state):
-        x = context.get_discrete_state(self._state).get_value()
+    def _step(self, context, x):
         scale = float(np.clip(self._enable.Eval(context)[0], 0.0, 1.0))
         if scale <= 0.0:
-            state.get_mutable_vector(self._state).SetFromVector(np.zeros(4))
-            return
+            return np.zeros(4)
         e = self._ref.Eval(context) - self._speed.Eval(context)
         z = x[0:2]
         v_unsat = self._kp * e + z
         v = np.clip(v_unsat, -self._limit, self._limit)
         winding_up = (np.abs(v_unsat) > self._limit) & (np.sign(e) == np.sign(v_unsat))
         z_new = np.where(winding_up, z, z + self._ki * self._h * e)
-        state.get_mutable_vector(self._state).SetFromVector(np.concatenate([z_new, scale * v]))
-
-    def _calc(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[2:4])
+        return np.concatenate([z_new, scale * v])

@@ -1,0 +1,481 @@
+"""The loop as it runs: a linear, lifted, multi-rate model of station + firmware at upright.
+
+The idealized model of the paper (first-order servo, exact states, the
+controller's own sample rate only) is not the loop the robot runs. This
+module builds, at the upright equilibrium, the linear model of what runs:
+
+* the **plant**: the rolling robot of the station, linearized from its
+  ``MultibodyPlant`` (mass matrix with the reflected rotor inertia, gravity
+  stiffness, the back-EMF joint damping, the actuation matrix), rolling
+  without slip eliminated exactly; continuous in time, driven by the motor
+  torque ``(k / R) U`` of the voltage the PI loops hold over each period
+  (exact zero-order-hold sampling, the back-EMF stays continuous);
+* the **sensors**: encoders (the wheel angle), the gyro (the pitch rate),
+  the accelerometer (specific force at the IMU, from the plant's Jacobians)
+  through the IMU's digital low-pass filter, as the station models them;
+* the **firmware**: every block that runs on the robot - odometry (speed
+  filter), tilt estimator, the controller with its compute delay, the two PI
+  wheel loops - each linearized from its own sample function (the code the
+  simulation runs, by central differences), at its own rate.
+
+The blocks act within their sample in data-flow order
+(:mod:`edubal_drake.systems.sampled`); the IMU filter samples the plant after
+the voltage of the sample is applied, as in the station with a vanishing plant
+step. The multi-rate system is *lifted* to the controller frame: one frame is
+``N`` fast samples (the PI/IMU period) and one controller sample, so the
+frame-to-frame map is linear time-invariant.
+
+What is left out, because it is off at the equilibrium or not linear:
+voltage saturation, the supervisor (enabled, no fault), gearbox backlash,
+encoder quantization, sensor noise and gyro bias, the battery (full voltage).
+
+A loop is *broken* at a signal (:data:`BREAK_POINTS`): the signal computed
+upstream is the output, the value used downstream the input, over one frame
+(``N`` samples for a fast signal, one for a controller signal). The margin
+functions of :mod:`edubal_drake.analysis.margins` take the result.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import Params
+
+__all__ = ["BREAK_POINTS", "BrokenLoop", "AsRunModel", "RollingPlantModel", "rolling_plant_model",
+           "linearize_block", "as_run_model"]
+
+#: Loop-breaking points of the as-run model: name -> (signal, fast?).
+BREAK_POINTS = {
+    "plant input": "both motor voltages (common mode) [V], at the PI rate",
+    "controller output": "the wheel-speed reference u [rad/s], at the controller rate",
+    "sensor phi": "the wheel angle phi the controller reads [rad]",
+    "sensor phi_dot": "the wheel speed phi_dot the controller reads [rad/s]",
+    "sensor theta": "the tilt theta - theta_eq the controller reads [rad]",
+    "sensor theta_dot": "the tilt rate theta_dot the controller reads [rad/s]",
+}
+_SENSOR_INDEX = {"sensor phi": 0, "sensor phi_dot": 1, "sensor theta": 2, "sensor theta_dot": 3}
+
+
+@dataclass
+class BrokenLoop:
+    """A loop broken at one point, lifted to the frame: x+ = A x + B w, s = C x + D w.
+
+    ``w`` is the value used downstream of the cut, ``s`` the value computed
+    upstream; the loop is closed by ``w = s``. The loop transfer function in
+    the negative-feedback convention is ``L = -(C (zI - A)^-1 B + D)``.
+    ``dt`` is the frame period [s] (0 for a continuous loop), ``samples`` the
+    number of samples of the cut signal per frame.
+    """
+
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    dt: float
+    samples: int = 1
+    sample_period: float = 0.0
+
+
+@dataclass
+class RollingPlantModel:
+    """The station's rolling plant linearized at upright, generalized coordinates (phi, theta).
+
+    Attributes
+    ----------
+    A, B : arrays
+        s_dot = A s + B tau, s = (phi, theta, phi_dot, theta_dot) with theta
+        from the equilibrium; tau is the total motor torque [N m] on the
+        motor joint (the voltage-driven part; the back-EMF is in A).
+    accel_state, accel_accel : arrays (3, 4), (3, 2)
+        Specific force at the IMU in the IMU frame: d f = accel_state ds +
+        accel_accel d(xi_ddot) [m/s^2].
+    gyro_state : array (3, 4)
+        Angular velocity of the IMU frame: d w = gyro_state ds [rad/s].
+    torque_per_volt : float
+        k / R of one motor [N m/V].
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    accel_state: np.ndarray
+    accel_accel: np.ndarray
+    gyro_state: np.ndarray
+    torque_per_volt: float
+    info: dict = field(default_factory=dict)
+
+
+def rolling_plant_model(params: Params) -> RollingPlantModel:
+    """Linearize the station's rolling ``MultibodyPlant`` at the upright equilibrium.
+
+    A continuous plant of the same URDF variant (``rolling``) without the
+    coupler; rolling without slip x = r psi is eliminated exactly with the
+    map q = q0 + T (phi, theta) (x = r (phi + theta), psi = phi + theta), so
+    M_r = T' M T, K_r = T' dG/dq T (gravity), D_r = T' diag(joint damping) T,
+    B_r = T' B (actuation). The IMU's specific force and rate come from the
+    plant's Jacobians of the IMU frame.
+    """
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import JacobianWrtVariable
+
+    from ..plant import render_urdf
+    from ..systems.motor import motor_constants
+
+    rp = params.robot
+    plant = MultibodyPlant(time_step=0.0)
+    Parser(plant).AddModelsFromString(render_urdf(params, "rolling"), "urdf")
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -rp.g])
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    nq = plant.num_positions()
+    idx = {j: plant.GetJointByName(j).position_start() for j in ("x", "psi", "phi")}
+    T = np.zeros((nq, 2))
+    T[idx["x"]] = [rp.r, rp.r]
+    T[idx["psi"]] = [1.0, 1.0]
+    T[idx["phi"]] = [1.0, 0.0]
+    theta_eq = rp.equilibrium_tilt
+    q0 = T @ np.array([0.0, theta_eq])
+    plant.SetPositions(context, q0)
+    M = T.T @ plant.CalcMassMatrix(context) @ T
+    eps = 1e-6
+    K = np.zeros((2, 2))
+    for i in range(2):
+        for sign in (+1, -1):
+            plant.SetPositions(context, q0 + sign * eps * T[:, i])
+            K[:, i] += sign * (T.T @ plant.CalcGravityGeneralizedForces(context)) / (2 * eps)
+    plant.SetPositions(context, q0)
+    damping = np.zeros(nq)
+    for name, i in idx.items():
+        damping[i] = plant.GetJointByName(name).default_damping() if name != "x" else 0.0
+    Dmp = T.T @ np.diag(damping) @ T
+    Bq = plant.MakeActuationMatrix()
+    Br = T.T @ Bq[:, :1]
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [Minv @ K, -Minv @ Dmp]])
+    B = np.vstack([np.zeros((2, 1)), Minv @ Br])
+
+    body = plant.GetBodyByName("body")
+    p_BS = np.asarray(params.sensors.imu_position, dtype=float)
+    J_S = plant.CalcJacobianTranslationalVelocity(
+        context, JacobianWrtVariable.kV, body.body_frame(), p_BS, plant.world_frame(),
+        plant.world_frame())
+    J_w = plant.CalcJacobianAngularVelocity(
+        context, JacobianWrtVariable.kV, body.body_frame(), plant.world_frame(), plant.world_frame())
+    R0 = plant.EvalBodyPoseInWorld(context, body).rotation().matrix()
+    g_W = np.array([0.0, 0.0, -rp.g])
+    dRg = np.zeros((3, 2))
+    for i in range(2):
+        for sign in (+1, -1):
+            plant.SetPositions(context, q0 + sign * eps * T[:, i])
+            R = plant.EvalBodyPoseInWorld(context, body).rotation().matrix()
+            dRg[:, i] += sign * (-(R.T @ g_W)) / (2 * eps)
+    plant.SetPositions(context, q0)
+    accel_state = np.hstack([dRg, np.zeros((3, 2))])
+    accel_accel = R0.T @ J_S @ T
+    gyro_state = np.hstack([np.zeros((3, 2)), R0.T @ J_w @ T])
+    c = motor_constants(params.motor, rp.wheel_inertia)
+    return RollingPlantModel(A, B, accel_state, accel_accel, gyro_state, c.k / c.R,
+                             info={"mass_matrix": M, "stiffness": K, "damping": Dmp})
+
+
+def linearize_block(block, inputs: dict, state: np.ndarray, eps: float = 1e-6):
+    """Jacobians of a :class:`~edubal_drake.systems.sampled.SampledBlock`'s sample function.
+
+    ``x_next = step(x, u)`` at the operating point (``state``, ``inputs``, a
+    mapping port name -> value) by central differences of the block's own
+    ``_step``. Returns ``(A, {port: B_port})``.
+    """
+    context = block.CreateDefaultContext()
+    for name, value in inputs.items():
+        block.GetInputPort(name).FixValue(context, np.asarray(value, dtype=float))
+    x0 = np.asarray(state, dtype=float)
+    n = len(x0)
+
+    def step(x):  # a block may update the array it is given in place
+        return np.array(block._step(context, np.array(x, dtype=float)), dtype=float)
+
+    A = np.zeros((n, n))
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = eps
+        A[:, i] = (step(x0 + d) - step(x0 - d)) / (2 * eps)
+    Bs = {}
+    for name, value in inputs.items():
+        u0 = np.asarray(value, dtype=float)
+        Bp = np.zeros((n, len(u0)))
+        for j in range(len(u0)):
+            d = np.zeros(len(u0))
+            d[j] = eps
+            block.GetInputPort(name).FixValue(context, u0 + d)
+            plus = step(x0)
+            block.GetInputPort(name).FixValue(context, u0 - d)
+            minus = step(x0)
+            Bp[:, j] = (plus - minus) / (2 * eps)
+        block.GetInputPort(name).FixValue(context, u0)
+        Bs[name] = Bp
+    return A, Bs
+
+
+def _settle(block, inputs: dict, samples: int = 50) -> np.ndarray:
+    """The block's state after ``samples`` samples at constant ``inputs`` (its operating point)."""
+    context = block.CreateDefaultContext()
+    for name, value in inputs.items():
+        block.GetInputPort(name).FixValue(context, np.asarray(value, dtype=float))
+    for _ in range(samples):
+        block.take_sample(context)
+    return block.stored_state(context)
+
+
+def _output_map(select, x0: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Jacobian of an output selection ``select(x)`` (linear in practice)."""
+    y0 = np.asarray(select(x0))
+    S = np.zeros((len(y0), len(x0)))
+    for i in range(len(x0)):
+        d = np.zeros(len(x0))
+        d[i] = eps
+        S[:, i] = (np.asarray(select(x0 + d)) - np.asarray(select(x0 - d))) / (2 * eps)
+    return S
+
+
+@dataclass
+class _LinearBlock:
+    """x+ = A x + sum B_p u_p; outputs y = S x+ (the sample's new state)."""
+
+    A: np.ndarray
+    B: dict
+    S: dict
+
+    def step(self, x, **u):
+        x_new = self.A @ x
+        for name, value in u.items():
+            x_new = x_new + self.B[name] @ value
+        return x_new
+
+    def out(self, name, x_new):
+        return self.S[name] @ x_new
+
+
+def _reduce_constants(block: _LinearBlock) -> _LinearBlock:
+    """Drop states that never move (x_i+ = x_i, no input): references such as a position origin."""
+    n = len(block.A)
+    keep = []
+    for i in range(n):
+        row = block.A[i].copy()
+        row[i] -= 1.0
+        moves = np.any(np.abs(row) > 1e-12) or any(np.any(np.abs(B[i]) > 1e-12)
+                                                    for B in block.B.values())
+        keep.append(moves)
+    keep = np.array(keep)
+    return _LinearBlock(block.A[np.ix_(keep, keep)], {k: B[keep] for k, B in block.B.items()},
+                        {k: S[:, keep] for k, S in block.S.items()})
+
+
+def _linear_block(system, inputs: dict, outputs: dict, fixed: tuple = ()) -> _LinearBlock:
+    """Linearize ``system`` at its settled state; ``fixed`` inputs stay at their value."""
+    x0 = _settle(system, inputs)
+    A, Bs = linearize_block(system, inputs, x0)
+    Bs = {k: B for k, B in Bs.items() if k not in fixed}
+    return _reduce_constants(_LinearBlock(A, Bs, {k: _output_map(f, x0) for k, f in outputs.items()}))
+
+
+def _common_mode(pi: _LinearBlock) -> _LinearBlock:
+    """The two wheels' PI loops with equal inputs, as one loop: the mean of each state pair.
+
+    The rolling plant has one wheel coordinate, so both PI loops see the same
+    speed and reference; their difference is an integrator nothing drives or
+    sees (the yaw mode of the real robot), left out.
+    """
+    n = len(pi.A) // 2
+    T = np.kron(np.eye(n), [[0.5, 0.5]])    # pairs (left, right) -> mean
+    E = np.kron(np.eye(n), [[1.0], [1.0]])  # mean -> both
+    both = np.array([[1.0], [1.0]])
+    return _LinearBlock(T @ pi.A @ E, {k: T @ B @ both for k, B in pi.B.items()},
+                        {k: np.full((1, 2), 0.5) @ S @ E for k, S in pi.S.items()})
+
+
+@dataclass
+class AsRunModel:
+    """The lifted linear model of the loop as it runs (see the module docstring).
+
+    Build it with :func:`as_run_model`; :meth:`broken` gives the loop broken
+    at a point, :meth:`closed_loop` the frame map of the closed loop.
+    """
+
+    plant: RollingPlantModel
+    fast_period: float
+    samples_per_frame: int
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    beta: float
+    odometry: _LinearBlock
+    tilt: _LinearBlock
+    controller: _LinearBlock
+    pi: _LinearBlock
+    controller_delay: int
+    info: dict = field(default_factory=dict)
+
+    @property
+    def frame_period(self) -> float:
+        """Controller period [s]."""
+        return self.fast_period * self.samples_per_frame
+
+    def _sizes(self):
+        return [4, 3, len(self.odometry.A), len(self.tilt.A), len(self.controller.A), len(self.pi.A),
+                1]
+
+    @property
+    def state_size(self) -> int:
+        """Size of the frame state: plant, IMU filter, odometry, tilt, controller, PI, last voltage."""
+        return int(sum(self._sizes()))
+
+    def _split(self, X):
+        out, k = [], 0
+        for n in self._sizes():
+            out.append(X[k:k + n])
+            k += n
+        return out
+
+    def frame(self, X: np.ndarray, W: np.ndarray | None = None, cut: str | None = None):
+        """One controller frame of the linear loop from frame state ``X``.
+
+        With a ``cut``, the signal at that point is replaced downstream by the
+        entries of ``W`` (one per sample of the cut in the frame) and its
+        upstream values are returned as ``S``; returns ``(X_next, S)``.
+        """
+        xp, dl, zo, zt, zc, zp, _v_prev = self._split(np.asarray(X, dtype=float))
+        pm = self.plant
+        S = []
+        w = iter(np.asarray(W, dtype=float).ravel() if W is not None else [])
+
+        def cut_here(name, value):
+            if cut != name:
+                return value
+            S.append(value)
+            return next(w)
+
+        u_held = None
+        for k in range(self.samples_per_frame):
+            enc = np.full(2, xp[0])
+            gyro = pm.gyro_state @ xp
+            zo = self.odometry.step(zo, wheel_angle=enc)
+            wheel = self.odometry.out("wheel", zo)
+            zt = self.tilt.step(zt, imu_accel=dl, imu_gyro=gyro)
+            tilt = self.tilt.out("tilt", zt)
+            if k == 0:
+                if cut in _SENSOR_INDEX:
+                    # The controller reads (phi, phi_dot, theta - theta_eq, theta_dot).
+                    i = _SENSOR_INDEX[cut]
+                    y = np.array([wheel[0], wheel[1], tilt[0], tilt[1]])
+                    y_cut = y.copy()
+                    y_cut[i] = cut_here(cut, y[i])
+                    wheel = wheel.copy()
+                    tilt = tilt.copy()
+                    wheel[0], wheel[1], tilt[0], tilt[1] = y_cut
+                zc = self.controller.step(zc, wheel=wheel, tilt=tilt)
+                u = self.controller.out("wheel_speed_ref", zc)
+                u_held = np.atleast_1d(cut_here("controller output", u))
+            else:
+                u_held = u_held if u_held is not None else self.controller.out("wheel_speed_ref", zc)
+            # The two PI loops in common mode (the rolling plant has one wheel coordinate).
+            zp = self.pi.step(zp, wheel_speed_ref=u_held, wheel_speed=0.5 * (wheel[3:4] + wheel[4:5]))
+            v = self.pi.out("motor_voltage", zp)
+            if cut == "plant input":
+                v = np.array([cut_here(cut, v[0])])
+            tau = 2 * pm.torque_per_volt * v[0]
+            # The IMU filter samples after the voltage of this sample is applied.
+            accel_now = pm.A @ xp + pm.B[:, 0] * tau
+            f = pm.accel_state @ xp + pm.accel_accel @ accel_now[2:4]
+            dl = self.beta * dl + (1 - self.beta) * f
+            xp = self.Phi @ xp + self.Gamma[:, 0] * tau
+        X_next = np.concatenate([xp, dl, zo, zt, zc, zp, v])
+        return X_next, np.array(S)
+
+    def closed_loop(self) -> np.ndarray:
+        """Frame map X+ = F X of the closed loop (no cut)."""
+        n = self.state_size
+        return np.column_stack([self.frame(e)[0] for e in np.eye(n)])
+
+    def broken(self, cut: str) -> BrokenLoop:
+        """The loop broken at ``cut`` (a key of :data:`BREAK_POINTS`), lifted to the frame."""
+        if cut not in BREAK_POINTS:
+            raise ValueError(f"loop-breaking point {cut!r}: use one of {', '.join(BREAK_POINTS)}")
+        fast = cut.startswith("plant input")
+        m = self.samples_per_frame if fast else 1
+        n = self.state_size
+        cols_x = [self.frame(e, np.zeros(m), cut) for e in np.eye(n)]
+        cols_w = [self.frame(np.zeros(n), e, cut) for e in np.eye(m)]
+        A = np.column_stack([c[0] for c in cols_x])
+        C = np.column_stack([c[1] for c in cols_x])
+        B = np.column_stack([c[0] for c in cols_w])
+        D = np.column_stack([c[1] for c in cols_w])
+        return BrokenLoop(cut, A, B, C, D, self.frame_period, m,
+                          self.fast_period if fast else self.frame_period)
+
+
+def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = None) -> AsRunModel:
+    """The as-run model of ``params`` with the firmware's controller ``gains``.
+
+    Parameters
+    ----------
+    params : Params
+    gains : FeedbackGains
+        The controller the firmware runs (:func:`~edubal_drake.analysis.design.controller_gains`).
+    pi_gains : (kp, ki), optional
+        The wheel-speed PI gains (default: :func:`~edubal_drake.analysis.design.motor_pi_for`).
+    """
+    from scipy.linalg import expm
+
+    from ..systems.controllers import StateFeedbackController
+    from ..systems.estimators import ComplementaryFilter, KalmanTiltFilter, WheelOdometry, kalman_tilt_gain
+    from ..systems.pi import WheelSpeedPi
+    from .design import motor_pi_for
+
+    fw, rp = params.firmware, params.robot
+    h = 1.0 / fw.pi_rate_hz
+    imu_h = 1.0 / params.sensors.imu_rate_hz
+    if not math.isclose(h, imu_h, rel_tol=1e-9):
+        raise ValueError("sensors.imu_rate_hz: the as-run model needs the IMU at the PI rate "
+                         f"({fw.pi_rate_hz:g} Hz)")
+    n_frame = gains.period / h
+    if abs(n_frame - round(n_frame)) > 1e-9 or round(n_frame) < 1:
+        raise ValueError(f"controller.rate_hz: the controller period must be a whole number of PI "
+                         f"periods ({h * 1e3:g} ms) for the as-run model")
+    n_frame = int(round(n_frame))
+    kp, ki = pi_gains if pi_gains is not None else (motor_pi_for(params).kp, motor_pi_for(params).ki)
+    pm = rolling_plant_model(params)
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4:] = pm.A * h, pm.B * h
+    E = expm(M)
+    Phi, Gamma = E[:4, :4], E[:4, 4:]
+    g = rp.g
+    theta_eq = rp.equilibrium_tilt
+    accel0 = np.array([-g * math.sin(theta_eq), 0.0, g * math.cos(theta_eq)])
+
+    odometry = _linear_block(WheelOdometry(h, fw.speed_filter_hz), {"wheel_angle": np.zeros(2)},
+                             {"wheel": lambda x: np.array([np.mean(x[0:2]), np.mean(x[2:4]), x[4],
+                                                           x[2], x[3], 0.0])})
+    if fw.estimator == "complementary":
+        tilt_sys = ComplementaryFilter(h, fw.complementary_time_constant, theta_eq)
+    else:
+        L = kalman_tilt_gain(h, fw.kalman_gyro_noise, fw.kalman_bias_walk, fw.kalman_accel_angle_noise)
+        tilt_sys = KalmanTiltFilter(h, L, theta_eq)
+    n_tilt = tilt_sys.block_state_size - 2
+    tilt = _linear_block(tilt_sys, {"imu_accel": accel0, "imu_gyro": np.zeros(3)},
+                         {"tilt": lambda x: x[n_tilt:]})
+    ctrl_sys = StateFeedbackController(gains, theta_eq, rp.r)
+    controller = _linear_block(
+        ctrl_sys, {"wheel": np.zeros(6), "tilt": np.array([theta_eq, 0.0]), "command": np.zeros(4),
+                   "enable": np.ones(1)},
+        {"wheel_speed_ref": lambda s: s[0:1], "estimated_state": lambda s: s[4:8]},
+        fixed=("command", "enable"))
+    pi = _common_mode(_linear_block(
+        WheelSpeedPi(kp, ki, h, params.motor.voltage_limit),
+        {"wheel_speed_ref": np.zeros(2), "wheel_speed": np.zeros(2), "enable": np.ones(1)},
+        {"motor_voltage": lambda x: x[2:4]}, fixed=("enable",)))
+    beta = math.exp(-2 * math.pi * params.sensors.accel_filter_hz * imu_h)
+    return AsRunModel(pm, h, n_frame, Phi, Gamma, beta, odometry, tilt, controller, pi,
+                      gains.delay_samples, info={"pi_gains": (kp, ki)})

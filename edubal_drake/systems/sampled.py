@@ -1,0 +1,124 @@
+"""Sampled firmware blocks that act within their own sample, as the robot's interrupt does.
+
+On the robot one timer interrupt per sample reads the sensors, updates every
+filter and controller in data-flow order and writes the PWM duty cycle, all
+within microseconds. In a Drake diagram every discrete update at a time t
+reads the values *before* the updates at t, so a chain of blocks whose
+outputs are their states (encoder -> odometry -> PI -> motor) adds one whole
+sample per block, and the voltage reaches the plant one plant step after it
+was computed: the loop's delay, and with it its stability, then depends on
+the plant's time step.
+
+A :class:`SampledBlock` avoids both. Its state holds the last sample's result
+and the index of that sample. At a sample instant that has not been taken
+yet, its outputs are computed afresh from the current inputs (``_step``), so a
+downstream block evaluated at the same instant sees the new value, exactly
+like the next line of code in the interrupt. Between samples, and after the
+update at the instant, the outputs are the stored result (a zero-order hold).
+The periodic update stores what ``_step`` computed.
+
+Drake's discrete ``MultibodyPlant`` advances its state in an *unrestricted*
+update, which the simulator processes before the discrete updates of the same
+instant; a block whose update were discrete would therefore sample the plant
+state after that instant's step. A :class:`SampledBlock` updates in an
+unrestricted event too, so it samples the same state as the plant's step
+(``x(t_k)``), and the voltage computed from it drives that step.
+
+Subclasses implement ``_step(context, x) -> x_next`` (pure: reads inputs
+through ``Eval``, returns the new block state) and declare outputs with
+:meth:`SampledBlock.declare_sampled_output`, each a function of the state.
+``_step`` must not depend on the sample's own outputs.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+__all__ = ["SampledBlock"]
+
+
+class SampledBlock(LeafSystem):
+    """Base class of the firmware's zero-latency sampled blocks (see the module docstring).
+
+    Parameters
+    ----------
+    period : float
+        Sample time [s].
+    x0 : array
+        Initial block state (the tick index is added behind it).
+    offset : float
+        Time of the first sample [s].
+    """
+
+    def __init__(self, period: float, x0, offset: float = 0.0):
+        super().__init__()
+        self._period = float(period)
+        self._offset = float(offset)
+        x0 = np.asarray(x0, dtype=float)
+        self._nx = len(x0)
+        # The last entry is the index of the sample the stored state belongs to (-1: none yet).
+        self._block_state = self.DeclareDiscreteState(BasicVector(np.append(x0, -1.0)))
+        # An unrestricted update, like the discrete MultibodyPlant's step: the simulator
+        # processes all unrestricted updates of an instant together, from the state before
+        # them (discrete updates come after them), so the block samples the plant state the
+        # plant's step at the same instant starts from.
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._on_sample)
+
+    @property
+    def period(self) -> float:
+        """Sample time [s]."""
+        return self._period
+
+    @property
+    def block_state_size(self) -> int:
+        """Size of the block state (without the sample index)."""
+        return self._nx
+
+    def _step(self, context, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def stored_state(self, context) -> np.ndarray:
+        """The block state of the last sample taken (a copy)."""
+        return context.get_discrete_state(self._block_state).get_value()[:-1].copy()
+
+    def _sample_index(self, t: float) -> int | None:
+        """The index of the sample at time ``t``, or None between samples."""
+        k = round((t - self._offset) / self._period)
+        if k < 0 or abs(t - self._offset - k * self._period) > 1e-9 * max(1.0, abs(t)):
+            return None
+        return int(k)
+
+    def current_state(self, context) -> np.ndarray:
+        """The block state as seen at the context's time: fresh at an untaken sample, else stored."""
+        stored = context.get_discrete_state(self._block_state).get_value()
+        k = self._sample_index(context.get_time())
+        if k is not None and k != int(stored[-1]):
+            return self._step(context, stored[:-1].copy())
+        return stored[:-1].copy()
+
+    def _sampled(self, context) -> np.ndarray:
+        """The stored vector after a sample at the context's time (state and sample index)."""
+        stored = context.get_discrete_state(self._block_state).get_value()
+        k = self._sample_index(context.get_time())
+        index = stored[-1] + 1 if k is None else k
+        return np.append(self._step(context, stored[:-1].copy()), index)
+
+    def _on_sample(self, context, state):
+        state.get_mutable_discrete_state().get_mutable_vector(self._block_state).SetFromVector(
+            self._sampled(context))
+
+    def take_sample(self, context) -> None:
+        """Take one sample in ``context`` (this system's own), as the periodic update does."""
+        context.SetDiscreteState(self._sampled(context))
+
+    def declare_sampled_output(self, name: str, size: int,
+                               select: Callable[[np.ndarray], np.ndarray]):
+        """Declare an output port ``name`` of ``size`` whose value is ``select(current_state)``."""
+
+        def calc(context, output):
+            output.SetFromVector(select(self.current_state(context)))
+
+        return self.DeclareVectorOutputPort(name, size, calc)
