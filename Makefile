@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify paper figures scenarios screenshot chromium robust roa limit-cycles bench clean
+.PHONY: venv lint test test-slow verify paper figures servo scenarios screenshot chromium robust roa limit-cycles bench clean
 
 venv: $(STAMP)
 
@@ -47,9 +47,15 @@ screenshot: venv chromium
 	MPLBACKEND=Agg $(PY) analysis/screenshot_recording.py --out $(OUT)
 
 # The robustness verification of the paper's controllers (edubal verify), reports in out/verify.
+# On the paper's own model they pass; as the firmware runs them they fail their margin
+# requirements (the finding, docs/verification.md): exit 1 is the expected verdict there,
+# anything else (exit 2: bad input, or a crash) fails the target.
 robust: venv
-	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_lqr4.yaml --out $(OUT)/verify
-	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_siso.yaml --out $(OUT)/verify
+	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_lqr4_ideal.yaml --out $(OUT)/verify
+	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_lqr4.yaml --out $(OUT)/verify \
+	  || test $$? -eq 1
+	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_siso.yaml --out $(OUT)/verify \
+	  || test $$? -eq 1
 
 # The certified region of attraction of the paper's LQR against simulation -> out/roa_slices.png.
 roa: venv
@@ -59,7 +65,11 @@ roa: venv
 limit-cycles: venv
 	MPLBACKEND=Agg $(PY) analysis/backlash_limit_cycles.py --out $(OUT)
 
-verify: paper figures scenarios screenshot robust roa limit-cycles
+# The firmware's wheel-speed servo against the paper's first-order servo -> out/servo_step.png.
+servo: venv
+	MPLBACKEND=Agg $(PY) analysis/servo_step.py --out $(OUT)
+
+verify: paper figures servo scenarios screenshot robust roa limit-cycles
 
 bench: venv
 	$(PY) benchmarks/run.py

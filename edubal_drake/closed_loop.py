@@ -94,7 +94,8 @@ def _command_source(command_schedule):
 
 def build_closed_loop(params: Params, controller: ControllerConfig,
                       station_options: StationOptions | None = None,
-                      command_schedule: list | None = None, log_period: float = 0.005) -> ClosedLoop:
+                      command_schedule: list | None = None, log_period: float = 0.005,
+                      plant_input_gain: float = 1.0) -> ClosedLoop:
     """Wire station and firmware; log every signal of :data:`LOGGED_SIGNALS`.
 
     Parameters
@@ -108,6 +109,10 @@ def build_closed_loop(params: Params, controller: ControllerConfig,
         Piecewise-constant commands.
     log_period : float
         Sample time of the log sinks [s].
+    plant_input_gain : float
+        Loop gain inserted between the firmware's voltage command and the
+        motors (1: the robot as it is); margin studies scale it to confirm the
+        predicted gain margins at the plant input.
     """
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
@@ -127,7 +132,14 @@ def build_closed_loop(params: Params, controller: ControllerConfig,
     for name in FIRMWARE_INPUTS[:-1]:
         builder.Connect(st.GetOutputPort(name), fw.GetInputPort(name))
     builder.Connect(commands.get_output_port(), fw.GetInputPort("command"))
-    builder.Connect(fw.GetOutputPort("motor_voltage"), st.GetInputPort("motor_voltage"))
+    if plant_input_gain == 1.0:
+        builder.Connect(fw.GetOutputPort("motor_voltage"), st.GetInputPort("motor_voltage"))
+    else:
+        from pydrake.systems.primitives import MatrixGain
+
+        gain = builder.AddNamedSystem("plant_input_gain", MatrixGain(plant_input_gain * np.eye(2)))
+        builder.Connect(fw.GetOutputPort("motor_voltage"), gain.get_input_port())
+        builder.Connect(gain.get_output_port(), st.GetInputPort("motor_voltage"))
     sources = {"true_state": st, "battery_cell_voltage": st, "state_of_charge": st,
                "motor_current": st, "estimated_state": fw, "tilt": fw, "wheel_speed_ref": fw,
                "motor_voltage": fw, "status": fw}
@@ -154,6 +166,7 @@ def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,
     loop.diagram.SetRandomContext(context, RandomGenerator(loop.station.params.sensors.noise_seed))
     loop.station.set_initial_state(context)
     simulator = Simulator(loop.diagram, context)
+    loop.station.configure_simulator(simulator)
     simulator.set_target_realtime_rate(realtime_rate)
     simulator.Initialize()
     visualizer = None

@@ -208,15 +208,18 @@ class PiDesignSpec:
     settling_time : float
         Settling time of the dominant closed-loop pole [s] (paper: 0.5).
     settling_band : float
-        Band that defines the settling time (0.02 = 2 %), so the dominant
-        pole is ``-ln(settling_band) / settling_time``.
+        Band that defines the settling time, so the dominant pole is
+        ``-ln(settling_band) / settling_time``. Default ``e^-5`` (0.674 %):
+        settled after five time constants, the reading under which the
+        paper's dominant pole is its printed t_EM (0.1 s vs 0.0994 s;
+        docs/modeling.md). A 2 % band would give 0.128 s.
     natural_frequency_max : float
         Upper bound on the closed-loop natural frequency [rad/s]
         (paper: "at most 30 1/s"); the design uses the bound.
     """
 
     settling_time: float = 0.5
-    settling_band: float = 0.02
+    settling_band: float = math.exp(-5.0)
     natural_frequency_max: float = 30.0
 
 

@@ -32,6 +32,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
+
 from .params import Params
 
 __all__ = [
@@ -297,3 +299,153 @@ def find_equilibrium_tilt(planar: PlanarPlant, bracket_rad: float = math.radians
         return float(plant.CalcGravityGeneralizedForces(context)[planar.theta_index])
 
     return brentq(gravity_torque, -bracket_rad, bracket_rad, xtol=1e-15, rtol=1e-15)
+
+
+#: Inputs of the rolling dynamics system.
+ROLLING_INPUTS = ("motor_torque", "force_x", "force_z", "torque_y", "point_x", "point_z")
+#: Outputs of the rolling dynamics system.
+ROLLING_OUTPUTS = ("phi", "theta", "phi_dot", "theta_dot", "gyro_x", "gyro_y", "gyro_z", "x", "x_dot",
+                   "q_x", "q_psi", "q_phi")
+
+
+@dataclass
+class RollingDynamics:
+    """The rolling robot as a continuous Drake system derived from its ``MultibodyPlant``.
+
+    Attributes
+    ----------
+    system : SymbolicVectorSystem
+        Continuous state (phi, theta, phi_dot, theta_dot): the wheel angle
+        relative to the body and the body-axis pitch (absolute). Inputs
+        :data:`ROLLING_INPUTS`: the voltage-driven motor torque on the wheel
+        joint [N m] (both motors; the back-EMF is the joint damping, in the
+        dynamics), and a disturbance on the body: a world-frame force
+        (x, z) [N] and pitch torque [N m] at a point (x, z) of the body frame
+        [m]. Outputs :data:`ROLLING_OUTPUTS` (no direct feedthrough): the
+        state, the IMU's angular velocity in its frame [rad/s], the axle
+        position and speed, and the plant's positions (x, psi, phi) for its
+        geometry.
+    accelerometer : LeafSystem
+        Stateless: input (state (4), the inputs above (6)), output the specific
+        force at the IMU in its frame [m/s^2] (it sees the input through the
+        acceleration, hence a system of its own).
+    plant : MultibodyPlant
+        The continuous plant it is derived from (``rolling`` URDF variant, no
+        coupler: rolling without slip x = r psi is eliminated exactly).
+    T : array (3, 2)
+        Positions q = T (phi, theta) of the plant.
+    """
+
+    system: object
+    accelerometer: object
+    plant: object
+    T: np.ndarray
+    accel_variables: object = None
+    accel_expressions: object = None
+
+    def accelerometer_jacobian(self, state, inputs) -> np.ndarray:
+        """d(specific force)/d(state, inputs) at an operating point, (3, 10), symbolically."""
+        from pydrake.symbolic import Evaluate, Jacobian
+
+        env = dict(zip(self.accel_variables, np.concatenate([state, inputs])))
+        return Evaluate(Jacobian(self.accel_expressions, self.accel_variables), env)
+
+
+def make_rolling_dynamics(params: Params) -> RollingDynamics:
+    """Derive the rolling dynamics from the URDF's plant (see :class:`RollingDynamics`).
+
+    With generalized coordinates xi = (phi, theta) and q = T xi (x = r (phi + theta),
+    psi = phi + theta, phi = phi), the symbolic plant gives M(q), the bias term
+    C(q, v) v, the gravity forces and the Jacobians; then
+    T' M T xi_dd = T' (-C v + tau_g - D v + B tau + J_P' F + J_w' M_y).
+    The reflected rotor inertia is in M (the actuator's rotor inertia and
+    gear ratio), the back-EMF in the joint damping D. Continuous in time: no
+    constraint regularization, no time step.
+    """
+    import numpy as np_
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.multibody.tree import JacobianWrtVariable
+    from pydrake.symbolic import MakeVectorVariable
+    from pydrake.systems.primitives import SymbolicVectorSystem
+
+    rp = params.robot
+    plant = MultibodyPlant(time_step=0.0)
+    Parser(plant).AddModelsFromString(render_urdf(params, "rolling"), "urdf")
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -rp.g])
+    plant.Finalize()
+    idx = {j: plant.GetJointByName(j).position_start() for j in ("x", "psi", "phi")}
+    T = np_.zeros((plant.num_positions(), 2))
+    T[idx["x"]] = [rp.r, rp.r]
+    T[idx["psi"]] = [1.0, 1.0]
+    T[idx["phi"]] = [1.0, 0.0]
+    damping = np_.zeros(plant.num_velocities())
+    for name in ("psi", "phi"):
+        joint = plant.GetJointByName(name)
+        damping[joint.velocity_start()] = joint.default_damping()
+
+    # numpy warns spuriously on products of object arrays of symbolic expressions.
+    with np_.errstate(all="ignore"):
+        sp = plant.ToSymbolic()
+        context = sp.CreateDefaultContext()
+        xi = MakeVectorVariable(2, "xi")
+        xid = MakeVectorVariable(2, "xid")
+        u = MakeVectorVariable(len(ROLLING_INPUTS), "u")
+        v = T @ xid
+        sp.SetPositions(context, T @ xi)
+        sp.SetVelocities(context, v)
+        body = sp.GetBodyByName("body")
+        frame_B, world = body.body_frame(), sp.world_frame()
+        M = T.T @ sp.CalcMassMatrix(context) @ T
+        point = np_.array([[u[4]], [0.0 * u[4]], [u[5]]])
+        J_P = sp.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, frame_B, point,
+                                                   world, world)
+        J_w = sp.CalcJacobianAngularVelocity(context, JacobianWrtVariable.kV, frame_B, world, world)
+        force = np_.array([u[1], 0.0 * u[1], u[2]])
+        torque = np_.array([0.0 * u[3], u[3], 0.0 * u[3]])
+        Q = T.T @ (-sp.CalcBiasTerm(context) + sp.CalcGravityGeneralizedForces(context)
+                   - damping * v + sp.MakeActuationMatrix()[:, 0] * u[0]
+                   + J_P.T @ force + J_w.T @ torque)
+        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+        xidd = np_.array([(M[1, 1] * Q[0] - M[0, 1] * Q[1]) / det,
+                          (M[0, 0] * Q[1] - M[1, 0] * Q[0]) / det])
+        # The IMU frame S (aligned with the body, at imu_position): specific force and rate in S.
+        p_BS = np_.asarray(params.sensors.imu_position, dtype=float).reshape(3, 1)
+        J_S = sp.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, frame_B, p_BS,
+                                                   world, world)
+        bias_S = sp.CalcBiasTranslationalAcceleration(context, JacobianWrtVariable.kV, frame_B, p_BS,
+                                                      world, world)[:, 0]
+        R = sp.EvalBodyPoseInWorld(context, body).rotation().matrix()
+        a_S = J_S @ (T @ xidd) + bias_S
+        accel = R.T @ (a_S - np_.array([0.0, 0.0, -rp.g]))
+        gyro = R.T @ (J_w @ v)
+        q = T @ xi
+        outputs = [xi[0], xi[1], xid[0], xid[1], *gyro, q[idx["x"]], (T @ xid)[idx["x"]],
+                   q[idx["x"]], q[idx["psi"]], q[idx["phi"]]]
+    state = np_.concatenate([xi, xid])
+    system = SymbolicVectorSystem(state=state, input=u, dynamics=np_.concatenate([xid, xidd]),
+                                  output=outputs)
+    accel_vars = np_.concatenate([state, u])
+    accelerometer = _ExpressionSystem(accel_vars, accel)
+    return RollingDynamics(system, accelerometer, plant, T, accel_vars, np_.asarray(accel))
+
+
+def _ExpressionSystem(variables, expressions):
+    """A stateless system y = f(u) of symbolic expressions (a SymbolicVectorSystem needs a state)."""
+    from pydrake.symbolic import Evaluate
+    from pydrake.systems.framework import LeafSystem
+
+    variables = list(variables)
+    exprs = np.asarray(expressions).reshape(-1, 1)
+
+    class ExpressionSystem(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self._u = self.DeclareVectorInputPort("u0", len(variables))
+            self.DeclareVectorOutputPort("y0", len(exprs), self._calc)
+
+        def _calc(self, context, output):
+            env = dict(zip(variables, self._u.Eval(context)))
+            output.SetFromVector(Evaluate(exprs, env)[:, 0])
+
+    return ExpressionSystem()

@@ -415,18 +415,27 @@ def _checks_low_battery(result: SimulationResult, params: Params, _c):
 
 
 # ---------------------------------------------------------------------------- backlash
+#: The balancing motion itself stays below this frequency; a limit cycle lies above it [Hz].
+LIMIT_CYCLE_BAND_HZ = 5.0
+
+
 def limit_cycle(result: SimulationResult, t_from: float) -> tuple[float, float]:
-    """(RMS amplitude [rad/s], dominant frequency [Hz]) of the wheel speed after ``t_from``."""
+    """(RMS amplitude [rad/s], dominant frequency [Hz]) of the wheel-speed oscillation after
+    ``t_from``: the content above :data:`LIMIT_CYCLE_BAND_HZ`, so that the slow balancing
+    motion (a recovery, a drift) does not count as oscillation."""
     keep = result.time >= t_from
     if keep.sum() < 16:
         return float("nan"), float("nan")
     v = result.get("phi_dot_left")[keep]
     v = v - np.mean(v)
     dt = float(np.mean(np.diff(result.time)))
-    spectrum = np.abs(np.fft.rfft(v * np.hanning(len(v))))
     freqs = np.fft.rfftfreq(len(v), dt)
-    spectrum[freqs < 1.0] = 0.0
-    return float(np.sqrt(np.mean(v**2))), float(freqs[np.argmax(spectrum)])
+    band = np.fft.rfft(v)
+    band[freqs < LIMIT_CYCLE_BAND_HZ] = 0.0
+    oscillation = np.fft.irfft(band, len(v))
+    spectrum = np.abs(np.fft.rfft(v * np.hanning(len(v))))
+    spectrum[freqs < LIMIT_CYCLE_BAND_HZ] = 0.0
+    return float(np.sqrt(np.mean(oscillation**2))), float(freqs[np.argmax(spectrum)])
 
 
 def _checks_backlash(result: SimulationResult, params: Params, controller: ControllerConfig):

@@ -64,11 +64,15 @@ class StationOptions:
     Attributes
     ----------
     plant : {"rolling", "contact"}
-        ``"rolling"``: planar, rolling without slip (coupler constraint), fast.
+        ``"rolling"``: planar, rolling without slip, continuous in time: the
+        dynamics derived from the URDF's plant with the rolling constraint
+        eliminated exactly (:func:`edubal_drake.plant.make_rolling_dynamics`),
+        integrated by third-order Runge-Kutta in fixed steps of ``time_step``.
         ``"contact"``: 3-D floating robot, wheels in friction contact with the
-        ground (needed for pick-up and slip).
+        ground (needed for pick-up and slip), Drake's discrete SAP plant.
     time_step : float
-        Discrete plant and motor period [s].
+        Integration step of the rolling plant, or the discrete contact plant's
+        period; also the period of the backlash gap update [s].
     friction : float
         Coulomb friction coefficient wheel/ground (contact plant).
     button_presses : list of (t_start, t_end, button)
@@ -108,25 +112,35 @@ class Station:
     scene_graph: object
     options: StationOptions
     params: Params
+    dynamics: object | None = None
+
+    def configure_simulator(self, simulator) -> None:
+        """Set the integrator the station is meant for (rolling: fixed-step RK3 at ``time_step``).
+
+        Call it on every ``Simulator`` of a diagram that contains the station.
+        """
+        if self.dynamics is None:
+            return
+        from pydrake.systems.analysis import ResetIntegratorFromFlags
+
+        integrator = ResetIntegratorFromFlags(simulator, "runge_kutta3", self.options.time_step)
+        integrator.set_fixed_step_mode(True)
 
     def set_initial_state(self, root_context) -> None:
         """Place the robot on the ground at the options' initial pitch and wheel angle.
 
         ``root_context`` is the context of the outermost diagram that contains the station.
         """
-        plant = self.plant
-        context = plant.GetMyMutableContextFromRoot(root_context)
         theta = (self.params.robot.equilibrium_tilt if self.options.initial_theta is None
                  else self.options.initial_theta)
         phi = self.options.initial_phi
         r = self.params.robot.r
-        if self.options.plant == "rolling":
-            # x = r psi (coupler), theta = psi - phi.
-            psi = theta + phi
-            plant.GetJointByName("x").set_translation(context, r * psi)
-            plant.GetJointByName("psi").set_angle(context, psi)
-            plant.GetJointByName("phi").set_angle(context, phi)
+        if self.dynamics is not None:
+            dyn = self.diagram.GetSubsystemByName("rolling_dynamics")
+            dyn.GetMyMutableContextFromRoot(root_context).SetContinuousState([phi, theta, 0.0, 0.0])
         else:
+            plant = self.plant
+            context = plant.GetMyMutableContextFromRoot(root_context)
             from pydrake.math import RigidTransform, RotationMatrix
 
             body = plant.GetBodyByName("body")
@@ -159,65 +173,52 @@ def _quiet_drake_warnings():
 
 
 class _TrueState:
-    """Builds the ``true_state`` output for a given plant kind (see TRUE_STATE_NAMES)."""
+    """Builds the ``true_state`` output of the contact plant (see TRUE_STATE_NAMES)."""
 
-    def __new__(cls, plant, kind: PlantKind, radius: float):
+    def __new__(cls, plant):
         from pydrake.systems.framework import LeafSystem
 
         class TrueState(LeafSystem):
             def __init__(self):
                 super().__init__()
                 self._plant = plant
-                self._kind = kind
                 n = plant.num_multibody_states()
                 self._x = self.DeclareVectorInputPort("plant_state", n)
                 self.DeclareVectorOutputPort("true_state", len(TRUE_STATE_NAMES), self._calc)
-                if kind == "rolling":
-                    self._iq = [plant.GetJointByName(j).position_start() for j in ("x", "psi", "phi")]
-                else:
-                    self._body = plant.GetBodyByName("body")
-                    self._left = plant.GetJointByName("left_wheel_joint")
-                    self._right = plant.GetJointByName("right_wheel_joint")
-                    self._ctx = plant.CreateDefaultContext()
+                self._body = plant.GetBodyByName("body")
+                self._left = plant.GetJointByName("left_wheel_joint")
+                self._right = plant.GetJointByName("right_wheel_joint")
+                self._ctx = plant.CreateDefaultContext()
 
             def _calc(self, context, output):
                 s = self._x.Eval(context)
                 out = np.zeros(len(TRUE_STATE_NAMES))
-                if self._kind == "rolling":
-                    nq = 3
-                    ix, ipsi, iphi = self._iq
-                    x, psi, phi = s[ix], s[ipsi], s[iphi]
-                    xd, psid, phid = s[nq + ix], s[nq + ipsi], s[nq + iphi]
-                    out[[0, 3, 4, 5]] = [x, psi - phi, phi, phi]
-                    out[[6, 9, 10, 11]] = [xd, psid - phid, phid, phid]
-                    out[12] = radius
-                else:
-                    p = self._plant
-                    p.SetPositionsAndVelocities(self._ctx, s)
-                    X = p.EvalBodyPoseInWorld(self._ctx, self._body)
-                    V = p.EvalBodySpatialVelocityInWorld(self._ctx, self._body)
-                    R = X.rotation().matrix()
-                    # Heading from the wheel axle (body y), so the pitch stays continuous
-                    # through +-90 deg when the robot falls over.
-                    y_b, z_b = R[:, 1], R[:, 2]
-                    lateral = np.array([y_b[0], y_b[1], 0.0])
-                    lateral /= max(np.linalg.norm(lateral), 1e-12)
-                    heading = np.array([lateral[1], -lateral[0], 0.0])
-                    yaw = math.atan2(heading[1], heading[0])
-                    theta = math.atan2(z_b @ heading, z_b[2])
-                    roll = math.asin(float(np.clip(y_b[2], -1.0, 1.0)))
-                    w = V.rotational()
-                    v = V.translational()
-                    out[0:3] = [X.translation()[0], X.translation()[1], yaw]
-                    out[3] = theta
-                    out[4] = self._left.get_angle(self._ctx)
-                    out[5] = self._right.get_angle(self._ctx)
-                    out[6:9] = [v[0], v[1], w[2]]
-                    out[9] = w @ lateral
-                    out[10] = self._left.get_angular_rate(self._ctx)
-                    out[11] = self._right.get_angular_rate(self._ctx)
-                    out[12] = X.translation()[2]
-                    out[13] = roll
+                p = self._plant
+                p.SetPositionsAndVelocities(self._ctx, s)
+                X = p.EvalBodyPoseInWorld(self._ctx, self._body)
+                V = p.EvalBodySpatialVelocityInWorld(self._ctx, self._body)
+                R = X.rotation().matrix()
+                # Heading from the wheel axle (body y), so the pitch stays continuous
+                # through +-90 deg when the robot falls over.
+                y_b, z_b = R[:, 1], R[:, 2]
+                lateral = np.array([y_b[0], y_b[1], 0.0])
+                lateral /= max(np.linalg.norm(lateral), 1e-12)
+                heading = np.array([lateral[1], -lateral[0], 0.0])
+                yaw = math.atan2(heading[1], heading[0])
+                theta = math.atan2(z_b @ heading, z_b[2])
+                roll = math.asin(float(np.clip(y_b[2], -1.0, 1.0)))
+                w = V.rotational()
+                v = V.translational()
+                out[0:3] = [X.translation()[0], X.translation()[1], yaw]
+                out[3] = theta
+                out[4] = self._left.get_angle(self._ctx)
+                out[5] = self._right.get_angle(self._ctx)
+                out[6:9] = [v[0], v[1], w[2]]
+                out[9] = w @ lateral
+                out[10] = self._left.get_angular_rate(self._ctx)
+                out[11] = self._right.get_angular_rate(self._ctx)
+                out[12] = X.translation()[2]
+                out[13] = roll
                 output.SetFromVector(out)
 
         return TrueState()
@@ -260,6 +261,7 @@ class _Disturbance:
 
 
 def _add_plant(builder, params: Params, options: StationOptions):
+    """The discrete SAP contact plant (full robot, ground, bumps) and its SceneGraph."""
     from pydrake.geometry import Box, HalfSpace
     from pydrake.math import RigidTransform
     from pydrake.multibody.parsing import Parser
@@ -269,23 +271,18 @@ def _add_plant(builder, params: Params, options: StationOptions):
     config = MultibodyPlantConfig(time_step=options.time_step,
                                   discrete_contact_approximation="sap")
     plant, scene_graph = AddMultibodyPlant(config, builder)
-    variant = "rolling" if options.plant == "rolling" else "full"
-    Parser(plant).AddModelsFromString(render_urdf(params, variant), "urdf")
+    Parser(plant).AddModelsFromString(render_urdf(params, "full"), "urdf")
     plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -params.robot.g])
-    if options.plant == "rolling":
-        plant.AddCouplerConstraint(plant.GetJointByName("x"), plant.GetJointByName("psi"),
-                                   gear_ratio=params.robot.r, offset=0.0)
-    else:
-        mu = options.friction
-        plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform(), HalfSpace(),
-                                        "ground", CoulombFriction(mu, mu))
-        for k, (x, height, length) in enumerate(options.bumps):
-            X = RigidTransform([x, 0.0, height / 2])
-            box = Box(length, 1.0, height)
-            plant.RegisterCollisionGeometry(plant.world_body(), X, box, f"bump_{k}",
-                                            CoulombFriction(mu, mu))
-            plant.RegisterVisualGeometry(plant.world_body(), X, box, f"bump_{k}_visual",
-                                         np.array([0.55, 0.45, 0.35, 1]))
+    mu = options.friction
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform(), HalfSpace(),
+                                    "ground", CoulombFriction(mu, mu))
+    for k, (x, height, length) in enumerate(options.bumps):
+        X = RigidTransform([x, 0.0, height / 2])
+        box = Box(length, 1.0, height)
+        plant.RegisterCollisionGeometry(plant.world_body(), X, box, f"bump_{k}",
+                                        CoulombFriction(mu, mu))
+        plant.RegisterVisualGeometry(plant.world_body(), X, box, f"bump_{k}_visual",
+                                     np.array([0.55, 0.45, 0.35, 1]))
     plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([0, 0, -0.005]),
                                  _ground_box(), "ground_visual", np.array([0.8, 0.8, 0.75, 1]))
     plant.Finalize()
@@ -299,10 +296,200 @@ def _ground_box():
     return Box(6.0, 3.0, 0.01)
 
 
+class _SampledRollingDisturbance:
+    """The disturbance callable on the rolling plant, sampled at ``period`` and held.
+
+    Output (force_x, force_z, torque_y, point_x, point_z): the inputs 1..5 of
+    :class:`~edubal_drake.plant.RollingDynamics`, from ``disturbance(t, X_WB, V_WB)``
+    with the body's pose and velocity computed by the plant's kinematics.
+    """
+
+    def __new__(cls, dynamics, disturbance: Callable, period: float):
+        from pydrake.systems.framework import BasicVector, LeafSystem
+
+        plant = dynamics.plant
+        body = plant.GetBodyByName("body")
+        T = dynamics.T
+
+        class SampledDisturbance(LeafSystem):
+            def __init__(self):
+                super().__init__()
+                self._ctx = plant.CreateDefaultContext()
+                self._x = self.DeclareVectorInputPort("state", 4)
+                self._w = self.DeclareDiscreteState(BasicVector(np.zeros(5)))
+                self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+                self.DeclareStateOutputPort("wrench", self._w)
+
+            def _update(self, context, state):
+                s = self._x.Eval(context)
+                plant.SetPositions(self._ctx, T @ s[:2])
+                plant.SetVelocities(self._ctx, T @ s[2:])
+                X_WB = plant.EvalBodyPoseInWorld(self._ctx, body)
+                V_WB = plant.EvalBodySpatialVelocityInWorld(self._ctx, body)
+                torque, force, point = disturbance(context.get_time(), X_WB, V_WB)
+                state.get_mutable_vector(self._w).SetFromVector(
+                    [force[0], force[2], torque[1], point[0], point[2]])
+
+        return SampledDisturbance()
+
+
+def _add_rolling(builder, params: Params, options: StationOptions) -> dict:
+    """The continuous rolling plant and its sensor signals (see :func:`make_station`)."""
+    from pydrake.systems.primitives import Adder, ConstantVectorSource, MatrixGain, Multiplexer
+
+    from .plant import ROLLING_OUTPUTS, make_rolling_dynamics
+
+    dyn = make_rolling_dynamics(params)
+    plant_sys = builder.AddNamedSystem("rolling_dynamics", dyn.system)
+    accel = builder.AddNamedSystem("accelerometer", dyn.accelerometer)
+    out = plant_sys.get_output_port()
+    n = len(ROLLING_OUTPUTS)
+    i = {name: k for k, name in enumerate(ROLLING_OUTPUTS)}
+
+    def pick(name, rows):
+        sel = np.zeros((len(rows), n))
+        for k, row in enumerate(rows):
+            sel[k, i[row]] = 1.0
+        system = builder.AddNamedSystem(name, MatrixGain(sel))
+        builder.Connect(out, system.get_input_port())
+        return system.get_output_port()
+
+    inputs = builder.AddNamedSystem("rolling_inputs", Multiplexer([1, 5]))
+    builder.Connect(inputs.get_output_port(), plant_sys.get_input_port())
+    accel_in = builder.AddNamedSystem("accelerometer_inputs", Multiplexer([4, 6]))
+    builder.Connect(pick("accelerometer_state", ("phi", "theta", "phi_dot", "theta_dot")),
+                    accel_in.get_input_port(0))
+    builder.Connect(inputs.get_output_port(), accel_in.get_input_port(1))
+    builder.Connect(accel_in.get_output_port(), accel.get_input_port())
+    if options.disturbance is not None:
+        dist = builder.AddNamedSystem("disturbance", _SampledRollingDisturbance(
+            dyn, options.disturbance, 1e-3))
+        builder.Connect(pick("rolling_state", ("phi", "theta", "phi_dot", "theta_dot")),
+                        dist.get_input_port())
+        builder.Connect(dist.get_output_port(), inputs.get_input_port(1))
+    else:
+        none = builder.AddNamedSystem("no_disturbance", ConstantVectorSource(np.zeros(5)))
+        builder.Connect(none.get_output_port(), inputs.get_input_port(1))
+    torque_sum = builder.AddNamedSystem("motor_sum", MatrixGain(np.ones((1, 2))))
+    builder.Connect(torque_sum.get_output_port(), inputs.get_input_port(0))
+
+    # true_state (TRUE_STATE_NAMES) from the outputs, the axle height r added.
+    rows = {"x": "x", "theta": "theta", "phi_left": "phi", "phi_right": "phi", "x_dot": "x_dot",
+            "theta_dot": "theta_dot", "phi_dot_left": "phi_dot", "phi_dot_right": "phi_dot"}
+    sel = np.zeros((len(TRUE_STATE_NAMES), n))
+    for name, row in rows.items():
+        sel[TRUE_STATE_NAMES.index(name), i[row]] = 1.0
+    truth = builder.AddNamedSystem("true_state_map", MatrixGain(sel))
+    builder.Connect(out, truth.get_input_port())
+    height = np.zeros(len(TRUE_STATE_NAMES))
+    height[TRUE_STATE_NAMES.index("axle_height")] = params.robot.r
+    axle = builder.AddNamedSystem("axle_height", ConstantVectorSource(height))
+    true_state = builder.AddNamedSystem("true_state", Adder(2, len(TRUE_STATE_NAMES)))
+    builder.Connect(truth.get_output_port(), true_state.get_input_port(0))
+    builder.Connect(axle.get_output_port(), true_state.get_input_port(1))
+
+    scene_graph = None
+    geometry = dyn.plant
+    if options.meshcat is not None:
+        scene_graph, geometry = _add_rolling_geometry(builder, params, pick(
+            "geometry_positions", ("q_x", "q_psi", "q_phi")))
+    return {"dynamics": dyn, "plant": geometry, "scene_graph": scene_graph,
+            "wheel_angle": pick("wheel_angle_true", ("phi", "phi")),
+            "wheel_speed": pick("wheel_speed_true", ("phi_dot", "phi_dot")),
+            "torque_input": torque_sum.get_input_port(),
+            "accel": accel.get_output_port(),
+            "gyro": pick("imu_rate", ("gyro_x", "gyro_y", "gyro_z")),
+            "true_state": true_state.get_output_port()}
+
+
+def _add_rolling_geometry(builder, params: Params, positions):
+    """A plant used for its geometry only, posed from the rolling plant's positions (x, psi, phi)."""
+    from pydrake.geometry import SceneGraph
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+
+    scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+    plant = MultibodyPlant(time_step=0.0)
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    Parser(plant).AddModelsFromString(render_urdf(params, "rolling"), "urdf")
+    plant.RegisterVisualGeometry(plant.world_body(), RigidTransform([0, 0, -0.005]),
+                                 _ground_box(), "ground_visual", np.array([0.8, 0.8, 0.75, 1]))
+    plant.Finalize()
+    order = [plant.GetJointByName(j).position_start() for j in ("x", "psi", "phi")]
+    to_pose = builder.AddNamedSystem("geometry_pose", MultibodyPositionToGeometryPose(plant))
+    from pydrake.systems.primitives import MatrixGain
+
+    reorder = builder.AddNamedSystem("geometry_order", MatrixGain(_placement(order)))
+    builder.Connect(positions, reorder.get_input_port())
+    builder.Connect(reorder.get_output_port(), to_pose.get_input_port())
+    builder.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    return scene_graph, plant
+
+
+def _placement(order: list) -> np.ndarray:
+    """Matrix P with (P y)[order[k]] = y[k]."""
+    P = np.zeros((len(order), len(order)))
+    for k, index in enumerate(order):
+        P[index, k] = 1.0
+    return P
+
+
+def _add_contact(builder, params: Params, options: StationOptions) -> dict:
+    """The discrete 3-D contact plant and its sensor signals (see :func:`make_station`)."""
+    from pydrake.math import RigidTransform
+    from pydrake.systems.primitives import MatrixGain
+    from pydrake.systems.sensors import Accelerometer, Gyroscope
+
+    plant, scene_graph = _add_plant(builder, params, options)
+    nx = plant.num_multibody_states()
+    nq = plant.num_positions()
+    joints = [plant.GetJointByName(f"{s}_wheel_joint") for s in ("left", "right")]
+    select_q = np.zeros((2, nx))
+    select_v = np.zeros((2, nx))
+    for k, joint in enumerate(joints):
+        select_q[k, joint.position_start()] = 1.0
+        select_v[k, nq + joint.velocity_start()] = 1.0
+    wheel_q = builder.AddNamedSystem("wheel_angle_true", MatrixGain(select_q))
+    wheel_v = builder.AddNamedSystem("wheel_speed_true", MatrixGain(select_v))
+    builder.Connect(plant.get_state_output_port(), wheel_q.get_input_port())
+    builder.Connect(plant.get_state_output_port(), wheel_v.get_input_port())
+    order = [plant.GetJointActuatorByName(n).input_start() for n in ("left_motor", "right_motor")]
+    to_actuation = builder.AddNamedSystem("motor_map", MatrixGain(np.eye(2)[order].T))
+    builder.Connect(to_actuation.get_output_port(), plant.get_actuation_input_port())
+
+    body = plant.GetBodyByName("body")
+    X_BS = RigidTransform(np.asarray(params.sensors.imu_position, dtype=float))
+    accel = builder.AddNamedSystem("accelerometer",
+                                   Accelerometer(body, X_BS, np.array([0.0, 0.0, -params.robot.g])))
+    gyro = builder.AddNamedSystem("gyroscope", Gyroscope(body, X_BS))
+    for sensor in (accel, gyro):
+        builder.Connect(plant.get_body_poses_output_port(), sensor.get_body_poses_input_port())
+        builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                        sensor.get_body_velocities_input_port())
+    builder.Connect(plant.get_body_spatial_accelerations_output_port(),
+                    accel.get_body_accelerations_input_port())
+
+    true_state = builder.AddNamedSystem("true_state", _TrueState(plant))
+    builder.Connect(plant.get_state_output_port(), true_state.get_input_port())
+    if options.disturbance is not None:
+        disturbance = builder.AddNamedSystem("disturbance", _Disturbance(plant, options.disturbance))
+        builder.Connect(plant.get_body_poses_output_port(), disturbance.GetInputPort("body_poses"))
+        builder.Connect(plant.get_body_spatial_velocities_output_port(),
+                        disturbance.GetInputPort("body_spatial_velocities"))
+        builder.Connect(disturbance.get_output_port(), plant.get_applied_spatial_force_input_port())
+    return {"dynamics": None, "plant": plant, "scene_graph": scene_graph,
+            "wheel_angle": wheel_q.get_output_port(), "wheel_speed": wheel_v.get_output_port(),
+            "torque_input": to_actuation.get_input_port(),
+            "accel": accel.get_measurement_output_port(), "gyro": gyro.get_measurement_output_port(),
+            "true_state": true_state.get_output_port()}
+
+
 def make_station(params: Params, options: StationOptions | None = None) -> Station:
     """Build the station diagram for ``params`` (see the module docstring for its ports)."""
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import MatrixGain, PassThrough, TrajectorySource
+    from pydrake.systems.primitives import PassThrough, TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
 
     from .systems.battery import BatteryPack
@@ -315,44 +502,20 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
     if options.bumps and options.plant != "contact":
         raise ValueError("bumps: uneven ground needs the contact plant")
     builder = DiagramBuilder()
-    plant, scene_graph = _add_plant(builder, params, options)
-    nx = plant.num_multibody_states()
-    nq = plant.num_positions()
+    parts = (_add_rolling if options.plant == "rolling" else _add_contact)(builder, params, options)
 
-    # Wheel angles and speeds (relative to the body) from the plant state.
-    if options.plant == "rolling":
-        joints = [plant.GetJointByName("phi")] * 2
-    else:
-        joints = [plant.GetJointByName(f"{s}_wheel_joint") for s in ("left", "right")]
-    select_q = np.zeros((2, nx))
-    select_v = np.zeros((2, nx))
-    for k, joint in enumerate(joints):
-        select_q[k, joint.position_start()] = 1.0
-        select_v[k, nq + joint.velocity_start()] = 1.0
-    wheel_q = builder.AddNamedSystem("wheel_angle_true", MatrixGain(select_q))
-    wheel_v = builder.AddNamedSystem("wheel_speed_true", MatrixGain(select_v))
-    builder.Connect(plant.get_state_output_port(), wheel_q.get_input_port())
-    builder.Connect(plant.get_state_output_port(), wheel_v.get_input_port())
-
-    wheel_inertia = params.robot.wheel_inertia
     motors = builder.AddNamedSystem(
-        "motors", Gearmotors(params.motor, wheel_inertia, period=options.time_step))
-    builder.Connect(wheel_v.get_output_port(), motors.GetInputPort("wheel_speed"))
-    if options.plant == "rolling":
-        to_actuation = builder.AddNamedSystem("motor_sum", MatrixGain(np.ones((1, 2))))
-    else:
-        order = [plant.GetJointActuatorByName(n).input_start() for n in ("left_motor", "right_motor")]
-        to_actuation = builder.AddNamedSystem("motor_map", MatrixGain(np.eye(2)[order].T))
-    builder.Connect(motors.GetOutputPort("wheel_torque"), to_actuation.get_input_port())
-    builder.Connect(to_actuation.get_output_port(), plant.get_actuation_input_port())
+        "motors", Gearmotors(params.motor, params.robot.wheel_inertia, period=options.time_step))
+    builder.Connect(parts["wheel_speed"], motors.GetInputPort("wheel_speed"))
+    builder.Connect(motors.GetOutputPort("wheel_torque"), parts["torque_input"])
 
     encoders = builder.AddNamedSystem(
         "encoders", EncoderQuantizer(params.sensors.encoder_counts_per_rev))
-    builder.Connect(wheel_q.get_output_port(), encoders.GetInputPort("wheel_angle"))
+    builder.Connect(parts["wheel_angle"], encoders.GetInputPort("wheel_angle"))
     builder.Connect(motors.GetOutputPort("gearbox_output_angle_offset"),
                     encoders.GetInputPort("gearbox_offset"))
 
-    imu = add_imu(builder, plant, plant.GetBodyByName("body"), params.sensors, params.robot.g)
+    imu = add_imu(builder, parts["accel"], parts["gyro"], params.sensors)
 
     battery = builder.AddNamedSystem(
         "battery", BatteryPack(params.battery, period=0.01, voltage_limit=params.motor.voltage_limit))
@@ -374,25 +537,26 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
     button_traj = PiecewisePolynomial.ZeroOrderHold(np.array(times), np.column_stack(values))
     buttons = builder.AddNamedSystem("buttons", TrajectorySource(button_traj))
 
-    true_state = builder.AddNamedSystem("true_state", _TrueState(plant, options.plant, params.robot.r))
-    builder.Connect(plant.get_state_output_port(), true_state.get_input_port())
-
-    if options.disturbance is not None:
-        disturbance = builder.AddNamedSystem("disturbance", _Disturbance(plant, options.disturbance))
-        builder.Connect(plant.get_body_poses_output_port(), disturbance.GetInputPort("body_poses"))
-        builder.Connect(plant.get_body_spatial_velocities_output_port(),
-                        disturbance.GetInputPort("body_spatial_velocities"))
-        builder.Connect(disturbance.get_output_port(), plant.get_applied_spatial_force_input_port())
-
-    if options.meshcat is not None:
+    if options.meshcat is not None and parts["scene_graph"] is not None:
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams
 
-        MeshcatVisualizer.AddToBuilder(builder, scene_graph, options.meshcat,
+        MeshcatVisualizer.AddToBuilder(builder, parts["scene_graph"], options.meshcat,
                                        MeshcatVisualizerParams(publish_period=1 / 60))
 
     # The voltage command feeds the motors and the battery's power draw.
     voltage_in = builder.AddNamedSystem("motor_voltage", PassThrough(2))
-    builder.Connect(voltage_in.get_output_port(), motors.GetInputPort("motor_voltage"))
+    if parts["dynamics"] is not None:
+        # The H-bridges hold the voltage of a sample until the next one. The integrator's last
+        # stage of a step is evaluated at the next sample instant, where the firmware's output
+        # already shows the next sample (zero-latency blocks): the hold, updated after the
+        # firmware at each step, keeps the interval's own voltage.
+        from pydrake.systems.primitives import ZeroOrderHold
+
+        hold = builder.AddNamedSystem("voltage_hold", ZeroOrderHold(options.time_step, 2))
+        builder.Connect(voltage_in.get_output_port(), hold.get_input_port())
+        builder.Connect(hold.get_output_port(), motors.GetInputPort("motor_voltage"))
+    else:
+        builder.Connect(voltage_in.get_output_port(), motors.GetInputPort("motor_voltage"))
     builder.Connect(voltage_in.get_output_port(), battery.GetInputPort("motor_voltage"))
     builder.ExportInput(voltage_in.get_input_port(), "motor_voltage")
     builder.ExportOutput(encoders.get_output_port(), "wheel_angle")
@@ -400,9 +564,9 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
     builder.ExportOutput(imu.gyro, "imu_gyro")
     builder.ExportOutput(battery.GetOutputPort("battery_cell_voltage"), "battery_cell_voltage")
     builder.ExportOutput(buttons.get_output_port(), "buttons")
-    builder.ExportOutput(true_state.get_output_port(), "true_state")
+    builder.ExportOutput(parts["true_state"], "true_state")
     builder.ExportOutput(battery.GetOutputPort("state_of_charge"), "state_of_charge")
     builder.ExportOutput(motors.GetOutputPort("motor_current"), "motor_current")
     diagram = builder.Build()
     diagram.set_name("edubal_station")
-    return Station(diagram, plant, scene_graph, options, params)
+    return Station(diagram, parts["plant"], parts["scene_graph"], options, params, parts["dynamics"])

@@ -465,9 +465,9 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     ``executor`` (any ``concurrent.futures.Executor``, e.g. a Dask client's)
     runs the Monte Carlo chunks.
     """
+    from .analysis.as_run import as_run_model
     from .analysis.design import controller_gains, equivalent_state_feedback
     from .analysis.linearize import linearize_servo_plant
-    from .analysis.as_run import as_run_model
     from .analysis.margins import analyse_as_run_margins, analyse_margins
     from .analysis.robustness import monte_carlo, worst_case
 

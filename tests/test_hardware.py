@@ -164,6 +164,7 @@ def test_robot_side_command_timeout_and_frame_rejection():
     config = RobotConfig(robot_id=3, key=KEY, command_timeout_ms=20.0)
     diagram, station, link, _ = build_emulator(Params(), robot_udp, config, clock=lambda: now[0])
     simulator = Simulator(diagram)
+    station.configure_simulator(simulator)
     context = simulator.get_mutable_context()
     station.set_initial_state(context)
     seq = [100]

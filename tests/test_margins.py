@@ -11,7 +11,6 @@ import pytest
 from edubal_drake.analysis.design import controller_gains, delay_augment, design_lqr4, zoh_discretize
 from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.margins import (
-    _multiloop_disk_margin,
     analyse_margins,
     closed_loop_stable,
     frequency_grid,
@@ -50,11 +49,9 @@ def test_plant_input_matches_python_control(continuous):
     assert loop.phase_crossover_frequency == pytest.approx(wgc, rel=1e-3)
 
 
-def test_single_loop_disk_margin_matches_python_control(continuous):
-    omega = frequency_grid(MODEL.A, 0.0)
-    dm, _, _ = control.disk_margins(control.ss(MODEL.A, MODEL.B, K4, 0), omega, skew=0.0)
-    assert continuous.loops[0].disk_margin == pytest.approx(float(dm), rel=1e-9)
-    # Disk-based margins never exceed the classical ones.
+def test_disk_based_margins_never_exceed_the_classical_ones(continuous):
+    """A disk of complex gains contains its real interval: the disk-based gain interval lies
+    inside the classical one (python-control's disk margin is compared in test_as_run)."""
     for loop in continuous.loops:
         assert loop.disk_gain_margin_lower >= loop.gain_margin_lower - 1e-9
         assert loop.disk_gain_margin_upper <= loop.gain_margin_upper + 1e-9
@@ -103,19 +100,27 @@ def test_sampled_delay_margin_is_a_lower_bound(delay):
 
 
 def test_unstable_controller_gives_zero_margins():
-    report = analyse_margins(MODEL, -K4)  # positive feedback
-    assert all(not loop.stable and loop.disk_margin == 0.0 for loop in report.loops)
+    """Positive feedback: every loop reports unstable and no margin at all, not healthy numbers."""
+    report = analyse_margins(MODEL, -K4)
+    for loop in report.loops:
+        assert not loop.stable
+        assert (loop.gain_margin_lower, loop.gain_margin_upper) == (1.0, 1.0)
+        assert loop.phase_margin_deg == 0.0 and loop.delay_margin_s == 0.0
+        assert loop.disk_margin == 0.0
     assert report.multiloop_disk_margin == 0.0
 
 
-def test_multiloop_disk_margin_bounds(continuous):
-    """unstructured bound <= structured (D-scaled) bound <= every loop-at-a-time margin."""
-    n = 4
-    A_r, B = MODEL.A, MODEL.B @ K4
-    omega = frequency_grid(MODEL.A, 0.0, points=300)
-    unstructured = _multiloop_disk_margin(A_r, B, np.eye(n), omega, 0.0, 0.0, scaled=False)
-    assert unstructured <= continuous.multiloop_disk_margin + 1e-12
-    assert continuous.multiloop_disk_margin <= min(l.disk_margin for l in continuous.loops[1:]) + 1e-9
+def test_multiloop_disk_margin_is_a_lower_bound_for_simultaneous_perturbations(continuous):
+    """Every measured state perturbed at once by its own gain in the disk of size 0.98 alpha
+    (random complex gains, sampled): the closed loop stays stable, by its eigenvalues."""
+    alpha = continuous.multiloop_disk_margin
+    assert alpha > 0
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        delta = 0.98 * alpha * np.sqrt(rng.random(4)) * np.exp(2j * np.pi * rng.random(4))
+        c = (1 + delta / 2) / (1 - delta / 2)  # balanced disk (skew 0)
+        A_cl = MODEL.A - MODEL.B @ (K4 * c.reshape(1, 4))
+        assert np.max(np.linalg.eigvals(A_cl).real) < 0
 
 
 def test_sampling_costs_margin(continuous):

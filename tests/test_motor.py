@@ -118,3 +118,37 @@ def test_derived_constants():
     assert c.J * c.R / c.k**2 == pytest.approx(0.038)
     # Stall torque [N m]: plausible for a 30:1 gearmotor (paper: 0.18 N m at maximum efficiency).
     assert 0.3 < c.k * 12 / c.R < 1.5
+
+
+def test_free_wheel_follows_g_em_in_closed_form():
+    """Voltage steps on the lifted robot at a 0.1 ms plant step: the wheel speed is the
+    identified G_EM = 2.6 / (0.038 s + 1) to 1 % of its range (exact first-order response)."""
+    params = replace(Params(), **{"motor.backlash_deg": 0.0})
+    dt = 1e-4
+    t, u, w, _ = lifted_wheels(params, steps, 1.5, dt=dt)
+    expected = np.zeros_like(w)
+    for k in range(1, len(t)):  # exact ZOH solution of tau w_dot = 2.6 U - w
+        a = np.exp(-dt / 0.038)
+        expected[k] = a * expected[k - 1] + (1 - a) * 2.6 * u[k - 1]
+    assert np.max(np.abs(w - expected)) < 0.01 * np.ptp(expected)
+
+
+def test_station_servo_is_the_papers_pi_loop_not_its_first_order_model():
+    """The firmware's 1 kHz PI with its speed filter on the free wheel follows the continuous
+    PI loop on G_EM (python-control) to 3 % RMS of the step, and reaches 63 % in a fifth of the
+    paper's t_EM: the first-order servo is the paper's approximation (docs/modeling.md)."""
+    from edubal_drake.analysis.servo_response import (
+        continuous_pi_step,
+        first_order_step,
+        rise_time,
+        wheel_servo_step,
+    )
+
+    params = Params()
+    run = wheel_servo_step(params, step=5.0)
+    pi = continuous_pi_step(params, run.t, step=5.0)
+    first = first_order_step(params, run.t, step=5.0)
+    assert np.sqrt(np.mean((run.speed - pi) ** 2)) < 0.03 * 5.0
+    assert np.sqrt(np.mean((run.speed - first) ** 2)) > 0.15 * 5.0
+    assert rise_time(run.t, run.speed, 5.0) < 0.2 * params.servo.t_em
+    assert run.speed[-1] == pytest.approx(5.0, rel=0.01)  # integral action: K = 1

@@ -92,13 +92,14 @@ def test_motor_pi_pole_placement():
     cl = control.feedback(C * G, 1)
     poles = np.sort(control.poles(cl).real)
     assert poles == pytest.approx(np.sort(d.poles), rel=1e-9)
-    # Dominant pole: 2 % settling in 0.5 s; natural frequency at the 30 rad/s bound.
-    assert -max(poles) == pytest.approx(-np.log(0.02) / 0.5, rel=1e-9)
+    # Dominant pole: settled in 0.5 s read as five time constants (1/p1 = 0.1 s, the paper's
+    # t_EM = 0.0994 s to 0.6 %); natural frequency at the 30 rad/s bound.
+    assert -max(poles) == pytest.approx(5 / 0.5, rel=1e-9)
     assert np.sqrt(np.prod(poles)) == pytest.approx(30.0, rel=1e-9)
     assert control.zeros(cl).real == pytest.approx([-d.ki / d.kp])
     assert d.dc_gain == pytest.approx(1.0, abs=1e-12)  # the paper's K = 1
     step = control.step_response(cl, T=np.linspace(0, 0.5, 501))
-    # 2 % settling of the slow pole-zero doublet by t_s = 0.5 s.
+    # The slow pole-zero doublet has settled by t_s = 0.5 s.
     assert abs(step.outputs[-1] - 1) < 0.02
 
 

@@ -21,6 +21,7 @@ def free_run(params: Params, kind: str, theta0: float, duration: float, voltage=
     station.set_initial_state(context)
     station.diagram.GetInputPort("motor_voltage").FixValue(context, list(voltage))
     sim = Simulator(station.diagram, context)
+    station.configure_simulator(sim)
     out = []
     for t in np.arange(0.0, duration + 1e-9, 0.05):
         sim.AdvanceTo(t)
@@ -110,7 +111,10 @@ def test_imu_at_rest_measures_gravity_and_bias():
     g = params.robot.g
     assert accel.mean(axis=0) == pytest.approx([-g * math.sin(EQ), 0, g * math.cos(EQ)], abs=0.05)
     assert gyro.mean(axis=0) == pytest.approx([0.0, 0.01, 0.0], abs=2e-3)
-    assert gyro.std(axis=0) == pytest.approx([params.sensors.gyro_noise_std] * 3, rel=0.2)
+    # White noise from the sample-to-sample differences (std of a difference is sqrt(2) sigma),
+    # which leaves out the slow start of the fall from the unstable equilibrium.
+    noise = np.diff(gyro, axis=0).std(axis=0) / math.sqrt(2)
+    assert noise == pytest.approx([params.sensors.gyro_noise_std] * 3, rel=0.2)
 
 
 def test_encoders_are_quantized():
@@ -126,3 +130,26 @@ def test_bad_station_options():
         make_station(Params(), StationOptions(plant="hover"))
     with pytest.raises(ValueError, match="button"):
         make_station(Params(), StationOptions(button_presses=[(0.0, 1.0, 7)]))
+
+
+@pytest.mark.parametrize("scenario", ["paper-fig7", "siso-step"])
+def test_trajectories_converge_in_the_plant_time_step(scenario):
+    """The paper scenarios with the plant stepped at 1 ms and at 0.25 ms: theta, phi and the
+    position differ by less than 2 % RMS of their excursion (the back-EMF is continuous, the
+    firmware acts within its sample, so nothing depends on the plant step but the integration)."""
+    import dataclasses as dc
+
+    from edubal_drake.params import copy_params
+    from edubal_drake.scenarios import _simulate, get_scenario
+
+    sc = get_scenario(scenario)
+    runs = {}
+    for h in (1e-3, 0.25e-3):
+        p = copy_params(Params())
+        sc.configure(p)
+        p.validate()
+        runs[h] = _simulate(dc.replace(sc, duration=4.0), p, sc.controller, 4.0, None, time_step=h)
+    for signal in ("theta", "phi_left", "x"):
+        coarse, fine = runs[1e-3].get(signal), runs[0.25e-3].get(signal)
+        spread = np.sqrt(np.mean((fine - fine.mean()) ** 2))
+        assert np.sqrt(np.mean((coarse - fine) ** 2)) < 0.02 * spread, signal

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import math
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
 
 from edubal_drake.params import ParamsError
@@ -21,29 +23,61 @@ uncertainty:
   - {key: robot.l, low: 0.08, high: 0.09}
 monte_carlo: {samples: 500, seed: 3}
 requirements:
-  phase_margin_deg: 30
-  gain_margin_lower_db: 3
+  phase_margin_deg: {min: 30, at: [plant_input], model: ideal}
+  gain_margin_lower_db: {min: 3, model: both}
   stable_over_box: true
   min_stability_probability: 0.99
 """
 
 
-def test_quick_spec_passes_with_values_from_the_margin_analysis():
-    from edubal_drake.analysis.design import controller_gains
+def _ideal_upper_gain_margin() -> float:
+    """The upper gain margin of the ideal sampled loop at the plant input, by bisection on the
+    eigenvalues of the ZOH-sampled, delay-augmented closed loop written out here."""
+    from edubal_drake.analysis.design import controller_gains, delay_augment, zoh_discretize
     from edubal_drake.analysis.linearize import linearize_servo_plant
-    from edubal_drake.analysis.margins import analyse_margins
     from edubal_drake.params import ControllerConfig, Params
 
-    result = run_verification(load_spec(text=QUICK))
-    assert result.passed
-    names = [r.name for r in result.requirements]
-    assert names[0].startswith("nominal closed loop stable")
-    assert {"phase margin", "stability probability (Monte Carlo)"} <= set(names)
     model = linearize_servo_plant(Params())
     gains = controller_gains(ControllerConfig(delay_samples=1), model)
-    pm = analyse_margins(model, gains.K, gains.period, 1).loops[0].phase_margin_deg
-    reported = next(r for r in result.requirements if r.name == "phase margin")
-    assert float(reported.value.split()[0]) == pytest.approx(pm, rel=1e-3)
+    Ad, Bd = delay_augment(*zoh_discretize(model.A, model.B, gains.period))
+    K = np.asarray(gains.K).reshape(1, -1)
+
+    def stable(k):
+        return np.max(np.abs(np.linalg.eigvals(Ad - k * Bd @ K))) < 1
+
+    lo, hi = 1.0, 100.0
+    assert stable(lo) and not stable(hi)
+    for _ in range(60):
+        mid = (lo * hi) ** 0.5
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
+
+
+def test_quick_spec_checks_each_point_and_model():
+    result = run_verification(load_spec(text=QUICK))
+    assert result.passed, [r.name for r in result.requirements if not r.passed]
+    names = [r.name for r in result.requirements]
+    assert names[:2] == ["nominal closed loop stable [as_run]", "nominal closed loop stable [ideal]"]
+    assert "phase margin [ideal, plant input]" in names
+    assert not any(n.startswith("phase margin [as_run") for n in names)
+    lower = [n for n in names if n.startswith("lower gain margin")]
+    assert len(lower) == 6 + 5  # every point of both models
+    assert "lower gain margin (gain reduction tolerated) [as_run, controller output]" in lower
+
+
+@pytest.mark.parametrize("offset_db,passes", [(-0.05, True), (0.05, False)])
+def test_verdict_flips_at_the_true_margin(offset_db, passes):
+    """A requirement just below the true upper gain margin passes, just above it fails."""
+    true_db = 20 * math.log10(_ideal_upper_gain_margin())
+    text = f"""
+name: flip
+controller: {{type: lqr4, rate_hz: 200, delay_samples: 1}}
+requirements:
+  gain_margin_upper_db: {{min: {true_db + offset_db}, at: [plant_input], model: ideal}}
+"""
+    result = run_verification(load_spec(text=text))
+    check = next(r for r in result.requirements if r.name.startswith("upper gain margin"))
+    assert check.passed is passes
 
 
 def test_reports_are_well_formed(tmp_path):
@@ -52,22 +86,66 @@ def test_reports_are_well_formed(tmp_path):
     suite = junit.find("testsuite")
     assert int(suite.get("tests")) == len(result.requirements)
     assert int(suite.get("failures")) == 0
-    data = json.loads(json.dumps(result.to_json(), default=float))
-    assert data["passed"] is True and data["data"]["margins"]["loops"][0]["loop"] == "plant input"
+    names = [case.get("name") for case in suite.findall("testcase")]
+    assert "phase margin [ideal, plant input]" in names
+    # Strict JSON (RFC 8259): json refuses NaN and Infinity with allow_nan=False.
+    data = json.loads(json.dumps(result.to_json(), allow_nan=False))
+    assert data["passed"] is True
+    for model, first in (("ideal", "plant input"), ("as_run", "plant input")):
+        loops = data["data"]["margins"][model]["loops"]
+        assert loops[0]["loop"] == first
+        for loop in loops:
+            assert {"loop", "stable", "gain_margin_lower", "gain_margin_upper", "phase_margin_deg",
+                    "delay_margin_s", "disk_margin"} <= set(loop)
+    as_run = {lp["loop"] for lp in data["data"]["margins"]["as_run"]["loops"]}
+    assert {"controller output", "sensor phi", "sensor phi_dot", "sensor theta",
+            "sensor theta_dot"} <= as_run
+    # The continuous-time sensor phi loop of the ideal model has no finite upper gain margin
+    # only when unbounded; unbounded values are null, never Infinity.
+    assert "Infinity" not in json.dumps(result.to_json())
     md = result.to_markdown()
-    assert "| requirement |" in md and "Margins at every loop-breaking point" in md
-    assert "<table>" in result.to_html()
+    assert "| requirement |" in md and "ideal and as-run" in md
+    html = result.to_html()
+    assert "<table>" in html and "as-run: PM [deg]" in html
     for name in result.figures.values():
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
 
 
 def test_bad_controller_fails_with_exit_1(tmp_path):
+    """The weak tilt gains: the ideal loop is unstable, so every ideal-model margin check fails
+    with it (gated), and the as-run sensor-side phase margins fail on their own."""
     result = run_cli("verify", str(SPECS / "bad_weak_tilt_gain.yaml"), "--out", str(tmp_path),
                      "--junit", str(tmp_path / "j.xml"))
     assert result.returncode == 1, result.stdout + result.stderr
     assert "FAIL" in result.stdout
     suite = ET.parse(tmp_path / "j.xml").getroot().find("testsuite")
-    assert int(suite.get("failures")) >= 3
+    failed = {case.get("name") for case in suite.findall("testcase")
+              if case.find("failure") is not None}
+    assert "nominal closed loop stable [ideal]" in failed
+    assert "phase margin [as_run, sensor phi_dot]" in failed
+    assert "stable over the uncertainty box (worst case) [ideal]" in failed
+    assert "scenario paper-fig7" in failed
+
+
+UNSTABLE = """
+name: unstable
+controller: {type: lqr4, K: [0.1, 2.0, 90.0, 15.0], rate_hz: 200, delay_samples: 0}
+requirements:
+  phase_margin_deg: {min: 0, model: both}
+  gain_margin_upper_db: {min: 0, model: both}
+"""
+
+
+def test_an_unstable_controller_fails_every_margin_even_with_zero_limits():
+    """Positive feedback (the paper's gains with the wrong sign): unstable on both models, and
+    the margins (zero by the gate) cannot pass even a requirement of 0."""
+    result = run_verification(load_spec(text=UNSTABLE))
+    assert not result.passed
+    by_name = {r.name: r for r in result.requirements}
+    assert not by_name["nominal closed loop stable [as_run]"].passed
+    assert not by_name["nominal closed loop stable [ideal]"].passed
+    margins = [r for r in result.requirements if "margin" in r.name]
+    assert margins and not any(r.passed for r in margins)
 
 
 @pytest.mark.parametrize("text,key", [
@@ -80,6 +158,13 @@ def test_bad_controller_fails_with_exit_1(tmp_path):
     ("requirements: {stable_over_box: true}\n", "stable_over_box"),
     ("name: x\nbogus: 1\n", "bogus"),
     ("requirements: {disk_skew: 2}\n", "disk_skew"),
+    ("requirements: {phase_margin_deg: {min: 30, at: [wheel]}}\n", "phase_margin_deg.at"),
+    ("requirements: {phase_margin_deg: {min: 30, at: [controller_output], model: ideal}}\n",
+     "phase_margin_deg.at"),
+    ("requirements: {phase_margin_deg: {min: 30, model: real}}\n", "phase_margin_deg.model"),
+    ("requirements: {phase_margin_deg: {at: [plant_input]}}\n", "phase_margin_deg.min"),
+    ("requirements: {disk_margin: {min: .nan}}\n", "disk_margin"),
+    ("requirements: {gain_margin_upper_db: {min: 6, where: x}}\n", "gain_margin_upper_db.where"),
     ("roa: {samples: 0}\n", "roa.samples"),
     ("roa: {saturate: true}\n", "roa.saturate"),
 ])
@@ -119,9 +204,22 @@ def test_cli_bad_spec_exit_2(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["paper_lqr4", "paper_siso"])
-def test_paper_specs_pass(tmp_path, name):
-    result = run_cli("verify", str(SPECS / f"{name}.yaml"), "--out", str(tmp_path))
+def test_paper_lqr4_spec_fails_at_the_sensor_side_as_it_runs(tmp_path):
+    """The finding of the as-run model: the paper's LQR-4 at 200 Hz with a sample of delay passes
+    every ideal-model and robustness check, and fails the 30 deg phase margin at the wheel-speed
+    sensor as the firmware runs it."""
+    result = run_cli("verify", str(SPECS / "paper_lqr4.yaml"), "--out", str(tmp_path))
+    assert result.returncode == 1, result.stdout + result.stderr
+    data = json.loads((tmp_path / "paper-lqr4.json").read_text())
+    checks = {r["name"]: r["passed"] for r in data["requirements"]}
+    assert checks["phase margin [as_run, sensor phi_dot]"] is False
+    assert all(passed for name, passed in checks.items() if "[ideal" in name)
+    assert checks["scenario paper-fig7"] is True
+
+
+@pytest.mark.slow
+def test_paper_lqr4_ideal_spec_passes(tmp_path):
+    result = run_cli("verify", str(SPECS / "paper_lqr4_ideal.yaml"), "--out", str(tmp_path))
     assert result.returncode == 0, result.stdout + result.stderr
 
 

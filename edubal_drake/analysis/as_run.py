@@ -4,10 +4,10 @@ The idealized model of the paper (first-order servo, exact states, the
 controller's own sample rate only) is not the loop the robot runs. This
 module builds, at the upright equilibrium, the linear model of what runs:
 
-* the **plant**: the rolling robot of the station, linearized from its
-  ``MultibodyPlant`` (mass matrix with the reflected rotor inertia, gravity
-  stiffness, the back-EMF joint damping, the actuation matrix), rolling
-  without slip eliminated exactly; continuous in time, driven by the motor
+* the **plant**: the station's own continuous rolling dynamics (derived from
+  the URDF's ``MultibodyPlant``: mass matrix with the reflected rotor inertia,
+  gravity, the back-EMF joint damping, rolling without slip eliminated
+  exactly), linearized by Drake's ``Linearize``; driven by the motor
   torque ``(k / R) U`` of the voltage the PI loops hold over each period
   (exact zero-order-hold sampling, the back-EMF stays continuous);
 * the **sensors**: encoders (the wheel angle), the gyro (the pitch rate),
@@ -19,9 +19,8 @@ module builds, at the upright equilibrium, the linear model of what runs:
   simulation runs, by central differences), at its own rate.
 
 The blocks act within their sample in data-flow order
-(:mod:`edubal_drake.systems.sampled`); the IMU filter samples the plant after
-the voltage of the sample is applied, as in the station with a vanishing plant
-step. The multi-rate system is *lifted* to the controller frame: one frame is
+(:mod:`edubal_drake.systems.sampled`), as in the station. The multi-rate
+system is *lifted* to the controller frame: one frame is
 ``N`` fast samples (the PI/IMU period) and one controller sample, so the
 frame-to-frame map is linear time-invariant.
 
@@ -82,104 +81,55 @@ class BrokenLoop:
 
 @dataclass
 class RollingPlantModel:
-    """The station's rolling plant linearized at upright, generalized coordinates (phi, theta).
+    """The station's rolling plant linearized at upright (Drake ``Linearize`` of its dynamics).
 
     Attributes
     ----------
     A, B : arrays
         s_dot = A s + B tau, s = (phi, theta, phi_dot, theta_dot) with theta
-        from the equilibrium; tau is the total motor torque [N m] on the
-        motor joint (the voltage-driven part; the back-EMF is in A).
-    accel_state, accel_accel : arrays (3, 4), (3, 2)
-        Specific force at the IMU in the IMU frame: d f = accel_state ds +
-        accel_accel d(xi_ddot) [m/s^2].
-    gyro_state : array (3, 4)
-        Angular velocity of the IMU frame: d w = gyro_state ds [rad/s].
+        from the equilibrium; tau is the total voltage-driven motor torque
+        [N m] on the motor joint (the back-EMF is in A).
+    accel_C, accel_D : arrays (3, 4), (3,)
+        Specific force at the IMU in its frame: d f = accel_C ds + accel_D tau [m/s^2].
+    gyro_C : array (3, 4)
+        Angular velocity of the IMU frame: d w = gyro_C ds [rad/s].
     torque_per_volt : float
         k / R of one motor [N m/V].
     """
 
     A: np.ndarray
     B: np.ndarray
-    accel_state: np.ndarray
-    accel_accel: np.ndarray
-    gyro_state: np.ndarray
+    accel_C: np.ndarray
+    accel_D: np.ndarray
+    gyro_C: np.ndarray
     torque_per_volt: float
-    info: dict = field(default_factory=dict)
 
 
 def rolling_plant_model(params: Params) -> RollingPlantModel:
-    """Linearize the station's rolling ``MultibodyPlant`` at the upright equilibrium.
+    """Linearize the station's rolling dynamics (:func:`edubal_drake.plant.make_rolling_dynamics`).
 
-    A continuous plant of the same URDF variant (``rolling``) without the
-    coupler; rolling without slip x = r psi is eliminated exactly with the
-    map q = q0 + T (phi, theta) (x = r (phi + theta), psi = phi + theta), so
-    M_r = T' M T, K_r = T' dG/dq T (gravity), D_r = T' diag(joint damping) T,
-    B_r = T' B (actuation). The IMU's specific force and rate come from the
-    plant's Jacobians of the IMU frame.
+    The same continuous system the station simulates: Drake's ``Linearize``
+    at rest at the equilibrium tilt for the dynamics and the gyro, the
+    symbolic Jacobian for the accelerometer.
     """
-    from pydrake.multibody.parsing import Parser
-    from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.multibody.tree import JacobianWrtVariable
+    from pydrake.systems.primitives import Linearize
 
-    from ..plant import render_urdf
+    from ..plant import ROLLING_OUTPUTS, make_rolling_dynamics
     from ..systems.motor import motor_constants
 
-    rp = params.robot
-    plant = MultibodyPlant(time_step=0.0)
-    Parser(plant).AddModelsFromString(render_urdf(params, "rolling"), "urdf")
-    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -rp.g])
-    plant.Finalize()
-    context = plant.CreateDefaultContext()
-    nq = plant.num_positions()
-    idx = {j: plant.GetJointByName(j).position_start() for j in ("x", "psi", "phi")}
-    T = np.zeros((nq, 2))
-    T[idx["x"]] = [rp.r, rp.r]
-    T[idx["psi"]] = [1.0, 1.0]
-    T[idx["phi"]] = [1.0, 0.0]
-    theta_eq = rp.equilibrium_tilt
-    q0 = T @ np.array([0.0, theta_eq])
-    plant.SetPositions(context, q0)
-    M = T.T @ plant.CalcMassMatrix(context) @ T
-    eps = 1e-6
-    K = np.zeros((2, 2))
-    for i in range(2):
-        for sign in (+1, -1):
-            plant.SetPositions(context, q0 + sign * eps * T[:, i])
-            K[:, i] += sign * (T.T @ plant.CalcGravityGeneralizedForces(context)) / (2 * eps)
-    plant.SetPositions(context, q0)
-    damping = np.zeros(nq)
-    for name, i in idx.items():
-        damping[i] = plant.GetJointByName(name).default_damping() if name != "x" else 0.0
-    Dmp = T.T @ np.diag(damping) @ T
-    Bq = plant.MakeActuationMatrix()
-    Br = T.T @ Bq[:, :1]
-    Minv = np.linalg.inv(M)
-    A = np.block([[np.zeros((2, 2)), np.eye(2)], [Minv @ K, -Minv @ Dmp]])
-    B = np.vstack([np.zeros((2, 1)), Minv @ Br])
-
-    body = plant.GetBodyByName("body")
-    p_BS = np.asarray(params.sensors.imu_position, dtype=float)
-    J_S = plant.CalcJacobianTranslationalVelocity(
-        context, JacobianWrtVariable.kV, body.body_frame(), p_BS, plant.world_frame(),
-        plant.world_frame())
-    J_w = plant.CalcJacobianAngularVelocity(
-        context, JacobianWrtVariable.kV, body.body_frame(), plant.world_frame(), plant.world_frame())
-    R0 = plant.EvalBodyPoseInWorld(context, body).rotation().matrix()
-    g_W = np.array([0.0, 0.0, -rp.g])
-    dRg = np.zeros((3, 2))
-    for i in range(2):
-        for sign in (+1, -1):
-            plant.SetPositions(context, q0 + sign * eps * T[:, i])
-            R = plant.EvalBodyPoseInWorld(context, body).rotation().matrix()
-            dRg[:, i] += sign * (-(R.T @ g_W)) / (2 * eps)
-    plant.SetPositions(context, q0)
-    accel_state = np.hstack([dRg, np.zeros((3, 2))])
-    accel_accel = R0.T @ J_S @ T
-    gyro_state = np.hstack([np.zeros((3, 2)), R0.T @ J_w @ T])
-    c = motor_constants(params.motor, rp.wheel_inertia)
-    return RollingPlantModel(A, B, accel_state, accel_accel, gyro_state, c.k / c.R,
-                             info={"mass_matrix": M, "stiffness": K, "damping": Dmp})
+    dyn = make_rolling_dynamics(params)
+    system = dyn.system
+    context = system.CreateDefaultContext()
+    s0 = np.array([0.0, params.robot.equilibrium_tilt, 0.0, 0.0])
+    context.SetContinuousState(s0)
+    u0 = np.zeros(system.get_input_port().size())
+    system.get_input_port().FixValue(context, u0)
+    lin = Linearize(system, context)
+    gyro = [ROLLING_OUTPUTS.index(n) for n in ("gyro_x", "gyro_y", "gyro_z")]
+    J = dyn.accelerometer_jacobian(s0, u0)
+    c = motor_constants(params.motor, params.robot.wheel_inertia)
+    return RollingPlantModel(np.asarray(lin.A()), np.asarray(lin.B())[:, :1], J[:, :4], J[:, 4],
+                             np.asarray(lin.C())[gyro], c.k / c.R)
 
 
 def linearize_block(block, inputs: dict, state: np.ndarray, eps: float = 1e-6):
@@ -346,7 +296,7 @@ class AsRunModel:
         entries of ``W`` (one per sample of the cut in the frame) and its
         upstream values are returned as ``S``; returns ``(X_next, S)``.
         """
-        xp, dl, zo, zt, zc, zp, _v_prev = self._split(np.asarray(X, dtype=float))
+        xp, dl, zo, zt, zc, zp, v_prev = self._split(np.asarray(X, dtype=float))
         pm = self.plant
         S = []
         w = iter(np.asarray(W, dtype=float).ravel() if W is not None else [])
@@ -360,7 +310,7 @@ class AsRunModel:
         u_held = None
         for k in range(self.samples_per_frame):
             enc = np.full(2, xp[0])
-            gyro = pm.gyro_state @ xp
+            gyro = pm.gyro_C @ xp
             zo = self.odometry.step(zo, wheel_angle=enc)
             wheel = self.odometry.out("wheel", zo)
             zt = self.tilt.step(zt, imu_accel=dl, imu_gyro=gyro)
@@ -386,11 +336,12 @@ class AsRunModel:
             if cut == "plant input":
                 v = np.array([cut_here(cut, v[0])])
             tau = 2 * pm.torque_per_volt * v[0]
-            # The IMU filter samples after the voltage of this sample is applied.
-            accel_now = pm.A @ xp + pm.B[:, 0] * tau
-            f = pm.accel_state @ xp + pm.accel_accel @ accel_now[2:4]
+            # The IMU filter samples the specific force at the sample instant, with the
+            # acceleration of the voltage held up to it (the previous sample's).
+            f = pm.accel_C @ xp + pm.accel_D * (2 * pm.torque_per_volt * v_prev[0])
             dl = self.beta * dl + (1 - self.beta) * f
             xp = self.Phi @ xp + self.Gamma[:, 0] * tau
+            v_prev = v
         X_next = np.concatenate([xp, dl, zo, zt, zc, zp, v])
         return X_next, np.array(S)
 

@@ -302,7 +302,10 @@ def _disk_margin(loop, skew: float) -> float:
 
 
 def _disk_gain_interval(dm: float, skew: float) -> tuple[float, float]:
-    """Disk-based gain margin interval [(2 - (1 - s) a) / (2 + (1 + s) a), (2 + (1 - s) a) / (2 - (1 + s) a)]."""
+    """Disk-based gain margin interval.
+
+    [(2 - (1 - s) a) / (2 + (1 + s) a), (2 + (1 - s) a) / (2 - (1 + s) a)].
+    """
     lower = (2 - (1 - skew) * dm) / (2 + (1 + skew) * dm)
     den = 2 - (1 + skew) * dm
     upper = (2 + (1 - skew) * dm) / den if den > 0 else INF

@@ -18,5 +18,5 @@ motor:
   voltage_limit: 12.0      # [V]
 pi_design:
   settling_time: 0.5       # dominant pole settling time [s] (Sec. 2.2)
-  settling_band: 0.02      # 2 % band
+  settling_band: 0.006737946999085467  # e^-5: settled after five time constants (docs/modeling.md)
   natural_frequency_max: 30.0  # [rad/s] (Sec. 2.2)

@@ -258,6 +258,7 @@ def run_emulator(params: Params, transport, config: RobotConfig | None = None,
         return link
     print(f"edubal emulate: host {link.host} connected", file=out, flush=True)
     simulator = Simulator(diagram, context)
+    station.configure_simulator(simulator)
     simulator.set_target_realtime_rate(1.0)
     simulator.Initialize()
     step = 0.1

@@ -1,10 +1,11 @@
 """Sensors of EduBal: quantized motor-shaft encoders and the IMU.
 
-The IMU is built from Drake's own ``Accelerometer`` and ``Gyroscope`` (specific
-force and angular velocity of the sensor frame, in the sensor frame), with
-white noise from ``RandomSource`` and a constant gyro bias added by C++
-primitives, so nothing here runs Python on the simulation's hot path except
-the encoder quantization.
+The IMU's ideal signals (specific force and angular velocity of the sensor
+frame, in the sensor frame) come from Drake's ``Accelerometer`` and
+``Gyroscope`` or the rolling dynamics; :func:`add_imu` adds white noise from
+``RandomSource`` and a constant gyro bias with C++ primitives, so nothing
+here runs Python on the simulation's hot path except the encoder
+quantization.
 """
 
 from __future__ import annotations
@@ -57,10 +58,12 @@ class ImuPorts:
     gyro: object
 
 
-def add_imu(builder, plant, body, sensors: SensorParams, gravity: float) -> ImuPorts:
-    """Add accelerometer and gyroscope on ``body`` with noise and bias.
+def add_imu(builder, accel_port, gyro_port, sensors: SensorParams) -> ImuPorts:
+    """Add the IMU's noise, bias and accelerometer filter to the ideal IMU signals.
 
-    The sensor frame is aligned with the body frame at ``sensors.imu_position``.
+    ``accel_port`` is the specific force at the IMU in its frame (Drake's
+    ``Accelerometer`` on the contact plant, the rolling dynamics' own output
+    otherwise), ``gyro_port`` its angular velocity.
     The accelerometer passes the IMU's digital low-pass filter (first order
     at ``sensors.accel_filter_hz``, sampled at the IMU rate), as configured on
     MEMS IMUs against vibration; the gyro is not filtered (its lag would
@@ -69,7 +72,6 @@ def add_imu(builder, plant, body, sensors: SensorParams, gravity: float) -> ImuP
     body accelerations corrupt a tilt estimate from it, as on the robot.
     """
     from pydrake.common import RandomDistribution
-    from pydrake.math import RigidTransform
     from pydrake.systems.primitives import (
         Adder,
         ConstantVectorSource,
@@ -78,18 +80,6 @@ def add_imu(builder, plant, body, sensors: SensorParams, gravity: float) -> ImuP
         LinearSystem,
         RandomSource,
     )
-    from pydrake.systems.sensors import Accelerometer, Gyroscope
-
-    X_BS = RigidTransform(np.asarray(sensors.imu_position, dtype=float))
-    accel = builder.AddNamedSystem("accelerometer",
-                                   Accelerometer(body, X_BS, np.array([0.0, 0.0, -gravity])))
-    gyro = builder.AddNamedSystem("gyroscope", Gyroscope(body, X_BS))
-    for sensor in (accel, gyro):
-        builder.Connect(plant.get_body_poses_output_port(), sensor.get_body_poses_input_port())
-        builder.Connect(plant.get_body_spatial_velocities_output_port(),
-                        sensor.get_body_velocities_input_port())
-    builder.Connect(plant.get_body_spatial_accelerations_output_port(),
-                    accel.get_body_accelerations_input_port())
 
     period = 1.0 / sensors.imu_rate_hz
     noise = builder.AddNamedSystem(
@@ -103,13 +93,13 @@ def add_imu(builder, plant, body, sensors: SensorParams, gravity: float) -> ImuP
         np.asarray(sensors.gyro_bias, dtype=float)))
     accel_sum = builder.AddNamedSystem("imu_accel_sum", Adder(2, 3))
     gyro_sum = builder.AddNamedSystem("imu_gyro_sum", Adder(3, 3))
-    builder.Connect(accel.get_measurement_output_port(), accel_sum.get_input_port(0))
+    builder.Connect(accel_port, accel_sum.get_input_port(0))
     builder.Connect(split.get_output_port(0), accel_sum.get_input_port(1))
     # The accelerometer's digital low-pass filter (first order, at the IMU rate).
     beta = math.exp(-2 * math.pi * sensors.accel_filter_hz * period)
     dlpf = builder.AddNamedSystem("imu_accel_dlpf", LinearSystem(
         beta * np.eye(3), (1 - beta) * np.eye(3), np.eye(3), np.zeros((3, 3)), period))
-    builder.Connect(gyro.get_measurement_output_port(), gyro_sum.get_input_port(0))
+    builder.Connect(gyro_port, gyro_sum.get_input_port(0))
     builder.Connect(split.get_output_port(1), gyro_sum.get_input_port(1))
     builder.Connect(bias.get_output_port(), gyro_sum.get_input_port(2))
     builder.Connect(accel_sum.get_output_port(), dlpf.get_input_port())

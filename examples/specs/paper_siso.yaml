@@ -1,4 +1,6 @@
 # The SISO position loop (Sec. 3.1): 3-state LQR inside the P position loop, Kp = 0.58.
+# The margin numbers apply to every point of the as-run model, where it fails them
+# (docs/verification.md).
 name: paper-siso
 controller: {type: lqr3_siso, kp_position: 0.58, rate_hz: 200, delay_samples: 0, design: dlqr}
 uncertainty:

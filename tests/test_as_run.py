@@ -1,0 +1,184 @@
+"""The loop as it runs: the lifted linear model against the full Drake diagram and second methods."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from edubal_drake.analysis.as_run import as_run_model
+from edubal_drake.analysis.design import controller_gains
+from edubal_drake.analysis.linearize import linearize_servo_plant
+from edubal_drake.analysis.margins import analyse_as_run_margins, broken_loop_margins
+from edubal_drake.params import ControllerConfig, Params, copy_params
+
+#: Off at the equilibrium, so off for the small-signal comparison.
+QUIET = {"motor.backlash_deg": 0.0, "sensors.accel_noise_std": 0.0, "sensors.gyro_noise_std": 0.0,
+         "sensors.gyro_bias": [0.0, 0.0, 0.0], "sensors.encoder_counts_per_rev": 1e12,
+         "supervisor.start_armed": True, "supervisor.soft_start_time": 0.0}
+PAPER_LQR = ControllerConfig(type="lqr4", design="continuous", delay_samples=1)
+
+
+def _quiet_params(**changes):
+    return copy_params(Params(), {**QUIET, **changes}).validate()
+
+
+def _oscillation_growth(run, params) -> float:
+    """Growth rate [1/s] of the fast oscillation of theta (minus its 0.1 s running mean),
+    from its RMS over 0.5-1.0 s and 1.4-1.9 s."""
+    theta = run.get("theta") - params.robot.equilibrium_tilt
+    fast = theta - np.convolve(theta, np.ones(20) / 20, mode="same")
+    t = run.time
+    early = np.sqrt(np.mean(fast[(t > 0.5) & (t < 1.0)] ** 2))
+    late = np.sqrt(np.mean(fast[(t > 1.4) & (t < 1.9)] ** 2))
+    return math.log(late / early) / 0.9
+
+
+def _simulate_tilt(params, config, tilt, duration, time_step=1e-3, gain=1.0, K=None):
+    from edubal_drake.closed_loop import build_closed_loop, simulate
+    from edubal_drake.station import StationOptions
+
+    if K is not None:
+        config = ControllerConfig(type="lqr4", K=list(K), rate_hz=config.rate_hz,
+                                  delay_samples=config.delay_samples)
+    options = StationOptions(plant="rolling", time_step=time_step,
+                             initial_theta=params.robot.equilibrium_tilt + tilt)
+    loop = build_closed_loop(params, config, options, None, log_period=0.005, plant_input_gain=gain)
+    return simulate(loop, duration)
+
+
+def _linear_tilt_response(model, tilt, frames):
+    """The as-run model from rest at a tilt, the estimators started at it (as their first sample)."""
+    F = model.closed_loop()
+    X = np.zeros(model.state_size)
+    X[1] = tilt
+    # The station starts the IMU filter at the resting specific force (-g sin, 0, g cos)(theta).
+    g, eq = 9.81, Params().robot.equilibrium_tilt
+    X[4:7] = np.array([-g * math.cos(eq), 0.0, -g * math.sin(eq)]) * tilt
+    tilt_states = 4 + 3 + len(model.odometry.A)
+    X[tilt_states] = tilt        # Kalman theta
+    X[tilt_states + 3] = tilt    # its output
+    xs = [X]
+    for _ in range(frames):
+        xs.append(F @ xs[-1])
+    return np.arange(frames + 1) * model.frame_period, np.array(xs)
+
+
+def test_small_signal_response_matches_the_full_diagram():
+    """1 deg initial tilt: theta and phi of the lifted model within 5 % RMS of Drake's diagram."""
+    params = _quiet_params()
+    gains = controller_gains(PAPER_LQR, linearize_servo_plant(params))
+    model = as_run_model(params, gains)
+    tilt = math.radians(1.0)
+    t_lin, xs = _linear_tilt_response(model, tilt, 400)
+    run = _simulate_tilt(params, PAPER_LQR, tilt, 2.0, time_step=0.5e-3)
+    theta = run.get("theta") - params.robot.equilibrium_tilt
+    for sim, lin in ((theta, xs[:, 1]), (run.get("phi_left"), xs[:, 0])):
+        lin = np.interp(run.time, t_lin, lin)
+        assert np.sqrt(np.mean((sim - lin) ** 2)) < 0.05 * np.sqrt(np.mean(lin**2))
+
+
+@pytest.mark.parametrize("cut,edge", [("controller output", "upper"), ("plant input", "upper")])
+def test_gain_margins_confirmed_by_simulation(cut, edge):
+    """The loop gain at a cut scaled to 0.95x / 1.05x of a predicted edge: the full diagram's
+    oscillation decays inside and grows outside (voltage limit lifted: a small-signal test).
+    The controller output is scaled through the gains (u = -K x, the paper's continuous LQR),
+    the plant input by a gain on the voltage."""
+    params = _quiet_params(**{"motor.voltage_limit": 1e4})
+    gains = controller_gains(PAPER_LQR, linearize_servo_plant(params))
+    m = broken_loop_margins(as_run_model(params, gains).broken(cut))
+    k = m.gain_margin_lower if edge == "lower" else m.gain_margin_upper
+    inside, outside = (1.05 * k, 0.95 * k) if edge == "lower" else (0.95 * k, 1.05 * k)
+    growth = {}
+    for label, scale in (("inside", inside), ("outside", outside)):
+        if cut == "controller output":
+            run = _simulate_tilt(params, PAPER_LQR, math.radians(0.5), 2.0, K=scale * gains.K)
+        else:
+            run = _simulate_tilt(params, PAPER_LQR, math.radians(0.5), 2.0, gain=scale)
+        growth[label] = _oscillation_growth(run, params)
+    assert growth["inside"] < 0 < growth["outside"], growth
+
+
+@pytest.mark.parametrize("period", [None, 0.005])
+def test_margin_engine_matches_python_control_on_a_siso_loop(period):
+    """The ideal loop at the plant input, continuous and sampled with a sample of delay: upper
+    the classical gain and phase margins from python-control's frequency response on a dense
+    grid (its ``stability_margins`` goes through a transfer function and reports a spurious
+    crossover at 0.33 rad/s here, where |L| = 2), the disk margin from its ``disk_margins``, and
+    the gain edges bracketed by closed-loop eigenvalues."""
+    import control
+
+    from edubal_drake.analysis.margins import closed_loop_stable, ideal_loops
+
+    params = Params()
+    model = linearize_servo_plant(params)
+    gains = controller_gains(PAPER_LQR, model)
+    delay = 1 if period else 0
+    loop = ideal_loops(model, gains.K, period, delay)[0]
+    m = broken_loop_margins(loop)
+    L = control.ss(loop.A, loop.B, -loop.C, -loop.D, loop.dt or 0)
+    top = math.pi / loop.dt if loop.dt else 1e4
+    omega = np.geomspace(1e-3, top, 200000)[:-1]
+    resp = np.squeeze(control.frequency_response(L, omega).complex)
+    # Classical margins from the Nyquist curve: gain crossovers |L| = 1 and real-axis crossings.
+    mag = np.abs(resp)
+    i = np.flatnonzero(np.diff(np.sign(mag - 1.0)))
+    pm = np.abs(np.degrees(np.angle(-resp[i])))
+    j = np.flatnonzero((np.diff(np.sign(resp.imag)) != 0) & (resp.real[:-1] < 0))
+    gains = -1.0 / resp.real[j]
+    assert m.phase_margin_deg == pytest.approx(pm.min(), abs=0.05)
+    above = gains[gains > 1]
+    if above.size:
+        assert m.gain_margin_upper == pytest.approx(above.min(), rel=1e-3)
+    else:  # the continuous LQR: no crossing beyond -1
+        assert m.gain_margin_upper == math.inf
+    assert m.gain_margin_lower == pytest.approx(gains[gains < 1].max(), rel=1e-3)
+    dm, _, _ = control.disk_margins(L, omega)
+    assert m.disk_margin == pytest.approx(float(np.squeeze(dm)), rel=2e-3)
+    K = -loop.C
+    assert closed_loop_stable(loop.A, loop.B, K, loop.dt, 1.01 * m.gain_margin_lower)
+    assert not closed_loop_stable(loop.A, loop.B, K, loop.dt, 0.99 * m.gain_margin_lower)
+    if math.isfinite(m.gain_margin_upper):
+        assert closed_loop_stable(loop.A, loop.B, K, loop.dt, 0.99 * m.gain_margin_upper)
+        assert not closed_loop_stable(loop.A, loop.B, K, loop.dt, 1.01 * m.gain_margin_upper)
+
+
+def test_delay_margin_in_samples_by_explicit_delay():
+    """d extra samples at the ideal plant input: stable for the reported count, unstable for one
+    more, checked on the closed loop with the delay line written out by hand."""
+    from edubal_drake.analysis.design import delay_augment, zoh_discretize
+
+    params = Params()
+    model = linearize_servo_plant(params)
+    gains = controller_gains(PAPER_LQR, model)
+    from edubal_drake.analysis.margins import analyse_margins
+
+    d = int(analyse_margins(model, gains.K, gains.period, 1).loops[0].delay_margin_samples)
+
+    def stable_with(extra):
+        Ad, Bd = zoh_discretize(model.A, model.B, gains.period)
+        for _ in range(1 + extra):
+            Ad, Bd = delay_augment(Ad, Bd)
+        K = np.zeros((1, Ad.shape[0]))
+        K[0, :4] = gains.K
+        return np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K))) < 1
+
+    assert stable_with(d) and not stable_with(d + 1)
+
+
+def test_paper_lqr_as_run_margins_against_the_ideal_model():
+    """The findings: the paper's LQR at 200 Hz with a sample of delay, as it runs, has less than
+    30 deg of phase margin at the wheel-speed sensor, and tolerates far less gain at the
+    wheel-speed reference than the ideal model promises (below 2x against above 30x)."""
+    params = Params()
+    model = linearize_servo_plant(params)
+    gains = controller_gains(ControllerConfig(type="lqr4", delay_samples=1), model)
+    report = analyse_as_run_margins(as_run_model(params, gains), gains)
+    assert all(loop.stable for loop in report.loops)
+    assert report.loop("sensor phi_dot").phase_margin_deg < 30
+    assert report.loop("controller output").gain_margin_upper < 2.0
+    from edubal_drake.analysis.margins import analyse_margins
+
+    ideal = analyse_margins(model, gains.K, gains.period, 1)
+    assert ideal.loop("plant input").gain_margin_upper > 30.0
