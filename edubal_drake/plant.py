@@ -18,9 +18,10 @@ Two variants are rendered from it:
     The planar simulation model with real wheel and rotor inertia: world ->
     prismatic x -> massless axle -> revolute psi (both wheels as one, absolute
     angle) -> revolute phi about -y (the body; phi is the wheel angle relative
-    to the body, the motor joint). Rolling without slip is the coupler
-    constraint x = r psi (:func:`add_station_plant`), so the plant is discrete
-    (SAP). One actuator carries both motors.
+    to the body, the motor joint). One actuator carries both motors; the
+    joint damping is both motors' back-EMF. Rolling without slip x = r psi is
+    eliminated exactly by :func:`make_rolling_dynamics`, which derives the
+    station's continuous rolling dynamics from this variant.
 """
 
 from __future__ import annotations

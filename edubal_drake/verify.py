@@ -61,6 +61,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .jsonout import strict_json
 from .params import ControllerConfig, Params, ParamsError
 
 __all__ = ["Spec", "load_spec", "run_verification", "VerificationResult", "Requirement",
@@ -424,23 +425,6 @@ _MARGIN_COLUMNS = ("GM lower [dB]", "GM upper [dB]", "PM [deg]", "delay [s]", "d
 def _num(x, pattern: str, none: str = "inf") -> str:
     """A table cell: ``none`` for an unbounded (null) margin."""
     return none if x is None else pattern.format(x)
-
-
-def strict_json(obj):
-    """``obj`` with numpy values as Python numbers and every NaN/inf as None (RFC 8259)."""
-    if isinstance(obj, dict):
-        return {str(k): strict_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [strict_json(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return strict_json(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
 
 
 def _fmt(x: float, unit: str = "") -> str:

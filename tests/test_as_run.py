@@ -170,7 +170,7 @@ def test_delay_margin_in_samples_by_explicit_delay():
 def test_paper_lqr_as_run_margins_against_the_ideal_model():
     """The findings: the paper's LQR at 200 Hz with a sample of delay, as it runs, has less than
     30 deg of phase margin at the wheel-speed sensor, and tolerates far less gain at the
-    wheel-speed reference than the ideal model promises (below 2x against above 30x)."""
+    wheel-speed reference than the ideal model promises (below 2x against above 10x)."""
     params = Params()
     model = linearize_servo_plant(params)
     gains = controller_gains(ControllerConfig(type="lqr4", delay_samples=1), model)
@@ -181,4 +181,34 @@ def test_paper_lqr_as_run_margins_against_the_ideal_model():
     from edubal_drake.analysis.margins import analyse_margins
 
     ideal = analyse_margins(model, gains.K, gains.period, 1)
-    assert ideal.loop("plant input").gain_margin_upper > 30.0
+    assert ideal.loop("plant input").gain_margin_upper > 10.0
+
+
+@pytest.mark.parametrize("config", [PAPER_LQR, ControllerConfig(type="lqr4", delay_samples=0),
+                                    ControllerConfig(type="lqr4", delay_samples=1),
+                                    ControllerConfig(type="lqr3_siso", delay_samples=0),
+                                    ControllerConfig(type="lqr3_siso", delay_samples=1)])
+def test_ideal_model_is_the_limit_of_the_lifted_frame(config):
+    """The as-run frame with the PI loop, motors and filters made ideal (the paper's servo,
+    exact states) gives the ideal model's margins at every point: the lifting, the cuts and the
+    controller block's linearization against the ZOH-sampled paper model."""
+    from edubal_drake.analysis.as_run import ideal_limit_model
+    from edubal_drake.analysis.design import equivalent_state_feedback
+    from edubal_drake.analysis.margins import ideal_loops
+
+    params = Params()
+    model = linearize_servo_plant(params)
+    gains = controller_gains(config, model)
+    limit = ideal_limit_model(params, gains)
+    K = equivalent_state_feedback(gains, params.robot.r)
+    ideal = {lp.name: lp for lp in ideal_loops(model, K, gains.period, gains.delay_samples)}
+    for point, ideal_point in (("controller output", "plant input"), ("sensor phi", "sensor phi"),
+                               ("sensor phi_dot", "sensor phi_dot"),
+                               ("sensor theta", "sensor theta"),
+                               ("sensor theta_dot", "sensor theta_dot")):
+        got = broken_loop_margins(limit.broken(point))
+        want = broken_loop_margins(ideal[ideal_point])
+        assert got.stable == want.stable
+        for field in ("gain_margin_lower", "gain_margin_upper", "phase_margin_deg", "disk_margin"):
+            assert getattr(got, field) == pytest.approx(getattr(want, field), rel=1e-6, abs=1e-9), \
+                (point, field)

@@ -32,18 +32,23 @@ requirements:
 
 def _ideal_upper_gain_margin() -> float:
     """The upper gain margin of the ideal sampled loop at the plant input, by bisection on the
-    eigenvalues of the ZOH-sampled, delay-augmented closed loop written out here."""
-    from edubal_drake.analysis.design import controller_gains, delay_augment, zoh_discretize
+    eigenvalues of the closed loop written out here: the discrete LQR with one sample of compute
+    delay remembers its last output m (applied now, and fed back by the gain's fifth entry);
+    the plant receives k m: x+ = Ad x + k Bd m, m+ = -K_x x - k_5 m."""
+    from edubal_drake.analysis.design import controller_gains, zoh_discretize
     from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.params import ControllerConfig, Params
 
     model = linearize_servo_plant(Params())
     gains = controller_gains(ControllerConfig(delay_samples=1), model)
-    Ad, Bd = delay_augment(*zoh_discretize(model.A, model.B, gains.period))
-    K = np.asarray(gains.K).reshape(1, -1)
+    Ad, Bd = zoh_discretize(model.A, model.B, gains.period)
+    K = np.asarray(gains.K)
+    assert K.size == 5
 
     def stable(k):
-        return np.max(np.abs(np.linalg.eigvals(Ad - k * Bd @ K))) < 1
+        top = np.hstack([Ad, k * Bd])
+        bottom = np.concatenate([-K[:4], [-K[4]]]).reshape(1, 5)
+        return np.max(np.abs(np.linalg.eigvals(np.vstack([top, bottom])))) < 1
 
     lo, hi = 1.0, 100.0
     assert stable(lo) and not stable(hi)

@@ -44,7 +44,7 @@ import numpy as np
 from ..params import Params
 
 __all__ = ["BREAK_POINTS", "BrokenLoop", "AsRunModel", "RollingPlantModel", "rolling_plant_model",
-           "linearize_block", "as_run_model"]
+           "linearize_block", "as_run_model", "IdealLimitModel", "ideal_limit_model"]
 
 #: Loop-breaking points of the as-run model: name -> (signal, fast?).
 BREAK_POINTS = {
@@ -247,8 +247,59 @@ def _common_mode(pi: _LinearBlock) -> _LinearBlock:
                         {k: np.full((1, 2), 0.5) @ S @ E for k, S in pi.S.items()})
 
 
+class _LiftedLoop:
+    """A multi-rate loop lifted to its frame: subclasses define ``frame`` and the sizes."""
+
+    points: tuple = tuple(BREAK_POINTS)
+
+    def closed_loop(self) -> np.ndarray:
+        """Frame map X+ = F X of the closed loop (no cut)."""
+        n = self.state_size
+        return np.column_stack([self.frame(e)[0] for e in np.eye(n)])
+
+    def broken(self, cut: str) -> BrokenLoop:
+        """The loop broken at ``cut`` (one of :attr:`points`), lifted to the frame."""
+        if cut not in self.points:
+            raise ValueError(f"loop-breaking point {cut!r}: use one of {', '.join(self.points)}")
+        fast = cut.startswith("plant input")
+        m = self.samples_per_frame if fast else 1
+        n = self.state_size
+        cols_x = [self.frame(e, np.zeros(m), cut) for e in np.eye(n)]
+        cols_w = [self.frame(np.zeros(n), e, cut) for e in np.eye(m)]
+        A = np.column_stack([c[0] for c in cols_x])
+        C = np.column_stack([c[1] for c in cols_x])
+        B = np.column_stack([c[0] for c in cols_w])
+        D = np.column_stack([c[1] for c in cols_w])
+        return BrokenLoop(cut, A, B, C, D, self.frame_period, m,
+                          self.fast_period if fast else self.frame_period)
+
+
+def _cutter(cut, W, S):
+    """``cut_here(name, value)``: at the cut, record the upstream value, return the next of W."""
+    w = iter(np.asarray(W, dtype=float).ravel() if W is not None else [])
+
+    def cut_here(name, value):
+        if cut != name:
+            return value
+        S.append(value)
+        return next(w)
+
+    return cut_here
+
+
+def _controller_inputs(cut, wheel, tilt, cut_here):
+    """The controller's inputs with a sensor cut applied: (phi, phi_dot) = wheel[0:2], tilt."""
+    if cut not in _SENSOR_INDEX:
+        return wheel, tilt
+    wheel, tilt = wheel.copy(), tilt.copy()
+    i = _SENSOR_INDEX[cut]
+    signal, index = (wheel, i) if i < 2 else (tilt, i - 2)
+    signal[index] = cut_here(cut, signal[index])
+    return wheel, tilt
+
+
 @dataclass
-class AsRunModel:
+class AsRunModel(_LiftedLoop):
     """The lifted linear model of the loop as it runs (see the module docstring).
 
     Build it with :func:`as_run_model`; :meth:`broken` gives the loop broken
@@ -265,7 +316,6 @@ class AsRunModel:
     tilt: _LinearBlock
     controller: _LinearBlock
     pi: _LinearBlock
-    controller_delay: int
     info: dict = field(default_factory=dict)
 
     @property
@@ -299,15 +349,8 @@ class AsRunModel:
         xp, dl, zo, zt, zc, zp, v_prev = self._split(np.asarray(X, dtype=float))
         pm = self.plant
         S = []
-        w = iter(np.asarray(W, dtype=float).ravel() if W is not None else [])
-
-        def cut_here(name, value):
-            if cut != name:
-                return value
-            S.append(value)
-            return next(w)
-
-        u_held = None
+        cut_here = _cutter(cut, W, S)
+        u_held = self.controller.out("wheel_speed_ref", zc)
         for k in range(self.samples_per_frame):
             enc = np.full(2, xp[0])
             gyro = pm.gyro_C @ xp
@@ -315,21 +358,11 @@ class AsRunModel:
             wheel = self.odometry.out("wheel", zo)
             zt = self.tilt.step(zt, imu_accel=dl, imu_gyro=gyro)
             tilt = self.tilt.out("tilt", zt)
-            if k == 0:
-                if cut in _SENSOR_INDEX:
-                    # The controller reads (phi, phi_dot, theta - theta_eq, theta_dot).
-                    i = _SENSOR_INDEX[cut]
-                    y = np.array([wheel[0], wheel[1], tilt[0], tilt[1]])
-                    y_cut = y.copy()
-                    y_cut[i] = cut_here(cut, y[i])
-                    wheel = wheel.copy()
-                    tilt = tilt.copy()
-                    wheel[0], wheel[1], tilt[0], tilt[1] = y_cut
+            if k == 0:  # the controller's sample
+                wheel, tilt = _controller_inputs(cut, wheel, tilt, cut_here)
                 zc = self.controller.step(zc, wheel=wheel, tilt=tilt)
                 u = self.controller.out("wheel_speed_ref", zc)
                 u_held = np.atleast_1d(cut_here("controller output", u))
-            else:
-                u_held = u_held if u_held is not None else self.controller.out("wheel_speed_ref", zc)
             # The two PI loops in common mode (the rolling plant has one wheel coordinate).
             zp = self.pi.step(zp, wheel_speed_ref=u_held, wheel_speed=0.5 * (wheel[3:4] + wheel[4:5]))
             v = self.pi.out("motor_voltage", zp)
@@ -345,28 +378,6 @@ class AsRunModel:
         X_next = np.concatenate([xp, dl, zo, zt, zc, zp, v])
         return X_next, np.array(S)
 
-    def closed_loop(self) -> np.ndarray:
-        """Frame map X+ = F X of the closed loop (no cut)."""
-        n = self.state_size
-        return np.column_stack([self.frame(e)[0] for e in np.eye(n)])
-
-    def broken(self, cut: str) -> BrokenLoop:
-        """The loop broken at ``cut`` (a key of :data:`BREAK_POINTS`), lifted to the frame."""
-        if cut not in BREAK_POINTS:
-            raise ValueError(f"loop-breaking point {cut!r}: use one of {', '.join(BREAK_POINTS)}")
-        fast = cut.startswith("plant input")
-        m = self.samples_per_frame if fast else 1
-        n = self.state_size
-        cols_x = [self.frame(e, np.zeros(m), cut) for e in np.eye(n)]
-        cols_w = [self.frame(np.zeros(n), e, cut) for e in np.eye(m)]
-        A = np.column_stack([c[0] for c in cols_x])
-        C = np.column_stack([c[1] for c in cols_x])
-        B = np.column_stack([c[0] for c in cols_w])
-        D = np.column_stack([c[1] for c in cols_w])
-        return BrokenLoop(cut, A, B, C, D, self.frame_period, m,
-                          self.fast_period if fast else self.frame_period)
-
-
 def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = None) -> AsRunModel:
     """The as-run model of ``params`` with the firmware's controller ``gains``.
 
@@ -380,7 +391,6 @@ def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = N
     """
     from scipy.linalg import expm
 
-    from ..systems.controllers import StateFeedbackController
     from ..systems.estimators import ComplementaryFilter, KalmanTiltFilter, WheelOdometry, kalman_tilt_gain
     from ..systems.pi import WheelSpeedPi
     from .design import motor_pi_for
@@ -396,7 +406,10 @@ def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = N
         raise ValueError(f"controller.rate_hz: the controller period must be a whole number of PI "
                          f"periods ({h * 1e3:g} ms) for the as-run model")
     n_frame = int(round(n_frame))
-    kp, ki = pi_gains if pi_gains is not None else (motor_pi_for(params).kp, motor_pi_for(params).ki)
+    if pi_gains is None:
+        design = motor_pi_for(params)
+        pi_gains = (design.kp, design.ki)
+    kp, ki = pi_gains
     pm = rolling_plant_model(params)
     M = np.zeros((5, 5))
     M[:4, :4], M[:4, 4:] = pm.A * h, pm.B * h
@@ -417,16 +430,83 @@ def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = N
     n_tilt = tilt_sys.block_state_size - 2
     tilt = _linear_block(tilt_sys, {"imu_accel": accel0, "imu_gyro": np.zeros(3)},
                          {"tilt": lambda x: x[n_tilt:]})
-    ctrl_sys = StateFeedbackController(gains, theta_eq, rp.r)
-    controller = _linear_block(
-        ctrl_sys, {"wheel": np.zeros(6), "tilt": np.array([theta_eq, 0.0]), "command": np.zeros(4),
-                   "enable": np.ones(1)},
-        {"wheel_speed_ref": lambda s: s[0:1], "estimated_state": lambda s: s[4:8]},
-        fixed=("command", "enable"))
+    controller = _controller_block(params, gains)
     pi = _common_mode(_linear_block(
         WheelSpeedPi(kp, ki, h, params.motor.voltage_limit),
         {"wheel_speed_ref": np.zeros(2), "wheel_speed": np.zeros(2), "enable": np.ones(1)},
         {"motor_voltage": lambda x: x[2:4]}, fixed=("enable",)))
     beta = math.exp(-2 * math.pi * params.sensors.accel_filter_hz * imu_h)
     return AsRunModel(pm, h, n_frame, Phi, Gamma, beta, odometry, tilt, controller, pi,
-                      gains.delay_samples, info={"pi_gains": (kp, ki)})
+                      info={"pi_gains": (kp, ki), "delay_samples": gains.delay_samples})
+
+
+@dataclass
+class IdealLimitModel(_LiftedLoop):
+    """The as-run frame with the PI loop, the motors, the filters and the 1 kHz pipeline made ideal.
+
+    The plant is the paper's servo model (first-order servo, paper coordinates), the controller
+    reads the exact states, the same lifted frame and the same linearized controller block as
+    :class:`AsRunModel`. Its loops must equal those of the ideal model
+    (:func:`~edubal_drake.analysis.margins.ideal_loops`): ``controller output`` is the ideal
+    model's plant input.
+    """
+
+    fast_period: float
+    samples_per_frame: int
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    controller: _LinearBlock
+    points: tuple = ("controller output", *_SENSOR_INDEX)
+
+    @property
+    def frame_period(self) -> float:
+        return self.fast_period * self.samples_per_frame
+
+    @property
+    def state_size(self) -> int:
+        return 4 + len(self.controller.A)
+
+    def frame(self, X: np.ndarray, W: np.ndarray | None = None, cut: str | None = None):
+        """One controller frame (see :meth:`AsRunModel.frame`)."""
+        X = np.asarray(X, dtype=float)
+        x, zc = X[:4], X[4:]
+        S = []
+        cut_here = _cutter(cut, W, S)
+        u_held = self.controller.out("wheel_speed_ref", zc)
+        for k in range(self.samples_per_frame):
+            if k == 0:
+                wheel = np.array([x[0], x[1], 0.0, x[1], x[1], 0.0])
+                wheel, tilt = _controller_inputs(cut, wheel, x[2:4], cut_here)
+                zc = self.controller.step(zc, wheel=wheel, tilt=tilt)
+                u_held = np.atleast_1d(cut_here("controller output",
+                                                self.controller.out("wheel_speed_ref", zc)))
+            x = self.Phi @ x + self.Gamma[:, 0] * u_held[0]
+        return np.concatenate([x, zc]), np.array(S)
+
+
+def ideal_limit_model(params: Params, gains) -> IdealLimitModel:
+    """:class:`IdealLimitModel` of ``params`` and the controller ``gains`` (same frame as as-run)."""
+    from scipy.linalg import expm
+
+    from .linearize import linearize_servo_plant
+
+    h = 1.0 / params.firmware.pi_rate_hz
+    n_frame = int(round(gains.period / h))
+    model = linearize_servo_plant(params)
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4:] = model.A * h, model.B * h
+    E = expm(M)
+    return IdealLimitModel(h, n_frame, E[:4, :4], E[:4, 4:], _controller_block(params, gains))
+
+
+def _controller_block(params: Params, gains) -> _LinearBlock:
+    """The firmware's controller, linearized while enabled, at rest at the equilibrium tilt."""
+    from ..systems.controllers import StateFeedbackController
+
+    theta_eq = params.robot.equilibrium_tilt
+    return _linear_block(
+        StateFeedbackController(gains, theta_eq, params.robot.r),
+        {"wheel": np.zeros(6), "tilt": np.array([theta_eq, 0.0]), "command": np.zeros(4),
+         "enable": np.ones(1)},
+        {"wheel_speed_ref": lambda s: s[0:1], "estimated_state": lambda s: s[4:8]},
+        fixed=("command", "enable"))

@@ -46,6 +46,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..jsonout import strict_json
 from .linearize import LinearModel
 
 INF = math.inf
@@ -53,17 +54,6 @@ INF = math.inf
 __all__ = ["LoopMargins", "MarginReport", "loop_margins", "broken_loop_margins", "analyse_margins",
            "ideal_loops", "analyse_as_run_margins", "frequency_grid", "closed_loop_stable",
            "loop_response", "SENSOR_LOOPS"]
-
-
-def _finite_or_none(x):
-    """JSON-safe value: finite floats as they are, inf/NaN as None (RFC 8259 has neither)."""
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else None
-    return x
 
 
 @dataclass
@@ -103,7 +93,7 @@ class LoopMargins:
         d = asdict(self)
         d["gain_margin_lower_db"] = self.gain_margin_lower_db
         d["gain_margin_upper_db"] = self.gain_margin_upper_db
-        return {k: _finite_or_none(v) for k, v in d.items()}
+        return strict_json(d)
 
 
 @dataclass
@@ -149,14 +139,13 @@ class MarginReport:
 
     def to_dict(self) -> dict:
         """Strict-JSON mapping."""
-        return {"model": self.model, "sampled": self.sampled, "period": self.period,
-                "delay_samples": self.delay_samples, "skew": self.skew,
-                "loops": [loop.to_dict() for loop in self.loops],
-                "multiloop_disk_margin": _finite_or_none(self.multiloop_disk_margin),
-                "multiloop_disk_gain_margin": (None if self.multiloop_disk_gain_margin is None else
-                                               [_finite_or_none(v) for v in
-                                                self.multiloop_disk_gain_margin]),
-                "multiloop_disk_phase_margin_deg": _finite_or_none(self.multiloop_disk_phase_margin_deg)}
+        return strict_json({
+            "model": self.model, "sampled": self.sampled, "period": self.period,
+            "delay_samples": self.delay_samples, "skew": self.skew,
+            "loops": [loop.to_dict() for loop in self.loops],
+            "multiloop_disk_margin": self.multiloop_disk_margin,
+            "multiloop_disk_gain_margin": self.multiloop_disk_gain_margin,
+            "multiloop_disk_phase_margin_deg": self.multiloop_disk_phase_margin_deg})
 
 
 # ----------------------------------------------------------------------------- the engine
@@ -417,7 +406,7 @@ def _loop_systems(model: LinearModel, K: np.ndarray, period: float | None, delay
         dt = period
         if K.shape[1] < Ab.shape[0]:
             K = np.hstack([K, np.zeros((1, Ab.shape[0] - K.shape[1]))])
-    loops = [("plant input", Ab, Bb, K)]
+    loops = [("plant input", *_plant_input_cut(A, B, K, period, delay))]
     for i, name in enumerate(SENSOR_LOOPS[:n]):
         others = K.copy()
         others[0, i] = 0.0
@@ -425,6 +414,35 @@ def _loop_systems(model: LinearModel, K: np.ndarray, period: float | None, delay
         Ki[0, i] = K[0, i]
         loops.append((name, Ab - Bb @ others, Bb, Ki))
     return loops, (Ab, Bb, K, dt)
+
+
+def _plant_input_cut(A, B, K, period, delay: int):
+    """(A_cut, B_cut, K_cut) of the loop cut at the plant input, after the compute delay.
+
+    The delay is the controller's: it remembers its last ``delay`` outputs
+    (mu_1, the one applied now, .. mu_d, the newest; the order of
+    :func:`~edubal_drake.analysis.design.delay_augment`), which a
+    delay-augmented gain also feeds back; the cut sits between that memory and
+    the plant, so a loop gain there scales what the plant receives, not what
+    the controller remembers. State (x, mu): x+ = Ad x + Bd w, mu_j+ = mu_(j+1),
+    mu_d+ = -K_x x - K_mu mu, s = mu_1; closing w = s gives the
+    delay-augmented loop.
+    """
+    n = A.shape[0]
+    if period is None:
+        return A, B, K
+    Ad, Bd = _sampled(A, B, period, 0)
+    if delay == 0:
+        return Ad, Bd, K[:, :n]
+    A_cut = np.zeros((n + delay, n + delay))
+    A_cut[:n, :n] = Ad
+    for j in range(delay - 1):
+        A_cut[n + j, n + j + 1] = 1.0
+    A_cut[n + delay - 1, :] = -K[0, :n + delay]
+    B_cut = np.vstack([Bd, np.zeros((delay, 1))])
+    K_cut = np.zeros((1, n + delay))
+    K_cut[0, n] = -1.0  # s = mu_1 = -K_cut z
+    return A_cut, B_cut, K_cut
 
 
 def _as_broken(name: str, A, B, K, dt: float):

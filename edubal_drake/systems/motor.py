@@ -14,11 +14,12 @@ to voltage exactly as G_EM (tested by simulation against the closed form).
 
 The back-EMF is physics, continuous in time: it is not computed here from a
 sampled speed but lives in the plant as the joint damping ``b`` of each wheel
-joint (:func:`edubal_drake.plant.render_urdf`), which Drake's discrete solver
-integrates implicitly. This system supplies the voltage-driven part
-``(k / R) U`` of the torque, a direct feedthrough of the held voltage, so the
-torque the plant integrates over a step is the one of the voltage applied
-during that step, whatever the plant's time step.
+joint (:func:`edubal_drake.plant.render_urdf`), inside the continuous rolling
+dynamics or, for the discrete contact plant, integrated implicitly by SAP.
+This system supplies the voltage-driven part ``(k / R) U`` of the torque, a
+direct feedthrough of the held voltage, so the torque the plant integrates
+over a step is the one of the voltage applied during that step, whatever the
+plant's time step.
 
 Backlash: a gap of total width ``b_gap`` between the gearbox output and the
 wheel. The gap position ``g`` (output side minus wheel angle, in
