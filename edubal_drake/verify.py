@@ -391,8 +391,11 @@ class VerificationResult:
                          for c in _MARGIN_COLUMNS)
         margin_rows = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
                               for row in self.margin_table())
-        margins = (f"<h2>Margins at every loop-breaking point</h2><table><tr><th>point</th>{header}"
-                   f"</tr>{margin_rows}</table>") if self.data.get("margins") else ""
+        legend = "".join(f"<li><b>{m}</b>: {html.escape(_MODEL_TEXT[m])}</li>" for m in MODELS)
+        margins = (f"<h2>Margins at every loop-breaking point</h2><ul>{legend}</ul>"
+                   f"<p>Unbounded margins: inf; -: not a point of that model.</p>"
+                   f"<table><tr><th>point</th>{header}</tr>{margin_rows}</table>"
+                   ) if self.data.get("margins") else ""
         return f"""<!doctype html><html><head><meta charset="utf-8">
 <title>EduBal verification: {html.escape(self.spec.name)}</title>
 <style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse}}
@@ -490,7 +493,8 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
                 ok = stable[name] and loop.stable and value >= mr.minimum
                 checks.append(Requirement(
                     f"{label} [{name}, {point}]", _fmt(value, unit), f">= {mr.minimum:g}{unit}",
-                    bool(ok), f"{_MODEL_TEXT[name]}; loop broken at {point}"))
+                    bool(ok), f"{name} model, loop broken at {point}"
+                    + ("" if stable[name] else "; the nominal loop is unstable")))
     if req.multiloop_disk_margin is not None:
         dm = reports["ideal"].multiloop_disk_margin
         checks.append(Requirement(
@@ -568,7 +572,7 @@ def _roa_requirement(spec: Spec, params: Params, K: np.ndarray, checks: list, da
     try:
         cert = certify_roa(params, K, saturation=spec.roa.saturation)
     except (RuntimeError, ValueError) as err:
-        checks.append(Requirement("certified tilt (region of attraction, SOS)", "none",
+        checks.append(Requirement("certified tilt (region of attraction, SOS) [ideal]", "none",
                                   f">= {limit:g} deg", False, str(err),
                                   time.perf_counter() - start))
         return None
@@ -579,8 +583,9 @@ def _roa_requirement(spec: Spec, params: Params, K: np.ndarray, checks: list, da
     ok = tilt >= limit and check.all_samples_converged
     sat = f"input saturated at {cert.u_max:.3g} rad/s" if cert.u_max else "no input saturation"
     checks.append(Requirement(
-        "certified tilt (region of attraction, SOS)", f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
-        f"{sat}; {int(check.converged.sum())}/{len(check.converged)} sampled states of the set "
+        "certified tilt (region of attraction, SOS) [ideal]", f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
+        f"the paper's continuous nonlinear model, not the as-run loop; {sat}; "
+        f"{int(check.converged.sum())}/{len(check.converged)} sampled states of the set "
         f"converge in simulation; simulated boundary from rest {math.degrees(check.simulated_tilt):.1f}"
         f" deg (ratio {check.ratio:.2f}); certificate {cert.seconds:.1f} s, {cert.solves} SDPs",
         time.perf_counter() - start))

@@ -153,3 +153,25 @@ def test_trajectories_converge_in_the_plant_time_step(scenario):
         coarse, fine = runs[1e-3].get(signal), runs[0.25e-3].get(signal)
         spread = np.sqrt(np.mean((fine - fine.mean()) ** 2))
         assert np.sqrt(np.mean((coarse - fine) ** 2)) < 0.02 * spread, signal
+
+
+@pytest.mark.slow
+def test_the_margin_edge_does_not_depend_on_the_integration_step():
+    """The balancing loop at 1.05x its upper gain margin at the voltage (the as-run model's):
+    the growth rate of its fast oscillation is the same at 1 ms and 0.25 ms integration steps
+    (within 2 %), and positive. (With the former SAP coupler plant it went from -2.0 to +2.4 1/s.)"""
+    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.design import controller_gains
+    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.analysis.margins import broken_loop_margins
+
+    from .test_as_run import PAPER_LQR, _oscillation_growth, _quiet_params, _simulate_tilt
+
+    params = _quiet_params(**{"motor.voltage_limit": 1e4})
+    gains = controller_gains(PAPER_LQR, linearize_servo_plant(params))
+    edge = broken_loop_margins(as_run_model(params, gains).broken("plant input")).gain_margin_upper
+    rates = [_oscillation_growth(_simulate_tilt(params, PAPER_LQR, math.radians(0.5), 2.0,
+                                                time_step=h, gain=1.05 * edge), params)
+             for h in (1e-3, 0.25e-3)]
+    assert rates[0] > 0
+    assert rates[1] == pytest.approx(rates[0], rel=0.02)
