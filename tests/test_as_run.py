@@ -212,3 +212,28 @@ def test_ideal_model_is_the_limit_of_the_lifted_frame(config):
         for field in ("gain_margin_lower", "gain_margin_upper", "phase_margin_deg", "disk_margin"):
             assert getattr(got, field) == pytest.approx(getattr(want, field), rel=1e-6, abs=1e-9), \
                 (point, field)
+
+
+@pytest.mark.slow
+def test_lower_gain_margin_confirmed_by_simulation():
+    """The lower edge at the controller output is a slow mode (0.6 rad/s): at 0.95x of it the
+    full diagram's oscillation of phi grows, at 1.05x it decays, and the simulated rate of
+    growth agrees with the lifted model's eigenvalue (0.09 1/s) to 25 %."""
+    from edubal_drake.analysis.margins import _closed
+
+    params = _quiet_params(**{"motor.voltage_limit": 1e4})
+    gains = controller_gains(PAPER_LQR, linearize_servo_plant(params))
+    model = as_run_model(params, gains)
+    loop = model.broken("controller output")
+    k = broken_loop_margins(loop).gain_margin_lower
+    rates = {}
+    for scale in (0.95, 1.05):
+        run = _simulate_tilt(params, PAPER_LQR, math.radians(0.5), 25.0, K=scale * k * gains.K)
+        phi, t = run.get("phi_left"), run.time
+        early, late = np.ptp(phi[(t > 5) & (t < 15)]), np.ptp(phi[(t > 15) & (t < 25)])
+        rates[scale] = math.log(late / early) / 10.0
+    eig = np.linalg.eigvals(_closed(loop, 0.95 * k))
+    oscillating = eig[np.abs(np.angle(eig)) > 1e-4]
+    predicted = math.log(np.max(np.abs(oscillating))) / model.frame_period
+    assert rates[1.05] < 0 < rates[0.95]
+    assert rates[0.95] == pytest.approx(predicted, rel=0.25)
