@@ -190,8 +190,11 @@ def bench_verify() -> None:
 
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "edubal_drake", "verify", "--out", out], check=True,
-                       capture_output=True)
+        # The default spec holds the paper's LQR to its margins as it runs: it fails (exit 1).
+        result = subprocess.run([sys.executable, "-m", "edubal_drake", "verify", "--out", out],
+                                capture_output=True)
+        if result.returncode not in (0, 1):
+            raise RuntimeError(f"edubal verify failed: {result.stderr.decode()[-500:]}")
         print(f"edubal verify (default spec): {time.perf_counter() - start:6.1f} s wall (target 60 s)")
 
 

@@ -326,10 +326,13 @@ class RollingDynamics:
         state, the IMU's angular velocity in its frame [rad/s], the axle
         position and speed, and the plant's positions (x, psi, phi) for its
         geometry.
-    accelerometer : LeafSystem
-        Stateless: input (state (4), the inputs above (6)), output the specific
-        force at the IMU in its frame [m/s^2] (it sees the input through the
-        acceleration, hence a system of its own).
+    acceleration : SymbolicVectorSystem
+        Input (state (4), the inputs above (6)), output (phi_ddot,
+        theta_ddot); a feedthrough, hence a system of its own (its one state
+        never moves).
+    accelerometer : SymbolicVectorSystem
+        Input (state (4), acceleration (2)), output the specific force at the
+        IMU in its frame [m/s^2].
     plant : MultibodyPlant
         The continuous plant it is derived from (``rolling`` URDF variant, no
         coupler: rolling without slip x = r psi is eliminated exactly).
@@ -338,18 +341,31 @@ class RollingDynamics:
     """
 
     system: object
+    acceleration: object
     accelerometer: object
     plant: object
     T: np.ndarray
-    accel_variables: object = None
-    accel_expressions: object = None
+    variables: tuple = ()
+    expressions: tuple = ()
 
     def accelerometer_jacobian(self, state, inputs) -> np.ndarray:
-        """d(specific force)/d(state, inputs) at an operating point, (3, 10), symbolically."""
+        """d(specific force)/d(state, inputs) at an operating point, (3, 10), symbolically.
+
+        The chain rule through the acceleration: df/ds + df/da (da/ds, da/du).
+        """
         from pydrake.symbolic import Evaluate, Jacobian
 
-        env = dict(zip(self.accel_variables, np.concatenate([state, inputs])))
-        return Evaluate(Jacobian(self.accel_expressions, self.accel_variables), env)
+        s_vars, u_vars, a_vars = self.variables
+        xidd, accel = self.expressions
+        env = dict(zip(np.concatenate([s_vars, u_vars]), np.concatenate([state, inputs])))
+        a0 = Evaluate(xidd.reshape(-1, 1), env)[:, 0]
+        env_f = {**dict(zip(s_vars, state)), **dict(zip(a_vars, a0))}
+        df_ds = Evaluate(Jacobian(accel, s_vars), env_f)
+        df_da = Evaluate(Jacobian(accel, a_vars), env_f)
+        da = Evaluate(Jacobian(xidd, np.concatenate([s_vars, u_vars])), env)
+        J = df_da @ da
+        J[:, :len(s_vars)] += df_ds
+        return J
 
 
 def make_rolling_dynamics(params: Params) -> RollingDynamics:
@@ -417,8 +433,10 @@ def make_rolling_dynamics(params: Params) -> RollingDynamics:
         bias_S = sp.CalcBiasTranslationalAcceleration(context, JacobianWrtVariable.kV, frame_B, p_BS,
                                                       world, world)[:, 0]
         R = sp.EvalBodyPoseInWorld(context, body).rotation().matrix()
-        a_S = J_S @ (T @ xidd) + bias_S
-        accel = R.T @ (a_S - np_.array([0.0, 0.0, -rp.g]))
+        # The specific force in terms of the acceleration as variables (small expressions; the
+        # acceleration itself comes from its own system).
+        a = MakeVectorVariable(2, "xidd")
+        accel = R.T @ (J_S @ (T @ a) + bias_S - np_.array([0.0, 0.0, -rp.g]))
         gyro = R.T @ (J_w @ v)
         q = T @ xi
         outputs = [xi[0], xi[1], xid[0], xid[1], *gyro, q[idx["x"]], (T @ xid)[idx["x"]],
@@ -426,27 +444,11 @@ def make_rolling_dynamics(params: Params) -> RollingDynamics:
     state = np_.concatenate([xi, xid])
     system = SymbolicVectorSystem(state=state, input=u, dynamics=np_.concatenate([xid, xidd]),
                                   output=outputs)
-    accel_vars = np_.concatenate([state, u])
-    accelerometer = _ExpressionSystem(accel_vars, accel)
-    return RollingDynamics(system, accelerometer, plant, T, accel_vars, np_.asarray(accel))
-
-
-def _ExpressionSystem(variables, expressions):
-    """A stateless system y = f(u) of symbolic expressions (a SymbolicVectorSystem needs a state)."""
-    from pydrake.symbolic import Evaluate
-    from pydrake.systems.framework import LeafSystem
-
-    variables = list(variables)
-    exprs = np.asarray(expressions).reshape(-1, 1)
-
-    class ExpressionSystem(LeafSystem):
-        def __init__(self):
-            super().__init__()
-            self._u = self.DeclareVectorInputPort("u0", len(variables))
-            self.DeclareVectorOutputPort("y0", len(exprs), self._calc)
-
-        def _calc(self, context, output):
-            env = dict(zip(variables, self._u.Eval(context)))
-            output.SetFromVector(Evaluate(exprs, env)[:, 0])
-
-    return ExpressionSystem()
+    # Stateless maps need a state for SymbolicVectorSystem: one that never moves (C++ evaluation).
+    still = MakeVectorVariable(1, "unused")
+    acceleration = SymbolicVectorSystem(state=still, dynamics=[0.0 * still[0]],
+                                        input=np_.concatenate([state, u]), output=xidd)
+    accelerometer = SymbolicVectorSystem(state=still, dynamics=[0.0 * still[0]],
+                                         input=np_.concatenate([state, a]), output=accel)
+    return RollingDynamics(system, acceleration, accelerometer, plant, T,
+                           (state, u, a), (np_.asarray(xidd), np_.asarray(accel)))

@@ -341,6 +341,7 @@ def _add_rolling(builder, params: Params, options: StationOptions) -> dict:
 
     dyn = make_rolling_dynamics(params)
     plant_sys = builder.AddNamedSystem("rolling_dynamics", dyn.system)
+    acceleration = builder.AddNamedSystem("rolling_acceleration", dyn.acceleration)
     accel = builder.AddNamedSystem("accelerometer", dyn.accelerometer)
     out = plant_sys.get_output_port()
     n = len(ROLLING_OUTPUTS)
@@ -356,10 +357,14 @@ def _add_rolling(builder, params: Params, options: StationOptions) -> dict:
 
     inputs = builder.AddNamedSystem("rolling_inputs", Multiplexer([1, 5]))
     builder.Connect(inputs.get_output_port(), plant_sys.get_input_port())
-    accel_in = builder.AddNamedSystem("accelerometer_inputs", Multiplexer([4, 6]))
-    builder.Connect(pick("accelerometer_state", ("phi", "theta", "phi_dot", "theta_dot")),
-                    accel_in.get_input_port(0))
-    builder.Connect(inputs.get_output_port(), accel_in.get_input_port(1))
+    state = pick("rolling_state_out", ("phi", "theta", "phi_dot", "theta_dot"))
+    acceleration_in = builder.AddNamedSystem("acceleration_inputs", Multiplexer([4, 6]))
+    builder.Connect(state, acceleration_in.get_input_port(0))
+    builder.Connect(inputs.get_output_port(), acceleration_in.get_input_port(1))
+    builder.Connect(acceleration_in.get_output_port(), acceleration.get_input_port())
+    accel_in = builder.AddNamedSystem("accelerometer_inputs", Multiplexer([4, 2]))
+    builder.Connect(state, accel_in.get_input_port(0))
+    builder.Connect(acceleration.get_output_port(), accel_in.get_input_port(1))
     builder.Connect(accel_in.get_output_port(), accel.get_input_port())
     if options.disturbance is not None:
         dist = builder.AddNamedSystem("disturbance", _SampledRollingDisturbance(

@@ -104,14 +104,15 @@ class Gearmotors(LeafSystem):
     wheel_torque : 2
         Voltage-driven torque on each wheel joint [N m]: ``(k / R) U`` while
         engaged, ``+b w_wheel`` while the gap is open (cancelling the plant's
-        damping).
+        damping; ``w_wheel`` of the last update, as the engagement test).
     motor_current : 2
         Armature currents [A].
     gearbox_output_angle_offset : 2
         Gap position g = (gearbox output angle) - (wheel angle) [rad].
 
-    State (discrete, per wheel): gap position g [rad] and rotor speed w_m at
-    the output [rad/s] (meaningful while the gap is open).
+    State (discrete, per wheel): gap position g [rad], rotor speed w_m at
+    the output [rad/s] (meaningful while the gap is open), and the wheel speed
+    of the last update [rad/s].
     """
 
     def __init__(self, motor: MotorParams, wheel_inertia: float, period: float,
@@ -125,12 +126,17 @@ class Gearmotors(LeafSystem):
         self._substeps = substeps
         self._voltage = self.DeclareVectorInputPort("motor_voltage", 2)
         self._speed = self.DeclareVectorInputPort("wheel_speed", 2)
-        # State: [g_L, g_R, w_L, w_R]; start engaged on the + flank.
-        x0 = np.zeros(4)
+        # State: [g_L, g_R, w_L, w_R, wheel speed L, R]; start engaged on the + flank.
+        x0 = np.zeros(6)
         x0[:2] = self._half_gap
         self._state = self.DeclareDiscreteState(BasicVector(x0))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("wheel_torque", 2, self._calc_torque)
+        # The torque depends on the held voltage and the gap state only (the engagement test and
+        # the free-phase cancellation use the wheel speed of the last update), so an integrator
+        # evaluates it once per step, not at every stage.
+        self.DeclareVectorOutputPort("wheel_torque", 2, self._calc_torque,
+                                     prerequisites_of_calc={self.xd_ticket(),
+                                                            self._voltage.ticket()})
         self.DeclareVectorOutputPort("motor_current", 2, self._calc_current)
         self.DeclareVectorOutputPort("gearbox_output_angle_offset", 2, self._calc_gap,
                                      prerequisites_of_calc={self.xd_ticket()})
@@ -166,11 +172,13 @@ class Gearmotors(LeafSystem):
                     w = w_wheel[j]  # inelastic re-engagement
                     break
             new[j], new[2 + j] = g, w
+        new[4:6] = w_wheel
         state.get_mutable_vector(self._state).SetFromVector(new)
 
     def _calc_torque(self, context, output):
-        U, w_wheel, x = self._inputs(context)
-        c = self._c
+        U = np.clip(self._voltage.Eval(context), -self._limit, self._limit)
+        x = context.get_discrete_state(self._state).get_value()
+        c, w_wheel = self._c, x[4:6]
         torque = [c.k * U[j] / c.R if self._engaged(x[j], U[j], w_wheel[j])
                   else c.damping * w_wheel[j] for j in range(2)]
         output.SetFromVector(torque)
