@@ -257,9 +257,14 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     spec.params = params_data
     spec.margin_mappings = mappings
     try:
+        from .analysis.as_run import samples_per_frame
+
         margin_requirements(spec)
         spec.controller.validate()
-        _build_params(spec)
+        try:
+            samples_per_frame(_build_params(spec), 1.0 / spec.controller.rate_hz)
+        except ValueError as err:
+            raise ParamsError(str(err)) from None
         _uncertain(spec)
         from .scenarios import SCENARIOS
 

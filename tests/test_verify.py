@@ -170,6 +170,8 @@ def test_an_unstable_controller_fails_every_margin_even_with_zero_limits():
     ("requirements: {phase_margin_deg: {at: [plant_input]}}\n", "phase_margin_deg.min"),
     ("requirements: {disk_margin: {min: .nan}}\n", "disk_margin"),
     ("requirements: {gain_margin_upper_db: {min: 6, where: x}}\n", "gain_margin_upper_db.where"),
+    ("controller: {type: lqr4, rate_hz: 300}\n", "controller.rate_hz"),
+    ("params: {sensors: {imu_rate_hz: 500}}\n", "sensors.imu_rate_hz"),
     ("roa: {samples: 0}\n", "roa.samples"),
     ("roa: {saturate: true}\n", "roa.saturate"),
 ])

@@ -44,7 +44,8 @@ import numpy as np
 from ..params import Params
 
 __all__ = ["BREAK_POINTS", "BrokenLoop", "AsRunModel", "RollingPlantModel", "rolling_plant_model",
-           "linearize_block", "as_run_model", "IdealLimitModel", "ideal_limit_model"]
+           "linearize_block", "as_run_model", "IdealLimitModel", "ideal_limit_model",
+           "samples_per_frame"]
 
 #: Loop-breaking points of the as-run model: name -> (signal, fast?).
 BREAK_POINTS = {
@@ -378,6 +379,24 @@ class AsRunModel(_LiftedLoop):
         X_next = np.concatenate([xp, dl, zo, zt, zc, zp, v])
         return X_next, np.array(S)
 
+def samples_per_frame(params: Params, controller_period: float) -> int:
+    """PI samples per controller sample; ValueError naming the key when the rates do not nest.
+
+    The lifted model needs the IMU at the PI rate and a controller period that is a whole
+    number of PI periods.
+    """
+    h = 1.0 / params.firmware.pi_rate_hz
+    if not math.isclose(h, 1.0 / params.sensors.imu_rate_hz, rel_tol=1e-9):
+        raise ValueError("sensors.imu_rate_hz: the as-run model needs the IMU at the PI rate "
+                         f"({params.firmware.pi_rate_hz:g} Hz); set both equal")
+    n = controller_period / h
+    if abs(n - round(n)) > 1e-9 or round(n) < 1:
+        raise ValueError(f"controller.rate_hz: the controller period must be a whole number of PI "
+                         f"periods ({h * 1e3:g} ms) for the as-run model; use e.g. "
+                         f"{params.firmware.pi_rate_hz / max(1, round(n)):g} Hz")
+    return int(round(n))
+
+
 def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = None) -> AsRunModel:
     """The as-run model of ``params`` with the firmware's controller ``gains``.
 
@@ -398,14 +417,7 @@ def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = N
     fw, rp = params.firmware, params.robot
     h = 1.0 / fw.pi_rate_hz
     imu_h = 1.0 / params.sensors.imu_rate_hz
-    if not math.isclose(h, imu_h, rel_tol=1e-9):
-        raise ValueError("sensors.imu_rate_hz: the as-run model needs the IMU at the PI rate "
-                         f"({fw.pi_rate_hz:g} Hz)")
-    n_frame = gains.period / h
-    if abs(n_frame - round(n_frame)) > 1e-9 or round(n_frame) < 1:
-        raise ValueError(f"controller.rate_hz: the controller period must be a whole number of PI "
-                         f"periods ({h * 1e3:g} ms) for the as-run model")
-    n_frame = int(round(n_frame))
+    n_frame = samples_per_frame(params, gains.period)
     if pi_gains is None:
         design = motor_pi_for(params)
         pi_gains = (design.kp, design.ki)
