@@ -255,6 +255,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         raise ParamsError(f"{source}: {err}") from None
     spec = yaml_load_typed(schema=Spec, data=yaml.safe_dump(rest), defaults=Spec())
     spec.params = params_data
+    # Not a dataclass field (the typed loader would accept it as a YAML key): the mapping
+    # forms of the margin requirements, read by margin_requirements().
     spec.margin_mappings = mappings
     try:
         from .analysis.as_run import samples_per_frame

@@ -138,7 +138,7 @@ def linearize_block(block, inputs: dict, state: np.ndarray, eps: float = 1e-6):
 
     ``x_next = step(x, u)`` at the operating point (``state``, ``inputs``, a
     mapping port name -> value) by central differences of the block's own
-    ``_step``. Returns ``(A, {port: B_port})``.
+    sample function (:meth:`SampledBlock.sample`). Returns ``(A, {port: B_port})``.
     """
     context = block.CreateDefaultContext()
     for name, value in inputs.items():
@@ -146,8 +146,8 @@ def linearize_block(block, inputs: dict, state: np.ndarray, eps: float = 1e-6):
     x0 = np.asarray(state, dtype=float)
     n = len(x0)
 
-    def step(x):  # a block may update the array it is given in place
-        return np.array(block._step(context, np.array(x, dtype=float)), dtype=float)
+    def step(x):
+        return block.sample(context, x)
 
     A = np.zeros((n, n))
     for i in range(n):
@@ -351,8 +351,7 @@ class AsRunModel(_LiftedLoop):
         pm = self.plant
         S = []
         cut_here = _cutter(cut, W, S)
-        u_held = self.controller.out("wheel_speed_ref", zc)
-        for k in range(self.samples_per_frame):
+        for k in range(self.samples_per_frame):  # k = 0 is the controller's sample
             enc = np.full(2, xp[0])
             gyro = pm.gyro_C @ xp
             zo = self.odometry.step(zo, wheel_angle=enc)
@@ -484,8 +483,7 @@ class IdealLimitModel(_LiftedLoop):
         x, zc = X[:4], X[4:]
         S = []
         cut_here = _cutter(cut, W, S)
-        u_held = self.controller.out("wheel_speed_ref", zc)
-        for k in range(self.samples_per_frame):
+        for k in range(self.samples_per_frame):  # k = 0 is the controller's sample
             if k == 0:
                 wheel = np.array([x[0], x[1], 0.0, x[1], x[1], 0.0])
                 wheel, tilt = _controller_inputs(cut, wheel, x[2:4], cut_here)

@@ -146,7 +146,8 @@ class WheelOdometry(SampledBlock):
         self._beta = math.exp(-2 * math.pi * cutoff_hz * period)
         self._angle = self.DeclareVectorInputPort("wheel_angle", 2)
         self.declare_sampled_output(
-            "wheel", 6, lambda x: np.array([np.mean(x[0:2]), np.mean(x[2:4]), x[4], x[2], x[3], 0.0]))
+            "wheel", 6, lambda x: np.array([0.5 * (x[0] + x[1]), 0.5 * (x[2] + x[3]), x[4], x[2], x[3],
+                                            0.0]))
 
     def _step(self, context, x):
         angle = self._angle.Eval(context)
@@ -156,7 +157,7 @@ class WheelOdometry(SampledBlock):
         else:
             b = self._beta
             speed = b * x[2:4] + (1 - b) * (angle - x[0:2]) / self._h
-            accel_raw = (np.mean(speed) - np.mean(x[2:4])) / self._h
+            accel_raw = 0.5 * ((speed[0] + speed[1]) - (x[2] + x[3])) / self._h
             new[0:2], new[2:4] = angle, speed
             new[4] = b * x[4] + (1 - b) * accel_raw
         return new

@@ -80,6 +80,11 @@ class SampledBlock(LeafSystem):
     def _step(self, context, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def sample(self, context, x: np.ndarray) -> np.ndarray:
+        """The sample function: the block state after a sample from state ``x`` with the
+        context's inputs (``x`` is not modified). The linear analyses differentiate it."""
+        return np.array(self._step(context, np.array(x, dtype=float)), dtype=float)
+
     def stored_state(self, context) -> np.ndarray:
         """The block state of the last sample taken (a copy)."""
         return context.get_discrete_state(self._block_state).get_value()[:-1].copy()
@@ -96,7 +101,7 @@ class SampledBlock(LeafSystem):
         stored = context.get_discrete_state(self._block_state).get_value()
         k = self._sample_index(context.get_time())
         if k is not None and k != int(stored[-1]):
-            return self._step(context, stored[:-1].copy())
+            return self.sample(context, stored[:-1])
         return stored[:-1].copy()
 
     def _sampled(self, context) -> np.ndarray:
@@ -104,7 +109,7 @@ class SampledBlock(LeafSystem):
         stored = context.get_discrete_state(self._block_state).get_value()
         k = self._sample_index(context.get_time())
         index = stored[-1] + 1 if k is None else k
-        return np.append(self._step(context, stored[:-1].copy()), index)
+        return np.append(self.sample(context, stored[:-1]), index)
 
     def _on_sample(self, context, state):
         state.get_mutable_discrete_state().get_mutable_vector(self._block_state).SetFromVector(
