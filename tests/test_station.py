@@ -97,13 +97,18 @@ def test_imu_at_rest_measures_gravity_and_bias():
     from pydrake.systems.analysis import Simulator
 
     params = replace(Params(), **{"sensors.gyro_bias": [0.0, 0.01, 0.0]})
+    from pydrake.common import RandomGenerator
+
     station = make_station(params, StationOptions(plant="contact"))
     context = station.diagram.CreateDefaultContext()
+    # Seeded explicitly, as simulations are (RandomSource's default seed depends on what the
+    # process built before).
+    station.diagram.SetRandomContext(context, RandomGenerator(params.sensors.noise_seed))
     station.set_initial_state(context)
     station.diagram.GetInputPort("motor_voltage").FixValue(context, [0.0, 0.0])
     sim = Simulator(station.diagram, context)
     accel, gyro = [], []
-    for t in np.arange(0.001, 0.2, 0.001):  # the robot is at its equilibrium: it stays put
+    for t in np.arange(0.001, 0.4, 0.001):  # the robot is at its equilibrium: it stays put
         sim.AdvanceTo(t)
         accel.append(station.diagram.GetOutputPort("imu_accel").Eval(context).copy())
         gyro.append(station.diagram.GetOutputPort("imu_gyro").Eval(context).copy())
