@@ -24,10 +24,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from _study import study_setup  # noqa: E402
 
-from edubal_drake.analysis.design import controller_gains  # noqa: E402
-from edubal_drake.analysis.linearize import linearize_servo_plant  # noqa: E402
 from edubal_drake.analysis.roa import certify_roa, check_roa, plot_roa_slice  # noqa: E402
-from edubal_drake.params import ControllerConfig  # noqa: E402
+from edubal_drake.controllers import (
+    ControllerConfig,  # noqa: E402
+    design_controller,  # noqa: E402
+)
 
 
 def _arguments(parser) -> None:
@@ -37,8 +38,7 @@ def _arguments(parser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args, params, out = study_setup("region_of_attraction", __doc__, argv, _arguments)
-    K = controller_gains(ControllerConfig(type="lqr4", design="continuous"),
-                         linearize_servo_plant(params)).K
+    K = design_controller(ControllerConfig(type="lqr4", design="continuous"), params).state_feedback
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     report = {}
     for ax, saturation in zip(axes, (True, False)):

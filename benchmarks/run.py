@@ -51,7 +51,8 @@ def bench_full_loop(duration: float = 10.0) -> None:
     import math
 
     from edubal_drake.closed_loop import build_closed_loop, simulate
-    from edubal_drake.params import ControllerConfig, Params
+    from edubal_drake.controllers import ControllerConfig
+    from edubal_drake.params import Params
     from edubal_drake.station import StationOptions
 
     params = Params()
@@ -140,10 +141,11 @@ def bench_reduced_loop(duration: float = 10.0) -> None:
 
 def bench_robustness() -> None:
     """Batched linear stability checks per second (continuous and 200 Hz with a 1-sample delay)."""
-    from edubal_drake.analysis.design import controller_gains, design_lqr4
+    from edubal_drake.analysis.design import design_lqr4
     from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.analysis.robustness import Uncertain, monte_carlo
-    from edubal_drake.params import ControllerConfig, Params
+    from edubal_drake.controllers import ControllerConfig, design_controller
+    from edubal_drake.params import Params
 
     params = Params()
     model = linearize_servo_plant(params)
@@ -153,7 +155,7 @@ def bench_robustness() -> None:
     for label, K, rate, delay in (
             ("continuous", design_lqr4(model).ravel(), None, 0),
             ("sampled 200 Hz, delay 1",
-             controller_gains(ControllerConfig(delay_samples=1), model).K, 200.0, 1)):
+             design_controller(ControllerConfig(delay_samples=1), params).state_feedback, 200.0, 1)):
         t = _best_of(lambda: monte_carlo(params, box, K, n=n, rate_hz=rate, delay_samples=delay,
                                          chunk_size=20_000), repeat=2)
         print(f"linear robustness checks, {label}: {n / t:10.0f} per second (target 50000)")
@@ -231,14 +233,12 @@ def bench_roa() -> None:
     """
     import math
 
-    from edubal_drake.analysis.design import controller_gains
-    from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.analysis.roa import ClosedLoopSimulator, certify_roa
-    from edubal_drake.params import ControllerConfig, Params
+    from edubal_drake.controllers import ControllerConfig, design_controller
+    from edubal_drake.params import Params
 
     params = Params()
-    K = controller_gains(ControllerConfig(type="lqr4", design="continuous"),
-                         linearize_servo_plant(params)).K
+    K = design_controller(ControllerConfig(type="lqr4", design="continuous"), params).state_feedback
     for saturation in (True, False):
         start = time.perf_counter()
         cert = certify_roa(params, K, saturation=saturation)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import importlib
 
-from .params import ControllerConfig, Params, ParamsError, load_controller, load_params
+from .params import Params, ParamsError, load_params
 
 __version__ = "0.1.0"
 
@@ -33,7 +33,13 @@ _LAZY = {
     "design_motor_pi": "edubal_drake.analysis.design",
     "identify_first_order": "edubal_drake.analysis.identify",
     "reproduce": "edubal_drake.analysis.reproduce",
-    "controller_gains": "edubal_drake.analysis.design",
+    "load_controller": "edubal_drake.controllers",
+    "design_controller": "edubal_drake.controllers",
+    "from_control": "edubal_drake.controllers",
+    "ControllerConfig": "edubal_drake.controllers",
+    "analyse_controller_margins": "edubal_drake.analysis.margins",
+    "as_run_model": "edubal_drake.analysis.as_run",
+    "ideal_model": "edubal_drake.analysis.as_run",
     "analyse_margins": "edubal_drake.analysis.margins",
     "Uncertain": "edubal_drake.analysis.robustness",
     "monte_carlo": "edubal_drake.analysis.robustness",
@@ -52,8 +58,7 @@ _LAZY = {
     "run_verification": "edubal_drake.verify",
 }
 
-__all__ = ["Params", "ParamsError", "ControllerConfig", "load_params", "load_controller",
-           "__version__", *_LAZY]
+__all__ = ["Params", "ParamsError", "load_params", "__version__", *_LAZY]
 
 
 def __getattr__(name: str):

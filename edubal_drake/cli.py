@@ -90,7 +90,8 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
 
 
 def _load_controller(path: str | None):
-    from .params import ParamsError, load_controller
+    from .controllers import load_controller
+    from .params import ParamsError
 
     if path is None:
         return None
@@ -282,9 +283,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise InputError("--watchdog-ms: must be > 0")
     params = _load_params(args.params)
     params.supervisor.start_armed = True
-    from .params import ControllerConfig
+    from .controllers import Lqr
 
-    controller = _load_controller(args.controller) or ControllerConfig(type="lqr4")
+    controller = _load_controller(args.controller) or Lqr(type="lqr4")
     if args.csv:
         _writable("--csv", Path(args.csv))
     transport = _open_transport(args, "127.0.0.1:0")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .params import ControllerConfig, Params
+from .params import Params
 from .station import TRUE_STATE_NAMES, StationOptions, make_station
 from .systems.controllers import COMMAND_NAMES
 from .systems.supervisor import STATUS_NAMES
@@ -92,7 +92,7 @@ def _command_source(command_schedule):
     return TrajectorySource(PiecewisePolynomial.ZeroOrderHold(np.array(times), np.column_stack(values)))
 
 
-def build_closed_loop(params: Params, controller: ControllerConfig,
+def build_closed_loop(params: Params, controller,
                       station_options: StationOptions | None = None,
                       command_schedule: list | None = None, log_period: float = 0.005,
                       plant_input_gain: float = 1.0) -> ClosedLoop:
@@ -101,9 +101,9 @@ def build_closed_loop(params: Params, controller: ControllerConfig,
     Parameters
     ----------
     params : Params
-    controller : ControllerConfig
-        The state-feedback controller; its gains are designed on the paper's
-        linear model unless given explicitly.
+    controller : controller configuration, DesignedController or python-control system
+        The balancing controller; designed on the paper's linear model before
+        anything is wired (:func:`edubal_drake.controllers.design_controller`).
     station_options : StationOptions, optional
     command_schedule : list of (t [s], [theta_ref, position_ref, velocity_ref, yaw_rate])
         Piecewise-constant commands.
@@ -117,14 +117,14 @@ def build_closed_loop(params: Params, controller: ControllerConfig,
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from .analysis.design import controller_gains, motor_pi_for
-    from .analysis.linearize import linearize_servo_plant
+    from .analysis.design import motor_pi_for
+    from .controllers import design_controller
     from .firmware import FIRMWARE_INPUTS, make_firmware
 
-    gains = controller_gains(controller, linearize_servo_plant(params))
+    designed = design_controller(controller, params)
     pi = motor_pi_for(params)
     station = make_station(params, station_options)
-    firmware = make_firmware(params, gains, (pi.kp, pi.ki))
+    firmware = make_firmware(params, designed, (pi.kp, pi.ki))
     builder = DiagramBuilder()
     st = builder.AddNamedSystem("station", station.diagram)
     fw = builder.AddNamedSystem("firmware", firmware.diagram)

@@ -44,19 +44,21 @@ class Firmware:
     """A built firmware diagram and its parts."""
 
     diagram: object
-    gains: object
+    controller: object
     pi_gains: tuple[float, float]
 
 
-def make_firmware(params: Params, gains, pi_gains: tuple[float, float]) -> Firmware:
+def make_firmware(params: Params, controller, pi_gains: tuple[float, float]) -> Firmware:
     """Build the firmware diagram.
 
     Parameters
     ----------
     params : Params
         Robot, firmware and supervisor parameters.
-    gains : FeedbackGains
-        State-feedback gains (see :func:`edubal_drake.analysis.design.controller_gains`).
+    controller : DesignedController
+        The balancing controller (:func:`edubal_drake.controllers.design_controller`): the
+        firmware runs :class:`~edubal_drake.systems.controllers.ControllerInputs`, the law
+        (subsystem ``controller``) and :class:`~edubal_drake.systems.controllers.ControlDelay`.
     pi_gains : (kp, ki)
         Wheel-speed PI gains [V s/rad, V/rad] (see
         :func:`edubal_drake.analysis.design.design_motor_pi`).
@@ -64,7 +66,7 @@ def make_firmware(params: Params, gains, pi_gains: tuple[float, float]) -> Firmw
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import MatrixGain, Multiplexer, PassThrough
 
-    from .systems.controllers import StateFeedbackController
+    from .systems.controllers import ControlDelay, ControllerInputs
     from .systems.estimators import (
         ComplementaryFilter,
         KalmanTiltFilter,
@@ -107,16 +109,27 @@ def make_firmware(params: Params, gains, pi_gains: tuple[float, float]) -> Firmw
     for name in ("imu_accel", "battery_cell_voltage", "buttons"):
         builder.Connect(inputs[name].get_output_port(), supervisor.GetInputPort(name))
 
-    controller = builder.AddNamedSystem(
-        "controller", StateFeedbackController(gains, rp.equilibrium_tilt, rp.r))
-    builder.Connect(odometry.get_output_port(), controller.GetInputPort("wheel"))
-    builder.Connect(tilt.GetOutputPort("tilt"), controller.GetInputPort("tilt"))
-    builder.Connect(inputs["command"].get_output_port(), controller.GetInputPort("command"))
-    builder.Connect(supervisor.GetOutputPort("enable"), controller.GetInputPort("enable"))
+    enable = supervisor.GetOutputPort("enable")
+    measured = builder.AddNamedSystem(
+        "controller_inputs", ControllerInputs(controller.period, rp.equilibrium_tilt, rp.r))
+    builder.Connect(odometry.get_output_port(), measured.GetInputPort("wheel"))
+    builder.Connect(tilt.GetOutputPort("tilt"), measured.GetInputPort("tilt"))
+    builder.Connect(inputs["command"].get_output_port(), measured.GetInputPort("command"))
+    builder.Connect(enable, measured.GetInputPort("enable"))
+    law = builder.AddNamedSystem("controller", controller.make_law())
+    builder.Connect(measured.GetOutputPort("y"), law.GetInputPort("y"))
+    if law.HasInputPort("command"):
+        builder.Connect(inputs["command"].get_output_port(), law.GetInputPort("command"))
+    if law.HasInputPort("enable"):
+        builder.Connect(enable, law.GetInputPort("enable"))
+    delay = builder.AddNamedSystem("compute_delay",
+                                   ControlDelay(controller.delay_samples, controller.period))
+    builder.Connect(law.GetOutputPort("wheel_speed_ref"), delay.GetInputPort("u"))
+    builder.Connect(enable, delay.GetInputPort("enable"))
 
     # Per-wheel speed references: u -+ yaw_rate * track / (2 r) (left wheel on +y).
     mux = builder.AddNamedSystem("speed_ref_mux", Multiplexer([1, 4]))
-    builder.Connect(controller.GetOutputPort("wheel_speed_ref"), mux.get_input_port(0))
+    builder.Connect(delay.GetOutputPort("wheel_speed_ref"), mux.get_input_port(0))
     builder.Connect(inputs["command"].get_output_port(), mux.get_input_port(1))
     yaw = rp.track_width / (2 * rp.r)
     mixer = builder.AddNamedSystem("speed_ref_mixer", MatrixGain(np.array(
@@ -134,9 +147,9 @@ def make_firmware(params: Params, gains, pi_gains: tuple[float, float]) -> Firmw
 
     builder.ExportOutput(pi.GetOutputPort("motor_voltage"), "motor_voltage")
     builder.ExportOutput(supervisor.GetOutputPort("status"), "status")
-    builder.ExportOutput(controller.GetOutputPort("estimated_state"), "estimated_state")
+    builder.ExportOutput(measured.GetOutputPort("estimated_state"), "estimated_state")
     builder.ExportOutput(tilt.GetOutputPort("tilt"), "tilt")
-    builder.ExportOutput(controller.GetOutputPort("wheel_speed_ref"), "wheel_speed_ref")
+    builder.ExportOutput(delay.GetOutputPort("wheel_speed_ref"), "wheel_speed_ref")
     diagram = builder.Build()
     diagram.set_name("edubal_firmware")
-    return Firmware(diagram, gains, pi_gains)
+    return Firmware(diagram, controller, pi_gains)

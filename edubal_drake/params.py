@@ -40,8 +40,6 @@ __all__ = [
     "SupervisorParams",
     "SensorParams",
     "BatteryParams",
-    "ControllerConfig",
-    "load_controller",
 ]
 
 
@@ -414,94 +412,6 @@ class Params:
         with (``G_EM = gain / (tau s + 1)`` of a free wheel, paper Eq. 5).
         """
         return (self.robot.wheel_inertia + self.motor.reflected_inertia) / self.motor.tau
-
-
-@dc.dataclass
-class ControllerConfig:
-    """A state-feedback controller for the firmware, from a controller YAML file::
-
-        controller: {type: lqr4, K: [-0.1, -2.04, -90.23, -14.97], rate_hz: 200, delay_samples: 1}
-
-    Attributes
-    ----------
-    type : str
-        ``"lqr4"`` (full state, paper Sec. 3.2) or ``"lqr3_siso"`` (3-state
-        LQR with the P position loop, Sec. 3.1).
-    K : list of float
-        Feedback gains (u = -K x, the paper's convention). Empty: designed
-        from the paper's weights (see ``design``). Given gains are used as
-        they are at the sample rate (a continuous design sampled by ZOH is an
-        approximation valid for rate_hz much above the loop bandwidth).
-    kp_position : float
-        P gain of the position loop [rad/m] (``lqr3_siso``; paper Fig. 5: 0.58).
-    rate_hz : float
-        Controller sample rate [Hz].
-    delay_samples : int
-        0, or 1 for a one-sample compute delay.
-    design : str
-        When ``K`` is empty: ``"dlqr"`` (discrete LQR of the ZOH-sampled model,
-        delay-augmented when delay_samples is 1) or ``"continuous"`` (the
-        paper's continuous gains, sampled).
-    """
-
-    type: str = "lqr4"
-    K: typing.List[float] = dc.field(default_factory=list)
-    kp_position: float = 0.58
-    rate_hz: float = 200.0
-    delay_samples: int = 0
-    design: str = "dlqr"
-
-    def validate(self) -> "ControllerConfig":
-        """Check the configuration; raise :class:`ParamsError` naming the key."""
-        if self.type not in ("lqr4", "lqr3_siso"):
-            raise ParamsError(f"controller.type: got {self.type!r}, use 'lqr4' or 'lqr3_siso'")
-        if self.design not in ("dlqr", "continuous"):
-            raise ParamsError(f"controller.design: got {self.design!r}, use 'dlqr' or 'continuous'")
-        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise ParamsError(f"controller.rate_hz: got {self.rate_hz}, must be > 0")
-        if self.delay_samples not in (0, 1):
-            raise ParamsError(f"controller.delay_samples: got {self.delay_samples}, use 0 or 1")
-        if not math.isfinite(self.kp_position):
-            raise ParamsError("controller.kp_position: expected a finite number")
-        if self.K:
-            n = 4 if self.type == "lqr4" else 3
-            if len(self.K) not in (n, n + 1) or not all(math.isfinite(k) for k in self.K):
-                raise ParamsError(f"controller.K: {self.type} needs {n} finite gains "
-                                  f"({n + 1} with the delayed input), got {self.K}")
-            if len(self.K) == n + 1 and self.delay_samples != 1:
-                raise ParamsError(f"controller.K: {n + 1} gains include the delayed input; "
-                                  "set delay_samples: 1")
-        return self
-
-
-@dc.dataclass
-class ControllerFile:
-    """The top level of a controller YAML file."""
-
-    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
-
-
-def load_controller(path: typing.Union[str, Path, None] = None,
-                    text: typing.Optional[str] = None) -> ControllerConfig:
-    """Load a :class:`ControllerConfig` from a YAML file (or ``text``); ``None`` gives the default."""
-    from pydrake.common.yaml import yaml_load_typed
-
-    if path is None and text is None:
-        return ControllerConfig().validate()
-    source = "<string>" if path is None else str(path)
-    if text is None:
-        text = read_yaml_file(path, "controller file", "check the --controller path")
-    data = _safe_yaml(text, source)
-    try:
-        _check_against_schema(data, ControllerFile, "")
-    except ParamsError as err:
-        raise ParamsError(f"{source}: {err}") from None
-    loaded = yaml_load_typed(schema=ControllerFile, data=yaml.safe_dump(data),
-                             defaults=ControllerFile())
-    try:
-        return loaded.controller.validate()
-    except ParamsError as err:
-        raise ParamsError(f"{source}: {err}") from None
 
 
 # --------------------------------------------------------------------------

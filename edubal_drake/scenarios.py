@@ -36,7 +36,8 @@ from typing import Callable
 import numpy as np
 
 from .closed_loop import SimulationResult, build_closed_loop, simulate
-from .params import ControllerConfig, Params, copy_params
+from .controllers import ControllerBase, DesignedController, Lqr
+from .params import Params, copy_params
 from .station import StationOptions
 
 __all__ = ["Check", "Scenario", "ScenarioRun", "SCENARIOS", "get_scenario", "run_scenario"]
@@ -65,18 +66,19 @@ class Scenario:
         Default simulated time [s].
     configure : callable(Params) -> None
         Adjusts a copy of the user's parameters for the scenario.
-    controller : ControllerConfig
+    controller : controller configuration
         Default controller (a user's controller file replaces it).
     station : callable(Params) -> StationOptions
     commands : list of (t, [theta_ref, position_ref, velocity_ref, yaw_rate])
-    checks : callable(SimulationResult, Params, ControllerConfig) -> list of Check
+    checks : callable(SimulationResult, Params, DesignedController) -> list of Check
+        Checks that compare with a linear model use the ideal loop of the controller that ran.
     """
 
     name: str
     description: str
     duration: float
     configure: Callable
-    controller: ControllerConfig
+    controller: ControllerBase
     station: Callable
     checks: Callable
     commands: list = field(default_factory=list)
@@ -90,7 +92,7 @@ class ScenarioRun:
     result: SimulationResult
     checks: list
     params: Params
-    controller: ControllerConfig
+    controller: DesignedController
 
     @property
     def passed(self) -> bool:
@@ -145,24 +147,20 @@ def _motors_off_after(result: SimulationResult, t: float) -> bool:
 FIG7_X0_DEG = (-55.0, 0.0, 5.0, 0.0)
 
 
-def _linear_prediction(params: Params, x0: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """States of the paper's linear closed loop A - B K_LQR4 from x0 (paper coordinates)."""
-    from scipy.linalg import expm
+def _linear_prediction(params: Params, controller: DesignedController, x0: np.ndarray,
+                       t: np.ndarray, command=None) -> np.ndarray:
+    """States of the ideal linear loop of ``controller`` from x0 (paper coordinates)."""
+    from .analysis.as_run import ideal_model
 
-    from .analysis.design import design_lqr4
-    from .analysis.linearize import linearize_servo_plant
-
-    model = linearize_servo_plant(params)
-    Acl = model.A - model.B @ design_lqr4(model)
-    return np.array([expm(Acl * ti) @ x0 for ti in t])
+    return ideal_model(params, controller).response(x0, t, command)
 
 
-def _checks_fig7(result: SimulationResult, params: Params, _c) -> list[Check]:
+def _checks_fig7(result: SimulationResult, params: Params, controller) -> list[Check]:
     phi = result.get("phi_left")
     theta = _theta_dev(result, params)
     t = result.time
     x0 = np.radians(FIG7_X0_DEG)
-    linear = _linear_prediction(params, x0, t)
+    linear = _linear_prediction(params, controller, x0, t)
     t_peak_lin = t[np.argmax(linear[:, 0])]
     t_peak = t[np.argmax(phi)]
     late = t > 1.5
@@ -187,24 +185,16 @@ SISO_STEP_M = 0.2
 SISO_STEP_TIME = 1.0
 
 
-def _checks_siso(result: SimulationResult, params: Params, controller: ControllerConfig):
-    import control
-
-    from .analysis.design import design_lqr3, siso_plant
-    from .analysis.linearize import linearize_servo_plant
-
+def _checks_siso(result: SimulationResult, params: Params, controller: DesignedController):
     t = result.time
     after = t >= SISO_STEP_TIME
     if after.sum() < 2:
         return [Check("the step is applied", False, "the run ends before the step; simulate longer")]
     # Axle position relative to the start: p = r (phi + theta), as the paper's output.
     p = result.get("x") - result.get("x")[0]
-    model = linearize_servo_plant(params)
-    G = siso_plant(model, design_lqr3(model))
-    kp = controller.kp_position
-    loop = control.feedback(kp * G, 1)
     tl = t[t >= SISO_STEP_TIME] - SISO_STEP_TIME
-    predicted = SISO_STEP_M * np.squeeze(control.step_response(loop, T=tl).outputs)
+    states = _linear_prediction(params, controller, np.zeros(4), tl, [0.0, SISO_STEP_M, 0.0, 0.0])
+    predicted = params.robot.r * (states[:, 0] + states[:, 2])
     undershoot = -np.min(p[after])
     undershoot_lin = -np.min(predicted)
     final = p[-1]
@@ -367,7 +357,7 @@ BUMPS = [(0.3, 0.002, 0.2), (0.8, 0.002, 0.2)]  # (x, height, length) [m]
 UNEVEN_SPEED = 0.3
 
 
-def _checks_uneven(result: SimulationResult, params: Params, controller: ControllerConfig):
+def _checks_uneven(result: SimulationResult, params: Params, controller: DesignedController):
     theta = _theta_dev(result, params)
     # Reference: the same drive on a flat floor.
     reference = _simulate(SCENARIOS["uneven"], params, controller, float(result.time[-1]), None,
@@ -438,7 +428,7 @@ def limit_cycle(result: SimulationResult, t_from: float) -> tuple[float, float]:
     return float(np.sqrt(np.mean(oscillation**2))), float(freqs[np.argmax(spectrum)])
 
 
-def _checks_backlash(result: SimulationResult, params: Params, controller: ControllerConfig):
+def _checks_backlash(result: SimulationResult, params: Params, controller: DesignedController):
     # Reference: the same run without backlash.
     ref_params = copy_params(params)
     ref_params.motor.backlash_deg = 0.0
@@ -479,37 +469,37 @@ def _backlash_1deg(p: Params) -> None:
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
     Scenario("paper-fig7", "LQR 4-state recovers from x0 = (-55 deg, 0, 5 deg, 0) (paper Fig. 7)",
-             12.0, _chain(_armed, _no_backlash), ControllerConfig(type="lqr4"),
+             12.0, _chain(_armed, _no_backlash), Lqr(type="lqr4"),
              lambda p: StationOptions(plant="rolling",
                                       initial_theta=p.robot.equilibrium_tilt + math.radians(FIG7_X0_DEG[2]),
                                       initial_phi=math.radians(FIG7_X0_DEG[0])),
              _checks_fig7),
     Scenario("siso-step", "P position loop (Kp = 0.58) on the 3-state LQR: 0.2 m step (Sec. 3.1)",
-             10.0, _armed, ControllerConfig(type="lqr3_siso"),
+             10.0, _armed, Lqr(type="lqr3_siso"),
              lambda p: StationOptions(plant="rolling"), _checks_siso,
              commands=[(0.0, [0, 0, 0, 0]), (SISO_STEP_TIME, [0, SISO_STEP_M, 0, 0])]),
     Scenario("push", "a 4 N push for 0.1 s at 12 cm while balancing (LQR 4-state)",
-             5.0, _armed, ControllerConfig(type="lqr4"),
+             5.0, _armed, Lqr(type="lqr4"),
              lambda p: StationOptions(plant="rolling", disturbance=_push), _checks_push),
     Scenario("fall", "a 15 N shove topples the robot: the angle limiter trips, motors stay off",
-             2.5, _armed, ControllerConfig(type="lqr4"),
+             2.5, _armed, Lqr(type="lqr4"),
              lambda p: StationOptions(plant="contact", disturbance=_shove), _checks_fall),
     Scenario("pickup", "lifted by a hand while balancing: the slip monitor trips (contact model)",
-             5.0, _armed, ControllerConfig(type="lqr4"),
+             5.0, _armed, Lqr(type="lqr4"),
              lambda p: StationOptions(plant="contact", disturbance=_Hand(p)), _checks_pickup),
     Scenario("slippery", "a 1 m/s drive command on a slippery floor (mu 0.1): the slip monitor trips",
-             3.0, _armed, ControllerConfig(type="lqr4"),
+             3.0, _armed, Lqr(type="lqr4"),
              lambda p: StationOptions(plant="contact", friction=SLIPPERY_MU), _checks_slippery,
              commands=[(0.0, [0, 0, 0, 0]), (DRIVE_TIME, [0, 0, DRIVE_SPEED, 0])]),
     Scenario("uneven", "driving at 0.3 m/s over two 2 mm bumps (contact model)",
-             5.5, _armed, ControllerConfig(type="lqr4"),
+             5.5, _armed, Lqr(type="lqr4"),
              lambda p: StationOptions(plant="contact", bumps=list(BUMPS)), _checks_uneven,
              commands=[(0.0, [0, 0, 0, 0]), (0.5, [0, 0, UNEVEN_SPEED, 0])]),
     Scenario("low-battery", "a nearly empty battery: warning, then cut-off",
-             8.0, _chain(_armed, _configure_low_battery), ControllerConfig(type="lqr4"),
+             8.0, _chain(_armed, _configure_low_battery), Lqr(type="lqr4"),
              lambda p: StationOptions(plant="rolling"), _checks_low_battery),
     Scenario("backlash", "1 deg gearbox backlash while balancing: a limit cycle",
-             6.0, _chain(_armed, _backlash_1deg), ControllerConfig(type="lqr4"),
+             6.0, _chain(_armed, _backlash_1deg), Lqr(type="lqr4"),
              lambda p: StationOptions(plant="rolling"), _checks_backlash),
 ]}
 
@@ -522,7 +512,7 @@ def get_scenario(name: str) -> Scenario:
         raise ValueError(f"scenario: unknown {name!r}; choose one of {', '.join(SCENARIOS)}") from None
 
 
-def _simulate(scenario: Scenario, params: Params, controller: ControllerConfig, duration: float,
+def _simulate(scenario: Scenario, params: Params, controller: DesignedController, duration: float,
               meshcat, **station_changes) -> SimulationResult:
     """Simulate ``scenario``; ``station_changes`` override its station options (references)."""
     options = dc.replace(scenario.station(params), meshcat=meshcat, **station_changes)
@@ -530,7 +520,7 @@ def _simulate(scenario: Scenario, params: Params, controller: ControllerConfig, 
     return simulate(loop, duration, meshcat=meshcat)
 
 
-def run_scenario(name: str, params: Params | None = None, controller: ControllerConfig | None = None,
+def run_scenario(name: str, params: Params | None = None, controller=None,
                  duration: float | None = None, meshcat=None) -> ScenarioRun:
     """Run a scenario and judge it.
 
@@ -540,9 +530,9 @@ def run_scenario(name: str, params: Params | None = None, controller: Controller
         A key of :data:`SCENARIOS`.
     params : Params, optional
         Base parameters (the scenario adjusts a copy).
-    controller : ControllerConfig, optional
-        Replaces the scenario's controller (its type must fit the scenario's
-        checks: ``siso-step`` needs ``lqr3_siso``).
+    controller : controller configuration, DesignedController or python-control system, optional
+        Replaces the scenario's controller (any type; the checks that compare
+        with a linear model use this controller's ideal loop).
     duration : float, optional
         Simulated time [s] (default: the scenario's).
     meshcat : Meshcat, optional
@@ -552,6 +542,8 @@ def run_scenario(name: str, params: Params | None = None, controller: Controller
     params = copy_params(params or Params())
     scenario.configure(params)
     params.validate()
-    controller = controller or scenario.controller
-    result = _simulate(scenario, params, controller, duration or scenario.duration, meshcat)
-    return ScenarioRun(scenario, result, scenario.checks(result, params, controller), params, controller)
+    from .controllers import design_controller
+
+    designed = design_controller(controller or scenario.controller, params)
+    result = _simulate(scenario, params, designed, duration or scenario.duration, meshcat)
+    return ScenarioRun(scenario, result, scenario.checks(result, params, designed), params, designed)

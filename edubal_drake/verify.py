@@ -1,7 +1,9 @@
 """``edubal verify``: a controller and its requirements -> pass/fail checks and a report.
 
-A SPEC (YAML) names the controller, the parameters and their uncertainty,
-and the requirements::
+A SPEC (YAML) names the controller (any type of :mod:`edubal_drake.controllers`:
+``lqr``/``lqr4``/``lqr3_siso``, ``state_feedback``, ``state_space``,
+``transfer_function``, ``pid``, ``observer``, ``python``), the parameters and
+their uncertainty, and the requirements::
 
     name: paper-lqr4
     controller: {type: lqr4, rate_hz: 200, delay_samples: 1}
@@ -16,7 +18,7 @@ and the requirements::
       phase_margin_deg: {min: 30, at: [plant_input, "sensor:theta"], model: ideal}
       delay_margin_samples: 1        # extra delay tolerated, in controller samples
       disk_margin: 0.3
-      multiloop_disk_margin: 0.1     # ideal model only
+      multiloop_disk_margin: 0.1     # both models, all four controller inputs at once
       disk_skew: 0.0                 # 0 balanced, 1 sensitivity S, -1 complementary T
       stable_over_box: true          # worst-case search over the uncertainty box
       min_stability_probability: 0.99
@@ -32,17 +34,20 @@ the controller and its delay). A margin requirement is a number (it applies
 to every loop-breaking point of the as-run model) or a mapping ``{min, at,
 model}`` (``at``: a list of points, default all; ``model``: ``as_run``,
 ``ideal`` or ``both``); each point and model is one :class:`Requirement`
-check. Points: ``plant_input``, ``controller_output`` (as-run only) and
-``sensor:phi``, ``sensor:phi_dot``, ``sensor:theta``, ``sensor:theta_dot``.
+check. Points: ``plant_input``, ``controller_output`` and ``sensor:phi``,
+``sensor:phi_dot``, ``sensor:theta``, ``sensor:theta_dot`` (the four signals
+the controller reads). The robustness checks (worst case, Monte Carlo, map)
+use the ideal model with the controller's linear law and delay.
 Every requirement becomes one :class:`Requirement` check; the report lists the
 value, the limit and the verdict, in Markdown, HTML (with figures), JSON
 and JUnit XML. Exit codes of the CLI: 0 all pass, 1 any fails, 2 bad input.
 
 The region of attraction (``analysis.roa``) is certified for the
 continuous-time nonlinear loop (a delay-augmented gain replaced by its
-continuous equivalent); ``min_certified_tilt_deg`` holds when the certified
-tilt from rest reaches the limit and every simulated sample of the certified
-set converges.
+continuous equivalent), for static state feedback only (a dynamic law is
+reported as not checked, and fails); ``min_certified_tilt_deg`` holds when
+the certified tilt from rest reaches the limit and every simulated sample of
+the certified set converges.
 
 No ``from __future__ import annotations`` here: Drake's YAML loader reads the
 spec dataclasses' field types at run time.
@@ -62,7 +67,7 @@ import numpy as np
 import yaml
 
 from .jsonout import strict_json
-from .params import ControllerConfig, Params, ParamsError
+from .params import Params, ParamsError
 
 __all__ = ["Spec", "load_spec", "run_verification", "VerificationResult", "Requirement",
            "DEFAULT_SPEC"]
@@ -108,10 +113,14 @@ class Requirements:
 
 @dc.dataclass
 class Spec:
-    """A verification specification (see the module docstring)."""
+    """A verification specification (see the module docstring).
+
+    ``controller`` (any type of :mod:`edubal_drake.controllers`) is an
+    attribute set by :func:`load_spec`, not a field: the controller union is
+    loaded by its own typed loader.
+    """
 
     name: str = "controller"
-    controller: ControllerConfig = dc.field(default_factory=ControllerConfig)
     params: typing.Dict[str, typing.Dict[str, typing.Any]] = dc.field(default_factory=dict)
     uncertainty: typing.List[UncertainSpec] = dc.field(default_factory=list)
     monte_carlo: MonteCarloSpec = dc.field(default_factory=MonteCarloSpec)
@@ -156,8 +165,8 @@ MARGIN_KEYS = {
 MODELS = ("as_run", "ideal")
 _POINTS = {"as_run": ("plant input", "controller output", "sensor phi", "sensor phi_dot",
                       "sensor theta", "sensor theta_dot"),
-           "ideal": ("plant input", "sensor phi", "sensor phi_dot", "sensor theta",
-                     "sensor theta_dot")}
+           "ideal": ("plant input", "controller output", "sensor phi", "sensor phi_dot",
+                     "sensor theta", "sensor theta_dot")}
 
 
 @dc.dataclass
@@ -239,7 +248,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     if not isinstance(data, dict):
         raise ParamsError(f"{source}: expected a mapping at the top level")
     params_data = data.get("params", {}) or {}
-    rest = {k: v for k, v in data.items() if k != "params"}
+    controller_data = data.get("controller", {}) or {}
+    rest = {k: v for k, v in data.items() if k not in ("params", "controller")}
     # Margin requirements may be mappings {min, at, model}: parsed here, not by the typed loader.
     mappings = {}
     if isinstance(rest.get("requirements"), dict):
@@ -255,16 +265,19 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         raise ParamsError(f"{source}: {err}") from None
     spec = yaml_load_typed(schema=Spec, data=yaml.safe_dump(rest), defaults=Spec())
     spec.params = params_data
+    spec.name = _check_name(spec.name, source)
     # Not a dataclass field (the typed loader would accept it as a YAML key): the mapping
     # forms of the margin requirements, read by margin_requirements().
     spec.margin_mappings = mappings
     try:
         from .analysis.as_run import samples_per_frame
+        from .controllers import controller_from_data
 
         margin_requirements(spec)
-        spec.controller.validate()
+        base_dir = Path(path).resolve().parent if path is not None else Path.cwd()
+        spec.controller = controller_from_data(controller_data, "controller", base_dir)
         try:
-            samples_per_frame(_build_params(spec), 1.0 / spec.controller.rate_hz)
+            samples_per_frame(_build_params(spec), spec.controller.period)
         except ValueError as err:
             raise ParamsError(str(err)) from None
         _uncertain(spec)
@@ -287,6 +300,16 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
     return spec
+
+
+def _check_name(name: str, source: str) -> str:
+    """A spec name is a file stem: letters, digits, '-', '_' and '.', never a path."""
+    import re
+
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", str(name)) or ".." in str(name):
+        raise ParamsError(f"{source}: name: got {name!r}; use 1-64 letters, digits, '-', '_' or '.' "
+                          "(it names the report files)")
+    return str(name)
 
 
 def _build_params(spec: Spec) -> Params:
@@ -363,7 +386,7 @@ class VerificationResult:
                  f"**{'PASS' if self.passed else 'FAIL'}**: "
                  f"{sum(r.passed for r in self.requirements)} of {len(self.requirements)} "
                  "requirements hold.", "",
-                 f"Controller: `{json.dumps(dc.asdict(self.spec.controller))}`", "",
+                 f"Controller: `{json.dumps(strict_json(dc.asdict(self.spec.controller)))}`", "",
                  "| requirement | value | limit | verdict | detail |", "|---|---|---|---|---|"]
         for r in self.requirements:
             lines.append(f"| {r.name} | {r.value} | {r.limit} | {'pass' if r.passed else '**FAIL**'} "
@@ -377,9 +400,11 @@ class VerificationResult:
                                                 _MARGIN_COLUMNS) + " |",
                       "|---" * (1 + 2 * len(_MARGIN_COLUMNS)) + "|"]
             lines += ["| " + " | ".join(row) + " |" for row in self.margin_table()]
-            dm = margins.get("ideal", {}).get("multiloop_disk_margin")
-            if dm is not None:
-                lines.append(f"\nMulti-loop disk margin, ideal model (D-scaled bound): {dm:.3f}")
+            for m in MODELS:
+                dm = margins.get(m, {}).get("multiloop_disk_margin")
+                if dm is not None:
+                    lines.append(f"\nMulti-loop disk margin, {m} model (D-scaled bound, all four "
+                                 f"controller inputs at once): {dm:.3f}")
         for title, name in self.figures.items():
             lines += ["", f"![{title}]({name})"]
         return "\n".join(lines) + "\n"
@@ -459,26 +484,25 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     ``executor`` (any ``concurrent.futures.Executor``, e.g. a Dask client's)
     runs the Monte Carlo chunks.
     """
-    from .analysis.as_run import as_run_model
-    from .analysis.design import controller_gains, equivalent_state_feedback
-    from .analysis.linearize import linearize_servo_plant
-    from .analysis.margins import analyse_as_run_margins, analyse_margins
+    from .analysis.as_run import as_run_model, ideal_model
+    from .analysis.margins import IDEAL_POINTS, analyse_as_run_margins, analyse_model_margins
     from .analysis.robustness import monte_carlo, worst_case
+    from .controllers import design_controller
 
     params = _build_params(spec)
-    ctrl = spec.controller
     req = spec.requirements
-    model = linearize_servo_plant(params)
-    gains = controller_gains(ctrl, model)
-    K = equivalent_state_feedback(gains, params.robot.r)
+    designed = design_controller(spec.controller, params)
+    law = designed.linear_law()
     checks: list[Requirement] = []
-    data: dict = {"gains": gains.K.tolist(), "equivalent_state_feedback": K.tolist()}
+    data: dict = {"controller": _controller_data(designed)}
 
     start = time.perf_counter()
-    as_run = as_run_model(params, gains)
+    as_run = as_run_model(params, designed)
+    ideal = ideal_model(params, designed)
     reports = {
-        "ideal": analyse_margins(model, K, gains.period, gains.delay_samples, skew=req.disk_skew),
-        "as_run": analyse_as_run_margins(as_run, gains, skew=req.disk_skew),
+        "ideal": analyse_model_margins(ideal, req.disk_skew, IDEAL_POINTS, "ideal", designed.period,
+                                       designed.delay_samples),
+        "as_run": analyse_as_run_margins(as_run, designed, skew=req.disk_skew),
     }
     t_margins = time.perf_counter() - start
     data["margins"] = {name: report.to_dict() for name, report in reports.items()}
@@ -496,26 +520,27 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
             report = reports[name]
             for point in (mr.points or [lp.loop for lp in report.loops]):
                 loop = report.loop(point)
-                value = value_of(loop, gains.period)
+                value = value_of(loop, designed.period)
                 ok = stable[name] and loop.stable and value >= mr.minimum
                 checks.append(Requirement(
                     f"{label} [{name}, {point}]", _fmt(value, unit), f">= {mr.minimum:g}{unit}",
                     bool(ok), f"{name} model, loop broken at {point}"
                     + ("" if stable[name] else "; the nominal loop is unstable")))
     if req.multiloop_disk_margin is not None:
-        dm = reports["ideal"].multiloop_disk_margin
-        checks.append(Requirement(
-            "multi-loop disk margin [ideal, all measured states]", _fmt(dm), 
-            f">= {req.multiloop_disk_margin:g}", bool(stable["ideal"] and dm >= req.multiloop_disk_margin),
-            "D-scaled bound, every measured state perturbed at once; not computed for the as-run "
-            "model"))
+        for name in MODELS:
+            dm = reports[name].multiloop_disk_margin
+            checks.append(Requirement(
+                f"multi-loop disk margin [{name}, all four controller inputs]", _fmt(dm),
+                f">= {req.multiloop_disk_margin:g}",
+                bool(stable[name] and dm >= req.multiloop_disk_margin),
+                f"{name} model; D-scaled bound, phi, phi_dot, theta, theta_dot perturbed at once"))
 
     uncertain = _uncertain(spec)
-    rate = 1.0 / gains.period
+    rate = 1.0 / designed.period
     if req.stable_over_box:
         start = time.perf_counter()
-        wc = worst_case(params, uncertain, K, rate,
-                        gains.delay_samples, seed=spec.monte_carlo.seed)
+        wc = worst_case(params, uncertain, law, rate,
+                        designed.delay_samples, seed=spec.monte_carlo.seed)
         data["worst_case"] = {"values": wc.values, "measure": wc.measure,
                               "evaluations": wc.evaluations}
         checks.append(Requirement(
@@ -527,8 +552,8 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     mc = None
     if req.min_stability_probability is not None or (uncertain and out is not None):
         start = time.perf_counter()
-        mc = monte_carlo(params, uncertain, K,
-                         spec.monte_carlo.samples, spec.monte_carlo.seed, rate, gains.delay_samples,
+        mc = monte_carlo(params, uncertain, law,
+                         spec.monte_carlo.samples, spec.monte_carlo.seed, rate, designed.delay_samples,
                          executor=executor, margin_samples=200 if out is not None else 0)
         lo, hi = mc.confidence_interval()
         data["monte_carlo"] = {"samples": mc.n, "seed": mc.seed,
@@ -545,14 +570,14 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
 
     roa_check = None
     if req.min_certified_tilt_deg is not None:
-        roa_check = _roa_requirement(spec, params, K, checks, data)
+        roa_check = _roa_requirement(spec, params, designed, checks, data)
 
     if req.scenarios:
         from .scenarios import run_scenario
 
         for name in req.scenarios:
             start = time.perf_counter()
-            run = run_scenario(name, params, ctrl)
+            run = run_scenario(name, params, designed)
             failed = [c for c in run.checks if not c.passed]
             checks.append(Requirement(
                 f"scenario {name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
@@ -561,21 +586,37 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
 
     result = VerificationResult(spec, checks, data)
     if out is not None:
-        from .analysis.margins import ideal_loops
-
-        nyquist = {"ideal model, plant input u": ideal_loops(model, K, gains.period,
-                                                             gains.delay_samples)[0],
-                   "as-run model, controller output u": as_run.broken("controller output")}
-        result.figures = _figures(result, nyquist, K, gains, mc, params, out, roa_check)
+        nyquist = {"ideal model": ideal.broken("controller output"),
+                   "as-run model": as_run.broken("controller output")}
+        result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
     return result
 
 
-def _roa_requirement(spec: Spec, params: Params, K: np.ndarray, checks: list, data: dict):
+def _controller_data(designed) -> dict:
+    """What the report says about the controller: its type, rate, delay and linear law."""
+    law = designed.linear_law()
+    return {"type": designed.kind, "period": designed.period,
+            "delay_samples": designed.delay_samples, "states": law.states,
+            "law": {name: getattr(law, name).tolist() for name in "ABCD"},
+            "state_feedback": None if designed.state_feedback is None
+            else designed.state_feedback.tolist(),
+            "info": {k: v for k, v in designed.info.items()
+                     if isinstance(v, (str, int, float, list, type(None)))}}
+
+
+def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
     """The certified region of attraction and its confirmation by simulation."""
     from .analysis.roa import certify_roa, check_roa
 
     limit = spec.requirements.min_certified_tilt_deg
     start = time.perf_counter()
+    K = designed.state_feedback
+    if K is None:
+        checks.append(Requirement(
+            "certified tilt (region of attraction, SOS) [ideal]", "not checked", f">= {limit:g} deg",
+            False, f"the SOS certificate covers static state feedback only; a {designed.kind} "
+            "controller with dynamics was not checked (a requirement that is not checked fails)", 0.0))
+        return None
     try:
         cert = certify_roa(params, K, saturation=spec.roa.saturation)
     except (RuntimeError, ValueError) as err:
@@ -599,7 +640,7 @@ def _roa_requirement(spec: Spec, params: Params, K: np.ndarray, checks: list, da
     return check
 
 
-def _figures(result, nyquist: dict, K, gains, mc, params, out: Path, roa_check=None) -> dict:
+def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_check=None) -> dict:
     """Nyquist, Monte Carlo margin histograms, stability map, region-of-attraction slice."""
     import matplotlib
 
@@ -624,7 +665,7 @@ def _figures(result, nyquist: dict, K, gains, mc, params, out: Path, roa_check=N
     ax.set_xlabel("Re L [-]")
     ax.set_ylabel("Im L [-]")
     ax.set_title(f"{name}: Nyquist of the loop broken at the wheel-speed reference u "
-                 f"({1 / gains.period:g} Hz, delay {gains.delay_samples})", fontsize=9)
+                 f"({1 / designed.period:g} Hz, delay {designed.delay_samples})", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -649,8 +690,8 @@ def _figures(result, nyquist: dict, K, gains, mc, params, out: Path, roa_check=N
         figures["Margin distributions (Monte Carlo)"] = f"{name}_margin_histograms.png"
 
     xs, ys, m = stability_map(params, Uncertain("robot.l", 0.02, 0.3),
-                              Uncertain("servo.t_em", 0.02, 0.5), K, 1 / gains.period,
-                              gains.delay_samples, points=90)
+                              Uncertain("servo.t_em", 0.02, 0.5), law, 1 / designed.period,
+                              designed.delay_samples, points=90)
     from matplotlib.colors import TwoSlopeNorm
 
     fig, ax = plt.subplots(figsize=(6, 4.5))

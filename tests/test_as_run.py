@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from edubal_drake.analysis.as_run import as_run_model
-from edubal_drake.analysis.design import controller_gains
 from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.margins import analyse_as_run_margins, broken_loop_margins
-from edubal_drake.params import ControllerConfig, Params, copy_params
+from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.params import Params, copy_params
 
 #: Off at the equilibrium, so off for the small-signal comparison.
 QUIET = {"motor.backlash_deg": 0.0, "sensors.accel_noise_std": 0.0, "sensors.gyro_noise_std": 0.0,
@@ -68,7 +68,7 @@ def _linear_tilt_response(model, tilt, frames):
 def test_small_signal_response_matches_the_full_diagram():
     """1 deg initial tilt: theta and phi of the lifted model within 5 % RMS of Drake's diagram."""
     params = _quiet_params()
-    gains = controller_gains(PAPER_LQR, linearize_servo_plant(params))
+    gains = design_controller(PAPER_LQR, params)
     model = as_run_model(params, gains)
     tilt = math.radians(1.0)
     t_lin, xs = _linear_tilt_response(model, tilt, 400)
@@ -86,14 +86,14 @@ def test_gain_margins_confirmed_by_simulation(cut, edge):
     The controller output is scaled through the gains (u = -K x, the paper's continuous LQR),
     the plant input by a gain on the voltage."""
     params = _quiet_params(**{"motor.voltage_limit": 1e4})
-    gains = controller_gains(PAPER_LQR, linearize_servo_plant(params))
+    gains = design_controller(PAPER_LQR, params)
     m = broken_loop_margins(as_run_model(params, gains).broken(cut))
     k = m.gain_margin_lower if edge == "lower" else m.gain_margin_upper
     inside, outside = (1.05 * k, 0.95 * k) if edge == "lower" else (0.95 * k, 1.05 * k)
     growth = {}
     for label, scale in (("inside", inside), ("outside", outside)):
         if cut == "controller output":
-            run = _simulate_tilt(params, PAPER_LQR, math.radians(0.5), 2.0, K=scale * gains.K)
+            run = _simulate_tilt(params, PAPER_LQR, math.radians(0.5), 2.0, K=scale * gains.state_feedback)
         else:
             run = _simulate_tilt(params, PAPER_LQR, math.radians(0.5), 2.0, gain=scale)
         growth[label] = _oscillation_growth(run, params)
@@ -113,9 +113,9 @@ def test_margin_engine_matches_python_control_on_a_siso_loop(period):
 
     params = Params()
     model = linearize_servo_plant(params)
-    gains = controller_gains(PAPER_LQR, model)
+    gains = design_controller(PAPER_LQR, params)
     delay = 1 if period else 0
-    loop = ideal_loops(model, gains.K, period, delay)[0]
+    loop = ideal_loops(model, gains.state_feedback, period, delay)[0]
     m = broken_loop_margins(loop)
     L = control.ss(loop.A, loop.B, -loop.C, -loop.D, loop.dt or 0)
     top = math.pi / loop.dt if loop.dt else 1e4
@@ -151,17 +151,17 @@ def test_delay_margin_in_samples_by_explicit_delay():
 
     params = Params()
     model = linearize_servo_plant(params)
-    gains = controller_gains(PAPER_LQR, model)
+    gains = design_controller(PAPER_LQR, params)
     from edubal_drake.analysis.margins import analyse_margins
 
-    d = int(analyse_margins(model, gains.K, gains.period, 1).loops[0].delay_margin_samples)
+    d = int(analyse_margins(model, gains.state_feedback, gains.period, 1).loops[0].delay_margin_samples)
 
     def stable_with(extra):
         Ad, Bd = zoh_discretize(model.A, model.B, gains.period)
         for _ in range(1 + extra):
             Ad, Bd = delay_augment(Ad, Bd)
         K = np.zeros((1, Ad.shape[0]))
-        K[0, :4] = gains.K
+        K[0, :4] = gains.state_feedback
         return np.max(np.abs(np.linalg.eigvals(Ad - Bd @ K))) < 1
 
     assert stable_with(d) and not stable_with(d + 1)
@@ -173,14 +173,14 @@ def test_paper_lqr_as_run_margins_against_the_ideal_model():
     wheel-speed reference than the ideal model promises (below 2x against above 10x)."""
     params = Params()
     model = linearize_servo_plant(params)
-    gains = controller_gains(ControllerConfig(type="lqr4", delay_samples=1), model)
+    gains = design_controller(ControllerConfig(type="lqr4", delay_samples=1), params)
     report = analyse_as_run_margins(as_run_model(params, gains), gains)
     assert all(loop.stable for loop in report.loops)
     assert report.loop("sensor phi_dot").phase_margin_deg < 30
     assert report.loop("controller output").gain_margin_upper < 2.0
     from edubal_drake.analysis.margins import analyse_margins
 
-    ideal = analyse_margins(model, gains.K, gains.period, 1)
+    ideal = analyse_margins(model, gains.state_feedback, gains.period, 1)
     assert ideal.loop("plant input").gain_margin_upper > 10.0
 
 
@@ -193,15 +193,14 @@ def test_ideal_model_is_the_limit_of_the_lifted_frame(config):
     exact states) gives the ideal model's margins at every point: the lifting, the cuts and the
     controller block's linearization against the ZOH-sampled paper model."""
     from edubal_drake.analysis.as_run import ideal_limit_model
-    from edubal_drake.analysis.design import equivalent_state_feedback
     from edubal_drake.analysis.margins import ideal_loops
 
     params = Params()
     model = linearize_servo_plant(params)
-    gains = controller_gains(config, model)
+    gains = design_controller(config, params)
     limit = ideal_limit_model(params, gains)
-    K = equivalent_state_feedback(gains, params.robot.r)
-    ideal = {lp.name: lp for lp in ideal_loops(model, K, gains.period, gains.delay_samples)}
+    ideal = {lp.name: lp for lp in ideal_loops(model, gains.state_feedback, gains.period,
+                                                 gains.delay_samples)}
     for point, ideal_point in (("controller output", "plant input"), ("sensor phi", "sensor phi"),
                                ("sensor phi_dot", "sensor phi_dot"),
                                ("sensor theta", "sensor theta"),
@@ -222,13 +221,13 @@ def test_lower_gain_margin_confirmed_by_simulation():
     from edubal_drake.analysis.margins import _closed
 
     params = _quiet_params(**{"motor.voltage_limit": 1e4})
-    gains = controller_gains(PAPER_LQR, linearize_servo_plant(params))
+    gains = design_controller(PAPER_LQR, params)
     model = as_run_model(params, gains)
     loop = model.broken("controller output")
     k = broken_loop_margins(loop).gain_margin_lower
     rates = {}
     for scale in (0.95, 1.05):
-        run = _simulate_tilt(params, PAPER_LQR, math.radians(0.5), 25.0, K=scale * k * gains.K)
+        run = _simulate_tilt(params, PAPER_LQR, math.radians(0.5), 25.0, K=scale * k * gains.state_feedback)
         phi, t = run.get("phi_left"), run.time
         early, late = np.ptp(phi[(t > 5) & (t < 15)]), np.ptp(phi[(t > 15) & (t < 25)])
         rates[scale] = math.log(late / early) / 10.0

@@ -5,20 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.design import (
-    controller_gains,
-    delay_augment,
-    design_lqr4,
-    zoh_discretize,
-)
+from edubal_drake.analysis.design import delay_augment, design_lqr4, zoh_discretize
 from edubal_drake.analysis.linearize import linearize_servo_plant
-from edubal_drake.params import ControllerConfig, Params
-from edubal_drake.systems.controllers import FeedbackGains, StateFeedbackController
+from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.params import Params, ParamsError
+from edubal_drake.systems.controllers import ControlDelay, ControllerInputs, LtiController
 from edubal_drake.systems.pi import WheelSpeedPi
 
 from .conftest import step
 
-MODEL = linearize_servo_plant(Params())
+PARAMS = Params()
+MODEL = linearize_servo_plant(PARAMS)
 
 
 def test_zoh_matches_matrix_exponential():
@@ -33,39 +30,49 @@ def test_zoh_matches_matrix_exponential():
 
 def test_discrete_lqr_tends_to_the_continuous_gain():
     continuous = design_lqr4(MODEL).ravel()
-    fast = controller_gains(ControllerConfig(type="lqr4", rate_hz=5000.0), MODEL).K
+    fast = design_controller(ControllerConfig(type="lqr4", rate_hz=5000.0), PARAMS).state_feedback
     assert fast == pytest.approx(continuous, rel=5e-3)
 
 
 @pytest.mark.parametrize("delay", [0, 1])
 def test_discrete_closed_loop_is_stable(delay):
     cfg = ControllerConfig(type="lqr4", rate_hz=200.0, delay_samples=delay)
-    gains = controller_gains(cfg, MODEL)
+    gains = design_controller(cfg, PARAMS)
     Ad, Bd = zoh_discretize(MODEL.A, MODEL.B, gains.period)
     if delay:
         Ad, Bd = delay_augment(Ad, Bd)
-    assert len(gains.K) == 4 + delay
-    eig = np.linalg.eigvals(Ad - Bd @ gains.K.reshape(1, -1))
+    assert len(gains.state_feedback) == 4 + delay
+    eig = np.linalg.eigvals(Ad - Bd @ gains.state_feedback.reshape(1, -1))
     assert np.max(np.abs(eig)) < 1.0
 
 
 def test_explicit_gains_are_used_as_given():
     cfg = ControllerConfig(type="lqr4", K=[-0.1, -2.04, -90.23, -14.97])
-    assert controller_gains(cfg, MODEL).K.tolist() == [-0.1, -2.04, -90.23, -14.97]
+    assert design_controller(cfg, PARAMS).state_feedback.tolist() == [-0.1, -2.04, -90.23, -14.97]
 
 
 def _controller_outputs(delay: int, n: int):
-    gains = FeedbackGains("lqr4", np.array([0.0, 0.0, -10.0, 0.0]), 0.0, 0.005, delay)
-    ctrl = StateFeedbackController(gains, theta_eq=0.0, wheel_radius=0.04)
-    context = ctrl.CreateDefaultContext()
-    ctrl.GetInputPort("wheel").FixValue(context, np.zeros(6))
-    ctrl.GetInputPort("command").FixValue(context, np.zeros(4))
-    ctrl.GetInputPort("enable").FixValue(context, [1.0])
+    """The firmware's chain (inputs -> law u = -K y -> delay) stepped in data-flow order."""
+    blocks = [ControllerInputs(0.005, 0.0, 0.04),
+              LtiController(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((1, 0)),
+                            [[0.0, 0.0, 10.0, 0.0]], 0.005),
+              ControlDelay(delay, 0.005)]
+    contexts = [b.CreateDefaultContext() for b in blocks]
+    inputs, law, lag = blocks
+    for block, context in zip(blocks, contexts):
+        block.GetInputPort("enable").FixValue(context, [1.0])
+    inputs.GetInputPort("wheel").FixValue(contexts[0], np.zeros(6))
+    for block, context in zip(blocks[:2], contexts[:2]):
+        block.GetInputPort("command").FixValue(context, np.zeros(4))
     out = []
     for k in range(n):
-        ctrl.GetInputPort("tilt").FixValue(context, [0.1 * (k + 1), 0.0])
-        step(ctrl, context)
-        out.append(ctrl.GetOutputPort("wheel_speed_ref").Eval(context)[0])
+        inputs.GetInputPort("tilt").FixValue(contexts[0], [0.1 * (k + 1), 0.0])
+        step(inputs, contexts[0])
+        law.GetInputPort("y").FixValue(contexts[1], inputs.GetOutputPort("y").Eval(contexts[0]))
+        step(law, contexts[1])
+        lag.GetInputPort("u").FixValue(contexts[2], law.get_output_port().Eval(contexts[1]))
+        step(lag, contexts[2])
+        out.append(lag.get_output_port().Eval(contexts[2])[0])
     return np.array(out)
 
 
@@ -101,8 +108,8 @@ def test_pi_disabled_gives_zero_and_resets():
 
 
 def test_controller_rejects_wrong_gain_count():
-    with pytest.raises(ValueError, match="controller.K"):
-        StateFeedbackController(FeedbackGains("lqr4", np.zeros(3), 0.0, 0.005, 0), 0.0, 0.04)
+    with pytest.raises(ParamsError, match="controller.K"):
+        ControllerConfig(type="lqr4", K=[1.0, 2.0, 3.0]).validate()
 
 
 def test_equivalent_state_feedback_of_the_siso_loop():
@@ -110,11 +117,11 @@ def test_equivalent_state_feedback_of_the_siso_loop():
     the SISO transfer function G(s) closed by Kp, and the equivalent 4-state gain."""
     import control
 
-    from edubal_drake.analysis.design import design_lqr3, equivalent_state_feedback, siso_plant
+    from edubal_drake.analysis.design import design_lqr3, siso_plant
 
     K3 = design_lqr3(MODEL).ravel()
-    gains = FeedbackGains("lqr3_siso", K3, 0.58, 0.005, 0)
-    K = equivalent_state_feedback(gains, 0.04).reshape(1, 4)
+    config = ControllerConfig(type="lqr3_siso", K=K3.tolist(), kp_position=0.58)
+    K = design_controller(config, PARAMS).state_feedback.reshape(1, 4)
     eig_state = np.sort_complex(np.linalg.eigvals(MODEL.A - MODEL.B @ K))
     G = siso_plant(MODEL, K3)
     eig_tf = np.sort_complex(control.poles(control.feedback(0.58 * G, 1)))

@@ -17,7 +17,8 @@ from edubal_drake.hardware import protocol as P
 from edubal_drake.hardware.interface import LINK_STATS_NAMES, HardwareInterface, LinkConfig
 from edubal_drake.hardware.run import build_hardware_loop, run_hardware_loop
 from edubal_drake.hardware.transport import SerialTransport, UdpTransport
-from edubal_drake.params import ControllerConfig, Params
+from edubal_drake.controllers import ControllerConfig
+from edubal_drake.params import Params
 
 from .conftest import REPO, run_cli
 
@@ -312,7 +313,7 @@ def test_meshcat_controls_sliders_and_live_gain_tuning():
     controls.meshcat.SetSliderValue("gain scale", 1.2)
     on_step = controls.make_on_step(loop)
     on_step(context)
-    gains = lambda: controller.GetMyContextFromRoot(context).get_numeric_parameter(0).get_value()  # noqa: E731
+    gains = lambda: controller.gains(controller.GetMyContextFromRoot(context))  # noqa: E731
     assert gains() == pytest.approx(1.2 * K0, rel=1e-6)
     controls.meshcat.SetSliderValue("K[2]", 0.5 * K0[2])  # a weaker tilt gain, live
     on_step(context)

@@ -8,7 +8,7 @@ import control
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.design import controller_gains, delay_augment, design_lqr4, zoh_discretize
+from edubal_drake.analysis.design import delay_augment, design_lqr4, zoh_discretize
 from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.margins import (
     analyse_margins,
@@ -16,7 +16,8 @@ from edubal_drake.analysis.margins import (
     frequency_grid,
     loop_margins,
 )
-from edubal_drake.params import ControllerConfig, Params
+from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.params import Params
 
 MODEL = linearize_servo_plant(Params())
 K4 = design_lqr4(MODEL)
@@ -60,11 +61,12 @@ def test_disk_based_margins_never_exceed_the_classical_ones(continuous):
 @pytest.mark.parametrize("index", range(5))
 def test_gain_interval_edges_by_eigenvalues(continuous, index):
     """Just inside the reported gain interval the loop is stable, just outside it is not."""
-    from edubal_drake.analysis.margins import _loop_systems
+    from edubal_drake.analysis.margins import ideal_loops
 
-    loops, _ = _loop_systems(MODEL, K4, None, 0)
-    _, A, B, K = loops[index]
+    loop = ideal_loops(MODEL, K4, None, 0)[index]
+    A, B, K = loop.A, loop.B, -loop.C  # the loop K (sI - A)^-1 B, closed by u = -gain K x
     m = continuous.loops[index]
+    assert m.loop == loop.name
     if m.gain_margin_lower > 0:
         assert closed_loop_stable(A, B, K, 0.0, m.gain_margin_lower * 1.01)
         assert not closed_loop_stable(A, B, K, 0.0, m.gain_margin_lower * 0.99)
@@ -76,14 +78,15 @@ def test_gain_interval_edges_by_eigenvalues(continuous, index):
 @pytest.mark.parametrize("delay", [0, 1])
 def test_sampled_delay_margin_is_a_lower_bound(delay):
     """Add whole samples of delay at the plant input until the loop goes unstable."""
-    gains = controller_gains(ControllerConfig(delay_samples=delay), MODEL)
+    gains = design_controller(ControllerConfig(delay_samples=delay), Params())
     h = gains.period
-    report = analyse_margins(MODEL, gains.K, h, delay)
+    report = analyse_margins(MODEL, gains.state_feedback, h, delay)
     bound = report.loops[0].delay_margin_samples
     Ad, Bd = zoh_discretize(MODEL.A, MODEL.B, h)
     for _ in range(delay):
         Ad, Bd = delay_augment(Ad, Bd)
-    K = np.concatenate([gains.K, np.zeros(Ad.shape[0] - len(gains.K))]).reshape(1, -1)
+    K = gains.state_feedback
+    K = np.concatenate([K, np.zeros(Ad.shape[0] - len(K))]).reshape(1, -1)
     extra = 0
     while True:
         A_e, B_e = Ad, Bd
@@ -124,7 +127,7 @@ def test_multiloop_disk_margin_is_a_lower_bound_for_simultaneous_perturbations(c
 
 
 def test_sampling_costs_margin(continuous):
-    sampled = analyse_margins(MODEL, controller_gains(ControllerConfig(delay_samples=1), MODEL).K,
+    sampled = analyse_margins(MODEL, design_controller(ControllerConfig(delay_samples=1), Params()).state_feedback,
                               0.005, 1)
     assert sampled.loops[0].phase_margin_deg < continuous.loops[0].phase_margin_deg
     assert math.isfinite(sampled.loops[0].gain_margin_upper)  # sampling bounds the upper GM

@@ -8,14 +8,12 @@ import numpy as np
 import pytest
 
 from edubal_drake.analysis import roa
-from edubal_drake.analysis.design import controller_gains
-from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.nonlinear import paper_dynamics
-from edubal_drake.params import ControllerConfig, Params
+from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.params import Params
 
 P = Params()
-K = controller_gains(ControllerConfig(type="lqr4", design="continuous"),
-                     linearize_servo_plant(P)).K
+K = design_controller(ControllerConfig(type="lqr4", design="continuous"), P).state_feedback
 
 
 @pytest.fixture(scope="module")

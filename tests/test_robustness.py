@@ -7,7 +7,7 @@ import concurrent.futures
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.design import controller_gains, design_lqr4
+from edubal_drake.analysis.design import design_lqr4
 from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.margins import analyse_margins
 from edubal_drake.analysis.robustness import (
@@ -17,7 +17,8 @@ from edubal_drake.analysis.robustness import (
     stability_measure,
     worst_case,
 )
-from edubal_drake.params import ControllerConfig, Params, replace
+from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.params import Params, replace
 
 P = Params()
 MODEL = linearize_servo_plant(P)
@@ -39,10 +40,10 @@ def test_batched_measure_equals_drake_linearization():
 def test_sampled_measure_with_delay_equals_the_firmware_design_model():
     from edubal_drake.analysis.design import delay_augment, zoh_discretize
 
-    gains = controller_gains(ControllerConfig(delay_samples=1), MODEL)
+    gains = design_controller(ControllerConfig(delay_samples=1), Params())
     Ad, Bd = delay_augment(*zoh_discretize(MODEL.A, MODEL.B, gains.period))
-    expected = np.abs(np.linalg.eigvals(Ad - Bd @ gains.K.reshape(1, -1))).max() - 1
-    got = stability_measure(P, {"robot.l": np.array([P.robot.l])}, gains.K, 200.0, 1)[0]
+    expected = np.abs(np.linalg.eigvals(Ad - Bd @ gains.state_feedback.reshape(1, -1))).max() - 1
+    got = stability_measure(P, {"robot.l": np.array([P.robot.l])}, gains.state_feedback, 200.0, 1)[0]
     assert got == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 

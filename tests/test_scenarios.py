@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from edubal_drake.params import ControllerConfig, Params
+from edubal_drake.controllers import ControllerConfig
+from edubal_drake.params import Params
 from edubal_drake.scenarios import SCENARIOS, get_scenario, run_scenario
 
 

@@ -166,14 +166,13 @@ def test_the_margin_edge_does_not_depend_on_the_integration_step():
     the growth rate of its fast oscillation is the same at 1 ms and 0.25 ms integration steps
     (within 2 %), and positive. (With the former SAP coupler plant it went from -2.0 to +2.4 1/s.)"""
     from edubal_drake.analysis.as_run import as_run_model
-    from edubal_drake.analysis.design import controller_gains
-    from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.analysis.margins import broken_loop_margins
+    from edubal_drake.controllers import design_controller
 
     from .test_as_run import PAPER_LQR, _oscillation_growth, _quiet_params, _simulate_tilt
 
     params = _quiet_params(**{"motor.voltage_limit": 1e4})
-    gains = controller_gains(PAPER_LQR, linearize_servo_plant(params))
+    gains = design_controller(PAPER_LQR, params)
     edge = broken_loop_margins(as_run_model(params, gains).broken("plant input")).gain_margin_upper
     rates = [_oscillation_growth(_simulate_tilt(params, PAPER_LQR, math.radians(0.5), 2.0,
                                                 time_step=h, gain=1.05 * edge), params)

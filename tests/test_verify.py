@@ -35,14 +35,15 @@ def _ideal_upper_gain_margin() -> float:
     eigenvalues of the closed loop written out here: the discrete LQR with one sample of compute
     delay remembers its last output m (applied now, and fed back by the gain's fifth entry);
     the plant receives k m: x+ = Ad x + k Bd m, m+ = -K_x x - k_5 m."""
-    from edubal_drake.analysis.design import controller_gains, zoh_discretize
+    from edubal_drake.analysis.design import zoh_discretize
     from edubal_drake.analysis.linearize import linearize_servo_plant
-    from edubal_drake.params import ControllerConfig, Params
+    from edubal_drake.controllers import ControllerConfig, design_controller
+    from edubal_drake.params import Params
 
     model = linearize_servo_plant(Params())
-    gains = controller_gains(ControllerConfig(delay_samples=1), model)
+    gains = design_controller(ControllerConfig(delay_samples=1), Params())
     Ad, Bd = zoh_discretize(model.A, model.B, gains.period)
-    K = np.asarray(gains.K)
+    K = np.asarray(gains.state_feedback)
     assert K.size == 5
 
     def stable(k):
@@ -157,14 +158,14 @@ def test_an_unstable_controller_fails_every_margin_even_with_zero_limits():
     ("requirements: {phase_margin: 30}\n", "requirements.phase_margin"),
     ("uncertainty: [{key: robot.mass, low: 1, high: 2}]\n", "uncertainty[0]"),
     ("uncertainty: [{key: robot.l, low: 0.1, high: 0.05}]\n", "uncertainty[0]"),
-    ("controller: {type: pid}\n", "controller.type"),
+    ("controller: {type: pidd}\n", "controller.type"),
     ("params: {robot: {m: -1}}\n", "robot.m"),
     ("requirements: {scenarios: [moonwalk]}\n", "requirements.scenarios"),
     ("requirements: {stable_over_box: true}\n", "stable_over_box"),
     ("name: x\nbogus: 1\n", "bogus"),
     ("requirements: {disk_skew: 2}\n", "disk_skew"),
     ("requirements: {phase_margin_deg: {min: 30, at: [wheel]}}\n", "phase_margin_deg.at"),
-    ("requirements: {phase_margin_deg: {min: 30, at: [controller_output], model: ideal}}\n",
+    ("requirements: {phase_margin_deg: {min: 30, at: ['sensor:psi'], model: ideal}}\n",
      "phase_margin_deg.at"),
     ("requirements: {phase_margin_deg: {min: 30, model: real}}\n", "phase_margin_deg.model"),
     ("requirements: {phase_margin_deg: {at: [plant_input]}}\n", "phase_margin_deg.min"),

@@ -45,7 +45,7 @@ from ..params import Params
 
 __all__ = ["BREAK_POINTS", "BrokenLoop", "AsRunModel", "RollingPlantModel", "rolling_plant_model",
            "linearize_block", "as_run_model", "IdealLimitModel", "ideal_limit_model",
-           "samples_per_frame"]
+           "IdealModel", "ideal_model", "samples_per_frame", "law_as_lti", "MULTILOOP_CUT"]
 
 #: Loop-breaking points of the as-run model: name -> (signal, fast?).
 BREAK_POINTS = {
@@ -57,6 +57,8 @@ BREAK_POINTS = {
     "sensor theta_dot": "the tilt rate theta_dot the controller reads [rad/s]",
 }
 _SENSOR_INDEX = {"sensor phi": 0, "sensor phi_dot": 1, "sensor theta": 2, "sensor theta_dot": 3}
+#: The multi-loop cut: all four signals the controller reads, at once (4 channels).
+MULTILOOP_CUT = "sensors"
 
 
 @dataclass
@@ -209,6 +211,10 @@ class _LinearBlock:
     def out(self, name, x_new):
         return self.S[name] @ x_new
 
+    @property
+    def size(self) -> int:
+        return len(self.A)
+
 
 def _reduce_constants(block: _LinearBlock) -> _LinearBlock:
     """Drop states that never move (x_i+ = x_i, no input): references such as a position origin."""
@@ -260,10 +266,10 @@ class _LiftedLoop:
 
     def broken(self, cut: str) -> BrokenLoop:
         """The loop broken at ``cut`` (one of :attr:`points`), lifted to the frame."""
-        if cut not in self.points:
+        if cut not in self.points and cut != MULTILOOP_CUT:
             raise ValueError(f"loop-breaking point {cut!r}: use one of {', '.join(self.points)}")
         fast = cut.startswith("plant input")
-        m = self.samples_per_frame if fast else 1
+        m = self.samples_per_frame if fast else (4 if cut == MULTILOOP_CUT else 1)
         n = self.state_size
         cols_x = [self.frame(e, np.zeros(m), cut) for e in np.eye(n)]
         cols_w = [self.frame(np.zeros(n), e, cut) for e in np.eye(m)]
@@ -290,12 +296,13 @@ def _cutter(cut, W, S):
 
 def _controller_inputs(cut, wheel, tilt, cut_here):
     """The controller's inputs with a sensor cut applied: (phi, phi_dot) = wheel[0:2], tilt."""
-    if cut not in _SENSOR_INDEX:
+    if cut not in _SENSOR_INDEX and cut != MULTILOOP_CUT:
         return wheel, tilt
     wheel, tilt = wheel.copy(), tilt.copy()
-    i = _SENSOR_INDEX[cut]
-    signal, index = (wheel, i) if i < 2 else (tilt, i - 2)
-    signal[index] = cut_here(cut, signal[index])
+    for name, i in _SENSOR_INDEX.items():
+        if cut in (name, MULTILOOP_CUT):
+            signal, index = (wheel, i) if i < 2 else (tilt, i - 2)
+            signal[index] = cut_here(cut, signal[index])
     return wheel, tilt
 
 
@@ -325,8 +332,7 @@ class AsRunModel(_LiftedLoop):
         return self.fast_period * self.samples_per_frame
 
     def _sizes(self):
-        return [4, 3, len(self.odometry.A), len(self.tilt.A), len(self.controller.A), len(self.pi.A),
-                1]
+        return [4, 3, self.odometry.size, self.tilt.size, self.controller.size, self.pi.size, 1]
 
     @property
     def state_size(self) -> int:
@@ -396,14 +402,14 @@ def samples_per_frame(params: Params, controller_period: float) -> int:
     return int(round(n))
 
 
-def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = None) -> AsRunModel:
-    """The as-run model of ``params`` with the firmware's controller ``gains``.
+def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | None = None) -> AsRunModel:
+    """The as-run model of ``params`` with the firmware's ``controller``.
 
     Parameters
     ----------
     params : Params
-    gains : FeedbackGains
-        The controller the firmware runs (:func:`~edubal_drake.analysis.design.controller_gains`).
+    controller : DesignedController
+        The controller the firmware runs (:func:`~edubal_drake.controllers.design_controller`).
     pi_gains : (kp, ki), optional
         The wheel-speed PI gains (default: :func:`~edubal_drake.analysis.design.motor_pi_for`).
     """
@@ -416,7 +422,7 @@ def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = N
     fw, rp = params.firmware, params.robot
     h = 1.0 / fw.pi_rate_hz
     imu_h = 1.0 / params.sensors.imu_rate_hz
-    n_frame = samples_per_frame(params, gains.period)
+    n_frame = samples_per_frame(params, controller.period)
     if pi_gains is None:
         design = motor_pi_for(params)
         pi_gains = (design.kp, design.ki)
@@ -441,14 +447,14 @@ def as_run_model(params: Params, gains, pi_gains: tuple[float, float] | None = N
     n_tilt = tilt_sys.block_state_size - 2
     tilt = _linear_block(tilt_sys, {"imu_accel": accel0, "imu_gyro": np.zeros(3)},
                          {"tilt": lambda x: x[n_tilt:]})
-    controller = _controller_block(params, gains)
+    chain = _controller_block(params, controller)
     pi = _common_mode(_linear_block(
         WheelSpeedPi(kp, ki, h, params.motor.voltage_limit),
         {"wheel_speed_ref": np.zeros(2), "wheel_speed": np.zeros(2), "enable": np.ones(1)},
         {"motor_voltage": lambda x: x[2:4]}, fixed=("enable",)))
     beta = math.exp(-2 * math.pi * params.sensors.accel_filter_hz * imu_h)
-    return AsRunModel(pm, h, n_frame, Phi, Gamma, beta, odometry, tilt, controller, pi,
-                      info={"pi_gains": (kp, ki), "delay_samples": gains.delay_samples})
+    return AsRunModel(pm, h, n_frame, Phi, Gamma, beta, odometry, tilt, chain, pi,
+                      info={"pi_gains": (kp, ki), "delay_samples": controller.delay_samples})
 
 
 @dataclass
@@ -475,7 +481,7 @@ class IdealLimitModel(_LiftedLoop):
 
     @property
     def state_size(self) -> int:
-        return 4 + len(self.controller.A)
+        return 4 + self.controller.size
 
     def frame(self, X: np.ndarray, W: np.ndarray | None = None, cut: str | None = None):
         """One controller frame (see :meth:`AsRunModel.frame`)."""
@@ -494,29 +500,207 @@ class IdealLimitModel(_LiftedLoop):
         return np.concatenate([x, zc]), np.array(S)
 
 
-def ideal_limit_model(params: Params, gains) -> IdealLimitModel:
-    """:class:`IdealLimitModel` of ``params`` and the controller ``gains`` (same frame as as-run)."""
+def ideal_limit_model(params: Params, controller) -> IdealLimitModel:
+    """:class:`IdealLimitModel` of ``params`` and the ``controller`` (same frame as as-run)."""
     from scipy.linalg import expm
 
     from .linearize import linearize_servo_plant
 
     h = 1.0 / params.firmware.pi_rate_hz
-    n_frame = int(round(gains.period / h))
+    n_frame = int(round(controller.period / h))
     model = linearize_servo_plant(params)
     M = np.zeros((5, 5))
     M[:4, :4], M[:4, 4:] = model.A * h, model.B * h
     E = expm(M)
-    return IdealLimitModel(h, n_frame, E[:4, :4], E[:4, 4:], _controller_block(params, gains))
+    return IdealLimitModel(h, n_frame, E[:4, :4], E[:4, 4:], _controller_block(params, controller))
 
 
-def _controller_block(params: Params, gains) -> _LinearBlock:
-    """The firmware's controller, linearized while enabled, at rest at the equilibrium tilt."""
-    from ..systems.controllers import StateFeedbackController
+class _ControllerChain:
+    """The firmware's controller chain linearized: inputs -> law -> delay (step/out like a block)."""
+
+    def __init__(self, inputs: _LinearBlock, law: _LinearBlock, delay: _LinearBlock):
+        self.inputs, self.law, self.delay = inputs, law, delay
+
+    @property
+    def size(self) -> int:
+        return self.inputs.size + self.law.size + self.delay.size
+
+    def _split(self, x):
+        a, b = self.inputs.size, self.inputs.size + self.law.size
+        return x[:a], x[a:b], x[b:]
+
+    def step(self, x, wheel, tilt):
+        xi, xl, xd = self._split(np.asarray(x, dtype=float))
+        xi = self.inputs.step(xi, wheel=wheel, tilt=tilt)
+        xl = self.law.step(xl, y=self.inputs.out("y", xi))
+        xd = self.delay.step(xd, u=self.law.out("wheel_speed_ref", xl))
+        return np.concatenate([xi, xl, xd])
+
+    def out(self, name, x):
+        xi, _xl, xd = self._split(np.asarray(x, dtype=float))
+        if name == "wheel_speed_ref":
+            return self.delay.out(name, xd)
+        return self.inputs.out(name, xi)
+
+
+def _law_block(law_system, controller) -> _LinearBlock:
+    """The law as a linear block (inputs y; output u of the sample's new state)."""
+    from ..systems.sampled import SampledBlock
+
+    if isinstance(law_system, SampledBlock):
+        ports = {"y": np.zeros(4)}
+        fixed = []
+        for name, value in (("command", np.zeros(4)), ("enable", np.ones(1))):
+            if law_system.HasInputPort(name):
+                ports[name] = value
+                fixed.append(name)
+        return _linear_block(law_system, ports, {"wheel_speed_ref": lambda s: s[0:1]},
+                             fixed=tuple(fixed))
+    law = controller.linear_law().on_y()
+    n = law.states
+    # z = (xc, u): z+ = [[A, 0], [C, 0]] z + [[B], [D]] y; u = [0 1] z+.
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n], A[n, :n] = law.A, law.C[0]
+    B = np.vstack([law.B, law.D])
+    S = np.zeros((1, n + 1))
+    S[0, n] = 1.0
+    return _LinearBlock(A, {"y": B}, {"wheel_speed_ref": S})
+
+
+def law_as_lti(law_system, period: float):
+    """A SampledBlock law linearized by its sample function, as a LinearController."""
+    from ..controllers.base import LinearController
+
+    block = _law_block(law_system, None)
+    S = block.S["wheel_speed_ref"]
+    return LinearController(block.A, block.B["y"], S @ block.A, S @ block.B["y"], period)
+
+
+def _controller_block(params: Params, controller) -> _ControllerChain:
+    """The firmware's controller chain, linearized while enabled, at rest at the equilibrium tilt."""
+    from ..systems.controllers import ControlDelay, ControllerInputs
 
     theta_eq = params.robot.equilibrium_tilt
-    return _linear_block(
-        StateFeedbackController(gains, theta_eq, params.robot.r),
+    inputs = _linear_block(
+        ControllerInputs(controller.period, theta_eq, params.robot.r),
         {"wheel": np.zeros(6), "tilt": np.array([theta_eq, 0.0]), "command": np.zeros(4),
          "enable": np.ones(1)},
-        {"wheel_speed_ref": lambda s: s[0:1], "estimated_state": lambda s: s[4:8]},
-        fixed=("command", "enable"))
+        {"y": lambda s: s[0:4], "estimated_state": lambda s: s[4:8]}, fixed=("command", "enable"))
+    law = _law_block(controller.make_law(), controller)
+    delay = _linear_block(ControlDelay(controller.delay_samples, controller.period),
+                          {"u": np.zeros(1), "enable": np.ones(1)},
+                          {"wheel_speed_ref": lambda s: s[0:1]}, fixed=("enable",))
+    return _ControllerChain(inputs, law, delay)
+
+
+@dataclass
+class IdealModel(_LiftedLoop):
+    """The ideal loop: the paper's linear plant (first-order servo, exact states) and a linear law.
+
+    The plant ``x_dot = A x + B v`` is sampled by ZOH at the law's period
+    (continuous when the law is), the law reads y = x - x_ref, and its output
+    reaches the plant ``delay_samples`` samples later. Points: ``plant input``
+    (v), ``controller output`` (u, before the delay), the four sensors (each y_i)
+    and :data:`MULTILOOP_CUT` (all four y at once).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    law: object
+    delay_samples: int = 0
+    wheel_radius: float = 0.04
+    points: tuple = ("plant input", "controller output", *_SENSOR_INDEX)
+
+    def __post_init__(self):
+        from scipy.linalg import expm
+
+        dt = self.law.dt
+        if not dt and self.delay_samples:
+            raise ValueError("controller.delay_samples: a continuous loop has no sample delay")
+        if dt:
+            M = np.zeros((5, 5))
+            M[:4, :4], M[:4, 4:] = self.A * dt, self.B * dt
+            E = expm(M)
+            self.Phi, self.Gamma = E[:4, :4], E[:4, 4:]
+
+    fast_period = property(lambda self: self.law.dt)
+    frame_period = property(lambda self: self.law.dt)
+    samples_per_frame = 1
+
+    @property
+    def state_size(self) -> int:
+        return 4 + self.law.states + self.delay_samples
+
+    def frame(self, X: np.ndarray, W: np.ndarray | None = None, cut: str | None = None,
+              command: np.ndarray | None = None):
+        """One sample (or the derivative, continuous) from ``X``; see :meth:`AsRunModel.frame`.
+
+        ``command`` (theta_ref, position_ref, velocity_ref, yaw_rate) sets the reference
+        state x_ref = (position_ref / r, velocity_ref / r, theta_ref, 0).
+        """
+        X = np.asarray(X, dtype=float)
+        nc = self.law.states
+        x, xc, q = X[:4], X[4:4 + nc], X[4 + nc:]
+        S = []
+        cut_here = _cutter(cut, W, S)
+        cmd = np.zeros(4) if command is None else np.asarray(command, dtype=float)
+        x_ref = np.array([cmd[1] / self.wheel_radius, cmd[2] / self.wheel_radius, cmd[0], 0.0])
+        y = x - x_ref
+        for name, i in _SENSOR_INDEX.items():
+            if cut in (name, MULTILOOP_CUT):
+                y[i] = cut_here(cut, y[i])
+        y_law = np.concatenate([y, cmd]) if self.law.inputs == 8 else y
+        u = float((self.law.C @ xc + self.law.D @ y_law)[0])
+        xc_next = self.law.A @ xc + self.law.B @ y_law
+        u = cut_here("controller output", u)
+        if self.delay_samples:
+            v, q_next = q[0], np.append(q[1:], u)
+        else:
+            v, q_next = u, q
+        v = cut_here("plant input", v)
+        if self.law.dt:
+            x_next = self.Phi @ x + self.Gamma[:, 0] * v
+        else:
+            x_next = self.A @ x + self.B[:, 0] * v
+        return np.concatenate([x_next, xc_next, q_next]), np.array(S)
+
+    def response(self, x0, t: np.ndarray, command=None) -> np.ndarray:
+        """States x at the times ``t`` from x0 (controller at rest) under a constant ``command``.
+
+        Sampled loops are held between samples (the plant state at the last
+        sample before each t, exact at the sample instants).
+        """
+        from scipy.linalg import expm
+
+        X = np.concatenate([np.asarray(x0, dtype=float), np.zeros(self.state_size - 4)])
+        if not self.law.dt:
+            F = self.closed_loop()
+            g = self.frame(np.zeros(self.state_size), command=command)[0]
+            # X_dot = F X + g: X(t) = e^{Ft} X0 + int e^{F s} g ds (augmented exponential).
+            n = self.state_size
+            M = np.zeros((n + 1, n + 1))
+            M[:n, :n], M[:n, n] = F, g
+            return np.array([(expm(M * ti) @ np.append(X, 1.0))[:4] for ti in t])
+        out, k, samples = [], 0, np.floor(np.asarray(t) / self.law.dt + 1e-9).astype(int)
+        for target in samples:
+            while k < target:
+                X = self.frame(X, command=command)[0]
+                k += 1
+            out.append(X[:4].copy())
+        return np.array(out)
+
+
+def ideal_model(params_or_model, controller) -> IdealModel:
+    """The :class:`IdealModel` of the paper's linear model and a designed ``controller``.
+
+    ``params_or_model``: Params (linearized with Drake) or a LinearModel.
+    """
+    from .linearize import LinearModel, linearize_servo_plant
+
+    if isinstance(params_or_model, LinearModel):
+        model, r = params_or_model, 0.04
+    else:
+        model, r = linearize_servo_plant(params_or_model), params_or_model.robot.r
+    law = controller.linear_law() if hasattr(controller, "linear_law") else controller
+    delay = controller.delay_samples if hasattr(controller, "delay_samples") else 0
+    return IdealModel(np.asarray(model.A), np.asarray(model.B), law, delay, r)

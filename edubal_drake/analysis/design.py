@@ -33,8 +33,6 @@ __all__ = [
     "zoh_discretize",
     "delay_augment",
     "dlqr",
-    "controller_gains",
-    "equivalent_state_feedback",
     "critical_gain",
     "MotorPiDesign",
     "design_motor_pi",
@@ -224,57 +222,3 @@ def dlqr(Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.nda
 
     K, _S = DiscreteTimeLinearQuadraticRegulator(Ad, Bd, Q, R)
     return np.asarray(K)
-
-
-def controller_gains(config, model: LinearModel):
-    """Gains for the firmware's state feedback from a ``ControllerConfig``.
-
-    Explicit ``config.K`` is used as given. Otherwise the paper's weights are
-    used: ``design: continuous`` takes the continuous LQR (sampled by the
-    firmware), ``design: dlqr`` the discrete LQR of the ZOH-sampled model,
-    augmented with the delayed input when ``delay_samples`` is 1. The
-    continuous Q, R serve as the discrete weights (scaling both by the sample
-    time leaves the gain unchanged).
-
-    Returns
-    -------
-    FeedbackGains
-    """
-    from ..systems.controllers import FeedbackGains
-
-    period = 1.0 / config.rate_hz
-    if config.K:
-        K = np.asarray(config.K, dtype=float)
-    else:
-        if config.type == "lqr4":
-            A, B = model.A, model.B
-            Q, R = LQR4_WEIGHTS
-        else:
-            A, B = reduced_model(model)
-            Q, R = LQR3_WEIGHTS
-        if config.design == "continuous":
-            K = lqr(A, B, Q, R).ravel()
-        else:
-            Ad, Bd = zoh_discretize(A, B, period)
-            if config.delay_samples:
-                Ad, Bd = delay_augment(Ad, Bd)
-                Q = np.block([[Q, np.zeros((len(Q), 1))], [np.zeros((1, len(Q))), np.zeros((1, 1))]])
-            K = dlqr(Ad, Bd, Q, R).ravel()
-    return FeedbackGains(kind=config.type, K=K, kp_position=config.kp_position, period=period,
-                         delay_samples=config.delay_samples)
-
-
-def equivalent_state_feedback(gains, wheel_radius: float) -> np.ndarray:
-    """The 4-state gain (u = -K x, x = (phi, phi_d, theta, theta_d)) that a controller applies.
-
-    ``lqr4`` is already one. ``lqr3_siso`` applies
-    u = -K3 (phi_d, theta - theta_ref, theta_d) with theta_ref = Kp (p_ref - r (phi + theta)),
-    i.e. K = (K3[1] Kp r, K3[0], K3[1] (1 + Kp r), K3[2]) for p_ref = 0. A delayed-input
-    entry (delay-augmented design) is kept at the end.
-    """
-    K = np.asarray(gains.K, dtype=float).ravel()
-    if gains.kind == "lqr4":
-        return K
-    kp, r = gains.kp_position, wheel_radius
-    K4 = np.array([K[1] * kp * r, K[0], K[1] * (1 + kp * r), K[2]])
-    return np.concatenate([K4, K[3:]])

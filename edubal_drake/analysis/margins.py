@@ -52,8 +52,9 @@ from .linearize import LinearModel
 INF = math.inf
 
 __all__ = ["LoopMargins", "MarginReport", "loop_margins", "broken_loop_margins", "analyse_margins",
+           "analyse_model_margins", "analyse_controller_margins", "multiloop_disk_margin",
            "ideal_loops", "analyse_as_run_margins", "frequency_grid", "closed_loop_stable",
-           "loop_response", "SENSOR_LOOPS"]
+           "loop_response", "SENSOR_LOOPS", "IDEAL_POINTS", "state_feedback_ideal_model"]
 
 
 @dataclass
@@ -112,7 +113,7 @@ class MarginReport:
         The controller's compute delay [samples].
     loops : list of LoopMargins
     multiloop_disk_margin : float or None
-        Disk margin with every measured state perturbed at once (ideal model only).
+        Disk margin with the four signals the controller reads perturbed at once.
     """
 
     sampled: bool
@@ -347,7 +348,7 @@ def broken_loop_margins(loop, skew: float = 0.0, max_delay_samples: int = 60) ->
         sample_period=sample_period)
 
 
-# ----------------------------------------------------------------------------- the ideal model
+# ----------------------------------------------------------------------------- models
 def closed_loop_stable(A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float, gain: float = 1.0) -> bool:
     """Stability of x+ or x_dot = (A - gain B K) x (continuous when dt = 0)."""
     eig = np.linalg.eigvals(A - gain * B @ K)
@@ -373,122 +374,67 @@ def frequency_grid(A: np.ndarray, dt: float, points: int = 4000) -> np.ndarray:
     return grid[(grid > 0) & (grid <= hi)]
 
 
-def _sampled(A, B, period, delay):
-    from .design import delay_augment, zoh_discretize
-
-    Ad, Bd = zoh_discretize(A, B, period)
-    for _ in range(delay):
-        Ad, Bd = delay_augment(Ad, Bd)
-    return Ad, Bd
-
-
-#: Names of the ideal model's measured-state cuts, in the paper's state order.
+#: Names of the measured-state cuts, in the paper's state order.
 SENSOR_LOOPS = ("sensor phi", "sensor phi_dot", "sensor theta", "sensor theta_dot")
+#: The ideal model's points in reports (the controller output has the plant input's margins).
+IDEAL_POINTS = ("plant input", *SENSOR_LOOPS)
 
 
-def _loop_systems(model: LinearModel, K: np.ndarray, period: float | None, delay: int):
-    """(name, A_cut, B_cut, K_cut) of every cut of the ideal loop, and the closed-loop pieces.
+def state_feedback_ideal_model(model: LinearModel, K: np.ndarray, period: float | None = None,
+                               delay_samples: int = 0):
+    """The ideal model (:class:`~edubal_drake.analysis.as_run.IdealModel`) of a state-feedback row.
 
-    The loop L = K_cut (sI - A_cut)^-1 B_cut (or z for dt > 0) has negative
-    feedback u = -L e at the cut. K may carry extra entries for delayed inputs
-    (a delay-augmented discrete design); measured-state cuts are on the first
-    four entries.
+    K: 4 gains (u = -K x), or 4 + delay_samples with the delayed inputs (a
+    delay-augmented discrete design, the law's memory of its own outputs).
     """
-    A, B = model.A, model.B
-    n = A.shape[0]
-    K = np.asarray(K, dtype=float).reshape(1, -1)
-    if period is None:
-        if K.shape[1] != n or delay:
-            raise ValueError("K: a continuous loop takes a 4-entry K and no delay")
-        Ab, Bb, dt = A, B, 0.0
-    else:
-        Ab, Bb = _sampled(A, B, period, delay)
-        dt = period
-        if K.shape[1] < Ab.shape[0]:
-            K = np.hstack([K, np.zeros((1, Ab.shape[0] - K.shape[1]))])
-    loops = [("plant input", *_plant_input_cut(A, B, K, period, delay))]
-    for i, name in enumerate(SENSOR_LOOPS[:n]):
-        others = K.copy()
-        others[0, i] = 0.0
-        Ki = np.zeros_like(K)
-        Ki[0, i] = K[0, i]
-        loops.append((name, Ab - Bb @ others, Bb, Ki))
-    return loops, (Ab, Bb, K, dt)
+    from ..controllers.state_feedback import state_feedback_law
+    from .as_run import IdealModel
 
-
-def _plant_input_cut(A, B, K, period, delay: int):
-    """(A_cut, B_cut, K_cut) of the loop cut at the plant input, after the compute delay.
-
-    The delay is the controller's: it remembers its last ``delay`` outputs
-    (mu_1, the one applied now, .. mu_d, the newest; the order of
-    :func:`~edubal_drake.analysis.design.delay_augment`), which a
-    delay-augmented gain also feeds back; the cut sits between that memory and
-    the plant, so a loop gain there scales what the plant receives, not what
-    the controller remembers. State (x, mu): x+ = Ad x + Bd w, mu_j+ = mu_(j+1),
-    mu_d+ = -K_x x - K_mu mu, s = mu_1; closing w = s gives the
-    delay-augmented loop.
-    """
-    n = A.shape[0]
-    if period is None:
-        return A, B, K
-    Ad, Bd = _sampled(A, B, period, 0)
-    if delay == 0:
-        return Ad, Bd, K[:, :n]
-    A_cut = np.zeros((n + delay, n + delay))
-    A_cut[:n, :n] = Ad
-    for j in range(delay - 1):
-        A_cut[n + j, n + j + 1] = 1.0
-    A_cut[n + delay - 1, :] = -K[0, :n + delay]
-    B_cut = np.vstack([Bd, np.zeros((delay, 1))])
-    K_cut = np.zeros((1, n + delay))
-    K_cut[0, n] = -1.0  # s = mu_1 = -K_cut z
-    return A_cut, B_cut, K_cut
-
-
-def _as_broken(name: str, A, B, K, dt: float):
-    from .as_run import BrokenLoop
-
-    # L = K (zI - A)^-1 B  <=>  s = -K x, x+ = A x + B w.
-    return BrokenLoop(name, A, B, -np.asarray(K).reshape(1, -1), np.zeros((1, 1)), dt, 1, dt)
+    K = np.asarray(K, dtype=float).ravel()
+    if period is None and (len(K) != 4 or delay_samples):
+        raise ValueError("K: a continuous loop takes a 4-entry K and no delay")
+    law = state_feedback_law(K, delay_samples, period or 0.0)
+    return IdealModel(np.asarray(model.A), np.asarray(model.B), law, delay_samples)
 
 
 def ideal_loops(model: LinearModel, K: np.ndarray, period: float | None = None,
                 delay_samples: int = 0) -> list:
-    """The ideal loop broken at the plant input and at each measured state (BrokenLoop objects)."""
-    loops, (_A, _B, _K, dt) = _loop_systems(model, K, period, delay_samples)
-    return [_as_broken(name, A, B, Kl, dt) for name, A, B, Kl in loops]
+    """The ideal state-feedback loop broken at the plant input and at each measured state."""
+    ideal = state_feedback_ideal_model(model, K, period, delay_samples)
+    return [ideal.broken(name) for name in IDEAL_POINTS]
 
 
 def loop_margins(name: str, A, B, K, dt: float, skew: float = 0.0) -> LoopMargins:
     """Margins of the loop L = K (sI - A)^-1 B (or discrete with dt), gated by nominal stability."""
-    return broken_loop_margins(_as_broken(name, A, B, K, dt), skew)
+    from .as_run import BrokenLoop
+
+    # L = K (zI - A)^-1 B  <=>  s = -K x, x+ = A x + B w.
+    loop = BrokenLoop(name, np.atleast_2d(A), np.atleast_2d(B), -np.asarray(K).reshape(1, -1),
+                      np.zeros((1, 1)), dt, 1, dt)
+    return broken_loop_margins(loop, skew)
 
 
-def _multiloop_disk_margin(A, B, C, omega, dt, skew, scaled: bool = True):
-    """Multi-loop disk margin 1 / max_w mu(S + (skew - 1)/2 I), S = (I + L)^-1, L = C (sI - A)^-1 B.
+def multiloop_disk_margin(loop, skew: float = 0.0, points: int = 300) -> float:
+    """Multi-loop disk margin of a loop broken at several channels at once (a diagonal perturbation).
 
-    The perturbation is diagonal (each loop perturbed by its own complex
-    disk), so the relevant norm is the structured singular value mu. Its
-    standard upper bound min_D sigma_max(D M D^-1) over positive diagonal D is
-    used (``scaled``; warm-started L-BFGS over log D at each frequency), which
-    keeps the result a valid lower bound on the margin. ``scaled=False``
-    gives the unstructured, far more conservative sigma_max bound.
-    (python-control's structured value needs slycot, which is not installed.)
+    1 / max_w mu(S + (skew - 1)/2 I), S = (I + L)^-1, L = -(C (zI - A)^-1 B + D): each
+    channel perturbed by its own complex disk, so the relevant norm is the
+    structured singular value mu. Its standard upper bound min_D sigma_max(D M D^-1)
+    over positive diagonal D is used (warm-started L-BFGS over log D at each
+    frequency), which keeps the result a lower bound on the margin; 0 when the
+    nominal loop is unstable.
     """
     from scipy.optimize import minimize
 
-    n = A.shape[0]
-    m = C.shape[0]
-    s = np.exp(1j * omega * dt) if dt else 1j * omega
+    if not _stable(loop):
+        return 0.0
+    m = loop.D.shape[0]
+    omega = frequency_grid(loop.A, loop.dt, points=points)
     eye = np.eye(m)
     worst = 0.0
     logd = np.zeros(m - 1)
-    for sk in s:
-        L = C @ np.linalg.solve(sk * np.eye(n) - A, B)
+    for L in loop_response(loop, omega):
         M = np.linalg.inv(eye + L) + 0.5 * (skew - 1) * eye
-        if not scaled:
-            worst = max(worst, np.linalg.norm(M, 2))
-            continue
 
         def bound(x):
             d = np.exp(np.concatenate([[0.0], x]))
@@ -497,7 +443,7 @@ def _multiloop_disk_margin(A, B, C, omega, dt, skew, scaled: bool = True):
         res = minimize(bound, logd, method="L-BFGS-B", bounds=[(-20, 20)] * (m - 1))
         logd = res.x
         worst = max(worst, min(res.fun, np.linalg.norm(M, 2)))
-    return 1.0 / worst
+    return 1.0 / worst if worst > 0 else INF
 
 
 def _disk_phase_margin(alpha: float, skew: float) -> float:
@@ -517,16 +463,35 @@ def _disk_phase_margin(alpha: float, skew: float) -> float:
     return math.inf if abs(c) >= 1 else math.degrees(math.acos(c))
 
 
+def analyse_model_margins(model, skew: float = 0.0, points=None, name: str = "ideal",
+                          period: float | None = None, delay_samples: int = 0) -> MarginReport:
+    """Margins of a linear loop model at every loop-breaking point, plus the multi-loop disk margin.
+
+    ``model`` is any model with ``broken(point)`` and ``points``
+    (:class:`~edubal_drake.analysis.as_run.IdealModel`,
+    :class:`~edubal_drake.analysis.as_run.AsRunModel`); the multi-loop disk
+    margin perturbs the four signals the controller reads at once.
+    """
+    from .as_run import MULTILOOP_CUT
+
+    results = [broken_loop_margins(model.broken(point), skew) for point in (points or model.points)]
+    dm = multiloop_disk_margin(model.broken(MULTILOOP_CUT), skew) if results[0].stable else 0.0
+    multi = (dm, _disk_gain_interval(dm, skew), _disk_phase_margin(dm, skew)) if dm else \
+        (0.0, (1.0, 1.0), 0.0)
+    return MarginReport(period is not None, period, delay_samples, results, multi[0], multi[1],
+                        multi[2], skew, model=name)
+
+
 def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = None,
                     delay_samples: int = 0, skew: float = 0.0) -> MarginReport:
-    """Margins of the ideal loop at every loop-breaking point, continuous or sampled-data.
+    """Margins of the ideal state-feedback loop at every loop-breaking point, continuous or sampled.
 
     Parameters
     ----------
     model : LinearModel
         The paper's linear model (from :func:`~edubal_drake.analysis.linearize.linearize_servo_plant`).
     K : array
-        State-feedback gain, u = -K x (4 entries; 5 for a delay-augmented discrete design).
+        State-feedback gain, u = -K x (4 entries; 4 + delay for a delay-augmented discrete design).
     period : float, optional
         Controller sample time [s]; ``None`` for the continuous loop.
     delay_samples : int
@@ -534,32 +499,22 @@ def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = No
     skew : float
         Disk-margin skew sigma (0 balanced, 1 sensitivity S, -1 complementary T).
     """
-    loops, (Ab, Bb, Kb, dt) = _loop_systems(model, K, period, delay_samples)
-    results = [loop_margins(name, A, B, Kl, dt, skew) for name, A, B, Kl in loops]
-    if closed_loop_stable(Ab, Bb, Kb, dt):
-        # Multi-loop: perturb all four measured channels at once, L_o = diag-cut at the outputs.
-        n = model.A.shape[0]
-        C = np.zeros((n, Ab.shape[0]))
-        C[:, :n] = np.eye(n)
-        Kd = np.diag(Kb[0, :n])
-        # Outputs y = x (measured states); controller u = -sum_i K_i y_i. Loop at the outputs:
-        # L_o = C (sI - A_r)^-1 B [K_1 ... K_n] with A_r carrying the delayed-input feedback.
-        A_r = Ab.copy()
-        if Ab.shape[0] > n:
-            A_r = Ab - Bb @ np.hstack([np.zeros((1, n)), Kb[:, n:]])
-        omega = frequency_grid(Ab, dt, points=300)
-        dm = _multiloop_disk_margin(A_r, Bb @ np.ones((1, n)) @ Kd, C, omega, dt, skew)
-        multi = (dm, _disk_gain_interval(dm, skew), _disk_phase_margin(dm, skew))
-    else:
-        multi = (0.0, (1.0, 1.0), 0.0)
-    return MarginReport(period is not None, period, delay_samples, results, multi[0], multi[1],
-                        multi[2], skew, model="ideal")
+    ideal = state_feedback_ideal_model(model, K, period, delay_samples)
+    return analyse_model_margins(ideal, skew, IDEAL_POINTS, "ideal", period, delay_samples)
 
 
-def analyse_as_run_margins(as_run, gains, skew: float = 0.0, points=None) -> MarginReport:
+def analyse_controller_margins(params, controller, skew: float = 0.0) -> dict:
+    """Margins of a designed controller on both models: ``{"ideal": report, "as_run": report}``."""
+    from .as_run import as_run_model, ideal_model
+
+    return {
+        "ideal": analyse_model_margins(ideal_model(params, controller), skew, IDEAL_POINTS, "ideal",
+                                       controller.period, controller.delay_samples),
+        "as_run": analyse_as_run_margins(as_run_model(params, controller), controller, skew),
+    }
+
+
+def analyse_as_run_margins(as_run, controller, skew: float = 0.0, points=None) -> MarginReport:
     """Margins of the as-run model (:class:`~edubal_drake.analysis.as_run.AsRunModel`) at its points."""
-    from .as_run import BREAK_POINTS
-
-    results = [broken_loop_margins(as_run.broken(name), skew) for name in (points or BREAK_POINTS)]
-    return MarginReport(True, gains.period, gains.delay_samples, results, None, None, None, skew,
-                        model="as_run")
+    return analyse_model_margins(as_run, skew, points, "as_run", controller.period,
+                                 controller.delay_samples)

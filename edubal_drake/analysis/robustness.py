@@ -1,13 +1,18 @@
-"""Parametric robustness of a state-feedback controller: Monte Carlo, worst case, stability maps.
+"""Parametric robustness of any linear controller: Monte Carlo, worst case, stability maps.
 
-The linear checks are batched in numpy: for N parameter samples the
-closed-form paper matrices A(p), B(p) (N x 4 x 4, the same formulas that
-Drake's linearization is tested against) are built at once, sampled by ZOH
-(batched ``scipy.linalg.expm``) when a sample rate is given, augmented with
-the compute delay, and judged by the eigenvalues of A - B K: the spectral
-abscissa max Re(lambda) for the continuous loop, the spectral radius for
-the sampled one. ``stability_measure`` < 0 means stable in both cases
-(radius - 1 for sampled loops).
+The controller is a state-feedback row K (u = -K x) or any linear law
+(:class:`~edubal_drake.controllers.base.LinearController`, e.g. from a
+:class:`~edubal_drake.controllers.base.DesignedController`): the closed loop
+is augmented with the law's state and the compute-delay line. This is the
+*ideal* model (the paper's plant with exact states). The linear checks are
+batched in numpy: for N parameter samples the closed-form paper matrices
+A(p), B(p) (N x 4 x 4, the same formulas that Drake's linearization is
+tested against) are built at once, sampled by ZOH (batched
+``scipy.linalg.expm``) when a sample rate is given, and the closed loop is
+judged by its eigenvalues: the spectral abscissa max Re(lambda) for the
+continuous loop, the spectral radius for the sampled one.
+``stability_measure`` < 0 means stable in both cases (radius - 1 for sampled
+loops).
 
 Uncertain parameters are dotted parameter keys (``robot.l``, ``servo.t_em``,
 ...) plus ``controller.rate_hz`` and ``controller.delay_samples``, each with
@@ -115,15 +120,44 @@ def _batched_model(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]
     return A, B
 
 
-def _closed_loop_matrices(cols, K: np.ndarray, sampled: bool):
-    """Closed-loop matrices per sample; the delay may differ between samples."""
+def _as_law(controller, rate_hz, delay):
+    """(law on y, rate_hz, delay) from a K row, a LinearController or a DesignedController."""
+    from ..controllers.base import DesignedController, LinearController
+    from ..controllers.state_feedback import state_feedback_law
+
+    if isinstance(controller, DesignedController):
+        law = controller.linear_law()
+        return law.on_y(), (1.0 / controller.period if rate_hz is None else rate_hz), \
+            (controller.delay_samples if delay is None else delay)
+    if isinstance(controller, LinearController):
+        if controller.dt and rate_hz is None:
+            rate_hz = 1.0 / controller.dt
+        return controller.on_y(), rate_hz, delay or 0
+    K = np.asarray(controller, dtype=float).ravel()
+    delay = delay or 0
+    period = 0.0 if rate_hz is None else 1.0 / rate_hz
+    memory = len(K) - 4
+    if memory and rate_hz is None:
+        raise ValueError("K: a delay-augmented gain needs a sample rate")
+    return state_feedback_law(K, memory, period), rate_hz, delay
+
+
+def _closed_loop_matrices(cols, law, sampled: bool):
+    """Closed-loop matrices per sample, state (x, xc, delay line); the delay may differ per sample."""
     from scipy.linalg import expm
 
     A, B = _batched_model(cols)
     n = len(A)
-    K = np.asarray(K, dtype=float).ravel()
+    nc = law.states
+    Ac, Bc, Cc, Dc = law.A, law.B, law.C, law.D
     if not sampled:
-        return [A - B @ K[:4].reshape(1, 4)], [np.arange(n)]
+        size = 4 + nc
+        Acl = np.zeros((n, size, size))
+        Acl[:, :4, :4] = A + B @ Dc
+        Acl[:, :4, 4:] = B @ Cc
+        Acl[:, 4:, :4] = Bc
+        Acl[:, 4:, 4:] = Ac
+        return [Acl], [np.arange(n)]
     h = 1.0 / cols["controller.rate_hz"]
     M = np.zeros((n, 5, 5))
     M[:, :4, :4] = A * h[:, None, None]
@@ -134,26 +168,28 @@ def _closed_loop_matrices(cols, K: np.ndarray, sampled: bool):
     out, index = [], []
     for d in np.unique(delays):
         sel = np.flatnonzero(delays == d)
-        size = 4 + d
+        size = 4 + nc + d
         Acl = np.zeros((len(sel), size, size))
         Acl[:, :4, :4] = Ad[sel]
-        Bfull = np.zeros((len(sel), size, 1))
-        if d == 0:
-            Bfull[:, :4] = Bd[sel]
-        else:
-            Acl[:, :4, 4:5] = Bd[sel]  # the plant reads the oldest delayed input
+        Acl[:, 4:4 + nc, :4] = Bc
+        Acl[:, 4:4 + nc, 4:4 + nc] = Ac
+        if d == 0:  # the plant receives u = Cc xc + Dc x at once
+            Acl[:, :4, :4] += Bd[sel] @ Dc
+            Acl[:, :4, 4:4 + nc] = Bd[sel] @ Cc
+        else:       # the plant reads the oldest entry of the delay line; u enters its end
+            q = 4 + nc
+            Acl[:, :4, q:q + 1] = Bd[sel]
             for j in range(d - 1):
-                Acl[:, 4 + j, 5 + j] = 1.0
-            Bfull[:, size - 1, 0] = 1.0
-        Kfull = np.zeros(size)
-        Kfull[:min(len(K), size)] = K[:min(len(K), size)]
-        out.append(Acl - Bfull @ Kfull.reshape(1, size))
+                Acl[:, q + j, q + j + 1] = 1.0
+            Acl[:, size - 1, :4] = Dc[0]
+            Acl[:, size - 1, 4:4 + nc] = Cc[0]
+        out.append(Acl)
         index.append(sel)
     return out, index
 
 
-def stability_measure(params: Params, values: dict[str, np.ndarray], K: np.ndarray,
-                      rate_hz: float | None = None, delay_samples: int = 0) -> np.ndarray:
+def stability_measure(params: Params, values: dict[str, np.ndarray], K,
+                      rate_hz: float | None = None, delay_samples: int | None = None) -> np.ndarray:
     """Per sample: max Re(eig) (continuous) or max |eig| - 1 (sampled); < 0 is stable.
 
     Parameters
@@ -162,19 +198,23 @@ def stability_measure(params: Params, values: dict[str, np.ndarray], K: np.ndarr
         Nominal parameters.
     values : dict of key -> array (N,)
         Sampled values of the uncertain keys.
-    K : array
-        Feedback gain (u = -K x; 5 entries for a delay-augmented discrete design).
+    K : array, LinearController or DesignedController
+        Feedback gain (u = -K x; 4 + delay entries for a delay-augmented discrete
+        design) or a linear law (its rate and delay are the defaults).
     rate_hz : float, optional
-        Controller rate; ``None`` for the continuous loop.
-    delay_samples : int
+        Controller rate; ``None`` for the continuous loop (or the law's).
+    delay_samples : int, optional
         Nominal compute delay (sampled loop).
     """
+    law, rate_hz, delay_samples = _as_law(K, rate_hz, delay_samples)
     n = len(next(iter(values.values()))) if values else 1
     cols = _columns(params, values, n, rate_hz, delay_samples)
     sampled = rate_hz is not None or "controller.rate_hz" in values
     if sampled and not np.all(np.isfinite(cols["controller.rate_hz"])):
         raise ValueError("controller.rate_hz: a sampled analysis needs a rate")
-    mats, index = _closed_loop_matrices(cols, K, sampled)
+    if sampled and not law.dt and law.states:
+        raise ValueError("controller: a continuous law with states needs a continuous analysis")
+    mats, index = _closed_loop_matrices(cols, law, sampled)
     out = np.empty(n)
     for M, sel in zip(mats, index):
         eig = np.linalg.eigvals(M)
@@ -214,8 +254,8 @@ def _chunk_measure(args):
     return stability_measure(params, chunk, K, rate_hz, delay)
 
 
-def monte_carlo(params: Params, uncertain: list[Uncertain], K: np.ndarray, n: int = 10000,
-                seed: int = 0, rate_hz: float | None = None, delay_samples: int = 0,
+def monte_carlo(params: Params, uncertain: list[Uncertain], K, n: int = 10000,
+                seed: int = 0, rate_hz: float | None = None, delay_samples: int | None = None,
                 executor=None, chunk_size: int = 5000, progress: Callable | None = None,
                 margin_samples: int = 0) -> MonteCarloResult:
     """Sample the uncertain parameters and check closed-loop stability of every sample.
@@ -225,6 +265,7 @@ def monte_carlo(params: Params, uncertain: list[Uncertain], K: np.ndarray, n: in
     ``margin_samples`` > 0, the plant-input gain, phase and disk margins of
     the first samples are computed too (``margins``: key -> array).
     """
+    K, rate_hz, delay_samples = _as_law(K, rate_hz, delay_samples)  # picklable for executors
     rng = np.random.default_rng(seed)
     samples = {u.key: u.sample(rng, n) for u in uncertain}
     starts = list(range(0, n, chunk_size))
@@ -244,9 +285,10 @@ def monte_carlo(params: Params, uncertain: list[Uncertain], K: np.ndarray, n: in
 
 
 def _margin_samples(params, samples, K, rate_hz, delay, count):
-    """Plant-input margins (gain, phase, disk) of the first ``count`` samples."""
+    """Plant-input margins (gain, phase, disk) of the first ``count`` samples (ideal model)."""
+    from .as_run import IdealModel
     from .linearize import closed_form_model
-    from .margins import _loop_systems, loop_margins
+    from .margins import broken_loop_margins
 
     out = {"gain_margin_lower_db": [], "gain_margin_upper_db": [], "phase_margin_deg": [],
            "disk_margin": []}
@@ -256,10 +298,11 @@ def _margin_samples(params, samples, K, rate_hz, delay, count):
                                  if not k.startswith("controller.")})
         rate = float(samples["controller.rate_hz"][i]) if "controller.rate_hz" in samples else rate_hz
         d = int(samples["controller.delay_samples"][i]) if "controller.delay_samples" in samples else delay
-        period = None if rate is None else 1.0 / rate
-        loops, _ = _loop_systems(closed_form_model(p), K, period, d if period else 0)
-        _, A, B, Kl = loops[0]
-        m = loop_margins("plant input", A, B, Kl, period or 0.0)
+        law, rate, d = _as_law(K, rate, d)
+        model = closed_form_model(p)
+        if rate is not None and law.dt != 1.0 / rate:
+            law = type(law)(law.A, law.B, law.C, law.D, 1.0 / rate)
+        m = broken_loop_margins(IdealModel(model.A, model.B, law, d if rate else 0).broken("plant input"))
         out["gain_margin_lower_db"].append(m.gain_margin_lower_db)
         out["gain_margin_upper_db"].append(m.gain_margin_upper_db)
         out["phase_margin_deg"].append(m.phase_margin_deg)
@@ -278,8 +321,8 @@ class WorstCaseResult:
     evaluations: int
 
 
-def worst_case(params: Params, uncertain: list[Uncertain], K: np.ndarray,
-               rate_hz: float | None = None, delay_samples: int = 0, seed: int = 0,
+def worst_case(params: Params, uncertain: list[Uncertain], K,
+               rate_hz: float | None = None, delay_samples: int | None = None, seed: int = 0,
                random_samples: int = 2000, local_starts: int = 5) -> WorstCaseResult:
     """Maximize the stability measure over the box of the uncertain parameters.
 
@@ -292,6 +335,7 @@ def worst_case(params: Params, uncertain: list[Uncertain], K: np.ndarray,
 
     from scipy.optimize import minimize
 
+    K, rate_hz, delay_samples = _as_law(K, rate_hz, delay_samples)
     keys = [u.key for u in uncertain]
     lows = np.array([u.low for u in uncertain])
     highs = np.array([u.high for u in uncertain])
@@ -333,8 +377,8 @@ def worst_case(params: Params, uncertain: list[Uncertain], K: np.ndarray,
 
 
 # ---------------------------------------------------------------------------- 2-D maps
-def stability_map(params: Params, x: Uncertain, y: Uncertain, K: np.ndarray,
-                  rate_hz: float | None = None, delay_samples: int = 0, points: int = 80):
+def stability_map(params: Params, x: Uncertain, y: Uncertain, K,
+                  rate_hz: float | None = None, delay_samples: int | None = None, points: int = 80):
     """Stability measure on a ``points`` x ``points`` grid over two parameters.
 
     Returns (x_values, y_values, measure[len(y), len(x)]).

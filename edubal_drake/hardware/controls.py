@@ -110,7 +110,8 @@ class MeshcatControls:
         from pydrake.math import RigidTransform, RotationMatrix
 
         controller = loop.firmware.diagram.GetSubsystemByName("controller")
-        K0 = controller.nominal_gains
+        # Gain sliders for laws with a tunable row (LTI laws: K = -D); none for others.
+        K0 = controller.nominal_gains if hasattr(controller, "set_gains") else np.zeros(0)
         names = [f"K[{i}]" for i in range(len(K0))]
         for name, k in zip(names, K0):
             lo, hi = sorted((0.0, 2.0 * float(k)))
@@ -120,7 +121,7 @@ class MeshcatControls:
         def on_step(context):
             K = np.array([self.meshcat.GetSliderValue(n) for n in names])
             K *= self.meshcat.GetSliderValue("gain scale")
-            if applied[0] is None or not np.array_equal(K, applied[0]):
+            if names and (applied[0] is None or not np.array_equal(K, applied[0])):
                 controller.set_gains(controller.GetMyMutableContextFromRoot(context), K)
                 applied[0] = K
             fw_ctx = loop.firmware.diagram.GetMyContextFromRoot(context)

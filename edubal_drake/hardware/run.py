@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import ControllerConfig, Params
+from ..params import Params
 from ..systems.supervisor import STATUS_NAMES
 from .interface import LINK_STATS_NAMES, LINK_STATUS_NAMES, HardwareInterface
 
@@ -44,20 +44,20 @@ class HardwareLoop:
     command: object = None
 
 
-def build_hardware_loop(params: Params, controller: ControllerConfig,
+def build_hardware_loop(params: Params, controller,
                         interface: HardwareInterface, log_period: float = 0.01,
                         command_source=None) -> HardwareLoop:
     """Firmware + interface (+ a command source, default all-zero references)."""
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-    from ..analysis.design import controller_gains, motor_pi_for
-    from ..analysis.linearize import linearize_servo_plant
+    from ..analysis.design import motor_pi_for
+    from ..controllers import design_controller
     from ..firmware import FIRMWARE_INPUTS, make_firmware
 
-    gains = controller_gains(controller, linearize_servo_plant(params))
+    designed = design_controller(controller, params)
     pi = motor_pi_for(params)
-    firmware = make_firmware(params, gains, (pi.kp, pi.ki))
+    firmware = make_firmware(params, designed, (pi.kp, pi.ki))
     builder = DiagramBuilder()
     hw = builder.AddNamedSystem("hardware", interface)
     fw = builder.AddNamedSystem("firmware", firmware.diagram)

@@ -1,60 +1,46 @@
-"""Sampled state-feedback controllers of the firmware (paper Sec. 3).
+"""The firmware's balancing controller: measured error, control law, compute delay (paper Sec. 3).
 
-* ``lqr4`` — full-state feedback u = -K (x - x_ref), x = (phi, phi_d, theta, theta_d)
-  with theta from the equilibrium tilt (Sec. 3.2).
-* ``lqr3_siso`` — 3-state LQR on (phi_d, theta - theta_ref, theta_d) with the
-  P position loop theta_ref = Kp (p_ref - p) around it (Sec. 3.1, Fig. 3).
+Every controller the firmware runs is the same chain of three sampled blocks
+at the controller period (zero-latency, :mod:`edubal_drake.systems.sampled`):
 
-Both run at their own rate as zero-latency sampled blocks
-(:mod:`edubal_drake.systems.sampled`): with ``delay_samples = 0`` the value
-computed at a sample is applied at once, with ``delay_samples = 1`` at the
-next sample (the compute delay). A gain with
-``len(K) == n + 1`` includes the delayed input as an extra state (a discrete
-LQR designed on the delay-augmented model).
+1. :class:`ControllerInputs` forms the controller's input
+   ``y = x_hat - x_ref`` [4] from the odometry and the tilt estimate, with
+   ``x_hat = (phi - phi_0, phi_dot, theta - theta_eq, theta_dot)`` (``phi_0`` the
+   wheel angle when the supervisor enabled the controller) and the reference
+   state ``x_ref = (s / r, v_ref / r, theta_ref, 0)`` of the command, where
+   ``s = position_ref + integral of velocity_ref``.
+2. A **law** from ``y`` (and the ``command`` [4]) to the wheel-speed
+   reference ``u`` [rad/s]: :class:`LtiController` (``xc+ = A xc + B y``,
+   ``u = C xc + D y``; state feedback is ``D = -K``), :class:`PidController`,
+   or a user's Drake system with the same ports.
+3. :class:`ControlDelay` applies ``u`` ``delay_samples`` controller samples
+   later (the compute delay) and holds zero while the supervisor has the
+   controller disabled.
+
+While disabled every block resets (the law's state to zero, the position
+origin to the current wheel angle), so arming never jumps.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
 import numpy as np
 from pydrake.systems.framework import BasicVector
 
 from .sampled import SampledBlock
 
-__all__ = ["COMMAND_NAMES", "FeedbackGains", "StateFeedbackController"]
+__all__ = ["COMMAND_NAMES", "Y_NAMES", "ControllerInputs", "LtiController", "PidController",
+           "ControlDelay"]
 
 #: Layout of the ``command`` port.
 COMMAND_NAMES = ("theta_ref", "position_ref", "velocity_ref", "yaw_rate")
+#: Layout of the controller input ``y`` (the measured state minus the reference state).
+Y_NAMES = ("phi", "phi_dot", "theta", "theta_dot")
 
 
-@dataclass
-class FeedbackGains:
-    """Gains of a state-feedback controller.
-
-    Attributes
-    ----------
-    kind : str
-        ``"lqr4"`` or ``"lqr3_siso"``.
-    K : array
-        Feedback row (4 or 3 entries, plus 1 for the delayed input).
-    kp_position : float
-        P gain of the position loop [rad/m] (``lqr3_siso`` only).
-    period : float
-        Sample time [s].
-    delay_samples : int
-        0 or 1.
-    """
-
-    kind: str
-    K: np.ndarray
-    kp_position: float
-    period: float
-    delay_samples: int
-
-
-class StateFeedbackController(SampledBlock):
-    """Discrete state feedback with references, at ``gains.period``.
+class ControllerInputs(SampledBlock):
+    """The controller's input y = x_hat - x_ref at the controller period (see the module docstring).
 
     Input ports
     -----------
@@ -65,86 +51,182 @@ class StateFeedbackController(SampledBlock):
     command : 4
         (theta_ref [rad], position_ref [m], velocity_ref [m/s], yaw_rate [rad/s]).
     enable : 1
-        Enable scale from the supervisor; while 0 the controller holds u = 0
-        and re-zeroes its position origin, so arming never jumps.
+        Enable scale from the supervisor; while 0, y = 0 and the position origin follows phi.
 
     Output ports
     ------------
-    wheel_speed_ref : 1
-        u = phi_dot_ref [rad/s].
+    y : 4
+        x_hat - x_ref [rad, rad/s, rad, rad/s].
     estimated_state : 4
-        (phi, phi_dot, theta - theta_eq, theta_dot) as used by the feedback.
+        x_hat = (phi - phi_0, phi_dot, theta - theta_eq, theta_dot).
     """
 
-    def __init__(self, gains: FeedbackGains, theta_eq: float, wheel_radius: float):
-        # State: u_out, u_pending, phi origin, integrated velocity reference, x_hat[4].
-        super().__init__(gains.period, np.zeros(8))
-        if gains.kind not in ("lqr4", "lqr3_siso"):
-            raise ValueError(f"controller.type: unknown {gains.kind!r}; use 'lqr4' or 'lqr3_siso'")
-        n = 4 if gains.kind == "lqr4" else 3
-        self._K = np.asarray(gains.K, dtype=float).ravel()
-        if len(self._K) not in (n, n + 1):
-            raise ValueError(f"controller.K: {gains.kind} needs {n} gains (or {n + 1} with the "
-                             f"delayed input), got {len(self._K)}")
-        if gains.delay_samples not in (0, 1):
-            raise ValueError("controller.delay_samples: use 0 or 1")
-        if len(self._K) == n + 1 and gains.delay_samples != 1:
-            raise ValueError(f"controller.K: {n + 1} gains include the delayed input; "
-                             "set delay_samples: 1")
-        self._g = gains
-        self._n = n
+    def __init__(self, period: float, theta_eq: float, wheel_radius: float):
+        # State: y[4], x_hat[4], phi origin, integrated velocity reference.
+        super().__init__(period, np.zeros(10))
         self._theta_eq = theta_eq
         self._r = wheel_radius
         self._wheel = self.DeclareVectorInputPort("wheel", 6)
         self._tilt = self.DeclareVectorInputPort("tilt", 2)
         self._command = self.DeclareVectorInputPort("command", 4)
         self._enable = self.DeclareVectorInputPort("enable", 1)
-        # The gains are a numeric parameter, so they can be tuned live (set_gains).
-        self._gains_index = self.DeclareNumericParameter(BasicVector(self._K))
-        self.declare_sampled_output("wheel_speed_ref", 1, lambda s: s[0:1])
+        self.declare_sampled_output("y", 4, lambda s: s[0:4])
         self.declare_sampled_output("estimated_state", 4, lambda s: s[4:8])
 
     def _step(self, context, s):
         wheel = self._wheel.Eval(context)
         theta, theta_dot = self._tilt.Eval(context)
         theta_ref, p_ref, v_ref, _yaw = self._command.Eval(context)
-        enabled = self._enable.Eval(context)[0] > 0.0
         phi, phi_dot = wheel[0], wheel[1]
-        if not enabled:
+        if self._enable.Eval(context)[0] <= 0.0:
             s[:] = 0.0
-            s[2] = phi
+            s[8] = phi
             s[4:8] = [0.0, phi_dot, theta - self._theta_eq, theta_dot]
             return s
-        h = self._g.period
-        s[3] += v_ref * h
-        target = p_ref + s[3]
-        x = np.array([phi - s[2], phi_dot, theta - self._theta_eq, theta_dot])
-        if self._n == 4:
-            error = x - np.array([target / self._r, v_ref / self._r, 0.0, 0.0])
-        else:
-            p = self._r * (x[0] + x[2])
-            theta_cmd = theta_ref + self._g.kp_position * (target - p)
-            error = np.array([x[1], x[2] - theta_cmd, x[3]])
-        K = context.get_numeric_parameter(self._gains_index).get_value()
-        if len(K) == self._n + 1:
-            # The augmented state: the input computed last sample, applied during this one.
-            error = np.append(error, s[1])
-        u = -float(K @ error)
-        if self._g.delay_samples:
-            s[0], s[1] = s[1], u
-        else:
-            s[0] = u
+        s[9] += v_ref * self.period
+        target = p_ref + s[9]
+        x = [phi - s[8], phi_dot, theta - self._theta_eq, theta_dot]
         s[4:8] = x
+        s[0:4] = [x[0] - target / self._r, x[1] - v_ref / self._r, x[2] - theta_ref, x[3]]
+        return s
+
+
+class LtiController(SampledBlock):
+    """A discrete LTI law: xc[k+1] = A xc[k] + B y[k], u[k] = C xc[k] + D y[k].
+
+    ``y`` is the 4-vector of :class:`ControllerInputs`, extended by the 4
+    command values when ``B`` and ``D`` have 8 columns. ``D`` is a numeric
+    parameter of the context, so the gains can be tuned live
+    (:meth:`set_gains`; for state feedback ``D = -K``). While ``enable`` is 0
+    the state is reset and u = 0.
+
+    Input ports: ``y`` [4], ``command`` [4], ``enable`` [1].
+    Output port: ``wheel_speed_ref`` [1] (u [rad/s]).
+    """
+
+    def __init__(self, A, B, C, D, period: float):
+        A, B, C, D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C, D))
+        n = A.shape[0] if A.size else 0
+        self._A = A.reshape(n, n)
+        self._B = B.reshape(n, -1) if n else np.zeros((0, D.shape[1]))
+        self._C = C.reshape(1, n)
+        self._D = D.reshape(1, -1)
+        if self._D.shape[1] not in (4, 8) or self._B.shape[1] != self._D.shape[1]:
+            raise ValueError("controller: B and D need 4 columns (y) or 8 (y and the command)")
+        self._n = n
+        # State: u, xc[n].
+        super().__init__(period, np.zeros(1 + n))
+        self._y = self.DeclareVectorInputPort("y", 4)
+        self._command = self.DeclareVectorInputPort("command", 4)
+        self._enable = self.DeclareVectorInputPort("enable", 1)
+        self._gains_index = self.DeclareNumericParameter(BasicVector(self._D.ravel()))
+        self.declare_sampled_output("wheel_speed_ref", 1, lambda s: s[0:1])
+
+    def _step(self, context, s):
+        if self._enable.Eval(context)[0] <= 0.0:
+            return np.zeros_like(s)
+        y = self._y.Eval(context)
+        if self._D.shape[1] == 8:
+            y = np.concatenate([y, self._command.Eval(context)])
+        D = context.get_numeric_parameter(self._gains_index).get_value()
+        xc = s[1:]
+        s[0] = float(D @ y) + (float((self._C @ xc)[0]) if self._n else 0.0)
+        if self._n:
+            s[1:] = self._A @ xc + self._B @ y
         return s
 
     @property
+    def matrices(self) -> tuple:
+        """(A, B, C, D) the law was built with."""
+        return self._A.copy(), self._B.copy(), self._C.copy(), self._D.copy()
+
+    @property
     def nominal_gains(self) -> np.ndarray:
-        """The gains the controller was built with."""
-        return self._K.copy()
+        """K = -D of the law as built (u = -K y for state feedback)."""
+        return -self._D.ravel().copy()
+
+    def gains(self, context) -> np.ndarray:
+        """K = -D as set in ``context`` (this system's context)."""
+        return -context.get_numeric_parameter(self._gains_index).get_value().copy()
 
     def set_gains(self, context, K) -> None:
-        """Replace the gains in ``context`` (this system's context) for live tuning."""
+        """Replace K = -D in ``context`` (this system's context) for live tuning."""
         K = np.asarray(K, dtype=float).ravel()
-        if K.shape != self._K.shape or not np.all(np.isfinite(K)):
-            raise ValueError(f"controller gains: expected {self._K.size} finite values")
-        context.get_mutable_numeric_parameter(self._gains_index).SetFromVector(K)
+        if K.shape != (self._D.size,) or not np.all(np.isfinite(K)):
+            raise ValueError(f"controller gains: expected {self._D.size} finite values")
+        context.get_mutable_numeric_parameter(self._gains_index).SetFromVector(-K)
+
+
+class PidController(SampledBlock):
+    """PID on the tilt with a derivative filter, anti-windup and an optional P position loop.
+
+    With the error e = y_theta - theta_cmd and theta_cmd = -kp_position r (y_phi + y_theta)
+    (the position loop: r (phi + theta) is the axle position, paper Fig. 3)::
+
+        u = kp e + ki z + kd e_d + speed_gain y_phi_dot,   |u| <= u_limit
+
+    ``z`` is the integral of e (forward Euler, held while u saturates in the
+    direction of e: conditional integration), ``e_d`` the derivative: the
+    measured rate y_theta_dot (``derivative: rate``; exact for a constant
+    theta_cmd without the position loop) or the backward difference of e through
+    a first-order low-pass at ``filter_hz`` (``derivative: filtered``). u > 0
+    drives the wheels forward, so a forward lean needs kp > 0.
+
+    Ports as :class:`LtiController`.
+    """
+
+    def __init__(self, kp: float, ki: float, kd: float, speed_gain: float, kp_position: float,
+                 wheel_radius: float, u_limit: float, derivative: str, filter_hz: float,
+                 period: float):
+        # State: u, z, e_d (filtered derivative), e_prev.
+        super().__init__(period, np.zeros(4))
+        self.gains = dict(kp=kp, ki=ki, kd=kd, speed_gain=speed_gain, kp_position=kp_position)
+        self._r = wheel_radius
+        self._limit = u_limit
+        self._rate = derivative == "rate"
+        self._alpha = math.exp(-2 * math.pi * filter_hz * period) if not self._rate else 0.0
+        self._y = self.DeclareVectorInputPort("y", 4)
+        self._command = self.DeclareVectorInputPort("command", 4)
+        self._enable = self.DeclareVectorInputPort("enable", 1)
+        self.declare_sampled_output("wheel_speed_ref", 1, lambda s: s[0:1])
+
+    def _step(self, context, s):
+        if self._enable.Eval(context)[0] <= 0.0:
+            return np.zeros(4)
+        g, h = self.gains, self.period
+        y = self._y.Eval(context)
+        theta_cmd = -g["kp_position"] * self._r * (y[0] + y[2])
+        e = y[2] - theta_cmd
+        if self._rate:
+            e_d = y[3]
+        else:
+            e_d = self._alpha * s[2] + (1 - self._alpha) * (e - s[3]) / h
+        u_unsat = g["kp"] * e + g["ki"] * s[1] + g["kd"] * e_d + g["speed_gain"] * y[1]
+        u = min(max(u_unsat, -self._limit), self._limit)
+        winding_up = abs(u_unsat) > self._limit and np.sign(e) == np.sign(u_unsat)
+        # No integral action: the integrator stays at zero (no hidden marginal mode).
+        hold = winding_up or g["ki"] == 0.0
+        return np.array([u, s[1] if hold else s[1] + h * e, e_d, e])
+
+
+class ControlDelay(SampledBlock):
+    """u applied ``delay`` controller samples after it was computed; 0 while disabled.
+
+    Input ports: ``u`` [1], ``enable`` [1]. Output port: ``wheel_speed_ref`` [1].
+    """
+
+    def __init__(self, delay: int, period: float):
+        if not (isinstance(delay, (int, np.integer)) and 0 <= delay):
+            raise ValueError(f"controller.delay_samples: got {delay!r}, use a whole number >= 0")
+        # State: the applied value, then the pending values oldest first.
+        super().__init__(period, np.zeros(1 + int(delay)))
+        self._d = int(delay)
+        self._u = self.DeclareVectorInputPort("u", 1)
+        self._enable = self.DeclareVectorInputPort("enable", 1)
+        self.declare_sampled_output("wheel_speed_ref", 1, lambda s: s[0:1])
+
+    def _step(self, context, s):
+        if self._enable.Eval(context)[0] <= 0.0:
+            return np.zeros_like(s)
+        queue = np.append(s[1:], self._u.Eval(context)[0])
+        return np.concatenate([queue[:1], queue[1:]])
