@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify paper figures servo scenarios screenshot chromium robust roa limit-cycles bench clean
+.PHONY: venv lint test test-slow verify paper figures servo scenarios screenshot chromium robust controllers roa limit-cycles bench clean
 
 venv: $(STAMP)
 
@@ -57,6 +57,20 @@ robust: venv
 	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_siso.yaml --out $(OUT)/verify \
 	  || test $$? -eq 1
 
+# One controller of every type (examples/specs/*.yaml from examples/controllers/): each must
+# pass on both models; its *_broken.yaml variant must fail (exit 1, not 2: bad input or a crash).
+CONTROLLER_SPECS := lqr_weights state_feedback lqi_state_space lead_transfer_function pid \
+                    lqg_observer python_filtered_rate
+controllers: venv
+	@mkdir -p $(OUT)
+	@for s in $(CONTROLLER_SPECS); do \
+	  MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/$$s.yaml --out $(OUT)/verify \
+	    > $(OUT)/verify-$$s.log || { echo "$$s: expected a pass"; cat $(OUT)/verify-$$s.log; exit 1; }; \
+	  MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/$${s}_broken.yaml --out $(OUT)/verify \
+	    > $(OUT)/verify-$${s}_broken.log; rc=$$?; \
+	  test $$rc -eq 1 || { echo "$${s}_broken: expected exit 1, got $$rc"; exit 1; }; \
+	  echo "$$s: passes; $${s}_broken: fails"; done
+
 # The certified region of attraction of the paper's LQR against simulation -> out/roa_slices.png.
 roa: venv
 	MPLBACKEND=Agg $(PY) analysis/region_of_attraction.py --out $(OUT)
@@ -69,7 +83,7 @@ limit-cycles: venv
 servo: venv
 	MPLBACKEND=Agg $(PY) analysis/servo_step.py --out $(OUT)
 
-verify: paper figures servo scenarios screenshot robust roa limit-cycles
+verify: paper figures servo scenarios screenshot robust controllers roa limit-cycles
 
 bench: venv
 	$(PY) benchmarks/run.py

@@ -9,20 +9,26 @@ from pathlib import Path
 import numpy as np
 
 from .params import Params
-from .station import TRUE_STATE_NAMES, StationOptions, make_station
-from .systems.controllers import COMMAND_NAMES
-from .systems.supervisor import STATUS_NAMES
+from .ports import (
+    COMMAND_NAMES,
+    ESTIMATED_STATE_NAMES,
+    STATUS_NAMES,
+    TILT_NAMES,
+    TRUE_STATE_NAMES,
+    WHEEL_NAMES,
+)
+from .station import StationOptions, make_station
 
 __all__ = ["LOGGED_SIGNALS", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate"]
 
 #: Signals logged in every simulation: name -> (element names).
 LOGGED_SIGNALS = {
     "true_state": TRUE_STATE_NAMES,
-    "estimated_state": ("phi_hat", "phi_dot_hat", "theta_dev_hat", "theta_dot_hat"),
-    "tilt": ("theta_hat", "theta_dot_hat_raw"),
+    "estimated_state": ESTIMATED_STATE_NAMES,
+    "tilt": TILT_NAMES,
     "wheel_speed_ref": ("phi_dot_ref",),
-    "motor_voltage": ("voltage_left", "voltage_right"),
-    "motor_current": ("current_left", "current_right"),
+    "motor_voltage": tuple(f"voltage_{w}" for w in WHEEL_NAMES),
+    "motor_current": tuple(f"current_{w}" for w in WHEEL_NAMES),
     "status": STATUS_NAMES,
     "command": COMMAND_NAMES,
     "battery_cell_voltage": ("cell_1", "cell_2", "cell_3"),

@@ -32,11 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import Params
+from .ports import FIRMWARE_INPUTS, firmware_input_sizes
 
 __all__ = ["Firmware", "make_firmware", "FIRMWARE_INPUTS"]
-
-FIRMWARE_INPUTS = ("wheel_angle", "imu_accel", "imu_gyro", "battery_cell_voltage", "buttons",
-                   "command")
 
 
 @dataclass
@@ -80,7 +78,7 @@ def make_firmware(params: Params, controller, pi_gains: tuple[float, float]) -> 
     rp = params.robot
     builder = DiagramBuilder()
     inputs = {name: builder.AddNamedSystem(f"in_{name}", PassThrough(size))
-              for name, size in zip(FIRMWARE_INPUTS, (2, 3, 3, params.battery.cells, 4, 4))}
+              for name, size in firmware_input_sizes(params).items()}
     for name, system in inputs.items():
         builder.ExportInput(system.get_input_port(), name)
 

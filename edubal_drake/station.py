@@ -36,24 +36,12 @@ import numpy as np
 
 from .params import Params
 from .plant import render_urdf
+from .ports import BUTTON_COUNT, TRUE_STATE_NAMES, sensor_port_sizes
 
 __all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "BUTTON_COUNT",
            "sensor_port_sizes"]
 
-BUTTON_COUNT = 4
-
-
-def sensor_port_sizes(params: Params) -> dict[str, int]:
-    """The station's measured outputs and their sizes (what a real robot reports too)."""
-    return {"wheel_angle": 2, "imu_accel": 3, "imu_gyro": 3,
-            "battery_cell_voltage": params.battery.cells, "buttons": BUTTON_COUNT,
-            "motor_current": 2}
-#: Layout of the ``true_state`` port (SI units, radians).
-TRUE_STATE_NAMES = (
-    "x", "y", "yaw", "theta", "phi_left", "phi_right",
-    "x_dot", "y_dot", "yaw_rate", "theta_dot", "phi_dot_left", "phi_dot_right",
-    "axle_height", "roll",
-)
+# The port layouts are named in edubal_drake.ports (re-exported here).
 PlantKind = Literal["rolling", "contact"]
 
 

@@ -664,8 +664,9 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
     ax.set_ylim(-2.5, 2.5)
     ax.set_xlabel("Re L [-]")
     ax.set_ylabel("Im L [-]")
-    ax.set_title(f"{name}: Nyquist of the loop broken at the wheel-speed reference u "
-                 f"({1 / designed.period:g} Hz, delay {designed.delay_samples})", fontsize=9)
+    ax.set_title(f"{name}: Nyquist of the loop broken at the wheel-speed reference u\n"
+                 f"({designed.kind}, {1 / designed.period:g} Hz, delay {designed.delay_samples} "
+                 "samples)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

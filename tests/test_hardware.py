@@ -13,11 +13,11 @@ import time
 import numpy as np
 import pytest
 
+from edubal_drake.controllers import ControllerConfig
 from edubal_drake.hardware import protocol as P
 from edubal_drake.hardware.interface import LINK_STATS_NAMES, HardwareInterface, LinkConfig
 from edubal_drake.hardware.run import build_hardware_loop, run_hardware_loop
 from edubal_drake.hardware.transport import SerialTransport, UdpTransport
-from edubal_drake.controllers import ControllerConfig
 from edubal_drake.params import Params
 
 from .conftest import REPO, run_cli

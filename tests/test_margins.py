@@ -127,8 +127,8 @@ def test_multiloop_disk_margin_is_a_lower_bound_for_simultaneous_perturbations(c
 
 
 def test_sampling_costs_margin(continuous):
-    sampled = analyse_margins(MODEL, design_controller(ControllerConfig(delay_samples=1), Params()).state_feedback,
-                              0.005, 1)
+    K = design_controller(ControllerConfig(delay_samples=1), Params()).state_feedback
+    sampled = analyse_margins(MODEL, K, 0.005, 1)
     assert sampled.loops[0].phase_margin_deg < continuous.loops[0].phase_margin_deg
     assert math.isfinite(sampled.loops[0].gain_margin_upper)  # sampling bounds the upper GM
     assert math.isinf(continuous.loops[0].gain_margin_upper)

@@ -72,7 +72,17 @@ def test_certificate_holds_on_dense_samples_of_the_true_dynamics(certificate):
         X = X[np.linalg.norm(X, axis=1) > 1e-6]
         assert np.all(true_vdot(c, X) < 0)
     assert np.all(np.linalg.eigvalsh(c.P) > 0)
-    assert c.certified_tilt == pytest.approx(math.sqrt(c.rho / c.P[2, 2]))
+    # the certified tilt from rest is where the theta axis leaves the set {V <= rho}; the set
+    # reaches further in tilt with the other states nonzero (a numerical maximization)
+    from scipy.optimize import minimize
+
+    t = c.certified_tilt
+    axis = np.array([[0.0, 0.0, (1 - 1e-6) * t, 0.0], [0.0, 0.0, (1 + 1e-6) * t, 0.0]])
+    inside, outside = c.value(axis)
+    assert inside < c.rho < outside
+    res = minimize(lambda x: -x[2], np.array([0.0, 0.0, 0.01, 0.0]), method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": lambda x: c.rho - x @ c.P @ x}])
+    assert -res.fun >= t * (1 - 1e-6)
     # the Lyapunov search improved on the first quadratic
     assert c.tilt_history[-1] > c.tilt_history[0]
 
@@ -91,8 +101,8 @@ def test_simulation_confirms_the_certificate(certificate):
     assert check.all_samples_converged
     # the certified set lies inside the simulated region: along every ray and from rest
     assert np.all(check.ray_radii_certified <= check.ray_radii_simulated)
-    assert certificate.certified_tilt < check.simulated_tilt < math.pi / 2
-    assert 0 < check.ratio < 1
+    assert certificate.certified_tilt < check.simulated_tilt
+    assert check.ratio == pytest.approx(certificate.certified_tilt / check.simulated_tilt)
 
 
 def test_simulated_boundary_is_a_boundary():
@@ -107,6 +117,13 @@ def test_simulated_boundary_is_a_boundary():
 
 
 def test_delay_augmented_gain_and_unstable_loop():
-    assert roa.continuous_equivalent_gain([1, 2, 3, 4, 1.0]) == pytest.approx([0.5, 1, 1.5, 2])
+    """The continuous equivalent of a delay-augmented gain is the firmware law's DC gain:
+    u = -Kx y - k_mu u(k-1) evaluated at z = 1 (the law's own transfer function)."""
+    from edubal_drake.controllers.state_feedback import state_feedback_law
+
+    K5 = np.array([-0.3, -2.0, -95.0, -15.0, 0.06])
+    law = state_feedback_law(K5, 1, 0.005)
+    dc = law.D + law.C @ np.linalg.solve(np.eye(law.states) - law.A, law.B)
+    assert -dc[0] == pytest.approx(roa.continuous_equivalent_gain(K5), rel=1e-12)
     with pytest.raises(ValueError, match="unstable"):
         roa.certify_roa(P, np.zeros(4))

@@ -75,8 +75,17 @@ def test_monte_carlo_is_seeded_and_executor_agrees():
         pooled = monte_carlo(P, BOX, K4, n=3000, seed=11, chunk_size=500, executor=pool)
     assert np.array_equal(serial.measure, again.measure)
     assert np.array_equal(serial.measure, pooled.measure)
-    lo, hi = serial.confidence_interval()
-    assert lo <= serial.stability_probability <= hi
+
+
+def test_confidence_interval_is_scipys_wilson_interval():
+    from scipy.stats import binomtest
+
+    mc = monte_carlo(P, BOX, K4, n=3000, seed=11)
+    stable = int(mc.stable.sum())
+    assert 0 < stable < mc.n  # a box with both outcomes
+    ci = binomtest(stable, mc.n).proportion_ci(confidence_level=0.95, method="wilson")
+    lo, hi = mc.confidence_interval()
+    assert (lo, hi) == pytest.approx((ci.low, ci.high), rel=1e-3)
 
 
 def test_progress_is_reported():
@@ -85,13 +94,35 @@ def test_progress_is_reported():
     assert calls == [300, 600, 900, 1000]
 
 
-def test_stability_map_shape_and_nominal_point():
-    xs, ys, m = stability_map(P, Uncertain("robot.l", 0.05, 0.15), Uncertain("servo.t_em", 0.05, 0.2),
+def test_stability_map_against_drake_at_grid_points():
+    """Map entries (row: t_em, column: l) against Drake's linearization at those parameters."""
+    xs, ys, m = stability_map(P, Uncertain("robot.l", 0.02, 0.3), Uncertain("servo.t_em", 0.02, 0.5),
                               K4, points=21)
     assert m.shape == (21, 21)
-    i = np.argmin(abs(ys - P.servo.t_em))
-    j = np.argmin(abs(xs - P.robot.l))
-    assert m[i, j] < 0
+    assert (m < 0).any() and (m > 0).any()  # the map crosses the boundary
+    for i, j in [(0, 0), (3, 17), (10, 10), (20, 5), (15, 20), (7, 2)]:
+        model = linearize_servo_plant(replace(P, **{"robot.l": xs[j], "servo.t_em": ys[i]}))
+        drake = np.linalg.eigvals(model.A - model.B @ K4.reshape(1, 4)).real.max()
+        assert m[i, j] == pytest.approx(drake, rel=1e-7, abs=1e-9)
+
+
+@pytest.mark.parametrize("name", ["pid", "lqg_observer", "lqi_state_space"])
+def test_dynamic_law_measure_against_the_ideal_model(name):
+    """For a dynamic law with its delay: the batched closed form against the spectral radius of
+    the ideal model's frame map (built by probing the loop sample by sample, with Drake's
+    linearization of the perturbed parameters)."""
+    from edubal_drake.analysis.as_run import ideal_model
+    from edubal_drake.controllers import load_controller
+
+    from .conftest import REPO
+
+    designed = design_controller(load_controller(REPO / "examples" / "controllers" / f"{name}.yaml"), P)
+    values = {"robot.l": np.array([0.06, 0.0857, 0.12]), "servo.t_em": np.array([0.15, 0.0994, 0.07])}
+    got = stability_measure(P, values, designed)
+    for i in range(3):
+        params = replace(P, **{k: float(v[i]) for k, v in values.items()})
+        F = ideal_model(linearize_servo_plant(params), designed).closed_loop()
+        assert got[i] == pytest.approx(np.abs(np.linalg.eigvals(F)).max() - 1, rel=1e-7, abs=1e-10)
 
 
 @pytest.mark.parametrize("bad", [dict(key="robot.mass", low=0, high=1), dict(key="robot.l", low=2, high=1),

@@ -235,3 +235,18 @@ def test_cli_dask_address_unreachable_exit_2(tmp_path):
     result = run_cli("verify", "--dask", "tcp://127.0.0.1:9", "--out", str(tmp_path))
     assert result.returncode == 2, result.stdout + result.stderr
     assert "--dask" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_every_example_spec_loads_and_broken_ones_have_a_twin():
+    """examples/specs: valid specs (make controllers runs them: the twins pass, *_broken fail)."""
+    from edubal_drake.verify import load_spec
+
+    from .conftest import REPO
+
+    specs = sorted((REPO / "examples" / "specs").glob("*.yaml"))
+    names = {p.stem for p in specs}
+    for path in specs:
+        spec = load_spec(path)
+        assert spec.name
+        if path.stem.endswith("_broken"):
+            assert path.stem[:-len("_broken")] in names

@@ -81,6 +81,18 @@ class BrokenLoop:
     samples: int = 1
     sample_period: float = 0.0
 
+    def to_control(self):
+        """The loop transfer function L (negative feedback) as a python-control ``StateSpace``."""
+        import control
+
+        return control.ss(self.A, self.B, -self.C, -self.D, self.dt if self.dt else 0)
+
+    def to_drake(self):
+        """The loop transfer function L (negative feedback) as a Drake ``LinearSystem``."""
+        from pydrake.systems.primitives import LinearSystem
+
+        return LinearSystem(self.A, self.B, -self.C, -self.D, self.dt)
+
 
 @dataclass
 class RollingPlantModel:

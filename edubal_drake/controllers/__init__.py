@@ -39,6 +39,7 @@ from .transfer_function import TransferFunction
 __all__ = ["CONTROLLER_TYPES", "ControllerBase", "DesignedController", "LinearController", "Lqr",
            "StateFeedback", "StateSpace", "TransferFunction", "Pid", "Observer", "PythonController",
            "load_controller", "controller_from_data", "design_controller", "from_control",
+           "dump_controller",
            "MAX_DELAY_SAMPLES", "ControllerConfig"]
 
 #: The paper's controllers' class (``ControllerConfig(type="lqr4", ...)`` keeps working).
@@ -67,6 +68,40 @@ def load_controller(path: Union[str, Path, None] = None, text: Optional[str] = N
         return controller_from_data(data.get("controller") or {}, "controller", base_dir)
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
+
+
+def dump_controller(config) -> str:
+    """A controller configuration as the YAML text ``controller: {...}`` that loads it back.
+
+    Numbers are written exactly (``repr`` of each float), fields at their default are left out.
+    """
+    import dataclasses as dc
+
+    import yaml
+
+    def plain(value):
+        if dc.is_dataclass(value):
+            return plain(dc.asdict(value))
+        if isinstance(value, np.ndarray):
+            return plain(value.tolist())
+        if isinstance(value, (list, tuple)):
+            return [plain(v) for v in value]
+        if isinstance(value, dict):
+            return {str(k): plain(v) for k, v in value.items()}
+        if isinstance(value, (np.floating, np.integer)):
+            return value.item()
+        return value
+
+    aliases = {f: k for k, f in getattr(type(config), "YAML_ALIASES", {}).items()}
+    defaults = type(config)()
+    data = {"type": config.type}
+    for field in dc.fields(config):
+        if not field.init or field.name == "type":
+            continue
+        value = getattr(config, field.name)
+        if field.name in ("rate_hz", "delay_samples") or value != getattr(defaults, field.name):
+            data[aliases.get(field.name, field.name)] = plain(value)
+    return yaml.safe_dump({"controller": data}, default_flow_style=None, sort_keys=False, width=100)
 
 
 def design_controller(config, params) -> DesignedController:

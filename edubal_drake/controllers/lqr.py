@@ -25,8 +25,13 @@ from .state_feedback import static_design
 __all__ = ["Lqr", "lqr_gain"]
 
 
-def lqr_gain(A, B, Q, R, N=None, period: float | None = None, delay_samples: int = 0) -> np.ndarray:
-    """LQR row (u = -K z): continuous (``period`` None) or discrete on the ZOH model with delay."""
+def lqr_gain(A, B, Q, R, N=None, period: float | None = None, delay_samples: int = 0,
+             integral_weight: float = 0.0) -> np.ndarray:
+    """LQR row (u = -K z): continuous (``period`` None) or discrete on the ZOH model with delay.
+
+    z = (x, the delayed inputs oldest first[, q]); with ``integral_weight`` (discrete only)
+    the model is augmented with q+ = q + h x_0 (the integral of the wheel angle), weighted so.
+    """
     from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator, LinearQuadraticRegulator
 
     from ..analysis.design import delay_augment, zoh_discretize
@@ -39,9 +44,15 @@ def lqr_gain(A, B, Q, R, N=None, period: float | None = None, delay_samples: int
     Ad, Bd = zoh_discretize(A, B, period)
     for _ in range(delay_samples):
         Ad, Bd = delay_augment(Ad, Bd)
+    if integral_weight:
+        k = Ad.shape[0]
+        Ad = np.block([[Ad, np.zeros((k, 1))], [period * np.eye(1, k), np.ones((1, 1))]])
+        Bd = np.vstack([Bd, np.zeros((1, 1))])
     m = Ad.shape[0]
     Qa = np.zeros((m, m))
     Qa[:n, :n] = Q
+    if integral_weight:
+        Qa[m - 1, m - 1] = integral_weight
     Na = np.zeros((m, 1))
     Na[:n] = N
     K, _ = DiscreteTimeLinearQuadraticRegulator(Ad, Bd, Qa, R, Na)

@@ -25,7 +25,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import Params
-from ..station import sensor_port_sizes
+from ..ports import WHEEL_NAMES, sensor_port_sizes
 from . import protocol as P
 from .impairment import ImpairedQueue, Impairments
 
@@ -79,7 +79,7 @@ class RobotLink(LeafSystem):
         self._state = self.DeclareDiscreteState(BasicVector(np.zeros(2)))
         period = self.config.telemetry_period_us * 1e-6
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("motor_voltage", 2, self._calc,
+        self.DeclareVectorOutputPort("motor_voltage", len(WHEEL_NAMES), self._calc,
                                      prerequisites_of_calc={self.xd_ticket()})
         self.receiver = P.Receiver(self.config.robot_id, self.config.key, lock_source=True)
         rng = np.random.default_rng(self.config.seed)
@@ -287,7 +287,7 @@ def run_emulator(params: Params, transport, config: RobotConfig | None = None,
 def _write_true_state(path, log) -> None:
     import csv
 
-    from ..station import TRUE_STATE_NAMES
+    from ..ports import TRUE_STATE_NAMES
 
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)

@@ -32,7 +32,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import Params
-from ..station import BUTTON_COUNT, TRUE_STATE_NAMES, sensor_port_sizes
+from ..ports import BUTTON_COUNT, TRUE_STATE_NAMES, WHEEL_NAMES, sensor_port_sizes
 from . import protocol as P
 
 __all__ = ["LinkConfig", "HardwareInterface", "LINK_STATUS_NAMES", "LINK_STATS_NAMES"]
@@ -104,7 +104,7 @@ class HardwareInterface(LeafSystem):
         x0[n + 1] = math.inf
         self._default_state = x0
         self._state = self.DeclareDiscreteState(BasicVector(x0))
-        self._voltage = self.DeclareVectorInputPort("motor_voltage", 2)
+        self._voltage = self.DeclareVectorInputPort("motor_voltage", len(WHEEL_NAMES))
         # Update just before the firmware's ticks (at k h): the firmware then reads telemetry
         # that is at most (1 - offset) periods old, and the command it computed at k h leaves
         # at k h + offset instead of a period later.

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import Params
-from ..systems.supervisor import STATUS_NAMES
+from ..ports import COMMAND_NAMES, ESTIMATED_STATE_NAMES, STATUS_NAMES, TILT_NAMES, WHEEL_NAMES
 from .interface import LINK_STATS_NAMES, LINK_STATUS_NAMES, HardwareInterface
 
 __all__ = ["HardwareLoop", "build_hardware_loop", "run_hardware_loop", "HARDWARE_SIGNALS",
@@ -25,10 +25,10 @@ __all__ = ["HardwareLoop", "build_hardware_loop", "run_hardware_loop", "HARDWARE
 
 #: Signals logged by ``edubal run``: name -> element names.
 HARDWARE_SIGNALS = {
-    "estimated_state": ("phi_hat", "phi_dot_hat", "theta_dev_hat", "theta_dot_hat"),
-    "tilt": ("theta_hat", "theta_dot_hat_raw"),
-    "motor_voltage": ("voltage_left", "voltage_right"),
-    "command": ("theta_ref", "position_ref", "velocity_ref", "yaw_rate_ref"),
+    "estimated_state": ESTIMATED_STATE_NAMES,
+    "tilt": TILT_NAMES,
+    "motor_voltage": tuple(f"voltage_{w}" for w in WHEEL_NAMES),
+    "command": COMMAND_NAMES,
     "status": STATUS_NAMES,
     "link_status": LINK_STATUS_NAMES,
     "link_stats": LINK_STATS_NAMES,

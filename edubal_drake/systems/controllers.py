@@ -28,15 +28,12 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector
 
+from ..ports import COMMAND_NAMES, Y_NAMES
 from .sampled import SampledBlock
 
 __all__ = ["COMMAND_NAMES", "Y_NAMES", "ControllerInputs", "LtiController", "PidController",
            "ControlDelay"]
 
-#: Layout of the ``command`` port.
-COMMAND_NAMES = ("theta_ref", "position_ref", "velocity_ref", "yaw_rate")
-#: Layout of the controller input ``y`` (the measured state minus the reference state).
-Y_NAMES = ("phi", "phi_dot", "theta", "theta_dot")
 
 
 class ControllerInputs(SampledBlock):

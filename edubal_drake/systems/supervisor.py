@@ -45,12 +45,11 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import SupervisorParams
+from ..ports import STATUS_NAMES
 
 __all__ = ["STATUS_NAMES", "Mode", "Fault", "SafetySupervisor"]
 
 #: Layout of the ``status`` port.
-STATUS_NAMES = ("enabled", "mode", "fault_angle", "fault_slip", "fault_battery", "fault_sensor",
-                "battery_warning", "enable_scale")
 
 
 class Mode:

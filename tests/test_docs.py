@@ -1,0 +1,53 @@
+"""docs/controllers.md: every command and code block on the page runs, in order, as written."""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+
+import pytest
+
+from .conftest import REPO
+
+BLOCK = re.compile(r"^```(\w+)([^\n]*)\n(.*?)^```", re.S | re.M)
+
+
+def _blocks(path):
+    return [(m.group(1), m.group(2).strip(), m.group(3)) for m in BLOCK.finditer(path.read_text())]
+
+
+@pytest.mark.slow
+def test_controllers_page_runs(tmp_path):
+    (tmp_path / "examples").symlink_to(REPO / "examples")
+    ran = 0
+    for lang, info, body in _blocks(REPO / "docs" / "controllers.md"):
+        if info.startswith("file="):
+            (tmp_path / info[len("file="):]).write_text(body)
+        elif lang == "python":
+            out = subprocess.run([sys.executable, "-c", body], cwd=tmp_path, capture_output=True,
+                                 text=True, timeout=600)
+            assert out.returncode == 0, out.stderr
+            ran += 1
+        elif lang == "bash":
+            for line in body.strip().splitlines():
+                args = shlex.split(line)
+                assert args[0] == "edubal"
+                out = subprocess.run([sys.executable, "-m", "edubal_drake", *args[1:]], cwd=tmp_path,
+                                     capture_output=True, text=True, timeout=900,
+                                     env={**os.environ, "MPLBACKEND": "Agg"})
+                assert out.returncode == 0, (line, out.stdout[-3000:], out.stderr[-3000:])
+                ran += 1
+    assert ran >= 6
+    assert (tmp_path / "report" / "my-lqi.json").is_file()
+    assert (tmp_path / "fig7.png").is_file()
+
+
+def test_controllers_page_yaml_files_are_valid():
+    import yaml
+
+    for lang, info, body in _blocks(REPO / "docs" / "controllers.md"):
+        if lang == "yaml":
+            assert isinstance(yaml.safe_load(body), dict), info
