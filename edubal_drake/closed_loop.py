@@ -19,7 +19,8 @@ from .ports import (
 )
 from .station import StationOptions, make_station
 
-__all__ = ["LOGGED_SIGNALS", "ClosedLoop", "SimulationResult", "build_closed_loop", "simulate"]
+__all__ = ["LOGGED_SIGNALS", "ClosedLoop", "SimulationResult", "build_closed_loop", "add_loop",
+           "simulate"]
 
 #: Signals logged in every simulation: name -> (element names).
 LOGGED_SIGNALS = {
@@ -123,29 +124,10 @@ def build_closed_loop(params: Params, controller,
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from .analysis.design import motor_pi_for
-    from .controllers import design_controller
-    from .firmware import FIRMWARE_INPUTS, make_firmware
-
-    designed = design_controller(controller, params)
-    pi = motor_pi_for(params)
     station = make_station(params, station_options)
-    firmware = make_firmware(params, designed, (pi.kp, pi.ki))
     builder = DiagramBuilder()
-    st = builder.AddNamedSystem("station", station.diagram)
-    fw = builder.AddNamedSystem("firmware", firmware.diagram)
-    commands = builder.AddNamedSystem("commands", _command_source(command_schedule))
-    for name in FIRMWARE_INPUTS[:-1]:
-        builder.Connect(st.GetOutputPort(name), fw.GetInputPort(name))
-    builder.Connect(commands.get_output_port(), fw.GetInputPort("command"))
-    if plant_input_gain == 1.0:
-        builder.Connect(fw.GetOutputPort("motor_voltage"), st.GetInputPort("motor_voltage"))
-    else:
-        from pydrake.systems.primitives import MatrixGain
-
-        gain = builder.AddNamedSystem("plant_input_gain", MatrixGain(plant_input_gain * np.eye(2)))
-        builder.Connect(fw.GetOutputPort("motor_voltage"), gain.get_input_port())
-        builder.Connect(gain.get_output_port(), st.GetInputPort("motor_voltage"))
+    st, fw, firmware, commands = add_loop(builder, params, controller, station.diagram,
+                                          _command_source(command_schedule), plant_input_gain)
     sources = {"true_state": st, "battery_cell_voltage": st, "state_of_charge": st,
                "motor_current": st, "estimated_state": fw, "tilt": fw, "wheel_speed_ref": fw,
                "motor_voltage": fw, "status": fw}
@@ -155,6 +137,42 @@ def build_closed_loop(params: Params, controller,
     diagram = builder.Build()
     diagram.set_name("edubal_closed_loop")
     return ClosedLoop(diagram, station, firmware, loggers)
+
+
+def add_loop(builder, params: Params, controller, station_system, command_source,
+             plant_input_gain: float = 1.0, station_name: str = "station"):
+    """The loop both simulation and hardware run: design ``controller``, build the firmware,
+    wire it to ``station_system`` and ``command_source`` in ``builder``.
+
+    ``station_system`` is the simulated station's diagram or a
+    :class:`~edubal_drake.hardware.interface.HardwareInterface`: the same ports
+    (:data:`edubal_drake.ports.FIRMWARE_INPUTS` out, ``motor_voltage`` in). The controller is
+    designed before anything is wired. Returns ``(station, firmware system, Firmware, commands)``
+    as added to the builder.
+    """
+    from .analysis.design import motor_pi_for
+    from .controllers import design_controller
+    from .firmware import FIRMWARE_INPUTS, make_firmware
+
+    designed = design_controller(controller, params)
+    pi = motor_pi_for(params)
+    firmware = make_firmware(params, designed, (pi.kp, pi.ki))
+    st = builder.AddNamedSystem(station_name, station_system)
+    fw = builder.AddNamedSystem("firmware", firmware.diagram)
+    commands = builder.AddNamedSystem("commands", command_source)
+    for name in FIRMWARE_INPUTS[:-1]:
+        builder.Connect(st.GetOutputPort(name), fw.GetInputPort(name))
+    builder.Connect(commands.get_output_port(), fw.GetInputPort("command"))
+    if plant_input_gain == 1.0:
+        builder.Connect(fw.GetOutputPort("motor_voltage"), st.GetInputPort("motor_voltage"))
+    else:
+        from pydrake.systems.primitives import MatrixGain
+
+        n = fw.GetOutputPort("motor_voltage").size()
+        gain = builder.AddNamedSystem("plant_input_gain", MatrixGain(plant_input_gain * np.eye(n)))
+        builder.Connect(fw.GetOutputPort("motor_voltage"), gain.get_input_port())
+        builder.Connect(gain.get_output_port(), st.GetInputPort("motor_voltage"))
+    return st, fw, firmware, commands
 
 
 def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,

@@ -11,7 +11,7 @@ their uncertainty, and the requirements::
     uncertainty:
       - {key: robot.l, low: 0.080, high: 0.095}
       - {key: servo.t_em, low: 0.08, high: 0.12}
-    monte_carlo: {samples: 20000, seed: 0}
+    monte_carlo: {samples: 20000, seed: 0, as_run_samples: 200}   # ideal / as-run samples
     requirements:
       gain_margin_upper_db: 6        # a number: every loop-breaking point of the as-run model
       gain_margin_lower_db: 3        # tolerated gain reduction, dB (the plant is unstable)
@@ -20,7 +20,8 @@ their uncertainty, and the requirements::
       disk_margin: 0.3
       multiloop_disk_margin: 0.1     # both models, all four controller inputs at once
       disk_skew: 0.0                 # 0 balanced, 1 sensitivity S, -1 complementary T
-      stable_over_box: true          # worst-case search over the uncertainty box
+      stable_over_box: true          # worst-case search over the uncertainty box (ideal), and
+      stable_over_box_model: both    # the firmware on sampled plants of the box (as_run)
       min_stability_probability: 0.99
       min_certified_tilt_deg: 10     # region of attraction (SOS), confirmed by simulation
       scenarios: [paper-fig7]
@@ -36,8 +37,10 @@ model}`` (``at``: a list of points, default all; ``model``: ``as_run``,
 ``ideal`` or ``both``); each point and model is one :class:`Requirement`
 check. Points: ``plant_input``, ``controller_output`` and ``sensor:phi``,
 ``sensor:phi_dot``, ``sensor:theta``, ``sensor:theta_dot`` (the four signals
-the controller reads). The robustness checks (worst case, Monte Carlo, map)
-use the ideal model with the controller's linear law and delay.
+the controller reads). The robustness checks use the controller's linear law
+and delay: on the ideal model a worst-case search, Monte Carlo and a map; on
+the as-run model the firmware as built on sampled plants of the box (corners,
+centre, random points) and ``as_run_samples`` Monte Carlo samples.
 Every requirement becomes one :class:`Requirement` check; the report lists the
 value, the limit and the verdict, in Markdown, HTML (with figures), JSON
 and JUnit XML. Exit codes of the CLI: 0 all pass, 1 any fails, 2 bad input.
@@ -86,6 +89,7 @@ class UncertainSpec:
 class MonteCarloSpec:
     samples: int = 10000
     seed: int = 0
+    as_run_samples: int = 200
 
 
 @dc.dataclass
@@ -106,6 +110,7 @@ class Requirements:
     disk_margin: typing.Optional[float] = None
     multiloop_disk_margin: typing.Optional[float] = None
     stable_over_box: bool = False
+    stable_over_box_model: str = "both"
     min_stability_probability: typing.Optional[float] = None
     min_certified_tilt_deg: typing.Optional[float] = None
     scenarios: typing.List[str] = dc.field(default_factory=list)
@@ -289,14 +294,19 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
                                   f"choose from {', '.join(SCENARIOS)}")
         if not -1.0 <= spec.requirements.disk_skew <= 1.0:
             raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
-        if spec.monte_carlo.samples < 1:
-            raise ParamsError("monte_carlo.samples: must be >= 1")
+        if not 1 <= spec.monte_carlo.samples <= 10_000_000:
+            raise ParamsError("monte_carlo.samples: use 1 .. 10000000")
+        if not 0 <= spec.monte_carlo.as_run_samples <= 100_000:
+            raise ParamsError("monte_carlo.as_run_samples: use 0 .. 100000 (about 40 ms each)")
         if spec.roa.samples < 1 or spec.roa.rays < 1:
             raise ParamsError("roa.samples, roa.rays: must be >= 1")
         if spec.requirements.min_stability_probability is not None and not spec.uncertainty:
             raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")
         if spec.requirements.stable_over_box and not spec.uncertainty:
             raise ParamsError("requirements.stable_over_box: needs an uncertainty list")
+        if spec.requirements.stable_over_box_model not in (*MODELS, "both"):
+            raise ParamsError(f"requirements.stable_over_box_model: got "
+                              f"{spec.requirements.stable_over_box_model!r}, use as_run, ideal or both")
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
     return spec
@@ -537,7 +547,7 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
 
     uncertain = _uncertain(spec)
     rate = 1.0 / designed.period
-    if req.stable_over_box:
+    if req.stable_over_box and req.stable_over_box_model in ("ideal", "both"):
         start = time.perf_counter()
         wc = worst_case(params, uncertain, law, rate,
                         designed.delay_samples, seed=spec.monte_carlo.seed)
@@ -546,9 +556,11 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
         checks.append(Requirement(
             "stable over the uncertainty box (worst case) [ideal]",
             f"spectral radius - 1 = {wc.measure:.4g}", "< 0", not wc.destabilizing,
-            "ideal model only (not checked on the as-run model); worst point: "
+            "ideal model (worst-case search); worst point: "
             + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
             time.perf_counter() - start))
+    if req.stable_over_box and req.stable_over_box_model in ("as_run", "both"):
+        checks.append(_as_run_box_requirement(params, uncertain, as_run, spec, data))
     mc = None
     if req.min_stability_probability is not None or (uncertain and out is not None):
         start = time.perf_counter()
@@ -564,9 +576,9 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
                 "stability probability (Monte Carlo) [ideal]", f"{mc.stability_probability:.5f}",
                 f">= {req.min_stability_probability:g}",
                 mc.stability_probability >= req.min_stability_probability,
-                f"ideal model only (not checked on the as-run model); {mc.n} samples, seed {mc.seed}, "
-                f"95 % interval [{lo:.5f}, {hi:.5f}]",
+                f"ideal model; {mc.n} samples, seed {mc.seed}, 95 % interval [{lo:.5f}, {hi:.5f}]",
                 time.perf_counter() - start))
+            checks.append(_as_run_probability(params, uncertain, as_run, spec, data))
 
     roa_check = None
     if req.min_certified_tilt_deg is not None:
@@ -590,6 +602,59 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
                    "as-run model": as_run.broken("controller output")}
         result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
     return result
+
+
+def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requirement":
+    """The firmware as built, on the plants at the corners, centre and random points of the box."""
+    from .analysis.robustness import AS_RUN_KEYS, as_run_box_check
+
+    start = time.perf_counter()
+    box = [u.key for u in uncertain if u.key in AS_RUN_KEYS]
+    left = [u.key for u in uncertain if u.key not in AS_RUN_KEYS]
+    check = as_run_box_check(params, uncertain, as_run, random_samples=16, seed=spec.monte_carlo.seed)
+    data["as_run_box"] = {"values": check.values, "measure": check.measure,
+                          "points": check.evaluations, "keys": box, "not_varied": left}
+    note = (f"as-run model: the firmware as built on the plant at {check.evaluations} points of "
+            f"the box of {', '.join(box) or 'no as-run parameter'} (corners, centre, 16 random; a "
+            "sampled check, not a search)")
+    if left:
+        note += f"; {', '.join(left)} not varied (not parameters of the as-run plant)"
+    if check.values:
+        note += "; worst point: " + ", ".join(f"{k} = {v:.5g}" for k, v in check.values.items())
+    return Requirement("stable over the uncertainty box (sampled) [as_run]",
+                       f"spectral radius - 1 = {check.measure:.4g}", "< 0",
+                       bool(box) and not check.destabilizing,
+                       note if box else note + "; nothing of the as-run plant varied: not checked",
+                       time.perf_counter() - start)
+
+
+def _as_run_probability(params, uncertain, as_run, spec, data) -> "Requirement":
+    """The firmware as built on Monte Carlo samples of the plant (keys of the as-run plant)."""
+    from .analysis.robustness import AS_RUN_KEYS, as_run_monte_carlo
+
+    start = time.perf_counter()
+    limit = spec.requirements.min_stability_probability
+    n = spec.monte_carlo.as_run_samples
+    keys = [u.key for u in uncertain if u.key in AS_RUN_KEYS]
+    left = [u.key for u in uncertain if u.key not in AS_RUN_KEYS]
+    name = "stability probability (Monte Carlo) [as_run]"
+    if not keys or n == 0:
+        why = "monte_carlo.as_run_samples is 0" if n == 0 else \
+            f"none of {', '.join(left)} is a parameter of the as-run plant"
+        return Requirement(name, "not checked", f">= {limit:g}", False,
+                           f"as-run model not checked: {why} (a requirement that is not checked "
+                           "fails)", 0.0)
+    mc = as_run_monte_carlo(params, uncertain, as_run, n, spec.monte_carlo.seed)
+    lo, hi = mc.confidence_interval()
+    data["as_run_monte_carlo"] = {"samples": n, "seed": mc.seed, "keys": keys, "not_varied": left,
+                                  "stability_probability": mc.stability_probability,
+                                  "confidence_interval_95": [lo, hi]}
+    note = (f"as-run model: the firmware as built on {n} sampled plants ({', '.join(keys)}), seed "
+            f"{mc.seed}, 95 % interval [{lo:.4f}, {hi:.4f}]")
+    if left:
+        note += f"; {', '.join(left)} not varied (not parameters of the as-run plant)"
+    return Requirement(name, f"{mc.stability_probability:.5f}", f">= {limit:g}",
+                       mc.stability_probability >= limit, note, time.perf_counter() - start)
 
 
 def _controller_data(designed) -> dict:

@@ -236,3 +236,55 @@ def test_lower_gain_margin_confirmed_by_simulation():
     predicted = math.log(np.max(np.abs(oscillating))) / model.frame_period
     assert rates[1.05] < 0 < rates[0.95]
     assert rates[0.95] == pytest.approx(predicted, rel=0.25)
+
+
+def test_firmware_on_another_plant_is_the_as_run_model_of_that_plant():
+    """with_plant (the firmware as built, the plant rebuilt) against the whole as-run builder run
+    on the other robot with the nominal firmware (its PI gains and controller)."""
+    from edubal_drake.analysis.design import motor_pi_for
+
+    params = Params()
+    designed = design_controller(ControllerConfig(type="lqr4", delay_samples=1), params)
+    nominal = as_run_model(params, designed)
+    heavy = copy_params(params, {"robot.m": 1.2, "robot.l": 0.1})
+    pi = motor_pi_for(params)
+    fresh = as_run_model(heavy, designed, (pi.kp, pi.ki))
+    swapped = nominal.with_plant(heavy)
+    assert swapped.closed_loop() == pytest.approx(fresh.closed_loop(), rel=1e-9, abs=1e-12)
+    assert not np.allclose(swapped.closed_loop(), nominal.closed_loop())
+
+
+@pytest.mark.slow
+def test_as_run_stability_edge_over_the_body_length_by_simulation():
+    """The firmware as built on longer bodies: the as-run model's edge in robot.l for the
+    paper's LQR (about 0.34 m), against the full diagram. 10 % inside and outside it the
+    oscillation (about 2 Hz) decays and grows at the rates of the model's eigenvalue, to 30 %."""
+    from edubal_drake.analysis.robustness import as_run_stability_measure
+
+    params = _quiet_params(**{"motor.voltage_limit": 1e4})
+    designed = design_controller(PAPER_LQR, params)
+    model = as_run_model(params, designed)
+
+    def measure(l):
+        return as_run_stability_measure(params, {"robot.l": np.array([l])}, model)[0]
+
+    lo, hi = params.robot.l, 0.6
+    assert measure(lo) < 0 < measure(hi)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if measure(mid) < 0 else (lo, mid)
+    edge = 0.5 * (lo + hi)
+    for scale in (0.9, 1.1):
+        p = copy_params(params, {"robot.l": scale * edge})
+        eig = np.linalg.eigvals(model.with_plant(p).closed_loop())
+        oscillating = eig[np.abs(np.angle(eig)) > 0.02]
+        predicted = math.log(np.max(np.abs(oscillating))) / model.frame_period
+        run = _simulate_tilt(p, designed, math.radians(0.5), 2.0)
+        theta = run.get("theta") - p.robot.equilibrium_tilt
+        fast = theta - np.convolve(theta, np.ones(100) / 100, mode="same")  # 0.5 s mean out
+        t = run.time
+        early = np.sqrt(np.mean(fast[(t > 0.6) & (t < 1.2)] ** 2))
+        late = np.sqrt(np.mean(fast[(t > 1.3) & (t < 1.9)] ** 2))
+        rate = math.log(late / early) / 0.7
+        assert np.sign(rate) == np.sign(predicted) == (1 if scale > 1 else -1)
+        assert rate == pytest.approx(predicted, rel=0.3), scale

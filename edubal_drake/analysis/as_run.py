@@ -228,15 +228,19 @@ class _LinearBlock:
         return len(self.A)
 
 
-def _reduce_constants(block: _LinearBlock) -> _LinearBlock:
-    """Drop states that never move (x_i+ = x_i, no input): references such as a position origin."""
+def _reduce_constants(block: _LinearBlock, tol: float = 1e-8) -> _LinearBlock:
+    """Drop states that never move (x_i+ = x_i, no input): references such as a position origin.
+
+    The blocks are linearized by central differences (step 1e-6), whose rounding is about
+    1e-10 on an entry of 1: ``tol`` separates that from a real coupling.
+    """
     n = len(block.A)
     keep = []
     for i in range(n):
         row = block.A[i].copy()
         row[i] -= 1.0
-        moves = np.any(np.abs(row) > 1e-12) or any(np.any(np.abs(B[i]) > 1e-12)
-                                                    for B in block.B.values())
+        moves = np.any(np.abs(row) > tol) or any(np.any(np.abs(B[i]) > tol)
+                                                  for B in block.B.values())
         keep.append(moves)
     keep = np.array(keep)
     return _LinearBlock(block.A[np.ix_(keep, keep)], {k: B[keep] for k, B in block.B.items()},
@@ -343,6 +347,17 @@ class AsRunModel(_LiftedLoop):
         """Controller period [s]."""
         return self.fast_period * self.samples_per_frame
 
+    def with_plant(self, params: Params) -> "AsRunModel":
+        """The same firmware (every block, the PI gains, the controller) on the plant of ``params``.
+
+        What runs when the robot differs from the one the firmware was designed for: only the
+        rolling plant (mass, geometry, gravity, motor) is rebuilt from ``params``.
+        """
+        import dataclasses
+
+        pm, Phi, Gamma = _plant_frame(params, self.fast_period)
+        return dataclasses.replace(self, plant=pm, Phi=Phi, Gamma=Gamma)
+
     def _sizes(self):
         return [4, 3, self.odometry.size, self.tilt.size, self.controller.size, self.pi.size, 1]
 
@@ -414,6 +429,17 @@ def samples_per_frame(params: Params, controller_period: float) -> int:
     return int(round(n))
 
 
+def _plant_frame(params: Params, h: float):
+    """The rolling plant linearized and sampled exactly over one PI period: (model, Phi, Gamma)."""
+    from scipy.linalg import expm
+
+    pm = rolling_plant_model(params)
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4:] = pm.A * h, pm.B * h
+    E = expm(M)
+    return pm, E[:4, :4], E[:4, 4:]
+
+
 def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | None = None) -> AsRunModel:
     """The as-run model of ``params`` with the firmware's ``controller``.
 
@@ -425,7 +451,6 @@ def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | Non
     pi_gains : (kp, ki), optional
         The wheel-speed PI gains (default: :func:`~edubal_drake.analysis.design.motor_pi_for`).
     """
-    from scipy.linalg import expm
 
     from ..systems.estimators import ComplementaryFilter, KalmanTiltFilter, WheelOdometry, kalman_tilt_gain
     from ..systems.pi import WheelSpeedPi
@@ -439,11 +464,7 @@ def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | Non
         design = motor_pi_for(params)
         pi_gains = (design.kp, design.ki)
     kp, ki = pi_gains
-    pm = rolling_plant_model(params)
-    M = np.zeros((5, 5))
-    M[:4, :4], M[:4, 4:] = pm.A * h, pm.B * h
-    E = expm(M)
-    Phi, Gamma = E[:4, :4], E[:4, 4:]
+    pm, Phi, Gamma = _plant_frame(params, h)
     g = rp.g
     theta_eq = rp.equilibrium_tilt
     accel0 = np.array([-g * math.sin(theta_eq), 0.0, g * math.cos(theta_eq)])

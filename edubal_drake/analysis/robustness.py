@@ -34,12 +34,16 @@ import numpy as np
 
 from ..params import Params, copy_params
 
-__all__ = ["Uncertain", "UNCERTAIN_KEYS", "stability_measure", "monte_carlo", "worst_case",
-           "stability_map", "MonteCarloResult", "WorstCaseResult"]
+__all__ = ["Uncertain", "UNCERTAIN_KEYS", "AS_RUN_KEYS", "stability_measure", "monte_carlo",
+           "worst_case", "stability_map", "MonteCarloResult", "WorstCaseResult",
+           "as_run_stability_measure", "as_run_box_check", "as_run_monte_carlo"]
 
 #: Keys that can be uncertain and the default range used when only a name is given.
 UNCERTAIN_KEYS = ("robot.m", "robot.l", "robot.r", "robot.g", "servo.K", "servo.t_em",
                   "controller.rate_hz", "controller.delay_samples")
+#: Keys of the as-run model's plant (the rolling dynamics from the URDF); the servo keys
+#: describe the ideal model's first-order servo, which the as-run model does not have.
+AS_RUN_KEYS = ("robot.m", "robot.l", "robot.r", "robot.g")
 
 
 @dataclass
@@ -388,3 +392,63 @@ def stability_map(params: Params, x: Uncertain, y: Uncertain, K,
     X, Y = np.meshgrid(xs, ys)
     values = {x.key: X.ravel(), y.key: Y.ravel()}
     return xs, ys, stability_measure(params, values, K, rate_hz, delay_samples).reshape(X.shape)
+
+
+# ---------------------------------------------------------------------------- the as-run model
+def as_run_stability_measure(params: Params, values: dict[str, np.ndarray], as_run,
+                             progress: Callable | None = None) -> np.ndarray:
+    """Per sample: spectral radius - 1 of the as-run closed loop with the plant of that sample.
+
+    The firmware (blocks, PI gains, controller) stays as built in ``as_run``
+    (:class:`~edubal_drake.analysis.as_run.AsRunModel`); only the rolling plant is rebuilt
+    (Drake's linearization of the URDF dynamics with the sample's parameters). Only
+    :data:`AS_RUN_KEYS` enter; ValueError for any other key.
+    """
+    other = sorted(set(values) - set(AS_RUN_KEYS))
+    if other:
+        raise ValueError(f"uncertainty.{other[0]}: not a parameter of the as-run plant; use "
+                         f"{', '.join(AS_RUN_KEYS)}")
+    n = len(next(iter(values.values()))) if values else 1
+    out = np.empty(n)
+    for i in range(n):
+        p = copy_params(params, {k: float(v[i]) for k, v in values.items()})
+        F = as_run.with_plant(p).closed_loop()
+        out[i] = np.abs(np.linalg.eigvals(F)).max() - 1.0
+        if progress is not None:
+            progress(i + 1, n)
+    return out
+
+
+def as_run_box_check(params: Params, uncertain: list[Uncertain], as_run, random_samples: int = 16,
+                     seed: int = 0) -> WorstCaseResult:
+    """The as-run loop at every corner of the box of :data:`AS_RUN_KEYS`, its centre and
+    ``random_samples`` uniform points: the least stable of them (a sampled check, not a search).
+    Keys of the box outside :data:`AS_RUN_KEYS` are left at their nominal value."""
+    import itertools
+
+    box = [u for u in uncertain if u.key in AS_RUN_KEYS]
+    keys = [u.key for u in box]
+    lows = np.array([u.low for u in box])
+    highs = np.array([u.high for u in box])
+    corners = np.array(list(itertools.product(*zip(lows, highs)))) if keys else np.zeros((1, 0))
+    rng = np.random.default_rng(seed)
+    points = np.vstack([corners, 0.5 * (lows + highs)[None, :] if keys else np.zeros((0, 0)),
+                        lows + (highs - lows) * rng.random((random_samples if keys else 0, len(keys)))])
+    measure = as_run_stability_measure(params, {k: points[:, i] for i, k in enumerate(keys)}, as_run)
+    worst = int(np.argmax(measure))
+    return WorstCaseResult({k: float(points[worst, i]) for i, k in enumerate(keys)},
+                           float(measure[worst]), bool(measure[worst] >= 0), len(points))
+
+
+def as_run_monte_carlo(params: Params, uncertain: list[Uncertain], as_run, n: int = 200,
+                       seed: int = 0, progress: Callable | None = None) -> MonteCarloResult:
+    """Monte Carlo of the as-run loop: the firmware as built on ``n`` sampled plants.
+
+    Only the keys of :data:`AS_RUN_KEYS` are sampled (their distributions as given); about
+    40 ms a sample on a 2-core machine (one Drake linearization of the rolling plant each).
+    """
+    rng = np.random.default_rng(seed)
+    samples = {u.key: u.sample(rng, n) for u in uncertain if u.key in AS_RUN_KEYS}
+    measure = as_run_stability_measure(params, samples, as_run, progress) if samples else \
+        np.full(n, np.nan)
+    return MonteCarloResult(samples, measure, n, seed)

@@ -51,21 +51,12 @@ def build_hardware_loop(params: Params, controller,
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-    from ..analysis.design import motor_pi_for
-    from ..controllers import design_controller
-    from ..firmware import FIRMWARE_INPUTS, make_firmware
+    from ..closed_loop import add_loop
 
-    designed = design_controller(controller, params)
-    pi = motor_pi_for(params)
-    firmware = make_firmware(params, designed, (pi.kp, pi.ki))
     builder = DiagramBuilder()
-    hw = builder.AddNamedSystem("hardware", interface)
-    fw = builder.AddNamedSystem("firmware", firmware.diagram)
-    cmd = builder.AddNamedSystem("commands", command_source or ConstantVectorSource(np.zeros(4)))
-    for name in FIRMWARE_INPUTS[:-1]:
-        builder.Connect(hw.GetOutputPort(name), fw.GetInputPort(name))
-    builder.Connect(cmd.get_output_port(), fw.GetInputPort("command"))
-    builder.Connect(fw.GetOutputPort("motor_voltage"), hw.GetInputPort("motor_voltage"))
+    hw, fw, firmware, cmd = add_loop(builder, params, controller, interface,
+                                     command_source or ConstantVectorSource(np.zeros(4)),
+                                     station_name="hardware")
     sources = {"estimated_state": fw.GetOutputPort("estimated_state"),
                "tilt": fw.GetOutputPort("tilt"), "motor_voltage": fw.GetOutputPort("motor_voltage"),
                "command": cmd.get_output_port(), "status": fw.GetOutputPort("status"),

@@ -14,4 +14,5 @@ requirements:
   delay_margin_samples: {min: 1, at: [plant_input], model: ideal}
   disk_margin: {min: 0.3, at: [plant_input], model: ideal}
   stable_over_box: true
+  stable_over_box_model: ideal
   scenarios: [paper-fig7]
