@@ -495,7 +495,7 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     runs the Monte Carlo chunks.
     """
     from .analysis.as_run import as_run_model, ideal_model
-    from .analysis.margins import IDEAL_POINTS, analyse_as_run_margins, analyse_model_margins
+    from .analysis.margins import analyse_as_run_margins, analyse_model_margins
     from .analysis.robustness import monte_carlo, worst_case
     from .controllers import design_controller
 
@@ -510,7 +510,7 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     as_run = as_run_model(params, designed)
     ideal = ideal_model(params, designed)
     reports = {
-        "ideal": analyse_model_margins(ideal, req.disk_skew, IDEAL_POINTS, "ideal", designed.period,
+        "ideal": analyse_model_margins(ideal, req.disk_skew, ideal.points, "ideal", designed.period,
                                        designed.delay_samples),
         "as_run": analyse_as_run_margins(as_run, designed, skew=req.disk_skew),
     }
