@@ -67,7 +67,7 @@ def test_quick_spec_checks_each_point_and_model():
     assert "phase margin [ideal, plant input]" in names
     assert not any(n.startswith("phase margin [as_run") for n in names)
     lower = [n for n in names if n.startswith("lower gain margin")]
-    assert len(lower) == 6 + 5  # every point of both models
+    assert len(lower) == 6 + 6  # every point of both models (the controller output in both)
     assert "lower gain margin (gain reduction tolerated) [as_run, controller output]" in lower
 
 
