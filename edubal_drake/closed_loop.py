@@ -32,9 +32,16 @@ LOGGED_SIGNALS = {
     "motor_current": tuple(f"current_{w}" for w in WHEEL_NAMES),
     "status": STATUS_NAMES,
     "command": COMMAND_NAMES,
-    "battery_cell_voltage": ("cell_1", "cell_2", "cell_3"),
+    "battery_cell_voltage": ("cell_1", "cell_2", "cell_3"),  # the default 3 cells; see logged_signals
     "state_of_charge": ("soc",),
 }
+
+
+def logged_signals(params: Params) -> dict:
+    """:data:`LOGGED_SIGNALS` with the battery's own cell count."""
+    from .ports import battery_cell_names
+
+    return {**LOGGED_SIGNALS, "battery_cell_voltage": battery_cell_names(params)}
 
 
 @dataclass
@@ -47,26 +54,29 @@ class SimulationResult:
         Log times [s].
     signals : dict of str -> array (N, k)
         Every entry of :data:`LOGGED_SIGNALS`.
+    names : dict of str -> tuple of str
+        The element names of each signal (:func:`logged_signals` of the run's parameters).
     """
 
     time: np.ndarray
     signals: dict = field(default_factory=dict)
+    names: dict = field(default_factory=lambda: dict(LOGGED_SIGNALS))
 
     def get(self, name: str) -> np.ndarray:
         """One logged element by its name (e.g. ``"theta"``), shape (N,)."""
-        for signal, names in LOGGED_SIGNALS.items():
+        for signal, names in self.names.items():
             if name in names and signal in self.signals:
                 return self.signals[signal][:, names.index(name)]
         raise KeyError(f"no logged signal named {name!r}")
 
     def columns(self) -> list[str]:
         """All column names in CSV order."""
-        return ["time", *[f"{s}.{n}" for s, names in LOGGED_SIGNALS.items()
+        return ["time", *[f"{s}.{n}" for s, names in self.names.items()
                           if s in self.signals for n in names]]
 
     def write_csv(self, path: str | Path) -> None:
         """Write every logged signal as CSV (one row per log time, SI units)."""
-        data = np.column_stack([self.time, *[self.signals[s] for s in LOGGED_SIGNALS
+        data = np.column_stack([self.time, *[self.signals[s] for s in self.names
                                              if s in self.signals]])
         with open(path, "w", newline="") as f:
             writer = csv.writer(f)
@@ -209,4 +219,4 @@ def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,
     n = min(log.sample_times().size for log in logs.values())
     time = logs["true_state"].sample_times()[:n]
     signals = {name: log.data()[:, :n].T.copy() for name, log in logs.items()}
-    return SimulationResult(time, signals)
+    return SimulationResult(time, signals, logged_signals(loop.station.params))

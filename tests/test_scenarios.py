@@ -74,3 +74,24 @@ def test_compute_delay_enlarges_the_backlash_limit_cycle():
     assert now.passed and late.passed
     assert amp_late > 2 * amp_now
     assert np.isfinite(amp_late)
+
+
+def test_csv_columns_follow_the_battery_cell_count(tmp_path):
+    """A 2-cell battery logs 2 cell voltages, and the CSV header says so (names from ports)."""
+    import csv
+
+    from edubal_drake.closed_loop import build_closed_loop, simulate
+    from edubal_drake.station import StationOptions
+
+    params = Params()
+    params.battery.cells = 2
+    params.supervisor.start_armed = True
+    result = simulate(build_closed_loop(params, ControllerConfig(type="lqr4"),
+                                        StationOptions(plant="rolling")), 0.05)
+    path = tmp_path / "run.csv"
+    result.write_csv(path)
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    assert [c for c in rows[0] if c.startswith("battery_cell_voltage.")] == \
+        ["battery_cell_voltage.cell_1", "battery_cell_voltage.cell_2"]
+    assert all(len(r) == len(rows[0]) for r in rows)
