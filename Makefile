@@ -51,11 +51,14 @@ screenshot: venv chromium
 # requirements (the finding, docs/verification.md): exit 1 is the expected verdict there,
 # anything else (exit 2: bad input, or a crash) fails the target.
 robust: venv
+	@mkdir -p $(OUT)
 	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_lqr4_ideal.yaml --out $(OUT)/verify
-	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_lqr4.yaml --out $(OUT)/verify \
-	  || test $$? -eq 1
-	MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/paper_siso.yaml --out $(OUT)/verify \
-	  || test $$? -eq 1
+	@for s in paper_lqr4 paper_siso; do \
+	  MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/$$s.yaml --out $(OUT)/verify \
+	    > $(OUT)/verify-$$s.log 2>&1; rc=$$?; cat $(OUT)/verify-$$s.log; \
+	  { test $$rc -eq 1 && tail -n 1 $(OUT)/verify-$$s.log | grep -qx FAIL \
+	    && ! grep -q Traceback $(OUT)/verify-$$s.log; } \
+	    || { echo "$$s: expected the verdict FAIL (exit 1), got exit $$rc"; exit 1; }; done
 
 # One controller of every type (examples/specs/*.yaml from examples/controllers/): each must
 # pass on both models; its *_broken.yaml variant must fail (exit 1, not 2: bad input or a crash).
@@ -67,8 +70,11 @@ controllers: venv
 	  MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/$$s.yaml --out $(OUT)/verify \
 	    > $(OUT)/verify-$$s.log || { echo "$$s: expected a pass"; cat $(OUT)/verify-$$s.log; exit 1; }; \
 	  MPLBACKEND=Agg $(VENV)/bin/edubal verify examples/specs/$${s}_broken.yaml --out $(OUT)/verify \
-	    > $(OUT)/verify-$${s}_broken.log; rc=$$?; \
-	  test $$rc -eq 1 || { echo "$${s}_broken: expected exit 1, got $$rc"; exit 1; }; \
+	    > $(OUT)/verify-$${s}_broken.log 2>&1; rc=$$?; \
+	  { test $$rc -eq 1 && tail -n 1 $(OUT)/verify-$${s}_broken.log | grep -qx FAIL \
+	    && ! grep -q Traceback $(OUT)/verify-$${s}_broken.log; } \
+	    || { echo "$${s}_broken: expected a verdict FAIL (exit 1), got exit $$rc"; \
+	         cat $(OUT)/verify-$${s}_broken.log; exit 1; }; \
 	  echo "$$s: passes; $${s}_broken: fails"; done
 
 # The certified region of attraction of the paper's LQR against simulation -> out/roa_slices.png.

@@ -285,6 +285,9 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
             samples_per_frame(_build_params(spec), spec.controller.period)
         except ValueError as err:
             raise ParamsError(str(err)) from None
+        # Design it now (and linearize a user's system): a controller that cannot be designed
+        # or analysed is bad input, reported before any work.
+        spec.designed = _design(spec)
         _uncertain(spec)
         from .scenarios import SCENARIOS
 
@@ -310,6 +313,19 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
     return spec
+
+
+def _design(spec: Spec):
+    """The spec's controller designed on its parameters, its linear law found."""
+    from .controllers import design_controller
+
+    designed = design_controller(spec.controller, _build_params(spec))
+    try:
+        designed.linear_law()
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
+        raise ParamsError(f"controller: cannot linearize the law ({err.__class__.__name__}: "
+                          f"{str(err).splitlines()[0] if str(err) else ''})") from None
+    return designed
 
 
 def _check_name(name: str, source: str) -> str:
@@ -501,7 +517,7 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
 
     params = _build_params(spec)
     req = spec.requirements
-    designed = design_controller(spec.controller, params)
+    designed = getattr(spec, "designed", None) or design_controller(spec.controller, params)
     law = designed.linear_law()
     checks: list[Requirement] = []
     data: dict = {"controller": _controller_data(designed)}

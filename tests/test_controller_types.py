@@ -304,13 +304,20 @@ def test_any_delay_is_applied_exactly(delay):
 
 
 def test_long_delay_in_both_models():
-    """delay_samples = 20 builds, and each extra sample of delay costs phase: margins fall."""
-    pm = []
+    """delay_samples = 20 builds in both models, and each extra sample of delay costs phase."""
+    from edubal_drake.analysis.as_run import as_run_model
+
+    pm, as_run = [], []
     for d in (0, 1, 20):
         designed = design_controller(Lqr(type="lqr4", design="continuous", delay_samples=d), PARAMS)
         pm.append(broken_loop_margins(ideal_model(PARAMS, designed).broken("plant input")))
+        model = as_run_model(PARAMS, designed)
+        as_run.append(np.abs(np.linalg.eigvals(model.closed_loop())).max())
+        assert model.state_size == as_run_model(PARAMS, design_controller(
+            Lqr(type="lqr4", design="continuous"), PARAMS)).state_size + d
     assert pm[0].stable and pm[1].stable and not pm[2].stable
     assert pm[1].phase_margin_deg < pm[0].phase_margin_deg
+    assert as_run[0] < 1 and as_run[1] < 1 < as_run[2]
 
 
 def test_python_control_systems_are_controllers():
@@ -393,6 +400,13 @@ BAD_CONTROLLERS = [
     ("{type: python, class: filtered_rate_controller.py:Missing}", "controller.class"),
     ("{type: python, class: filtered_rate_controller.py:FilteredRateController, "
      "options: {K: [1, 2]}}", "controller.class"),
+    ("{type: lqr, Q: [['a', 1, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}", "controller.Q"),
+    ("{type: state_space, D: [[1, 2, [3], 4]]}", "controller.D"),
+    ("{type: state_space, D: [[1, true, 3, 4]]}", "controller.D"),
+    ("{type: state_feedback, K: [1.0e+308, 1, 1, 1]}", "controller.K"),
+    ("{type: state_space, A: [[1.0e+200]], B: [[1, 1, 1, 1]], C: [[1]], D: [[1, 2, 3, 4]]}",
+     "controller.A"),
+    ("{type: observer, L: [[1, 0], [0, 0], [0, 1], [0, 0]], R: [[-5]]}", "controller.R"),
     ("{type: nonsense}", "controller.type"),
     ("{type: pid, gain: 3}", "controller.gain"),
 ]
@@ -400,15 +414,13 @@ BAD_CONTROLLERS = [
 
 @pytest.mark.parametrize("text,key", BAD_CONTROLLERS)
 def test_bad_controllers_name_the_key(tmp_path: Path, text, key):
-    path = EXAMPLES / "_bad_controller_test.yaml" if "filtered_rate" in text else \
-        tmp_path / "controller.yaml"
-    try:
-        path.write_text(f"controller: {text}\n")
-        with pytest.raises(ParamsError, match=key.replace(".", r"\.")):
-            load_controller(path)
-    finally:
-        if path.parent == EXAMPLES:
-            path.unlink()
+    import shutil
+
+    shutil.copy(EXAMPLES / "filtered_rate_controller.py", tmp_path)
+    path = tmp_path / "controller.yaml"
+    path.write_text(f"controller: {text}\n")
+    with pytest.raises(ParamsError, match=key.replace(".", r"\.")):
+        load_controller(path)
 
 
 def test_bad_controller_exits_2_in_one_line(tmp_path: Path):

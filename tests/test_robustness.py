@@ -126,7 +126,11 @@ def test_dynamic_law_measure_against_the_ideal_model(name):
 
 
 @pytest.mark.parametrize("bad", [dict(key="robot.mass", low=0, high=1), dict(key="robot.l", low=2, high=1),
-                                 dict(key="robot.l", low=0, high=1, distribution="normal")])
+                                 dict(key="robot.l", low=0, high=1, distribution="normal"),
+                                 dict(key="robot.m", low=-1, high=1),
+                                 dict(key="controller.delay_samples", low=-1, high=2),
+                                 dict(key="controller.delay_samples", low=0, high=25),
+                                 dict(key="controller.rate_hz", low=0, high=200)])
 def test_bad_uncertainty_is_named(bad):
     with pytest.raises(ValueError, match="uncertainty"):
         Uncertain(**bad)

@@ -577,10 +577,16 @@ class _ControllerChain:
 
 
 def _law_block(law_system, controller) -> _LinearBlock:
-    """The law as a linear block (inputs y; output u of the sample's new state)."""
+    """The law as a linear block (inputs y; output u of the sample's new state).
+
+    A law with a declared linear model (every LTI type; tested equal to the linearized
+    sample function of the block the firmware runs) enters with it, exactly as the ideal model
+    has it; a SampledBlock without one by its sample function; a user's system by
+    :func:`~edubal_drake.analysis.controller_linearization.linearize_law`.
+    """
     from ..systems.sampled import SampledBlock
 
-    if isinstance(law_system, SampledBlock):
+    if isinstance(law_system, SampledBlock) and (controller is None or controller.linear is None):
         ports = {"y": np.zeros(4)}
         fixed = []
         for name, value in (("command", np.zeros(4)), ("enable", np.ones(1))):
@@ -701,7 +707,10 @@ class IdealModel(_LiftedLoop):
         """States x at the times ``t`` from x0 (controller at rest) under a constant ``command``.
 
         Sampled loops are held between samples (the plant state at the last
-        sample before each t, exact at the sample instants).
+        sample before each t, exact at the sample instants). The reference state is
+        x_ref = (position_ref / r, velocity_ref / r, theta_ref, 0): the firmware also
+        integrates velocity_ref into the position target, which this response does not (use
+        it for position and tilt references).
         """
         from scipy.linalg import expm
 

@@ -162,6 +162,21 @@ def _instability(A: np.ndarray, dt: float) -> float:
     return float(np.max(np.abs(eig)) - 1.0) if dt else float(np.max(eig.real))
 
 
+def _closed_batch(loop, cs: np.ndarray) -> np.ndarray:
+    """Closed-loop matrices for many constant gains at once, shape (len(cs), n, n)."""
+    cs = np.asarray(cs)
+    m = loop.D.shape[0]
+    M = np.eye(m)[None] - cs[:, None, None] * loop.D[None]
+    gain = np.linalg.solve(M, np.broadcast_to(loop.C, (len(cs), *loop.C.shape)))
+    return loop.A[None] + cs[:, None, None] * (loop.B[None] @ gain)
+
+
+def _instability_batch(mats: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`_instability` of a stack of matrices (one batched eigenvalue call)."""
+    eig = np.linalg.eigvals(mats)
+    return np.abs(eig).max(axis=1) - 1.0 if dt else eig.real.max(axis=1)
+
+
 def _stable(loop, c=1.0) -> bool:
     return _instability(_closed(loop, c), loop.dt) < -1e-12
 
@@ -180,14 +195,13 @@ def _gain_margins(loop) -> tuple[float, float]:
 
     upper, lower = INF, 0.0
     grid = np.linspace(0.0, math.log(1e4), 400)
-    for a, b in zip(grid[:-1], grid[1:]):
-        if not stable_at(b):
-            upper = math.exp(_bisect(stable_at, a, b))
-            break
-    for a, b in zip(-grid[:-1], -grid[1:]):
-        if not stable_at(b):
-            lower = math.exp(_bisect(stable_at, a, b))
-            break
+    for sign in (1.0, -1.0):
+        logs = sign * grid
+        unstable = _instability_batch(_closed_batch(loop, np.exp(logs[1:])), loop.dt) >= -1e-12
+        if unstable.any():
+            i = int(np.argmax(unstable))  # the first unstable grid point
+            edge = math.exp(_bisect(stable_at, logs[i], logs[i + 1]))
+            upper, lower = (edge, lower) if sign > 0 else (upper, edge)
     return lower, upper
 
 
@@ -210,7 +224,7 @@ def _phase_scan(loop, points: int = 721):
         return _instability(_closed(loop, np.exp(-1j * phi)), loop.dt)
 
     phis = np.linspace(0.0, 2 * math.pi, points)
-    values = [measure(phi) for phi in phis]
+    values = _instability_batch(_closed_batch(loop, np.exp(-1j * phis)), loop.dt)
     crossings = []
     for i in range(1, len(phis)):
         if (values[i - 1] < 0) != (values[i] < 0):
@@ -247,12 +261,20 @@ def _delay_line_stable(loop, d: int) -> bool:
 
 
 def loop_response(loop, omega: np.ndarray) -> np.ndarray:
-    """L(e^(j omega dt)) (or L(j omega)) at each frequency, shape (len(omega), m, m)."""
+    """L(e^(j omega dt)) (or L(j omega)) at each frequency, shape (len(omega), m, m).
+
+    One batched solve over the frequencies (chunks bound the memory).
+    """
+    omega = np.asarray(omega, dtype=float)
     n = loop.A.shape[0]
     z = np.exp(1j * omega * loop.dt) if loop.dt else 1j * omega
     out = np.empty((len(omega), loop.D.shape[0], loop.D.shape[0]), dtype=complex)
-    for k, zk in enumerate(z):
-        out[k] = -(loop.C @ np.linalg.solve(zk * np.eye(n) - loop.A, loop.B) + loop.D)
+    chunk = max(1, 2_000_000 // max(1, n * n))
+    for s in range(0, len(z), chunk):
+        zk = z[s:s + chunk]
+        M = zk[:, None, None] * np.eye(n)[None] - loop.A[None]
+        X = np.linalg.solve(M, np.broadcast_to(loop.B, (len(zk), *loop.B.shape)).astype(complex))
+        out[s:s + chunk] = -(loop.C[None] @ X + loop.D[None])
     return out
 
 
@@ -279,7 +301,8 @@ def _disk_margin(loop, skew: float) -> float:
     def alpha(w):
         return _disk_alpha(np.linalg.eigvals(loop_response(loop, np.array([w]))[0]), skew)
 
-    values = np.array([alpha(w) for w in omega])
+    eigs = np.linalg.eigvals(loop_response(loop, omega))          # (N, m) characteristic loci
+    values = np.array([_disk_alpha(e, skew) for e in eigs])
     best = float(values.min())
     for i in np.argsort(values)[:3]:
         lo = omega[max(i - 1, 0)]
@@ -414,15 +437,33 @@ def loop_margins(name: str, A, B, K, dt: float, skew: float = 0.0) -> LoopMargin
     return broken_loop_margins(loop, skew)
 
 
+def _scaled_norm(M: np.ndarray, logd: np.ndarray) -> float:
+    """sigma_max(D M D^-1), D = diag(exp(logd))."""
+    d = np.exp(logd)
+    return float(np.linalg.norm((d[:, None] * M) / d[None, :], 2))
+
+
+def _perron_log_scaling(M: np.ndarray) -> np.ndarray:
+    """log D of the Perron-Frobenius scaling of |M|: d_i = sqrt(y_i / x_i) with x, y the right
+    and left Perron vectors (the classical starting point of the D-scaled mu bound)."""
+    A = np.abs(M) + 1e-300
+    w, V = np.linalg.eig(A)
+    x = np.abs(V[:, np.argmax(w.real)])
+    w, U = np.linalg.eig(A.T)
+    y = np.abs(U[:, np.argmax(w.real)])
+    tiny = 1e-12 * max(x.max(), y.max(), 1e-300)
+    return 0.5 * (np.log(y + tiny) - np.log(x + tiny))
+
+
 def multiloop_disk_margin(loop, skew: float = 0.0, points: int = 300) -> float:
     """Multi-loop disk margin of a loop broken at several channels at once (a diagonal perturbation).
 
     1 / max_w mu(S + (skew - 1)/2 I), S = (I + L)^-1, L = -(C (zI - A)^-1 B + D): each
     channel perturbed by its own complex disk, so the relevant norm is the
     structured singular value mu. Its standard upper bound min_D sigma_max(D M D^-1)
-    over positive diagonal D is used (warm-started L-BFGS over log D at each
-    frequency), which keeps the result a lower bound on the margin; 0 when the
-    nominal loop is unstable.
+    over positive diagonal D is used (Perron-Frobenius scaling at every frequency,
+    L-BFGS over log D where it matters), which keeps the result a lower bound on the
+    margin; 0 when the nominal loop is unstable.
     """
     from scipy.optimize import minimize
 
@@ -431,18 +472,22 @@ def multiloop_disk_margin(loop, skew: float = 0.0, points: int = 300) -> float:
     m = loop.D.shape[0]
     omega = frequency_grid(loop.A, loop.dt, points=points)
     eye = np.eye(m)
+    Ms = np.linalg.inv(eye[None] + loop_response(loop, omega)) + 0.5 * (skew - 1) * eye[None]
+    sigma = np.linalg.norm(Ms, 2, axis=(1, 2))
+    # Any positive diagonal D gives an upper bound sigma_max(D M D^-1) of mu, so the margin
+    # stays a lower bound whatever D is: the Perron-Frobenius scaling of |M| at every
+    # frequency (cheap, near optimal), then L-BFGS over log D from it where the bound is
+    # largest, until the next frequency's bound cannot raise the maximum.
+    logd_pf = np.array([_perron_log_scaling(M) for M in Ms])
+    bounds = np.minimum(sigma, [_scaled_norm(M, x) for M, x in zip(Ms, logd_pf)])
     worst = 0.0
-    logd = np.zeros(m - 1)
-    for L in loop_response(loop, omega):
-        M = np.linalg.inv(eye + L) + 0.5 * (skew - 1) * eye
-
-        def bound(x):
-            d = np.exp(np.concatenate([[0.0], x]))
-            return np.linalg.norm((d[:, None] * M) / d[None, :], 2)
-
-        res = minimize(bound, logd, method="L-BFGS-B", bounds=[(-20, 20)] * (m - 1))
-        logd = res.x
-        worst = max(worst, min(res.fun, np.linalg.norm(M, 2)))
+    for k in np.argsort(-bounds):
+        if bounds[k] <= worst:
+            break
+        M = Ms[k]
+        res = minimize(lambda x: _scaled_norm(M, np.concatenate([[0.0], x])), logd_pf[k][1:] -
+                       logd_pf[k][0], method="L-BFGS-B", bounds=[(-20, 20)] * (m - 1))
+        worst = max(worst, min(res.fun, bounds[k]))
     return 1.0 / worst if worst > 0 else INF
 
 

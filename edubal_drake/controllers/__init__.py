@@ -131,7 +131,7 @@ def from_control(system, rate_hz: float = 200.0, delay_samples: int = 0,
     from .state_space import StateSpace as _SS
     from .state_space import discretize, lti_design
 
-    law = LinearController.from_control(system)
+    law = LinearController.from_control(system, 1.0 / rate_hz)
     if law.dt:
         rate_hz = 1.0 / law.dt
     config = _SS(type="state_space", rate_hz=rate_hz, delay_samples=delay_samples,

@@ -31,6 +31,8 @@ Matrix = typing.NewType("Matrix", list)
 MAX_DELAY_SAMPLES = 20
 #: Largest controller state (a bound on the work of every analysis).
 MAX_CONTROLLER_STATES = 40
+#: Largest magnitude of any gain or matrix entry of a controller.
+MAX_ENTRY = 1e6
 #: Type name -> controller class (filled by :func:`register`).
 CONTROLLER_TYPES: dict = {}
 
@@ -104,7 +106,10 @@ class LinearController:
         if ss.noutputs != 1 or ss.ninputs not in (4, 8):
             raise ValueError("controller: a python-control controller needs 1 output (u) and 4 "
                              f"inputs (y) or 8 (y and the command), got {ss.noutputs} x {ss.ninputs}")
-        period = ss.dt if ss.dt not in (None, True) else (dt or 0.0)
+        if isinstance(ss.dt, bool) or ss.dt is None:   # True: discrete, sample time unspecified
+            period = (dt or 0.0) if ss.dt else 0.0
+        else:
+            period = float(ss.dt)
         return LinearController(np.asarray(ss.A), np.asarray(ss.B), np.asarray(ss.C),
                                 np.asarray(ss.D), float(period or 0.0))
 
@@ -167,25 +172,31 @@ def as_matrix(value, rows: int | None, cols: int | None, where: str, flat: str =
 
     A flat list is the diagonal (``flat="diagonal"``) or one row (``flat="row"``).
     """
+    def number(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
     value = yaml_number(value)
     if isinstance(value, list):
         value = [[yaml_number(v) for v in row] if isinstance(row, list) else yaml_number(row)
                  for row in value]
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if number(value):
         M = np.array([[float(value)]])
     elif isinstance(value, list) and value and all(isinstance(v, list) for v in value):
         if len({len(v) for v in value}) != 1:
             raise ParamsError(f"{where}: the rows have different lengths")
+        if not all(number(v) for row in value for v in row):
+            raise ParamsError(f"{where}: every entry must be a number, got {value!r}")
         M = np.array(value, dtype=float)
-    elif isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                         for v in value):
+    elif isinstance(value, list) and all(number(v) for v in value):
         M = np.array(value, dtype=float)
         M = (np.diag(M) if flat == "diagonal" else M.reshape(1, -1)) if value else np.zeros((0, 0))
     else:
-        raise ParamsError(f"{where}: expected a matrix (list of rows), a list (its diagonal) or a "
-                          f"number, got {value!r}")
+        raise ParamsError(f"{where}: expected a matrix (list of rows of numbers), a list (its "
+                          f"diagonal) or a number, got {value!r}")
     if not np.all(np.isfinite(M)):
         raise ParamsError(f"{where}: every entry must be a finite number")
+    if M.size and np.max(np.abs(M)) > MAX_ENTRY:
+        raise ParamsError(f"{where}: entries must lie within +-{MAX_ENTRY:g}")
     if (rows is not None and M.shape[0] != rows) or (cols is not None and M.shape[1] != cols):
         want = f"{rows if rows is not None else 'n'} x {cols if cols is not None else 'n'}"
         raise ParamsError(f"{where}: expected {want}, got {M.shape[0]} x {M.shape[1]}")
@@ -234,6 +245,14 @@ class ControllerBase:
 
 
 # ----------------------------------------------------------------------------- the typed loader
+def check_gains(values, where: str) -> None:
+    """Every entry of a gain list finite and within +-MAX_ENTRY (ParamsError naming ``where``)."""
+    for v in values:
+        if not (math.isfinite(v) and abs(v) <= MAX_ENTRY):
+            raise ParamsError(f"{where}: every gain must be finite and within +-{MAX_ENTRY:g}, "
+                              f"got {v!r}")
+
+
 def _check_number(value, where: str, integer: bool = False):
     value = value if integer else yaml_number(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):

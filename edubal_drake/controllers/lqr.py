@@ -19,7 +19,7 @@ import typing
 import numpy as np
 
 from ..params import Params, ParamsError
-from .base import ControllerBase, DesignedController, Matrix, as_matrix, register
+from .base import ControllerBase, DesignedController, Matrix, as_matrix, check_gains, register
 from .state_feedback import static_design
 
 __all__ = ["Lqr", "lqr_gain"]
@@ -109,6 +109,7 @@ class Lqr(ControllerBase):
         if not -100.0 <= self.kp_position <= 100.0:
             raise ParamsError(f"controller.kp_position: got {self.kp_position}, use -100 .. 100 rad/m")
         if self.K:
+            check_gains(self.K, "controller.K")
             if len(self.K) not in (n, n + self.delay_samples) or \
                     (len(self.K) != n and not self.delay_samples):
                 raise ParamsError(f"controller.K: {n} states need {n} gains ({n + self.delay_samples} "

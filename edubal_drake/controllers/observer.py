@@ -24,7 +24,15 @@ import typing
 import numpy as np
 
 from ..params import Params, ParamsError
-from .base import ControllerBase, DesignedController, LinearController, Matrix, as_matrix, register
+from .base import (
+    ControllerBase,
+    DesignedController,
+    LinearController,
+    Matrix,
+    as_matrix,
+    check_gains,
+    register,
+)
 from .state_space import lti_design
 
 __all__ = ["Observer", "kalman_current_gain", "observer_law"]
@@ -138,10 +146,17 @@ class Observer(ControllerBase):
             raise ParamsError(f"controller.integral_weight: got {self.integral_weight}, use 0 .. 1e6")
         if self.integral_weight and self.K:
             raise ParamsError("controller.integral_weight: designs the gains; leave K empty")
+        check_gains(self.K, "controller.K")
         if self.K and (len(self.K) not in (4, 4 + self.delay_samples) or
                        (len(self.K) != 4 and not self.delay_samples)):
             raise ParamsError(f"controller.K: give 4 gains (or {4 + self.delay_samples} with the "
                               f"delayed inputs), got {len(self.K)}")
+        if self.Q != []:
+            Q = as_matrix(self.Q, 4, 4, "controller.Q")
+            if np.any(np.linalg.eigvalsh(0.5 * (Q + Q.T)) < -1e-12):
+                raise ParamsError("controller.Q: must be symmetric positive semidefinite")
+        if self.R != [] and np.any(np.linalg.eigvalsh(as_matrix(self.R, 1, 1, "controller.R")) <= 0):
+            raise ParamsError("controller.R: must be positive definite")
         if self.L != []:
             as_matrix(self.L, 4, 2, "controller.L")
             return
@@ -151,10 +166,6 @@ class Observer(ControllerBase):
             raise ParamsError("controller.process_noise: must be positive semidefinite")
         if np.any(np.linalg.eigvalsh(0.5 * (Rn + Rn.T)) <= 0):
             raise ParamsError("controller.measurement_noise: must be positive definite")
-        if self.Q != []:
-            as_matrix(self.Q, 4, 4, "controller.Q")
-        if self.R != []:
-            as_matrix(self.R, 1, 1, "controller.R")
 
     def synthesize(self, params: Params) -> DesignedController:
         from ..analysis.design import LQR4_WEIGHTS, zoh_discretize

@@ -11,7 +11,7 @@ import typing
 import numpy as np
 
 from ..params import Params, ParamsError
-from .base import ControllerBase, DesignedController, LinearController, register
+from .base import ControllerBase, DesignedController, LinearController, check_gains, register
 
 __all__ = ["StateFeedback", "state_feedback_law", "static_design"]
 
@@ -63,6 +63,7 @@ class StateFeedback(ControllerBase):
     K: typing.List[float] = dc.field(default_factory=list)
 
     def _validate(self):
+        check_gains(self.K, "controller.K")
         if len(self.K) not in (4, 4 + self.delay_samples) or (len(self.K) != 4 and not self.delay_samples):
             raise ParamsError(f"controller.K: give 4 gains (or 4 + delay_samples = "
                               f"{4 + self.delay_samples} with the delayed inputs), got {len(self.K)}")

@@ -110,8 +110,9 @@ class MeshcatControls:
         from pydrake.math import RigidTransform, RotationMatrix
 
         controller = loop.firmware.diagram.GetSubsystemByName("controller")
-        # Gain sliders for laws with a tunable row (LTI laws: K = -D); none for others.
-        K0 = controller.nominal_gains if hasattr(controller, "set_gains") else np.zeros(0)
+        # Gain sliders for a static row u = -K y (the whole law is D = -K); none for laws with
+        # state (a delay memory, an observer, a filter), whose D alone is not the law.
+        K0 = controller.nominal_gains if getattr(controller, "tunable", False) else np.zeros(0)
         names = [f"K[{i}]" for i in range(len(K0))]
         for name, k in zip(names, K0):
             lo, hi = sorted((0.0, 2.0 * float(k)))

@@ -138,6 +138,11 @@ class LtiController(SampledBlock):
         return self._A.copy(), self._B.copy(), self._C.copy(), self._D.copy()
 
     @property
+    def tunable(self) -> bool:
+        """True for a static row on y (no state): only then is D alone the whole law."""
+        return self._n == 0 and self._D.shape[1] == 4
+
+    @property
     def nominal_gains(self) -> np.ndarray:
         """K = -D of the law as built (u = -K y for state feedback)."""
         return -self._D.ravel().copy()
