@@ -281,13 +281,14 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         margin_requirements(spec)
         base_dir = Path(path).resolve().parent if path is not None else Path.cwd()
         spec.controller = controller_from_data(controller_data, "controller", base_dir)
+        params = _build_params(spec)
         try:
-            samples_per_frame(_build_params(spec), spec.controller.period)
+            samples_per_frame(params, spec.controller.period)
         except ValueError as err:
             raise ParamsError(str(err)) from None
         # Design it now (and linearize a user's system): a controller that cannot be designed
         # or analysed is bad input, reported before any work.
-        spec.designed = _design(spec)
+        spec.designed = _design(spec.controller, params)
         _uncertain(spec)
         from .scenarios import SCENARIOS
 
@@ -315,11 +316,11 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     return spec
 
 
-def _design(spec: Spec):
-    """The spec's controller designed on its parameters, its linear law found."""
+def _design(controller, params: Params):
+    """The controller designed on ``params``, its linear law found (ParamsError if it cannot be)."""
     from .controllers import design_controller
 
-    designed = design_controller(spec.controller, _build_params(spec))
+    designed = design_controller(controller, params)
     try:
         designed.linear_law()
     except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
@@ -513,11 +514,9 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     from .analysis.as_run import as_run_model, ideal_model
     from .analysis.margins import analyse_as_run_margins, analyse_model_margins
     from .analysis.robustness import monte_carlo, worst_case
-    from .controllers import design_controller
-
     params = _build_params(spec)
     req = spec.requirements
-    designed = getattr(spec, "designed", None) or design_controller(spec.controller, params)
+    designed = getattr(spec, "designed", None) or _design(spec.controller, params)
     law = designed.linear_law()
     checks: list[Requirement] = []
     data: dict = {"controller": _controller_data(designed)}

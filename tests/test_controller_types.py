@@ -57,10 +57,10 @@ def test_declared_linear_law_equals_the_firmware_block(path):
     firmware runs, linearized by central differences: equal frequency responses."""
     designed = design_controller(load_controller(path), PARAMS)
     declared = designed.linear_law()
-    block = law_as_lti(designed.make_law(), designed.period) \
-        if hasattr(designed.make_law(), "sample") else None
-    if block is None:
+    system = designed.make_law()
+    if not hasattr(system, "sample"):
         pytest.skip("a user LeafSystem: its only model is its linearization")
+    block = law_as_lti(system, designed.period)
     declared_y = declared.on_y()
     for z in _unit_points(designed.period):
         assert _response(block, z) == pytest.approx(_response(declared_y, z), rel=1e-6, abs=1e-6)
@@ -332,12 +332,18 @@ def test_python_control_systems_are_controllers():
     b = from_control(control.sample_system(sys_c, 0.005, method="tustin"), delay_samples=1)
     for z in _unit_points(0.005):
         assert _response(a.linear_law(), z) == pytest.approx(_response(b.linear_law(), z), rel=1e-9)
-    loop = ideal_model(PARAMS, a).broken("plant input")
+    ideal = ideal_model(PARAMS, a)
+    loop = ideal.broken("plant input")
     L_pc, L_drake = loop.to_control(), loop.to_drake()
-    z = np.exp(1j * 5.0 * 0.005)
-    ours = -(loop.C @ np.linalg.solve(z * np.eye(len(loop.A)) - loop.A, loop.B) + loop.D)[0, 0]
-    assert complex(L_pc(z)) == pytest.approx(ours, rel=1e-9)
+    # python-control's own negative-feedback interconnection of L has the closed-loop poles of
+    # the ideal model's frame map (built by probing the loop sample by sample).
+    poles = np.sort_complex(control.poles(control.feedback(L_pc, 1)))
+    frame = np.linalg.eigvals(ideal.closed_loop())
+    assert len(poles) == len(frame)
+    for lam in frame:
+        assert np.min(np.abs(poles - lam)) < 1e-7
     assert L_drake.time_period() == pytest.approx(0.005)
+    assert np.asarray(L_drake.A()) == pytest.approx(loop.A)
     assert a.linear_law().to_control().ninputs == 4
 
 

@@ -576,7 +576,19 @@ class _ControllerChain:
         return self.inputs.out(name, xi)
 
 
-def _law_block(law_system, controller) -> _LinearBlock:
+def _sampled_law_block(law_system) -> _LinearBlock:
+    """A SampledBlock law linearized by its own sample function (inputs y; output u)."""
+    ports = {"y": np.zeros(4)}
+    fixed = []
+    for name, value in (("command", np.zeros(4)), ("enable", np.ones(1))):
+        if law_system.HasInputPort(name):
+            ports[name] = value
+            fixed.append(name)
+    return _linear_block(law_system, ports, {"wheel_speed_ref": lambda s: s[0:1]},
+                         fixed=tuple(fixed))
+
+
+def _law_block(controller) -> _LinearBlock:
     """The law as a linear block (inputs y; output u of the sample's new state).
 
     A law with a declared linear model (every LTI type; tested equal to the linearized
@@ -586,15 +598,10 @@ def _law_block(law_system, controller) -> _LinearBlock:
     """
     from ..systems.sampled import SampledBlock
 
-    if isinstance(law_system, SampledBlock) and (controller is None or controller.linear is None):
-        ports = {"y": np.zeros(4)}
-        fixed = []
-        for name, value in (("command", np.zeros(4)), ("enable", np.ones(1))):
-            if law_system.HasInputPort(name):
-                ports[name] = value
-                fixed.append(name)
-        return _linear_block(law_system, ports, {"wheel_speed_ref": lambda s: s[0:1]},
-                             fixed=tuple(fixed))
+    if controller.linear is None:
+        system = controller.make_law()
+        if isinstance(system, SampledBlock):
+            return _sampled_law_block(system)
     law = controller.linear_law().on_y()
     n = law.states
     # z = (xc, u): z+ = [[A, 0], [C, 0]] z + [[B], [D]] y; u = [0 1] z+.
@@ -610,7 +617,7 @@ def law_as_lti(law_system, period: float):
     """A SampledBlock law linearized by its sample function, as a LinearController."""
     from ..controllers.base import LinearController
 
-    block = _law_block(law_system, None)
+    block = _sampled_law_block(law_system)
     S = block.S["wheel_speed_ref"]
     return LinearController(block.A, block.B["y"], S @ block.A, S @ block.B["y"], period)
 
@@ -625,7 +632,7 @@ def _controller_block(params: Params, controller) -> _ControllerChain:
         {"wheel": np.zeros(6), "tilt": np.array([theta_eq, 0.0]), "command": np.zeros(4),
          "enable": np.ones(1)},
         {"y": lambda s: s[0:4], "estimated_state": lambda s: s[4:8]}, fixed=("command", "enable"))
-    law = _law_block(controller.make_law(), controller)
+    law = _law_block(controller)
     delay = _linear_block(ControlDelay(controller.delay_samples, controller.period),
                           {"u": np.zeros(1), "enable": np.ones(1)},
                           {"wheel_speed_ref": lambda s: s[0:1]}, fixed=("enable",))

@@ -23,7 +23,8 @@ import numpy as np
 from ..params import Params, ParamsError
 
 __all__ = ["Matrix", "ControllerBase", "LinearController", "DesignedController", "register",
-           "CONTROLLER_TYPES", "controller_from_data", "as_matrix", "MAX_DELAY_SAMPLES"]
+           "CONTROLLER_TYPES", "controller_from_data", "as_matrix", "check_choice", "check_gains",
+           "MAX_DELAY_SAMPLES"]
 
 #: A YAML matrix: a list of rows, a list meaning a diagonal, or a number meaning a 1x1 matrix.
 Matrix = typing.NewType("Matrix", list)
@@ -245,6 +246,13 @@ class ControllerBase:
 
 
 # ----------------------------------------------------------------------------- the typed loader
+def check_choice(config, key: str, choices: tuple) -> None:
+    """``config.key`` is one of ``choices`` (ParamsError naming ``controller.key`` otherwise)."""
+    value = getattr(config, key)
+    if value not in choices:
+        raise ParamsError(f"controller.{key}: got {value!r}, use {' or '.join(choices)}")
+
+
 def check_gains(values, where: str) -> None:
     """Every entry of a gain list finite and within +-MAX_ENTRY (ParamsError naming ``where``)."""
     for v in values:

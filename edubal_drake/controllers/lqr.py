@@ -19,7 +19,7 @@ import typing
 import numpy as np
 
 from ..params import Params, ParamsError
-from .base import ControllerBase, DesignedController, Matrix, as_matrix, check_gains, register
+from .base import ControllerBase, DesignedController, Matrix, as_matrix, check_choice, check_gains, register
 from .state_feedback import static_design
 
 __all__ = ["Lqr", "lqr_gain"]
@@ -104,8 +104,7 @@ class Lqr(ControllerBase):
         if self.type == "lqr4" and n != 4 or self.type == "lqr3_siso" and n != 3:
             raise ParamsError(f"controller.states: {self.type} has {4 if self.type == 'lqr4' else 3} "
                               "states; use type: lqr to choose")
-        if self.design not in ("dlqr", "continuous"):
-            raise ParamsError(f"controller.design: got {self.design!r}, use dlqr or continuous")
+        check_choice(self, "design", ("dlqr", "continuous"))
         if not -100.0 <= self.kp_position <= 100.0:
             raise ParamsError(f"controller.kp_position: got {self.kp_position}, use -100 .. 100 rad/m")
         if self.K:

@@ -19,7 +19,7 @@ import typing
 import numpy as np
 
 from ..params import Params, ParamsError
-from .base import ControllerBase, DesignedController, LinearController, register
+from .base import ControllerBase, DesignedController, LinearController, check_choice, register
 
 __all__ = ["Pid"]
 
@@ -65,8 +65,7 @@ class Pid(ControllerBase):
                 raise ParamsError(f"controller.{name}: got {getattr(self, name)}, use -1e4 .. 1e4")
         if not -100.0 <= self.kp_position <= 100.0:
             raise ParamsError(f"controller.kp_position: got {self.kp_position}, use -100 .. 100 rad/m")
-        if self.derivative not in ("rate", "filtered"):
-            raise ParamsError(f"controller.derivative: got {self.derivative!r}, use rate or filtered")
+        check_choice(self, "derivative", ("rate", "filtered"))
         nyquist = 0.5 * self.rate_hz
         if not 0.01 <= self.filter_hz <= nyquist:
             raise ParamsError(f"controller.filter_hz: got {self.filter_hz}, use 0.01 .. {nyquist:g} Hz "

@@ -22,6 +22,7 @@ from .base import (
     LinearController,
     Matrix,
     as_matrix,
+    check_choice,
     register,
 )
 
@@ -106,10 +107,8 @@ class StateSpace(ControllerBase):
         return law
 
     def _validate(self):
-        if self.domain not in ("discrete", "continuous"):
-            raise ParamsError(f"controller.domain: got {self.domain!r}, use discrete or continuous")
-        if self.discretization not in ("zoh", "tustin"):
-            raise ParamsError(f"controller.discretization: got {self.discretization!r}, use zoh or tustin")
+        check_choice(self, "domain", ("discrete", "continuous"))
+        check_choice(self, "discretization", ("zoh", "tustin"))
         self.law()
 
     def synthesize(self, params: Params) -> DesignedController:

@@ -13,7 +13,7 @@ import typing
 import numpy as np
 
 from ..params import Params, ParamsError
-from .base import ControllerBase, DesignedController, LinearController, register
+from .base import ControllerBase, DesignedController, LinearController, check_choice, register
 from .state_space import check_law, discretize, lti_design
 
 __all__ = ["TransferFunction", "TfTerm"]
@@ -94,10 +94,8 @@ class TransferFunction(ControllerBase):
                               f"{', '.join(_SIGNALS)}")
         if not self.terms:
             raise ParamsError("controller.terms: give at least one term, e.g. theta: {num: [..], den: [..]}")
-        if self.domain not in ("s", "z"):
-            raise ParamsError(f"controller.domain: got {self.domain!r}, use s or z")
-        if self.discretization not in ("zoh", "tustin"):
-            raise ParamsError(f"controller.discretization: got {self.discretization!r}, use zoh or tustin")
+        check_choice(self, "domain", ("s", "z"))
+        check_choice(self, "discretization", ("zoh", "tustin"))
         self.law()
 
     def synthesize(self, params: Params) -> DesignedController:
