@@ -32,9 +32,11 @@ def screenshot(html: Path, png: Path, size=(1000, 700), wait_ms: int = 8000) -> 
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:
         raise FileNotFoundError("chromium")
-    # Headless Chromium occasionally hangs (seen once in CI while other jobs loaded both
-    # cores): give each attempt 60 s, kill its whole process group, and try again.
-    for attempt in range(3):
+    # Headless Chromium occasionally hangs (seen twice in CI, three 60 s attempts in a row once;
+    # a render takes about 10 s): give each attempt 45 s, kill its whole process group, and
+    # try again with a fresh profile, up to five times.
+    attempts = 5
+    for attempt in range(attempts):
         with tempfile.TemporaryDirectory() as profile:
             proc = subprocess.Popen([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
                                      f"--window-size={size[0]},{size[1]}",
@@ -43,12 +45,12 @@ def screenshot(html: Path, png: Path, size=(1000, 700), wait_ms: int = 8000) -> 
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                     start_new_session=True)
             try:
-                if proc.wait(timeout=60) == 0:
+                if proc.wait(timeout=45) == 0:
                     return
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
-    raise RuntimeError("chromium did not render the recording in 3 attempts")
+    raise RuntimeError(f"chromium did not render the recording in {attempts} attempts")
 
 
 def robot_pixels(png: Path) -> dict[str, int]:
