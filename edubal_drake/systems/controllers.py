@@ -26,13 +26,101 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from pydrake.systems.framework import BasicVector
 
 from ..ports import COMMAND_NAMES, Y_NAMES
 from .sampled import SampledBlock
 
 __all__ = ["COMMAND_NAMES", "Y_NAMES", "ControllerInputs", "LtiController", "PidController",
-           "ControlDelay"]
+           "ControlDelay", "inputs_step", "lti_step", "pid_step", "delay_step"]
+
+
+@njit(cache=True)
+def inputs_step(s, wheel, tilt, command, enable, period, theta_eq, r):
+    """ControllerInputs sample: state (y [4], x_hat [4], phi origin, integrated velocity ref)."""
+    s = s.copy()
+    theta, theta_dot = tilt[0], tilt[1]
+    theta_ref, p_ref, v_ref = command[0], command[1], command[2]
+    phi, phi_dot = wheel[0], wheel[1]
+    if enable <= 0.0:
+        s[:] = 0.0
+        s[8] = phi
+        s[4], s[5], s[6], s[7] = 0.0, phi_dot, theta - theta_eq, theta_dot
+        return s
+    s[9] += v_ref * period
+    target = p_ref + s[9]
+    s[4], s[5], s[6], s[7] = phi - s[8], phi_dot, theta - theta_eq, theta_dot
+    s[0] = s[4] - target / r
+    s[1] = s[5] - v_ref / r
+    s[2] = s[6] - theta_ref
+    s[3] = s[7]
+    return s
+
+
+@njit(cache=True)
+def lti_step(s, y, A, B, C, D, enable):
+    """LtiController sample: state (u, xc [n]); ``y`` the 4 (or 8, with the command) inputs."""
+    new = np.zeros_like(s)
+    if enable <= 0.0:
+        return new
+    n = A.shape[0]
+    u = 0.0
+    for j in range(y.shape[0]):
+        u += D[j] * y[j]
+    for i in range(n):
+        u += C[i] * s[1 + i]
+    new[0] = u
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += A[i, j] * s[1 + j]
+        for j in range(y.shape[0]):
+            acc += B[i, j] * y[j]
+        new[1 + i] = acc
+    return new
+
+
+# Layout of the PID constants vector (PidController.constants).
+_KP, _KI, _KD, _SPEED, _KPOS, _RADIUS, _ULIM, _RATE, _ALPHA, _PERIOD = range(10)
+
+
+@njit(cache=True)
+def pid_step(s, y, enable, c):
+    """PidController sample: state (u, z, e_d, e_prev)."""
+    if enable <= 0.0:
+        return np.zeros(4)
+    h = c[_PERIOD]
+    theta_cmd = -c[_KPOS] * c[_RADIUS] * (y[0] + y[2])
+    e = y[2] - theta_cmd
+    if c[_RATE] != 0.0:
+        e_d = y[3]
+    else:
+        e_d = c[_ALPHA] * s[2] + (1 - c[_ALPHA]) * (e - s[3]) / h
+    u_unsat = c[_KP] * e + c[_KI] * s[1] + c[_KD] * e_d + c[_SPEED] * y[1]
+    limit = c[_ULIM]
+    u = min(max(u_unsat, -limit), limit)
+    winding_up = abs(u_unsat) > limit and np.sign(e) == np.sign(u_unsat)
+    # No integral action: the integrator stays at zero (no hidden marginal mode).
+    hold = winding_up or c[_KI] == 0.0
+    return np.array([u, s[1] if hold else s[1] + h * e, e_d, e])
+
+
+@njit(cache=True)
+def delay_step(s, u, enable):
+    """ControlDelay sample: state (applied value, pending values oldest first)."""
+    new = np.zeros_like(s)
+    if enable <= 0.0:
+        return new
+    d = s.shape[0] - 1
+    if d == 0:
+        new[0] = u
+        return new
+    new[0] = s[1]
+    for i in range(1, d):
+        new[i] = s[i + 1]
+    new[d] = u
+    return new
 
 
 
@@ -71,21 +159,9 @@ class ControllerInputs(SampledBlock):
         self.declare_sampled_output("estimated_state", 4, lambda s: s[4:8])
 
     def _step(self, context, s):
-        wheel = self._wheel.Eval(context)
-        theta, theta_dot = self._tilt.Eval(context)
-        theta_ref, p_ref, v_ref, _yaw = self._command.Eval(context)
-        phi, phi_dot = wheel[0], wheel[1]
-        if self._enable.Eval(context)[0] <= 0.0:
-            s[:] = 0.0
-            s[8] = phi
-            s[4:8] = [0.0, phi_dot, theta - self._theta_eq, theta_dot]
-            return s
-        s[9] += v_ref * self.period
-        target = p_ref + s[9]
-        x = [phi - s[8], phi_dot, theta - self._theta_eq, theta_dot]
-        s[4:8] = x
-        s[0:4] = [x[0] - target / self._r, x[1] - v_ref / self._r, x[2] - theta_ref, x[3]]
-        return s
+        return inputs_step(s, self._wheel.Eval(context), self._tilt.Eval(context),
+                           self._command.Eval(context), self._enable.Eval(context)[0],
+                           self.period, self._theta_eq, self._r)
 
 
 class LtiController(SampledBlock):
@@ -120,17 +196,11 @@ class LtiController(SampledBlock):
         self.declare_sampled_output("wheel_speed_ref", 1, lambda s: s[0:1])
 
     def _step(self, context, s):
-        if self._enable.Eval(context)[0] <= 0.0:
-            return np.zeros_like(s)
         y = self._y.Eval(context)
         if self._D.shape[1] == 8:
             y = np.concatenate([y, self._command.Eval(context)])
         D = context.get_numeric_parameter(self._gains_index).get_value()
-        xc = s[1:]
-        s[0] = float(D @ y) + (float((self._C @ xc)[0]) if self._n else 0.0)
-        if self._n:
-            s[1:] = self._A @ xc + self._B @ y
-        return s
+        return lti_step(s, y, self._A, self._B, self._C[0], D, self._enable.Eval(context)[0])
 
     @property
     def matrices(self) -> tuple:
@@ -192,23 +262,14 @@ class PidController(SampledBlock):
         self._enable = self.DeclareVectorInputPort("enable", 1)
         self.declare_sampled_output("wheel_speed_ref", 1, lambda s: s[0:1])
 
+    def constants(self) -> np.ndarray:
+        """The constants vector of :func:`pid_step`."""
+        g = self.gains
+        return np.array([g["kp"], g["ki"], g["kd"], g["speed_gain"], g["kp_position"], self._r,
+                         self._limit, 1.0 if self._rate else 0.0, self._alpha, self.period])
+
     def _step(self, context, s):
-        if self._enable.Eval(context)[0] <= 0.0:
-            return np.zeros(4)
-        g, h = self.gains, self.period
-        y = self._y.Eval(context)
-        theta_cmd = -g["kp_position"] * self._r * (y[0] + y[2])
-        e = y[2] - theta_cmd
-        if self._rate:
-            e_d = y[3]
-        else:
-            e_d = self._alpha * s[2] + (1 - self._alpha) * (e - s[3]) / h
-        u_unsat = g["kp"] * e + g["ki"] * s[1] + g["kd"] * e_d + g["speed_gain"] * y[1]
-        u = min(max(u_unsat, -self._limit), self._limit)
-        winding_up = abs(u_unsat) > self._limit and np.sign(e) == np.sign(u_unsat)
-        # No integral action: the integrator stays at zero (no hidden marginal mode).
-        hold = winding_up or g["ki"] == 0.0
-        return np.array([u, s[1] if hold else s[1] + h * e, e_d, e])
+        return pid_step(s, self._y.Eval(context), self._enable.Eval(context)[0], self.constants())
 
 
 class ControlDelay(SampledBlock):
@@ -228,7 +289,4 @@ class ControlDelay(SampledBlock):
         self.declare_sampled_output("wheel_speed_ref", 1, lambda s: s[0:1])
 
     def _step(self, context, s):
-        if self._enable.Eval(context)[0] <= 0.0:
-            return np.zeros_like(s)
-        queue = np.append(s[1:], self._u.Eval(context)[0])
-        return np.concatenate([queue[:1], queue[1:]])
+        return delay_step(s, self._u.Eval(context)[0], self._enable.Eval(context)[0])

@@ -18,16 +18,70 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .sampled import SampledBlock
 
 __all__ = ["accel_tilt", "ComplementaryFilter", "KalmanTiltFilter", "kalman_tilt_gain",
-           "WheelOdometry"]
+           "WheelOdometry", "complementary_step", "kalman_step", "odometry_step", "odometry_output"]
 
 
+@njit(cache=True)
 def accel_tilt(accel: np.ndarray) -> float:
     """Body-axis pitch from the specific force in the body frame [rad]."""
     return math.atan2(-accel[0], accel[2])
+
+
+@njit(cache=True)
+def complementary_step(x, accel, w, h, a):
+    """Complementary filter sample: state (theta, started, theta, theta_dot) from the gyro
+    pitch rate ``w``; ``a = T / (T + h)``."""
+    theta_acc = accel_tilt(accel)
+    theta = theta_acc if x[1] == 0.0 else a * (x[0] + h * w) + (1 - a) * theta_acc
+    return np.array([theta, 1.0, theta, w])
+
+
+@njit(cache=True)
+def kalman_step(x, accel, w, h, L0, L1):
+    """Kalman tilt sample: state (theta, bias, started, theta, theta_dot)."""
+    theta, bias = x[0], x[1]
+    theta_acc = accel_tilt(accel)
+    if x[2] == 0.0:
+        theta = theta_acc
+    else:
+        theta_pred = theta + h * (w - bias)
+        innovation = theta_acc - theta_pred
+        theta = theta_pred + L0 * innovation
+        bias = bias + L1 * innovation
+    return np.array([theta, bias, 1.0, theta, w - bias])
+
+
+@njit(cache=True)
+def odometry_step(x, angle, h, beta):
+    """Odometry sample: state (last angles [2], filtered speeds [2], filtered mean accel,
+    started) from the encoder angles."""
+    new = x.copy()
+    if x[5] == 0.0:
+        new[0], new[1], new[5] = angle[0], angle[1], 1.0
+        return new
+    s0 = beta * x[2] + (1 - beta) * (angle[0] - x[0]) / h
+    s1 = beta * x[3] + (1 - beta) * (angle[1] - x[1]) / h
+    accel_raw = 0.5 * ((s0 + s1) - (x[2] + x[3])) / h
+    new[0], new[1], new[2], new[3] = angle[0], angle[1], s0, s1
+    new[4] = beta * x[4] + (1 - beta) * accel_raw
+    return new
+
+
+@njit(cache=True)
+def odometry_output(x, out):
+    """The ``wheel`` port (6) of odometry state ``x`` into ``out``."""
+    out[0] = 0.5 * (x[0] + x[1])
+    out[1] = 0.5 * (x[2] + x[3])
+    out[2] = x[4]
+    out[3] = x[2]
+    out[4] = x[3]
+    out[5] = 0.0
+    return out
 
 
 class _TiltFilterBase(SampledBlock):
@@ -67,10 +121,8 @@ class ComplementaryFilter(_TiltFilterBase):
         self._a = time_constant / (time_constant + period)
 
     def _step(self, context, x):
-        w = self._gyro.Eval(context)[1]
-        theta_acc = accel_tilt(self._accel.Eval(context))
-        theta = theta_acc if x[1] == 0.0 else self._a * (x[0] + self._h * w) + (1 - self._a) * theta_acc
-        return np.array([theta, 1.0, theta, w])
+        return complementary_step(x, self._accel.Eval(context), self._gyro.Eval(context)[1],
+                                  self._h, self._a)
 
 
 def kalman_tilt_gain(period: float, gyro_noise: float, bias_walk: float,
@@ -106,17 +158,8 @@ class KalmanTiltFilter(_TiltFilterBase):
         self._L = np.asarray(gain, dtype=float).reshape(2)
 
     def _step(self, context, x):
-        theta, bias, started = x[0], x[1], x[2]
-        w = self._gyro.Eval(context)[1]
-        theta_acc = accel_tilt(self._accel.Eval(context))
-        if started == 0.0:
-            theta = theta_acc
-        else:
-            theta_pred = theta + self._h * (w - bias)
-            innovation = theta_acc - theta_pred
-            theta = theta_pred + self._L[0] * innovation
-            bias = bias + self._L[1] * innovation
-        return np.array([theta, bias, 1.0, theta, w - bias])
+        return kalman_step(x, self._accel.Eval(context), self._gyro.Eval(context)[1], self._h,
+                           self._L[0], self._L[1])
 
 
 class WheelOdometry(SampledBlock):
@@ -145,19 +188,7 @@ class WheelOdometry(SampledBlock):
         self._h = period
         self._beta = math.exp(-2 * math.pi * cutoff_hz * period)
         self._angle = self.DeclareVectorInputPort("wheel_angle", 2)
-        self.declare_sampled_output(
-            "wheel", 6, lambda x: np.array([0.5 * (x[0] + x[1]), 0.5 * (x[2] + x[3]), x[4], x[2], x[3],
-                                            0.0]))
+        self.declare_sampled_output("wheel", 6, lambda x: odometry_output(x, np.zeros(6)))
 
     def _step(self, context, x):
-        angle = self._angle.Eval(context)
-        new = x.copy()
-        if x[5] == 0.0:
-            new[0:2], new[5] = angle, 1.0
-        else:
-            b = self._beta
-            speed = b * x[2:4] + (1 - b) * (angle - x[0:2]) / self._h
-            accel_raw = 0.5 * ((speed[0] + speed[1]) - (x[2] + x[3])) / self._h
-            new[0:2], new[2:4] = angle, speed
-            new[4] = b * x[4] + (1 - b) * accel_raw
-        return new
+        return odometry_step(x, self._angle.Eval(context), self._h, self._beta)

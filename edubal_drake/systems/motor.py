@@ -40,11 +40,16 @@ the free phase; that approximation is documented in docs/modeling.md.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import MotorParams
 
-__all__ = ["MotorConstants", "motor_constants", "Gearmotors"]
+__all__ = ["MotorConstants", "motor_constants", "Gearmotors", "gearmotor_constants",
+           "gear_update", "gear_torque", "gear_current"]
+
+# Layout of the constants vector of the gear kernels (gearmotor_constants).
+_K, _R, _HALF_GAP, _J_FREE, _H, _SUBSTEPS, _LIMIT = range(7)
 
 
 class MotorConstants:
@@ -84,6 +89,72 @@ def motor_constants(motor: MotorParams, wheel_inertia: float) -> MotorConstants:
     return MotorConstants(k=k, R=k * k * motor.tau / J, J=J)
 
 
+def gearmotor_constants(motor: MotorParams, wheel_inertia: float, period: float,
+                        substeps: int = 10) -> np.ndarray:
+    """The constants vector of the gear kernels: k, R, half gap, free rotor inertia, substep,
+    substeps, voltage limit."""
+    c = motor_constants(motor, wheel_inertia)
+    return np.array([c.k, c.R, 0.5 * motor.backlash, max(motor.reflected_inertia, 1e-12),
+                     period / substeps, float(substeps), motor.voltage_limit])
+
+
+@njit(cache=True)
+def _engaged(g, U, w_wheel, c):
+    hg = c[_HALF_GAP]
+    T_em = c[_K] * (U - c[_K] * w_wheel) / c[_R]
+    return hg == 0.0 or (g >= hg and T_em >= 0.0) or (g <= -hg and T_em <= 0.0)
+
+
+@njit(cache=True)
+def gear_update(x, U, w_wheel, c):
+    """The gear state after one period: ``x`` = (g [2], w_m [2], wheel speed [2]), ``U`` the
+    saturated voltages [V], ``w_wheel`` the wheel speeds [rad/s], ``c`` the constants."""
+    new = x.copy()
+    k, R, hg, J, h = c[_K], c[_R], c[_HALF_GAP], c[_J_FREE], c[_H]
+    for j in range(2):
+        g, w = x[j], x[2 + j]
+        if _engaged(g, U[j], w_wheel[j], c):
+            # Motor and wheel move together.
+            new[j] = (hg if g >= hg else -hg) if hg != 0.0 else 0.0
+            new[2 + j] = w_wheel[j]
+            continue
+        # Free flight across the gap (rotor inertia, back-EMF damping), semi-implicit.
+        if g >= hg or g <= -hg:
+            w = w_wheel[j]  # leaving the flank at the wheel's speed
+        for _ in range(int(c[_SUBSTEPS])):
+            w = (w + h * k * U[j] / (R * J)) / (1.0 + h * k * k / (R * J))
+            g += h * (w - w_wheel[j])
+            if g >= hg or g <= -hg:
+                g = min(max(g, -hg), hg)
+                w = w_wheel[j]  # inelastic re-engagement
+                break
+        new[j] = g
+        new[2 + j] = w
+    new[4] = w_wheel[0]
+    new[5] = w_wheel[1]
+    return new
+
+
+@njit(cache=True)
+def gear_torque(x, U, c, out):
+    """Voltage-driven wheel torques [N m] into ``out`` (2) for gear state ``x``, voltages ``U``."""
+    for j in range(2):
+        if _engaged(x[j], U[j], x[4 + j], c):
+            out[j] = c[_K] * U[j] / c[_R]
+        else:
+            out[j] = c[_K] * c[_K] / c[_R] * x[4 + j]
+    return out
+
+
+@njit(cache=True)
+def gear_current(x, U, w_wheel, c, out):
+    """Armature currents [A] into ``out`` (2)."""
+    for j in range(2):
+        rotor = w_wheel[j] if _engaged(x[j], U[j], w_wheel[j], c) else x[2 + j]
+        out[j] = (U[j] - c[_K] * rotor) / c[_R]
+    return out
+
+
 class Gearmotors(LeafSystem):
     """Both wheel motors with voltage saturation and backlash.
 
@@ -118,12 +189,9 @@ class Gearmotors(LeafSystem):
     def __init__(self, motor: MotorParams, wheel_inertia: float, period: float,
                  substeps: int = 10):
         super().__init__()
-        self._c = motor_constants(motor, wheel_inertia)
+        self._c = gearmotor_constants(motor, wheel_inertia, period, substeps)
         self._limit = motor.voltage_limit
         self._half_gap = 0.5 * motor.backlash
-        self._J_free = max(motor.reflected_inertia, 1e-12)
-        self._h = period / substeps
-        self._substeps = substeps
         self._voltage = self.DeclareVectorInputPort("motor_voltage", 2)
         self._speed = self.DeclareVectorInputPort("wheel_speed", 2)
         # State: [g_L, g_R, w_L, w_R, wheel speed L, R]; start engaged on the + flank.
@@ -141,52 +209,22 @@ class Gearmotors(LeafSystem):
         self.DeclareVectorOutputPort("gearbox_output_angle_offset", 2, self._calc_gap,
                                      prerequisites_of_calc={self.xd_ticket()})
 
-    def _engaged(self, g: float, U: float, w_wheel: float) -> bool:
-        hg = self._half_gap
-        T_em = self._c.torque(U, w_wheel)
-        return hg == 0.0 or (g >= hg and T_em >= 0.0) or (g <= -hg and T_em <= 0.0)
-
     def _inputs(self, context):
         U = np.clip(self._voltage.Eval(context), -self._limit, self._limit)
         return U, self._speed.Eval(context), context.get_discrete_state(self._state).get_value()
 
     def _update(self, context, state):
         U, w_wheel, x = self._inputs(context)
-        new = x.copy()
-        c, hg = self._c, self._half_gap
-        for j in range(2):
-            g, w = x[j], x[2 + j]
-            if self._engaged(g, U[j], w_wheel[j]):
-                # Motor and wheel move together.
-                new[j], new[2 + j] = (hg if g >= hg else -hg) if hg else 0.0, w_wheel[j]
-                continue
-            # Free flight across the gap (rotor inertia, back-EMF damping), semi-implicit.
-            if g >= hg or g <= -hg:
-                w = w_wheel[j]  # leaving the flank at the wheel's speed
-            for _ in range(self._substeps):
-                w = (w + self._h * c.k * U[j] / (c.R * self._J_free)) / (
-                    1.0 + self._h * c.k * c.k / (c.R * self._J_free))
-                g += self._h * (w - w_wheel[j])
-                if g >= hg or g <= -hg:
-                    g = float(np.clip(g, -hg, hg))
-                    w = w_wheel[j]  # inelastic re-engagement
-                    break
-            new[j], new[2 + j] = g, w
-        new[4:6] = w_wheel
-        state.get_mutable_vector(self._state).SetFromVector(new)
+        state.get_mutable_vector(self._state).SetFromVector(gear_update(x, U, w_wheel, self._c))
 
     def _calc_torque(self, context, output):
         U = np.clip(self._voltage.Eval(context), -self._limit, self._limit)
         x = context.get_discrete_state(self._state).get_value()
-        c, w_wheel = self._c, x[4:6]
-        torque = [c.k * U[j] / c.R if self._engaged(x[j], U[j], w_wheel[j])
-                  else c.damping * w_wheel[j] for j in range(2)]
-        output.SetFromVector(torque)
+        output.SetFromVector(gear_torque(x, U, self._c, np.zeros(2)))
 
     def _calc_current(self, context, output):
         U, w_wheel, x = self._inputs(context)
-        rotor = [w_wheel[j] if self._engaged(x[j], U[j], w_wheel[j]) else x[2 + j] for j in range(2)]
-        output.SetFromVector(self._c.current(U, np.asarray(rotor)))
+        output.SetFromVector(gear_current(x, U, w_wheel, self._c, np.zeros(2)))
 
     def _calc_gap(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._state).get_value()[0:2])

@@ -3,10 +3,29 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .sampled import SampledBlock
 
-__all__ = ["WheelSpeedPi"]
+__all__ = ["WheelSpeedPi", "pi_step"]
+
+
+@njit(cache=True)
+def pi_step(x, ref, speed, enable, kp, ki, h, limit):
+    """One PI sample of both wheels: state (integrators [2], voltages [2]) (see WheelSpeedPi)."""
+    scale = min(max(enable, 0.0), 1.0)
+    new = np.zeros(4)
+    if scale <= 0.0:
+        return new
+    for j in range(2):
+        e = ref[j] - speed[j]
+        z = x[j]
+        v_unsat = kp * e + z
+        v = min(max(v_unsat, -limit), limit)
+        winding_up = abs(v_unsat) > limit and np.sign(e) == np.sign(v_unsat)
+        new[j] = z if winding_up else z + ki * h * e
+        new[2 + j] = scale * v
+    return new
 
 
 class WheelSpeedPi(SampledBlock):
@@ -45,13 +64,5 @@ class WheelSpeedPi(SampledBlock):
         self.declare_sampled_output("motor_voltage", 2, lambda x: x[2:4])
 
     def _step(self, context, x):
-        scale = float(np.clip(self._enable.Eval(context)[0], 0.0, 1.0))
-        if scale <= 0.0:
-            return np.zeros(4)
-        e = self._ref.Eval(context) - self._speed.Eval(context)
-        z = x[0:2]
-        v_unsat = self._kp * e + z
-        v = np.clip(v_unsat, -self._limit, self._limit)
-        winding_up = (np.abs(v_unsat) > self._limit) & (np.sign(e) == np.sign(v_unsat))
-        z_new = np.where(winding_up, z, z + self._ki * self._h * e)
-        return np.concatenate([z_new, scale * v])
+        return pi_step(x, self._ref.Eval(context), self._speed.Eval(context),
+                       self._enable.Eval(context)[0], self._kp, self._ki, self._h, self._limit)

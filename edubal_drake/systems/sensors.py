@@ -14,11 +14,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from pydrake.systems.framework import LeafSystem
 
 from ..params import SensorParams
 
-__all__ = ["EncoderQuantizer", "ImuPorts", "add_imu"]
+__all__ = ["EncoderQuantizer", "ImuPorts", "add_imu", "quantize"]
+
+
+@njit(cache=True)
+def quantize(angle: float, step: float) -> float:
+    """The encoder's reading of the motor-side ``angle``: whole counts of ``step`` below it [rad]."""
+    return math.floor(angle / step) * step
 
 
 class EncoderQuantizer(LeafSystem):
@@ -47,7 +54,7 @@ class EncoderQuantizer(LeafSystem):
 
     def _calc(self, context, output):
         motor_side = self._angle.Eval(context) + self._offset.Eval(context)
-        output.SetFromVector(np.floor(motor_side / self._q) * self._q)
+        output.SetFromVector([quantize(motor_side[0], self._q), quantize(motor_side[1], self._q)])
 
 
 @dataclass

@@ -42,12 +42,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import SupervisorParams
 from ..ports import STATUS_NAMES
 
-__all__ = ["STATUS_NAMES", "Mode", "Fault", "SafetySupervisor"]
+__all__ = ["STATUS_NAMES", "Mode", "Fault", "SafetySupervisor", "supervisor_step",
+           "enable_scale", "supervisor_status"]
 
 #: Layout of the ``status`` port.
 
@@ -69,6 +71,102 @@ class Fault:
 (_MODE, _F0, _WARN, _RUN_T, _STILL_T, _SLIP_T, _BATT_T, _SLIP_F, _BUTTON_PREV, _RATE_PREV, _AW_F,
  _SLIP_V) = (0, 1, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14)
 _N_STATE = 15
+
+
+# Layout of the constants vector of the kernels (SafetySupervisor.constants).
+(_C_H, _C_WARN, _C_CUT, _C_BATT_PERSIST, _C_R, _C_LX, _C_LZ, _C_FULL, _C_BETA_IMU, _C_BETA,
+ _C_LEAK, _C_BUTTON, _C_LO, _C_HI, _C_SLIP, _C_SLIP_PERSIST, _C_SLIP_SPEED, _C_THETA_EQ,
+ _C_REARM_ANGLE, _C_REARM_RATE, _C_REARM_TIME, _C_SOFT) = range(22)
+# Plain numbers for the compiled kernels (Mode and Fault spelled out).
+_OFF, _RUNNING = Mode.OFF, Mode.RUNNING
+_FAULT_ANGLE, _FAULT_SLIP, _FAULT_BATTERY, _FAULT_SENSOR = (Fault.ANGLE, Fault.SLIP, Fault.BATTERY,
+                                                          Fault.SENSOR)
+
+
+@njit(cache=True)
+def supervisor_step(x, tilt, wheel, accel, cells, buttons, c):
+    """One supervisor sample: the new state from state ``x`` and the inputs (see the module
+    docstring; ``c`` from :meth:`SafetySupervisor.constants`)."""
+    h = c[_C_H]
+    x = x.copy()
+    theta, theta_dot = tilt[0], tilt[1]
+    sensor_ok = True
+    for v in (tilt, wheel, accel, cells, buttons):
+        for value in v:
+            if not np.isfinite(value):
+                sensor_ok = False
+    low = np.min(cells)
+    # Battery warning with 50 mV hysteresis, independent of the mode.
+    if low < c[_C_WARN]:
+        x[_WARN] = 1.0
+    elif low > c[_C_WARN] + 0.05:
+        x[_WARN] = 0.0
+    x[_BATT_T] = x[_BATT_T] + h if sensor_ok and low < c[_C_CUT] else 0.0
+    battery_empty = x[_BATT_T] >= c[_C_BATT_PERSIST]
+    # Slip monitor: world-horizontal IMU acceleration against wheel acceleration.
+    if sensor_ok:
+        cs, sn = math.cos(theta), math.sin(theta)
+        a_imu = accel[0] * cs + accel[2] * sn
+        a_wheels = c[_C_R] * wheel[2]
+        if c[_C_FULL] != 0.0:
+            theta_dd = (theta_dot - x[_RATE_PREV]) / h
+            a_wheels += (theta_dd * (c[_C_R] + c[_C_LZ] * cs - c[_C_LX] * sn)
+                         - theta_dot**2 * (c[_C_LX] * cs + c[_C_LZ] * sn))
+        x[_RATE_PREV] = theta_dot
+        x[_AW_F] = c[_C_BETA_IMU] * x[_AW_F] + (1 - c[_C_BETA_IMU]) * a_wheels
+        x[_SLIP_F] = c[_C_BETA] * x[_SLIP_F] + (1 - c[_C_BETA]) * (a_imu - x[_AW_F])
+        x[_SLIP_V] = c[_C_LEAK] * x[_SLIP_V] + h * (a_imu - x[_AW_F])
+    button = sensor_ok and buttons[int(c[_C_BUTTON])] > 0.5
+    pressed = button and x[_BUTTON_PREV] < 0.5
+    x[_BUTTON_PREV] = 1.0 if button else 0.0
+    inside = sensor_ok and c[_C_LO] < theta < c[_C_HI]
+
+    if x[_MODE] == _RUNNING:
+        x[_RUN_T] += h
+        x[_SLIP_T] = x[_SLIP_T] + h if abs(x[_SLIP_F]) > c[_C_SLIP] else 0.0
+        slipping = x[_SLIP_T] >= c[_C_SLIP_PERSIST] or abs(x[_SLIP_V]) > c[_C_SLIP_SPEED]
+        sensor_fault = not sensor_ok
+        angle_fault = sensor_ok and not inside
+        slip_fault = sensor_ok and slipping
+        if sensor_fault or angle_fault or slip_fault or battery_empty:
+            x[_F0 + _FAULT_SENSOR] = 1.0 if sensor_fault else 0.0
+            x[_F0 + _FAULT_ANGLE] = 1.0 if angle_fault else 0.0
+            x[_F0 + _FAULT_SLIP] = 1.0 if slip_fault else 0.0
+            x[_F0 + _FAULT_BATTERY] = 1.0 if battery_empty else 0.0
+            x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T] = _OFF, 0.0, 0.0, 0.0
+        return x
+
+    # OFF: wait for an explicit re-arm.
+    upright = sensor_ok and abs(theta - c[_C_THETA_EQ]) < c[_C_REARM_ANGLE]
+    still = sensor_ok and abs(theta_dot) < c[_C_REARM_RATE] and abs(wheel[1]) < c[_C_REARM_RATE]
+    x[_STILL_T] = x[_STILL_T] + h if upright and still else 0.0
+    battery_ok = sensor_ok and low >= c[_C_CUT]
+    auto_ok = x[_F0 + _FAULT_SLIP] == 0.0 and x[_F0 + _FAULT_BATTERY] == 0.0
+    if battery_ok and ((auto_ok and x[_STILL_T] >= c[_C_REARM_TIME]) or (pressed and inside)):
+        x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T], x[_SLIP_V] = _RUNNING, 0.0, 0.0, 0.0, 0.0
+        x[_F0:_F0 + 4] = 0.0
+    return x
+
+
+@njit(cache=True)
+def enable_scale(x, soft_start_time):
+    """Motor enable scale of state ``x``: 0 when off, the soft-start ramp when running."""
+    if x[_MODE] != _RUNNING:
+        return 0.0
+    if soft_start_time <= 0:
+        return 1.0
+    return min(1.0, x[_RUN_T] / soft_start_time)
+
+
+@njit(cache=True)
+def supervisor_status(x, soft_start_time, out):
+    """The ``status`` vector (:data:`STATUS_NAMES`) of state ``x`` into ``out``."""
+    out[0] = 1.0 if x[_MODE] == _RUNNING else 0.0
+    out[1] = x[_MODE]
+    out[2:6] = x[_F0:_F0 + 4]
+    out[6] = x[_WARN]
+    out[7] = enable_scale(x, soft_start_time)
+    return out
 
 
 class SafetySupervisor(LeafSystem):
@@ -113,6 +211,7 @@ class SafetySupervisor(LeafSystem):
         self._beta_imu = (0.0 if accel_filter_hz is None
                           else math.exp(-2 * math.pi * accel_filter_hz * period))
         self._leak = math.exp(-period / params.slip_speed_window)
+        self._constants = self.constants()
         self._tilt = self.DeclareVectorInputPort("tilt", 2)
         self._wheel = self.DeclareVectorInputPort("wheel", 6)
         self._accel = self.DeclareVectorInputPort("imu_accel", 3)
@@ -130,75 +229,29 @@ class SafetySupervisor(LeafSystem):
                                      prerequisites_of_calc={self.xd_ticket()})
 
     # -- the state machine, usable without a Drake context (unit tests) -------------
+    def constants(self) -> np.ndarray:
+        """The constants vector of :func:`supervisor_step`."""
+        p = self._p
+        return np.array([
+            self._h, self._warn_v, self._cut_v, p.battery_persistence, self._r, self._lx, self._lz,
+            1.0 if p.slip_model == "full" else 0.0, self._beta_imu, self._beta, self._leak,
+            float(p.rearm_button), self._lo, self._hi, p.slip_threshold, p.slip_persistence,
+            p.slip_speed_threshold, self._theta_eq, math.radians(p.rearm_angle_deg), p.rearm_rate,
+            p.rearm_time, p.soft_start_time])
+
     def step(self, x: np.ndarray, tilt, wheel, accel, cells, buttons) -> np.ndarray:
         """One supervisor sample: new state from state ``x`` and the inputs."""
-        p, h = self._p, self._h
-        x = np.array(x, dtype=float)
-        inputs = np.concatenate([tilt, wheel, accel, cells, buttons])
-        theta, theta_dot = tilt
-        cells = np.asarray(cells)
-        # Battery warning with 50 mV hysteresis, independent of the mode.
-        if np.min(cells) < self._warn_v:
-            x[_WARN] = 1.0
-        elif np.min(cells) > self._warn_v + 0.05:
-            x[_WARN] = 0.0
-        sensor_ok = bool(np.all(np.isfinite(inputs)))
-        x[_BATT_T] = x[_BATT_T] + h if sensor_ok and np.min(cells) < self._cut_v else 0.0
-        battery_empty = x[_BATT_T] >= p.battery_persistence
-        # Slip monitor: world-horizontal IMU acceleration against wheel acceleration.
-        if sensor_ok:
-            c, s = math.cos(theta), math.sin(theta)
-            a_imu = accel[0] * c + accel[2] * s
-            a_wheels = self._r * wheel[2]
-            if p.slip_model == "full":
-                theta_dd = (theta_dot - x[_RATE_PREV]) / h
-                a_wheels += (theta_dd * (self._r + self._lz * c - self._lx * s)
-                             - theta_dot**2 * (self._lx * c + self._lz * s))
-            x[_RATE_PREV] = theta_dot
-            x[_AW_F] = self._beta_imu * x[_AW_F] + (1 - self._beta_imu) * a_wheels
-            x[_SLIP_F] = self._beta * x[_SLIP_F] + (1 - self._beta) * (a_imu - x[_AW_F])
-            x[_SLIP_V] = self._leak * x[_SLIP_V] + h * (a_imu - x[_AW_F])
-        button = bool(sensor_ok and buttons[p.rearm_button] > 0.5)
-        pressed = button and x[_BUTTON_PREV] < 0.5
-        x[_BUTTON_PREV] = 1.0 if button else 0.0
-        inside = sensor_ok and self._lo < theta < self._hi
-
-        if x[_MODE] == Mode.RUNNING:
-            x[_RUN_T] += h
-            x[_SLIP_T] = x[_SLIP_T] + h if abs(x[_SLIP_F]) > p.slip_threshold else 0.0
-            slipping = x[_SLIP_T] >= p.slip_persistence or abs(x[_SLIP_V]) > p.slip_speed_threshold
-            faults = {Fault.SENSOR: not sensor_ok, Fault.ANGLE: sensor_ok and not inside,
-                      Fault.SLIP: bool(sensor_ok and slipping), Fault.BATTERY: battery_empty}
-            if any(faults.values()):
-                for bit, active in faults.items():
-                    x[_F0 + bit] = 1.0 if active else 0.0
-                x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T] = Mode.OFF, 0.0, 0.0, 0.0
-            return x
-
-        # OFF: wait for an explicit re-arm.
-        upright = sensor_ok and abs(theta - self._theta_eq) < math.radians(p.rearm_angle_deg)
-        still = sensor_ok and abs(theta_dot) < p.rearm_rate and abs(wheel[1]) < p.rearm_rate
-        x[_STILL_T] = x[_STILL_T] + h if upright and still else 0.0
-        battery_ok = sensor_ok and np.min(cells) >= self._cut_v
-        auto_ok = x[_F0 + Fault.SLIP] == 0.0 and x[_F0 + Fault.BATTERY] == 0.0
-        if battery_ok and ((auto_ok and x[_STILL_T] >= p.rearm_time) or (pressed and inside)):
-            x[_MODE], x[_RUN_T], x[_STILL_T], x[_SLIP_T], x[_SLIP_V] = Mode.RUNNING, 0.0, 0.0, 0.0, 0.0
-            x[_F0:_F0 + 4] = 0.0
-        return x
+        return supervisor_step(*(np.asarray(v, dtype=float) for v in
+                                 (x, tilt, wheel, accel, cells, buttons)), self._constants)
 
     def enable_scale(self, x: np.ndarray) -> float:
         """Motor enable scale of state ``x``: 0 when off, the soft-start ramp when running."""
-        if x[_MODE] != Mode.RUNNING:
-            return 0.0
-        if self._p.soft_start_time <= 0:
-            return 1.0
-        return float(min(1.0, x[_RUN_T] / self._p.soft_start_time))
+        return float(enable_scale(np.asarray(x, dtype=float), self._p.soft_start_time))
 
     def status(self, x: np.ndarray) -> np.ndarray:
         """The ``status`` vector of state ``x`` (see :data:`STATUS_NAMES`)."""
-        scale = self.enable_scale(x)
-        return np.array([1.0 if x[_MODE] == Mode.RUNNING else 0.0, x[_MODE], *x[_F0:_F0 + 4],
-                         x[_WARN], scale])
+        return supervisor_status(np.asarray(x, dtype=float), self._p.soft_start_time,
+                                 np.zeros(len(STATUS_NAMES)))
 
     def initial_state(self) -> np.ndarray:
         """The state at boot."""
