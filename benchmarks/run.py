@@ -47,9 +47,17 @@ def bench_reproduction() -> None:
 
 
 def bench_full_loop(duration: float = 10.0) -> None:
-    """Real-time factor of station + firmware (1 kHz PI, 200 Hz LQR, estimator, supervisor)."""
+    """The full closed loop (station + firmware: 1 kHz PI, 200 Hz LQR, estimator, supervisor).
+
+    Issue 11's targets: the rolling plant at least 25x real time and within 2.5x the cost per
+    simulated second of a plain numpy RK4 of the reduced model (the reference, measured here
+    in the same run); the contact plant at least 10x. Measured for the modular diagrams (the
+    reference the fused ones reproduce bit for bit, tests/test_fused.py) and the fused ones.
+    """
     import math
 
+    from edubal_drake.analysis.design import design_lqr4
+    from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.closed_loop import build_closed_loop, simulate
     from edubal_drake.controllers import ControllerConfig
     from edubal_drake.params import Params
@@ -57,14 +65,25 @@ def bench_full_loop(duration: float = 10.0) -> None:
 
     params = Params()
     params.supervisor.start_armed = True
-    for plant in ("rolling", "contact"):
-        loop = build_closed_loop(params, ControllerConfig(type="lqr4"), StationOptions(
-            plant=plant, initial_theta=params.robot.equilibrium_tilt + math.radians(3)))
-        start = time.perf_counter()
-        simulate(loop, duration)
-        wall = time.perf_counter() - start
-        print(f"full closed loop, {plant} plant, {duration:.0f} s simulated: {wall:6.2f} s wall, "
-              f"real-time factor {duration / wall:5.1f}x (target 50x)")
+    K = design_lqr4(linearize_servo_plant(params)).ravel()
+    x0 = np.radians([-55.0, 0.0, 5.0, 0.0])
+    t_numpy = _best_of(lambda: _numpy_reduced_loop(params, K, x0, duration), repeat=3)
+    print(f"reference: numpy RK4 reduced loop, {duration:.0f} s simulated: {t_numpy:6.2f} s wall, "
+          f"{duration / t_numpy:5.1f}x real time")
+    for plant, target in (("rolling", 25.0), ("contact", 10.0)):
+        for fused in (False, True):
+            options = StationOptions(plant=plant, initial_theta=params.robot.equilibrium_tilt
+                                     + math.radians(3))
+            loop = build_closed_loop(params, ControllerConfig(type="lqr4"), options, fused=fused)
+            simulate(loop, 0.05)  # compile and warm up outside the timing
+            wall = _best_of(lambda loop=loop: simulate(loop, duration), repeat=2)
+            factor = duration / wall
+            label = "fused " + "+".join(loop.fused) if loop.fused else "modular"
+            verdict = "met" if factor >= target and (plant != "rolling" or wall <= 2.5 * t_numpy) \
+                else "NOT met"
+            print(f"full closed loop, {plant} plant, {label:22s}: {wall:6.2f} s wall, "
+                  f"real-time factor {factor:5.1f}x (target {target:.0f}x), "
+                  f"{wall / t_numpy:5.2f}x the numpy reference (target 2.5x): {verdict}")
 
 
 def _numpy_reduced_loop(params, K, x0, duration, h=1e-3, control_period=5e-3):

@@ -19,8 +19,8 @@ from .ports import (
 )
 from .station import StationOptions, make_station
 
-__all__ = ["LOGGED_SIGNALS", "ClosedLoop", "SimulationResult", "build_closed_loop", "add_loop",
-           "simulate"]
+__all__ = ["LOGGED_SIGNALS", "ClosedLoop", "SimulationResult", "SignalLog", "build_closed_loop",
+           "add_loop", "add_signal_log", "simulate"]
 
 #: Signals logged in every simulation: name -> (element names).
 LOGGED_SIGNALS = {
@@ -85,13 +85,51 @@ class SimulationResult:
 
 
 @dataclass
+class SignalLog:
+    """One log sink for many signals: their ports side by side (a C++ ``Multiplexer``).
+
+    Attributes
+    ----------
+    logger : VectorLogSink
+    sizes : dict of str -> int
+        The logged signals in column order and their sizes.
+    """
+
+    logger: object
+    sizes: dict
+
+    def read(self, root_context) -> tuple[np.ndarray, dict]:
+        """(log times [s], {signal: array (N, size)}) from the diagram's context."""
+        log = self.logger.FindLog(root_context)
+        data = log.data().T
+        signals, start = {}, 0
+        for name, size in self.sizes.items():
+            signals[name] = data[:, start:start + size].copy()
+            start += size
+        return log.sample_times().copy(), signals
+
+
+def add_signal_log(builder, ports: dict, period: float) -> SignalLog:
+    """Log every output port of ``ports`` (name -> port) every ``period`` seconds in one sink."""
+    from pydrake.systems.primitives import LogVectorOutput, Multiplexer
+
+    sizes = {name: port.size() for name, port in ports.items()}
+    mux = builder.AddNamedSystem("log_signals", Multiplexer(list(sizes.values())))
+    for k, port in enumerate(ports.values()):
+        builder.Connect(port, mux.get_input_port(k))
+    return SignalLog(LogVectorOutput(mux.get_output_port(), builder, period), sizes)
+
+
+@dataclass
 class ClosedLoop:
     """A built closed-loop diagram."""
 
     diagram: object
     station: object
     firmware: object
-    loggers: dict
+    log: SignalLog
+    #: The parts built fused ("station", "firmware"); empty for the modular loop.
+    fused: tuple = ()
 
 
 def _command_source(command_schedule):
@@ -112,7 +150,7 @@ def _command_source(command_schedule):
 def build_closed_loop(params: Params, controller,
                       station_options: StationOptions | None = None,
                       command_schedule: list | None = None, log_period: float = 0.005,
-                      plant_input_gain: float = 1.0) -> ClosedLoop:
+                      plant_input_gain: float = 1.0, fused: bool = False) -> ClosedLoop:
     """Wire station and firmware; log every signal of :data:`LOGGED_SIGNALS`.
 
     Parameters
@@ -132,25 +170,40 @@ def build_closed_loop(params: Params, controller,
         predicted gain margins at the plant input.
     """
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import LogVectorOutput
 
+    from .controllers import design_controller
+    from .firmware import fusable as firmware_fusable
+    from .station import fusable as station_fusable
+
+    controller = design_controller(controller, params)
+    station_options = station_options or StationOptions()
+    parts = ()
+    if fused:
+        import dataclasses
+
+        if station_fusable(params, station_options) is None:
+            station_options = dataclasses.replace(station_options, fused=True)
+            parts += ("station",)
+        if firmware_fusable(params, controller) is None:
+            parts += ("firmware",)
     station = make_station(params, station_options)
     builder = DiagramBuilder()
     st, fw, firmware, commands = add_loop(builder, params, controller, station.diagram,
-                                          _command_source(command_schedule), plant_input_gain)
+                                          _command_source(command_schedule), plant_input_gain,
+                                          fused="firmware" in parts)
     sources = {"true_state": st, "battery_cell_voltage": st, "state_of_charge": st,
                "motor_current": st, "estimated_state": fw, "tilt": fw, "wheel_speed_ref": fw,
                "motor_voltage": fw, "status": fw}
-    loggers = {name: LogVectorOutput(system.GetOutputPort(name), builder, log_period)
-               for name, system in sources.items()}
-    loggers["command"] = LogVectorOutput(commands.get_output_port(), builder, log_period)
+    ports = {name: system.GetOutputPort(name) for name, system in sources.items()}
+    ports["command"] = commands.get_output_port()
+    log = add_signal_log(builder, {name: ports[name] for name in LOGGED_SIGNALS}, log_period)
     diagram = builder.Build()
     diagram.set_name("edubal_closed_loop")
-    return ClosedLoop(diagram, station, firmware, loggers)
+    return ClosedLoop(diagram, station, firmware, log, parts)
 
 
 def add_loop(builder, params: Params, controller, station_system, command_source,
-             plant_input_gain: float = 1.0, station_name: str = "station"):
+             plant_input_gain: float = 1.0, station_name: str = "station", fused: bool = False):
     """The loop both simulation and hardware run: design ``controller``, build the firmware,
     wire it to ``station_system`` and ``command_source`` in ``builder``.
 
@@ -158,7 +211,7 @@ def add_loop(builder, params: Params, controller, station_system, command_source
     :class:`~edubal_drake.hardware.interface.HardwareInterface`: the same ports
     (:data:`edubal_drake.ports.FIRMWARE_INPUTS` out, ``motor_voltage`` in). The controller is
     designed before anything is wired. Returns ``(station, firmware system, Firmware, commands)``
-    as added to the builder.
+    as added to the builder. ``fused`` builds the fused firmware (same ports).
     """
     from .analysis.design import motor_pi_for
     from .controllers import design_controller
@@ -166,7 +219,7 @@ def add_loop(builder, params: Params, controller, station_system, command_source
 
     designed = design_controller(controller, params)
     pi = motor_pi_for(params)
-    firmware = make_firmware(params, designed, (pi.kp, pi.ki))
+    firmware = make_firmware(params, designed, (pi.kp, pi.ki), fused=fused)
     st = builder.AddNamedSystem(station_name, station_system)
     fw = builder.AddNamedSystem("firmware", firmware.diagram)
     commands = builder.AddNamedSystem("commands", command_source)
@@ -215,8 +268,5 @@ def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,
     if visualizer is not None:
         visualizer.StopRecording()
         visualizer.PublishRecording()
-    logs = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
-    n = min(log.sample_times().size for log in logs.values())
-    time = logs["true_state"].sample_times()[:n]
-    signals = {name: log.data()[:, :n].T.copy() for name, log in logs.items()}
+    time, signals = loop.log.read(context)
     return SimulationResult(time, signals, logged_signals(loop.station.params))

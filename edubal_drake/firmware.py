@@ -46,7 +46,65 @@ class Firmware:
     pi_gains: tuple[float, float]
 
 
-def make_firmware(params: Params, controller, pi_gains: tuple[float, float]) -> Firmware:
+def _blocks(params: Params, controller, pi_gains: tuple[float, float]) -> dict:
+    """The firmware's blocks as built for ``params`` (unwired), by name."""
+    from .systems.controllers import ControlDelay, ControllerInputs
+    from .systems.estimators import (
+        ComplementaryFilter,
+        KalmanTiltFilter,
+        WheelOdometry,
+        kalman_tilt_gain,
+    )
+    from .systems.pi import WheelSpeedPi
+    from .systems.supervisor import SafetySupervisor
+
+    fw = params.firmware
+    rp = params.robot
+    pi_period = 1.0 / fw.pi_rate_hz
+    imu_period = 1.0 / params.sensors.imu_rate_hz
+    if fw.estimator == "complementary":
+        tilt = ComplementaryFilter(imu_period, fw.complementary_time_constant, rp.equilibrium_tilt)
+    else:
+        L = kalman_tilt_gain(imu_period, fw.kalman_gyro_noise, fw.kalman_bias_walk,
+                             fw.kalman_accel_angle_noise)
+        tilt = KalmanTiltFilter(imu_period, L, rp.equilibrium_tilt)
+    kp, ki = pi_gains
+    return {
+        "odometry": WheelOdometry(pi_period, fw.speed_filter_hz),
+        "tilt_estimator": tilt,
+        "supervisor": SafetySupervisor(
+            params.supervisor, rp.equilibrium_tilt, rp.r, params.battery.warning_cell_voltage,
+            params.battery.cutoff_cell_voltage, pi_period, cells=params.battery.cells,
+            imu_position=tuple(params.sensors.imu_position),
+            accel_filter_hz=params.sensors.accel_filter_hz),
+        "controller_inputs": ControllerInputs(controller.period, rp.equilibrium_tilt, rp.r),
+        "controller": controller.make_law(),
+        "compute_delay": ControlDelay(controller.delay_samples, controller.period),
+        "wheel_speed_pi": WheelSpeedPi(kp, ki, pi_period, params.motor.voltage_limit),
+    }
+
+
+def fusable(params: Params, controller) -> str | None:
+    """Why the firmware cannot run as one fused block, or None when it can.
+
+    The fused block (:class:`~edubal_drake.systems.fused_firmware.FusedFirmware`) runs LTI and
+    PID laws with the IMU and controller periods whole multiples of the PI period.
+    """
+    from .systems.fused_firmware import law_of
+
+    h = 1.0 / params.firmware.pi_rate_hz
+    for name, period in (("sensors.imu_rate_hz", 1.0 / params.sensors.imu_rate_hz),
+                         ("controller.rate_hz", controller.period)):
+        ratio = period / h
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
+            return f"{name}: its period is not a whole number of PI periods"
+    if law_of(controller.make_law()) is None:
+        return "controller: only LTI and PID laws run fused"
+    return None
+
+
+def make_firmware(params: Params, controller, pi_gains: tuple[float, float],
+                  fused: bool = False) -> Firmware:
     """Build the firmware diagram.
 
     Parameters
@@ -60,68 +118,48 @@ def make_firmware(params: Params, controller, pi_gains: tuple[float, float]) -> 
     pi_gains : (kp, ki)
         Wheel-speed PI gains [V s/rad, V/rad] (see
         :func:`edubal_drake.analysis.design.design_motor_pi`).
+    fused : bool
+        Run every block in one compiled sampled block (same ports and the same numbers; for
+        fast simulation, see :func:`fusable`) instead of one Drake system per block.
     """
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import MatrixGain, Multiplexer, PassThrough
 
-    from .systems.controllers import ControlDelay, ControllerInputs
-    from .systems.estimators import (
-        ComplementaryFilter,
-        KalmanTiltFilter,
-        WheelOdometry,
-        kalman_tilt_gain,
-    )
-    from .systems.pi import WheelSpeedPi
-    from .systems.supervisor import SafetySupervisor
-
-    fw = params.firmware
     rp = params.robot
+    blocks = _blocks(params, controller, pi_gains)
     builder = DiagramBuilder()
+    if fused:
+        return _make_fused(builder, params, controller, pi_gains, blocks)
     inputs = {name: builder.AddNamedSystem(f"in_{name}", PassThrough(size))
               for name, size in firmware_input_sizes(params).items()}
     for name, system in inputs.items():
         builder.ExportInput(system.get_input_port(), name)
 
-    pi_period = 1.0 / fw.pi_rate_hz
-    imu_period = 1.0 / params.sensors.imu_rate_hz
-    odometry = builder.AddNamedSystem("odometry", WheelOdometry(pi_period, fw.speed_filter_hz))
+    odometry = builder.AddNamedSystem("odometry", blocks["odometry"])
     builder.Connect(inputs["wheel_angle"].get_output_port(), odometry.get_input_port())
-
-    if fw.estimator == "complementary":
-        tilt = ComplementaryFilter(imu_period, fw.complementary_time_constant, rp.equilibrium_tilt)
-    else:
-        L = kalman_tilt_gain(imu_period, fw.kalman_gyro_noise, fw.kalman_bias_walk,
-                             fw.kalman_accel_angle_noise)
-        tilt = KalmanTiltFilter(imu_period, L, rp.equilibrium_tilt)
-    tilt = builder.AddNamedSystem("tilt_estimator", tilt)
+    tilt = builder.AddNamedSystem("tilt_estimator", blocks["tilt_estimator"])
     builder.Connect(inputs["imu_accel"].get_output_port(), tilt.GetInputPort("imu_accel"))
     builder.Connect(inputs["imu_gyro"].get_output_port(), tilt.GetInputPort("imu_gyro"))
 
-    supervisor = builder.AddNamedSystem("supervisor", SafetySupervisor(
-        params.supervisor, rp.equilibrium_tilt, rp.r, params.battery.warning_cell_voltage,
-        params.battery.cutoff_cell_voltage, pi_period, cells=params.battery.cells,
-        imu_position=tuple(params.sensors.imu_position),
-        accel_filter_hz=params.sensors.accel_filter_hz))
+    supervisor = builder.AddNamedSystem("supervisor", blocks["supervisor"])
     builder.Connect(tilt.GetOutputPort("tilt"), supervisor.GetInputPort("tilt"))
     builder.Connect(odometry.get_output_port(), supervisor.GetInputPort("wheel"))
     for name in ("imu_accel", "battery_cell_voltage", "buttons"):
         builder.Connect(inputs[name].get_output_port(), supervisor.GetInputPort(name))
 
     enable = supervisor.GetOutputPort("enable")
-    measured = builder.AddNamedSystem(
-        "controller_inputs", ControllerInputs(controller.period, rp.equilibrium_tilt, rp.r))
+    measured = builder.AddNamedSystem("controller_inputs", blocks["controller_inputs"])
     builder.Connect(odometry.get_output_port(), measured.GetInputPort("wheel"))
     builder.Connect(tilt.GetOutputPort("tilt"), measured.GetInputPort("tilt"))
     builder.Connect(inputs["command"].get_output_port(), measured.GetInputPort("command"))
     builder.Connect(enable, measured.GetInputPort("enable"))
-    law = builder.AddNamedSystem("controller", controller.make_law())
+    law = builder.AddNamedSystem("controller", blocks["controller"])
     builder.Connect(measured.GetOutputPort("y"), law.GetInputPort("y"))
     if law.HasInputPort("command"):
         builder.Connect(inputs["command"].get_output_port(), law.GetInputPort("command"))
     if law.HasInputPort("enable"):
         builder.Connect(enable, law.GetInputPort("enable"))
-    delay = builder.AddNamedSystem("compute_delay",
-                                   ControlDelay(controller.delay_samples, controller.period))
+    delay = builder.AddNamedSystem("compute_delay", blocks["compute_delay"])
     builder.Connect(law.GetOutputPort("wheel_speed_ref"), delay.GetInputPort("u"))
     builder.Connect(enable, delay.GetInputPort("enable"))
 
@@ -134,9 +172,7 @@ def make_firmware(params: Params, controller, pi_gains: tuple[float, float]) -> 
         [[1.0, 0, 0, 0, -yaw], [1.0, 0, 0, 0, yaw]])))
     builder.Connect(mux.get_output_port(), mixer.get_input_port())
 
-    kp, ki = pi_gains
-    pi = builder.AddNamedSystem("wheel_speed_pi",
-                                WheelSpeedPi(kp, ki, pi_period, params.motor.voltage_limit))
+    pi = builder.AddNamedSystem("wheel_speed_pi", blocks["wheel_speed_pi"])
     builder.Connect(mixer.get_output_port(), pi.GetInputPort("wheel_speed_ref"))
     wheel_speeds = builder.AddNamedSystem("wheel_speeds", MatrixGain(np.eye(6)[3:5]))
     builder.Connect(odometry.get_output_port(), wheel_speeds.get_input_port())
@@ -148,6 +184,33 @@ def make_firmware(params: Params, controller, pi_gains: tuple[float, float]) -> 
     builder.ExportOutput(measured.GetOutputPort("estimated_state"), "estimated_state")
     builder.ExportOutput(tilt.GetOutputPort("tilt"), "tilt")
     builder.ExportOutput(delay.GetOutputPort("wheel_speed_ref"), "wheel_speed_ref")
+    diagram = builder.Build()
+    diagram.set_name("edubal_firmware")
+    return Firmware(diagram, controller, pi_gains)
+
+
+def _make_fused(builder, params: Params, controller, pi_gains, blocks: dict) -> Firmware:
+    """The fused firmware diagram (see :func:`make_firmware`): the same ports."""
+    from pydrake.systems.primitives import Demultiplexer, Multiplexer
+
+    from .systems.fused_firmware import OUTPUT_SIZES, FusedFirmware
+
+    reason = fusable(params, controller)
+    if reason is not None:
+        raise ValueError(f"fused firmware: {reason}")
+    rp = params.robot
+    block = builder.AddNamedSystem("fused_firmware", FusedFirmware.from_blocks(
+        blocks, yaw_gain=rp.track_width / (2 * rp.r), cells=params.battery.cells))
+    names = ("wheel_angle", "imu_accel", "imu_gyro", "battery_cell_voltage", "buttons", "command")
+    sizes = firmware_input_sizes(params)
+    mux = builder.AddNamedSystem("fused_inputs", Multiplexer([sizes[n] for n in names]))
+    builder.Connect(mux.get_output_port(), block.get_input_port())
+    for name in FIRMWARE_INPUTS:
+        builder.ExportInput(mux.get_input_port(names.index(name)), name)
+    demux = builder.AddNamedSystem("fused_outputs", Demultiplexer(list(OUTPUT_SIZES.values())))
+    builder.Connect(block.get_output_port(), demux.get_input_port())
+    for k, name in enumerate(OUTPUT_SIZES):
+        builder.ExportOutput(demux.get_output_port(k), name)
     diagram = builder.Build()
     diagram.set_name("edubal_firmware")
     return Firmware(diagram, controller, pi_gains)

@@ -368,6 +368,84 @@ class RollingDynamics:
         return J
 
 
+def _rolling_plant(params: Params):
+    """The continuous ``rolling`` MultibodyPlant of ``params`` (gravity set), finalized."""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    plant = MultibodyPlant(time_step=0.0)
+    Parser(plant).AddModelsFromString(render_urdf(params, "rolling"), "urdf")
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -params.robot.g])
+    plant.Finalize()
+    return plant
+
+
+def _rolling_map(plant, r):
+    """T with q = T (phi, theta) for the plant's positions (x, psi, phi); ``r`` numeric or symbolic."""
+    idx = {j: plant.GetJointByName(j).position_start() for j in ("x", "psi", "phi")}
+    T = np.zeros((plant.num_positions(), 2), dtype=object if not isinstance(r, float) else float)
+    T[idx["x"]] = [r, r]
+    T[idx["psi"]] = [1.0, 1.0]
+    T[idx["phi"]] = [1.0, 0.0]
+    return T, idx
+
+
+def _derive_rolling(sp, context, T, idx, damping, g, p_BS):
+    """The rolling equations from the symbolic plant ``sp`` in ``context`` (see
+    :func:`make_rolling_dynamics`); ``T``, ``damping`` (per velocity), gravity ``g`` and the
+    IMU position ``p_BS`` numeric or symbolic. The plant's own gravity field must be
+    (0, 0, -1): the gravity forces are scaled by ``g``.
+
+    Returns (state, inputs, acceleration variables, xidd [2], specific force [3], outputs).
+    """
+    from pydrake.multibody.tree import JacobianWrtVariable
+    from pydrake.symbolic import MakeVectorVariable
+
+    xi = MakeVectorVariable(2, "xi")
+    xid = MakeVectorVariable(2, "xid")
+    u = MakeVectorVariable(len(ROLLING_INPUTS), "u")
+    v = T @ xid
+    sp.SetPositions(context, T @ xi)
+    sp.SetVelocities(context, v)
+    body = sp.GetBodyByName("body")
+    frame_B, world = body.body_frame(), sp.world_frame()
+    M = T.T @ sp.CalcMassMatrix(context) @ T
+    point = np.array([[u[4]], [0.0 * u[4]], [u[5]]])
+    J_P = sp.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, frame_B, point,
+                                               world, world)
+    J_w = sp.CalcJacobianAngularVelocity(context, JacobianWrtVariable.kV, frame_B, world, world)
+    force = np.array([u[1], 0.0 * u[1], u[2]])
+    torque = np.array([0.0 * u[3], u[3], 0.0 * u[3]])
+    Q = T.T @ (-sp.CalcBiasTerm(context) + g * sp.CalcGravityGeneralizedForces(context)
+               - damping * v + sp.MakeActuationMatrix()[:, 0] * u[0]
+               + J_P.T @ force + J_w.T @ torque)
+    det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    xidd = np.array([(M[1, 1] * Q[0] - M[0, 1] * Q[1]) / det,
+                     (M[0, 0] * Q[1] - M[1, 0] * Q[0]) / det])
+    # The IMU frame S (aligned with the body, at imu_position): specific force and rate in S.
+    p_BS = np.asarray(p_BS).reshape(3, 1)
+    J_S = sp.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, frame_B, p_BS,
+                                               world, world)
+    bias_S = sp.CalcBiasTranslationalAcceleration(context, JacobianWrtVariable.kV, frame_B, p_BS,
+                                                  world, world)[:, 0]
+    R = sp.EvalBodyPoseInWorld(context, body).rotation().matrix()
+    # The specific force in terms of the acceleration as variables (small expressions; the
+    # acceleration itself comes from its own system).
+    a = MakeVectorVariable(2, "xidd")
+    accel = R.T @ (J_S @ (T @ a) + bias_S - np.array([0.0, 0.0, -1.0]) * g)
+    gyro = R.T @ (J_w @ v)
+    q = T @ xi
+    outputs = [xi[0], xi[1], xid[0], xid[1], *gyro, q[idx["x"]], (T @ xid)[idx["x"]],
+               q[idx["x"]], q[idx["psi"]], q[idx["phi"]]]
+    return np.concatenate([xi, xid]), u, a, xidd, accel, outputs
+
+
+def _unit_gravity(plant):
+    """Set the ``plant``'s gravity to (0, 0, -1), as the derivation expects; returns it."""
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -1.0])
+    return plant
+
+
 def make_rolling_dynamics(params: Params) -> RollingDynamics:
     """Derive the rolling dynamics from the URDF's plant (see :class:`RollingDynamics`).
 
@@ -379,76 +457,63 @@ def make_rolling_dynamics(params: Params) -> RollingDynamics:
     gear ratio), the back-EMF in the joint damping D. Continuous in time: no
     constraint regularization, no time step.
     """
-    import numpy as np_
-    from pydrake.multibody.parsing import Parser
-    from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.multibody.tree import JacobianWrtVariable
     from pydrake.symbolic import MakeVectorVariable
     from pydrake.systems.primitives import SymbolicVectorSystem
 
-    rp = params.robot
-    plant = MultibodyPlant(time_step=0.0)
-    Parser(plant).AddModelsFromString(render_urdf(params, "rolling"), "urdf")
-    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -rp.g])
-    plant.Finalize()
-    idx = {j: plant.GetJointByName(j).position_start() for j in ("x", "psi", "phi")}
-    T = np_.zeros((plant.num_positions(), 2))
-    T[idx["x"]] = [rp.r, rp.r]
-    T[idx["psi"]] = [1.0, 1.0]
-    T[idx["phi"]] = [1.0, 0.0]
-    damping = np_.zeros(plant.num_velocities())
-    for name in ("psi", "phi"):
-        joint = plant.GetJointByName(name)
-        damping[joint.velocity_start()] = joint.default_damping()
-
+    plant = _rolling_plant(params)
+    T, idx = _rolling_map(plant, float(params.robot.r))
+    damping = _joint_damping(plant)
     # numpy warns spuriously on products of object arrays of symbolic expressions.
-    with np_.errstate(all="ignore"):
-        sp = plant.ToSymbolic()
-        context = sp.CreateDefaultContext()
-        xi = MakeVectorVariable(2, "xi")
-        xid = MakeVectorVariable(2, "xid")
-        u = MakeVectorVariable(len(ROLLING_INPUTS), "u")
-        v = T @ xid
-        sp.SetPositions(context, T @ xi)
-        sp.SetVelocities(context, v)
-        body = sp.GetBodyByName("body")
-        frame_B, world = body.body_frame(), sp.world_frame()
-        M = T.T @ sp.CalcMassMatrix(context) @ T
-        point = np_.array([[u[4]], [0.0 * u[4]], [u[5]]])
-        J_P = sp.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, frame_B, point,
-                                                   world, world)
-        J_w = sp.CalcJacobianAngularVelocity(context, JacobianWrtVariable.kV, frame_B, world, world)
-        force = np_.array([u[1], 0.0 * u[1], u[2]])
-        torque = np_.array([0.0 * u[3], u[3], 0.0 * u[3]])
-        Q = T.T @ (-sp.CalcBiasTerm(context) + sp.CalcGravityGeneralizedForces(context)
-                   - damping * v + sp.MakeActuationMatrix()[:, 0] * u[0]
-                   + J_P.T @ force + J_w.T @ torque)
-        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
-        xidd = np_.array([(M[1, 1] * Q[0] - M[0, 1] * Q[1]) / det,
-                          (M[0, 0] * Q[1] - M[1, 0] * Q[0]) / det])
-        # The IMU frame S (aligned with the body, at imu_position): specific force and rate in S.
-        p_BS = np_.asarray(params.sensors.imu_position, dtype=float).reshape(3, 1)
-        J_S = sp.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, frame_B, p_BS,
-                                                   world, world)
-        bias_S = sp.CalcBiasTranslationalAcceleration(context, JacobianWrtVariable.kV, frame_B, p_BS,
-                                                      world, world)[:, 0]
-        R = sp.EvalBodyPoseInWorld(context, body).rotation().matrix()
-        # The specific force in terms of the acceleration as variables (small expressions; the
-        # acceleration itself comes from its own system).
-        a = MakeVectorVariable(2, "xidd")
-        accel = R.T @ (J_S @ (T @ a) + bias_S - np_.array([0.0, 0.0, -rp.g]))
-        gyro = R.T @ (J_w @ v)
-        q = T @ xi
-        outputs = [xi[0], xi[1], xid[0], xid[1], *gyro, q[idx["x"]], (T @ xid)[idx["x"]],
-                   q[idx["x"]], q[idx["psi"]], q[idx["phi"]]]
-    state = np_.concatenate([xi, xid])
-    system = SymbolicVectorSystem(state=state, input=u, dynamics=np_.concatenate([xid, xidd]),
-                                  output=outputs)
+    with np.errstate(all="ignore"):
+        sym_plant = _unit_gravity(_rolling_plant(params)).ToSymbolic()
+        state, u, a, xidd, accel, outputs = _derive_rolling(
+            sym_plant, sym_plant.CreateDefaultContext(), T, idx, damping, params.robot.g,
+            np.asarray(params.sensors.imu_position, dtype=float))
+    # The simulated systems evaluate the parametric equations (every robot-specific number a
+    # symbol, its value a constant input): the same expression tree, hence the same numbers
+    # to the last bit, as the compiled kernels of the fused station (rolling_kernel).
+    from .rolling_kernel import parametric_expressions, rolling_parameters
+
+    ps, pu, pa, pp, pxidd, paccel, poutputs = parametric_expressions()
+    values = rolling_parameters(params)
+    system = _with_parameters(SymbolicVectorSystem(
+        state=ps, input=np.concatenate([pu, pp]), dynamics=np.concatenate([ps[2:], pxidd]),
+        output=poutputs), len(pu), values, "rolling_dynamics")
     # Stateless maps need a state for SymbolicVectorSystem: one that never moves (C++ evaluation).
     still = MakeVectorVariable(1, "unused")
-    acceleration = SymbolicVectorSystem(state=still, dynamics=[0.0 * still[0]],
-                                        input=np_.concatenate([state, u]), output=xidd)
-    accelerometer = SymbolicVectorSystem(state=still, dynamics=[0.0 * still[0]],
-                                         input=np_.concatenate([state, a]), output=accel)
+    acceleration = _with_parameters(SymbolicVectorSystem(
+        state=still, dynamics=[0.0 * still[0]], input=np.concatenate([ps, pu, pp]),
+        output=pxidd), len(ps) + len(pu), values, "rolling_acceleration")
+    accelerometer = _with_parameters(SymbolicVectorSystem(
+        state=still, dynamics=[0.0 * still[0]], input=np.concatenate([ps, pa, pp]),
+        output=paccel), len(ps) + len(pa), values, "accelerometer")
     return RollingDynamics(system, acceleration, accelerometer, plant, T,
-                           (state, u, a), (np_.asarray(xidd), np_.asarray(accel)))
+                           (state, u, a), (np.asarray(xidd), np.asarray(accel)))
+
+
+def _with_parameters(system, n_inputs: int, values: np.ndarray, name: str):
+    """A diagram of ``system`` whose inputs after the first ``n_inputs`` are the constant
+    ``values``: input port = the first ``n_inputs``, output port = the system's."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, Multiplexer
+
+    builder = DiagramBuilder()
+    inner = builder.AddNamedSystem("equations", system)
+    mux = builder.AddNamedSystem("inputs", Multiplexer([n_inputs, len(values)]))
+    constants = builder.AddNamedSystem("parameters", ConstantVectorSource(values))
+    builder.Connect(constants.get_output_port(), mux.get_input_port(1))
+    builder.Connect(mux.get_output_port(), inner.get_input_port())
+    builder.ExportInput(mux.get_input_port(0), "u")
+    builder.ExportOutput(inner.get_output_port(), "y")
+    diagram = builder.Build()
+    diagram.set_name(name)
+    return diagram
+
+
+def _joint_damping(plant) -> np.ndarray:
+    """Viscous damping per velocity of the rolling plant [N m s/rad] (the back-EMF on phi)."""
+    damping = np.zeros(plant.num_velocities())
+    for name in ("x", "psi", "phi"):
+        joint = plant.GetJointByName(name)
+        damping[joint.velocity_start()] = joint.default_damping()
+    return damping

@@ -27,6 +27,7 @@ true_state : 14
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -38,8 +39,8 @@ from .params import Params
 from .plant import render_urdf
 from .ports import BUTTON_COUNT, TRUE_STATE_NAMES, sensor_port_sizes
 
-__all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "BUTTON_COUNT",
-           "sensor_port_sizes"]
+__all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "fusable",
+           "rolling_body_motion", "BUTTON_COUNT", "sensor_port_sizes"]
 
 # The port layouts are named in edubal_drake.ports (re-exported here).
 PlantKind = Literal["rolling", "contact"]
@@ -78,6 +79,11 @@ class StationOptions:
         Boxes across the floor (contact plant), for uneven ground.
     meshcat : Meshcat, optional
         If given, a ``MeshcatVisualizer`` is attached.
+    fused : bool
+        Rolling plant only: compute plant, gearmotors, encoders, IMU and battery in one
+        compiled system per tick (:class:`~edubal_drake.systems.fused_station.FusedRollingStation`,
+        the same ports and numbers, several times faster; no Meshcat; see
+        :func:`fusable`) instead of one Drake system per part.
     """
 
     plant: PlantKind = "rolling"
@@ -89,6 +95,28 @@ class StationOptions:
     initial_phi: float = 0.0
     bumps: list = field(default_factory=list)
     meshcat: object | None = None
+    fused: bool = False
+
+
+def fusable(params: Params, options: StationOptions) -> str | None:
+    """Why the station cannot be built fused, or None when it can (see ``StationOptions.fused``)."""
+    if options.plant != "rolling":
+        return "plant: only the rolling plant runs fused"
+    if options.meshcat is not None:
+        return "meshcat: the fused station has no geometry to draw"
+    h = options.time_step
+    for name, period in (("sensors.imu_rate_hz", 1.0 / params.sensors.imu_rate_hz),
+                         ("battery period", _BATTERY_PERIOD)):
+        ratio = period / h
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
+            return f"{name}: its period is not a whole number of station time steps"
+    return None
+
+
+#: Update period of the battery model [s].
+_BATTERY_PERIOD = 0.01
+#: Sample period of a disturbance callable on the rolling plant [s].
+_DISTURBANCE_PERIOD = 1e-3
 
 
 @dataclass
@@ -101,13 +129,14 @@ class Station:
     options: StationOptions
     params: Params
     dynamics: object | None = None
+    fused: object | None = None
 
     def configure_simulator(self, simulator) -> None:
         """Set the integrator the station is meant for (rolling: fixed-step RK3 at ``time_step``).
 
         Call it on every ``Simulator`` of a diagram that contains the station.
         """
-        if self.dynamics is None:
+        if self.dynamics is None or self.fused is not None:
             return
         from pydrake.systems.analysis import ResetIntegratorFromFlags
 
@@ -123,6 +152,13 @@ class Station:
                  else self.options.initial_theta)
         phi = self.options.initial_phi
         r = self.params.robot.r
+        g = self.params.robot.g
+        # The accelerometer filter starts at the resting specific force R^T (0, 0, g).
+        accel0 = [-g * math.sin(theta), 0.0, g * math.cos(theta)]
+        if self.fused is not None:
+            self.fused.set_state(self.fused.GetMyMutableContextFromRoot(root_context), phi, theta,
+                                 accel0)
+            return
         if self.dynamics is not None:
             dyn = self.diagram.GetSubsystemByName("rolling_dynamics")
             dyn.GetMyMutableContextFromRoot(root_context).SetContinuousState([phi, theta, 0.0, 0.0])
@@ -136,11 +172,8 @@ class Station:
             plant.SetFreeBodyPose(context, body, X)
             for side in ("left", "right"):
                 plant.GetJointByName(f"{side}_wheel_joint").set_angle(context, phi)
-        # The accelerometer filter starts at the resting specific force R^T (0, 0, g).
-        g = self.params.robot.g
         dlpf = self.diagram.GetSubsystemByName("imu_accel_dlpf")
-        dlpf.GetMyMutableContextFromRoot(root_context).SetDiscreteState(
-            [-g * math.sin(theta), 0.0, g * math.cos(theta)])
+        dlpf.GetMyMutableContextFromRoot(root_context).SetDiscreteState(accel0)
 
 
 def _not_deformable_warning(record) -> bool:
@@ -284,36 +317,54 @@ def _ground_box():
     return Box(6.0, 3.0, 0.01)
 
 
+def rolling_body_motion(state, r: float):
+    """The body's pose X_WB and spatial velocity V_WB on the rolling plant at ``state``
+    (phi, theta, phi_dot, theta_dot): origin on the axle at (x, 0, r), x = r (phi + theta),
+    pitched by theta about +y (the rolling URDF variant; tested against the plant)."""
+    RigidTransform, RotationMatrix, SpatialVelocity = _motion_types()
+    phi, theta, phi_dot, theta_dot = state
+    X_WB = RigidTransform(RotationMatrix.MakeYRotation(theta), [r * (phi + theta), 0.0, r])
+    V_WB = SpatialVelocity([0.0, theta_dot, 0.0], [r * (phi_dot + theta_dot), 0.0, 0.0])
+    return X_WB, V_WB
+
+
+@functools.cache
+def _motion_types():
+    """(RigidTransform, RotationMatrix, SpatialVelocity), imported once (the hot path)."""
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.multibody.math import SpatialVelocity
+
+    return RigidTransform, RotationMatrix, SpatialVelocity
+
+
 class _SampledRollingDisturbance:
     """The disturbance callable on the rolling plant, sampled at ``period`` and held.
 
     Output (force_x, force_z, torque_y, point_x, point_z): the inputs 1..5 of
     :class:`~edubal_drake.plant.RollingDynamics`, from ``disturbance(t, X_WB, V_WB)``
-    with the body's pose and velocity computed by the plant's kinematics.
+    with the body's pose and velocity of :func:`rolling_body_motion`. ``unrestricted``:
+    sample in an unrestricted update (before the discrete updates of the same instant).
     """
 
-    def __new__(cls, dynamics, disturbance: Callable, period: float):
+    def __new__(cls, r: float, disturbance: Callable, period: float, unrestricted: bool = False):
         from pydrake.systems.framework import BasicVector, LeafSystem
-
-        plant = dynamics.plant
-        body = plant.GetBodyByName("body")
-        T = dynamics.T
 
         class SampledDisturbance(LeafSystem):
             def __init__(self):
                 super().__init__()
-                self._ctx = plant.CreateDefaultContext()
                 self._x = self.DeclareVectorInputPort("state", 4)
                 self._w = self.DeclareDiscreteState(BasicVector(np.zeros(5)))
-                self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+                if unrestricted:
+                    self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._unrestricted)
+                else:
+                    self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
                 self.DeclareStateOutputPort("wrench", self._w)
 
+            def _unrestricted(self, context, state):
+                self._update(context, state.get_mutable_discrete_state())
+
             def _update(self, context, state):
-                s = self._x.Eval(context)
-                plant.SetPositions(self._ctx, T @ s[:2])
-                plant.SetVelocities(self._ctx, T @ s[2:])
-                X_WB = plant.EvalBodyPoseInWorld(self._ctx, body)
-                V_WB = plant.EvalBodySpatialVelocityInWorld(self._ctx, body)
+                X_WB, V_WB = rolling_body_motion(self._x.Eval(context), r)
                 torque, force, point = disturbance(context.get_time(), X_WB, V_WB)
                 state.get_mutable_vector(self._w).SetFromVector(
                     [force[0], force[2], torque[1], point[0], point[2]])
@@ -356,7 +407,7 @@ def _add_rolling(builder, params: Params, options: StationOptions) -> dict:
     builder.Connect(accel_in.get_output_port(), accel.get_input_port())
     if options.disturbance is not None:
         dist = builder.AddNamedSystem("disturbance", _SampledRollingDisturbance(
-            dyn, options.disturbance, 1e-3))
+            params.robot.r, options.disturbance, _DISTURBANCE_PERIOD))
         builder.Connect(pick("rolling_state", ("phi", "theta", "phi_dot", "theta_dot")),
                         dist.get_input_port())
         builder.Connect(dist.get_output_port(), inputs.get_input_port(1))
@@ -479,11 +530,86 @@ def _add_contact(builder, params: Params, options: StationOptions) -> dict:
             "true_state": true_state.get_output_port()}
 
 
+def _add_buttons(builder, options: StationOptions):
+    """The scheduled button presses as a trajectory source."""
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    presses = sorted(options.button_presses)
+    times, values = [0.0], [np.zeros(BUTTON_COUNT)]
+    for t0, t1, button in presses:
+        if not 0 <= int(button) < BUTTON_COUNT:
+            raise ValueError(f"button_presses: button {button} does not exist (0..{BUTTON_COUNT - 1})")
+        on = values[-1].copy()
+        on[int(button)] = 1.0
+        off = on.copy()
+        off[int(button)] = 0.0
+        times += [t0, t1]
+        values += [on, off]
+    times.append(max(times[-1], 0.0) + 1e6)
+    values.append(values[-1])
+    button_traj = PiecewisePolynomial.ZeroOrderHold(np.array(times), np.column_stack(values))
+    return builder.AddNamedSystem("buttons", TrajectorySource(button_traj))
+
+
+def _make_fused_station(params: Params, options: StationOptions) -> Station:
+    """The rolling station as one fused system (see ``StationOptions.fused``): the same ports."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
+
+    from .plant import _rolling_plant
+    from .rolling_kernel import rolling_parameters
+    from .systems.battery import battery_constants
+    from .systems.fused_station import FusedRollingStation
+    from .systems.motor import gearmotor_constants
+
+    reason = fusable(params, options)
+    if reason is not None:
+        raise ValueError(f"fused station: {reason}")
+    s = params.sensors
+    h = options.time_step
+    imu_period = 1.0 / s.imu_rate_hz
+    builder = DiagramBuilder()
+    fused = builder.AddNamedSystem("fused_station", FusedRollingStation(
+        rolling_parameters(params),
+        gearmotor_constants(params.motor, params.robot.wheel_inertia, h),
+        battery_constants(params.battery, _BATTERY_PERIOD), params.battery.cells, h,
+        2 * np.pi / s.encoder_counts_per_rev,
+        math.exp(-2 * math.pi * s.accel_filter_hz * imu_period),
+        (s.accel_noise_std, s.gyro_noise_std), s.gyro_bias, s.noise_seed,
+        round(imu_period / h), round(_BATTERY_PERIOD / h), params.motor.voltage_limit,
+        params.battery.initial_soc, 0.5 * params.motor.backlash))
+    plant = _rolling_plant(params)
+    # The state output, cut into the plant state, the internal rest and every port's value.
+    layout = fused.layout
+    start = fused.outputs_start
+    demux = builder.AddNamedSystem("fused_outputs", Demultiplexer(
+        [4, start - 4, *[sl.stop - sl.start for sl in layout.values()]]))
+    builder.Connect(fused.GetOutputPort("state"), demux.get_input_port())
+    ports = dict(zip(layout, (demux.get_output_port(2 + k) for k in range(len(layout)))))
+    if options.disturbance is not None:
+        wrench = builder.AddNamedSystem("disturbance", _SampledRollingDisturbance(
+            params.robot.r, options.disturbance, _DISTURBANCE_PERIOD, unrestricted=True))
+        builder.Connect(demux.get_output_port(0), wrench.get_input_port())
+    else:
+        wrench = builder.AddNamedSystem("no_disturbance", ConstantVectorSource(np.zeros(5)))
+    builder.Connect(wrench.get_output_port(), fused.GetInputPort("wrench"))
+    builder.ExportInput(fused.GetInputPort("motor_voltage"), "motor_voltage")
+    buttons = _add_buttons(builder, options)
+    for name in ("wheel_angle", "imu_accel", "imu_gyro", "battery_cell_voltage"):
+        builder.ExportOutput(ports[name], name)
+    builder.ExportOutput(buttons.get_output_port(), "buttons")
+    for name in ("true_state", "state_of_charge", "motor_current"):
+        builder.ExportOutput(ports[name], name)
+    diagram = builder.Build()
+    diagram.set_name("edubal_station")
+    return Station(diagram, plant, None, options, params, dynamics=None, fused=fused)
+
+
 def make_station(params: Params, options: StationOptions | None = None) -> Station:
     """Build the station diagram for ``params`` (see the module docstring for its ports)."""
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import PassThrough, TrajectorySource
-    from pydrake.trajectories import PiecewisePolynomial
+    from pydrake.systems.primitives import PassThrough
 
     from .systems.battery import BatteryPack
     from .systems.motor import Gearmotors
@@ -494,6 +620,8 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
         raise ValueError(f"plant: unknown station plant {options.plant!r}; use 'rolling' or 'contact'")
     if options.bumps and options.plant != "contact":
         raise ValueError("bumps: uneven ground needs the contact plant")
+    if options.fused:
+        return _make_fused_station(params, options)
     builder = DiagramBuilder()
     parts = (_add_rolling if options.plant == "rolling" else _add_contact)(builder, params, options)
 
@@ -511,24 +639,11 @@ def make_station(params: Params, options: StationOptions | None = None) -> Stati
     imu = add_imu(builder, parts["accel"], parts["gyro"], params.sensors)
 
     battery = builder.AddNamedSystem(
-        "battery", BatteryPack(params.battery, period=0.01, voltage_limit=params.motor.voltage_limit))
+        "battery", BatteryPack(params.battery, period=_BATTERY_PERIOD,
+                               voltage_limit=params.motor.voltage_limit))
     builder.Connect(motors.GetOutputPort("motor_current"), battery.GetInputPort("motor_current"))
 
-    presses = sorted(options.button_presses)
-    times, values = [0.0], [np.zeros(BUTTON_COUNT)]
-    for t0, t1, button in presses:
-        if not 0 <= int(button) < BUTTON_COUNT:
-            raise ValueError(f"button_presses: button {button} does not exist (0..{BUTTON_COUNT - 1})")
-        on = values[-1].copy()
-        on[int(button)] = 1.0
-        off = on.copy()
-        off[int(button)] = 0.0
-        times += [t0, t1]
-        values += [on, off]
-    times.append(max(times[-1], 0.0) + 1e6)
-    values.append(values[-1])
-    button_traj = PiecewisePolynomial.ZeroOrderHold(np.array(times), np.column_stack(values))
-    buttons = builder.AddNamedSystem("buttons", TrajectorySource(button_traj))
+    buttons = _add_buttons(builder, options)
 
     if options.meshcat is not None and parts["scene_graph"] is not None:
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams

@@ -12,7 +12,7 @@ the controller's context) and key bindings to drive.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,7 +40,7 @@ class HardwareLoop:
     diagram: object
     interface: HardwareInterface
     firmware: object
-    loggers: dict = field(default_factory=dict)
+    log: object = None
     command: object = None
 
 
@@ -49,9 +49,9 @@ def build_hardware_loop(params: Params, controller,
                         command_source=None) -> HardwareLoop:
     """Firmware + interface (+ a command source, default all-zero references)."""
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+    from pydrake.systems.primitives import ConstantVectorSource
 
-    from ..closed_loop import add_loop
+    from ..closed_loop import add_loop, add_signal_log
 
     builder = DiagramBuilder()
     hw, fw, firmware, cmd = add_loop(builder, params, controller, interface,
@@ -62,10 +62,10 @@ def build_hardware_loop(params: Params, controller,
                "command": cmd.get_output_port(), "status": fw.GetOutputPort("status"),
                "link_status": hw.GetOutputPort("status"),
                "link_stats": hw.GetOutputPort("link_stats")}
-    loggers = {name: LogVectorOutput(port, builder, log_period) for name, port in sources.items()}
+    log = add_signal_log(builder, sources, log_period)
     diagram = builder.Build()
     diagram.set_name("edubal_hardware_loop")
-    return HardwareLoop(diagram, interface, firmware, loggers, cmd)
+    return HardwareLoop(diagram, interface, firmware, log, cmd)
 
 
 class RobotNotAnswering(RuntimeError):
@@ -104,10 +104,7 @@ def run_hardware_loop(loop: HardwareLoop, duration: float = math.inf, realtime_r
         pass
     finally:
         loop.interface.disarm()  # motors off on the way out (the robot's timeout would too)
-    logs = {name: logger.FindLog(context) for name, logger in loop.loggers.items()}
-    n = min(log.sample_times().size for log in logs.values())
-    time = logs["tilt"].sample_times()[:n]
-    return time, {name: log.data()[:, :n].T.copy() for name, log in logs.items()}
+    return loop.log.read(context)
 
 
 def write_csv(path, time: np.ndarray, signals: dict) -> None:
