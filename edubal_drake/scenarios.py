@@ -523,7 +523,8 @@ def _simulate(scenario: Scenario, params: Params, controller: DesignedController
               meshcat, **station_changes) -> SimulationResult:
     """Simulate ``scenario``; ``station_changes`` override its station options (references)."""
     options = dc.replace(scenario.station(params), meshcat=meshcat, **station_changes)
-    loop = build_closed_loop(params, controller, options, scenario.commands)
+    # Fused where it can be (the same numbers as the modular diagrams, several times faster).
+    loop = build_closed_loop(params, controller, options, scenario.commands, fused=True)
     return simulate(loop, duration, meshcat=meshcat)
 
 
