@@ -140,3 +140,31 @@ def test_disk_margin_with_skew_one_is_the_inverse_sensitivity_peak():
     omega = frequency_grid(MODEL.A, 0.0)
     L = np.array([(K4 @ np.linalg.solve(1j * w * np.eye(4) - MODEL.A, MODEL.B))[0, 0] for w in omega])
     assert report.loops[0].disk_margin == pytest.approx(1 / np.max(np.abs(1 / (1 + L))), rel=1e-9)
+
+
+@pytest.mark.parametrize("config", [ControllerConfig(type="lqr4", delay_samples=1),
+                                    ControllerConfig(type="lqr3_siso")])
+def test_delay_margin_in_seconds_agrees_with_the_delay_line(config):
+    """At every single-rate cut of both models the delay margin in seconds (the lag phi / omega
+    at the unit-gain crossings of the frequency response) lies between the whole samples the
+    delay line tolerates and one more (closed-loop eigenvalues of the delay line, exact)."""
+    from edubal_drake.analysis.as_run import as_run_model, ideal_model
+    from edubal_drake.analysis.margins import IDEAL_POINTS, broken_loop_margins
+
+    params = Params()
+    controller = design_controller(config, params)
+    checked = 0
+    for model, points in ((ideal_model(params, controller), IDEAL_POINTS),
+                          (as_run_model(params, controller), None)):
+        for point in points or model.points:
+            loop = model.broken(point)
+            if loop.samples != 1:
+                continue
+            m = broken_loop_margins(loop)
+            if not math.isfinite(m.delay_margin_samples):
+                continue
+            T = loop.sample_period or loop.dt
+            assert m.delay_margin_samples * T <= m.delay_margin_s + 1e-12, point
+            assert m.delay_margin_s < (m.delay_margin_samples + 1) * T + 1e-12, point
+            checked += 1
+    assert checked >= 6

@@ -189,14 +189,17 @@ def _bisect(f_stable, a: float, b: float, iterations: int = 50) -> float:
     return 0.5 * (a + b)
 
 
-def _gain_margins(loop) -> tuple[float, float]:
+def _gain_margins(loop, points: int = 400, extra=()) -> tuple[float, float]:
     def stable_at(logk):
         return _stable(loop, math.exp(logk))
 
     upper, lower = INF, 0.0
-    grid = np.linspace(0.0, math.log(1e4), 400)
+    grid = np.linspace(0.0, math.log(1e4), points)
+    extra = np.log([c for c in extra if 1e-4 <= c <= 1e4 and c != 1.0])
     for sign in (1.0, -1.0):
-        logs = sign * grid
+        near = sign * extra[sign * extra > 0]
+        near = np.concatenate([near - 0.005, near + 0.005])
+        logs = sign * np.unique(np.concatenate([grid, near[near > 0]]))
         unstable = _instability_batch(_closed_batch(loop, np.exp(logs[1:])), loop.dt) >= -1e-12
         if unstable.any():
             i = int(np.argmax(unstable))  # the first unstable grid point
@@ -215,7 +218,7 @@ def _boundary_frequency(A: np.ndarray, dt: float) -> float:
     return abs(lam.imag)
 
 
-def _phase_scan(loop, points: int = 721):
+def _phase_scan(loop, points: int = 721, extra=()):
     """Rotations phi in (0, 2 pi) where c = e^(-j phi) moves an eigenvalue across the boundary.
 
     Returns the list of (phi, frequency) of every crossing, in order of phi.
@@ -223,7 +226,10 @@ def _phase_scan(loop, points: int = 721):
     def measure(phi):
         return _instability(_closed(loop, np.exp(-1j * phi)), loop.dt)
 
-    phis = np.linspace(0.0, 2 * math.pi, points)
+    near = np.array([p for x in extra for p in (x, 2 * math.pi - x)])
+    near = np.concatenate([near - 0.004, near + 0.004])
+    phis = np.unique(np.concatenate([np.linspace(0.0, 2 * math.pi, points),
+                                     near[(near > 0) & (near < 2 * math.pi)]]))
     values = _instability_batch(_closed_batch(loop, np.exp(-1j * phis)), loop.dt)
     crossings = []
     for i in range(1, len(phis)):
@@ -260,12 +266,48 @@ def _delay_line_stable(loop, d: int) -> bool:
     return _instability(np.vstack([top, bottom]), loop.dt) < -1e-12 if n + d else True
 
 
-def loop_response(loop, omega: np.ndarray) -> np.ndarray:
-    """L(e^(j omega dt)) (or L(j omega)) at each frequency, shape (len(omega), m, m).
+class _Response:
+    """G(omega) = C (zI - A)^-1 B + D of a broken loop (L = -G), fast at many frequencies.
 
-    One batched solve over the frequencies (chunks bound the memory).
+    The complex Schur form A = U T U* (computed once, numerically stable for any A) turns
+    every solve into a back substitution with the triangular zI - T, done for all
+    frequencies at once: O(n^2) per frequency instead of O(n^3).
     """
-    omega = np.asarray(omega, dtype=float)
+
+    def __init__(self, loop):
+        from scipy.linalg import schur
+
+        self.loop = loop
+        self.z_of = (lambda w: np.exp(1j * w * loop.dt)) if loop.dt else (lambda w: 1j * w)
+        T, U = schur(loop.A.astype(complex), output="complex")
+        self.T, self.UB, self.CU = T, U.conj().T @ loop.B, loop.C @ U
+        self.poles = np.diag(T).copy()
+
+    def __call__(self, omega) -> np.ndarray:
+        """G at each frequency, shape (len(omega), m, m)."""
+        omega = np.atleast_1d(np.asarray(omega, dtype=float))
+        z = self.z_of(omega)
+        T, n = self.T, self.T.shape[0]
+        X = np.empty((len(z), n, self.UB.shape[1]), dtype=complex)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for i in range(n - 1, -1, -1):
+                rest = T[i, i + 1:] @ X[:, i + 1:, :] if i < n - 1 else 0.0
+                X[:, i, :] = (self.UB[i][None, :] + rest) / (z - T[i, i])[:, None]
+        return self.CU[None] @ X + self.loop.D[None]
+
+    def at(self, w: float) -> np.ndarray:
+        """G at one frequency (one dense solve: cheaper than the batched path for one point)."""
+        loop = self.loop
+        z = complex(self.z_of(np.array([w]))[0])
+        X = np.linalg.solve(z * np.eye(loop.A.shape[0]) - loop.A, loop.B.astype(complex))
+        return loop.C @ X + loop.D
+
+    def siso(self, w: float) -> complex:
+        """G at one frequency of a single-channel cut."""
+        return complex(self.at(w)[0, 0])
+
+
+def _solve_response(loop, omega: np.ndarray) -> np.ndarray:
     n = loop.A.shape[0]
     z = np.exp(1j * omega * loop.dt) if loop.dt else 1j * omega
     out = np.empty((len(omega), loop.D.shape[0], loop.D.shape[0]), dtype=complex)
@@ -278,31 +320,47 @@ def loop_response(loop, omega: np.ndarray) -> np.ndarray:
     return out
 
 
-def _disk_alpha(L_eigs: np.ndarray, skew: float) -> float:
-    """Smallest disk size |delta| of the destabilizing gains c = -1/lambda."""
-    with np.errstate(divide="ignore", invalid="ignore"):
+def loop_response(loop, omega: np.ndarray) -> np.ndarray:
+    """L(e^(j omega dt)) (or L(j omega)) at each frequency, shape (len(omega), m, m)."""
+    if loop.A.shape[0] == 0:
+        return np.broadcast_to(-loop.D, (len(np.atleast_1d(omega)), *loop.D.shape)).astype(complex)
+    return -_Response(loop)(omega)
+
+
+def _disk_alphas(L_eigs: np.ndarray, skew: float) -> np.ndarray:
+    """Smallest disk size |delta| of the destabilizing gains c = -1/lambda, per row of loci."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         c = -1.0 / L_eigs
         delta = (c - 1.0) / (0.5 * (1 - skew) + 0.5 * (1 + skew) * c)
-    a = np.abs(delta)
-    a = a[np.isfinite(a)]
-    return float(a.min()) if a.size else INF
+        a = np.abs(delta)
+    a = np.where(np.isfinite(a), a, INF)
+    return a.min(axis=-1)
 
 
-def _disk_margin(loop, skew: float) -> float:
+def _loop_grid(loop, response: _Response, points: int) -> np.ndarray:
+    """The frequency grid placed once from the loop's poles (plus the Nyquist band's ends)."""
+    omega = frequency_grid(np.diag(response.poles), loop.dt, points=points, cluster=60)
+    # Starting just above 0 (an integrator's pole at z = 1 or s = 0 makes G infinite there).
+    if loop.dt:
+        top = math.pi / loop.dt
+        return np.unique(np.concatenate([[1e-9], omega, np.linspace(0.0, top, 800)[1:]]))
+    return np.unique(np.concatenate([[1e-9], omega]))
+
+
+def _disk_margin(loop, skew: float, response: _Response | None = None,
+                 omega: np.ndarray | None = None, G: np.ndarray | None = None) -> float:
     from scipy.optimize import minimize_scalar
 
-    top = math.pi / loop.dt if loop.dt else None
-    omega = frequency_grid(loop.A, loop.dt, points=1500)
-    if loop.dt:
-        omega = np.unique(np.concatenate([omega, np.linspace(0.0, top, 800)[1:]]))
-    else:
-        omega = np.concatenate([[1e-9], omega])
+    response = response or _Response(loop)
+    if omega is None:
+        omega = _loop_grid(loop, response, 1500)
+        G = response(omega)
+    loci = (-G[:, 0, :1] if G.shape[1] == 1 else np.linalg.eigvals(-G))   # (N, m)
+    values = _disk_alphas(loci, skew)
 
     def alpha(w):
-        return _disk_alpha(np.linalg.eigvals(loop_response(loop, np.array([w]))[0]), skew)
+        return float(_disk_alphas(np.linalg.eigvals(-response.at(w))[None], skew)[0])
 
-    eigs = np.linalg.eigvals(loop_response(loop, omega))          # (N, m) characteristic loci
-    values = np.array([_disk_alpha(e, skew) for e in eigs])
     best = float(values.min())
     for i in np.argsort(values)[:3]:
         lo = omega[max(i - 1, 0)]
@@ -312,6 +370,105 @@ def _disk_margin(loop, skew: float) -> float:
                                   options={"xatol": 1e-10 * max(hi, 1.0)})
             best = min(best, float(res.fun))
     return best
+
+
+def _siso_crossings(f, omega: np.ndarray, values: np.ndarray) -> list:
+    """Frequencies where ``f`` (a real function of omega, ``values`` on the grid) changes sign,
+    each refined by Brent's method."""
+    from scipy.optimize import brentq
+
+    out = []
+    sign = np.sign(values)
+    for i in np.nonzero(sign[:-1] * sign[1:] < 0)[0]:
+        a, b = omega[i], omega[i + 1]
+        fa, fb = f(a), f(b)
+        if fa * fb > 0:  # the grid's batched values and f differ in the last digits at a root
+            out.append(a if abs(fa) < abs(fb) else b)
+            continue
+        out.append(brentq(f, a, b, xtol=1e-13 * max(b, 1e-9), rtol=1e-15, maxiter=200))
+    out += [float(w) for w in omega[values == 0.0]]
+    return out
+
+
+def _siso_margins(loop, max_delay_samples: int):
+    """Gain, phase, delay and disk margins of a single-channel cut from its frequency response
+    on a grid placed once; the edges confirmed by closed-loop eigenvalues where it matters.
+
+    Returns (lower, upper, pm_deg, w_pm, delay_s, delay_samples, response, omega, G), or None
+    when a confirmation fails (the caller then scans the eigenvalues).
+    """
+    response = _Response(loop)
+    omega = _loop_grid(loop, response, 1500)
+    G = response(omega)
+    g = G[:, 0, 0]
+    # Gain: c (real) destabilizes where c G = 1 with G real: c = 1 / G at the real-axis
+    # crossings, at omega = 0 and at the band's top (sampled) or infinity (continuous: G = D).
+    ws = _siso_crossings(lambda w: response.siso(w).imag, omega, g.imag)
+    reals = [response.siso(w).real for w in ws] + ([g[0].real] if np.isfinite(g[0]) else [])
+    if loop.dt:
+        reals.append(response.siso(math.pi / loop.dt).real)
+    elif loop.D.size and loop.D[0, 0] != 0:
+        reals.append(float(loop.D[0, 0]))
+    with np.errstate(divide="ignore"):
+        gains = sorted({1.0 / x for x in reals if x != 0.0})
+    upper, lower = INF, 0.0
+    for c in (c for c in gains if 1.0 < c <= 1e4):
+        if not _stable(loop, c * (1 + 1e-7)):
+            upper = c
+            break
+    for c in (c for c in reversed(gains) if 1e-4 <= c < 1.0):
+        if not _stable(loop, c * (1 - 1e-7)):
+            lower = c
+            break
+    if (upper < INF and not _stable(loop, 1.0 + 0.999 * (upper - 1.0))) or (
+            lower > 0 and not _stable(loop, 1.0 - 0.999 * (1.0 - lower))):
+        return None  # an edge the grid missed: let the eigenvalue scan decide
+    # Phase: a rotation c = e^(-j phi) destabilizes where G = e^(j phi), |G| = 1.
+    magnitude = np.log(np.maximum(np.abs(g), 1e-300))
+    unit = _siso_crossings(lambda w: math.log(max(abs(response.siso(w)), 1e-300)), omega, magnitude)
+    phases = [(float(np.angle(response.siso(w))) % (2 * math.pi), w) for w in unit]
+    if phases:
+        pm_rad, w_pm = min((min(phi, 2 * math.pi - phi), w) for phi, w in phases)
+        pm = math.degrees(pm_rad)
+        # A delay tau rotates G by e^(-j omega tau): the lag phi / omega with phi = arg G in (0, 2 pi).
+        lags = [(phi if phi > 0 else 2 * math.pi) / w for phi, w in phases if w > 0]
+        delay_phase = min(lags) if lags else INF
+    else:
+        pm, w_pm, delay_phase = INF, math.nan, INF
+    if not loop.dt:
+        return lower, upper, pm, w_pm, delay_phase, None, response, omega, G
+    # Whole samples of delay: the first lag phi / (omega dt) that the delay line reaches,
+    # confirmed by the delay line's eigenvalues.
+    lags = [(phi if phi > 0 else 2 * math.pi) / (w * loop.dt) for phi, w in phases if w > 0]
+    d = math.ceil(min(lags)) - 1 if lags else max_delay_samples
+    d = min(max(d, 0), max_delay_samples)
+    if d < max_delay_samples:
+        if not (_delay_line_stable(loop, d) and not _delay_line_stable(loop, d + 1)):
+            d = _delay_search(loop, max_delay_samples)
+    elif not _delay_line_stable(loop, d):
+        d = _delay_search(loop, max_delay_samples)
+    samples = float(d) if d < max_delay_samples else INF
+    return lower, upper, pm, w_pm, delay_phase, samples, response, omega, G
+
+
+def _loci_candidates(response: _Response, G: np.ndarray) -> tuple[list, list]:
+    """Where the characteristic loci (eigenvalues of G = -L on the grid) come close to the real
+    axis (the gains c = 1 / lambda) and to the unit circle (the rotations arg lambda): extra
+    points for the eigenvalue scans, so that a narrow window between grid points is sampled."""
+    loci = np.linalg.eigvals(G).ravel()
+    loci = loci[np.isfinite(loci) & (np.abs(loci) > 1e-12)]
+    real = loci[(np.abs(loci.imag) < 0.02 * np.abs(loci)) & (loci.real > 0)]
+    gains = np.exp(np.unique(np.round(np.log(1.0 / real.real), 2)))
+    unit = loci[np.abs(np.abs(loci) - 1.0) < 0.02]
+    phis = np.unique(np.round(np.angle(unit) % (2 * math.pi), 2))
+    return list(gains), list(phis)
+
+
+def _delay_search(loop, max_delay_samples: int) -> int:
+    d = 0
+    while d < max_delay_samples and _delay_line_stable(loop, d + 1):
+        d += 1
+    return d
 
 
 def _disk_gain_interval(dm: float, skew: float) -> tuple[float, float]:
@@ -342,26 +499,19 @@ def broken_loop_margins(loop, skew: float = 0.0, max_delay_samples: int = 60) ->
         return LoopMargins(loop.name, False,
                            1.0, 1.0, 0.0, math.nan, 0.0, 0.0 if loop.dt else None, 0.0, 1.0, 1.0,
                            0.0, sample_period)
-    lower, upper = _gain_margins(loop)
-    crossings = _phase_scan(loop)
-    if crossings:
-        # Stability is symmetric in +-phi for a real loop: the margin is the nearest crossing.
-        pm_rad, w_pm = min(((phi if phi <= math.pi else 2 * math.pi - phi), w)
-                           for phi, w in crossings)
-        pm, w_pm = math.degrees(pm_rad), w_pm
-        lags = [phi / w for phi, w in crossings if w > 0]
-        delay_phase = min(lags) if lags else INF
+    fast = _siso_margins(loop, max_delay_samples) if loop.D.shape == (1, 1) else None
+    if fast is not None:
+        lower, upper, pm, w_pm, delay_s, delay_samples, response, omega, G = fast
+        if loop.dt and loop.samples != 1 and delay_samples is not None:
+            delay_s = delay_samples * sample_period
+        dm = _disk_margin(loop, skew, response, omega, G)
     else:
-        pm, w_pm, delay_phase = INF, math.nan, INF
-    if loop.dt:
-        d = 0
-        while d < max_delay_samples and _delay_line_stable(loop, d + 1):
-            d += 1
-        delay_samples = float(d) if d < max_delay_samples else INF
-        delay_s = delay_phase if loop.samples == 1 else delay_samples * sample_period
-    else:
-        delay_samples, delay_s = None, delay_phase
-    dm = _disk_margin(loop, skew)
+        response = _Response(loop)
+        omega = _loop_grid(loop, response, 1500)
+        G = response(omega)
+        lower, upper, pm, w_pm, delay_s, delay_samples = _scanned_margins(
+            loop, max_delay_samples, sample_period, _loci_candidates(response, G))
+        dm = _disk_margin(loop, skew, response, omega, G)
     dlo, dhi = _disk_gain_interval(dm, skew)
     return LoopMargins(
         loop=loop.name, stable=True, gain_margin_lower=lower, gain_margin_upper=upper,
@@ -371,6 +521,37 @@ def broken_loop_margins(loop, skew: float = 0.0, max_delay_samples: int = 60) ->
         sample_period=sample_period)
 
 
+def _scanned_margins(loop, max_delay_samples: int, sample_period: float, candidates=None):
+    """Gain, phase and delay margins by scans of the closed-loop eigenvalues (any cut); with
+    ``candidates`` (:func:`_loci_candidates`) on coarser grids plus those points."""
+    if candidates is None:
+        lower, upper = _gain_margins(loop)
+        crossings = _phase_scan(loop)
+    else:
+        lower, upper = _gain_margins(loop, 100, candidates[0])
+        crossings = _phase_scan(loop, 181, candidates[1])
+    if crossings:
+        # Stability is symmetric in +-phi for a real loop: the margin is the nearest crossing.
+        pm_rad, w_pm = min(((phi if phi <= math.pi else 2 * math.pi - phi), w)
+                           for phi, w in crossings)
+        pm = math.degrees(pm_rad)
+        lags = [phi / w for phi, w in crossings if w > 0]
+        delay_phase = min(lags) if lags else INF
+    else:
+        pm, w_pm, delay_phase = INF, math.nan, INF
+    delay_s, delay_samples = _scanned_delay(loop, max_delay_samples, sample_period, delay_phase)
+    return lower, upper, pm, w_pm, delay_s, delay_samples
+
+
+def _scanned_delay(loop, max_delay_samples: int, sample_period: float, delay_phase: float):
+    """(delay margin [s], [samples]) by the delay line (sampled) or the phase lag (continuous)."""
+    if not loop.dt:
+        return delay_phase, None
+    d = _delay_search(loop, max_delay_samples)
+    delay_samples = float(d) if d < max_delay_samples else INF
+    return (delay_phase if loop.samples == 1 else delay_samples * sample_period), delay_samples
+
+
 # ----------------------------------------------------------------------------- models
 def closed_loop_stable(A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float, gain: float = 1.0) -> bool:
     """Stability of x+ or x_dot = (A - gain B K) x (continuous when dt = 0)."""
@@ -378,8 +559,9 @@ def closed_loop_stable(A: np.ndarray, B: np.ndarray, K: np.ndarray, dt: float, g
     return bool(np.all(np.abs(eig) < 1 - 1e-12)) if dt else bool(np.all(eig.real < -1e-12))
 
 
-def frequency_grid(A: np.ndarray, dt: float, points: int = 4000) -> np.ndarray:
-    """Frequencies placed from the loop's poles: log-spaced plus clusters around each |pole|."""
+def frequency_grid(A: np.ndarray, dt: float, points: int = 4000, cluster: int = 200) -> np.ndarray:
+    """Frequencies placed from the loop's poles: log-spaced plus ``cluster`` points around
+    each |pole| (from 0.8 to 1.25 times it)."""
     eig = np.linalg.eigvals(A)
     if dt:
         with np.errstate(divide="ignore"):
@@ -392,7 +574,7 @@ def frequency_grid(A: np.ndarray, dt: float, points: int = 4000) -> np.ndarray:
     lo = (mags.min() if mags.size else 1.0) / 100.0
     hi = top if top is not None else (mags.max() if mags.size else 1.0) * 100.0
     base = np.geomspace(lo, hi, points)
-    clusters = [m * np.geomspace(0.8, 1.25, 200) for m in mags]
+    clusters = [m * np.geomspace(0.8, 1.25, cluster) for m in np.unique(np.round(mags, 9))]
     grid = np.unique(np.concatenate([base, *clusters]))
     return grid[(grid > 0) & (grid <= hi)]
 
@@ -444,15 +626,24 @@ def _scaled_norm(M: np.ndarray, logd: np.ndarray) -> float:
 
 
 def _perron_log_scaling(M: np.ndarray) -> np.ndarray:
-    """log D of the Perron-Frobenius scaling of |M|: d_i = sqrt(y_i / x_i) with x, y the right
-    and left Perron vectors (the classical starting point of the D-scaled mu bound)."""
+    """log D of the Perron-Frobenius scaling of |M| (a stack (..., m, m) or one matrix):
+    d_i = sqrt(y_i / x_i) with x, y the right and left Perron vectors (the classical starting
+    point of the D-scaled mu bound)."""
     A = np.abs(M) + 1e-300
     w, V = np.linalg.eig(A)
-    x = np.abs(V[:, np.argmax(w.real)])
-    w, U = np.linalg.eig(A.T)
-    y = np.abs(U[:, np.argmax(w.real)])
-    tiny = 1e-12 * max(x.max(), y.max(), 1e-300)
+    k = np.argmax(w.real, axis=-1)
+    x = np.abs(np.take_along_axis(V, k[..., None, None], axis=-1)[..., 0])
+    w, U = np.linalg.eig(np.swapaxes(A, -1, -2))
+    k = np.argmax(w.real, axis=-1)
+    y = np.abs(np.take_along_axis(U, k[..., None, None], axis=-1)[..., 0])
+    tiny = 1e-12 * np.maximum(x.max(axis=-1), y.max(axis=-1))[..., None] + 1e-300
     return 0.5 * (np.log(y + tiny) - np.log(x + tiny))
+
+
+def _scaled_norms(Ms: np.ndarray, logd: np.ndarray) -> np.ndarray:
+    """sigma_max(D M D^-1) of every matrix of a stack."""
+    d = np.exp(logd)
+    return np.linalg.norm((d[:, :, None] * Ms) / d[:, None, :], 2, axis=(1, 2))
 
 
 def multiloop_disk_margin(loop, skew: float = 0.0, points: int = 300) -> float:
@@ -470,16 +661,40 @@ def multiloop_disk_margin(loop, skew: float = 0.0, points: int = 300) -> float:
     if not _stable(loop):
         return 0.0
     m = loop.D.shape[0]
-    omega = frequency_grid(loop.A, loop.dt, points=points)
+    response = _Response(loop)
+    omega = frequency_grid(np.diag(response.poles), loop.dt, points=points, cluster=60)
     eye = np.eye(m)
-    Ms = np.linalg.inv(eye[None] + loop_response(loop, omega)) + 0.5 * (skew - 1) * eye[None]
+    Ms = np.linalg.inv(eye[None] - response(omega)) + 0.5 * (skew - 1) * eye[None]
     sigma = np.linalg.norm(Ms, 2, axis=(1, 2))
     # Any positive diagonal D gives an upper bound sigma_max(D M D^-1) of mu, so the margin
     # stays a lower bound whatever D is: the Perron-Frobenius scaling of |M| at every
     # frequency (cheap, near optimal), then L-BFGS over log D from it where the bound is
     # largest, until the next frequency's bound cannot raise the maximum.
-    logd_pf = np.array([_perron_log_scaling(M) for M in Ms])
-    bounds = np.minimum(sigma, [_scaled_norm(M, x) for M, x in zip(Ms, logd_pf)])
+    logd_pf = _perron_log_scaling(Ms)
+    bounds = np.minimum(sigma, _scaled_norms(Ms, logd_pf))
+    # The peaks between grid points: the Perron bound maximized locally around the largest few.
+    from scipy.optimize import minimize_scalar
+
+    def scaled_M(w):
+        M = np.linalg.inv(eye - response.at(w)) + 0.5 * (skew - 1) * eye
+        return M, _perron_log_scaling(M)
+
+    def pf_bound(w):
+        M, logd = scaled_M(w)
+        return min(np.linalg.norm(M, 2), _scaled_norm(M, logd))
+
+    extra = []
+    for i in np.argsort(-bounds)[:3]:
+        lo, hi = omega[max(i - 1, 0)], omega[min(i + 1, len(omega) - 1)]
+        if hi > lo:
+            res = minimize_scalar(lambda w: -pf_bound(w), bounds=(lo, hi), method="bounded",
+                                  options={"xatol": 1e-9 * max(hi, 1.0)})
+            extra.append(res.x)
+    if extra:
+        more = [scaled_M(w) for w in extra]
+        Ms = np.concatenate([Ms, np.array([M for M, _ in more])])
+        logd_pf = np.concatenate([logd_pf, np.array([d for _, d in more])])
+        bounds = np.minimum(np.linalg.norm(Ms, 2, axis=(1, 2)), _scaled_norms(Ms, logd_pf))
     worst = 0.0
     for k in np.argsort(-bounds):
         if bounds[k] <= worst:
