@@ -23,6 +23,9 @@ def study_setup(name: str, doc: str, argv=None, add_arguments=None, out_subdir: 
     if add_arguments is not None:
         add_arguments(parser)
     args = parser.parse_args(argv)
+    from edubal_drake import progress
+
+    progress.enable()  # bars on a terminal's stderr only
     try:
         params: Params = load_params(args.params)
     except ParamsError as err:

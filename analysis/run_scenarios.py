@@ -29,7 +29,9 @@ def main(argv: list[str] | None = None) -> int:
     summary, lines = {}, ["# Scenarios", "",
                           "| scenario | result | checks | tilt estimate RMS error | wall time |",
                           "|---|---|---|---|---|"]
-    for name, scenario in SCENARIOS.items():
+    from edubal_drake.progress import bar
+
+    for name, scenario in bar(list(SCENARIOS.items()), desc="scenarios", unit="scenario"):
         meshcat = None if args.no_html else make_meshcat()
         start = time.perf_counter()
         run = run_scenario(name, params, meshcat=meshcat)

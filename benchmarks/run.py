@@ -203,8 +203,34 @@ def bench_nonlinear_monte_carlo(samples: int = 40, duration: float = 5.0) -> Non
           f"per minute ({diverged} of {samples} fell)")
 
 
+def bench_margins() -> None:
+    """One margin analysis (every loop-breaking point of one model, plus the multi-loop disk
+    margin) against python-control's ``stability_margins`` of one loop of the same model
+    (target: 0.2 s per model)."""
+    import control
+
+    from edubal_drake.analysis.as_run import as_run_model, ideal_model
+    from edubal_drake.analysis.margins import IDEAL_POINTS, analyse_model_margins
+    from edubal_drake.controllers import ControllerConfig, design_controller
+    from edubal_drake.params import Params
+
+    params = Params()
+    controller = design_controller(ControllerConfig(type="lqr4", delay_samples=1), params)
+    analyse_model_margins(ideal_model(params, controller), points=IDEAL_POINTS)  # warm up
+    for name, model, points in (("ideal", ideal_model(params, controller), IDEAL_POINTS),
+                                ("as_run", as_run_model(params, controller), None)):
+        t_ours = _best_of(lambda: analyse_model_margins(model, points=points), repeat=3)
+        loop = model.broken("controller output" if name == "as_run" else "plant input").to_control()
+        t_ctrl = _best_of(lambda: control.stability_margins(loop), repeat=3, number=5)
+        n = len(points or model.points)
+        verdict = "met" if t_ours <= 0.2 else "NOT met"
+        print(f"margin analysis, {name} model ({loop.nstates} states, {n} points + multi-loop): "
+              f"{t_ours * 1e3:7.1f} ms (target 200 ms): {verdict}; python-control stability_margins "
+              f"of one point {t_ctrl * 1e3:6.1f} ms; ours per point {t_ours / (n + 1) / t_ctrl:5.2f}x it")
+
+
 def bench_verify() -> None:
-    """Wall time of `edubal verify` on the default spec (target 60 s)."""
+    """Wall time of `edubal verify` on the paper spec (issue 11's target: 15 s)."""
     import subprocess
     import sys
     import tempfile
@@ -216,7 +242,9 @@ def bench_verify() -> None:
                                 capture_output=True)
         if result.returncode not in (0, 1):
             raise RuntimeError(f"edubal verify failed: {result.stderr.decode()[-500:]}")
-        print(f"edubal verify (default spec): {time.perf_counter() - start:6.1f} s wall (target 60 s)")
+        seconds = time.perf_counter() - start
+        print(f"edubal verify (default spec, both models): {seconds:6.1f} s wall (target 15 s): "
+              f"{'met' if seconds <= 15 else 'NOT met'}")
 
 
 def _drake_roa_taylor(params, K, P):
@@ -362,6 +390,7 @@ def main() -> None:
     bench_reproduction()
     bench_reduced_loop()
     bench_full_loop()
+    bench_margins()
     bench_robustness()
     bench_nonlinear_monte_carlo()
     bench_roa()

@@ -420,7 +420,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``edubal`` console script; returns the exit code."""
+    from . import progress
+
     args = build_parser().parse_args(argv)
+    progress.enable()  # bars on a terminal's stderr only (EDUBAL_PROGRESS=0/1 overrides)
     try:
         return args.func(args)
     except InputError as err:

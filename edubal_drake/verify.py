@@ -521,14 +521,17 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     checks: list[Requirement] = []
     data: dict = {"controller": _controller_data(designed)}
 
+    from .progress import step
+
     start = time.perf_counter()
-    as_run = as_run_model(params, designed)
-    ideal = ideal_model(params, designed)
-    reports = {
-        "ideal": analyse_model_margins(ideal, req.disk_skew, ideal.points, "ideal", designed.period,
-                                       designed.delay_samples),
-        "as_run": analyse_as_run_margins(as_run, designed, skew=req.disk_skew),
-    }
+    with step("verify: margins of both models"):
+        as_run = as_run_model(params, designed)
+        ideal = ideal_model(params, designed)
+        reports = {
+            "ideal": analyse_model_margins(ideal, req.disk_skew, ideal.points, "ideal",
+                                           designed.period, designed.delay_samples),
+            "as_run": analyse_as_run_margins(as_run, designed, skew=req.disk_skew),
+        }
     t_margins = time.perf_counter() - start
     data["margins"] = {name: report.to_dict() for name, report in reports.items()}
     stable = {}
@@ -564,8 +567,9 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     rate = 1.0 / designed.period
     if req.stable_over_box and req.stable_over_box_model in ("ideal", "both"):
         start = time.perf_counter()
-        wc = worst_case(params, uncertain, law, rate,
-                        designed.delay_samples, seed=spec.monte_carlo.seed)
+        with step("verify: worst case over the box"):
+            wc = worst_case(params, uncertain, law, rate,
+                            designed.delay_samples, seed=spec.monte_carlo.seed)
         data["worst_case"] = {"values": wc.values, "measure": wc.measure,
                               "evaluations": wc.evaluations}
         checks.append(Requirement(
@@ -597,14 +601,16 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
 
     roa_check = None
     if req.min_certified_tilt_deg is not None:
-        roa_check = _roa_requirement(spec, params, designed, checks, data)
+        with step("verify: region of attraction"):
+            roa_check = _roa_requirement(spec, params, designed, checks, data)
 
     if req.scenarios:
         from .scenarios import run_scenario
 
         for name in req.scenarios:
             start = time.perf_counter()
-            run = run_scenario(name, params, designed)
+            with step(f"verify: scenario {name}"):
+                run = run_scenario(name, params, designed)
             failed = [c for c in run.checks if not c.passed]
             checks.append(Requirement(
                 f"scenario {name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
@@ -615,7 +621,8 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     if out is not None:
         nyquist = {"ideal model": ideal.broken("controller output"),
                    "as-run model": as_run.broken("controller output")}
-        result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
+        with step("verify: figures"):
+            result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
     return result
 
 

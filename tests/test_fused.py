@@ -234,3 +234,21 @@ def test_fused_station_noise_has_the_configured_spread():
     sigma = params.sensors.gyro_noise_std
     assert low * sigma < spread < high * sigma
     assert abs(np.mean(rates[:, 1]) - params.sensors.gyro_bias[1]) < 5 * sigma / np.sqrt(n)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_generated_plant_jacobians_match_drake_linearize(seed):
+    """The as-run model's plant from the generated symbolic Jacobians against Drake's
+    Linearize (automatic differentiation) of the simulated rolling system, other robots."""
+    from edubal_drake.analysis.as_run import rolling_plant_model
+
+    rng = np.random.default_rng(seed)
+    params = Params()
+    params.robot.m *= rng.uniform(0.7, 1.4)
+    params.robot.l *= rng.uniform(0.6, 1.4)
+    params.robot.r *= rng.uniform(0.8, 1.2)
+    params.motor.tau *= rng.uniform(0.7, 1.3)
+    fast, drake = rolling_plant_model(params), rolling_plant_model(params, method="drake")
+    for name in ("A", "B", "accel_C", "accel_D", "gyro_C"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(drake, name), rtol=1e-9,
+                                   atol=1e-9, err_msg=name)

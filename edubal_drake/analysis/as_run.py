@@ -120,31 +120,53 @@ class RollingPlantModel:
     torque_per_volt: float
 
 
-def rolling_plant_model(params: Params) -> RollingPlantModel:
-    """Linearize the station's rolling dynamics (:func:`edubal_drake.plant.make_rolling_dynamics`).
+def rolling_plant_model(params: Params, method: str = "kernels") -> RollingPlantModel:
+    """The station's rolling dynamics linearized at rest at the equilibrium tilt.
 
-    The same continuous system the station simulates: Drake's ``Linearize``
-    at rest at the equilibrium tilt for the dynamics and the gyro, the
-    symbolic Jacobian for the accelerometer.
+    ``method="kernels"`` (default, about 2 ms): the symbolic Jacobians of the plant's parametric
+    equations (:mod:`edubal_drake.rolling_kernel`, derived from the same ``MultibodyPlant`` as
+    the simulated system) evaluated for this robot. ``method="drake"``: Drake's ``Linearize``
+    of the simulated system (:func:`edubal_drake.plant.make_rolling_dynamics`) and the symbolic
+    accelerometer Jacobian of the numeric plant (tests compare the two).
     """
-    from pydrake.systems.primitives import Linearize
-
-    from ..plant import ROLLING_OUTPUTS, make_rolling_dynamics
     from ..systems.motor import motor_constants
 
-    dyn = make_rolling_dynamics(params)
-    system = dyn.system
-    context = system.CreateDefaultContext()
-    s0 = np.array([0.0, params.robot.equilibrium_tilt, 0.0, 0.0])
-    context.SetContinuousState(s0)
-    u0 = np.zeros(system.get_input_port().size())
-    system.get_input_port().FixValue(context, u0)
-    lin = Linearize(system, context)
-    gyro = [ROLLING_OUTPUTS.index(n) for n in ("gyro_x", "gyro_y", "gyro_z")]
-    J = dyn.accelerometer_jacobian(s0, u0)
     c = motor_constants(params.motor, params.robot.wheel_inertia)
-    return RollingPlantModel(np.asarray(lin.A()), np.asarray(lin.B())[:, :1], J[:, :4], J[:, 4],
-                             np.asarray(lin.C())[gyro], c.k / c.R)
+    s0 = np.array([0.0, params.robot.equilibrium_tilt, 0.0, 0.0])
+    u0 = np.zeros(6)
+    if method == "drake":
+        from pydrake.systems.primitives import Linearize
+
+        from ..plant import ROLLING_OUTPUTS, make_rolling_dynamics
+
+        dyn = make_rolling_dynamics(params)
+        system = dyn.system
+        context = system.CreateDefaultContext()
+        context.SetContinuousState(s0)
+        system.get_input_port().FixValue(context, u0)
+        lin = Linearize(system, context)
+        gyro = [ROLLING_OUTPUTS.index(n) for n in ("gyro_x", "gyro_y", "gyro_z")]
+        J = dyn.accelerometer_jacobian(s0, u0)
+        return RollingPlantModel(np.asarray(lin.A()), np.asarray(lin.B())[:, :1], J[:, :4],
+                                 J[:, 4], np.asarray(lin.C())[gyro], c.k / c.R)
+    if method != "kernels":
+        raise ValueError(f"method: {method!r}; use 'kernels' or 'drake'")
+    from ..rolling_kernel import kernels, rolling_parameters
+
+    k, p = kernels(), rolling_parameters(params)
+    Ja = k.acceleration_jacobian(s0, u0, p, np.zeros(20)).reshape(2, 10)
+    A = np.zeros((4, 4))
+    A[0:2, 2:4] = np.eye(2)
+    A[2:4] = Ja[:, :4]
+    B = np.zeros((4, 1))
+    B[2:4, 0] = Ja[:, 4]
+    a0 = k.acceleration(s0, u0, p, np.zeros(2))
+    Jf = k.specific_force_jacobian(s0, a0, p, np.zeros(18)).reshape(3, 6)
+    # The chain rule through the acceleration: df/ds + df/da (da/ds, da/du).
+    J = Jf[:, 4:6] @ Ja
+    J[:, :4] += Jf[:, :4]
+    gyro_C = k.gyro_jacobian(s0, p, np.zeros(12)).reshape(3, 4)
+    return RollingPlantModel(A, B, J[:, :4], J[:, 4], gyro_C, c.k / c.R)
 
 
 def linearize_block(block, inputs: dict, state: np.ndarray, eps: float = 1e-6):

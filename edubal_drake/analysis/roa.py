@@ -436,7 +436,9 @@ class ClosedLoopSimulator:
     ``converges(x0)`` simulates from x0 and reports whether the trajectory
     reaches a small neighbourhood of the upright equilibrium (every scaled
     state within ``tolerance``) within ``horizon`` seconds without falling
-    over (|theta| < ``fall_angle``).
+    over (|theta| < ``fall_angle``). The simulation stops when it gets there:
+    the neighbourhood is small enough for the linearization's exponential
+    stability to hold it (the closed loop is asymptotically stable there).
     """
 
     def __init__(self, params: Params, K: np.ndarray, u_max: float | None,
@@ -475,6 +477,9 @@ class ClosedLoopSimulator:
         if abs(x[2]) > self.fall_angle or not np.all(np.isfinite(x)):
             self._outcome = False
             return EventStatus.ReachedTermination(self._diagram, "fell")
+        if np.max(np.abs(x / self._scale)) < self.tolerance:
+            self._outcome = True
+            return EventStatus.ReachedTermination(self._diagram, "converged")
         return EventStatus.Succeeded()
 
     def converges(self, x0) -> bool:
@@ -487,8 +492,8 @@ class ClosedLoopSimulator:
             self._simulator.AdvanceTo(self.horizon)
         except RuntimeError:
             return False
-        if self._outcome is False:
-            return False
+        if self._outcome is not None:
+            return self._outcome
         x = self._context.get_continuous_state_vector().CopyToVector()
         return bool(np.max(np.abs(x / self._scale)) < self.tolerance)
 
@@ -571,8 +576,11 @@ def check_roa(params: Params, certificate: RoaCertificate, samples: int = 200, r
     start = time.perf_counter()
     sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max, scale=scale)
     rng = np.random.default_rng(seed)
+    from ..progress import bar
+
     X0 = certificate.sample(samples, rng)
-    converged = np.array([sim.converges(x0) for x0 in X0], dtype=bool)
+    converged = np.array([sim.converges(x0) for x0 in bar(X0, desc="ROA: simulating samples",
+                                                          unit="run")], dtype=bool)
     # the closed loop is odd (f(-x) = -f(x)): one sign per ray suffices
     tilt = sim.boundary_along([0, 0, 1, 0], limit=math.pi / 2 - 1e-3)
     sc = np.asarray(scale, dtype=float)

@@ -281,9 +281,12 @@ def monte_carlo(params: Params, uncertain: list[Uncertain], K, n: int = 10000,
     starts = list(range(0, n, chunk_size))
     jobs = [(params, {k: v[s:s + chunk_size] for k, v in samples.items()}, K, rate_hz, delay_samples)
             for s in starts]
+    from ..progress import bar
+
     results = []
     mapper = executor.map if executor is not None else map
-    for i, part in enumerate(mapper(_chunk_measure, jobs)):
+    for i, part in enumerate(bar(mapper(_chunk_measure, jobs), total=len(jobs),
+                                 desc="Monte Carlo (linear)", unit="chunk")):
         results.append(part)
         if progress is not None:
             progress(min((i + 1) * chunk_size, n), n)
@@ -302,8 +305,10 @@ def _margin_samples(params, samples, K, rate_hz, delay, count):
 
     out = {"gain_margin_lower_db": [], "gain_margin_upper_db": [], "phase_margin_deg": [],
            "disk_margin": []}
+    from ..progress import bar
+
     n = len(next(iter(samples.values())))
-    for i in range(min(count, n)):
+    for i in bar(range(min(count, n)), desc="margins of samples", unit="sample"):
         p = copy_params(params, {k: float(v[i]) for k, v in samples.items()
                                  if not k.startswith("controller.")})
         rate = float(samples["controller.rate_hz"][i]) if "controller.rate_hz" in samples else rate_hz
@@ -407,16 +412,19 @@ def as_run_stability_measure(params: Params, values: dict[str, np.ndarray], as_r
 
     The firmware (blocks, PI gains, controller) stays as built in ``as_run``
     (:class:`~edubal_drake.analysis.as_run.AsRunModel`); only the rolling plant is rebuilt
-    (Drake's linearization of the URDF dynamics with the sample's parameters). Only
-    :data:`AS_RUN_KEYS` enter; ValueError for any other key.
+    (the symbolic Jacobians of the URDF dynamics evaluated with the sample's parameters,
+    :func:`~edubal_drake.analysis.as_run.rolling_plant_model`). Only :data:`AS_RUN_KEYS`
+    enter; ValueError for any other key.
     """
     other = sorted(set(values) - set(AS_RUN_KEYS))
     if other:
         raise ValueError(f"uncertainty.{other[0]}: not a parameter of the as-run plant; use "
                          f"{', '.join(AS_RUN_KEYS)}")
+    from ..progress import bar
+
     n = len(next(iter(values.values()))) if values else 1
     out = np.empty(n)
-    for i in range(n):
+    for i in bar(range(n), desc="as-run plants", unit="plant"):
         p = copy_params(params, {k: float(v[i]) for k, v in values.items()})
         F = as_run.with_plant(p).closed_loop()
         out[i] = np.abs(np.linalg.eigvals(F)).max() - 1.0
@@ -450,8 +458,8 @@ def as_run_monte_carlo(params: Params, uncertain: list[Uncertain], as_run, n: in
                        seed: int = 0, progress: Callable | None = None) -> MonteCarloResult:
     """Monte Carlo of the as-run loop: the firmware as built on ``n`` sampled plants.
 
-    Only the keys of :data:`AS_RUN_KEYS` are sampled (their distributions as given); about
-    40 ms a sample on a 2-core machine (one Drake linearization of the rolling plant each).
+    Only the keys of :data:`AS_RUN_KEYS` are sampled (their distributions as given); a few
+    milliseconds a sample (the plant's generated Jacobians and the loop's eigenvalues).
     """
     rng = np.random.default_rng(seed)
     samples = {u.key: u.sample(rng, n) for u in uncertain if u.key in AS_RUN_KEYS}
