@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 __all__ = ["main"]
@@ -179,6 +180,62 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     print(f"wrote {stem}.md, .html, .json and the JUnit XML")
     print("PASS" if result.passed else "FAIL")
     return EXIT_OK if result.passed else EXIT_FAILED
+
+
+def _cmd_montecarlo(args: argparse.Namespace) -> int:
+    import math
+
+    from .analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
+    from .params import ParamsError
+    from .scenarios import SCENARIOS
+    from .verify import _build_params, _uncertain, load_spec
+
+    if args.scenario not in SCENARIOS:
+        raise InputError(f"--scenario: unknown {args.scenario!r}; see edubal montecarlo --help")
+    if not 1 <= args.samples <= 1_000_000:
+        raise InputError(f"--samples: got {args.samples}; use 1 .. 1000000")
+    if args.seed < 0:
+        raise InputError(f"--seed: got {args.seed}; use a seed >= 0")
+    if args.duration is not None and not (math.isfinite(args.duration) and 0 < args.duration <= 600):
+        raise InputError(f"--duration: got {args.duration}; use (0, 600] s")
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise InputError(f"--workers: got {args.workers}; use 1 .. 256")
+    if args.json:
+        _writable("--json", Path(args.json))
+    try:
+        spec = load_spec(args.spec)
+        params, uncertain = _build_params(spec), _uncertain(spec)
+    except ParamsError as err:
+        raise InputError(str(err)) from None
+    run = dict(params=params, controller=spec.controller, scenario=args.scenario,
+               uncertain=uncertain, n=args.samples, seed=args.seed, duration=args.duration)
+    start = time.perf_counter()
+    if args.dask:
+        client = _dask_client(args.dask)
+        try:
+            result = scenario_monte_carlo(**run, executor=client.get_executor())
+        finally:
+            client.close()
+    elif args.workers == 1:
+        result = scenario_monte_carlo(**run)
+    else:
+        with process_pool(args.workers) as pool:
+            result = scenario_monte_carlo(**run, executor=pool)
+    seconds = time.perf_counter() - start
+    lo, hi = result.interval()
+    print(f"montecarlo {args.scenario}: {int(result.passed.sum())}/{result.n} runs passed, success "
+          f"probability {result.success_probability:.4f} (95 % Wilson [{lo:.4f}, {hi:.4f}]) in "
+          f"{seconds:.1f} s")
+    for name, count in result.to_dict()["failed_checks"].items():
+        print(f"  failed {count:5d}x: {name}")
+    if result.ignored_keys:
+        print(f"  not varied (not parameters of the full loop): {', '.join(result.ignored_keys)}")
+    if args.json:
+        data = {**result.to_dict(), "seconds": seconds,
+                "values": {k: v.tolist() for k, v in result.values.items()},
+                "passed": result.passed.tolist()}
+        _write(Path(args.json), json.dumps(data, indent=2, allow_nan=False) + "\n")
+    return EXIT_OK
 
 
 def _dask_client(address: str):
@@ -372,6 +429,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
                    help="run the Monte Carlo sweep on a Dask cluster, e.g. tcp://host:8786")
     p.set_defaults(func=_cmd_verify)
+
+    p = sub.add_parser("montecarlo", help="a scenario of the full firmware loop on many robots "
+                       "sampled from a spec's uncertainty box")
+    p.add_argument("--scenario", required=True, metavar="NAME",
+                   help=f"one of: {', '.join(SCENARIOS)}")
+    p.add_argument("--spec", metavar="SPEC", help="spec YAML for the controller, parameters and "
+                   "uncertainty (default: the paper's LQR and its box)")
+    p.add_argument("--samples", type=int, default=1000, metavar="N", help="runs (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="simulated time of each run [s] (default: the scenario's)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="local worker processes (default: one per core)")
+    p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
+                   help="run on a Dask cluster instead, e.g. tcp://host:8786")
+    p.add_argument("--json", metavar="FILE", help="write the result as JSON")
+    p.set_defaults(func=_cmd_montecarlo)
 
     def link_options(p):
         p.add_argument("--robot-id", type=int, default=1, metavar="N", help="robot id (default 1)")

@@ -150,7 +150,8 @@ def _command_source(command_schedule):
 def build_closed_loop(params: Params, controller,
                       station_options: StationOptions | None = None,
                       command_schedule: list | None = None, log_period: float = 0.005,
-                      plant_input_gain: float = 1.0, fused: bool = False) -> ClosedLoop:
+                      plant_input_gain: float = 1.0, fused: bool = False,
+                      firmware_params: Params | None = None) -> ClosedLoop:
     """Wire station and firmware; log every signal of :data:`LOGGED_SIGNALS`.
 
     Parameters
@@ -175,7 +176,8 @@ def build_closed_loop(params: Params, controller,
     from .firmware import fusable as firmware_fusable
     from .station import fusable as station_fusable
 
-    controller = design_controller(controller, params)
+    firmware_params = firmware_params or params
+    controller = design_controller(controller, firmware_params)
     station_options = station_options or StationOptions()
     parts = ()
     if fused:
@@ -184,11 +186,11 @@ def build_closed_loop(params: Params, controller,
         if station_fusable(params, station_options) is None:
             station_options = dataclasses.replace(station_options, fused=True)
             parts += ("station",)
-        if firmware_fusable(params, controller) is None:
+        if firmware_fusable(firmware_params, controller) is None:
             parts += ("firmware",)
     station = make_station(params, station_options)
     builder = DiagramBuilder()
-    st, fw, firmware, commands = add_loop(builder, params, controller, station.diagram,
+    st, fw, firmware, commands = add_loop(builder, firmware_params, controller, station.diagram,
                                           _command_source(command_schedule), plant_input_gain,
                                           fused="firmware" in parts)
     sources = {"true_state": st, "battery_cell_voltage": st, "state_of_charge": st,
@@ -207,19 +209,18 @@ def add_loop(builder, params: Params, controller, station_system, command_source
     """The loop both simulation and hardware run: design ``controller``, build the firmware,
     wire it to ``station_system`` and ``command_source`` in ``builder``.
 
-    ``station_system`` is the simulated station's diagram or a
+    ``params`` are the firmware's. ``station_system`` is the simulated station's diagram or a
     :class:`~edubal_drake.hardware.interface.HardwareInterface`: the same ports
     (:data:`edubal_drake.ports.FIRMWARE_INPUTS` out, ``motor_voltage`` in). The controller is
     designed before anything is wired. Returns ``(station, firmware system, Firmware, commands)``
     as added to the builder. ``fused`` builds the fused firmware (same ports).
     """
-    from .analysis.design import motor_pi_for
+    from .analysis.design import motor_pi_gains
     from .controllers import design_controller
     from .firmware import FIRMWARE_INPUTS, make_firmware
 
     designed = design_controller(controller, params)
-    pi = motor_pi_for(params)
-    firmware = make_firmware(params, designed, (pi.kp, pi.ki), fused=fused)
+    firmware = make_firmware(params, designed, motor_pi_gains(params), fused=fused)
     st = builder.AddNamedSystem(station_name, station_system)
     fw = builder.AddNamedSystem("firmware", firmware.diagram)
     commands = builder.AddNamedSystem("commands", command_source)

@@ -520,16 +520,19 @@ def get_scenario(name: str) -> Scenario:
 
 
 def _simulate(scenario: Scenario, params: Params, controller: DesignedController, duration: float,
-              meshcat, **station_changes) -> SimulationResult:
+              meshcat, firmware_params: Params | None = None,
+              **station_changes) -> SimulationResult:
     """Simulate ``scenario``; ``station_changes`` override its station options (references)."""
     options = dc.replace(scenario.station(params), meshcat=meshcat, **station_changes)
     # Fused where it can be (the same numbers as the modular diagrams, several times faster).
-    loop = build_closed_loop(params, controller, options, scenario.commands, fused=True)
+    loop = build_closed_loop(params, controller, options, scenario.commands, fused=True,
+                             firmware_params=firmware_params)
     return simulate(loop, duration, meshcat=meshcat)
 
 
 def run_scenario(name: str, params: Params | None = None, controller=None,
-                 duration: float | None = None, meshcat=None) -> ScenarioRun:
+                 duration: float | None = None, meshcat=None,
+                 firmware_params: Params | None = None) -> ScenarioRun:
     """Run a scenario and judge it.
 
     Parameters
@@ -545,13 +548,21 @@ def run_scenario(name: str, params: Params | None = None, controller=None,
         Simulated time [s] (default: the scenario's).
     meshcat : Meshcat, optional
         Record the run for an HTML export.
+    firmware_params : Params, optional
+        The robot the firmware (and a controller configuration) was built for, when it runs
+        on another robot ``params`` (Monte Carlo); the scenario adjusts a copy of both.
     """
     scenario = get_scenario(name)
     params = copy_params(params or Params())
     scenario.configure(params)
     params.validate()
+    if firmware_params is not None:
+        firmware_params = copy_params(firmware_params)
+        scenario.configure(firmware_params)
+        firmware_params.validate()
     from .controllers import design_controller
 
-    designed = design_controller(controller or scenario.controller, params)
-    result = _simulate(scenario, params, designed, duration or scenario.duration, meshcat)
+    designed = design_controller(controller or scenario.controller, firmware_params or params)
+    result = _simulate(scenario, params, designed, duration or scenario.duration, meshcat,
+                       firmware_params)
     return ScenarioRun(scenario, result, scenario.checks(result, params, designed), params, designed)

@@ -25,6 +25,7 @@ their uncertainty, and the requirements::
       min_stability_probability: 0.99
       min_certified_tilt_deg: 10     # region of attraction (SOS), confirmed by simulation
       scenarios: [paper-fig7]
+      scenario_success_probability: {scenario: push, min: 0.99, samples: 400, seed: 0}
     roa: {saturation: true, samples: 100, rays: 8, seed: 0}
 
 Margins are computed on two models (``analysis.margins``): ``ideal``, the
@@ -44,6 +45,14 @@ centre, random points) and ``as_run_samples`` Monte Carlo samples.
 Every requirement becomes one :class:`Requirement` check; the report lists the
 value, the limit and the verdict, in Markdown, HTML (with figures), JSON
 and JUnit XML. Exit codes of the CLI: 0 all pass, 1 any fails, 2 bad input.
+
+``scenario_success_probability`` runs the full nonlinear firmware loop of a
+scenario on ``samples`` robots drawn from the uncertainty box (its physical
+keys, robot.m/l/r/g; :mod:`~edubal_drake.analysis.scenario_monte_carlo`),
+the firmware built once for the nominal robot; it holds when the lower end of
+the 95 % Wilson interval of the success rate reaches ``min`` (so 0.99 needs
+about 400 clean runs). The runs go to a process pool, or to Dask with
+``--dask``.
 
 The region of attraction (``analysis.roa``) is certified for the
 continuous-time nonlinear loop (a delay-augmented gain replaced by its
@@ -101,6 +110,15 @@ class RoaSpec:
 
 
 @dc.dataclass
+class ScenarioProbabilitySpec:
+    scenario: str = "push"
+    min: float = 0.99
+    samples: int = 400
+    seed: int = 0
+    duration: typing.Optional[float] = None
+
+
+@dc.dataclass
 class Requirements:
     disk_skew: float = 0.0
     gain_margin_upper_db: typing.Optional[float] = None
@@ -114,6 +132,7 @@ class Requirements:
     min_stability_probability: typing.Optional[float] = None
     min_certified_tilt_deg: typing.Optional[float] = None
     scenarios: typing.List[str] = dc.field(default_factory=list)
+    scenario_success_probability: typing.Optional[ScenarioProbabilitySpec] = None
 
 
 @dc.dataclass
@@ -308,12 +327,36 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
             raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")
         if spec.requirements.stable_over_box and not spec.uncertainty:
             raise ParamsError("requirements.stable_over_box: needs an uncertainty list")
+        _check_scenario_probability(spec)
         if spec.requirements.stable_over_box_model not in (*MODELS, "both"):
             raise ParamsError(f"requirements.stable_over_box_model: got "
                               f"{spec.requirements.stable_over_box_model!r}, use as_run, ideal or both")
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
     return spec
+
+
+def _check_scenario_probability(spec: Spec) -> None:
+    """Ranges of ``requirements.scenario_success_probability`` (ParamsError naming the key)."""
+    import math
+
+    from .scenarios import SCENARIOS
+
+    sp = spec.requirements.scenario_success_probability
+    if sp is None:
+        return
+    key = "requirements.scenario_success_probability"
+    if sp.scenario not in SCENARIOS:
+        raise ParamsError(f"{key}.scenario: unknown {sp.scenario!r}; choose from "
+                          f"{', '.join(SCENARIOS)}")
+    if not (math.isfinite(sp.min) and 0.0 <= sp.min <= 1.0):
+        raise ParamsError(f"{key}.min: got {sp.min}; use a probability in [0, 1]")
+    if not 1 <= sp.samples <= 100_000:
+        raise ParamsError(f"{key}.samples: got {sp.samples}; use 1 .. 100000 runs")
+    if sp.seed < 0 or sp.seed > 2**63 - 1:
+        raise ParamsError(f"{key}.seed: got {sp.seed}; use 0 .. 2^63 - 1")
+    if sp.duration is not None and not (math.isfinite(sp.duration) and 0 < sp.duration <= 600):
+        raise ParamsError(f"{key}.duration: got {sp.duration}; use (0, 600] s")
 
 
 def _design(controller, params: Params):
@@ -617,6 +660,9 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
                 "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
                 time.perf_counter() - start))
 
+    if req.scenario_success_probability is not None:
+        checks.append(_scenario_probability(spec, params, executor, data))
+
     result = VerificationResult(spec, checks, data)
     if out is not None:
         nyquist = {"ideal model": ideal.broken("controller output"),
@@ -624,6 +670,34 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
         with step("verify: figures"):
             result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
     return result
+
+
+def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "Requirement":
+    """The full firmware loop of a scenario over the uncertainty box (Wilson interval)."""
+    from .analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
+
+    sp = spec.requirements.scenario_success_probability
+    start = time.perf_counter()
+    uncertain = _uncertain(spec)
+    if executor is None and sp.samples > 4:
+        with process_pool() as pool:
+            mc = scenario_monte_carlo(params, spec.controller, sp.scenario, uncertain, sp.samples,
+                                      sp.seed, executor=pool, duration=sp.duration)
+    else:
+        mc = scenario_monte_carlo(params, spec.controller, sp.scenario, uncertain, sp.samples,
+                                  sp.seed, executor=executor, duration=sp.duration)
+    lo, hi = mc.interval()
+    data["scenario_monte_carlo"] = mc.to_dict()
+    varied = ", ".join(mc.values) or "nothing (no physical key in the box)"
+    ignored = f"; not varied (not in the full loop): {', '.join(mc.ignored_keys)}" \
+        if mc.ignored_keys else ""
+    return Requirement(
+        f"success probability of scenario {sp.scenario} (full loop, Monte Carlo) [as-run firmware]",
+        f"{mc.success_probability:.4f} (95 % Wilson [{lo:.4f}, {hi:.4f}])",
+        f">= {sp.min:g} (interval's lower end)", lo >= sp.min,
+        f"nonlinear simulations of the firmware as built for the nominal robot on {mc.n} robots "
+        f"(seed {mc.seed}; varied: {varied}{ignored}); {int((~mc.passed).sum())} runs failed",
+        time.perf_counter() - start)
 
 
 def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requirement":
@@ -767,7 +841,13 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
                                            ("phase_margin_deg", "phase margin [deg]"),
                                            ("disk_margin", "disk margin"))):
             values = mc.margins[key]
-            ax.hist(values[np.isfinite(values)], bins=30)
+            values = values[np.isfinite(values)]
+            # Samples that barely differ (a narrow box) get one bar around their value.
+            spread = np.ptp(values) if values.size else 0.0
+            if values.size and spread <= 1e-9 * max(1.0, float(np.max(np.abs(values)))):
+                ax.hist(values, bins=1, range=(values[0] - 0.5, values[0] + 0.5))
+            else:
+                ax.hist(values, bins=30)
             ax.set_xlabel(label)
         axes[0].set_ylabel("samples")
         fig.suptitle(f"{name}: margins over {len(mc.margins['disk_margin'])} Monte Carlo samples",

@@ -471,21 +471,18 @@ def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | Non
     controller : DesignedController
         The controller the firmware runs (:func:`~edubal_drake.controllers.design_controller`).
     pi_gains : (kp, ki), optional
-        The wheel-speed PI gains (default: :func:`~edubal_drake.analysis.design.motor_pi_for`).
+        The wheel-speed PI gains (default: :func:`~edubal_drake.analysis.design.motor_pi_gains`).
     """
 
     from ..systems.estimators import ComplementaryFilter, KalmanTiltFilter, WheelOdometry, kalman_tilt_gain
     from ..systems.pi import WheelSpeedPi
-    from .design import motor_pi_for
+    from .design import motor_pi_gains
 
     fw, rp = params.firmware, params.robot
     h = 1.0 / fw.pi_rate_hz
     imu_h = 1.0 / params.sensors.imu_rate_hz
     n_frame = samples_per_frame(params, controller.period)
-    if pi_gains is None:
-        design = motor_pi_for(params)
-        pi_gains = (design.kp, design.ki)
-    kp, ki = pi_gains
+    kp, ki = motor_pi_gains(params) if pi_gains is None else pi_gains
     pm, Phi, Gamma = _plant_frame(params, h)
     g = rp.g
     theta_eq = rp.equilibrium_tilt

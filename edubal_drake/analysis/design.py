@@ -169,16 +169,8 @@ def design_motor_pi(motor: MotorParams, spec: PiDesignSpec,
     import control
 
     k, tau = motor.gain, motor.tau
-    sigma1 = -np.log(spec.settling_band) / spec.settling_time
+    kp, ki, sigma1, sigma2 = _placed_pi(motor, spec)
     wn = spec.natural_frequency_max
-    sigma2 = wn**2 / sigma1
-    if sigma2 <= sigma1:
-        raise ValueError("pi_design: the natural-frequency bound is below the dominant pole; "
-                         "raise natural_frequency_max or the settling time")
-    kp = ((sigma1 + sigma2) * tau - 1.0) / k
-    ki = sigma1 * sigma2 * tau / k
-    if kp <= 0:
-        raise ValueError("pi_design: the placed poles need a negative proportional gain")
     C = control.ss(control.tf([kp, ki], [1, 0]))
     G = control.ss(control.tf([k], [tau, 1]))
     T_cl = control.feedback(C * G, 1)
@@ -190,6 +182,29 @@ def design_motor_pi(motor: MotorParams, spec: PiDesignSpec,
                          natural_frequency=float(wn),
                          dc_gain=float(control.dcgain(T_cl)), fitted_gain=fit.gain, fitted_t_em=fit.tau,
                          dominant_time_constant=1.0 / sigma1)
+
+
+def _placed_pi(motor: MotorParams, spec: PiDesignSpec) -> tuple[float, float, float, float]:
+    """(kp, ki, sigma1, sigma2) of the pole placement of :func:`design_motor_pi`."""
+    k, tau = motor.gain, motor.tau
+    sigma1 = -np.log(spec.settling_band) / spec.settling_time
+    wn = spec.natural_frequency_max
+    sigma2 = wn**2 / sigma1
+    if sigma2 <= sigma1:
+        raise ValueError("pi_design: the natural-frequency bound is below the dominant pole; "
+                         "raise natural_frequency_max or the settling time")
+    kp = ((sigma1 + sigma2) * tau - 1.0) / k
+    ki = sigma1 * sigma2 * tau / k
+    if kp <= 0:
+        raise ValueError("pi_design: the placed poles need a negative proportional gain")
+    return float(kp), float(ki), float(sigma1), float(sigma2)
+
+
+def motor_pi_gains(params: Params) -> tuple[float, float]:
+    """(kp, ki) of :func:`design_motor_pi` for ``params`` (the gains only, without the
+    first-order fit of the closed loop that the full design reports)."""
+    kp, ki, _, _ = _placed_pi(params.motor, params.pi_design)
+    return kp, ki
 
 
 def motor_pi_for(params: Params) -> MotorPiDesign:
