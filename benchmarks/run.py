@@ -229,6 +229,39 @@ def bench_margins() -> None:
               f"of one point {t_ctrl * 1e3:6.1f} ms; ours per point {t_ours / (n + 1) / t_ctrl:5.2f}x it")
 
 
+def bench_scenario_monte_carlo(runs: int = 1000, scenario: str = "siso-step") -> None:
+    """Monte Carlo of the full firmware loop: ``runs`` runs of a 10 s scenario on a process pool
+    (issue 11's target: 1,000 within 5 minutes on 2 cores). Reference in the same run: the
+    numpy RK4 reduced loop for the same simulated time, on one core."""
+    import os
+
+    from edubal_drake.analysis.design import design_lqr4
+    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.analysis.robustness import Uncertain
+    from edubal_drake.analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
+    from edubal_drake.controllers import Lqr
+    from edubal_drake.params import Params
+    from edubal_drake.scenarios import get_scenario
+
+    params = Params()
+    duration = get_scenario(scenario).duration
+    K = design_lqr4(linearize_servo_plant(params)).ravel()
+    t_numpy = _best_of(lambda: _numpy_reduced_loop(params, K, np.radians([5, 0, 5, 0]), duration),
+                       repeat=2)
+    box = [Uncertain("robot.m", 0.85, 1.05), Uncertain("robot.l", 0.075, 0.095)]
+    workers = os.cpu_count() or 1
+    start = time.perf_counter()
+    with process_pool(workers) as pool:
+        result = scenario_monte_carlo(params, Lqr(type="lqr3_siso"), scenario, box, n=runs,
+                                      executor=pool)
+    wall = time.perf_counter() - start
+    per_run = wall * workers / runs
+    print(f"full-loop Monte Carlo, {runs} runs of {scenario} ({duration:.0f} s each), {workers} "
+          f"worker processes: {wall:6.1f} s wall (target 300 s): "
+          f"{'met' if wall <= 300 else 'NOT met'}; {per_run:5.3f} core-s a run = "
+          f"{per_run / t_numpy:5.2f}x the numpy reduced loop; {int(result.passed.sum())} passed")
+
+
 def bench_verify() -> None:
     """Wall time of `edubal verify` on the paper spec (issue 11's target: 15 s)."""
     import subprocess
@@ -396,6 +429,7 @@ def main() -> None:
     bench_roa()
     bench_link()
     bench_verify()
+    bench_scenario_monte_carlo()
 
 
 if __name__ == "__main__":
