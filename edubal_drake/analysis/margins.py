@@ -226,25 +226,27 @@ def _phase_scan(loop, points: int = 721, extra=()):
     def measure(phi):
         return _instability(_closed(loop, np.exp(-1j * phi)), loop.dt)
 
-    near = np.array([p for x in extra for p in (x, 2 * math.pi - x)])
+    # A real loop's stability is symmetric in +-phi: scan [0, pi], mirror the crossings.
+    near = np.array([min(x, 2 * math.pi - x) for x in extra])
     near = np.concatenate([near - 0.004, near + 0.004])
-    phis = np.unique(np.concatenate([np.linspace(0.0, 2 * math.pi, points),
-                                     near[(near > 0) & (near < 2 * math.pi)]]))
+    phis = np.unique(np.concatenate([np.linspace(0.0, math.pi, points // 2 + 1),
+                                     near[(near > 0) & (near < math.pi)]]))
     values = _instability_batch(_closed_batch(loop, np.exp(-1j * phis)), loop.dt)
     crossings = []
     for i in range(1, len(phis)):
         if (values[i - 1] < 0) != (values[i] < 0):
             a, b = phis[i - 1], phis[i]
             sa = values[i - 1] < 0
-            for _ in range(50):
+            for _ in range(44):
                 m = 0.5 * (a + b)
                 if (measure(m) < 0) == sa:
                     a = m
                 else:
                     b = m
             phi = 0.5 * (a + b)
-            crossings.append((phi, _boundary_frequency(_closed(loop, np.exp(-1j * phi)), loop.dt)))
-    return crossings
+            w = _boundary_frequency(_closed(loop, np.exp(-1j * phi)), loop.dt)
+            crossings += [(phi, w), (2 * math.pi - phi, w)]
+    return sorted(crossings)
 
 
 def _delay_line_stable(loop, d: int) -> bool:
