@@ -20,7 +20,7 @@ from .ports import (
 from .station import StationOptions, make_station
 
 __all__ = ["LOGGED_SIGNALS", "ClosedLoop", "SimulationResult", "SignalLog", "build_closed_loop",
-           "add_loop", "add_signal_log", "simulate"]
+           "add_loop", "add_signal_log", "simulate", "warm_up"]
 
 #: Signals logged in every simulation: name -> (element names).
 LOGGED_SIGNALS = {
@@ -237,6 +237,16 @@ def add_loop(builder, params: Params, controller, station_system, command_source
         builder.Connect(fw.GetOutputPort("motor_voltage"), gain.get_input_port())
         builder.Connect(gain.get_output_port(), st.GetInputPort("motor_voltage"))
     return st, fw, firmware, commands
+
+
+def warm_up(params: Params, controller=None) -> None:
+    """Run the modular station and firmware for a few milliseconds in a throwaway loop, so that
+    their compiled kernels are loaded (or compiled) before a real-time loop starts: the first
+    call of a kernel would otherwise cost that loop tens of milliseconds (or seconds)."""
+    from .controllers import Lqr
+
+    loop = build_closed_loop(params, controller or Lqr(type="lqr4"), StationOptions())
+    simulate(loop, 0.01)
 
 
 def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,

@@ -239,6 +239,9 @@ def run_emulator(params: Params, transport, config: RobotConfig | None = None,
     from pydrake.common import RandomGenerator
     from pydrake.systems.analysis import Simulator
 
+    from ..closed_loop import warm_up
+
+    warm_up(params)  # the station's compiled kernels loaded before real time
     diagram, station, link, logger = build_emulator(params, transport, config, station_options)
     gc.collect()
     gc.freeze()  # no full collections (tens of ms) in the real-time loop

@@ -42,6 +42,7 @@ class HardwareLoop:
     firmware: object
     log: object = None
     command: object = None
+    params: object = None
 
 
 def build_hardware_loop(params: Params, controller,
@@ -65,7 +66,7 @@ def build_hardware_loop(params: Params, controller,
     log = add_signal_log(builder, sources, log_period)
     diagram = builder.Build()
     diagram.set_name("edubal_hardware_loop")
-    return HardwareLoop(diagram, interface, firmware, log, cmd)
+    return HardwareLoop(diagram, interface, firmware, log, cmd, params)
 
 
 class RobotNotAnswering(RuntimeError):
@@ -83,6 +84,10 @@ def run_hardware_loop(loop: HardwareLoop, duration: float = math.inf, realtime_r
 
     from pydrake.systems.analysis import Simulator
 
+    from ..closed_loop import warm_up
+
+    if loop.params is not None:
+        warm_up(loop.params, loop.firmware.controller)  # the kernels loaded before real time
     # Real time in Python: move everything built so far out of the collector's reach, so that
     # a full collection cannot stall the loop for tens of milliseconds mid-run.
     gc.collect()
