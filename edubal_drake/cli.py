@@ -192,8 +192,8 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
 
     if args.scenario not in SCENARIOS:
         raise InputError(f"--scenario: unknown {args.scenario!r}; see edubal montecarlo --help")
-    if not 1 <= args.samples <= 1_000_000:
-        raise InputError(f"--samples: got {args.samples}; use 1 .. 1000000")
+    if not 1 <= args.samples <= 100_000:
+        raise InputError(f"--samples: got {args.samples}; use 1 .. 100000")
     if args.seed < 0:
         raise InputError(f"--seed: got {args.seed}; use a seed >= 0")
     if args.duration is not None and not (math.isfinite(args.duration) and 0 < args.duration <= 600):

@@ -183,7 +183,11 @@ def build_closed_loop(params: Params, controller,
     if fused:
         import dataclasses
 
-        if station_fusable(params, station_options) is None:
+        ratio = log_period / station_options.time_step
+        on_grid = abs(ratio - round(ratio)) < 1e-9 and ratio >= 1 - 1e-9
+        # The fused station holds the next tick's readings between ticks: logs off its tick
+        # grid would differ from the modular station's, so it is fused only on the grid.
+        if on_grid and station_fusable(params, station_options) is None:
             station_options = dataclasses.replace(station_options, fused=True)
             parts += ("station",)
         if firmware_fusable(firmware_params, controller) is None:

@@ -315,8 +315,10 @@ class RollingDynamics:
 
     Attributes
     ----------
-    system : SymbolicVectorSystem
-        Continuous state (phi, theta, phi_dot, theta_dot): the wheel angle
+    system : Diagram
+        A ``SymbolicVectorSystem`` of the parametric equations (the robot's numbers as a
+        constant input, :mod:`edubal_drake.rolling_kernel`) with one input port (the inputs
+        below) and one output port. Continuous state (phi, theta, phi_dot, theta_dot): the wheel angle
         relative to the body and the body-axis pitch (absolute). Inputs
         :data:`ROLLING_INPUTS`: the voltage-driven motor torque on the wheel
         joint [N m] (both motors; the back-EMF is the joint damping, in the
@@ -326,11 +328,11 @@ class RollingDynamics:
         state, the IMU's angular velocity in its frame [rad/s], the axle
         position and speed, and the plant's positions (x, psi, phi) for its
         geometry.
-    acceleration : SymbolicVectorSystem
+    acceleration : Diagram
         Input (state (4), the inputs above (6)), output (phi_ddot,
         theta_ddot); a feedthrough, hence a system of its own (its one state
         never moves).
-    accelerometer : SymbolicVectorSystem
+    accelerometer : Diagram
         Input (state (4), acceleration (2)), output the specific force at the
         IMU in its frame [m/s^2].
     plant : MultibodyPlant

@@ -34,11 +34,10 @@ def enabled() -> bool:
     return _state["enabled"]
 
 
-def bar(iterable: Iterable | None = None, total: int | None = None, desc: str = "",
-        unit: str = "it"):
-    """``tqdm(iterable)`` when enabled, else the iterable itself (or a do-nothing counter)."""
+def bar(iterable: Iterable, total: int | None = None, desc: str = "", unit: str = "it"):
+    """``tqdm(iterable)`` when enabled, else the iterable itself."""
     if not _state["enabled"]:
-        return iterable if iterable is not None else _Silent()
+        return iterable
     from tqdm import tqdm
 
     return tqdm(iterable, total=total, desc=desc, unit=unit, leave=False, file=sys.stderr,
@@ -57,19 +56,3 @@ def step(description: str):
               bar_format="{desc} ... {elapsed}") as status:
         yield
         status.update(1)
-
-
-class _Silent:
-    """A stand-in for a manual tqdm bar: ``update``/``close`` do nothing."""
-
-    def update(self, n: int = 1) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        pass

@@ -6,14 +6,14 @@ but with every number that differs between robots kept as a *symbol*: each
 body's mass, centre of mass and unit inertia, the actuator's rotor inertia and
 gear ratio, the joint damping, the wheel radius, gravity and the IMU position.
 :func:`generate_source` prints those expressions as plain Python functions;
-the module ``edubal_drake._rolling_generated`` is that output, compiled by
+the module ``edubal_drake.systems._rolling_equations`` is that output, compiled by
 numba once for every robot (a test regenerates it and compares).
 :func:`rolling_parameters` reads the symbols' values for one robot from its
 own numeric plant, so the URDF stays the one description of the robot.
 
 Regenerate after a change of the rolling variant's structure with::
 
-    python -m edubal_drake.rolling_kernel > edubal_drake/_rolling_generated.py
+    python -m edubal_drake.rolling_kernel > edubal_drake/systems/_rolling_equations.py
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ def _function(name: str, doc: str, arguments: list, expressions) -> str:
 
 
 def generate_source() -> str:
-    """The source of ``edubal_drake._rolling_generated`` (see the module docstring)."""
+    """The source of ``edubal_drake.systems._rolling_equations`` (see the module docstring)."""
     from pydrake.symbolic import Jacobian
 
     state, u, a, p, xidd, accel, outputs = parametric_expressions()
@@ -185,9 +185,9 @@ def generate_source() -> str:
 
 def kernels():
     """The compiled functions (``acceleration``, ``specific_force``, ``rates_and_positions``)."""
-    from . import _rolling_generated
+    from .systems import _rolling_equations
 
-    return _rolling_generated
+    return _rolling_equations
 
 
 if __name__ == "__main__":  # pragma: no cover - the generator's command line

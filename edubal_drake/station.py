@@ -105,8 +105,13 @@ def fusable(params: Params, options: StationOptions) -> str | None:
     if options.meshcat is not None:
         return "meshcat: the fused station has no geometry to draw"
     h = options.time_step
+    # Every event of the modular station and firmware on the fused station's tick grid, so
+    # the modular integrator takes the same whole steps.
     for name, period in (("sensors.imu_rate_hz", 1.0 / params.sensors.imu_rate_hz),
-                         ("battery period", _BATTERY_PERIOD)):
+                         ("firmware.pi_rate_hz", 1.0 / params.firmware.pi_rate_hz),
+                         ("battery period", _BATTERY_PERIOD),
+                         *([("disturbance period", _DISTURBANCE_PERIOD)]
+                           if options.disturbance is not None else [])):
         ratio = period / h
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
             return f"{name}: its period is not a whole number of station time steps"

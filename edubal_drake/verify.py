@@ -320,7 +320,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         if not 1 <= spec.monte_carlo.samples <= 10_000_000:
             raise ParamsError("monte_carlo.samples: use 1 .. 10000000")
         if not 0 <= spec.monte_carlo.as_run_samples <= 100_000:
-            raise ParamsError("monte_carlo.as_run_samples: use 0 .. 100000 (about 40 ms each)")
+            raise ParamsError("monte_carlo.as_run_samples: use 0 .. 100000 (a few ms each)")
         if spec.roa.samples < 1 or spec.roa.rays < 1:
             raise ParamsError("roa.samples, roa.rays: must be >= 1")
         if spec.requirements.min_stability_probability is not None and not spec.uncertainty:

@@ -1,9 +1,9 @@
 """The fused station and firmware against the modular diagrams they replace for speed.
 
 The reference is the modular loop (one Drake system per part, the rolling plant
-integrated by Drake's RK3). The fused loop must give the same trajectories: the
-stated tolerance is 1e-9 (rad, rad/s, m, V) on every logged signal, noise off,
-over the paper scenarios, other controller types and a finer time step.
+integrated by Drake's RK3). The fused loop must give the same trajectories, to the
+last bit, on every logged signal: over the paper scenarios (noise off, and with the
+sensor noise), other controller types, the chaotic backlash cycle and a finer time step.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from edubal_drake.scenarios import get_scenario
 from edubal_drake.station import StationOptions
 
 REPO = Path(__file__).resolve().parents[1]
-TOLERANCE = 1e-9
+TOLERANCE = 0.0  # bit for bit
 
 
 def _quiet(params: Params) -> Params:
@@ -52,7 +52,7 @@ def _assert_same(runs, expect_parts=("station", "firmware")):
     assert runs[True][0] == expect_parts
     diff = _max_differences(runs[False][1], runs[True][1])
     worst = max(diff, key=diff.get)
-    assert diff[worst] < TOLERANCE, f"{worst} differs by {diff[worst]:.2e}"
+    assert diff[worst] <= TOLERANCE, f"{worst} differs by {diff[worst]:.2e}"
     # The runs did something: the robot moved.
     assert np.ptp(runs[False][1].get("theta")) > 1e-3
 
@@ -68,6 +68,40 @@ def _scenario_case(name: str, duration: float):
 def test_fused_loop_reproduces_the_modular_loop_on_the_paper_scenarios(name):
     # Long enough for each scenario's event: the siso step at 1 s, the push at 1 s.
     _assert_same(_both(*_scenario_case(name, 2.5)))
+
+
+@pytest.mark.parametrize("name", ["push", "backlash"])
+def test_fused_loop_reproduces_the_modular_loop_with_sensor_noise(name):
+    """Noise on: both stations draw the same counter-based noise (sensors.ImuNoise)."""
+    params, controller, options, commands, duration = _scenario_case(name, 2.5)
+    noisy = copy_params(Params())
+    get_scenario(name).configure(noisy)
+    assert noisy.sensors.gyro_noise_std > 0
+    _assert_same(_both(noisy, controller, options, commands, duration))
+
+
+def test_rolling_body_motion_is_the_plants_kinematics():
+    """The body's pose and velocity the disturbance callable gets, against the rolling plant's
+    own forward kinematics at random states."""
+    from edubal_drake.plant import make_rolling_dynamics
+    from edubal_drake.station import rolling_body_motion
+
+    params = Params()
+    dyn = make_rolling_dynamics(params)
+    plant, context = dyn.plant, dyn.plant.CreateDefaultContext()
+    body = plant.GetBodyByName("body")
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        s = rng.normal(size=4)
+        plant.SetPositions(context, dyn.T @ s[:2])
+        plant.SetVelocities(context, dyn.T @ s[2:])
+        X, V = rolling_body_motion(s, params.robot.r)
+        np.testing.assert_allclose(X.GetAsMatrix4(),
+                                   plant.EvalBodyPoseInWorld(context, body).GetAsMatrix4(),
+                                   atol=1e-12)
+        np.testing.assert_allclose(V.get_coeffs(),
+                                   plant.EvalBodySpatialVelocityInWorld(context, body).get_coeffs(),
+                                   atol=1e-12)
 
 
 @pytest.mark.slow
@@ -131,7 +165,7 @@ def test_fused_loop_keeps_the_supervisor_reactions():
         result = runs[fused][1]
         assert result.get("fault_angle").max() == 1.0
     diff = _max_differences(runs[False][1], runs[True][1])
-    assert max(diff.values()) < TOLERANCE
+    assert max(diff.values()) <= TOLERANCE
 
 
 def test_what_cannot_be_fused_stays_modular():
@@ -153,9 +187,9 @@ def test_rolling_kernel_source_is_generated_from_the_plant():
     """The committed kernel module is what the generator prints from the symbolic plant."""
     from edubal_drake.rolling_kernel import generate_source
 
-    committed = (REPO / "edubal_drake" / "_rolling_generated.py").read_text()
-    assert generate_source() == committed, (
-        "regenerate: python -m edubal_drake.rolling_kernel > edubal_drake/_rolling_generated.py")
+    committed = (REPO / "edubal_drake" / "systems" / "_rolling_equations.py").read_text()
+    assert generate_source() == committed, ("regenerate: python -m edubal_drake.rolling_kernel > "
+                                            "edubal_drake/systems/_rolling_equations.py")
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -197,7 +231,7 @@ def test_fused_noise_is_gaussian_and_reproducible():
     channel and index order, the same for the same seed."""
     from scipy import stats
 
-    from edubal_drake.systems.fused_station import gaussian
+    from edubal_drake.systems.sensors import gaussian
 
     draws = np.array([gaussian(7, i, c) for i in range(4000) for c in range(6)])
     assert stats.kstest(draws, "norm").pvalue > 1e-3

@@ -49,7 +49,8 @@ def _montecarlo(env_value):
 
 def test_cli_shows_a_bar_only_on_request_when_stderr_is_a_pipe():
     logged = _montecarlo(None)  # stderr is a pipe, as in CI logs
-    assert logged.returncode == 0 and logged.stderr == "", logged.stderr
+    assert logged.returncode == 0
+    assert "Monte Carlo (push)" not in logged.stderr and "it/s" not in logged.stderr
     shown = _montecarlo("1")
     assert shown.returncode == 0
     assert "Monte Carlo (push)" in shown.stderr

@@ -28,13 +28,14 @@ def test_wilson_interval_matches_scipy(k, n):
 
 
 def test_each_sample_depends_only_on_the_seed_and_its_index():
-    few, many = sample_values(BOX, 5, 11), sample_values(BOX, 50, 11)
+    (few, few_noise), (many, many_noise) = sample_values(BOX, 5, 11), sample_values(BOX, 50, 11)
     assert set(few) == {"robot.m", "robot.l"}  # the servo key is not a full-loop parameter
+    np.testing.assert_array_equal(few_noise, many_noise[:5])
     for key, values in few.items():
         np.testing.assert_array_equal(values, many[key][:5])
         box = next(u for u in BOX if u.key == key)
         assert np.all((many[key] >= box.low) & (many[key] <= box.high))
-    assert not np.array_equal(sample_values(BOX, 5, 12)["robot.m"], few["robot.m"])
+    assert not np.array_equal(sample_values(BOX, 5, 12)[0]["robot.m"], few["robot.m"])
 
 
 def _short(executor=None, n=4):
@@ -63,9 +64,11 @@ def test_results_are_bit_identical_in_process_in_a_pool_and_on_dask():
             np.testing.assert_array_equal(other.values[key], serial.values[key])
 
 
-def test_the_robots_differ_and_so_do_the_runs():
-    result = _short(n=3)
-    assert len(set(result.max_tilt)) == 3
+def test_the_robots_differ_and_a_run_does_not_depend_on_how_many_there_are():
+    three, six = _short(n=3), _short(n=6)
+    assert len(set(three.max_tilt)) == 3
+    np.testing.assert_array_equal(six.max_tilt[:3], three.max_tilt)
+    np.testing.assert_array_equal(six.passed[:3], three.passed)
 
 
 def test_verify_requirement_and_its_bad_inputs(tmp_path):

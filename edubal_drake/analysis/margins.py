@@ -198,7 +198,7 @@ def _gain_margins(loop, points: int = 400, extra=()) -> tuple[float, float]:
     extra = np.log([c for c in extra if 1e-4 <= c <= 1e4 and c != 1.0])
     for sign in (1.0, -1.0):
         near = sign * extra[sign * extra > 0]
-        near = np.concatenate([near - 0.005, near + 0.005])
+        near = np.concatenate([near - 0.002, near, near + 0.002])
         logs = sign * np.unique(np.concatenate([grid, near[near > 0]]))
         unstable = _instability_batch(_closed_batch(loop, np.exp(logs[1:])), loop.dt) >= -1e-12
         if unstable.any():
@@ -228,7 +228,7 @@ def _phase_scan(loop, points: int = 721, extra=()):
 
     # A real loop's stability is symmetric in +-phi: scan [0, pi], mirror the crossings.
     near = np.array([min(x, 2 * math.pi - x) for x in extra])
-    near = np.concatenate([near - 0.004, near + 0.004])
+    near = np.concatenate([near - 0.002, near, near + 0.002])
     phis = np.unique(np.concatenate([np.linspace(0.0, math.pi, points // 2 + 1),
                                      near[(near > 0) & (near < math.pi)]]))
     values = _instability_batch(_closed_batch(loop, np.exp(-1j * phis)), loop.dt)
@@ -309,19 +309,6 @@ class _Response:
         return complex(self.at(w)[0, 0])
 
 
-def _solve_response(loop, omega: np.ndarray) -> np.ndarray:
-    n = loop.A.shape[0]
-    z = np.exp(1j * omega * loop.dt) if loop.dt else 1j * omega
-    out = np.empty((len(omega), loop.D.shape[0], loop.D.shape[0]), dtype=complex)
-    chunk = max(1, 2_000_000 // max(1, n * n))
-    for s in range(0, len(z), chunk):
-        zk = z[s:s + chunk]
-        M = zk[:, None, None] * np.eye(n)[None] - loop.A[None]
-        X = np.linalg.solve(M, np.broadcast_to(loop.B, (len(zk), *loop.B.shape)).astype(complex))
-        out[s:s + chunk] = -(loop.C[None] @ X + loop.D[None])
-    return out
-
-
 def loop_response(loop, omega: np.ndarray) -> np.ndarray:
     """L(e^(j omega dt)) (or L(j omega)) at each frequency, shape (len(omega), m, m)."""
     if loop.A.shape[0] == 0:
@@ -388,7 +375,11 @@ def _siso_crossings(f, omega: np.ndarray, values: np.ndarray) -> list:
             out.append(a if abs(fa) < abs(fb) else b)
             continue
         out.append(brentq(f, a, b, xtol=1e-13 * max(b, 1e-9), rtol=1e-15, maxiter=200))
-    out += [float(w) for w in omega[values == 0.0]]
+    # Isolated exact zeros on the grid (a function zero all along, like the response to a
+    # signal the law does not read, has no crossings).
+    zero = values == 0.0
+    isolated = zero & ~np.concatenate([[False], zero[:-1]]) & ~np.concatenate([zero[1:], [False]])
+    out += [float(w) for w in omega[isolated]]
     return out
 
 
@@ -425,6 +416,12 @@ def _siso_margins(loop, max_delay_samples: int):
     if (upper < INF and not _stable(loop, 1.0 + 0.999 * (upper - 1.0))) or (
             lower > 0 and not _stable(loop, 1.0 - 0.999 * (1.0 - lower))):
         return None  # an edge the grid missed: let the eigenvalue scan decide
+    # No edge found is a claim too: the eigenvalues at a few gains out to the scan's limits.
+    probes = ([*(np.geomspace(1.05, 1e4, 10) if upper == INF else [])]
+              + [*(np.geomspace(1e-4, 0.95, 10) if lower == 0.0 else [])])
+    if probes and np.any(_instability_batch(_closed_batch(loop, np.array(probes)), loop.dt)
+                         >= -1e-12):
+        return None
     # Phase: a rotation c = e^(-j phi) destabilizes where G = e^(j phi), |G| = 1.
     magnitude = np.log(np.maximum(np.abs(g), 1e-300))
     unit = _siso_crossings(lambda w: math.log(max(abs(response.siso(w)), 1e-300)), omega, magnitude)
@@ -437,6 +434,9 @@ def _siso_margins(loop, max_delay_samples: int):
         delay_phase = min(lags) if lags else INF
     else:
         pm, w_pm, delay_phase = INF, math.nan, INF
+        rotations = np.exp(-1j * np.radians(np.linspace(5.0, 180.0, 12)))
+        if np.any(_instability_batch(_closed_batch(loop, rotations), loop.dt) >= -1e-12):
+            return None  # no unit-gain crossing on the grid, yet a rotation destabilizes
     if not loop.dt:
         return lower, upper, pm, w_pm, delay_phase, None, response, omega, G
     # Whole samples of delay: the first lag phi / (omega dt) that the delay line reaches,
@@ -460,10 +460,13 @@ def _loci_candidates(response: _Response, G: np.ndarray) -> tuple[list, list]:
     loci = np.linalg.eigvals(G).ravel()
     loci = loci[np.isfinite(loci) & (np.abs(loci) > 1e-12)]
     real = loci[(np.abs(loci.imag) < 0.02 * np.abs(loci)) & (loci.real > 0)]
-    gains = np.exp(np.unique(np.round(np.log(1.0 / real.real), 2)))
+    logs = np.log(1.0 / real.real)
     unit = loci[np.abs(np.abs(loci) - 1.0) < 0.02]
-    phis = np.unique(np.round(np.angle(unit) % (2 * math.pi), 2))
-    return list(gains), list(phis)
+    phis = np.angle(unit) % (2 * math.pi)
+    # The exact values, one per 0.005 bin (neighbours along a locus say the same thing).
+    _, first = np.unique(np.round(logs / 0.005), return_index=True)
+    _, first_phi = np.unique(np.round(phis / 0.005), return_index=True)
+    return list(np.exp(logs[first])), list(phis[first_phi])
 
 
 def _delay_search(loop, max_delay_samples: int) -> int:
@@ -523,15 +526,11 @@ def broken_loop_margins(loop, skew: float = 0.0, max_delay_samples: int = 60) ->
         sample_period=sample_period)
 
 
-def _scanned_margins(loop, max_delay_samples: int, sample_period: float, candidates=None):
-    """Gain, phase and delay margins by scans of the closed-loop eigenvalues (any cut); with
-    ``candidates`` (:func:`_loci_candidates`) on coarser grids plus those points."""
-    if candidates is None:
-        lower, upper = _gain_margins(loop)
-        crossings = _phase_scan(loop)
-    else:
-        lower, upper = _gain_margins(loop, 100, candidates[0])
-        crossings = _phase_scan(loop, 181, candidates[1])
+def _scanned_margins(loop, max_delay_samples: int, sample_period: float, candidates):
+    """Gain, phase and delay margins by scans of the closed-loop eigenvalues (any cut), on
+    coarse grids plus the points of ``candidates`` (:func:`_loci_candidates`)."""
+    lower, upper = _gain_margins(loop, 100, candidates[0])
+    crossings = _phase_scan(loop, 181, candidates[1])
     if crossings:
         # Stability is symmetric in +-phi for a real loop: the margin is the nearest crossing.
         pm_rad, w_pm = min(((phi if phi <= math.pi else 2 * math.pi - phi), w)

@@ -59,7 +59,7 @@ class ScenarioMonteCarloResult:
         The names of the checks each run failed.
     max_tilt : array (n,)
         Largest |theta - theta_eq| of each run [rad] (the trajectories themselves stay in
-        the workers).
+        the workers; NaN for a run that failed to build or simulate).
     ignored_keys : list of str
         Uncertain keys of the box the full loop does not vary.
     """
@@ -93,15 +93,18 @@ class ScenarioMonteCarloResult:
                 "failed_checks": counts, "ignored_keys": list(self.ignored_keys)}
 
 
-def sample_values(uncertain: list[Uncertain], n: int, seed: int) -> dict:
-    """The parameters of samples 0..n-1: sample i from a generator seeded by (seed, i)."""
+def sample_values(uncertain: list[Uncertain], n: int, seed: int) -> tuple[dict, np.ndarray]:
+    """The parameters and sensor-noise seeds of samples 0..n-1: sample i from a generator
+    seeded by (seed, i) alone."""
     box = [u for u in uncertain if u.key in FULL_LOOP_KEYS]
     values = {u.key: np.empty(n) for u in box}
+    noise = np.empty(n, dtype=np.int64)
     for i in range(n):
         rng = np.random.default_rng([seed, i])
         for u in box:
             values[u.key][i] = u.sample(rng, 1)[0]
-    return values
+        noise[i] = rng.integers(0, 2**31 - 1)
+    return values, noise
 
 
 _DESIGNED: dict = {}
@@ -113,7 +116,7 @@ def _designed(controller, params: Params):
 
     if isinstance(controller, DesignedController):
         return controller
-    key = (repr(controller), repr(params))
+    key = (repr(controller), str(getattr(controller, "base_dir", "")), repr(params))
     if key not in _DESIGNED:
         _DESIGNED.clear()
         _DESIGNED[key] = design_controller(controller, params)
@@ -121,15 +124,23 @@ def _designed(controller, params: Params):
 
 
 def _run(job) -> tuple[bool, tuple, float]:
-    """One sample (a top-level function, so process pools and Dask can ship it)."""
-    from ..scenarios import run_scenario
+    """One sample (a top-level function, so process pools and Dask can ship it). A sample that
+    cannot be built or simulated (say, a sampled robot outside the physical ranges) counts as
+    failed, with the reason as its failed check."""
+    from ..scenarios import get_scenario, run_scenario
 
     scenario, params, controller, overrides, noise_seed, duration = job
-    designed = _designed(controller, params)
-    robot = copy_params(params, overrides)
-    robot.sensors.noise_seed = noise_seed
-    # The firmware as built for the nominal robot, on the sampled one.
-    run = run_scenario(scenario, robot, designed, duration=duration, firmware_params=params)
+    try:
+        nominal = copy_params(params)
+        get_scenario(scenario).configure(nominal)  # designed as run_scenario would
+        designed = _designed(controller, nominal)
+        robot = copy_params(params, overrides)
+        robot.sensors.noise_seed = noise_seed
+        # The firmware as built for the nominal robot, on the sampled one.
+        run = run_scenario(scenario, robot, designed, duration=duration, firmware_params=params)
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
+        reason = str(err).splitlines()[0] if str(err) else err.__class__.__name__
+        return False, (f"run failed: {reason}",), math.nan
     tilt = float(np.max(np.abs(run.result.get("theta") - run.params.robot.equilibrium_tilt)))
     return run.passed, tuple(c.name for c in run.checks if not c.passed), tilt
 
@@ -157,15 +168,18 @@ def scenario_monte_carlo(params: Params, controller, scenario: str, uncertain: l
     duration : float, optional
         Simulated time of each run [s] (default: the scenario's).
     """
+    from ..controllers import DesignedController
     from ..progress import bar
     from ..scenarios import get_scenario
 
     get_scenario(scenario)  # a bad name fails before any run
-    if not 1 <= n <= 1_000_000:
-        raise ValueError(f"samples: {n} runs; use 1 .. 1000000")
-    values = sample_values(uncertain, n, seed)
+    if not 1 <= n <= 100_000:
+        raise ValueError(f"samples: {n} runs; use 1 .. 100000")
+    if executor is not None and isinstance(controller, DesignedController):
+        raise ValueError("controller: pass the configuration, not a designed controller, to run "
+                         "on an executor (each worker designs it)")
+    values, noise = sample_values(uncertain, n, seed)
     ignored = sorted({u.key for u in uncertain} - set(FULL_LOOP_KEYS))
-    noise = np.random.default_rng([seed, n, 7]).integers(0, 2**31 - 1, size=n)
     jobs = [(scenario, params, controller, {k: float(v[i]) for k, v in values.items()},
              int(noise[i]), duration) for i in range(n)]
     if executor is None:

@@ -16,9 +16,9 @@ call:
 Like a :class:`~edubal_drake.systems.sampled.SampledBlock` (period: the PI
 period) its outputs at a sample instant not yet taken are computed afresh,
 so they are those of that sample, as in the modular diagram; the state counts
-the samples taken. The status output shows the supervisor state *before*
-the tick's supervisor sample, as the modular supervisor's discrete state does
-at that instant.
+the samples taken. The status output is that of the supervisor state in the
+context, as the modular supervisor's (its output is its discrete state, which
+samples after the other blocks at an instant).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ OUTPUT_SIZES = {"motor_voltage": 2, "status": 8, "estimated_state": 4, "tilt": 2
 @njit(cache=True)
 def firmware_tick(x, inputs, cells, c, sizes, A, B, C, D, pid_c, sup_c):
     """One PI tick of the firmware from block state ``x`` (layout by ``sizes``: odometry,
-    tilt filter, supervisor, controller inputs, law, delay, PI, status, tick) and
+    tilt filter, supervisor, controller inputs, law, delay, PI, tick) and
     ``inputs`` (wheel_angle 2, imu_accel 3, imu_gyro 3, cells, buttons 4, command 4)."""
     x = x.copy()
     starts = np.zeros(sizes.shape[0] + 1, dtype=np.int64)
@@ -60,8 +60,7 @@ def firmware_tick(x, inputs, cells, c, sizes, A, B, C, D, pid_c, sup_c):
     law = x[starts[4]:starts[5]]
     delay = x[starts[5]:starts[6]]
     pi = x[starts[6]:starts[7]]
-    status = x[starts[7]:starts[8]]
-    k = int(x[starts[8]])
+    k = int(x[starts[7]])
     angle = inputs[0:2]
     accel = inputs[2:5]
     gyro = inputs[5:8]
@@ -94,9 +93,8 @@ def firmware_tick(x, inputs, cells, c, sizes, A, B, C, D, pid_c, sup_c):
     u = delay[0]
     refs = np.array([u - c[_YAW] * command[3], u + c[_YAW] * command[3]])
     pi[:] = pi_step(pi, refs, wheel[3:5], enable, c[_KP], c[_KI], c[_H], c[_VLIMIT])
-    supervisor_status(sup, c[_SOFT], status)
     sup[:] = supervisor_step(sup, estimate, wheel, accel, battery, buttons, sup_c)
-    x[starts[8]] = k + 1
+    x[starts[7]] = k + 1
     return x
 
 
@@ -108,13 +106,15 @@ def untaken(x, t, h):
 
 
 @njit(cache=True)
-def firmware_outputs(x, sizes, out):
-    """The ``outputs`` port (:data:`OUTPUT_SIZES`) of block state ``x`` into ``out``."""
+def firmware_outputs(x, stored, sizes, soft_start_time, out):
+    """The ``outputs`` port (:data:`OUTPUT_SIZES`) into ``out``: the blocks' outputs of block
+    state ``x`` (the present sample's), the status of the supervisor state in ``stored`` (the
+    context's: the modular supervisor's output is its state, sampled after the other blocks)."""
     starts = np.zeros(sizes.shape[0] + 1, dtype=np.int64)
     for i in range(sizes.shape[0]):
         starts[i + 1] = starts[i] + sizes[i]
     out[0:2] = x[starts[6] + 2:starts[6] + 4]
-    out[2:10] = x[starts[7]:starts[8]]
+    supervisor_status(stored[starts[2]:starts[3]], soft_start_time, out[2:10])
     out[10:14] = x[starts[3] + 4:starts[3] + 8]
     out[14:16] = x[starts[2] - 2:starts[2]]
     out[16] = x[starts[5]]
@@ -156,19 +156,18 @@ class FusedFirmware(LeafSystem):
         :meth:`~edubal_drake.systems.supervisor.SafetySupervisor.constants`.
     cells : int
         Battery cells (size of that input).
-    initial_status : array
-        The status output before the first sample.
 
     Input port: ``inputs`` [16 + cells]. Output port: ``outputs`` [17] (:data:`OUTPUT_SIZES`).
+    The law's matrices are fixed when it is built: live gain tuning (``LtiController.set_gains``)
+    needs the modular firmware, which the hardware loop runs.
     """
 
     def __init__(self, period: float, blocks: dict, constants: np.ndarray, law: tuple,
-                 pid_constants: np.ndarray, supervisor_constants: np.ndarray, cells: int,
-                 initial_status: np.ndarray):
+                 pid_constants: np.ndarray, supervisor_constants: np.ndarray, cells: int):
         super().__init__()
         order = ("odometry", "tilt", "supervisor", "inputs", "law", "delay", "pi")
         parts = [np.asarray(blocks[name], dtype=float) for name in order]
-        parts += [np.asarray(initial_status, dtype=float), np.zeros(1)]
+        parts.append(np.zeros(1))  # the samples taken
         self._sizes = np.array([len(p) for p in parts], dtype=np.int64)
         self._h = float(period)
         self._c = np.asarray(constants, dtype=float)
@@ -203,10 +202,9 @@ class FusedFirmware(LeafSystem):
             self._tick(context, x))
 
     def _calc(self, context, output):
-        x = context.get_discrete_state(self._state).get_value()
-        if untaken(x, context.get_time(), self._h):
-            x = self._tick(context, x)
-        output.SetFromVector(firmware_outputs(x, self._sizes, self._out))
+        stored = context.get_discrete_state(self._state).get_value()
+        x = self._tick(context, stored) if untaken(stored, context.get_time(), self._h) else stored
+        output.SetFromVector(firmware_outputs(x, stored, self._sizes, self._c[_SOFT], self._out))
 
     @classmethod
     def from_blocks(cls, blocks: dict, yaw_gain: float, cells: int) -> FusedFirmware:
@@ -234,5 +232,4 @@ class FusedFirmware(LeafSystem):
         states = {"odometry": _initial(odometry), "tilt": _initial(tilt),
                   "supervisor": supervisor.initial_state(), "inputs": _initial(inputs),
                   "law": _initial(law), "delay": _initial(delay), "pi": _initial(pi)}
-        return cls(h, states, constants, matrices, pid_constants, supervisor.constants(), cells,
-                   supervisor.status(states["supervisor"]))
+        return cls(h, states, constants, matrices, pid_constants, supervisor.constants(), cells)

@@ -24,32 +24,29 @@ dynamics (continuous). What happens at a tick t_k, as in the modular diagram:
 4. the plant is integrated to t_{k+1} with U_k, and the sensor readings at
    t_{k+1} are stored as the outputs (state output ports: no Python on reads).
 
-Sensor noise comes from a counter-based generator (a hash of the seed, the
-IMU sample index and the channel), so a run is reproducible and a tick never
-depends on the ticks before it; its numbers differ from the modular station's
-``RandomSource`` (same distribution).
+Sensor noise comes from the counter-based generator of
+:class:`~edubal_drake.systems.sensors.ImuNoise` (a hash of the seed, the IMU
+sample index and the channel): the modular station draws the same numbers.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from numba import njit
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from .. import _rolling_generated as rolling
+from . import _rolling_equations as rolling
 from .battery import battery_step, cell_voltage
 from .motor import gear_current, gear_torque, gear_update
-from .sensors import quantize
+from .sensors import imu_noise, quantize
 
-__all__ = ["FusedRollingStation", "station_layout", "gaussian"]
+__all__ = ["FusedRollingStation", "station_layout"]
 
 # Internal state layout.
 _X, _HOLD, _GEAR, _AF, _NOISE, _BATT, _WRENCH, _TICK = 0, 4, 6, 12, 15, 21, 23, 28
 _N_INTERNAL = 29
 # Constants layout.
-(_DT, _Q, _BETA, _ACC_STD, _GYRO_STD, _BIAS0, _BIAS1, _BIAS2, _SEED, _IMU_EVERY, _BATT_EVERY,
+(_DT, _Q, _BETA, _ACC_STD, _GYRO_STD, _BIAS0, _BIAS1, _BIAS2, _UNUSED, _IMU_EVERY, _BATT_EVERY,
  _LIMIT) = range(12)
 
 
@@ -65,30 +62,8 @@ def station_layout(cells: int) -> dict:
 
 
 @njit(cache=True)
-def _splitmix(z):
-    z = (z + np.uint64(0x9E3779B97F4A7C15))
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
-
-
-@njit(cache=True)
-def gaussian(seed, index, channel):
-    """A standard normal number that depends only on (seed, index, channel) (Box-Muller)."""
-    key = _splitmix(np.uint64(seed) * np.uint64(0x100000001B3) + np.uint64(index) * np.uint64(16)
-                    + np.uint64(channel))
-    a = _splitmix(key)
-    b = _splitmix(a)
-    u1 = ((a >> np.uint64(11)) + np.uint64(1)) * (1.0 / 9007199254740993.0)
-    u2 = (b >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
-
-
-@njit(cache=True)
-def _draw_noise(z, imu_index, c):
-    for j in range(3):
-        z[_NOISE + j] = c[_ACC_STD] * gaussian(int(c[_SEED]), imu_index, j)
-        z[_NOISE + 3 + j] = c[_GYRO_STD] * gaussian(int(c[_SEED]), imu_index, 3 + j)
+def _draw_noise(z, imu_index, c, seed):
+    imu_noise(seed, imu_index, c[_ACC_STD], c[_GYRO_STD], z[_NOISE:_NOISE + 6])
 
 
 @njit(cache=True)
@@ -157,7 +132,7 @@ def station_outputs(z, out, p, gear_c, batt_c, c, cells):
 
 
 @njit(cache=True)
-def station_tick(state, voltage, wrench, p, gear_c, batt_c, c, cells):
+def station_tick(state, voltage, wrench, p, gear_c, batt_c, c, cells, seed):
     """Advance the station ``state`` (internal state, then the port values) in place by one
     tick with this tick's voltage command and disturbance ``wrench``."""
     z = state[:_N_INTERNAL]
@@ -182,7 +157,7 @@ def station_tick(state, voltage, wrench, p, gear_c, batt_c, c, cells):
         beta = c[_BETA]
         for j in range(3):
             z[_AF + j] = beta * z[_AF + j] + (1 - beta) * (f[j] + z[_NOISE + j])
-        _draw_noise(z, k // imu_every + 1, c)
+        _draw_noise(z, k // imu_every + 1, c, seed)
     # 3. Battery with this tick's voltage and the present current; gear with the held voltage.
     if k % int(c[_BATT_EVERY]) == 0:
         current = gear_current(gear, U_prev, w, gear_c, np.zeros(2))
@@ -225,7 +200,8 @@ class FusedRollingStation(LeafSystem):
         self._batt_c = np.asarray(battery_constants, dtype=float)
         self._cells = int(cells)
         self._c = np.array([time_step, encoder_step, accel_filter_beta, noise_std[0], noise_std[1],
-                            *gyro_bias, seed, imu_every, battery_every, voltage_limit], dtype=float)
+                            *gyro_bias, 0.0, imu_every, battery_every, voltage_limit], dtype=float)
+        self._seed = int(seed)  # an integer argument: a float would round seeds above 2^53
         self._layout = {name: slice(sl.start + _N_INTERNAL, sl.stop + _N_INTERNAL)
                         for name, sl in station_layout(cells).items()}
         size = _N_INTERNAL + sum(sl.stop - sl.start for sl in self._layout.values())
@@ -256,7 +232,7 @@ class FusedRollingStation(LeafSystem):
         z[_X:_X + 4] = [phi, theta, 0.0, 0.0]
         z[_AF:_AF + 3] = accel_filter
         z[_TICK] = 0.0
-        _draw_noise(z, 0, self._c)
+        _draw_noise(z, 0, self._c, self._seed)
         station_outputs(z, x[_N_INTERNAL:], self._p, self._gear_c, self._batt_c, self._c,
                         self._cells)
         context.SetDiscreteState(self._state, x)
@@ -264,4 +240,4 @@ class FusedRollingStation(LeafSystem):
     def _update(self, context, state):
         station_tick(state.get_mutable_vector(self._state).get_mutable_value(),
                      self._voltage.Eval(context), self._wrench.Eval(context), self._p,
-                     self._gear_c, self._batt_c, self._c, self._cells)
+                     self._gear_c, self._batt_c, self._c, self._cells, self._seed)
