@@ -243,8 +243,8 @@ class SensorParams:
     imu_rate_hz : float
         IMU sample rate [Hz].
     noise_seed : int
-        Seed of the sensor noise (``Diagram.SetRandomContext``), so a
-        simulation does not depend on what else the process built before.
+        Seed of the sensor noise (:class:`~edubal_drake.systems.sensors.ImuNoise`, a
+        counter-based generator: a run depends on the seed alone).
     accel_filter_hz : float
         Cut-off of the accelerometer's digital low-pass filter [Hz]
         (assumption; MEMS IMUs offer 5-200 Hz; 5 Hz keeps the backlash
