@@ -267,13 +267,36 @@ def _writable(flag: str, path: Path) -> None:
 
 
 def _key(args) -> bytes | None:
-    """The signing key: --key TEXT or --key-file FILE (its bytes, trailing newline stripped)."""
-    if getattr(args, "key_file", None):
+    """The signing key: ``--key-file FILE`` (its bytes, trailing newline stripped), the
+    ``EDUBAL_KEY`` environment variable, or ``--key TEXT`` (visible in the process list);
+    None when none is given. Two sources at once, or an empty key, are errors: a key that
+    silently turned signing off would leave the robot open."""
+    import os
+
+    given = [name for name, value in (("--key", getattr(args, "key", None)),
+                                      ("--key-file", getattr(args, "key_file", None)))
+             if value is not None]
+    if len(given) == 2:
+        raise InputError("--key, --key-file: give one of them (or EDUBAL_KEY), not both")
+    if getattr(args, "key_file", None) is not None:
         try:
-            return Path(args.key_file).read_bytes().rstrip(b"\r\n") or None
+            key = Path(args.key_file).read_bytes().rstrip(b"\r\n")
         except OSError as err:
             raise InputError(f"--key-file: cannot read {args.key_file} ({err.strerror})") from None
-    return args.key.encode() if getattr(args, "key", None) else None
+        if not key:
+            raise InputError(f"--key-file: {args.key_file} is empty; an empty key would turn "
+                             "signing off")
+        return key
+    if getattr(args, "key", None) is not None:
+        if not args.key:
+            raise InputError("--key: empty; an empty key would turn signing off")
+        return args.key.encode()
+    env = os.environ.get("EDUBAL_KEY")
+    if env is not None:
+        if not env:
+            raise InputError("EDUBAL_KEY: empty; unset it or give a key")
+        return env.encode()
+    return None
 
 
 def _address(text: str, flag: str):
@@ -383,10 +406,32 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if interface.watchdog_trips:
         print(f"edubal run: WATCHDOG tripped ({interface.watchdog_trips}x): motors were set to 0",
               flush=True)
+    trips = _supervisor_trips(t, signals.get("status"))
+    for line in trips:
+        print(f"edubal run: SUPERVISOR {line}", flush=True)
     if args.csv:
         write_csv(args.csv, t, signals)
         print(f"wrote {args.csv}")
-    return EXIT_FAILED if interface.watchdog_trips else EXIT_OK
+    return EXIT_FAILED if interface.watchdog_trips or trips else EXIT_OK
+
+
+def _supervisor_trips(t, status) -> list[str]:
+    """One line per fault the firmware's supervisor latched during the run (status log)."""
+    import numpy as np
+
+    from .ports import STATUS_NAMES
+
+    if status is None or not len(t):
+        return []
+    what = {"fault_angle": "angle limiter tripped: the robot fell (or tilted past the limits)",
+            "fault_slip": "slip monitor tripped: wheels slipping or the robot lifted",
+            "fault_battery": "battery cut-off", "fault_sensor": "sensor fault (a non-finite input)"}
+    lines = []
+    for name, text in what.items():
+        column = status[:, STATUS_NAMES.index(name)]
+        if np.any(column > 0.5):
+            lines.append(f"{text} at t = {t[int(np.argmax(column > 0.5))]:.2f} s")
+    return lines
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -449,7 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     def link_options(p):
         p.add_argument("--robot-id", type=int, default=1, metavar="N", help="robot id (default 1)")
-        p.add_argument("--key", metavar="TEXT", help="per-robot signing key (frames must be signed)")
+        p.add_argument("--key", metavar="TEXT", help="per-robot signing key (frames must be "
+                       "signed; shows in the process list: prefer --key-file or EDUBAL_KEY)")
         p.add_argument("--key-file", metavar="FILE", help="read the signing key from FILE")
         p.add_argument("--serial", metavar="DEVICE", help="use a serial line (COBS framing)")
         p.add_argument("--baud", type=int, default=921600, help="serial baud rate (default 921600)")
@@ -492,12 +538,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate_like_interrupt() -> None:
+    """SIGTERM (a service manager, ``kill``) handled like Ctrl-C: motors off, files written,
+    the summary printed."""
+    import signal
+    import threading
+
+    def interrupt(_signum, _frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, interrupt)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``edubal`` console script; returns the exit code."""
     from . import progress
 
     args = build_parser().parse_args(argv)
     progress.enable()  # bars on a terminal's stderr only (EDUBAL_PROGRESS=0/1 overrides)
+    _terminate_like_interrupt()
     try:
         return args.func(args)
     except InputError as err:

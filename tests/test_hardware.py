@@ -369,3 +369,68 @@ def test_balances_over_a_serial_line(tmp_path):
     assert_balanced(held[:, names.index("theta")], signals)
     stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
     assert stats["telemetry_rate_hz"] > 950 and interface.watchdog_trips == 0
+
+
+@pytest.mark.realtime
+def test_run_exits_nonzero_and_says_why_when_the_robot_falls(tmp_path):
+    """A controller that pushes the wrong way (u = +30 theta): the robot falls through the
+    emulator, the supervisor's angle limiter trips, and `edubal run` says so and exits 1."""
+    controller = tmp_path / "wrong_way.yaml"
+    controller.write_text("controller: {type: state_feedback, K: [0, 0, -30, 0]}\n")
+    proc, port = start_emulator(duration=5.0)
+    try:
+        key_env = {k: v for k, v in os.environ.items() if k != "EDUBAL_KEY"}
+        run = subprocess.run([sys.executable, "-m", "edubal_drake", "run", "--robot",
+                              f"localhost:{port}", "--controller", str(controller),
+                              "--duration", "3"], capture_output=True, text=True, cwd=REPO,
+                             timeout=120, env=key_env)
+    finally:
+        proc.communicate(timeout=60)
+    assert run.returncode == 1, run.stdout + run.stderr
+    assert "SUPERVISOR angle limiter tripped: the robot fell" in run.stdout
+
+
+def test_keys_come_from_one_source_and_are_never_empty(tmp_path, monkeypatch):
+    import argparse
+
+    from edubal_drake.cli import InputError, _key
+
+    def key(**kw):
+        return _key(argparse.Namespace(**{"key": None, "key_file": None, **kw}))
+
+    monkeypatch.delenv("EDUBAL_KEY", raising=False)
+    assert key() is None
+    good = tmp_path / "key"
+    good.write_bytes(b"lab-robot-3\n")
+    assert key(key_file=str(good)) == b"lab-robot-3"
+    monkeypatch.setenv("EDUBAL_KEY", "from-env")
+    assert key() == b"from-env"
+    empty = tmp_path / "empty"
+    empty.write_bytes(b"\n")
+    for kw, words in (({"key": "a", "key_file": str(good)}, "not both"),
+                      ({"key_file": str(empty)}, "empty"), ({"key": ""}, "empty")):
+        with pytest.raises(InputError, match=words):
+            key(**kw)
+    monkeypatch.setenv("EDUBAL_KEY", "")
+    with pytest.raises(InputError, match="EDUBAL_KEY"):
+        key()
+
+
+def test_localhost_is_an_address():
+    from edubal_drake.hardware.transport import parse_address
+
+    assert parse_address("localhost:9750") == ("127.0.0.1", 9750)
+    with pytest.raises(ValueError, match="cannot resolve"):
+        parse_address("no-such-host.invalid:9750")
+
+
+def test_sigterm_is_handled_like_ctrl_c():
+    import signal
+    import time
+
+    proc, _ = start_emulator(duration=30.0)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err  # the interrupt path, not death by the signal (-15)
+    assert "interrupted" in err

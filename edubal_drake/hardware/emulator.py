@@ -206,12 +206,20 @@ def build_emulator(params: Params, transport, config: RobotConfig | None = None,
     Returns (diagram, station, link, logger); the logger records the station's
     ``true_state`` every ``log_period`` seconds.
     """
+    import dataclasses
+
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from ..station import StationOptions, make_station
+    from ..station import StationOptions, fusable, make_station
 
-    station = make_station(params, station_options or StationOptions())
+    options = station_options or StationOptions()
+    if fusable(params, options) is None and log_period / options.time_step == round(
+            log_period / options.time_step):
+        # The fused station (the same numbers, a few microseconds a tick): headroom for the
+        # 1 ms clock on a busy machine.
+        options = dataclasses.replace(options, fused=True)
+    station = make_station(params, options)
     builder = DiagramBuilder()
     st = builder.AddNamedSystem("station", station.diagram)
     link = builder.AddNamedSystem("robot_link", RobotLink(params, transport, config, clock))

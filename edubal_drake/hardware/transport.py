@@ -25,6 +25,12 @@ def parse_address(text: str, what: str = "address") -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise ValueError(f"{what}: expected HOST:PORT (e.g. 127.0.0.1:9750), got {text!r}")
+    # A name (localhost, a robot's host name) as the IPv4 address the datagrams come from, so
+    # that replies from it are recognised.
+    try:
+        host = socket.gethostbyname(host)
+    except (OSError, UnicodeError):
+        raise ValueError(f"{what}: cannot resolve host {host!r}; give an IPv4 address") from None
     return host, int(port)
 
 
