@@ -192,6 +192,19 @@ def test_rolling_kernel_source_is_generated_from_the_plant():
                                             "edubal_drake/systems/_rolling_equations.py")
 
 
+def _other_robot(rng) -> Params:
+    """A robot with other mass, COM height, radius, gravity, IMU place, rotor and motor."""
+    params = Params()
+    params.robot.m *= rng.uniform(0.6, 1.6)
+    params.robot.l *= rng.uniform(0.5, 1.5)
+    params.robot.r *= rng.uniform(0.8, 1.3)
+    params.robot.g *= rng.uniform(0.2, 1.2)
+    params.sensors.imu_position = list(rng.uniform(-0.05, 0.1, 3))
+    params.motor.rotor_inertia *= rng.uniform(0.5, 2.0)
+    params.motor.tau *= rng.uniform(0.7, 1.3)
+    return params
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_rolling_kernel_matches_the_symbolic_plant_of_other_robots(seed):
     """The parametric kernels against Drake's evaluation of the numeric symbolic plant of a
@@ -202,13 +215,7 @@ def test_rolling_kernel_matches_the_symbolic_plant_of_other_robots(seed):
     from edubal_drake.rolling_kernel import kernels, rolling_parameters
 
     rng = np.random.default_rng(seed)
-    params = Params()
-    params.robot.m *= rng.uniform(0.6, 1.6)
-    params.robot.l *= rng.uniform(0.5, 1.5)
-    params.robot.r *= rng.uniform(0.8, 1.3)
-    params.robot.g *= rng.uniform(0.2, 1.2)
-    params.sensors.imu_position = list(rng.uniform(-0.05, 0.1, 3))
-    params.motor.rotor_inertia *= rng.uniform(0.5, 2.0)
+    params = _other_robot(rng)
     dyn = make_rolling_dynamics(params)
     p = rolling_parameters(params)
     k = kernels()
@@ -276,12 +283,7 @@ def test_generated_plant_jacobians_match_drake_linearize(seed):
     Linearize (automatic differentiation) of the simulated rolling system, other robots."""
     from edubal_drake.analysis.as_run import rolling_plant_model
 
-    rng = np.random.default_rng(seed)
-    params = Params()
-    params.robot.m *= rng.uniform(0.7, 1.4)
-    params.robot.l *= rng.uniform(0.6, 1.4)
-    params.robot.r *= rng.uniform(0.8, 1.2)
-    params.motor.tau *= rng.uniform(0.7, 1.3)
+    params = _other_robot(np.random.default_rng(seed + 10))
     fast, drake = rolling_plant_model(params), rolling_plant_model(params, method="drake")
     for name in ("A", "B", "accel_C", "accel_D", "gyro_C"):
         np.testing.assert_allclose(getattr(fast, name), getattr(drake, name), rtol=1e-9,

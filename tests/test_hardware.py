@@ -91,6 +91,10 @@ def test_balances_through_the_emulator(tmp_path, loss):
     assert loop.interface.watchdog_trips == 0
     if loss == 0:  # (with loss, the final disarm may be lost and the timeout stops it instead)
         assert "command timeouts 0" in out
+    # The robot's loop reports its period: 1 ms at the median (the simulator paces it).
+    period = re.search(r"loop period p50 ([\d.]+) ms, p99 ([\d.]+)", out)
+    assert period, out
+    assert 0.8 < float(period.group(1)) < 1.2
 
 
 def spy_on_commands(loop) -> tuple[list, list]:
