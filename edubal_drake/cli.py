@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 __all__ = ["main"]
@@ -274,10 +275,12 @@ def _key(args) -> bytes | None:
     import os
 
     given = [name for name, value in (("--key", getattr(args, "key", None)),
-                                      ("--key-file", getattr(args, "key_file", None)))
+                                      ("--key-file", getattr(args, "key_file", None)),
+                                      ("EDUBAL_KEY", os.environ.get("EDUBAL_KEY")))
              if value is not None]
-    if len(given) == 2:
-        raise InputError("--key, --key-file: give one of them (or EDUBAL_KEY), not both")
+    if len(given) > 1:
+        raise InputError(f"{', '.join(given)}: give the key one way (--key-file, EDUBAL_KEY or "
+                         "--key), not several")
     if getattr(args, "key_file", None) is not None:
         try:
             key = Path(args.key_file).read_bytes().rstrip(b"\r\n")
@@ -343,9 +346,10 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
                          voltage_limit=params.motor.voltage_limit, impairments=imp, seed=args.seed)
     import math
 
-    run_emulator(params, transport, config, duration=args.duration or math.inf,
-                 wait_for_host=args.wait if args.wait is not None else math.inf,
-                 csv_path=args.csv)
+    with _terminate_like_interrupt():
+        run_emulator(params, transport, config, duration=args.duration or math.inf,
+                     wait_for_host=args.wait if args.wait is not None else math.inf,
+                     csv_path=args.csv)
     return EXIT_OK
 
 
@@ -395,8 +399,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .hardware.run import RobotNotAnswering
 
     try:
-        t, signals = run_hardware_loop(loop, args.duration or math.inf, on_step=on_step,
-                                       connect_timeout=args.connect_timeout)
+        with _terminate_like_interrupt():
+            t, signals = run_hardware_loop(loop, args.duration or math.inf, on_step=on_step,
+                                           connect_timeout=args.connect_timeout)
     except RobotNotAnswering as err:
         raise InputError(f"{where}: {err}") from None
     stats = signals["link_stats"][-1] if len(t) else None
@@ -538,17 +543,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _terminate_like_interrupt() -> None:
-    """SIGTERM (a service manager, ``kill``) handled like Ctrl-C: motors off, files written,
-    the summary printed."""
+@contextmanager
+def _terminate_like_interrupt():
+    """While inside: SIGTERM (a service manager, ``kill``) handled like Ctrl-C, so a robot link
+    stops the same way: motors off, files written, the summary printed. The previous handler
+    comes back on exit."""
     import signal
     import threading
 
     def interrupt(_signum, _frame):
         raise KeyboardInterrupt
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, interrupt)
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -557,7 +570,6 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     progress.enable()  # bars on a terminal's stderr only (EDUBAL_PROGRESS=0/1 overrides)
-    _terminate_like_interrupt()
     try:
         return args.func(args)
     except InputError as err:

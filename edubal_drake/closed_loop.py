@@ -183,11 +183,12 @@ def build_closed_loop(params: Params, controller,
     if fused:
         import dataclasses
 
-        ratio = log_period / station_options.time_step
-        on_grid = abs(ratio - round(ratio)) < 1e-9 and ratio >= 1 - 1e-9
+        from .station import on_tick_grid
+
         # The fused station holds the next tick's readings between ticks: logs off its tick
         # grid would differ from the modular station's, so it is fused only on the grid.
-        if on_grid and station_fusable(params, station_options) is None:
+        if on_tick_grid(log_period, station_options.time_step) and station_fusable(
+                params, station_options, firmware_params, controller.period) is None:
             station_options = dataclasses.replace(station_options, fused=True)
             parts += ("station",)
         if firmware_fusable(firmware_params, controller) is None:
@@ -249,8 +250,10 @@ def warm_up(params: Params, controller=None) -> None:
     call of a kernel would otherwise cost that loop tens of milliseconds (or seconds)."""
     from .controllers import Lqr
 
-    loop = build_closed_loop(params, controller or Lqr(type="lqr4"), StationOptions())
-    simulate(loop, 0.01)
+    for fused in (False, True):  # the modular blocks' kernels and the fused ticks
+        loop = build_closed_loop(params, controller or Lqr(type="lqr4"), StationOptions(),
+                                 fused=fused)
+        simulate(loop, 0.01)
 
 
 def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,
@@ -263,8 +266,8 @@ def simulate(loop: ClosedLoop, duration: float, realtime_rate: float = 0.0,
     from pydrake.systems.analysis import Simulator
 
     context = loop.diagram.CreateDefaultContext()
-    # Seed the sensor noise explicitly: RandomSource's default seed comes from a
-    # process-wide counter, which would make a run depend on what ran before it.
+    # The sensor noise is seeded by params.sensors.noise_seed (sensors.ImuNoise); a random
+    # context still fixes anything random a user's system might add.
     loop.diagram.SetRandomContext(context, RandomGenerator(loop.station.params.sensors.noise_seed))
     loop.station.set_initial_state(context)
     simulator = Simulator(loop.diagram, context)

@@ -39,7 +39,7 @@ from .params import Params
 from .plant import render_urdf
 from .ports import BUTTON_COUNT, TRUE_STATE_NAMES, sensor_port_sizes
 
-__all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "fusable",
+__all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "fusable", "on_tick_grid",
            "rolling_body_motion", "BUTTON_COUNT", "sensor_port_sizes"]
 
 # The port layouts are named in edubal_drake.ports (re-exported here).
@@ -98,22 +98,36 @@ class StationOptions:
     fused: bool = False
 
 
-def fusable(params: Params, options: StationOptions) -> str | None:
-    """Why the station cannot be built fused, or None when it can (see ``StationOptions.fused``)."""
+def on_tick_grid(period: float, step: float) -> bool:
+    """Whether ``period`` is a whole number (>= 1) of ``step``."""
+    ratio = period / step
+    return ratio >= 1 - 1e-9 and abs(ratio - round(ratio)) <= 1e-9
+
+
+def fusable(params: Params, options: StationOptions, firmware_params: Params | None = None,
+            controller_period: float | None = None) -> str | None:
+    """Why the station cannot be built fused, or None when it can (see ``StationOptions.fused``).
+
+    ``firmware_params`` and ``controller_period``: the firmware that will run against it
+    (default: ``params``'), whose events must fall on the station's ticks too.
+    """
     if options.plant != "rolling":
         return "plant: only the rolling plant runs fused"
     if options.meshcat is not None:
         return "meshcat: the fused station has no geometry to draw"
     h = options.time_step
+    fw = firmware_params or params
     # Every event of the modular station and firmware on the fused station's tick grid, so
     # the modular integrator takes the same whole steps.
     for name, period in (("sensors.imu_rate_hz", 1.0 / params.sensors.imu_rate_hz),
-                         ("firmware.pi_rate_hz", 1.0 / params.firmware.pi_rate_hz),
+                         ("firmware.pi_rate_hz", 1.0 / fw.firmware.pi_rate_hz),
+                         ("firmware sensors.imu_rate_hz", 1.0 / fw.sensors.imu_rate_hz),
                          ("battery period", _BATTERY_PERIOD),
+                         *([("controller.rate_hz", controller_period)]
+                           if controller_period else []),
                          *([("disturbance period", _DISTURBANCE_PERIOD)]
                            if options.disturbance is not None else [])):
-        ratio = period / h
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
+        if not on_tick_grid(period, h):
             return f"{name}: its period is not a whole number of station time steps"
     return None
 

@@ -409,9 +409,12 @@ def test_keys_come_from_one_source_and_are_never_empty(tmp_path, monkeypatch):
     assert key(key_file=str(good)) == b"lab-robot-3"
     monkeypatch.setenv("EDUBAL_KEY", "from-env")
     assert key() == b"from-env"
+    with pytest.raises(InputError, match="not several"):
+        key(key_file=str(good))  # the environment and a flag at once
+    monkeypatch.delenv("EDUBAL_KEY")
     empty = tmp_path / "empty"
     empty.write_bytes(b"\n")
-    for kw, words in (({"key": "a", "key_file": str(good)}, "not both"),
+    for kw, words in (({"key": "a", "key_file": str(good)}, "not several"),
                       ({"key_file": str(empty)}, "empty"), ({"key": ""}, "empty")):
         with pytest.raises(InputError, match=words):
             key(**kw)

@@ -101,8 +101,8 @@ def test_imu_at_rest_measures_gravity_and_bias():
 
     station = make_station(params, StationOptions(plant="contact"))
     context = station.diagram.CreateDefaultContext()
-    # Seeded explicitly, as simulations are (RandomSource's default seed depends on what the
-    # process built before).
+    # A random context, as simulations set one (the IMU noise itself is seeded by
+    # params.sensors.noise_seed).
     station.diagram.SetRandomContext(context, RandomGenerator(params.sensors.noise_seed))
     station.set_initial_state(context)
     station.diagram.GetInputPort("motor_voltage").FixValue(context, [0.0, 0.0])

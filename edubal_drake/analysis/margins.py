@@ -375,11 +375,13 @@ def _siso_crossings(f, omega: np.ndarray, values: np.ndarray) -> list:
             out.append(a if abs(fa) < abs(fb) else b)
             continue
         out.append(brentq(f, a, b, xtol=1e-13 * max(b, 1e-9), rtol=1e-15, maxiter=200))
-    # Isolated exact zeros on the grid (a function zero all along, like the response to a
-    # signal the law does not read, has no crossings).
+    # Exact zeros on the grid: one point per run of them (a function that is zero all along,
+    # like the response to a signal the law does not read, has no crossings).
     zero = values == 0.0
-    isolated = zero & ~np.concatenate([[False], zero[:-1]]) & ~np.concatenate([zero[1:], [False]])
-    out += [float(w) for w in omega[isolated]]
+    if zero.any() and not zero.all():
+        edges = np.diff(np.concatenate([[0], zero.astype(int), [0]]))
+        for start, stop in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]):
+            out.append(float(omega[(start + stop - 1) // 2]))
     return out
 
 

@@ -130,10 +130,10 @@ def _run(job) -> tuple[bool, tuple, float]:
     from ..scenarios import get_scenario, run_scenario
 
     scenario, params, controller, overrides, noise_seed, duration = job
+    nominal = copy_params(params)
+    get_scenario(scenario).configure(nominal)  # designed as run_scenario would
+    designed = _designed(controller, nominal)  # a design failure is the caller's error
     try:
-        nominal = copy_params(params)
-        get_scenario(scenario).configure(nominal)  # designed as run_scenario would
-        designed = _designed(controller, nominal)
         robot = copy_params(params, overrides)
         robot.sensors.noise_seed = noise_seed
         # The firmware as built for the nominal robot, on the sampled one.

@@ -207,7 +207,7 @@ class RobotLink(LeafSystem):
         return {"period_ms_p50": float(p50), "period_ms_p99": float(p99),
                 "period_ms_p99_9": float(p999), "period_ms_max": float(periods.max()),
                 "late_ticks_over_2ms": int(np.sum(periods > 2.0)),
-                "work_ms_p99": float(np.percentile(work, 99)), "ticks": int(self._tick)}
+                "work_ms_p99": float(np.percentile(work, 99)), "ticks": int(len(periods))}
 
     def _send_telemetry(self, ev: dict, now: float, loop_us: int) -> None:
         cells = np.zeros(4)
@@ -233,11 +233,12 @@ def build_emulator(params: Params, transport, config: RobotConfig | None = None,
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from ..station import StationOptions, fusable, make_station
+    from ..station import StationOptions, fusable, make_station, on_tick_grid
 
     options = station_options or StationOptions()
-    if fusable(params, options) is None and log_period / options.time_step == round(
-            log_period / options.time_step):
+    link_period = (config or RobotConfig()).telemetry_period_us * 1e-6
+    if (fusable(params, options) is None and on_tick_grid(log_period, options.time_step)
+            and on_tick_grid(link_period, options.time_step)):
         # The fused station (the same numbers, a few microseconds a tick): headroom for the
         # 1 ms clock on a busy machine.
         options = dataclasses.replace(options, fused=True)
@@ -318,7 +319,7 @@ def run_emulator(params: Params, transport, config: RobotConfig | None = None,
         if timing:
             print("edubal emulate: loop period p50 {period_ms_p50:.3f} ms, p99 {period_ms_p99:.3f}, "
                   "p99.9 {period_ms_p99_9:.3f}, max {period_ms_max:.2f}; {late_ticks_over_2ms} "
-                  "ticks over 2 ms of {ticks}; link work p99 {work_ms_p99:.3f} ms".format(**timing),
+                  "ticks over 2 ms of the last {ticks}; link work p99 {work_ms_p99:.3f} ms".format(**timing),
                   file=out, flush=True)
     return link
 

@@ -226,13 +226,19 @@ class FusedRollingStation(LeafSystem):
 
     def set_state(self, context, phi: float, theta: float, accel_filter) -> None:
         """Put the robot at rest at (phi, theta) with the accelerometer filter at
-        ``accel_filter``, and the port values of that state (``context``: this system's)."""
+        ``accel_filter``, and the port values of that state (``context``: this system's).
+
+        Only the plant and the filter are placed, as on the modular station: the tick count,
+        the noise sample, the gear and the battery go on (an emulator holding the robot until
+        it is armed calls this every tick). Before the first tick the first noise sample is
+        drawn.
+        """
         x = context.get_discrete_state(self._state).get_value().copy()
         z = x[:_N_INTERNAL]
         z[_X:_X + 4] = [phi, theta, 0.0, 0.0]
         z[_AF:_AF + 3] = accel_filter
-        z[_TICK] = 0.0
-        _draw_noise(z, 0, self._c, self._seed)
+        if z[_TICK] == 0.0:
+            _draw_noise(z, 0, self._c, self._seed)
         station_outputs(z, x[_N_INTERNAL:], self._p, self._gear_c, self._batt_c, self._c,
                         self._cells)
         context.SetDiscreteState(self._state, x)
