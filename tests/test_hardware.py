@@ -157,34 +157,63 @@ def test_high_loss_trips_both_watchdogs():
     assert timeouts >= 1
 
 
+class _RobotRig:
+    """The emulator's robot link, driven step by step with a fake clock and a raw host socket."""
+
+    def __init__(self, timeout_ms: float = 20.0):
+        from pydrake.systems.analysis import Simulator
+
+        from edubal_drake.hardware.emulator import RobotConfig, build_emulator
+
+        self.now = [0.0]
+        self.robot_udp = UdpTransport(("127.0.0.1", 0))
+        self.host = UdpTransport(("127.0.0.1", 0), self.robot_udp.address)
+        config = RobotConfig(robot_id=3, key=KEY, command_timeout_ms=timeout_ms)
+        diagram, station, self.link, _ = build_emulator(Params(), self.robot_udp, config,
+                                                        clock=lambda: self.now[0])
+        self.simulator = Simulator(diagram)
+        station.configure_simulator(self.simulator)
+        self.context = self.simulator.get_mutable_context()
+        station.set_initial_state(self.context)
+        self.seq = [100]
+
+    def send(self, message, robot_id=3, key=KEY, seq_value=None):
+        self.seq[0] += 1
+        self.host.send(P.encode_frame(message, robot_id,
+                                      self.seq[0] if seq_value is None else seq_value, 0, key))
+
+    def step(self, dt=0.001):
+        self.now[0] += dt
+        time.sleep(0.0003)  # let loopback deliver
+        self.simulator.AdvanceTo(self.now[0])
+
+    def voltage(self):
+        return self.link.get_output_port().Eval(self.link.GetMyContextFromRoot(self.context))
+
+
+def test_arm_frames_alone_do_not_feed_the_command_timeout():
+    """Armed and driven, then the host (or a replay of it) sends only ARM(1) every ms: the
+    robot still stops and disarms one command timeout after the last MOTOR_COMMAND."""
+    rig = _RobotRig(timeout_ms=20.0)
+    rig.send(P.Arm(1))
+    rig.step()
+    for _ in range(10):
+        rig.send(P.MotorCommand((3.0, 3.0)))
+        rig.step()
+    assert rig.link.armed and rig.voltage() == pytest.approx([3.0, 3.0])
+    last_command = rig.now[0]
+    while rig.link.armed and rig.now[0] < last_command + 0.1:
+        rig.send(P.Arm(1))
+        rig.step()
+    assert not rig.link.armed and rig.voltage() == pytest.approx([0.0, 0.0])
+    assert rig.now[0] - last_command <= 0.022
+
+
 def test_robot_side_command_timeout_and_frame_rejection():
     """The emulator's robot link, driven step by step with a fake clock and a raw host socket."""
-    from pydrake.systems.analysis import Simulator
-
-    from edubal_drake.hardware.emulator import RobotConfig, build_emulator
-
-    now = [0.0]
-    robot_udp = UdpTransport(("127.0.0.1", 0))
-    host = UdpTransport(("127.0.0.1", 0), robot_udp.address)
-    config = RobotConfig(robot_id=3, key=KEY, command_timeout_ms=20.0)
-    diagram, station, link, _ = build_emulator(Params(), robot_udp, config, clock=lambda: now[0])
-    simulator = Simulator(diagram)
-    station.configure_simulator(simulator)
-    context = simulator.get_mutable_context()
-    station.set_initial_state(context)
-    seq = [100]
-
-    def send(message, robot_id=3, key=KEY, seq_value=None):
-        seq[0] += 1
-        host.send(P.encode_frame(message, robot_id, seq[0] if seq_value is None else seq_value,
-                                 0, key))
-
-    def step(dt=0.001):
-        now[0] += dt
-        time.sleep(0.0003)  # let loopback deliver
-        simulator.AdvanceTo(now[0])
-
-    voltage = lambda: link.get_output_port().Eval(link.GetMyContextFromRoot(context))  # noqa: E731
+    rig = _RobotRig(timeout_ms=20.0)
+    now, host, robot_udp, link, seq = rig.now, rig.host, rig.robot_udp, rig.link, rig.seq
+    send, step, voltage = rig.send, rig.step, rig.voltage
     send(P.Arm(1))
     step()
     for _ in range(50):

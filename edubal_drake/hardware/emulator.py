@@ -141,11 +141,15 @@ class RobotLink(LeafSystem):
                 limit = self.robot_params[3]
                 self._voltage = np.clip(np.nan_to_num(frame.message().voltage), -limit, limit)
         elif kind == P.MsgType.ARM:
-            self._armed = bool(frame.message().arm)
+            arm = bool(frame.message().arm)
+            if arm and not self._armed:
+                # Arming starts one command-timeout window; only MOTOR_COMMANDs feed it after
+                # that (repeated ARMs, a replayed one say, do not keep the motors running).
+                self._last_command = now
+            self._armed = arm
             self._timed_out = False
             if not self._armed:
                 self._voltage = np.zeros(2)
-            self._last_command = now
         elif kind == P.MsgType.HEARTBEAT:
             self._send(frame.message(), now)  # echo
         elif kind == P.MsgType.PARAM_GET:
