@@ -408,6 +408,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if stats is not None:
         print("edubal run: link: telemetry {:.0f} accepted, {:.0f} dropped, loss {:.1%}, "
               "RTT median {:.2f} ms (p95 {:.2f}), jitter {:.3f} ms, {:.0f} Hz".format(*stats[:7]))
+    if interface.timer.line():
+        print(f"edubal run: host {interface.timer.line()}", flush=True)
     if interface.watchdog_trips:
         print(f"edubal run: WATCHDOG tripped ({interface.watchdog_trips}x): motors were set to 0",
               flush=True)

@@ -421,6 +421,7 @@ def test_run_exits_nonzero_and_says_why_when_the_robot_falls(tmp_path):
         proc.communicate(timeout=60)
     assert run.returncode == 1, run.stdout + run.stderr
     assert "SUPERVISOR angle limiter tripped: the robot fell" in run.stdout
+    assert "edubal run: host loop period p50" in run.stdout  # the host loop's timing
 
 
 def test_keys_come_from_one_source_and_are_never_empty(tmp_path, monkeypatch):
@@ -470,3 +471,20 @@ def test_sigterm_is_handled_like_ctrl_c():
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err  # the interrupt path, not death by the signal (-15)
     assert "interrupted" in err
+
+
+def test_loop_timer_keeps_the_last_ticks():
+    """The ring buffer of a loop's periods: after more ticks than it holds, the last ones; the
+    period of a loop that sleeps 1 ms a tick is at least 1 ms."""
+    from edubal_drake.hardware.timing import LoopTimer
+
+    timer = LoopTimer(bits=4)
+    assert timer.summary() == {} and timer.line() == ""
+    for _ in range(40):
+        timer.begin()
+        time.sleep(0.001)
+        timer.end()
+    summary = timer.summary()
+    assert summary["ticks"] == 16
+    assert summary["period_ms_p50"] >= 1.0 and summary["work_ms_p99"] >= 1.0
+    assert timer.line().startswith("loop period p50")

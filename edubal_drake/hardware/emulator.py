@@ -97,11 +97,10 @@ class RobotLink(LeafSystem):
         self.setpoints = 0
         self.timeouts = 0
         self._loop_max_us = 0
-        # Wall-clock period of the robot's loop and the link's own work per tick, the last
-        # 2^20 ticks (about 17 minutes at 1 kHz): percentiles in the summary.
-        self._periods = np.zeros(1 << 20)
-        self._work = np.zeros(1 << 20)
-        self._last_tick = None
+        # Wall-clock period of the robot's loop and the link's own work per tick.
+        from .timing import LoopTimer
+
+        self.timer = LoopTimer()
         self._tick = 0
         self._started = None
 
@@ -171,7 +170,7 @@ class RobotLink(LeafSystem):
             self.setpoints += 1
 
     def _update(self, context, state):
-        start = time.perf_counter()
+        start = self.timer.begin()
         now = self._clock()
         if self._started is None:
             self._started = now
@@ -186,10 +185,6 @@ class RobotLink(LeafSystem):
             self._voltage = np.zeros(2)
         loop_us = int((time.perf_counter() - start) * 1e6)
         self._loop_max_us = max(self._loop_max_us, loop_us)
-        slot = self._tick & (len(self._periods) - 1)
-        self._work[slot] = loop_us * 1e-6
-        self._periods[slot] = start - self._last_tick if self._last_tick is not None else np.nan
-        self._last_tick = start
         self._tick += 1
         divider = max(1, round(self.robot_params[2] / self.config.telemetry_period_us))
         if self._tick % divider == 0:
@@ -199,19 +194,7 @@ class RobotLink(LeafSystem):
             if dest is not None:
                 self.transport.send(data, dest)
         state.get_mutable_vector(self._state).SetFromVector(self._voltage)
-
-    def loop_timing(self) -> dict:
-        """Percentiles of the loop's wall-clock period and of the link's work per tick [ms]."""
-        n = min(self._tick, len(self._periods))
-        periods = self._periods[:n][np.isfinite(self._periods[:n])] * 1e3
-        work = self._work[:n] * 1e3
-        if not len(periods):
-            return {}
-        p50, p99, p999 = np.percentile(periods, [50, 99, 99.9])
-        return {"period_ms_p50": float(p50), "period_ms_p99": float(p99),
-                "period_ms_p99_9": float(p999), "period_ms_max": float(periods.max()),
-                "late_ticks_over_2ms": int(np.sum(periods > 2.0)),
-                "work_ms_p99": float(np.percentile(work, 99)), "ticks": int(len(periods))}
+        self.timer.end()
 
     def _send_telemetry(self, ev: dict, now: float, loop_us: int) -> None:
         cells = np.zeros(4)
@@ -319,12 +302,9 @@ def run_emulator(params: Params, transport, config: RobotConfig | None = None,
               f"{link.receiver.counters.dropped or 'none'}; command timeouts {link.timeouts}; "
               f"impairments in {link.inbound.stats}, out {link.outbound.stats}",
               file=out, flush=True)
-        timing = link.loop_timing()
+        timing = link.timer.line()
         if timing:
-            print("edubal emulate: loop period p50 {period_ms_p50:.3f} ms, p99 {period_ms_p99:.3f}, "
-                  "p99.9 {period_ms_p99_9:.3f}, max {period_ms_max:.2f}; {late_ticks_over_2ms} "
-                  "ticks over 2 ms of the last {ticks}; link work p99 {work_ms_p99:.3f} ms".format(**timing),
-                  file=out, flush=True)
+            print(f"edubal emulate: {timing}", file=out, flush=True)
     return link
 
 

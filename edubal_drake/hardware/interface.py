@@ -89,6 +89,10 @@ class HardwareInterface(LeafSystem):
         self.config = config or LinkConfig()
         self.transport = transport
         self._clock = clock
+        from .timing import LoopTimer
+
+        #: Wall-clock period and work of this host loop's ticks (printed by ``edubal run``).
+        self.timer = LoopTimer()
         self._cells = params.battery.cells
         self.receiver = P.Receiver(self.config.robot_id, self.config.key,
                                    source=getattr(transport, "peer", None))
@@ -208,6 +212,13 @@ class HardwareInterface(LeafSystem):
 
     # ------------------------------------------------------------------ the periodic update
     def _update(self, context, state):
+        self.timer.begin()
+        try:
+            self._host_tick(context, state)
+        finally:
+            self.timer.end()
+
+    def _host_tick(self, context, state):
         cfg = self.config
         now = self._clock()
         x = context.get_discrete_state(self._state).get_value().copy()
