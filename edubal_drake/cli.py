@@ -189,7 +189,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     from .analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
     from .params import ParamsError
     from .scenarios import SCENARIOS
-    from .verify import _build_params, _uncertain, load_spec
+    from .verify import load_spec, spec_params, spec_uncertainty
 
     if args.scenario not in SCENARIOS:
         raise InputError(f"--scenario: unknown {args.scenario!r}; see edubal montecarlo --help")
@@ -205,7 +205,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         _writable("--json", Path(args.json))
     try:
         spec = load_spec(args.spec)
-        params, uncertain = _build_params(spec), _uncertain(spec)
+        params, uncertain = spec_params(spec), spec_uncertainty(spec)
     except ParamsError as err:
         raise InputError(str(err)) from None
     run = dict(params=params, controller=spec.controller, scenario=args.scenario,

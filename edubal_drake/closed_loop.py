@@ -183,12 +183,8 @@ def build_closed_loop(params: Params, controller,
     if fused:
         import dataclasses
 
-        from .station import on_tick_grid
-
-        # The fused station holds the next tick's readings between ticks: logs off its tick
-        # grid would differ from the modular station's, so it is fused only on the grid.
-        if on_tick_grid(log_period, station_options.time_step) and station_fusable(
-                params, station_options, firmware_params, controller.period) is None:
+        if station_fusable(params, station_options, firmware_params, controller.period,
+                           log_period) is None:
             station_options = dataclasses.replace(station_options, fused=True)
             parts += ("station",)
         if firmware_fusable(firmware_params, controller) is None:

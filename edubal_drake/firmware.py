@@ -84,21 +84,22 @@ def _blocks(params: Params, controller, pi_gains: tuple[float, float]) -> dict:
     }
 
 
-def fusable(params: Params, controller) -> str | None:
+def fusable(params: Params, controller, law=None) -> str | None:
     """Why the firmware cannot run as one fused block, or None when it can.
 
     The fused block (:class:`~edubal_drake.systems.fused_firmware.FusedFirmware`) runs LTI and
-    PID laws with the IMU and controller periods whole multiples of the PI period.
+    PID laws with the IMU and controller periods whole multiples of the PI period. ``law``:
+    the law's system when the caller has built it already.
     """
     from .systems.fused_firmware import law_of
+    from .systems.sampled import whole_multiple
 
     h = 1.0 / params.firmware.pi_rate_hz
     for name, period in (("sensors.imu_rate_hz", 1.0 / params.sensors.imu_rate_hz),
                          ("controller.rate_hz", controller.period)):
-        ratio = period / h
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
+        if not whole_multiple(period, h):
             return f"{name}: its period is not a whole number of PI periods"
-    if law_of(controller.make_law()) is None:
+    if law_of(law if law is not None else controller.make_law()) is None:
         return "controller: only LTI and PID laws run fused"
     return None
 
@@ -195,7 +196,7 @@ def _make_fused(builder, params: Params, controller, pi_gains, blocks: dict) -> 
 
     from .systems.fused_firmware import OUTPUT_SIZES, FusedFirmware
 
-    reason = fusable(params, controller)
+    reason = fusable(params, controller, blocks["controller"])
     if reason is not None:
         raise ValueError(f"fused firmware: {reason}")
     rp = params.robot

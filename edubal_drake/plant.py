@@ -477,7 +477,7 @@ def make_rolling_dynamics(params: Params) -> RollingDynamics:
     from .rolling_kernel import parametric_expressions, rolling_parameters
 
     ps, pu, pa, pp, pxidd, paccel, poutputs = parametric_expressions()
-    values = rolling_parameters(params)
+    values = rolling_parameters(params, plant)
     system = _with_parameters(SymbolicVectorSystem(
         state=ps, input=np.concatenate([pu, pp]), dynamics=np.concatenate([ps[2:], pxidd]),
         output=poutputs), len(pu), values, "rolling_dynamics")

@@ -38,11 +38,12 @@ PARAMETER_NAMES = (
 )
 
 
-def rolling_parameters(params: Params) -> np.ndarray:
-    """The parameter vector (:data:`PARAMETER_NAMES`) of ``params``' rolling plant."""
+def rolling_parameters(params: Params, plant=None) -> np.ndarray:
+    """The parameter vector (:data:`PARAMETER_NAMES`) of ``params``' rolling plant (``plant``:
+    that plant when the caller has built it already)."""
     from .plant import _rolling_plant
 
-    plant = _rolling_plant(params)
+    plant = plant or _rolling_plant(params)
     values = []
     for name in _BODIES:
         M = plant.GetBodyByName(name).default_spatial_inertia()

@@ -39,7 +39,7 @@ from .params import Params
 from .plant import render_urdf
 from .ports import BUTTON_COUNT, TRUE_STATE_NAMES, sensor_port_sizes
 
-__all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "fusable", "on_tick_grid",
+__all__ = ["TRUE_STATE_NAMES", "StationOptions", "Station", "make_station", "fusable",
            "rolling_body_motion", "BUTTON_COUNT", "sensor_port_sizes"]
 
 # The port layouts are named in edubal_drake.ports (re-exported here).
@@ -98,19 +98,18 @@ class StationOptions:
     fused: bool = False
 
 
-def on_tick_grid(period: float, step: float) -> bool:
-    """Whether ``period`` is a whole number (>= 1) of ``step``."""
-    ratio = period / step
-    return ratio >= 1 - 1e-9 and abs(ratio - round(ratio)) <= 1e-9
-
-
 def fusable(params: Params, options: StationOptions, firmware_params: Params | None = None,
-            controller_period: float | None = None) -> str | None:
+            controller_period: float | None = None,
+            log_period: float | None = None) -> str | None:
     """Why the station cannot be built fused, or None when it can (see ``StationOptions.fused``).
 
     ``firmware_params`` and ``controller_period``: the firmware that will run against it
-    (default: ``params``'), whose events must fall on the station's ticks too.
+    (default: ``params``'), whose events must fall on the station's ticks too;
+    ``log_period``: the loggers or the link that read its ports (the fused station holds the
+    next tick's readings between ticks, so reads off its tick grid would differ).
     """
+    from .systems.sampled import whole_multiple
+
     if options.plant != "rolling":
         return "plant: only the rolling plant runs fused"
     if options.meshcat is not None:
@@ -125,9 +124,10 @@ def fusable(params: Params, options: StationOptions, firmware_params: Params | N
                          ("battery period", _BATTERY_PERIOD),
                          *([("controller.rate_hz", controller_period)]
                            if controller_period else []),
+                         *([("log period", log_period)] if log_period else []),
                          *([("disturbance period", _DISTURBANCE_PERIOD)]
                            if options.disturbance is not None else [])):
-        if not on_tick_grid(period, h):
+        if not whole_multiple(period, h):
             return f"{name}: its period is not a whole number of station time steps"
     return None
 
@@ -589,8 +589,9 @@ def _make_fused_station(params: Params, options: StationOptions) -> Station:
     h = options.time_step
     imu_period = 1.0 / s.imu_rate_hz
     builder = DiagramBuilder()
+    plant = _rolling_plant(params)
     fused = builder.AddNamedSystem("fused_station", FusedRollingStation(
-        rolling_parameters(params),
+        rolling_parameters(params, plant),
         gearmotor_constants(params.motor, params.robot.wheel_inertia, h),
         battery_constants(params.battery, _BATTERY_PERIOD), params.battery.cells, h,
         2 * np.pi / s.encoder_counts_per_rev,
@@ -598,7 +599,6 @@ def _make_fused_station(params: Params, options: StationOptions) -> Station:
         (s.accel_noise_std, s.gyro_noise_std), s.gyro_bias, s.noise_seed,
         round(imu_period / h), round(_BATTERY_PERIOD / h), params.motor.voltage_limit,
         params.battery.initial_soc, 0.5 * params.motor.backlash))
-    plant = _rolling_plant(params)
     # The state output, cut into the plant state, the internal rest and every port's value.
     layout = fused.layout
     start = fused.outputs_start

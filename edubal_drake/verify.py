@@ -81,8 +81,8 @@ import yaml
 from .jsonout import strict_json
 from .params import Params, ParamsError
 
-__all__ = ["Spec", "load_spec", "run_verification", "VerificationResult", "Requirement",
-           "DEFAULT_SPEC"]
+__all__ = ["Spec", "load_spec", "spec_params", "spec_uncertainty", "run_verification",
+           "VerificationResult", "Requirement", "DEFAULT_SPEC"]
 
 
 @dc.dataclass
@@ -300,7 +300,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         margin_requirements(spec)
         base_dir = Path(path).resolve().parent if path is not None else Path.cwd()
         spec.controller = controller_from_data(controller_data, "controller", base_dir)
-        params = _build_params(spec)
+        params = spec_params(spec)
         try:
             samples_per_frame(params, spec.controller.period)
         except ValueError as err:
@@ -308,7 +308,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         # Design it now (and linearize a user's system): a controller that cannot be designed
         # or analysed is bad input, reported before any work.
         spec.designed = _design(spec.controller, params)
-        _uncertain(spec)
+        spec_uncertainty(spec)
         from .scenarios import SCENARIOS
 
         for name in spec.requirements.scenarios:
@@ -382,13 +382,15 @@ def _check_name(name: str, source: str) -> str:
     return str(name)
 
 
-def _build_params(spec: Spec) -> Params:
+def spec_params(spec: Spec) -> Params:
+    """The robot parameters of ``spec`` (its ``params`` over the paper's)."""
     from .params import params_from_yaml_text
 
     return params_from_yaml_text(yaml.safe_dump(spec.params), source="params")
 
 
-def _uncertain(spec: Spec):
+def spec_uncertainty(spec: Spec):
+    """The uncertain parameters of ``spec`` as :class:`~edubal_drake.analysis.robustness.Uncertain`."""
     from .analysis.robustness import Uncertain
 
     out = []
@@ -557,7 +559,7 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     from .analysis.as_run import as_run_model, ideal_model
     from .analysis.margins import analyse_as_run_margins, analyse_model_margins
     from .analysis.robustness import monte_carlo, worst_case
-    params = _build_params(spec)
+    params = spec_params(spec)
     req = spec.requirements
     designed = getattr(spec, "designed", None) or _design(spec.controller, params)
     law = designed.linear_law()
@@ -606,7 +608,7 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
                 bool(stable[name] and dm >= req.multiloop_disk_margin),
                 f"{name} model; D-scaled bound, phi, phi_dot, theta, theta_dot perturbed at once"))
 
-    uncertain = _uncertain(spec)
+    uncertain = spec_uncertainty(spec)
     rate = 1.0 / designed.period
     if req.stable_over_box and req.stable_over_box_model in ("ideal", "both"):
         start = time.perf_counter()
@@ -678,7 +680,7 @@ def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "
 
     sp = spec.requirements.scenario_success_probability
     start = time.perf_counter()
-    uncertain = _uncertain(spec)
+    uncertain = spec_uncertainty(spec)
     if executor is None and sp.samples > 4:
         with process_pool() as pool:
             mc = scenario_monte_carlo(params, spec.controller, sp.scenario, uncertain, sp.samples,

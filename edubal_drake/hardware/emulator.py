@@ -220,12 +220,12 @@ def build_emulator(params: Params, transport, config: RobotConfig | None = None,
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from ..station import StationOptions, fusable, make_station, on_tick_grid
+    from ..station import StationOptions, fusable, make_station
 
     options = station_options or StationOptions()
     link_period = (config or RobotConfig()).telemetry_period_us * 1e-6
-    if (fusable(params, options) is None and on_tick_grid(log_period, options.time_step)
-            and on_tick_grid(link_period, options.time_step)):
+    if (fusable(params, options, log_period=log_period) is None
+            and fusable(params, options, log_period=link_period) is None):
         # The fused station (the same numbers, a few microseconds a tick): headroom for the
         # 1 ms clock on a busy machine.
         options = dataclasses.replace(options, fused=True)

@@ -37,7 +37,13 @@ from typing import Callable
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-__all__ = ["SampledBlock"]
+__all__ = ["SampledBlock", "whole_multiple"]
+
+
+def whole_multiple(period: float, step: float) -> bool:
+    """Whether ``period`` is a whole number (>= 1) of ``step`` (to 1e-9 relative)."""
+    ratio = period / step
+    return ratio >= 1 - 1e-9 and abs(ratio - round(ratio)) <= 1e-9
 
 
 class SampledBlock(LeafSystem):
