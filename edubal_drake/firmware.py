@@ -34,7 +34,7 @@ import numpy as np
 from .params import Params
 from .ports import FIRMWARE_INPUTS, firmware_input_sizes
 
-__all__ = ["Firmware", "make_firmware", "FIRMWARE_INPUTS"]
+__all__ = ["Firmware", "make_firmware", "make_supervisor", "FIRMWARE_INPUTS"]
 
 
 @dataclass
@@ -56,7 +56,6 @@ def _blocks(params: Params, controller, pi_gains: tuple[float, float]) -> dict:
         kalman_tilt_gain,
     )
     from .systems.pi import WheelSpeedPi
-    from .systems.supervisor import SafetySupervisor
 
     fw = params.firmware
     rp = params.robot
@@ -72,16 +71,24 @@ def _blocks(params: Params, controller, pi_gains: tuple[float, float]) -> dict:
     return {
         "odometry": WheelOdometry(pi_period, fw.speed_filter_hz),
         "tilt_estimator": tilt,
-        "supervisor": SafetySupervisor(
-            params.supervisor, rp.equilibrium_tilt, rp.r, params.battery.warning_cell_voltage,
-            params.battery.cutoff_cell_voltage, pi_period, cells=params.battery.cells,
-            imu_position=tuple(params.sensors.imu_position),
-            accel_filter_hz=params.sensors.accel_filter_hz),
+        "supervisor": make_supervisor(params),
         "controller_inputs": ControllerInputs(controller.period, rp.equilibrium_tilt, rp.r),
         "controller": controller.make_law(),
         "compute_delay": ControlDelay(controller.delay_samples, controller.period),
         "wheel_speed_pi": WheelSpeedPi(kp, ki, pi_period, params.motor.voltage_limit),
     }
+
+
+def make_supervisor(params: Params):
+    """The firmware's safety supervisor as built for ``params`` (at the PI rate)."""
+    from .systems.supervisor import SafetySupervisor
+
+    rp = params.robot
+    return SafetySupervisor(
+        params.supervisor, rp.equilibrium_tilt, rp.r, params.battery.warning_cell_voltage,
+        params.battery.cutoff_cell_voltage, 1.0 / params.firmware.pi_rate_hz,
+        cells=params.battery.cells, imu_position=tuple(params.sensors.imu_position),
+        accel_filter_hz=params.sensors.accel_filter_hz)
 
 
 def fusable(params: Params, controller, law=None) -> str | None:

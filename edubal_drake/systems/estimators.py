@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 from numba import njit
+from pydrake.systems.framework import BasicVector
 
 from .sampled import SampledBlock
 
@@ -119,10 +120,18 @@ class ComplementaryFilter(_TiltFilterBase):
         # State: theta, started flag.
         super().__init__(period, np.array([theta0, 0.0]))
         self._a = time_constant / (time_constant + period)
+        # The blend a = T / (T + h) as a numeric parameter: retuned live by an on-board firmware.
+        self._blend_index = self.DeclareNumericParameter(BasicVector(np.array([self._a])))
+
+    def set_time_constant(self, context, time_constant: float) -> None:
+        """Replace the cross-over time constant T [s] in ``context`` (this system's own)."""
+        context.get_mutable_numeric_parameter(self._blend_index).SetAtIndex(
+            0, time_constant / (time_constant + self._h))
 
     def _step(self, context, x):
+        a = context.get_numeric_parameter(self._blend_index).GetAtIndex(0)
         return complementary_step(x, self._accel.Eval(context), self._gyro.Eval(context)[1],
-                                  self._h, self._a)
+                                  self._h, a)
 
 
 def kalman_tilt_gain(period: float, gyro_noise: float, bias_walk: float,

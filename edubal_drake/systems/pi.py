@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from pydrake.systems.framework import BasicVector
 
 from .sampled import SampledBlock
 
@@ -62,7 +63,19 @@ class WheelSpeedPi(SampledBlock):
         self._speed = self.DeclareVectorInputPort("wheel_speed", 2)
         self._enable = self.DeclareVectorInputPort("enable", 1)
         self.declare_sampled_output("motor_voltage", 2, lambda x: x[2:4])
+        # (kp, ki) as a numeric parameter: retuned live by an on-board firmware.
+        self._gains_index = self.DeclareNumericParameter(BasicVector(np.array([kp, ki])))
+
+    def gains(self, context) -> tuple[float, float]:
+        """(kp, ki) as set in ``context`` (this system's own)."""
+        kp, ki = context.get_numeric_parameter(self._gains_index).get_value()
+        return float(kp), float(ki)
+
+    def set_gains(self, context, kp: float, ki: float) -> None:
+        """Replace (kp, ki) in ``context`` (this system's own)."""
+        context.get_mutable_numeric_parameter(self._gains_index).SetFromVector([kp, ki])
 
     def _step(self, context, x):
+        kp, ki = context.get_numeric_parameter(self._gains_index).get_value()
         return pi_step(x, self._ref.Eval(context), self._speed.Eval(context),
-                       self._enable.Eval(context)[0], self._kp, self._ki, self._h, self._limit)
+                       self._enable.Eval(context)[0], kp, ki, self._h, self._limit)

@@ -223,6 +223,9 @@ class SafetySupervisor(LeafSystem):
             x0[_RUN_T] = params.soft_start_time  # already through the soft start
         self._state = self.DeclareDiscreteState(BasicVector(x0))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        # The constants as a numeric parameter: an on-board firmware retunes the limits live
+        # (hardware.robot_params), at a sample boundary, without rebuilding the diagram.
+        self._constants_index = self.DeclareNumericParameter(BasicVector(self._constants))
         self.DeclareVectorOutputPort("enable", 1, self._calc_enable,
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("status", len(STATUS_NAMES), self._calc_status,
@@ -253,6 +256,12 @@ class SafetySupervisor(LeafSystem):
         return supervisor_status(np.asarray(x, dtype=float), self._p.soft_start_time,
                                  np.zeros(len(STATUS_NAMES)))
 
+    def set_constants(self, context, constants) -> None:
+        """Replace the kernel constants in ``context`` (this system's own) with those of
+        another supervisor of the same layout (``other.constants()``)."""
+        context.get_mutable_numeric_parameter(self._constants_index).SetFromVector(
+            np.asarray(constants, dtype=float))
+
     def initial_state(self) -> np.ndarray:
         """The state at boot."""
         return self.CreateDefaultContext().get_discrete_state(self._state).get_value().copy()
@@ -260,9 +269,9 @@ class SafetySupervisor(LeafSystem):
     # -- Drake plumbing --------------------------------------------------------------
     def _update(self, context, state):
         x = context.get_discrete_state(self._state).get_value()
-        new = self.step(x, self._tilt.Eval(context), self._wheel.Eval(context),
-                        self._accel.Eval(context), self._cells.Eval(context),
-                        self._buttons.Eval(context))
+        c = context.get_numeric_parameter(self._constants_index).get_value()
+        new = supervisor_step(x, *(np.asarray(port.Eval(context), dtype=float) for port in (
+            self._tilt, self._wheel, self._accel, self._cells, self._buttons)), c)
         state.get_mutable_vector(self._state).SetFromVector(new)
 
     def _calc_enable(self, context, output):
