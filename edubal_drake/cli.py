@@ -340,8 +340,22 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     params = _load_params(args.params)
     if args.csv:
         _writable("--csv", Path(args.csv))
+    if args.controller and args.loop != "robot":
+        raise InputError("--controller: the robot runs no controller with --loop host (the host "
+                         "does: edubal run --loop host --controller FILE)")
+    controller = _load_controller(args.controller) if args.controller else None
+    if controller is not None:
+        from .controllers import design_controller
+
+        try:
+            design_controller(controller, params)
+        except ValueError as err:
+            raise InputError(f"--controller: {err}") from None
+    key = _key(args)
+    if not 0 <= args.robot_id <= 0xFFFF:
+        raise InputError(f"--robot-id: {args.robot_id} is not in 0 .. 65535")
     transport = _open_transport(args, "127.0.0.1:9750")
-    config = RobotConfig(robot_id=args.robot_id, key=_key(args),
+    config = RobotConfig(robot_id=args.robot_id, key=key, loop=args.loop,
                          command_timeout_ms=args.command_timeout,
                          voltage_limit=params.motor.voltage_limit, impairments=imp, seed=args.seed)
     import math
@@ -349,7 +363,7 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     with _terminate_like_interrupt():
         run_emulator(params, transport, config, duration=args.duration or math.inf,
                      wait_for_host=args.wait if args.wait is not None else math.inf,
-                     csv_path=args.csv)
+                     csv_path=args.csv, controller=controller)
     return EXIT_OK
 
 
@@ -365,17 +379,34 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise InputError(f"--duration: got {args.duration}, must be > 0 seconds")
     if not args.watchdog_ms > 0:
         raise InputError("--watchdog-ms: must be > 0")
+    if not 0 <= args.robot_id <= 0xFFFF:
+        raise InputError(f"--robot-id: {args.robot_id} is not in 0 .. 65535")
     params = _load_params(args.params)
     params.supervisor.start_armed = True
     from .controllers import Lqr
 
+    robot_loop = args.loop == "robot"
+    if robot_loop and args.controller:
+        raise InputError("--controller: with --loop robot the controller runs on the robot "
+                         "(edubal emulate --controller FILE); --loop host runs it here")
+    if not robot_loop and args.set:
+        raise InputError("--set: the firmware runs here with --loop host; its parameters are "
+                         "in --params and --controller")
+    writes = _parameter_writes(args.set or [])
     controller = _load_controller(args.controller) or Lqr(type="lqr4")
     if args.csv:
         _writable("--csv", Path(args.csv))
+    key = _key(args)
     transport = _open_transport(args, "127.0.0.1:0")
-    config = LinkConfig(robot_id=args.robot_id, key=_key(args),
-                        watchdog_periods=max(1, round(args.watchdog_ms * 1e-3 / LinkConfig.period)))
-    interface = HardwareInterface(params, transport, config)
+    period = 0.005 if robot_loop else LinkConfig.period
+    config = LinkConfig(robot_id=args.robot_id, key=key, period=period,
+                        watchdog_periods=max(1, round(args.watchdog_ms * 1e-3 / period)))
+    if robot_loop:
+        from .hardware.remote_firmware import RemoteFirmware
+
+        interface = RemoteFirmware(transport, config)
+    else:
+        interface = HardwareInterface(params, transport, config)
     controls = None
     if args.plot and not args.meshcat:
         raise InputError("--plot: needs --meshcat")
@@ -387,30 +418,59 @@ def _cmd_run(args: argparse.Namespace) -> int:
         except ValueError as err:
             raise InputError(str(err)) from None
         controls = MeshcatControls(params, plots=[p[0] for p in plots])
-    loop = build_hardware_loop(params, controller, interface,
-                               command_source=controls.source if controls else None)
+    source = controls.source if controls else None
+    if robot_loop:
+        from .hardware.run import build_remote_loop
+
+        loop = build_remote_loop(interface, command_source=source)
+    else:
+        loop = build_hardware_loop(params, controller, interface, command_source=source)
     where = args.robot or args.serial
-    print(f"edubal run: firmware diagram against {where} (robot id {args.robot_id}); "
+    what = "the robot's firmware (External mode)" if robot_loop else "firmware diagram here"
+    print(f"edubal run: {what} against {where} (robot id {args.robot_id}); "
           "Ctrl-C stops (motors off)", flush=True)
     on_step = None
     if controls is not None:
         print(f"edubal run: Meshcat at {controls.meshcat.web_url()}", flush=True)
         on_step = controls.make_on_step(loop)
-    from .hardware.run import RobotNotAnswering
+    from .hardware.host_link import RobotNotAnswering, WrongLoopMode
+
+    def on_connect(loop):
+        for spec, value in writes:
+            reply = interface.link.request_parameter(spec.id, value)
+            if reply is None:
+                raise InputError(f"--set {spec.name}: the robot did not answer")
+            if reply.result != 0:
+                from .hardware.protocol import PARAM_RESULTS
+
+                raise InputError(f"--set {spec.name}={value:g}: the robot refused it "
+                                 f"({PARAM_RESULTS.get(reply.result, reply.result)}; range "
+                                 f"{spec.low:g} .. {spec.high:g} {spec.unit}); it stays "
+                                 f"{reply.value:g}")
+            print(f"edubal run: {spec.name} = {reply.value:g} {spec.unit} (acknowledged)",
+                  flush=True)
 
     try:
         with _terminate_like_interrupt():
             t, signals = run_hardware_loop(loop, args.duration or math.inf, on_step=on_step,
-                                           connect_timeout=args.connect_timeout)
-    except RobotNotAnswering as err:
+                                           connect_timeout=args.connect_timeout,
+                                           on_connect=on_connect)
+    except (RobotNotAnswering, WrongLoopMode) as err:
         raise InputError(f"{where}: {err}") from None
     stats = signals["link_stats"][-1] if len(t) else None
     if stats is not None:
         print("edubal run: link: telemetry {:.0f} accepted, {:.0f} dropped, loss {:.1%}, "
               "RTT median {:.2f} ms (p95 {:.2f}), jitter {:.3f} ms, {:.0f} Hz".format(*stats[:7]))
     if interface.timer.line():
-        print(f"edubal run: host {interface.timer.line()}", flush=True)
-    if interface.watchdog_trips:
+        print(f"edubal run: host {interface.timer.line()} ({loop.scheduling})", flush=True)
+    if robot_loop:
+        print(f"edubal run: robot loop work max {interface.robot_work_max_us / 1e3:.3f} ms a "
+              f"tick; link lost {interface.link_losses}x, sessions "
+              f"{interface.link.endpoint.sessions_opened}", flush=True)
+        watchdog = 0
+    else:
+        watchdog = interface.watchdog_trips
+    if watchdog:
         print(f"edubal run: WATCHDOG tripped ({interface.watchdog_trips}x): motors were set to 0",
               flush=True)
     trips = _supervisor_trips(t, signals.get("status"))
@@ -419,7 +479,34 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.csv:
         write_csv(args.csv, t, signals)
         print(f"wrote {args.csv}")
-    return EXIT_FAILED if interface.watchdog_trips or trips else EXIT_OK
+    return EXIT_FAILED if watchdog or trips else EXIT_OK
+
+
+def _parameter_writes(items: list[str]) -> list:
+    """``NAME=VALUE`` strings as (ParamSpec, value), InputError naming the bad one."""
+    import math
+
+    from .hardware.robot_params import parameter, parameter_names
+
+    out = []
+    for item in items:
+        name, sep, text = item.partition("=")
+        try:
+            spec = parameter(name.strip())
+        except KeyError:
+            raise InputError(f"--set {item}: unknown parameter {name!r}; one of "
+                             f"{', '.join(parameter_names())}") from None
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not sep or not math.isfinite(value):
+            raise InputError(f"--set {item}: expected NAME=NUMBER, e.g. pi.kp=0.5")
+        if not spec.low <= value <= spec.high:
+            raise InputError(f"--set {item}: {spec.name} must be in {spec.low:g} .. "
+                             f"{spec.high:g} {spec.unit}")
+        out.append((spec, value))
+    return out
 
 
 def _supervisor_trips(t, status) -> list[str]:
@@ -510,6 +597,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
         p.add_argument("--csv", metavar="FILE", help="write a CSV log at the end")
 
+    def loop_option(p):
+        p.add_argument("--loop", choices=("robot", "host"), default="robot",
+                       help="where the firmware runs: on the robot (default; the host tunes and "
+                       "watches it) or on the host (motor commands over the link)")
+
     p = sub.add_parser("emulate", help="run the simulated robot in real time behind the protocol")
     p.add_argument("--bind", metavar="HOST:PORT", help="UDP address (default 127.0.0.1:9750; port 0"
                    " picks a free one)")
@@ -525,13 +617,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="robot-side command timeout: motors off (default 50 ms)")
     p.add_argument("--wait", type=float, metavar="S", help="give up if no host talks within S s")
     p.add_argument("--seed", type=int, default=0, help="seed of the impairments")
+    p.add_argument("--controller", metavar="FILE",
+                   help="the on-board firmware's controller YAML (--loop robot; default: the "
+                   "paper's LQR)")
+    loop_option(p)
     link_options(p)
     p.set_defaults(func=_cmd_emulate)
 
     p = sub.add_parser("run", help="run the firmware diagram against a robot or the emulator")
     p.add_argument("--robot", metavar="HOST:PORT", help="the robot's UDP address")
     p.add_argument("--bind", metavar="HOST:PORT", help="local UDP address (default 127.0.0.1:0)")
-    p.add_argument("--controller", metavar="FILE", help="controller YAML (default: paper LQR)")
+    p.add_argument("--controller", metavar="FILE",
+                   help="controller YAML for --loop host (default: paper LQR)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="write a robot parameter before arming (--loop robot; repeatable), e.g. "
+                   "pi.kp=0.5 or controller.K[2]=-40; the robot checks the range and acknowledges")
+    loop_option(p)
     p.add_argument("--watchdog-ms", type=float, default=50.0, metavar="MS",
                    help="no telemetry for MS ms: motors to 0, fault (default 50)")
     p.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",

@@ -1,4 +1,8 @@
-"""Hardware interface and emulator over loopback: balance, loss, watchdogs, rejection, serial."""
+"""The robot over loopback: both loops, External mode, attacks on the link, real time under load.
+
+Real-time tests (marker ``realtime``) keep both cores busy with two bounded load processes
+(``busy_machine``) and check at the end that the load really ran.
+"""
 
 from __future__ import annotations
 
@@ -15,20 +19,54 @@ import pytest
 
 from edubal_drake.controllers import ControllerConfig
 from edubal_drake.hardware import protocol as P
+from edubal_drake.hardware.host_link import HostLink
 from edubal_drake.hardware.interface import LINK_STATS_NAMES, HardwareInterface, LinkConfig
-from edubal_drake.hardware.run import build_hardware_loop, run_hardware_loop
+from edubal_drake.hardware.remote_firmware import RemoteFirmware
+from edubal_drake.hardware.run import build_hardware_loop, build_remote_loop, run_hardware_loop
 from edubal_drake.hardware.transport import SerialTransport, UdpTransport
 from edubal_drake.params import Params
 
 from .conftest import REPO, run_cli
 
 KEY = b"lab-robot-3"
+BURN = "import time\nend = time.monotonic() + {seconds}\nwhile time.monotonic() < end: pass\n"
+
+
+def _cpu_times() -> tuple[int, int]:
+    """(idle, total) jiffies of all CPUs since boot (/proc/stat)."""
+    values = [int(v) for v in open("/proc/stat").readline().split()[1:]]
+    return values[3] + values[4], sum(values[:8])
+
+
+@pytest.fixture
+def busy_machine():
+    """Two CPU-bound processes (one per core) for the length of the test, at most 240 s each.
+    Afterwards the proof that the machine was busy: its CPUs were idle less than 10 % of the
+    time, and each load process got at least a quarter of a core."""
+    idle0, total0 = _cpu_times()
+    procs = [subprocess.Popen([sys.executable, "-c", BURN.format(seconds=240)])
+             for _ in range(os.cpu_count() or 2)]
+    start = time.monotonic()
+    try:
+        yield procs
+        wall = time.monotonic() - start
+        idle1, total1 = _cpu_times()
+        assert (idle1 - idle0) < 0.1 * (total1 - total0), "the machine was not kept busy"
+        ticks = os.sysconf("SC_CLK_TCK")
+        for proc in procs:
+            fields = open(f"/proc/{proc.pid}/stat").read().rsplit(")", 1)[1].split()
+            cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime + stime
+            assert cpu > 0.25 * wall, f"a load process used {cpu:.1f} s of {wall:.1f} s"
+    finally:
+        for proc in procs:
+            proc.kill()
+            proc.wait()
 
 
 def start_emulator(*args: str, duration: float = 8.0):
     """``edubal emulate`` on a free loopback port; returns (process, port)."""
     proc = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--bind",
-                             "127.0.0.1:0", "--duration", str(duration), "--wait", "30", *args],
+                             "127.0.0.1:0", "--duration", str(duration), "--wait", "60", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     line = proc.stdout.readline()
     match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
@@ -37,6 +75,7 @@ def start_emulator(*args: str, duration: float = 8.0):
 
 
 def host_loop(port: int, key: bytes | None = None, watchdog_periods: int = 50):
+    """The firmware on the host (``--loop host``)."""
     params = Params()
     params.supervisor.start_armed = True
     transport = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port))
@@ -45,13 +84,17 @@ def host_loop(port: int, key: bytes | None = None, watchdog_periods: int = 50):
     return build_hardware_loop(params, ControllerConfig(type="lqr4"), interface)
 
 
+def remote_loop(port: int, key: bytes | None = None, watchdog_periods: int = 10):
+    """External mode: the firmware on the robot, this host at 200 Hz."""
+    transport = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port))
+    remote = RemoteFirmware(transport, LinkConfig(key=key, period=0.005,
+                                                  watchdog_periods=watchdog_periods))
+    return build_remote_loop(remote)
+
+
 def assert_balanced(theta: np.ndarray, signals: dict) -> None:
     """The body never reaches the supervisor's fall limits (the paper's angle limiter), the
-    firmware stays enabled, and the typical deviation from upright is small.
-
-    (A 3 deg bound on the largest deviation held in most runs, but one CI run saw a recovered
-    9 deg excursion at 10 % loss: real time on a shared 2-core VM has rare stalls.)
-    """
+    firmware stays enabled, and the typical deviation from upright is small."""
     params = Params()
     sup, eq = params.supervisor, params.robot.equilibrium_tilt
     assert np.all((theta > math.radians(sup.theta_min_deg))
@@ -65,12 +108,52 @@ def read_true_state(path):
     return rows[0], np.array(rows[1:], dtype=float)
 
 
+def robot_period(out: str) -> tuple[float, float]:
+    """The emulator's loop period p50 and p99 [ms] from its summary."""
+    match = re.search(r"loop period p50 ([\d.]+) ms, p99 ([\d.]+)", out)
+    assert match, out
+    return float(match.group(1)), float(match.group(2))
+
+
+# ---------------------------------------------------------------------------- real time
 @pytest.mark.realtime
 @pytest.mark.parametrize("loss", [0.0, 0.1])
-def test_balances_through_the_emulator(tmp_path, loss):
-    """5 s of balancing with the firmware on the host, the station behind the protocol."""
+def test_firmware_on_the_robot_balances_and_is_tuned_live(tmp_path, busy_machine, loss):
+    """External mode on a busy machine: the robot runs its firmware, the host sends setpoints,
+    writes a PI gain (acknowledged, in force) and logs the firmware's signals."""
     proc, port = start_emulator("--loss", str(loss), "--csv", str(tmp_path / "truth.csv"),
                                 "--key", KEY.decode(), duration=6.0)
+    try:
+        loop = remote_loop(port, KEY)
+
+        def write(loop):
+            reply = loop.interface.link.request_parameter(32, 0.35)  # pi.kp
+            assert reply is not None and reply.result == 0 and reply.value == pytest.approx(0.35)
+            refused = loop.interface.link.request_parameter(32, 500.0)
+            assert refused.result == 2 and refused.value == pytest.approx(0.35)
+
+        t, signals = run_hardware_loop(loop, 4.0, on_connect=write)
+    finally:
+        out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    names, truth = read_true_state(tmp_path / "truth.csv")
+    assert truth[-1, 0] > 5.9  # the robot ran its whole time
+    held = truth[truth[:, 0] <= 3.8]  # the host stops at 4 s and disarms: motors off
+    assert_balanced(held[:, names.index("theta")], signals)
+    assert np.all(signals["link_status"][:, 0] < 0.5)  # the link never went stale
+    stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
+    assert stats["telemetry_loss"] == pytest.approx(loss, abs=0.03)
+    assert "parameter writes 1;" in out
+    p50, p99 = robot_period(out)
+    assert 0.9 < p50 < 1.1 and p99 < 3.0  # the robot's 1 ms loop, on a busy machine
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("loss", [0.0, 0.1])
+def test_firmware_on_the_host_balances_through_the_emulator(tmp_path, busy_machine, loss):
+    """``--loop host``: the firmware here, the station behind the protocol, a busy machine."""
+    proc, port = start_emulator("--loop", "host", "--loss", str(loss), "--csv",
+                                str(tmp_path / "truth.csv"), "--key", KEY.decode(), duration=6.0)
     try:
         loop = host_loop(port, KEY)
         t, signals = run_hardware_loop(loop, 5.0)
@@ -82,8 +165,7 @@ def test_balances_through_the_emulator(tmp_path, loss):
     assert held[-1, 0] > 4.8
     assert_balanced(held[:, names.index("theta")], signals)
     # The link adds about two periods to the 1 kHz wheel-speed loop, which enlarges the backlash
-    # limit cycle and its drift (docs/protocol.md): the simulated loop drifts 0.04 m without
-    # delay and 0.6 m with one 5 ms sample of delay; through the link it stays under a metre.
+    # limit cycle and its drift (docs/protocol.md): it stays under a metre.
     assert np.max(np.abs(held[:, names.index("x")])) < 1.0
     stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
     assert stats["telemetry_loss"] == pytest.approx(loss, abs=0.03)  # robot -> host direction
@@ -91,10 +173,7 @@ def test_balances_through_the_emulator(tmp_path, loss):
     assert loop.interface.watchdog_trips == 0
     if loss == 0:  # (with loss, the final disarm may be lost and the timeout stops it instead)
         assert "command timeouts 0" in out
-    # The robot's loop reports its period: 1 ms at the median (the simulator paces it).
-    period = re.search(r"loop period p50 ([\d.]+) ms, p99 ([\d.]+)", out)
-    assert period, out
-    assert 0.8 < float(period.group(1)) < 1.2
+    assert 0.9 < robot_period(out)[0] < 1.1
 
 
 def spy_on_commands(loop) -> tuple[list, list]:
@@ -117,10 +196,10 @@ def spy_on_commands(loop) -> tuple[list, list]:
 
 
 @pytest.mark.realtime
-def test_cut_link_trips_the_host_watchdog_within_its_time(tmp_path):
-    """The emulator stops at 3 s (a cut link): within the watchdog time (30 ms) the host's
-    commands are zero, an ARM(0) goes out and ``status`` reports the fault; it stays latched."""
-    proc, port = start_emulator(duration=3.0)
+def test_cut_link_trips_the_host_watchdog_within_its_time(busy_machine):
+    """Host loop; the emulator stops at 3 s (a cut link): within the watchdog time (30 ms) the
+    host's commands are zero, an ARM(0) goes out and ``status`` reports the fault; it latches."""
+    proc, port = start_emulator("--loop", "host", duration=3.0)
     try:
         loop = host_loop(port, watchdog_periods=30)
         sent, arms = spy_on_commands(loop)
@@ -129,22 +208,22 @@ def test_cut_link_trips_the_host_watchdog_within_its_time(tmp_path):
         proc.communicate(timeout=60)
     status = signals["link_status"]
     tripped = np.nonzero(status[:, 0] > 0.5)[0]
-    assert tripped.size and 2.9 < t[tripped[0]] < 3.2
+    assert tripped.size and 2.9 < t[tripped[0]] < 3.3
     assert np.all(status[tripped[0]:, 0] > 0.5)  # latched
     assert loop.interface.watchdog_trips == 1
-    # the last telemetry arrived at most 30 ms + one update before the first zero command
     last_telemetry = loop.interface.last_telemetry_time
     first_zero = next(ts for ts, v in sent if ts > last_telemetry and v == (0.0, 0.0))
-    assert first_zero - last_telemetry <= 0.030 + 0.002
+    assert first_zero - last_telemetry <= 0.030 + 0.005
     assert all(v == (0.0, 0.0) for ts, v in sent if ts > first_zero)
     assert [a for ts, a in arms if ts > last_telemetry][0] == 0  # it disarms as well
 
 
 @pytest.mark.realtime
-def test_high_loss_trips_both_watchdogs():
-    """Balancing, then 97 % loss each way from 1 s on: the host's watchdog zeroes its commands,
-    and the robot's own command timeout stops the motors as well."""
-    proc, port = start_emulator("--loss", "0.97", "--impair-after", "1.0", duration=4.0)
+def test_high_loss_trips_both_watchdogs(busy_machine):
+    """Host loop, balancing, then 97 % loss each way from 1 s on: the host's watchdog zeroes its
+    commands, and the robot's own command timeout stops the motors as well."""
+    proc, port = start_emulator("--loop", "host", "--loss", "0.97", "--impair-after", "1.0",
+                                duration=4.0)
     try:
         loop = host_loop(port, watchdog_periods=30)
         t, signals = run_hardware_loop(loop, 3.0)
@@ -153,123 +232,375 @@ def test_high_loss_trips_both_watchdogs():
     assert loop.interface.watchdog_trips == 1
     tripped = np.nonzero(signals["link_status"][:, 0] > 0.5)[0]
     assert 1.0 < t[tripped[0]] < 1.5
-    timeouts = int(re.search(r"command timeouts (\d+)", out).group(1))
-    assert timeouts >= 1
+    assert int(re.search(r"command timeouts (\d+)", out).group(1)) >= 1
 
 
-class _RobotRig:
-    """The emulator's robot link, driven step by step with a fake clock and a raw host socket."""
+@pytest.mark.realtime
+def test_reordering_jitter_is_not_loss_and_the_robot_stays_up(tmp_path, busy_machine):
+    """40 +- 20 ms of one-way delay each way (20 ms + up to 40 ms, uniform): frames arrive far out
+    of order. The reorder window takes them (the v1 link called 72 % of them lost and the robot
+    fell); the robot, running its own firmware, balances; nothing is reported lost."""
+    proc, port = start_emulator("--delay", "20", "--jitter", "40", "--key", KEY.decode(),
+                                "--csv", str(tmp_path / "truth.csv"), duration=5.0)
+    try:
+        loop = remote_loop(port, KEY, watchdog_periods=40)
+        t, signals = run_hardware_loop(loop, 4.0)
+    finally:
+        out, _ = proc.communicate(timeout=60)
+    names, truth = read_true_state(tmp_path / "truth.csv")
+    held = truth[truth[:, 0] <= 3.8]  # the host stops at 4 s and disarms
+    assert_balanced(held[:, names.index("theta")], signals)
+    stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
+    assert stats["telemetry_loss"] < 0.02
+    assert 40.0 < stats["rtt_median_ms"] < 140.0  # the delay is real
+    dropped = re.search(r"dropped (.*?); sessions", out).group(1)
+    assert "stale" not in dropped  # nothing fell out of the window
 
-    def __init__(self, timeout_ms: float = 20.0):
-        from pydrake.systems.analysis import Simulator
 
-        from edubal_drake.hardware.emulator import RobotConfig, build_emulator
+FLOOD = """
+import random, socket, struct, sys, time, zlib
+port, session = int(sys.argv[1]), int(sys.argv[2])
+rng = random.Random(7)
+frames = []
+for i in range(20000):
+    if i % 2:
+        frames.append(rng.randbytes(rng.randint(1, 120)))
+    else:  # a well-formed ARM(1) of the live session, CRC recomputed, the tag guessed
+        body = (struct.pack("<HBBBHIIQH", 0xBAED, 2, 8, 1, 1, session, 10**6 + i, 0, 1)
+                + b"\\x01" + rng.randbytes(8))
+        frames.append(body + struct.pack("<I", zlib.crc32(body)))
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+start = time.monotonic()
+for i, frame in enumerate(frames):
+    sock.sendto(frame, ("127.0.0.1", port))
+    if i % 2000 == 1999:  # 20 000 in 0.1 s: 2 000 every 10 ms
+        time.sleep(max(0.0, start + 0.01 * (i + 1) / 2000 - time.monotonic()))
+print(time.monotonic() - start)
+"""
+
+
+@pytest.mark.realtime
+def test_a_flood_of_datagrams_leaves_the_robot_loop_and_the_link_alone(tmp_path, busy_machine):
+    """20 000 datagrams in 0.1 s from a process without the key (half random bytes, half
+    well-formed frames of the live session with a recomputed CRC and a guessed tag) while the
+    host runs External mode: the robot keeps its 1 ms loop, the host's telemetry never goes
+    stale (v1: gaps of 52-242 ms and a tripped watchdog), the robot balances."""
+    proc, port = start_emulator("--key", KEY.decode(), "--csv", str(tmp_path / "truth.csv"),
+                                duration=6.0)
+    attacker = []
+    try:
+        loop = remote_loop(port, KEY)
+
+        def flood(context):
+            if not attacker and context.get_time() >= 2.0:
+                session = loop.interface.link.endpoint.session.id  # sniffed from the air
+                attacker.append(subprocess.Popen([sys.executable, "-c", FLOOD, str(port),
+                                                  str(session)], stdout=subprocess.PIPE,
+                                                 text=True))
+
+        t, signals = run_hardware_loop(loop, 4.0, on_step=flood, step=0.05)
+    finally:
+        out, _ = proc.communicate(timeout=60)
+        flood_seconds = float(attacker[0].communicate(timeout=60)[0]) if attacker else math.inf
+    assert flood_seconds < 0.25
+    names, truth = read_true_state(tmp_path / "truth.csv")
+    held = truth[truth[:, 0] <= 3.8]  # the host stops at 4 s and disarms
+    assert_balanced(held[:, names.index("theta")], signals)
+    age = signals["link_status"][:, 1]
+    assert np.all(signals["link_status"][:, 0] < 0.5)  # never stale (50 ms)
+    assert np.max(age[t > 2.0]) < 0.03  # telemetry gaps during and after the flood [s]
+    p50, p99 = robot_period(out)
+    assert 0.9 < p50 < 1.1 and p99 < 3.0
+    dropped = re.search(r"dropped \{(.*?)\}; sessions", out).group(1)
+    assert "signature" in dropped and "magic" in dropped  # the flood was seen and refused
+    assert "sessions 1;" in out  # nobody else got a session
+
+
+# ---------------------------------------------------------------------------- the robot side
+class _Rig:
+    """An emulated robot ticked by hand with a fake clock, a host (HostLink) and an attacker
+    (a raw socket that records everything the host sends) on loopback."""
+
+    def __init__(self, loop: str = "host", timeout_ms: float = 20.0, key: bytes | None = KEY):
+        from edubal_drake.hardware.emulator import EmulatedRobot, RobotConfig
 
         self.now = [0.0]
+        self.clock = lambda: self.now[0]
         self.robot_udp = UdpTransport(("127.0.0.1", 0))
-        self.host = UdpTransport(("127.0.0.1", 0), self.robot_udp.address)
-        config = RobotConfig(robot_id=3, key=KEY, command_timeout_ms=timeout_ms)
-        diagram, station, self.link, _ = build_emulator(Params(), self.robot_udp, config,
-                                                        clock=lambda: self.now[0])
-        self.simulator = Simulator(diagram)
-        station.configure_simulator(self.simulator)
-        self.context = self.simulator.get_mutable_context()
-        station.set_initial_state(self.context)
-        self.seq = [100]
+        self.config = RobotConfig(robot_id=3, key=key, loop=loop, command_timeout_ms=timeout_ms)
+        params = Params()
+        params.supervisor.start_armed = True
+        self.robot = EmulatedRobot(params, self.robot_udp, self.config, clock=self.clock)
+        self.recorded: list[bytes] = []
+        self.host = self.new_host(key)
 
-    def send(self, message, robot_id=3, key=KEY, seq_value=None):
-        self.seq[0] += 1
-        self.host.send(P.encode_frame(message, robot_id,
-                                      self.seq[0] if seq_value is None else seq_value, 0, key))
+    def new_host(self, key=KEY):
+        transport = UdpTransport(("127.0.0.1", 0), self.robot_udp.address)
+        original = transport.send
 
-    def step(self, dt=0.001):
-        self.now[0] += dt
-        time.sleep(0.0003)  # let loopback deliver
-        self.simulator.AdvanceTo(self.now[0])
+        def recording(frame, address=None):
+            self.recorded.append(frame)
+            original(frame, address)
+
+        transport.send = recording
+        kind = P.MsgType.TELEMETRY if self.config.loop == "host" else P.MsgType.STATE
+        mode = P.LOOP_HOST if self.config.loop == "host" else P.LOOP_ROBOT
+        return HostLink(transport, 3, key, mode, kind, clock=self.clock)
+
+    def step(self, n: int = 1):
+        for _ in range(n):
+            self.now[0] += 0.001
+            time.sleep(0.0002)  # let loopback deliver
+            self.robot.tick()
+
+    def connect(self, host=None):
+        host = host or self.host
+        for _ in range(200):
+            host.hello(self.now[0])
+            self.step()
+            frames = host.receive(self.now[0])
+            if host.connected:
+                self.step(2)
+                host.receive(self.now[0])
+                return host
+            del frames
+        raise AssertionError("no session")
+
+    def send(self, message, host=None):
+        (host or self.host).send(message, self.now[0])
 
     def voltage(self):
-        return self.link.get_output_port().Eval(self.link.GetMyContextFromRoot(self.context))
+        return self.robot._gate.get_output_port().Eval(
+            self.robot._gate.GetMyContextFromRoot(self.robot.context))
+
+    def replay(self, frames, source=None):
+        attacker = source or UdpTransport(("127.0.0.1", 0), self.robot_udp.address)
+        for frame in frames:
+            attacker.send(frame)
+        return attacker
 
 
 def test_arm_frames_alone_do_not_feed_the_command_timeout():
-    """Armed and driven, then the host (or a replay of it) sends only ARM(1) every ms: the
-    robot still stops and disarms one command timeout after the last MOTOR_COMMAND."""
-    rig = _RobotRig(timeout_ms=20.0)
+    """Host loop, armed and driven, then only ARM(1) every ms: the robot still stops and disarms
+    one command timeout after the last MOTOR_COMMAND."""
+    rig = _Rig(timeout_ms=20.0)
+    rig.connect()
     rig.send(P.Arm(1))
     rig.step()
     for _ in range(10):
         rig.send(P.MotorCommand((3.0, 3.0)))
         rig.step()
-    assert rig.link.armed and rig.voltage() == pytest.approx([3.0, 3.0])
+    assert rig.robot.link.armed and rig.voltage() == pytest.approx([3.0, 3.0])
     last_command = rig.now[0]
-    while rig.link.armed and rig.now[0] < last_command + 0.1:
+    while rig.robot.link.armed and rig.now[0] < last_command + 0.1:
         rig.send(P.Arm(1))
         rig.step()
-    assert not rig.link.armed and rig.voltage() == pytest.approx([0.0, 0.0])
+    assert not rig.robot.link.armed and rig.voltage() == pytest.approx([0.0, 0.0])
     assert rig.now[0] - last_command <= 0.022
 
 
 def test_robot_side_command_timeout_and_frame_rejection():
-    """The emulator's robot link, driven step by step with a fake clock and a raw host socket."""
-    rig = _RobotRig(timeout_ms=20.0)
-    now, host, robot_udp, link, seq = rig.now, rig.host, rig.robot_udp, rig.link, rig.seq
-    send, step, voltage = rig.send, rig.step, rig.voltage
-    send(P.Arm(1))
-    step()
-    for _ in range(50):
-        send(P.MotorCommand((3.0, 3.0)))
-        step()
-    assert voltage() == pytest.approx([3.0, 3.0]) and link.armed
-    # rejected: foreign id, unsigned, wrong key, duplicate/old sequence, corrupted
-    send(P.MotorCommand((9.0, 9.0)), robot_id=4)
-    send(P.MotorCommand((9.0, 9.0)), key=None)
-    send(P.MotorCommand((9.0, 9.0)), key=b"wrong laptop")
-    send(P.MotorCommand((9.0, 9.0)), seq_value=seq[0] - 3)
-    bad = bytearray(P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, seq[0] + 50, 0, KEY))
-    bad[23] ^= 0x10
-    host.send(bytes(bad))
-    intruder = UdpTransport(("127.0.0.1", 0), robot_udp.address)  # another laptop, right key
-    intruder.send(P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, seq[0] + 60, 0, KEY))
-    step()
-    seq[0] += 1
-    duplicate = P.encode_frame(P.MotorCommand((3.0, 3.0)), 3, seq[0], 0, KEY)
-    host.send(duplicate)
-    host.send(duplicate)
-    step()
-    assert voltage() == pytest.approx([3.0, 3.0])
-    assert link.receiver.counters.dropped == {"robot_id": 1, "unsigned": 1, "signature": 1,
-                                              "stale": 2, "crc": 1, "source": 1}
-    last_valid = now[0]  # the time of the last accepted command (the duplicate's original)
-    # the host goes silent: after 20 ms the robot stops its motors and disarms itself
-    while link.armed and now[0] < last_valid + 0.1:
-        step()
-    assert not link.armed and voltage() == pytest.approx([0.0, 0.0])
-    assert 0.020 < now[0] - last_valid <= 0.022  # the first tick after the 20 ms timeout
-    telemetry = [P.decode_frame(d, KEY) for d, _ in host.receive()]
-    last = [f.message() for f in telemetry if f.type == P.MsgType.TELEMETRY][-1]
+    """Host loop: the rules of docs/protocol.md, each broken once."""
+    rig = _Rig(timeout_ms=20.0)
+    host = rig.connect()
+    link = rig.robot.link
+    rig.send(P.Arm(1))
+    for _ in range(100):
+        rig.send(P.MotorCommand((3.0, 3.0)))
+        rig.step()
+    assert rig.voltage() == pytest.approx([3.0, 3.0]) and link.armed
+    before = dict(link.counters.dropped)
+    s = host.endpoint.session
+    forged = [
+        P.encode_frame(P.MotorCommand((9.0, 9.0)), 4, s.id, s.seq + 1, 0, s.mac),  # robot id
+        P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, s.id, s.seq + 2, 0),  # unsigned
+        P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, s.id, s.seq + 3, 0, KEY),  # long-term key
+        P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, s.id + 1, s.seq + 4, 0, s.mac),  # session
+        P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, s.id, 1, 0, s.mac),  # far behind: stale
+        rig.recorded[-1],  # the host's last command again: a duplicate
+    ]
+    bad = bytearray(P.encode_frame(P.MotorCommand((9.0, 9.0)), 3, s.id, s.seq + 5, 0, s.mac))
+    bad[27] ^= 0x10
+    rig.replay(forged + [bytes(bad)])
+    rig.step()
+    assert rig.voltage() == pytest.approx([3.0, 3.0])
+    new = {k: v - before.get(k, 0) for k, v in link.counters.dropped.items()
+           if v != before.get(k, 0)}
+    assert new == {"robot_id": 1, "unsigned": 1, "signature": 1, "session": 1, "stale": 1,
+                   "duplicate": 1, "crc": 1}
+    last_valid = rig.now[0]
+    while link.armed and rig.now[0] < last_valid + 0.1:  # the host goes silent
+        rig.step()
+    assert not link.armed and rig.voltage() == pytest.approx([0.0, 0.0])
+    assert 0.019 < rig.now[0] - last_valid <= 0.022
+    frames = host.receive(rig.now[0])
+    last = [f.message() for f in frames if f.type == P.MsgType.TELEMETRY][-1]
     assert last.status & P.STATUS_COMMAND_TIMEOUT and not last.status & P.STATUS_ARMED
-    # commands without a new ARM are ignored
-    send(P.MotorCommand((3.0, 3.0)))
-    step()
-    assert voltage() == pytest.approx([0.0, 0.0])
-    # live parameters: set, get, reject out of range
-    send(P.ParamSet(1, 80.0))
-    send(P.ParamSet(3, 50.0))
-    send(P.ParamGet(1))
-    step()
-    step()
-    replies = [f.message() for f in (P.decode_frame(d, KEY) for d, _ in host.receive())
-               if f.type == P.MsgType.PARAM_VALUE]
-    assert replies == [P.ParamValue(1, 80.0, 1), P.ParamValue(3, 12.0, 0), P.ParamValue(1, 80.0, 1)]
-    # the telemetry period: 5 ms means one telemetry frame every fifth 1 ms update
-    send(P.ParamSet(2, 5000.0))
-    send(P.ParamSet(2, 700.0))  # faster than the link's update: rejected
-    step()
-    host.receive()
-    for _ in range(40):
-        step()
-    frames = [P.decode_frame(d, KEY) for d, _ in host.receive()]
+    rig.send(P.MotorCommand((3.0, 3.0)))  # commands without a new ARM are ignored
+    rig.step()
+    assert rig.voltage() == pytest.approx([0.0, 0.0])
+    # the telemetry period: 5 ms means one telemetry frame every fifth tick
+    reply = host.request_parameter(2, 5000.0, sleep=lambda _: rig.step())
+    assert reply.result == 0
+    host.receive(rig.now[0])
+    rig.step(40)
+    frames = host.receive(rig.now[0])
     assert sum(f.type == P.MsgType.TELEMETRY for f in frames) == 8
+
+
+def test_replay_after_host_silence_does_not_rearm_or_drive():
+    """v1 finding: after 1.2 s of host silence, recorded ARM(1) and motor commands re-armed the
+    robot and drove it. Now every recorded frame is a duplicate or stale in its session."""
+    rig = _Rig(timeout_ms=20.0)
+    rig.connect()
+    rig.send(P.Arm(1))
+    for _ in range(30):
+        rig.send(P.MotorCommand((4.0, 4.0)))
+        rig.step()
+    assert rig.voltage() == pytest.approx([4.0, 4.0])
+    recorded = list(rig.recorded)
+    rig.step(1200)  # 1.2 s of silence: the robot timed out and disarmed
+    assert not rig.robot.link.armed
+    accepted = rig.robot.link.counters.accepted
+    for chunk in range(0, len(recorded), 10):  # replayed as they were sent
+        rig.replay(recorded[chunk:chunk + 10])
+        rig.step()
+        assert rig.voltage() == pytest.approx([0.0, 0.0]) and not rig.robot.link.armed
+    assert rig.robot.link.counters.accepted == accepted  # not one frame
+
+
+def test_replay_after_a_robot_restart_neither_arms_nor_locks_out_the_host():
+    """v1 finding: frames of the previous session armed a restarted robot and locked it onto
+    the attacker's address. Now they belong to another session; the real host connects."""
+    from edubal_drake.hardware.emulator import EmulatedRobot
+
+    rig = _Rig(timeout_ms=50.0)
+    rig.connect()
+    rig.send(P.Arm(1))
+    for _ in range(20):
+        rig.send(P.MotorCommand((2.0, 2.0)))
+        rig.step()
+    recorded = list(rig.recorded)
+    # the robot restarts on the same address
+    address = rig.robot_udp.address
+    rig.robot_udp.close()
+    rig.robot_udp = UdpTransport(address)
+    params = Params()
+    params.supervisor.start_armed = True
+    rig.robot = EmulatedRobot(params, rig.robot_udp, rig.config, clock=rig.clock)
+    attacker = rig.replay(recorded)
+    rig.step(5)
+    link = rig.robot.link
+    assert not link.armed and link.host is None
+    assert rig.voltage() == pytest.approx([0.0, 0.0])
+    # the recorded HELLO got a WELCOME (to the attacker), which nobody can complete
+    assert len([d for d, _ in attacker.receive()]) <= 1
+    # the real host notices the silence and opens a new session
+    host = rig.new_host()
+    rig.connect(host)
+    assert link.host == host.transport.address and link.endpoint.sessions_confirmed == 1
+    host.send(P.Arm(1), rig.now[0])
+    host.send(P.MotorCommand((1.0, 1.0)), rig.now[0])
+    rig.step()
+    assert link.armed and rig.voltage() == pytest.approx([1.0, 1.0])
+
+
+def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot():
+    """v1: the source lock never expired. Now a host with the key re-connects from any address
+    and the session (and the telemetry) moves to it; without the key, no session."""
+    rig = _Rig(loop="robot")
+    rig.connect()
+    rig.send(P.Arm(1))
+    rig.step(5)
+    assert rig.robot.link.armed
+    # the first laptop crashes; a second one with the key connects from another port
+    second = rig.new_host()
+    rig.connect(second)
+    assert rig.robot.link.host == second.transport.address
+    rig.step(3)
+    assert any(f.type == P.MsgType.STATE for f in second.receive(rig.now[0]))
+    stranger = rig.new_host(key=b"guessed key")
+    for _ in range(20):
+        stranger.hello(rig.now[0], force=True)
+        rig.step()
+        stranger.receive(rig.now[0])
+    assert not stranger.connected and rig.robot.link.host == second.transport.address
+    dropped = rig.robot.link.counters.dropped
+    # every HELLO refused: by its signature, or (beyond the burst) by the rate limit before
+    # any HMAC is computed
+    assert dropped["signature"] >= 1 and dropped["signature"] + dropped.get("rate", 0) == 20
+
+
+def test_parameters_are_range_checked_on_the_robot_and_applied_at_a_tick():
+    """External mode parameter table: each write is checked on the robot, answered with the
+    value in force, and changes the running firmware's context at the next tick."""
+    rig = _Rig(loop="robot")
+    host = rig.connect()
+    firmware = rig.robot.firmware.diagram
+    pi = firmware.GetSubsystemByName("wheel_speed_pi")
+    law = firmware.GetSubsystemByName("controller")
+    sup = firmware.GetSubsystemByName("supervisor")
+    ctx = rig.robot.context
+
+    def request(pid, value=None):
+        return host.request_parameter(pid, value, sleep=lambda _: rig.step())
+
+    kp0, ki0 = pi.gains(pi.GetMyContextFromRoot(ctx))
+    assert request(32).value == pytest.approx(kp0, rel=1e-6)
+    assert request(32, 0.25).result == 0
+    assert pi.gains(pi.GetMyContextFromRoot(ctx)) == pytest.approx((0.25, ki0), rel=1e-6)
+    K0 = law.gains(law.GetMyContextFromRoot(ctx))
+    assert request(18).value == pytest.approx(K0[2], rel=1e-6)  # K[2]
+    assert request(18, 0.5 * K0[2]).result == 0
+    assert law.gains(law.GetMyContextFromRoot(ctx))[2] == pytest.approx(0.5 * K0[2], rel=1e-6)
+    limit = request(49, 25.0)  # supervisor.theta_max_deg
+    assert limit.result == 0
+    c = sup.GetMyContextFromRoot(ctx).get_numeric_parameter(0).get_value()
+    assert math.radians(25.0) in c
+    # refusals: out of range, below the equilibrium tilt (Params' own rule), NaN, unknown,
+    # a gain index the law does not have
+    assert (request(32, 1000.0).result, request(32, 1000.0).value) == (2, pytest.approx(0.25))
+    assert request(49, 5.0).result == 2
+    assert request(32, math.nan).result == 3
+    assert request(999, 1.0).result == 1
+    assert request(16 + 7, 1.0).result == 4
+    assert rig.robot.link.param_writes == 3
+
+
+def test_the_host_loop_has_no_firmware_parameters():
+    rig = _Rig(loop="host")
+    host = rig.connect()
+    reply = host.request_parameter(32, 0.3, sleep=lambda _: rig.step())
+    assert reply.result == 4
+    assert host.request_parameter(3, 6.0, sleep=lambda _: rig.step()).result == 0  # link: ok
+
+
+def test_a_host_for_the_wrong_loop_is_told_so():
+    from edubal_drake.hardware.host_link import WrongLoopMode
+
+    rig = _Rig(loop="robot")
+    host = HostLink(UdpTransport(("127.0.0.1", 0), rig.robot_udp.address), 3, KEY, P.LOOP_HOST,
+                    P.MsgType.TELEMETRY, clock=rig.clock)
+    with pytest.raises(WrongLoopMode, match="--loop robot"):
+        rig.connect(host)
+
+
+def test_remote_firmware_gain_sliders_become_parameter_writes():
+    """Meshcat's gain sliders in External mode: changed gains go out as PARAM_SETs."""
+    from edubal_drake.hardware.controls import MeshcatControls
+
+    rig = _Rig(loop="robot")
+    transport = UdpTransport(("127.0.0.1", 0), rig.robot_udp.address)
+    remote = RemoteFirmware(transport, LinkConfig(key=KEY, robot_id=3, period=0.005),
+                            clock=rig.clock)
+    rig.connect(remote.link)
+    remote.nominal_gains = np.array([1.0, 2.0, 3.0, 4.0])
+    controls = MeshcatControls(Params())
+    loop = build_remote_loop(remote, command_source=controls.source)
+    on_step = controls.make_on_step(loop)
+    controls.meshcat.SetSliderValue("K[1]", 2.5)
+    on_step(loop.diagram.CreateDefaultContext())
+    assert remote._outbox == [P.ParamSet(17, 2.5)]
 
 
 def test_serial_round_trip_over_a_pty():
@@ -277,7 +608,7 @@ def test_serial_round_trip_over_a_pty():
     master, slave = os.openpty()
     try:
         robot = SerialTransport(os.ttyname(slave))
-        command = P.encode_frame(P.MotorCommand((1.0, -1.0)), 1, 7, 0)
+        command = P.encode_frame(P.MotorCommand((1.0, -1.0)), 1, 5, 7, 0)
         os.write(master, b"\x13\x37garbage\x00" + P.cobs_encode(command) + b"\x00")
         received = []
         for _ in range(100):
@@ -287,7 +618,7 @@ def test_serial_round_trip_over_a_pty():
             time.sleep(0.01)
         assert [P.decode_frame(d).message() for d, _ in received] == [P.MotorCommand((1.0, -1.0))]
         assert robot.framing_errors == 1
-        telemetry = P.encode_frame(P.Telemetry(wheel_angle=(0.5, 0.25)), 1, 8, 1000)
+        telemetry = P.encode_frame(P.Telemetry(wheel_angle=(0.5, 0.25)), 1, 5, 8, 1000)
         robot.send(telemetry)
         data = b""
         while not data.endswith(b"\x00"):
@@ -325,7 +656,7 @@ class NullTransport:
     def send(self, frame, address=None):
         pass
 
-    def receive(self):
+    def receive(self, limit=0):
         return []
 
 
@@ -356,7 +687,7 @@ def test_meshcat_controls_sliders_and_live_gain_tuning():
 
 
 @pytest.mark.realtime
-def test_balances_over_a_serial_line(tmp_path):
+def test_balances_over_a_serial_line(tmp_path, busy_machine):
     """The whole stack over COBS serial: emulator on one pty, host on another, bytes bridged."""
     import select
     import threading
@@ -380,7 +711,8 @@ def test_balances_over_a_serial_line(tmp_path):
     thread = threading.Thread(target=bridge, daemon=True)
     thread.start()
     proc = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--serial",
-                             os.ttyname(ends[0][1]), "--duration", "4", "--wait", "30", "--csv",
+                             os.ttyname(ends[0][1]), "--loop", "host", "--duration", "4",
+                             "--wait", "30", "--csv",
                              str(tmp_path / "truth.csv")], stdout=subprocess.PIPE, text=True,
                             cwd=REPO)
     try:
@@ -405,18 +737,20 @@ def test_balances_over_a_serial_line(tmp_path):
 
 
 @pytest.mark.realtime
-def test_run_exits_nonzero_and_says_why_when_the_robot_falls(tmp_path):
-    """A controller that pushes the wrong way (u = +30 theta): the robot falls through the
-    emulator, the supervisor's angle limiter trips, and `edubal run` says so and exits 1."""
+@pytest.mark.parametrize("loop", ["robot", "host"])
+def test_run_exits_nonzero_and_says_why_when_the_robot_falls(tmp_path, busy_machine, loop):
+    """A controller that pushes the wrong way (u = +30 theta), on the robot or on the host: the
+    robot falls, the supervisor's angle limiter trips, and `edubal run` says so and exits 1."""
     controller = tmp_path / "wrong_way.yaml"
     controller.write_text("controller: {type: state_feedback, K: [0, 0, -30, 0]}\n")
-    proc, port = start_emulator(duration=5.0)
+    on_robot = ["--controller", str(controller)] if loop == "robot" else []
+    proc, port = start_emulator("--loop", loop, *on_robot, duration=5.0)
     try:
         key_env = {k: v for k, v in os.environ.items() if k != "EDUBAL_KEY"}
+        on_host = ["--controller", str(controller)] if loop == "host" else []
         run = subprocess.run([sys.executable, "-m", "edubal_drake", "run", "--robot",
-                              f"localhost:{port}", "--controller", str(controller),
-                              "--duration", "3"], capture_output=True, text=True, cwd=REPO,
-                             timeout=120, env=key_env)
+                              f"localhost:{port}", "--loop", loop, *on_host, "--duration", "3"],
+                             capture_output=True, text=True, cwd=REPO, timeout=120, env=key_env)
     finally:
         proc.communicate(timeout=60)
     assert run.returncode == 1, run.stdout + run.stderr
@@ -463,7 +797,6 @@ def test_localhost_is_an_address():
 
 def test_sigterm_is_handled_like_ctrl_c():
     import signal
-    import time
 
     proc, _ = start_emulator(duration=30.0)
     time.sleep(0.5)

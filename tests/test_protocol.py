@@ -12,31 +12,49 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from edubal_drake.hardware import protocol as P
-from edubal_drake.hardware.golden import GOLDEN, GOLDEN_KEY
+from edubal_drake.hardware.golden import (
+    GOLDEN,
+    GOLDEN_HOST_NONCE,
+    GOLDEN_KEY,
+    GOLDEN_ROBOT_NONCE,
+    GOLDEN_SESSION,
+    GOLDEN_SESSION_KEY,
+)
 
 
 def key_of(g):
-    return GOLDEN_KEY if g.signed else None
+    return g.key_bytes
 
 
 @pytest.mark.parametrize("g", GOLDEN, ids=[g.name for g in GOLDEN])
 def test_golden_vectors_encode_and_decode(g):
-    assert P.encode_frame(g.message, g.robot_id, g.seq, g.timestamp_us, key_of(g)) == g.frame
+    assert P.encode_frame(g.message, g.robot_id, g.session, g.seq, g.timestamp_us,
+                          key_of(g)) == g.frame
     frame = P.decode_frame(g.frame, key_of(g))
-    assert (frame.robot_id, frame.seq, frame.timestamp_us, frame.signed) == (
-        g.robot_id, g.seq, g.timestamp_us, g.signed)
+    assert (frame.robot_id, frame.session, frame.seq, frame.timestamp_us, frame.signed) == (
+        g.robot_id, g.session, g.seq, g.timestamp_us, g.signed)
     assert frame.message() == g.message
 
 
-def test_a_golden_vector_rebuilt_by_hand_from_the_documented_layout():
-    """docs/protocol.md's layout with struct, zlib and hmac only (not the encoder)."""
-    g = next(v for v in GOLDEN if v.name == "motor_command_signed")
-    payload = struct.pack("<ff", 1.5, -2.25)
-    header = (b"\xed\xba" + bytes([1, 2, 1]) + struct.pack("<H", 7) + struct.pack("<I", 43)
-              + struct.pack("<Q", 1235567) + struct.pack("<H", len(payload)))
-    body = header + payload
-    body += hmac.new(GOLDEN_KEY, body, hashlib.sha256).digest()[:8]
-    assert body + struct.pack("<I", zlib.crc32(body)) == g.frame
+def test_golden_vectors_rebuilt_by_hand_from_the_documented_layout():
+    """docs/protocol.md's layout and session-key rule with struct, zlib and hmac only."""
+    sk = hmac.new(GOLDEN_KEY, b"edubal-v2 session" + GOLDEN_HOST_NONCE + GOLDEN_ROBOT_NONCE
+                  + struct.pack("<I", GOLDEN_SESSION), hashlib.sha256).digest()
+    assert sk == GOLDEN_SESSION_KEY
+
+    def frame(msg_type, session, seq, stamp, payload, key):
+        body = (b"\xed\xba" + bytes([2, msg_type, 1]) + struct.pack("<H", 7)
+                + struct.pack("<I", session) + struct.pack("<I", seq) + struct.pack("<Q", stamp)
+                + struct.pack("<H", len(payload)) + payload)
+        body += hmac.new(key, body, hashlib.sha256).digest()[:8]
+        return body + struct.pack("<I", zlib.crc32(body))
+
+    by_name = {g.name: g for g in GOLDEN}
+    assert frame(2, GOLDEN_SESSION, 43, 1235567, struct.pack("<ff", 1.5, -2.25), sk) == \
+        by_name["motor_command_signed"].frame
+    assert frame(9, 0, 0, 1234000, GOLDEN_HOST_NONCE, GOLDEN_KEY) == by_name["hello"].frame
+    assert frame(10, GOLDEN_SESSION, 0, 1500, GOLDEN_HOST_NONCE + GOLDEN_ROBOT_NONCE + b"\x01",
+                 GOLDEN_KEY) == by_name["welcome"].frame
 
 
 def test_every_corruption_of_a_golden_frame_is_rejected():
@@ -58,37 +76,167 @@ def test_signatures():
     g = next(v for v in GOLDEN if v.name == "motor_command")  # unsigned
     with pytest.raises(P.ProtocolError, match="unsigned"):
         P.decode_frame(g.frame, GOLDEN_KEY)
-    signed = P.encode_frame(g.message, 7, 1, 0, key=b"another laptop")
+    signed = P.encode_frame(g.message, 7, 1, 1, 0, key=b"another laptop")
     with pytest.raises(P.ProtocolError, match="signature"):
         P.decode_frame(signed, GOLDEN_KEY)
     assert P.decode_frame(signed).signed  # without a key, a signed frame still decodes
+    # a frame of the session signed with the long-term key is not a session frame
+    session_frame = next(v for v in GOLDEN if v.name == "arm")
+    with pytest.raises(P.ProtocolError, match="signature"):
+        P.decode_frame(session_frame.frame, GOLDEN_KEY)
 
 
-def test_receiver_rules_and_counters():
-    rx = P.Receiver(robot_id=7, key=GOLDEN_KEY, lock_source=True)
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
+@given(st.lists(st.integers(1, 400), max_size=300))
+def test_replay_window_against_a_set_model(seqs):
+    """Accept each number once, unless it is 64 or more below the highest accepted so far: the
+    window's bitmap against a set of everything accepted."""
+    window, seen, highest = P.ReplayWindow(64), set(), 0
+    for seq in seqs:
+        expected = seq not in seen and seq > highest - 64
+        got = window.check(seq) is None
+        assert got == expected, (seq, highest)
+        if got:
+            window.accept(seq)
+            seen.add(seq)
+            highest = max(highest, seq)
 
-    def frame(seq, robot_id=7, key=GOLDEN_KEY):
-        return P.encode_frame(P.MotorCommand((1.0, 1.0)), robot_id, seq, 0, key)
 
-    assert rx.accept(frame(10), "laptop", now_us=0) is not None
-    assert rx.accept(frame(10), "laptop", now_us=1) is None          # duplicate
-    assert rx.accept(frame(9), "laptop", now_us=2) is None           # reordered, older
-    assert rx.accept(frame(11, robot_id=8), "laptop", 3) is None     # foreign robot id
-    assert rx.accept(frame(12, key=None), "laptop", 4) is None       # unsigned
-    assert rx.accept(frame(13, key=b"x"), "laptop", 5) is None       # wrong key
-    assert rx.accept(frame(14), "intruder", 6) is None               # unexpected source
-    bad = bytearray(frame(15))
-    bad[-1] ^= 1
-    assert rx.accept(bytes(bad), "laptop", 7) is None                # bad CRC
-    assert rx.accept(frame(16), "laptop", 8) is not None
-    assert rx.counters.accepted == 2
-    assert rx.counters.dropped == {"stale": 2, "robot_id": 1, "unsigned": 1, "signature": 1,
-                                   "source": 1, "crc": 1}
-    # sequence numbers wrap; a peer silent for longer than resync_after_us may restart
-    rx.last_seq = 0xFFFFFFFF
-    assert rx.accept(frame(0), "laptop", 9) is not None
-    assert rx.accept(frame(5), "laptop", 10 + rx.resync_after_us) is not None
-    assert rx.accept(frame(1), "laptop", 11 + 2 * rx.resync_after_us) is not None
+class Wire:
+    """Two endpoints and a recorder: every frame either way is kept (an eavesdropper)."""
+
+    def __init__(self, key=GOLDEN_KEY, robot_id=7):
+        self.key, self.robot_id = key, robot_id
+        self.robot = P.RobotEndpoint(robot_id, key, P.LOOP_ROBOT)
+        self.host = P.HostEndpoint(robot_id, key, robot_address="robot")
+        self.recorded: list[bytes] = []
+        self.now = 0
+
+    def to_robot(self, data, source="laptop"):
+        self.recorded.append(data)
+        self.now += 1000
+        return self.robot.accept(data, source, self.now)
+
+    def to_host(self, data):
+        self.now += 1000
+        return self.host.accept(data, "robot", self.now)
+
+    def connect(self, host=None, source="laptop"):
+        host = host or self.host
+        assert self.to_robot(host.hello(self.now), source) is None
+        welcome, dest = self.robot.outbox.pop()
+        assert dest == source
+        assert host.accept(welcome, "robot", self.now).type == P.MsgType.WELCOME
+        first = self.to_robot(host.frame(P.Heartbeat(1), self.now), source)
+        assert first is not None and self.robot.session.id == host.session.id
+        return host
+
+
+def test_handshake_then_every_replay_is_rejected():
+    w = Wire()
+    w.connect()
+    arm = w.host.frame(P.Arm(1), 0)
+    assert w.to_robot(arm).message() == P.Arm(1)
+    assert w.to_robot(arm) is None  # the same frame again
+    assert w.robot.counters.dropped == {"duplicate": 1}
+    # a reordered frame inside the window is accepted once
+    late, newer = w.host.frame(P.Setpoint(0, 0, 0.1, 0), 0), w.host.frame(P.Arm(0), 0)
+    assert w.to_robot(newer) is not None and w.to_robot(late) is not None
+    assert w.to_robot(late) is None
+    # after any pause: no resynchronization, old frames stay old
+    w.now += 3600 * 10**6
+    for data in w.recorded[1:]:
+        assert w.to_robot(data) is None
+    assert w.robot.counters.accepted == 5  # HELLO, the first frame, ARM, two setpoints/arms
+
+
+def test_replay_after_a_robot_restart_and_a_replayed_hello():
+    w = Wire()
+    w.connect()
+    w.to_robot(w.host.frame(P.Arm(1), 0))
+    w.to_robot(w.host.frame(P.MotorCommand((3.0, 3.0)), 0))
+    recorded = list(w.recorded)
+    # the robot restarts: a new endpoint with fresh nonces; the attacker replays everything
+    w.robot = P.RobotEndpoint(7, GOLDEN_KEY, P.LOOP_ROBOT)
+    for data in recorded:
+        assert w.robot.accept(data, "attacker", w.now) is None
+    assert w.robot.session is None  # nothing confirmed: the WELCOME for the HELLO is useless
+    welcomes = list(w.robot.outbox)
+    assert len(welcomes) == 1 and welcomes[0][1] == "attacker"
+    assert w.robot.counters.dropped == {"session": len(recorded) - 1}
+    # the real host reconnects and gets the session; the replayed HELLO again: no new WELCOME
+    w.robot.outbox.clear()
+    host = w.connect(P.HostEndpoint(7, GOLDEN_KEY, robot_address="robot"))
+    assert w.robot.accept(recorded[0], "attacker", w.now) is None
+    assert w.robot.outbox == [] and w.robot.counters.dropped["replay"] == 1
+    assert w.robot.peer == "laptop" and w.robot.session.id == host.session.id
+
+
+def test_a_new_host_with_the_key_takes_the_session_over_and_nobody_else_can():
+    w = Wire()
+    w.connect()
+    old = w.host
+    # a second laptop with the key (the first crashed): the session moves to its address
+    new = w.connect(P.HostEndpoint(7, GOLDEN_KEY, robot_address="robot"), source="laptop 2")
+    assert w.robot.peer == "laptop 2" and w.robot.sessions_confirmed == 2
+    assert w.to_robot(old.frame(P.Arm(1), 0)) is None  # the old session is over
+    # without the key: its HELLO is refused, and forged session frames fail the signature
+    intruder = P.HostEndpoint(7, b"guessed", robot_address="robot")
+    assert w.to_robot(intruder.hello(0), "intruder") is None
+    assert w.robot.outbox == []
+    forged = P.encode_frame(P.Arm(1), 7, new.session.id, 10**6, 0, b"guessed")
+    assert w.to_robot(forged, "intruder") is None
+    assert w.robot.counters.dropped["signature"] == 2
+    assert w.robot.peer == "laptop 2"
+
+
+def test_welcome_must_answer_the_latest_hello():
+    w = Wire()
+    w.to_robot(w.host.hello(0))
+    stale_welcome, _ = w.robot.outbox.pop()
+    w.to_robot(w.host.hello(0))
+    fresh_welcome, _ = w.robot.outbox.pop()
+    assert w.to_host(stale_welcome) is None and w.host.counters.dropped == {"handshake": 1}
+    assert w.to_host(fresh_welcome) is not None
+    assert w.to_host(fresh_welcome) is None  # replayed WELCOME: the nonce is used up
+
+
+def test_hellos_are_rate_limited_and_unsigned_links_lock_the_address():
+    w = Wire()
+    for _ in range(50):  # a burst of valid HELLOs (recorded ones, say) in 50 ms
+        w.robot.accept(w.host.hello(0), "laptop", w.now)
+        w.now += 1000
+    assert len(w.robot.outbox) <= 5 + 1
+    assert w.robot.counters.dropped["rate"] >= 44
+    # no key: sessions still separate frames, the source address is the only lock
+    u = Wire(key=None)
+    u.connect()
+    assert u.to_robot(u.host.frame(P.Arm(1), 0), "elsewhere") is None
+    assert u.robot.counters.dropped == {"source": 1}
+
+
+def test_cheap_rejection_comes_first():
+    """Random datagrams end at the first bytes: no CRC and no HMAC is computed for them."""
+    import random
+
+    w = Wire()
+    w.connect()
+    calls = {"crc": 0}
+    original = P.zlib.crc32
+
+    def counting(data, *args):
+        calls["crc"] += 1
+        return original(data, *args)
+
+    rng = random.Random(1)
+    P.zlib.crc32 = counting
+    try:
+        for _ in range(2000):
+            w.to_robot(bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 120))))
+    finally:
+        P.zlib.crc32 = original
+    assert calls["crc"] == 0
+    assert w.robot.counters.accepted == 2  # the HELLO and the first frame
 
 
 @pytest.mark.parametrize("data", [b"", b"\x00", b"\x00" * 300, bytes(range(256)) * 3,
@@ -109,7 +257,7 @@ def test_cobs_rejects_invalid():
 # 100 000 random inputs in three families: arbitrary bytes, mutated valid frames, and
 # frames with a recomputed CRC but a wrong signature. The decoder must never raise anything
 # but ProtocolError, and must never accept a frame that differs from a valid one.
-VALID = [g.frame for g in GOLDEN if g.signed]
+VALID = [g.frame for g in GOLDEN if g.key == "long"]
 
 
 @settings(max_examples=40_000, deadline=None, derandomize=True, database=None,

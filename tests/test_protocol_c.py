@@ -7,6 +7,7 @@ RFC 4231 HMAC) and COBS against the Python reference.
 from __future__ import annotations
 
 import os
+import random
 import shutil
 import subprocess
 from pathlib import Path
@@ -14,7 +15,14 @@ from pathlib import Path
 import pytest
 
 from edubal_drake.hardware import protocol as P
-from edubal_drake.hardware.golden import GOLDEN, GOLDEN_KEY
+from edubal_drake.hardware.golden import (
+    GOLDEN,
+    GOLDEN_HOST_NONCE,
+    GOLDEN_KEY,
+    GOLDEN_ROBOT_NONCE,
+    GOLDEN_SESSION,
+    GOLDEN_SESSION_KEY,
+)
 
 HEADER = Path(P.__file__).parent / "c" / "edubal_protocol.h"
 CC = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
@@ -26,13 +34,19 @@ def c_bytes(data: bytes) -> str:
 
 def generated_vectors() -> str:
     lines = [f"static const uint8_t KEY[] = {c_bytes(GOLDEN_KEY)};",
-             f"static const size_t KEY_LEN = {len(GOLDEN_KEY)};"]
+             f"static const size_t KEY_LEN = {len(GOLDEN_KEY)};",
+             f"static const uint8_t HOST_NONCE[] = {c_bytes(GOLDEN_HOST_NONCE)};",
+             f"static const uint8_t ROBOT_NONCE[] = {c_bytes(GOLDEN_ROBOT_NONCE)};",
+             f"static const uint32_t SESSION = {GOLDEN_SESSION}u;",
+             f"static const uint8_t SESSION_KEY[] = {c_bytes(GOLDEN_SESSION_KEY)};"]
     for i, g in enumerate(GOLDEN):
         lines.append(f"static const uint8_t V{i}[] = {c_bytes(g.frame)};")
-    lines.append("typedef struct { const uint8_t *frame; size_t len; int signed_; uint8_t type;"
-                 " uint16_t robot_id; uint32_t seq; uint64_t ts; } vec_t;")
-    rows = [f"{{V{i}, {len(g.frame)}, {int(g.signed)}, {int(g.message.TYPE)}, {g.robot_id}, "
-            f"{g.seq}u, {g.timestamp_us}ull}}" for i, g in enumerate(GOLDEN)]
+    lines.append("typedef struct { const char *name; const uint8_t *frame; size_t len; int key; "
+                 "uint8_t type; uint16_t robot_id; uint32_t session, seq; uint64_t ts; } vec_t;")
+    kinds = {None: 0, "long": 1, "session": 2}
+    rows = [f"{{\"{g.name}\", V{i}, {len(g.frame)}, {kinds[g.key]}, {int(g.message.TYPE)}, "
+            f"{g.robot_id}, {g.session}u, {g.seq}u, {g.timestamp_us}ull}}"
+            for i, g in enumerate(GOLDEN)]
     lines.append("static const vec_t VECTORS[] = {" + ", ".join(rows) + "};")
     lines.append(f"static const size_t N_VECTORS = {len(GOLDEN)};")
     tel = next(g for g in GOLDEN if g.name == "telemetry").message
@@ -46,6 +60,18 @@ def generated_vectors() -> str:
     lines.append(f"static const uint8_t COBS_OUT[] = {c_bytes(P.cobs_encode(cobs_in))};")
     lines.append(f"static const size_t COBS_IN_LEN = {len(cobs_in)}, "
                  f"COBS_OUT_LEN = {len(P.cobs_encode(cobs_in))};")
+    # the replay window against the Python reference: a sequence and what it accepts
+    rng = random.Random(5)
+    seqs = [rng.randint(1, 300) for _ in range(2000)]
+    window, verdicts = P.ReplayWindow(), []
+    for seq in seqs:
+        ok = window.check(seq) is None
+        if ok:
+            window.accept(seq)
+        verdicts.append(int(ok))
+    lines.append("static const uint32_t WINDOW_SEQ[] = {" + ", ".join(map(str, seqs)) + "};")
+    lines.append("static const int WINDOW_OK[] = {" + ", ".join(map(str, verdicts)) + "};")
+    lines.append(f"static const size_t WINDOW_N = {len(seqs)};")
     return "\n".join(lines) + "\n"
 
 
@@ -54,6 +80,17 @@ PROGRAM = r"""
 #include "edubal_protocol.h"
 #include "vectors.h"
 #define CHECK(c) do { if (!(c)) { printf("FAIL line %d: %s\n", __LINE__, #c); return 1; } } while (0)
+/* "Randomness" for the handshake vector: the golden robot nonce, then the session id. */
+typedef struct { uint8_t bytes[20]; size_t at; } script_t;
+static void scripted(uint8_t *out, size_t n, void *user) {
+  script_t *s = (script_t *)user; size_t i;
+  for (i = 0; i < n; ++i) out[i] = s->bytes[(s->at++) % 20];
+}
+static const vec_t *find(const char *name) {
+  size_t i;
+  for (i = 0; i < N_VECTORS; ++i) if (strcmp(VECTORS[i].name, name) == 0) return &VECTORS[i];
+  return NULL;
+}
 int main(void) {
   size_t i;
   uint8_t out[EDUBAL_MAX_FRAME], mac[32], big[2048];
@@ -68,19 +105,23 @@ int main(void) {
   CHECK(memcmp(mac, abc_sha, 32) == 0);
   edubal_hmac_sha256((const uint8_t *)"Jefe", 4, (const uint8_t *)"what do ya want for nothing?", 28, mac);
   CHECK(memcmp(mac, rfc4231_2, 32) == 0);
+  edubal_session_key(KEY, KEY_LEN, HOST_NONCE, ROBOT_NONCE, SESSION, mac);
+  CHECK(memcmp(mac, SESSION_KEY, 32) == 0);
   for (i = 0; i < N_VECTORS; ++i) {
     const vec_t *v = &VECTORS[i];
-    const uint8_t *key = v->signed_ ? KEY : NULL;
+    const uint8_t *key = v->key == 1 ? KEY : v->key == 2 ? SESSION_KEY : NULL;
+    size_t key_len = v->key == 1 ? KEY_LEN : v->key == 2 ? 32u : 0u;
     int n;
-    CHECK(edubal_decode(v->frame, v->len, key, v->signed_ ? KEY_LEN : 0, &f) == EDUBAL_OK);
-    CHECK(f.type == v->type && f.robot_id == v->robot_id && f.seq == v->seq && f.timestamp_us == v->ts);
-    n = edubal_encode(out, sizeof out, f.type, f.robot_id, f.seq, f.timestamp_us, f.payload,
-                      f.payload_len, key, v->signed_ ? KEY_LEN : 0);
+    CHECK(edubal_decode(v->frame, v->len, key, key_len, &f) == EDUBAL_OK);
+    CHECK(f.type == v->type && f.robot_id == v->robot_id && f.session == v->session);
+    CHECK(f.seq == v->seq && f.timestamp_us == v->ts);
+    n = edubal_encode(out, sizeof out, f.type, f.robot_id, f.session, f.seq, f.timestamp_us,
+                      f.payload, f.payload_len, key, key_len);
     CHECK(n == (int)v->len && memcmp(out, v->frame, v->len) == 0);
-    if (v->signed_) {  /* unsigned decode of a signed frame with a key must fail the other way */
+    if (key) {
       uint8_t bad[EDUBAL_MAX_FRAME];
       memcpy(bad, v->frame, v->len); bad[EDUBAL_HEADER_BYTES] ^= 1;
-      CHECK(edubal_decode(bad, v->len, key, KEY_LEN, &f) == EDUBAL_ERR_CRC);
+      CHECK(edubal_decode(bad, v->len, key, key_len, &f) == EDUBAL_ERR_CRC);
       CHECK(edubal_decode(v->frame, v->len, (const uint8_t *)"wrong", 5, &f) == EDUBAL_ERR_SIGNATURE);
     } else {
       CHECK(edubal_decode(v->frame, v->len, KEY, KEY_LEN, &f) == EDUBAL_ERR_UNSIGNED);
@@ -101,7 +142,44 @@ int main(void) {
   CHECK(memcmp(big, COBS_OUT, COBS_OUT_LEN) == 0);
   CHECK(edubal_cobs_decode(COBS_OUT, COBS_OUT_LEN, big + 1024) == (long)COBS_IN_LEN);
   CHECK(memcmp(big + 1024, COBS_IN, COBS_IN_LEN) == 0);
-  CHECK(edubal_seq_newer(0u, 0xFFFFFFFFu) && !edubal_seq_newer(5u, 5u) && !edubal_seq_newer(4u, 5u));
+  { /* the replay window: the same verdicts as the Python reference */
+    edubal_window_t w; edubal_window_init(&w);
+    for (i = 0; i < WINDOW_N; ++i) {
+      int ok = edubal_window_check(&w, WINDOW_SEQ[i]) == EDUBAL_OK;
+      CHECK(ok == WINDOW_OK[i]);
+      if (ok) edubal_window_accept(&w, WINDOW_SEQ[i]);
+    }
+  }
+  { /* the robot side of the handshake: the golden HELLO gives the golden WELCOME */
+    edubal_robot_t r; script_t sc; int n; uint8_t reply[EDUBAL_MAX_FRAME];
+    const vec_t *hello = find("hello"), *welcome = find("welcome"), *arm = find("arm");
+    const vec_t *setpoint = find("setpoint");
+    memcpy(sc.bytes, ROBOT_NONCE, 16); edubal_put_u32(sc.bytes + 16, SESSION); sc.at = 0;
+    edubal_robot_init(&r, 7, KEY, KEY_LEN, EDUBAL_LOOP_ROBOT, scripted, &sc);
+    CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SESSION);
+    CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 1, 1500, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    CHECK(n == (int)welcome->len && memcmp(reply, welcome->frame, welcome->len) == 0);
+    CHECK(!r.current.used);
+    CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 2000, &f, reply, sizeof reply, &n) == EDUBAL_OK);
+    CHECK(r.current.used && r.current.id == SESSION && r.current.peer == 1 && f.type == EDUBAL_ARM);
+    CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 2000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_DUPLICATE);
+    CHECK(edubal_robot_accept(&r, setpoint->frame, setpoint->len, 2, 2000, &f, reply, sizeof reply, &n) == EDUBAL_OK);
+    CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 3, 3000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_REPLAY);
+    n = edubal_robot_encode(&r, out, sizeof out, EDUBAL_HEARTBEAT, 4242u, (const uint8_t *)"\x01\x02\x03\x04\x05\x06\x07\x08", 8);
+    CHECK(n > 0);
+    printf("ROBOT_FRAME ");
+    for (i = 0; i < (size_t)n; ++i) printf("%02x", out[i]);
+    printf("\n");
+  }
+  { /* parameters: range, NaN, unknown ids, availability */
+    edubal_param_t table[2] = {{32, 0.0f, 100.0f, 0.5f, 1}, {16, -1e6f, 1e6f, 0.0f, 0}};
+    float v; uint32_t nan_bits = 0x7FC00000u; float nanf_; memcpy(&nanf_, &nan_bits, 4);
+    CHECK(edubal_param_set(table, 2, 32, 2.0f, &v) == 0 && v == 2.0f && table[0].value == 2.0f);
+    CHECK(edubal_param_set(table, 2, 32, 200.0f, &v) == 2 && v == 2.0f);
+    CHECK(edubal_param_set(table, 2, 32, nanf_, &v) == 3 && v == 2.0f);
+    CHECK(edubal_param_set(table, 2, 16, 1.0f, &v) == 4);
+    CHECK(edubal_param_set(table, 2, 99, 1.0f, &v) == 1);
+  }
   {
     edubal_watchdog_t w; edubal_watchdog_init(&w, 50000u);
     CHECK(edubal_watchdog_expired(&w, 0));           /* never fed: motors off */
@@ -113,15 +191,105 @@ int main(void) {
 }
 """
 
+# Under AddressSanitizer and UBSan: 400 000 mutated and random datagrams through the decoder,
+# the robot's acceptance (with a session open) and COBS; nothing but a golden frame of the
+# session is ever accepted, and only once.
+FUZZ = r"""
+#include <stdio.h>
+#include "edubal_protocol.h"
+#include "vectors.h"
+static uint64_t st = 0x9E3779B97F4A7C15ull;
+static uint32_t rnd(void) { st ^= st << 13; st ^= st >> 7; st ^= st << 17; return (uint32_t)(st >> 11); }
+static void rng(uint8_t *out, size_t n, void *user) { size_t i; (void)user; for (i = 0; i < n; ++i) out[i] = (uint8_t)rnd(); }
+typedef struct { uint8_t bytes[20]; size_t at; } script_t;
+static void scripted(uint8_t *out, size_t n, void *user) {
+  script_t *s = (script_t *)user; size_t i;
+  for (i = 0; i < n; ++i) out[i] = s->bytes[(s->at++) % 20];
+}
+int main(void) {
+  edubal_robot_t r; script_t sc; edubal_frame_t f; uint8_t reply[EDUBAL_MAX_FRAME];
+  uint8_t buf[EDUBAL_MAX_FRAME + 64], dec[EDUBAL_MAX_FRAME + 64];
+  long accepted = 0, iter;
+  int n, e;
+  size_t i, hello = 0;
+  memcpy(sc.bytes, ROBOT_NONCE, 16); edubal_put_u32(sc.bytes + 16, SESSION); sc.at = 0;
+  edubal_robot_init(&r, 7, KEY, KEY_LEN, EDUBAL_LOOP_ROBOT, scripted, &sc);
+  for (i = 0; i < N_VECTORS; ++i) if (VECTORS[i].type == EDUBAL_HELLO) hello = i;
+  if (edubal_robot_accept(&r, VECTORS[hello].frame, VECTORS[hello].len, 1, 1500, &f, reply,
+                          sizeof reply, &n) != EDUBAL_HANDSHAKE) { printf("no handshake\n"); return 1; }
+  r.random = rng;
+  for (iter = 0; iter < 400000; ++iter) {
+    const vec_t *v = &VECTORS[rnd() % N_VECTORS];
+    size_t len = v->len, k, edits = 1 + rnd() % 4;
+    int mutated = 1;
+    if (iter % 5 == 0) {  /* arbitrary bytes of any length */
+      len = rnd() % sizeof buf;
+      rng(buf, len, NULL);
+      if (len > 2 && rnd() % 2) { buf[0] = 0xED; buf[1] = 0xBA; buf[2] = 2; }
+    } else {
+      memcpy(buf, v->frame, len);
+      for (k = 0; k < edits; ++k) buf[rnd() % len] ^= (uint8_t)(1 + rnd() % 255);
+      if (rnd() % 8 == 0) len = rnd() % (len + 1);
+      if (rnd() % 8 == 0 && len + 8 <= sizeof buf) { rng(buf + len, 8, NULL); len += 8; }
+      if (rnd() % 4 == 0 && len >= EDUBAL_CRC_BYTES)  /* a forger who recomputes the CRC */
+        edubal_put_u32(buf + len - 4, edubal_crc32(buf, len - 4));
+      mutated = len != v->len || memcmp(buf, v->frame, len) != 0;
+    }
+    e = edubal_decode(buf, len, KEY, KEY_LEN, &f);
+    if (e == EDUBAL_OK && mutated && (f.type != EDUBAL_HELLO && f.type != EDUBAL_WELCOME)) {
+      printf("decoded a forged frame\n"); return 1;
+    }
+    e = edubal_robot_accept(&r, buf, len, 1, 2000 + (uint64_t)iter * 1000u, &f, reply, sizeof reply, &n);
+    if (e == EDUBAL_OK) {
+      if (mutated) { printf("robot accepted a forged frame at %ld\n", iter); return 1; }
+      ++accepted;
+    }
+    if (len) { long m = edubal_cobs_decode(buf, len, dec); if (m > (long)len) { printf("cobs\n"); return 1; } }
+  }
+  printf("FUZZ OK %ld accepted\n", accepted);
+  return 0;
+}
+"""
+
+
+def _compile(tmp_path, source: str, name: str, extra=()):
+    (tmp_path / "vectors.h").write_text(generated_vectors())
+    (tmp_path / f"{name}.c").write_text(source)
+    exe = tmp_path / name
+    build = subprocess.run([CC, "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", "-pedantic",
+                            *extra, "-I", str(HEADER.parent), "-I", str(tmp_path),
+                            str(tmp_path / f"{name}.c"), "-o", str(exe)],
+                           capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    return exe
+
 
 @pytest.mark.skipif(CC is None, reason="no C compiler on this machine")
 def test_c_codec_against_golden_vectors(tmp_path):
-    (tmp_path / "vectors.h").write_text(generated_vectors())
-    (tmp_path / "main.c").write_text(PROGRAM)
-    exe = tmp_path / "check"
-    build = subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic",
-                            "-I", str(HEADER.parent), "-I", str(tmp_path), str(tmp_path / "main.c"),
-                            "-o", str(exe)], capture_output=True, text=True)
-    assert build.returncode == 0, build.stderr
+    exe = _compile(tmp_path, PROGRAM, "check")
     run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 0 and run.stdout.startswith("OK"), run.stdout + run.stderr
+    assert run.returncode == 0 and "OK" in run.stdout, run.stdout + run.stderr
+    # a session frame the C robot encoded, decoded by the Python reference with the session key
+    hexframe = next(line.split()[1] for line in run.stdout.splitlines()
+                    if line.startswith("ROBOT_FRAME"))
+    frame = P.decode_frame(bytes.fromhex(hexframe), GOLDEN_SESSION_KEY)
+    assert (frame.type, frame.session, frame.seq, frame.timestamp_us) == (
+        P.MsgType.HEARTBEAT, GOLDEN_SESSION, 1, 4242)
+    assert frame.payload == bytes(range(1, 9))
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler on this machine")
+def test_c_robot_side_under_address_and_undefined_behaviour_sanitizers(tmp_path):
+    sanitize = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+                "-fno-omit-frame-pointer"]
+    probe = subprocess.run([CC, *sanitize, "-x", "c", "-", "-o", str(tmp_path / "probe")],
+                           input="int main(void){return 0;}", capture_output=True, text=True)
+    if probe.returncode != 0:
+        pytest.skip("this compiler has no sanitizer runtime")
+    exe = _compile(tmp_path, FUZZ, "fuzz", sanitize)
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "ASAN_OPTIONS": "abort_on_error=1:detect_leaks=1"})
+    assert run.returncode == 0 and "FUZZ OK" in run.stdout, run.stdout + run.stderr
+    exe = _compile(tmp_path, PROGRAM, "check_sanitized", sanitize)
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and "OK" in run.stdout, run.stdout + run.stderr

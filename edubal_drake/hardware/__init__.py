@@ -2,9 +2,15 @@
 
 * :mod:`.protocol`: frames, payloads, acceptance rules, COBS (docs/protocol.md).
 * :mod:`.transport`: non-blocking UDP and serial transports.
-* :mod:`.interface`: ``HardwareInterface``, a LeafSystem with the station's ports.
-* :mod:`.emulator`: the station behind the protocol in real time (``edubal emulate``).
-* :mod:`.run`: the firmware diagram against a robot (``edubal run``).
+* :mod:`.host_link`: the host's end of the link (sessions, statistics).
+* :mod:`.interface`: ``HardwareInterface``, a LeafSystem with the station's ports (firmware
+  on the host).
+* :mod:`.remote_firmware`: ``RemoteFirmware``, a LeafSystem with the firmware's ports (the
+  firmware on the robot; External mode).
+* :mod:`.robot_params`: the robot's parameter table and its checked, atomic writes.
+* :mod:`.emulator`: the station and the robot's firmware behind the protocol in real time
+  (``edubal emulate``).
+* :mod:`.run`: either loop against a robot (``edubal run``).
 * ``c/edubal_protocol.h``: the header-only C codec for the robot's firmware.
 """
 
@@ -13,13 +19,14 @@ from __future__ import annotations
 import importlib
 
 __all__ = ["HardwareInterface", "LinkConfig", "UdpTransport", "SerialTransport", "RobotConfig",
-           "RobotLink", "run_emulator", "build_hardware_loop", "run_hardware_loop",
-           "Impairments"]
+           "RobotLink", "EmulatedRobot", "run_emulator", "RemoteFirmware", "build_hardware_loop",
+           "build_remote_loop", "run_hardware_loop", "Impairments"]
 
 _LAZY = {"HardwareInterface": ".interface", "LinkConfig": ".interface",
          "UdpTransport": ".transport", "SerialTransport": ".transport",
          "RobotConfig": ".emulator", "RobotLink": ".emulator", "run_emulator": ".emulator",
-         "build_hardware_loop": ".run", "run_hardware_loop": ".run",
+         "EmulatedRobot": ".emulator", "RemoteFirmware": ".remote_firmware",
+         "build_hardware_loop": ".run", "build_remote_loop": ".run", "run_hardware_loop": ".run",
          "Impairments": ".impairment"}
 
 

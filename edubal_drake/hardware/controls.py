@@ -109,7 +109,9 @@ class MeshcatControls:
         """The callback for ``run_hardware_loop``: gains, robot pose, live plots."""
         from pydrake.math import RigidTransform, RotationMatrix
 
-        controller = loop.firmware.diagram.GetSubsystemByName("controller")
+        remote = loop.firmware is None  # the firmware runs on the robot: gains by PARAM_SET
+        controller = (loop.interface if remote
+                      else loop.firmware.diagram.GetSubsystemByName("controller"))
         # Gain sliders for a static row u = -K y (the whole law is D = -K); none for laws with
         # state (a delay memory, an observer, a filter), whose D alone is not the law.
         K0 = controller.nominal_gains if getattr(controller, "tunable", False) else np.zeros(0)
@@ -123,11 +125,15 @@ class MeshcatControls:
             K = np.array([self.meshcat.GetSliderValue(n) for n in names])
             K *= self.meshcat.GetSliderValue("gain scale")
             if names and (applied[0] is None or not np.array_equal(K, applied[0])):
-                controller.set_gains(controller.GetMyMutableContextFromRoot(context), K)
+                if remote:
+                    controller.set_gains(K)
+                else:
+                    controller.set_gains(controller.GetMyMutableContextFromRoot(context), K)
                 applied[0] = K
-            fw_ctx = loop.firmware.diagram.GetMyContextFromRoot(context)
-            tilt = loop.firmware.diagram.GetOutputPort("tilt").Eval(fw_ctx)
-            x_hat = loop.firmware.diagram.GetOutputPort("estimated_state").Eval(fw_ctx)
+            fw = loop.interface if remote else loop.firmware.diagram
+            fw_ctx = fw.GetMyContextFromRoot(context)
+            tilt = fw.GetOutputPort("tilt").Eval(fw_ctx)
+            x_hat = fw.GetOutputPort("estimated_state").Eval(fw_ctx)
             theta, phi = float(tilt[0]), float(x_hat[0])
             p = self._r * (phi + theta)
             self.meshcat.SetTransform("/robot/wheel", RigidTransform([p, 0, self._r]))
@@ -145,11 +151,14 @@ class MeshcatControls:
 
     @staticmethod
     def _evaluate(loop, signal: str, context) -> np.ndarray:
+        if signal == "command":
+            return loop.command.get_output_port().Eval(loop.command.GetMyContextFromRoot(context))
+        if loop.firmware is None:  # everything else comes from the robot
+            port = loop.interface.GetOutputPort(signal)
+            return port.Eval(loop.interface.GetMyContextFromRoot(context))
         if signal in ("link_status", "link_stats"):
             port = loop.interface.GetOutputPort("status" if signal == "link_status" else signal)
             return port.Eval(loop.interface.GetMyContextFromRoot(context))
-        if signal == "command":
-            return loop.command.get_output_port().Eval(loop.command.GetMyContextFromRoot(context))
         fw = loop.firmware.diagram
         return fw.GetOutputPort(signal).Eval(fw.GetMyContextFromRoot(context))
 

@@ -1,17 +1,28 @@
-"""The robot emulator: the simulated station behind the wire protocol, in real time.
+"""The robot emulator: the simulated station and the robot's firmware behind the wire protocol.
 
-``RobotLink`` is the robot side of the link as a Drake system: every
-telemetry period it polls the transport, applies the newest accepted motor
-command, enforces the robot-side command timeout (no valid MOTOR_COMMAND for
-``command_timeout_ms``: motors off, status bit, and disarmed until the next
-ARM) and sends telemetry of the station's sensors to the host. Parameter
-set/get answers with PARAM_VALUE, heartbeats are echoed, ARM arms or disarms.
-Setpoints are accepted and counted: this robot has no on-board controller
-(the firmware diagram runs on the host).
+One tick every 1 ms of wall time (:meth:`EmulatedRobot.tick`): poll the
+link (a bounded number of datagrams, the cheap checks first), apply what
+arrived at the sample boundary, advance the simulation by one tick, send
+telemetry. Two places for the loop (``RobotConfig.loop``):
 
-``run_emulator`` wires it to the station, waits for the first valid frame,
-then simulates in real time; until the first ARM the robot is "held by hand"
-at its initial pose (reset every millisecond) while telemetry flows.
+* ``"robot"`` (the default, as on a real EduBal): the firmware diagram
+  (:func:`edubal_drake.firmware.make_firmware`, supervisor included) runs on
+  the robot side in the same simulation as the station. The host is what
+  Simulink's External mode was: it sends setpoints (SETPOINT), reads and
+  writes parameters (PARAM_GET/SET, :mod:`.robot_params`), arms and
+  disarms, and receives the firmware's signals (STATE). Without a SETPOINT
+  for ``command_timeout_ms`` the references go to zero and the robot keeps
+  balancing by itself (status bit HOST_LOST): its loop never waits for the
+  host.
+* ``"host"``: the firmware runs on the host (``edubal run --loop host``); the
+  robot applies MOTOR_COMMANDs and sends raw sensor TELEMETRY. Without a
+  MOTOR_COMMAND for ``command_timeout_ms`` the motors stop and the robot
+  disarms until the next ARM(1) (only MOTOR_COMMAND feeds that timeout).
+
+Until the first ARM(1) the robot is "held by hand" at its initial pose
+(reset every tick) while telemetry flows. A motor gate (armed, voltage
+limit, NaN to 0) sits between the voltage source and the station in both
+modes.
 """
 
 from __future__ import annotations
@@ -25,11 +36,15 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import Params
-from ..ports import WHEEL_NAMES, sensor_port_sizes
+from ..ports import STATUS_NAMES, WHEEL_NAMES
 from . import protocol as P
 from .impairment import ImpairedQueue, Impairments
 
-__all__ = ["RobotConfig", "RobotLink", "run_emulator", "build_emulator"]
+__all__ = ["RobotConfig", "RobotLink", "MotorGate", "EmulatedRobot", "run_emulator",
+           "LOOP_MODES"]
+
+LOOP_MODES = {"host": P.LOOP_HOST, "robot": P.LOOP_ROBOT}
+TICK = 1e-3  # the robot's loop period [s]
 
 
 @dataclass
@@ -40,272 +55,444 @@ class RobotConfig:
     ----------
     robot_id : int
     key : bytes, optional
-        Frames must be signed with it.
+        The robot's long-term key: every frame must be signed (sessions, docs/protocol.md).
+    loop : str
+        ``"robot"``: the firmware runs on the robot; ``"host"``: on the host.
     telemetry_period_us : float
+        Telemetry every round(period / 1000) ticks.
     command_timeout_ms : float
     voltage_limit : float
-        [V]; commands are clipped to it.
+        [V]; motor voltages are clipped to it.
     impairments : Impairments
         Applied to frames in both directions.
     seed : int
         Of the impairment random numbers.
+    frames_per_tick : int
+        Datagrams read from the transport per tick at most; the rest waits in the socket
+        (and the kernel drops what does not fit): a flood cannot stretch the loop.
     """
 
     robot_id: int = 1
     key: bytes | None = None
+    loop: str = "robot"
     telemetry_period_us: float = 1000.0
     command_timeout_ms: float = 50.0
     voltage_limit: float = 12.0
     impairments: Impairments = field(default_factory=Impairments)
     seed: int = 0
+    frames_per_tick: int = 64
 
 
-class RobotLink(LeafSystem):
-    """Robot side of the protocol over a transport (see the module docstring).
+class MotorGate(LeafSystem):
+    """motor_voltage out = armed * clip(nan_to_num(motor_voltage in), -limit, limit).
 
-    Input ports: wheel_angle (2), imu_accel (3), imu_gyro (3), battery_cell_voltage (cells),
-    buttons (4), motor_current (2). Output port: motor_voltage (2).
+    ``armed`` and ``limit`` are a numeric parameter, set between ticks (:meth:`set`).
     """
 
-    def __init__(self, params: Params, transport, config: RobotConfig | None = None,
-                 clock=time.monotonic):
+    def __init__(self, limit: float):
         super().__init__()
-        self.config = config or RobotConfig()
-        self.transport = transport
-        self._clock = clock
-        self._cells = params.battery.cells
-        self._ports = {name: self.DeclareVectorInputPort(name, size)
-                       for name, size in sensor_port_sizes(params).items()}
-        self._state = self.DeclareDiscreteState(BasicVector(np.zeros(2)))
-        period = self.config.telemetry_period_us * 1e-6
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-        self.DeclareVectorOutputPort("motor_voltage", len(WHEEL_NAMES), self._calc,
-                                     prerequisites_of_calc={self.xd_ticket()})
-        self.receiver = P.Receiver(self.config.robot_id, self.config.key, lock_source=True)
-        rng = np.random.default_rng(self.config.seed)
-        self.inbound = ImpairedQueue(self.config.impairments, rng)
-        self.outbound = ImpairedQueue(self.config.impairments, rng)
-        self.robot_params = {1: self.config.command_timeout_ms, 2: self.config.telemetry_period_us,
-                       3: self.config.voltage_limit}
-        self._seq = 0
-        self._voltage = np.zeros(2)
-        self._armed = False
-        self._timed_out = False
-        self._ack = 0
-        self._last_command: float | None = None
-        self.host = None
-        self.setpoints = 0
-        self.timeouts = 0
-        self._loop_max_us = 0
-        # Wall-clock period of the robot's loop and the link's own work per tick.
-        from .timing import LoopTimer
+        self._in = self.DeclareVectorInputPort("motor_voltage", len(WHEEL_NAMES))
+        self._param = self.DeclareNumericParameter(BasicVector(np.array([0.0, limit])))
+        self.DeclareVectorOutputPort("motor_voltage", len(WHEEL_NAMES), self._calc)
 
-        self.timer = LoopTimer()
-        self._tick = 0
-        self._started = None
+    def set(self, context, armed: bool, limit: float) -> None:
+        p = context.get_mutable_numeric_parameter(self._param)
+        if p.GetAtIndex(0) != float(armed) or p.GetAtIndex(1) != limit:
+            p.SetFromVector([float(armed), limit])
 
     def _calc(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value())
+        armed, limit = context.get_numeric_parameter(self._param).get_value()
+        v = self._in.Eval(context)
+        v = np.clip(np.where(np.isfinite(v), v, 0.0), -limit, limit)
+        output.SetFromVector(armed * v)
+
+
+class RobotLink:
+    """The robot's end of the protocol: session, arming, timeouts, parameters.
+
+    A plain object polled once a tick by :class:`EmulatedRobot` (or any loop with a clock).
+    ``parameters`` (:class:`~.robot_params.OnboardParameters`) answers PARAM_GET/SET;
+    ``root_context`` is the context its writes go to.
+    """
+
+    def __init__(self, config: RobotConfig, transport, parameters, nonce=None):
+        import os
+
+        self.config = config
+        self.transport = transport
+        self.mode = LOOP_MODES[config.loop]
+        self.endpoint = P.RobotEndpoint(config.robot_id, config.key, self.mode,
+                                        nonce=nonce or os.urandom)
+        self.parameters = parameters
+        rng = np.random.default_rng(config.seed)
+        self.inbound = ImpairedQueue(config.impairments, rng)
+        self.outbound = ImpairedQueue(config.impairments, rng)
+        self.armed = False
+        self.ever_armed = False
+        self.timed_out = False
+        self.host_lost = False
+        self.voltage = np.zeros(2)  # loop host: the newest motor command
+        self.setpoint = np.zeros(4)  # loop robot: the newest setpoint
+        self._command_seq = 0  # sequence number of the newest command / setpoint applied
+        self._last_command: float | None = None
+        self.timeouts = 0
+        self.host_losses = 0
+        self.setpoints = 0
+        self.param_writes = 0
+        self._started: float | None = None
 
     @property
-    def armed(self) -> bool:
-        return self._armed
+    def counters(self) -> P.LinkCounters:
+        return self.endpoint.counters
 
-    def poll(self, now: float) -> int:
-        """Receive, impair and handle inbound frames; returns how many were accepted."""
-        accepted = 0
-        for data, source in self.transport.receive():
-            self.inbound.push(data, source, now)
-        for data, source in self.inbound.due(now):
-            frame = self.receiver.accept(data, source, int(now * 1e6))
-            if frame is None:
-                continue
-            accepted += 1
-            self.host = self.receiver.source
-            self._handle(frame, now)
-        return accepted
+    @property
+    def host(self):
+        return self.endpoint.peer
 
-    def _send(self, message, now: float) -> None:
-        self._seq = (self._seq + 1) & 0xFFFFFFFF
-        t_us = int((now - (self._started or now)) * 1e6)
-        frame = P.encode_frame(message, self.config.robot_id, self._seq, t_us, self.config.key)
-        self.outbound.push(frame, self.host, now)
+    def _timestamp(self, now: float) -> int:
+        return int((now - (self._started if self._started is not None else now)) * 1e6)
 
-    def _handle(self, frame, now: float) -> None:
-        kind = frame.type
-        if kind == P.MsgType.MOTOR_COMMAND:
-            self._last_command = now
-            self._ack = frame.seq
-            if self._armed:
-                limit = self.robot_params[3]
-                self._voltage = np.clip(np.nan_to_num(frame.message().voltage), -limit, limit)
-        elif kind == P.MsgType.ARM:
-            arm = bool(frame.message().arm)
-            if arm and not self._armed:
-                # Arming starts one command-timeout window; only MOTOR_COMMANDs feed it after
-                # that (repeated ARMs, a replayed one say, do not keep the motors running).
-                self._last_command = now
-            self._armed = arm
-            self._timed_out = False
-            if not self._armed:
-                self._voltage = np.zeros(2)
-        elif kind == P.MsgType.HEARTBEAT:
-            self._send(frame.message(), now)  # echo
-        elif kind == P.MsgType.PARAM_GET:
-            pid = frame.message().id
-            self._send(P.ParamValue(pid, float(self.robot_params.get(pid, math.nan)),
-                                     int(pid in self.robot_params)),
-                       now)
-        elif kind == P.MsgType.PARAM_SET:
-            msg = frame.message()
-            spec = P.PARAMS.get(msg.id)
-            ok = spec is not None and spec[2] <= msg.value <= spec[3]
-            if msg.id == 2:  # the telemetry period: whole multiples of this link's update period
-                ok = ok and msg.value >= self.config.telemetry_period_us
-            if ok:
-                self.robot_params[msg.id] = float(msg.value)
-            self._send(P.ParamValue(msg.id, float(self.robot_params.get(msg.id, math.nan)), int(ok)),
-                       now)
-        elif kind == P.MsgType.SETPOINT:
-            self.setpoints += 1
+    def send(self, message, now: float) -> None:
+        if self.endpoint.session is None or self.endpoint.peer is None:
+            return
+        self.outbound.push(self.endpoint.frame(message, self._timestamp(now)),
+                           self.endpoint.peer, now)
 
-    def _update(self, context, state):
-        start = self.timer.begin()
-        now = self._clock()
+    def poll(self, now: float, root_context=None) -> int:
+        """Read at most ``frames_per_tick`` datagrams and handle the accepted frames; returns
+        how many were accepted. Then the timeouts."""
         if self._started is None:
             self._started = now
-        self.poll(now)
-        timeout = self.robot_params[1] * 1e-3
-        if self._armed and (self._last_command is None or now - self._last_command > timeout):
-            # Robot-side safety: no command in time -> motors off, disarmed until ARM.
-            self._armed, self._timed_out = False, True
-            self._voltage = np.zeros(2)
-            self.timeouts += 1
-        if not self._armed:
-            self._voltage = np.zeros(2)
-        loop_us = int((time.perf_counter() - start) * 1e6)
-        self._loop_max_us = max(self._loop_max_us, loop_us)
-        self._tick += 1
-        divider = max(1, round(self.robot_params[2] / self.config.telemetry_period_us))
-        if self._tick % divider == 0:
-            ev = {name: port.Eval(context) for name, port in self._ports.items()}
-            self._send_telemetry(ev, now, loop_us)
+        accepted = 0
+        for data, source in self.transport.receive(self.config.frames_per_tick):
+            self.inbound.push(data, source, now)
+        for data, source in self.inbound.due(now):
+            frame = self.endpoint.accept(data, source, self._timestamp(now))
+            if frame is not None:
+                accepted += 1
+                self._handle(frame, now, root_context)
+        for data, dest in self.endpoint.outbox:  # WELCOMEs
+            self.outbound.push(data, dest, now)
+        self.endpoint.outbox.clear()
+        self._check_timeout(now)
+        return accepted
+
+    def _handle(self, frame, now: float, root_context) -> None:
+        kind = frame.type
+        if kind == P.MsgType.MOTOR_COMMAND and self.mode == P.LOOP_HOST:
+            self._last_command = now
+            if frame.seq > self._command_seq:  # a reordered older command changes nothing
+                self._command_seq = frame.seq
+                if self.armed:
+                    self.voltage = np.asarray(frame.message().voltage, dtype=float)
+        elif kind == P.MsgType.SETPOINT and self.mode == P.LOOP_ROBOT:
+            self._last_command = now
+            self.setpoints += 1
+            if self.host_lost:
+                self.host_lost = False
+            if frame.seq > self._command_seq:
+                self._command_seq = frame.seq
+                sp = frame.message()
+                values = np.array([sp.theta_ref, sp.position_ref, sp.velocity_ref, sp.yaw_rate])
+                self.setpoint = np.where(np.isfinite(values), values, 0.0)
+        elif kind == P.MsgType.ARM:
+            arm = bool(frame.message().arm)
+            if arm and not self.armed:
+                # Arming starts one command-timeout window; only MOTOR_COMMAND (loop host) or
+                # SETPOINT (loop robot) feed it after that: repeated ARMs do not.
+                self._last_command = now
+            self.armed = arm
+            self.ever_armed = self.ever_armed or arm
+            self.timed_out = False
+            if not arm:
+                self.voltage = np.zeros(2)
+        elif kind == P.MsgType.HEARTBEAT:
+            self.send(frame.message(), now)  # echo
+        elif kind == P.MsgType.PARAM_GET:
+            pid = frame.message().id
+            value, result = self.parameters.get(pid, root_context)
+            self.send(P.ParamValue(pid, value, result, frame.seq), now)
+        elif kind == P.MsgType.PARAM_SET:
+            msg = frame.message()
+            value, result = self.parameters.set(msg.id, float(msg.value), root_context)
+            self.param_writes += result == 0
+            self.send(P.ParamValue(msg.id, value, result, frame.seq), now)
+
+    def _check_timeout(self, now: float) -> None:
+        timeout = self.parameters.link[1] * 1e-3
+        late = self._last_command is None or now - self._last_command > timeout
+        if self.mode == P.LOOP_HOST:
+            if self.armed and late:
+                # Robot-side safety: no command in time -> motors off, disarmed until ARM.
+                self.armed, self.timed_out = False, True
+                self.voltage = np.zeros(2)
+                self.timeouts += 1
+        elif self.ever_armed and late and not self.host_lost:
+            # The host is gone: stand still (references to zero), keep balancing.
+            self.host_lost = True
+            self.setpoint = np.zeros(4)
+            self.host_losses += 1
+
+    def status(self) -> int:
+        return ((P.STATUS_ARMED if self.armed else 0)
+                | (P.STATUS_COMMAND_TIMEOUT if self.timed_out else 0)
+                | (P.STATUS_HOST_LOST if self.host_lost else 0))
+
+    def flush(self, now: float) -> None:
         for data, dest in self.outbound.due(now):
             if dest is not None:
                 self.transport.send(data, dest)
-        state.get_mutable_vector(self._state).SetFromVector(self._voltage)
-        self.timer.end()
-
-    def _send_telemetry(self, ev: dict, now: float, loop_us: int) -> None:
-        cells = np.zeros(4)
-        cells[:self._cells] = ev["battery_cell_voltage"][:4]
-        buttons = sum(1 << i for i, b in enumerate(ev["buttons"]) if b > 0.5)
-        status = (P.STATUS_ARMED if self._armed else 0) | (
-            P.STATUS_COMMAND_TIMEOUT if self._timed_out else 0)
-        self._send(P.Telemetry(tuple(ev["wheel_angle"]), tuple(ev["imu_accel"]),
-                               tuple(ev["imu_gyro"]), tuple(cells), tuple(ev["motor_current"]),
-                               buttons, status, self._cells, min(loop_us, 65535),
-                               min(self._loop_max_us, 65535), self._ack), now)
 
 
-def build_emulator(params: Params, transport, config: RobotConfig | None = None,
-                   station_options=None, log_period: float = 0.01, clock=time.monotonic):
-    """The station and a :class:`RobotLink` in one diagram.
+class EmulatedRobot:
+    """The station (and, with ``loop`` robot, the firmware) behind a :class:`RobotLink`.
 
-    Returns (diagram, station, link, logger); the logger records the station's
-    ``true_state`` every ``log_period`` seconds.
+    Parameters
+    ----------
+    params : Params
+    transport
+        A non-blocking transport (:mod:`.transport`).
+    config : RobotConfig
+    controller : ControllerConfig or DesignedController, optional
+        The on-board firmware's controller (loop robot; default the paper's LQR).
+    station_options : StationOptions, optional
+    clock : callable
+        Wall clock [s] (the link's timeouts).
+    log_period : float
+        The station's true state is logged this often [s].
     """
-    import dataclasses
 
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import LogVectorOutput
+    def __init__(self, params: Params, transport, config: RobotConfig | None = None,
+                 controller=None, station_options=None, clock=time.monotonic,
+                 log_period: float = 0.01, nonce=None):
+        import dataclasses
 
-    from ..station import StationOptions, fusable, make_station
+        from pydrake.systems.framework import DiagramBuilder
+        from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-    options = station_options or StationOptions()
-    link_period = (config or RobotConfig()).telemetry_period_us * 1e-6
-    if (fusable(params, options, log_period=log_period) is None
-            and fusable(params, options, log_period=link_period) is None):
-        # The fused station (the same numbers, a few microseconds a tick): headroom for the
-        # 1 ms clock on a busy machine.
-        options = dataclasses.replace(options, fused=True)
-    station = make_station(params, options)
-    builder = DiagramBuilder()
-    st = builder.AddNamedSystem("station", station.diagram)
-    link = builder.AddNamedSystem("robot_link", RobotLink(params, transport, config, clock))
-    for name in sensor_port_sizes(params):
-        builder.Connect(st.GetOutputPort(name), link.GetInputPort(name))
-    builder.Connect(link.get_output_port(), st.GetInputPort("motor_voltage"))
-    logger = LogVectorOutput(st.GetOutputPort("true_state"), builder, log_period)
-    diagram = builder.Build()
-    diagram.set_name("edubal_emulator")
-    return diagram, station, link, logger
+        from ..station import StationOptions, fusable, make_station
+        from .robot_params import OnboardParameters
+
+        self.config = config or RobotConfig()
+        if self.config.loop not in LOOP_MODES:
+            raise ValueError(f"loop: {self.config.loop!r}, use 'robot' or 'host'")
+        self.params = params
+        self._clock = clock
+        options = station_options or StationOptions()
+        if (fusable(params, options, log_period=log_period) is None
+                and fusable(params, options, log_period=TICK) is None):
+            # The fused station (the same numbers, a few microseconds a tick).
+            options = dataclasses.replace(options, fused=True)
+        self.station = make_station(params, options)
+        builder = DiagramBuilder()
+        gate = MotorGate(self.config.voltage_limit)
+        gate.set_name("motor_gate")
+        self.firmware = None
+        if self.config.loop == "robot":
+            from ..closed_loop import add_loop
+            from ..controllers import Lqr
+
+            st, fw, self.firmware, cmd = add_loop(
+                builder, params, controller or Lqr(type="lqr4"), self._gated_station(gate),
+                ConstantVectorSource(np.zeros(4)), station_name="robot_hardware")
+            self._command_source = cmd
+            self._firmware_system = fw
+            self._station_system = st
+        else:
+            st = builder.AddNamedSystem("robot_hardware", self._gated_station(gate))
+            builder.ExportInput(st.GetInputPort("motor_voltage"), "motor_voltage")
+            self._station_system = st
+        self._gate = gate
+        self.logger = LogVectorOutput(st.GetOutputPort("true_state"), builder, log_period)
+        self.diagram = builder.Build()
+        self.diagram.set_name("edubal_emulator")
+        link_values = {1: float(self.config.command_timeout_ms),
+                       2: float(self.config.telemetry_period_us),
+                       3: float(self.config.voltage_limit)}
+        self.parameters = OnboardParameters(params, link_values, self.firmware)
+        self.link = RobotLink(self.config, transport, self.parameters, nonce)
+        from pydrake.common import RandomGenerator
+        from pydrake.systems.analysis import Simulator
+
+        self.context = self.diagram.CreateDefaultContext()
+        self.diagram.SetRandomContext(self.context, RandomGenerator(params.sensors.noise_seed))
+        if self.firmware is None:
+            self.diagram.get_input_port(0).FixValue(self.context, np.zeros(2))
+        self._set_initial_state()
+        self.simulator = Simulator(self.diagram, self.context)
+        self.station.configure_simulator(self.simulator)
+        self.simulator.Initialize()
+        self._ports = {name: st.GetOutputPort(name) for name in
+                       ("wheel_angle", "imu_accel", "imu_gyro", "battery_cell_voltage", "buttons",
+                        "motor_current")}
+        self._ticks = 0
+        from .timing import LoopTimer
+
+        #: Wall-clock period of the robot's ticks and the work per tick.
+        self.timer = LoopTimer()
+        self._work_max_us = 0
+
+    def _gated_station(self, gate):
+        """The station with the motor gate in front of its motor input, as one diagram."""
+        from pydrake.systems.framework import DiagramBuilder
+
+        b = DiagramBuilder()
+        st = b.AddNamedSystem("station", self.station.diagram)
+        g = b.AddSystem(gate)
+        b.Connect(g.get_output_port(), st.GetInputPort("motor_voltage"))
+        b.ExportInput(g.get_input_port(), "motor_voltage")
+        for i in range(self.station.diagram.num_output_ports()):
+            port = self.station.diagram.get_output_port(i)
+            b.ExportOutput(st.GetOutputPort(port.get_name()), port.get_name())
+        d = b.Build()
+        d.set_name("robot_hardware")
+        return d
+
+    def _set_initial_state(self) -> None:
+        self.station.set_initial_state(self.context)
+
+    def _eval(self, port):
+        return port.Eval(self._station_system.GetMyContextFromRoot(self.context))
+
+    @property
+    def sim_time(self) -> float:
+        return self.context.get_time()
+
+    def tick(self) -> None:
+        """One 1 ms tick: the link at the sample boundary, then the simulation, then telemetry."""
+        start = time.perf_counter()
+        now = self._clock()
+        link = self.link
+        link.poll(now, self.context)
+        gate_ctx = self._gate.GetMyMutableContextFromRoot(self.context)
+        self._gate.set(gate_ctx, link.armed, float(self.parameters.link[3]))
+        if self.firmware is None:
+            self.diagram.get_input_port(0).FixValue(self.context, link.voltage)
+        else:
+            src = self._command_source
+            value = src.get_mutable_source_value(src.GetMyMutableContextFromRoot(self.context))
+            if not np.array_equal(value.get_value(), link.setpoint):
+                value.SetFromVector(link.setpoint)
+        if not link.ever_armed:
+            # held by hand at the initial pose until the host first arms the motors
+            self._set_initial_state()
+        divider = max(1, round(self.parameters.link[2] / 1000.0))
+        if self._ticks % divider == 0:
+            self._send_telemetry(now)
+        link.flush(now)
+        self._ticks += 1
+        self.simulator.AdvanceTo(self._ticks * TICK)
+        self._work_max_us = max(self._work_max_us, int((time.perf_counter() - start) * 1e6))
+
+    def _send_telemetry(self, now: float) -> None:
+        link = self.link
+        cells_n = self.params.battery.cells
+        cells = np.zeros(4)
+        cells[:min(cells_n, 4)] = self._eval(self._ports["battery_cell_voltage"])[:4]
+        current = tuple(self._eval(self._ports["motor_current"]))
+        work = min(self.timer.last_work_us(), 65535)
+        work_max = min(self._work_max_us, 65535)
+        if self.firmware is None:
+            buttons = sum(1 << i for i, b in enumerate(self._eval(self._ports["buttons"]))
+                          if b > 0.5)
+            link.send(P.Telemetry(tuple(self._eval(self._ports["wheel_angle"])),
+                                  tuple(self._eval(self._ports["imu_accel"])),
+                                  tuple(self._eval(self._ports["imu_gyro"])), tuple(cells),
+                                  current, buttons, link.status(), cells_n, work, work_max,
+                                  link._command_seq), now)
+            return
+        fw = self._firmware_system
+        fw_ctx = fw.GetMyContextFromRoot(self.context)
+        status = fw.GetOutputPort("status").Eval(fw_ctx)
+        flags = 0
+        for bit, name in enumerate(("enabled", "fault_angle", "fault_slip", "fault_battery",
+                                    "fault_sensor", "battery_warning")):
+            if status[STATUS_NAMES.index(name)] > 0.5:
+                flags |= 1 << bit
+        gate_v = self._gate.get_output_port().Eval(self._gate.GetMyContextFromRoot(self.context))
+        link.send(P.RobotState(
+            tuple(fw.GetOutputPort("estimated_state").Eval(fw_ctx)),
+            tuple(fw.GetOutputPort("tilt").Eval(fw_ctx)), tuple(gate_v),
+            float(fw.GetOutputPort("wheel_speed_ref").Eval(fw_ctx)[0]), tuple(link.setpoint),
+            int(status[STATUS_NAMES.index("mode")]), flags,
+            float(status[STATUS_NAMES.index("enable_scale")]), tuple(cells), current, cells_n,
+            link.status(), work, work_max, link._command_seq), now)
+
+    def run(self, duration: float = math.inf, wait_for_host: float = math.inf, out=sys.stdout,
+            sleep=time.sleep) -> None:
+        """Serve in real time: wait up to ``wait_for_host`` s for a session, then tick every
+        1 ms of wall time until ``duration`` simulated seconds (or Ctrl-C)."""
+        deadline = self._clock() + wait_for_host
+        while self.link.host is None and self._clock() < deadline:
+            self.link.poll(self._clock(), self.context)
+            self.link.flush(self._clock())
+            sleep(0.0005)
+        if self.link.host is None:
+            print("edubal emulate: no host connected", file=out, flush=True)
+            return
+        print(f"edubal emulate: host {self.link.host} connected", file=out, flush=True)
+        next_tick = self._clock()
+        while self.sim_time < duration - 1e-9:
+            wait = next_tick - self._clock()
+            if wait > 0:
+                sleep(wait)
+            self.timer.begin()
+            self.tick()
+            self.timer.end()
+            next_tick += TICK
+            if self._clock() - next_tick > 0.02:
+                next_tick = self._clock()  # far behind (the process was stopped): no burst
 
 
 def run_emulator(params: Params, transport, config: RobotConfig | None = None,
                  duration: float = math.inf, wait_for_host: float = math.inf,
-                 station_options=None, out=sys.stdout, csv_path=None) -> RobotLink:
-    """Serve the protocol with the station in real time until ``duration`` simulated seconds.
+                 station_options=None, out=sys.stdout, csv_path=None,
+                 controller=None) -> EmulatedRobot:
+    """Serve the protocol with the robot in real time until ``duration`` simulated seconds.
 
     Announces ``listening on HOST:PORT`` on ``out``, waits up to
-    ``wait_for_host`` seconds for a first valid frame, then simulates; with
+    ``wait_for_host`` seconds for a host's session, then runs; with
     ``csv_path``, writes the station's true state (time, TRUE_STATE_NAMES) there
-    at the end (also after Ctrl-C).
+    at the end (also after Ctrl-C, which is then re-raised).
     """
     import gc
 
-    from pydrake.common import RandomGenerator
-    from pydrake.systems.analysis import Simulator
-
     from ..closed_loop import warm_up
 
-    warm_up(params)  # the station's compiled kernels loaded before real time
-    diagram, station, link, logger = build_emulator(params, transport, config, station_options)
+    config = config or RobotConfig()
+    if config.loop == "robot":
+        params.supervisor.start_armed = True  # switched on while held upright
+    warm_up(params, controller)  # the compiled kernels loaded before real time
+    robot = EmulatedRobot(params, transport, config, controller, station_options)
+    for _ in range(10):  # this diagram's first ticks, off the clock
+        robot.simulator.AdvanceTo(robot.sim_time)
     gc.collect()
     gc.freeze()  # no full collections (tens of ms) in the real-time loop
-    context = diagram.CreateDefaultContext()
-    diagram.SetRandomContext(context, RandomGenerator(params.sensors.noise_seed))
-    station.set_initial_state(context)
     address = transport.address
     shown = f"{address[0]}:{address[1]}" if isinstance(address, tuple) else str(address)
-    print(f"edubal emulate: listening on {shown} (robot id {link.config.robot_id}"
-          f"{', signed' if link.config.key else ''})", file=out, flush=True)
-    deadline = time.monotonic() + wait_for_host
-    while link.host is None and time.monotonic() < deadline:
-        link.poll(time.monotonic())
-        time.sleep(0.0005)
-    if link.host is None:
-        print("edubal emulate: no host connected", file=out, flush=True)
-        return link
-    print(f"edubal emulate: host {link.host} connected", file=out, flush=True)
-    simulator = Simulator(diagram, context)
-    station.configure_simulator(simulator)
-    simulator.set_target_realtime_rate(1.0)
-    simulator.Initialize()
-    step = 0.1
+    print(f"edubal emulate: listening on {shown} (robot id {config.robot_id}, loop {config.loop}"
+          f"{', signed' if config.key else ''})", file=out, flush=True)
+    link = robot.link
+    from .timing import realtime_priority
+
     try:
-        # "Held by hand" until the host arms the motors: the station is put back at its
-        # initial pose every millisecond while telemetry already flows.
-        while not link.armed and context.get_time() < duration:
-            simulator.AdvanceTo(context.get_time() + 0.001)
-            if not link.armed:
-                station.set_initial_state(context)
-        while context.get_time() < duration:
-            simulator.AdvanceTo(min(duration, context.get_time() + step))
-    except KeyboardInterrupt:
-        pass
+        with realtime_priority() as scheduling:
+            print(f"edubal emulate: {scheduling}", file=out, flush=True)
+            robot.run(duration, wait_for_host, out)  # Ctrl-C / SIGTERM: summary, re-raised
     finally:
         if csv_path is not None:
-            _write_true_state(csv_path, logger.FindLog(context))
-        print(f"edubal emulate: stopped at t = {context.get_time():.2f} s; link: "
-              f"{link.receiver.counters.accepted} frames accepted, dropped "
-              f"{link.receiver.counters.dropped or 'none'}; command timeouts {link.timeouts}; "
+            _write_true_state(csv_path, robot.logger.FindLog(robot.context))
+        print(f"edubal emulate: stopped at t = {robot.sim_time:.2f} s; link: "
+              f"{link.counters.accepted} frames accepted, dropped "
+              f"{link.counters.dropped or 'none'}; sessions {link.endpoint.sessions_confirmed}; "
+              f"command timeouts {link.timeouts}; host lost {link.host_losses}; "
+              f"parameter writes {link.param_writes}; "
               f"impairments in {link.inbound.stats}, out {link.outbound.stats}",
               file=out, flush=True)
-        timing = link.timer.line()
+        timing = robot.timer.line()
         if timing:
             print(f"edubal emulate: {timing}", file=out, flush=True)
-    return link
+    return robot
 
 
 def _write_true_state(path, log) -> None:

@@ -1,9 +1,11 @@
-"""Golden byte vectors of protocol v1 (normative; docs/protocol.md lists the same bytes).
+"""Golden byte vectors of protocol v2 (normative; docs/protocol.md lists the same bytes).
 
 Both implementations are checked against them: the Python reference
-(tests/test_protocol.py, which also rebuilds one vector by hand from the
-documented layout) and the C header (compiled with the system compiler by
-tests/test_protocol_c.py).
+(tests/test_protocol.py, which also rebuilds vectors by hand from the
+documented layout) and the C header (compiled with the system C compiler by
+tests/test_protocol_c.py). HELLO and WELCOME are signed with the long-term key
+``GOLDEN_KEY``; the other signed vectors with the session key of
+``GOLDEN_HOST_NONCE``, ``GOLDEN_ROBOT_NONCE`` and ``GOLDEN_SESSION``.
 """
 
 from __future__ import annotations
@@ -13,67 +15,116 @@ from dataclasses import dataclass
 from .protocol import (
     Arm,
     Heartbeat,
+    Hello,
     MotorCommand,
     ParamGet,
     ParamSet,
     ParamValue,
+    RobotState,
     Setpoint,
     Telemetry,
+    Welcome,
+    session_key,
 )
 
-__all__ = ["GoldenVector", "GOLDEN", "GOLDEN_KEY"]
+__all__ = ["GoldenVector", "GOLDEN", "GOLDEN_KEY", "GOLDEN_HOST_NONCE", "GOLDEN_ROBOT_NONCE",
+           "GOLDEN_SESSION", "GOLDEN_SESSION_KEY"]
 
 
 @dataclass(frozen=True)
 class GoldenVector:
+    """``key``: None (unsigned), "long" (the long-term key) or "session" (the session key)."""
+
     name: str
     message: object
     robot_id: int
+    session: int
     seq: int
     timestamp_us: int
-    signed: bool
+    key: str | None
     frame: bytes
+
+    @property
+    def signed(self) -> bool:
+        return self.key is not None
+
+    @property
+    def key_bytes(self) -> bytes | None:
+        return {None: None, "long": GOLDEN_KEY, "session": GOLDEN_SESSION_KEY}[self.key]
 
 
 GOLDEN_KEY = b'edubal-lab-key-07'
+GOLDEN_HOST_NONCE = bytes(range(16))
+GOLDEN_ROBOT_NONCE = bytes(range(0xA0, 0xB0))
+GOLDEN_SESSION = 0x5EED0007
+GOLDEN_SESSION_KEY = session_key(GOLDEN_KEY, GOLDEN_HOST_NONCE, GOLDEN_ROBOT_NONCE, GOLDEN_SESSION)
 GOLDEN = [
+    GoldenVector('hello', Hello(host_nonce=bytes(range(16))),
+                 robot_id=7, session=0x00000000, seq=0, timestamp_us=1234000, key='long',
+                 frame=bytes.fromhex(
+                     'edba0209010700000000000000000050d41200000000001000000102030405060708090a0b0c'
+                     '0d0e0feb6bfa88b22c982511f8474b')),
+    GoldenVector('welcome', Welcome(host_nonce=bytes(range(16)),
+                                    robot_nonce=bytes(range(0xA0, 0xB0)), loop=1),
+                 robot_id=7, session=0x5EED0007, seq=0, timestamp_us=1500, key='long',
+                 frame=bytes.fromhex(
+                     'edba020a0107000700ed5e00000000dc050000000000002100000102030405060708090a0b0c'
+                     '0d0e0fa0a1a2a3a4a5a6a7a8a9aaabacadaeaf01e678e153777159853a76481b')),
     GoldenVector('motor_command', MotorCommand(voltage=(1.5, -2.25)),
-                 robot_id=7, seq=42, timestamp_us=1234567, signed=False,
+                 robot_id=7, session=0x5EED0007, seq=42, timestamp_us=1234567, key=None,
                  frame=bytes.fromhex(
-                     'edba01020007002a00000087d612000000000008000000c03f000010c0fcc6dff9')),
+                     'edba02020007000700ed5e2a00000087d612000000000008000000c03f000010c0a3380f45')),
     GoldenVector('motor_command_signed', MotorCommand(voltage=(1.5, -2.25)),
-                 robot_id=7, seq=43, timestamp_us=1235567, signed=True,
+                 robot_id=7, session=0x5EED0007, seq=43, timestamp_us=1235567, key='session',
                  frame=bytes.fromhex(
-                     'edba01020107002b0000006fda12000000000008000000c03f000010c02e7b1bd018b4ef37b16a7681')),
+                     'edba02020107000700ed5e2b0000006fda12000000000008000000c03f000010c0f4a42058ca'
+                     '6f5e2a2ff91efe')),
     GoldenVector('telemetry', Telemetry(
         wheel_angle=(0.5, -0.25), accel=(0.0, 0.0, 9.8125), gyro=(0.001953125, 0.0, -0.5),
         cell_voltage=(4.0, 3.90625, 3.875, 0.0), motor_current=(0.25, -0.125), buttons=5,
         status=1, cells=3, loop_time_us=412, loop_time_max_us=980, ack_seq=42),
-                 robot_id=7, seq=1000, timestamp_us=1240000, signed=False,
+                 robot_id=7, session=0x5EED0007, seq=1000, timestamp_us=1240000, key=None,
                  frame=bytes.fromhex(
-                     'edba0101000700e8030000c0eb12000000000043000000003f000080be000000000000000000001d410000003b00000000000000bf0000804000007a4000007840000000000000803e000000be0501039c01d4032a000000d3c1769f')),
-    GoldenVector('setpoint', Setpoint(theta_ref=0.0, mode=1, value=0.25, yaw_rate=-0.5),
-                 robot_id=7, seq=44, timestamp_us=0, signed=False,
+                     'edba02010007000700ed5ee8030000c0eb12000000000043000000003f000080be0000000000'
+                     '00000000001d410000003b00000000000000bf0000804000007a400000784000000000000080'
+                     '3e000000be0501039c01d4032a000000e43ff9d3')),
+    GoldenVector('state', RobotState(
+        estimated_state=(0.5, -0.25, 0.0078125, 0.125), tilt=(0.1875, 0.125),
+        motor_voltage=(1.5, 1.25), wheel_speed_ref=-2.5, command=(0.0, 0.0, 0.25, -0.5), mode=1,
+        supervisor_flags=1, enable_scale=1.0, cell_voltage=(4.0, 3.90625, 3.875, 0.0),
+        motor_current=(0.25, -0.125), cells=3, status=1, loop_time_us=312, loop_time_max_us=850,
+        ack_seq=44),
+                 robot_id=7, session=0x5EED0007, seq=1002, timestamp_us=1260000, key='session',
                  frame=bytes.fromhex(
-                     'edba01030007002c00000000000000000000000d0000000000010000803e000000bfb7cc9954')),
-    GoldenVector('param_set', ParamSet(id=1, value=100.0),
-                 robot_id=7, seq=45, timestamp_us=0, signed=False,
+                     'edba020b0107000700ed5eea030000e0391300000000005c000000003f000080be0000003c00'
+                     '00003e0000403e0000003e0000c03f0000a03f000020c000000000000000000000803e000000'
+                     'bf01010000803f0000804000007a4000007840000000000000803e000000be0301380152032c'
+                     '00000004e9306624b27e3f6e5d9cb0')),
+    GoldenVector('setpoint', Setpoint(theta_ref=0.0, position_ref=0.0, velocity_ref=0.25, yaw_rate=-0.5),
+                 robot_id=7, session=0x5EED0007, seq=44, timestamp_us=0, key='session',
                  frame=bytes.fromhex(
-                     'edba01040007002d0000000000000000000000060001000000c8429bdd53f3')),
+                     'edba02030107000700ed5e2c0000000000000000000000100000000000000000000000803e00'
+                     '0000bff834089f1d61eef2f1df05ab')),
+    GoldenVector('param_set', ParamSet(id=32, value=0.5),
+                 robot_id=7, session=0x5EED0007, seq=45, timestamp_us=0, key='session',
+                 frame=bytes.fromhex(
+                     'edba02040107000700ed5e2d0000000000000000000000060020000000003f89f2562662d0ae'
+                     'f8a0cee779')),
     GoldenVector('param_get', ParamGet(id=3),
-                 robot_id=7, seq=46, timestamp_us=0, signed=False,
+                 robot_id=7, session=0x5EED0007, seq=46, timestamp_us=0, key=None,
                  frame=bytes.fromhex(
-                     'edba01050007002e0000000000000000000000020003005b32fcff')),
-    GoldenVector('param_value', ParamValue(id=3, value=12.0, ok=1),
-                 robot_id=7, seq=1001, timestamp_us=1250000, signed=False,
+                     'edba02050007000700ed5e2e000000000000000000000002000300b9aa119b')),
+    GoldenVector('param_value', ParamValue(id=32, value=0.5, result=0, request_seq=45),
+                 robot_id=7, session=0x5EED0007, seq=1001, timestamp_us=1250000, key='session',
                  frame=bytes.fromhex(
-                     'edba0106000700e9030000d0121300000000000700030000004041014fbca3a9')),
+                     'edba02060107000700ed5ee9030000d0121300000000000b0020000000003f002d00000074f9'
+                     '529e8e845ab93c65ec2c')),
     GoldenVector('heartbeat', Heartbeat(time_us=987654321),
-                 robot_id=7, seq=47, timestamp_us=987654321, signed=False,
+                 robot_id=7, session=0x5EED0007, seq=47, timestamp_us=987654321, key=None,
                  frame=bytes.fromhex(
-                     'edba01070007002f000000b168de3a000000000800b168de3a00000000e13d8a3c')),
+                     'edba02070007000700ed5e2f000000b168de3a000000000800b168de3a00000000df9c3080')),
     GoldenVector('arm', Arm(arm=1),
-                 robot_id=7, seq=48, timestamp_us=0, signed=True,
+                 robot_id=7, session=0x5EED0007, seq=48, timestamp_us=0, key='session',
                  frame=bytes.fromhex(
-                     'edba0108010700300000000000000000000000010001a4f50e4c462f93bf7edf1ee4')),
+                     'edba02080107000700ed5e3000000000000000000000000100016f3d026a9c0670d5f1ed5df6')),
 ]

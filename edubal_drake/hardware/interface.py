@@ -17,15 +17,17 @@ ARM is repeated every heartbeat period until the robot's telemetry reports
 it armed; a robot that later reports itself disarmed (its own command
 timeout, docs/protocol.md) latches the fault too.
 
-Link state (socket, counters, round-trip samples) lives in the object, not
-in the Drake context: one interface serves one running simulation.
+The link itself (session, signing, statistics) is a
+:class:`~edubal_drake.hardware.host_link.HostLink`; a robot that went silent
+gets HELLOs until a new session opens (the fault stays latched). Link state
+lives in the object, not in the Drake context: one interface serves one
+running simulation.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +36,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from ..params import Params
 from ..ports import BUTTON_COUNT, TRUE_STATE_NAMES, WHEEL_NAMES, sensor_port_sizes
 from . import protocol as P
+from .host_link import LINK_STATS_NAMES, HostLink
 
 __all__ = ["LinkConfig", "HardwareInterface", "LINK_STATUS_NAMES", "LINK_STATS_NAMES"]
 
@@ -41,9 +44,6 @@ __all__ = ["LinkConfig", "HardwareInterface", "LINK_STATUS_NAMES", "LINK_STATS_N
 #: newest telemetry [s] (inf before the first), the robot's status bits, and the robot's
 #: command-timeout bit.
 LINK_STATUS_NAMES = ("fault", "telemetry_age", "robot_status", "robot_command_timeout")
-#: ``link_stats`` output.
-LINK_STATS_NAMES = ("telemetry_accepted", "frames_dropped", "telemetry_loss", "rtt_median_ms",
-                    "rtt_p95_ms", "jitter_ms", "telemetry_rate_hz", "commands_sent")
 
 
 @dataclass
@@ -94,8 +94,8 @@ class HardwareInterface(LeafSystem):
         #: Wall-clock period and work of this host loop's ticks (printed by ``edubal run``).
         self.timer = LoopTimer()
         self._cells = params.battery.cells
-        self.receiver = P.Receiver(self.config.robot_id, self.config.key,
-                                   source=getattr(transport, "peer", None))
+        self.link = HostLink(transport, self.config.robot_id, self.config.key, P.LOOP_HOST,
+                             P.MsgType.TELEMETRY, clock, self.config.heartbeat_period)
         self._sizes = sensor_port_sizes(params)
         offsets, n = {}, 0
         for name, size in self._sizes.items():
@@ -129,23 +129,11 @@ class HardwareInterface(LeafSystem):
         self.DeclareVectorOutputPort("link_stats", len(LINK_STATS_NAMES),
                                      self._make_calc(s, s + len(LINK_STATS_NAMES)),
                                      prerequisites_of_calc={self.xd_ticket()})
-        # link state (outside the context)
-        self._seq = 0
-        self._sent: dict[int, float] = {}
-        self._rtt: deque = deque(maxlen=2000)
-        self._arrivals: deque = deque(maxlen=2000)
-        self._first_seq: int | None = None
-        self._last_seq: int | None = None
-        self._frames_accepted = 0
-        self._tel_accepted = 0
-        self._last_tel_time: float | None = None
         self._last_heartbeat = -math.inf
         self._last_stats = -math.inf
         self._latched = False
         self._robot_armed_seen = False
         self._last_arm = -math.inf
-        self._commands_sent = 0
-        self.param_values: dict[int, tuple[float, bool]] = {}
         self._connect_state: np.ndarray | None = None
         self.watchdog_trips = 0
         self._outbox: list = []
@@ -162,24 +150,19 @@ class HardwareInterface(LeafSystem):
 
     # ------------------------------------------------------------------ API
     def connect(self, timeout: float = 5.0) -> bool:
-        """Send heartbeats until the first telemetry arrives (at most ``timeout`` seconds).
+        """Open a session and wait for the first telemetry (at most ``timeout`` seconds).
 
         The firmware must not start on made-up sensor values: call this before
-        simulating, then :meth:`initialize_context`. Returns whether the robot answered.
+        simulating, then :meth:`initialize_context`. Raises
+        :class:`~.host_link.RobotNotAnswering` (with what was seen) when the robot does not
+        answer, :class:`~.host_link.WrongLoopMode` when it runs its firmware on board.
         """
-        deadline = self._clock() + timeout
-        self._connect_state = None
+        frame = self.link.connect(timeout)
         x = np.array(self._default_state)
-        while self._clock() < deadline:
-            now = self._clock()
-            self.transport.send(self._frame(P.Heartbeat(int(now * 1e6)), now))
-            while self._clock() < now + 0.01:
-                if self._receive(self._clock(), x):
-                    x[self._n_sensors:self._n_sensors + 2] = (0.0, 0.0)  # fresh: no fault
-                    self._connect_state = x
-                    return True
-                time.sleep(0.0002)
-        return False
+        self._telemetry(frame, self._clock(), x)
+        x[self._n_sensors:self._n_sensors + 2] = (0.0, 0.0)  # fresh: no fault
+        self._connect_state = x
+        return True
 
     def initialize_context(self, root_context) -> None:
         """Start the outputs from the telemetry received by :meth:`connect`."""
@@ -192,23 +175,22 @@ class HardwareInterface(LeafSystem):
         self._robot_armed_seen = False
 
     def send(self, message) -> None:
-        """Queue a protocol message (setpoint, parameter set/get, arm) for the next update."""
+        """Queue a protocol message (parameter set/get, arm) for the next update."""
         self._outbox.append(message)
 
     def disarm(self) -> None:
         """Send ARM(0) now (outside the simulation, e.g. when the run stops)."""
-        now = self._clock()
-        self.transport.send(self._frame(P.Arm(0), now))
+        self.link.send(P.Arm(0), self._clock())
 
     @property
     def last_telemetry_time(self) -> float | None:
         """Clock time of the newest accepted telemetry [s], None before the first."""
-        return self._last_tel_time
+        return self.link.last_telemetry_time
 
-    def _frame(self, message, now: float) -> bytes:
-        self._seq = (self._seq + 1) & 0xFFFFFFFF
-        return P.encode_frame(message, self.config.robot_id, self._seq, int(now * 1e6),
-                              self.config.key)
+    @property
+    def param_values(self) -> dict:
+        """Parameter replies by the sequence number of their request."""
+        return self.link.param_replies
 
     # ------------------------------------------------------------------ the periodic update
     def _update(self, context, state):
@@ -220,16 +202,25 @@ class HardwareInterface(LeafSystem):
 
     def _host_tick(self, context, state):
         cfg = self.config
+        link = self.link
         now = self._clock()
         x = context.get_discrete_state(self._state).get_value().copy()
         n = self._n_sensors
-        self._receive(now, x)
-        age = math.inf if self._last_tel_time is None else now - self._last_tel_time
+        newest = None
+        for frame in link.receive(now):
+            if frame.type == P.MsgType.TELEMETRY and (newest is None or frame.seq > newest.seq):
+                newest = frame
+        if newest is not None:
+            self._telemetry(newest, now, x)
+        last = link.last_telemetry_time
+        age = math.inf if last is None else now - last
         fresh = age <= cfg.watchdog_periods * cfg.period
-        if not fresh and self._last_tel_time is not None and not self._latched:
+        if not fresh and last is not None and not self._latched:
             self._latched = True
             self.watchdog_trips += 1
-            self.transport.send(self._frame(P.Arm(0), now))  # and disarm, should it still hear
+            link.send(P.Arm(0), now)  # and disarm, should it still hear
+        if not fresh:
+            link.hello(now)  # the robot may have restarted: offer a new session
         robot_status = int(x[n + 2])
         if robot_status & P.STATUS_ARMED:
             self._robot_armed_seen = True
@@ -241,50 +232,21 @@ class HardwareInterface(LeafSystem):
         if (fresh and not self._latched and cfg.arm and not self._robot_armed_seen
                 and now - self._last_arm >= cfg.heartbeat_period):
             # arming handshake: repeat ARM until the robot reports itself armed
-            self.transport.send(self._frame(P.Arm(1), now))
+            link.send(P.Arm(1), now)
             self._last_arm = now
         voltage = np.zeros(2) if fault else np.asarray(self._voltage.Eval(context), dtype=float)
-        seq_frame = self._frame(P.MotorCommand(tuple(float(v) for v in voltage)), now)
-        self._sent[self._seq] = now
-        if len(self._sent) > 4000:
-            for key in list(self._sent)[:2000]:
-                del self._sent[key]
-        self.transport.send(seq_frame)
-        self._commands_sent += 1
+        link.send_command(P.MotorCommand(tuple(float(v) for v in voltage)), now)
         if now - self._last_heartbeat >= cfg.heartbeat_period:
-            self.transport.send(self._frame(P.Heartbeat(int(now * 1e6)), now))
+            link.send(P.Heartbeat(int(now * 1e6)), now)
             self._last_heartbeat = now
         for message in self._outbox:
-            self.transport.send(self._frame(message, now))
+            link.send(message, now)
         self._outbox.clear()
         x[n:n + 4] = (float(fault), age, x[n + 2], x[n + 3])
         if now - self._last_stats >= cfg.stats_period:  # medians of 2000 samples: not per tick
-            x[n + 4:] = self._stats()
+            x[n + 4:] = link.stats()
             self._last_stats = now
         state.get_mutable_vector(self._state).SetFromVector(x)
-
-    def _receive(self, now: float, x: np.ndarray) -> bool:
-        """Handle every frame that arrived; the newest telemetry goes into ``x``.
-
-        Returns whether any telemetry was accepted.
-        """
-        telemetry = False
-        for data, source in self.transport.receive():
-            frame = self.receiver.accept(data, source, int(now * 1e6))
-            if frame is None:
-                continue
-            self._count_frame(frame.seq)
-            if frame.type == P.MsgType.TELEMETRY:
-                self._telemetry(frame, now, x)
-                telemetry = True
-            elif frame.type == P.MsgType.PARAM_VALUE:
-                msg = frame.message()
-                self.param_values[msg.id] = (msg.value, bool(msg.ok))
-            elif frame.type == P.MsgType.HEARTBEAT:
-                sent = frame.message().time_us * 1e-6
-                if 0 <= now - sent < 10.0:
-                    self._rtt.append(now - sent)
-        return telemetry
 
     def _telemetry(self, frame, now: float, x: np.ndarray) -> None:
         tel = frame.message()
@@ -299,33 +261,4 @@ class HardwareInterface(LeafSystem):
         n = self._n_sensors
         x[n + 2] = tel.status
         x[n + 3] = float(bool(tel.status & P.STATUS_COMMAND_TIMEOUT))
-        self._tel_accepted += 1
-        self._last_tel_time = now
-        self._arrivals.append(now)
-        sent = self._sent.pop(tel.ack_seq, None)
-        if sent is not None:
-            self._rtt.append(now - sent)
-
-    def _count_frame(self, seq: int) -> None:
-        """Loss from the robot's sequence numbers (one counter over all its message types)."""
-        if self._first_seq is None:
-            self._first_seq = seq
-        self._last_seq = seq
-        self._frames_accepted += 1
-
-    def _stats(self) -> np.ndarray:
-        loss = 0.0
-        if self._first_seq is not None:
-            expected = ((self._last_seq - self._first_seq) & 0xFFFFFFFF) + 1
-            loss = max(0.0, 1.0 - self._frames_accepted / expected)
-        rtt = np.array(self._rtt) * 1e3
-        arrivals = np.array(self._arrivals)
-        jitter, rate = 0.0, 0.0
-        if arrivals.size > 2:
-            gaps = np.diff(arrivals)
-            jitter = float(np.mean(np.abs(gaps - np.median(gaps)))) * 1e3
-            rate = (arrivals.size - 1) / max(arrivals[-1] - arrivals[0], 1e-9)
-        return np.array([self._tel_accepted, self.receiver.counters.dropped_total, loss,
-                         float(np.median(rtt)) if rtt.size else math.nan,
-                         float(np.percentile(rtt, 95)) if rtt.size else math.nan,
-                         jitter, rate, self._commands_sent])
+        self.link.acknowledged(tel.ack_seq, now)

@@ -1,28 +1,40 @@
-"""The EduBal wire protocol, version 1 (normative description: docs/protocol.md).
+"""The EduBal wire protocol, version 2 (normative description: docs/protocol.md).
 
 A frame (little-endian)::
 
     offset size field
     0      2    magic 0xBAED (bytes ED BA)
-    2      1    version (1)
+    2      1    version (2)
     3      1    message type (MsgType)
     4      1    flags (bit 0: signed)
     5      2    robot id
-    7      4    sequence number (per sender, +1 per frame, wraps)
-    11     8    device timestamp [us]
-    19     2    payload length n (<= MAX_PAYLOAD)
-    21     n    payload
-    21+n   8    signature, if signed: HMAC-SHA256(key, bytes 0 .. 21+n-1), first 8 bytes
+    7      4    session id (0 in HELLO)
+    11     4    sequence number (per sender and session, 1, 2, ...; 0 outside a session)
+    15     8    sender's timestamp [us]
+    23     2    payload length n (= the type's payload size)
+    25     n    payload
+    25+n   8    tag, if signed: HMAC-SHA256(K, bytes 0 .. 25+n-1), first 8 bytes
     ...    4    CRC-32 (IEEE 802.3, as zlib.crc32) of every byte before it
 
-UDP carries one frame per datagram; a serial line carries COBS-encoded
-frames, each followed by a zero byte (:func:`cobs_encode`).
+K is the robot's long-term key for HELLO and WELCOME and the session key
+(:func:`session_key`, from both sides' nonces) for every other frame, so a
+frame recorded in one session is never valid in another. Within a session,
+:class:`ReplayWindow` accepts each sequence number once (a 64-frame reorder
+window).
 
-:class:`Receiver` applies the acceptance rules and counts every drop by
-reason: malformed (length, magic, version, type, payload size), bad CRC,
-wrong robot id, missing or bad signature (when a key is configured),
-stale sequence number (duplicates and late, reordered frames), unexpected
-source.
+The session handshake (:class:`HostEndpoint`, :class:`RobotEndpoint`)::
+
+    host  -> robot  HELLO(host_nonce)                      session 0, long-term key
+    robot -> host   WELCOME(host_nonce, robot_nonce, loop)  new session id, long-term key
+    host  -> robot  any frame of the new session            session key: the robot switches
+
+A robot keeps its current session until a frame of a new one proves the
+host has the key: a replayed HELLO costs nothing but a WELCOME nobody can
+answer.
+
+Cheap checks come first (length, magic, version, robot id, session id,
+payload size, CRC) and the HMAC last, so a flood of foreign datagrams costs
+a few comparisons each.
 """
 
 from __future__ import annotations
@@ -30,23 +42,32 @@ from __future__ import annotations
 import enum
 import hashlib
 import hmac
+import os
 import struct
 import zlib
+from collections import deque
 from dataclasses import dataclass, field, fields
 
-__all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "MsgType", "ProtocolError",
-           "Frame", "encode_frame", "decode_frame", "Telemetry", "MotorCommand", "Setpoint",
-           "ParamSet", "ParamGet", "ParamValue", "Heartbeat", "Arm", "PARAMS", "Receiver",
-           "LinkCounters", "cobs_encode", "cobs_decode", "payload_class"]
+__all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", "MsgType",
+           "ProtocolError", "Frame", "encode_frame", "decode_frame", "Telemetry", "MotorCommand",
+           "Setpoint", "ParamSet", "ParamGet", "ParamValue", "Heartbeat", "Arm", "Hello",
+           "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS", "LOOP_HOST", "LOOP_ROBOT",
+           "ReplayWindow", "session_key", "HostEndpoint", "RobotEndpoint", "LinkCounters",
+           "cobs_encode", "cobs_decode", "payload_class"]
 
 MAGIC = 0xBAED
-VERSION = 1
+VERSION = 2
 MAX_PAYLOAD = 255
 SIGNATURE_BYTES = 8
+NONCE_BYTES = 16
 FLAG_SIGNED = 0x01
-_HEADER = struct.Struct("<HBBBHIQH")
+_HEADER = struct.Struct("<HBBBHIIQH")
 _CRC = struct.Struct("<I")
-HEADER_BYTES = _HEADER.size  # 21
+HEADER_BYTES = _HEADER.size  # 25
+_PREFIX = struct.pack("<HB", MAGIC, VERSION)
+#: Where the loop runs (WELCOME's ``loop``): the firmware diagram on the host, motor
+#: commands over the link; or the firmware on the robot, setpoints and parameters over it.
+LOOP_HOST, LOOP_ROBOT = 0, 1
 
 
 class MsgType(enum.IntEnum):
@@ -58,6 +79,9 @@ class MsgType(enum.IntEnum):
     PARAM_VALUE = 6
     HEARTBEAT = 7
     ARM = 8
+    HELLO = 9
+    WELCOME = 10
+    STATE = 11
 
 
 class ProtocolError(ValueError):
@@ -74,12 +98,13 @@ class _Payload:
 
     FORMAT: struct.Struct
     TYPE: MsgType
+    ARRAYS: dict = {}
 
     def pack(self) -> bytes:
         values = []
         for f in fields(self):
             v = getattr(self, f.name)
-            values.extend(v if isinstance(v, (tuple, list)) else [v])
+            values.extend(v if f.name in self.ARRAYS else [v])
         return self.FORMAT.pack(*values)
 
     @classmethod
@@ -90,7 +115,7 @@ class _Payload:
         values = list(cls.FORMAT.unpack(payload))
         out = {}
         for f in fields(cls):
-            n = _ARRAY_SIZES.get((cls.__name__, f.name), 0)
+            n = cls.ARRAYS.get(f.name, 0)
             if n:
                 out[f.name], values = tuple(values[:n]), values[n:]
             else:
@@ -98,24 +123,20 @@ class _Payload:
         return cls(**out)
 
 
-_ARRAY_SIZES = {("Telemetry", "wheel_angle"): 2, ("Telemetry", "accel"): 3,
-                ("Telemetry", "gyro"): 3, ("Telemetry", "cell_voltage"): 4,
-                ("Telemetry", "motor_current"): 2, ("MotorCommand", "voltage"): 2}
-
-#: Telemetry ``status`` bits.
-STATUS_ARMED, STATUS_COMMAND_TIMEOUT, STATUS_FAULT = 0x01, 0x02, 0x04
+#: TELEMETRY and STATE ``status`` bits (the robot's link state).
+STATUS_ARMED, STATUS_COMMAND_TIMEOUT, STATUS_FAULT, STATUS_HOST_LOST = 0x01, 0x02, 0x04, 0x08
 
 
 @dataclass
 class Telemetry(_Payload):
-    """Robot -> host, every telemetry period (67 bytes).
+    """Robot -> host, raw sensors for a firmware on the host (``loop`` host; 67 bytes).
 
     wheel_angle [rad] (encoders, left/right), accel [m/s^2] and gyro [rad/s]
     (IMU, body frame), cell_voltage [V] (``cells`` of 4 slots used),
     motor_current [A], buttons (bit i: button i pressed), status (bit 0
     armed, bit 1 command timeout, bit 2 fault), loop_time_us and
-    loop_time_max_us (firmware loop timing), ack_seq (sequence number of the
-    last motor command applied).
+    loop_time_max_us (the robot loop's work per tick), ack_seq (sequence
+    number of the last motor command applied).
     """
 
     wheel_angle: tuple = (0.0, 0.0)
@@ -131,33 +152,71 @@ class Telemetry(_Payload):
     ack_seq: int = 0
     FORMAT = struct.Struct("<2f3f3f4f2fBBBHHI")
     TYPE = MsgType.TELEMETRY
+    ARRAYS = {"wheel_angle": 2, "accel": 3, "gyro": 3, "cell_voltage": 4, "motor_current": 2}
+
+
+@dataclass
+class RobotState(_Payload):
+    """Robot -> host, the on-board firmware's signals (``loop`` robot; 92 bytes).
+
+    estimated_state (phi, phi_dot, theta - theta_eq, theta_dot), tilt (theta,
+    theta_dot) [rad, rad/s], motor_voltage [V], wheel_speed_ref [rad/s], the
+    command the firmware runs (theta_ref, position_ref, velocity_ref,
+    yaw_rate), the supervisor (mode, flags: bit 0 enabled, bits 1-4 faults
+    angle, slip, battery, sensor, bit 5 battery warning; enable_scale),
+    cell_voltage [V], motor_current [A], cells, status (STATUS_* bits),
+    loop_time_us / loop_time_max_us, ack_seq (the last setpoint applied).
+    """
+
+    estimated_state: tuple = (0.0, 0.0, 0.0, 0.0)
+    tilt: tuple = (0.0, 0.0)
+    motor_voltage: tuple = (0.0, 0.0)
+    wheel_speed_ref: float = 0.0
+    command: tuple = (0.0, 0.0, 0.0, 0.0)
+    mode: int = 0
+    supervisor_flags: int = 0
+    enable_scale: float = 0.0
+    cell_voltage: tuple = (0.0, 0.0, 0.0, 0.0)
+    motor_current: tuple = (0.0, 0.0)
+    cells: int = 3
+    status: int = 0
+    loop_time_us: int = 0
+    loop_time_max_us: int = 0
+    ack_seq: int = 0
+    FORMAT = struct.Struct("<4f2f2ff4fBBf4f2fBBHHI")
+    TYPE = MsgType.STATE
+    ARRAYS = {"estimated_state": 4, "tilt": 2, "motor_voltage": 2, "command": 4,
+              "cell_voltage": 4, "motor_current": 2}
 
 
 @dataclass
 class MotorCommand(_Payload):
-    """Host -> robot: armature voltages (left, right) [V] (8 bytes)."""
+    """Host -> robot (``loop`` host): armature voltages (left, right) [V] (8 bytes)."""
 
     voltage: tuple = (0.0, 0.0)
     FORMAT = struct.Struct("<2f")
     TYPE = MsgType.MOTOR_COMMAND
+    ARRAYS = {"voltage": 2}
 
 
 @dataclass
 class Setpoint(_Payload):
-    """Host -> robot, for on-board controllers: theta_ref [rad], mode (0 position [m],
-    1 velocity [m/s]) with its value, yaw rate [rad/s] (13 bytes)."""
+    """Host -> robot (``loop`` robot): the firmware's command input (16 bytes).
+
+    theta_ref [rad], position_ref [m], velocity_ref [m/s], yaw_rate [rad/s].
+    """
 
     theta_ref: float = 0.0
-    mode: int = 0
-    value: float = 0.0
+    position_ref: float = 0.0
+    velocity_ref: float = 0.0
     yaw_rate: float = 0.0
-    FORMAT = struct.Struct("<fBff")
+    FORMAT = struct.Struct("<4f")
     TYPE = MsgType.SETPOINT
 
 
 @dataclass
 class ParamSet(_Payload):
-    """Host -> robot: set parameter ``id`` (see :data:`PARAMS`) to ``value`` (6 bytes)."""
+    """Host -> robot: set parameter ``id`` to ``value`` (6 bytes); answered by PARAM_VALUE."""
 
     id: int = 0
     value: float = 0.0
@@ -176,14 +235,24 @@ class ParamGet(_Payload):
 
 @dataclass
 class ParamValue(_Payload):
-    """Robot -> host: the value of parameter ``id`` after a set or get; ok = 0 for an
-    unknown id or a rejected value (7 bytes)."""
+    """Robot -> host: the value of parameter ``id`` after a set or get (11 bytes).
+
+    ``result`` (:data:`PARAM_RESULTS`): 0 applied / read; otherwise why the
+    request was refused, and ``value`` is the parameter's current value (NaN
+    for an unknown id). ``request_seq`` is the request's sequence number.
+    """
 
     id: int = 0
     value: float = 0.0
-    ok: int = 1
-    FORMAT = struct.Struct("<HfB")
+    result: int = 0
+    request_seq: int = 0
+    FORMAT = struct.Struct("<HfBI")
     TYPE = MsgType.PARAM_VALUE
+
+
+#: PARAM_VALUE ``result`` codes.
+PARAM_RESULTS = {0: "ok", 1: "unknown parameter id", 2: "value out of range",
+                 3: "not a finite number", 4: "not available in this loop mode or controller"}
 
 
 @dataclass
@@ -204,13 +273,37 @@ class Arm(_Payload):
     TYPE = MsgType.ARM
 
 
-_PAYLOADS = {cls.TYPE: cls for cls in (Telemetry, MotorCommand, Setpoint, ParamSet, ParamGet,
-                                        ParamValue, Heartbeat, Arm)}
+@dataclass
+class Hello(_Payload):
+    """Host -> robot: open a session with a fresh ``host_nonce`` (16 random bytes)."""
 
-#: Robot-side parameters (id: (name, unit, low, high)).
-PARAMS = {1: ("command_timeout_ms", "ms", 5.0, 1000.0),
-          2: ("telemetry_period_us", "us", 500.0, 100000.0),
-          3: ("voltage_limit", "V", 0.0, 12.0)}
+    host_nonce: bytes = bytes(NONCE_BYTES)
+    FORMAT = struct.Struct(f"<{NONCE_BYTES}s")
+    TYPE = MsgType.HELLO
+
+
+@dataclass
+class Welcome(_Payload):
+    """Robot -> host: the host's nonce echoed, the robot's fresh nonce, where the loop runs
+    (:data:`LOOP_HOST` or :data:`LOOP_ROBOT`) (33 bytes). The frame's session field is the new
+    session's id."""
+
+    host_nonce: bytes = bytes(NONCE_BYTES)
+    robot_nonce: bytes = bytes(NONCE_BYTES)
+    loop: int = LOOP_HOST
+    FORMAT = struct.Struct(f"<{NONCE_BYTES}s{NONCE_BYTES}sB")
+    TYPE = MsgType.WELCOME
+
+
+_PAYLOADS = {cls.TYPE: cls for cls in (Telemetry, MotorCommand, Setpoint, ParamSet, ParamGet,
+                                        ParamValue, Heartbeat, Arm, Hello, Welcome, RobotState)}
+_SIZES = {int(t): cls.FORMAT.size for t, cls in _PAYLOADS.items()}
+
+#: The robot's link parameters in every loop mode (id: (name, unit, low, high)); an on-board
+#: firmware adds its own (:mod:`edubal_drake.hardware.robot_params`).
+LINK_PARAMS = {1: ("command_timeout_ms", "ms", 5.0, 1000.0),
+               2: ("telemetry_period_us", "us", 1000.0, 100000.0),
+               3: ("voltage_limit", "V", 0.0, 12.0)}
 
 
 def payload_class(msg_type: int):
@@ -225,6 +318,7 @@ class Frame:
 
     type: MsgType
     robot_id: int
+    session: int
     seq: int
     timestamp_us: int
     payload: bytes
@@ -235,36 +329,62 @@ class Frame:
         return payload_class(self.type).unpack(self.payload)
 
 
-def _signature(key: bytes, data: bytes) -> bytes:
-    return hmac.new(key, data, hashlib.sha256).digest()[:SIGNATURE_BYTES]
+class _Mac:
+    """HMAC-SHA256 truncated to :data:`SIGNATURE_BYTES`, keyed once (the pads precomputed)."""
+
+    def __init__(self, key: bytes):
+        self._base = hmac.new(key, digestmod=hashlib.sha256)
+
+    def tag(self, data: bytes) -> bytes:
+        h = self._base.copy()
+        h.update(data)
+        return h.digest()[:SIGNATURE_BYTES]
+
+    def verify(self, data: bytes, tag: bytes) -> bool:
+        return hmac.compare_digest(self.tag(data), tag)
 
 
-def encode_frame(message, robot_id: int, seq: int, timestamp_us: int,
-                 key: bytes | None = None) -> bytes:
-    """Encode a payload dataclass (or ``(MsgType, bytes)``) as a frame, signed when ``key``."""
+def session_key(key: bytes, host_nonce: bytes, robot_nonce: bytes, session: int) -> bytes:
+    """The session key: HMAC-SHA256(key, "edubal-v2 session" | host_nonce | robot_nonce |
+    session id (u32 LE)), all 32 bytes."""
+    return hmac.new(key, b"edubal-v2 session" + host_nonce + robot_nonce
+                    + struct.pack("<I", session), hashlib.sha256).digest()
+
+
+def _as_mac(key) -> _Mac | None:
+    if key is None or isinstance(key, _Mac):
+        return key
+    return _Mac(key) if key else None
+
+
+def encode_frame(message, robot_id: int, session: int, seq: int, timestamp_us: int,
+                 key=None) -> bytes:
+    """Encode a payload dataclass (or ``(MsgType, bytes)``) as a frame, signed when ``key``.
+
+    ``key``: the long-term key for HELLO and WELCOME, the session key otherwise.
+    """
     if isinstance(message, tuple):
         msg_type, payload = message
     else:
         msg_type, payload = message.TYPE, message.pack()
     if len(payload) > MAX_PAYLOAD:
         raise ValueError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
-    flags = FLAG_SIGNED if key else 0
+    mac = _as_mac(key)
+    flags = FLAG_SIGNED if mac else 0
     body = _HEADER.pack(MAGIC, VERSION, int(msg_type), flags, robot_id & 0xFFFF,
-                        seq & 0xFFFFFFFF, timestamp_us & 0xFFFFFFFFFFFFFFFF, len(payload)) + payload
-    if key:
-        body += _signature(key, body)
+                        session & 0xFFFFFFFF, seq & 0xFFFFFFFF,
+                        timestamp_us & 0xFFFFFFFFFFFFFFFF, len(payload)) + payload
+    if mac:
+        body += mac.tag(body)
     return body + _CRC.pack(zlib.crc32(body))
 
 
-def decode_frame(data: bytes, key: bytes | None = None) -> Frame:
-    """Decode and check one frame; raise :class:`ProtocolError` (with a drop reason).
-
-    With a ``key``, unsigned frames are rejected (reason ``unsigned``).
-    """
-    data = bytes(data)
+def _check_structure(data: bytes) -> tuple:
+    """The header fields after the cheap checks (length, magic, version, flags, type, payload
+    size, CRC); raises :class:`ProtocolError`."""
     if len(data) < HEADER_BYTES + _CRC.size:
         raise ProtocolError("length", f"{len(data)} bytes is shorter than a frame")
-    magic, version, msg_type, flags, robot_id, seq, stamp, n = _HEADER.unpack_from(data)
+    magic, version, msg_type, flags, robot_id, session, seq, stamp, n = _HEADER.unpack_from(data)
     if magic != MAGIC:
         raise ProtocolError("magic", f"magic 0x{magic:04X}")
     signed = bool(flags & FLAG_SIGNED)
@@ -272,29 +392,79 @@ def decode_frame(data: bytes, key: bytes | None = None) -> Frame:
     if n > MAX_PAYLOAD or len(data) != expected:
         raise ProtocolError("length", f"{len(data)} bytes, header says {expected}")
     (crc,) = _CRC.unpack_from(data, len(data) - _CRC.size)
-    if crc != zlib.crc32(data[:-_CRC.size]):
+    if crc != zlib.crc32(memoryview(data)[:-_CRC.size]):
         raise ProtocolError("crc", "CRC mismatch")
     if version != VERSION:
         raise ProtocolError("version", f"version {version}, this is {VERSION}")
     if flags & ~FLAG_SIGNED:
         raise ProtocolError("flags", f"unknown flags 0x{flags:02X}")
+    if msg_type not in _SIZES:
+        raise ProtocolError("type", f"unknown message type {msg_type}")
+    if n != _SIZES[msg_type]:
+        raise ProtocolError("payload", f"{MsgType(msg_type).name} payload has {n} bytes")
+    return msg_type, signed, robot_id, session, seq, stamp, n
+
+
+def _verify(data: bytes, signed: bool, n: int, mac: _Mac | None) -> None:
+    if mac is None:
+        return
+    if not signed:
+        raise ProtocolError("unsigned", "unsigned frame where a key is configured")
     end = HEADER_BYTES + n
-    if key:
-        if not signed:
-            raise ProtocolError("unsigned", "unsigned frame where a key is configured")
-        if not hmac.compare_digest(data[end:end + SIGNATURE_BYTES], _signature(key, data[:end])):
-            raise ProtocolError("signature", "bad signature")
-    try:
-        kind = MsgType(msg_type)
-    except ValueError:
-        raise ProtocolError("type", f"unknown message type {msg_type}") from None
-    payload = data[HEADER_BYTES:end]
-    if len(payload) != _PAYLOADS[kind].FORMAT.size:
-        raise ProtocolError("payload", f"{kind.name} payload has {len(payload)} bytes")
-    return Frame(kind, robot_id, seq, stamp, payload, signed)
+    if not mac.verify(data[:end], data[end:end + SIGNATURE_BYTES]):
+        raise ProtocolError("signature", "bad signature")
 
 
-# ----------------------------------------------------------------------------- receiving
+def decode_frame(data: bytes, key=None) -> Frame:
+    """Decode and check one frame; raise :class:`ProtocolError` (with a drop reason).
+
+    With a ``key`` (the one the frame must be signed with), unsigned frames are rejected
+    (reason ``unsigned``). Sessions and freshness are the endpoints' business.
+    """
+    data = bytes(data)
+    msg_type, signed, robot_id, session, seq, stamp, n = _check_structure(data)
+    _verify(data, signed, n, _as_mac(key))
+    return Frame(MsgType(msg_type), robot_id, session, seq, stamp,
+                 data[HEADER_BYTES:HEADER_BYTES + n], signed)
+
+
+# ----------------------------------------------------------------------------- freshness
+class ReplayWindow:
+    """Accept every sequence number once, within a window behind the highest seen.
+
+    The anti-replay window of IPsec (RFC 4303 3.4.3): sequence numbers start
+    at 1 in a session; a number above the highest is accepted (and the window
+    slides); one up to ``size - 1`` below it is accepted once (a reordered
+    frame); anything older, and every duplicate, is rejected.
+    """
+
+    def __init__(self, size: int = 64):
+        self.size = size
+        self.highest = 0
+        self._bits = 0  # bit i: highest - i was accepted
+
+    def check(self, seq: int) -> str | None:
+        """None if ``seq`` would be accepted, else the drop reason (``duplicate``, ``stale``)."""
+        if seq == 0:
+            return "stale"
+        if seq > self.highest:
+            return None
+        offset = self.highest - seq
+        if offset >= self.size:
+            return "stale"
+        return "duplicate" if self._bits >> offset & 1 else None
+
+    def accept(self, seq: int) -> None:
+        """Record ``seq`` (after :meth:`check` said None)."""
+        if seq > self.highest:
+            shift = seq - self.highest
+            self._bits = ((self._bits << shift) | 1) & ((1 << self.size) - 1) if shift < self.size \
+                else 1
+            self.highest = seq
+        else:
+            self._bits |= 1 << (self.highest - seq)
+
+
 @dataclass
 class LinkCounters:
     """Frames accepted and dropped, by reason."""
@@ -310,61 +480,286 @@ class LinkCounters:
         return sum(self.dropped.values())
 
 
-def _newer(seq: int, last: int) -> bool:
-    """Serial-number arithmetic (RFC 1982) on 32 bits: is ``seq`` after ``last``?"""
-    d = (seq - last) & 0xFFFFFFFF
-    return 0 < d < 0x80000000
+@dataclass
+class _Session:
+    id: int
+    mac: _Mac | None
+    window: ReplayWindow = field(default_factory=ReplayWindow)
+    peer: object = None
+    created_us: int = 0
+    seq: int = 0  # our last sequence number in it
 
 
-class Receiver:
-    """Acceptance rules of one end of the link (see the module docstring).
+def _session_mac(key: bytes | None, host_nonce: bytes, robot_nonce: bytes, sid: int):
+    return _Mac(session_key(key, host_nonce, robot_nonce, sid)) if key else None
+
+
+class _Endpoint:
+    """What both ends share: the robot id, the key, counters, sending within a session."""
+
+    def __init__(self, robot_id: int, key: bytes | None):
+        if not 0 <= robot_id <= 0xFFFF:
+            raise ValueError(f"robot id: {robot_id} is not in 0 .. 65535")
+        self.robot_id = robot_id
+        self.key = key or None
+        self._long_mac = _as_mac(self.key)
+        self._id_bytes = struct.pack("<H", robot_id)
+        self.counters = LinkCounters()
+        self.session: _Session | None = None
+
+    def _prefilter(self, data: bytes) -> str | None:
+        """The cheapest rejections, before any parsing: size, magic and version, robot id."""
+        n = len(data)
+        if n < HEADER_BYTES + _CRC.size or n > HEADER_BYTES + MAX_PAYLOAD + SIGNATURE_BYTES + 4:
+            return "length"
+        if data[0:3] != _PREFIX:
+            return "magic" if data[0:2] != _PREFIX[:2] else "version"
+        if data[5:7] != self._id_bytes:
+            return "robot_id"
+        return None
+
+    def frame(self, message, now_us: int) -> bytes:
+        """``message`` as the next frame of the current session."""
+        s = self.session
+        if s is None:
+            raise RuntimeError("no session: connect first")
+        s.seq += 1
+        if s.seq > 0xFFFFFFFF:
+            raise RuntimeError("session sequence exhausted: open a new session")
+        return encode_frame(message, self.robot_id, s.id, s.seq, now_us, s.mac)
+
+    def _session_frame(self, data: bytes, s: _Session, fields_: tuple) -> Frame | None:
+        msg_type, signed, robot_id, session, seq, stamp, n = fields_
+        reason = s.window.check(seq)
+        if reason is not None:
+            self.counters.drop(reason)
+            return None
+        try:
+            _verify(data, signed, n, s.mac)
+        except ProtocolError as err:
+            self.counters.drop(err.reason)
+            return None
+        s.window.accept(seq)
+        self.counters.accepted += 1
+        return Frame(MsgType(msg_type), robot_id, session, seq, stamp,
+                     bytes(data[HEADER_BYTES:HEADER_BYTES + n]), signed)
+
+
+class HostEndpoint(_Endpoint):
+    """The host's end of the link: opens sessions, signs and checks frames.
 
     Parameters
     ----------
     robot_id : int
-        The robot this link talks to; other ids are dropped.
     key : bytes, optional
-        Per-robot key: frames must be signed with it.
-    source : hashable, optional
-        The only accepted source address; ``lock_source`` takes the first
-        accepted frame's source instead.
-    resync_after_us : int
-        After this long without an accepted frame, the next valid frame
-        restarts the sequence (a rebooted peer starts again at 0).
+        The robot's long-term key; without one, frames are unsigned (no authenticity).
+    robot_address : hashable, optional
+        Frames from any other source are dropped (``source``).
+    nonce : callable
+        ``nonce(n) -> n random bytes`` (``os.urandom``).
     """
 
-    def __init__(self, robot_id: int, key: bytes | None = None, source=None,
-                 lock_source: bool = False, resync_after_us: int = 1_000_000):
-        self.robot_id, self.key, self.source = robot_id, key, source
-        self.lock_source = lock_source
-        self.resync_after_us = resync_after_us
-        self.counters = LinkCounters()
-        self.last_seq: int | None = None
-        self.last_accept_us: int | None = None
+    def __init__(self, robot_id: int, key: bytes | None = None, robot_address=None,
+                 nonce=os.urandom):
+        super().__init__(robot_id, key)
+        self.robot_address = robot_address
+        self._nonce = nonce
+        self._host_nonce: bytes | None = None
+        self.loop: int | None = None
+        self.sessions_opened = 0
+
+    @property
+    def connected(self) -> bool:
+        return self.session is not None
+
+    def hello(self, now_us: int) -> bytes:
+        """A HELLO with a fresh nonce (the previous one is forgotten: its WELCOME is dropped).
+
+        The current session, if any, stays usable until a WELCOME replaces it.
+        """
+        self._host_nonce = self._nonce(NONCE_BYTES)
+        return encode_frame(Hello(self._host_nonce), self.robot_id, 0, 0, now_us,
+                            self._long_mac)
 
     def accept(self, data: bytes, source=None, now_us: int = 0) -> Frame | None:
-        """The frame if it passes every rule, else None (and the drop is counted)."""
+        """The frame if it passes every rule, else None (the drop is counted).
+
+        A valid WELCOME to the latest HELLO opens the new session (the caller then sends
+        any frame of it, which makes the robot switch) and is returned as well.
+        """
+        reason = self._prefilter(data)
+        if reason is None and self.robot_address is not None and source != self.robot_address:
+            reason = "source"
+        if reason is not None:
+            self.counters.drop(reason)
+            return None
         try:
-            frame = decode_frame(data, self.key)
+            fields_ = _check_structure(data)
         except ProtocolError as err:
             self.counters.drop(err.reason)
             return None
-        if frame.robot_id != self.robot_id:
-            self.counters.drop("robot_id")
+        msg_type, signed, robot_id, session, seq, stamp, n = fields_
+        if msg_type == MsgType.WELCOME:
+            return self._welcome(data, fields_, now_us)
+        s = self.session
+        if s is None or session != s.id:
+            self.counters.drop("session")
             return None
-        if self.source is not None and source != self.source:
-            self.counters.drop("source")
+        return self._session_frame(data, s, fields_)
+
+    def _welcome(self, data: bytes, fields_: tuple, now_us: int) -> Frame | None:
+        msg_type, signed, robot_id, session, seq, stamp, n = fields_
+        try:
+            _verify(data, signed, n, self._long_mac)
+        except ProtocolError as err:
+            self.counters.drop(err.reason)
             return None
-        resync = (self.last_accept_us is not None
-                  and now_us - self.last_accept_us >= self.resync_after_us)
-        if self.last_seq is not None and not resync and not _newer(frame.seq, self.last_seq):
-            self.counters.drop("stale")
+        welcome = Welcome.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n]))
+        if self._host_nonce is None or not hmac.compare_digest(welcome.host_nonce,
+                                                               self._host_nonce):
+            self.counters.drop("handshake")  # a WELCOME to an older HELLO, or a replay
             return None
-        if self.source is None and self.lock_source:
-            self.source = source
-        self.last_seq, self.last_accept_us = frame.seq, now_us
+        if session == 0:
+            self.counters.drop("handshake")
+            return None
+        self._host_nonce = None  # one session per HELLO
+        self.session = _Session(session, _session_mac(self.key, welcome.host_nonce,
+                                                      welcome.robot_nonce, session),
+                                peer=self.robot_address, created_us=now_us)
+        self.loop = welcome.loop
+        self.sessions_opened += 1
         self.counters.accepted += 1
-        return frame
+        return Frame(MsgType.WELCOME, robot_id, session, seq, stamp,
+                     bytes(data[HEADER_BYTES:HEADER_BYTES + n]), signed)
+
+
+class RobotEndpoint(_Endpoint):
+    """The robot's end of the link: answers HELLOs, runs one session, switches on proof.
+
+    Parameters
+    ----------
+    robot_id : int
+    key : bytes, optional
+    loop : int
+        :data:`LOOP_HOST` or :data:`LOOP_ROBOT`, announced in WELCOME.
+    nonce : callable
+        ``nonce(n) -> n random bytes`` (``os.urandom``; the robot's hardware RNG).
+    hello_rate : float
+        HELLOs verified per second at most (a token bucket, burst ``hello_burst``): a flood
+        of HELLOs cannot make the robot compute HMACs all the time.
+    """
+
+    PENDING = 4  # sessions offered and not yet confirmed
+    NONCES = 256  # host nonces remembered (a replayed HELLO gets no WELCOME)
+
+    def __init__(self, robot_id: int, key: bytes | None = None, loop: int = LOOP_HOST,
+                 nonce=os.urandom, hello_rate: float = 20.0, hello_burst: int = 5):
+        super().__init__(robot_id, key)
+        self.loop = loop
+        self._nonce = nonce
+        self._pending: deque[_Session] = deque(maxlen=self.PENDING)
+        self._seen_nonces: deque[bytes] = deque(maxlen=self.NONCES)
+        self._seen_set: set[bytes] = set()
+        self._hello_rate, self._hello_burst = float(hello_rate), float(hello_burst)
+        self._tokens, self._tokens_us = float(hello_burst), None
+        self._session_bytes: tuple[bytes, ...] = ()
+        #: Frames to send as (bytes, destination): WELCOMEs.
+        self.outbox: list[tuple[bytes, object]] = []
+        self.sessions_confirmed = 0
+
+    @property
+    def peer(self):
+        """The address of the current session's host (None before the first session)."""
+        return self.session.peer if self.session else None
+
+    def _refresh_ids(self) -> None:
+        ids = [s.id for s in self._pending] + ([self.session.id] if self.session else [])
+        self._session_bytes = tuple(struct.pack("<I", i) for i in ids)
+
+    def accept(self, data: bytes, source=None, now_us: int = 0) -> Frame | None:
+        """The frame if it passes every rule, else None (the drop is counted).
+
+        A HELLO is answered (a WELCOME in :attr:`outbox`) and not returned. The first valid
+        frame of an offered session makes it the current one, with its source as the peer.
+        """
+        reason = self._prefilter(data)
+        if reason is not None:
+            self.counters.drop(reason)
+            return None
+        sid = data[7:11]
+        if sid == b"\x00\x00\x00\x00":
+            return self._hello(data, source, now_us)
+        if sid not in self._session_bytes:
+            self.counters.drop("session")  # another session's frame: a replay or a restart
+            return None
+        try:
+            fields_ = _check_structure(data)
+        except ProtocolError as err:
+            self.counters.drop(err.reason)
+            return None
+        session = fields_[3]
+        s = self.session
+        if s is not None and session == s.id:
+            if s.mac is None and source != s.peer:
+                self.counters.drop("source")  # unsigned: the address is all there is
+                return None
+            return self._session_frame(data, s, fields_)
+        for p in self._pending:
+            if p.id == session:
+                frame = self._session_frame(data, p, fields_)
+                if frame is not None:  # proof of the key: switch to it
+                    p.peer = source
+                    self.session = p
+                    self._pending.clear()
+                    self._refresh_ids()
+                    self.sessions_confirmed += 1
+                return frame
+        self.counters.drop("session")
+        return None
+
+    def _hello(self, data: bytes, source, now_us: int) -> None:
+        try:
+            fields_ = _check_structure(data)
+        except ProtocolError as err:
+            self.counters.drop(err.reason)
+            return None
+        msg_type, signed, robot_id, session, seq, stamp, n = fields_
+        if msg_type != MsgType.HELLO:
+            self.counters.drop("session")
+            return None
+        if self._tokens_us is not None:
+            self._tokens = min(self._hello_burst, self._tokens
+                               + (now_us - self._tokens_us) * 1e-6 * self._hello_rate)
+        self._tokens_us = now_us
+        if self._tokens < 1.0:
+            self.counters.drop("rate")
+            return None
+        self._tokens -= 1.0
+        try:
+            _verify(data, signed, n, self._long_mac)
+        except ProtocolError as err:
+            self.counters.drop(err.reason)
+            return None
+        host_nonce = Hello.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n])).host_nonce
+        if host_nonce in self._seen_set:
+            self.counters.drop("replay")
+            return None
+        if len(self._seen_nonces) == self._seen_nonces.maxlen:
+            self._seen_set.discard(self._seen_nonces[0])
+        self._seen_nonces.append(host_nonce)
+        self._seen_set.add(host_nonce)
+        robot_nonce = self._nonce(NONCE_BYTES)
+        sid = 0
+        taken = {p.id for p in self._pending} | ({self.session.id} if self.session else set())
+        while sid == 0 or sid in taken:
+            sid = struct.unpack("<I", self._nonce(4))[0]
+        self._pending.append(_Session(sid, _session_mac(self.key, host_nonce, robot_nonce, sid),
+                                      created_us=now_us))
+        self._refresh_ids()
+        self.outbox.append((encode_frame(Welcome(host_nonce, robot_nonce, self.loop),
+                                         self.robot_id, sid, 0, now_us, self._long_mac), source))
+        self.counters.accepted += 1
+        return None
 
 
 # ----------------------------------------------------------------------------- COBS

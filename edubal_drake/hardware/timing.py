@@ -1,17 +1,58 @@
 """Wall-clock timing of a real-time loop: the period between ticks and the work in each.
 
-Both ends of the link keep one (:class:`~edubal_drake.hardware.emulator.RobotLink`,
+Both ends of the link keep one (:class:`~edubal_drake.hardware.emulator.EmulatedRobot`,
 :class:`~edubal_drake.hardware.interface.HardwareInterface`) and print its
 percentiles when they stop, so a slow or busy machine shows up as numbers.
 """
 
 from __future__ import annotations
 
+import os
 import time
+from contextlib import contextmanager
 
 import numpy as np
 
-__all__ = ["LoopTimer"]
+__all__ = ["LoopTimer", "realtime_priority"]
+
+#: SCHED_FIFO priority of the real-time loops (1 .. 99; low: above every normal process, below
+#: the kernel's own real-time threads).
+FIFO_PRIORITY = 10
+
+
+@contextmanager
+def realtime_priority(enabled: bool = True):
+    """While inside: this process scheduled ahead of normal processes, as a real-time loop
+    on Linux should be (the robot's firmware has a core of its own; its stand-in asks for
+    one): SCHED_FIFO if permitted, else a nice value of -10, else unchanged. Yields a short
+    description of what it got; the previous policy comes back on exit.
+
+    The loops sleep every tick, and Linux keeps 5 % of each second for normal processes
+    (``sched_rt_runtime_us``), so a busy loop cannot lock the machine up.
+    """
+    if not enabled or not hasattr(os, "sched_setscheduler"):
+        yield "normal scheduling"
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    nice = os.getpriority(os.PRIO_PROCESS, 0)
+    got = "normal scheduling (no permission for a real-time policy or a lower nice value)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(FIFO_PRIORITY))
+        got = f"SCHED_FIFO priority {FIFO_PRIORITY}"
+    except (PermissionError, OSError):
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, -10)
+            got = "nice -10"
+        except (PermissionError, OSError):
+            pass
+    try:
+        yield got
+    finally:
+        try:
+            os.sched_setscheduler(0, policy, param)
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+        except (PermissionError, OSError):
+            pass
 
 
 class LoopTimer:
@@ -39,6 +80,12 @@ class LoopTimer:
         self._work[self._ticks & self._mask] = work
         self._ticks += 1
         return work
+
+    def last_work_us(self) -> int:
+        """The work of the last finished tick [us] (0 before the first)."""
+        if not self._ticks:
+            return 0
+        return int(self._work[(self._ticks - 1) & self._mask] * 1e6)
 
     def summary(self, late: float = 2e-3) -> dict:
         """Percentiles of the period and the work [ms] over the ticks kept, and how many

@@ -1,19 +1,21 @@
 /*
- * edubal_protocol.h - EduBal wire protocol v1, header-only C99 (robot side and tools).
+ * edubal_protocol.h - EduBal wire protocol v2, header-only C99 (robot side and tools).
  *
  * Normative description: docs/protocol.md. Frames are little-endian:
- *   magic u16 (0xBAED) | version u8 | type u8 | flags u8 | robot_id u16 | seq u32 |
- *   timestamp_us u64 | payload_len u16 | payload | [signature 8, flags bit 0] | crc32 u32
- * The signature is HMAC-SHA256(key, header + payload) truncated to 8 bytes; the CRC-32
+ *   magic u16 (0xBAED) | version u8 (2) | type u8 | flags u8 | robot_id u16 | session u32 |
+ *   seq u32 | timestamp_us u64 | payload_len u16 | payload | [tag 8, flags bit 0] | crc32 u32
+ * The tag is HMAC-SHA256(K, header + payload) truncated to 8 bytes, K the long-term key for
+ * HELLO/WELCOME and the session key (edubal_session_key) for everything else; the CRC-32
  * (IEEE 802.3, reflected, init and xorout 0xFFFFFFFF) covers every byte before it.
  *
  * No allocation, no globals, no dependencies beyond <stdint.h>/<string.h>: usable from a
  * Simulink MATLAB Function block (coder.cinclude) or plain firmware C. Define
  * EDUBAL_PROTOCOL_STATIC to make every function static.
  *
- * Robot-side safety rule (docs/protocol.md): stop the motors when no valid MOTOR_COMMAND
- * (or HEARTBEAT while armed in on-board mode) arrived for command_timeout_ms; see
- * edubal_watchdog_*.
+ * Robot side (docs/protocol.md, "Robot side"): edubal_robot_t runs the session handshake,
+ * the replay window and the cheap-first acceptance rules; edubal_watchdog_t the command
+ * timeout; edubal_param_t the checked parameter table. The caller supplies randomness
+ * (the microcontroller's hardware RNG) through a callback.
  */
 #ifndef EDUBAL_PROTOCOL_H
 #define EDUBAL_PROTOCOL_H
@@ -29,38 +31,45 @@
 #endif
 
 #define EDUBAL_MAGIC 0xBAEDu
-#define EDUBAL_VERSION 1u
-#define EDUBAL_HEADER_BYTES 21u
+#define EDUBAL_VERSION 2u
+#define EDUBAL_HEADER_BYTES 25u
 #define EDUBAL_SIGNATURE_BYTES 8u
 #define EDUBAL_CRC_BYTES 4u
+#define EDUBAL_NONCE_BYTES 16u
 #define EDUBAL_MAX_PAYLOAD 255u
 #define EDUBAL_MAX_FRAME (EDUBAL_HEADER_BYTES + EDUBAL_MAX_PAYLOAD + EDUBAL_SIGNATURE_BYTES + EDUBAL_CRC_BYTES)
 #define EDUBAL_FLAG_SIGNED 0x01u
+#define EDUBAL_LOOP_HOST 0u
+#define EDUBAL_LOOP_ROBOT 1u
 
 enum edubal_msg_type {
   EDUBAL_TELEMETRY = 1, EDUBAL_MOTOR_COMMAND = 2, EDUBAL_SETPOINT = 3, EDUBAL_PARAM_SET = 4,
-  EDUBAL_PARAM_GET = 5, EDUBAL_PARAM_VALUE = 6, EDUBAL_HEARTBEAT = 7, EDUBAL_ARM = 8
+  EDUBAL_PARAM_GET = 5, EDUBAL_PARAM_VALUE = 6, EDUBAL_HEARTBEAT = 7, EDUBAL_ARM = 8,
+  EDUBAL_HELLO = 9, EDUBAL_WELCOME = 10, EDUBAL_STATE = 11
 };
+#define EDUBAL_MAX_TYPE 11
 
-/* Decoder results (negative: the frame must be dropped, counted by reason). */
+/* Results (negative: the frame must be dropped, counted by reason). */
 enum edubal_error {
-  EDUBAL_OK = 0, EDUBAL_ERR_LENGTH = -1, EDUBAL_ERR_MAGIC = -2, EDUBAL_ERR_CRC = -3,
-  EDUBAL_ERR_VERSION = -4, EDUBAL_ERR_FLAGS = -5, EDUBAL_ERR_UNSIGNED = -6,
+  EDUBAL_OK = 0, EDUBAL_HANDSHAKE = 1, EDUBAL_ERR_LENGTH = -1, EDUBAL_ERR_MAGIC = -2,
+  EDUBAL_ERR_CRC = -3, EDUBAL_ERR_VERSION = -4, EDUBAL_ERR_FLAGS = -5, EDUBAL_ERR_UNSIGNED = -6,
   EDUBAL_ERR_SIGNATURE = -7, EDUBAL_ERR_TYPE = -8, EDUBAL_ERR_PAYLOAD = -9,
-  EDUBAL_ERR_CAPACITY = -10
+  EDUBAL_ERR_CAPACITY = -10, EDUBAL_ERR_ROBOT_ID = -11, EDUBAL_ERR_SESSION = -12,
+  EDUBAL_ERR_DUPLICATE = -13, EDUBAL_ERR_STALE = -14, EDUBAL_ERR_RATE = -15,
+  EDUBAL_ERR_REPLAY = -16, EDUBAL_ERR_SOURCE = -17
 };
 
 typedef struct {
   uint8_t type, flags;
   uint16_t robot_id;
-  uint32_t seq;
+  uint32_t session, seq;
   uint64_t timestamp_us;
   uint16_t payload_len;
   const uint8_t *payload; /* points into the decoded buffer */
 } edubal_frame_t;
 
 /* Payload sizes by message type (index = type). */
-static const uint8_t edubal_payload_size[9] = {0, 67, 8, 13, 6, 2, 7, 8, 1};
+static const uint8_t edubal_payload_size[EDUBAL_MAX_TYPE + 1] = {0, 67, 8, 16, 6, 2, 11, 8, 1, 16, 33, 92};
 
 /* ------------------------------------------------------------------ little-endian helpers */
 EDUBAL_API void edubal_put_u16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
@@ -167,9 +176,9 @@ EDUBAL_API void edubal_hmac_sha256(const uint8_t *key, size_t key_len, const uin
 
 /* ------------------------------------------------------------------ frames */
 /* Encode a frame into out[cap]; key NULL or key_len 0: unsigned. Returns the length or an error. */
-EDUBAL_API int edubal_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t robot_id, uint32_t seq,
-                             uint64_t timestamp_us, const uint8_t *payload, uint16_t n,
-                             const uint8_t *key, size_t key_len) {
+EDUBAL_API int edubal_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t robot_id,
+                             uint32_t session, uint32_t seq, uint64_t timestamp_us,
+                             const uint8_t *payload, uint16_t n, const uint8_t *key, size_t key_len) {
   int signed_ = key != NULL && key_len > 0;
   size_t total = EDUBAL_HEADER_BYTES + n + (signed_ ? EDUBAL_SIGNATURE_BYTES : 0u) + EDUBAL_CRC_BYTES;
   size_t end = EDUBAL_HEADER_BYTES + n;
@@ -177,8 +186,8 @@ EDUBAL_API int edubal_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t ro
   if (cap < total) return EDUBAL_ERR_CAPACITY;
   edubal_put_u16(out, (uint16_t)EDUBAL_MAGIC);
   out[2] = EDUBAL_VERSION; out[3] = type; out[4] = signed_ ? EDUBAL_FLAG_SIGNED : 0u;
-  edubal_put_u16(out + 5, robot_id); edubal_put_u32(out + 7, seq);
-  edubal_put_u64(out + 11, timestamp_us); edubal_put_u16(out + 19, n);
+  edubal_put_u16(out + 5, robot_id); edubal_put_u32(out + 7, session); edubal_put_u32(out + 11, seq);
+  edubal_put_u64(out + 15, timestamp_us); edubal_put_u16(out + 23, n);
   if (n) memcpy(out + EDUBAL_HEADER_BYTES, payload, n);
   if (signed_) {
     uint8_t mac[32];
@@ -190,42 +199,78 @@ EDUBAL_API int edubal_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t ro
   return (int)total;
 }
 
-/* Decode and check a frame (same rules and order as the Python reference). */
-EDUBAL_API int edubal_decode(const uint8_t *in, size_t len, const uint8_t *key, size_t key_len,
-                             edubal_frame_t *f) {
-  size_t expected, end;
+/* The structural checks (no key): length, magic, CRC, version, flags, type, payload size. */
+EDUBAL_API int edubal_check(const uint8_t *in, size_t len, edubal_frame_t *f) {
+  size_t expected;
   int signed_;
   if (len < EDUBAL_HEADER_BYTES + EDUBAL_CRC_BYTES) return EDUBAL_ERR_LENGTH;
   if (edubal_get_u16(in) != EDUBAL_MAGIC) return EDUBAL_ERR_MAGIC;
   f->type = in[3]; f->flags = in[4]; f->robot_id = edubal_get_u16(in + 5);
-  f->seq = edubal_get_u32(in + 7); f->timestamp_us = edubal_get_u64(in + 11);
-  f->payload_len = edubal_get_u16(in + 19);
+  f->session = edubal_get_u32(in + 7); f->seq = edubal_get_u32(in + 11);
+  f->timestamp_us = edubal_get_u64(in + 15); f->payload_len = edubal_get_u16(in + 23);
   signed_ = (f->flags & EDUBAL_FLAG_SIGNED) != 0;
   expected = EDUBAL_HEADER_BYTES + f->payload_len + (signed_ ? EDUBAL_SIGNATURE_BYTES : 0u) + EDUBAL_CRC_BYTES;
   if (f->payload_len > EDUBAL_MAX_PAYLOAD || len != expected) return EDUBAL_ERR_LENGTH;
   if (edubal_get_u32(in + len - EDUBAL_CRC_BYTES) != edubal_crc32(in, len - EDUBAL_CRC_BYTES)) return EDUBAL_ERR_CRC;
   if (in[2] != EDUBAL_VERSION) return EDUBAL_ERR_VERSION;
   if (f->flags & ~EDUBAL_FLAG_SIGNED) return EDUBAL_ERR_FLAGS;
-  end = EDUBAL_HEADER_BYTES + f->payload_len;
-  if (key != NULL && key_len > 0) {
-    uint8_t mac[32];
-    unsigned diff = 0;
-    size_t i;
-    if (!signed_) return EDUBAL_ERR_UNSIGNED;
-    edubal_hmac_sha256(key, key_len, in, end, mac);
-    for (i = 0; i < EDUBAL_SIGNATURE_BYTES; ++i) diff |= (unsigned)(mac[i] ^ in[end + i]);
-    if (diff) return EDUBAL_ERR_SIGNATURE;
-  }
-  if (f->type < 1 || f->type > 8) return EDUBAL_ERR_TYPE;
+  if (f->type < 1 || f->type > EDUBAL_MAX_TYPE) return EDUBAL_ERR_TYPE;
   if (f->payload_len != edubal_payload_size[f->type]) return EDUBAL_ERR_PAYLOAD;
   f->payload = in + EDUBAL_HEADER_BYTES;
   return EDUBAL_OK;
 }
 
-/* Is seq newer than last (32-bit serial-number arithmetic)? Drop frames that are not. */
-EDUBAL_API int edubal_seq_newer(uint32_t seq, uint32_t last) {
-  uint32_t d = seq - last;
-  return d != 0 && d < 0x80000000u;
+/* The tag of a checked frame against key (NULL/0: nothing to check). Constant time. */
+EDUBAL_API int edubal_verify(const uint8_t *in, const edubal_frame_t *f, const uint8_t *key,
+                             size_t key_len) {
+  uint8_t mac[32];
+  unsigned diff = 0;
+  size_t i, end = EDUBAL_HEADER_BYTES + f->payload_len;
+  if (key == NULL || key_len == 0) return EDUBAL_OK;
+  if (!(f->flags & EDUBAL_FLAG_SIGNED)) return EDUBAL_ERR_UNSIGNED;
+  edubal_hmac_sha256(key, key_len, in, end, mac);
+  for (i = 0; i < EDUBAL_SIGNATURE_BYTES; ++i) diff |= (unsigned)(mac[i] ^ in[end + i]);
+  return diff ? EDUBAL_ERR_SIGNATURE : EDUBAL_OK;
+}
+
+/* Decode and check a frame (same rules as the Python reference's decode_frame). */
+EDUBAL_API int edubal_decode(const uint8_t *in, size_t len, const uint8_t *key, size_t key_len,
+                             edubal_frame_t *f) {
+  int r = edubal_check(in, len, f);
+  return r != EDUBAL_OK ? r : edubal_verify(in, f, key, key_len);
+}
+
+/* The session key: HMAC-SHA256(key, "edubal-v2 session" | host_nonce | robot_nonce | id LE). */
+EDUBAL_API void edubal_session_key(const uint8_t *key, size_t key_len, const uint8_t host_nonce[16],
+                                   const uint8_t robot_nonce[16], uint32_t session, uint8_t out[32]) {
+  uint8_t m[17 + 2 * EDUBAL_NONCE_BYTES + 4];
+  memcpy(m, "edubal-v2 session", 17);
+  memcpy(m + 17, host_nonce, EDUBAL_NONCE_BYTES);
+  memcpy(m + 17 + EDUBAL_NONCE_BYTES, robot_nonce, EDUBAL_NONCE_BYTES);
+  edubal_put_u32(m + 17 + 2 * EDUBAL_NONCE_BYTES, session);
+  edubal_hmac_sha256(key, key_len, m, sizeof m, out);
+}
+
+/* ------------------------------------------------------------------ replay window */
+/* Each sequence number once, up to 63 behind the highest (RFC 4303 3.4.3); seq starts at 1. */
+typedef struct { uint32_t highest; uint64_t bits; } edubal_window_t;
+EDUBAL_API void edubal_window_init(edubal_window_t *w) { w->highest = 0; w->bits = 0; }
+EDUBAL_API int edubal_window_check(const edubal_window_t *w, uint32_t seq) {
+  uint32_t offset;
+  if (seq == 0) return EDUBAL_ERR_STALE;
+  if (seq > w->highest) return EDUBAL_OK;
+  offset = w->highest - seq;
+  if (offset >= 64u) return EDUBAL_ERR_STALE;
+  return (w->bits >> offset) & 1u ? EDUBAL_ERR_DUPLICATE : EDUBAL_OK;
+}
+EDUBAL_API void edubal_window_accept(edubal_window_t *w, uint32_t seq) {
+  if (seq > w->highest) {
+    uint32_t shift = seq - w->highest;
+    w->bits = shift < 64u ? (w->bits << shift) | 1u : 1u;
+    w->highest = seq;
+  } else {
+    w->bits |= (uint64_t)1u << (w->highest - seq);
+  }
 }
 
 /* ------------------------------------------------------------------ payloads */
@@ -299,11 +344,171 @@ typedef struct { uint64_t last_command_us; uint32_t timeout_us; int fed; } eduba
 EDUBAL_API void edubal_watchdog_init(edubal_watchdog_t *w, uint32_t timeout_us) {
   w->last_command_us = 0; w->timeout_us = timeout_us; w->fed = 0;
 }
-/* Call on every accepted MOTOR_COMMAND. */
+/* Call on every accepted MOTOR_COMMAND (loop host) or SETPOINT (loop robot), and once when an
+ * ARM(1) arms: nothing else may feed it. */
 EDUBAL_API void edubal_watchdog_feed(edubal_watchdog_t *w, uint64_t now_us) { w->last_command_us = now_us; w->fed = 1; }
-/* Nonzero: set both motor voltages to 0 (and report EDUBAL status bit 1). */
+/* Nonzero: loop host: motors to 0 and disarm (status bit 1); loop robot: references to 0. */
 EDUBAL_API int edubal_watchdog_expired(const edubal_watchdog_t *w, uint64_t now_us) {
   return !w->fed || now_us - w->last_command_us > w->timeout_us;
+}
+
+/* ------------------------------------------------------------------ robot-side parameters */
+/* One entry of the robot's parameter table (docs/protocol.md); writes are range-checked here
+ * and applied by the firmware between two ticks (atomically at a sample boundary). */
+typedef struct { uint16_t id; float low, high, value; int available; } edubal_param_t;
+/* PARAM_SET: returns the PARAM_VALUE result code (0 ok, 1 unknown id, 2 out of range, 3 not
+ * finite, 4 not available) and leaves the value in force in *value_out. */
+EDUBAL_API int edubal_param_set(edubal_param_t *table, size_t n, uint16_t id, float value,
+                                float *value_out) {
+  size_t i;
+  for (i = 0; i < n; ++i) {
+    if (table[i].id != id) continue;
+    *value_out = table[i].value;
+    if (!table[i].available) return 4;
+    if (!(value == value) || value - value != 0.0f) return 3; /* NaN or infinite */
+    if (value < table[i].low || value > table[i].high) return 2;
+    table[i].value = value; *value_out = value;
+    return 0;
+  }
+  { uint32_t nan_bits = 0x7FC00000u; memcpy(value_out, &nan_bits, 4); }
+  return 1;
+}
+
+/* ------------------------------------------------------------------ robot-side sessions */
+typedef void (*edubal_random_fn)(uint8_t *out, size_t n, void *user);
+typedef struct {
+  uint32_t id, peer; /* peer: the caller's opaque source id (address) of the host */
+  uint8_t key[32];
+  edubal_window_t window;
+  uint32_t seq; /* our last sequence number in it */
+  int used;
+} edubal_session_t;
+
+#define EDUBAL_PENDING 4
+#define EDUBAL_SEEN_NONCES 32
+typedef struct {
+  uint16_t robot_id;
+  uint8_t loop;
+  const uint8_t *key; size_t key_len;
+  edubal_session_t current, pending[EDUBAL_PENDING];
+  int next_pending;
+  uint8_t seen[EDUBAL_SEEN_NONCES][EDUBAL_NONCE_BYTES];
+  int n_seen, next_seen;
+  uint32_t tokens_milli; uint64_t tokens_us; int tokens_started; /* HELLO rate limit */
+  uint32_t hello_rate_hz, hello_burst;
+  edubal_random_fn random; void *user;
+} edubal_robot_t;
+
+EDUBAL_API void edubal_robot_init(edubal_robot_t *r, uint16_t robot_id, const uint8_t *key,
+                                  size_t key_len, uint8_t loop, edubal_random_fn random, void *user) {
+  memset(r, 0, sizeof *r);
+  r->robot_id = robot_id; r->key = key; r->key_len = key && key_len ? key_len : 0; r->loop = loop;
+  r->random = random; r->user = user;
+  r->hello_rate_hz = 20u; r->hello_burst = 5u; r->tokens_milli = 5000u;
+}
+
+EDUBAL_API int edubal_robot_session_frame(edubal_robot_t *r, edubal_session_t *s, const uint8_t *in,
+                                          edubal_frame_t *f) {
+  int e = edubal_window_check(&s->window, f->seq);
+  if (e != EDUBAL_OK) return e;
+  e = edubal_verify(in, f, r->key_len ? s->key : NULL, r->key_len ? 32u : 0u);
+  if (e != EDUBAL_OK) return e;
+  edubal_window_accept(&s->window, f->seq);
+  return EDUBAL_OK;
+}
+
+/* Handle one datagram from source (an opaque id of its address). EDUBAL_OK: f is an accepted
+ * frame of the current session; EDUBAL_HANDSHAKE: a HELLO was answered, reply[*reply_len]
+ * (a WELCOME, reply_cap >= EDUBAL_MAX_FRAME) goes to source; negative: drop for that reason.
+ * Cheap checks first: size, magic, version, robot id, session id; then CRC, then the HMAC. */
+EDUBAL_API int edubal_robot_accept(edubal_robot_t *r, const uint8_t *in, size_t len, uint32_t source,
+                                   uint64_t now_us, edubal_frame_t *f, uint8_t *reply,
+                                   size_t reply_cap, int *reply_len) {
+  uint32_t sid;
+  int e, i;
+  *reply_len = 0;
+  if (len < EDUBAL_HEADER_BYTES + EDUBAL_CRC_BYTES || len > EDUBAL_MAX_FRAME) return EDUBAL_ERR_LENGTH;
+  if (in[0] != 0xEDu || in[1] != 0xBAu) return EDUBAL_ERR_MAGIC;
+  if (in[2] != EDUBAL_VERSION) return EDUBAL_ERR_VERSION;
+  if (edubal_get_u16(in + 5) != r->robot_id) return EDUBAL_ERR_ROBOT_ID;
+  sid = edubal_get_u32(in + 7);
+  if (sid == 0) {  /* HELLO */
+    uint8_t payload[2 * EDUBAL_NONCE_BYTES + 1];
+    uint64_t elapsed;
+    e = edubal_check(in, len, f);
+    if (e != EDUBAL_OK) return e;
+    if (f->type != EDUBAL_HELLO) return EDUBAL_ERR_SESSION;
+    if (r->tokens_started) {
+      elapsed = now_us > r->tokens_us ? now_us - r->tokens_us : 0u;
+      if (elapsed > 1000000u) elapsed = 1000000u;
+      r->tokens_milli += (uint32_t)(elapsed * r->hello_rate_hz / 1000u);
+      if (r->tokens_milli > r->hello_burst * 1000u) r->tokens_milli = r->hello_burst * 1000u;
+    }
+    r->tokens_started = 1; r->tokens_us = now_us;
+    if (r->tokens_milli < 1000u) return EDUBAL_ERR_RATE;
+    r->tokens_milli -= 1000u;
+    e = edubal_verify(in, f, r->key, r->key_len);
+    if (e != EDUBAL_OK) return e;
+    for (i = 0; i < r->n_seen; ++i)
+      if (memcmp(r->seen[i], f->payload, EDUBAL_NONCE_BYTES) == 0) return EDUBAL_ERR_REPLAY;
+    memcpy(r->seen[r->next_seen], f->payload, EDUBAL_NONCE_BYTES);
+    r->next_seen = (r->next_seen + 1) % EDUBAL_SEEN_NONCES;
+    if (r->n_seen < EDUBAL_SEEN_NONCES) r->n_seen++;
+    {
+      edubal_session_t *p = &r->pending[r->next_pending];
+      uint8_t id_bytes[4];
+      int taken;
+      memset(p, 0, sizeof *p);
+      memcpy(payload, f->payload, EDUBAL_NONCE_BYTES);
+      r->random(payload + EDUBAL_NONCE_BYTES, EDUBAL_NONCE_BYTES, r->user);
+      payload[2 * EDUBAL_NONCE_BYTES] = r->loop;
+      do {
+        r->random(id_bytes, 4, r->user);
+        p->id = edubal_get_u32(id_bytes);
+        taken = p->id == 0 || (r->current.used && r->current.id == p->id);
+        for (i = 0; i < EDUBAL_PENDING; ++i)
+          if (i != r->next_pending && r->pending[i].used && r->pending[i].id == p->id) taken = 1;
+      } while (taken);
+      if (r->key_len)
+        edubal_session_key(r->key, r->key_len, payload, payload + EDUBAL_NONCE_BYTES, p->id, p->key);
+      p->used = 1;
+      r->next_pending = (r->next_pending + 1) % EDUBAL_PENDING;
+      e = edubal_encode(reply, reply_cap, EDUBAL_WELCOME, r->robot_id, p->id, 0, now_us, payload,
+                        (uint16_t)sizeof payload, r->key, r->key_len);
+      if (e < 0) return e;
+      *reply_len = e;
+    }
+    return EDUBAL_HANDSHAKE;
+  }
+  {
+    edubal_session_t *s = NULL;
+    int is_pending = 0;
+    if (r->current.used && r->current.id == sid) s = &r->current;
+    for (i = 0; s == NULL && i < EDUBAL_PENDING; ++i)
+      if (r->pending[i].used && r->pending[i].id == sid) { s = &r->pending[i]; is_pending = 1; }
+    if (s == NULL) return EDUBAL_ERR_SESSION;
+    e = edubal_check(in, len, f);
+    if (e != EDUBAL_OK) return e;
+    if (!is_pending && !r->key_len && source != s->peer) return EDUBAL_ERR_SOURCE;
+    e = edubal_robot_session_frame(r, s, in, f);
+    if (e != EDUBAL_OK) return e;
+    if (is_pending) {  /* proof of the key: this is the session now, its source the host */
+      r->current = *s;
+      r->current.peer = source;
+      for (i = 0; i < EDUBAL_PENDING; ++i) r->pending[i].used = 0;
+    }
+    return EDUBAL_OK;
+  }
+}
+
+/* Encode a frame of the current session (the next sequence number). */
+EDUBAL_API int edubal_robot_encode(edubal_robot_t *r, uint8_t *out, size_t cap, uint8_t type,
+                                   uint64_t now_us, const uint8_t *payload, uint16_t n) {
+  if (!r->current.used) return EDUBAL_ERR_SESSION;
+  if (r->current.seq == 0xFFFFFFFFu) return EDUBAL_ERR_SESSION;
+  r->current.seq++;
+  return edubal_encode(out, cap, type, r->robot_id, r->current.id, r->current.seq, now_us,
+                       payload, n, r->key_len ? r->current.key : NULL, r->key_len ? 32u : 0u);
 }
 
 #endif /* EDUBAL_PROTOCOL_H */
