@@ -372,28 +372,29 @@ def bench_link(seconds: float = 3.0) -> None:
             time.sleep(0.0005)
         return np.array(out)
 
-    frame = P.encode_frame(P.Heartbeat(0), 1, 1, 0)
+    frame = P.encode_frame(P.Heartbeat(0), 1, 1, 1, 0)
     raw = round_trips(sock, lambda t: frame, lambda d: d == frame)
     echo.kill()
     sock.close()
 
+    from edubal_drake.hardware.host_link import HostLink
+
     emu = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--bind", "127.0.0.1:0",
-                            "--duration", str(seconds + 6), "--wait", "30"],
+                            "--loop", "host", "--duration", str(seconds + 6), "--wait", "30"],
                            stdout=subprocess.PIPE, text=True)
     port = int(re.search(r":(\d+) ", emu.stdout.readline()).group(1))
     link = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port))
-    seq = [0]
+    host = HostLink(link, 1, None, P.LOOP_HOST, P.MsgType.TELEMETRY)
+    host.connect(30.0)
+    stamp = [0]
 
     def heartbeat(t):
-        seq[0] += 1
-        return P.encode_frame(P.Heartbeat(seq[0]), 1, seq[0], 0)
+        stamp[0] += 1
+        return host.endpoint.frame(P.Heartbeat(stamp[0]), 0)
 
     def is_echo(d):
-        try:
-            f = P.decode_frame(d)
-        except P.ProtocolError:
-            return False
-        return f.type == P.MsgType.HEARTBEAT and f.message().time_us == seq[0]
+        f = host.endpoint.accept(d, ("127.0.0.1", port), 0)
+        return f is not None and f.type == P.MsgType.HEARTBEAT and f.message().time_us == stamp[0]
 
     proto = round_trips(link, heartbeat, is_echo)
     # sustained telemetry while commanding at 1 kHz
@@ -402,10 +403,9 @@ def bench_link(seconds: float = 3.0) -> None:
     while time.perf_counter() - start < seconds:
         now = time.perf_counter()
         if now >= next_send:
-            seq[0] += 1
-            link.send(P.encode_frame(P.MotorCommand((0.0, 0.0)), 1, seq[0], 0))
+            host.send(P.MotorCommand((0.0, 0.0)), now)
             next_send += 0.001
-        count += sum(1 for d, _ in link.receive() if d[3] == P.MsgType.TELEMETRY)
+        count += sum(1 for f in host.receive(now) if f.type == P.MsgType.TELEMETRY)
         time.sleep(0.0001)
     rate = count / seconds
     emu.kill()
@@ -415,6 +415,59 @@ def bench_link(seconds: float = 3.0) -> None:
           f"emulator {np.median(proto) * 1e3:6.3f} ms (p95 {np.percentile(proto, 95) * 1e3:.3f}); "
           f"added {added:6.3f} ms (target < 1 ms), {np.median(proto) / np.median(raw):5.1f}x raw")
     print(f"telemetry: {rate:7.1f} frames/s sustained over {seconds:g} s (target 1000)")
+    bench_flood()
+
+
+def bench_flood(quiet: float = 2.0) -> None:
+    """The robot's loop and the host's telemetry gaps, quiet and during a burst of 20 000
+    foreign datagrams in 0.1 s (half random, half well-formed frames of the live session)."""
+    import re
+    import subprocess
+    import sys
+
+    from edubal_drake.hardware import protocol as P
+    from edubal_drake.hardware.host_link import HostLink
+    from edubal_drake.hardware.transport import UdpTransport
+
+    emu = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--bind", "127.0.0.1:0",
+                            "--duration", str(2 * quiet + 2), "--wait", "30", "--key", "bench"],
+                           stdout=subprocess.PIPE, text=True)
+    port = int(re.search(r":(\d+) ", emu.stdout.readline()).group(1))
+    link = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port))
+    host = HostLink(link, 1, b"bench", P.LOOP_ROBOT, P.MsgType.STATE)
+    host.connect(30.0)
+    flood = ("import random, socket, struct, sys, time, zlib\n"
+             "rng = random.Random(1); s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n"
+             "session = int(sys.argv[2]); t0 = time.monotonic()\n"
+             "for i in range(20000):\n"
+             "    if i % 2: d = rng.randbytes(rng.randint(1, 120))\n"
+             "    else:\n"
+             "        b = struct.pack('<HBBBHIIQH', 0xBAED, 2, 8, 1, 1, session, 10**6 + i, 0, 1)"
+             " + b'\\x01' + rng.randbytes(8)\n"
+             "        d = b + struct.pack('<I', zlib.crc32(b))\n"
+             "    s.sendto(d, ('127.0.0.1', int(sys.argv[1])))\n"
+             "    if i % 2000 == 1999: time.sleep(max(0, t0 + 0.01 * (i + 1) / 2000 - time.monotonic()))\n")
+    gaps = {"quiet": 0.0, "flood": 0.0}
+    start = last = time.monotonic()
+    attacker = None
+    while time.monotonic() - start < 2 * quiet:
+        now = time.monotonic()
+        if attacker is None and now - start > quiet:
+            attacker = subprocess.Popen([sys.executable, "-c", flood, str(port),
+                                         str(host.endpoint.session.id)])
+        if any(f.type == P.MsgType.STATE for f in host.receive(now)):
+            phase = "flood" if attacker is not None else "quiet"
+            gaps[phase] = max(gaps[phase], now - last)
+            last = now
+        host.send(P.Setpoint(), now)
+        time.sleep(0.001)
+    attacker.wait()
+    out = emu.communicate(timeout=60)[0]
+    link.close()
+    period = re.search(r"loop period (.*?); work", out)
+    print(f"flood (20 000 datagrams in 0.1 s): longest telemetry gap at the host quiet "
+          f"{gaps['quiet'] * 1e3:.1f} ms, with the flood {gaps['flood'] * 1e3:.1f} ms; robot "
+          f"{period.group(1) if period else '?'}")
 
 
 def main() -> None:

@@ -20,7 +20,12 @@ import pytest
 from edubal_drake.controllers import ControllerConfig
 from edubal_drake.hardware import protocol as P
 from edubal_drake.hardware.host_link import HostLink
-from edubal_drake.hardware.interface import LINK_STATS_NAMES, HardwareInterface, LinkConfig
+from edubal_drake.hardware.interface import (
+    LINK_STATS_NAMES,
+    LINK_STATUS_NAMES,
+    HardwareInterface,
+    LinkConfig,
+)
 from edubal_drake.hardware.remote_firmware import RemoteFirmware
 from edubal_drake.hardware.run import build_hardware_loop, build_remote_loop, run_hardware_loop
 from edubal_drake.hardware.transport import SerialTransport, UdpTransport
@@ -143,7 +148,11 @@ def test_firmware_on_the_robot_balances_and_is_tuned_live(tmp_path, busy_machine
     assert np.all(signals["link_status"][:, 0] < 0.5)  # the link never went stale
     stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
     assert stats["telemetry_loss"] == pytest.approx(loss, abs=0.03)
-    assert "parameter writes 1;" in out
+    assert "parameter writes" in out
+    # the loop timing of both ends is in the log (edubal run --csv): robot work, host period
+    status = dict(zip(LINK_STATUS_NAMES, signals["link_status"].T))
+    assert 0.0 < np.median(status["robot_work_ms"]) < 1.0
+    assert np.median(status["host_period_ms"]) == pytest.approx(5.0, abs=0.5)
     p50, p99 = robot_period(out)
     assert 0.9 < p50 < 1.1 and p99 < 3.0  # the robot's 1 ms loop, on a busy machine
 

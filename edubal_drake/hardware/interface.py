@@ -41,9 +41,11 @@ from .host_link import LINK_STATS_NAMES, HostLink
 __all__ = ["LinkConfig", "HardwareInterface", "LINK_STATUS_NAMES", "LINK_STATS_NAMES"]
 
 #: ``status`` output: fault (1 = watchdog tripped, motors commanded to zero), age of the
-#: newest telemetry [s] (inf before the first), the robot's status bits, and the robot's
-#: command-timeout bit.
-LINK_STATUS_NAMES = ("fault", "telemetry_age", "robot_status", "robot_command_timeout")
+#: newest telemetry [s] (inf before the first), the robot's status bits, the robot's
+#: command-timeout bit, the robot loop's work per tick (last and max, as reported [ms]), and
+#: this host loop's last period and work [ms].
+LINK_STATUS_NAMES = ("fault", "telemetry_age", "robot_status", "robot_command_timeout",
+                     "robot_work_ms", "robot_work_max_ms", "host_period_ms", "host_work_ms")
 
 
 @dataclass
@@ -242,9 +244,10 @@ class HardwareInterface(LeafSystem):
         for message in self._outbox:
             link.send(message, now)
         self._outbox.clear()
-        x[n:n + 4] = (float(fault), age, x[n + 2], x[n + 3])
+        x[n:n + 2] = (float(fault), age)
+        x[n + 6:n + 8] = self.timer.last_period_and_work_ms()
         if now - self._last_stats >= cfg.stats_period:  # medians of 2000 samples: not per tick
-            x[n + 4:] = link.stats()
+            x[n + len(LINK_STATUS_NAMES):] = link.stats()
             self._last_stats = now
         state.get_mutable_vector(self._state).SetFromVector(x)
 
@@ -261,4 +264,5 @@ class HardwareInterface(LeafSystem):
         n = self._n_sensors
         x[n + 2] = tel.status
         x[n + 3] = float(bool(tel.status & P.STATUS_COMMAND_TIMEOUT))
+        x[n + 4:n + 6] = (tel.loop_time_us * 1e-3, tel.loop_time_max_us * 1e-3)
         self.link.acknowledged(tel.ack_seq, now)

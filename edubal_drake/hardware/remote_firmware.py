@@ -187,8 +187,9 @@ class RemoteFirmware(LeafSystem):
             link.send(message, now)
         self._outbox.clear()
         x[n:n + 2] = (float(not fresh), age)
+        x[n + 6:n + 8] = self.timer.last_period_and_work_ms()
         if now - self._last_stats >= cfg.stats_period:
-            x[n + 4:] = link.stats()
+            x[n + len(LINK_STATUS_NAMES):] = link.stats()
             self._last_stats = now
         state.get_mutable_vector(self._state).SetFromVector(x)
 
@@ -208,5 +209,6 @@ class RemoteFirmware(LeafSystem):
         n = self._n
         x[n + 2] = msg.status
         x[n + 3] = float(bool(msg.status & (P.STATUS_COMMAND_TIMEOUT | P.STATUS_HOST_LOST)))
+        x[n + 4:n + 6] = (msg.loop_time_us * 1e-3, msg.loop_time_max_us * 1e-3)
         self.robot_work_max_us = max(self.robot_work_max_us, msg.loop_time_max_us)
         self.link.acknowledged(msg.ack_seq, self._clock())

@@ -87,6 +87,15 @@ class LoopTimer:
             return 0
         return int(self._work[(self._ticks - 1) & self._mask] * 1e6)
 
+    def last_period_and_work_ms(self) -> tuple[float, float]:
+        """(period, work) of the tick in progress and of the last finished one [ms] (0 when
+        unknown)."""
+        if not self._ticks:
+            return 0.0, 0.0
+        period = self._periods[self._ticks & self._mask]
+        work = self._work[(self._ticks - 1) & self._mask]
+        return (float(period) * 1e3 if np.isfinite(period) else 0.0), float(work) * 1e3
+
     def summary(self, late: float = 2e-3) -> dict:
         """Percentiles of the period and the work [ms] over the ticks kept, and how many
         periods exceeded ``late`` seconds; empty before two ticks."""
