@@ -467,12 +467,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"edubal run: robot loop work max {interface.robot_work_max_us / 1e3:.3f} ms a "
               f"tick; link lost {interface.link_losses}x, sessions "
               f"{interface.link.endpoint.sessions_opened}", flush=True)
-        watchdog = 0
+        watchdog = len(interface.robot_disarms)
+        if watchdog:
+            print(f"edubal run: the ROBOT disarmed itself ({watchdog}x; a restart?) and was not "
+                  "re-armed from here: check it, then start again", flush=True)
     else:
         watchdog = interface.watchdog_trips
-    if watchdog:
-        print(f"edubal run: WATCHDOG tripped ({interface.watchdog_trips}x): motors were set to 0",
-              flush=True)
+        if watchdog:
+            print(f"edubal run: WATCHDOG tripped ({watchdog}x): motors were set to 0", flush=True)
     trips = _supervisor_trips(t, signals.get("status"))
     for line in trips:
         print(f"edubal run: SUPERVISOR {line}", flush=True)

@@ -34,7 +34,10 @@ from edubal_drake.params import Params
 from .conftest import REPO, run_cli
 
 KEY = b"lab-robot-3"
-BURN = "import time\nend = time.monotonic() + {seconds}\nwhile time.monotonic() < end: pass\n"
+# Busy until the time is up or the test process is gone.
+BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {seconds}\n"
+        "while time.monotonic() < end and os.getppid() == parent:\n"
+        "    for _ in range(100000): pass\n")
 
 
 def _cpu_times() -> tuple[int, int]:
@@ -457,6 +460,28 @@ def test_robot_side_command_timeout_and_frame_rejection():
     assert sum(f.type == P.MsgType.TELEMETRY for f in frames) == 8
 
 
+def test_a_new_session_with_the_firmware_on_the_host_stops_the_motors_until_armed():
+    """Host loop: a re-connect (another host, or the same after a restart) must not inherit
+    the old session's voltage: the motors stop until an ARM(1) of the new session, and the new
+    commands apply although their sequence numbers start again at 1."""
+    rig = _Rig(timeout_ms=50.0)
+    rig.connect()
+    rig.send(P.Arm(1))
+    for _ in range(100):
+        rig.send(P.MotorCommand((3.0, 3.0)))
+        rig.step()
+    assert rig.voltage() == pytest.approx([3.0, 3.0])
+    second = rig.connect(rig.new_host())
+    assert not rig.robot.link.armed and rig.voltage() == pytest.approx([0.0, 0.0])
+    second.send(P.MotorCommand((1.0, 1.0)), rig.now[0])  # not armed in this session yet
+    rig.step()
+    assert rig.voltage() == pytest.approx([0.0, 0.0])
+    second.send(P.Arm(1), rig.now[0])
+    second.send(P.MotorCommand((1.5, -1.5)), rig.now[0])
+    rig.step()
+    assert rig.voltage() == pytest.approx([1.5, -1.5])
+
+
 def test_replay_after_host_silence_does_not_rearm_or_drive():
     """v1 finding: after 1.2 s of host silence, recorded ARM(1) and motor commands re-armed the
     robot and drove it. Now every recorded frame is a duplicate or stale in its session."""
@@ -522,22 +547,30 @@ def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot():
     rig.send(P.Arm(1))
     rig.step(5)
     assert rig.robot.link.armed
+    for _ in range(30):  # driving: 0.3 m/s
+        rig.send(P.Setpoint(0.0, 0.0, 0.3, 0.0))
+        rig.step()
     # the first laptop crashes; a second one with the key connects from another port
     second = rig.new_host()
     rig.connect(second)
     assert rig.robot.link.host == second.transport.address
+    # the old session's setpoint is gone; the new host's (sequence numbers from 1 again) apply
+    assert list(rig.robot.link.setpoint) == [0.0, 0.0, 0.0, 0.0]
+    second.send(P.Setpoint(0.0, 0.0, -0.1, 0.5), rig.now[0])
     rig.step(3)
-    assert any(f.type == P.MsgType.STATE for f in second.receive(rig.now[0]))
+    states = [f.message() for f in second.receive(rig.now[0]) if f.type == P.MsgType.STATE]
+    assert states and states[-1].command == pytest.approx((0.0, 0.0, -0.1, 0.5))
+    assert rig.robot.link.armed  # the robot kept balancing through the change
     stranger = rig.new_host(key=b"guessed key")
-    for _ in range(20):
+    for _ in range(50):
         stranger.hello(rig.now[0], force=True)
         rig.step()
         stranger.receive(rig.now[0])
     assert not stranger.connected and rig.robot.link.host == second.transport.address
-    dropped = rig.robot.link.counters.dropped
-    # every HELLO refused: by its signature, or (beyond the burst) by the rate limit before
-    # any HMAC is computed
-    assert dropped["signature"] >= 1 and dropped["signature"] + dropped.get("rate", 0) == 20
+    assert rig.robot.link.counters.dropped["signature"] == 50  # and no budget used up:
+    third = rig.new_host()  # a host with the key still connects at once
+    rig.connect(third)
+    assert rig.robot.link.host == third.transport.address
 
 
 def test_parameters_are_range_checked_on_the_robot_and_applied_at_a_tick():

@@ -178,7 +178,10 @@ def test_a_new_host_with_the_key_takes_the_session_over_and_nobody_else_can():
     old = w.host
     # a second laptop with the key (the first crashed): the session moves to its address
     new = w.connect(P.HostEndpoint(7, GOLDEN_KEY, robot_address="robot"), source="laptop 2")
-    assert w.robot.peer == "laptop 2" and w.robot.sessions_confirmed == 2
+    assert w.robot.peer == "laptop 2" and w.robot.sessions_confirmed == 2 and w.robot.switched
+    # the new session's sequence numbers start again at 1 (the robot's link must forget the
+    # old session's, emulator.RobotLink._new_session)
+    assert w.to_robot(new.frame(P.Setpoint(0, 0, 0.2, 0), 0), "laptop 2").seq == 2
     assert w.to_robot(old.frame(P.Arm(1), 0)) is None  # the old session is over
     # without the key: its HELLO is refused, and forged session frames fail the signature
     intruder = P.HostEndpoint(7, b"guessed", robot_address="robot")
@@ -190,53 +193,88 @@ def test_a_new_host_with_the_key_takes_the_session_over_and_nobody_else_can():
     assert w.robot.peer == "laptop 2"
 
 
-def test_welcome_must_answer_the_latest_hello():
+def test_welcome_must_answer_a_recent_hello_and_opens_one_session():
+    """A WELCOME to one of the host's last three HELLOs opens the session (a slow link may
+    answer an earlier one); older ones, a second WELCOME and a replayed one are refused."""
     w = Wire()
-    w.to_robot(w.host.hello(0))
-    stale_welcome, _ = w.robot.outbox.pop()
-    w.to_robot(w.host.hello(0))
-    fresh_welcome, _ = w.robot.outbox.pop()
-    assert w.to_host(stale_welcome) is None and w.host.counters.dropped == {"handshake": 1}
-    assert w.to_host(fresh_welcome) is not None
-    assert w.to_host(fresh_welcome) is None  # replayed WELCOME: the nonce is used up
+    welcomes = []
+    for _ in range(4):
+        w.to_robot(w.host.hello(0))
+        welcomes.append(w.robot.outbox.pop()[0])
+    assert w.to_host(welcomes[0]) is None  # four HELLOs ago
+    assert w.host.counters.dropped == {"handshake": 1}
+    assert w.to_host(welcomes[1]) is not None and w.host.sessions_opened == 1
+    for late in welcomes[1:]:  # a replay, and the answers to the other recent HELLOs
+        assert w.to_host(late) is None
+    assert w.host.sessions_opened == 1 and w.host.counters.dropped == {"handshake": 4}
 
 
-def test_hellos_are_rate_limited_and_unsigned_links_lock_the_address():
+def test_the_handshake_budget_and_unsigned_links():
+    """Valid HELLOs with fresh nonces: 5 at once, then 20 a second. Forged HELLOs (no key) are
+    refused by their tag and leave the budget to the real host. Without a key the offer can
+    only be taken from the address that said HELLO."""
     w = Wire()
-    for _ in range(50):  # a burst of valid HELLOs (recorded ones, say) in 50 ms
-        w.robot.accept(w.host.hello(0), "laptop", w.now)
-        w.now += 1000
-    assert len(w.robot.outbox) <= 5 + 1
-    assert w.robot.counters.dropped["rate"] >= 44
-    # no key: sessions still separate frames, the source address is the only lock
+    stranger = P.HostEndpoint(7, b"guessed", robot_address="robot")
+    for _ in range(500):
+        w.robot.accept(stranger.hello(0), "stranger", w.now)
+    assert w.robot.counters.dropped == {"signature": 500} and w.robot.outbox == []
+    offered = 0
+    for i in range(60):  # 60 valid HELLOs in 60 ms
+        w.robot.accept(w.host.hello(0), "laptop", w.now + 1000 * i)
+        offered = len(w.robot.outbox)
+    assert offered == 5 + 1  # the burst, and one more 50 ms later
+    assert w.robot.counters.dropped["rate"] == 54
+    # no key: the source address is the only lock, also for taking an offer
     u = Wire(key=None)
-    u.connect()
+    u.to_robot(u.host.hello(0), "laptop")
+    welcome, _ = u.robot.outbox.pop()
+    u.host.accept(welcome, "robot", 0)
     assert u.to_robot(u.host.frame(P.Arm(1), 0), "elsewhere") is None
-    assert u.robot.counters.dropped == {"source": 1}
+    assert u.robot.session is None and u.robot.counters.dropped == {"source": 1}
+    assert u.to_robot(u.host.frame(P.Arm(1), 0), "laptop") is not None and u.robot.switched
+    assert u.to_robot(u.host.frame(P.Arm(1), 0), "elsewhere") is None
 
 
 def test_cheap_rejection_comes_first():
-    """Random datagrams end at the first bytes: no CRC and no HMAC is computed for them."""
+    """Well-formed frames for another robot, of an unknown session (a restart's leftovers, a
+    replay) and random bytes are all refused without a CRC or an HMAC."""
     import random
 
     w = Wire()
     w.connect()
-    calls = {"crc": 0}
-    original = P.zlib.crc32
+    calls = {"crc": 0, "hmac": 0}
+    crc32, tag = P.zlib.crc32, P._Mac.tag
 
-    def counting(data, *args):
+    def counting_crc(data, *args):
         calls["crc"] += 1
-        return original(data, *args)
+        return crc32(data, *args)
 
+    def counting_tag(self, data):
+        calls["hmac"] += 1
+        return tag(self, data)
+
+    s = w.host.session
+    other_robot = P.encode_frame(P.Arm(1), 8, s.id, 10**6, 0, s.mac)
+    other_session = P.encode_frame(P.Arm(1), 7, s.id ^ 1, 10**6, 0, s.mac)
     rng = random.Random(1)
-    P.zlib.crc32 = counting
+    P.zlib.crc32, P._Mac.tag = counting_crc, counting_tag
     try:
-        for _ in range(2000):
-            w.to_robot(bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 120))))
+        for _ in range(1000):
+            w.to_robot(other_robot)
+            w.to_robot(other_session)
+            w.to_robot(rng.randbytes(rng.randint(0, 120)))
     finally:
-        P.zlib.crc32 = original
-    assert calls["crc"] == 0
+        P.zlib.crc32, P._Mac.tag = crc32, tag
+    assert calls == {"crc": 0, "hmac": 0}
+    assert w.robot.counters.dropped["robot_id"] == 1000
+    assert w.robot.counters.dropped["session"] == 1000
     assert w.robot.counters.accepted == 2  # the HELLO and the first frame
+
+
+def test_an_empty_key_is_an_error_not_an_unsigned_link():
+    for endpoint in (P.HostEndpoint, P.RobotEndpoint):
+        with pytest.raises(ValueError, match="empty"):
+            endpoint(7, b"")
 
 
 @pytest.mark.parametrize("data", [b"", b"\x00", b"\x00" * 300, bytes(range(256)) * 3,

@@ -60,14 +60,22 @@ def generated_vectors() -> str:
     lines.append(f"static const uint8_t COBS_OUT[] = {c_bytes(P.cobs_encode(cobs_in))};")
     lines.append(f"static const size_t COBS_IN_LEN = {len(cobs_in)}, "
                  f"COBS_OUT_LEN = {len(P.cobs_encode(cobs_in))};")
-    # the replay window against the Python reference: a sequence and what it accepts
+    # the replay window against a set model (each number once, none 64 or more below the
+    # highest accepted), with small steps, jumps past the window and numbers near 2^32
     rng = random.Random(5)
-    seqs = [rng.randint(1, 300) for _ in range(2000)]
-    window, verdicts = P.ReplayWindow(), []
+    seqs, at = [], 1
+    for _ in range(3000):
+        r = rng.random()
+        at = (at + rng.randint(-70, 5) if r < 0.8 else at + rng.randint(60, 200) if r < 0.95
+              else rng.randint(2**32 - 300, 2**32 - 1))
+        at = min(max(at, 1), 2**32 - 1)
+        seqs.append(at)
+    seen, highest, verdicts = set(), 0, []
     for seq in seqs:
-        ok = window.check(seq) is None
+        ok = seq not in seen and seq > highest - 64
         if ok:
-            window.accept(seq)
+            seen.add(seq)
+            highest = max(highest, seq)
         verdicts.append(int(ok))
     lines.append("static const uint32_t WINDOW_SEQ[] = {" + ", ".join(map(str, seqs)) + "};")
     lines.append("static const int WINDOW_OK[] = {" + ", ".join(map(str, verdicts)) + "};")
@@ -85,6 +93,10 @@ typedef struct { uint8_t bytes[20]; size_t at; } script_t;
 static void scripted(uint8_t *out, size_t n, void *user) {
   script_t *s = (script_t *)user; size_t i;
   for (i = 0; i < n; ++i) out[i] = s->bytes[(s->at++) % 20];
+}
+static void counter_rng(uint8_t *out, size_t n, void *user) {
+  static uint32_t c = 1; size_t i; (void)user;
+  for (i = 0; i < n; ++i) { c = c * 1103515245u + 12345u; out[i] = (uint8_t)(c >> 16); }
 }
 static const vec_t *find(const char *name) {
   size_t i;
@@ -162,14 +174,44 @@ int main(void) {
     CHECK(!r.current.used);
     CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 2000, &f, reply, sizeof reply, &n) == EDUBAL_OK);
     CHECK(r.current.used && r.current.id == SESSION && r.current.peer == 1 && f.type == EDUBAL_ARM);
+    CHECK(r.switched == 1);
     CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 2000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_DUPLICATE);
     CHECK(edubal_robot_accept(&r, setpoint->frame, setpoint->len, 2, 2000, &f, reply, sizeof reply, &n) == EDUBAL_OK);
+    CHECK(r.switched == 0);
     CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 3, 3000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_REPLAY);
     n = edubal_robot_encode(&r, out, sizeof out, EDUBAL_HEARTBEAT, 4242u, (const uint8_t *)"\x01\x02\x03\x04\x05\x06\x07\x08", 8);
     CHECK(n > 0);
     printf("ROBOT_FRAME ");
     for (i = 0; i < (size_t)n; ++i) printf("%02x", out[i]);
     printf("\n");
+  }
+  { /* unsigned: an offer can only be taken from the address that said HELLO */
+    edubal_robot_t u; script_t sc; int n; uint8_t reply[EDUBAL_MAX_FRAME];
+    const vec_t *hello = find("hello"), *cmd = find("motor_command");
+    memcpy(sc.bytes, ROBOT_NONCE, 16); edubal_put_u32(sc.bytes + 16, SESSION); sc.at = 0;
+    edubal_robot_init(&u, 7, NULL, 0, EDUBAL_LOOP_HOST, scripted, &sc);
+    CHECK(edubal_robot_accept(&u, hello->frame, hello->len, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    CHECK(edubal_robot_accept(&u, cmd->frame, cmd->len, 2, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SOURCE);
+    CHECK(edubal_robot_accept(&u, cmd->frame, cmd->len, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_OK && u.switched);
+  }
+  { /* the HELLO budget: 5 at once, then one per 50 ms; forged HELLOs do not use it */
+    edubal_robot_t b; int n, k, offered = 0; uint8_t reply[EDUBAL_MAX_FRAME], hello[EDUBAL_MAX_FRAME];
+    uint8_t nonce[16];
+    edubal_robot_init(&b, 7, KEY, KEY_LEN, EDUBAL_LOOP_ROBOT, counter_rng, NULL);
+    for (k = 0; k < 100; ++k) {  /* forged: a wrong key */
+      memset(nonce, k, 16);
+      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, nonce, 16, (const uint8_t *)"x", 1);
+      CHECK(edubal_robot_accept(&b, hello, (size_t)n, 9, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SIGNATURE);
+    }
+    for (k = 0; k < 20; ++k) {  /* 20 valid HELLOs in 10 ms: the burst of 5 */
+      memset(nonce, 100 + k, 16);
+      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, nonce, 16, KEY, KEY_LEN);
+      offered += edubal_robot_accept(&b, hello, (size_t)n, 1, 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
+    }
+    CHECK(offered == 5);
+    memset(nonce, 200, 16);  /* 50 ms later: one more */
+    n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, nonce, 16, KEY, KEY_LEN);
+    CHECK(edubal_robot_accept(&b, hello, (size_t)n, 1, 9500u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
   }
   { /* parameters: range, NaN, unknown ids, availability */
     edubal_param_t table[2] = {{32, 0.0f, 100.0f, 0.5f, 1}, {16, -1e6f, 1e6f, 0.0f, 0}};
@@ -246,6 +288,9 @@ int main(void) {
     }
     if (len) { long m = edubal_cobs_decode(buf, len, dec); if (m > (long)len) { printf("cobs\n"); return 1; } }
   }
+  { size_t session_vectors = 0;  /* golden frames of the session: each accepted once at most */
+    for (i = 0; i < N_VECTORS; ++i) session_vectors += VECTORS[i].key == 2;
+    if (accepted > (long)session_vectors) { printf("accepted %ld > %u\n", accepted, (unsigned)session_vectors); return 1; } }
   printf("FUZZ OK %ld accepted\n", accepted);
   return 0;
 }

@@ -168,30 +168,44 @@ class RobotLink:
             self.inbound.push(data, source, now)
         for data, source in self.inbound.due(now):
             frame = self.endpoint.accept(data, source, self._timestamp(now))
-            if frame is not None:
-                accepted += 1
-                self._handle(frame, now, root_context)
+            if frame is None:
+                continue
+            if self.endpoint.switched:
+                self._new_session(now)
+            accepted += 1
+            self._handle(frame, now, root_context)
         for data, dest in self.endpoint.outbox:  # WELCOMEs
             self.outbound.push(data, dest, now)
         self.endpoint.outbox.clear()
         self._check_timeout(now)
         return accepted
 
+    def _new_session(self, now: float) -> None:
+        """Another session (another host, or the same after a restart): its sequence numbers
+        start again, and nothing of the old session's commands stays in force. With the
+        firmware on the host the motors stop and wait for an ARM(1) of the new session; with
+        the firmware on the robot it keeps balancing, references at zero."""
+        self._command_seq = 0
+        self.voltage = np.zeros(2)
+        self.setpoint = np.zeros(4)
+        if self.mode == P.LOOP_HOST and self.armed:
+            self.armed = False
+        self._last_command = now if self.armed else self._last_command
+
     def _handle(self, frame, now: float, root_context) -> None:
         kind = frame.type
         if kind == P.MsgType.MOTOR_COMMAND and self.mode == P.LOOP_HOST:
-            self._last_command = now
             if frame.seq > self._command_seq:  # a reordered older command changes nothing
                 self._command_seq = frame.seq
+                self._last_command = now
                 if self.armed:
                     self.voltage = np.asarray(frame.message().voltage, dtype=float)
         elif kind == P.MsgType.SETPOINT and self.mode == P.LOOP_ROBOT:
-            self._last_command = now
             self.setpoints += 1
-            if self.host_lost:
-                self.host_lost = False
             if frame.seq > self._command_seq:
                 self._command_seq = frame.seq
+                self._last_command = now
+                self.host_lost = False
                 sp = frame.message()
                 values = np.array([sp.theta_ref, sp.position_ref, sp.velocity_ref, sp.yaw_rate])
                 self.setpoint = np.where(np.isfinite(values), values, 0.0)
@@ -376,7 +390,7 @@ class EmulatedRobot:
         if not link.ever_armed:
             # held by hand at the initial pose until the host first arms the motors
             self._set_initial_state()
-        divider = max(1, round(self.parameters.link[2] / 1000.0))
+        divider = max(1, int(self.parameters.link[2] / 1000.0 + 0.5))  # half up, as in C
         if self._ticks % divider == 0:
             self._send_telemetry(now)
         link.flush(now)

@@ -151,6 +151,8 @@ class HostLink:
         self._first_seq = None
         self._frames = 0
         self._sent.clear()
+        self._rtt.clear()
+        self._arrivals.clear()
         if self.endpoint.sessions_opened > 1:
             self.reconnects += 1
 
@@ -186,6 +188,22 @@ class HostLink:
             why = "nothing came back"
         raise RobotNotAnswering(f"no telemetry from the robot within {timeout:g} s ({why}): is it "
                                 "on, and the address, robot id and key right?")
+
+    def disarm(self, timeout: float = 0.2, sleep=time.sleep) -> bool:
+        """Send ARM(0) every 20 ms until telemetry shows the robot disarmed (at most
+        ``timeout`` s): one lost frame must not leave the motors on. Returns whether it did."""
+        deadline = self._clock() + timeout
+        last = -math.inf
+        while self._clock() < deadline:
+            now = self._clock()
+            if now - last >= 0.02:
+                self.send(P.Arm(0), now)
+                last = now
+            for frame in self.receive(now):
+                if frame.type == self.telemetry_type and not frame.message().status & P.STATUS_ARMED:
+                    return True
+            sleep(0.0005)
+        return False
 
     def request_parameter(self, pid: int, value: float | None, timeout: float = 1.0,
                           tries: int = 3, sleep=time.sleep) -> P.ParamValue | None:

@@ -182,7 +182,7 @@ class HardwareInterface(LeafSystem):
 
     def disarm(self) -> None:
         """Send ARM(0) now (outside the simulation, e.g. when the run stops)."""
-        self.link.send(P.Arm(0), self._clock())
+        self.link.disarm()
 
     @property
     def last_telemetry_time(self) -> float | None:

@@ -123,8 +123,8 @@ class _Payload:
         return cls(**out)
 
 
-#: TELEMETRY and STATE ``status`` bits (the robot's link state).
-STATUS_ARMED, STATUS_COMMAND_TIMEOUT, STATUS_FAULT, STATUS_HOST_LOST = 0x01, 0x02, 0x04, 0x08
+#: TELEMETRY and STATE ``status`` bits (the robot's link state; bit 2 is reserved).
+STATUS_ARMED, STATUS_COMMAND_TIMEOUT, STATUS_HOST_LOST = 0x01, 0x02, 0x08
 
 
 @dataclass
@@ -133,8 +133,8 @@ class Telemetry(_Payload):
 
     wheel_angle [rad] (encoders, left/right), accel [m/s^2] and gyro [rad/s]
     (IMU, body frame), cell_voltage [V] (``cells`` of 4 slots used),
-    motor_current [A], buttons (bit i: button i pressed), status (bit 0
-    armed, bit 1 command timeout, bit 2 fault), loop_time_us and
+    motor_current [A], buttons (bit i: button i pressed), status (STATUS_*
+    bits: 0 armed, 1 command timeout, 3 host lost), loop_time_us and
     loop_time_max_us (the robot loop's work per tick), ack_seq (sequence
     number of the last motor command applied).
     """
@@ -500,8 +500,11 @@ class _Endpoint:
     def __init__(self, robot_id: int, key: bytes | None):
         if not 0 <= robot_id <= 0xFFFF:
             raise ValueError(f"robot id: {robot_id} is not in 0 .. 65535")
+        if key is not None and not key:
+            raise ValueError("key: empty; an empty key would turn signing off (give None for an "
+                             "unsigned link)")
         self.robot_id = robot_id
-        self.key = key or None
+        self.key = key
         self._long_mac = _as_mac(self.key)
         self._id_bytes = struct.pack("<H", robot_id)
         self.counters = LinkCounters()
@@ -564,7 +567,8 @@ class HostEndpoint(_Endpoint):
         super().__init__(robot_id, key)
         self.robot_address = robot_address
         self._nonce = nonce
-        self._host_nonce: bytes | None = None
+        #: Nonces of the last HELLOs (a WELCOME may come back after the next HELLO left).
+        self._host_nonces: deque[bytes] = deque(maxlen=3)
         self.loop: int | None = None
         self.sessions_opened = 0
 
@@ -573,18 +577,18 @@ class HostEndpoint(_Endpoint):
         return self.session is not None
 
     def hello(self, now_us: int) -> bytes:
-        """A HELLO with a fresh nonce (the previous one is forgotten: its WELCOME is dropped).
+        """A HELLO with a fresh nonce (WELCOMEs to the last three HELLOs are accepted, once).
 
         The current session, if any, stays usable until a WELCOME replaces it.
         """
-        self._host_nonce = self._nonce(NONCE_BYTES)
-        return encode_frame(Hello(self._host_nonce), self.robot_id, 0, 0, now_us,
-                            self._long_mac)
+        nonce = self._nonce(NONCE_BYTES)
+        self._host_nonces.append(nonce)
+        return encode_frame(Hello(nonce), self.robot_id, 0, 0, now_us, self._long_mac)
 
     def accept(self, data: bytes, source=None, now_us: int = 0) -> Frame | None:
         """The frame if it passes every rule, else None (the drop is counted).
 
-        A valid WELCOME to the latest HELLO opens the new session (the caller then sends
+        A valid WELCOME to one of the last HELLOs opens the new session (the caller then sends
         any frame of it, which makes the robot switch) and is returned as well.
         """
         reason = self._prefilter(data)
@@ -609,20 +613,17 @@ class HostEndpoint(_Endpoint):
 
     def _welcome(self, data: bytes, fields_: tuple, now_us: int) -> Frame | None:
         msg_type, signed, robot_id, session, seq, stamp, n = fields_
+        welcome = Welcome.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n]))
+        # the cheap checks first: an outstanding HELLO with this nonce, a real session id
+        if session == 0 or welcome.host_nonce not in self._host_nonces:
+            self.counters.drop("handshake")  # a WELCOME to an older HELLO, or a replay
+            return None
         try:
             _verify(data, signed, n, self._long_mac)
         except ProtocolError as err:
             self.counters.drop(err.reason)
             return None
-        welcome = Welcome.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n]))
-        if self._host_nonce is None or not hmac.compare_digest(welcome.host_nonce,
-                                                               self._host_nonce):
-            self.counters.drop("handshake")  # a WELCOME to an older HELLO, or a replay
-            return None
-        if session == 0:
-            self.counters.drop("handshake")
-            return None
-        self._host_nonce = None  # one session per HELLO
+        self._host_nonces.clear()  # one session per handshake
         self.session = _Session(session, _session_mac(self.key, welcome.host_nonce,
                                                       welcome.robot_nonce, session),
                                 peer=self.robot_address, created_us=now_us)
@@ -645,8 +646,15 @@ class RobotEndpoint(_Endpoint):
     nonce : callable
         ``nonce(n) -> n random bytes`` (``os.urandom``; the robot's hardware RNG).
     hello_rate : float
-        HELLOs verified per second at most (a token bucket, burst ``hello_burst``): a flood
-        of HELLOs cannot make the robot compute HMACs all the time.
+        Sessions offered per second at most (a token bucket, burst ``hello_burst``), charged
+        only by valid HELLOs with a fresh nonce: a key holder cannot flood the robot with
+        handshakes, and nobody without the key can use the budget up.
+
+    Attributes
+    ----------
+    switched : bool
+        Whether the last :meth:`accept` made a new session the current one (the caller then
+        forgets the old session's commands: its sequence numbers start again).
     """
 
     PENDING = 4  # sessions offered and not yet confirmed
@@ -660,8 +668,11 @@ class RobotEndpoint(_Endpoint):
         self._pending: deque[_Session] = deque(maxlen=self.PENDING)
         self._seen_nonces: deque[bytes] = deque(maxlen=self.NONCES)
         self._seen_set: set[bytes] = set()
-        self._hello_rate, self._hello_burst = float(hello_rate), float(hello_burst)
-        self._tokens, self._tokens_us = float(hello_burst), None
+        self._hello_burst = float(hello_burst)
+        # token bucket as credit in microseconds: one HELLO costs 1e6 / rate
+        self._cost_us = 1e6 / float(hello_rate)
+        self._credit_us, self._credit_at = float(hello_burst) * self._cost_us, None
+        self.switched = False
         self._session_bytes: tuple[bytes, ...] = ()
         #: Frames to send as (bytes, destination): WELCOMEs.
         self.outbox: list[tuple[bytes, object]] = []
@@ -682,6 +693,7 @@ class RobotEndpoint(_Endpoint):
         A HELLO is answered (a WELCOME in :attr:`outbox`) and not returned. The first valid
         frame of an offered session makes it the current one, with its source as the peer.
         """
+        self.switched = False
         reason = self._prefilter(data)
         if reason is not None:
             self.counters.drop(reason)
@@ -706,6 +718,10 @@ class RobotEndpoint(_Endpoint):
             return self._session_frame(data, s, fields_)
         for p in self._pending:
             if p.id == session:
+                if p.mac is None and source != p.peer:
+                    # unsigned: only the address that said HELLO may take the offer
+                    self.counters.drop("source")
+                    return None
                 frame = self._session_frame(data, p, fields_)
                 if frame is not None:  # proof of the key: switch to it
                     p.peer = source
@@ -713,6 +729,7 @@ class RobotEndpoint(_Endpoint):
                     self._pending.clear()
                     self._refresh_ids()
                     self.sessions_confirmed += 1
+                    self.switched = True
                 return frame
         self.counters.drop("session")
         return None
@@ -727,14 +744,6 @@ class RobotEndpoint(_Endpoint):
         if msg_type != MsgType.HELLO:
             self.counters.drop("session")
             return None
-        if self._tokens_us is not None:
-            self._tokens = min(self._hello_burst, self._tokens
-                               + (now_us - self._tokens_us) * 1e-6 * self._hello_rate)
-        self._tokens_us = now_us
-        if self._tokens < 1.0:
-            self.counters.drop("rate")
-            return None
-        self._tokens -= 1.0
         try:
             _verify(data, signed, n, self._long_mac)
         except ProtocolError as err:
@@ -744,6 +753,14 @@ class RobotEndpoint(_Endpoint):
         if host_nonce in self._seen_set:
             self.counters.drop("replay")
             return None
+        if self._credit_at is not None:
+            elapsed = max(0.0, float(now_us - self._credit_at))  # a clock that went back: 0
+            self._credit_us = min(self._hello_burst * self._cost_us, self._credit_us + elapsed)
+        self._credit_at = now_us
+        if self._credit_us < self._cost_us:
+            self.counters.drop("rate")
+            return None
+        self._credit_us -= self._cost_us
         if len(self._seen_nonces) == self._seen_nonces.maxlen:
             self._seen_set.discard(self._seen_nonces[0])
         self._seen_nonces.append(host_nonce)
@@ -754,7 +771,7 @@ class RobotEndpoint(_Endpoint):
         while sid == 0 or sid in taken:
             sid = struct.unpack("<I", self._nonce(4))[0]
         self._pending.append(_Session(sid, _session_mac(self.key, host_nonce, robot_nonce, sid),
-                                      created_us=now_us))
+                                      peer=source, created_us=now_us))
         self._refresh_ids()
         self.outbox.append((encode_frame(Welcome(host_nonce, robot_nonce, self.loop),
                                          self.robot_id, sid, 0, now_us, self._long_mac), source))

@@ -83,6 +83,9 @@ class RemoteFirmware(LeafSystem):
         self._outbox: list = []
         self.link_losses = 0
         self._lost = False
+        self._disarmed = False
+        #: Clock times at which the robot reported itself disarmed after being armed.
+        self.robot_disarms: list[float] = []
         #: The robot's loop: its longest tick's work [us] as reported (max over the run).
         self.robot_work_max_us = 0
         self.nominal_gains = np.zeros(0)
@@ -137,7 +140,7 @@ class RemoteFirmware(LeafSystem):
 
     def disarm(self) -> None:
         """Send ARM(0) now (when the run stops): the robot's motors off."""
-        self.link.send(P.Arm(0), self._clock())
+        self.link.disarm()
 
     @property
     def last_telemetry_time(self):
@@ -174,6 +177,11 @@ class RemoteFirmware(LeafSystem):
             self._lost = False
         if int(x[n + 2]) & P.STATUS_ARMED:
             self._robot_armed_seen = True
+            self._disarmed = False
+        elif self._robot_armed_seen and not self._disarmed:
+            # the robot disarmed itself (a restart, say): not re-armed from here, reported
+            self._disarmed = True
+            self.robot_disarms.append(now)
         if (fresh and cfg.arm and not self._robot_armed_seen
                 and now - self._last_arm >= cfg.heartbeat_period):
             link.send(P.Arm(1), now)

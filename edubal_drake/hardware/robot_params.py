@@ -153,6 +153,8 @@ class OnboardParameters:
         spec = parameter(pid)
         if not spec.low <= value <= spec.high:
             return current, 2
+        if pid == 3 and value > self.params.motor.voltage_limit:
+            return current, 2  # never above the robot's own motor limit
         if pid in self.link:
             self.link[pid] = float(value)
             return float(value), 0

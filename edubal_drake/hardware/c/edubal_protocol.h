@@ -9,13 +9,16 @@
  * (IEEE 802.3, reflected, init and xorout 0xFFFFFFFF) covers every byte before it.
  *
  * No allocation, no globals, no dependencies beyond <stdint.h>/<string.h>: usable from a
- * Simulink MATLAB Function block (coder.cinclude) or plain firmware C. Define
- * EDUBAL_PROTOCOL_STATIC to make every function static.
+ * Simulink MATLAB Function block (coder.cinclude) or plain firmware C; every function is
+ * static inline.
  *
  * Robot side (docs/protocol.md, "Robot side"): edubal_robot_t runs the session handshake,
  * the replay window and the cheap-first acceptance rules; edubal_watchdog_t the command
  * timeout; edubal_param_t the checked parameter table. The caller supplies randomness
- * (the microcontroller's hardware RNG) through a callback.
+ * through a callback, and it must be unpredictable and never repeat across restarts: the
+ * robot's nonce and session id are all that separate a new session from a recorded one. On
+ * an ESP8266 read the hardware RNG after the radio is up, or mix a boot counter kept in flash
+ * into the bytes.
  */
 #ifndef EDUBAL_PROTOCOL_H
 #define EDUBAL_PROTOCOL_H
@@ -24,11 +27,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#ifdef EDUBAL_PROTOCOL_STATIC
-#define EDUBAL_API static
-#else
 #define EDUBAL_API static inline
-#endif
 
 #define EDUBAL_MAGIC 0xBAEDu
 #define EDUBAL_VERSION 2u
@@ -79,7 +78,7 @@ EDUBAL_API void edubal_put_u32(uint8_t *p, uint32_t v) {
 EDUBAL_API void edubal_put_u64(uint8_t *p, uint64_t v) {
   edubal_put_u32(p, (uint32_t)v); edubal_put_u32(p + 4, (uint32_t)(v >> 32));
 }
-EDUBAL_API uint16_t edubal_get_u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+EDUBAL_API uint16_t edubal_get_u16(const uint8_t *p) { return (uint16_t)((uint32_t)p[0] | ((uint32_t)p[1] << 8)); }
 EDUBAL_API uint32_t edubal_get_u32(const uint8_t *p) {
   return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
 }
@@ -174,6 +173,28 @@ EDUBAL_API void edubal_hmac_sha256(const uint8_t *key, size_t key_len, const uin
   edubal_sha256_final(&s, out);
 }
 
+/* A keyed HMAC-SHA256 with its pads hashed once: a tag then costs two blocks less. */
+typedef struct { edubal_sha256_t inner, outer; } edubal_hmac_key_t;
+EDUBAL_API void edubal_hmac_key_init(edubal_hmac_key_t *h, const uint8_t *key, size_t key_len) {
+  uint8_t k[64], pad[64];
+  size_t i;
+  memset(k, 0, 64);
+  if (key_len > 64) { edubal_sha256_t s; edubal_sha256_init(&s); edubal_sha256_update(&s, key, key_len); edubal_sha256_final(&s, k); }
+  else if (key_len) memcpy(k, key, key_len);
+  for (i = 0; i < 64; ++i) pad[i] = k[i] ^ 0x36u;
+  edubal_sha256_init(&h->inner); edubal_sha256_update(&h->inner, pad, 64);
+  for (i = 0; i < 64; ++i) pad[i] = k[i] ^ 0x5cu;
+  edubal_sha256_init(&h->outer); edubal_sha256_update(&h->outer, pad, 64);
+}
+EDUBAL_API void edubal_hmac_key_tag(const edubal_hmac_key_t *h, const uint8_t *data, size_t n,
+                                    uint8_t out[32]) {
+  edubal_sha256_t s = h->inner;
+  uint8_t inner[32];
+  edubal_sha256_update(&s, data, n); edubal_sha256_final(&s, inner);
+  s = h->outer;
+  edubal_sha256_update(&s, inner, 32); edubal_sha256_final(&s, out);
+}
+
 /* ------------------------------------------------------------------ frames */
 /* Encode a frame into out[cap]; key NULL or key_len 0: unsigned. Returns the length or an error. */
 EDUBAL_API int edubal_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t robot_id,
@@ -229,6 +250,19 @@ EDUBAL_API int edubal_verify(const uint8_t *in, const edubal_frame_t *f, const u
   if (key == NULL || key_len == 0) return EDUBAL_OK;
   if (!(f->flags & EDUBAL_FLAG_SIGNED)) return EDUBAL_ERR_UNSIGNED;
   edubal_hmac_sha256(key, key_len, in, end, mac);
+  for (i = 0; i < EDUBAL_SIGNATURE_BYTES; ++i) diff |= (unsigned)(mac[i] ^ in[end + i]);
+  return diff ? EDUBAL_ERR_SIGNATURE : EDUBAL_OK;
+}
+
+/* The tag of a checked frame against a keyed HMAC (NULL: nothing to check). Constant time. */
+EDUBAL_API int edubal_verify_key(const uint8_t *in, const edubal_frame_t *f,
+                                 const edubal_hmac_key_t *h) {
+  uint8_t mac[32];
+  unsigned diff = 0;
+  size_t i, end = EDUBAL_HEADER_BYTES + f->payload_len;
+  if (h == NULL) return EDUBAL_OK;
+  if (!(f->flags & EDUBAL_FLAG_SIGNED)) return EDUBAL_ERR_UNSIGNED;
+  edubal_hmac_key_tag(h, in, end, mac);
   for (i = 0; i < EDUBAL_SIGNATURE_BYTES; ++i) diff |= (unsigned)(mac[i] ^ in[end + i]);
   return diff ? EDUBAL_ERR_SIGNATURE : EDUBAL_OK;
 }
@@ -357,20 +391,21 @@ EDUBAL_API int edubal_watchdog_expired(const edubal_watchdog_t *w, uint64_t now_
  * and applied by the firmware between two ticks (atomically at a sample boundary). */
 typedef struct { uint16_t id; float low, high, value; int available; } edubal_param_t;
 /* PARAM_SET: returns the PARAM_VALUE result code (0 ok, 1 unknown id, 2 out of range, 3 not
- * finite, 4 not available) and leaves the value in force in *value_out. */
+ * finite, 4 not available) and leaves the value in force in *value_out (NaN for 1 and 4). */
 EDUBAL_API int edubal_param_set(edubal_param_t *table, size_t n, uint16_t id, float value,
                                 float *value_out) {
   size_t i;
+  uint32_t nan_bits = 0x7FC00000u;
   for (i = 0; i < n; ++i) {
     if (table[i].id != id) continue;
+    if (!table[i].available) { memcpy(value_out, &nan_bits, 4); return 4; }
     *value_out = table[i].value;
-    if (!table[i].available) return 4;
     if (!(value == value) || value - value != 0.0f) return 3; /* NaN or infinite */
     if (value < table[i].low || value > table[i].high) return 2;
     table[i].value = value; *value_out = value;
     return 0;
   }
-  { uint32_t nan_bits = 0x7FC00000u; memcpy(value_out, &nan_bits, 4); }
+  memcpy(value_out, &nan_bits, 4);
   return 1;
 }
 
@@ -378,137 +413,158 @@ EDUBAL_API int edubal_param_set(edubal_param_t *table, size_t n, uint16_t id, fl
 typedef void (*edubal_random_fn)(uint8_t *out, size_t n, void *user);
 typedef struct {
   uint32_t id, peer; /* peer: the caller's opaque source id (address) of the host */
-  uint8_t key[32];
+  edubal_hmac_key_t mac; /* the session key's HMAC state (unused without a key) */
   edubal_window_t window;
   uint32_t seq; /* our last sequence number in it */
   int used;
 } edubal_session_t;
 
 #define EDUBAL_PENDING 4
-#define EDUBAL_SEEN_NONCES 32
+#ifndef EDUBAL_SEEN_NONCES
+#define EDUBAL_SEEN_NONCES 64 /* host nonces remembered; docs/protocol.md asks for >= 32 */
+#endif
 typedef struct {
   uint16_t robot_id;
   uint8_t loop;
+  int signed_;
+  edubal_hmac_key_t long_mac; /* the long-term key's HMAC state */
   const uint8_t *key; size_t key_len;
   edubal_session_t current, pending[EDUBAL_PENDING];
   int next_pending;
   uint8_t seen[EDUBAL_SEEN_NONCES][EDUBAL_NONCE_BYTES];
   int n_seen, next_seen;
-  uint32_t tokens_milli; uint64_t tokens_us; int tokens_started; /* HELLO rate limit */
-  uint32_t hello_rate_hz, hello_burst;
+  /* token bucket for sessions offered, as credit in microseconds (a HELLO costs cost_us) */
+  uint64_t credit_us, credit_at_us, cost_us, burst_us;
+  int credit_started;
+  int switched; /* set by edubal_robot_accept when a new session became the current one */
   edubal_random_fn random; void *user;
 } edubal_robot_t;
 
+/* key NULL or key_len 0: an unsigned link (no authenticity; lab use on a closed network). */
 EDUBAL_API void edubal_robot_init(edubal_robot_t *r, uint16_t robot_id, const uint8_t *key,
                                   size_t key_len, uint8_t loop, edubal_random_fn random, void *user) {
   memset(r, 0, sizeof *r);
-  r->robot_id = robot_id; r->key = key; r->key_len = key && key_len ? key_len : 0; r->loop = loop;
+  r->robot_id = robot_id; r->loop = loop;
+  r->signed_ = key != NULL && key_len > 0;
+  r->key = r->signed_ ? key : NULL; r->key_len = r->signed_ ? key_len : 0;
+  if (r->signed_) edubal_hmac_key_init(&r->long_mac, key, key_len);
   r->random = random; r->user = user;
-  r->hello_rate_hz = 20u; r->hello_burst = 5u; r->tokens_milli = 5000u;
+  r->cost_us = 1000000u / 20u; /* 20 sessions offered a second */
+  r->burst_us = 5u * r->cost_us; r->credit_us = r->burst_us; /* a burst of 5 */
 }
 
-EDUBAL_API int edubal_robot_session_frame(edubal_robot_t *r, edubal_session_t *s, const uint8_t *in,
-                                          edubal_frame_t *f) {
-  int e = edubal_window_check(&s->window, f->seq);
+EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const uint8_t *in, size_t len, uint32_t source,
+                                  uint64_t now_us, edubal_frame_t *f, uint8_t *reply,
+                                  size_t reply_cap, int *reply_len) {
+  uint8_t payload[2 * EDUBAL_NONCE_BYTES + 1], id_bytes[4];
+  edubal_session_t *p;
+  int e, i, taken;
+  e = edubal_check(in, len, f);
   if (e != EDUBAL_OK) return e;
-  e = edubal_verify(in, f, r->key_len ? s->key : NULL, r->key_len ? 32u : 0u);
+  if (f->type != EDUBAL_HELLO) return EDUBAL_ERR_SESSION;
+  if (reply_cap < EDUBAL_MAX_FRAME) return EDUBAL_ERR_CAPACITY;
+  e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
   if (e != EDUBAL_OK) return e;
-  edubal_window_accept(&s->window, f->seq);
-  return EDUBAL_OK;
+  for (i = 0; i < r->n_seen; ++i)
+    if (memcmp(r->seen[i], f->payload, EDUBAL_NONCE_BYTES) == 0) return EDUBAL_ERR_REPLAY;
+  if (r->credit_started) {
+    uint64_t elapsed = now_us > r->credit_at_us ? now_us - r->credit_at_us : 0u;
+    r->credit_us = elapsed >= r->burst_us - r->credit_us ? r->burst_us : r->credit_us + elapsed;
+  }
+  r->credit_started = 1; r->credit_at_us = now_us;
+  if (r->credit_us < r->cost_us) return EDUBAL_ERR_RATE;
+  r->credit_us -= r->cost_us;
+  memcpy(r->seen[r->next_seen], f->payload, EDUBAL_NONCE_BYTES);
+  r->next_seen = (r->next_seen + 1) % EDUBAL_SEEN_NONCES;
+  if (r->n_seen < EDUBAL_SEEN_NONCES) r->n_seen++;
+  p = &r->pending[r->next_pending];
+  memset(p, 0, sizeof *p);
+  memcpy(payload, f->payload, EDUBAL_NONCE_BYTES);
+  r->random(payload + EDUBAL_NONCE_BYTES, EDUBAL_NONCE_BYTES, r->user);
+  payload[2 * EDUBAL_NONCE_BYTES] = r->loop;
+  do {
+    r->random(id_bytes, 4, r->user);
+    p->id = edubal_get_u32(id_bytes);
+    taken = p->id == 0 || (r->current.used && r->current.id == p->id);
+    for (i = 0; i < EDUBAL_PENDING; ++i)
+      if (i != r->next_pending && r->pending[i].used && r->pending[i].id == p->id) taken = 1;
+  } while (taken);
+  if (r->signed_) {
+    uint8_t sk[32];
+    edubal_session_key(r->key, r->key_len, payload, payload + EDUBAL_NONCE_BYTES, p->id, sk);
+    edubal_hmac_key_init(&p->mac, sk, 32);
+  }
+  p->peer = source; /* unsigned links: only this address may take the offer */
+  p->used = 1;
+  r->next_pending = (r->next_pending + 1) % EDUBAL_PENDING;
+  e = edubal_encode(reply, reply_cap, EDUBAL_WELCOME, r->robot_id, p->id, 0, now_us, payload,
+                    (uint16_t)sizeof payload, r->key, r->key_len);
+  if (e < 0) return e;
+  *reply_len = e;
+  return EDUBAL_HANDSHAKE;
 }
 
 /* Handle one datagram from source (an opaque id of its address). EDUBAL_OK: f is an accepted
- * frame of the current session; EDUBAL_HANDSHAKE: a HELLO was answered, reply[*reply_len]
- * (a WELCOME, reply_cap >= EDUBAL_MAX_FRAME) goes to source; negative: drop for that reason.
- * Cheap checks first: size, magic, version, robot id, session id; then CRC, then the HMAC. */
+ * frame of the current session (r->switched: it made a new session current; forget the old
+ * session's commands: in loop host disarm until an ARM(1) of the new one); EDUBAL_HANDSHAKE:
+ * a HELLO was answered, reply[*reply_len] (a WELCOME; reply_cap >= EDUBAL_MAX_FRAME) goes to
+ * source; negative: drop for that reason. Cheap checks first: size, magic, version, robot id,
+ * session id; then CRC and structure; then the replay window; the HMAC last. */
 EDUBAL_API int edubal_robot_accept(edubal_robot_t *r, const uint8_t *in, size_t len, uint32_t source,
                                    uint64_t now_us, edubal_frame_t *f, uint8_t *reply,
                                    size_t reply_cap, int *reply_len) {
   uint32_t sid;
   int e, i;
+  edubal_session_t *s = NULL;
+  int is_pending = 0;
   *reply_len = 0;
+  r->switched = 0;
   if (len < EDUBAL_HEADER_BYTES + EDUBAL_CRC_BYTES || len > EDUBAL_MAX_FRAME) return EDUBAL_ERR_LENGTH;
   if (in[0] != 0xEDu || in[1] != 0xBAu) return EDUBAL_ERR_MAGIC;
   if (in[2] != EDUBAL_VERSION) return EDUBAL_ERR_VERSION;
   if (edubal_get_u16(in + 5) != r->robot_id) return EDUBAL_ERR_ROBOT_ID;
   sid = edubal_get_u32(in + 7);
-  if (sid == 0) {  /* HELLO */
-    uint8_t payload[2 * EDUBAL_NONCE_BYTES + 1];
-    uint64_t elapsed;
-    e = edubal_check(in, len, f);
-    if (e != EDUBAL_OK) return e;
-    if (f->type != EDUBAL_HELLO) return EDUBAL_ERR_SESSION;
-    if (r->tokens_started) {
-      elapsed = now_us > r->tokens_us ? now_us - r->tokens_us : 0u;
-      if (elapsed > 1000000u) elapsed = 1000000u;
-      r->tokens_milli += (uint32_t)(elapsed * r->hello_rate_hz / 1000u);
-      if (r->tokens_milli > r->hello_burst * 1000u) r->tokens_milli = r->hello_burst * 1000u;
-    }
-    r->tokens_started = 1; r->tokens_us = now_us;
-    if (r->tokens_milli < 1000u) return EDUBAL_ERR_RATE;
-    r->tokens_milli -= 1000u;
-    e = edubal_verify(in, f, r->key, r->key_len);
-    if (e != EDUBAL_OK) return e;
-    for (i = 0; i < r->n_seen; ++i)
-      if (memcmp(r->seen[i], f->payload, EDUBAL_NONCE_BYTES) == 0) return EDUBAL_ERR_REPLAY;
-    memcpy(r->seen[r->next_seen], f->payload, EDUBAL_NONCE_BYTES);
-    r->next_seen = (r->next_seen + 1) % EDUBAL_SEEN_NONCES;
-    if (r->n_seen < EDUBAL_SEEN_NONCES) r->n_seen++;
-    {
-      edubal_session_t *p = &r->pending[r->next_pending];
-      uint8_t id_bytes[4];
-      int taken;
-      memset(p, 0, sizeof *p);
-      memcpy(payload, f->payload, EDUBAL_NONCE_BYTES);
-      r->random(payload + EDUBAL_NONCE_BYTES, EDUBAL_NONCE_BYTES, r->user);
-      payload[2 * EDUBAL_NONCE_BYTES] = r->loop;
-      do {
-        r->random(id_bytes, 4, r->user);
-        p->id = edubal_get_u32(id_bytes);
-        taken = p->id == 0 || (r->current.used && r->current.id == p->id);
-        for (i = 0; i < EDUBAL_PENDING; ++i)
-          if (i != r->next_pending && r->pending[i].used && r->pending[i].id == p->id) taken = 1;
-      } while (taken);
-      if (r->key_len)
-        edubal_session_key(r->key, r->key_len, payload, payload + EDUBAL_NONCE_BYTES, p->id, p->key);
-      p->used = 1;
-      r->next_pending = (r->next_pending + 1) % EDUBAL_PENDING;
-      e = edubal_encode(reply, reply_cap, EDUBAL_WELCOME, r->robot_id, p->id, 0, now_us, payload,
-                        (uint16_t)sizeof payload, r->key, r->key_len);
-      if (e < 0) return e;
-      *reply_len = e;
-    }
-    return EDUBAL_HANDSHAKE;
+  if (sid == 0) return edubal_robot_hello(r, in, len, source, now_us, f, reply, reply_cap, reply_len);
+  if (r->current.used && r->current.id == sid) s = &r->current;
+  for (i = 0; s == NULL && i < EDUBAL_PENDING; ++i)
+    if (r->pending[i].used && r->pending[i].id == sid) { s = &r->pending[i]; is_pending = 1; }
+  if (s == NULL) return EDUBAL_ERR_SESSION;
+  e = edubal_check(in, len, f);
+  if (e != EDUBAL_OK) return e;
+  if (!r->signed_ && source != s->peer) return EDUBAL_ERR_SOURCE;
+  e = edubal_window_check(&s->window, f->seq);
+  if (e != EDUBAL_OK) return e;
+  e = edubal_verify_key(in, f, r->signed_ ? &s->mac : NULL);
+  if (e != EDUBAL_OK) return e;
+  edubal_window_accept(&s->window, f->seq);
+  if (is_pending) {  /* proof of the key: this is the session now, its source the host */
+    r->current = *s;
+    r->current.peer = source;
+    for (i = 0; i < EDUBAL_PENDING; ++i) r->pending[i].used = 0;
+    r->switched = 1;
   }
-  {
-    edubal_session_t *s = NULL;
-    int is_pending = 0;
-    if (r->current.used && r->current.id == sid) s = &r->current;
-    for (i = 0; s == NULL && i < EDUBAL_PENDING; ++i)
-      if (r->pending[i].used && r->pending[i].id == sid) { s = &r->pending[i]; is_pending = 1; }
-    if (s == NULL) return EDUBAL_ERR_SESSION;
-    e = edubal_check(in, len, f);
-    if (e != EDUBAL_OK) return e;
-    if (!is_pending && !r->key_len && source != s->peer) return EDUBAL_ERR_SOURCE;
-    e = edubal_robot_session_frame(r, s, in, f);
-    if (e != EDUBAL_OK) return e;
-    if (is_pending) {  /* proof of the key: this is the session now, its source the host */
-      r->current = *s;
-      r->current.peer = source;
-      for (i = 0; i < EDUBAL_PENDING; ++i) r->pending[i].used = 0;
-    }
-    return EDUBAL_OK;
-  }
+  return EDUBAL_OK;
 }
 
 /* Encode a frame of the current session (the next sequence number). */
 EDUBAL_API int edubal_robot_encode(edubal_robot_t *r, uint8_t *out, size_t cap, uint8_t type,
                                    uint64_t now_us, const uint8_t *payload, uint16_t n) {
-  if (!r->current.used) return EDUBAL_ERR_SESSION;
-  if (r->current.seq == 0xFFFFFFFFu) return EDUBAL_ERR_SESSION;
+  uint8_t mac[32];
+  int total;
+  size_t end = EDUBAL_HEADER_BYTES + n;
+  if (!r->current.used || r->current.seq == 0xFFFFFFFFu) return EDUBAL_ERR_SESSION;
+  if (n > EDUBAL_MAX_PAYLOAD) return EDUBAL_ERR_PAYLOAD;
+  if (cap < end + (r->signed_ ? EDUBAL_SIGNATURE_BYTES : 0u) + EDUBAL_CRC_BYTES) return EDUBAL_ERR_CAPACITY;
+  total = edubal_encode(out, cap, type, r->robot_id, r->current.id, r->current.seq + 1u, now_us,
+                        payload, n, NULL, 0);
+  if (total < 0) return total;
   r->current.seq++;
-  return edubal_encode(out, cap, type, r->robot_id, r->current.id, r->current.seq, now_us,
-                       payload, n, r->key_len ? r->current.key : NULL, r->key_len ? 32u : 0u);
+  if (!r->signed_) return total;
+  out[4] = EDUBAL_FLAG_SIGNED;
+  edubal_hmac_key_tag(&r->current.mac, out, end, mac);
+  memcpy(out + end, mac, EDUBAL_SIGNATURE_BYTES);
+  edubal_put_u32(out + end + EDUBAL_SIGNATURE_BYTES, edubal_crc32(out, end + EDUBAL_SIGNATURE_BYTES));
+  return total + (int)EDUBAL_SIGNATURE_BYTES;
 }
 
 #endif /* EDUBAL_PROTOCOL_H */
