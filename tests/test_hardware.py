@@ -728,30 +728,32 @@ def test_meshcat_controls_sliders_and_live_gain_tuning():
         resolve_plots(["tilt_deg"])
 
 
+SERIAL_BRIDGE = """
+import os, select, sys
+from edubal_drake.hardware.timing import realtime_priority
+a, b = int(sys.argv[1]), int(sys.argv[2])
+parent = os.getppid()
+with realtime_priority():
+    while os.getppid() == parent:
+        ready, _, _ = select.select([a, b], [], [], 0.05)
+        for fd in ready:
+            try:
+                os.write(b if fd == a else a, os.read(fd, 65536))
+            except (BlockingIOError, OSError):  # a full line drops bytes, like a real UART
+                pass
+"""
+
+
 @pytest.mark.realtime
 def test_balances_over_a_serial_line(tmp_path, busy_machine):
-    """The whole stack over COBS serial: emulator on one pty, host on another, bytes bridged."""
-    import select
-    import threading
-
+    """The whole stack over COBS serial: emulator on one pty, host on another, bytes bridged by
+    a process of its own at real-time priority (the wire: on a busy machine a bridge thread
+    in this process starved, and the robot fell once in ten runs)."""
     ends = [os.openpty() for _ in range(2)]  # (master, slave) for the robot and the host
-    stop = threading.Event()
     for master, _ in ends:
         os.set_blocking(master, False)
-
-    def bridge():
-        a, b = ends[0][0], ends[1][0]
-        while not stop.is_set():
-            ready, _, _ = select.select([a, b], [], [], 0.05)
-            for fd in ready:
-                try:
-                    data = os.read(fd, 65536)
-                    os.write(b if fd == a else a, data)
-                except (BlockingIOError, OSError):  # a full line drops bytes, like a real UART
-                    pass
-
-    thread = threading.Thread(target=bridge, daemon=True)
-    thread.start()
+    bridge = subprocess.Popen([sys.executable, "-c", SERIAL_BRIDGE, str(ends[0][0]),
+                               str(ends[1][0])], pass_fds=(ends[0][0], ends[1][0]), cwd=REPO)
     proc = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--serial",
                              os.ttyname(ends[0][1]), "--loop", "host", "--duration", "4",
                              "--wait", "30", "--csv",
@@ -766,8 +768,8 @@ def test_balances_over_a_serial_line(tmp_path, busy_machine):
         t, signals = run_hardware_loop(loop, 3.0)
     finally:
         proc.communicate(timeout=60)
-        stop.set()
-        thread.join()
+        bridge.kill()
+        bridge.wait()
         for master, slave in ends:
             os.close(master)
             os.close(slave)
