@@ -41,16 +41,20 @@ def _write(path: Path, text: str) -> None:
 
 def _cmd_paper(args: argparse.Namespace) -> int:
     from .analysis.reproduce import reproduce
+    from .jsonout import strict_json
 
     params = _load_params(args.params)
+    if args.out:
+        for name in ("paper.json", "paper.md"):
+            _writable("--out", Path(args.out) / name)
     result = reproduce(params)
     data = result.to_json()
     if args.out:
         out = Path(args.out)
-        _write(out / "paper.json", json.dumps(data, indent=2) + "\n")
+        _write(out / "paper.json", json.dumps(strict_json(data), indent=2, allow_nan=False) + "\n")
         _write(out / "paper.md", _paper_markdown(result, args.params))
     if args.json:
-        print(json.dumps(data, indent=2))
+        print(json.dumps(strict_json(data), indent=2, allow_nan=False))
     else:
         print(result.to_text())
         print()
@@ -73,6 +77,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .analysis.linearize import linearize_servo_plant
+    from .jsonout import strict_json
 
     model = linearize_servo_plant(_load_params(args.params))
     data = {"state": list(model.state), "outputs": list(model.outputs),
@@ -80,7 +85,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
             "C": model.C.tolist(), "D": model.D.tolist(),
             "theta_eq_deg": float(np.degrees(model.info["theta_eq"]))}
     if args.json:
-        print(json.dumps(data, indent=2))
+        print(json.dumps(strict_json(data), indent=2, allow_nan=False))
         return EXIT_OK
     with np.printoptions(precision=6, suppress=True, linewidth=120):
         print(f"state x = ({', '.join(model.state)}), input u = {model.inputs[0]}, "
@@ -108,13 +113,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     if args.scenario not in SCENARIOS:
         raise InputError(f"--scenario: unknown {args.scenario!r}; choose one of {', '.join(SCENARIOS)}")
-    if args.duration is not None and not args.duration > 0:
-        raise InputError(f"--duration: got {args.duration}, must be > 0 seconds")
+    _in_range("--duration", args.duration, 0.0, 3600.0, "s", low_open=True)
     params = _load_params(args.params)
     controller = _load_controller(args.controller)
-    for flag, path in (("--html", args.html), ("--csv", args.csv), ("--png", args.png)):
+    for flag, path, suffixes in (("--html", args.html, (".html",)), ("--csv", args.csv, ()),
+                                 ("--png", args.png, (".png", ".svg", ".pdf")),
+                                 ("--video", args.video, (".gif", ".mp4"))):
         if path:
-            _writable(flag, Path(path))
+            _writable(flag, Path(path), suffixes)
+    if args.video:
+        from .viz.video import DEFAULT_SIGNALS, VideoError, check_video_request
+
+        _in_range("--video-fps", args.video_fps, 1, 60)
+        _in_range("--video-speed", args.video_speed, 0.05, 20.0)
+        duration = args.duration or SCENARIOS[args.scenario].duration
+        try:
+            check_video_request(args.video, args.video_signals or DEFAULT_SIGNALS, duration,
+                                args.video_fps, args.video_speed)
+        except VideoError as err:
+            raise InputError(str(err)) from None
     meshcat = None
     if args.html:
         from .viz.recording import make_meshcat
@@ -143,6 +160,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
         plot_run(run.result, run.params, f"{run.scenario.name}: {run.scenario.description}", args.png)
         print(f"wrote {args.png}")
+    if args.video:
+        from .viz.video import DEFAULT_SIGNALS, render_video
+
+        render_video(run.result, run.params, args.video, args.video_signals or DEFAULT_SIGNALS,
+                     fps=args.video_fps, speed=args.video_speed,
+                     title=f"{run.scenario.name}: {run.scenario.description}")
+        print(f"wrote {args.video}")
     print("PASS" if run.passed else "FAIL")
     return EXIT_OK if run.passed else EXIT_FAILED
 
@@ -156,9 +180,9 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     except ParamsError as err:
         raise InputError(str(err)) from None
     out = Path(args.out)
-    for flag, path in (("--json", args.json), ("--junit", args.junit)):
+    for flag, path, suffix in (("--json", args.json, ".json"), ("--junit", args.junit, ".xml")):
         if path:
-            _writable(flag, Path(path))
+            _writable(flag, Path(path), (suffix,))
     _writable("--out", out / "report.md")
     if args.dask:
         client = _dask_client(args.dask)
@@ -184,7 +208,6 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_montecarlo(args: argparse.Namespace) -> int:
-    import math
 
     from .analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
     from .params import ParamsError
@@ -195,14 +218,12 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         raise InputError(f"--scenario: unknown {args.scenario!r}; see edubal montecarlo --help")
     if not 1 <= args.samples <= 100_000:
         raise InputError(f"--samples: got {args.samples}; use 1 .. 100000")
-    if args.seed < 0:
-        raise InputError(f"--seed: got {args.seed}; use a seed >= 0")
-    if args.duration is not None and not (math.isfinite(args.duration) and 0 < args.duration <= 600):
-        raise InputError(f"--duration: got {args.duration}; use (0, 600] s")
+    _in_range("--seed", args.seed, 0, 2**63 - 1)
+    _in_range("--duration", args.duration, 0.0, 600.0, "s", low_open=True)
     if args.workers is not None and not 1 <= args.workers <= 256:
         raise InputError(f"--workers: got {args.workers}; use 1 .. 256")
     if args.json:
-        _writable("--json", Path(args.json))
+        _writable("--json", Path(args.json), (".json",))
     try:
         spec = load_spec(args.spec)
         params, uncertain = spec_params(spec), spec_uncertainty(spec)
@@ -252,19 +273,42 @@ def _dask_client(address: str):
                          "start one with 'dask scheduler' and 'dask worker'") from None
 
 
-def _writable(flag: str, path: Path) -> None:
-    """Fail early, before a long simulation, when an output path cannot be written."""
-    folder = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise InputError(f"{flag}: {path} is a folder; give a file name")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputError(f"{flag}: cannot create {folder} ({err.strerror})") from None
+def _writable(flag: str, path: Path, suffixes: tuple[str, ...] = ()) -> None:
+    """Fail early, before a long simulation, when an output file cannot be written: the file
+    is opened for appending (created and removed again if it was not there), which asks the
+    file system itself; ``suffixes``: the file types the output can have."""
     import os
 
-    if not os.access(folder, os.W_OK):
-        raise InputError(f"{flag}: {folder} is not writable; choose another path")
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise InputError(f"{flag}: {path}: use a {' or '.join(suffixes)} file")
+    if path.is_dir():
+        raise InputError(f"{flag}: {path} is a folder; give a file name")
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        existed = path.exists()
+        with open(path, "a"):
+            pass
+        if not existed:
+            os.unlink(path)
+    except OSError as err:
+        raise InputError(f"{flag}: cannot write {path} ({err.strerror}); choose another "
+                         "path") from None
+
+
+def _in_range(flag: str, value, low: float, high: float, unit: str = "",
+              low_open: bool = False) -> None:
+    """InputError unless ``low <= value <= high`` (``low < value`` with ``low_open``) and
+    finite; None passes (an option not given)."""
+    import math
+
+    if value is None:
+        return
+    ok = math.isfinite(value) and (low < value if low_open else low <= value) and value <= high
+    if not ok:
+        show = str if isinstance(low, int) and isinstance(high, int) else (lambda v: f"{v:g}")
+        interval = f"{'(' if low_open else '['}{show(low)}, {show(high)}]"
+        raise InputError(f"{flag}: got {value}; use {interval}{' ' + unit if unit else ''}")
 
 
 def _key(args) -> bytes | None:
@@ -324,6 +368,15 @@ def _open_transport(args, bind_default: str):
         raise InputError(str(err)) from None
 
 
+def _link_numbers(args) -> None:
+    """The numbers both link verbs share, checked before any work."""
+    _in_range("--duration", args.duration, 0.0, 86400.0, "s", low_open=True)
+    _in_range("--robot-id", args.robot_id, 0, 0xFFFF)
+    _in_range("--baud", args.baud, 300, 12_000_000, "baud")
+    if args.csv:
+        _writable("--csv", Path(args.csv), (".csv",))
+
+
 def _cmd_emulate(args: argparse.Namespace) -> int:
     from .hardware.emulator import RobotConfig, run_emulator
     from .hardware.impairment import Impairments
@@ -333,13 +386,11 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
                           args.reorder, args.impair_after).validate()
     except ValueError as err:
         raise InputError(str(err)) from None
-    if not 5 <= args.command_timeout <= 1000:
-        raise InputError("--command-timeout: milliseconds in [5, 1000]")
-    if args.duration is not None and not args.duration > 0:
-        raise InputError(f"--duration: got {args.duration}, must be > 0 seconds")
+    _in_range("--command-timeout", args.command_timeout, 5.0, 1000.0, "ms")
+    _link_numbers(args)
+    _in_range("--wait", args.wait, 0.0, 86400.0, "s", low_open=True)
+    _in_range("--seed", args.seed, 0, 2**63 - 1)
     params = _load_params(args.params)
-    if args.csv:
-        _writable("--csv", Path(args.csv))
     if args.controller and args.loop != "robot":
         raise InputError("--controller: the robot runs no controller with --loop host (the host "
                          "does: edubal run --loop host --controller FILE)")
@@ -352,8 +403,6 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
         except ValueError as err:
             raise InputError(f"--controller: {err}") from None
     key = _key(args)
-    if not 0 <= args.robot_id <= 0xFFFF:
-        raise InputError(f"--robot-id: {args.robot_id} is not in 0 .. 65535")
     transport = _open_transport(args, "127.0.0.1:9750")
     config = RobotConfig(robot_id=args.robot_id, key=key, loop=args.loop,
                          command_timeout_ms=args.command_timeout,
@@ -375,12 +424,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if bool(args.robot) == bool(args.serial):
         raise InputError("give exactly one of --robot HOST:PORT or --serial DEVICE")
-    if args.duration is not None and not args.duration > 0:
-        raise InputError(f"--duration: got {args.duration}, must be > 0 seconds")
-    if not args.watchdog_ms > 0:
-        raise InputError("--watchdog-ms: must be > 0")
-    if not 0 <= args.robot_id <= 0xFFFF:
-        raise InputError(f"--robot-id: {args.robot_id} is not in 0 .. 65535")
+    _link_numbers(args)
+    _in_range("--watchdog-ms", args.watchdog_ms, 1.0, 10000.0, "ms")
+    _in_range("--connect-timeout", args.connect_timeout, 0.0, 600.0, "s", low_open=True)
     params = _load_params(args.params)
     params.supervisor.start_armed = True
     from .controllers import Lqr
@@ -394,8 +440,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
                          "in --params and --controller")
     writes = _parameter_writes(args.set or [])
     controller = _load_controller(args.controller) or Lqr(type="lqr4")
-    if args.csv:
-        _writable("--csv", Path(args.csv))
     key = _key(args)
     transport = _open_transport(args, "127.0.0.1:0")
     period = 0.005 if robot_loop else LinkConfig.period
@@ -530,9 +574,17 @@ def _supervisor_trips(t, status) -> list[str]:
     return lines
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors in one line (which flag, what is wrong), exit 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"edubal: error: {self.prog}: {message} (see {self.prog} "
+                  "--help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``edubal``."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="edubal", description="Model, analyse and verify the EduBal balancing robot in Drake.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -558,6 +610,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--html", metavar="FILE", help="write the Meshcat recording as standalone HTML")
     p.add_argument("--csv", metavar="FILE", help="write every logged signal as CSV")
     p.add_argument("--png", metavar="FILE", help="write time-series plots (PNG or SVG by suffix)")
+    p.add_argument("--video", metavar="FILE", help="write an animation of the robot beside its "
+                   "signals (.gif; .mp4 with ffmpeg) for slides")
+    p.add_argument("--video-signals", nargs="+", metavar="NAME",
+                   help="1 to 4 logged signals beside the robot (default theta x voltage_left)")
+    p.add_argument("--video-fps", type=int, default=25, metavar="N",
+                   help="frames per second (default 25)")
+    p.add_argument("--video-speed", type=float, default=1.0, metavar="X",
+                   help="simulated seconds per video second (default 1)")
     p.set_defaults(func=_cmd_simulate)
 
     p = sub.add_parser("verify", help="check a controller against its requirements (CI)")

@@ -47,6 +47,41 @@ class ParamsError(ValueError):
     """A parameter file or value is invalid; the message names the key and the fix."""
 
 
+def _field(default, low, high, unit: str, lo_open: bool = False, hi_open: bool = False):
+    """A parameter field with its plausible range and unit, kept beside it and checked by
+    :meth:`Params.validate` (``lo_open``/``hi_open``: the bound itself is excluded)."""
+    return dc.field(default=default, metadata={"range": (low, high, lo_open, hi_open),
+                                                "unit": unit})
+
+
+def _interval(f: dc.Field) -> str:
+    low, high, lo_open, hi_open = f.metadata["range"]
+    show = (lambda v: str(v)) if isinstance(low, int) else (lambda v: f"{v:g}")
+    return f"{'(' if lo_open else '['}{show(low)}, {show(high)}{')' if hi_open else ']'}"
+
+
+def parameter_ranges() -> dict[str, tuple[str, str]]:
+    """Every ranged parameter: dotted key -> (interval, unit), e.g.
+    ``"robot.m": ("[0.01, 100]", "kg")``; :meth:`Params.validate` enforces them."""
+    out = {}
+    for section in dc.fields(Params):
+        for f in dc.fields(section.default_factory()):
+            if "range" in f.metadata:
+                out[f"{section.name}.{f.name}"] = (_interval(f), f.metadata["unit"])
+    return out
+
+
+def parameter_range(key: str) -> tuple[float, float] | None:
+    """(low, high) of a dotted parameter key, None if it has no range."""
+    section, _, name = key.partition(".")
+    for s in dc.fields(Params):
+        if s.name == section:
+            for f in dc.fields(s.default_factory()):
+                if f.name == name and "range" in f.metadata:
+                    return f.metadata["range"][0], f.metadata["range"][1]
+    return None
+
+
 # Roll and yaw inertia relative to pitch inertia, from a uniform box of the
 # body's size (depth 101 mm, width 150 mm, height 195 mm) whose pitch inertia
 # is raised to m l^2 by the mass at its ends (battery on top, motors below).
@@ -91,17 +126,17 @@ class RobotParams:
         Tyre width [m] (assumption).
     """
 
-    m: float = 0.933
-    r: float = 0.04
-    l: float = 0.0857
-    g: float = 9.81
-    Iyy: typing.Optional[float] = None
-    Ixx: typing.Optional[float] = None
-    Izz: typing.Optional[float] = None
-    equilibrium_tilt_deg: float = 10.5
-    track_width: float = 0.18
-    wheel_mass: float = 0.0285
-    wheel_width: float = 0.025
+    m: float = _field(0.933, 0.01, 100.0, 'kg')
+    r: float = _field(0.04, 0.005, 1.0, 'm')
+    l: float = _field(0.0857, 0.001, 2.0, 'm')
+    g: float = _field(9.81, 0.1, 100.0, 'm/s^2')
+    Iyy: typing.Optional[float] = _field(None, 1e-08, 100.0, 'kg m^2')
+    Ixx: typing.Optional[float] = _field(None, 1e-08, 100.0, 'kg m^2')
+    Izz: typing.Optional[float] = _field(None, 1e-08, 100.0, 'kg m^2')
+    equilibrium_tilt_deg: float = _field(10.5, -45.0, 45.0, 'deg', lo_open=True, hi_open=True)
+    track_width: float = _field(0.18, 0.01, 2.0, 'm')
+    wheel_mass: float = _field(0.0285, 0.0001, 10.0, 'kg')
+    wheel_width: float = _field(0.025, 0.001, 0.5, 'm')
 
     @property
     def pitch_inertia(self) -> float:
@@ -151,8 +186,8 @@ class ServoParams:
         Time constant [s] (paper: 0.0994).
     """
 
-    K: float = 1.0
-    t_em: float = 0.0994
+    K: float = _field(1.0, 0.001, 1000.0, '1')
+    t_em: float = _field(0.0994, 0.0001, 10.0, 's')
 
 
 @dc.dataclass
@@ -179,12 +214,12 @@ class MotorParams:
         reports "significant backlash" without a number).
     """
 
-    gain: float = 2.6
-    tau: float = 0.038
-    voltage_limit: float = 12.0
-    gear_ratio: float = 30.0
-    rotor_inertia: float = 1.0e-6
-    backlash_deg: float = 0.5
+    gain: float = _field(2.6, 0.001, 10000.0, 'rad/(s V)')
+    tau: float = _field(0.038, 0.0001, 10.0, 's')
+    voltage_limit: float = _field(12.0, 0.1, 1e4, "V")
+    gear_ratio: float = _field(30.0, 1.0, 1000.0, '1')
+    rotor_inertia: float = _field(1.0e-6, 1e-12, 0.01, 'kg m^2')
+    backlash_deg: float = _field(0.5, 0.0, 20.0, 'deg')
 
     @property
     def reflected_inertia(self) -> float:
@@ -216,9 +251,9 @@ class PiDesignSpec:
         (paper: "at most 30 1/s"); the design uses the bound.
     """
 
-    settling_time: float = 0.5
-    settling_band: float = math.exp(-5.0)
-    natural_frequency_max: float = 30.0
+    settling_time: float = _field(0.5, 0.001, 100.0, 's')
+    settling_band: float = _field(math.exp(-5.0), 0.0, 1.0, '1', lo_open=True, hi_open=True)
+    natural_frequency_max: float = _field(30.0, 0.1, 10000.0, 'rad/s')
 
 
 @dc.dataclass
@@ -251,14 +286,14 @@ class SensorParams:
         vibration out of the tilt, docs/modeling.md).
     """
 
-    encoder_counts_per_rev: float = 122880.0
+    encoder_counts_per_rev: float = _field(122880.0, 1.0, 1e13, "counts")
     imu_position: typing.List[float] = dc.field(default_factory=lambda: [0.034, 0.0, 0.09])
-    accel_noise_std: float = 0.05
-    gyro_noise_std: float = 0.005
+    accel_noise_std: float = _field(0.05, 0.0, 100.0, 'm/s^2')
+    gyro_noise_std: float = _field(0.005, 0.0, 10.0, 'rad/s')
     gyro_bias: typing.List[float] = dc.field(default_factory=lambda: [0.0, 0.002, 0.0])
-    imu_rate_hz: float = 1000.0
-    accel_filter_hz: float = 5.0
-    noise_seed: int = 0
+    imu_rate_hz: float = _field(1000.0, 1.0, 100000.0, 'Hz')
+    accel_filter_hz: float = _field(5.0, 0.01, 100000.0, 'Hz')
+    noise_seed: int = _field(0, 0, 9223372036854775807, '1')
 
 
 @dc.dataclass
@@ -285,14 +320,14 @@ class BatteryParams:
         Per-cell voltage below which the motors are switched off [V].
     """
 
-    cells: int = 3
-    capacity_ah: float = 2.1
-    initial_soc: float = 0.9
-    internal_resistance: float = 0.03
-    quiescent_current: float = 0.15
-    converter_efficiency: float = 0.85
-    warning_cell_voltage: float = 3.0
-    cutoff_cell_voltage: float = 2.8
+    cells: int = _field(3, 1, 4, 'cells')
+    capacity_ah: float = _field(2.1, 0.01, 1000.0, 'A h')
+    initial_soc: float = _field(0.9, 0.0, 1.0, '1')
+    internal_resistance: float = _field(0.03, 0.0, 100.0, 'ohm')
+    quiescent_current: float = _field(0.15, 0.0, 100.0, 'A')
+    converter_efficiency: float = _field(0.85, 0.0, 1.0, '1', lo_open=True)
+    warning_cell_voltage: float = _field(3.0, 0.5, 5.0, 'V')
+    cutoff_cell_voltage: float = _field(2.8, 0.5, 5.0, 'V')
 
 
 @dc.dataclass
@@ -318,13 +353,13 @@ class FirmwareParams:
         (0.3: horizontal accelerations of 1-3 m/s^2 while driving).
     """
 
-    pi_rate_hz: float = 1000.0
-    speed_filter_hz: float = 40.0
+    pi_rate_hz: float = _field(1000.0, 10.0, 100000.0, 'Hz')
+    speed_filter_hz: float = _field(40.0, 0.01, 100000.0, 'Hz')
     estimator: str = "kalman"
-    complementary_time_constant: float = 0.5
-    kalman_gyro_noise: float = 0.005
-    kalman_bias_walk: float = 0.002
-    kalman_accel_angle_noise: float = 0.3
+    complementary_time_constant: float = _field(0.5, 0.001, 100.0, 's')
+    kalman_gyro_noise: float = _field(0.005, 1e-09, 1000.0, 'rad/s')
+    kalman_bias_walk: float = _field(0.002, 1e-09, 1000.0, 'rad/s^(3/2)')
+    kalman_accel_angle_noise: float = _field(0.3, 1e-09, 1000.0, 'rad')
 
 
 @dc.dataclass
@@ -369,20 +404,20 @@ class SupervisorParams:
         Start enabled (the robot is switched on while held upright).
     """
 
-    theta_min_deg: float = -30.0
-    theta_max_deg: float = 40.0
-    slip_threshold: float = 4.0
-    slip_filter_hz: float = 10.0
-    slip_persistence: float = 0.1
-    slip_speed_threshold: float = 0.4
-    slip_speed_window: float = 0.5
+    theta_min_deg: float = _field(-30.0, -90.0, 90.0, 'deg')
+    theta_max_deg: float = _field(40.0, -90.0, 90.0, 'deg')
+    slip_threshold: float = _field(4.0, 0.001, 1000.0, 'm/s^2')
+    slip_filter_hz: float = _field(10.0, 0.01, 10000.0, 'Hz')
+    slip_persistence: float = _field(0.1, 0.0, 100.0, 's')
+    slip_speed_threshold: float = _field(0.4, 0.001, 100.0, 'm/s')
+    slip_speed_window: float = _field(0.5, 0.001, 100.0, 's')
     slip_model: str = "full"
-    rearm_angle_deg: float = 3.0
-    rearm_rate: float = 0.3
-    rearm_time: float = 1.0
-    rearm_button: int = 0
-    soft_start_time: float = 0.3
-    battery_persistence: float = 0.5
+    rearm_angle_deg: float = _field(3.0, 0.01, 90.0, 'deg')
+    rearm_rate: float = _field(0.3, 0.001, 100.0, 'rad/s')
+    rearm_time: float = _field(1.0, 0.0, 100.0, 's')
+    rearm_button: int = _field(0, 0, 3, 'index')
+    soft_start_time: float = _field(0.3, 0.0, 100.0, 's')
+    battery_persistence: float = _field(0.5, 0.0, 100.0, 's')
     start_armed: bool = False
 
 
@@ -414,77 +449,30 @@ class Params:
         return (self.robot.wheel_inertia + self.motor.reflected_inertia) / self.motor.tau
 
 
-# --------------------------------------------------------------------------
-# Validation rules: (path, predicate, what the value must be).
-_POSITIVE = ("must be > 0", lambda v: v > 0)
-_RULES: dict[str, tuple[str, typing.Callable[[float], bool]]] = {
-    "robot.m": _POSITIVE,
-    "robot.r": _POSITIVE,
-    "robot.l": _POSITIVE,
-    "robot.g": _POSITIVE,
-    "robot.Iyy": _POSITIVE,
-    "robot.Ixx": _POSITIVE,
-    "robot.Izz": _POSITIVE,
-    "robot.track_width": _POSITIVE,
-    "robot.wheel_mass": _POSITIVE,
-    "robot.wheel_width": _POSITIVE,
-    "robot.equilibrium_tilt_deg": ("must be within (-45, 45) degrees", lambda v: -45 < v < 45),
-    "servo.K": _POSITIVE,
-    "servo.t_em": _POSITIVE,
-    "motor.gain": _POSITIVE,
-    "motor.tau": _POSITIVE,
-    "motor.voltage_limit": _POSITIVE,
-    "pi_design.settling_time": _POSITIVE,
-    "pi_design.settling_band": ("must be within (0, 1)", lambda v: 0 < v < 1),
-    "pi_design.natural_frequency_max": _POSITIVE,
-    "motor.gear_ratio": _POSITIVE,
-    "motor.rotor_inertia": _POSITIVE,
-    "motor.backlash_deg": ("must be >= 0", lambda v: v >= 0),
-    "sensors.encoder_counts_per_rev": _POSITIVE,
-    "sensors.accel_noise_std": ("must be >= 0", lambda v: v >= 0),
-    "sensors.gyro_noise_std": ("must be >= 0", lambda v: v >= 0),
-    "sensors.imu_rate_hz": _POSITIVE,
-    "sensors.accel_filter_hz": _POSITIVE,
-    "battery.cells": _POSITIVE,
-    "supervisor.rearm_button": ("must be >= 0", lambda v: v >= 0),
-    "sensors.noise_seed": ("must be a whole number in 0 .. 2^63 - 1",
-                           lambda v: v == int(v) and 0 <= v <= 2**63 - 1),
-    "battery.capacity_ah": _POSITIVE,
-    "battery.initial_soc": ("must be within [0, 1]", lambda v: 0 <= v <= 1),
-    "battery.internal_resistance": ("must be >= 0", lambda v: v >= 0),
-    "battery.quiescent_current": ("must be >= 0", lambda v: v >= 0),
-    "battery.converter_efficiency": ("must be within (0, 1]", lambda v: 0 < v <= 1),
-    "battery.warning_cell_voltage": _POSITIVE,
-    "battery.cutoff_cell_voltage": _POSITIVE,
-    "firmware.pi_rate_hz": _POSITIVE,
-    "firmware.speed_filter_hz": _POSITIVE,
-    "firmware.complementary_time_constant": _POSITIVE,
-    "firmware.kalman_gyro_noise": _POSITIVE,
-    "firmware.kalman_bias_walk": _POSITIVE,
-    "firmware.kalman_accel_angle_noise": _POSITIVE,
-    "supervisor.slip_threshold": _POSITIVE,
-    "supervisor.slip_filter_hz": _POSITIVE,
-    "supervisor.slip_persistence": ("must be >= 0", lambda v: v >= 0),
-    "supervisor.slip_speed_threshold": _POSITIVE,
-    "supervisor.slip_speed_window": _POSITIVE,
-    "supervisor.rearm_angle_deg": _POSITIVE,
-    "supervisor.rearm_rate": _POSITIVE,
-    "supervisor.rearm_time": ("must be >= 0", lambda v: v >= 0),
-    "supervisor.soft_start_time": ("must be >= 0", lambda v: v >= 0),
-    "supervisor.battery_persistence": ("must be >= 0", lambda v: v >= 0),
-}
-
-
 def _validate(params: Params) -> None:
-    for path, (what, ok) in _RULES.items():
-        section, key = path.split(".")
-        value = getattr(getattr(params, section), key)
-        if value is None:
-            continue
-        if not math.isfinite(value):
-            raise ParamsError(f"{path}: got {value}, expected a finite number")
-        if not ok(value):
-            raise ParamsError(f"{path}: got {value}, {what}")
+    for section in dc.fields(params):
+        values = getattr(params, section.name)
+        for f in dc.fields(values):
+            if "range" not in f.metadata:
+                continue
+            path = f"{section.name}.{f.name}"
+            value = getattr(values, f.name)
+            if value is None:
+                continue
+            low, high, lo_open, hi_open = f.metadata["range"]
+            unit = f.metadata["unit"]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParamsError(f"{path}: got {value!r}, expected a number")
+            if not math.isfinite(value):
+                raise ParamsError(f"{path}: got {value}, expected a finite number")
+            if isinstance(low, int) and isinstance(high, int) and value != int(value):
+                raise ParamsError(f"{path}: got {value}, expected a whole number in "
+                                  f"{low} .. {high}")
+            below = value <= low if lo_open else value < low
+            above = value >= high if hi_open else value > high
+            if below or above:
+                unit = "" if unit == "1" else f" {unit}"
+                raise ParamsError(f"{path}: got {value}, must be in {_interval(f)}{unit}")
     rp = params.robot
     # Rigid-body inertia must satisfy the triangle inequality.
     I = (rp.roll_inertia, rp.pitch_inertia, rp.yaw_inertia)

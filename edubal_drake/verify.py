@@ -323,6 +323,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
             raise ParamsError("monte_carlo.as_run_samples: use 0 .. 100000 (a few ms each)")
         if spec.roa.samples < 1 or spec.roa.rays < 1:
             raise ParamsError("roa.samples, roa.rays: must be >= 1")
+        _check_requirement_numbers(spec)
         if spec.requirements.min_stability_probability is not None and not spec.uncertainty:
             raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")
         if spec.requirements.stable_over_box and not spec.uncertainty:
@@ -334,6 +335,33 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
     return spec
+
+
+def _check_requirement_numbers(spec: Spec) -> None:
+    """Every requirement number finite and in its meaningful range (ParamsError naming it);
+    the margin requirements are checked by :func:`margin_requirements`."""
+    import math
+
+    req = spec.requirements
+    p = req.min_stability_probability
+    if p is not None and not (math.isfinite(p) and 0.0 <= p <= 1.0):
+        raise ParamsError(f"requirements.min_stability_probability: got {p}; use a probability "
+                          "in [0, 1]")
+    t = req.min_certified_tilt_deg
+    if t is not None and not (math.isfinite(t) and 0.0 <= t <= 90.0):
+        raise ParamsError(f"requirements.min_certified_tilt_deg: got {t}; use [0, 90] deg")
+    for r in margin_requirements(spec):
+        low, high = {"gain_margin_upper_db": (0.0, 100.0), "gain_margin_lower_db": (0.0, 100.0),
+                     "phase_margin_deg": (0.0, 180.0), "delay_margin_samples": (0.0, 1000.0),
+                     "disk_margin": (0.0, 2.0), "multiloop_disk_margin": (0.0, 2.0)}.get(
+                         r.key, (-math.inf, math.inf))
+        if not low <= r.minimum <= high:
+            raise ParamsError(f"requirements.{r.key}: got {r.minimum}; use [{low:g}, {high:g}]")
+    m = req.multiloop_disk_margin
+    if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and 0 <= m <= 2):
+        raise ParamsError(f"requirements.multiloop_disk_margin: got {m}; use [0, 2]")
+    if not math.isfinite(req.disk_skew):
+        raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
 
 
 def _check_scenario_probability(spec: Spec) -> None:

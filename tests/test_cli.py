@@ -118,4 +118,4 @@ def test_study_scripts_bad_input_exit_2(tmp_path, script):
                              str(bad), "--out", str(tmp_path)], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 2
-    assert result.stderr.strip() == f"{script}: error: {bad}: robot.m: got -1.0, must be > 0"
+    assert result.stderr.strip() == f"{script}: error: {bad}: robot.m: got -1.0, must be in [0.01, 100] kg"

@@ -54,18 +54,58 @@ BAD_INPUTS = [
     ("robot: {m: abc}\n", "robot.m", "expected a number"),
     ("robot: {m: true}\n", "robot.m", "expected a number"),
     ("robot: {m: .nan}\n", "robot.m", "finite"),
-    ("robot: {m: -0.5}\n", "robot.m", "> 0"),
-    ("robot: {m: 0}\n", "robot.m", "> 0"),
-    ("robot: {r: 0}\n", "robot.r", "> 0"),
-    ("robot: {l: -0.01}\n", "robot.l", "> 0"),
-    ("servo: {t_em: -1}\n", "servo.t_em", "> 0"),
+    ("robot: {m: -0.5}\n", "robot.m", "[0.01, 100] kg"),
+    ("robot: {m: 0}\n", "robot.m", "[0.01, 100] kg"),
+    ("robot: {m: 1.0e-300}\n", "robot.m", "[0.01, 100] kg"),
+    ("robot: {r: 0}\n", "robot.r", "m"),
+    ("robot: {l: -0.01}\n", "robot.l", "m"),
+    ("robot: {g: 1.0e+308}\n", "robot.g", "m/s^2"),
+    ("servo: {t_em: -1}\n", "servo.t_em", "s"),
+    ("servo: {t_em: 1.0e+308}\n", "servo.t_em", "[0.0001, 10] s"),
+    ("sensors: {imu_rate_hz: 1.0e+308}\n", "sensors.imu_rate_hz", "Hz"),
+    ("sensors: {noise_seed: 100000000000000000000}\n", "sensors.noise_seed", "9223372036854775807"),
+    ("battery: {cells: 5}\n", "battery.cells", "[1, 4]"),
+    ("battery: {initial_soc: 1.5}\n", "battery.initial_soc", "[0, 1]"),
+    ("supervisor: {rearm_button: -1}\n", "supervisor.rearm_button", "[0, 3]"),
     ("servo: {K: .inf}\n", "servo.K", "finite"),
     ("robot: [1, 2]\n", "robot", "mapping"),
     ("- 1\n- 2\n", "top level", "mapping"),
     ("robot: {m: 2.0\n", "malformed YAML", "line"),
     ("robot: {Ixx: 0.001, Iyy: 0.01, Izz: 0.001}\n", "robot.Ixx/Iyy/Izz", "triangle"),
-    ("robot: {equilibrium_tilt_deg: 80}\n", "robot.equilibrium_tilt_deg", "degrees"),
+    ("robot: {equilibrium_tilt_deg: 80}\n", "robot.equilibrium_tilt_deg", "(-45, 45) deg"),
 ]
+
+
+def test_every_number_of_params_has_a_range_that_holds_the_paper_robot():
+    """Every float or int field of every section has its range and unit; the defaults (the
+    paper's robot) lie inside; each section's docstring documents the field."""
+    import dataclasses as dc
+
+    from edubal_drake.params import Params, parameter_ranges
+
+    ranges = parameter_ranges()
+    params = Params()
+    for section in dc.fields(params):
+        values = getattr(params, section.name)
+        for f in dc.fields(values):
+            value = getattr(values, f.name)
+            if isinstance(value, bool) or isinstance(value, (str, list)):
+                continue
+            key = f"{section.name}.{f.name}"
+            assert key in ranges, f"{key} has no range"
+            assert f.name in type(values).__doc__, f"{key} is not documented"
+    params.validate()
+
+
+def test_the_readme_documents_every_range():
+    from edubal_drake.params import parameter_ranges
+
+    from .conftest import REPO
+
+    readme = (REPO / "README.md").read_text()
+    for key, (interval, unit) in parameter_ranges().items():
+        section, name = key.split(".")
+        assert f"`{name}` {interval}" in readme, key
 
 
 @pytest.mark.parametrize("text,key,what", BAD_INPUTS)

@@ -75,15 +75,17 @@ class Uncertain:
         if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low <= self.high):
             raise ValueError(f"uncertainty.{self.key}: need finite low <= high, got "
                              f"[{self.low}, {self.high}]")
+        from ..params import parameter_range
+
         limits = {"controller.delay_samples": (0.0, 20.0), "controller.rate_hz": (1.0, 1e4)}
-        lo, hi = limits.get(self.key, (0.0, math.inf))
-        physical = "> 0" if self.key not in limits else f"{lo:g} .. {hi:g}"
-        if self.low < lo or self.high > hi or (self.key not in limits and self.low <= 0):
+        lo, hi = limits.get(self.key) or parameter_range(self.key) or (0.0, math.inf)
+        physical = f"{lo:g} .. {hi:g}"
+        if self.low < lo or self.high > hi or (math.isinf(hi) and self.low <= 0):
             raise ValueError(f"uncertainty.{self.key}: the range [{self.low}, {self.high}] leaves "
                              f"the physical range ({physical})")
         if self.distribution not in ("uniform", "normal"):
             raise ValueError(f"uncertainty.{self.key}.distribution: use 'uniform' or 'normal'")
-        if self.distribution == "normal" and not (self.std and self.std > 0):
+        if self.distribution == "normal" and not (self.std and 0 < self.std < math.inf):
             raise ValueError(f"uncertainty.{self.key}.std: a normal distribution needs std > 0")
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:

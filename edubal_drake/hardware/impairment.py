@@ -39,11 +39,12 @@ class Impairments:
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"--{name}: a probability in [0, 1], got {v}")
-        for name in ("delay_ms", "jitter_ms", "after_s"):
+        for name, high, unit in (("delay_ms", 10_000.0, "ms"), ("jitter_ms", 10_000.0, "ms"),
+                                  ("after_s", 86_400.0, "s")):
             v = getattr(self, name)
-            if not v >= 0.0:
+            if not 0.0 <= v <= high:  # NaN fails too
                 flag = {"delay_ms": "--delay", "jitter_ms": "--jitter", "after_s": "--impair-after"}
-                raise ValueError(f"{flag[name]}: must be >= 0, got {v}")
+                raise ValueError(f"{flag[name]}: got {v}; use [0, {high:g}] {unit}")
         return self
 
     @property

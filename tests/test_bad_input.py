@@ -1,0 +1,128 @@
+"""Bad input to every verb: exit 2, one line on stderr naming the field, no traceback, no work.
+
+One table, one row per kind of mistake and verb (add rows as new kinds turn up). Each row
+runs the real CLI in a fresh folder and also checks that nothing was written there.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from .conftest import run_cli
+
+SPEC = """name: {name}
+controller: {{type: lqr4}}
+{extra}
+"""
+
+FILES = {
+    "p_range.yaml": "robot: {m: 1.0e-300}\n",
+    "p_huge.yaml": "servo: {t_em: 1.0e+308}\n",
+    "p_g.yaml": "robot: {g: 1.0e+308}\n",
+    "p_cells.yaml": "battery: {cells: 9}\n",
+    "p_seed.yaml": "sensors: {noise_seed: 100000000000000000000}\n",
+    "p_type.yaml": "robot: {m: heavy}\n",
+    "p_rate.yaml": "sensors: {imu_rate_hz: 1.0e+308}\n",
+    "c_rate.yaml": "controller: {type: lqr4, rate_hz: 1.0e+308}\n",
+    "s_prob.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.m, low: 0.9, high: 1}"
+                                               "\nrequirements: {min_stability_probability: 2}"),
+    "s_pnan.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.m, low: 0.9, high: 1}"
+                                               "\nrequirements: {min_stability_probability: .nan}"),
+    "s_disk.yaml": SPEC.format(name="s", extra="requirements: {disk_margin: -1}"),
+    "s_multi.yaml": SPEC.format(name="s", extra="requirements: {multiloop_disk_margin: .inf}"),
+    "s_nan.yaml": SPEC.format(name="s", extra="requirements: {phase_margin_deg: .nan}"),
+    "s_unc.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.m, low: -1, high: 1}"),
+    "s_path.yaml": SPEC.format(name="'../../x'", extra=""),
+    "s_abs.yaml": SPEC.format(name="/abs/x", extra=""),
+    "s_empty.yaml": SPEC.format(name="''", extra=""),
+    "s_samples.yaml": SPEC.format(name="s", extra="monte_carlo: {samples: 1000000000000}"),
+    "s_scen.yaml": SPEC.format(name="s", extra="requirements:\n  scenario_success_probability:\n"
+                                               "    {scenario: push, min: 1.5, samples: 10}"),
+    "empty.key": "\n",
+}
+
+CASES = [
+    # paper / linearize: parameter files
+    (("paper", "--params", "p_range.yaml"), "robot.m"),
+    (("paper", "--params", "p_type.yaml"), "robot.m"),
+    (("paper", "--params", "missing.yaml"), "missing.yaml"),
+    (("paper", "--out", "/proc/edubal"), "--out"),
+    (("linearize", "--params", "p_g.yaml"), "robot.g"),
+    (("linearize", "--params", "p_huge.yaml"), "servo.t_em"),
+    # simulate: numbers, files, names
+    (("simulate", "--scenario", "push", "--duration", "nan"), "--duration"),
+    (("simulate", "--scenario", "push", "--duration", "1e308"), "--duration"),
+    (("simulate", "--scenario", "push", "--duration", "abc"), "--duration"),
+    (("simulate", "--scenario", "moonwalk"), "--scenario"),
+    (("simulate", "--scenario", "push", "--png", "plot.xyz"), "--png"),
+    (("simulate", "--scenario", "push", "--csv", "."), "--csv"),
+    (("simulate", "--scenario", "push", "--video", "a.avi"), "--video"),
+    (("simulate", "--scenario", "push", "--video", "a.gif", "--video-fps", "1000"), "--video-fps"),
+    (("simulate", "--scenario", "push", "--params", "p_cells.yaml"), "battery.cells"),
+    (("simulate", "--scenario", "push", "--params", "p_seed.yaml"), "sensors.noise_seed"),
+    (("simulate", "--scenario", "push", "--params", "p_rate.yaml"), "sensors.imu_rate_hz"),
+    (("simulate", "--scenario", "push", "--controller", "c_rate.yaml"), "controller.rate_hz"),
+    # verify: specs
+    (("verify", "s_prob.yaml"), "min_stability_probability: got 2"),
+    (("verify", "s_pnan.yaml"), "min_stability_probability: got nan"),
+    (("verify", "s_disk.yaml"), "disk_margin"),
+    (("verify", "s_multi.yaml"), "multiloop_disk_margin"),
+    (("verify", "s_nan.yaml"), "phase_margin_deg"),
+    (("verify", "s_unc.yaml"), "robot.m"),
+    (("verify", "s_path.yaml"), "name"),
+    (("verify", "s_abs.yaml"), "name"),
+    (("verify", "s_empty.yaml"), "name"),
+    (("verify", "s_samples.yaml"), "monte_carlo.samples"),
+    (("verify", "s_scen.yaml"), "min"),
+    (("verify", "--json", "result.txt"), "--json"),
+    (("verify", "missing.yaml"), "missing.yaml"),
+    # montecarlo: bounds on the work
+    (("montecarlo", "--scenario", "push", "--samples", "0"), "--samples"),
+    (("montecarlo", "--scenario", "push", "--samples", "1e12"), "--samples"),
+    (("montecarlo", "--scenario", "push", "--seed", "100000000000000000000"), "--seed"),
+    (("montecarlo", "--scenario", "push", "--duration", "1e308"), "--duration"),
+    (("montecarlo", "--scenario", "push", "--workers", "0"), "--workers"),
+    (("montecarlo", "--scenario", "push", "--spec", "s_unc.yaml"), "robot.m"),
+    # emulate: link options
+    (("emulate", "--loss", "2"), "--loss"),
+    (("emulate", "--delay", "nan"), "--delay"),
+    (("emulate", "--command-timeout", "1"), "--command-timeout"),
+    (("emulate", "--robot-id", "-1"), "--robot-id"),
+    (("emulate", "--robot-id", "70000"), "--robot-id"),
+    (("emulate", "--seed", "-1"), "--seed"),
+    (("emulate", "--wait", "-1"), "--wait"),
+    (("emulate", "--duration", "1e308"), "--duration"),
+    (("emulate", "--loop", "elsewhere"), "--loop"),
+    (("emulate", "--loop", "host", "--controller", "c_rate.yaml"), "--controller"),
+    (("emulate", "--key-file", "empty.key"), "--key-file"),
+    (("emulate", "--key", ""), "--key"),
+    (("emulate", "--bind", "nonsense"), "--bind"),
+    (("emulate", "--params", "p_cells.yaml"), "battery.cells"),
+    (("emulate", "--csv", "truth.txt"), "--csv"),
+    # run: the host
+    (("run",), "--robot"),
+    (("run", "--robot", "127.0.0.1:9", "--connect-timeout", "nan"), "--connect-timeout"),
+    (("run", "--robot", "127.0.0.1:9", "--watchdog-ms", "-1"), "--watchdog-ms"),
+    (("run", "--robot", "127.0.0.1:9", "--set", "pi.kp=1e9"), "pi.kp"),
+    (("run", "--robot", "127.0.0.1:9", "--set", "warp=1"), "--set"),
+    (("run", "--robot", "127.0.0.1:9", "--set", "pi.kp"), "--set"),
+    (("run", "--robot", "127.0.0.1:9", "--controller", "c_rate.yaml"), "--controller"),
+    (("run", "--robot", "no-such-host.invalid:9750"), "--robot"),
+    (("run", "--robot", "127.0.0.1:9", "--baud", "0"), "--baud"),
+    (("run", "--robot", "127.0.0.1:9", "--duration", "-3"), "--duration"),
+    (("fly",), "fly"),
+]
+
+
+@pytest.mark.parametrize("args, word", CASES, ids=[" ".join(a) for a, _ in CASES])
+def test_bad_input_exits_2_in_one_line_naming_the_field(tmp_path, args, word):
+    for name, text in FILES.items():
+        (tmp_path / name).write_text(text)
+    before = set(p.name for p in tmp_path.iterdir())
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == 2, (result.returncode, result.stdout[-500:], result.stderr[-500:])
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert word in lines[0], lines[0]
+    assert "Traceback" not in result.stderr
+    assert set(p.name for p in tmp_path.iterdir()) == before  # nothing written
