@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify paper figures servo scenarios screenshot chromium robust controllers roa limit-cycles bench clean
+.PHONY: venv lint test test-slow verify paper figures servo scenarios screenshot chromium ffmpeg robust controllers roa limit-cycles bench clean
 
 venv: $(STAMP)
 
@@ -19,8 +19,15 @@ $(STAMP): pyproject.toml
 lint: venv
 	$(VENV)/bin/ruff check edubal_drake tests analysis benchmarks
 
+# ffmpeg (Debian's package) encodes the .mp4 videos of `edubal simulate --video`; .gif needs
+# only Pillow.
+ffmpeg:
+	@command -v ffmpeg >/dev/null 2>&1 || { \
+	  echo "installing ffmpeg (Debian package)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ffmpeg >/dev/null; }
+
 # Wall-clock tests (the emulator over loopback) run alone after the parallel part.
-test: venv lint
+test: venv lint ffmpeg
 	$(PY) -m pytest -n 2 -m 'not slow and not realtime'
 	$(PY) -m pytest -m 'realtime and not slow'
 
