@@ -30,6 +30,7 @@ from edubal_drake.analysis.backlash import (  # noqa: E402
     predict_limit_cycles,
     simulate_gear_loop,
 )
+from edubal_drake.jsonout import strict_json
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     fig.tight_layout()
     for ext in ("png", "svg"):
         fig.savefig(out / f"backlash_limit_cycles.{ext}", dpi=110)
-    (out / "backlash_limit_cycles.json").write_text(json.dumps(report, indent=2, default=float))
+    (out / "backlash_limit_cycles.json").write_text(
+        json.dumps(strict_json(report), indent=2, allow_nan=False))
     print(f"wrote {out / 'backlash_limit_cycles.png'}, .svg and .json")
     return 0
 

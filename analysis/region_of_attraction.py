@@ -29,6 +29,7 @@ from edubal_drake.controllers import (
     ControllerConfig,  # noqa: E402
     design_controller,  # noqa: E402
 )
+from edubal_drake.jsonout import strict_json
 
 
 def _arguments(parser) -> None:
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     fig.tight_layout()
     for ext in ("png", "svg"):
         fig.savefig(out / f"roa_slices.{ext}", dpi=110)
-    (out / "roa.json").write_text(json.dumps(report, indent=2))
+    (out / "roa.json").write_text(json.dumps(strict_json(report), indent=2, allow_nan=False))
     print(f"wrote {out / 'roa_slices.png'}, .svg and {out / 'roa.json'}")
     return 0
 

@@ -15,6 +15,7 @@ import time
 
 from _study import study_setup
 
+from edubal_drake.jsonout import strict_json
 from edubal_drake.scenarios import SCENARIOS, run_scenario
 from edubal_drake.viz.plots import plot_run
 from edubal_drake.viz.recording import make_meshcat, save_html
@@ -48,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {name} | {'PASS' if run.passed else 'FAIL'} | {detail} | "
                      f"{errors['tilt_deg']:.2f} deg | {wall:.1f} s |")
         print(f"{name:12s} {'PASS' if run.passed else 'FAIL'}  ({wall:.1f} s)")
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (folder / "summary.json").write_text(json.dumps(strict_json(summary), indent=2, allow_nan=False) + "\n")
     (folder / "summary.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {folder}/")
     return 0 if all(s["passed"] for s in summary.values()) else 1
