@@ -23,18 +23,37 @@ class InputError(Exception):
 
 
 def _load_params(path: str | None):
+    """Load and validate parameters, including what only a design shows: the wheel-speed PI
+    placement must exist for this motor and specification."""
+    from .analysis.design import motor_pi_gains
     from .params import ParamsError, load_params
 
     try:
-        return load_params(path)
+        params = load_params(path)
     except ParamsError as err:
         raise InputError(str(err)) from None
+    try:
+        motor_pi_gains(params)
+    except ValueError as err:
+        raise InputError(f"{path or 'parameters'}: {err}") from None
+    return params
 
 
 def _write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (a temporary file beside it, renamed)."""
+    import os
+    import tempfile
+
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w") as f:
+                f.write(text)
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
     except OSError as err:
         raise InputError(f"{path}: cannot write ({err.strerror}); choose a writable --out") from None
 
@@ -116,17 +135,32 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     _in_range("--duration", args.duration, 0.0, 3600.0, "s", low_open=True)
     params = _load_params(args.params)
     controller = _load_controller(args.controller)
-    for flag, path, suffixes in (("--html", args.html, (".html",)), ("--csv", args.csv, ()),
+    inputs = (args.params, args.controller)
+    for flag, path, suffixes in (("--html", args.html, (".html",)), ("--csv", args.csv, (".csv",)),
                                  ("--png", args.png, (".png", ".svg", ".pdf")),
                                  ("--video", args.video, (".gif", ".mp4"))):
         if path:
-            _writable(flag, Path(path), suffixes)
+            _writable(flag, Path(path), suffixes, inputs)
+    scenario = SCENARIOS[args.scenario]
+    duration = args.duration or scenario.duration
+    # the work: ticks of the fastest clock over the run
+    rate = max(params.firmware.pi_rate_hz, params.sensors.imu_rate_hz, 1000.0)
+    if duration * rate > 2e7:
+        raise InputError(f"--duration: {duration:g} s at {rate:g} Hz is {duration * rate:.3g} "
+                         "ticks, more than 2e7 (about an hour at 1 kHz); shorten it")
     if args.video:
         from .viz.video import DEFAULT_SIGNALS, VideoError, check_video_request
 
         _in_range("--video-fps", args.video_fps, 1, 60)
         _in_range("--video-speed", args.video_speed, 0.05, 20.0)
-        duration = args.duration or SCENARIOS[args.scenario].duration
+        from .closed_loop import logged_signals
+
+        logged = {name for names in logged_signals(params).values() for name in names}
+        for name in args.video_signals or ():
+            if name not in logged:
+                raise InputError(f"--video-signals: {name!r} is not logged in this run")
+        if duration < 0.05:
+            raise InputError("--duration: a video needs a run of at least 0.05 s")
         try:
             check_video_request(args.video, args.video_signals or DEFAULT_SIGNALS, duration,
                                 args.video_fps, args.video_speed)
@@ -161,11 +195,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         plot_run(run.result, run.params, f"{run.scenario.name}: {run.scenario.description}", args.png)
         print(f"wrote {args.png}")
     if args.video:
-        from .viz.video import DEFAULT_SIGNALS, render_video
+        from .viz.video import DEFAULT_SIGNALS, VideoError, render_video
 
-        render_video(run.result, run.params, args.video, args.video_signals or DEFAULT_SIGNALS,
-                     fps=args.video_fps, speed=args.video_speed,
-                     title=f"{run.scenario.name}: {run.scenario.description}")
+        try:
+            render_video(run.result, run.params, args.video,
+                         args.video_signals or DEFAULT_SIGNALS, fps=args.video_fps,
+                         speed=args.video_speed,
+                         title=f"{run.scenario.name}: {run.scenario.description}")
+        except VideoError as err:
+            raise InputError(str(err)) from None
         print(f"wrote {args.video}")
     print("PASS" if run.passed else "FAIL")
     return EXIT_OK if run.passed else EXIT_FAILED
@@ -180,10 +218,12 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     except ParamsError as err:
         raise InputError(str(err)) from None
     out = Path(args.out)
+    inputs = (args.spec,)
     for flag, path, suffix in (("--json", args.json, ".json"), ("--junit", args.junit, ".xml")):
         if path:
-            _writable(flag, Path(path), (suffix,))
-    _writable("--out", out / "report.md")
+            _writable(flag, Path(path), (suffix,), inputs)
+    for suffix in (".md", ".html", ".json", ".junit.xml"):  # the report files, by name
+        _writable("--out", out / f"{spec.name}{suffix}", (), inputs)
     if args.dask:
         client = _dask_client(args.dask)
         try:
@@ -196,10 +236,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     print(f"verify {spec.name}:")
     for r in result.requirements:
         print(f"  [{'pass' if r.passed else 'FAIL'}] {r.name:<{width}}  {r.value}  (limit {r.limit})")
-    stem = out / spec.name
-    _write(stem.with_suffix(".md"), result.to_markdown())
-    _write(stem.with_suffix(".html"), result.to_html())
-    _write(Path(args.json) if args.json else stem.with_suffix(".json"),
+    stem = out / spec.name  # a name may hold dots: the suffixes are appended, never replaced
+    _write(out / f"{spec.name}.md", result.to_markdown())
+    _write(out / f"{spec.name}.html", result.to_html())
+    _write(Path(args.json) if args.json else out / f"{spec.name}.json",
            json.dumps(result.to_json(), indent=2, allow_nan=False) + "\n")
     _write(Path(args.junit) if args.junit else out / f"{spec.name}.junit.xml", result.to_junit())
     print(f"wrote {stem}.md, .html, .json and the JUnit XML")
@@ -220,8 +260,12 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         raise InputError(f"--samples: got {args.samples}; use 1 .. 100000")
     _in_range("--seed", args.seed, 0, 2**63 - 1)
     _in_range("--duration", args.duration, 0.0, 600.0, "s", low_open=True)
-    if args.workers is not None and not 1 <= args.workers <= 256:
-        raise InputError(f"--workers: got {args.workers}; use 1 .. 256")
+    import os
+
+    cores = os.cpu_count() or 1
+    if args.workers is not None and not 1 <= args.workers <= 4 * cores:
+        raise InputError(f"--workers: got {args.workers}; use 1 .. {4 * cores} (this machine "
+                         f"has {cores} cores; --dask spreads beyond it)")
     if args.json:
         _writable("--json", Path(args.json), (".json",))
     try:
@@ -229,6 +273,11 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         params, uncertain = spec_params(spec), spec_uncertainty(spec)
     except ParamsError as err:
         raise InputError(str(err)) from None
+    duration = args.duration or SCENARIOS[args.scenario].duration
+    if args.samples * duration > 2e6:
+        raise InputError(f"--samples, --duration: {args.samples} runs of {duration:g} s is "
+                         f"{args.samples * duration:.3g} simulated seconds, more than 2e6 (a day "
+                         "on 2 cores); fewer samples or shorter runs")
     run = dict(params=params, controller=spec.controller, scenario=args.scenario,
                uncertain=uncertain, n=args.samples, seed=args.seed, duration=args.duration)
     start = time.perf_counter()
@@ -268,29 +317,42 @@ def _dask_client(address: str):
         raise InputError("--dask: Dask is not installed; pip install 'edubal-drake[dask]'") from None
     try:
         return Client(address, timeout=10)
-    except (OSError, TimeoutError) as err:
+    except (OSError, TimeoutError, ValueError, TypeError) as err:
         raise InputError(f"--dask: no Dask scheduler at {address} ({err.__class__.__name__}); "
                          "start one with 'dask scheduler' and 'dask worker'") from None
 
 
-def _writable(flag: str, path: Path, suffixes: tuple[str, ...] = ()) -> None:
-    """Fail early, before a long simulation, when an output file cannot be written: the file
-    is opened for appending (created and removed again if it was not there), which asks the
-    file system itself; ``suffixes``: the file types the output can have."""
+def _writable(flag: str, path: Path, suffixes: tuple[str, ...] = (),
+              inputs: tuple = ()) -> None:
+    """Fail early, before a long simulation, when an output file cannot be written: an existing
+    regular file is opened for appending (its content untouched), a missing one is created
+    exclusively and removed again; ``suffixes``: the file types the output can have;
+    ``inputs``: files this run reads, which an output must never overwrite."""
     import os
+    import stat
 
     if suffixes and path.suffix.lower() not in suffixes:
         raise InputError(f"{flag}: {path}: use a {' or '.join(suffixes)} file")
-    if path.is_dir():
-        raise InputError(f"{flag}: {path} is a folder; give a file name")
+    for source in inputs:
+        if source and Path(source).resolve() == path.resolve():
+            raise InputError(f"{flag}: {path} is also an input of this run; choose another file")
     folder = path.parent if str(path.parent) else Path(".")
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        existed = path.exists()
-        with open(path, "a"):
-            pass
-        if not existed:
+        try:
+            info = os.lstat(path)
+        except FileNotFoundError:
+            info = None
+        if info is not None and not stat.S_ISREG(info.st_mode):
+            what = "a folder" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+            raise InputError(f"{flag}: {path} is {what}; give a file name")
+        if info is None:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            os.close(fd)
             os.unlink(path)
+        else:
+            with open(path, "a"):
+                pass
     except OSError as err:
         raise InputError(f"{flag}: cannot write {path} ({err.strerror}); choose another "
                          "path") from None
@@ -304,11 +366,14 @@ def _in_range(flag: str, value, low: float, high: float, unit: str = "",
 
     if value is None:
         return
-    ok = math.isfinite(value) and (low < value if low_open else low <= value) and value <= high
+    finite = isinstance(value, int) or math.isfinite(value)  # a huge int is finite, not a float
+    ok = finite and (low < value if low_open else low <= value) and value <= high
     if not ok:
         show = str if isinstance(low, int) and isinstance(high, int) else (lambda v: f"{v:g}")
         interval = f"{'(' if low_open else '['}{show(low)}, {show(high)}]"
-        raise InputError(f"{flag}: got {value}; use {interval}{' ' + unit if unit else ''}")
+        shown = value if not isinstance(value, int) or abs(value) < 10**30 else \
+            f"a {len(str(abs(value)))}-digit number"
+        raise InputError(f"{flag}: got {shown}; use {interval}{' ' + unit if unit else ''}")
 
 
 def _key(args) -> bytes | None:
@@ -370,7 +435,8 @@ def _open_transport(args, bind_default: str):
 
 def _link_numbers(args) -> None:
     """The numbers both link verbs share, checked before any work."""
-    _in_range("--duration", args.duration, 0.0, 86400.0, "s", low_open=True)
+    _in_range("--duration", args.duration, 0.0, 7200.0, "s (the log is kept in memory)",
+              low_open=True)
     _in_range("--robot-id", args.robot_id, 0, 0xFFFF)
     _in_range("--baud", args.baud, 300, 12_000_000, "baud")
     if args.csv:
@@ -440,6 +506,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
                          "in --params and --controller")
     writes = _parameter_writes(args.set or [])
     controller = _load_controller(args.controller) or Lqr(type="lqr4")
+    if args.plot and not args.meshcat:
+        raise InputError("--plot: needs --meshcat")
+    if args.plot:
+        from .hardware.controls import resolve_plots
+
+        try:
+            resolve_plots(args.plot)
+        except ValueError as err:
+            raise InputError(str(err)) from None
+    if not robot_loop:  # the host's firmware: designed before the link opens
+        from .controllers import design_controller
+
+        try:
+            design_controller(controller, params)
+        except ValueError as err:
+            raise InputError(f"--controller: {err}") from None
     key = _key(args)
     transport = _open_transport(args, "127.0.0.1:0")
     period = 0.005 if robot_loop else LinkConfig.period

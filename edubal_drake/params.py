@@ -19,6 +19,7 @@ defaults, unknown keys, wrong types, NaN and non-physical values raise
 
 import dataclasses as dc
 import math
+import numbers
 import typing
 from pathlib import Path
 
@@ -461,8 +462,11 @@ def _validate(params: Params) -> None:
                 continue
             low, high, lo_open, hi_open = f.metadata["range"]
             unit = f.metadata["unit"]
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ParamsError(f"{path}: got {value!r}, expected a number")
+            if isinstance(value, numbers.Integral) and abs(int(value)) > 10**300:
+                raise ParamsError(f"{path}: got a {len(str(abs(int(value))))}-digit number, "
+                                  f"must be in {_interval(f)}")
             if not math.isfinite(value):
                 raise ParamsError(f"{path}: got {value}, expected a finite number")
             if isinstance(low, int) and isinstance(high, int) and value != int(value):
@@ -482,10 +486,12 @@ def _validate(params: Params) -> None:
                 "robot.Ixx/Iyy/Izz: principal inertias "
                 f"{I} violate the triangle inequality; choose physically possible values"
             )
-    for key in ("imu_position", "gyro_bias"):
+    for key, bound, unit in (("imu_position", 1.0, "m"), ("gyro_bias", 10.0, "rad/s")):
         vec = getattr(params.sensors, key)
-        if len(vec) != 3 or not all(math.isfinite(v) for v in vec):
-            raise ParamsError(f"sensors.{key}: expected a list of 3 finite numbers, got {vec}")
+        if len(vec) != 3 or not all(isinstance(v, numbers.Real) and math.isfinite(v)
+                                    and abs(v) <= bound for v in vec):
+            raise ParamsError(f"sensors.{key}: expected 3 numbers in [-{bound:g}, {bound:g}] "
+                              f"{unit}, got {vec}")
     b = params.battery
     if b.cutoff_cell_voltage >= b.warning_cell_voltage:
         raise ParamsError("battery.cutoff_cell_voltage: must be below battery.warning_cell_voltage")
@@ -530,6 +536,9 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
         elif base is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParamsError(f"{key_path}: expected a number, got {value!r}")
+            if isinstance(value, int) and abs(value) > 10**300:  # not even a float
+                raise ParamsError(f"{key_path}: got a {len(str(abs(value)))}-digit number; "
+                                  "that is no plausible value")
         elif base is bool:
             if not isinstance(value, bool):
                 raise ParamsError(f"{key_path}: expected true or false, got {value!r}")
@@ -539,6 +548,12 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
         elif base is int:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ParamsError(f"{key_path}: expected a whole number, got {value!r}")
+            if not -(2**63) <= value <= 2**63 - 1:  # beyond what the typed loader can hold
+                shown = value if abs(value) < 10**30 else f"a {len(str(abs(value)))}-digit number"
+                f = fields[key]
+                allowed = f"must be in {_interval(f)}" if "range" in f.metadata else \
+                    "use at most 2^63 - 1"
+                raise ParamsError(f"{key_path}: got {shown}, {allowed}")
         elif typing.get_origin(base) in (list, typing.List):
             (item,) = typing.get_args(base)
             if not isinstance(value, list):
@@ -548,8 +563,12 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
                     _check_against_schema(v, item, f"{key_path}[{i}]")
                 elif item is str and not isinstance(v, str):
                     raise ParamsError(f"{key_path}[{i}]: expected a string, got {v!r}")
-                elif item is float and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                elif item is float and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                        or (isinstance(v, int) and abs(v) > 10**300)):
                     raise ParamsError(f"{key_path}: expected a list of numbers, got {value!r}")
+
+
+_MAX_YAML_BYTES = 1_000_000
 
 
 def read_yaml_file(path: typing.Union[str, Path], what: str, fix: str) -> str:
@@ -558,7 +577,15 @@ def read_yaml_file(path: typing.Union[str, Path], what: str, fix: str) -> str:
     ``what`` names the file's role ("parameter file"), ``fix`` the remedy for a missing one.
     """
     try:
-        return Path(path).read_text()
+        p = Path(path)
+        if p.exists() and not p.is_file():
+            raise ParamsError(f"{path}: not a regular file; give a {what}")
+        with open(p, "rb") as f:
+            data = f.read(_MAX_YAML_BYTES + 1)
+        if len(data) > _MAX_YAML_BYTES:
+            raise ParamsError(f"{path}: larger than {_MAX_YAML_BYTES // 1000} kB; a {what} is "
+                              "a few lines")
+        return data.decode()
     except FileNotFoundError:
         raise ParamsError(f"{path}: no such {what}; {fix}") from None
     except (OSError, UnicodeDecodeError) as err:
@@ -594,7 +621,11 @@ def params_from_yaml_text(text: str, source: str = "<string>") -> Params:
         _check_against_schema(data, Params, "")
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
-    params = yaml_load_typed(schema=Params, data=yaml.safe_dump(data), defaults=Params())
+    try:
+        params = yaml_load_typed(schema=Params, data=yaml.safe_dump(data), defaults=Params())
+    except (ValueError, TypeError, OverflowError, RuntimeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ParamsError(f"{source}: {first}") from None
     try:
         return params.validate()
     except ParamsError as err:

@@ -287,7 +287,11 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         _check_against_schema(params_data, Params, "params")
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
-    spec = yaml_load_typed(schema=Spec, data=yaml.safe_dump(rest), defaults=Spec())
+    try:
+        spec = yaml_load_typed(schema=Spec, data=yaml.safe_dump(rest), defaults=Spec())
+    except (ValueError, TypeError, OverflowError, RuntimeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ParamsError(f"{source}: {first}") from None
     spec.params = params_data
     spec.name = _check_name(spec.name, source)
     # Not a dataclass field (the typed loader would accept it as a YAML key): the mapping
@@ -301,7 +305,10 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         base_dir = Path(path).resolve().parent if path is not None else Path.cwd()
         spec.controller = controller_from_data(controller_data, "controller", base_dir)
         params = spec_params(spec)
+        from .analysis.design import motor_pi_gains
+
         try:
+            motor_pi_gains(params)
             samples_per_frame(params, spec.controller.period)
         except ValueError as err:
             raise ParamsError(str(err)) from None
@@ -321,8 +328,15 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
             raise ParamsError("monte_carlo.samples: use 1 .. 10000000")
         if not 0 <= spec.monte_carlo.as_run_samples <= 100_000:
             raise ParamsError("monte_carlo.as_run_samples: use 0 .. 100000 (a few ms each)")
-        if spec.roa.samples < 1 or spec.roa.rays < 1:
-            raise ParamsError("roa.samples, roa.rays: must be >= 1")
+        if not (1 <= spec.roa.samples <= 1_000_000 and 1 <= spec.roa.rays <= 100_000):
+            raise ParamsError("roa.samples, roa.rays: use 1 .. 1000000 samples and 1 .. 100000 "
+                              "rays")
+        for key, seed in (("monte_carlo.seed", spec.monte_carlo.seed),
+                          ("roa.seed", getattr(spec.roa, "seed", 0))):
+            if not 0 <= seed <= 2**63 - 1:
+                raise ParamsError(f"{key}: got {seed}; use 0 .. 2^63 - 1")
+        if len(spec.requirements.scenarios) > 20:
+            raise ParamsError("requirements.scenarios: at most 20")
         _check_requirement_numbers(spec)
         if spec.requirements.min_stability_probability is not None and not spec.uncertainty:
             raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")

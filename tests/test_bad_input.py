@@ -17,6 +17,7 @@ controller: {{type: lqr4}}
 
 FILES = {
     "p_range.yaml": "robot: {m: 1.0e-300}\n",
+    "p_range.csv": "robot: {m: 0.9}\n",
     "p_huge.yaml": "servo: {t_em: 1.0e+308}\n",
     "p_g.yaml": "robot: {g: 1.0e+308}\n",
     "p_cells.yaml": "battery: {cells: 9}\n",
@@ -39,6 +40,16 @@ FILES = {
     "s_scen.yaml": SPEC.format(name="s", extra="requirements:\n  scenario_success_probability:\n"
                                                "    {scenario: push, min: 1.5, samples: 10}"),
     "empty.key": "\n",
+    "p_bigint.yaml": "robot: {m: " + "9" * 400 + "}\n",
+    "p_pi.yaml": "pi_design: {natural_frequency_max: 5}\n",
+    "p_imu.yaml": "sensors: {imu_position: [0.0, 0.0, 5.0]}\n",
+    "p_fast.yaml": "firmware: {pi_rate_hz: 100000}\n",
+    "p_list.yaml": "robot: {m: [1, 2]}\n",
+    "p_null.yaml": "robot: {m: null}\n",
+    "s_roa.yaml": SPEC.format(name="s", extra="roa: {samples: 1000000000}"),
+    "s_seed.yaml": SPEC.format(name="s", extra="monte_carlo: {seed: -1}"),
+    "s_bigint.yaml": SPEC.format(name="s", extra="monte_carlo: {samples: " + "9" * 400 + "}"),
+    "s_pi.yaml": SPEC.format(name="s", extra="params: {pi_design: {natural_frequency_max: 5}}"),
 }
 
 CASES = [
@@ -111,6 +122,35 @@ CASES = [
     (("run", "--robot", "127.0.0.1:9", "--baud", "0"), "--baud"),
     (("run", "--robot", "127.0.0.1:9", "--duration", "-3"), "--duration"),
     (("fly",), "fly"),
+    # numbers that pass a naive check: huge integers, in-range values that cannot work together,
+    # work that is bounded per flag but not in total
+    (("paper", "--params", "p_bigint.yaml"), "robot.m"),
+    (("paper", "--params", "p_pi.yaml"), "pi_design"),
+    (("paper", "--params", "p_imu.yaml"), "sensors.imu_position"),
+    (("paper", "--params", "p_list.yaml"), "robot.m"),
+    (("paper", "--params", "p_null.yaml"), "robot.m"),
+    (("paper", "--params", "/dev/zero"), "regular file"),
+    (("emulate", "--params", "p_pi.yaml"), "pi_design"),
+    (("montecarlo", "--scenario", "push", "--seed", "9" * 400), "--seed"),
+    (("montecarlo", "--scenario", "push", "--samples", "100000", "--duration", "600"), "--samples"),
+    (("montecarlo", "--scenario", "push", "--workers", "256"), "--workers"),
+    (("emulate", "--robot-id", "9" * 400), "--robot-id"),
+    (("simulate", "--scenario", "push", "--duration", "3600", "--params", "p_fast.yaml"),
+     "--duration"),
+    (("simulate", "--scenario", "push", "--params", "p_pi.yaml"), "pi_design"),
+    (("simulate", "--scenario", "push", "--csv", "p_range.yaml"), "--csv"),
+    (("simulate", "--scenario", "push", "--params", "p_range.csv", "--csv", "p_range.csv"),
+     "--csv"),
+    (("simulate", "--scenario", "push", "--video", "a.gif", "--video-signals", "cell_4"),
+     "cell_4"),
+    (("simulate", "--scenario", "push", "--video", "a.gif", "--video-fps", "30"), "--video-fps"),
+    (("simulate", "--scenario", "push", "--video", "a.gif", "--duration", "0.004"), "--duration"),
+    (("verify", "s_roa.yaml"), "roa.samples"),
+    (("verify", "s_seed.yaml"), "monte_carlo.seed"),
+    (("verify", "s_bigint.yaml"), "monte_carlo.samples"),
+    (("verify", "s_pi.yaml"), "pi_design"),
+    (("run", "--robot", "127.0.0.1:9", "--loop", "host", "--plot", "tilt_deg"), "--plot"),
+    (("run", "--robot", "127.0.0.1:9", "--duration", "1e6"), "--duration"),
 ]
 
 
@@ -126,3 +166,5 @@ def test_bad_input_exits_2_in_one_line_naming_the_field(tmp_path, args, word):
     assert word in lines[0], lines[0]
     assert "Traceback" not in result.stderr
     assert set(p.name for p in tmp_path.iterdir()) == before  # nothing written
+    for name, text in FILES.items():  # and no input touched
+        assert (tmp_path / name).read_text() == text

@@ -148,7 +148,10 @@ def test_firmware_on_the_robot_balances_and_is_tuned_live(tmp_path, busy_machine
     assert truth[-1, 0] > 5.9  # the robot ran its whole time
     held = truth[truth[:, 0] <= 3.8]  # the host stops at 4 s and disarms: motors off
     assert_balanced(held[:, names.index("theta")], signals)
-    assert np.all(signals["link_status"][:, 0] < 0.5)  # the link never went stale
+    stale = signals["link_status"][:, 0] > 0.5
+    assert not np.any(stale), (  # the link never went stale
+        f"stale at t = {t[stale][:5]}, telemetry age {signals['link_status'][stale, 1][:5]}, "
+        f"host period {signals['link_status'][stale, 6][:5]} ms; robot: {out[-600:]}")
     stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
     assert stats["telemetry_loss"] == pytest.approx(loss, abs=0.03)
     assert "parameter writes" in out

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import paper
-from ..params import Params, replace
+from ..params import Params, parameter_range, replace
 from .design import (
     MotorPiDesign,
     critical_gain,
@@ -221,7 +221,9 @@ def _rounding_corners(params: Params) -> list[Params]:
         half = 0.5 * 10.0 ** (-decimals)
         section, name = key.split(".")
         value = getattr(getattr(params, section), name)
-        spans.append([(key, value - half), (key, value + half)])
+        low, high = parameter_range(key) or (-math.inf, math.inf)
+        # a value printed at the edge of the plausible range: the box stops at the edge
+        spans.append([(key, max(low, value - half)), (key, min(high, value + half))])
     return [replace(params, **dict(corner)) for corner in itertools.product(*spans)]
 
 

@@ -129,16 +129,25 @@ def render_video(result, params, path: str | Path, signals=DEFAULT_SIGNALS, fps:
     check_video_request(path, signals, float(t[-1] - t[0]) if t.size else None, fps, speed)
     if not (isinstance(fps, int) and 1 <= fps <= 60):
         raise VideoError("--video-fps: a whole number in 1 .. 60")
+    if path.suffix.lower() == ".gif" and 100 % fps:
+        # GIF delays are whole hundredths of a second; browsers slow down delays under 2 cs
+        raise VideoError("--video-fps: a GIF plays at 1, 2, 4, 5, 10, 20, 25 or 50 frames/s")
     if not (math.isfinite(speed) and 0.05 <= speed <= 20):
         raise VideoError("--video-speed: simulated seconds per video second in 0.05 .. 20")
     if not (160 <= width_px <= 3840 and 120 <= height_px <= 2160
             and width_px % 2 == 0 and height_px % 2 == 0):
         raise VideoError("video size: even numbers of pixels, 160 .. 3840 by 120 .. 2160")
     frames = _frames(result, params, list(signals), fps, speed, title, width_px, height_px)
-    if path.suffix.lower() == ".gif":
-        _write_gif(path, frames, fps)
-    else:
-        _write_mp4(path, frames, fps, width_px, height_px)
+    # whole or not at all: a temporary file beside the target, renamed when complete
+    tmp = path.with_name(f".{path.name}.part{path.suffix}")
+    try:
+        if path.suffix.lower() == ".gif":
+            _write_gif(tmp, frames, fps)
+        else:
+            _write_mp4(tmp, frames, fps, width_px, height_px)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -155,6 +164,11 @@ def _frames(result, params, signals, fps, speed, title, width_px, height_px):
         raise VideoError("the run logged fewer than two samples: nothing to animate")
     x = result.get("x")
     theta = result.get("theta")
+    try:  # the axle's height (lifted in the pickup scenario); the wheel radius when rolling
+        axle = result.get("axle_height")
+    except KeyError:
+        axle = np.full_like(t, params.robot.r)
+    axle = np.where(np.isfinite(axle), axle, params.robot.r)
     # the wheel's rotation in the world: the wheel angle relative to the body plus the pitch
     wheel = result.get("phi_left") + theta
     r = params.robot.r
@@ -182,9 +196,11 @@ def _frames(result, params, signals, fps, speed, title, width_px, height_px):
         unit, scale = SIGNAL_UNITS[name]
         ax = fig.add_subplot(grid[i, 1])
         y = result.get(name) * scale
-        ax.plot(t, y, lw=1.2, color=f"C{i}")
+        every = max(1, len(t) // 4000)  # at most 4000 points a line: each frame redraws it
+        ax.plot(t[::every], y[::every], lw=1.2, color=f"C{i}")
         ax.set_xlim(t[0], t[-1])
-        lo, hi = float(np.nanmin(y)), float(np.nanmax(y))
+        finite = y[np.isfinite(y)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-1.0, 1.0)
         pad = 0.08 * max(hi - lo, 1e-9)
         ax.set_ylim(lo - pad, hi + pad)
         ax.set_ylabel(f"{name} [{unit}]", fontsize=9)
@@ -203,17 +219,17 @@ def _frames(result, params, signals, fps, speed, title, width_px, height_px):
     try:
         for k in range(count):
             now = t[0] + k * step
-            xi, th, wh = (float(np.interp(now, t, v)) for v in (x, theta, wheel))
+            xi, th, wh, zi = (float(np.interp(now, t, v)) for v in (x, theta, wheel, axle))
             c, s = math.cos(th), math.sin(th)
             for poly, (bx, bz, lx, hz) in zip(polygons, boxes):
                 corners = np.array([[bx - lx / 2, bz - hz / 2], [bx + lx / 2, bz - hz / 2],
                                     [bx + lx / 2, bz + hz / 2], [bx - lx / 2, bz + hz / 2]])
-                # pitch about +y: body x-z to world x-z, the axle at (x, r)
+                # pitch about +y: body x-z to world x-z, the axle at (x, its height)
                 world = np.column_stack([xi + corners[:, 0] * c + corners[:, 1] * s,
-                                         r - corners[:, 0] * s + corners[:, 1] * c])
+                                         zi - corners[:, 0] * s + corners[:, 1] * c])
                 poly.set_xy(world)
-            wheel_patch.center = (xi, r)
-            spoke.set_data([xi, xi + 0.9 * r * math.sin(wh)], [r, r + 0.9 * r * math.cos(wh)])
+            wheel_patch.center = (xi, zi)
+            spoke.set_data([xi, xi + 0.9 * r * math.sin(wh)], [zi, zi + 0.9 * r * math.cos(wh)])
             scene.set_xlim(xi - half, xi + half)
             time_text.set_text(f"t = {now:5.2f} s")
             for cursor in cursors:
@@ -230,7 +246,7 @@ def _write_gif(path: Path, frames, fps: int) -> None:
 
     images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT)
               for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps),
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps),
                    loop=0, optimize=False)
 
 
@@ -238,13 +254,23 @@ def _write_mp4(path: Path, frames, fps: int, width: int, height: int) -> None:
     command = ["ffmpeg", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
                "-s", f"{width}x{height}", "-r", str(fps), "-i", "-", "-c:v", "libx264",
                "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(path)]
-    proc = subprocess.Popen(command, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        for frame in frames:
-            proc.stdin.write(frame.tobytes())
-        proc.stdin.close()
-    except BrokenPipeError:
-        pass
-    err = proc.stderr.read().decode(errors="replace")
-    if proc.wait() != 0:
-        raise VideoError(f"--video: ffmpeg failed: {err.strip()[:300]}")
+    import tempfile
+
+    with tempfile.TemporaryFile() as log:  # ffmpeg's messages, never a full pipe
+        proc = subprocess.Popen(command, stdin=subprocess.PIPE, stderr=log)
+        done = False
+        try:
+            for frame in frames:
+                proc.stdin.write(frame.tobytes())
+            proc.stdin.close()
+            done = True
+        except BrokenPipeError:
+            pass
+        finally:
+            if not done:  # a failure while drawing: no truncated video that looks whole
+                proc.kill()
+            code = proc.wait()
+        log.seek(0)
+        err = log.read().decode(errors="replace")
+    if not done or code != 0:
+        raise VideoError(f"--video: ffmpeg failed: {err.strip()[:300] or 'no output'}")
