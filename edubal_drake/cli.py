@@ -136,7 +136,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     params = _load_params(args.params)
     controller = _load_controller(args.controller)
     inputs = (args.params, args.controller)
-    for flag, path, suffixes in (("--html", args.html, (".html",)), ("--csv", args.csv, (".csv",)),
+    for flag, path, suffixes in (("--html", args.html, (".html", ".zip")),
+                                 ("--csv", args.csv, (".csv",)),
                                  ("--png", args.png, (".png", ".svg", ".pdf")),
                                  ("--video", args.video, (".gif", ".mp4"))):
         if path:
@@ -689,7 +690,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's values)")
     p.add_argument("--controller", metavar="FILE", help="controller YAML (default: the scenario's)")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
-    p.add_argument("--html", metavar="FILE", help="write the Meshcat recording as standalone HTML")
+    p.add_argument("--html", metavar="FILE", help="write the Meshcat recording: FILE.html one "
+                   "standalone page, FILE.zip page and assets apart (smaller; serve it)")
     p.add_argument("--csv", metavar="FILE", help="write every logged signal as CSV")
     p.add_argument("--png", metavar="FILE", help="write time-series plots (PNG or SVG by suffix)")
     p.add_argument("--video", metavar="FILE", help="write an animation of the robot beside its "

@@ -6,7 +6,10 @@ import math
 
 import numpy as np
 
-__all__ = ["strict_json"]
+__all__ = ["strict_json", "schema", "SCHEMAS"]
+
+#: The JSON Schemas shipped with the package (draft 2020-12), by output name.
+SCHEMAS = ("paper", "linearize", "verify", "montecarlo")
 
 
 def strict_json(obj):
@@ -28,3 +31,13 @@ def strict_json(obj):
     if isinstance(obj, (float, np.floating)):
         return float(obj) if math.isfinite(obj) else None
     return obj
+
+
+def schema(name: str) -> dict:
+    """The JSON Schema of an output (:data:`SCHEMAS`), as shipped in ``edubal_drake/schemas``."""
+    import json
+    from importlib.resources import files
+
+    if name not in SCHEMAS:
+        raise KeyError(f"no schema {name!r}; one of {', '.join(SCHEMAS)}")
+    return json.loads(files("edubal_drake").joinpath("schemas", f"{name}.schema.json").read_text())

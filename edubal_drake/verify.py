@@ -464,6 +464,8 @@ class VerificationResult:
     requirements: list
     data: dict
     figures: dict = dc.field(default_factory=dict)
+    #: Folder of the figure files (the HTML report embeds them from there).
+    figure_dir: typing.Optional[Path] = None
 
     @property
     def passed(self) -> bool:
@@ -529,9 +531,10 @@ class VerificationResult:
             f"<td>{html.escape(r.value)}</td><td>{html.escape(r.limit)}</td>"
             f"<td>{'pass' if r.passed else 'FAIL'}</td><td>{html.escape(r.detail)}</td></tr>"
             for r in self.requirements)
-        figures = "".join(f"<figure><img src='{html.escape(n)}' alt='{html.escape(t)}'>"
-                          f"<figcaption>{html.escape(t)}</figcaption></figure>"
-                          for t, n in self.figures.items())
+        figures = "".join(f"<figure><img src='{self._image_source(n)}' alt='{html.escape(t)}'>"
+                          f"<figcaption>{html.escape(t)} (also <a href='{html.escape(n)}'>PNG"
+                          f"</a>, <a href='{html.escape(_svg_name(n))}'>SVG</a>)</figcaption>"
+                          f"</figure>" for t, n in self.figures.items())
         verdict = "PASS" if self.passed else "FAIL"
         header = "".join(f"<th>{m}: {html.escape(c)}</th>" for m in ("ideal", "as-run")
                          for c in _MARGIN_COLUMNS)
@@ -551,6 +554,16 @@ tr.bad td:nth-child(4){{color:#cf222e;font-weight:bold}} img{{max-width:640px}}<
 <table><tr><th>requirement</th><th>value</th><th>limit</th><th>verdict</th><th>detail</th></tr>
 {rows}</table>{margins}{figures}</body></html>
 """
+
+    def _image_source(self, name: str) -> str:
+        """The figure as a data URI, so the HTML report stands alone (moved or attached as one
+        file); its file name when the file is not there."""
+        import base64
+
+        path = self.figure_dir / name if self.figure_dir is not None else None
+        if path is None or not path.is_file():
+            return html.escape(name)
+        return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode()
 
     def to_junit(self) -> str:
         suite = ET.Element("testsuite", name=f"edubal-verify.{self.spec.name}",
@@ -713,6 +726,7 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
                    "as-run model": as_run.broken("controller output")}
         with step("verify: figures"):
             result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
+            result.figure_dir = out
     return result
 
 
@@ -845,6 +859,16 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
     return check
 
 
+def _svg_name(png: str) -> str:
+    return png[:-4] + ".svg" if png.endswith(".png") else png
+
+
+def _save(fig, out: Path, png: str) -> None:
+    """A figure as PNG (for the report) and SVG (vector, for a thesis)."""
+    fig.savefig(out / png, dpi=110)
+    fig.savefig(out / _svg_name(png))
+
+
 def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_check=None) -> dict:
     """Nyquist, Monte Carlo margin histograms, stability map, region-of-attraction slice."""
     import matplotlib
@@ -859,14 +883,27 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
     figures = {}
     name = result.spec.name
     fig, ax = plt.subplots(figsize=(6, 4.5))
+    near = [np.array([-1.0 + 0j])]
     for (label, loop), color in zip(nyquist.items(), ("C0", "C1")):
         omega = frequency_grid(loop.A, loop.dt)
         L = loop_response(loop, omega)[:, 0, 0]
         ax.plot(L.real, L.imag, color=color, label=f"{label} (omega > 0)")
         ax.plot(L.real, -L.imag, "--", color=color, alpha=0.5)
-    ax.plot([-1], [0], "r+", ms=12, mew=2)
-    ax.set_xlim(-3, 1)
-    ax.set_ylim(-2.5, 2.5)
+        # the direction of increasing frequency: arrows along the curve where it is in view
+        shown = np.nonzero(np.abs(L + 1) < 4)[0]
+        for k in shown[np.linspace(0, len(shown) - 1, 6).astype(int)[1:-1]] if shown.size > 6 else []:
+            ax.annotate("", xy=(L[k + 1].real, L[k + 1].imag), xytext=(L[k].real, L[k].imag),
+                        arrowprops=dict(arrowstyle="-|>", color=color, lw=1.2))
+        near.append(L[np.abs(L + 1) < 4])
+    ax.plot([-1], [0], "r+", ms=12, mew=2, label="-1")
+    phi = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(np.cos(phi), np.sin(phi), color="0.6", lw=0.8, ls=":", label="unit circle")
+    # limits: the whole curve within |L + 1| < 4 (where the margins are read), -1 included
+    pts = np.concatenate(near)
+    pts = np.concatenate([pts, pts.conj()])
+    pad = 0.15 * max(np.ptp(pts.real), np.ptp(pts.imag), 1.0)
+    ax.set_xlim(pts.real.min() - pad, pts.real.max() + pad)
+    ax.set_ylim(pts.imag.min() - pad, pts.imag.max() + pad)
     ax.set_xlabel("Re L [-]")
     ax.set_ylabel("Im L [-]")
     ax.set_title(f"{name}: Nyquist of the loop broken at the wheel-speed reference u\n"
@@ -875,7 +912,7 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / f"{name}_nyquist.png", dpi=110)
+    _save(fig, out, f"{name}_nyquist.png")
     plt.close(fig)
     figures["Nyquist diagram at the wheel-speed reference, ideal and as-run"] = f"{name}_nyquist.png"
 
@@ -883,7 +920,7 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
         fig, axes = plt.subplots(1, 3, figsize=(10, 3.2))
         for ax, (key, label) in zip(axes, (("gain_margin_lower_db", "lower GM [dB]"),
                                            ("phase_margin_deg", "phase margin [deg]"),
-                                           ("disk_margin", "disk margin"))):
+                                           ("disk_margin", "disk margin [-]"))):
             values = mc.margins[key]
             values = values[np.isfinite(values)]
             # Samples that barely differ (a narrow box) get one bar around their value.
@@ -897,29 +934,30 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
         fig.suptitle(f"{name}: margins over {len(mc.margins['disk_margin'])} Monte Carlo samples",
                      fontsize=9)
         fig.tight_layout()
-        fig.savefig(out / f"{name}_margin_histograms.png", dpi=110)
+        _save(fig, out, f"{name}_margin_histograms.png")
         plt.close(fig)
         figures["Margin distributions (Monte Carlo)"] = f"{name}_margin_histograms.png"
 
     xs, ys, m = stability_map(params, Uncertain("robot.l", 0.02, 0.3),
                               Uncertain("servo.t_em", 0.02, 0.5), law, 1 / designed.period,
                               designed.delay_samples, points=90)
-    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.patches import Patch
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    span = float(np.max(np.abs(m)))
-    cs = ax.contourf(xs, ys, m, levels=30, cmap="coolwarm",
-                     norm=TwoSlopeNorm(vmin=-span, vcenter=0.0, vmax=span))
+    span = float(np.max(np.abs(m))) + 1.0
+    stable_colour, unstable_colour = "#9ecae1", "#fc9272"
+    ax.contourf(xs, ys, m, levels=[-span, 0.0, span], colors=[stable_colour, unstable_colour])
+    ax.contourf(xs, ys, m, levels=[0.0, span], colors="none", hatches=["//"])
     ax.contour(xs, ys, m, levels=[0.0], colors="k", linewidths=2)
-    ax.contourf(xs, ys, m, levels=[0.0, span + 1], colors="none", hatches=["//"])
-    ax.plot(params.robot.l, params.servo.t_em, "w*", ms=12, mec="k", label="nominal")
-    fig.colorbar(cs, ax=ax, label="spectral radius - 1 (blue stable, red hatched unstable)")
+    nominal, = ax.plot(params.robot.l, params.servo.t_em, "w*", ms=12, mec="k", label="nominal")
+    ax.legend(handles=[Patch(facecolor=stable_colour, label="stable (spectral radius < 1)"),
+                       Patch(facecolor=unstable_colour, hatch="//", label="unstable"),
+                       nominal], fontsize=8, loc="upper right")
     ax.set_xlabel("l [m]")
     ax.set_ylabel("t_EM [s]")
-    ax.set_title(f"{name}: stability map (black: boundary)", fontsize=9)
-    ax.legend(fontsize=8)
+    ax.set_title(f"{name}: stability map of the sampled loop (black: boundary)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / f"{name}_stability_map.png", dpi=110)
+    _save(fig, out, f"{name}_stability_map.png")
     plt.close(fig)
     figures["Stability over l and t_EM"] = f"{name}_stability_map.png"
 
@@ -930,7 +968,7 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
         plot_roa_slice(roa_check, ax)
         ax.set_title(f"{name}: region of attraction, slice phi = phi_d = 0", fontsize=9)
         fig.tight_layout()
-        fig.savefig(out / f"{name}_roa_slice.png", dpi=110)
+        _save(fig, out, f"{name}_roa_slice.png")
         plt.close(fig)
         figures["Region of attraction: certified set, simulated boundary, samples"] = \
             f"{name}_roa_slice.png"

@@ -100,15 +100,20 @@ def remote_loop(port: int, key: bytes | None = None, watchdog_periods: int = 10)
     return build_remote_loop(remote)
 
 
-def assert_balanced(theta: np.ndarray, signals: dict) -> None:
+def assert_balanced(theta: np.ndarray, signals: dict, context: str = "") -> None:
     """The body never reaches the supervisor's fall limits (the paper's angle limiter), the
-    firmware stays enabled, and the typical deviation from upright is small."""
+    firmware stays enabled, and the typical deviation from upright is small. ``context``
+    (the emulator's summary, say) is shown when it fails."""
     params = Params()
     sup, eq = params.supervisor, params.robot.equilibrium_tilt
+    status = signals["link_status"]
+    why = (f"max telemetry age {np.max(status[:, 1]):.3f} s, link faults at "
+           f"{np.nonzero(status[:, 0] > 0.5)[0][:5]}, host period max "
+           f"{np.max(status[:, 6]):.2f} ms; {context[-900:]}")
     assert np.all((theta > math.radians(sup.theta_min_deg))
-                  & (theta < math.radians(sup.theta_max_deg)))
-    assert np.all(signals["status"][:, 0] > 0.5)  # "enabled": no supervisor fault
-    assert np.median(np.abs(theta - eq)) < math.radians(1.0)
+                  & (theta < math.radians(sup.theta_max_deg))), f"the robot fell: {why}"
+    assert np.all(signals["status"][:, 0] > 0.5), f"supervisor fault: {why}"
+    assert np.median(np.abs(theta - eq)) < math.radians(1.0), why
 
 
 def read_true_state(path):
@@ -147,7 +152,7 @@ def test_firmware_on_the_robot_balances_and_is_tuned_live(tmp_path, busy_machine
     names, truth = read_true_state(tmp_path / "truth.csv")
     assert truth[-1, 0] > 5.9  # the robot ran its whole time
     held = truth[truth[:, 0] <= 3.8]  # the host stops at 4 s and disarms: motors off
-    assert_balanced(held[:, names.index("theta")], signals)
+    assert_balanced(held[:, names.index("theta")], signals, out)
     stale = signals["link_status"][:, 0] > 0.5
     assert not np.any(stale), (  # the link never went stale
         f"stale at t = {t[stale][:5]}, telemetry age {signals['link_status'][stale, 1][:5]}, "
@@ -178,7 +183,8 @@ def test_firmware_on_the_host_balances_through_the_emulator(tmp_path, busy_machi
     names, truth = read_true_state(tmp_path / "truth.csv")
     held = truth[truth[:, 0] <= 4.9]  # the host stops (and disarms) at 5 s
     assert held[-1, 0] > 4.8
-    assert_balanced(held[:, names.index("theta")], signals)
+    assert_balanced(held[:, names.index("theta")], signals,
+                    f"{out} | host {loop.interface.timer.line()}")
     # The link adds about two periods to the 1 kHz wheel-speed loop, which enlarges the backlash
     # limit cycle and its drift (docs/protocol.md): it stays under a metre.
     assert np.max(np.abs(held[:, names.index("x")])) < 1.0
@@ -264,7 +270,7 @@ def test_reordering_jitter_is_not_loss_and_the_robot_stays_up(tmp_path, busy_mac
         out, _ = proc.communicate(timeout=60)
     names, truth = read_true_state(tmp_path / "truth.csv")
     held = truth[truth[:, 0] <= 3.8]  # the host stops at 4 s and disarms
-    assert_balanced(held[:, names.index("theta")], signals)
+    assert_balanced(held[:, names.index("theta")], signals, out)
     stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
     assert stats["telemetry_loss"] < 0.02
     assert 40.0 < stats["rtt_median_ms"] < 140.0  # the delay is real
@@ -320,7 +326,7 @@ def test_a_flood_of_datagrams_leaves_the_robot_loop_and_the_link_alone(tmp_path,
     assert flood_seconds < 0.25
     names, truth = read_true_state(tmp_path / "truth.csv")
     held = truth[truth[:, 0] <= 3.8]  # the host stops at 4 s and disarms
-    assert_balanced(held[:, names.index("theta")], signals)
+    assert_balanced(held[:, names.index("theta")], signals, out)
     age = signals["link_status"][:, 1]
     assert np.all(signals["link_status"][:, 0] < 0.5)  # never stale (50 ms)
     assert np.max(age[t > 2.0]) < 0.03  # telemetry gaps during and after the flood [s]
@@ -770,7 +776,7 @@ def test_balances_over_a_serial_line(tmp_path, busy_machine):
         loop = build_hardware_loop(params, ControllerConfig(type="lqr4"), interface)
         t, signals = run_hardware_loop(loop, 3.0)
     finally:
-        proc.communicate(timeout=60)
+        out, _ = proc.communicate(timeout=60)
         bridge.kill()
         bridge.wait()
         for master, slave in ends:
@@ -778,7 +784,7 @@ def test_balances_over_a_serial_line(tmp_path, busy_machine):
             os.close(slave)
     names, truth = read_true_state(tmp_path / "truth.csv")
     held = truth[truth[:, 0] <= 2.9]
-    assert_balanced(held[:, names.index("theta")], signals)
+    assert_balanced(held[:, names.index("theta")], signals, out)
     stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
     assert stats["telemetry_rate_hz"] > 950 and interface.watchdog_trips == 0
 

@@ -10,11 +10,29 @@ from .conftest import REPO
 
 
 def test_wheel_ships_urdf_and_works_from_elsewhere(tmp_path):
-    wheel_dir, target = tmp_path / "wheel", tmp_path / "site"
+    import shutil
+    import zipfile
+
+    wheel_dir, target, source = tmp_path / "wheel", tmp_path / "site", tmp_path / "source"
+    # built from a copy: building leaves build/ and *.egg-info beside the sources, not in the
+    # repository
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
+        shutil.copy(REPO / name, source / name)
+    for folder in ("edubal_drake", "urdf"):
+        shutil.copytree(REPO / folder, source / folder,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    had_build = (REPO / "build").exists()
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
-                    "--no-build-isolation", "-w", str(wheel_dir), str(REPO)],
+                    "--no-build-isolation", "-w", str(wheel_dir), str(source)],
                    check=True, capture_output=True, timeout=300)
+    assert (REPO / "build").exists() == had_build  # nothing built in the repository
     (wheel,) = wheel_dir.glob("edubal_drake-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    for shipped in ("edubal_drake/hardware/c/edubal_protocol.h", "edubal_drake/urdf/edubal.urdf",
+                    "edubal_drake/schemas/verify.schema.json"):
+        assert shipped in names, shipped
+    assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith("LICENSE") for n in names)
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
                     "--target", str(target), str(wheel)], check=True, capture_output=True,
                    timeout=300)
@@ -28,3 +46,8 @@ def test_wheel_ships_urdf_and_works_from_elsewhere(tmp_path):
     assert out[0].startswith(str(target)), out
     assert out[1].startswith(str(target)) and out[1].endswith("edubal.urdf"), out
     assert out[2] == "2"
+    # the installed package's own CLI, outside the repository
+    paper = subprocess.run([sys.executable, "-m", "edubal_drake", "paper", "--json"], cwd=tmp_path,
+                           env=env, capture_output=True, text=True, timeout=300)
+    assert paper.returncode == 0, paper.stderr
+    assert '"ok": true' in paper.stdout

@@ -100,3 +100,15 @@ def test_too_many_frames_for_a_gif_is_refused_before_simulating(tmp_path):
                      str(tmp_path / "long.gif"), cwd=tmp_path)
     assert result.returncode == 2 and "frames" in result.stderr and "--video-speed" in result.stderr
     assert not (tmp_path / "long.gif").exists()
+
+
+def test_recording_as_a_zip_holds_the_meshcat_page(tmp_path):
+    import zipfile
+
+    result = run_cli("simulate", "--scenario", "push", "--duration", "0.3", "--html",
+                     str(tmp_path / "rec.zip"), cwd=tmp_path)
+    assert result.returncode in (0, 1), result.stderr
+    with zipfile.ZipFile(tmp_path / "rec.zip") as z:
+        names = z.namelist()
+        assert "meshcat.html" in names
+        assert b"meshcat" in z.read("meshcat.html").lower()

@@ -41,11 +41,14 @@ def plot_run(result, params, title: str, path: str | Path):
     ax.legend(loc="upper left", fontsize=8)
 
     ax = axes[2]
-    ax.plot(t, result.get("voltage_left"), lw=0.8, label="voltage left [V]")
-    ax.plot(t, result.get("voltage_right"), lw=0.8, alpha=0.7, label="voltage right [V]")
-    ax.plot(t, result.get("phi_dot_ref"), color="k", lw=1.0, label="phi_dot_ref [rad/s]")
-    ax.set_ylabel("motors")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.plot(t, result.get("voltage_left"), lw=0.8, label="voltage left")
+    ax.plot(t, result.get("voltage_right"), lw=0.8, alpha=0.7, label="voltage right")
+    ax.set_ylabel("motor voltage [V]")
+    ax.legend(loc="upper left", fontsize=8)
+    speed_ax = ax.twinx()  # one unit per axis: the speed command on its own
+    speed_ax.plot(t, result.get("phi_dot_ref"), color="k", lw=1.0, label="phi_dot_ref")
+    speed_ax.set_ylabel("wheel speed ref [rad/s]")
+    speed_ax.legend(loc="upper right", fontsize=8)
 
     ax = axes[3]
     rows = (("enabled", "motors enabled", "tab:green"), ("fault_angle", "angle fault", "tab:red"),

@@ -30,8 +30,18 @@ def make_meshcat():
 
 
 def save_html(meshcat, path: str | Path) -> Path:
-    """Write the recorded scene and animation as one standalone HTML file."""
+    """Write the recorded scene and animation: ``.html`` one standalone page (open it from
+    disk); ``.zip`` Meshcat's ``StaticZip``, a thin page and its assets apart (smaller for long
+    runs and websites; serve the unzipped folder, e.g. ``python -m http.server``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(meshcat.StaticHtml())
+    tmp = path.with_name(f".{path.name}.part")
+    try:
+        if path.suffix.lower() == ".zip":
+            tmp.write_bytes(meshcat.StaticZip())
+        else:
+            tmp.write_text(meshcat.StaticHtml())
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
