@@ -904,6 +904,7 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
     pad = 0.15 * max(np.ptp(pts.real), np.ptp(pts.imag), 1.0)
     ax.set_xlim(pts.real.min() - pad, pts.real.max() + pad)
     ax.set_ylim(pts.imag.min() - pad, pts.imag.max() + pad)
+    ax.set_aspect("equal", adjustable="box")  # the unit circle round
     ax.set_xlabel("Re L [-]")
     ax.set_ylabel("Im L [-]")
     ax.set_title(f"{name}: Nyquist of the loop broken at the wheel-speed reference u\n"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 from .conftest import REPO
 
@@ -22,17 +23,22 @@ def test_wheel_ships_urdf_and_works_from_elsewhere(tmp_path):
     for folder in ("edubal_drake", "urdf"):
         shutil.copytree(REPO / folder, source / folder,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    had_build = (REPO / "build").exists()
+    def built():  # what a build leaves in the repository
+        return sorted(str(p) for folder in ("build", "edubal_drake.egg-info")
+                      for p in (REPO / folder).rglob("*") if p.is_file()) \
+            if any((REPO / f).exists() for f in ("build", "edubal_drake.egg-info")) else []
+
+    before = {p: Path(p).stat().st_mtime for p in built()}
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
                     "--no-build-isolation", "-w", str(wheel_dir), str(source)],
                    check=True, capture_output=True, timeout=300)
-    assert (REPO / "build").exists() == had_build  # nothing built in the repository
+    assert {p: Path(p).stat().st_mtime for p in built()} == before  # nothing built there
     (wheel,) = wheel_dir.glob("edubal_drake-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     for shipped in ("edubal_drake/hardware/c/edubal_protocol.h", "edubal_drake/urdf/edubal.urdf",
                     "edubal_drake/schemas/verify.schema.json"):
         assert shipped in names, shipped
-    assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith("LICENSE") for n in names)
+    assert any(".dist-info/" in n and n.endswith("LICENSE") for n in names)
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
                     "--target", str(target), str(wheel)], check=True, capture_output=True,
                    timeout=300)
@@ -47,7 +53,8 @@ def test_wheel_ships_urdf_and_works_from_elsewhere(tmp_path):
     assert out[1].startswith(str(target)) and out[1].endswith("edubal.urdf"), out
     assert out[2] == "2"
     # the installed package's own CLI, outside the repository
-    paper = subprocess.run([sys.executable, "-m", "edubal_drake", "paper", "--json"], cwd=tmp_path,
+    script = target / "bin" / "edubal"  # the console script of the installed wheel
+    paper = subprocess.run([sys.executable, str(script), "paper", "--json"], cwd=tmp_path,
                            env=env, capture_output=True, text=True, timeout=300)
     assert paper.returncode == 0, paper.stderr
     assert '"ok": true' in paper.stdout

@@ -139,7 +139,13 @@ def render_video(result, params, path: str | Path, signals=DEFAULT_SIGNALS, fps:
         raise VideoError("video size: even numbers of pixels, 160 .. 3840 by 120 .. 2160")
     frames = _frames(result, params, list(signals), fps, speed, title, width_px, height_px)
     # whole or not at all: a temporary file beside the target, renamed when complete
-    tmp = path.with_name(f".{path.name}.part{path.suffix}")
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    tmp = Path(name)
     try:
         if path.suffix.lower() == ".gif":
             _write_gif(tmp, frames, fps)
