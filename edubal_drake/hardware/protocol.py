@@ -521,6 +521,23 @@ class _Endpoint:
             return "robot_id"
         return None
 
+    def _structure(self, data: bytes) -> tuple | None:
+        """The header fields after the structural checks, or None (the drop counted)."""
+        try:
+            return _check_structure(data)
+        except ProtocolError as err:
+            self.counters.drop(err.reason)
+            return None
+
+    def _authentic(self, data: bytes, fields_: tuple, mac: _Mac | None) -> bool:
+        """Whether the frame's tag checks out against ``mac`` (a failure counted)."""
+        try:
+            _verify(data, fields_[1], fields_[6], mac)
+            return True
+        except ProtocolError as err:
+            self.counters.drop(err.reason)
+            return False
+
     def frame(self, message, now_us: int) -> bytes:
         """``message`` as the next frame of the current session."""
         s = self.session
@@ -537,10 +554,7 @@ class _Endpoint:
         if reason is not None:
             self.counters.drop(reason)
             return None
-        try:
-            _verify(data, signed, n, s.mac)
-        except ProtocolError as err:
-            self.counters.drop(err.reason)
+        if not self._authentic(data, fields_, s.mac):
             return None
         s.window.accept(seq)
         self.counters.accepted += 1
@@ -597,10 +611,8 @@ class HostEndpoint(_Endpoint):
         if reason is not None:
             self.counters.drop(reason)
             return None
-        try:
-            fields_ = _check_structure(data)
-        except ProtocolError as err:
-            self.counters.drop(err.reason)
+        fields_ = self._structure(data)
+        if fields_ is None:
             return None
         msg_type, signed, robot_id, session, seq, stamp, n = fields_
         if msg_type == MsgType.WELCOME:
@@ -618,10 +630,7 @@ class HostEndpoint(_Endpoint):
         if session == 0 or welcome.host_nonce not in self._host_nonces:
             self.counters.drop("handshake")  # a WELCOME to an older HELLO, or a replay
             return None
-        try:
-            _verify(data, signed, n, self._long_mac)
-        except ProtocolError as err:
-            self.counters.drop(err.reason)
+        if not self._authentic(data, fields_, self._long_mac):
             return None
         self._host_nonces.clear()  # one session per handshake
         self.session = _Session(session, _session_mac(self.key, welcome.host_nonce,
@@ -704,10 +713,8 @@ class RobotEndpoint(_Endpoint):
         if sid not in self._session_bytes:
             self.counters.drop("session")  # another session's frame: a replay or a restart
             return None
-        try:
-            fields_ = _check_structure(data)
-        except ProtocolError as err:
-            self.counters.drop(err.reason)
+        fields_ = self._structure(data)
+        if fields_ is None:
             return None
         session = fields_[3]
         s = self.session
@@ -735,19 +742,14 @@ class RobotEndpoint(_Endpoint):
         return None
 
     def _hello(self, data: bytes, source, now_us: int) -> None:
-        try:
-            fields_ = _check_structure(data)
-        except ProtocolError as err:
-            self.counters.drop(err.reason)
+        fields_ = self._structure(data)
+        if fields_ is None:
             return None
         msg_type, signed, robot_id, session, seq, stamp, n = fields_
         if msg_type != MsgType.HELLO:
             self.counters.drop("session")
             return None
-        try:
-            _verify(data, signed, n, self._long_mac)
-        except ProtocolError as err:
-            self.counters.drop(err.reason)
+        if not self._authentic(data, fields_, self._long_mac):
             return None
         host_nonce = Hello.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n])).host_nonce
         if host_nonce in self._seen_set:
