@@ -38,7 +38,7 @@ from ..ports import BUTTON_COUNT, TRUE_STATE_NAMES, WHEEL_NAMES, sensor_port_siz
 from . import protocol as P
 from .host_link import LINK_STATS_NAMES, HostLink
 
-__all__ = ["LinkConfig", "HardwareInterface", "LINK_STATUS_NAMES", "LINK_STATS_NAMES"]
+__all__ = ["LinkConfig", "LinkedSystem", "HardwareInterface", "LINK_STATUS_NAMES", "LINK_STATS_NAMES"]
 
 #: ``status`` output: fault (1 = watchdog tripped, motors commanded to zero), age of the
 #: newest telemetry [s] (inf before the first), the robot's status bits, the robot's
@@ -82,7 +82,52 @@ class LinkConfig:
     stats_period: float = 0.05
 
 
-class HardwareInterface(LeafSystem):
+class LinkedSystem(LeafSystem):
+    """What both host systems of the link share (:class:`HardwareInterface`,
+    :class:`~.remote_firmware.RemoteFirmware`): a :class:`~.host_link.HostLink` in
+    ``self.link``, one discrete state ``self._state`` whose slices are the outputs, the state
+    :meth:`connect` received to start from, a loop timer around the periodic ``_tick``."""
+
+    def __init__(self):
+        super().__init__()
+        from .timing import LoopTimer
+
+        #: Wall-clock period and work of this host loop's ticks (printed by ``edubal run``).
+        self.timer = LoopTimer()
+        self._connect_state: np.ndarray | None = None
+
+    def _make_calc(self, a: int, b: int):
+        def calc(context, output):
+            output.SetFromVector(context.get_discrete_state(self._state).get_value()[a:b])
+        return calc
+
+    def initialize_context(self, root_context) -> None:
+        """Start the outputs from the telemetry received by ``connect``."""
+        if self._connect_state is not None:
+            self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(self._connect_state)
+
+    def disarm(self) -> None:
+        """ARM(0), repeated until the robot reports itself disarmed (at most 0.2 s; outside
+        the simulation, e.g. when the run stops)."""
+        self.link.disarm()
+
+    @property
+    def last_telemetry_time(self) -> float | None:
+        """Clock time of the newest accepted telemetry [s], None before the first."""
+        return self.link.last_telemetry_time
+
+    def _update(self, context, state):
+        self.timer.begin()
+        try:
+            self._tick(context, state)
+        finally:
+            self.timer.end()
+
+    def _tick(self, context, state):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+class HardwareInterface(LinkedSystem):
     """The station's ports over a :mod:`~edubal_drake.hardware.transport` (see the module docstring)."""
 
     def __init__(self, params: Params, transport, config: LinkConfig | None = None,
@@ -91,10 +136,6 @@ class HardwareInterface(LeafSystem):
         self.config = config or LinkConfig()
         self.transport = transport
         self._clock = clock
-        from .timing import LoopTimer
-
-        #: Wall-clock period and work of this host loop's ticks (printed by ``edubal run``).
-        self.timer = LoopTimer()
         self._cells = params.battery.cells
         self.link = HostLink(transport, self.config.robot_id, self.config.key, P.LOOP_HOST,
                              P.MsgType.TELEMETRY, clock, self.config.heartbeat_period)
@@ -136,16 +177,10 @@ class HardwareInterface(LeafSystem):
         self._latched = False
         self._robot_armed_seen = False
         self._last_arm = -math.inf
-        self._connect_state: np.ndarray | None = None
         self.watchdog_trips = 0
         self._outbox: list = []
 
     # ------------------------------------------------------------------ outputs
-    def _make_calc(self, a: int, b: int):
-        def calc(context, output):
-            output.SetFromVector(context.get_discrete_state(self._state).get_value()[a:b])
-        return calc
-
     @staticmethod
     def _nan(context, output):
         output.SetFromVector(np.full(output.size(), np.nan))
@@ -166,11 +201,6 @@ class HardwareInterface(LeafSystem):
         self._connect_state = x
         return True
 
-    def initialize_context(self, root_context) -> None:
-        """Start the outputs from the telemetry received by :meth:`connect`."""
-        if self._connect_state is not None:
-            self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(self._connect_state)
-
     def reset_watchdog(self) -> None:
         """Clear a latched watchdog fault (after a person checked the robot); re-arms on telemetry."""
         self._latched = False
@@ -180,29 +210,13 @@ class HardwareInterface(LeafSystem):
         """Queue a protocol message (parameter set/get, arm) for the next update."""
         self._outbox.append(message)
 
-    def disarm(self) -> None:
-        """Send ARM(0) now (outside the simulation, e.g. when the run stops)."""
-        self.link.disarm()
-
-    @property
-    def last_telemetry_time(self) -> float | None:
-        """Clock time of the newest accepted telemetry [s], None before the first."""
-        return self.link.last_telemetry_time
-
     @property
     def param_values(self) -> dict:
         """Parameter replies by the sequence number of their request."""
         return self.link.param_replies
 
     # ------------------------------------------------------------------ the periodic update
-    def _update(self, context, state):
-        self.timer.begin()
-        try:
-            self._host_tick(context, state)
-        finally:
-            self.timer.end()
-
-    def _host_tick(self, context, state):
+    def _tick(self, context, state):
         cfg = self.config
         link = self.link
         now = self._clock()

@@ -25,12 +25,12 @@ import math
 import time
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector
 
 from ..ports import COMMAND_NAMES, ESTIMATED_STATE_NAMES, STATUS_NAMES, TILT_NAMES, WHEEL_NAMES
 from . import protocol as P
 from .host_link import LINK_STATS_NAMES, HostLink
-from .interface import LINK_STATUS_NAMES, LinkConfig
+from .interface import LINK_STATUS_NAMES, LinkConfig, LinkedSystem
 from .robot_params import GAIN_BASE_ID, MAX_GAINS, parameter
 
 __all__ = ["RemoteFirmware", "FIRMWARE_SIGNALS"]
@@ -43,7 +43,7 @@ _SUPERVISOR_FLAGS = ("enabled", "fault_angle", "fault_slip", "fault_battery", "f
                      "battery_warning")
 
 
-class RemoteFirmware(LeafSystem):
+class RemoteFirmware(LinkedSystem):
     """See the module docstring."""
 
     def __init__(self, transport, config: LinkConfig | None = None, clock=time.monotonic):
@@ -52,9 +52,6 @@ class RemoteFirmware(LeafSystem):
         self._clock = clock
         self.link = HostLink(transport, self.config.robot_id, self.config.key, P.LOOP_ROBOT,
                              P.MsgType.STATE, clock, self.config.heartbeat_period)
-        from .timing import LoopTimer
-
-        self.timer = LoopTimer()
         offsets, n = {}, 0
         for name, size in FIRMWARE_SIGNALS.items():
             offsets[name] = (n, n + size)
@@ -79,7 +76,6 @@ class RemoteFirmware(LeafSystem):
         self._last_stats = -math.inf
         self._last_arm = -math.inf
         self._robot_armed_seen = False
-        self._connect_state = None
         self._outbox: list = []
         self.link_losses = 0
         self._lost = False
@@ -89,11 +85,6 @@ class RemoteFirmware(LeafSystem):
         #: The robot's loop: its longest tick's work [us] as reported (max over the run).
         self.robot_work_max_us = 0
         self.nominal_gains = np.zeros(0)
-
-    def _make_calc(self, a: int, b: int):
-        def calc(context, output):
-            output.SetFromVector(context.get_discrete_state(self._state).get_value()[a:b])
-        return calc
 
     # ------------------------------------------------------------------ API
     def connect(self, timeout: float = 5.0) -> bool:
@@ -115,10 +106,6 @@ class RemoteFirmware(LeafSystem):
         self.nominal_gains = np.array(gains)
         return True
 
-    def initialize_context(self, root_context) -> None:
-        if self._connect_state is not None:
-            self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(self._connect_state)
-
     @property
     def tunable(self) -> bool:
         """Whether the robot's controller has gains to tune (a static state-feedback row)."""
@@ -138,22 +125,7 @@ class RemoteFirmware(LeafSystem):
                 self._outbox.append(P.ParamSet(GAIN_BASE_ID + i, float(k)))
         self._gains_sent = K
 
-    def disarm(self) -> None:
-        """Send ARM(0) now (when the run stops): the robot's motors off."""
-        self.link.disarm()
-
-    @property
-    def last_telemetry_time(self):
-        return self.link.last_telemetry_time
-
     # ------------------------------------------------------------------ the periodic update
-    def _update(self, context, state):
-        self.timer.begin()
-        try:
-            self._tick(context, state)
-        finally:
-            self.timer.end()
-
     def _tick(self, context, state):
         cfg, link = self.config, self.link
         now = self._clock()
