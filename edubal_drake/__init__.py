@@ -54,6 +54,8 @@ _LAZY = {
     "simulate": "edubal_drake.closed_loop",
     "SCENARIOS": "edubal_drake.scenarios",
     "run_scenario": "edubal_drake.scenarios",
+    "load_scenario": "edubal_drake.scenarios",
+    "get_scenario": "edubal_drake.scenarios",
     "load_spec": "edubal_drake.verify",
     "run_verification": "edubal_drake.verify",
 }

@@ -127,22 +127,37 @@ def _load_controller(path: str | None):
         raise InputError(str(err)) from None
 
 
-def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .scenarios import SCENARIOS, run_scenario
+def _load_scenario(name: str, params=None):
+    """The scenario of ``--scenario`` (a built-in name or a scenario file), checked against the
+    robot ``params`` when given (its parameter changes, its sensor channels); InputError in one
+    line otherwise."""
+    from .params import ParamsError
+    from .scenarios import get_scenario
 
-    if args.scenario not in SCENARIOS:
-        raise InputError(f"--scenario: unknown {args.scenario!r}; choose one of {', '.join(SCENARIOS)}")
+    try:
+        scenario = get_scenario(name)
+        if params is not None:
+            scenario.configured(params)
+        return scenario
+    except ParamsError as err:
+        raise InputError(f"--scenario: {err}") from None
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .scenarios import is_scenario_file, run_scenario
+
     _in_range("--duration", args.duration, 0.0, 3600.0, "s", low_open=True)
     params = _load_params(args.params)
+    scenario = _load_scenario(args.scenario, params)
     controller = _load_controller(args.controller)
-    inputs = (args.params, args.controller)
+    inputs = (args.params, args.controller,
+              args.scenario if is_scenario_file(args.scenario) else None)
     for flag, path, suffixes in (("--html", args.html, (".html", ".zip")),
                                  ("--csv", args.csv, (".csv",)),
                                  ("--png", args.png, (".png", ".svg", ".pdf")),
                                  ("--video", args.video, (".gif", ".mp4"))):
         if path:
             _writable(flag, Path(path), suffixes, inputs)
-    scenario = SCENARIOS[args.scenario]
     duration = args.duration or scenario.duration
     # the work: ticks of the fastest clock over the run
     rate = max(params.firmware.pi_rate_hz, params.sensors.imu_rate_hz, 1000.0)
@@ -173,7 +188,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
         meshcat = make_meshcat()
     try:
-        run = run_scenario(args.scenario, params, controller, args.duration, meshcat)
+        run = run_scenario(scenario, params, controller, args.duration, meshcat)
     except ValueError as err:
         raise InputError(str(err)) from None
     print(f"scenario {run.scenario.name}: {run.scenario.description}")
@@ -252,11 +267,9 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
 
     from .analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
     from .params import ParamsError
-    from .scenarios import SCENARIOS
     from .verify import load_spec, spec_params, spec_uncertainty
 
-    if args.scenario not in SCENARIOS:
-        raise InputError(f"--scenario: unknown {args.scenario!r}; see edubal montecarlo --help")
+    scenario = _load_scenario(args.scenario)
     if not 1 <= args.samples <= 100_000:
         raise InputError(f"--samples: got {args.samples}; use 1 .. 100000")
     _in_range("--seed", args.seed, 0, 2**63 - 1)
@@ -274,12 +287,13 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         params, uncertain = spec_params(spec), spec_uncertainty(spec)
     except ParamsError as err:
         raise InputError(str(err)) from None
-    duration = args.duration or SCENARIOS[args.scenario].duration
+    _load_scenario(scenario, params)
+    duration = args.duration or scenario.duration
     if args.samples * duration > 2e6:
         raise InputError(f"--samples, --duration: {args.samples} runs of {duration:g} s is "
                          f"{args.samples * duration:.3g} simulated seconds, more than 2e6 (a day "
                          "on 2 cores); fewer samples or shorter runs")
-    run = dict(params=params, controller=spec.controller, scenario=args.scenario,
+    run = dict(params=params, controller=spec.controller, scenario=scenario,
                uncertain=uncertain, n=args.samples, seed=args.seed, duration=args.duration)
     start = time.perf_counter()
     if args.dask:
@@ -295,7 +309,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
             result = scenario_monte_carlo(**run, executor=pool)
     seconds = time.perf_counter() - start
     lo, hi = result.interval()
-    print(f"montecarlo {args.scenario}: {int(result.passed.sum())}/{result.n} runs passed, success "
+    print(f"montecarlo {scenario.name}: {int(result.passed.sum())}/{result.n} runs passed, success "
           f"probability {result.success_probability:.4f} (95 % Wilson [{lo:.4f}, {hi:.4f}]) in "
           f"{seconds:.1f} s")
     for name, count in result.to_dict()["failed_checks"].items():
@@ -684,9 +698,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .scenarios import SCENARIOS
 
-    p = sub.add_parser("simulate", help="simulate a scenario of the paper and judge it")
-    p.add_argument("--scenario", required=True, metavar="NAME",
-                   help=f"one of: {', '.join(SCENARIOS)}")
+    p = sub.add_parser("simulate", help="simulate a scenario and judge it")
+    p.add_argument("--scenario", required=True, metavar="NAME|FILE",
+                   help=f"one of: {', '.join(SCENARIOS)}; or a scenario file (.yaml)")
     p.add_argument("--params", metavar="FILE", help="parameter YAML (default: the paper's values)")
     p.add_argument("--controller", metavar="FILE", help="controller YAML (default: the scenario's)")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
@@ -717,8 +731,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("montecarlo", help="a scenario of the full firmware loop on many robots "
                        "sampled from a spec's uncertainty box")
-    p.add_argument("--scenario", required=True, metavar="NAME",
-                   help=f"one of: {', '.join(SCENARIOS)}")
+    p.add_argument("--scenario", required=True, metavar="NAME|FILE",
+                   help=f"one of: {', '.join(SCENARIOS)}; or a scenario file (.yaml)")
     p.add_argument("--spec", metavar="SPEC", help="spec YAML for the controller, parameters and "
                    "uncertainty (default: the paper's LQR and its box)")
     p.add_argument("--samples", type=int, default=1000, metavar="N", help="runs (default 1000)")

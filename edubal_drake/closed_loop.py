@@ -151,7 +151,8 @@ def build_closed_loop(params: Params, controller,
                       station_options: StationOptions | None = None,
                       command_schedule: list | None = None, log_period: float = 0.005,
                       plant_input_gain: float = 1.0, fused: bool = False,
-                      firmware_params: Params | None = None) -> ClosedLoop:
+                      firmware_params: Params | None = None,
+                      sensor_faults: list | None = None) -> ClosedLoop:
     """Wire station and firmware; log every signal of :data:`LOGGED_SIGNALS`.
 
     Parameters
@@ -169,12 +170,20 @@ def build_closed_loop(params: Params, controller,
         Loop gain inserted between the firmware's voltage command and the
         motors (1: the robot as it is); margin studies scale it to confirm the
         predicted gain margins at the plant input.
+    fused : bool
+        Build station and firmware fused where they can be (the same numbers, faster).
+    firmware_params : Params, optional
+        The robot the firmware was built for, when it runs on another robot ``params``.
+    sensor_faults : list of SensorFault, optional
+        Faults injected between the station's sensors and the firmware
+        (:mod:`edubal_drake.systems.sensor_faults`).
     """
     from pydrake.systems.framework import DiagramBuilder
 
     from .controllers import design_controller
     from .firmware import fusable as firmware_fusable
     from .station import fusable as station_fusable
+    from .systems.sensor_faults import SensorFaultInjector, fault_port
 
     firmware_params = firmware_params or params
     controller = design_controller(controller, firmware_params)
@@ -191,9 +200,13 @@ def build_closed_loop(params: Params, controller,
             parts += ("firmware",)
     station = make_station(params, station_options)
     builder = DiagramBuilder()
+    between = {name: builder.AddNamedSystem(
+                   f"sensor_fault_{name}",
+                   SensorFaultInjector(station.diagram.GetOutputPort(name).size(), faults))
+               for name, faults in fault_port(sensor_faults or [], params.battery.cells).items()}
     st, fw, firmware, commands = add_loop(builder, firmware_params, controller, station.diagram,
                                           _command_source(command_schedule), plant_input_gain,
-                                          fused="firmware" in parts)
+                                          fused="firmware" in parts, between=between)
     sources = {"true_state": st, "battery_cell_voltage": st, "state_of_charge": st,
                "motor_current": st, "estimated_state": fw, "tilt": fw, "wheel_speed_ref": fw,
                "motor_voltage": fw, "status": fw}
@@ -206,7 +219,8 @@ def build_closed_loop(params: Params, controller,
 
 
 def add_loop(builder, params: Params, controller, station_system, command_source,
-             plant_input_gain: float = 1.0, station_name: str = "station", fused: bool = False):
+             plant_input_gain: float = 1.0, station_name: str = "station", fused: bool = False,
+             between: dict | None = None):
     """The loop both simulation and hardware run: design ``controller``, build the firmware,
     wire it to ``station_system`` and ``command_source`` in ``builder``.
 
@@ -214,7 +228,9 @@ def add_loop(builder, params: Params, controller, station_system, command_source
     :class:`~edubal_drake.hardware.interface.HardwareInterface`: the same ports
     (:data:`edubal_drake.ports.FIRMWARE_INPUTS` out, ``motor_voltage`` in). The controller is
     designed before anything is wired. Returns ``(station, firmware system, Firmware, commands)``
-    as added to the builder. ``fused`` builds the fused firmware (same ports).
+    as added to the builder. ``fused`` builds the fused firmware (same ports). ``between``:
+    sensor port name -> a system already in ``builder`` (input ``u``, output ``y``) that the
+    port passes through on its way to the firmware (injected sensor faults).
     """
     from .analysis.design import motor_pi_gains
     from .controllers import design_controller
@@ -226,7 +242,11 @@ def add_loop(builder, params: Params, controller, station_system, command_source
     fw = builder.AddNamedSystem("firmware", firmware.diagram)
     commands = builder.AddNamedSystem("commands", command_source)
     for name in FIRMWARE_INPUTS[:-1]:
-        builder.Connect(st.GetOutputPort(name), fw.GetInputPort(name))
+        if between and name in between:
+            builder.Connect(st.GetOutputPort(name), between[name].GetInputPort("u"))
+            builder.Connect(between[name].GetOutputPort("y"), fw.GetInputPort(name))
+        else:
+            builder.Connect(st.GetOutputPort(name), fw.GetInputPort(name))
     builder.Connect(commands.get_output_port(), fw.GetInputPort("command"))
     if plant_input_gain == 1.0:
         builder.Connect(fw.GetOutputPort("motor_voltage"), st.GetInputPort("motor_voltage"))

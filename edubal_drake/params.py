@@ -32,6 +32,8 @@ __all__ = [
     "PiDesignSpec",
     "Params",
     "ParamsError",
+    "check_field_ranges",
+    "ranged_field",
     "load_params",
     "params_from_yaml_text",
     "dump_params",
@@ -48,11 +50,14 @@ class ParamsError(ValueError):
     """A parameter file or value is invalid; the message names the key and the fix."""
 
 
-def _field(default, low, high, unit: str, lo_open: bool = False, hi_open: bool = False):
-    """A parameter field with its plausible range and unit, kept beside it and checked by
-    :meth:`Params.validate` (``lo_open``/``hi_open``: the bound itself is excluded)."""
+def ranged_field(default, low, high, unit: str, lo_open: bool = False, hi_open: bool = False):
+    """A dataclass field with its plausible range and unit, kept beside it and checked by
+    :func:`check_field_ranges` (``lo_open``/``hi_open``: the bound itself is excluded)."""
     return dc.field(default=default, metadata={"range": (low, high, lo_open, hi_open),
                                                 "unit": unit})
+
+
+_field = ranged_field
 
 
 def _interval(f: dc.Field) -> str:
@@ -450,33 +455,46 @@ class Params:
         return (self.robot.wheel_inertia + self.motor.reflected_inertia) / self.motor.tau
 
 
+def check_field_ranges(obj: object, path: str = "") -> None:
+    """Check every ranged field (see ``_field``) of dataclass ``obj`` and of the dataclasses it
+    holds (fields, lists); raise :class:`ParamsError` naming the dotted key, its range and unit.
+
+    The one implementation of range checks: parameters, scenario files and their criteria.
+    """
+    for f in dc.fields(obj):
+        key = f"{path}.{f.name}" if path else f.name
+        value = getattr(obj, f.name)
+        if dc.is_dataclass(value):
+            check_field_ranges(value, key)
+            continue
+        if isinstance(value, list):
+            for i, item in enumerate(value):
+                if dc.is_dataclass(item):
+                    check_field_ranges(item, f"{key}[{i}]")
+            continue
+        if "range" not in f.metadata or value is None:
+            continue
+        low, high, lo_open, hi_open = f.metadata["range"]
+        unit = f.metadata["unit"]
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ParamsError(f"{key}: got {value!r}, expected a number")
+        if isinstance(value, numbers.Integral) and abs(int(value)) > 10**300:
+            raise ParamsError(f"{key}: got a {len(str(abs(int(value))))}-digit number, "
+                              f"must be in {_interval(f)}")
+        if not math.isfinite(value):
+            raise ParamsError(f"{key}: got {value}, expected a finite number")
+        if isinstance(low, int) and isinstance(high, int) and value != int(value):
+            raise ParamsError(f"{key}: got {value}, expected a whole number in "
+                              f"{low} .. {high}")
+        below = value <= low if lo_open else value < low
+        above = value >= high if hi_open else value > high
+        if below or above:
+            unit = "" if unit == "1" else f" {unit}"
+            raise ParamsError(f"{key}: got {value}, must be in {_interval(f)}{unit}")
+
+
 def _validate(params: Params) -> None:
-    for section in dc.fields(params):
-        values = getattr(params, section.name)
-        for f in dc.fields(values):
-            if "range" not in f.metadata:
-                continue
-            path = f"{section.name}.{f.name}"
-            value = getattr(values, f.name)
-            if value is None:
-                continue
-            low, high, lo_open, hi_open = f.metadata["range"]
-            unit = f.metadata["unit"]
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
-                raise ParamsError(f"{path}: got {value!r}, expected a number")
-            if isinstance(value, numbers.Integral) and abs(int(value)) > 10**300:
-                raise ParamsError(f"{path}: got a {len(str(abs(int(value))))}-digit number, "
-                                  f"must be in {_interval(f)}")
-            if not math.isfinite(value):
-                raise ParamsError(f"{path}: got {value}, expected a finite number")
-            if isinstance(low, int) and isinstance(high, int) and value != int(value):
-                raise ParamsError(f"{path}: got {value}, expected a whole number in "
-                                  f"{low} .. {high}")
-            below = value <= low if lo_open else value < low
-            above = value >= high if hi_open else value > high
-            if below or above:
-                unit = "" if unit == "1" else f" {unit}"
-                raise ParamsError(f"{path}: got {value}, must be in {_interval(f)}{unit}")
+    check_field_ranges(params)
     rp = params.robot
     # Rigid-body inertia must satisfy the triangle inequality.
     I = (rp.roll_inertia, rp.pitch_inertia, rp.yaw_inertia)
@@ -602,6 +620,17 @@ def _safe_yaml(text: str, source: str) -> object:
         problem = getattr(err, "problem", None) or "invalid syntax"
         raise ParamsError(f"{source}: malformed YAML{at}: {problem}") from None
     return {} if data is None else data
+
+
+def check_name(name: object, source: str, role: str = "it names the report files") -> str:
+    """A name (of a spec, a scenario) is a file stem: 1-64 letters, digits, '-', '_' and '.',
+    never a path; ParamsError in one line otherwise (``role``: what the name is used for)."""
+    import re
+
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", str(name)) or ".." in str(name):
+        raise ParamsError(f"{source}: name: got {name!r}; use 1-64 letters, digits, '-', '_' or "
+                          f"'.' ({role})")
+    return str(name)
 
 
 def params_from_yaml_text(text: str, source: str = "<string>") -> Params:

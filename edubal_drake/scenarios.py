@@ -1,105 +1,414 @@
-"""Scenarios of the paper (Sections 3-4), each with pass criteria.
+"""Scenarios: how to set the robot up, what happens to it, and how to judge the run.
 
-A :class:`Scenario` says how to set the robot up (parameters, controller,
-station, commands, duration) and how to judge the run (:class:`Check`).
-Criteria compare against something independent where one exists: the
-linear model's prediction (paper's A - B K), the non-minimum-phase step
-response of the paper's G(s), or a run of the same scenario without the
-effect under study.
+A scenario is a YAML file loaded typed (Drake's ``yaml_load_typed``, every number checked
+against its range before anything runs)::
+
+    name: push
+    description: a 4 N push for 0.1 s at 12 cm while balancing
+    duration: 5.0                      # [s]
+    plant: rolling                     # or contact (3-D, friction, needed for slip and lifting)
+    armed: true                        # the supervisor starts armed
+    controller: {type: lqr4}           # optional; a user's controller replaces it
+    params: {motor.backlash_deg: 1.0}  # optional: parameter changes (dotted keys)
+    initial: {tilt_deg: 5.0, wheel_angle_deg: -55.0}   # from the upright equilibrium
+    ground: {friction: 0.9, bumps: [{x: 0.3, height: 0.002, length: 0.2}]}  # contact plant
+    disturbances:
+      - push: {start: 1.0, duration: 0.1, force: [4.0, 0, 0], height: 0.12}
+      - hand_lift: {grab: 1.0, lifted: 1.5, set_down: 3.0, release: 3.5, height: 0.15}
+    sensor_faults:
+      - {sensor: gyro, kind: bias, value: 0.05, channel: y, start: 1.0, end: 2.0}
+    commands:                          # piecewise constant from each "at" [s]
+      - {at: 1.0, position: 0.2}       # also tilt_deg, velocity [m/s], yaw_rate_deg_s
+    criteria:                          # the vocabulary of edubal_drake.criteria
+      - no_trip: {}
+      - settles: {within_deg: 1.5, by: 3.0}
+
+The paper's scenarios (Sections 3-4) are such files, shipped in the package
+(``edubal_drake/data/scenarios``) and named by :data:`SCENARIOS`:
 
 ``paper-fig7``  LQR 4-state from x0 = (-55 deg, 0, 5 deg, 0): recovers with an
-                overshoot in phi (paper Fig. 7). No backlash, as in the
-                paper's simulation.
+                overshoot in phi (paper Fig. 7). No backlash, as in the paper's simulation.
 ``siso-step``   P position loop (Kp = 0.58) around the 3-state LQR, 0.2 m step:
                 the undershoot of the non-minimum-phase zero (Sec. 3.1).
 ``push``        a 0.1 s horizontal push on the body while balancing.
-``fall``        a 15 N shove for 0.2 s topples the robot (the LQR recovers from any
-                tilt inside the limits): the angle limiter trips, the motors stay
-                off (contact model, so the bumpers hit the ground).
-``pickup``      contact model lifted by a hand: the slip monitor trips before it
-                is set down, and the motors stay off after set-down.
-``slippery``    a drive command on a slippery floor (mu = 0.1): the wheels slip and
-                the slip monitor trips promptly (contact model).
+``fall``        a 15 N shove for 0.2 s topples the robot: the angle limiter trips, the motors
+                stay off (contact model, so the bumpers hit the ground).
+``pickup``      lifted by a hand: the slip monitor trips before it is set down, and the motors
+                stay off after set-down (contact model).
+``slippery``    a drive command on a slippery floor (mu = 0.1): the wheels slip and the slip
+                monitor trips promptly (contact model).
 ``uneven``      driving over two 2 mm bumps: no false slip trip, stays up (contact).
 ``low-battery`` a nearly empty (small) battery: warning, then cut-off.
 ``backlash``    gearbox backlash while balancing: a sustained limit cycle, absent
                 without backlash.
-"""
+``gyro-dropout`` the gyro stops answering while balancing: the sensor check trips, motors off.
 
-from __future__ import annotations
+Wherever a scenario is named (``edubal simulate --scenario``, ``montecarlo``, a spec's
+``requirements.scenarios``) a scenario file (``*.yaml``) can be given instead.
+
+Note: no ``from __future__ import annotations``; Drake's YAML loader reads the field types.
+"""
 
 import dataclasses as dc
 import math
-from dataclasses import dataclass, field
-from typing import Callable
+import typing
+from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
-from .closed_loop import SimulationResult, build_closed_loop, simulate
-from .controllers import ControllerBase, DesignedController, Lqr
-from .params import Params, copy_params
-from .station import StationOptions
+from .criteria import (  # noqa: F401 (Check and limit_cycle are part of this module's API)
+    CRITERIA,
+    LIMIT_CYCLE_BAND_HZ,
+    Check,
+    Criterion,
+    limit_cycle,
+)
+from .disturbances import Disturbance, HandLift, disturbance_callable
+from .params import (
+    Params,
+    ParamsError,
+    check_field_ranges,
+    check_name,
+    copy_params,
+    parameter_range,
+    ranged_field,
+)
+from .systems.sensor_faults import SensorFault, fault_port
 
-__all__ = ["Check", "Scenario", "ScenarioRun", "SCENARIOS", "get_scenario", "run_scenario"]
+__all__ = ["Check", "Scenario", "ScenarioRun", "SCENARIOS", "get_scenario", "run_scenario",
+           "load_scenario", "scenario_from_yaml_text", "Initial", "Ground", "Bump",
+           "CommandStep", "limit_cycle", "SCENARIO_DIR"]
+
+#: Where the built-in scenario files are (inside the package).
+SCENARIO_DIR = Path(__file__).parent / "data" / "scenarios"
+#: The built-in scenarios, in the order of the paper.
+BUILT_IN = ("paper-fig7", "siso-step", "push", "fall", "pickup", "slippery", "uneven",
+            "low-battery", "backlash", "gyro-dropout")
+PLANTS = ("rolling", "contact")
 
 
-@dataclass
-class Check:
-    """One pass criterion and its outcome."""
-
-    name: str
-    passed: bool
-    detail: str
-
-    def __post_init__(self):
-        self.passed = bool(self.passed)  # numpy comparisons give numpy booleans
-
-
-@dataclass
-class Scenario:
-    """A scenario: setup and pass criteria.
+@dc.dataclass
+class Initial:
+    """The initial state, from the upright equilibrium at rest.
 
     Attributes
     ----------
-    name, description : str
-    duration : float
-        Default simulated time [s].
-    configure : callable(Params) -> None
-        Adjusts a copy of the user's parameters for the scenario.
-    controller : controller configuration
-        Default controller (a user's controller file replaces it).
-    station : callable(Params) -> StationOptions
-    commands : list of (t, [theta_ref, position_ref, velocity_ref, yaw_rate])
-    checks : callable(SimulationResult, Params, DesignedController) -> list of Check
-        Checks that compare with a linear model use the ideal loop of the controller that ran.
+    tilt_deg : float
+        Body tilt from the equilibrium tilt [deg].
+    wheel_angle_deg : float
+        Wheel angle relative to the body [deg] (the paper's phi).
     """
 
-    name: str
-    description: str
-    duration: float
-    configure: Callable
-    controller: ControllerBase
-    station: Callable
-    checks: Callable
-    commands: list = field(default_factory=list)
+    tilt_deg: float = ranged_field(0.0, -80.0, 80.0, "deg")
+    wheel_angle_deg: float = ranged_field(0.0, -3600.0, 3600.0, "deg")
 
 
-@dataclass
+@dc.dataclass
+class Bump:
+    """A box across the floor (contact plant): its centre ``x`` [m], ``height`` [m], ``length``
+    along x [m]."""
+
+    x: float = ranged_field(0.5, -1000.0, 1000.0, "m")
+    height: float = ranged_field(0.002, 0.0, 0.05, "m", lo_open=True)
+    length: float = ranged_field(0.2, 0.0, 100.0, "m", lo_open=True)
+
+
+@dc.dataclass
+class Ground:
+    """The floor of the contact plant: Coulomb ``friction`` wheel/ground and ``bumps``."""
+
+    friction: float = ranged_field(0.9, 0.01, 3.0, "1")
+    bumps: typing.List[Bump] = dc.field(default_factory=list)
+
+
+@dc.dataclass
+class CommandStep:
+    """The firmware's command from ``at`` [s] on (until the next step).
+
+    Attributes
+    ----------
+    at : float [s]
+    tilt_deg : float
+        Tilt reference [deg].
+    position : float
+        Position reference [m].
+    velocity : float
+        Velocity reference [m/s] (the firmware integrates it into the position target).
+    yaw_rate_deg_s : float
+        Yaw-rate reference [deg/s].
+    """
+
+    at: float = ranged_field(0.0, 0.0, 3600.0, "s")
+    tilt_deg: float = ranged_field(0.0, -30.0, 30.0, "deg")
+    position: float = ranged_field(0.0, -1e4, 1e4, "m")
+    velocity: float = ranged_field(0.0, -10.0, 10.0, "m/s")
+    yaw_rate_deg_s: float = ranged_field(0.0, -1440.0, 1440.0, "deg/s")
+
+    def vector(self) -> list:
+        """The firmware's command vector (theta_ref [rad], position_ref [m], velocity_ref [m/s],
+        yaw_rate [rad/s]) (:data:`edubal_drake.ports.COMMAND_NAMES`)."""
+        return [math.radians(self.tilt_deg), self.position, self.velocity,
+                math.radians(self.yaw_rate_deg_s)]
+
+
+@dc.dataclass
+class Scenario:
+    """A scenario file, loaded typed (see the module docstring for the keys).
+
+    ``controller`` holds a controller configuration (None: the paper's 4-state LQR); it is read
+    by the controller union, not by the typed loader.
+    """
+
+    name: str = ""
+    description: str = ""
+    duration: float = ranged_field(5.0, 0.0, 3600.0, "s", lo_open=True)
+    plant: str = "rolling"
+    armed: bool = True
+    params: typing.Dict[str, float] = dc.field(default_factory=dict)
+    initial: Initial = dc.field(default_factory=Initial)
+    ground: Ground = dc.field(default_factory=Ground)
+    disturbances: typing.List[Disturbance] = dc.field(default_factory=list)
+    sensor_faults: typing.List[SensorFault] = dc.field(default_factory=list)
+    commands: typing.List[CommandStep] = dc.field(default_factory=list)
+    criteria: typing.List[Criterion] = dc.field(default_factory=list)
+    controller: typing.Any = None
+
+    # -------------------------------------------------------------- setting the robot up
+    def configure(self, params: Params) -> None:
+        """Apply the scenario's parameter changes and arming (``armed``: the supervisor starts
+        armed; otherwise it waits for the button) to ``params`` (in place)."""
+        for key, value in self.params.items():
+            section, name = key.split(".")
+            setattr(getattr(params, section), name, _typed_value(params, key, value))
+        params.supervisor.start_armed = self.armed
+
+    def configured(self, params: Params) -> Params:
+        """A validated copy of ``params`` with the scenario's changes (ParamsError naming
+        ``params.<key>`` when a change makes the robot invalid)."""
+        p = copy_params(params)
+        self.configure(p)
+        try:
+            p.validate()
+            fault_port(self.sensor_faults, p.battery.cells)  # channels of this robot's battery
+        except ParamsError as err:
+            raise ParamsError(f"scenario {self.name}: {err}") from None
+        return p
+
+    def default_controller(self):
+        """The scenario's controller configuration (the paper's 4-state LQR when it names
+        none)."""
+        from .controllers import Lqr
+
+        return self.controller if self.controller is not None else Lqr(type="lqr4")
+
+    def station(self, params: Params):
+        """The station options of this scenario for the (configured) robot ``params``."""
+        from .station import StationOptions
+
+        tilt = self.initial.tilt_deg
+        return StationOptions(
+            plant=self.plant, friction=self.ground.friction,
+            bumps=[(b.x, b.height, b.length) for b in self.ground.bumps],
+            disturbance=disturbance_callable(self.disturbances, params),
+            initial_theta=params.robot.equilibrium_tilt + math.radians(tilt) if tilt else None,
+            initial_phi=math.radians(self.initial.wheel_angle_deg))
+
+    def command_schedule(self) -> list:
+        """[(t [s], command vector)] for :func:`~edubal_drake.closed_loop.build_closed_loop`."""
+        return [(c.at, c.vector()) for c in sorted(self.commands, key=lambda c: c.at)]
+
+    def evaluate(self, run: "ScenarioRun") -> list:
+        """Every criterion's checks on ``run``."""
+        checks = []
+        for i, entry in enumerate(self.criteria):
+            checks += entry.chosen(f"criteria[{i}]")[1].evaluate(run)
+        return checks
+
+    # -------------------------------------------------------------- checking the file
+    def validate(self, source: str, ground_keys: typing.Iterable[str] = ()) -> "Scenario":
+        """Check the whole file before anything runs; ParamsError in one line naming the key.
+
+        ``ground_keys``: the keys the file gave under ``ground`` (a friction the rolling plant
+        would ignore is an error, not silently dropped).
+        """
+        try:
+            self.name = check_name(self.name, "scenario", "it names the scenario")
+            if self.plant not in PLANTS:
+                raise ParamsError(f"plant: got {self.plant!r}, use one of {', '.join(PLANTS)}")
+            check_field_ranges(self)
+            for key, value in self.params.items():
+                _typed_value(Params(), key, value)
+            for i, d in enumerate(self.disturbances):
+                chosen = d.chosen(f"disturbances[{i}]")
+                if self.plant == "rolling" and isinstance(chosen, HandLift):
+                    raise ParamsError(f"disturbances[{i}]: a hand lifts the robot off the "
+                                      "ground; use plant: contact")
+            if self.plant == "rolling" and set(ground_keys):
+                raise ParamsError(f"ground.{sorted(ground_keys)[0]}: the rolling plant rolls "
+                                  "without slip on a flat floor; use plant: contact")
+            most_cells = int(parameter_range("battery.cells")[1])
+            fault_port(self.sensor_faults, most_cells)
+            if not self.criteria:
+                raise ParamsError("criteria: give at least one (a run with no criteria passes "
+                                  f"whatever happens); the vocabulary: {', '.join(CRITERIA)}")
+            for i, entry in enumerate(self.criteria):
+                key, criterion = entry.chosen(f"criteria[{i}]")
+                check_field_ranges(criterion, f"criteria[{i}].{key}")
+                criterion.check(f"criteria[{i}].{key}", self)
+        except ParamsError as err:
+            raise ParamsError(f"{source}: {err}") from None
+        return self
+
+
+def _typed_value(params: Params, key: str, value: float):
+    """``value`` for the dotted parameter ``key`` in that field's type (ParamsError naming
+    ``params.<key>``): numbers only, whole numbers for integer fields."""
+    section, _, name = key.partition(".")
+    fields = {f.name: f for f in dc.fields(params)}
+    if section not in fields or not name:
+        raise ParamsError(f"params.{key}: unknown; use a dotted key such as motor.backlash_deg")
+    values = getattr(params, section)
+    if name not in {f.name for f in dc.fields(values)}:
+        raise ParamsError(f"params.{key}: unknown key of {section}")
+    current = getattr(values, name)
+    if isinstance(current, bool) or (current is not None and
+                                     not isinstance(current, (int, float))):
+        raise ParamsError(f"params.{key}: only numbers can be changed by a scenario")
+    if isinstance(current, int):
+        if value != int(value):
+            raise ParamsError(f"params.{key}: got {value}, expected a whole number")
+        return int(value)
+    return float(value)
+
+
+# ------------------------------------------------------------------------------ loading
+def scenario_from_yaml_text(text: str, source: str = "<string>",
+                            base_dir: typing.Optional[Path] = None,
+                            default_name: typing.Optional[str] = None) -> Scenario:
+    """Parse a scenario file's text into a validated :class:`Scenario` (ParamsError naming the
+    key). ``base_dir``: where a controller file's relative paths start (default: cwd);
+    ``default_name``: the name when the text gives none."""
+    import yaml
+    from pydrake.common.yaml import yaml_load_typed
+
+    from .controllers import controller_from_data
+    from .params import _check_against_schema, _safe_yaml
+
+    data = _safe_yaml(text, source)
+    if not isinstance(data, dict):
+        raise ParamsError(f"{source}: expected a mapping of keys (name, duration, criteria, ...)")
+    data = dict(data)
+    if "name" not in data and default_name is not None:
+        data["name"] = default_name
+    controller = data.pop("controller", None)
+    try:
+        _check_against_schema(data, Scenario, "")
+        if isinstance(data.get("params"), dict):
+            for key, value in data["params"].items():
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ParamsError(f"params.{key}: expected a number, got {value!r}")
+        elif data.get("params") is not None:
+            raise ParamsError("params: expected a mapping of dotted keys to numbers")
+    except ParamsError as err:
+        raise ParamsError(f"{source}: {err}") from None
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data),
+                                   defaults=Scenario())
+    except (ValueError, TypeError, OverflowError, RuntimeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ParamsError(f"{source}: {first}") from None
+    if controller is not None:
+        try:
+            scenario.controller = controller_from_data(controller, "controller",
+                                                       base_dir or Path.cwd())
+        except ParamsError as err:
+            raise ParamsError(f"{source}: {err}") from None
+    ground = data.get("ground") if isinstance(data.get("ground"), dict) else {}
+    return scenario.validate(source, ground_keys=ground.keys())
+
+
+def load_scenario(path: typing.Union[str, Path]) -> Scenario:
+    """Load and validate a scenario file; its ``name`` defaults to the file's stem."""
+    from .params import read_yaml_file
+
+    text = read_yaml_file(path, "scenario file", "check the scenario path")
+    return scenario_from_yaml_text(text, str(path), Path(path).resolve().parent,
+                                   default_name=Path(path).stem)
+
+
+def is_scenario_file(name: str) -> bool:
+    """True when ``name`` names a scenario file rather than a built-in scenario."""
+    return str(name).endswith((".yaml", ".yml")) or "/" in str(name)
+
+
+class _BuiltInScenarios(Mapping):
+    """The built-in scenarios by name, each file loaded on first use."""
+
+    def __init__(self):
+        self._loaded: dict = {}
+
+    def __getitem__(self, name: str) -> Scenario:
+        if name not in BUILT_IN:
+            raise KeyError(name)
+        if name not in self._loaded:
+            self._loaded[name] = load_scenario(SCENARIO_DIR / f"{name}.yaml")
+        return self._loaded[name]
+
+    def __iter__(self):
+        return iter(BUILT_IN)
+
+    def __len__(self) -> int:
+        return len(BUILT_IN)
+
+
+#: The built-in scenarios: name -> :class:`Scenario` (files in :data:`SCENARIO_DIR`).
+SCENARIOS: Mapping = _BuiltInScenarios()
+
+
+def get_scenario(name: typing.Union[str, Path, Scenario],
+                 base_dir: typing.Optional[Path] = None) -> Scenario:
+    """The scenario ``name``: a built-in name, a scenario file (``*.yaml``, relative to
+    ``base_dir`` when given) or a :class:`Scenario` (returned as it is). ParamsError (a
+    ValueError) listing the valid names otherwise."""
+    if isinstance(name, Scenario):
+        return name
+    if isinstance(name, Path) or is_scenario_file(str(name)):
+        path = Path(name)
+        return load_scenario(path if base_dir is None or path.is_absolute() else base_dir / path)
+    if name in SCENARIOS:
+        return SCENARIOS[name]
+    raise ParamsError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)} or "
+                      "give a scenario file (.yaml)")
+
+
+# ------------------------------------------------------------------------------ running
+@dc.dataclass
 class ScenarioRun:
     """The outcome of one scenario run."""
 
     scenario: Scenario
-    result: SimulationResult
+    result: object
     checks: list
     params: Params
-    controller: DesignedController
+    controller: object
+    firmware_params: typing.Optional[Params] = None
 
     @property
     def passed(self) -> bool:
         """True when every check passed."""
         return all(c.passed for c in self.checks)
 
-    def estimator_errors(self) -> dict[str, float]:
+    def reference(self, params: typing.Optional[dict] = None, flat_floor: bool = False):
+        """The same run (robot, controller, duration) with dotted parameter changes
+        ``params`` and/or without the ground's bumps: what criteria compare with."""
+        robot = copy_params(self.params, params or {})
+        robot.validate()
+        changes = {"bumps": []} if flat_floor else {}
+        return _simulate(self.scenario, robot, self.controller, float(self.result.time[-1]), None,
+                         self.firmware_params, **changes)
+
+    def estimator_errors(self) -> dict:
         """RMS errors of the firmware's estimates against the simulated truth.
 
         Keys: ``tilt_deg`` (body pitch), ``tilt_rate_deg_s`` (pitch rate),
@@ -119,430 +428,32 @@ class ScenarioRun:
         }
 
 
-def _max_abs(values: np.ndarray, mask: np.ndarray) -> float:
-    """max |values[mask]|, or NaN when the run does not reach the window (the check then fails)."""
-    return float(np.abs(values[mask]).max()) if np.any(mask) else float("nan")
-
-
-def _too_short(value: float, what: str) -> str:
-    return what if np.isfinite(value) else "the run ends before this window; simulate longer"
-
-
-def _theta_dev(result: SimulationResult, params: Params) -> np.ndarray:
-    return result.get("theta") - params.robot.equilibrium_tilt
-
-
-def _first(result: SimulationResult, flag: str) -> float | None:
-    idx = np.flatnonzero(result.get(flag) > 0.5)
-    return float(result.time[idx[0]]) if idx.size else None
-
-
-def _motors_off_after(result: SimulationResult, t: float) -> bool:
-    after = result.time > t + 0.01  # one PI period for the command to reach zero
-    voltages = np.abs(result.signals["motor_voltage"][after])
-    return bool(after.any() and np.all(voltages == 0.0))
-
-
-# ---------------------------------------------------------------------------- paper-fig7
-FIG7_X0_DEG = (-55.0, 0.0, 5.0, 0.0)
-
-
-def _linear_prediction(params: Params, controller: DesignedController, x0: np.ndarray,
-                       t: np.ndarray, command=None) -> np.ndarray:
-    """States of the ideal linear loop of ``controller`` from x0 (paper coordinates)."""
-    from .analysis.as_run import ideal_model
-
-    return ideal_model(params, controller).response(x0, t, command)
-
-
-def _checks_fig7(result: SimulationResult, params: Params, controller) -> list[Check]:
-    phi = result.get("phi_left")
-    theta = _theta_dev(result, params)
-    t = result.time
-    x0 = np.radians(FIG7_X0_DEG)
-    linear = _linear_prediction(params, controller, x0, t)
-    t_peak_lin = t[np.argmax(linear[:, 0])]
-    t_peak = t[np.argmax(phi)]
-    late = t > 1.5
-    # The paper's Fig. 7 shows an overshoot of phi; whether a controller overshoots is its
-    # linear model's to say, and where it does the peaks must coincide.
-    lin_over = linear[:, 0].max() > math.radians(1.0)
-    sim_over = phi.max() > math.radians(1.0)
-    return [
-        Check("no safety fault", _first(result, "fault_angle") is None and
-              _first(result, "fault_slip") is None, "supervisor stayed armed"),
-        Check("overshoot in phi as the linear model predicts (paper Fig. 7: it overshoots)",
-              lin_over == sim_over,
-              f"phi peaks at {math.degrees(phi.max()):+.1f} deg at {t_peak:.2f} s "
-              f"(linear model: {math.degrees(linear[:, 0].max()):+.1f} deg at {t_peak_lin:.2f} s)"),
-        Check("phi peak timing matches the linear model within 0.5 s",
-              not lin_over or abs(t_peak - t_peak_lin) < 0.5,
-              f"{t_peak:.2f} s vs {t_peak_lin:.2f} s" if lin_over
-              else "no overshoot in the linear model: nothing to time"),
-        Check("theta settles within 1 deg after 1.5 s", _max_abs(theta, late) < math.radians(1),
-              _too_short(_max_abs(theta, late),
-                         f"max |theta| after 1.5 s: {math.degrees(_max_abs(theta, late)):.2f} deg")),
-        Check("recovers: |phi(end)| < |phi0| / 2", abs(phi[-1]) < abs(x0[0]) / 2,
-              f"phi(end) = {math.degrees(phi[-1]):+.1f} deg"),
-    ]
-
-
-# ---------------------------------------------------------------------------- siso-step
-SISO_STEP_M = 0.2
-SISO_STEP_TIME = 1.0
-
-
-def _checks_siso(result: SimulationResult, params: Params, controller: DesignedController):
-    t = result.time
-    after = t >= SISO_STEP_TIME
-    if after.sum() < 2:
-        return [Check("the step is applied", False, "the run ends before the step; simulate longer")]
-    # Axle position relative to the start: p = r (phi + theta), as the paper's output.
-    p = result.get("x") - result.get("x")[0]
-    tl = t[t >= SISO_STEP_TIME] - SISO_STEP_TIME
-    states = _linear_prediction(params, controller, np.zeros(4), tl, [0.0, SISO_STEP_M, 0.0, 0.0])
-    predicted = params.robot.r * (states[:, 0] + states[:, 2])
-    undershoot = -np.min(p[after])
-    undershoot_lin = -np.min(predicted)
-    final = p[-1]
-    return [
-        Check("no safety fault", _first(result, "fault_angle") is None, "supervisor stayed armed"),
-        Check("non-minimum-phase undershoot before moving", undershoot > 0.002,
-              f"p dips to {-undershoot * 1e3:.1f} mm (linear model {-undershoot_lin * 1e3:.1f} mm)"),
-        Check("undershoot within a factor 2 of the linear model",
-              0.5 < undershoot / undershoot_lin < 2.0, f"ratio {undershoot / undershoot_lin:.2f}"),
-        Check("reaches the target within 10 %", abs(final - SISO_STEP_M) < 0.1 * SISO_STEP_M,
-              f"p(end) = {final * 1e3:.1f} mm for a {SISO_STEP_M * 1e3:.0f} mm step"),
-    ]
-
-
-# ---------------------------------------------------------------------------- push
-PUSH_FORCE_N = 4.0
-PUSH_TIME, PUSH_LENGTH = 1.0, 0.1
-
-
-def _push(t: float, _X_WB=None, _V_WB=None):
-    force = PUSH_FORCE_N if PUSH_TIME <= t < PUSH_TIME + PUSH_LENGTH else 0.0
-    return np.zeros(3), np.array([force, 0.0, 0.0]), np.array([0.0, 0.0, 0.12])
-
-
-def _checks_push(result: SimulationResult, params: Params, _c):
-    theta = _theta_dev(result, params)
-    t = result.time
-    during = (t > PUSH_TIME) & (t < PUSH_TIME + 1.0)
-    late = t > PUSH_TIME + 2.0
-    tilt, rest = _max_abs(theta, during), _max_abs(theta, late)
-    return [
-        Check("the push tilts the robot", tilt > math.radians(1.0),
-              _too_short(tilt, f"max |theta| {math.degrees(tilt):.1f} deg")),
-        Check("no safety fault", _first(result, "fault_angle") is None, "supervisor stayed armed"),
-        Check("back within 1.5 deg 2 s after the push", rest < math.radians(1.5),
-              _too_short(rest, f"max |theta| after {PUSH_TIME + 2:.0f} s: {math.degrees(rest):.2f} deg")),
-    ]
-
-
-# ---------------------------------------------------------------------------- fall
-SHOVE_FORCE_N, SHOVE_TIME, SHOVE_LENGTH = 15.0, 0.5, 0.2
-
-
-def _shove(t: float, _X_WB=None, _V_WB=None):
-    force = SHOVE_FORCE_N if SHOVE_TIME <= t < SHOVE_TIME + SHOVE_LENGTH else 0.0
-    return np.zeros(3), np.array([force, 0.0, 0.0]), np.array([0.0, 0.0, 0.15])
-
-
-def _checks_fall(result: SimulationResult, params: Params, _c):
-    t_trip = _first(result, "fault_angle")
-    theta = _theta_dev(result, params)
-    lo, hi = (math.radians(params.supervisor.theta_min_deg), math.radians(params.supervisor.theta_max_deg))
-    estimate = result.get("theta_hat")
-    crossed = np.flatnonzero((estimate <= lo) | (estimate >= hi))
-    t_cross = float(result.time[crossed[0]]) if crossed.size else None
-    return [
-        Check("the angle limiter trips", t_trip is not None,
-              f"trip at {t_trip:.3f} s" if t_trip is not None else "never tripped"),
-        Check("trips within 10 ms of the estimate leaving the range",
-              t_trip is not None and t_cross is not None and abs(t_trip - t_cross) <= 0.01,
-              f"estimate left ({params.supervisor.theta_min_deg:.0f}, "
-              f"{params.supervisor.theta_max_deg:.0f}) deg at {t_cross} s"),
-        Check("motors stay off after the trip", t_trip is not None and _motors_off_after(result, t_trip),
-              "all motor voltages are 0 after the trip"),
-        Check("the robot is down", abs(theta[-1]) > math.radians(60),
-              f"theta(end) = {math.degrees(theta[-1]):.0f} deg from upright"),
-    ]
-
-
-# ---------------------------------------------------------------------------- pickup
-PICKUP_GRAB, PICKUP_LIFTED, PICKUP_SETDOWN, PICKUP_RELEASE = 1.0, 1.5, 3.0, 3.5
-PICKUP_HEIGHT = 0.15
-
-
-class _Hand:
-    """A hand that grabs the body, lifts it, holds it, and puts it back down (impedance control)."""
-
-    def __init__(self, params: Params):
-        self._m = params.robot.m + 2 * params.robot.wheel_mass
-        self._g = params.robot.g
-        self._r = params.robot.r
-        self._com = np.array(params.robot.com_in_body)
-        tilt = params.robot.equilibrium_tilt
-        self._axis_up = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
-
-    def target_height(self, t: float) -> float:
-        if t < PICKUP_GRAB or t >= PICKUP_RELEASE:
-            return 0.0
-        if t < PICKUP_LIFTED:
-            return PICKUP_HEIGHT * (t - PICKUP_GRAB) / (PICKUP_LIFTED - PICKUP_GRAB)
-        if t < PICKUP_SETDOWN:
-            return PICKUP_HEIGHT
-        return PICKUP_HEIGHT * max(0.0, 1 - (t - PICKUP_SETDOWN) / (PICKUP_RELEASE - PICKUP_SETDOWN - 0.1))
-
-    def __call__(self, t: float, X_WB, V_WB):
-        if not PICKUP_GRAB <= t < PICKUP_RELEASE:
-            return np.zeros(3), np.zeros(3), self._com
-        p = X_WB.translation()
-        v = V_WB.translational()
-        w = V_WB.rotational()
-        z_target = self._r + self.target_height(t)
-        force = np.array([-20.0 * v[0], -20.0 * v[1],
-                          self._m * self._g + 400.0 * (z_target - p[2]) - 40.0 * v[2]])
-        # Hold the body axis at the equilibrium tilt (a rotational spring-damper).
-        axis = X_WB.rotation().matrix()[:, 2]
-        torque = 2.0 * np.cross(axis, self._axis_up) - 0.1 * w
-        return torque, force, np.zeros(3)
-
-
-def _checks_pickup(result: SimulationResult, params: Params, _c):
-    t_trip = _first(result, "fault_slip")
-    height = result.get("axle_height")
-    lifted = float(np.max(height) - params.robot.r)
-    lift_start = result.time[np.flatnonzero(height > params.robot.r + 0.005)]
-    t_lift = float(lift_start[0]) if lift_start.size else None
-    return [
-        Check("the robot is lifted", lifted > 0.1, f"axle raised by {lifted * 1e3:.0f} mm"),
-        Check("the slip monitor trips before set-down",
-              t_trip is not None and PICKUP_GRAB < t_trip < PICKUP_SETDOWN,
-              f"trip at {t_trip:.3f} s" if t_trip is not None else "never tripped"),
-        Check("detected within 0.2 s of leaving the ground",
-              t_trip is not None and t_lift is not None and t_trip - t_lift < 0.2,
-              f"left the ground at {t_lift} s"),
-        Check("motors stay off after the trip, through set-down (no auto re-arm)",
-              t_trip is not None and _motors_off_after(result, t_trip),
-              "all motor voltages are 0 after the trip"),
-    ]
-
-
-# ---------------------------------------------------------------------------- slippery
-SLIPPERY_MU, DRIVE_TIME, DRIVE_SPEED = 0.1, 1.0, 1.0
-
-
-def _true_slip_speed(result: SimulationResult, params: Params) -> np.ndarray:
-    """Axle speed minus the rolling speed r (phi_dot + theta_dot) (heading direction)."""
-    v = result.get("x_dot") * np.cos(result.get("yaw")) + result.get("y_dot") * np.sin(result.get("yaw"))
-    rolling = params.robot.r * (0.5 * (result.get("phi_dot_left") + result.get("phi_dot_right"))
-                                + result.get("theta_dot"))
-    return v - rolling
-
-
-def _checks_slippery(result: SimulationResult, params: Params, _c):
-    slip = np.abs(_true_slip_speed(result, params))
-    t_trip = _first(result, "fault_slip")
-    slipping = np.flatnonzero(slip > 0.1)
-    t_slip = float(result.time[slipping[0]]) if slipping.size else None
-    return [
-        Check("the wheels really slip", float(slip.max()) > 0.2,
-              f"max true slip speed {slip.max():.2f} m/s"),
-        Check("the slip monitor trips within 0.3 s of the slip",
-              t_trip is not None and t_slip is not None and t_trip - t_slip < 0.3,
-              f"slip above 0.1 m/s at {t_slip} s, trip at {t_trip} s"),
-        Check("motors stay off after the trip", t_trip is not None and _motors_off_after(result, t_trip),
-              "all motor voltages are 0 after the trip"),
-    ]
-
-
-# ---------------------------------------------------------------------------- uneven
-BUMPS = [(0.3, 0.002, 0.2), (0.8, 0.002, 0.2)]  # (x, height, length) [m]
-UNEVEN_SPEED = 0.3
-
-
-def _checks_uneven(result: SimulationResult, params: Params, controller: DesignedController):
-    theta = _theta_dev(result, params)
-    # Reference: the same drive on a flat floor.
-    reference = _simulate(SCENARIOS["uneven"], params, controller, float(result.time[-1]), None,
-                          bumps=[])
-    n = min(len(reference.time), len(result.time))
-    extra = float(np.abs(theta[:n] - _theta_dev(reference, params)[:n]).max())
-    travelled = float(result.get("x")[-1] - result.get("x")[0])
-    climbed = float(result.get("axle_height").max() - params.robot.r)
-    end = BUMPS[-1][0] + BUMPS[-1][2] / 2
-    return [
-        Check("drives over both bumps", travelled > end + 0.1 and climbed > 0.75 * BUMPS[0][1],
-              f"travelled {travelled:.2f} m, axle raised by up to {climbed * 1e3:.1f} mm"),
-        Check("no safety fault", all(_first(result, f) is None for f in ("fault_angle", "fault_slip")),
-              "supervisor stayed armed"),
-        Check("the bumps tilt it less than 3 deg beyond the flat-floor drive",
-              extra < math.radians(3),
-              f"max tilt difference {math.degrees(extra):.1f} deg "
-              f"(max |theta| {math.degrees(np.abs(theta).max()):.1f} deg)"),
-    ]
-
-
-# ---------------------------------------------------------------------------- low-battery
-def _configure_low_battery(p: Params) -> None:
-    # A 10 mAh battery at 5 % charge: discharges within the run (documented).
-    p.battery.capacity_ah = 0.01
-    p.battery.initial_soc = 0.05
-
-
-def _checks_low_battery(result: SimulationResult, params: Params, _c):
-    t_warn = _first(result, "battery_warning")
-    t_trip = _first(result, "fault_battery")
-    cells = result.signals["battery_cell_voltage"]
-    before = (result.time < t_trip - params.supervisor.battery_persistence) if t_trip is not None else None
-    return [
-        Check("warning before the cut-off", t_warn is not None and (t_trip is None or t_warn < t_trip),
-              f"warning at {t_warn} s, cut-off at {t_trip} s"),
-        Check("the cut-off trips", t_trip is not None, f"min cell {cells.min():.3f} V"),
-        Check("trips only after a cell stays below the cut-off",
-              t_trip is not None and bool(np.all(
-                  cells[before].min(axis=1) > params.battery.cutoff_cell_voltage - 0.05)),
-              f"persistence {params.supervisor.battery_persistence} s"),
-        Check("motors stay off after the cut-off", t_trip is not None and _motors_off_after(result, t_trip),
-              "all motor voltages are 0 after the trip"),
-    ]
-
-
-# ---------------------------------------------------------------------------- backlash
-#: The balancing motion itself stays below this frequency; a limit cycle lies above it [Hz].
-LIMIT_CYCLE_BAND_HZ = 5.0
-
-
-def limit_cycle(result: SimulationResult, t_from: float) -> tuple[float, float]:
-    """(RMS amplitude [rad/s], dominant frequency [Hz]) of the wheel-speed oscillation after
-    ``t_from``: the content above :data:`LIMIT_CYCLE_BAND_HZ`, so that the slow balancing
-    motion (a recovery, a drift) does not count as oscillation."""
-    keep = result.time >= t_from
-    if keep.sum() < 16:
-        return float("nan"), float("nan")
-    v = result.get("phi_dot_left")[keep]
-    v = v - np.mean(v)
-    dt = float(np.mean(np.diff(result.time)))
-    freqs = np.fft.rfftfreq(len(v), dt)
-    band = np.fft.rfft(v)
-    band[freqs < LIMIT_CYCLE_BAND_HZ] = 0.0
-    oscillation = np.fft.irfft(band, len(v))
-    spectrum = np.abs(np.fft.rfft(v * np.hanning(len(v))))
-    spectrum[freqs < LIMIT_CYCLE_BAND_HZ] = 0.0
-    return float(np.sqrt(np.mean(oscillation**2))), float(freqs[np.argmax(spectrum)])
-
-
-def _checks_backlash(result: SimulationResult, params: Params, controller: DesignedController):
-    # Reference: the same run without backlash.
-    ref_params = copy_params(params)
-    ref_params.motor.backlash_deg = 0.0
-    reference = _simulate(SCENARIOS["backlash"], ref_params, controller, result.time[-1], None)
-    amp, freq = limit_cycle(result, 2.0)
-    amp0, _ = limit_cycle(reference, 2.0)
-    return [
-        Check("no safety fault", _first(result, "fault_angle") is None, "supervisor stayed armed"),
-        Check("sustained oscillation of the wheel speed", amp > 0.2,
-              _too_short(amp, f"RMS {amp:.2f} rad/s at {freq:.1f} Hz")),
-        Check("caused by backlash: 5x the run without it", amp > 5 * amp0,
-              f"RMS {amp:.2f} vs {amp0:.3f} rad/s without backlash"),
-        Check("no runaway: stays within 0.3 m of its start",
-              float(np.abs(result.get("x") - result.get("x")[0]).max()) < 0.3,
-              f"max distance {float(np.abs(result.get('x') - result.get('x')[0]).max()):.2f} m"),
-    ]
-
-
-# ---------------------------------------------------------------------------- registry
-def _armed(p: Params) -> None:
-    p.supervisor.start_armed = True
-
-
-def _chain(*fns):
-    def configure(p: Params) -> None:
-        for fn in fns:
-            fn(p)
-    return configure
-
-
-def _no_backlash(p: Params) -> None:
-    p.motor.backlash_deg = 0.0
-
-
-def _backlash_1deg(p: Params) -> None:
-    p.motor.backlash_deg = max(p.motor.backlash_deg, 1.0)
-
-
-SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
-    Scenario("paper-fig7", "LQR 4-state recovers from x0 = (-55 deg, 0, 5 deg, 0) (paper Fig. 7)",
-             12.0, _chain(_armed, _no_backlash), Lqr(type="lqr4"),
-             lambda p: StationOptions(plant="rolling",
-                                      initial_theta=p.robot.equilibrium_tilt + math.radians(FIG7_X0_DEG[2]),
-                                      initial_phi=math.radians(FIG7_X0_DEG[0])),
-             _checks_fig7),
-    Scenario("siso-step", "P position loop (Kp = 0.58) on the 3-state LQR: 0.2 m step (Sec. 3.1)",
-             10.0, _armed, Lqr(type="lqr3_siso"),
-             lambda p: StationOptions(plant="rolling"), _checks_siso,
-             commands=[(0.0, [0, 0, 0, 0]), (SISO_STEP_TIME, [0, SISO_STEP_M, 0, 0])]),
-    Scenario("push", "a 4 N push for 0.1 s at 12 cm while balancing (LQR 4-state)",
-             5.0, _armed, Lqr(type="lqr4"),
-             lambda p: StationOptions(plant="rolling", disturbance=_push), _checks_push),
-    Scenario("fall", "a 15 N shove topples the robot: the angle limiter trips, motors stay off",
-             2.5, _armed, Lqr(type="lqr4"),
-             lambda p: StationOptions(plant="contact", disturbance=_shove), _checks_fall),
-    Scenario("pickup", "lifted by a hand while balancing: the slip monitor trips (contact model)",
-             5.0, _armed, Lqr(type="lqr4"),
-             lambda p: StationOptions(plant="contact", disturbance=_Hand(p)), _checks_pickup),
-    Scenario("slippery", "a 1 m/s drive command on a slippery floor (mu 0.1): the slip monitor trips",
-             3.0, _armed, Lqr(type="lqr4"),
-             lambda p: StationOptions(plant="contact", friction=SLIPPERY_MU), _checks_slippery,
-             commands=[(0.0, [0, 0, 0, 0]), (DRIVE_TIME, [0, 0, DRIVE_SPEED, 0])]),
-    Scenario("uneven", "driving at 0.3 m/s over two 2 mm bumps (contact model)",
-             5.5, _armed, Lqr(type="lqr4"),
-             lambda p: StationOptions(plant="contact", bumps=list(BUMPS)), _checks_uneven,
-             commands=[(0.0, [0, 0, 0, 0]), (0.5, [0, 0, UNEVEN_SPEED, 0])]),
-    Scenario("low-battery", "a nearly empty battery: warning, then cut-off",
-             8.0, _chain(_armed, _configure_low_battery), Lqr(type="lqr4"),
-             lambda p: StationOptions(plant="rolling"), _checks_low_battery),
-    Scenario("backlash", "1 deg gearbox backlash while balancing: a limit cycle",
-             6.0, _chain(_armed, _backlash_1deg), Lqr(type="lqr4"),
-             lambda p: StationOptions(plant="rolling"), _checks_backlash),
-]}
-
-
-def get_scenario(name: str) -> Scenario:
-    """The scenario called ``name``; ValueError listing the valid names otherwise."""
-    try:
-        return SCENARIOS[name]
-    except KeyError:
-        raise ValueError(f"scenario: unknown {name!r}; choose one of {', '.join(SCENARIOS)}") from None
-
-
-def _simulate(scenario: Scenario, params: Params, controller: DesignedController, duration: float,
-              meshcat, firmware_params: Params | None = None,
-              **station_changes) -> SimulationResult:
+def _simulate(scenario: Scenario, params: Params, controller, duration: float, meshcat,
+              firmware_params: typing.Optional[Params] = None, **station_changes):
     """Simulate ``scenario``; ``station_changes`` override its station options (references)."""
+    from .closed_loop import build_closed_loop, simulate
+
     options = dc.replace(scenario.station(params), meshcat=meshcat, **station_changes)
     # Fused where it can be (the same numbers as the modular diagrams, several times faster).
-    loop = build_closed_loop(params, controller, options, scenario.commands, fused=True,
-                             firmware_params=firmware_params)
+    loop = build_closed_loop(params, controller, options, scenario.command_schedule(),
+                             fused=True, firmware_params=firmware_params,
+                             sensor_faults=scenario.sensor_faults)
     return simulate(loop, duration, meshcat=meshcat)
 
 
-def run_scenario(name: str, params: Params | None = None, controller=None,
-                 duration: float | None = None, meshcat=None,
-                 firmware_params: Params | None = None) -> ScenarioRun:
+def run_scenario(name: typing.Union[str, Path, Scenario], params: typing.Optional[Params] = None,
+                 controller=None, duration: typing.Optional[float] = None, meshcat=None,
+                 firmware_params: typing.Optional[Params] = None) -> ScenarioRun:
     """Run a scenario and judge it.
 
     Parameters
     ----------
-    name : str
-        A key of :data:`SCENARIOS`.
+    name : str, Path or Scenario
+        A built-in name (:data:`SCENARIOS`), a scenario file or a loaded scenario.
     params : Params, optional
-        Base parameters (the scenario adjusts a copy).
+        Base parameters (the scenario changes a copy).
     controller : controller configuration, DesignedController or python-control system, optional
-        Replaces the scenario's controller (any type; the checks that compare
+        Replaces the scenario's controller (any type; the criteria that compare
         with a linear model use this controller's ideal loop).
     duration : float, optional
         Simulated time [s] (default: the scenario's).
@@ -550,19 +461,18 @@ def run_scenario(name: str, params: Params | None = None, controller=None,
         Record the run for an HTML export.
     firmware_params : Params, optional
         The robot the firmware (and a controller configuration) was built for, when it runs
-        on another robot ``params`` (Monte Carlo); the scenario adjusts a copy of both.
+        on another robot ``params`` (Monte Carlo); the scenario changes a copy of both.
     """
-    scenario = get_scenario(name)
-    params = copy_params(params or Params())
-    scenario.configure(params)
-    params.validate()
-    if firmware_params is not None:
-        firmware_params = copy_params(firmware_params)
-        scenario.configure(firmware_params)
-        firmware_params.validate()
     from .controllers import design_controller
 
-    designed = design_controller(controller or scenario.controller, firmware_params or params)
+    scenario = get_scenario(name)
+    params = scenario.configured(params or Params())
+    if firmware_params is not None:
+        firmware_params = scenario.configured(firmware_params)
+    designed = design_controller(controller or scenario.default_controller(),
+                                 firmware_params or params)
     result = _simulate(scenario, params, designed, duration or scenario.duration, meshcat,
                        firmware_params)
-    return ScenarioRun(scenario, result, scenario.checks(result, params, designed), params, designed)
+    run = ScenarioRun(scenario, result, [], params, designed, firmware_params)
+    run.checks = scenario.evaluate(run)
+    return run

@@ -24,7 +24,7 @@ their uncertainty, and the requirements::
       stable_over_box_model: both    # the firmware on sampled plants of the box (as_run)
       min_stability_probability: 0.99
       min_certified_tilt_deg: 10     # region of attraction (SOS), confirmed by simulation
-      scenarios: [paper-fig7]
+      scenarios: [paper-fig7, my_scenario.yaml]   # built-in names or scenario files
       scenario_success_probability: {scenario: push, min: 0.99, samples: 400, seed: 0}
     roa: {saturation: true, samples: 100, rays: 8, seed: 0}
 
@@ -46,6 +46,8 @@ Every requirement becomes one :class:`Requirement` check; the report lists the
 value, the limit and the verdict, in Markdown, HTML (with figures), JSON
 and JUnit XML. Exit codes of the CLI: 0 all pass, 1 any fails, 2 bad input.
 
+``scenarios`` and ``scenario_success_probability.scenario`` name built-in scenarios or
+scenario files (``*.yaml``, relative to the spec's folder; :mod:`edubal_drake.scenarios`).
 ``scenario_success_probability`` runs the full nonlinear firmware loop of a
 scenario on ``samples`` robots drawn from the uncertainty box (its physical
 keys, robot.m/l/r/g; :mod:`~edubal_drake.analysis.scenario_monte_carlo`),
@@ -79,7 +81,7 @@ import numpy as np
 import yaml
 
 from .jsonout import strict_json
-from .params import Params, ParamsError
+from .params import Params, ParamsError, check_name
 
 __all__ = ["Spec", "load_spec", "spec_params", "spec_uncertainty", "run_verification",
            "VerificationResult", "Requirement", "DEFAULT_SPEC"]
@@ -293,7 +295,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ParamsError(f"{source}: {first}") from None
     spec.params = params_data
-    spec.name = _check_name(spec.name, source)
+    spec.name = check_name(spec.name, source)
     # Not a dataclass field (the typed loader would accept it as a YAML key): the mapping
     # forms of the margin requirements, read by margin_requirements().
     spec.margin_mappings = mappings
@@ -316,12 +318,13 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         # or analysed is bad input, reported before any work.
         spec.designed = _design(spec.controller, params)
         spec_uncertainty(spec)
-        from .scenarios import SCENARIOS
-
-        for name in spec.requirements.scenarios:
-            if name not in SCENARIOS:
-                raise ParamsError(f"requirements.scenarios: unknown {name!r}; "
-                                  f"choose from {', '.join(SCENARIOS)}")
+        if len(spec.requirements.scenarios) > 20:
+            raise ParamsError("requirements.scenarios: at most 20")
+        # Not dataclass fields (the typed loader would accept them as YAML keys): the scenarios
+        # loaded (built-in names or files beside the spec), checked against the robot.
+        spec.loaded_scenarios = [_spec_scenario(name, base_dir, params,
+                                                f"requirements.scenarios[{i}]")
+                                 for i, name in enumerate(spec.requirements.scenarios)]
         if not -1.0 <= spec.requirements.disk_skew <= 1.0:
             raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
         if not 1 <= spec.monte_carlo.samples <= 10_000_000:
@@ -335,14 +338,15 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
                           ("roa.seed", getattr(spec.roa, "seed", 0))):
             if not 0 <= seed <= 2**63 - 1:
                 raise ParamsError(f"{key}: got {seed}; use 0 .. 2^63 - 1")
-        if len(spec.requirements.scenarios) > 20:
-            raise ParamsError("requirements.scenarios: at most 20")
         _check_requirement_numbers(spec)
         if spec.requirements.min_stability_probability is not None and not spec.uncertainty:
             raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")
         if spec.requirements.stable_over_box and not spec.uncertainty:
             raise ParamsError("requirements.stable_over_box: needs an uncertainty list")
         _check_scenario_probability(spec)
+        sp = spec.requirements.scenario_success_probability
+        spec.probability_scenario = None if sp is None else _spec_scenario(
+            sp.scenario, base_dir, params, "requirements.scenario_success_probability.scenario")
         if spec.requirements.stable_over_box_model not in (*MODELS, "both"):
             raise ParamsError(f"requirements.stable_over_box_model: got "
                               f"{spec.requirements.stable_over_box_model!r}, use as_run, ideal or both")
@@ -378,19 +382,27 @@ def _check_requirement_numbers(spec: Spec) -> None:
         raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
 
 
+def _spec_scenario(name: str, base_dir: Path, params: Params, key: str):
+    """The scenario a spec names: a built-in name or a scenario file (relative to the spec's
+    folder), checked against the spec's robot; ParamsError naming ``key``."""
+    from .scenarios import get_scenario
+
+    try:
+        scenario = get_scenario(name, base_dir)
+        scenario.configured(params)
+        return scenario
+    except ParamsError as err:
+        raise ParamsError(f"{key}: {err}") from None
+
+
 def _check_scenario_probability(spec: Spec) -> None:
     """Ranges of ``requirements.scenario_success_probability`` (ParamsError naming the key)."""
     import math
-
-    from .scenarios import SCENARIOS
 
     sp = spec.requirements.scenario_success_probability
     if sp is None:
         return
     key = "requirements.scenario_success_probability"
-    if sp.scenario not in SCENARIOS:
-        raise ParamsError(f"{key}.scenario: unknown {sp.scenario!r}; choose from "
-                          f"{', '.join(SCENARIOS)}")
     if not (math.isfinite(sp.min) and 0.0 <= sp.min <= 1.0):
         raise ParamsError(f"{key}.min: got {sp.min}; use a probability in [0, 1]")
     if not 1 <= sp.samples <= 100_000:
@@ -412,16 +424,6 @@ def _design(controller, params: Params):
         raise ParamsError(f"controller: cannot linearize the law ({err.__class__.__name__}: "
                           f"{str(err).splitlines()[0] if str(err) else ''})") from None
     return designed
-
-
-def _check_name(name: str, source: str) -> str:
-    """A spec name is a file stem: letters, digits, '-', '_' and '.', never a path."""
-    import re
-
-    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", str(name)) or ".." in str(name):
-        raise ParamsError(f"{source}: name: got {name!r}; use 1-64 letters, digits, '-', '_' or '.' "
-                          "(it names the report files)")
-    return str(name)
 
 
 def spec_params(spec: Spec) -> Params:
@@ -705,15 +707,16 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
             roa_check = _roa_requirement(spec, params, designed, checks, data)
 
     if req.scenarios:
-        from .scenarios import run_scenario
+        from .scenarios import get_scenario, run_scenario
 
-        for name in req.scenarios:
+        loaded = getattr(spec, "loaded_scenarios", None)  # set by load_spec
+        for scenario in loaded or [get_scenario(name) for name in req.scenarios]:
             start = time.perf_counter()
-            with step(f"verify: scenario {name}"):
-                run = run_scenario(name, params, designed)
+            with step(f"verify: scenario {scenario.name}"):
+                run = run_scenario(scenario, params, designed)
             failed = [c for c in run.checks if not c.passed]
             checks.append(Requirement(
-                f"scenario {name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
+                f"scenario {scenario.name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
                 "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
                 time.perf_counter() - start))
 
@@ -737,12 +740,13 @@ def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "
     sp = spec.requirements.scenario_success_probability
     start = time.perf_counter()
     uncertain = spec_uncertainty(spec)
+    scenario = getattr(spec, "probability_scenario", None) or sp.scenario  # set by load_spec
     if executor is None and sp.samples > 4:
         with process_pool() as pool:
-            mc = scenario_monte_carlo(params, spec.controller, sp.scenario, uncertain, sp.samples,
+            mc = scenario_monte_carlo(params, spec.controller, scenario, uncertain, sp.samples,
                                       sp.seed, executor=pool, duration=sp.duration)
     else:
-        mc = scenario_monte_carlo(params, spec.controller, sp.scenario, uncertain, sp.samples,
+        mc = scenario_monte_carlo(params, spec.controller, scenario, uncertain, sp.samples,
                                   sp.seed, executor=executor, duration=sp.duration)
     lo, hi = mc.interval()
     data["scenario_monte_carlo"] = mc.to_dict()
@@ -750,7 +754,7 @@ def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "
     ignored = f"; not varied (not in the full loop): {', '.join(mc.ignored_keys)}" \
         if mc.ignored_keys else ""
     return Requirement(
-        f"success probability of scenario {sp.scenario} (full loop, Monte Carlo) [as-run firmware]",
+        f"success probability of scenario {mc.scenario} (full loop, Monte Carlo) [as-run firmware]",
         f"{mc.success_probability:.4f} (95 % Wilson [{lo:.4f}, {hi:.4f}])",
         f">= {sp.min:g} (interval's lower end)", lo >= sp.min,
         f"nonlinear simulations of the firmware as built for the nominal robot on {mc.n} robots "

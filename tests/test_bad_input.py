@@ -50,6 +50,14 @@ FILES = {
     "s_seed.yaml": SPEC.format(name="s", extra="monte_carlo: {seed: -1}"),
     "s_bigint.yaml": SPEC.format(name="s", extra="monte_carlo: {samples: " + "9" * 400 + "}"),
     "s_pi.yaml": SPEC.format(name="s", extra="params: {pi_design: {natural_frequency_max: 5}}"),
+    # scenario files (the whole vocabulary's kinds of mistake: tests/test_scenario_files.py)
+    "sc_force.yaml": "criteria: [no_trip: {}]\ndisturbances:\n  - push: {force: [1.0e+9, 0, 0]}\n",
+    "sc_crit.yaml": "criteria: [fly: {}]\n",
+    "sc_cell.yaml": "criteria: [no_trip: {}]\nsensor_faults:\n  - {sensor: battery, channel: '3'}\n",
+    "sc_param.yaml": "criteria: [no_trip: {}]\nparams: {robot.m: -1}\n",
+    "s_sc.yaml": SPEC.format(name="s", extra="requirements: {scenarios: [sc_crit.yaml]}"),
+    "p_cells2.yaml": "battery: {cells: 2}\n",
+    "sc_ok.csv": "criteria: [no_trip: {}]\n",  # a valid scenario file, by a path
 }
 
 CASES = [
@@ -73,6 +81,15 @@ CASES = [
     (("simulate", "--scenario", "push", "--params", "p_seed.yaml"), "sensors.noise_seed"),
     (("simulate", "--scenario", "push", "--params", "p_rate.yaml"), "sensors.imu_rate_hz"),
     (("simulate", "--scenario", "push", "--controller", "c_rate.yaml"), "controller.rate_hz"),
+    (("simulate", "--scenario", "sc_force.yaml"), "disturbances[0].push.force"),
+    (("simulate", "--scenario", "sc_crit.yaml"), "criteria[0].fly"),
+    (("simulate", "--scenario", "sc_param.yaml"), "robot.m"),
+    (("simulate", "--scenario", "sc_cell.yaml", "--params", "p_cells2.yaml"),
+     "sensor_faults[0].channel"),
+    (("simulate", "--scenario", "no_such.yaml"), "no_such.yaml"),
+    (("simulate", "--scenario", "./sc_ok.csv", "--csv", "sc_ok.csv"), "--csv"),
+    (("montecarlo", "--scenario", "sc_crit.yaml"), "criteria[0].fly"),
+    (("verify", "s_sc.yaml"), "requirements.scenarios[0]"),
     # verify: specs
     (("verify", "s_prob.yaml"), "min_stability_probability: got 2"),
     (("verify", "s_pnan.yaml"), "min_stability_probability: got nan"),

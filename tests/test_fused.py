@@ -61,7 +61,8 @@ def _scenario_case(name: str, duration: float):
     scenario = get_scenario(name)
     params = copy_params(Params())
     scenario.configure(params)
-    return _quiet(params), scenario.controller, scenario.station(params), scenario.commands, duration
+    return (_quiet(params), scenario.default_controller(), scenario.station(params),
+            scenario.command_schedule(), duration)
 
 
 @pytest.mark.parametrize("name", ["paper-fig7", "siso-step", "push", "low-battery", "backlash"])

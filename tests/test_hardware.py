@@ -40,6 +40,26 @@ BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {second
         "    for _ in range(100000): pass\n")
 
 
+# Samples the CPUs' steal time (/proc/stat: time the hypervisor ran something else while a
+# virtual CPU wanted to run) every 5 ms until stdin closes; prints the total and the most stolen
+# in any 0.1 s, in ms. A stall no process on this machine caused shows up here.
+STEAL_SAMPLER = ("import sys, threading, time\n"
+                 "def steal():\n"
+                 "    return int(open('/proc/stat').readline().split()[8]) * 10.0\n"
+                 "done = threading.Event()\n"
+                 "threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()\n"
+                 "samples = [(time.monotonic(), steal())]\n"
+                 "while not done.wait(0.005):\n"
+                 "    samples.append((time.monotonic(), steal()))\n"
+                 "samples.append((time.monotonic(), steal()))\n"
+                 "worst, j = 0.0, 0\n"
+                 "for t, s in samples:\n"
+                 "    while samples[j][0] < t - 0.1:\n"
+                 "        j += 1\n"
+                 "    worst = max(worst, s - samples[j][1])\n"
+                 "print(samples[-1][1] - samples[0][1], worst)\n")
+
+
 def _cpu_times() -> tuple[int, int]:
     """(idle, total) jiffies of all CPUs since boot (/proc/stat)."""
     values = [int(v) for v in open("/proc/stat").readline().split()[1:]]
@@ -52,12 +72,19 @@ def busy_machine():
     Afterwards the proof that the machine was busy: its CPUs were idle less than 10 % of the
     time, and each load process got at least a quarter of a core."""
     idle0, total0 = _cpu_times()
+    steal = subprocess.Popen([sys.executable, "-c", STEAL_SAMPLER], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)
     procs = [subprocess.Popen([sys.executable, "-c", BURN.format(seconds=240)])
              for _ in range(os.cpu_count() or 2)]
     start = time.monotonic()
     try:
         yield procs
         wall = time.monotonic() - start
+        total, worst = steal.communicate("", timeout=30)[0].split()
+        # shown with a failure (captured output of the teardown)
+        print(f"hypervisor steal during the test: {float(total):.0f} ms in {wall:.1f} s, at "
+              f"most {float(worst):.0f} ms in 0.1 s (a stall longer than the link's 50 ms "
+              "watchdog that no process here caused shows up here)")
         idle1, total1 = _cpu_times()
         assert (idle1 - idle0) < 0.1 * (total1 - total0), "the machine was not kept busy"
         ticks = os.sysconf("SC_CLK_TCK")
@@ -66,7 +93,7 @@ def busy_machine():
             cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime + stime
             assert cpu > 0.25 * wall, f"a load process used {cpu:.1f} s of {wall:.1f} s"
     finally:
-        for proc in procs:
+        for proc in [*procs, steal]:
             proc.kill()
             proc.wait()
 

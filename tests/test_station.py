@@ -153,7 +153,8 @@ def test_trajectories_converge_in_the_plant_time_step(scenario):
         p = copy_params(Params())
         sc.configure(p)
         p.validate()
-        runs[h] = _simulate(dc.replace(sc, duration=4.0), p, sc.controller, 4.0, None, time_step=h)
+        runs[h] = _simulate(dc.replace(sc, duration=4.0), p, sc.default_controller(), 4.0, None,
+                           time_step=h)
     for signal in ("theta", "phi_left", "x"):
         coarse, fine = runs[1e-3].get(signal), runs[0.25e-3].get(signal)
         spread = np.sqrt(np.mean((fine - fine.mean()) ** 2))

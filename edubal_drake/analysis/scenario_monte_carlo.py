@@ -130,8 +130,7 @@ def _run(job) -> tuple[bool, tuple, float]:
     from ..scenarios import get_scenario, run_scenario
 
     scenario, params, controller, overrides, noise_seed, duration = job
-    nominal = copy_params(params)
-    get_scenario(scenario).configure(nominal)  # designed as run_scenario would
+    nominal = get_scenario(scenario).configured(params)  # designed as run_scenario would
     designed = _designed(controller, nominal)  # a design failure is the caller's error
     try:
         robot = copy_params(params, overrides)
@@ -145,7 +144,7 @@ def _run(job) -> tuple[bool, tuple, float]:
     return run.passed, tuple(c.name for c in run.checks if not c.passed), tilt
 
 
-def scenario_monte_carlo(params: Params, controller, scenario: str, uncertain: list[Uncertain],
+def scenario_monte_carlo(params: Params, controller, scenario, uncertain: list[Uncertain],
                          n: int = 400, seed: int = 0, executor=None,
                          duration: float | None = None) -> ScenarioMonteCarloResult:
     """Run ``scenario`` on ``n`` robots sampled from ``uncertain`` (see the module docstring).
@@ -157,8 +156,9 @@ def scenario_monte_carlo(params: Params, controller, scenario: str, uncertain: l
     controller : controller configuration or DesignedController
         A configuration is designed in each worker process (picklable); a designed controller
         runs in this process only (``executor`` must then be None).
-    scenario : str
-        A scenario name (:data:`edubal_drake.scenarios.SCENARIOS`).
+    scenario : str, Path or Scenario
+        A built-in scenario's name (:data:`edubal_drake.scenarios.SCENARIOS`), a scenario file
+        or a loaded :class:`~edubal_drake.scenarios.Scenario` (shipped to the workers whole).
     uncertain : list of Uncertain
         The box; keys outside :data:`FULL_LOOP_KEYS` are reported in ``ignored_keys``.
     n, seed : int
@@ -172,7 +172,8 @@ def scenario_monte_carlo(params: Params, controller, scenario: str, uncertain: l
     from ..progress import bar
     from ..scenarios import get_scenario
 
-    get_scenario(scenario)  # a bad name fails before any run
+    scenario = get_scenario(scenario)  # a bad name or file fails before any run
+    scenario.configured(params)
     if not 1 <= n <= 100_000:
         raise ValueError(f"samples: {n} runs; use 1 .. 100000")
     if executor is not None and isinstance(controller, DesignedController):
@@ -183,13 +184,13 @@ def scenario_monte_carlo(params: Params, controller, scenario: str, uncertain: l
     jobs = [(scenario, params, controller, {k: float(v[i]) for k, v in values.items()},
              int(noise[i]), duration) for i in range(n)]
     if executor is None:
-        outcomes = [_run(job) for job in bar(jobs, desc=f"Monte Carlo ({scenario})", unit="run")]
+        outcomes = [_run(job) for job in bar(jobs, desc=f"Monte Carlo ({scenario.name})", unit="run")]
     else:
         chunk = {"chunksize": max(1, n // 64)} if _takes_chunksize(executor) else {}
         outcomes = list(bar(executor.map(_run, jobs, **chunk), total=n,
-                            desc=f"Monte Carlo ({scenario})", unit="run"))
+                            desc=f"Monte Carlo ({scenario.name})", unit="run"))
     passed = np.array([ok for ok, _, _ in outcomes], dtype=bool)
-    return ScenarioMonteCarloResult(scenario, n, seed, values, passed,
+    return ScenarioMonteCarloResult(scenario.name, n, seed, values, passed,
                                     [names for _, names, _ in outcomes], ignored,
                                     np.array([tilt for _, _, tilt in outcomes]))
 
