@@ -83,11 +83,14 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 
 def _paper_markdown(result, params_path: str | None) -> str:
+    from .shipped import docs_path
+
     src = params_path or "the paper's parameters (defaults)"
     return (
         "# EduBal: the paper reproduced by Drake\n\n"
         f"Parameters: {src}. Every computed value comes from the Drake model built from "
-        "`urdf/edubal.urdf`; verdicts are explained in `docs/modeling.md`.\n\n"
+        "`urdf/edubal.urdf`; verdicts are explained in `docs/modeling.md` (installed: "
+        f"`{docs_path('modeling.md')}`).\n\n"
         + result.to_markdown() + "\n"
     )
 
@@ -223,6 +226,30 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"wrote {args.video}")
     print("PASS" if run.passed else "FAIL")
     return EXIT_OK if run.passed else EXIT_FAILED
+
+
+def _cmd_examples(args: argparse.Namespace) -> int:
+    from .shipped import copy_examples, docs_path, example_files
+
+    target = Path(args.dir)
+    if target.exists() and not target.is_dir():
+        raise InputError(f"DIR: {target} is not a folder; give a folder to copy the examples to")
+    for rel in example_files():
+        path = target / rel
+        if path.exists() or path.is_symlink():
+            raise InputError(f"DIR: {path} exists; choose a new or empty folder (nothing is "
+                             "overwritten)")
+    try:
+        written = copy_examples(target)
+    except OSError as err:
+        raise InputError(f"DIR: cannot write to {target} ({err.strerror or err})") from None
+    folders = sorted({str(p.relative_to(target).parent) for p in written})
+    print(f"wrote {len(written)} files to {target}: {', '.join(folders)}")
+    print(f"  try: edubal verify {target / 'specs' / 'pid.yaml'} --out {target / 'out'}")
+    print(f"       edubal simulate --scenario {target / 'scenarios' / 'drive_push.yaml'}")
+    print(f"  documentation: {docs_path()} (guides: {docs_path('controllers.md')}, "
+          f"{docs_path('scenarios.md')}, {docs_path('verification.md')})")
+    return EXIT_OK
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
@@ -681,8 +708,12 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``edubal``."""
+    from .shipped import docs_path
+
     parser = _Parser(
-        prog="edubal", description="Model, analyse and verify the EduBal balancing robot in Drake.")
+        prog="edubal", description="Model, analyse and verify the EduBal balancing robot in Drake.",
+        epilog=f"Documentation (installed with the package): {docs_path()}. Examples to start "
+               "from: edubal examples DIR.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("paper", help="reproduce the paper's Sections 2-3 and compare with it")
@@ -717,6 +748,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video-speed", type=float, default=1.0, metavar="X",
                    help="simulated seconds per video second (default 1)")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("examples", help="copy the example specs, controllers and scenarios "
+                       "to a folder, to start from")
+    p.add_argument("dir", metavar="DIR", help="a new or empty folder (nothing is overwritten)")
+    p.set_defaults(func=_cmd_examples)
 
     p = sub.add_parser("verify", help="check a controller against its requirements (CI)")
     p.add_argument("spec", nargs="?", metavar="SPEC",

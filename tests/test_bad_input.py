@@ -104,6 +104,10 @@ CASES = [
     (("verify", "s_scen.yaml"), "min"),
     (("verify", "--json", "result.txt"), "--json"),
     (("verify", "missing.yaml"), "missing.yaml"),
+    # examples: a folder, never overwriting
+    (("examples",), "DIR"),
+    (("examples", "p_range.yaml"), "not a folder"),
+    (("examples", "/proc/edubal"), "cannot write"),
     # montecarlo: bounds on the work
     (("montecarlo", "--scenario", "push", "--samples", "0"), "--samples"),
     (("montecarlo", "--scenario", "push", "--samples", "1e12"), "--samples"),

@@ -119,3 +119,20 @@ def test_study_scripts_bad_input_exit_2(tmp_path, script):
                             timeout=120)
     assert result.returncode == 2
     assert result.stderr.strip() == f"{script}: error: {bad}: robot.m: got -1.0, must be in [0.01, 100] kg"
+
+
+def test_examples_copies_every_shipped_example_and_never_overwrites(tmp_path):
+    from edubal_drake.shipped import example_files
+    from edubal_drake.verify import load_spec
+
+    first = run_cli("examples", "ex", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    for rel, src in example_files().items():
+        assert (tmp_path / "ex" / rel).read_bytes() == src.read_bytes(), rel
+    # the copies work where they are: a spec whose controller is a file beside it
+    spec = load_spec(tmp_path / "ex" / "specs" / "python_filtered_rate.yaml")
+    assert spec.controller.type == "python"
+    (tmp_path / "ex" / "specs" / "pid.yaml").write_text("mine\n")
+    again = run_cli("examples", "ex", cwd=tmp_path)
+    assert again.returncode == 2 and "exists" in again.stderr
+    assert (tmp_path / "ex" / "specs" / "pid.yaml").read_text() == "mine\n"

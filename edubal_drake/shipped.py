@@ -1,0 +1,54 @@
+"""Files shipped with the package: the documentation, the examples, the built-in scenarios.
+
+They are package data (``edubal_drake.docs``, ``edubal_drake.examples``,
+``edubal_drake/data/scenarios``), so an installed package finds them wherever it lives, and
+``edubal examples DIR`` copies the examples out for a course to edit.
+"""
+
+from __future__ import annotations
+
+import shutil
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["docs_path", "examples_path", "example_files", "copy_examples"]
+
+
+def docs_path(name: str = "") -> Path:
+    """The installed documentation folder, or the page ``name`` in it (``"scenarios.md"``)."""
+    return Path(str(resources.files("edubal_drake.docs"))) / name
+
+
+def examples_path() -> Path:
+    """The installed examples folder (``specs/``, ``controllers/``, ``scenarios/``)."""
+    return Path(str(resources.files("edubal_drake.examples")))
+
+
+def example_files() -> dict[str, Path]:
+    """What ``edubal examples`` copies: relative target path -> installed file. The examples'
+    specs, controllers and scenarios, and the built-in scenarios under ``scenarios/built_in``."""
+    from .scenarios import SCENARIO_DIR
+
+    root = examples_path()
+    files = {str(p.relative_to(root)): p for folder in ("specs", "controllers", "scenarios")
+             for p in sorted((root / folder).glob("*"))
+             if p.is_file() and p.suffix in (".yaml", ".py")}
+    files.update({f"scenarios/built_in/{p.name}": p for p in sorted(SCENARIO_DIR.glob("*.yaml"))})
+    return files
+
+
+def copy_examples(target: str | Path) -> list[Path]:
+    """Copy :func:`example_files` into ``target`` (created if missing); returns the written
+    paths. FileExistsError naming the first file that is already there, before copying any."""
+    target = Path(target)
+    files = {target / rel: src for rel, src in example_files().items()}
+    for path in files:
+        if path.exists() or path.is_symlink():
+            raise FileExistsError(str(path))
+    written = []
+    for path, src in files.items():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(src, "rb") as f_in, open(path, "xb") as f_out:
+            shutil.copyfileobj(f_in, f_out)
+        written.append(path)
+    return written
