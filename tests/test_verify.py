@@ -254,13 +254,13 @@ def test_every_example_spec_loads_and_broken_ones_have_a_twin():
 
 def test_every_point_of_both_models_can_be_required():
     """A requirement at any point of either model is checked there (none is missing)."""
-    from edubal_drake.verify import _POINTS, load_spec, run_verification
+    from edubal_drake.verify import POINTS, load_spec, run_verification
 
-    points = sorted({p for model in _POINTS.values() for p in model})
+    points = sorted({p for model in POINTS.values() for p in model})
     at = ", ".join(f"'{p.replace(' ', '_') if not p.startswith('sensor') else p.replace(' ', ':')}'"
                    for p in points)
     spec = load_spec(text=f"name: all-points\ncontroller: {{type: lqr4, delay_samples: 1}}\n"
                           f"requirements: {{phase_margin_deg: {{min: 1, at: [{at}], model: both}}}}\n")
     result = run_verification(spec)
     names = [r.name for r in result.requirements if r.name.startswith("phase margin")]
-    assert len(names) == sum(len(v) for v in _POINTS.values())
+    assert len(names) == sum(len(v) for v in POINTS.values())

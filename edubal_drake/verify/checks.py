@@ -1,0 +1,282 @@
+"""The checks of ``edubal verify``: every requirement of a spec evaluated on the models it
+names (ideal and as-run margins at every loop-breaking point, robustness over the box, the
+region of attraction, scenarios and their success probability).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from ..params import Params
+from .report import _MODEL_TEXT, Requirement, VerificationResult, _figures, _fmt
+from .spec import (
+    MARGIN_KEYS,
+    MODELS,
+    Spec,
+    _design,
+    margin_requirements,
+    spec_params,
+    spec_uncertainty,
+)
+
+__all__ = ["run_verification"]
+
+
+def run_verification(spec: Spec, out: Path | None = None, executor=None) -> VerificationResult:
+    """Evaluate every requirement of ``spec``; with ``out``, write figures there.
+
+    ``executor`` (any ``concurrent.futures.Executor``, e.g. a Dask client's)
+    runs the Monte Carlo chunks.
+    """
+    from ..analysis.as_run import as_run_model, ideal_model
+    from ..analysis.margins import analyse_as_run_margins, analyse_model_margins
+    from ..analysis.robustness import monte_carlo, worst_case
+    params = spec_params(spec)
+    req = spec.requirements
+    designed = getattr(spec, "designed", None) or _design(spec.controller, params)
+    law = designed.linear_law()
+    checks: list[Requirement] = []
+    data: dict = {"controller": _controller_data(designed)}
+
+    from ..progress import step
+
+    start = time.perf_counter()
+    with step("verify: margins of both models"):
+        as_run = as_run_model(params, designed)
+        ideal = ideal_model(params, designed)
+        reports = {
+            "ideal": analyse_model_margins(ideal, req.disk_skew, ideal.points, "ideal",
+                                           designed.period, designed.delay_samples),
+            "as_run": analyse_as_run_margins(as_run, designed, skew=req.disk_skew),
+        }
+    t_margins = time.perf_counter() - start
+    data["margins"] = {name: report.to_dict() for name, report in reports.items()}
+    stable = {}
+    for name in ("as_run", "ideal"):
+        stable[name] = reports[name].loops[0].stable
+        checks.append(Requirement(
+            f"nominal closed loop stable [{name}]", "stable" if stable[name] else "UNSTABLE",
+            "stable", stable[name], f"{_MODEL_TEXT[name]}; its margins are gated by it",
+            t_margins / 2))
+
+    for mr in margin_requirements(spec):
+        label, unit, value_of = MARGIN_KEYS[mr.key]
+        for name in mr.models:
+            report = reports[name]
+            for point in (mr.points or [lp.loop for lp in report.loops]):
+                loop = report.loop(point)
+                value = value_of(loop, designed.period)
+                ok = stable[name] and loop.stable and value >= mr.minimum
+                checks.append(Requirement(
+                    f"{label} [{name}, {point}]", _fmt(value, unit), f">= {mr.minimum:g}{unit}",
+                    bool(ok), f"{name} model, loop broken at {point}"
+                    + ("" if stable[name] else "; the nominal loop is unstable")))
+    if req.multiloop_disk_margin is not None:
+        for name in MODELS:
+            dm = reports[name].multiloop_disk_margin
+            checks.append(Requirement(
+                f"multi-loop disk margin [{name}, all four controller inputs]", _fmt(dm),
+                f">= {req.multiloop_disk_margin:g}",
+                bool(stable[name] and dm >= req.multiloop_disk_margin),
+                f"{name} model; D-scaled bound, phi, phi_dot, theta, theta_dot perturbed at once"))
+
+    uncertain = spec_uncertainty(spec)
+    rate = 1.0 / designed.period
+    if req.stable_over_box and req.stable_over_box_model in ("ideal", "both"):
+        start = time.perf_counter()
+        with step("verify: worst case over the box"):
+            wc = worst_case(params, uncertain, law, rate,
+                            designed.delay_samples, seed=spec.monte_carlo.seed)
+        data["worst_case"] = {"values": wc.values, "measure": wc.measure,
+                              "evaluations": wc.evaluations}
+        checks.append(Requirement(
+            "stable over the uncertainty box (worst case) [ideal]",
+            f"spectral radius - 1 = {wc.measure:.4g}", "< 0", not wc.destabilizing,
+            "ideal model (worst-case search); worst point: "
+            + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
+            time.perf_counter() - start))
+    if req.stable_over_box and req.stable_over_box_model in ("as_run", "both"):
+        checks.append(_as_run_box_requirement(params, uncertain, as_run, spec, data))
+    mc = None
+    if req.min_stability_probability is not None or (uncertain and out is not None):
+        start = time.perf_counter()
+        mc = monte_carlo(params, uncertain, law,
+                         spec.monte_carlo.samples, spec.monte_carlo.seed, rate, designed.delay_samples,
+                         executor=executor, margin_samples=200 if out is not None else 0)
+        lo, hi = mc.confidence_interval()
+        data["monte_carlo"] = {"samples": mc.n, "seed": mc.seed,
+                               "stability_probability": mc.stability_probability,
+                               "confidence_interval_95": [lo, hi]}
+        if req.min_stability_probability is not None:
+            checks.append(Requirement(
+                "stability probability (Monte Carlo) [ideal]", f"{mc.stability_probability:.5f}",
+                f">= {req.min_stability_probability:g}",
+                mc.stability_probability >= req.min_stability_probability,
+                f"ideal model; {mc.n} samples, seed {mc.seed}, 95 % interval [{lo:.5f}, {hi:.5f}]",
+                time.perf_counter() - start))
+            checks.append(_as_run_probability(params, uncertain, as_run, spec, data))
+
+    roa_check = None
+    if req.min_certified_tilt_deg is not None:
+        with step("verify: region of attraction"):
+            roa_check = _roa_requirement(spec, params, designed, checks, data)
+
+    if req.scenarios:
+        from ..scenarios import get_scenario, run_scenario
+
+        loaded = getattr(spec, "loaded_scenarios", None)  # set by load_spec
+        for scenario in loaded or [get_scenario(name) for name in req.scenarios]:
+            start = time.perf_counter()
+            with step(f"verify: scenario {scenario.name}"):
+                run = run_scenario(scenario, params, designed)
+            failed = [c for c in run.checks if not c.passed]
+            checks.append(Requirement(
+                f"scenario {scenario.name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
+                "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
+                time.perf_counter() - start))
+
+    if req.scenario_success_probability is not None:
+        checks.append(_scenario_probability(spec, params, executor, data))
+
+    result = VerificationResult(spec, checks, data)
+    if out is not None:
+        nyquist = {"ideal model": ideal.broken("controller output"),
+                   "as-run model": as_run.broken("controller output")}
+        with step("verify: figures"):
+            result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
+            result.figure_dir = out
+    return result
+
+
+def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "Requirement":
+    """The full firmware loop of a scenario over the uncertainty box (Wilson interval)."""
+    from ..analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
+
+    sp = spec.requirements.scenario_success_probability
+    start = time.perf_counter()
+    uncertain = spec_uncertainty(spec)
+    scenario = getattr(spec, "probability_scenario", None) or sp.scenario  # set by load_spec
+    if executor is None and sp.samples > 4:
+        with process_pool() as pool:
+            mc = scenario_monte_carlo(params, spec.controller, scenario, uncertain, sp.samples,
+                                      sp.seed, executor=pool, duration=sp.duration)
+    else:
+        mc = scenario_monte_carlo(params, spec.controller, scenario, uncertain, sp.samples,
+                                  sp.seed, executor=executor, duration=sp.duration)
+    lo, hi = mc.interval()
+    data["scenario_monte_carlo"] = mc.to_dict()
+    varied = ", ".join(mc.values) or "nothing (no physical key in the box)"
+    ignored = f"; not varied (not in the full loop): {', '.join(mc.ignored_keys)}" \
+        if mc.ignored_keys else ""
+    return Requirement(
+        f"success probability of scenario {mc.scenario} (full loop, Monte Carlo) [as-run firmware]",
+        f"{mc.success_probability:.4f} (95 % Wilson [{lo:.4f}, {hi:.4f}])",
+        f">= {sp.min:g} (interval's lower end)", lo >= sp.min,
+        f"nonlinear simulations of the firmware as built for the nominal robot on {mc.n} robots "
+        f"(seed {mc.seed}; varied: {varied}{ignored}); {int((~mc.passed).sum())} runs failed",
+        time.perf_counter() - start)
+
+
+def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requirement":
+    """The firmware as built, on the plants at the corners, centre and random points of the box."""
+    from ..analysis.robustness import AS_RUN_KEYS, as_run_box_check
+
+    start = time.perf_counter()
+    box = [u.key for u in uncertain if u.key in AS_RUN_KEYS]
+    left = [u.key for u in uncertain if u.key not in AS_RUN_KEYS]
+    check = as_run_box_check(params, uncertain, as_run, random_samples=16, seed=spec.monte_carlo.seed)
+    data["as_run_box"] = {"values": check.values, "measure": check.measure,
+                          "points": check.evaluations, "keys": box, "not_varied": left}
+    note = (f"as-run model: the firmware as built on the plant at {check.evaluations} points of "
+            f"the box of {', '.join(box) or 'no as-run parameter'} (corners, centre, 16 random; a "
+            "sampled check, not a search)")
+    if left:
+        note += f"; {', '.join(left)} not varied (not parameters of the as-run plant)"
+    if check.values:
+        note += "; worst point: " + ", ".join(f"{k} = {v:.5g}" for k, v in check.values.items())
+    return Requirement("stable over the uncertainty box (sampled) [as_run]",
+                       f"spectral radius - 1 = {check.measure:.4g}", "< 0",
+                       bool(box) and not check.destabilizing,
+                       note if box else note + "; nothing of the as-run plant varied: not checked",
+                       time.perf_counter() - start)
+
+
+def _as_run_probability(params, uncertain, as_run, spec, data) -> "Requirement":
+    """The firmware as built on Monte Carlo samples of the plant (keys of the as-run plant)."""
+    from ..analysis.robustness import AS_RUN_KEYS, as_run_monte_carlo
+
+    start = time.perf_counter()
+    limit = spec.requirements.min_stability_probability
+    n = spec.monte_carlo.as_run_samples
+    keys = [u.key for u in uncertain if u.key in AS_RUN_KEYS]
+    left = [u.key for u in uncertain if u.key not in AS_RUN_KEYS]
+    name = "stability probability (Monte Carlo) [as_run]"
+    if not keys or n == 0:
+        why = "monte_carlo.as_run_samples is 0" if n == 0 else \
+            f"none of {', '.join(left)} is a parameter of the as-run plant"
+        return Requirement(name, "not checked", f">= {limit:g}", False,
+                           f"as-run model not checked: {why} (a requirement that is not checked "
+                           "fails)", 0.0)
+    mc = as_run_monte_carlo(params, uncertain, as_run, n, spec.monte_carlo.seed)
+    lo, hi = mc.confidence_interval()
+    data["as_run_monte_carlo"] = {"samples": n, "seed": mc.seed, "keys": keys, "not_varied": left,
+                                  "stability_probability": mc.stability_probability,
+                                  "confidence_interval_95": [lo, hi]}
+    note = (f"as-run model: the firmware as built on {n} sampled plants ({', '.join(keys)}), seed "
+            f"{mc.seed}, 95 % interval [{lo:.4f}, {hi:.4f}]")
+    if left:
+        note += f"; {', '.join(left)} not varied (not parameters of the as-run plant)"
+    return Requirement(name, f"{mc.stability_probability:.5f}", f">= {limit:g}",
+                       mc.stability_probability >= limit, note, time.perf_counter() - start)
+
+
+def _controller_data(designed) -> dict:
+    """What the report says about the controller: its type, rate, delay and linear law."""
+    law = designed.linear_law()
+    return {"type": designed.kind, "period": designed.period,
+            "delay_samples": designed.delay_samples, "states": law.states,
+            "law": {name: getattr(law, name).tolist() for name in "ABCD"},
+            "state_feedback": None if designed.state_feedback is None
+            else designed.state_feedback.tolist(),
+            "info": {k: v for k, v in designed.info.items()
+                     if isinstance(v, (str, int, float, list, type(None)))}}
+
+
+def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
+    """The certified region of attraction and its confirmation by simulation."""
+    from ..analysis.roa import certify_roa, check_roa
+
+    limit = spec.requirements.min_certified_tilt_deg
+    start = time.perf_counter()
+    K = designed.state_feedback
+    if K is None:
+        checks.append(Requirement(
+            "certified tilt (region of attraction, SOS) [ideal]", "not checked", f">= {limit:g} deg",
+            False, f"the SOS certificate covers static state feedback only; a {designed.kind} "
+            "controller with dynamics was not checked (a requirement that is not checked fails)", 0.0))
+        return None
+    try:
+        cert = certify_roa(params, K, saturation=spec.roa.saturation)
+    except (RuntimeError, ValueError) as err:
+        checks.append(Requirement("certified tilt (region of attraction, SOS) [ideal]", "none",
+                                  f">= {limit:g} deg", False, str(err),
+                                  time.perf_counter() - start))
+        return None
+    check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
+                      seed=spec.roa.seed)
+    data["region_of_attraction"] = check.to_dict()
+    tilt = math.degrees(cert.certified_tilt)
+    ok = tilt >= limit and check.all_samples_converged
+    sat = f"input saturated at {cert.u_max:.3g} rad/s" if cert.u_max else "no input saturation"
+    checks.append(Requirement(
+        "certified tilt (region of attraction, SOS) [ideal]", f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
+        f"the paper's continuous nonlinear model, not the as-run loop; {sat}; "
+        f"{int(check.converged.sum())}/{len(check.converged)} sampled states of the set "
+        f"converge in simulation; simulated boundary from rest {math.degrees(check.simulated_tilt):.1f}"
+        f" deg (ratio {check.ratio:.2f}); certificate {cert.seconds:.1f} s, {cert.solves} SDPs",
+        time.perf_counter() - start))
+    return check
+
+

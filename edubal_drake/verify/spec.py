@@ -1,0 +1,382 @@
+"""The spec of ``edubal verify``: its typed schema, loading, and every check of its values
+before any work (ParamsError naming the key); the format is described in
+:mod:`edubal_drake.verify`.
+
+No ``from __future__ import annotations`` here: Drake's YAML loader reads the
+spec dataclasses' field types at run time.
+"""
+
+import dataclasses as dc
+import math
+import typing
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..params import Params, ParamsError, check_name
+
+__all__ = ["Spec", "Requirements", "UncertainSpec", "MonteCarloSpec", "RoaSpec",
+           "ScenarioProbabilitySpec", "MarginRequirement", "MARGIN_KEYS", "MODELS",
+           "DEFAULT_SPEC", "load_spec", "margin_requirements", "spec_params",
+           "spec_uncertainty"]
+
+
+@dc.dataclass
+class UncertainSpec:
+    key: str = ""
+    low: float = 0.0
+    high: float = 0.0
+    distribution: str = "uniform"
+    std: typing.Optional[float] = None
+
+
+@dc.dataclass
+class MonteCarloSpec:
+    samples: int = 10000
+    seed: int = 0
+    as_run_samples: int = 200
+
+
+@dc.dataclass
+class RoaSpec:
+    saturation: bool = True
+    samples: int = 100
+    rays: int = 8
+    seed: int = 0
+
+
+@dc.dataclass
+class ScenarioProbabilitySpec:
+    scenario: str = "push"
+    min: float = 0.99
+    samples: int = 400
+    seed: int = 0
+    duration: typing.Optional[float] = None
+
+
+@dc.dataclass
+class Requirements:
+    disk_skew: float = 0.0
+    gain_margin_upper_db: typing.Optional[float] = None
+    gain_margin_lower_db: typing.Optional[float] = None
+    phase_margin_deg: typing.Optional[float] = None
+    delay_margin_samples: typing.Optional[float] = None
+    disk_margin: typing.Optional[float] = None
+    multiloop_disk_margin: typing.Optional[float] = None
+    stable_over_box: bool = False
+    stable_over_box_model: str = "both"
+    min_stability_probability: typing.Optional[float] = None
+    min_certified_tilt_deg: typing.Optional[float] = None
+    scenarios: typing.List[str] = dc.field(default_factory=list)
+    scenario_success_probability: typing.Optional[ScenarioProbabilitySpec] = None
+
+
+@dc.dataclass
+class Spec:
+    """A verification specification (see the module docstring).
+
+    ``controller`` (any type of :mod:`edubal_drake.controllers`) is an
+    attribute set by :func:`load_spec`, not a field: the controller union is
+    loaded by its own typed loader.
+    """
+
+    name: str = "controller"
+    params: typing.Dict[str, typing.Dict[str, typing.Any]] = dc.field(default_factory=dict)
+    uncertainty: typing.List[UncertainSpec] = dc.field(default_factory=list)
+    monte_carlo: MonteCarloSpec = dc.field(default_factory=MonteCarloSpec)
+    roa: RoaSpec = dc.field(default_factory=RoaSpec)
+    requirements: Requirements = dc.field(default_factory=Requirements)
+
+
+#: The spec ``make verify`` uses without a SPEC: the paper's full-state controller.
+DEFAULT_SPEC = """
+name: paper-lqr4
+controller: {type: lqr4, rate_hz: 200, delay_samples: 1, design: dlqr}
+uncertainty:
+  - {key: robot.l, low: 0.075, high: 0.095}
+  - {key: robot.m, low: 0.85, high: 1.05}
+  - {key: servo.t_em, low: 0.085, high: 0.115}
+  - {key: servo.K, low: 0.9, high: 1.1}
+monte_carlo: {samples: 20000, seed: 0}
+requirements:
+  gain_margin_upper_db: 6
+  gain_margin_lower_db: 3
+  phase_margin_deg: 30
+  delay_margin_samples: 1
+  disk_margin: 0.3
+  multiloop_disk_margin: 0.1
+  stable_over_box: true
+  min_stability_probability: 0.999
+  min_certified_tilt_deg: 10
+  scenarios: [paper-fig7]
+"""
+
+
+#: Margin requirement keys: (check name, unit, LoopMargins value getter).
+MARGIN_KEYS = {
+    "gain_margin_upper_db": ("upper gain margin", " dB", lambda m, period: m.gain_margin_upper_db),
+    "gain_margin_lower_db": ("lower gain margin (gain reduction tolerated)", " dB",
+                             lambda m, period: -m.gain_margin_lower_db),
+    "phase_margin_deg": ("phase margin", " deg", lambda m, period: m.phase_margin_deg),
+    "delay_margin_samples": ("delay margin", " controller samples",
+                             lambda m, period: m.delay_margin_s / period),
+    "disk_margin": ("disk margin", "", lambda m, period: m.disk_margin),
+}
+MODELS = ("as_run", "ideal")
+POINTS = {"as_run": ("plant input", "controller output", "sensor phi", "sensor phi_dot",
+                      "sensor theta", "sensor theta_dot"),
+           "ideal": ("plant input", "controller output", "sensor phi", "sensor phi_dot",
+                     "sensor theta", "sensor theta_dot")}
+
+
+@dc.dataclass
+class MarginRequirement:
+    """A margin requirement: ``key`` >= ``minimum`` at ``points`` (None: all) of ``models``."""
+
+    key: str
+    minimum: float
+    points: typing.Optional[typing.List[str]]
+    models: typing.Tuple[str, ...]
+
+
+def _point_name(text: str) -> str:
+    """``plant_input`` / ``sensor:theta`` / ``sensor theta`` -> the model's point name."""
+    name = str(text).strip().lower().replace(":", " ")
+    for spaced in ("plant input", "controller output"):
+        if name == spaced.replace(" ", "_"):
+            return spaced
+    if name.startswith("sensor_"):
+        name = "sensor " + name[len("sensor_"):]
+    return " ".join(name.split())
+
+
+def _margin_requirement(key: str, value) -> MarginRequirement:
+    where = f"requirements.{key}"
+    if isinstance(value, dict):
+        unknown = set(value) - {"min", "at", "model"}
+        if unknown:
+            raise ParamsError(f"{where}.{sorted(unknown)[0]}: unknown key; use min, at, model")
+        if "min" not in value:
+            raise ParamsError(f"{where}.min: missing; give the smallest acceptable value")
+        minimum, at, model = value["min"], value.get("at"), value.get("model", "as_run")
+    else:
+        minimum, at, model = value, None, "as_run"
+    if isinstance(minimum, bool) or not isinstance(minimum, (int, float)) or not math.isfinite(minimum):
+        raise ParamsError(f"{where}: expected a finite number (or a mapping with min), got {minimum!r}")
+    if model not in (*MODELS, "both"):
+        raise ParamsError(f"{where}.model: got {model!r}, use as_run, ideal or both")
+    models = MODELS if model == "both" else (model,)
+    points = None
+    if at is not None:
+        if isinstance(at, str):
+            at = [at]
+        if not isinstance(at, list) or not at:
+            raise ParamsError(f"{where}.at: expected a list of loop-breaking points")
+        points = [_point_name(p) for p in at]
+        for m in models:
+            for raw, p in zip(at, points):
+                if p not in POINTS[m]:
+                    raise ParamsError(
+                        f"{where}.at: {raw!r} is not a loop-breaking point of the {m} model; use "
+                        + ", ".join(q.replace(" ", "_", 1) if not q.startswith("sensor")
+                                    else q.replace(" ", ":") for q in POINTS[m]))
+    return MarginRequirement(key, float(minimum), points, models)
+
+
+def margin_requirements(spec: Spec) -> list:
+    """The spec's margin requirements (numbers and mappings), in the order of MARGIN_KEYS."""
+    mappings = getattr(spec, "margin_mappings", {})
+    out = []
+    for key in MARGIN_KEYS:
+        if key in mappings:
+            out.append(_margin_requirement(key, mappings[key]))
+        elif getattr(spec.requirements, key) is not None:
+            out.append(_margin_requirement(key, getattr(spec.requirements, key)))
+    return out
+
+
+def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
+    """Load and validate a spec; :class:`ParamsError` names the bad key."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    from ..params import _check_against_schema, _safe_yaml, read_yaml_file
+
+    source = "<default spec>" if path is None else str(path)
+    if text is None:
+        text = DEFAULT_SPEC if path is None else read_yaml_file(path, "spec file", "check the path")
+    data = _safe_yaml(text, source)
+    if not isinstance(data, dict):
+        raise ParamsError(f"{source}: expected a mapping at the top level")
+    params_data = data.get("params", {}) or {}
+    controller_data = data.get("controller", {}) or {}
+    rest = {k: v for k, v in data.items() if k not in ("params", "controller")}
+    # Margin requirements may be mappings {min, at, model}: parsed here, not by the typed loader.
+    mappings = {}
+    if isinstance(rest.get("requirements"), dict):
+        req_data = dict(rest["requirements"])
+        for key in MARGIN_KEYS:
+            if isinstance(req_data.get(key), dict):
+                mappings[key] = req_data.pop(key)
+        rest["requirements"] = req_data
+    try:
+        _check_against_schema(rest, Spec, "")
+        _check_against_schema(params_data, Params, "params")
+    except ParamsError as err:
+        raise ParamsError(f"{source}: {err}") from None
+    try:
+        spec = yaml_load_typed(schema=Spec, data=yaml.safe_dump(rest), defaults=Spec())
+    except (ValueError, TypeError, OverflowError, RuntimeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ParamsError(f"{source}: {first}") from None
+    spec.params = params_data
+    spec.name = check_name(spec.name, source)
+    # Not a dataclass field (the typed loader would accept it as a YAML key): the mapping
+    # forms of the margin requirements, read by margin_requirements().
+    spec.margin_mappings = mappings
+    try:
+        from ..analysis.as_run import samples_per_frame
+        from ..controllers import controller_from_data
+
+        margin_requirements(spec)
+        base_dir = Path(path).resolve().parent if path is not None else Path.cwd()
+        spec.controller = controller_from_data(controller_data, "controller", base_dir)
+        params = spec_params(spec)
+        from ..analysis.design import motor_pi_gains
+
+        try:
+            motor_pi_gains(params)
+            samples_per_frame(params, spec.controller.period)
+        except ValueError as err:
+            raise ParamsError(str(err)) from None
+        # Design it now (and linearize a user's system): a controller that cannot be designed
+        # or analysed is bad input, reported before any work.
+        spec.designed = _design(spec.controller, params)
+        spec_uncertainty(spec)
+        if len(spec.requirements.scenarios) > 20:
+            raise ParamsError("requirements.scenarios: at most 20")
+        # Not dataclass fields (the typed loader would accept them as YAML keys): the scenarios
+        # loaded (built-in names or files beside the spec), checked against the robot.
+        spec.loaded_scenarios = [_spec_scenario(name, base_dir, params,
+                                                f"requirements.scenarios[{i}]")
+                                 for i, name in enumerate(spec.requirements.scenarios)]
+        if not -1.0 <= spec.requirements.disk_skew <= 1.0:
+            raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
+        if not 1 <= spec.monte_carlo.samples <= 10_000_000:
+            raise ParamsError("monte_carlo.samples: use 1 .. 10000000")
+        if not 0 <= spec.monte_carlo.as_run_samples <= 100_000:
+            raise ParamsError("monte_carlo.as_run_samples: use 0 .. 100000 (a few ms each)")
+        if not (1 <= spec.roa.samples <= 1_000_000 and 1 <= spec.roa.rays <= 100_000):
+            raise ParamsError("roa.samples, roa.rays: use 1 .. 1000000 samples and 1 .. 100000 "
+                              "rays")
+        for key, seed in (("monte_carlo.seed", spec.monte_carlo.seed),
+                          ("roa.seed", getattr(spec.roa, "seed", 0))):
+            if not 0 <= seed <= 2**63 - 1:
+                raise ParamsError(f"{key}: got {seed}; use 0 .. 2^63 - 1")
+        _check_requirement_numbers(spec)
+        if spec.requirements.min_stability_probability is not None and not spec.uncertainty:
+            raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")
+        if spec.requirements.stable_over_box and not spec.uncertainty:
+            raise ParamsError("requirements.stable_over_box: needs an uncertainty list")
+        _check_scenario_probability(spec)
+        sp = spec.requirements.scenario_success_probability
+        spec.probability_scenario = None if sp is None else _spec_scenario(
+            sp.scenario, base_dir, params, "requirements.scenario_success_probability.scenario")
+        if spec.requirements.stable_over_box_model not in (*MODELS, "both"):
+            raise ParamsError(f"requirements.stable_over_box_model: got "
+                              f"{spec.requirements.stable_over_box_model!r}, use as_run, ideal or both")
+    except ParamsError as err:
+        raise ParamsError(f"{source}: {err}") from None
+    return spec
+
+
+def _check_requirement_numbers(spec: Spec) -> None:
+    """Every requirement number finite and in its meaningful range (ParamsError naming it);
+    the margin requirements are checked by :func:`margin_requirements`."""
+    import math
+
+    req = spec.requirements
+    p = req.min_stability_probability
+    if p is not None and not (math.isfinite(p) and 0.0 <= p <= 1.0):
+        raise ParamsError(f"requirements.min_stability_probability: got {p}; use a probability "
+                          "in [0, 1]")
+    t = req.min_certified_tilt_deg
+    if t is not None and not (math.isfinite(t) and 0.0 <= t <= 90.0):
+        raise ParamsError(f"requirements.min_certified_tilt_deg: got {t}; use [0, 90] deg")
+    for r in margin_requirements(spec):
+        low, high = {"gain_margin_upper_db": (0.0, 100.0), "gain_margin_lower_db": (0.0, 100.0),
+                     "phase_margin_deg": (0.0, 180.0), "delay_margin_samples": (0.0, 1000.0),
+                     "disk_margin": (0.0, 2.0), "multiloop_disk_margin": (0.0, 2.0)}.get(
+                         r.key, (-math.inf, math.inf))
+        if not low <= r.minimum <= high:
+            raise ParamsError(f"requirements.{r.key}: got {r.minimum}; use [{low:g}, {high:g}]")
+    m = req.multiloop_disk_margin
+    if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and 0 <= m <= 2):
+        raise ParamsError(f"requirements.multiloop_disk_margin: got {m}; use [0, 2]")
+    if not math.isfinite(req.disk_skew):
+        raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
+
+
+def _spec_scenario(name: str, base_dir: Path, params: Params, key: str):
+    """The scenario a spec names: a built-in name or a scenario file (relative to the spec's
+    folder), checked against the spec's robot; ParamsError naming ``key``."""
+    from ..scenarios import get_scenario
+
+    try:
+        scenario = get_scenario(name, base_dir)
+        scenario.configured(params)
+        return scenario
+    except ParamsError as err:
+        raise ParamsError(f"{key}: {err}") from None
+
+
+def _check_scenario_probability(spec: Spec) -> None:
+    """Ranges of ``requirements.scenario_success_probability`` (ParamsError naming the key)."""
+    import math
+
+    sp = spec.requirements.scenario_success_probability
+    if sp is None:
+        return
+    key = "requirements.scenario_success_probability"
+    if not (math.isfinite(sp.min) and 0.0 <= sp.min <= 1.0):
+        raise ParamsError(f"{key}.min: got {sp.min}; use a probability in [0, 1]")
+    if not 1 <= sp.samples <= 100_000:
+        raise ParamsError(f"{key}.samples: got {sp.samples}; use 1 .. 100000 runs")
+    if sp.seed < 0 or sp.seed > 2**63 - 1:
+        raise ParamsError(f"{key}.seed: got {sp.seed}; use 0 .. 2^63 - 1")
+    if sp.duration is not None and not (math.isfinite(sp.duration) and 0 < sp.duration <= 600):
+        raise ParamsError(f"{key}.duration: got {sp.duration}; use (0, 600] s")
+
+
+def _design(controller, params: Params):
+    """The controller designed on ``params``, its linear law found (ParamsError if it cannot be)."""
+    from ..controllers import design_controller
+
+    designed = design_controller(controller, params)
+    try:
+        designed.linear_law()
+    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
+        raise ParamsError(f"controller: cannot linearize the law ({err.__class__.__name__}: "
+                          f"{str(err).splitlines()[0] if str(err) else ''})") from None
+    return designed
+
+
+def spec_params(spec: Spec) -> Params:
+    """The robot parameters of ``spec`` (its ``params`` over the paper's)."""
+    from ..params import params_from_yaml_text
+
+    return params_from_yaml_text(yaml.safe_dump(spec.params), source="params")
+
+
+def spec_uncertainty(spec: Spec):
+    """The uncertain parameters of ``spec`` as :class:`~edubal_drake.analysis.robustness.Uncertain`."""
+    from ..analysis.robustness import Uncertain
+
+    out = []
+    for i, u in enumerate(spec.uncertainty):
+        try:
+            out.append(Uncertain(u.key, u.low, u.high, u.distribution, u.std))
+        except ValueError as err:
+            raise ParamsError(f"uncertainty[{i}]: {err}") from None
+    return out
+
