@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify paper figures servo scenarios screenshot chromium ffmpeg robust controllers roa limit-cycles bench clean
+.PHONY: venv lint test test-slow verify docs paper figures servo scenarios screenshot chromium ffmpeg robust controllers roa limit-cycles bench clean
 
 venv: $(STAMP)
 
@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 lint: venv
-	$(VENV)/bin/ruff check edubal_drake tests analysis benchmarks
+	$(VENV)/bin/ruff check edubal_drake tests analysis benchmarks tools
 
 # ffmpeg (Debian's package) encodes the .mp4 videos of `edubal simulate --video`; .gif needs
 # only Pillow.
@@ -34,6 +34,10 @@ test: venv lint ffmpeg
 # Seed sweeps and other long studies (about 2 minutes on 2 cores); CI runs them too.
 test-slow: venv
 	$(PY) -m pytest -n 2 -m slow
+
+# The API reference from the numpydoc docstrings (pdoc): out/api/index.html.
+docs: venv
+	$(PY) tools/api_docs.py --out $(OUT)/api
 
 paper: venv
 	$(VENV)/bin/edubal paper --out $(OUT)

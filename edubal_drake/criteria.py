@@ -30,7 +30,13 @@ import numpy as np
 from .params import ParamsError, ranged_field
 
 __all__ = ["Check", "Criterion", "CRITERIA", "FAULTS", "EVENTS", "limit_cycle",
-           "LIMIT_CYCLE_BAND_HZ"]
+           "LIMIT_CYCLE_BAND_HZ", "first_time", "true_slip_speed",
+           # the vocabulary (CRITERIA's classes)
+           "NoTrip", "Trips", "MotorsOffAfterTrip", "MaxTilt", "Settles", "TiltReaches",
+           "FinalTilt", "FinalPosition", "FinalWheelAngle", "StaysWithin", "Travels",
+           "AxleRises", "WheelsSlip", "WarnsBeforeCutoff", "CutoffOnlyAfterPersistence",
+           "MatchesLinearModel", "NonminimumPhaseUndershoot", "LimitCycle",
+           "TiltBesideFlatFloor"]
 
 #: Supervisor faults by their short name (``status`` signals ``fault_<name>``).
 FAULTS = ("angle", "slip", "battery", "sensor")

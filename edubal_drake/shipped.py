@@ -20,19 +20,22 @@ def docs_path(name: str = "") -> Path:
 
 
 def examples_path() -> Path:
-    """The installed examples folder (``specs/``, ``controllers/``, ``scenarios/``)."""
+    """The installed examples folder (``specs/``, ``controllers/``, ``scenarios/``,
+    ``notebooks/``)."""
     return Path(str(resources.files("edubal_drake.examples")))
 
 
 def example_files() -> dict[str, Path]:
     """What ``edubal examples`` copies: relative target path -> installed file. The examples'
-    specs, controllers and scenarios, and the built-in scenarios under ``scenarios/built_in``."""
+    specs, controllers, scenarios and the tutorial notebook, and the built-in scenarios under
+    ``scenarios/built_in``."""
     from .scenarios import SCENARIO_DIR
 
     root = examples_path()
-    files = {str(p.relative_to(root)): p for folder in ("specs", "controllers", "scenarios")
+    files = {str(p.relative_to(root)): p
+             for folder in ("specs", "controllers", "scenarios", "notebooks")
              for p in sorted((root / folder).glob("*"))
-             if p.is_file() and p.suffix in (".yaml", ".py")}
+             if p.is_file() and p.suffix in (".yaml", ".py", ".ipynb")}
     files.update({f"scenarios/built_in/{p.name}": p for p in sorted(SCENARIO_DIR.glob("*.yaml"))})
     return files
 

@@ -21,6 +21,7 @@ SHIPPED = ("edubal_drake/hardware/c/edubal_protocol.h", "edubal_drake/urdf/eduba
            "edubal_drake/examples/specs/pid.yaml",
            "edubal_drake/examples/controllers/filtered_rate_controller.py",
            "edubal_drake/examples/scenarios/drive_push.yaml", "edubal_drake/docs/scenarios.md",
+           "edubal_drake/examples/notebooks/student_controller.ipynb",
            "edubal_drake/docs/img/video_frame.png")
 
 
@@ -73,7 +74,8 @@ def test_wheel_ships_its_data_and_works_from_elsewhere(wheel, tmp_path):
     assert out[1].startswith(str(target)) and out[1].endswith("edubal.urdf"), out
     assert out[2] == "2" and out[3] == "True"
     examples = sorted(p for p in (REPO / "examples").rglob("*")
-                      if p.suffix in (".yaml", ".py") and p.name != "__init__.py")
+                      if p.suffix in (".yaml", ".py", ".ipynb") and p.name != "__init__.py"
+                      and ".ipynb_checkpoints" not in p.parts)
     builtin = sorted((REPO / "edubal_drake" / "data" / "scenarios").glob("*.yaml"))
     assert int(out[4]) == len(examples) + len(builtin)
     # the installed package's own CLI, outside the repository
