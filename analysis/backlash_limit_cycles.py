@@ -22,7 +22,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from _study import study_setup  # noqa: E402
+
+if __package__:  # python -m edubal_drake.studies.NAME (an installed package)
+    from ._study import study_setup  # noqa: E402
+else:  # python analysis/NAME.py
+    from _study import study_setup  # noqa: E402
 
 from edubal_drake.analysis.backlash import (  # noqa: E402
     gear_loop,

@@ -18,7 +18,11 @@ matplotlib.use("Agg")
 import control  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from _study import study_setup  # noqa: E402
+
+if __package__:  # python -m edubal_drake.studies.NAME (an installed package)
+    from ._study import study_setup  # noqa: E402
+else:  # python analysis/NAME.py
+    from _study import study_setup  # noqa: E402
 
 from edubal_drake.analysis.design import critical_gain, design_lqr3, siso_plant  # noqa: E402
 from edubal_drake.analysis.linearize import linearize_servo_plant  # noqa: E402

@@ -13,7 +13,10 @@ import json
 import sys
 import time
 
-from _study import study_setup
+if __package__:  # python -m edubal_drake.studies.NAME (an installed package)
+    from ._study import study_setup
+else:  # python analysis/NAME.py
+    from _study import study_setup
 
 from edubal_drake.jsonout import strict_json
 from edubal_drake.scenarios import SCENARIOS, run_scenario

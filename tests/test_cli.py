@@ -111,12 +111,15 @@ def test_example_controllers(tmp_path):
 
 @pytest.mark.parametrize("script", ["paper_figures", "run_scenarios", "region_of_attraction",
                                     "backlash_limit_cycles"])
-def test_study_scripts_bad_input_exit_2(tmp_path, script):
+@pytest.mark.parametrize("how", ["script", "module"])
+def test_study_scripts_bad_input_exit_2(tmp_path, script, how):
+    """As a script in the repository and as a module of the package (python -m)."""
     bad = tmp_path / "bad.yaml"
     bad.write_text("robot: {m: -1}\n")
-    result = subprocess.run([sys.executable, str(REPO / "analysis" / f"{script}.py"), "--params",
-                             str(bad), "--out", str(tmp_path)], capture_output=True, text=True,
-                            timeout=120)
+    run = [str(REPO / "analysis" / f"{script}.py")] if how == "script" else \
+        ["-m", f"edubal_drake.studies.{script}"]
+    result = subprocess.run([sys.executable, *run, "--params", str(bad), "--out", str(tmp_path)],
+                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert result.returncode == 2
     assert result.stderr.strip() == f"{script}: error: {bad}: robot.m: got -1.0, must be in [0.01, 100] kg"
 

@@ -22,6 +22,7 @@ SHIPPED = ("edubal_drake/hardware/c/edubal_protocol.h", "edubal_drake/urdf/eduba
            "edubal_drake/examples/controllers/filtered_rate_controller.py",
            "edubal_drake/examples/scenarios/drive_push.yaml", "edubal_drake/docs/scenarios.md",
            "edubal_drake/examples/notebooks/student_controller.ipynb",
+           "edubal_drake/studies/servo_step.py", "edubal_drake/studies/_study.py",
            "edubal_drake/docs/img/video_frame.png")
 
 
@@ -34,7 +35,7 @@ def wheel(tmp_path_factory) -> Path:
     source.mkdir()
     for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(REPO / name, source / name)
-    for folder in ("edubal_drake", "urdf", "examples", "docs"):
+    for folder in ("edubal_drake", "urdf", "examples", "docs", "analysis"):
         shutil.copytree(REPO / folder, source / folder,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
 
@@ -91,8 +92,8 @@ def test_a_fresh_venv_runs_the_course_workflow_from_the_wheel(wheel, tmp_path):
     """A new virtual environment with only the wheel installed (its dependencies borrowed from
     this environment's site-packages by a .pth line, so the test stays offline; the
     repository's editable install is not on the path): edubal paper, examples, simulate of a
-    built-in and of a copied scenario file, and verify of a copied spec, all in a folder
-    outside the repository."""
+    built-in and of a copied scenario file, verify of a copied spec and a study (python -m), all
+    in a folder outside the repository."""
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     py = venv / "bin" / "python"
@@ -127,3 +128,7 @@ def test_a_fresh_venv_runs_the_course_workflow_from_the_wheel(wheel, tmp_path):
     verdict = edubal("verify", "ex/specs/python_filtered_rate.yaml", "--out", "reports")
     assert verdict.returncode == 0, verdict.stdout[-2000:] + verdict.stderr[-2000:]
     assert (work / "reports" / "python-filtered-rate.html").is_file()  # its spec name
+    study = subprocess.run([str(py), "-m", "edubal_drake.studies.servo_step", "--out", "studies"],
+                           cwd=work, env=env, capture_output=True, text=True, timeout=600)
+    assert study.returncode == 0, study.stderr[-2000:]
+    assert (work / "studies" / "servo_step.svg").is_file()

@@ -3,7 +3,8 @@
     python tools/api_docs.py [--out DIR]      # make docs: out/api/index.html
 
 Every public module of ``edubal_drake`` gets a page; the data-only packages (docs, examples,
-urdf), private modules and ``__main__`` (which would run the CLI) are left out.
+urdf, data), the studies (scripts), private modules and ``__main__`` (which would run the CLI)
+are left out.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import pkgutil
 import sys
 from pathlib import Path
 
-DATA_PACKAGES = ("edubal_drake.docs", "edubal_drake.examples", "edubal_drake.urdf",
-                 "edubal_drake.data")
+#: Not API: data-only packages, and the studies (scripts, run with python -m).
+NOT_API = ("edubal_drake.docs", "edubal_drake.examples", "edubal_drake.urdf",
+           "edubal_drake.data", "edubal_drake.studies")
 
 
 def public_modules() -> list[str]:
@@ -25,7 +27,7 @@ def public_modules() -> list[str]:
     names = ["edubal_drake"]
     for info in pkgutil.walk_packages(edubal_drake.__path__, "edubal_drake."):
         parts = info.name.split(".")
-        if any(p.startswith("_") for p in parts) or info.name.startswith(DATA_PACKAGES):
+        if any(p.startswith("_") for p in parts) or info.name.startswith(NOT_API):
             continue
         names.append(info.name)
     return names
