@@ -41,19 +41,11 @@ def _load_params(path: str | None):
 
 def _write(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` whole or not at all (a temporary file beside it, renamed)."""
-    import os
-    import tempfile
+    from .files import atomic_output
 
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(text)
-            os.replace(tmp, path)
-        except BaseException:
-            os.unlink(tmp)
-            raise
+        with atomic_output(path) as f:
+            f.write(text)
     except OSError as err:
         raise InputError(f"{path}: cannot write ({err.strerror}); choose a writable --out") from None
 

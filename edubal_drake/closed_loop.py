@@ -78,7 +78,9 @@ class SimulationResult:
         """Write every logged signal as CSV (one row per log time, SI units)."""
         data = np.column_stack([self.time, *[self.signals[s] for s in self.names
                                              if s in self.signals]])
-        with open(path, "w", newline="") as f:
+        from .files import atomic_output
+
+        with atomic_output(path, newline="") as f:  # whole or not at all
             writer = csv.writer(f)
             writer.writerow(self.columns())
             writer.writerows(np.round(data, 9).tolist())

@@ -512,9 +512,10 @@ def run_emulator(params: Params, transport, config: RobotConfig | None = None,
 def _write_true_state(path, log) -> None:
     import csv
 
+    from ..files import atomic_output
     from ..ports import TRUE_STATE_NAMES
 
-    with open(path, "w", newline="") as f:
+    with atomic_output(path, newline="") as f:  # whole or not at all
         writer = csv.writer(f)
         writer.writerow(["time", *TRUE_STATE_NAMES])
         writer.writerows(np.round(np.column_stack([log.sample_times(), log.data().T]), 9).tolist())

@@ -166,7 +166,9 @@ def write_csv(path, time: np.ndarray, signals: dict) -> None:
     columns = ["time"] + [f"{s}.{e}" for s in HARDWARE_SIGNALS for e in HARDWARE_SIGNALS[s]
                           if s in signals]
     data = np.column_stack([time, *[signals[s] for s in HARDWARE_SIGNALS if s in signals]])
-    with open(path, "w", newline="") as f:
+    from ..files import atomic_output
+
+    with atomic_output(path, newline="") as f:  # whole or not at all
         writer = csv.writer(f)
         writer.writerow(columns)
         writer.writerows(np.round(data, 9).tolist())

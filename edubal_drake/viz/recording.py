@@ -33,20 +33,11 @@ def save_html(meshcat, path: str | Path) -> Path:
     """Write the recorded scene and animation: ``.html`` one standalone page (open it from
     disk); ``.zip`` Meshcat's ``StaticZip``, a thin page and its assets apart (smaller for long
     runs and websites; serve the unzipped folder, e.g. ``python -m http.server``)."""
-    import os
-    import tempfile
+    from ..files import atomic_output
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     data = meshcat.StaticZip() if path.suffix.lower() == ".zip" else \
         meshcat.StaticHtml().encode()
-    # whole or not at all: an exclusively created temporary file beside it, renamed
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_output(path, "wb") as f:  # whole or not at all
+        f.write(data)
     return path

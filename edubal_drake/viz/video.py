@@ -138,22 +138,13 @@ def render_video(result, params, path: str | Path, signals=DEFAULT_SIGNALS, fps:
             and width_px % 2 == 0 and height_px % 2 == 0):
         raise VideoError("video size: even numbers of pixels, 160 .. 3840 by 120 .. 2160")
     frames = _frames(result, params, list(signals), fps, speed, title, width_px, height_px)
-    # whole or not at all: a temporary file beside the target, renamed when complete
-    import os
-    import tempfile
+    from ..files import atomic_output
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    tmp = Path(name)
-    try:
+    with atomic_output(path, None) as tmp:  # whole or not at all
         if path.suffix.lower() == ".gif":
             _write_gif(tmp, frames, fps)
         else:
             _write_mp4(tmp, frames, fps, width_px, height_px)
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -259,7 +250,7 @@ def _write_gif(path: Path, frames, fps: int) -> None:
 def _write_mp4(path: Path, frames, fps: int, width: int, height: int) -> None:
     command = ["ffmpeg", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
                "-s", f"{width}x{height}", "-r", str(fps), "-i", "-", "-c:v", "libx264",
-               "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(path)]
+               "-pix_fmt", "yuv420p", "-movflags", "+faststart", "-f", "mp4", str(path)]
     import tempfile
 
     with tempfile.TemporaryFile() as log:  # ffmpeg's messages, never a full pipe
