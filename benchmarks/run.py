@@ -313,7 +313,12 @@ def bench_roa() -> None:
     """
     import math
 
-    from edubal_drake.analysis.roa import ClosedLoopSimulator, certify_roa
+    from edubal_drake.analysis.roa import (
+        ClosedLoopSimulator,
+        certify_roa,
+        simulated_volume_fraction,
+    )
+    from edubal_drake.analysis.roa_falsification import falsify_certificate
     from edubal_drake.controllers import ControllerConfig, design_controller
     from edubal_drake.params import Params
 
@@ -328,7 +333,17 @@ def bench_roa() -> None:
         print(f"ROA certificate ({'saturated' if saturation else 'unsaturated'}): {seconds:5.1f} s "
               f"(target 5 s), {cert.solves} SDPs; certified {math.degrees(cert.certified_tilt):5.1f}"
               f" deg / simulated {math.degrees(simulated):5.1f} deg = "
-              f"{cert.certified_tilt / simulated:4.2f} (target 0.5)")
+              f"{cert.certified_tilt / simulated:4.2f} (target {0.6 if saturation else 0.5})")
+        volume = simulated_volume_fraction(params, cert, samples=512)
+        box = ", ".join(f"{b:.3g}" for b in volume.box)
+        print(f"  volume: {volume.fraction:.3f} of the simulated region of attraction in the box "
+              f"+-({box}) (phi rad, phi_d rad/s, theta rad, theta_d rad/s) is certified "
+              f"({volume.samples} Sobol samples, {volume.converging} converge; half of them: "
+              f"{volume.fraction_half:.3f}; {volume.seconds:.1f} s)")
+        found = falsify_certificate(params, cert)
+        print(f"  falsification: {'COUNTEREXAMPLE' if found.counterexample else 'none found'} "
+              f"(max V_dot/V {found.worst_vdot_ratio:.3g} 1/s, max growth of V "
+              f"{found.worst_growth:.6f}, {found.evaluations} evaluations, {found.seconds:.1f} s)")
     start = time.perf_counter()
     tilt = _drake_roa_taylor(params, K, cert.P)
     t_drake = time.perf_counter() - start

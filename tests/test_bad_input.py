@@ -50,6 +50,7 @@ FILES = {
     "s_seed.yaml": SPEC.format(name="s", extra="monte_carlo: {seed: -1}"),
     "s_bigint.yaml": SPEC.format(name="s", extra="monte_carlo: {samples: " + "9" * 400 + "}"),
     "s_pi.yaml": SPEC.format(name="s", extra="params: {pi_design: {natural_frequency_max: 5}}"),
+    "s_vol.yaml": SPEC.format(name="s", extra="roa: {volume_samples: 100000000}"),
     # scenario files (the whole vocabulary's kinds of mistake: tests/test_scenario_files.py)
     "sc_force.yaml": "criteria: [no_trip: {}]\ndisturbances:\n  - push: {force: [1.0e+9, 0, 0]}\n",
     "sc_crit.yaml": "criteria: [fly: {}]\n",
@@ -167,6 +168,7 @@ CASES = [
     (("simulate", "--scenario", "push", "--video", "a.gif", "--video-fps", "30"), "--video-fps"),
     (("simulate", "--scenario", "push", "--video", "a.gif", "--duration", "0.004"), "--duration"),
     (("verify", "s_roa.yaml"), "roa.samples"),
+    (("verify", "s_vol.yaml"), "roa.volume_samples"),
     (("verify", "s_seed.yaml"), "monte_carlo.seed"),
     (("verify", "s_bigint.yaml"), "monte_carlo.samples"),
     (("verify", "s_pi.yaml"), "pi_design"),

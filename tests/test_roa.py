@@ -127,3 +127,42 @@ def test_delay_augmented_gain_and_unstable_loop():
     assert -dc[0] == pytest.approx(roa.continuous_equivalent_gain(K5), rel=1e-12)
     with pytest.raises(ValueError, match="unstable"):
         roa.certify_roa(P, np.zeros(4))
+
+
+def test_the_falsifier_finds_no_counterexample_to_the_certificate(certificate):
+    """An optimizer over the certified set (V_dot / V of the true model) and over trajectories
+    from its boundary (growth of V, then Drake's simulation to convergence) comes up empty."""
+    from edubal_drake.analysis.roa_falsification import falsify_certificate
+
+    found = falsify_certificate(P, certificate, budget=2000, trajectories=30, seed=1)
+    assert not found.counterexample, found.to_dict()
+    assert found.worst_vdot_ratio < 0 and found.worst_growth <= 1 + 1e-6
+    assert len(found.confirmed) == 3 and all(found.confirmed)
+
+
+def test_the_falsifier_has_teeth_on_an_inflated_set(certificate):
+    """The same V at eight times the level (the tilt from rest sqrt(8) times further, past
+    where simulation shows the saturated loop falls): the search must find where V grows."""
+    import dataclasses
+
+    from edubal_drake.analysis.roa_falsification import falsify_certificate, vdot_ratio
+
+    inflated = dataclasses.replace(certificate, rho=8 * certificate.rho)
+    found = falsify_certificate(P, inflated, budget=2000, trajectories=30, seed=1)
+    assert found.counterexample
+    assert found.worst_vdot_ratio > 0 and found.worst_growth > 1
+    assert inflated.contains(found.worst_point)[0]
+    assert vdot_ratio(P, inflated, found.worst_point)[0] == found.worst_vdot_ratio
+
+
+def test_volume_fraction_of_the_simulated_region(certificate):
+    """Sobol samples of a box: none inside the certified set diverges; the sampled share of the
+    box inside the ellipsoid matches its volume in closed form, pi^2 rho^2 / (2 sqrt(det P))."""
+    box = 1.05 * np.sqrt(certificate.rho * np.diag(np.linalg.inv(certificate.P)))  # contains it
+    vf = roa.simulated_volume_fraction(P, certificate, samples=256, box=tuple(box), seed=2)
+    assert vf.samples == 256 and vf.certified_diverging == 0
+    assert 0 < vf.certified_converging <= vf.converging <= vf.samples
+    assert 0 < vf.fraction <= 1
+    ellipsoid = math.pi**2 / 2 * certificate.rho**2 / math.sqrt(np.linalg.det(certificate.P))
+    sampled = vf.certified_converging / vf.samples  # every certified sample converged
+    assert sampled == pytest.approx(ellipsoid / np.prod(2 * box), rel=0.25)

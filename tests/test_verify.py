@@ -184,7 +184,7 @@ def test_bad_specs_name_the_key(text, key):
 ROA_SPEC = """
 name: roa
 controller: {type: lqr4, design: continuous}
-roa: {samples: 30, rays: 2}
+roa: {samples: 30, rays: 2, volume_samples: 32}
 requirements: {min_certified_tilt_deg: LIMIT}
 """
 
@@ -194,8 +194,11 @@ def test_roa_requirement_against_the_simulated_boundary(tmp_path):
     ok = run_verification(load_spec(text=ROA_SPEC.replace("LIMIT", "10")), out=tmp_path)
     check = next(r for r in ok.requirements if r.name.startswith("certified tilt"))
     assert check.passed and "30/30 sampled states" in check.detail
+    assert "falsification search found no counterexample" in check.detail
     data = ok.data["region_of_attraction"]
     assert data["certified_tilt_deg"] < data["simulated_tilt_deg"] < 40
+    assert not data["falsification"]["counterexample"]
+    assert data["volume"]["samples"] == 32 and data["volume"]["certified_diverging"] == 0
     assert (tmp_path / "roa_roa_slice.png").exists()
     too_much = run_verification(load_spec(text=ROA_SPEC.replace("LIMIT", "40")))
     assert not too_much.passed

@@ -64,7 +64,8 @@ from .nonlinear import paper_dynamics_rational
 
 __all__ = ["DEFAULT_SCALE", "RoaCertificate", "RoaCheck", "certify_roa", "check_roa",
            "wheel_speed_limit", "continuous_equivalent_gain", "ClosedLoopSimulator",
-           "plot_roa_slice", "sector_box"]
+           "plot_roa_slice", "sector_box", "VOLUME_BOX", "VolumeFraction",
+           "simulated_volume_fraction"]
 
 #: Scale of each state for the SOS programs: (phi [rad], phi_d [rad/s], theta [rad], theta_d [rad/s]).
 DEFAULT_SCALE = (5.0, 30.0, 0.5, 5.0)
@@ -594,6 +595,89 @@ def check_roa(params: Params, certificate: RoaCertificate, samples: int = 200, r
         r_sim.append(sim.boundary_along(d, limit=min(limit, 20.0)))
     return RoaCheck(certificate, X0, converged, tilt, angles, np.array(r_cert), np.array(r_sim),
                     sc, time.perf_counter() - start)
+
+
+#: The box of the volume measure: |phi| <= 1 rad, |phi_d| <= 20 rad/s, |theta| <= 90 deg,
+#: |theta_d| <= 5 rad/s (the states a push or a hand gives the robot; the loop falls beyond
+#: 90 deg of tilt).
+VOLUME_BOX = (1.0, 20.0, math.pi / 2, 5.0)
+
+
+@dataclass
+class VolumeFraction:
+    """How much of the simulated region of attraction (inside a box) a certificate covers.
+
+    Attributes
+    ----------
+    fraction : float
+        Of the Sobol samples of ``box`` that converge in simulation, the share inside the
+        certified set (1: the certificate covers all the simulation shows).
+    fraction_half : float
+        The same from the first half of the samples (a Sobol prefix): the estimate has
+        converged when the two agree and at least 10 certified samples stand behind it
+        (``converged``).
+    box : tuple of 4 float
+        Half-widths of the box around the equilibrium, (phi [rad], phi_d [rad/s],
+        theta [rad], theta_d [rad/s]).
+    samples : int
+        Sobol points (a power of two).
+    converging : int
+        How many converged in simulation (the simulated region's share of the box is
+        ``converging / samples``).
+    certified_converging, certified_diverging : int
+        Converging samples inside the certified set; diverging ones inside it (a
+        counterexample: must be 0).
+    seconds : float
+    """
+
+    fraction: float
+    fraction_half: float
+    box: tuple
+    samples: int
+    converging: int
+    certified_converging: int
+    certified_diverging: int
+    seconds: float = 0.0
+
+    @property
+    def converged(self) -> bool:
+        """The estimate from half the samples agrees within 0.05, with at least 10 certified
+        samples behind it."""
+        return abs(self.fraction - self.fraction_half) <= 0.05 and self.certified_converging >= 10
+
+    def to_dict(self) -> dict:
+        return {"fraction": self.fraction, "fraction_from_half_the_samples": self.fraction_half,
+                "converged": self.converged, "box_half_widths": list(self.box),
+                "samples": self.samples, "converging": self.converging,
+                "certified_converging": self.certified_converging,
+                "certified_diverging": self.certified_diverging, "seconds": self.seconds}
+
+
+def simulated_volume_fraction(params: Params, certificate: RoaCertificate, samples: int = 512,
+                              box=VOLUME_BOX, seed: int = 0) -> VolumeFraction:
+    """The share of the simulated region of attraction in ``box`` that ``certificate`` covers,
+    from a scrambled Sobol sample (``samples``, rounded up to a power of two) simulated with
+    :class:`ClosedLoopSimulator`."""
+    from scipy.stats import qmc
+
+    from ..progress import bar
+
+    start = time.perf_counter()
+    m = max(2, math.ceil(math.log2(max(samples, 4))))
+    box = tuple(float(b) for b in box)
+    X = (2 * qmc.Sobol(4, scramble=True, seed=seed).random_base2(m) - 1) * np.array(box)
+    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max)
+    converges = np.array([sim.converges(x) for x in bar(X, desc="ROA volume: simulating",
+                                                         unit="run")], dtype=bool)
+    inside = certificate.contains(X)
+
+    def share(n: int) -> float:
+        c = converges[:n]
+        return float(np.sum(c & inside[:n]) / max(1, np.sum(c)))
+
+    return VolumeFraction(share(len(X)), share(len(X) // 2), box, len(X), int(converges.sum()),
+                          int(np.sum(converges & inside)), int(np.sum(~converges & inside)),
+                          time.perf_counter() - start)
 
 
 def plot_roa_slice(check: RoaCheck, ax) -> None:

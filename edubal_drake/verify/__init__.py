@@ -26,7 +26,8 @@ their uncertainty, and the requirements::
       min_certified_tilt_deg: 10     # region of attraction (SOS), confirmed by simulation
       scenarios: [paper-fig7, my_scenario.yaml]   # built-in names or scenario files
       scenario_success_probability: {scenario: push, min: 0.99, samples: 400, seed: 0}
-    roa: {saturation: true, samples: 100, rays: 8, seed: 0}
+    roa: {saturation: true, samples: 100, rays: 8, seed: 0, volume_samples: 0,
+          falsification_budget: 1500, falsification_trajectories: 20}
 
 Margins are computed on two models (``analysis.margins``): ``ideal``, the
 paper's linear model sampled at the controller rate with its compute delay,
@@ -60,8 +61,11 @@ The region of attraction (``analysis.roa``) is certified for the
 continuous-time nonlinear loop (a delay-augmented gain replaced by its
 continuous equivalent), for static state feedback only (a dynamic law is
 reported as not checked, and fails); ``min_certified_tilt_deg`` holds when
-the certified tilt from rest reaches the limit and every simulated sample of
-the certified set converges.
+the certified tilt from rest reaches the limit, every simulated sample of
+the certified set converges, and a falsification search (optimizers over the set and over
+trajectories from its boundary, :mod:`~edubal_drake.analysis.roa_falsification`) finds no
+counterexample; with ``volume_samples`` the report gives the share of the simulated region of
+attraction in a box that the certificate covers (Sobol samples).
 
 The package: :mod:`.spec` (schema, loading, value checks), :mod:`.checks` (the requirements
 evaluated) and :mod:`.report` (the result and its Markdown, HTML, JSON, JUnit and figures).

@@ -264,18 +264,36 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
                                   f">= {limit:g} deg", False, str(err),
                                   time.perf_counter() - start))
         return None
+    from ..analysis.roa import simulated_volume_fraction
+    from ..analysis.roa_falsification import falsify_certificate
+
     check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
                       seed=spec.roa.seed)
-    data["region_of_attraction"] = check.to_dict()
+    found = falsify_certificate(params, cert, budget=spec.roa.falsification_budget,
+                                trajectories=spec.roa.falsification_trajectories,
+                                seed=spec.roa.seed)
+    volume = simulated_volume_fraction(params, cert, spec.roa.volume_samples,
+                                       seed=spec.roa.seed) if spec.roa.volume_samples else None
+    data["region_of_attraction"] = {**check.to_dict(), "falsification": found.to_dict(),
+                                    "volume": volume.to_dict() if volume else None}
     tilt = math.degrees(cert.certified_tilt)
-    ok = tilt >= limit and check.all_samples_converged
+    ok = (tilt >= limit and check.all_samples_converged and not found.counterexample
+          and (volume is None or volume.certified_diverging == 0))
+    volume_text = (f"{volume.fraction:.3f} of the simulated region in the box "
+                   f"+-({', '.join(f'{b:.3g}' for b in volume.box)}) is certified "
+                   f"({volume.samples} Sobol samples)" if volume else
+                   "volume not measured (roa.volume_samples: 0)")
+    falsified = ("a falsification search FOUND a counterexample" if found.counterexample else
+                 f"a falsification search found no counterexample ({found.evaluations} "
+                 f"evaluations, max V_dot/V {found.worst_vdot_ratio:.3g} 1/s)")
     sat = f"input saturated at {cert.u_max:.3g} rad/s" if cert.u_max else "no input saturation"
     checks.append(Requirement(
         "certified tilt (region of attraction, SOS) [ideal]", f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
         f"the paper's continuous nonlinear model, not the as-run loop; {sat}; "
         f"{int(check.converged.sum())}/{len(check.converged)} sampled states of the set "
         f"converge in simulation; simulated boundary from rest {math.degrees(check.simulated_tilt):.1f}"
-        f" deg (ratio {check.ratio:.2f}); certificate {cert.seconds:.1f} s, {cert.solves} SDPs",
+        f" deg (ratio {check.ratio:.2f}); {volume_text}; {falsified}; certificate "
+        f"{cert.seconds:.1f} s, {cert.solves} SDPs",
         time.perf_counter() - start))
     return check
 

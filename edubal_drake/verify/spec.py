@@ -44,6 +44,11 @@ class RoaSpec:
     samples: int = 100
     rays: int = 8
     seed: int = 0
+    #: Sobol samples of the volume measure (0: not measured; 512 take about 6-14 s).
+    volume_samples: int = 0
+    #: Pointwise evaluations and trajectories of the falsification search.
+    falsification_budget: int = 1500
+    falsification_trajectories: int = 20
 
 
 @dc.dataclass
@@ -269,6 +274,14 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         if not (1 <= spec.roa.samples <= 1_000_000 and 1 <= spec.roa.rays <= 100_000):
             raise ParamsError("roa.samples, roa.rays: use 1 .. 1000000 samples and 1 .. 100000 "
                               "rays")
+        for key, value, high in (("roa.volume_samples", spec.roa.volume_samples, 65536),
+                                 ("roa.falsification_budget", spec.roa.falsification_budget,
+                                  1_000_000),
+                                 ("roa.falsification_trajectories",
+                                  spec.roa.falsification_trajectories, 100_000)):
+            low = 0 if key == "roa.volume_samples" else 1
+            if not low <= value <= high:
+                raise ParamsError(f"{key}: got {value}; use {low} .. {high}")
         for key, seed in (("monte_carlo.seed", spec.monte_carlo.seed),
                           ("roa.seed", getattr(spec.roa, "seed", 0))):
             if not 0 <= seed <= 2**63 - 1:

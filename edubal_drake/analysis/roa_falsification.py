@@ -1,0 +1,198 @@
+"""Falsifying a region-of-attraction certificate: optimizers hunting for a counterexample.
+
+A certificate (:class:`~edubal_drake.analysis.roa.RoaCertificate`) claims that V(x) = x' P x
+decreases along every trajectory of the nonlinear closed loop u = sat(-K x) that starts in
+{V <= rho}, so that every such trajectory stays in the set and converges. Sampling checks
+that claim where the samples fall; a falsifier *searches* for where it fails:
+
+* **pointwise**: maximize V_dot(x) / V(x) over the set (the true trigonometric model, the
+  saturation, numpy), by differential evolution over the set (the unit ball mapped onto the
+  ellipsoid) and a local polish of the best points. The claim is that the maximum is
+  negative; a point with V_dot >= 0 is a counterexample.
+* **trajectories**: maximize the growth max_t V(x(t)) / V(x0) over initial states on the
+  boundary V = rho (an adaptive Runge-Kutta integration over ``horizon`` seconds, scipy), then
+  simulate the worst initial states to convergence with Drake (the ROA module's own
+  simulator). The claim is growth <= 1 and convergence; anything else is a counterexample.
+
+An empty search is evidence, not proof (the SOS certificate is the proof); a search that
+finds the counterexamples of a deliberately inflated set shows it can (tests/test_roa.py).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import Params
+from .nonlinear import paper_dynamics
+
+__all__ = ["Falsification", "falsify_certificate", "vdot_ratio", "trajectory_growth"]
+
+#: A V_dot / V above this (1/s) is a counterexample (round-off of V_dot is far below).
+VDOT_TOLERANCE = 1e-9
+#: A growth max_t V(x(t)) / V(x0) above 1 + this is a counterexample (integration error of
+#: the relative-tolerance-1e-10 integration is far below).
+GROWTH_TOLERANCE = 1e-6
+
+
+@dataclass
+class Falsification:
+    """The outcome of :func:`falsify_certificate`.
+
+    Attributes
+    ----------
+    worst_vdot_ratio : float
+        Largest V_dot / V found in the set [1/s] (negative: no counterexample).
+    worst_point : ndarray (4,)
+        Where it was found.
+    worst_growth : float
+        Largest max_t V(x(t)) / V(x0) found from the boundary (at most 1: none).
+    worst_start : ndarray (4,)
+        Its initial state.
+    confirmed : list of bool
+        Whether each of the worst initial states converged in Drake's simulation.
+    evaluations : int
+        Model evaluations (pointwise) plus trajectories integrated.
+    seconds : float
+    counterexample : bool
+        True when any of the three claims failed.
+    """
+
+    worst_vdot_ratio: float
+    worst_point: np.ndarray
+    worst_growth: float
+    worst_start: np.ndarray
+    confirmed: list = field(default_factory=list)
+    evaluations: int = 0
+    seconds: float = 0.0
+
+    @property
+    def counterexample(self) -> bool:
+        return (self.worst_vdot_ratio > VDOT_TOLERANCE or self.worst_growth > 1 + GROWTH_TOLERANCE
+                or not all(self.confirmed))
+
+    def to_dict(self) -> dict:
+        return {"counterexample": self.counterexample,
+                "worst_vdot_over_v_per_s": self.worst_vdot_ratio,
+                "worst_point": self.worst_point.tolist(),
+                "worst_growth": self.worst_growth, "worst_start": self.worst_start.tolist(),
+                "worst_starts_converged": [bool(c) for c in self.confirmed],
+                "evaluations": self.evaluations, "seconds": self.seconds}
+
+
+def _field(params: Params, K: np.ndarray, u_max, X: np.ndarray) -> np.ndarray:
+    """x_dot of the closed loop for states X (N, 4)."""
+    u = -X @ K
+    if u_max is not None:
+        u = np.clip(u, -u_max, u_max)
+    return np.array(paper_dynamics(params, X.T, u)).T
+
+
+def vdot_ratio(params: Params, certificate, X: np.ndarray) -> np.ndarray:
+    """V_dot(x) / V(x) [1/s] at states X (N, 4) of the true model with the saturation."""
+    X = np.atleast_2d(X)
+    f = _field(params, certificate.K, certificate.u_max, X)
+    V = np.einsum("ni,ij,nj->n", X, certificate.P, X)
+    return 2 * np.einsum("ni,ij,nj->n", X, certificate.P, f) / np.maximum(V, 1e-300)
+
+
+def _ellipsoid_map(certificate):
+    """w (unit ball, R^4) -> x with V(x) = rho |w|^2."""
+    L = np.linalg.cholesky(certificate.P / certificate.rho)
+    return lambda W: np.linalg.solve(L.T, np.atleast_2d(W).T).T
+
+
+def trajectory_growth(params: Params, certificate, x0, horizon: float = 3.0) -> float:
+    """max over t in [0, horizon] of V(x(t)) / V(x0) (601 instants), integrated with scipy's
+    DOP853 (relative tolerance 1e-10)."""
+    from scipy.integrate import solve_ivp
+
+    x0 = np.asarray(x0, dtype=float)
+    P = certificate.P
+    sol = solve_ivp(lambda t, x: _field(params, certificate.K, certificate.u_max, x[None])[0],
+                    (0.0, horizon), x0, method="DOP853", rtol=1e-10, atol=1e-12,
+                    t_eval=np.linspace(0.0, horizon, 601))
+    V = np.einsum("in,ij,jn->n", sol.y, P, sol.y)
+    return float(V.max() / (x0 @ P @ x0))
+
+
+def falsify_certificate(params: Params, certificate, budget: int = 4000,
+                        trajectories: int = 120, horizon: float = 3.0, confirm: int = 3,
+                        seed: int = 0) -> Falsification:
+    """Search for a counterexample to ``certificate`` (see the module docstring).
+
+    Parameters
+    ----------
+    budget : int
+        Pointwise model evaluations of the differential evolution (about; it stops there).
+    trajectories : int
+        Trajectories integrated by the boundary search.
+    horizon : float
+        Length of each integrated trajectory [s] (the growth is measured over it).
+    confirm : int
+        How many of the worst initial states are simulated to convergence with Drake.
+    seed : int
+    """
+    from scipy.optimize import differential_evolution, minimize
+
+    from .roa import ClosedLoopSimulator
+
+    start = time.perf_counter()
+    to_x = _ellipsoid_map(certificate)
+
+    def in_ball(y: np.ndarray) -> np.ndarray:
+        y = np.atleast_2d(y)
+        n = np.linalg.norm(y, axis=1, keepdims=True)
+        return np.where(n > 1, y / np.maximum(n, 1e-300), y)
+
+    evaluations = 0
+
+    def objective(y):  # vectorized: y (4, S)
+        nonlocal evaluations
+        Y = np.atleast_2d(np.asarray(y).T)
+        evaluations += len(Y)
+        X = to_x(in_ball(Y))
+        small = np.linalg.norm(Y, axis=1) < 1e-6  # the origin itself: V = 0
+        r = vdot_ratio(params, certificate, X)
+        return np.where(small, -1e3, -r)
+
+    popsize = 20
+    maxiter = max(1, budget // (popsize * 4) - 1)
+    de = differential_evolution(objective, [(-1.0, 1.0)] * 4, popsize=popsize, maxiter=maxiter,
+                                tol=0.0, seed=seed, vectorized=True, updating="deferred",
+                                polish=False)
+    best_y = in_ball(de.x)[0]
+    local = minimize(lambda y: float(objective(y[:, None])[0]), best_y, method="Nelder-Mead",
+                     options={"maxfev": 400, "xatol": 1e-9, "fatol": 1e-12})
+    if local.fun < de.fun:
+        best_y = in_ball(local.x)[0]
+    worst_point = to_x(best_y)[0]
+    worst_ratio = float(vdot_ratio(params, certificate, worst_point)[0])
+
+    # trajectories from the boundary: a random (seeded) search, then local refinement
+    rng = np.random.default_rng(seed)
+    W = rng.standard_normal((trajectories, 4))
+    W /= np.linalg.norm(W, axis=1, keepdims=True)
+    starts = to_x(W)
+    growth = np.array([trajectory_growth(params, certificate, x0, horizon) for x0 in starts])
+    order = np.argsort(-growth)
+    refine = max(1, trajectories // 10)
+    for i in order[:2]:
+        def neg_growth(w):
+            w = np.asarray(w) / max(np.linalg.norm(w), 1e-12)
+            return -trajectory_growth(params, certificate, to_x(w)[0], horizon)
+
+        res = minimize(neg_growth, W[i], method="Nelder-Mead",
+                       options={"maxfev": refine, "xatol": 1e-6, "fatol": 1e-9})
+        w = res.x / np.linalg.norm(res.x)
+        if -res.fun > growth[i]:
+            growth[i], W[i], starts[i] = -res.fun, w, to_x(w)[0]
+        evaluations += res.nfev
+    evaluations += trajectories
+    order = np.argsort(-growth)
+    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max)
+    confirmed = [sim.converges(starts[i]) for i in order[:confirm]]
+    return Falsification(worst_ratio, worst_point, float(growth[order[0]]), starts[order[0]],
+                         confirmed, evaluations, time.perf_counter() - start)
