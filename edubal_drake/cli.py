@@ -221,18 +221,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_examples(args: argparse.Namespace) -> int:
-    from .shipped import copy_examples, docs_path, example_files
+    from .shipped import copy_examples, docs_path
 
     target = Path(args.dir)
     if target.exists() and not target.is_dir():
         raise InputError(f"DIR: {target} is not a folder; give a folder to copy the examples to")
-    for rel in example_files():
-        path = target / rel
-        if path.exists() or path.is_symlink():
-            raise InputError(f"DIR: {path} exists; choose a new or empty folder (nothing is "
-                             "overwritten)")
     try:
         written = copy_examples(target)
+    except FileExistsError as err:
+        raise InputError(f"DIR: {err} exists; choose a new or empty folder (nothing is "
+                         "overwritten)") from None
     except OSError as err:
         raise InputError(f"DIR: cannot write to {target} ({err.strerror or err})") from None
     folders = sorted({str(p.relative_to(target).parent) for p in written})
@@ -307,6 +305,12 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     except ParamsError as err:
         raise InputError(str(err)) from None
     _load_scenario(scenario, params)
+    from .analysis.scenario_monte_carlo import check_box_against_scenario
+
+    try:
+        check_box_against_scenario(scenario, uncertain)
+    except ParamsError as err:
+        raise InputError(f"--scenario: {err}") from None
     duration = args.duration or scenario.duration
     if args.samples * duration > 2e6:
         raise InputError(f"--samples, --duration: {args.samples} runs of {duration:g} s is "

@@ -27,7 +27,7 @@ import typing
 
 import numpy as np
 
-from .params import ParamsError, ranged_field
+from .params import ParamsError, exactly_one, ranged_field
 
 __all__ = ["Check", "Criterion", "CRITERIA", "FAULTS", "EVENTS", "limit_cycle",
            "LIMIT_CYCLE_BAND_HZ", "first_time", "true_slip_speed",
@@ -136,13 +136,27 @@ def _check_window(after: float, before: typing.Optional[float], key: str) -> Non
 
 
 # ------------------------------------------------------------------------------ criteria
+class _Criterion:
+    """What every criterion has: ``check`` (its consistency with the scenario, when the file
+    loads; ParamsError naming ``key``) and ``evaluate(run)`` (its checks on a run)."""
+
+    def check(self, key: str, scenario) -> None:
+        """Nothing to check against the scenario (criteria that need more override it)."""
+
+    def evaluate(self, run) -> list:
+        raise NotImplementedError
+
+
 @dc.dataclass
-class NoTrip:
+class NoTrip(_Criterion):
     """The supervisor never trips on any of ``faults``."""
 
     faults: typing.List[str] = dc.field(default_factory=lambda: list(FAULTS))
 
     def check(self, key: str, scenario) -> None:
+        if not self.faults:
+            raise ParamsError(f"{key}.faults: empty (it would pass whatever happens); give some "
+                              f"of {', '.join(FAULTS)} or leave it out for all")
         for i, f in enumerate(self.faults):
             _check_choice(f, FAULTS, f"{key}.faults[{i}]")
 
@@ -157,9 +171,9 @@ class NoTrip:
 
 
 @dc.dataclass
-class Trips:
+class Trips(_Criterion):
     """The supervisor trips on ``fault`` (``any``: any fault) between ``after`` and ``before``,
-    and, with ``within``, at most ``within`` seconds after the event ``of``."""
+    and, with ``within``, at most ``within`` seconds from the event ``of`` (before or after)."""
 
     fault: str = "angle"
     after: float = ranged_field(0.0, 0.0, 3600.0, "s")
@@ -186,16 +200,16 @@ class Trips:
                         else "never tripped")]
         if self.of is not None:
             t_event = _event_time(run, self.of)
-            late = None if t_trip is None or t_event is None else t_trip - t_event
+            apart = None if t_trip is None or t_event is None else abs(t_trip - t_event)
             checks.append(Check(
                 f"trips within {self.within:g} s of {self.of.replace('_', ' ')}",
-                late is not None and late <= self.within,
+                apart is not None and apart <= self.within,
                 f"{self.of.replace('_', ' ')} at {t_event} s, trip at {t_trip} s"))
         return checks
 
 
 @dc.dataclass
-class MotorsOffAfterTrip:
+class MotorsOffAfterTrip(_Criterion):
     """After the first trip (of ``fault``; ``any``), every motor voltage stays 0 to the end
     (no automatic re-arm)."""
 
@@ -213,7 +227,7 @@ class MotorsOffAfterTrip:
 
 
 @dc.dataclass
-class MaxTilt:
+class MaxTilt(_Criterion):
     """|tilt| stays at most ``deg`` between ``after`` and ``before``."""
 
     deg: float = ranged_field(10.0, 0.0, 180.0, "deg")
@@ -231,14 +245,11 @@ class MaxTilt:
 
 
 @dc.dataclass
-class Settles:
+class Settles(_Criterion):
     """From ``by`` on, |tilt| stays within ``within_deg`` to the end of the run."""
 
     within_deg: float = ranged_field(1.0, 0.0, 180.0, "deg")
     by: float = ranged_field(1.0, 0.0, 3600.0, "s")
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         tilt = _max_abs(_tilt(run), _window(run, self.by, None))
@@ -249,7 +260,7 @@ class Settles:
 
 
 @dc.dataclass
-class TiltReaches:
+class TiltReaches(_Criterion):
     """|tilt| reaches at least ``deg`` between ``after`` and ``before`` (the disturbance
     really acts)."""
 
@@ -268,7 +279,7 @@ class TiltReaches:
 
 
 @dc.dataclass
-class FinalTilt:
+class FinalTilt(_Criterion):
     """|tilt| at the end of the run at least ``min_deg`` (fallen) and/or at most ``max_deg``."""
 
     min_deg: typing.Optional[float] = ranged_field(None, 0.0, 180.0, "deg")
@@ -277,6 +288,9 @@ class FinalTilt:
     def check(self, key: str, scenario) -> None:
         if self.min_deg is None and self.max_deg is None:
             raise ParamsError(f"{key}: give min_deg, max_deg or both")
+        if self.min_deg is not None and self.max_deg is not None and self.min_deg > self.max_deg:
+            raise ParamsError(f"{key}: min_deg {self.min_deg} above max_deg {self.max_deg} "
+                              "can never pass")
 
     def evaluate(self, run) -> list:
         tilt = math.degrees(abs(float(_tilt(run)[-1])))
@@ -291,15 +305,12 @@ class FinalTilt:
 
 
 @dc.dataclass
-class FinalPosition:
+class FinalPosition(_Criterion):
     """The axle ends within ``tolerance`` of ``target`` metres from where it started
     (world x)."""
 
     target: float = ranged_field(0.0, -1e4, 1e4, "m")
     tolerance: float = ranged_field(0.05, 0.0, 1e4, "m", lo_open=True)
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         x = run.result.get("x")
@@ -310,13 +321,10 @@ class FinalPosition:
 
 
 @dc.dataclass
-class FinalWheelAngle:
+class FinalWheelAngle(_Criterion):
     """|wheel angle| (phi, relative to the body) at the end at most ``max_deg``."""
 
     max_deg: float = ranged_field(10.0, 0.0, 1e5, "deg")
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         phi = math.degrees(float(run.result.get("phi_left")[-1]))
@@ -325,13 +333,10 @@ class FinalWheelAngle:
 
 
 @dc.dataclass
-class StaysWithin:
+class StaysWithin(_Criterion):
     """The axle stays within ``distance`` of its start the whole run (no runaway)."""
 
     distance: float = ranged_field(0.3, 0.0, 1e4, "m", lo_open=True)
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         x = run.result.get("x")
@@ -341,13 +346,10 @@ class StaysWithin:
 
 
 @dc.dataclass
-class Travels:
+class Travels(_Criterion):
     """The axle ends at least ``at_least`` metres ahead of its start."""
 
     at_least: float = ranged_field(0.1, -1e4, 1e4, "m")
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         x = run.result.get("x")
@@ -357,13 +359,10 @@ class Travels:
 
 
 @dc.dataclass
-class AxleRises:
+class AxleRises(_Criterion):
     """The axle rises at least ``at_least`` metres above its resting height at some time."""
 
     at_least: float = ranged_field(0.001, 0.0, 10.0, "m", lo_open=True)
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         rise = float(run.result.get("axle_height").max() - run.params.robot.r)
@@ -372,13 +371,10 @@ class AxleRises:
 
 
 @dc.dataclass
-class WheelsSlip:
+class WheelsSlip(_Criterion):
     """The true slip speed (axle speed minus rolling speed) reaches ``at_least`` m/s."""
 
     at_least: float = ranged_field(0.2, 0.0, 100.0, "m/s", lo_open=True)
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         slip = float(np.abs(true_slip_speed(run)).max())
@@ -387,11 +383,8 @@ class WheelsSlip:
 
 
 @dc.dataclass
-class WarnsBeforeCutoff:
+class WarnsBeforeCutoff(_Criterion):
     """The battery warning comes, and before the battery cut-off if that trips."""
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         t_warn, t_trip = first_time(run, "battery_warning"), first_time(run, "fault_battery")
@@ -401,12 +394,9 @@ class WarnsBeforeCutoff:
 
 
 @dc.dataclass
-class CutoffOnlyAfterPersistence:
+class CutoffOnlyAfterPersistence(_Criterion):
     """The battery cut-off trips, and only after a cell stayed below the cut-off voltage for
     the supervisor's persistence time (no cell that low before, 50 mV of slack)."""
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         p = run.params
@@ -422,7 +412,7 @@ class CutoffOnlyAfterPersistence:
 
 
 @dc.dataclass
-class MatchesLinearModel:
+class MatchesLinearModel(_Criterion):
     """The wheel angle phi overshoots (by more than ``overshoot_deg``) exactly when the ideal
     linear loop of the controller that ran does from the same initial state, and where it does
     the peaks come within ``peak_time_tolerance`` seconds (paper Fig. 7)."""
@@ -457,7 +447,7 @@ class MatchesLinearModel:
 
 
 @dc.dataclass
-class NonminimumPhaseUndershoot:
+class NonminimumPhaseUndershoot(_Criterion):
     """After the scenario's position step, the axle first moves against the step by at least
     ``at_least`` metres (the non-minimum-phase zero, paper Sec. 3.1), within a factor
     [``ratio_min``, ``ratio_max``] of the ideal linear loop's undershoot for the same step."""
@@ -467,9 +457,13 @@ class NonminimumPhaseUndershoot:
     ratio_max: float = ranged_field(2.0, 1.0, 100.0, "1")
 
     def check(self, key: str, scenario) -> None:
-        if _position_step(scenario) is None:
+        step = _position_step(scenario)
+        if step is None:
             raise ParamsError(f"{key}: needs a position step in the scenario's commands (an "
                               "entry after 0 s whose position differs from the one before)")
+        if any(any(v != 0 for v in c.vector()) for c in scenario.commands if c.at < step[0]):
+            raise ParamsError(f"{key}: the step must start from rest: make the commands before "
+                              f"{step[0]:g} s zero")
 
     def evaluate(self, run) -> list:
         from .analysis.as_run import ideal_model
@@ -480,8 +474,9 @@ class NonminimumPhaseUndershoot:
         if after.sum() < 2:
             return [Check("the step is applied", False,
                           "the run ends before the step; simulate longer")]
-        step = command[1]
-        p = run.result.get("x") - run.result.get("x")[0]
+        step = command[1]  # from a zero command (checked when the file loads)
+        x = run.result.get("x")
+        p = x - x[np.argmax(after)]  # from where the axle was at the step
         states = ideal_model(run.params, run.controller).response(np.zeros(4), t[after] - at,
                                                                    command)
         predicted = run.params.robot.r * (states[:, 0] + states[:, 2])
@@ -532,16 +527,13 @@ def limit_cycle(result, t_from: float) -> tuple[float, float]:
 
 
 @dc.dataclass
-class LimitCycle:
+class LimitCycle(_Criterion):
     """After ``after``, the wheel speed oscillates above 5 Hz with an RMS of at least
     ``at_least`` rad/s, ``times_without_backlash`` times the same run without backlash."""
 
     after: float = ranged_field(2.0, 0.0, 3600.0, "s")
     at_least: float = ranged_field(0.2, 0.0, 1e3, "rad/s", lo_open=True)
     times_without_backlash: float = ranged_field(5.0, 1.0, 1e6, "1")
-
-    def check(self, key: str, scenario) -> None:
-        pass
 
     def evaluate(self, run) -> list:
         amp, freq = limit_cycle(run.result, self.after)
@@ -556,7 +548,7 @@ class LimitCycle:
 
 
 @dc.dataclass
-class TiltBesideFlatFloor:
+class TiltBesideFlatFloor(_Criterion):
     """The ground's bumps tilt the robot at most ``max_extra_deg`` beyond the same run on a
     flat floor."""
 
@@ -617,9 +609,6 @@ class Criterion:
     tilt_beside_flat_floor: typing.Optional[TiltBesideFlatFloor] = None
 
     def chosen(self, key: str):
-        """The one criterion this entry names (ParamsError naming ``key`` otherwise)."""
-        given = [f.name for f in dc.fields(self) if getattr(self, f.name) is not None]
-        if len(given) != 1:
-            raise ParamsError(f"{key}: give exactly one criterion ({', '.join(CRITERIA)}), "
-                              f"got {', '.join(given) or 'none'}")
-        return given[0], getattr(self, given[0])
+        """(key, criterion) of the one criterion this entry names (ParamsError naming ``key``
+        otherwise)."""
+        return exactly_one(self, key)

@@ -15,7 +15,7 @@ import typing
 
 import numpy as np
 
-from .params import Params, ParamsError, ranged_field
+from .params import Params, ParamsError, exactly_one, ranged_field
 
 __all__ = ["Push", "HandLift", "Disturbance", "disturbance_callable"]
 
@@ -125,14 +125,9 @@ class Disturbance:
     hand_lift: typing.Optional[HandLift] = None
 
     def chosen(self, key: str):
-        """The one disturbance this entry names (ParamsError naming ``key`` otherwise)."""
-        given = [f.name for f in dc.fields(self) if getattr(self, f.name) is not None]
-        if len(given) != 1:
-            names = ", ".join(f.name for f in dc.fields(self))
-            raise ParamsError(f"{key}: give exactly one of {names}, got "
-                              f"{', '.join(given) or 'none'}")
-        value = getattr(self, given[0])
-        value.check(f"{key}.{given[0]}")
+        """The one disturbance this entry names, checked (ParamsError naming ``key``)."""
+        name, value = exactly_one(self, key)
+        value.check(f"{key}.{name}")
         return value
 
 

@@ -29,6 +29,9 @@ def atomic_output(path: str | Path, mode: str = "w", **open_args):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
     tmp = Path(name)
+    mask = os.umask(0)  # mkstemp makes it owner-only; the output gets a new file's usual mode
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
     try:
         if mode is None:
             os.close(fd)

@@ -34,6 +34,8 @@ __all__ = [
     "ParamsError",
     "check_field_ranges",
     "ranged_field",
+    "exactly_one",
+    "check_name",
     "load_params",
     "params_from_yaml_text",
     "dump_params",
@@ -620,6 +622,17 @@ def _safe_yaml(text: str, source: str) -> object:
         problem = getattr(err, "problem", None) or "invalid syntax"
         raise ParamsError(f"{source}: malformed YAML{at}: {problem}") from None
     return {} if data is None else data
+
+
+def exactly_one(entry: object, key: str) -> tuple[str, object]:
+    """(field name, value) of the one field of dataclass ``entry`` that is set: the one-of
+    entries of a typed file (a scenario's criteria, disturbances); ParamsError naming ``key``
+    otherwise."""
+    given = [f.name for f in dc.fields(entry) if getattr(entry, f.name) is not None]
+    if len(given) != 1:
+        raise ParamsError(f"{key}: give exactly one of {', '.join(f.name for f in dc.fields(entry))}"
+                          f", got {', '.join(given) or 'none'}")
+    return given[0], getattr(entry, given[0])
 
 
 def check_name(name: object, source: str, role: str = "it names the report files") -> str:

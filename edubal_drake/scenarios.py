@@ -3,10 +3,10 @@
 A scenario is a YAML file loaded typed (Drake's ``yaml_load_typed``, every number checked
 against its range before anything runs)::
 
-    name: push
-    description: a 4 N push for 0.1 s at 12 cm while balancing
+    name: lifted-on-a-slippery-floor
+    description: pushed, lifted and set down on a slippery, bumpy floor
     duration: 5.0                      # [s]
-    plant: rolling                     # or contact (3-D, friction, needed for slip and lifting)
+    plant: contact                     # or rolling (planar, no slip: no ground, no lifting)
     armed: true                        # the supervisor starts armed
     controller: {type: lqr4}           # optional; a user's controller replaces it
     params: {motor.backlash_deg: 1.0}  # optional: parameter changes (dotted keys)
@@ -20,8 +20,8 @@ against its range before anything runs)::
     commands:                          # piecewise constant from each "at" [s]
       - {at: 1.0, position: 0.2}       # also tilt_deg, velocity [m/s], yaw_rate_deg_s
     criteria:                          # the vocabulary of edubal_drake.criteria
-      - no_trip: {}
-      - settles: {within_deg: 1.5, by: 3.0}
+      - trips: {fault: slip, after: 1.0, before: 3.0}
+      - motors_off_after_trip: {}
 
 The paper's scenarios (Sections 3-4) are such files, shipped in the package
 (``edubal_drake/data/scenarios``) and named by :data:`SCENARIOS`:
@@ -59,7 +59,6 @@ import numpy as np
 
 from .criteria import (  # noqa: F401 (Check and limit_cycle are part of this module's API)
     CRITERIA,
-    LIMIT_CYCLE_BAND_HZ,
     Check,
     Criterion,
     limit_cycle,
@@ -249,12 +248,14 @@ class Scenario:
                                   "without slip on a flat floor; use plant: contact")
             most_cells = int(parameter_range("battery.cells")[1])
             fault_port(self.sensor_faults, most_cells)
+            times = sorted(c.at for c in self.commands)
+            if any(b == a for a, b in zip(times, times[1:])):
+                raise ParamsError("commands: two entries at the same time; give each 'at' once")
             if not self.criteria:
                 raise ParamsError("criteria: give at least one (a run with no criteria passes "
                                   f"whatever happens); the vocabulary: {', '.join(CRITERIA)}")
             for i, entry in enumerate(self.criteria):
                 key, criterion = entry.chosen(f"criteria[{i}]")
-                check_field_ranges(criterion, f"criteria[{i}].{key}")
                 criterion.check(f"criteria[{i}].{key}", self)
         except ParamsError as err:
             raise ParamsError(f"{source}: {err}") from None
@@ -306,8 +307,12 @@ def scenario_from_yaml_text(text: str, source: str = "<string>",
         _check_against_schema(data, Scenario, "")
         if isinstance(data.get("params"), dict):
             for key, value in data["params"].items():
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    raise ParamsError(f"params.{key}: expected a number, got {value!r}")
+                if not isinstance(key, str):
+                    raise ParamsError(f"params: {key!r} is no dotted parameter key (such as "
+                                      "motor.backlash_deg)")
+                if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                        or not math.isfinite(value):
+                    raise ParamsError(f"params.{key}: expected a finite number, got {value!r}")
         elif data.get("params") is not None:
             raise ParamsError("params: expected a mapping of dotted keys to numbers")
     except ParamsError as err:

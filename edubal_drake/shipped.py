@@ -14,15 +14,24 @@ from pathlib import Path
 __all__ = ["docs_path", "examples_path", "example_files", "copy_examples"]
 
 
+def _shipped(package: str, folder: str) -> Path:
+    """A data package's folder: installed, or in the repository when the package is used from a
+    checkout without being installed (its top-level ``folder``)."""
+    try:
+        return Path(str(resources.files(package)))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parents[1] / folder
+
+
 def docs_path(name: str = "") -> Path:
     """The installed documentation folder, or the page ``name`` in it (``"scenarios.md"``)."""
-    return Path(str(resources.files("edubal_drake.docs"))) / name
+    return _shipped("edubal_drake.docs", "docs") / name
 
 
 def examples_path() -> Path:
     """The installed examples folder (``specs/``, ``controllers/``, ``scenarios/``,
     ``notebooks/``)."""
-    return Path(str(resources.files("edubal_drake.examples")))
+    return _shipped("edubal_drake.examples", "examples")
 
 
 def example_files() -> dict[str, Path]:

@@ -59,6 +59,9 @@ FILES = {
     "s_sc.yaml": SPEC.format(name="s", extra="requirements: {scenarios: [sc_crit.yaml]}"),
     "p_cells2.yaml": "battery: {cells: 2}\n",
     "sc_ok.csv": "criteria: [no_trip: {}]\n",  # a valid scenario file, by a path
+    "sc_l.yaml": "criteria: [no_trip: {}]\nparams: {robot.l: 0.09}\n",
+    "s_box_l.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.l, low: 0.08, "
+                                                "high: 0.095}"),
 }
 
 CASES = [
@@ -90,6 +93,7 @@ CASES = [
     (("simulate", "--scenario", "no_such.yaml"), "no_such.yaml"),
     (("simulate", "--scenario", "./sc_ok.csv", "--csv", "sc_ok.csv"), "--csv"),
     (("montecarlo", "--scenario", "sc_crit.yaml"), "criteria[0].fly"),
+    (("montecarlo", "--scenario", "sc_l.yaml", "--spec", "s_box_l.yaml"), "robot.l"),
     (("verify", "s_sc.yaml"), "requirements.scenarios[0]"),
     # verify: specs
     (("verify", "s_prob.yaml"), "min_stability_probability: got 2"),

@@ -130,7 +130,17 @@ def test_examples_copies_every_shipped_example_and_never_overwrites(tmp_path):
 
     first = run_cli("examples", "ex", cwd=tmp_path)
     assert first.returncode == 0, first.stderr
-    for rel, src in example_files().items():
+    # what the repository holds, listed here independently of example_files()
+    expected = {str(p.relative_to(REPO / "examples")): p
+                for p in (REPO / "examples").rglob("*")
+                if p.is_file() and p.suffix in (".yaml", ".py", ".ipynb")
+                and p.name != "__init__.py" and "__pycache__" not in p.parts}
+    expected.update({f"scenarios/built_in/{p.name}": p
+                     for p in (REPO / "edubal_drake" / "data" / "scenarios").glob("*.yaml")})
+    copied = {str(p.relative_to(tmp_path / "ex")) for p in (tmp_path / "ex").rglob("*")
+              if p.is_file()}
+    assert copied == set(expected) == set(example_files())
+    for rel, src in expected.items():
         assert (tmp_path / "ex" / rel).read_bytes() == src.read_bytes(), rel
     # the copies work where they are: a spec whose controller is a file beside it
     spec = load_spec(tmp_path / "ex" / "specs" / "python_filtered_rate.yaml")

@@ -40,12 +40,14 @@ BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {second
         "    for _ in range(100000): pass\n")
 
 
-# Samples the CPUs' steal time (/proc/stat: time the hypervisor ran something else while a
-# virtual CPU wanted to run) every 5 ms until stdin closes; prints the total and the most stolen
-# in any 0.1 s, in ms. A stall no process on this machine caused shows up here.
-STEAL_SAMPLER = ("import sys, threading, time\n"
+# Samples each CPU's steal time (/proc/stat: time the hypervisor ran something else while that
+# virtual CPU wanted to run) every 5 ms until stdin closes; prints the total over all CPUs and
+# the most one CPU lost in any 0.1 s, in ms. A stall no process on this machine caused shows up.
+STEAL_SAMPLER = ("import os, sys, threading, time\n"
+                 "ms = 1000.0 / os.sysconf('SC_CLK_TCK')\n"
                  "def steal():\n"
-                 "    return int(open('/proc/stat').readline().split()[8]) * 10.0\n"
+                 "    return [int(l.split()[8]) * ms for l in open('/proc/stat')\n"
+                 "            if l.startswith('cpu') and l[3].isdigit()]\n"
                  "done = threading.Event()\n"
                  "threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()\n"
                  "samples = [(time.monotonic(), steal())]\n"
@@ -56,8 +58,8 @@ STEAL_SAMPLER = ("import sys, threading, time\n"
                  "for t, s in samples:\n"
                  "    while samples[j][0] < t - 0.1:\n"
                  "        j += 1\n"
-                 "    worst = max(worst, s - samples[j][1])\n"
-                 "print(samples[-1][1] - samples[0][1], worst)\n")
+                 "    worst = max([worst, *(a - b for a, b in zip(s, samples[j][1]))])\n"
+                 "print(sum(samples[-1][1]) - sum(samples[0][1]), worst)\n")
 
 
 def _cpu_times() -> tuple[int, int]:
@@ -80,11 +82,15 @@ def busy_machine():
     try:
         yield procs
         wall = time.monotonic() - start
-        total, worst = steal.communicate("", timeout=30)[0].split()
+        report = steal.communicate("", timeout=30)[0].split()
         # shown with a failure (captured output of the teardown)
-        print(f"hypervisor steal during the test: {float(total):.0f} ms in {wall:.1f} s, at "
-              f"most {float(worst):.0f} ms in 0.1 s (a stall longer than the link's 50 ms "
-              "watchdog that no process here caused shows up here)")
+        if len(report) == 2:
+            print(f"hypervisor steal during the test: {float(report[0]):.0f} ms (all CPUs) in "
+                  f"{wall:.1f} s, at most {float(report[1]):.0f} ms of one CPU in 0.1 s (a stall "
+                  "longer than the link's 50 ms watchdog that no process here caused shows up "
+                  "here)")
+        else:
+            print(f"hypervisor steal: no reading ({' '.join(report)!r})")
         idle1, total1 = _cpu_times()
         assert (idle1 - idle0) < 0.1 * (total1 - total0), "the machine was not kept busy"
         ticks = os.sysconf("SC_CLK_TCK")

@@ -145,14 +145,15 @@ def test_the_falsifier_has_teeth_on_an_inflated_set(certificate):
     where simulation shows the saturated loop falls): the search must find where V grows."""
     import dataclasses
 
-    from edubal_drake.analysis.roa_falsification import falsify_certificate, vdot_ratio
+    from edubal_drake.analysis.roa_falsification import falsify_certificate
 
     inflated = dataclasses.replace(certificate, rho=8 * certificate.rho)
     found = falsify_certificate(P, inflated, budget=2000, trajectories=30, seed=1)
     assert found.counterexample
     assert found.worst_vdot_ratio > 0 and found.worst_growth > 1
-    assert inflated.contains(found.worst_point)[0]
-    assert vdot_ratio(P, inflated, found.worst_point)[0] == found.worst_vdot_ratio
+    assert inflated.value(found.worst_point)[0] <= inflated.rho * (1 + 1e-9)  # in the set
+    # the point is a counterexample of the true model: V_dot > 0 by the tests' own formula
+    assert true_vdot(inflated, found.worst_point[None])[0] > 0
 
 
 def test_volume_fraction_of_the_simulated_region(certificate):

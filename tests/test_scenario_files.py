@@ -91,6 +91,13 @@ BAD = [
     (CRIT + "params: {firmware.estimator: 1}\n", "params.firmware.estimator"),
     (CRIT + "params: {battery.cells: 2.5}\n", "params.battery.cells"),
     (CRIT + "controller: {type: warp}\n", "controller"),
+    (CRIT + "params: {1: 2}\n", "params"),
+    (CRIT + "params: {battery.cells: .inf}\n", "params.battery.cells"),
+    (CRIT + "commands: [{at: 1, position: 1}, {at: 1, position: 2}]\n", "commands"),
+    ("criteria: [no_trip: {faults: []}]\n", "criteria[0].no_trip.faults"),
+    ("criteria: [final_tilt: {min_deg: 10, max_deg: 5}]\n", "criteria[0].final_tilt"),
+    ("commands: [{at: 0, position: 0.1}, {at: 1, position: 0.3}]\n"
+     "criteria: [nonminimum_phase_undershoot: {}]\n", "criteria[0].nonminimum_phase_undershoot"),
     ("- a list\n", "mapping"),
     ("criteria: [no_trip: {}\n", "malformed YAML"),
 ]
@@ -103,6 +110,22 @@ def test_a_bad_scenario_file_is_refused_naming_the_key(text, key):
                                 "t.yaml")
     message = str(err.value)
     assert "\n" not in message and message.startswith("t.yaml: ") and key in message, message
+
+
+def test_the_documented_examples_load():
+    """The scenario files shown in docs/scenarios.md and in the module's docstring."""
+    import re
+
+    import edubal_drake.scenarios as module
+
+    docs = (ROOT / "docs" / "scenarios.md").read_text()
+    blocks = [b for b in re.findall(r"```yaml\n(.*?)```", docs, re.S) if "criteria:" in b]
+    docstring = module.__doc__.split("::\n\n", 1)[1].split("\n\n")[0]
+    blocks.append("\n".join(line[4:] for line in docstring.splitlines()))
+    assert len(blocks) >= 2
+    for text in blocks:
+        scenario = scenario_from_yaml_text(text, "example.yaml")
+        assert scenario.criteria
 
 
 def test_parameter_changes_that_break_the_robot_are_refused_before_running():

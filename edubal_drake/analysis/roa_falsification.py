@@ -70,14 +70,16 @@ class Falsification:
 
     @property
     def counterexample(self) -> bool:
-        return (self.worst_vdot_ratio > VDOT_TOLERANCE or self.worst_growth > 1 + GROWTH_TOLERANCE
-                or not all(self.confirmed))
+        """A claim failed (a non-finite value, from a failed evaluation, counts as failed)."""
+        return (not self.worst_vdot_ratio <= VDOT_TOLERANCE
+                or not self.worst_growth <= 1 + GROWTH_TOLERANCE or not all(self.confirmed))
 
     def to_dict(self) -> dict:
         return {"counterexample": self.counterexample,
                 "worst_vdot_over_v_per_s": self.worst_vdot_ratio,
                 "worst_point": self.worst_point.tolist(),
-                "worst_growth": self.worst_growth, "worst_start": self.worst_start.tolist(),
+                "worst_growth": self.worst_growth if np.isfinite(self.worst_growth) else None,
+                "worst_start": self.worst_start.tolist(),
                 "worst_starts_converged": [bool(c) for c in self.confirmed],
                 "evaluations": self.evaluations, "seconds": self.seconds}
 
@@ -120,7 +122,7 @@ def trajectory_growth(params: Params, certificate, x0, horizon: float = 3.0) -> 
 
 def falsify_certificate(params: Params, certificate, budget: int = 4000,
                         trajectories: int = 120, horizon: float = 3.0, confirm: int = 3,
-                        seed: int = 0) -> Falsification:
+                        seed: int = 0, refine: int = 60) -> Falsification:
     """Search for a counterexample to ``certificate`` (see the module docstring).
 
     Parameters
@@ -134,6 +136,8 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
     confirm : int
         How many of the worst initial states are simulated to convergence with Drake.
     seed : int
+    refine : int
+        Trajectories of the local (Nelder-Mead) refinement of each of the two worst starts.
     """
     from scipy.optimize import differential_evolution, minimize
 
@@ -154,14 +158,15 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
         Y = np.atleast_2d(np.asarray(y).T)
         evaluations += len(Y)
         X = to_x(in_ball(Y))
-        small = np.linalg.norm(Y, axis=1) < 1e-6  # the origin itself: V = 0
+        small = np.linalg.norm(Y, axis=1) < 1e-6  # the origin itself (V = 0): not a candidate
         r = vdot_ratio(params, certificate, X)
-        return np.where(small, -1e3, -r)
+        return np.where(small, 1e3, np.where(np.isfinite(r), -r, -1e3))  # NaN: the worst
 
     popsize = 20
     maxiter = max(1, budget // (popsize * 4) - 1)
     de = differential_evolution(objective, [(-1.0, 1.0)] * 4, popsize=popsize, maxiter=maxiter,
-                                tol=0.0, seed=seed, vectorized=True, updating="deferred",
+                                tol=0.0, seed=np.random.default_rng(seed), vectorized=True,
+                                updating="deferred",
                                 polish=False)
     best_y = in_ball(de.x)[0]
     local = minimize(lambda y: float(objective(y[:, None])[0]), best_y, method="Nelder-Mead",
@@ -177,13 +182,15 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
     W /= np.linalg.norm(W, axis=1, keepdims=True)
     starts = to_x(W)
     growth = np.array([trajectory_growth(params, certificate, x0, horizon) for x0 in starts])
+    growth = np.where(np.isfinite(growth), growth, np.inf)  # a failed integration: the worst
     order = np.argsort(-growth)
-    refine = max(1, trajectories // 10)
     for i in order[:2]:
         def neg_growth(w):
             w = np.asarray(w) / max(np.linalg.norm(w), 1e-12)
             return -trajectory_growth(params, certificate, to_x(w)[0], horizon)
 
+        if not np.isfinite(growth[i]):
+            continue
         res = minimize(neg_growth, W[i], method="Nelder-Mead",
                        options={"maxfev": refine, "xatol": 1e-6, "fatol": 1e-9})
         w = res.x / np.linalg.norm(res.x)

@@ -24,7 +24,7 @@ from ..params import Params, copy_params
 from .robustness import AS_RUN_KEYS, Uncertain
 
 __all__ = ["FULL_LOOP_KEYS", "ScenarioMonteCarloResult", "wilson_interval", "sample_values",
-           "scenario_monte_carlo", "process_pool"]
+           "scenario_monte_carlo", "process_pool", "check_box_against_scenario"]
 
 #: Uncertain keys the full loop varies (its physical robot parameters). The servo keys
 #: describe the ideal model's first-order servo, which the full loop does not have (its servo
@@ -144,6 +144,17 @@ def _run(job) -> tuple[bool, tuple, float]:
     return run.passed, tuple(c.name for c in run.checks if not c.passed), tilt
 
 
+def check_box_against_scenario(scenario, uncertain: list[Uncertain]) -> None:
+    """ParamsError when the box varies a parameter the scenario fixes (its ``params``): every
+    sample would run with the scenario's value, not the sampled one."""
+    from ..params import ParamsError
+
+    fixed = sorted({u.key for u in uncertain} & set(scenario.params))
+    if fixed:
+        raise ParamsError(f"uncertainty: {', '.join(fixed)} is fixed by scenario "
+                          f"{scenario.name} (its params); leave it out of the box or the scenario")
+
+
 def scenario_monte_carlo(params: Params, controller, scenario, uncertain: list[Uncertain],
                          n: int = 400, seed: int = 0, executor=None,
                          duration: float | None = None) -> ScenarioMonteCarloResult:
@@ -174,6 +185,7 @@ def scenario_monte_carlo(params: Params, controller, scenario, uncertain: list[U
 
     scenario = get_scenario(scenario)  # a bad name or file fails before any run
     scenario.configured(params)
+    check_box_against_scenario(scenario, uncertain)
     if not 1 <= n <= 100_000:
         raise ValueError(f"samples: {n} runs; use 1 .. 100000")
     if executor is not None and isinstance(controller, DesignedController):

@@ -271,7 +271,7 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
                       seed=spec.roa.seed)
     found = falsify_certificate(params, cert, budget=spec.roa.falsification_budget,
                                 trajectories=spec.roa.falsification_trajectories,
-                                seed=spec.roa.seed)
+                                refine=spec.roa.falsification_trajectories, seed=spec.roa.seed)
     volume = simulated_volume_fraction(params, cert, spec.roa.volume_samples,
                                        seed=spec.roa.seed) if spec.roa.volume_samples else None
     data["region_of_attraction"] = {**check.to_dict(), "falsification": found.to_dict(),

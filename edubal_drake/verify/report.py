@@ -187,9 +187,13 @@ def _svg_name(png: str) -> str:
 
 
 def _save(fig, out: Path, png: str) -> None:
-    """A figure as PNG (for the report) and SVG (vector, for a thesis)."""
-    fig.savefig(out / png, dpi=110)
-    fig.savefig(out / _svg_name(png))
+    """A figure as PNG (for the report) and SVG (vector, for a thesis), each whole or not at
+    all."""
+    from ..files import atomic_output
+
+    for name, fmt in ((png, "png"), (_svg_name(png), "svg")):
+        with atomic_output(out / name, None) as tmp:
+            fig.savefig(tmp, dpi=110, format=fmt)
 
 
 def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_check=None) -> dict:

@@ -295,6 +295,10 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         sp = spec.requirements.scenario_success_probability
         spec.probability_scenario = None if sp is None else _spec_scenario(
             sp.scenario, base_dir, params, "requirements.scenario_success_probability.scenario")
+        if sp is not None:
+            from ..analysis.scenario_monte_carlo import check_box_against_scenario
+
+            check_box_against_scenario(spec.probability_scenario, spec_uncertainty(spec))
         if spec.requirements.stable_over_box_model not in (*MODELS, "both"):
             raise ParamsError(f"requirements.stable_over_box_model: got "
                               f"{spec.requirements.stable_over_box_model!r}, use as_run, ideal or both")

@@ -69,6 +69,9 @@ def plot_run(result, params, title: str, path: str | Path):
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    from ..files import atomic_output
+
+    with atomic_output(path, None) as tmp:  # whole or not at all
+        fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".").lower())
     plt.close(fig)
     return path
