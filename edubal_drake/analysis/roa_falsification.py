@@ -7,8 +7,10 @@ that claim where the samples fall; a falsifier *searches* for where it fails:
 
 * **pointwise**: maximize V_dot(x) / V(x) over the set (the true trigonometric model, the
   saturation, numpy), by differential evolution over the set (the unit ball mapped onto the
-  ellipsoid) and a local polish of the best points. The claim is that the maximum is
-  negative; a point with V_dot >= 0 is a counterexample.
+  ellipsoid) and a local polish of the best point, and again over its boundary V = rho alone
+  (where the nonlinearity and the saturation weigh most; over the whole set the maximum is
+  often the linear rate near the origin). The claim is that the maximum is negative; a point
+  with V_dot >= 0 is a counterexample.
 * **trajectories**: maximize the growth max_t V(x(t)) / V(x0) over initial states on the
   boundary V = rho (an adaptive Runge-Kutta integration over ``horizon`` seconds, scipy), then
   simulate the worst initial states to convergence with Drake (the ROA module's own
@@ -47,6 +49,8 @@ class Falsification:
         Largest V_dot / V found in the set [1/s] (negative: no counterexample).
     worst_point : ndarray (4,)
         Where it was found.
+    worst_boundary_vdot_ratio : float
+        Largest V_dot / V found on the boundary V = rho alone (a separate search there).
     worst_growth : float
         Largest max_t V(x(t)) / V(x0) found from the boundary (at most 1: none).
     worst_start : ndarray (4,)
@@ -67,6 +71,7 @@ class Falsification:
     confirmed: list = field(default_factory=list)
     evaluations: int = 0
     seconds: float = 0.0
+    worst_boundary_vdot_ratio: float = float("nan")
 
     @property
     def counterexample(self) -> bool:
@@ -78,6 +83,9 @@ class Falsification:
         return {"counterexample": self.counterexample,
                 "worst_vdot_over_v_per_s": self.worst_vdot_ratio,
                 "worst_point": self.worst_point.tolist(),
+                "worst_boundary_vdot_over_v_per_s": (self.worst_boundary_vdot_ratio if
+                                                     np.isfinite(self.worst_boundary_vdot_ratio)
+                                                     else None),
                 "worst_growth": self.worst_growth if np.isfinite(self.worst_growth) else None,
                 "worst_start": self.worst_start.tolist(),
                 "worst_starts_converged": [bool(c) for c in self.confirmed],
@@ -151,30 +159,44 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
         n = np.linalg.norm(y, axis=1, keepdims=True)
         return np.where(n > 1, y / np.maximum(n, 1e-300), y)
 
+    def on_sphere(y: np.ndarray) -> np.ndarray:
+        y = np.atleast_2d(y)
+        return y / np.maximum(np.linalg.norm(y, axis=1, keepdims=True), 1e-300)
+
     evaluations = 0
 
-    def objective(y):  # vectorized: y (4, S)
+    def search(where) -> np.ndarray:
+        """Differential evolution and a Nelder-Mead polish of V_dot / V over ``where(y)``
+        (the set or its boundary); the worst point found."""
         nonlocal evaluations
-        Y = np.atleast_2d(np.asarray(y).T)
-        evaluations += len(Y)
-        X = to_x(in_ball(Y))
-        small = np.linalg.norm(Y, axis=1) < 1e-6  # the origin itself (V = 0): not a candidate
-        r = vdot_ratio(params, certificate, X)
-        return np.where(small, 1e3, np.where(np.isfinite(r), -r, -1e3))  # NaN: the worst
 
-    popsize = 20
-    maxiter = max(1, budget // (popsize * 4) - 1)
-    de = differential_evolution(objective, [(-1.0, 1.0)] * 4, popsize=popsize, maxiter=maxiter,
-                                tol=0.0, seed=np.random.default_rng(seed), vectorized=True,
-                                updating="deferred",
-                                polish=False)
-    best_y = in_ball(de.x)[0]
-    local = minimize(lambda y: float(objective(y[:, None])[0]), best_y, method="Nelder-Mead",
-                     options={"maxfev": 400, "xatol": 1e-9, "fatol": 1e-12})
-    if local.fun < de.fun:
-        best_y = in_ball(local.x)[0]
-    worst_point = to_x(best_y)[0]
-    worst_ratio = float(vdot_ratio(params, certificate, worst_point)[0])
+        def objective(y):  # vectorized: y (4, S)
+            nonlocal evaluations
+            Y = np.atleast_2d(np.asarray(y).T)
+            evaluations += len(Y)
+            small = np.linalg.norm(Y, axis=1) < 1e-6  # the origin (V = 0): not a candidate
+            r = vdot_ratio(params, certificate, to_x(where(Y)))
+            return np.where(small, 1e3, np.where(np.isfinite(r), -r, -1e3))  # NaN: the worst
+
+        popsize = 20
+        maxiter = max(1, budget // (2 * popsize * 4) - 1)
+        de = differential_evolution(objective, [(-1.0, 1.0)] * 4, popsize=popsize,
+                                    maxiter=maxiter, tol=0.0, seed=np.random.default_rng(seed),
+                                    vectorized=True, updating="deferred", polish=False)
+        best = de.x
+        local = minimize(lambda y: float(objective(y[:, None])[0]), best, method="Nelder-Mead",
+                         options={"maxfev": 400, "xatol": 1e-9, "fatol": 1e-12})
+        if local.fun < de.fun:
+            best = local.x
+        return to_x(where(best))[0]
+
+    # the whole set (the sup is often the linear rate near the origin) and its boundary
+    # V = rho, where the nonlinearity and the saturation weigh most
+    candidates = [search(in_ball), search(on_sphere)]
+    ratios = [float(vdot_ratio(params, certificate, x)[0]) for x in candidates]
+    worst = int(np.argmax([r if np.isfinite(r) else np.inf for r in ratios]))
+    worst_point, worst_ratio = candidates[worst], ratios[worst]
+    boundary_ratio = ratios[1]
 
     # trajectories from the boundary: a random (seeded) search, then local refinement
     rng = np.random.default_rng(seed)
@@ -202,4 +224,4 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
     sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max)
     confirmed = [sim.converges(starts[i]) for i in order[:confirm]]
     return Falsification(worst_ratio, worst_point, float(growth[order[0]]), starts[order[0]],
-                         confirmed, evaluations, time.perf_counter() - start)
+                         confirmed, evaluations, time.perf_counter() - start, boundary_ratio)
