@@ -167,3 +167,56 @@ def test_volume_fraction_of_the_simulated_region(certificate):
     ellipsoid = math.pi**2 / 2 * certificate.rho**2 / math.sqrt(np.linalg.det(certificate.P))
     sampled = vf.certified_converging / vf.samples  # every certified sample converged
     assert sampled == pytest.approx(ellipsoid / np.prod(2 * box), rel=0.25)
+
+
+def _designed(text: str):
+    from edubal_drake.controllers import load_controller
+
+    return design_controller(load_controller(text=text), P)
+
+
+PID = ("controller: {type: pid, kp: 120, ki: 5, kd: 15, speed_gain: 2.5, kp_position: 0.4, "
+       "rate_hz: 200}")
+
+
+def test_the_continuous_law_is_the_inverse_of_the_zero_order_hold():
+    """Sampling the continuous equivalent with python-control's zero-order hold gives the
+    firmware's discrete law back."""
+    import control
+
+    designed = _designed(PID)
+    A, B, C, D = roa.continuous_law(designed)
+    lin = designed.linear_law().on_y()
+    sampled = control.c2d(control.ss(A, B, C, D), lin.dt, method="zoh")
+    for mine, theirs in ((sampled.A, lin.A), (sampled.B, lin.B), (sampled.C, lin.C),
+                         (sampled.D, lin.D)):
+        assert np.allclose(mine, theirs, rtol=1e-9, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def dynamic_certificate():  # about a minute: degree-4 SOS in five indeterminates
+    designed = _designed(PID)
+    return roa.certify_roa(P, None, saturation=True, law=roa.continuous_law(designed))
+
+
+@pytest.mark.slow
+def test_a_dynamic_law_is_certified_on_the_augmented_state(dynamic_certificate):
+    """The PID's integrator as a fifth state: V_dot < 0 in the set on dense samples (the true
+    model and the law, written here independently), samples converge in Drake, the falsifier
+    finds nothing, and the set lies inside what the loop recovers from. (The certified tilt is
+    about 7 deg, the search for a law is sensitive to its states' scale; docs/verification.md)."""
+    from edubal_drake.analysis.roa_falsification import falsify_certificate
+
+    c = dynamic_certificate
+    assert c.states == 5 and c.law is not None and c.certified_tilt > 0
+    A, B, C, D = c.law
+    Z = c.sample(50000, np.random.default_rng(4))
+    Z = Z[np.linalg.norm(Z, axis=1) > 1e-6]
+    x, xc = Z[:, :4], Z[:, 4:]
+    u = np.clip(xc @ C.T + x @ D.T, -c.u_max, c.u_max)[:, 0]
+    zdot = np.hstack([np.array(paper_dynamics(P, x.T, u)).T, xc @ A.T + x @ B.T])
+    assert np.all(np.einsum("ni,ij,nj->n", Z, c.P, zdot) < 0)
+    check = roa.check_roa(P, c, samples=30, rays=2, seed=5)
+    assert check.all_samples_converged and c.certified_tilt < check.simulated_tilt
+    found = falsify_certificate(P, c, budget=1500, trajectories=20, seed=2)
+    assert not found.counterexample, found.to_dict()

@@ -60,12 +60,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import Params
-from .nonlinear import paper_dynamics_rational
+from .nonlinear import paper_dynamics, paper_dynamics_rational
 
 __all__ = ["DEFAULT_SCALE", "RoaCertificate", "RoaCheck", "certify_roa", "check_roa",
            "wheel_speed_limit", "continuous_equivalent_gain", "ClosedLoopSimulator",
            "plot_roa_slice", "sector_box", "VOLUME_BOX", "VolumeFraction",
-           "simulated_volume_fraction"]
+           "simulated_volume_fraction", "continuous_law", "closed_loop_field"]
 
 #: Scale of each state for the SOS programs: (phi [rad], phi_d [rad/s], theta [rad], theta_d [rad/s]).
 DEFAULT_SCALE = (5.0, 30.0, 0.5, 5.0)
@@ -96,12 +96,13 @@ class RoaCertificate:
 
     Attributes
     ----------
-    P : ndarray, shape (4, 4)
-        The quadratic Lyapunov function in physical units, x = (phi, phi_d, theta, theta_d).
+    P : ndarray, shape (n, n)
+        The quadratic Lyapunov function in physical units, z = (phi, phi_d, theta, theta_d)
+        and, for a dynamic law, its n - 4 states after them.
     rho : float
         The certified level.
-    K : ndarray, shape (4,)
-        The gain it certifies (u = sat(-K x)).
+    K : ndarray, shape (n,)
+        The row it certifies: u = sat(-K z) (a static gain; for a dynamic law -(D, C)).
     u_max : float or None
         Wheel-speed reference saturation [rad/s]; None without saturation.
     certified_tilt : float
@@ -122,6 +123,13 @@ class RoaCertificate:
     tilt_history: list[float] = field(default_factory=list)
     solves: int = 0
     seconds: float = 0.0
+    #: A dynamic law's continuous-time matrices (A, B, C, D) on x, or None for a static gain.
+    law: tuple | None = None
+
+    @property
+    def states(self) -> int:
+        """n: 4 plant states plus the law's."""
+        return self.P.shape[0]
 
     @property
     def largest_input(self) -> float:
@@ -129,7 +137,7 @@ class RoaCertificate:
         return math.sqrt(self.rho * float(self.K @ np.linalg.solve(self.P, self.K)))
 
     def value(self, x: np.ndarray) -> np.ndarray:
-        """V(x) for one state (4,) or a batch (N, 4)."""
+        """V(z) for one state (n,) or a batch (N, n)."""
         x = np.atleast_2d(x)
         return np.einsum("ni,ij,nj->n", x, self.P, x)
 
@@ -138,10 +146,10 @@ class RoaCertificate:
         return self.value(x) <= self.rho
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """n states uniformly distributed in the certified ellipsoid, shape (n, 4)."""
-        d = rng.standard_normal((n, 4))
+        """n states uniformly distributed in the certified ellipsoid, shape (n, states)."""
+        d = rng.standard_normal((n, self.states))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
-        radius = rng.random(n) ** 0.25
+        radius = rng.random(n) ** (1.0 / self.states)
         L = np.linalg.cholesky(self.P / self.rho)
         return np.linalg.solve(L.T, (d * radius[:, None]).T).T
 
@@ -158,6 +166,36 @@ def sector_box(theta_max: float) -> tuple[tuple[float, float], tuple[float, floa
     return (math.sin(t) / t, 1.0), ((1 - math.cos(t)) / t**2, 0.5)
 
 
+def law_scale(law: tuple, plant_scale) -> np.ndarray:
+    """Scales of a law's states for the SOS programs: what each reaches when the plant states
+    sit at their scales (|B| s / max(|A_ii|, 1 1/s)), at least 1e-3."""
+    A, B = law[0], law[1]
+    reach = np.abs(B) @ np.asarray(plant_scale, dtype=float)[:4]
+    return np.maximum(reach / np.maximum(np.abs(np.diag(A)), 1.0), 1e-3)
+
+
+def continuous_law(designed) -> tuple:
+    """A designed dynamic controller's law as continuous-time (A, B, C, D) on x: a discrete law
+    by the inverse of its zero-order hold (matrix logarithm), its compute delay left out.
+    ValueError when the law has no real continuous equivalent (a pole on the negative real
+    axis or at 0 of the discrete law)."""
+    from scipy.linalg import logm
+
+    lin = designed.linear_law().on_y()
+    A, B, C, D = lin.A, lin.B, lin.C, lin.D
+    n = A.shape[0]
+    if not lin.dt or n == 0:
+        return A, B, C, D
+    M = np.block([[A, B], [np.zeros((B.shape[1], n)), np.eye(B.shape[1])]])
+    with np.errstate(all="ignore"):
+        L = logm(M) / lin.dt
+    if not np.all(np.isfinite(L)) or np.max(np.abs(np.imag(L))) > 1e-9 * max(1.0, np.max(np.abs(L))):
+        raise ValueError("the discrete law has no real continuous equivalent (a pole on the "
+                         "negative real axis or at 0)")
+    L = np.real(L)
+    return L[:n, :n], L[:n, n:], C, D
+
+
 class _Problem:
     """The closed-loop polynomial data in scaled coordinates, shared by all SDPs.
 
@@ -167,36 +205,46 @@ class _Problem:
     (sigma, kappa) in a box iff it holds at the four corners.
     """
 
-    def __init__(self, params: Params, K: np.ndarray, u_max: float | None, scale):
+    def __init__(self, params: Params, K: np.ndarray, u_max: float | None, scale, law=None,
+                 margin: float = 1e-4):
         from pydrake.symbolic import Polynomial, Variable, Variables
+
+        self.margin = margin  # -D V_dot >= margin |z|^2: robust to the solver's tolerance
 
         self.scale = np.asarray(scale, dtype=float)
         self.K = np.asarray(K, dtype=float)
         self.u_max = u_max
         sc = self.scale
-        self.z = np.array([Variable(n) for n in ("z_phi", "z_phi_d", "z_theta", "z_theta_d")])
+        n = len(sc)
+        names = ("z_phi", "z_phi_d", "z_theta", "z_theta_d") + tuple(f"z_c{i}" for i in range(n - 4))
+        self.z = np.array([Variable(name) for name in names])
         self.vars = Variables(self.z)
         self._sigma, self._kappa = Variable("sigma"), Variable("kappa")
-        x = [sc[i] * self.z[i] for i in range(4)]
+        x = [sc[i] * self.z[i] for i in range(n)]  # the plant's 4 states, then the law's
         theta = x[2]
         s = theta * self._sigma
         c = 1 - theta**2 * self._kappa
 
         def scaled_field(u):
             """D z_dot as polynomials in z (coefficients in sigma, kappa), for reference u."""
-            f, D = paper_dynamics_rational(params, x, u, s, c)
+            f, D = paper_dynamics_rational(params, x[:4], u, s, c)
             Dxdot = [D * f[0], D * f[1], D * f[2], f[3]]
-            return [Polynomial((Dxdot[i] / sc[i]).Expand(), self.vars) for i in range(4)]
+            if law is not None:  # the law's states: xc_dot = A xc + B x (times D, as the rest)
+                A, B = law[0], law[1]
+                Dxdot += [D * (sum(A[i, j] * x[4 + j] for j in range(n - 4))
+                               + sum(B[i, j] * x[j] for j in range(4))) for i in range(n - 4)]
+            return [Polynomial((Dxdot[i] / sc[i]).Expand(), self.vars) for i in range(n)]
 
-        u_lin = -sum(self.K[i] * x[i] for i in range(4))
+        u_lin = -sum(self.K[i] * x[i] for i in range(n))
         self.regions = []  # (D z_dot, region constraint >= 0 or None)
         if u_max is None:
             self.regions.append((scaled_field(u_lin), None))
         else:
             self.regions.append((scaled_field(u_lin),
                                  Polynomial((1 - (u_lin / u_max) ** 2).Expand(), self.vars)))
+            # u_lin >= u_max: u = u_max (the region u_lin <= -u_max is its mirror image)
             self.regions.append((scaled_field(u_max + 0 * theta),
-                                 Polynomial(((-u_lin - u_max) / u_max).Expand(), self.vars)))
+                                 Polynomial(((u_lin - u_max) / u_max).Expand(), self.vars)))
         self.zz = Polynomial(sum(zi * zi for zi in self.z), self.vars)
 
     def corners(self, theta_max: float):
@@ -213,18 +261,19 @@ class _Problem:
     def quadratic(self, P):
         from pydrake.symbolic import Polynomial
 
-        z = self.z
-        return Polynomial(sum(P[i, j] * z[i] * z[j] for i in range(4) for j in range(4)), self.vars)
+        z, n = self.z, len(self.z)
+        return Polynomial(sum(P[i, j] * z[i] * z[j] for i in range(n) for j in range(n)), self.vars)
 
-    def add_conditions(self, prog, V, rho, theta_max, lambdas=None, eps=1e-4):
+    def add_conditions(self, prog, V, rho, theta_max, lambdas=None, eps=None):
         """Add the S-procedure SOS condition of every region and corner; return the lambdas."""
         from pydrake.symbolic import Polynomial
 
+        eps = self.margin if eps is None else eps
         prog.AddIndeterminates(self.z)
         grad = [V.Differentiate(zi) for zi in self.z]
         out = []
         for j, (Dzdot, region) in enumerate(self.corners(theta_max)):
-            DVdot = sum(grad[i] * Dzdot[i] for i in range(4))
+            DVdot = sum(grad[i] * Dzdot[i] for i in range(len(self.z)))
             lam = prog.NewSosPolynomial(self.vars, 2)[0] if lambdas is None else lambdas[j]
             expr = -DVdot - eps * self.zz - lam * (Polynomial(rho) - V)
             if region is not None:
@@ -253,12 +302,13 @@ def _initial_lyapunov(A: np.ndarray, alpha: float) -> np.ndarray:
     """min cond(P) s.t. P >= I, A' P + P A <= -2 alpha P (scaled coordinates), normalized P_33 = 1."""
     from pydrake.solvers import MathematicalProgram
 
+    n = A.shape[0]
     prog = MathematicalProgram()
-    P = prog.NewSymmetricContinuousVariables(4, "P")
+    P = prog.NewSymmetricContinuousVariables(n, "P")
     t = prog.NewContinuousVariables(1, "t")[0]
     with np.errstate(invalid="ignore"):  # numpy flags object (symbolic) arithmetic spuriously
-        prog.AddPositiveSemidefiniteConstraint(P - np.eye(4))
-        prog.AddPositiveSemidefiniteConstraint(t * np.eye(4) - P)
+        prog.AddPositiveSemidefiniteConstraint(P - np.eye(n))
+        prog.AddPositiveSemidefiniteConstraint(t * np.eye(n) - P)
         prog.AddPositiveSemidefiniteConstraint(-(A.T @ P + P @ A + 2 * alpha * P))
     prog.AddLinearCost(t)
     res = _solve(prog)
@@ -298,18 +348,19 @@ def _improve_lyapunov(problem: _Problem, lambdas, rho: float, P_now: np.ndarray,
     from pydrake.solvers import MathematicalProgram
     from pydrake.symbolic import Polynomial
 
+    n = P_now.shape[0]
     prog = MathematicalProgram()
-    P = prog.NewSymmetricContinuousVariables(4, "P")
+    P = prog.NewSymmetricContinuousVariables(n, "P")
     extent = growth * _theta_extent(P_now, rho)
-    e3 = np.zeros((4, 1))
+    e3 = np.zeros((n, 1))
     e3[2] = 1.0
     with np.errstate(invalid="ignore"):  # numpy flags object (symbolic) arithmetic spuriously
         prog.AddPositiveSemidefiniteConstraint(
-            P - 1e-3 * np.min(np.linalg.eigvalsh(P_now)) * np.eye(4))
+            P - 1e-3 * np.min(np.linalg.eigvalsh(P_now)) * np.eye(n))
         prog.AddPositiveSemidefiniteConstraint(
             np.block([[P, e3], [e3.T, np.array([[extent**2 / rho]])]]))
     z = problem.z
-    V = Polynomial(sum(z[i] * P[i, j] * z[j] for i in range(4) for j in range(4)), problem.vars)
+    V = Polynomial(sum(z[i] * P[i, j] * z[j] for i in range(n) for j in range(n)), problem.vars)
     problem.add_conditions(prog, V, rho, problem.scale[2] * extent, lambdas=lambdas)
     prog.AddLinearCost(P[2, 2])
     res = _solve(prog)
@@ -354,18 +405,23 @@ def _largest_level(problem: _Problem, P: np.ndarray, lo: float, hi: float, steps
     return lo, lam_lo, solves
 
 
-def certify_roa(params: Params, K: np.ndarray, saturation: bool = True,
+def certify_roa(params: Params, K: np.ndarray | None, saturation: bool = True,
                 scale=DEFAULT_SCALE, iterations: int = 6, bisection_steps: int = 4,
-                growth: float = 1.0, alpha: float | None = None) -> RoaCertificate:
+                growth: float = 1.0, alpha: float | None = None,
+                law: tuple | None = None) -> RoaCertificate:
     """Certify a region of attraction of the nonlinear closed loop (see the module docstring).
 
     Parameters
     ----------
     params : Params
         Robot and servo parameters (and motor ones for the saturation).
-    K : array_like, shape (4,) or (5,)
+    K : array_like, shape (4,) or (5,), or None
         State feedback u = -K x (a delay-augmented gain is replaced by its
-        continuous equivalent, :func:`continuous_equivalent_gain`).
+        continuous equivalent, :func:`continuous_equivalent_gain`); None with ``law``.
+    law : tuple (A, B, C, D), optional
+        A dynamic law instead, continuous in time, on x: xc_dot = A xc + B x, u = C xc + D x
+        (:func:`continuous_law` of a designed controller); the certificate is on the
+        augmented state (x, xc), its tilt from rest with the law at rest.
     saturation : bool
         Saturate u at :func:`wheel_speed_limit`.
     scale : sequence of 4 float
@@ -388,21 +444,30 @@ def certify_roa(params: Params, K: np.ndarray, saturation: bool = True,
     from .linearize import closed_form_model
 
     start = time.perf_counter()
-    K = continuous_equivalent_gain(K)
     u_max = wheel_speed_limit(params) if saturation else None
     sc = np.asarray(scale, dtype=float)
     model = closed_form_model(params)
-    Acl = model.A - model.B @ K.reshape(1, -1)
+    if law is None:
+        K = continuous_equivalent_gain(K)
+        Acl = model.A - model.B @ K.reshape(1, -1)
+    else:
+        A_c, B_c, C_c, D_c = (np.atleast_2d(np.asarray(m, dtype=float)) for m in law)
+        law = (A_c, B_c, C_c, D_c)
+        K = -np.concatenate([D_c.ravel(), C_c.ravel()])  # u = -K (x, xc)
+        Acl = np.block([[model.A + model.B @ D_c, model.B @ C_c], [B_c, A_c]])
+        sc = np.concatenate([sc, law_scale(law, sc)])
     poles = np.linalg.eigvals(Acl)
     if np.max(poles.real) >= 0:
         raise ValueError("the linearized closed loop is unstable: no region of attraction")
     if alpha is None:
         alpha = 0.2 * float(np.min(-poles.real))
     P = _initial_lyapunov(np.diag(1 / sc) @ Acl @ np.diag(sc), alpha)
-    problem = _Problem(params, K, u_max, sc)
+    # a law's slow states (an integrator) decrease V slowly: a larger margin keeps the
+    # certificate clear of the SDP solver's tolerance
+    problem = _Problem(params, K, u_max, sc, law, margin=1e-4 if law is None else 1e-3)
     solves = 1
     history: list[float] = []
-    best = (P, 0.0)
+    best = (P, 0.0, 0.0)  # (P, rho, tilt)
     rho, hi, lambdas = 0.0, 1.0, None
 
     for _ in range(iterations):
@@ -412,8 +477,8 @@ def certify_roa(params: Params, K: np.ndarray, saturation: bool = True,
             break
         tilt = sc[2] * math.sqrt(rho / P[2, 2])
         history.append(tilt)
-        if tilt > best[1]:
-            best = (P.copy(), rho)
+        if tilt > best[2]:
+            best = (P.copy(), rho, tilt)
         if len(history) > 1 and history[-1] < history[-2] * 1.01:
             break
         P_new = _improve_lyapunov(problem, lambdas, rho, P, growth)
@@ -422,13 +487,13 @@ def certify_roa(params: Params, K: np.ndarray, saturation: bool = True,
             break
         P, hi = P_new, growth**2 * rho
 
-    P, rho = best
+    P, rho, _ = best
     if rho <= 0:
         raise RuntimeError("no certified level: the SOS program is infeasible even near the origin")
     P_phys = np.diag(1 / sc) @ P @ np.diag(1 / sc)
     return RoaCertificate(P=P_phys, rho=rho, K=K, u_max=u_max,
                           certified_tilt=math.sqrt(rho / P_phys[2, 2]), tilt_history=history,
-                          solves=solves, seconds=time.perf_counter() - start)
+                          solves=solves, seconds=time.perf_counter() - start, law=law)
 
 
 class ClosedLoopSimulator:
@@ -442,18 +507,23 @@ class ClosedLoopSimulator:
     stability to hold it (the closed loop is asymptotically stable there).
     """
 
-    def __init__(self, params: Params, K: np.ndarray, u_max: float | None,
+    def __init__(self, params: Params, K: np.ndarray | None, u_max: float | None,
                  horizon: float = 200.0, tolerance: float = 1e-2, fall_angle: float = math.pi / 2,
-                 scale=DEFAULT_SCALE):
+                 scale=DEFAULT_SCALE, law: tuple | None = None):
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
-        from pydrake.systems.primitives import MatrixGain, Saturation
+        from pydrake.systems.primitives import LinearSystem, MatrixGain, Saturation
 
         from .nonlinear import paper_symbolic_system
 
         builder = DiagramBuilder()
-        plant = builder.AddSystem(paper_symbolic_system(params))
-        gain = builder.AddSystem(MatrixGain(-np.asarray(K, dtype=float).reshape(1, 4)))
+        plant = builder.AddSystem(paper_symbolic_system(params))  # first: its states come first
+        if law is None:
+            gain = builder.AddSystem(MatrixGain(-np.asarray(K, dtype=float)[:4].reshape(1, 4)))
+        else:  # the continuous law on x: its states after the plant's
+            gain = builder.AddSystem(LinearSystem(*law))
+            scale = np.concatenate([np.asarray(scale, dtype=float)[:4],
+                                    law_scale(law, scale)])
         builder.Connect(plant.get_output_port(0), gain.get_input_port(0))
         if u_max is None:
             builder.Connect(gain.get_output_port(0), plant.get_input_port(0))
@@ -484,10 +554,13 @@ class ClosedLoopSimulator:
         return EventStatus.Succeeded()
 
     def converges(self, x0) -> bool:
-        """Whether the closed loop from x0 = (phi, phi_d, theta, theta_d) reaches the equilibrium."""
+        """Whether the closed loop from x0 = (phi, phi_d, theta, theta_d) (a dynamic law at rest)
+        or from a whole augmented state reaches the equilibrium."""
         self._outcome = None
         self._context.SetTime(0.0)
-        self._context.SetContinuousState(np.asarray(x0, dtype=float))
+        x0 = np.asarray(x0, dtype=float)
+        n = self._context.num_continuous_states()
+        self._context.SetContinuousState(np.concatenate([x0, np.zeros(n - len(x0))]))
         self._simulator.Initialize()
         try:
             self._simulator.AdvanceTo(self.horizon)
@@ -575,7 +648,8 @@ def check_roa(params: Params, certificate: RoaCertificate, samples: int = 200, r
               seed: int = 0, scale=DEFAULT_SCALE) -> RoaCheck:
     """Simulate samples of the certified set and estimate the true boundary along rays."""
     start = time.perf_counter()
-    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max, scale=scale)
+    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max, scale=scale,
+                              law=certificate.law)
     rng = np.random.default_rng(seed)
     from ..progress import bar
 
@@ -590,11 +664,26 @@ def check_roa(params: Params, certificate: RoaCertificate, samples: int = 200, r
     for a in angles:
         d_scaled = np.array([0.0, 0.0, math.cos(a), math.sin(a)])
         d = d_scaled * sc
-        r_cert.append(math.sqrt(certificate.rho / float(d @ certificate.P @ d)))
+        d_all = np.concatenate([d, np.zeros(certificate.states - 4)])  # the law at rest
+        r_cert.append(math.sqrt(certificate.rho / float(d_all @ certificate.P @ d_all)))
         limit = (math.pi / 2 - 1e-3) / max(abs(d[2]), 1e-9)
         r_sim.append(sim.boundary_along(d, limit=min(limit, 20.0)))
     return RoaCheck(certificate, X0, converged, tilt, angles, np.array(r_cert), np.array(r_sim),
                     sc, time.perf_counter() - start)
+
+
+def closed_loop_field(params: Params, certificate: RoaCertificate, Z: np.ndarray) -> np.ndarray:
+    """z_dot of the certified closed loop for states Z (N, n): the paper's nonlinear model under
+    u = sat(-K z), and a dynamic law's xc_dot = A xc + B x (numpy)."""
+    Z = np.atleast_2d(Z)
+    u = -Z @ certificate.K
+    if certificate.u_max is not None:
+        u = np.clip(u, -certificate.u_max, certificate.u_max)
+    f = np.array(paper_dynamics(params, Z[:, :4].T, u)).T
+    if certificate.law is None:
+        return f
+    A, B = certificate.law[0], certificate.law[1]
+    return np.hstack([f, Z[:, 4:] @ A.T + Z[:, :4] @ B.T])
 
 
 #: The box of the volume measure: |phi| <= 1 rad, |phi_d| <= 20 rad/s, |theta| <= 90 deg,
@@ -666,10 +755,11 @@ def simulated_volume_fraction(params: Params, certificate: RoaCertificate, sampl
     m = max(2, math.ceil(math.log2(max(samples, 4))))
     box = tuple(float(b) for b in box)
     X = (2 * qmc.Sobol(4, scramble=True, seed=seed).random_base2(m) - 1) * np.array(box)
-    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max)
+    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max, law=certificate.law)
     converges = np.array([sim.converges(x) for x in bar(X, desc="ROA volume: simulating",
                                                          unit="run")], dtype=bool)
-    inside = certificate.contains(X)
+    # a dynamic law starts at rest: the slice xc = 0 of the augmented set
+    inside = certificate.contains(np.hstack([X, np.zeros((len(X), certificate.states - 4))]))
 
     def share(n: int) -> float:
         c = converges[:n]
@@ -688,12 +778,12 @@ def plot_roa_slice(check: RoaCheck, ax) -> None:
     sc = check.scale
     c = check.certificate
     t = np.linspace(0, 2 * np.pi, 400)
-    P2 = c.P[2:, 2:]
+    P2 = c.P[2:4, 2:4]  # the slice: phi = phi_d = 0 (and a dynamic law at rest)
     L = np.linalg.cholesky(P2 / c.rho)
     ell = np.linalg.solve(L.T, np.vstack([np.cos(t), np.sin(t)]))
     ax.fill(np.degrees(ell[0]), np.degrees(ell[1]), color="tab:green", alpha=0.25,
             label=f"certified (SOS), tilt {math.degrees(c.certified_tilt):.1f} deg")
-    shadow = np.linalg.cholesky(np.linalg.inv(np.linalg.inv(c.P)[2:, 2:]) / c.rho)
+    shadow = np.linalg.cholesky(np.linalg.inv(np.linalg.inv(c.P)[2:4, 2:4]) / c.rho)
     proj = np.linalg.solve(shadow.T, np.vstack([np.cos(t), np.sin(t)]))
     ax.plot(np.degrees(proj[0]), np.degrees(proj[1]), "--", color="tab:green", lw=1,
             label="certified set, projection of 4-D")

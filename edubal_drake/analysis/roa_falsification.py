@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import Params
-from .nonlinear import paper_dynamics
 
 __all__ = ["Falsification", "falsify_certificate", "vdot_ratio", "trajectory_growth"]
 
@@ -92,24 +91,19 @@ class Falsification:
                 "evaluations": self.evaluations, "seconds": self.seconds}
 
 
-def _field(params: Params, K: np.ndarray, u_max, X: np.ndarray) -> np.ndarray:
-    """x_dot of the closed loop for states X (N, 4)."""
-    u = -X @ K
-    if u_max is not None:
-        u = np.clip(u, -u_max, u_max)
-    return np.array(paper_dynamics(params, X.T, u)).T
-
-
 def vdot_ratio(params: Params, certificate, X: np.ndarray) -> np.ndarray:
-    """V_dot(x) / V(x) [1/s] at states X (N, 4) of the true model with the saturation."""
+    """V_dot(z) / V(z) [1/s] at states X (N, n) of the true model with the saturation (and a
+    dynamic law's states)."""
+    from .roa import closed_loop_field
+
     X = np.atleast_2d(X)
-    f = _field(params, certificate.K, certificate.u_max, X)
+    f = closed_loop_field(params, certificate, X)
     V = np.einsum("ni,ij,nj->n", X, certificate.P, X)
     return 2 * np.einsum("ni,ij,nj->n", X, certificate.P, f) / np.maximum(V, 1e-300)
 
 
 def _ellipsoid_map(certificate):
-    """w (unit ball, R^4) -> x with V(x) = rho |w|^2."""
+    """w (unit ball, R^n) -> z with V(z) = rho |w|^2."""
     L = np.linalg.cholesky(certificate.P / certificate.rho)
     return lambda W: np.linalg.solve(L.T, np.atleast_2d(W).T).T
 
@@ -119,9 +113,11 @@ def trajectory_growth(params: Params, certificate, x0, horizon: float = 3.0) -> 
     DOP853 (relative tolerance 1e-10)."""
     from scipy.integrate import solve_ivp
 
+    from .roa import closed_loop_field
+
     x0 = np.asarray(x0, dtype=float)
     P = certificate.P
-    sol = solve_ivp(lambda t, x: _field(params, certificate.K, certificate.u_max, x[None])[0],
+    sol = solve_ivp(lambda t, x: closed_loop_field(params, certificate, x[None])[0],
                     (0.0, horizon), x0, method="DOP853", rtol=1e-10, atol=1e-12,
                     t_eval=np.linspace(0.0, horizon, 601))
     V = np.einsum("in,ij,jn->n", sol.y, P, sol.y)
@@ -153,6 +149,7 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
 
     start = time.perf_counter()
     to_x = _ellipsoid_map(certificate)
+    n = certificate.states
 
     def in_ball(y: np.ndarray) -> np.ndarray:
         y = np.atleast_2d(y)
@@ -179,8 +176,8 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
             return np.where(small, 1e3, np.where(np.isfinite(r), -r, -1e3))  # NaN: the worst
 
         popsize = 20
-        maxiter = max(1, budget // (2 * popsize * 4) - 1)
-        de = differential_evolution(objective, [(-1.0, 1.0)] * 4, popsize=popsize,
+        maxiter = max(1, budget // (2 * popsize * n) - 1)
+        de = differential_evolution(objective, [(-1.0, 1.0)] * n, popsize=popsize,
                                     maxiter=maxiter, tol=0.0, seed=np.random.default_rng(seed),
                                     vectorized=True, updating="deferred", polish=False)
         best = de.x
@@ -200,7 +197,7 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
 
     # trajectories from the boundary: a random (seeded) search, then local refinement
     rng = np.random.default_rng(seed)
-    W = rng.standard_normal((trajectories, 4))
+    W = rng.standard_normal((trajectories, n))
     W /= np.linalg.norm(W, axis=1, keepdims=True)
     starts = to_x(W)
     growth = np.array([trajectory_growth(params, certificate, x0, horizon) for x0 in starts])
@@ -221,7 +218,7 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
         evaluations += res.nfev
     evaluations += trajectories
     order = np.argsort(-growth)
-    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max)
+    sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max, law=certificate.law)
     confirmed = [sim.converges(starts[i]) for i in order[:confirm]]
     return Falsification(worst_ratio, worst_point, float(growth[order[0]]), starts[order[0]],
                          confirmed, evaluations, time.perf_counter() - start, boundary_ratio)

@@ -59,7 +59,8 @@ about 400 clean runs). The runs go to a process pool, or to Dask with
 
 The region of attraction (``analysis.roa``) is certified for the
 continuous-time nonlinear loop (a delay-augmented gain replaced by its
-continuous equivalent), for static state feedback only (a dynamic law is
+continuous equivalent; a dynamic law on the augmented state by its continuous equivalent,
+the inverse of its zero-order hold, its compute delay left out; a law without one is
 reported as not checked, and fails); ``min_certified_tilt_deg`` holds when
 the certified tilt from rest reaches the limit, every simulated sample of
 the certified set converges, and a falsification search (optimizers over the set and over

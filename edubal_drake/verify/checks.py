@@ -246,20 +246,17 @@ def _controller_data(designed) -> dict:
 
 def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
     """The certified region of attraction and its confirmation by simulation."""
-    from ..analysis.roa import certify_roa, check_roa
+    from ..analysis.roa import certify_roa, check_roa, continuous_law
 
     limit = spec.requirements.min_certified_tilt_deg
     start = time.perf_counter()
     K = designed.state_feedback
-    if K is None:
-        checks.append(Requirement(
-            "certified tilt (region of attraction, SOS) [ideal]", "not checked", f">= {limit:g} deg",
-            False, f"the SOS certificate covers static state feedback only; a {designed.kind} "
-            "controller with dynamics was not checked (a requirement that is not checked fails)", 0.0))
-        return None
+    law = None
     try:
-        cert = certify_roa(params, K, saturation=spec.roa.saturation)
-    except (RuntimeError, ValueError) as err:
+        if K is None:  # a dynamic law: on the augmented state, by its continuous equivalent
+            law = continuous_law(designed)
+        cert = certify_roa(params, K, saturation=spec.roa.saturation, law=law)
+    except (RuntimeError, ValueError, ArithmeticError) as err:  # LinAlgError is a ValueError
         checks.append(Requirement("certified tilt (region of attraction, SOS) [ideal]", "none",
                                   f">= {limit:g} deg", False, str(err),
                                   time.perf_counter() - start))
@@ -287,6 +284,10 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
                  f"a falsification search found no counterexample ({found.evaluations} "
                  f"evaluations, max V_dot/V {found.worst_vdot_ratio:.3g} 1/s)")
     sat = f"input saturated at {cert.u_max:.3g} rad/s" if cert.u_max else "no input saturation"
+    if law is not None:
+        sat += (f"; the {designed.kind} law's {cert.states - 4} states by its continuous "
+                "equivalent (inverse zero-order hold; its compute delay and any anti-windup left "
+                "out), the certified tilt with the law at rest")
     checks.append(Requirement(
         "certified tilt (region of attraction, SOS) [ideal]", f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
         f"the paper's continuous nonlinear model, not the as-run loop; {sat}; "
