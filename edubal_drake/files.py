@@ -16,6 +16,19 @@ from pathlib import Path
 __all__ = ["atomic_output"]
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it (Linux), else by setting and restoring."""
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | Path, mode: str = "w", **open_args):
     """``with atomic_output(path) as f: f.write(...)``: ``f`` writes a temporary file beside
@@ -29,10 +42,12 @@ def atomic_output(path: str | Path, mode: str = "w", **open_args):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
     tmp = Path(name)
-    mask = os.umask(0)  # mkstemp makes it owner-only; the output gets a new file's usual mode
-    os.umask(mask)
-    os.chmod(tmp, 0o666 & ~mask)
     try:
+        try:
+            os.fchmod(fd, 0o666 & ~_umask())  # mkstemp: owner-only; a new file's usual mode
+        except OSError:
+            os.close(fd)
+            raise
         if mode is None:
             os.close(fd)
             yield tmp

@@ -311,7 +311,7 @@ def scenario_from_yaml_text(text: str, source: str = "<string>",
                     raise ParamsError(f"params: {key!r} is no dotted parameter key (such as "
                                       "motor.backlash_deg)")
                 if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                        or not math.isfinite(value):
+                        or abs(value) > 1e300 or not math.isfinite(value):
                     raise ParamsError(f"params.{key}: expected a finite number, got {value!r}")
         elif data.get("params") is not None:
             raise ParamsError("params: expected a mapping of dotted keys to numbers")

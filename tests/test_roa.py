@@ -72,6 +72,8 @@ def test_certificate_holds_on_dense_samples_of_the_true_dynamics(certificate):
         X = X[np.linalg.norm(X, axis=1) > 1e-6]
         assert np.all(true_vdot(c, X) < 0)
     assert np.all(np.linalg.eigvalsh(c.P) > 0)
+    # the set reaches into saturation: the checks above cover both saturated regions
+    assert c.largest_input > c.u_max
     # the certified tilt from rest is where the theta axis leaves the set {V <= rho}; the set
     # reaches further in tilt with the other states nonzero (a numerical maximization)
     from scipy.optimize import minimize

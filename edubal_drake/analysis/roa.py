@@ -179,20 +179,31 @@ def continuous_law(designed) -> tuple:
     by the inverse of its zero-order hold (matrix logarithm), its compute delay left out.
     ValueError when the law has no real continuous equivalent (a pole on the negative real
     axis or at 0 of the discrete law)."""
-    from scipy.linalg import logm
+    from scipy.linalg import expm, logm
 
     lin = designed.linear_law().on_y()
     A, B, C, D = lin.A, lin.B, lin.C, lin.D
     n = A.shape[0]
     if not lin.dt or n == 0:
         return A, B, C, D
+    poles = np.linalg.eigvals(A)
+    if np.any(np.abs(poles) < 1e-6) or np.any((np.abs(poles.imag) < 1e-12) & (poles.real < 0)):
+        raise ValueError("the discrete law has no real continuous equivalent (a pole on the "
+                         "negative real axis or at 0)")
     M = np.block([[A, B], [np.zeros((B.shape[1], n)), np.eye(B.shape[1])]])
-    with np.errstate(all="ignore"):
+    import warnings
+
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # logm's "may be inaccurate": checked below
         L = logm(M) / lin.dt
-    if not np.all(np.isfinite(L)) or np.max(np.abs(np.imag(L))) > 1e-9 * max(1.0, np.max(np.abs(L))):
+    scale = max(1.0, float(np.max(np.abs(L))) if np.all(np.isfinite(L)) else 1.0)
+    if not np.all(np.isfinite(L)) or np.max(np.abs(np.imag(L))) > 1e-9 * scale:
         raise ValueError("the discrete law has no real continuous equivalent (a pole on the "
                          "negative real axis or at 0)")
     L = np.real(L)
+    if np.max(np.abs(expm(L * lin.dt) - M)) > 1e-8 * max(1.0, float(np.max(np.abs(M)))):
+        raise ValueError("the discrete law's continuous equivalent is not accurate (matrix "
+                         "logarithm); its region of attraction is not checked")
     return L[:n, :n], L[:n, n:], C, D
 
 
@@ -519,7 +530,7 @@ class ClosedLoopSimulator:
         builder = DiagramBuilder()
         plant = builder.AddSystem(paper_symbolic_system(params))  # first: its states come first
         if law is None:
-            gain = builder.AddSystem(MatrixGain(-np.asarray(K, dtype=float)[:4].reshape(1, 4)))
+            gain = builder.AddSystem(MatrixGain(-continuous_equivalent_gain(K).reshape(1, 4)))
         else:  # the continuous law on x: its states after the plant's
             gain = builder.AddSystem(LinearSystem(*law))
             scale = np.concatenate([np.asarray(scale, dtype=float)[:4],
@@ -593,8 +604,8 @@ class RoaCheck:
     Attributes
     ----------
     certificate : RoaCertificate
-    samples : ndarray, shape (N, 4)
-        Initial states sampled uniformly in the certified set.
+    samples : ndarray, shape (N, n)
+        Initial states sampled uniformly in the certified set (n: the certificate's states).
     converged : ndarray of bool, shape (N,)
         Whether each sample converged in the Drake simulation.
     simulated_tilt : float
@@ -628,8 +639,9 @@ class RoaCheck:
 
     @property
     def ratio(self) -> float:
-        """Certified tilt / simulated tilt (1 would be a tight certificate)."""
-        return self.certificate.certified_tilt / self.simulated_tilt
+        """Certified tilt / simulated tilt (1 would be a tight certificate; 0 when the loop
+        recovers from no tilt at all in simulation)."""
+        return self.certificate.certified_tilt / self.simulated_tilt if self.simulated_tilt else 0.0
 
     def to_dict(self) -> dict:
         c = self.certificate
@@ -786,7 +798,7 @@ def plot_roa_slice(check: RoaCheck, ax) -> None:
     shadow = np.linalg.cholesky(np.linalg.inv(np.linalg.inv(c.P)[2:4, 2:4]) / c.rho)
     proj = np.linalg.solve(shadow.T, np.vstack([np.cos(t), np.sin(t)]))
     ax.plot(np.degrees(proj[0]), np.degrees(proj[1]), "--", color="tab:green", lw=1,
-            label="certified set, projection of 4-D")
+            label=f"certified set, projection of {c.states}-D")
     ang = np.concatenate([check.ray_angles, check.ray_angles + np.pi, check.ray_angles[:1]])
     rad = np.concatenate([check.ray_radii_simulated, check.ray_radii_simulated,
                           check.ray_radii_simulated[:1]])

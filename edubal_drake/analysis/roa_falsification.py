@@ -46,13 +46,13 @@ class Falsification:
     ----------
     worst_vdot_ratio : float
         Largest V_dot / V found in the set [1/s] (negative: no counterexample).
-    worst_point : ndarray (4,)
-        Where it was found.
+    worst_point : ndarray (n,)
+        Where it was found (n: the certificate's states).
     worst_boundary_vdot_ratio : float
         Largest V_dot / V found on the boundary V = rho alone (a separate search there).
     worst_growth : float
         Largest max_t V(x(t)) / V(x0) found from the boundary (at most 1: none).
-    worst_start : ndarray (4,)
+    worst_start : ndarray (n,)
         Its initial state.
     confirmed : list of bool
         Whether each of the worst initial states converged in Drake's simulation.
@@ -120,6 +120,8 @@ def trajectory_growth(params: Params, certificate, x0, horizon: float = 3.0) -> 
     sol = solve_ivp(lambda t, x: closed_loop_field(params, certificate, x[None])[0],
                     (0.0, horizon), x0, method="DOP853", rtol=1e-10, atol=1e-12,
                     t_eval=np.linspace(0.0, horizon, 601))
+    if sol.status != 0:  # the integration failed: nothing is shown, count it as the worst
+        return float("inf")
     V = np.einsum("in,ij,jn->n", sol.y, P, sol.y)
     return float(V.max() / (x0 @ P @ x0))
 

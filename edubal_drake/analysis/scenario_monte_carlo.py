@@ -145,11 +145,11 @@ def _run(job) -> tuple[bool, tuple, float]:
 
 
 def check_box_against_scenario(scenario, uncertain: list[Uncertain]) -> None:
-    """ParamsError when the box varies a parameter the scenario fixes (its ``params``): every
-    sample would run with the scenario's value, not the sampled one."""
+    """ParamsError when the box varies, in the full loop (:data:`FULL_LOOP_KEYS`), a parameter
+    the scenario fixes (its ``params``): every sample would run with the scenario's value."""
     from ..params import ParamsError
 
-    fixed = sorted({u.key for u in uncertain} & set(scenario.params))
+    fixed = sorted({u.key for u in uncertain} & set(scenario.params) & set(FULL_LOOP_KEYS))
     if fixed:
         raise ParamsError(f"uncertainty: {', '.join(fixed)} is fixed by scenario "
                           f"{scenario.name} (its params); leave it out of the box or the scenario")

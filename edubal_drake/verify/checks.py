@@ -244,6 +244,11 @@ def _controller_data(designed) -> dict:
                      if isinstance(v, (str, int, float, list, type(None)))}}
 
 
+#: The most states of a dynamic law the region-of-attraction certificate takes (a PID's one
+#: state: about a minute).
+MAX_ROA_LAW_STATES = 2
+
+
 def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
     """The certified region of attraction and its confirmation by simulation."""
     from ..analysis.roa import certify_roa, check_roa, continuous_law
@@ -252,25 +257,31 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
     start = time.perf_counter()
     K = designed.state_feedback
     law = None
-    try:
-        if K is None:  # a dynamic law: on the augmented state, by its continuous equivalent
-            law = continuous_law(designed)
-        cert = certify_roa(params, K, saturation=spec.roa.saturation, law=law)
-    except (RuntimeError, ValueError, ArithmeticError) as err:  # LinAlgError is a ValueError
-        checks.append(Requirement("certified tilt (region of attraction, SOS) [ideal]", "none",
-                                  f">= {limit:g} deg", False, str(err),
-                                  time.perf_counter() - start))
-        return None
     from ..analysis.roa import simulated_volume_fraction
     from ..analysis.roa_falsification import falsify_certificate
 
-    check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
-                      seed=spec.roa.seed)
-    found = falsify_certificate(params, cert, budget=spec.roa.falsification_budget,
-                                trajectories=spec.roa.falsification_trajectories,
-                                refine=spec.roa.falsification_trajectories, seed=spec.roa.seed)
-    volume = simulated_volume_fraction(params, cert, spec.roa.volume_samples,
-                                       seed=spec.roa.seed) if spec.roa.volume_samples else None
+    try:
+        if K is None:  # a dynamic law: on the augmented state, by its continuous equivalent
+            states = designed.linear_law().states
+            if states > MAX_ROA_LAW_STATES:
+                raise ValueError(f"a {designed.kind} law with {states} states is not checked: "
+                                 f"the SOS certificate takes at most {MAX_ROA_LAW_STATES} law "
+                                 "states (the programs grow with the sixth power of the states)")
+            law = continuous_law(designed)
+        cert = certify_roa(params, K, saturation=spec.roa.saturation, law=law)
+        check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
+                          seed=spec.roa.seed)
+        found = falsify_certificate(params, cert, budget=spec.roa.falsification_budget,
+                                    trajectories=spec.roa.falsification_trajectories,
+                                    refine=spec.roa.falsification_trajectories,
+                                    seed=spec.roa.seed)
+        volume = simulated_volume_fraction(params, cert, spec.roa.volume_samples,
+                                           seed=spec.roa.seed) if spec.roa.volume_samples else None
+    except (RuntimeError, ValueError, ArithmeticError) as err:  # LinAlgError is a ValueError
+        checks.append(Requirement("certified tilt (region of attraction, SOS) [ideal]", "none",
+                                  f">= {limit:g} deg", False, str(err).splitlines()[0] if str(err)
+                                  else err.__class__.__name__, time.perf_counter() - start))
+        return None
     data["region_of_attraction"] = {**check.to_dict(), "falsification": found.to_dict(),
                                     "volume": volume.to_dict() if volume else None}
     tilt = math.degrees(cert.certified_tilt)
@@ -286,8 +297,8 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
     sat = f"input saturated at {cert.u_max:.3g} rad/s" if cert.u_max else "no input saturation"
     if law is not None:
         sat += (f"; the {designed.kind} law's {cert.states - 4} states by its continuous "
-                "equivalent (inverse zero-order hold; its compute delay and any anti-windup left "
-                "out), the certified tilt with the law at rest")
+                "equivalent (inverse zero-order hold; its compute delay, any anti-windup and any "
+                "output limit of its own left out), the certified tilt with the law at rest")
     checks.append(Requirement(
         "certified tilt (region of attraction, SOS) [ideal]", f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
         f"the paper's continuous nonlinear model, not the as-run loop; {sat}; "

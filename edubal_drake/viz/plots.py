@@ -72,6 +72,6 @@ def plot_run(result, params, title: str, path: str | Path):
     from ..files import atomic_output
 
     with atomic_output(path, None) as tmp:  # whole or not at all
-        fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".").lower())
+        fig.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".").lower() or "png")
     plt.close(fig)
     return path
