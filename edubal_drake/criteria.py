@@ -227,18 +227,29 @@ class MotorsOffAfterTrip(_Criterion):
 
 
 @dc.dataclass
-class MaxTilt(_Criterion):
-    """|tilt| stays at most ``deg`` between ``after`` and ``before``."""
+class _TiltWindow(_Criterion):
+    """A bound ``deg`` on the largest |tilt| between ``after`` and ``before``."""
 
-    deg: float = ranged_field(10.0, 0.0, 180.0, "deg")
+    deg: float = ranged_field(1.0, 0.0, 180.0, "deg")
     after: float = ranged_field(0.0, 0.0, 3600.0, "s")
     before: typing.Optional[float] = ranged_field(None, 0.0, 3600.0, "s")
 
     def check(self, key: str, scenario) -> None:
         _check_window(self.after, self.before, key)
 
+    def largest(self, run) -> float:
+        """max |tilt| in the window [rad] (NaN when the run does not reach it)."""
+        return _max_abs(_tilt(run), _window(run, self.after, self.before))
+
+
+@dc.dataclass
+class MaxTilt(_TiltWindow):
+    """|tilt| stays at most ``deg`` between ``after`` and ``before``."""
+
+    deg: float = ranged_field(10.0, 0.0, 180.0, "deg")
+
     def evaluate(self, run) -> list:
-        tilt = _max_abs(_tilt(run), _window(run, self.after, self.before))
+        tilt = self.largest(run)
         return [Check(f"|tilt| at most {self.deg:g} deg {_span(self.after, self.before)}",
                       tilt <= math.radians(self.deg),
                       _measured(tilt, f"max |tilt| {math.degrees(tilt):.2f} deg"))]
@@ -260,19 +271,12 @@ class Settles(_Criterion):
 
 
 @dc.dataclass
-class TiltReaches(_Criterion):
+class TiltReaches(_TiltWindow):
     """|tilt| reaches at least ``deg`` between ``after`` and ``before`` (the disturbance
     really acts)."""
 
-    deg: float = ranged_field(1.0, 0.0, 180.0, "deg")
-    after: float = ranged_field(0.0, 0.0, 3600.0, "s")
-    before: typing.Optional[float] = ranged_field(None, 0.0, 3600.0, "s")
-
-    def check(self, key: str, scenario) -> None:
-        _check_window(self.after, self.before, key)
-
     def evaluate(self, run) -> list:
-        tilt = _max_abs(_tilt(run), _window(run, self.after, self.before))
+        tilt = self.largest(run)
         return [Check(f"|tilt| reaches {self.deg:g} deg {_span(self.after, self.before)}",
                       tilt >= math.radians(self.deg),
                       _measured(tilt, f"max |tilt| {math.degrees(tilt):.1f} deg"))]
