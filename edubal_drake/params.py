@@ -36,6 +36,7 @@ __all__ = [
     "ranged_field",
     "exactly_one",
     "check_name",
+    "load_typed",
     "load_params",
     "params_from_yaml_text",
     "dump_params",
@@ -646,6 +647,23 @@ def check_name(name: object, source: str, role: str = "it names the report files
     return str(name)
 
 
+def load_typed(schema: type, data: object, source: str):
+    """An instance of dataclass ``schema`` from parsed YAML ``data``: walked against the schema
+    (:func:`_check_against_schema`), then loaded by Drake's ``yaml_load_typed`` over the
+    defaults; ParamsError in one line, prefixed by ``source``, naming the key."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    try:
+        _check_against_schema(data, schema, "")
+    except ParamsError as err:
+        raise ParamsError(f"{source}: {err}") from None
+    try:
+        return yaml_load_typed(schema=schema, data=yaml.safe_dump(data), defaults=schema())
+    except (ValueError, TypeError, OverflowError, RuntimeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ParamsError(f"{source}: {first}") from None
+
+
 def params_from_yaml_text(text: str, source: str = "<string>") -> Params:
     """Parse YAML text into validated :class:`Params`.
 
@@ -656,18 +674,7 @@ def params_from_yaml_text(text: str, source: str = "<string>") -> Params:
     source : str
         Name used in error messages (usually the file name).
     """
-    from pydrake.common.yaml import yaml_load_typed
-
-    data = _safe_yaml(text, source)
-    try:
-        _check_against_schema(data, Params, "")
-    except ParamsError as err:
-        raise ParamsError(f"{source}: {err}") from None
-    try:
-        params = yaml_load_typed(schema=Params, data=yaml.safe_dump(data), defaults=Params())
-    except (ValueError, TypeError, OverflowError, RuntimeError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ParamsError(f"{source}: {first}") from None
+    params = load_typed(Params, _safe_yaml(text, source), source)
     try:
         return params.validate()
     except ParamsError as err:

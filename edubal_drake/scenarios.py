@@ -290,11 +290,8 @@ def scenario_from_yaml_text(text: str, source: str = "<string>",
     """Parse a scenario file's text into a validated :class:`Scenario` (ParamsError naming the
     key). ``base_dir``: where a controller file's relative paths start (default: cwd);
     ``default_name``: the name when the text gives none."""
-    import yaml
-    from pydrake.common.yaml import yaml_load_typed
-
     from .controllers import controller_from_data
-    from .params import _check_against_schema, _safe_yaml
+    from .params import _safe_yaml, load_typed
 
     data = _safe_yaml(text, source)
     if not isinstance(data, dict):
@@ -304,7 +301,6 @@ def scenario_from_yaml_text(text: str, source: str = "<string>",
         data["name"] = default_name
     controller = data.pop("controller", None)
     try:
-        _check_against_schema(data, Scenario, "")
         if isinstance(data.get("params"), dict):
             for key, value in data["params"].items():
                 if not isinstance(key, str):
@@ -317,12 +313,7 @@ def scenario_from_yaml_text(text: str, source: str = "<string>",
             raise ParamsError("params: expected a mapping of dotted keys to numbers")
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
-    try:
-        scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(data),
-                                   defaults=Scenario())
-    except (ValueError, TypeError, OverflowError, RuntimeError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ParamsError(f"{source}: {first}") from None
+    scenario = load_typed(Scenario, data, source)
     if controller is not None:
         try:
             scenario.controller = controller_from_data(controller, "controller",

@@ -203,9 +203,8 @@ def margin_requirements(spec: Spec) -> list:
 
 def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
     """Load and validate a spec; :class:`ParamsError` names the bad key."""
-    from pydrake.common.yaml import yaml_load_typed
 
-    from ..params import _check_against_schema, _safe_yaml, read_yaml_file
+    from ..params import _check_against_schema, _safe_yaml, load_typed, read_yaml_file
 
     source = "<default spec>" if path is None else str(path)
     if text is None:
@@ -225,15 +224,10 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
                 mappings[key] = req_data.pop(key)
         rest["requirements"] = req_data
     try:
-        _check_against_schema(rest, Spec, "")
         _check_against_schema(params_data, Params, "params")
     except ParamsError as err:
         raise ParamsError(f"{source}: {err}") from None
-    try:
-        spec = yaml_load_typed(schema=Spec, data=yaml.safe_dump(rest), defaults=Spec())
-    except (ValueError, TypeError, OverflowError, RuntimeError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ParamsError(f"{source}: {first}") from None
+    spec = load_typed(Spec, rest, source)
     spec.params = params_data
     spec.name = check_name(spec.name, source)
     # Not a dataclass field (the typed loader would accept it as a YAML key): the mapping
