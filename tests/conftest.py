@@ -34,3 +34,39 @@ def step(system, context, n: int = 1) -> None:
             system.take_sample(context)
         else:
             context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+
+
+# ---------------------------------------------------------------- real time on a shared machine
+#: A real-time test that fails while the whole machine stood still this long (seen by the
+#: monitor of ``busy_machine``, which runs above the loops' priority) says nothing about the code.
+MACHINE_STALL_EXCUSES = 0.020  # [s]; the tightest watchdog in these tests is 30 ms
+
+
+class MachineStalled(Exception):
+    """A real-time test failed while the whole machine was stalled (not run by the hypervisor);
+    pytest-rerunfailures runs it again, at most twice. Any other failure fails at once."""
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "busy_machine" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.flaky(reruns=2, only_rerun=[MachineStalled]))
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_pyfunc_call(pyfuncitem):
+    machine = pyfuncitem.funcargs.get("busy_machine")
+    if machine is None:
+        return (yield)
+    import time
+
+    start = time.monotonic()
+    try:
+        return (yield)
+    except Exception as failure:
+        stalls = machine.stalls(start, time.monotonic(), MACHINE_STALL_EXCUSES)
+        if not stalls:
+            raise
+        shown = ", ".join(f"{gap * 1e3:.0f} ms at +{t - start:.2f} s" for t, gap in stalls)
+        raise MachineStalled(f"the whole machine stalled ({shown}) during this attempt; "
+                             f"it failed with: {failure}") from failure

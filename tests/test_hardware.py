@@ -1,7 +1,10 @@
 """The robot over loopback: both loops, External mode, attacks on the link, real time under load.
 
 Real-time tests (marker ``realtime``) keep both cores busy with two bounded load processes
-(``busy_machine``) and check at the end that the load really ran.
+(``busy_machine``) and check at the end that the load really ran. A monitor above the loops'
+priority records whole-machine stalls (the hypervisor not running this VM); a test that fails
+during one of 20 ms or more is run again, at most twice (tests/conftest.py); every other failure
+fails.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -40,26 +44,66 @@ BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {second
         "    for _ in range(100000): pass\n")
 
 
-# Samples each CPU's steal time (/proc/stat: time the hypervisor ran something else while that
-# virtual CPU wanted to run) every 5 ms until stdin closes; prints the total over all CPUs and
-# the most one CPU lost in any 0.1 s, in ms. A stall no process on this machine caused shows up.
-STEAL_SAMPLER = ("import os, sys, threading, time\n"
-                 "ms = 1000.0 / os.sysconf('SC_CLK_TCK')\n"
-                 "def steal():\n"
-                 "    return [int(l.split()[8]) * ms for l in open('/proc/stat')\n"
-                 "            if l.startswith('cpu') and l[3].isdigit()]\n"
-                 "done = threading.Event()\n"
-                 "threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()\n"
-                 "samples = [(time.monotonic(), steal())]\n"
-                 "while not done.wait(0.005):\n"
-                 "    samples.append((time.monotonic(), steal()))\n"
-                 "samples.append((time.monotonic(), steal()))\n"
-                 "worst, j = 0.0, 0\n"
-                 "for t, s in samples:\n"
-                 "    while samples[j][0] < t - 0.1:\n"
-                 "        j += 1\n"
-                 "    worst = max([worst, *(a - b for a, b in zip(s, samples[j][1]))])\n"
-                 "print(sum(samples[-1][1]) - sum(samples[0][1]), worst)\n")
+# The machine monitor, until stdin closes. Runs at SCHED_FIFO priority 50 (above the loops' 10)
+# where permitted. (1) Each CPU's steal time (/proc/stat: time the hypervisor ran something
+# else while that virtual CPU wanted to run) every 5 ms; prints the total over all CPUs and the
+# most one CPU lost in any 0.1 s, in ms. (2) It asks to wake every 1 ms and appends every wake-up
+# later than 10 ms to the file argv[1] as "stall START SECONDS" (time.monotonic, system-wide):
+# at that priority nothing on this machine can hold it off, so such a gap is the whole machine
+# not running (a hypervisor pause that steal accounting does not show), not the code under test.
+MACHINE_MONITOR = ("import os, sys, threading, time\n"
+                   "log = open(sys.argv[1], 'a', buffering=1)\n"
+                   "try:\n"
+                   "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))\n"
+                   "    log.write('policy fifo\\n')\n"
+                   "except OSError:\n"
+                   "    log.write('policy normal\\n')\n"
+                   "ms = 1000.0 / os.sysconf('SC_CLK_TCK')\n"
+                   "def steal():\n"
+                   "    return [int(l.split()[8]) * ms for l in open('/proc/stat')\n"
+                   "            if l.startswith('cpu') and l[3].isdigit()]\n"
+                   "done = threading.Event()\n"
+                   "threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()\n"
+                   "last = time.monotonic()\n"
+                   "samples = [(last, steal())]\n"
+                   "while not done.is_set():\n"
+                   "    time.sleep(0.001)\n"
+                   "    now = time.monotonic()\n"
+                   "    if now - last > 0.010:\n"
+                   "        log.write(f'stall {last:.6f} {now - last:.6f}\\n')\n"
+                   "    if now - samples[-1][0] >= 0.005:\n"
+                   "        samples.append((now, steal()))\n"
+                   "    last = now\n"
+                   "samples.append((time.monotonic(), steal()))\n"
+                   "worst, j = 0.0, 0\n"
+                   "for t, s in samples:\n"
+                   "    while samples[j][0] < t - 0.1:\n"
+                   "        j += 1\n"
+                   "    worst = max([worst, *(a - b for a, b in zip(s, samples[j][1]))])\n"
+                   "print(sum(samples[-1][1]) - sum(samples[0][1]), worst)\n")
+
+
+class BusyMachine:
+    """The load processes of a real-time test and what the machine monitor saw."""
+
+    def __init__(self, procs: list, monitor_log: Path):
+        self.procs = procs
+        self.monitor_log = monitor_log
+
+    def stalls(self, start: float, end: float, longer_than: float) -> list[tuple[float, float]]:
+        """(start, seconds) of the whole-machine stalls longer than ``longer_than`` seconds
+        that overlap [start, end] (time.monotonic); none unless the monitor ran at a real-time
+        priority (else a gap may be the load)."""
+        lines = self.monitor_log.read_text().splitlines() if self.monitor_log.exists() else []
+        if "policy fifo" not in lines:
+            return []
+        found = []
+        for line in lines:
+            if line.startswith("stall "):
+                t, gap = (float(v) for v in line.split()[1:])
+                if gap > longer_than and t < end and t + gap > start:
+                    found.append((t, gap))
+        return found
 
 
 def _cpu_times() -> tuple[int, int]:
@@ -69,28 +113,32 @@ def _cpu_times() -> tuple[int, int]:
 
 
 @pytest.fixture
-def busy_machine():
+def busy_machine(tmp_path_factory):
     """Two CPU-bound processes (one per core) for the length of the test, at most 240 s each.
     Afterwards the proof that the machine was busy: its CPUs were idle less than 10 % of the
-    time, and each load process got at least a quarter of a core."""
+    time, and each load process got at least a quarter of a core. A failure during a stall of
+    the whole machine (``BusyMachine.stalls``) is retried (tests/conftest.py)."""
     idle0, total0 = _cpu_times()
-    steal = subprocess.Popen([sys.executable, "-c", STEAL_SAMPLER], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True)
+    monitor_log = tmp_path_factory.mktemp("machine") / "monitor.log"
+    monitor = subprocess.Popen([sys.executable, "-c", MACHINE_MONITOR, str(monitor_log)],
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     procs = [subprocess.Popen([sys.executable, "-c", BURN.format(seconds=240)])
              for _ in range(os.cpu_count() or 2)]
     start = time.monotonic()
     try:
-        yield procs
+        yield BusyMachine(procs, monitor_log)
         wall = time.monotonic() - start
-        report = steal.communicate("", timeout=30)[0].split()
+        report = monitor.communicate("", timeout=30)[0].split()
         # shown with a failure (captured output of the teardown)
+        stalls = BusyMachine(procs, monitor_log).stalls(start, math.inf, 0.010)
         if len(report) == 2:
             print(f"hypervisor steal during the test: {float(report[0]):.0f} ms (all CPUs) in "
-                  f"{wall:.1f} s, at most {float(report[1]):.0f} ms of one CPU in 0.1 s (a stall "
-                  "longer than the link's 50 ms watchdog that no process here caused shows up "
-                  "here)")
+                  f"{wall:.1f} s, at most {float(report[1]):.0f} ms of one CPU in 0.1 s; "
+                  f"whole-machine stalls over 10 ms: "
+                  f"{', '.join(f'{g * 1e3:.0f} ms at +{t - start:.2f} s' for t, g in stalls) or 'none'}"
+                  f" ({monitor_log.read_text().splitlines()[0]})")
         else:
-            print(f"hypervisor steal: no reading ({' '.join(report)!r})")
+            print(f"machine monitor: no reading ({' '.join(report)!r})")
         idle1, total1 = _cpu_times()
         assert (idle1 - idle0) < 0.1 * (total1 - total0), "the machine was not kept busy"
         ticks = os.sysconf("SC_CLK_TCK")
@@ -99,7 +147,7 @@ def busy_machine():
             cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime + stime
             assert cpu > 0.25 * wall, f"a load process used {cpu:.1f} s of {wall:.1f} s"
     finally:
-        for proc in [*procs, steal]:
+        for proc in [*procs, monitor]:
             proc.kill()
             proc.wait()
 
@@ -259,10 +307,11 @@ def test_cut_link_trips_the_host_watchdog_within_its_time(busy_machine):
         sent, arms = spy_on_commands(loop)
         t, signals = run_hardware_loop(loop, 4.0)
     finally:
-        proc.communicate(timeout=60)
+        out, _ = proc.communicate(timeout=60)
     status = signals["link_status"]
     tripped = np.nonzero(status[:, 0] > 0.5)[0]
-    assert tripped.size and 2.9 < t[tripped[0]] < 3.3
+    assert tripped.size and 2.9 < t[tripped[0]] < 3.3, \
+        f"tripped at {t[tripped[0]] if tripped.size else None} s | {out} | host {loop.interface.timer.line()}"
     assert np.all(status[tripped[0]:, 0] > 0.5)  # latched
     assert loop.interface.watchdog_trips == 1
     last_telemetry = loop.interface.last_telemetry_time
