@@ -1,0 +1,948 @@
+"""Region of attraction of the sampled-data loop, as the firmware runs it: a one-sample certificate.
+
+The loop: the paper's continuous nonlinear plant (Eqs. 3-4 with the first-order servo, Eq. 6,
+``analysis.nonlinear``), its input held over each controller period T (zero-order hold), the
+command computed from the state sampled at t_k and applied ``delay`` periods later, saturated
+at ``u_max`` where it reaches the plant. With z_k = (x(t_k), mu_k), mu the last ``delay``
+commands oldest first (the firmware's delay line, unsaturated),
+
+    a_k = sat(H z_k)                     applied over [t_k, t_k + T)  (H z = mu_1; -K z if delay 0)
+    x(t_k+1) = Phi_T(x(t_k), a_k)        the nonlinear flow with a_k held
+    mu_k+1 = (mu_2, ..., mu_delay, -K z_k)
+
+**What is proved.** A quadratic V(z) = z' P z and a level rho such that, for every z_k != 0
+with V(z_k) <= rho,
+
+    V(z_k+1) <= V(z_k) - eps |z_k / scale|^2,
+
+for the true flow Phi_T of the nonlinear plant (not a Taylor model, not the continuous
+equivalent). So {V <= rho} is invariant at the samples and every sampled trajectory that
+starts in it converges to the upright equilibrium; between samples the state stays in the
+reach box of the bound below and converges with the samples.
+
+**How.** Write the flow as its linearization plus an exact remainder (variation of constants,
+A, B the Jacobian of the model at the equilibrium, g the rest of the tilt acceleration,
+which alone is nonlinear):
+
+    Phi_T(x, a) = A_d x + B_d a + b q + R',   q = g(x, a),   b = int_0^T e^(A s) e_4 ds,
+    R' = int_0^T e^(A (T-s)) e_4 (g(xi(s)) - g(xi(0))) ds.
+
+Over a box Y that contains every state reached within one period from the set (checked by a
+componentwise Gronwall bound |xi(s)| <= e^(L s) |xi(0)|, L >= the model's Jacobian over Y),
+interval arithmetic with outward rounding over a grid of sub-boxes bounds the Jacobians of
+the model and of g: |q| <= l' |xi0| and |R'| <= Gamma |xi0| (an upper sum of the integral with
+the matrix exponential's variation inside each step bounded by e^(|A| h)). With |xi0| <= C |z|,
+Cauchy-Schwarz gives quadratic bounds q^2 <= z' W_q z and R'_i^2 <= z' W_i z, the saturation
+a generalized sector condition (psi = H z - sat(H z) satisfies psi (psi - G z) <= 0 where
+|(H - G) z| <= u_max, for a free row G), and the decrease is one linear matrix inequality in
+the multipliers (S-procedure), checked again after the solve by its eigenvalues in floating
+point. The level is the largest one (bisection) for which the bounds of its own box make the
+inequality hold; V's shape is then improved (minimum V at a unit tilt with the multipliers of
+the saturation fixed, the set kept in the box its bounds were computed for), and again.
+
+Left out (stated with every result): the 1 kHz PI loop (the first-order servo stands for it),
+the estimators and sensors (the state is measured exactly), the PI's own voltage limit (the
+reference saturation stands for it), backlash.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import Params
+from .roa import DEFAULT_SCALE, wheel_speed_limit
+
+__all__ = ["SampledLoop", "SampledRoaCertificate", "certify_sampled_roa", "remainder_bounds",
+           "model_jacobian_bounds", "SampledLoopSimulator", "sampled_recoverable_tilt",
+           "WHAT_IS_PROVED"]
+
+#: One line for reports: what a sampled-data certificate proves, and about which model.
+WHAT_IS_PROVED = ("V(z) = z'Pz decreases over every controller period from every sampled state "
+                  "z = (x, the delayed commands) in {V <= rho}: the paper's continuous nonlinear "
+                  "plant with the input held, the compute delay and the saturation of the "
+                  "firmware's sampling, bounded exactly (interval arithmetic); the PI loop as the "
+                  "first-order servo, the state measured exactly, no backlash")
+
+
+# ------------------------------------------------------------------ interval arithmetic
+class _Iv:
+    """Intervals [lo, hi] (numpy arrays), every operation rounded outwards by one ulp."""
+
+    __slots__ = ("lo", "hi")
+
+    def __init__(self, lo, hi=None):
+        self.lo = np.asarray(lo, dtype=float)
+        self.hi = self.lo if hi is None else np.asarray(hi, dtype=float)
+
+    @staticmethod
+    def _out(lo, hi) -> "_Iv":
+        return _Iv(np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf))
+
+    def __add__(self, o):
+        o = o if isinstance(o, _Iv) else _Iv(o)
+        return _Iv._out(self.lo + o.lo, self.hi + o.hi)
+
+    __radd__ = __add__
+
+    def __neg__(self):
+        return _Iv(-self.hi, -self.lo)
+
+    def __sub__(self, o):
+        return self + (-(o if isinstance(o, _Iv) else _Iv(o)))
+
+    def __rsub__(self, o):
+        return (-self) + o
+
+    def __mul__(self, o):
+        o = o if isinstance(o, _Iv) else _Iv(o)
+        p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
+        return _Iv._out(p.min(axis=0), p.max(axis=0))
+
+    __rmul__ = __mul__
+
+    def square(self) -> "_Iv":
+        lo2, hi2 = self.lo**2, self.hi**2
+        lo = np.where((self.lo <= 0) & (self.hi >= 0), 0.0, np.minimum(lo2, hi2))
+        return _Iv._out(lo, np.maximum(lo2, hi2))
+
+    def reciprocal(self) -> "_Iv":
+        if np.any(self.lo <= 0):
+            raise ArithmeticError("interval division by an interval that reaches 0")
+        return _Iv._out(1.0 / self.hi, 1.0 / self.lo)
+
+    def __truediv__(self, o):
+        return self * (o if isinstance(o, _Iv) else _Iv(o)).reciprocal()
+
+    def magnitude(self) -> np.ndarray:
+        """max |x| over the interval."""
+        return np.maximum(np.abs(self.lo), np.abs(self.hi))
+
+
+def _sin_cos(theta: _Iv) -> tuple[_Iv, _Iv]:
+    """Enclosures of sin and cos over theta within [-pi/2, pi/2] (sin increasing, cos concave
+    with its maximum at 0); widened by 4e-16 for the libm's rounding."""
+    lo, hi = theta.lo, theta.hi
+    if np.any(lo < -math.pi / 2) or np.any(hi > math.pi / 2):
+        raise ArithmeticError("tilt interval beyond 90 deg")
+    w = 4e-16
+    s = _Iv(np.sin(lo) - w, np.sin(hi) + w)
+    c_hi = np.where((lo <= 0) & (hi >= 0), 1.0, np.maximum(np.cos(lo), np.cos(hi))) + w
+    c_lo = np.minimum(np.cos(lo), np.cos(hi)) - w
+    return s, _Iv(c_lo, np.minimum(c_hi, 1.0))
+
+
+def _tilt_acceleration_jacobian(params: Params, phi_d: _Iv, theta: _Iv, theta_d: _Iv, a: _Iv):
+    """Enclosures of d theta_dd / d(phi, phi_d, theta, theta_d, a) over boxes (the model of
+    ``analysis.nonlinear``: theta_dd = N / D, phi_dd = (K a - phi_d) / t_em)."""
+    rp, sp = params.robot, params.servo
+    m, r, l, g = rp.m, rp.r, rp.l, rp.g
+    s, c = _sin_cos(theta)
+    phi_dd = (sp.K * a - phi_d) * (1.0 / sp.t_em)
+    lc_r = l * c + r
+    td2 = theta_d.square()
+    N = g * l * m * s + r * l * m * td2 * s - r * m * lc_r * phi_dd
+    D = m * (2 * l**2 + 2 * r * l * c + r**2)
+    inv_D = D.reciprocal()
+    dN_dtheta = g * l * m * c + r * l * m * td2 * c + r * m * l * s * phi_dd
+    dD_dtheta = (-2.0 * m * r * l) * s
+    d_theta = dN_dtheta * inv_D - N * dD_dtheta * inv_D.square()
+    d_theta_d = (2.0 * r * l * m) * theta_d * s * inv_D
+    d_phi_d = (r * m / sp.t_em) * lc_r * inv_D
+    d_a = (-r * m * sp.K / sp.t_em) * lc_r * inv_D
+    zero = _Iv(np.zeros_like(theta.lo))
+    return [zero, d_phi_d, d_theta, d_theta_d, d_a]
+
+
+def _sinc(theta: _Iv) -> _Iv:
+    """sin(theta) / theta over intervals within [-pi/2, pi/2] (even, decreasing in |theta|)."""
+    lo, hi = theta.lo, theta.hi
+    far = np.maximum(np.abs(lo), np.abs(hi))
+    near = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+
+    def sinc(t):
+        safe = np.maximum(t, 1e-300)
+        return np.where(t > 1e-4, np.sin(safe) / safe, 1 - t * t / 6)
+
+    w = 1e-15
+    return _Iv(sinc(far) - w, np.minimum(sinc(near) + w, 1.0))
+
+
+def _q_coefficients(params: Params, A: np.ndarray, theta: _Iv, theta_d: _Iv):
+    """Enclosures of (c_theta, c_p) with q = c_theta theta + c_p phi_dd exactly, over boxes.
+
+    theta_dd = [g l m s + r l m theta_d^2 s] / D + h(c) phi_dd with h(c) = -r m (l c + r) / D:
+    c_theta = (g l m + r l m theta_d^2) sinc(theta) / D - A[3, 2] and c_p = h(c) - h(1). The
+    first is the weakening gravity and the centrifugal term, the second vanishes with
+    1 - cos(theta); no mean-value theorem, so no product of two box extremes.
+    """
+    rp = params.robot
+    m, r, l, g = rp.m, rp.r, rp.l, rp.g
+    _, c = _sin_cos(theta)
+    inv_D = (m * (2 * l**2 + 2 * r * l * c + r**2)).reciprocal()
+    c_theta = (g * l * m + (r * l * m) * theta_d.square()) * _sinc(theta) * inv_D - float(A[3, 2])
+    h1 = -r * m * (l + r) / (m * (2 * l**2 + 2 * r * l + r**2))
+    c_p = (-r * m) * (l * c + r) * inv_D - h1
+    return c_theta, c_p
+
+
+def linearization(params: Params) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the model at the upright equilibrium, from the same derivatives the bounds
+    use (so the remainder g has zero gradient there)."""
+    sp = params.servo
+    point = _Iv(np.zeros(1))
+    row = [float(d.lo[0] + d.hi[0]) / 2 for d in
+           _tilt_acceleration_jacobian(params, point, point, point, point)]
+    A = np.zeros((4, 4))
+    A[0, 1] = 1.0
+    A[1, 1] = -1.0 / sp.t_em
+    A[2, 3] = 1.0
+    A[3, :] = row[:4]
+    B = np.array([[0.0], [sp.K / sp.t_em], [0.0], [row[4]]])
+    return A, B
+
+
+def model_jacobian_bounds(params: Params, box: np.ndarray, A: np.ndarray, B: np.ndarray,
+                          cells=(24, 12, 6, 6)) -> tuple[np.ndarray, np.ndarray]:
+    """Over the box |xi_k| <= box_k, xi = (phi, phi_d, theta, theta_d, a): (Lf, dg_lo, dg_hi).
+
+    Lf (5, 5) >= |d F / d xi| elementwise for F = (x_dot, 0) (the input held); dg_lo, dg_hi
+    (5,) enclose d g / d xi for g = theta_dd - A[3] x - B[3] a; from interval arithmetic over
+    a grid of ``cells`` sub-boxes along (theta, theta_d, phi_d, a) (the hull over them).
+    """
+    sp = params.servo
+    box = np.asarray(box, dtype=float)
+
+    def edges(half, n):
+        e = np.linspace(-half, half, n + 1)
+        return e[:-1], e[1:]
+
+    (t0, t1), (w0, w1), (p0, p1), (a0, a1) = (edges(box[i], n) for i, n in
+                                              zip((2, 3, 1, 4), cells))
+    T0, W0, P0, A0 = np.meshgrid(t0, w0, p0, a0, indexing="ij")
+    T1, W1, P1, A1 = np.meshgrid(t1, w1, p1, a1, indexing="ij")
+    jac = _tilt_acceleration_jacobian(params, _Iv(P0.ravel(), P1.ravel()),
+                                      _Iv(T0.ravel(), T1.ravel()), _Iv(W0.ravel(), W1.ravel()),
+                                      _Iv(A0.ravel(), A1.ravel()))
+    lin = np.concatenate([A[3], B[3]])
+    row = np.array([d.magnitude().max() for d in jac])
+    dg = [d - lin[k] for k, d in enumerate(jac)]
+    dg_lo = np.array([d.lo.min() for d in dg])
+    dg_hi = np.array([d.hi.max() for d in dg])
+    Lf = np.zeros((5, 5))
+    Lf[0, 1] = 1.0
+    Lf[1, 1] = 1.0 / sp.t_em
+    Lf[1, 4] = abs(sp.K) / sp.t_em
+    Lf[2, 3] = 1.0
+    Lf[3] = row
+    return Lf, dg_lo, dg_hi
+
+
+@dataclass
+class RemainderBounds:
+    """Bounds of the one-period remainder over a box (see the module docstring).
+
+    Attributes
+    ----------
+    reach : ndarray (5,)
+        Half-widths of the box of (phi, phi_d, theta, theta_d, a) reached within one period.
+    corners : ndarray (k, 5)
+        q = delta . xi0 for some delta in the convex hull of these rows (q = c_theta theta +
+        c_p phi_dd, phi_dd = (K a - phi_d) / t_em, the corners of the box of (c_theta, c_p)).
+    gamma : ndarray (4, 5)
+        |R'| <= gamma |xi0| componentwise.
+    """
+
+    reach: np.ndarray
+    corners: np.ndarray
+    gamma: np.ndarray
+
+    def vertices(self) -> np.ndarray:
+        """The corners of the box of delta, one row each."""
+        return self.corners
+
+
+def remainder_bounds(params: Params, start_box: np.ndarray, A: np.ndarray, B: np.ndarray,
+                     period: float, steps: int = 64) -> RemainderBounds | None:
+    """Bounds of q and R' for initial states in ``start_box`` (half-widths of xi0); None when
+    one period can leave every box tried (or the tilt box passes 90 deg)."""
+    from scipy.linalg import expm
+
+    b0 = np.asarray(start_box, dtype=float)
+    reach = b0 * 1.02 + 1e-12
+    for _ in range(12):
+        if reach[2] >= math.pi / 2:
+            return None
+        try:
+            Lf, dg_lo, dg_hi = model_jacobian_bounds(params, reach, A, B)
+        except ArithmeticError:
+            return None
+        grown = expm(Lf * period) @ b0
+        if np.all(grown <= reach):
+            break
+        reach = np.maximum(reach, grown) * 1.05
+    else:
+        return None
+    h = period / steps
+    spread = expm(np.abs(A) * h)  # e^(A t) varies by at most this factor within a step
+    step_A, step_L = expm(A * h), expm(Lf * h)
+    e4 = np.zeros(4)
+    e4[3] = 1.0
+    lg = np.maximum(np.abs(dg_lo), np.abs(dg_hi))
+    gamma = np.zeros((4, 5))
+    left_powers = [np.eye(4)]  # e^(A (T - s_(j+1))) = (e^(A h))^(steps - 1 - j)
+    for _ in range(steps - 1):
+        left_powers.append(left_powers[-1] @ step_A)
+    right_power = np.eye(5)
+    for j in range(steps):
+        right_power = right_power @ step_L  # e^(L s_(j+1))
+        left = np.abs(left_powers[steps - 1 - j]) @ spread @ e4  # >= |e^(A (T - s)) e4|
+        right = lg @ (right_power - np.eye(5))  # >= lg (e^(L s) - I), monotone in s
+        gamma += h * np.outer(left, right)
+    # q's coefficients over the start box (q is evaluated at the sample)
+    nt, nw = 48, 16
+    t_edges = np.linspace(-b0[2], b0[2], nt + 1)
+    w_edges = np.linspace(-b0[3], b0[3], nw + 1)
+    T0, W0 = np.meshgrid(t_edges[:-1], w_edges[:-1], indexing="ij")
+    T1, W1 = np.meshgrid(t_edges[1:], w_edges[1:], indexing="ij")
+    c_theta, c_p = _q_coefficients(params, A, _Iv(T0.ravel(), T1.ravel()),
+                                   _Iv(W0.ravel(), W1.ravel()))
+    sp = params.servo
+    corners = []
+    for ct in (c_theta.lo.min(), c_theta.hi.max()):
+        for cp in (c_p.lo.min(), c_p.hi.max()):
+            # delta . (phi, phi_d, theta, theta_d, a) = ct theta + cp (K a - phi_d) / t_em
+            corners.append([0.0, -cp / sp.t_em, ct, 0.0, cp * sp.K / sp.t_em])
+    return RemainderBounds(reach, np.array(corners), gamma * (1 + 1e-9))
+
+
+# ------------------------------------------------------------------ the loop and its certificate
+@dataclass
+class SampledLoop:
+    """The sampled-data loop's linear part: z = (x, mu), mu the ``delay`` last commands.
+
+    Attributes
+    ----------
+    A, B : continuous linearization (4, 4), (4, 1).
+    K : ndarray (4 + delay,)
+        The firmware's row: command -K z.
+    period : float
+        Controller period T [s].
+    delay : int
+        Periods between computing a command and applying it.
+    u_max : float or None
+        Saturation of the applied input [rad/s].
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    K: np.ndarray
+    period: float
+    delay: int
+    u_max: float | None
+
+    @property
+    def n(self) -> int:
+        return 4 + self.delay
+
+    def matrices(self):
+        """(M, N_psi, b, E, H, Ad, Bd): z+ = M z + N_psi psi + [b q + R'; 0]; a = H z - psi."""
+        from scipy.linalg import expm
+
+        n, d, T = self.n, self.delay, self.period
+        big = np.zeros((5, 5))
+        big[:4, :4], big[:4, 4:] = self.A, self.B
+        Phi = expm(big * T)
+        Ad, Bd = Phi[:4, :4], Phi[:4, 4:]
+        big4 = np.zeros((8, 8))  # b = int_0^T e^(A s) e_4 ds
+        big4[:4, :4], big4[:4, 4:] = self.A, np.eye(4)
+        b = expm(big4 * T)[:4, 4:][:, 3]
+        K = np.asarray(self.K, dtype=float).ravel()
+        H = np.zeros(n)
+        if d:
+            H[4] = 1.0
+        else:
+            H = -K
+        M = np.zeros((n, n))
+        M[:4, :4] = Ad
+        M[:4, :] += Bd @ H.reshape(1, -1)
+        for i in range(1, d):
+            M[4 + i - 1, 4 + i] = 1.0
+        if d:
+            M[n - 1, :] = -K
+        N_psi = np.zeros(n)
+        N_psi[:4] = -Bd[:, 0]
+        return M, N_psi, b, H, Ad, Bd
+
+
+@dataclass
+class SampledRoaCertificate:
+    """A certified region of attraction {z : z' P z <= rho} of the sampled-data loop.
+
+    Attributes
+    ----------
+    P : ndarray (n, n)
+        In physical units, z = (phi, phi_d, theta, theta_d, mu_1..mu_delay).
+    rho : float
+    loop : SampledLoop
+    certified_tilt : float
+        Largest |theta_0| [rad] with (0, 0, theta_0, 0, 0...) in the set (from rest, no
+        command pending).
+    continuous_tilt : float or None
+        The certificate of the continuous equivalent's model, for comparison (not computed
+        here: filled by the caller).
+    reach : ndarray (5,)
+        The box of (phi, phi_d, theta, theta_d, a) one period reaches from the set.
+    tilt_history : list of float
+    solves : int
+    seconds : float
+    statement : str
+        What is proved (:data:`WHAT_IS_PROVED`).
+    """
+
+    P: np.ndarray
+    rho: float
+    loop: SampledLoop
+    certified_tilt: float
+    reach: np.ndarray
+    margin: float
+    tilt_history: list = field(default_factory=list)
+    solves: int = 0
+    seconds: float = 0.0
+    statement: str = WHAT_IS_PROVED
+
+    @property
+    def states(self) -> int:
+        return self.P.shape[0]
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        z = np.atleast_2d(z)
+        return np.einsum("ni,ij,nj->n", z, self.P, z)
+
+    def contains(self, z: np.ndarray) -> np.ndarray:
+        return self.value(z) <= self.rho
+
+    def sample(self, n: int, rng: np.random.Generator, surface: bool = False) -> np.ndarray:
+        """n states uniformly in the set (or on its boundary), shape (n, states)."""
+        d = rng.standard_normal((n, self.states))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        radius = np.ones(n) if surface else rng.random(n) ** (1.0 / self.states)
+        L = np.linalg.cholesky(self.P / self.rho)
+        return np.linalg.solve(L.T, (d * radius[:, None]).T).T
+
+    def to_dict(self) -> dict:
+        return {"certified_tilt_deg": math.degrees(self.certified_tilt), "rho": self.rho,
+                "P": self.P.tolist(), "period_s": self.loop.period, "delay_samples": self.loop.delay,
+                "saturation_rad_s": self.loop.u_max, "reach_box": self.reach.tolist(),
+                "sdp_solves": self.solves, "certificate_seconds": self.seconds,
+                "tilt_history_deg": [math.degrees(t) for t in self.tilt_history],
+                "statement": self.statement}
+
+
+class _Lmi:
+    """The decrease inequality of one level, in scaled coordinates z~ = z / scale.
+
+    One quadratic form a corner of the box of delta (q = delta . xi0, the form is convex in
+    delta, so its largest value over the box is at a corner), in w = (z~, psi (saturated loops
+    only), R'_1..R'_4).
+    """
+
+    def __init__(self, loop: SampledLoop, scale: np.ndarray):
+        self.loop, self.scale = loop, scale
+        M, N_psi, b, H, _, _ = loop.matrices()
+        n = loop.n
+        self._S, self._Si = np.diag(scale), np.diag(1 / scale)
+        self._M, self._N_psi, self._H = M, N_psi, H
+        self._b = np.concatenate([b, np.zeros(loop.delay)])
+        self.M = self._Si @ M @ self._S  # the linear loop (delta = 0, no saturation)
+        self.H = H @ self._S
+        self.H_abs = np.abs(H)
+        E = np.zeros((n, 4))
+        E[:4, :4] = np.eye(4)
+        self._E = self._Si @ E
+        self.psi = n if loop.u_max is not None else None
+        self.m = n + (1 if self.psi is not None else 0) + 4
+        self.first_bound = self.m - 4
+
+    def phi(self, delta: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """[M_delta, N_psi_delta, E diag(r)] (scaled): z~+ as a linear map of w at the corner
+        delta, R' = diag(r) R~ (r: :meth:`quadratic_bounds`)."""
+        n = self.loop.n
+        row = np.zeros(n)
+        row[:4] = delta[:4]
+        row = row + delta[4] * self._H  # q = delta_x . x + delta_a (H z - psi)
+        Md = self._Si @ (self._M + np.outer(self._b, row)) @ self._S
+        columns = [Md]
+        if self.psi is not None:
+            columns.append((self._Si @ (self._N_psi - self._b * delta[4]))[:, None])
+        columns.append(self._E * r)
+        return np.hstack(columns)
+
+    def quadratic_bounds(self, bounds: RemainderBounds) -> tuple[list[np.ndarray], np.ndarray]:
+        """(W, r): R~_i^2 <= z~' W_i z~ for R' = diag(r) R~ (Cauchy-Schwarz on
+        |R'| <= Gamma C |z|; r makes W_i of unit trace, so the multipliers stay moderate)."""
+        n = self.loop.n
+        C = np.zeros((5, n))  # |xi0| <= C |z|
+        C[:4, :4] = np.eye(4)
+        C[4] = self.H_abs
+        C = C @ self._S  # in scaled coordinates
+        rows = [bounds.gamma[i] @ C for i in range(4)]
+        W = [float(np.sum(c)) * np.diag(c) for c in rows]
+        r = np.array([math.sqrt(np.trace(w)) for w in W])  # 0: that component of R' is 0
+        return [w / ri**2 if ri > 0 else np.zeros_like(w) for w, ri in zip(W, r)], r
+
+    def block(self, Phi, P, t, G, taus, W, eps):
+        """The matrix that must be negative definite (numpy or symbolic entries)."""
+        n, m = self.loop.n, self.m
+        Q = Phi.T @ P @ Phi - _embed(P, m) + eps * _embed(np.eye(n), m)
+        extra = np.zeros((m, m), dtype=object)
+        if self.psi is not None:
+            for k in range(n):
+                extra[self.psi, k] = extra[k, self.psi] = 0.5 * G[k]
+            extra[self.psi, self.psi] = -t
+        for j, (tau, Wj) in enumerate(zip(taus, W)):
+            extra[:n, :n] = extra[:n, :n] + tau * Wj
+            extra[self.first_bound + j, self.first_bound + j] = -tau
+        return Q + extra
+
+
+def _embed(X, m: int):
+    """X in the top-left corner of an m x m matrix."""
+    n = X.shape[0]
+    out = np.zeros((m, m), dtype=X.dtype if X.dtype == object else float)
+    out[:n, :n] = X
+    return out
+
+
+def _start_box(loop: SampledLoop, P: np.ndarray, rho: float, scale: np.ndarray):
+    """Half-widths of xi0 = (x, a) over {z~' P z~ <= rho} (P scaled), physical units."""
+    Pi = np.linalg.inv(P)
+    x_box = np.sqrt(rho * np.diag(Pi))[:4] * scale[:4]
+    Hs = loop.matrices()[3] * scale  # H in scaled coordinates
+    a = math.sqrt(rho * float(Hs @ Pi @ Hs))
+    if loop.u_max is not None:
+        a = min(a, loop.u_max)
+    return np.concatenate([x_box, [a]])
+
+
+def _solve(prog):
+    from .roa import _solve as solve
+
+    return solve(prog)
+
+
+def _decrease_constraints(prog, lmi: _Lmi, P, t, G, bounds: RemainderBounds, eps):
+    """One decrease inequality a corner, each with its own R' multipliers; returns them."""
+    W, r = lmi.quadratic_bounds(bounds)
+    if not (np.all(np.isfinite(r)) and all(np.all(np.isfinite(w)) for w in W)
+            and np.all(np.isfinite(bounds.vertices()))):
+        raise ArithmeticError("non-finite remainder bounds")  # (Clarabel aborts on them)
+    out = []
+    for delta in bounds.vertices():
+        taus = prog.NewContinuousVariables(len(W), "tau")
+        prog.AddBoundingBoxConstraint(0, np.inf, taus)
+        with np.errstate(invalid="ignore"):  # slack eps in every direction: for the check
+            prog.AddPositiveSemidefiniteConstraint(
+                -lmi.block(lmi.phi(delta, r), P, t, G, taus, W, eps) - eps * np.eye(lmi.m))
+        out.append((delta, taus))
+    return (W, r), out
+
+
+def _inclusion(lmi: _Lmi, P, t, G, rho):
+    """[[t u^2 / rho, (t H - G)], [., t P]] >= 0: the set where the sector condition holds
+    contains {V <= rho} (Schur complement)."""
+    a = t * lmi.H - G
+    return np.block([[np.array([[t * lmi.loop.u_max**2 / rho]]), a.reshape(1, -1)],
+                     [a.reshape(-1, 1), t * P]])
+
+
+def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: float):
+    """Multipliers (t, G, bounds) certifying level rho of V = z~' P z~, or None."""
+    from pydrake.solvers import MathematicalProgram
+
+    loop = lmi.loop
+    bounds = remainder_bounds(params, _start_box(loop, P, rho, lmi.scale), loop.A, loop.B,
+                              loop.period)
+    if bounds is None:
+        return None
+    n = loop.n
+    prog = MathematicalProgram()
+    if loop.u_max is not None:
+        t = prog.NewContinuousVariables(1, "t")[0]
+        G = prog.NewContinuousVariables(n, "G")
+        prog.AddBoundingBoxConstraint(1e-6, np.inf, t)
+        with np.errstate(invalid="ignore"):
+            prog.AddPositiveSemidefiniteConstraint(_inclusion(lmi, P, t, G, rho))
+    else:
+        t, G = 0.0, np.zeros(n)
+    if not np.all(np.isfinite(P)):
+        return None
+    try:
+        (W, r), corners = _decrease_constraints(prog, lmi, P, t, G, bounds, eps)
+    except ArithmeticError:
+        return None
+    res = _solve(prog)
+    if not res.is_success():
+        return None
+    tv = float(res.GetSolution(t)) if loop.u_max is not None else 0.0
+    Gv = res.GetSolution(G) if loop.u_max is not None else np.zeros(n)
+    # a posteriori, in floating point: every corner's decrease matrix negative definite, the
+    # sector's set inclusion positive semidefinite (else the solver's tolerance did the proving)
+    for delta, taus in corners:
+        tau_v = np.maximum(res.GetSolution(taus), 0.0)
+        if np.max(np.linalg.eigvalsh(_sym(lmi.block(lmi.phi(delta, r), P, tv, Gv, tau_v, W,
+                                                     eps)))) >= 0:
+            return None
+    if loop.u_max is not None and np.min(np.linalg.eigvalsh(
+            _sym(_inclusion(lmi, P, tv, Gv, rho)))) < 0:
+        return None
+    return tv, Gv, bounds
+
+
+def _sym(X):
+    X = np.asarray(X, dtype=float)
+    return 0.5 * (X + X.T)
+
+
+def _initial_lyapunov(lmi: _Lmi, beta: float) -> np.ndarray:
+    """min cond(P): I <= P <= t I, M' P M <= beta P (scaled, the linear loop), P_33 = 1."""
+    from pydrake.solvers import MathematicalProgram
+
+    n = lmi.loop.n
+    prog = MathematicalProgram()
+    P = prog.NewSymmetricContinuousVariables(n, "P")
+    t = prog.NewContinuousVariables(1, "t")[0]
+    M = lmi.M
+    with np.errstate(invalid="ignore"):
+        prog.AddPositiveSemidefiniteConstraint(P - np.eye(n))
+        prog.AddPositiveSemidefiniteConstraint(t * np.eye(n) - P)
+        prog.AddPositiveSemidefiniteConstraint(beta * P - M.T @ P @ M)
+    prog.AddLinearCost(t)
+    res = _solve(prog)
+    if not res.is_success():
+        raise RuntimeError("no quadratic Lyapunov function for the sampled linear loop: is "
+                           "the controller stabilizing at its rate and delay?")
+    P = res.GetSolution(P)
+    return P / P[2, 2]
+
+
+def _largest_level(lmi, params, P, eps, hi, steps, known=None):
+    """Geometric bisection for the largest certified rho; ``known`` = (rho, multipliers)
+    certified already for this P. Returns (rho, multipliers, solves)."""
+    solves = 0
+    if known is None:
+        lo, found, r = 0.0, None, hi
+        while r > hi * 1e-8:  # a feasible start
+            got = _level_feasible(lmi, params, P, r, eps)
+            solves += 1
+            if got is not None:
+                lo, found = r, got
+                break
+            r /= 8
+        if found is None:
+            return 0.0, None, solves
+        up = lo * 8
+    else:
+        (lo, found), up = known, hi
+    while True:
+        got = _level_feasible(lmi, params, P, up, eps)
+        solves += 1
+        if got is None:
+            break
+        lo, found, up = up, got, up * 4
+    for _ in range(steps):
+        mid = math.sqrt(lo * up)
+        got = _level_feasible(lmi, params, P, mid, eps)
+        solves += 1
+        if got is None:
+            up = mid
+        else:
+            lo, found = mid, got
+    return lo, found, solves
+
+
+def _shape_in_box(lmi, params, P_now, rho, t_fixed, eps, box):
+    """With the saturation multiplier t fixed: the P minimizing V at a unit tilt whose set
+    {V <= rho} lies in ``box`` (half-widths of xi0) and decreases with the remainder bounds
+    of that box; None if there is none."""
+    from pydrake.solvers import MathematicalProgram
+
+    loop, n = lmi.loop, lmi.loop.n
+    bounds = remainder_bounds(params, box, loop.A, loop.B, loop.period)
+    if bounds is None:
+        return None
+    prog = MathematicalProgram()
+    P = prog.NewSymmetricContinuousVariables(n, "P")
+    G = prog.NewContinuousVariables(n, "G") if loop.u_max is not None else np.zeros(n)
+    with np.errstate(invalid="ignore"):
+        prog.AddPositiveSemidefiniteConstraint(P - 1e-3 * np.min(np.linalg.eigvalsh(P_now))
+                                               * np.eye(n))
+        # the set inside the box its bounds hold for: |x_k|, |mu_k| and |H z| <= box
+        limits = [(np.eye(n)[k], box[k] / lmi.scale[k]) for k in range(4)]
+        limits += [(np.eye(n)[k], box[4] / lmi.scale[k]) for k in range(4, n)]
+        if loop.u_max is None or loop.delay == 0:
+            limits.append((lmi.H, box[4]))
+        for row, limit in limits:
+            prog.AddPositiveSemidefiniteConstraint(np.block(
+                [[np.array([[limit**2 / rho]]), row.reshape(1, -1)], [row.reshape(-1, 1), P]]))
+        if loop.u_max is not None:
+            prog.AddPositiveSemidefiniteConstraint(_inclusion(lmi, P, t_fixed, G, rho))
+    try:
+        _decrease_constraints(prog, lmi, P, t_fixed, G, bounds, eps)
+    except ArithmeticError:
+        return None
+    prog.AddLinearCost(P[2, 2])
+    res = _solve(prog)
+    if not res.is_success():
+        return None
+    return _sym(res.GetSolution(P))
+
+
+def _improve_shape(lmi, params, P_now, rho, multipliers, eps, steps: int = 4,
+                   largest: float = 3.0):
+    """The largest box (the current one scaled by s in [1, ``largest``], bisection) in which
+    some V shape decreases at level rho; that shape (:func:`_shape_in_box`), or None.
+    Returns (P, solves)."""
+    box = _start_box(lmi.loop, P_now, rho, lmi.scale)
+    u_max = lmi.loop.u_max
+
+    def scaled(s):
+        b = box * s
+        if u_max is not None:
+            b[4] = min(b[4], u_max)
+        return b
+
+    solves, best = 0, None
+    lo, hi = 1.0, largest
+    P = _shape_in_box(lmi, params, P_now, rho, multipliers[0], eps, scaled(hi))
+    solves += 1
+    if P is not None:
+        return P, solves
+    for _ in range(steps):
+        mid = math.sqrt(lo * hi)
+        P = _shape_in_box(lmi, params, P_now, rho, multipliers[0], eps, scaled(mid))
+        solves += 1
+        if P is None:
+            hi = mid
+        else:
+            lo, best = mid, P
+    if best is None:
+        best = _shape_in_box(lmi, params, P_now, rho, multipliers[0], eps, scaled(1.0))
+        solves += 1
+    return best, solves
+
+
+def sampled_loop(params: Params, designed=None, K=None, period: float | None = None,
+                 delay: int | None = None, saturation: bool = True) -> SampledLoop:
+    """The loop of a designed static state-feedback controller (its row, rate and delay), or
+    of a given row ``K`` (4 + delay entries) at ``period``."""
+    if designed is not None:
+        if designed.state_feedback is None:
+            raise ValueError(f"a {designed.kind} law is not static state feedback: the "
+                             "sampled-data certificate takes a row u = -K (x, mu)")
+        K, period, delay = designed.state_feedback, designed.period, designed.delay_samples
+    K = np.asarray(K, dtype=float).ravel()
+    delay = int(delay or 0)
+    if K.size == 4 and delay:  # no feedback of the delayed commands
+        K = np.concatenate([K, np.zeros(delay)])
+    if K.size != 4 + delay:
+        raise ValueError(f"state-feedback row: {K.size} entries for 4 states and {delay} "
+                         "delayed commands")
+    if not period or period <= 0:
+        raise ValueError("the sampled-data certificate needs the controller's period")
+    A, B = linearization(params)
+    return SampledLoop(A, B, K, float(period), delay,
+                       wheel_speed_limit(params) if saturation else None)
+
+
+def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
+                        iterations: int = 8, bisection_steps: int = 6,
+                        patience: int = 2) -> SampledRoaCertificate:
+    """Certify a region of attraction of the sampled-data loop (see the module docstring).
+
+    Parameters
+    ----------
+    params : Params
+    loop : SampledLoop
+        From :func:`sampled_loop`.
+    scale : sequence of 4 float
+        Scale of the plant states in the programs; a delayed command is scaled as the
+        largest input the plant scale asks for.
+    iterations : int
+        Largest number of alternations of the level bisection and the shape improvement
+        (fewer when the best tilt grew by under 1 % over the last ``patience`` ones).
+    bisection_steps : int
+
+    Returns
+    -------
+    SampledRoaCertificate
+    """
+    start = time.perf_counter()
+    sc4 = np.asarray(scale, dtype=float)[:4]
+    K = np.asarray(loop.K, dtype=float)
+    u_scale = max(float(np.abs(K[:4]) @ sc4), 1e-3)
+    sc = np.concatenate([sc4, np.full(loop.delay, u_scale)])
+    lmi = _Lmi(loop, sc)
+    poles = np.linalg.eigvals(lmi.M)
+    if np.max(np.abs(poles)) >= 1:
+        raise ValueError("the sampled linear loop is unstable (a pole on or outside the unit "
+                         "circle): no region of attraction")
+    beta = max(float(np.max(np.abs(poles))) ** 2, 1e-6) ** 0.2  # a slower decay than the loop's
+    beta = min(max(beta, float(np.max(np.abs(poles))) ** 2 * 1.0001), 1 - 1e-9)
+    P = _initial_lyapunov(lmi, beta)
+    # the decrease margin: a hundredth of the linear loop's own decrease per period
+    eps = 1e-2 * (1 - beta) * float(np.min(np.linalg.eigvalsh(P)))
+    solves = 1
+    history: list[float] = []
+    best = None
+    hi, known = 1.0, None
+    for _ in range(iterations):
+        rho, mult, k = _largest_level(lmi, params, P, eps, hi, bisection_steps, known)
+        solves += k
+        if mult is None:
+            break
+        tilt = sc[2] * math.sqrt(rho / P[2, 2])
+        history.append(tilt)
+        if best is None or tilt > best[2]:
+            best = (P.copy(), rho, tilt, mult[2].reach)
+        if len(history) > patience and max(history[-patience:]) < max(history[:-patience]) * 1.01:
+            break  # no gain over the last ``patience`` alternations
+        P_new, k = _improve_shape(lmi, params, P, rho, mult, eps)
+        solves += k
+        if P_new is None:
+            break
+        # the new shape at the old level, checked on its own box (and in floating point)
+        again = _level_feasible(lmi, params, P_new, rho, eps)
+        solves += 1
+        if again is None:
+            break
+        P, hi, known = P_new, rho * 4, (rho, again)
+    if best is None:
+        raise RuntimeError("no certified level of the sampled-data loop, even near the origin")
+    P, rho, _, reach = best
+    Si = np.diag(1 / sc)
+    P_phys = Si @ P @ Si
+    return SampledRoaCertificate(P=P_phys, rho=rho, loop=loop,
+                                 certified_tilt=math.sqrt(rho / P_phys[2, 2]), reach=reach,
+                                 margin=eps, tilt_history=history, solves=solves,
+                                 seconds=time.perf_counter() - start)
+
+
+# ------------------------------------------------------------------ simulation (Drake)
+class SampledLoopSimulator:
+    """The sampled-data loop in Drake, independent of the certificate's algebra: the paper's
+    plant (``SymbolicVectorSystem``, continuous), the controller a discrete ``LinearSystem``
+    at the period (state: the applied input, then the delayed commands; it samples the plant
+    state at each tick), a ``Saturation`` between them.
+
+    ``step(z)`` is the one-period map z_k -> z_k+1; ``converges(z0)`` simulates from a sampled
+    state until every scaled plant state is within ``tolerance`` (converged) or the robot falls.
+    """
+
+    def __init__(self, params: Params, loop: SampledLoop, horizon: float = 60.0,
+                 tolerance: float = 1e-2, fall_angle: float = math.pi / 2, scale=DEFAULT_SCALE):
+        from pydrake.systems.analysis import Simulator
+        from pydrake.systems.framework import DiagramBuilder
+        from pydrake.systems.primitives import LinearSystem, Saturation
+
+        from .nonlinear import paper_symbolic_system
+
+        d, T = loop.delay, loop.period
+        K = np.asarray(loop.K, dtype=float)
+        # controller state c = (a, mu_1..mu_d): a+ = mu_1 (or -K x without delay),
+        # mu_i+ = mu_(i+1), mu_d+ = -K (x, mu)
+        Ac = np.zeros((1 + d, 1 + d))
+        Bc = np.zeros((1 + d, 4))
+        if d:
+            Ac[0, 1] = 1.0
+            for i in range(1, d):
+                Ac[i, i + 1] = 1.0
+            Ac[d, 1:] = -K[4:]
+            Bc[d] = -K[:4]
+        else:
+            Bc[0] = -K[:4]
+        Cc = np.zeros((1, 1 + d))
+        Cc[0, 0] = 1.0
+        builder = DiagramBuilder()
+        plant = builder.AddSystem(paper_symbolic_system(params))
+        ctrl = builder.AddSystem(LinearSystem(Ac, Bc, Cc, np.zeros((1, 4)), T))
+        builder.Connect(plant.get_output_port(0), ctrl.get_input_port(0))
+        if loop.u_max is None:
+            builder.Connect(ctrl.get_output_port(0), plant.get_input_port(0))
+        else:
+            sat = builder.AddSystem(Saturation([-loop.u_max], [loop.u_max]))
+            builder.Connect(ctrl.get_output_port(0), sat.get_input_port(0))
+            builder.Connect(sat.get_output_port(0), plant.get_input_port(0))
+        self._diagram = builder.Build()
+        self._sim = Simulator(self._diagram)
+        self._sim.get_mutable_integrator().set_target_accuracy(1e-9)
+        self._context = self._sim.get_mutable_context()
+        self._ctrl_context = ctrl.GetMyMutableContextFromRoot(self._context)
+        self._plant_context = plant.GetMyMutableContextFromRoot(self._context)
+        self.loop, self.horizon, self.tolerance = loop, horizon, tolerance
+        self.fall_angle = fall_angle
+        self._scale = np.asarray(scale, dtype=float)[:4]
+
+    def _start(self, z):
+        z = np.asarray(z, dtype=float)
+        d = self.loop.delay
+        self._context.SetTime(0.0)
+        self._plant_context.SetContinuousState(z[:4])
+        # before the tick at t = 0: the applied slot is overwritten by it
+        self._ctrl_context.SetDiscreteState(np.concatenate([[0.0], z[4:4 + d]]))
+        self._sim.Initialize()
+
+    def _state(self) -> np.ndarray:
+        x = self._plant_context.get_continuous_state_vector().CopyToVector()
+        c = self._ctrl_context.get_discrete_state_vector().CopyToVector()
+        return np.concatenate([x, c[1:]])
+
+    def step(self, z, periods: int = 1) -> np.ndarray:
+        """The sampled state ``periods`` periods after z (before that tick's update)."""
+        self._start(z)
+        self._sim.AdvanceTo(periods * self.loop.period)
+        return self._state()
+
+    def converges(self, z0) -> bool:
+        """Whether the loop from the sampled state z0 reaches the equilibrium."""
+        self._start(z0)
+        T, t = self.loop.period, 0.0
+        chunk = 50 * T
+        while t < self.horizon:
+            t += chunk
+            try:
+                self._sim.AdvanceTo(t)
+            except RuntimeError:
+                return False
+            x = self._plant_context.get_continuous_state_vector().CopyToVector()
+            if abs(x[2]) > self.fall_angle or not np.all(np.isfinite(x)):
+                return False
+            if np.max(np.abs(x / self._scale)) < self.tolerance:
+                return True
+        return False
+
+
+def sampled_recoverable_tilt(params: Params, loop: SampledLoop, steps: int = 12,
+                             limit: float = math.pi / 2 - 1e-3) -> float:
+    """The largest tilt from rest (no command pending) the sampled loop recovers from in
+    simulation (bisection; assumes one crossing) [rad]."""
+    sim = SampledLoopSimulator(params, loop)
+    z = np.zeros(loop.n)
+
+    def ok(theta):
+        z[2] = theta
+        return sim.converges(z)
+
+    if ok(limit):
+        return limit
+    lo, hi = 0.0, limit
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
