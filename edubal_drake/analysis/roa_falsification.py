@@ -29,7 +29,8 @@ import numpy as np
 
 from ..params import Params
 
-__all__ = ["Falsification", "falsify_certificate", "vdot_ratio", "trajectory_growth"]
+__all__ = ["Falsification", "falsify_certificate", "vdot_ratio", "trajectory_growth",
+           "SampledFalsification", "falsify_sampled_certificate"]
 
 #: A V_dot / V above this (1/s) is a counterexample (round-off of V_dot is far below).
 VDOT_TOLERANCE = 1e-9
@@ -224,3 +225,138 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
     confirmed = [sim.converges(starts[i]) for i in order[:confirm]]
     return Falsification(worst_ratio, worst_point, float(growth[order[0]]), starts[order[0]],
                          confirmed, evaluations, time.perf_counter() - start, boundary_ratio)
+
+
+# ---------------------------------------------------------------- the sampled-data certificate
+@dataclass
+class SampledFalsification:
+    """The outcome of :func:`falsify_sampled_certificate`.
+
+    Attributes
+    ----------
+    worst_decrease : float
+        Largest (V(z+) - V(z)) / V(z) over one period found in the set (negative: none).
+    worst_point : ndarray (n,)
+    worst_boundary_decrease : float
+        The same from a separate search on the boundary V = rho.
+    worst_growth : float
+        Largest max_k V(z_k) / V(z_0) over ``periods`` periods from the boundary.
+    worst_start : ndarray (n,)
+    confirmed : list of bool
+        Whether the worst starts converged in Drake's simulation of the sampled loop.
+    evaluations : int
+    seconds : float
+    """
+
+    worst_decrease: float
+    worst_point: np.ndarray
+    worst_boundary_decrease: float
+    worst_growth: float
+    worst_start: np.ndarray
+    confirmed: list = field(default_factory=list)
+    evaluations: int = 0
+    seconds: float = 0.0
+
+    @property
+    def counterexample(self) -> bool:
+        """A claim failed (non-finite values, from a failed evaluation, count as failed)."""
+        return (not self.worst_decrease < 0 or not self.worst_boundary_decrease < 0
+                or not self.worst_growth <= 1 + GROWTH_TOLERANCE or not all(self.confirmed))
+
+    def to_dict(self) -> dict:
+        def finite(v):
+            return float(v) if np.isfinite(v) else None
+
+        return {"counterexample": self.counterexample,
+                "worst_relative_change_of_v_per_period": finite(self.worst_decrease),
+                "worst_point": self.worst_point.tolist(),
+                "worst_boundary_relative_change_of_v_per_period":
+                    finite(self.worst_boundary_decrease),
+                "worst_growth": finite(self.worst_growth),
+                "worst_start": self.worst_start.tolist(),
+                "worst_starts_converged": [bool(c) for c in self.confirmed],
+                "evaluations": self.evaluations, "seconds": self.seconds}
+
+
+def falsify_sampled_certificate(params: Params, certificate, budget: int = 3000,
+                                trajectories: int = 200, periods: int = 400, confirm: int = 3,
+                                seed: int = 0) -> SampledFalsification:
+    """Search for a counterexample to a sampled-data certificate
+    (:class:`~edubal_drake.analysis.roa_sampled.SampledRoaCertificate`): differential
+    evolution of (V(z+) - V(z)) / V(z) over the set and over its boundary, z+ the true
+    one-period map (:func:`~edubal_drake.analysis.roa_sampled.one_period_map`, Runge-Kutta,
+    batched); then ``trajectories`` boundary starts iterated ``periods`` periods for the growth
+    of V; the worst ``confirm`` starts simulated to convergence with Drake."""
+    from scipy.optimize import differential_evolution, minimize
+
+    from .roa_sampled import SampledLoopSimulator, one_period_map
+
+    start = time.perf_counter()
+    loop = certificate.loop
+    to_z = _ellipsoid_map(certificate)
+    n = certificate.states
+    P = certificate.P
+    evaluations = 0
+
+    def change(Z):
+        V = np.einsum("ni,ij,nj->n", Z, P, Z)
+        Z1 = one_period_map(params, loop, Z)
+        V1 = np.einsum("ni,ij,nj->n", Z1, P, Z1)
+        return (V1 - V) / np.maximum(V, 1e-300)
+
+    def search(where):
+        nonlocal evaluations
+
+        def objective(y):
+            nonlocal evaluations
+            Y = np.atleast_2d(np.asarray(y).T)
+            evaluations += len(Y)
+            small = np.linalg.norm(Y, axis=1) < 1e-6
+            r = change(to_z(where(Y)))
+            return np.where(small, 1e3, np.where(np.isfinite(r), -r, -1e3))
+
+        popsize = 20
+        maxiter = max(1, budget // (2 * popsize * n) - 1)
+        de = differential_evolution(objective, [(-1.0, 1.0)] * n, popsize=popsize,
+                                    maxiter=maxiter, tol=0.0, seed=np.random.default_rng(seed),
+                                    vectorized=True, updating="deferred", polish=False)
+        best = de.x
+        local = minimize(lambda y: float(objective(y[:, None])[0]), best, method="Nelder-Mead",
+                         options={"maxfev": 300, "xatol": 1e-9, "fatol": 1e-12})
+        if local.fun < de.fun:
+            best = local.x
+        return to_z(where(best))[0]
+
+    def in_ball(Y):
+        Y = np.atleast_2d(Y)
+        r = np.linalg.norm(Y, axis=1, keepdims=True)
+        return np.where(r > 1, Y / np.maximum(r, 1e-300), Y)
+
+    def on_sphere(Y):
+        Y = np.atleast_2d(Y)
+        return Y / np.maximum(np.linalg.norm(Y, axis=1, keepdims=True), 1e-300)
+
+    inside, boundary = search(in_ball), search(on_sphere)
+    worst_inside = float(change(inside[None])[0])
+    worst_boundary = float(change(boundary[None])[0])
+    worst_point = inside if worst_inside >= worst_boundary else boundary
+
+    rng = np.random.default_rng(seed)
+    W = rng.standard_normal((trajectories, n))
+    W /= np.linalg.norm(W, axis=1, keepdims=True)
+    Z0 = to_z(W)
+    V0 = np.einsum("ni,ij,nj->n", Z0, P, Z0)
+    Z, growth = Z0.copy(), np.ones(trajectories)
+    with np.errstate(all="ignore"):
+        for _ in range(periods):
+            Z = one_period_map(params, loop, Z)
+            V = np.einsum("ni,ij,nj->n", Z, P, Z)
+            growth = np.maximum(growth, np.where(np.isfinite(V), V / V0, np.inf))
+    evaluations += trajectories * periods
+    order = np.argsort(-growth)
+    sim = SampledLoopSimulator(params, loop)
+    confirmed = [sim.converges(Z0[i]) for i in order[:confirm]]
+    return SampledFalsification(
+        max(worst_inside, worst_boundary) if np.isfinite(worst_inside + worst_boundary)
+        else float("inf"), worst_point, worst_boundary, float(growth[order[0]]),
+        Z0[order[0]], confirmed, evaluations, time.perf_counter() - start)

@@ -528,6 +528,12 @@ def _start_box(loop: SampledLoop, P: np.ndarray, rho: float, scale: np.ndarray):
     return np.concatenate([x_box, [a]])
 
 
+#: Bounds on the multipliers and the sector row: unbounded ones drift to huge values on the
+#: margins of feasibility, and Clarabel's PSD cone can then fail (a panic that aborts the
+#: process; callers that must survive it run the certificate in a child process).
+_BIG = 1e6
+
+
 def _solve(prog):
     from .roa import _solve as solve
 
@@ -542,8 +548,14 @@ def _decrease_constraints(prog, lmi: _Lmi, P, t, G, bounds: RemainderBounds, eps
         raise ArithmeticError("non-finite remainder bounds")  # (Clarabel aborts on them)
     out = []
     for delta in bounds.vertices():
-        taus = prog.NewContinuousVariables(len(W), "tau")
-        prog.AddBoundingBoxConstraint(0, np.inf, taus)
+        # a component of R' that is 0 (phi, phi_d: theta_dd does not reach them within a
+        # period) gets a fixed multiplier: a free one would be unbounded
+        taus = np.array([2 * eps] * len(W), dtype=object)
+        free = [i for i in range(len(W)) if r[i] > 0]
+        if free:
+            v = prog.NewContinuousVariables(len(free), "tau")
+            prog.AddBoundingBoxConstraint(0, _BIG, v)
+            taus[free] = v
         with np.errstate(invalid="ignore"):  # slack eps in every direction: for the check
             prog.AddPositiveSemidefiniteConstraint(
                 -lmi.block(lmi.phi(delta, r), P, t, G, taus, W, eps) - eps * np.eye(lmi.m))
@@ -573,7 +585,8 @@ def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: f
     if loop.u_max is not None:
         t = prog.NewContinuousVariables(1, "t")[0]
         G = prog.NewContinuousVariables(n, "G")
-        prog.AddBoundingBoxConstraint(1e-6, np.inf, t)
+        prog.AddBoundingBoxConstraint(1e-6, _BIG, t)
+        prog.AddBoundingBoxConstraint(-_BIG, _BIG, G)
         with np.errstate(invalid="ignore"):
             prog.AddPositiveSemidefiniteConstraint(_inclusion(lmi, P, t, G, rho))
     else:
@@ -592,7 +605,8 @@ def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: f
     # a posteriori, in floating point: every corner's decrease matrix negative definite, the
     # sector's set inclusion positive semidefinite (else the solver's tolerance did the proving)
     for delta, taus in corners:
-        tau_v = np.maximum(res.GetSolution(taus), 0.0)
+        tau_v = np.array([max(float(res.GetSolution(tau)), 0.0) if not isinstance(tau, float)
+                          else tau for tau in taus])
         if np.max(np.linalg.eigvalsh(_sym(lmi.block(lmi.phi(delta, r), P, tv, Gv, tau_v, W,
                                                      eps)))) >= 0:
             return None
@@ -615,6 +629,7 @@ def _initial_lyapunov(lmi: _Lmi, beta: float) -> np.ndarray:
     prog = MathematicalProgram()
     P = prog.NewSymmetricContinuousVariables(n, "P")
     t = prog.NewContinuousVariables(1, "t")[0]
+    prog.AddBoundingBoxConstraint(0, _BIG, t)
     M = lmi.M
     with np.errstate(invalid="ignore"):
         prog.AddPositiveSemidefiniteConstraint(P - np.eye(n))
@@ -677,6 +692,8 @@ def _shape_in_box(lmi, params, P_now, rho, t_fixed, eps, box):
     prog = MathematicalProgram()
     P = prog.NewSymmetricContinuousVariables(n, "P")
     G = prog.NewContinuousVariables(n, "G") if loop.u_max is not None else np.zeros(n)
+    if loop.u_max is not None:
+        prog.AddBoundingBoxConstraint(-_BIG, _BIG, G)
     with np.errstate(invalid="ignore"):
         prog.AddPositiveSemidefiniteConstraint(P - 1e-3 * np.min(np.linalg.eigvalsh(P_now))
                                                * np.eye(n))
@@ -946,3 +963,38 @@ def sampled_recoverable_tilt(params: Params, loop: SampledLoop, steps: int = 12,
         else:
             hi = mid
     return lo
+
+
+def one_period_map(params: Params, loop: SampledLoop, Z: np.ndarray,
+                   substeps: int = 40) -> np.ndarray:
+    """z_k -> z_k+1 for a batch of sampled states Z (N, n): the true model integrated over the
+    period by classical Runge-Kutta (``substeps`` steps, numpy, batched) with the saturated
+    input held; the delay line shifted. Independent of the certificate's algebra and of
+    Drake's integrator (:class:`SampledLoopSimulator`)."""
+    from .nonlinear import paper_dynamics
+
+    Z = np.atleast_2d(np.asarray(Z, dtype=float))
+    K = np.asarray(loop.K, dtype=float)
+    d = loop.delay
+    command = -Z @ K
+    a = Z[:, 4] if d else command
+    if loop.u_max is not None:
+        a = np.clip(a, -loop.u_max, loop.u_max)
+    x = Z[:, :4].T.copy()
+    h = loop.period / substeps
+
+    def f(x):
+        return np.array(paper_dynamics(params, x, a))
+
+    for _ in range(substeps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    out = np.empty_like(Z)
+    out[:, :4] = x.T
+    if d:
+        out[:, 4:4 + d - 1] = Z[:, 5:4 + d]
+        out[:, 4 + d - 1] = command
+    return out

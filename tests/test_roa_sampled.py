@@ -1,0 +1,173 @@
+"""The sampled-data region of attraction: each step of the proof against something independent.
+
+The linearization against the paper's matrices written out by hand; the interval enclosures
+against Drake's symbolic derivatives of the model at points inside the box; the exact
+decomposition of q and the remainder bound against the flow integrated by scipy; the
+certificate against Drake's simulation of the sampled loop (one period and to convergence),
+against the recoverable tilt from simulation, and against a falsification search that must
+come up empty for the certificate and find the counterexamples of an inflated set.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from edubal_drake.analysis import roa_sampled as S
+from edubal_drake.analysis.linearize import closed_form_model
+from edubal_drake.analysis.nonlinear import paper_dynamics
+from edubal_drake.analysis.roa_falsification import falsify_sampled_certificate
+from edubal_drake.controllers import design_controller, load_controller
+from edubal_drake.params import Params
+
+from .conftest import REPO
+
+PARAMS = Params()
+
+
+def paper_lqr4():
+    """The paper's gains as the firmware runs them: 200 Hz, one sample of compute delay."""
+    return design_controller(load_controller(REPO / "examples/controllers/paper_lqr4.yaml"),
+                             PARAMS)
+
+
+@pytest.fixture(scope="module", params=[True, False], ids=["saturated", "unsaturated"])
+def certified(request):
+    loop = S.sampled_loop(PARAMS, paper_lqr4(), saturation=request.param)
+    return loop, S.certify_sampled_roa(PARAMS, loop)
+
+
+def test_the_linearization_is_the_papers():
+    A, B = S.linearization(PARAMS)
+    model = closed_form_model(PARAMS)
+    np.testing.assert_allclose(A, model.A, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(B, model.B, rtol=1e-12, atol=1e-12)
+
+
+def test_the_loop_is_the_firmwares_row_rate_and_delay():
+    loop = S.sampled_loop(PARAMS, paper_lqr4())
+    assert loop.period == pytest.approx(0.005) and loop.delay == 1
+    np.testing.assert_allclose(loop.K, [-0.1, -2.04, -90.23, -14.97, 0.0])  # no k5 given
+    assert loop.u_max == pytest.approx(PARAMS.motor.gain * PARAMS.motor.voltage_limit)
+
+
+def _drake_jacobian():
+    """d theta_dd / d(phi, phi_d, theta, theta_d, a) of the model, by Drake's symbolic
+    differentiation (nothing shared with the hand-written interval derivatives)."""
+    from pydrake.symbolic import Evaluate, Jacobian, Variable, cos, sin
+
+    x = [Variable(n) for n in ("phi", "phi_d", "theta", "theta_d")]
+    u = Variable("a")
+    f = paper_dynamics(PARAMS, x, u, sin=sin, cos=cos)
+    J = Jacobian(np.array([f[3]]), [*x, u])
+
+    def at(point):
+        env = dict(zip([*x, u], point))
+        return Evaluate(J, env).ravel()
+
+    return at, f, x, u
+
+
+def test_interval_enclosures_contain_the_true_derivatives():
+    at, *_ = _drake_jacobian()
+    A, B = S.linearization(PARAMS)
+    rng = np.random.default_rng(0)
+    for box in ([2.0, 8.0, 0.2, 2.0, 10.0], [10.0, 30.0, 1.2, 6.0, 31.2]):
+        box = np.array(box)
+        Lf, lo, hi = S.model_jacobian_bounds(PARAMS, box, A, B)
+        lin = np.concatenate([A[3], B[3]])
+        for _ in range(300):
+            point = (2 * rng.random(5) - 1) * box
+            J = at(point)
+            assert np.all(np.abs(J) <= Lf[3] * (1 + 1e-12) + 1e-12)
+            assert np.all(J - lin >= lo - 1e-12) and np.all(J - lin <= hi + 1e-12)
+
+
+def _flow(x0, a):
+    """The true flow over one period with a held (scipy, tight tolerances)."""
+    sol = solve_ivp(lambda t, x: paper_dynamics(PARAMS, x, a), (0.0, 0.005), x0,
+                    method="DOP853", rtol=1e-12, atol=1e-14, dense_output=True)
+    return sol
+
+
+def test_q_is_a_combination_of_the_corners_and_the_remainder_is_bounded():
+    """For states in the start box: q = delta . xi0 with delta in the hull of the corners
+    (so min over corners <= q <= max), |R'| <= gamma |xi0|, and the period stays in the reach
+    box; R' from the flow integrated by scipy."""
+    A, B = S.linearization(PARAMS)
+    loop = S.sampled_loop(PARAMS, paper_lqr4())
+    _, _, b, _, Ad, Bd = loop.matrices()
+    rng = np.random.default_rng(1)
+    box = np.array([4.0, 15.0, 0.35, 3.0, 25.0])
+    bounds = S.remainder_bounds(PARAMS, box, A, B, 0.005)
+    corners = bounds.vertices()
+    worst_r = 0.0
+    for _ in range(150):
+        xi0 = (2 * rng.random(5) - 1) * box
+        x0, a = xi0[:4], xi0[4]
+        f = paper_dynamics(PARAMS, x0, a)
+        q = f[3] - A[3] @ x0 - B[3, 0] * a
+        values = corners @ xi0
+        assert values.min() - 1e-9 <= q <= values.max() + 1e-9
+        sol = _flow(x0, a)
+        R = sol.y[:, -1] - Ad @ x0 - Bd[:, 0] * a - b * q
+        limit = bounds.gamma @ np.abs(xi0)
+        assert np.all(np.abs(R) <= limit + 1e-10), (R, limit)
+        worst_r = max(worst_r, float(np.max(np.abs(R) / np.maximum(limit, 1e-300))))
+        path = np.abs(sol.sol(np.linspace(0, 0.005, 21)))
+        assert np.all(path.max(axis=1) <= bounds.reach[:4])
+    assert worst_r > 1e-3  # the bound is not vacuous: R' reaches a visible part of it
+
+
+def test_one_period_map_agrees_with_drakes_simulation(certified):
+    loop, cert = certified
+    sim = S.SampledLoopSimulator(PARAMS, loop)
+    Z = cert.sample(10, np.random.default_rng(2))
+    ours = S.one_period_map(PARAMS, loop, Z)
+    drake = np.array([sim.step(z) for z in Z])
+    np.testing.assert_allclose(ours, drake, rtol=1e-8, atol=1e-9)
+
+
+def test_v_decreases_over_a_period_in_drakes_simulation(certified):
+    """The claim itself, on 150 states inside the set and 150 on its boundary, each one
+    period of Drake's simulation of the sampled loop (plant, discrete controller, saturation)."""
+    loop, cert = certified
+    sim = S.SampledLoopSimulator(PARAMS, loop)
+    rng = np.random.default_rng(3)
+    Z = np.vstack([cert.sample(150, rng), cert.sample(150, rng, surface=True)])
+    for z in Z:
+        z1 = sim.step(z)
+        assert cert.value(z1)[0] < cert.value(z)[0]
+    # and the set reaches where the firmware's command saturates
+    if loop.u_max is not None:
+        assert np.max(np.abs(Z[:, 4])) > 0.3 * loop.u_max
+
+
+def test_the_certified_tilt_is_below_what_simulation_recovers(certified):
+    loop, cert = certified
+    simulated = S.sampled_recoverable_tilt(PARAMS, loop, steps=8)
+    assert 0.05 < cert.certified_tilt < simulated  # 2.9 deg and more: not a vacuous set
+    sim = S.SampledLoopSimulator(PARAMS, loop)
+    rng = np.random.default_rng(4)
+    assert all(sim.converges(z) for z in cert.sample(15, rng, surface=True))
+
+
+def test_falsification_finds_nothing_in_the_set_and_finds_an_inflated_one(certified):
+    loop, cert = certified
+    found = falsify_sampled_certificate(PARAMS, cert, budget=1500, trajectories=60, seed=5)
+    assert not found.counterexample, found.to_dict()
+    inflated = dataclasses.replace(cert, rho=cert.rho * 8)
+    found = falsify_sampled_certificate(PARAMS, inflated, budget=1500, trajectories=60, seed=5)
+    assert found.counterexample and found.worst_decrease > 0
+
+
+def test_a_loop_the_firmware_cannot_stabilize_is_refused():
+    loop = S.sampled_loop(PARAMS, K=[0.1, 2.0, 90.0, 15.0], period=0.005, delay=1)
+    with pytest.raises(ValueError, match="unstable"):
+        S.certify_sampled_roa(PARAMS, loop)
+    with pytest.raises(ValueError, match="entries"):
+        S.sampled_loop(PARAMS, K=[1.0, 2.0, 3.0], period=0.005)
