@@ -11,7 +11,6 @@ come up empty for the certificate and find the counterexamples of an inflated se
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest

@@ -56,9 +56,10 @@ import numpy as np
 from ..params import Params
 from .roa import DEFAULT_SCALE, wheel_speed_limit
 
-__all__ = ["SampledLoop", "SampledRoaCertificate", "certify_sampled_roa", "remainder_bounds",
-           "model_jacobian_bounds", "SampledLoopSimulator", "sampled_recoverable_tilt",
-           "WHAT_IS_PROVED"]
+__all__ = ["SampledLoop", "SampledRoaCertificate", "sampled_loop", "certify_sampled_roa",
+           "certify_sampled_roa_in_child", "remainder_bounds", "model_jacobian_bounds",
+           "linearization", "one_period_map", "SampledLoopSimulator",
+           "sampled_recoverable_tilt", "WHAT_IS_PROVED"]
 
 #: One line for reports: what a sampled-data certificate proves, and about which model.
 WHAT_IS_PROVED = ("V(z) = z'Pz decreases over every controller period from every sampled state "
@@ -998,3 +999,26 @@ def one_period_map(params: Params, loop: SampledLoop, Z: np.ndarray,
         out[:, 4:4 + d - 1] = Z[:, 5:4 + d]
         out[:, 4 + d - 1] = command
     return out
+
+
+def certify_sampled_roa_in_child(params: Params, loop: SampledLoop, timeout: float = 600.0,
+                                 **options) -> SampledRoaCertificate:
+    """:func:`certify_sampled_roa` in a spawned child process, for callers that must survive
+    the SDP solver: a Clarabel panic aborts the process it runs in; here it becomes a
+    RuntimeError (and ``timeout`` seconds bound the work)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    with ProcessPoolExecutor(max_workers=1,
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        future = pool.submit(certify_sampled_roa, params, loop, **options)
+        try:
+            return future.result(timeout=timeout)
+        except BrokenProcessPool as err:
+            raise RuntimeError("the SDP solver aborted its process (sampled-data certificate "
+                               "not computed)") from err
+        except TimeoutError as err:
+            for process in list(getattr(pool, "_processes", {}).values()):
+                process.terminate()
+            raise RuntimeError(f"the sampled-data certificate took over {timeout:g} s") from err

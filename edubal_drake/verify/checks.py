@@ -122,6 +122,8 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     if req.min_certified_tilt_deg is not None:
         with step("verify: region of attraction"):
             roa_check = _roa_requirement(spec, params, designed, checks, data)
+        with step("verify: region of attraction of the sampled-data loop"):
+            _sampled_roa_requirement(spec, params, designed, checks, data)
 
     if req.scenarios:
         from ..scenarios import get_scenario, run_scenario
@@ -308,5 +310,68 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
         f"{cert.seconds:.1f} s, {cert.solves} SDPs",
         time.perf_counter() - start))
     return check
+
+
+def _sampled_roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
+    """The certified tilt of the sampled-data loop as the firmware samples it (its rate, its
+    compute delay, the input held), for static state feedback; said so when not checked."""
+    import numpy as np
+
+    from ..analysis.roa_falsification import falsify_sampled_certificate
+    from ..analysis.roa_sampled import (
+        SampledLoopSimulator,
+        certify_sampled_roa_in_child,
+        sampled_loop,
+        sampled_recoverable_tilt,
+    )
+
+    name = "certified tilt (region of attraction, sampled-data) [sampled]"
+    limit = spec.requirements.min_certified_tilt_deg
+    start = time.perf_counter()
+    if designed.state_feedback is None:
+        checks.append(Requirement(
+            name, "not checked", f">= {limit:g} deg", False,
+            f"a {designed.kind} law is not static state feedback: the sampled-data certificate "
+            "takes a row u = -K (x, delayed commands); its region of attraction is checked "
+            "only on the continuous model above", time.perf_counter() - start))
+        return
+    try:
+        loop = sampled_loop(params, designed, saturation=spec.roa.saturation)
+        cert = certify_sampled_roa_in_child(params, loop)
+        found = falsify_sampled_certificate(params, cert,
+                                            budget=spec.roa.falsification_budget,
+                                            trajectories=10 * spec.roa.falsification_trajectories,
+                                            seed=spec.roa.seed)
+        sim = SampledLoopSimulator(params, loop)
+        rng = np.random.default_rng(spec.roa.seed)
+        starts = cert.sample(spec.roa.samples, rng)
+        decreasing = [bool(cert.value(sim.step(z))[0] < cert.value(z)[0]) for z in starts]
+        simulated = sampled_recoverable_tilt(params, loop, steps=8)
+    except (RuntimeError, ValueError, ArithmeticError) as err:
+        checks.append(Requirement(name, "none", f">= {limit:g} deg", False,
+                                  str(err).splitlines()[0] if str(err) else
+                                  err.__class__.__name__, time.perf_counter() - start))
+        return
+    tilt = math.degrees(cert.certified_tilt)
+    ratio = cert.certified_tilt / simulated if simulated else 0.0
+    data["region_of_attraction_sampled"] = {
+        **cert.to_dict(), "simulated_tilt_deg": math.degrees(simulated), "ratio": ratio,
+        "samples": len(starts), "samples_decreasing_in_simulation": int(sum(decreasing)),
+        "falsification": found.to_dict()}
+    ok = tilt >= limit and all(decreasing) and not found.counterexample
+    sat = (f"input saturated at {loop.u_max:.3g} rad/s" if loop.u_max else
+           "no input saturation")
+    falsified = ("a falsification search FOUND a counterexample" if found.counterexample else
+                 f"a falsification search found no counterexample ({found.evaluations} "
+                 f"evaluations, worst change of V over a period "
+                 f"{found.worst_decrease:.3g} of V)")
+    checks.append(Requirement(
+        name, f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
+        f"proved: {cert.statement}; at {1 / loop.period:.4g} Hz with {loop.delay} sample(s) "
+        f"of compute delay; {sat}; V decreased over one period in Drake's simulation of the "
+        f"sampled loop from {sum(decreasing)}/{len(decreasing)} sampled states of the set; "
+        f"simulated boundary from rest {math.degrees(simulated):.1f} deg (ratio {ratio:.2f}); "
+        f"{falsified}; certificate {cert.seconds:.1f} s, {cert.solves} SDPs",
+        time.perf_counter() - start))
 
 
