@@ -1,0 +1,317 @@
+"""Region of attraction of the continuous loop by a polytopic LMI: exact, small and fast.
+
+The same claim as the sums-of-squares certificate (:mod:`.roa`): a quadratic
+V(z) = z' P z and a level rho with V_dot(z) <= -eps |z / scale|^2 on {V <= rho} for the
+paper's nonlinear model under u = sat(-K z) (and a dynamic law's states, continuous). The
+proof is different:
+
+* The model is its linearization plus one scalar, written exactly (no Taylor truncation, no
+  mean-value theorem): theta_dd = A[3] x + B[3] u + q with
+
+      q = c_theta theta + c_p phi_dd,
+      c_theta = (g l m + r l m theta_d^2) sinc(theta) / D(cos theta) - A[3, 2],
+      c_p = h(cos theta) - h(1),   h(c) = -r m (l c + r) / D(c),
+
+  (``roa_sampled._q_coefficients``). Over the box of (theta, theta_d) that contains the set,
+  interval arithmetic with outward rounding encloses (c_theta, c_p) in a rectangle. At every
+  state the field is the linear one of some (c_theta, c_p) in it, and V_dot is linear in
+  (c_theta, c_p) for a fixed state, so V_dot <= -eps |z|^2 at the rectangle's four corners is
+  enough.
+* The saturation by the generalized sector condition: psi = v - sat(v), v = -K z, satisfies
+  psi (psi - G z) <= 0 wherever |(-K - G) z| <= u_max, for a free row G; the set must lie
+  there (a Schur complement).
+* Each corner is one linear matrix inequality in the multipliers (S-procedure); after every
+  solve the matrices are checked again by their eigenvalues in floating point, so the
+  solver's tolerance never does the proving.
+
+The level is the largest (bisection) for which the box of its own set makes the corners hold;
+then V's shape is improved (the largest box, scaled by up to 1.5, in which some shape holds
+with the saturation multiplier fixed; V at a unit tilt minimized), and again.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..params import Params
+from .roa import (
+    DEFAULT_SCALE,
+    RoaCertificate,
+    continuous_equivalent_gain,
+    law_scale,
+    wheel_speed_limit,
+)
+from .roa_sampled import _BIG, _Iv, _q_coefficients, _sym, linearization
+
+__all__ = ["certify_roa_polytopic", "coefficient_corners"]
+
+
+def coefficient_corners(params: Params, A: np.ndarray, theta_max: float, theta_d_max: float,
+                        cells=(64, 24)) -> np.ndarray | None:
+    """The corners (c_theta, c_p) of the rectangle enclosing the coefficients of q over
+    |theta| <= theta_max, |theta_d| <= theta_d_max (interval arithmetic over a grid); None
+    beyond 90 deg of tilt."""
+    if not theta_max < math.pi / 2:
+        return None
+    t = np.linspace(-theta_max, theta_max, cells[0] + 1)
+    w = np.linspace(-theta_d_max, theta_d_max, cells[1] + 1)
+    T0, W0 = np.meshgrid(t[:-1], w[:-1], indexing="ij")
+    T1, W1 = np.meshgrid(t[1:], w[1:], indexing="ij")
+    c_theta, c_p = _q_coefficients(params, A, _Iv(T0.ravel(), T1.ravel()),
+                                   _Iv(W0.ravel(), W1.ravel()))
+    return np.array([(ct, cp) for ct in (c_theta.lo.min(), c_theta.hi.max())
+                     for cp in (c_p.lo.min(), c_p.hi.max())])
+
+
+class _Loop:
+    """z_dot = (A_z + E (c_theta e_theta + c_p p_z)) z + (B_z + E c_p p_a) a, a = v - psi,
+    v = -K z; in scaled coordinates."""
+
+    def __init__(self, params: Params, K: np.ndarray, law, u_max, scale):
+        A, B = linearization(params)
+        sp = params.servo
+        if law is None:
+            n = 4
+            Az, Bz = A, B[:, 0]
+        else:
+            Ac, Bc, Cc, Dc = law
+            k = Ac.shape[0]
+            n = 4 + k
+            Az = np.block([[A, np.zeros((4, k))], [Bc, Ac]])  # the law's states; u enters below
+            Bz = np.concatenate([B[:, 0], np.zeros(k)])
+        self.n, self.u_max = n, u_max
+        S, Si = np.diag(scale), np.diag(1 / scale)
+        self.scale = scale
+        E = np.zeros(n)
+        E[3] = 1.0
+        e_theta = np.zeros(n)
+        e_theta[2] = 1.0
+        e_phid = np.zeros(n)
+        e_phid[1] = 1.0
+        v = -np.asarray(K, dtype=float)  # v = -K z (z = (x, law states))
+        self.A_lin = A
+        self._parts = (Az, Bz, E, e_theta, e_phid, v, sp.K / sp.t_em, 1.0 / sp.t_em, S, Si)
+        self.H = v @ S  # v in scaled coordinates
+
+    def corner(self, c_theta: float, c_p: float) -> tuple[np.ndarray, np.ndarray]:
+        """(M, N) at a corner: z~_dot = M z~ + N psi."""
+        Az, Bz, E, e_theta, e_phid, v, ka, kd, S, Si = self._parts
+        # phi_dd = (K a - phi_d) / t_em, a = v z - psi
+        row = c_theta * e_theta + c_p * (ka * v - kd * e_phid)
+        M = Az + np.outer(Bz, v) + np.outer(E, row)
+        N = -(Bz + E * c_p * ka)
+        return Si @ M @ S, Si @ N
+
+
+def _decrease(loop: _Loop, P, t, G, corner, eps):
+    """The matrix of V_dot + eps |z~|^2 + t psi (G z~ - psi) in (z~, psi) (<= 0 wanted)."""
+    M, N = loop.corner(*corner)
+    n = loop.n
+    top = M.T @ P + P @ M + eps * np.eye(n)
+    if loop.u_max is None:
+        return top
+    side = (P @ N).reshape(-1, 1) + 0.5 * np.asarray(G).reshape(-1, 1)
+    return np.block([[top, side], [side.T, np.array([[-t]])]])
+
+
+def _inclusion(loop: _Loop, P, t, G, rho):
+    a = t * loop.H - G
+    return np.block([[np.array([[t * loop.u_max**2 / rho]]), a.reshape(1, -1)],
+                     [a.reshape(-1, 1), t * P]])
+
+
+def _box(P: np.ndarray, rho: float, scale: np.ndarray) -> np.ndarray:
+    return np.sqrt(rho * np.diag(np.linalg.inv(P))) * scale
+
+
+def _solve(prog):
+    from .roa import _solve as solve
+
+    return solve(prog)
+
+
+def _feasible(loop: _Loop, params: Params, P: np.ndarray, rho: float, eps: float):
+    """(t, G) certifying level rho of V = z~' P z~, or None."""
+    from pydrake.solvers import MathematicalProgram
+
+    box = _box(P, rho, loop.scale)
+    corners = coefficient_corners(params, loop.A_lin, box[2], box[3])
+    if corners is None:
+        return None
+    n = loop.n
+    if loop.u_max is None:  # nothing to choose: the corners' matrices themselves
+        ok = all(np.max(np.linalg.eigvalsh(_sym(_decrease(loop, P, 0.0, None, c, eps)))) < 0
+                 for c in corners)
+        return (0.0, np.zeros(n)) if ok else None
+    prog = MathematicalProgram()
+    if loop.u_max is not None:
+        t = prog.NewContinuousVariables(1, "t")[0]
+        G = prog.NewContinuousVariables(n, "G")
+        prog.AddBoundingBoxConstraint(1e-6, _BIG, t)
+        prog.AddBoundingBoxConstraint(-_BIG, _BIG, G)
+        with np.errstate(invalid="ignore"):
+            prog.AddPositiveSemidefiniteConstraint(_inclusion(loop, P, t, G, rho))
+    else:
+        t, G = 0.0, np.zeros(n)
+    m = n + (1 if loop.u_max is not None else 0)
+    with np.errstate(invalid="ignore"):
+        for c in corners:  # slack eps in every direction: for the check below
+            prog.AddPositiveSemidefiniteConstraint(-_decrease(loop, P, t, G, c, eps)
+                                                   - eps * np.eye(m))
+    res = _solve(prog)
+    if not res.is_success():
+        return None
+    tv = float(res.GetSolution(t)) if loop.u_max is not None else 0.0
+    Gv = res.GetSolution(G) if loop.u_max is not None else np.zeros(n)
+    # a posteriori in floating point (else the solver's tolerance did the proving)
+    if any(np.max(np.linalg.eigvalsh(_sym(_decrease(loop, P, tv, Gv, c, eps)))) >= 0
+           for c in corners):
+        return None
+    if loop.u_max is not None and np.min(np.linalg.eigvalsh(
+            _sym(_inclusion(loop, P, tv, Gv, rho)))) < 0:
+        return None
+    return tv, Gv
+
+
+def _shape(loop: _Loop, params: Params, P_now, rho, t_fixed, eps, box):
+    """With t fixed: P minimizing V at a unit tilt, {V <= rho} inside ``box`` (theta,
+    theta_d), the corners of that box holding; None if none."""
+    from pydrake.solvers import MathematicalProgram
+
+    corners = coefficient_corners(params, loop.A_lin, box[2], box[3])
+    if corners is None:
+        return None
+    n = loop.n
+    prog = MathematicalProgram()
+    P = prog.NewSymmetricContinuousVariables(n, "P")
+    G = prog.NewContinuousVariables(n, "G") if loop.u_max is not None else np.zeros(n)
+    if loop.u_max is not None:
+        prog.AddBoundingBoxConstraint(-_BIG, _BIG, G)
+    m = n + (1 if loop.u_max is not None else 0)
+    with np.errstate(invalid="ignore"):
+        prog.AddPositiveSemidefiniteConstraint(
+            P - 1e-3 * np.min(np.linalg.eigvalsh(P_now)) * np.eye(n))
+        for k in (2, 3):
+            e = np.eye(n)[k]
+            prog.AddPositiveSemidefiniteConstraint(np.block(
+                [[np.array([[(box[k] / loop.scale[k]) ** 2 / rho]]), e.reshape(1, -1)],
+                 [e.reshape(-1, 1), P]]))
+        if loop.u_max is not None:
+            prog.AddPositiveSemidefiniteConstraint(_inclusion(loop, P, t_fixed, G, rho))
+        for c in corners:
+            prog.AddPositiveSemidefiniteConstraint(-_decrease(loop, P, t_fixed, G, c, eps)
+                                                   - eps * np.eye(m))
+    prog.AddLinearCost(P[2, 2])
+    res = _solve(prog)
+    if not res.is_success():
+        return None
+    P = _sym(res.GetSolution(P))
+    return P if np.all(np.isfinite(P)) else None
+
+
+def certify_roa_polytopic(params: Params, K: np.ndarray | None, saturation: bool = True,
+                          scale=DEFAULT_SCALE, iterations: int = 20, bisection_steps: int = 6,
+                          largest_box: float = 1.5, law: tuple | None = None,
+                          patience: int = 4) -> RoaCertificate:
+    """Certify a region of attraction of the continuous nonlinear loop (module docstring).
+
+    Parameters are those of :func:`.roa.certify_roa`; ``largest_box`` bounds how much the box
+    may grow in one shape improvement, ``patience`` how many alternations without a gain of
+    1 % end the search. Returns a :class:`.roa.RoaCertificate` (its checks, falsification and
+    volume measure apply unchanged); ``solves`` counts the SDPs.
+    """
+    from .linearize import closed_form_model
+    from .roa import _initial_lyapunov
+
+    start = time.perf_counter()
+    u_max = wheel_speed_limit(params) if saturation else None
+    sc = np.asarray(scale, dtype=float)[:4]
+    model = closed_form_model(params)
+    if law is None:
+        K = continuous_equivalent_gain(K)
+        Acl = model.A - model.B @ K.reshape(1, -1)
+    else:
+        A_c, B_c, C_c, D_c = (np.atleast_2d(np.asarray(m, dtype=float)) for m in law)
+        law = (A_c, B_c, C_c, D_c)
+        K = -np.concatenate([D_c.ravel(), C_c.ravel()])
+        Acl = np.block([[model.A + model.B @ D_c, model.B @ C_c], [B_c, A_c]])
+        sc = np.concatenate([sc, law_scale(law, sc)])
+    poles = np.linalg.eigvals(Acl)
+    if np.max(poles.real) >= 0:
+        raise ValueError("the linearized closed loop is unstable: no region of attraction")
+    alpha = 0.2 * float(np.min(-poles.real))
+    P = _initial_lyapunov(np.diag(1 / sc) @ Acl @ np.diag(sc), alpha)
+    loop = _Loop(params, K, law, u_max, sc)
+    # the decrease margin: a hundredth of the linear loop's decay
+    eps = 1e-2 * alpha * float(np.min(np.linalg.eigvalsh(P)))
+    solves, history, best = 1, [], None
+    known = None
+    for _ in range(iterations):
+        # the level: geometric bisection, from a level known to hold when there is one
+        if known is None:
+            lo, mult, r = 0.0, None, 1.0
+            while r > 1e-10:
+                mult = _feasible(loop, params, P, r, eps)
+                solves += 1
+                if mult is not None:
+                    lo = r
+                    break
+                r /= 8
+            if mult is None:
+                break
+        else:
+            lo, mult = known
+        up = lo * 4
+        while True:
+            got = _feasible(loop, params, P, up, eps)
+            solves += 1
+            if got is None:
+                break
+            lo, mult, up = up, got, up * 4
+        for _ in range(bisection_steps):
+            mid = math.sqrt(lo * up)
+            got = _feasible(loop, params, P, mid, eps)
+            solves += 1
+            if got is None:
+                up = mid
+            else:
+                lo, mult = mid, got
+        rho = lo
+        tilt = sc[2] * math.sqrt(rho / P[2, 2])
+        history.append(tilt)
+        if best is None or tilt > best[2]:
+            best = (P.copy(), rho, tilt)
+        if len(history) > patience and max(history[-patience:]) < max(history[:-patience]) * 1.01:
+            break
+        # the shape: the largest box (bisection on its scale) in which some shape holds
+        box = _box(P, rho, sc)
+        P_new, lo_s, hi_s = None, 1.0, largest_box
+        for s in [hi_s] + [None] * 4:
+            s = s if s is not None else math.sqrt(lo_s * hi_s)
+            scaled = box * s
+            scaled[2] = min(scaled[2], math.pi / 2 * 0.999)
+            got = _shape(loop, params, P, rho, mult[0], eps, scaled)
+            solves += 1
+            if got is not None:
+                P_new, lo_s = got, s
+                if s == largest_box:
+                    break
+            else:
+                hi_s = s
+        if P_new is None:
+            break
+        again = _feasible(loop, params, P_new, rho, eps)
+        solves += 1
+        if again is None:
+            break
+        P, known = P_new, (rho, again)
+    if best is None:
+        raise RuntimeError("no certified level: the LMI is infeasible even near the origin")
+    P, rho, _ = best
+    P_phys = np.diag(1 / sc) @ P @ np.diag(1 / sc)
+    return RoaCertificate(P=P_phys, rho=rho, K=K, u_max=u_max,
+                          certified_tilt=math.sqrt(rho / P_phys[2, 2]), tilt_history=history,
+                          solves=solves, seconds=time.perf_counter() - start, law=law)
