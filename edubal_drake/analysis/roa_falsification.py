@@ -111,17 +111,25 @@ def _ellipsoid_map(certificate):
 
 def trajectory_growth(params: Params, certificate, x0, horizon: float = 3.0) -> float:
     """max over t in [0, horizon] of V(x(t)) / V(x0) (601 instants), integrated with scipy's
-    DOP853 (relative tolerance 1e-10)."""
+    DOP853 (relative tolerance 1e-10); infinite when the robot falls past 90 deg or the
+    integration fails."""
     from scipy.integrate import solve_ivp
 
     from .roa import closed_loop_field
 
     x0 = np.asarray(x0, dtype=float)
     P = certificate.P
+
+    def fallen(t, x):  # past 90 deg of tilt: the robot is down (and the field grows stiff)
+        return np.pi / 2 - abs(x[2])
+
+    fallen.terminal = True
+    if fallen(0.0, x0) <= 0:
+        return float("inf")
     sol = solve_ivp(lambda t, x: closed_loop_field(params, certificate, x[None])[0],
                     (0.0, horizon), x0, method="DOP853", rtol=1e-10, atol=1e-12,
-                    t_eval=np.linspace(0.0, horizon, 601))
-    if sol.status != 0:  # the integration failed: nothing is shown, count it as the worst
+                    t_eval=np.linspace(0.0, horizon, 601), events=fallen)
+    if sol.status != 0:  # failed, or fell over: nothing is shown, count it as the worst
         return float("inf")
     V = np.einsum("in,ij,jn->n", sol.y, P, sol.y)
     return float(V.max() / (x0 @ P @ x0))
