@@ -1,12 +1,15 @@
-"""Region of attraction of the paper's LQR: SOS certificates with and without saturation, against simulation.
+"""Region of attraction of the paper's LQR: three certificates, saturated or not, against simulation.
 
-For the paper's continuous LQR (Sec. 3.2) on the nonlinear model, certify
-the region of attraction with the input saturated at the no-load wheel
-speed and without saturation, confirm each with Drake simulations of
-samples of the certified set, estimate the true boundary along rays, and
-measure the share of the simulated region of attraction each covers (Sobol samples of a box),
-search for counterexamples (``roa_falsification``), and write ``roa_slices.{png,svg}`` (the
-(theta, theta_d) slices) and ``roa.json`` (certified against simulated) into ``--out``.
+For the paper's continuous LQR (Sec. 3.2) on the nonlinear model, certify the region of
+attraction with the input saturated at the no-load wheel speed and without saturation, by the
+polytopic LMI (``roa_polytopic``, the one ``edubal verify`` uses) and by sums of squares
+(``roa``, an independent proof of the same claim); confirm each with Drake simulations of
+samples of the certified set, estimate the true boundary along rays, measure the share of the
+simulated region of attraction each covers (Sobol samples of a box), search for
+counterexamples (``roa_falsification``). Then the same gains as the firmware runs them (200 Hz,
+one sample of compute delay, the input held): the sampled-data certificate (``roa_sampled``)
+against the sampled loop's simulated boundary. Writes ``roa_slices.{png,svg}`` (the
+(theta, theta_d) slices) and ``roa.json`` into ``--out``.
 
 Usage::
 
@@ -35,7 +38,16 @@ from edubal_drake.analysis.roa import (  # noqa: E402
     plot_roa_slice,
     simulated_volume_fraction,
 )
-from edubal_drake.analysis.roa_falsification import falsify_certificate  # noqa: E402
+from edubal_drake.analysis.roa_falsification import (  # noqa: E402
+    falsify_certificate,
+    falsify_sampled_certificate,
+)
+from edubal_drake.analysis.roa_polytopic import certify_roa_polytopic  # noqa: E402
+from edubal_drake.analysis.roa_sampled import (  # noqa: E402
+    certify_sampled_roa,
+    sampled_loop,
+    sampled_recoverable_tilt,
+)
 from edubal_drake.controllers import (
     ControllerConfig,  # noqa: E402
     design_controller,  # noqa: E402
@@ -50,32 +62,67 @@ def _arguments(parser) -> None:
                         help="Sobol samples of the volume measure (a power of two)")
 
 
+def _outline(ax, P, rho, color, label) -> None:
+    """The set's slice at phi = phi_d = 0 (and any further state 0), in degrees."""
+    import numpy as np
+
+    t = np.linspace(0, 2 * np.pi, 400)
+    L = np.linalg.cholesky(P[2:4, 2:4] / rho)
+    ell = np.linalg.solve(L.T, np.vstack([np.cos(t), np.sin(t)]))
+    ax.plot(np.degrees(ell[0]), np.degrees(ell[1]), color=color, lw=1.2, label=label)
+
+
 def main(argv: list[str] | None = None) -> int:
     args, params, out = study_setup("region_of_attraction", __doc__, argv, _arguments)
     K = design_controller(ControllerConfig(type="lqr4", design="continuous"), params).state_feedback
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     report = {}
     for ax, saturation in zip(axes, (True, False)):
-        cert = certify_roa(params, K, saturation=saturation)
-        check = check_roa(params, cert, samples=args.samples, rays=args.rays)
         key = "saturated" if saturation else "unsaturated"
-        volume = simulated_volume_fraction(params, cert, samples=args.volume_samples)
-        found = falsify_certificate(params, cert)
-        report[key] = {**check.to_dict(), "volume": volume.to_dict(),
-                       "falsification": found.to_dict()}
-        plot_roa_slice(check, ax)
-        ax.set_title(f"paper LQR, {'|u| <= %.3g rad/s' % cert.u_max if saturation else 'no saturation'}"
-                     f": certified {math.degrees(cert.certified_tilt):.1f} deg vs simulated "
-                     f"{math.degrees(check.simulated_tilt):.1f} deg", fontsize=9)
-        print(f"{key}: certified tilt {math.degrees(cert.certified_tilt):.2f} deg in "
-              f"{cert.seconds:.1f} s ({cert.solves} SDPs); simulated {math.degrees(check.simulated_tilt):.2f}"
-              f" deg; ratio {check.ratio:.2f}; {int(check.converged.sum())}/{len(check.converged)} "
-              "samples converge")
-        print(f"  volume: {volume.fraction:.3f} of the simulated region of attraction in the box "
-              f"+-({', '.join(f'{b:.3g}' for b in volume.box)}) is certified ({volume.samples} "
-              f"Sobol samples; from half of them {volume.fraction_half:.3f}); falsification: "
-              f"{'COUNTEREXAMPLE' if found.counterexample else 'no counterexample'} "
-              f"({found.evaluations} evaluations)")
+        report[key] = {}
+        for method, certify in (("polytopic", certify_roa_polytopic), ("sos", certify_roa)):
+            cert = certify(params, K, saturation=saturation)
+            check = check_roa(params, cert, samples=args.samples, rays=args.rays)
+            volume = simulated_volume_fraction(params, cert, samples=args.volume_samples)
+            found = falsify_certificate(params, cert)
+            report[key][method] = {**check.to_dict(), "volume": volume.to_dict(),
+                                   "falsification": found.to_dict()}
+            if method == "polytopic":
+                plot_roa_slice(check, ax)
+                simulated = check.simulated_tilt
+            else:
+                _outline(ax, cert.P, cert.rho, "tab:purple", f"certified by SOS, tilt "
+                         f"{math.degrees(cert.certified_tilt):.1f} deg")
+            print(f"{key}, {method}: certified tilt {math.degrees(cert.certified_tilt):.2f} deg "
+                  f"in {cert.seconds:.2f} s ({cert.solves} SDPs); simulated "
+                  f"{math.degrees(check.simulated_tilt):.2f} deg; ratio {check.ratio:.2f}; "
+                  f"{int(check.converged.sum())}/{len(check.converged)} samples converge")
+            print(f"  volume: {volume.fraction:.3f} of the simulated region of attraction in the "
+                  f"box +-({', '.join(f'{b:.3g}' for b in volume.box)}) is certified "
+                  f"({volume.samples} Sobol samples; from half of them "
+                  f"{volume.fraction_half:.3f}); falsification: "
+                  f"{'COUNTEREXAMPLE' if found.counterexample else 'no counterexample'} "
+                  f"({found.evaluations} evaluations)")
+        # the same gains as the firmware samples them: 200 Hz, one sample of compute delay
+        loop = sampled_loop(params, K=K, period=0.005, delay=1, saturation=saturation)
+        cert = certify_sampled_roa(params, loop)
+        tilt = sampled_recoverable_tilt(params, loop)
+        found = falsify_sampled_certificate(params, cert)
+        report[key]["sampled_data"] = {**cert.to_dict(), "simulated_tilt_deg": math.degrees(tilt),
+                                       "ratio": cert.certified_tilt / tilt,
+                                       "falsification": found.to_dict()}
+        _outline(ax, cert.P, cert.rho, "tab:orange", f"certified, sampled at 200 Hz with a "
+                 f"sample of delay, tilt {math.degrees(cert.certified_tilt):.1f} deg "
+                 f"(simulated {math.degrees(tilt):.1f})")
+        print(f"{key}, sampled-data (200 Hz, 1 sample of delay): certified tilt "
+              f"{math.degrees(cert.certified_tilt):.2f} deg in {cert.seconds:.2f} s "
+              f"({cert.solves} SDPs); simulated {math.degrees(tilt):.2f} deg; ratio "
+              f"{cert.certified_tilt / tilt:.2f}; falsification: "
+              f"{'COUNTEREXAMPLE' if found.counterexample else 'no counterexample'}")
+        ax.legend(fontsize=7, loc="upper right")
+        ax.set_title(f"paper LQR, {'|u| <= %.3g rad/s' % loop.u_max if saturation else 'no saturation'}"
+                     f": simulated boundary from rest {math.degrees(simulated):.1f} deg",
+                     fontsize=9)
     fig.tight_layout()
     for ext in ("png", "svg"):
         fig.savefig(out / f"roa_slices.{ext}", dpi=110)

@@ -304,13 +304,27 @@ def _drake_roa_taylor(params, K, P):
     return 1.0 / math.sqrt(V.Substitute({x[0]: 0, x[1]: 0, x[3]: 0, x[2]: 1}).Evaluate())
 
 
-def bench_roa() -> None:
-    """SOS region-of-attraction certificate: time (target 5 s), certified/simulated (target 0.5).
+def _edubal_paper_seconds() -> float:
+    """Wall time of an `edubal paper` process (the reference of the ROA time target)."""
+    import subprocess
+    import sys
+    import tempfile
 
-    Reference in the same run: Drake's RegionOfAttraction on the Taylor-3
-    polynomial closed loop (no saturation, a truncation rather than the true
-    dynamics) with the same quadratic Lyapunov function.
-    """
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        result = subprocess.run([sys.executable, "-m", "edubal_drake", "paper", "--out", out],
+                                capture_output=True)
+        if result.returncode != 0:
+            raise RuntimeError(f"edubal paper failed: {result.stderr.decode()[-500:]}")
+        return time.perf_counter() - start
+
+
+def bench_roa() -> None:
+    """Region-of-attraction certificates: time against 2x an `edubal paper` process measured in
+    this run (issue 14's target), certified / simulated tilt (targets 0.6 saturated, 0.5
+    unsaturated), volume and falsification; the polytopic LMI (what verify uses), the SOS
+    certificate of the same claim, the sampled-data certificate of the firmware's 200 Hz loop,
+    and Drake's RegionOfAttraction on the Taylor-3 polynomial loop (no saturation, same V)."""
     import math
 
     from edubal_drake.analysis.roa import (
@@ -318,38 +332,77 @@ def bench_roa() -> None:
         certify_roa,
         simulated_volume_fraction,
     )
-    from edubal_drake.analysis.roa_falsification import falsify_certificate
+    from edubal_drake.analysis.roa_falsification import (
+        falsify_certificate,
+        falsify_sampled_certificate,
+    )
+    from edubal_drake.analysis.roa_polytopic import certify_roa_polytopic
+    from edubal_drake.analysis.roa_sampled import (
+        certify_sampled_roa,
+        sampled_loop,
+        sampled_recoverable_tilt,
+    )
     from edubal_drake.controllers import ControllerConfig, design_controller
     from edubal_drake.params import Params
 
+    reference = _edubal_paper_seconds()
+    print(f"ROA reference: one `edubal paper` process {reference:5.2f} s; time target 2x = "
+          f"{2 * reference:5.2f} s")
     params = Params()
     K = design_controller(ControllerConfig(type="lqr4", design="continuous"), params).state_feedback
+    unsaturated = None
     for saturation in (True, False):
+        label = "saturated" if saturation else "unsaturated"
+        target = 0.6 if saturation else 0.5
+        sim = ClosedLoopSimulator(params, K, 31.2 if saturation else None)
+        simulated = None
+        for method, certify in (("polytopic LMI", certify_roa_polytopic), ("SOS", certify_roa)):
+            start = time.perf_counter()
+            cert = certify(params, K, saturation=saturation)
+            seconds = time.perf_counter() - start
+            if simulated is None:
+                sim = ClosedLoopSimulator(params, K, cert.u_max)
+                simulated = sim.boundary_along([0, 0, 1, 0], limit=math.pi / 2 - 1e-3)
+            ratio = cert.certified_tilt / simulated
+            print(f"ROA {method} ({label}): {seconds:5.2f} s = {seconds / reference:4.2f}x "
+                  f"`edubal paper` (target 2x: {'met' if seconds <= 2 * reference else 'NOT met'}"
+                  f"), {cert.solves} SDPs; certified {math.degrees(cert.certified_tilt):5.1f} deg "
+                  f"/ simulated {math.degrees(simulated):5.1f} deg = {ratio:4.2f} (target "
+                  f"{target}: {'met' if ratio >= target else 'NOT met'})")
+            if method == "polytopic LMI":
+                if not saturation:
+                    unsaturated = (cert, seconds)
+                volume = simulated_volume_fraction(params, cert, samples=512)
+                box = ", ".join(f"{b:.3g}" for b in volume.box)
+                print(f"  volume: {volume.fraction:.3f} of the simulated region of attraction in "
+                      f"the box +-({box}) (phi rad, phi_d rad/s, theta rad, theta_d rad/s) is "
+                      f"certified ({volume.samples} Sobol samples, {volume.converging} converge;"
+                      f" half of them: {volume.fraction_half:.3f}; {volume.seconds:.1f} s)")
+                found = falsify_certificate(params, cert)
+                print(f"  falsification: "
+                      f"{'COUNTEREXAMPLE' if found.counterexample else 'none found'} (max "
+                      f"V_dot/V {found.worst_vdot_ratio:.3g} 1/s, max growth of V "
+                      f"{found.worst_growth:.6f}, {found.evaluations} evaluations, "
+                      f"{found.seconds:.1f} s)")
+        loop = sampled_loop(params, K=K, period=0.005, delay=1, saturation=saturation)
         start = time.perf_counter()
-        cert = certify_roa(params, K, saturation=saturation)
+        cert = certify_sampled_roa(params, loop)
         seconds = time.perf_counter() - start
-        sim = ClosedLoopSimulator(params, K, cert.u_max)
-        simulated = sim.boundary_along([0, 0, 1, 0], limit=math.pi / 2 - 1e-3)
-        print(f"ROA certificate ({'saturated' if saturation else 'unsaturated'}): {seconds:5.1f} s "
-              f"(target 5 s), {cert.solves} SDPs; certified {math.degrees(cert.certified_tilt):5.1f}"
-              f" deg / simulated {math.degrees(simulated):5.1f} deg = "
-              f"{cert.certified_tilt / simulated:4.2f} (target {0.6 if saturation else 0.5})")
-        volume = simulated_volume_fraction(params, cert, samples=512)
-        box = ", ".join(f"{b:.3g}" for b in volume.box)
-        print(f"  volume: {volume.fraction:.3f} of the simulated region of attraction in the box "
-              f"+-({box}) (phi rad, phi_d rad/s, theta rad, theta_d rad/s) is certified "
-              f"({volume.samples} Sobol samples, {volume.converging} converge; half of them: "
-              f"{volume.fraction_half:.3f}; {volume.seconds:.1f} s)")
-        found = falsify_certificate(params, cert)
-        print(f"  falsification: {'COUNTEREXAMPLE' if found.counterexample else 'none found'} "
-              f"(max V_dot/V {found.worst_vdot_ratio:.3g} 1/s, max growth of V "
-              f"{found.worst_growth:.6f}, {found.evaluations} evaluations, {found.seconds:.1f} s)")
+        tilt = sampled_recoverable_tilt(params, loop)
+        found = falsify_sampled_certificate(params, cert)
+        print(f"ROA sampled-data, 200 Hz + 1 sample of delay ({label}): {seconds:5.2f} s = "
+              f"{seconds / reference:4.2f}x `edubal paper`, {cert.solves} SDPs; certified "
+              f"{math.degrees(cert.certified_tilt):5.1f} deg / simulated (sampled loop) "
+              f"{math.degrees(tilt):5.1f} deg = {cert.certified_tilt / tilt:4.2f}; falsification:"
+              f" {'COUNTEREXAMPLE' if found.counterexample else 'none found'}")
+    cert, seconds = unsaturated
     start = time.perf_counter()
     tilt = _drake_roa_taylor(params, K, cert.P)
     t_drake = time.perf_counter() - start
-    print(f"  reference: Drake RegionOfAttraction (Taylor-3, same V shape): {t_drake:5.1f} s, "
-          f"tilt {math.degrees(tilt):5.1f} deg; own unsaturated certificate {seconds / t_drake:5.2f}x "
-          "its time")
+    print(f"  reference: Drake RegionOfAttraction (Taylor-3 truncation, no saturation, the "
+          f"polytopic V's shape): {t_drake:5.1f} s, tilt {math.degrees(tilt):5.1f} deg; the "
+          f"unsaturated polytopic certificate (true model) {math.degrees(cert.certified_tilt):5.1f}"
+          f" deg in {seconds / t_drake:5.3f}x its time")
 
 
 def bench_link(seconds: float = 3.0) -> None:

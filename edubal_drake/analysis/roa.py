@@ -794,7 +794,7 @@ def plot_roa_slice(check: RoaCheck, ax) -> None:
     L = np.linalg.cholesky(P2 / c.rho)
     ell = np.linalg.solve(L.T, np.vstack([np.cos(t), np.sin(t)]))
     ax.fill(np.degrees(ell[0]), np.degrees(ell[1]), color="tab:green", alpha=0.25,
-            label=f"certified (SOS), tilt {math.degrees(c.certified_tilt):.1f} deg")
+            label=f"certified, tilt {math.degrees(c.certified_tilt):.1f} deg")
     shadow = np.linalg.cholesky(np.linalg.inv(np.linalg.inv(c.P)[2:4, 2:4]) / c.rho)
     proj = np.linalg.solve(shadow.T, np.vstack([np.cos(t), np.sin(t)]))
     ax.plot(np.degrees(proj[0]), np.degrees(proj[1]), "--", color="tab:green", lw=1,

@@ -16,7 +16,7 @@ that claim where the samples fall; a falsifier *searches* for where it fails:
   simulate the worst initial states to convergence with Drake (the ROA module's own
   simulator). The claim is growth <= 1 and convergence; anything else is a counterexample.
 
-An empty search is evidence, not proof (the SOS certificate is the proof); a search that
+An empty search is evidence, not proof (the certificate is the proof); a search that
 finds the counterexamples of a deliberately inflated set shows it can (tests/test_roa.py).
 """
 

@@ -1001,24 +1001,12 @@ def one_period_map(params: Params, loop: SampledLoop, Z: np.ndarray,
     return out
 
 
+
 def certify_sampled_roa_in_child(params: Params, loop: SampledLoop, timeout: float = 600.0,
                                  **options) -> SampledRoaCertificate:
-    """:func:`certify_sampled_roa` in a spawned child process, for callers that must survive
-    the SDP solver: a Clarabel panic aborts the process it runs in; here it becomes a
-    RuntimeError (and ``timeout`` seconds bound the work)."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
+    """:func:`certify_sampled_roa` in a spawned child process (:func:`.isolation.in_child`):
+    a solver abort or a run past ``timeout`` seconds becomes a RuntimeError."""
+    from .isolation import in_child
 
-    with ProcessPoolExecutor(max_workers=1,
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
-        future = pool.submit(certify_sampled_roa, params, loop, **options)
-        try:
-            return future.result(timeout=timeout)
-        except BrokenProcessPool as err:
-            raise RuntimeError("the SDP solver aborted its process (sampled-data certificate "
-                               "not computed)") from err
-        except TimeoutError as err:
-            for process in list(getattr(pool, "_processes", {}).values()):
-                process.terminate()
-            raise RuntimeError(f"the sampled-data certificate took over {timeout:g} s") from err
+    return in_child(certify_sampled_roa, params, loop, timeout=timeout,
+                    what="sampled-data certificate", **options)

@@ -23,7 +23,7 @@ their uncertainty, and the requirements::
       stable_over_box: true          # worst-case search over the uncertainty box (ideal), and
       stable_over_box_model: both    # the firmware on sampled plants of the box (as_run)
       min_stability_probability: 0.99
-      min_certified_tilt_deg: 10     # region of attraction (SOS), confirmed by simulation
+      min_certified_tilt_deg: 10     # region of attraction (continuous, sampled-data), simulated
       scenarios: [paper-fig7, my_scenario.yaml]   # built-in names or scenario files
       scenario_success_probability: {scenario: push, min: 0.99, samples: 400, seed: 0}
     roa: {saturation: true, samples: 100, rays: 8, seed: 0, volume_samples: 0,

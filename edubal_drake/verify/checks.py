@@ -246,31 +246,35 @@ def _controller_data(designed) -> dict:
                      if isinstance(v, (str, int, float, list, type(None)))}}
 
 
-#: The most states of a dynamic law the region-of-attraction certificate takes (a PID's one
-#: state: about a minute).
-MAX_ROA_LAW_STATES = 2
+#: The most states of a dynamic law the region-of-attraction certificate takes (its LMIs
+#: have 4 + states + 1 rows; the falsification search's cost grows with the states too).
+MAX_ROA_LAW_STATES = 12
+
+#: The continuous certificate's row.
+ROA_NAME = "certified tilt (region of attraction, continuous) [ideal]"
 
 
 def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
-    """The certified region of attraction and its confirmation by simulation."""
-    from ..analysis.roa import certify_roa, check_roa, continuous_law
+    """The certified region of attraction (polytopic LMI) and its confirmation by simulation."""
+    from ..analysis.isolation import in_child
+    from ..analysis.roa import check_roa, continuous_law, simulated_volume_fraction
+    from ..analysis.roa_falsification import falsify_certificate
+    from ..analysis.roa_polytopic import certify_roa_polytopic
 
     limit = spec.requirements.min_certified_tilt_deg
     start = time.perf_counter()
     K = designed.state_feedback
     law = None
-    from ..analysis.roa import simulated_volume_fraction
-    from ..analysis.roa_falsification import falsify_certificate
-
     try:
         if K is None:  # a dynamic law: on the augmented state, by its continuous equivalent
             states = designed.linear_law().states
             if states > MAX_ROA_LAW_STATES:
                 raise ValueError(f"a {designed.kind} law with {states} states is not checked: "
-                                 f"the SOS certificate takes at most {MAX_ROA_LAW_STATES} law "
-                                 "states (the programs grow with the sixth power of the states)")
+                                 f"the certificate takes at most {MAX_ROA_LAW_STATES} law "
+                                 "states")
             law = continuous_law(designed)
-        cert = certify_roa(params, K, saturation=spec.roa.saturation, law=law)
+        cert = in_child(certify_roa_polytopic, params, K, saturation=spec.roa.saturation,
+                        law=law, what="region-of-attraction certificate")
         check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
                           seed=spec.roa.seed)
         found = falsify_certificate(params, cert, budget=spec.roa.falsification_budget,
@@ -280,7 +284,7 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
         volume = simulated_volume_fraction(params, cert, spec.roa.volume_samples,
                                            seed=spec.roa.seed) if spec.roa.volume_samples else None
     except (RuntimeError, ValueError, ArithmeticError) as err:  # LinAlgError is a ValueError
-        checks.append(Requirement("certified tilt (region of attraction, SOS) [ideal]", "none",
+        checks.append(Requirement(ROA_NAME, "none",
                                   f">= {limit:g} deg", False, str(err).splitlines()[0] if str(err)
                                   else err.__class__.__name__, time.perf_counter() - start))
         return None
@@ -302,8 +306,10 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
                 "equivalent (inverse zero-order hold; its compute delay, any anti-windup and any "
                 "output limit of its own left out), the certified tilt with the law at rest")
     checks.append(Requirement(
-        "certified tilt (region of attraction, SOS) [ideal]", f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
-        f"the paper's continuous nonlinear model, not the as-run loop; {sat}; "
+        ROA_NAME, f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
+        f"the paper's continuous nonlinear model, not the as-run loop; proved by a polytopic "
+        f"LMI (the tilt acceleration's nonlinearity enclosed exactly by interval arithmetic, "
+        f"analysis/roa_polytopic.py); {sat}; "
         f"{int(check.converged.sum())}/{len(check.converged)} sampled states of the set "
         f"converge in simulation; simulated boundary from rest {math.degrees(check.simulated_tilt):.1f}"
         f" deg (ratio {check.ratio:.2f}); {volume_text}; {falsified}; certificate "
