@@ -26,7 +26,7 @@ their uncertainty, and the requirements::
       min_certified_tilt_deg: 10     # region of attraction (continuous, sampled-data), simulated
       scenarios: [paper-fig7, my_scenario.yaml]   # built-in names or scenario files
       scenario_success_probability: {scenario: push, min: 0.99, samples: 400, seed: 0}
-    roa: {saturation: true, samples: 100, rays: 8, seed: 0, volume_samples: 0,
+    roa: {saturation: true, samples: 100, rays: 8, seed: 0, volume_samples: 128,
           falsification_budget: 1500, falsification_trajectories: 20}
 
 Margins are computed on two models (``analysis.margins``): ``ideal``, the
@@ -57,16 +57,20 @@ the 95 % Wilson interval of the success rate reaches ``min`` (so 0.99 needs
 about 400 clean runs). The runs go to a process pool, or to Dask with
 ``--dask``.
 
-The region of attraction (``analysis.roa``) is certified for the
-continuous-time nonlinear loop (a delay-augmented gain replaced by its
-continuous equivalent; a dynamic law on the augmented state by its continuous equivalent,
-the inverse of its zero-order hold, its compute delay left out; a law without one is
-reported as not checked, and fails); ``min_certified_tilt_deg`` holds when
-the certified tilt from rest reaches the limit, every simulated sample of
-the certified set converges, and a falsification search (optimizers over the set and over
-trajectories from its boundary, :mod:`~edubal_drake.analysis.roa_falsification`) finds no
-counterexample; with ``volume_samples`` the report gives the share of the simulated region of
-attraction in a box that the certificate covers (Sobol samples).
+The region of attraction is certified twice. For the continuous-time nonlinear loop
+(``analysis.roa_polytopic``: a delay-augmented gain replaced by its continuous equivalent; a
+dynamic law on the augmented state by its continuous equivalent, the inverse of its
+zero-order hold, its compute delay left out; a law without one is reported as not checked,
+and fails). And, for static state feedback, for the sampled-data loop as the firmware
+samples it (``analysis.roa_sampled``: its rate, its compute delay, the input held, the true
+flow between samples; the PI loop as the first-order servo, the state measured exactly); a
+dynamic law gets that row as not checked, and it fails. ``min_certified_tilt_deg`` holds
+for each when the certified tilt from rest reaches the limit, the simulated samples of the
+set converge (continuous) or decrease V over a period (sampled-data), and a falsification
+search (optimizers over the set and over trajectories from its boundary,
+:mod:`~edubal_drake.analysis.roa_falsification`) finds no counterexample; the report gives
+the share of the simulated region of attraction in a box that the continuous certificate
+covers (``volume_samples`` Sobol samples, 128 unless set; 0: not measured).
 
 The package: :mod:`.spec` (schema, loading, value checks), :mod:`.checks` (the requirements
 evaluated) and :mod:`.report` (the result and its Markdown, HTML, JSON, JUnit and figures).

@@ -44,8 +44,8 @@ class RoaSpec:
     samples: int = 100
     rays: int = 8
     seed: int = 0
-    #: Sobol samples of the volume measure (0: not measured; 512 take about 6-14 s).
-    volume_samples: int = 0
+    #: Sobol samples of the volume measure (0: not measured; 128 take about 2-4 s).
+    volume_samples: int = 128
     #: Pointwise evaluations and trajectories of the falsification search.
     falsification_budget: int = 1500
     falsification_trajectories: int = 20
