@@ -1,33 +1,59 @@
-"""Running a computation in a child process, for callers that must outlive it.
+"""Running computations in child processes, for callers that must outlive them.
 
 Clarabel (the SDP solver inside Drake) can abort the whole process on a numerical failure
 (a Rust panic in its PSD cone). ``verify`` must report that as a failed requirement, not die
-with it: :func:`in_child` runs the certificate in a spawned process and turns its abort, or a
-run past ``timeout``, into a RuntimeError.
+with it: :class:`Children` runs work in spawned processes (in parallel, up to ``workers``)
+and turns an abort, or a run past its timeout, into a RuntimeError.
 """
 
 from __future__ import annotations
 
-__all__ = ["in_child"]
+__all__ = ["Children", "in_child"]
+
+
+class Children:
+    """A pool of spawned child processes (a context manager): ``submit`` work, then take each
+    ``result``; arguments and results are pickled."""
+
+    def __init__(self, workers: int = 1):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self._pool = ProcessPoolExecutor(max_workers=workers,
+                                         mp_context=multiprocessing.get_context("spawn"))
+
+    def submit(self, function, *args, **kwargs):
+        return self._pool.submit(function, *args, **kwargs)
+
+    def result(self, future, timeout: float = 600.0, what: str = "the computation"):
+        """The future's result; RuntimeError when its process died or it took more than
+        ``timeout`` seconds (the pool's processes are then stopped)."""
+        from concurrent.futures import TimeoutError as FutureTimeout
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            return future.result(timeout=timeout)
+        except BrokenProcessPool as err:
+            raise RuntimeError(f"{what}: the solver aborted its process") from err
+        except FutureTimeout as err:
+            self._terminate()
+            raise RuntimeError(f"{what}: took over {timeout:g} s") from err
+
+    def _terminate(self) -> None:
+        for process in list(getattr(self._pool, "_processes", None).values()
+                            if getattr(self._pool, "_processes", None) else []):
+            process.terminate()
+
+    def __enter__(self) -> "Children":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if exc[0] is not None:  # interrupted: do not wait for the children's work
+            self._terminate()
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def in_child(function, *args, timeout: float = 600.0, what: str = "the computation", **kwargs):
-    """``function(*args, **kwargs)`` in a spawned child process (arguments and result
-    pickled); RuntimeError when the child dies or takes more than ``timeout`` seconds."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures import TimeoutError as FutureTimeout
-    from concurrent.futures.process import BrokenProcessPool
-
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-    try:
-        future = pool.submit(function, *args, **kwargs)
-        return future.result(timeout=timeout)
-    except BrokenProcessPool as err:
-        raise RuntimeError(f"{what}: the solver aborted its process") from err
-    except FutureTimeout as err:
-        for process in list(getattr(pool, "_processes", {}).values()):
-            process.terminate()
-        raise RuntimeError(f"{what}: took over {timeout:g} s") from err
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    """``function(*args, **kwargs)`` in one spawned child process (:class:`Children`)."""
+    with Children(1) as children:
+        return children.result(children.submit(function, *args, **kwargs), timeout, what)

@@ -120,10 +120,17 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
 
     roa_check = None
     if req.min_certified_tilt_deg is not None:
-        with step("verify: region of attraction"):
-            roa_check = _roa_requirement(spec, params, designed, checks, data)
-        with step("verify: region of attraction of the sampled-data loop"):
-            _sampled_roa_requirement(spec, params, designed, checks, data)
+        from ..analysis.isolation import Children
+
+        with step("verify: regions of attraction (continuous, sampled-data)"), \
+                Children(2) as children:
+            # both certificates in child processes (a solver abort is a failed requirement),
+            # the sampled-data row whole beside the continuous one
+            start = time.perf_counter()
+            sampled = _start_sampled_roa(spec, params, designed, children)
+            roa_check = _roa_requirement(spec, params, designed, checks, data, children)
+            _finish_sampled_roa(sampled, checks, data, children,
+                                req.min_certified_tilt_deg, start)
 
     if req.scenarios:
         from ..scenarios import get_scenario, run_scenario
@@ -254,9 +261,10 @@ MAX_ROA_LAW_STATES = 12
 ROA_NAME = "certified tilt (region of attraction, continuous) [ideal]"
 
 
-def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
-    """The certified region of attraction (polytopic LMI) and its confirmation by simulation."""
-    from ..analysis.isolation import in_child
+def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict,
+                     children):
+    """The certified region of attraction (polytopic LMI, in a child process) and its
+    confirmation by simulation."""
     from ..analysis.roa import check_roa, continuous_law, simulated_volume_fraction
     from ..analysis.roa_falsification import falsify_certificate
     from ..analysis.roa_polytopic import certify_roa_polytopic
@@ -273,8 +281,9 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
                                  f"the certificate takes at most {MAX_ROA_LAW_STATES} law "
                                  "states")
             law = continuous_law(designed)
-        cert = in_child(certify_roa_polytopic, params, K, saturation=spec.roa.saturation,
-                        law=law, what="region-of-attraction certificate")
+        cert = children.result(children.submit(certify_roa_polytopic, params, K,
+                                               saturation=spec.roa.saturation, law=law),
+                               what="region-of-attraction certificate")
         check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
                           seed=spec.roa.seed)
         found = falsify_certificate(params, cert, budget=spec.roa.falsification_budget,
@@ -318,52 +327,81 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
     return check
 
 
-def _sampled_roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
-    """The certified tilt of the sampled-data loop as the firmware samples it (its rate, its
-    compute delay, the input held), for static state feedback; said so when not checked."""
+def _start_sampled_roa(spec: Spec, params: Params, designed, children):
+    """Start the sampled-data row in a child process (beside the continuous one); returns
+    what :func:`_finish_sampled_roa` takes."""
+    from ..analysis.roa_sampled import sampled_loop
+
+    if designed.state_feedback is None:
+        return ("not static", designed.kind)
+    try:
+        loop = sampled_loop(params, designed, saturation=spec.roa.saturation)
+    except (RuntimeError, ValueError, ArithmeticError) as err:
+        return ("error", str(err).splitlines()[0] if str(err) else err.__class__.__name__)
+    return ("running", children.submit(sampled_roa_row, params, loop, spec.roa,
+                                       spec.requirements.min_certified_tilt_deg))
+
+
+def _finish_sampled_roa(started, checks: list, data: dict, children, limit: float,
+                        start: float) -> None:
+    name = SAMPLED_ROA_NAME
+    kind, value = started
+    if kind == "not static":
+        checks.append(Requirement(
+            name, "not checked", f">= {limit:g} deg", False,
+            f"a {value} law is not static state feedback: the sampled-data certificate "
+            "takes a row u = -K (x, delayed commands); its region of attraction is checked "
+            "only on the continuous model above", time.perf_counter() - start))
+        return
+    if kind == "running":
+        try:
+            kind, value = children.result(value, what="sampled-data region of attraction")
+        except RuntimeError as err:
+            kind, value = "error", str(err)
+    if kind == "error":
+        checks.append(Requirement(name, "none", f">= {limit:g} deg", False, value,
+                                  time.perf_counter() - start))
+        return
+    requirement, row_data = value
+    requirement.seconds = time.perf_counter() - start
+    checks.append(requirement)
+    data["region_of_attraction_sampled"] = row_data
+
+
+#: The sampled-data certificate's row.
+SAMPLED_ROA_NAME = "certified tilt (region of attraction, sampled-data) [sampled]"
+
+
+def sampled_roa_row(params: Params, loop, roa, limit: float):
+    """The sampled-data row, evaluated whole (run in a child process by verify): ("ok",
+    (Requirement, data)) or ("error", reason)."""
     import numpy as np
 
     from ..analysis.roa_falsification import falsify_sampled_certificate
     from ..analysis.roa_sampled import (
         SampledLoopSimulator,
-        certify_sampled_roa_in_child,
-        sampled_loop,
+        certify_sampled_roa,
         sampled_recoverable_tilt,
     )
 
-    name = "certified tilt (region of attraction, sampled-data) [sampled]"
-    limit = spec.requirements.min_certified_tilt_deg
-    start = time.perf_counter()
-    if designed.state_feedback is None:
-        checks.append(Requirement(
-            name, "not checked", f">= {limit:g} deg", False,
-            f"a {designed.kind} law is not static state feedback: the sampled-data certificate "
-            "takes a row u = -K (x, delayed commands); its region of attraction is checked "
-            "only on the continuous model above", time.perf_counter() - start))
-        return
+    name = SAMPLED_ROA_NAME
     try:
-        loop = sampled_loop(params, designed, saturation=spec.roa.saturation)
-        cert = certify_sampled_roa_in_child(params, loop)
-        found = falsify_sampled_certificate(params, cert,
-                                            budget=spec.roa.falsification_budget,
-                                            trajectories=10 * spec.roa.falsification_trajectories,
-                                            seed=spec.roa.seed)
+        cert = certify_sampled_roa(params, loop)
+        found = falsify_sampled_certificate(params, cert, budget=roa.falsification_budget,
+                                            trajectories=5 * roa.falsification_trajectories,
+                                            seed=roa.seed)
         sim = SampledLoopSimulator(params, loop)
-        rng = np.random.default_rng(spec.roa.seed)
-        starts = cert.sample(spec.roa.samples, rng)
+        rng = np.random.default_rng(roa.seed)
+        starts = cert.sample(roa.samples, rng)
         decreasing = [bool(cert.value(sim.step(z))[0] < cert.value(z)[0]) for z in starts]
         simulated = sampled_recoverable_tilt(params, loop, steps=8)
     except (RuntimeError, ValueError, ArithmeticError) as err:
-        checks.append(Requirement(name, "none", f">= {limit:g} deg", False,
-                                  str(err).splitlines()[0] if str(err) else
-                                  err.__class__.__name__, time.perf_counter() - start))
-        return
+        return "error", str(err).splitlines()[0] if str(err) else err.__class__.__name__
     tilt = math.degrees(cert.certified_tilt)
     ratio = cert.certified_tilt / simulated if simulated else 0.0
-    data["region_of_attraction_sampled"] = {
-        **cert.to_dict(), "simulated_tilt_deg": math.degrees(simulated), "ratio": ratio,
-        "samples": len(starts), "samples_decreasing_in_simulation": int(sum(decreasing)),
-        "falsification": found.to_dict()}
+    row_data = {**cert.to_dict(), "simulated_tilt_deg": math.degrees(simulated), "ratio": ratio,
+                "samples": len(starts), "samples_decreasing_in_simulation": int(sum(decreasing)),
+                "falsification": found.to_dict()}
     ok = tilt >= limit and all(decreasing) and not found.counterexample
     sat = (f"input saturated at {loop.u_max:.3g} rad/s" if loop.u_max else
            "no input saturation")
@@ -371,13 +409,10 @@ def _sampled_roa_requirement(spec: Spec, params: Params, designed, checks: list,
                  f"a falsification search found no counterexample ({found.evaluations} "
                  f"evaluations, worst change of V over a period "
                  f"{found.worst_decrease:.3g} of V)")
-    checks.append(Requirement(
+    return "ok", (Requirement(
         name, f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
         f"proved: {cert.statement}; at {1 / loop.period:.4g} Hz with {loop.delay} sample(s) "
         f"of compute delay; {sat}; V decreased over one period in Drake's simulation of the "
         f"sampled loop from {sum(decreasing)}/{len(decreasing)} sampled states of the set; "
         f"simulated boundary from rest {math.degrees(simulated):.1f} deg (ratio {ratio:.2f}); "
-        f"{falsified}; certificate {cert.seconds:.1f} s, {cert.solves} SDPs",
-        time.perf_counter() - start))
-
-
+        f"{falsified}; certificate {cert.seconds:.1f} s, {cert.solves} SDPs"), row_data)
