@@ -354,7 +354,6 @@ def bench_roa() -> None:
     for saturation in (True, False):
         label = "saturated" if saturation else "unsaturated"
         target = 0.6 if saturation else 0.5
-        sim = ClosedLoopSimulator(params, K, 31.2 if saturation else None)
         simulated = None
         for method, certify in (("polytopic LMI", certify_roa_polytopic), ("SOS", certify_roa)):
             start = time.perf_counter()

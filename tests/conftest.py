@@ -43,8 +43,9 @@ MACHINE_STALL_EXCUSES = 0.020  # [s]; the tightest watchdog in these tests is 30
 
 
 class MachineStalled(Exception):
-    """A real-time test failed while the whole machine was stalled (not run by the hypervisor);
-    pytest-rerunfailures runs it again, at most twice. Any other failure fails at once."""
+    """A real-time test failed while the whole machine was stalled (nothing at user level ran:
+    the hypervisor or the kernel); pytest-rerunfailures runs it again, at most twice. Any other
+    failure fails at once."""
 
 
 def pytest_collection_modifyitems(config, items):

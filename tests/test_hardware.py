@@ -2,9 +2,9 @@
 
 Real-time tests (marker ``realtime``) keep both cores busy with two bounded load processes
 (``busy_machine``) and check at the end that the load really ran. A monitor above the loops'
-priority records whole-machine stalls (the hypervisor not running this VM); a test that fails
-during one of 20 ms or more is run again, at most twice (tests/conftest.py); every other failure
-fails.
+priority records whole-machine stalls (nothing at user level running: the hypervisor or the
+kernel); a test that fails during one of 20 ms or more is run again, at most twice
+(tests/conftest.py); every other failure fails.
 """
 
 from __future__ import annotations
@@ -49,8 +49,10 @@ BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {second
 # else while that virtual CPU wanted to run) every 5 ms; prints the total over all CPUs and the
 # most one CPU lost in any 0.1 s, in ms. (2) It asks to wake every 1 ms and appends every wake-up
 # later than 10 ms to the file argv[1] as "stall START SECONDS" (time.monotonic, system-wide):
-# at that priority nothing on this machine can hold it off, so such a gap is the whole machine
-# not running (a hypervisor pause that steal accounting does not show), not the code under test.
+# at that priority no process here can hold it off, so such a gap is the machine running
+# nothing at user level (a hypervisor pause that steal accounting does not show, or a long
+# non-preemptible stretch of the kernel, e.g. tearing down an exiting process), not the code
+# under test. Seen here: a few of 12-21 ms per real-time suite, often as a test's processes end.
 MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "log = open(sys.argv[1], 'a', buffering=1)\n"
                    "try:\n"

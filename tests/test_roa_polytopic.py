@@ -18,8 +18,8 @@ import pytest
 from edubal_drake.analysis import roa
 from edubal_drake.analysis.nonlinear import paper_dynamics
 from edubal_drake.analysis.roa_falsification import falsify_certificate
+from edubal_drake.analysis.roa_lmi import Interval, linearization, q_coefficients
 from edubal_drake.analysis.roa_polytopic import certify_roa_polytopic, coefficient_corners
-from edubal_drake.analysis.roa_sampled import _Iv, _q_coefficients, linearization
 from edubal_drake.controllers import ControllerConfig, design_controller
 from edubal_drake.params import Params
 
@@ -41,8 +41,8 @@ def test_the_tilt_acceleration_is_its_linearization_plus_q_exactly():
         x = rng.uniform(-1, 1, 4) * np.array([3.0, 20.0, 1.4, 8.0])
         a = rng.uniform(-40, 40)
         theta_dd = paper_dynamics(P, x, a)[3]
-        point = _Iv(np.array([x[2]]))
-        c_theta, c_p = _q_coefficients(P, A, point, _Iv(np.array([x[3]])))
+        point = Interval(np.array([x[2]]))
+        c_theta, c_p = q_coefficients(P, A, point, Interval(np.array([x[3]])))
         phi_dd = (P.servo.K * a - x[1]) / P.servo.t_em
         for v in (c_theta.lo, c_theta.hi):  # the point interval: lo and hi one ulp apart
             for w in (c_p.lo, c_p.hi):

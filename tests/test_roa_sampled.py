@@ -11,6 +11,7 @@ come up empty for the certificate and find the counterexamples of an inflated se
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -103,7 +104,7 @@ def test_q_is_a_combination_of_the_corners_and_the_remainder_is_bounded():
     rng = np.random.default_rng(1)
     box = np.array([4.0, 15.0, 0.35, 3.0, 25.0])
     bounds = S.remainder_bounds(PARAMS, box, A, B, 0.005)
-    corners = bounds.vertices()
+    corners = bounds.corners
     worst_r = 0.0
     for _ in range(150):
         xi0 = (2 * rng.random(5) - 1) * box
@@ -170,3 +171,58 @@ def test_a_loop_the_firmware_cannot_stabilize_is_refused():
         S.certify_sampled_roa(PARAMS, loop)
     with pytest.raises(ValueError, match="entries"):
         S.sampled_loop(PARAMS, K=[1.0, 2.0, 3.0], period=0.005)
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_one_period_map_is_the_firmwares_controller_chain(delay):
+    """Against the firmware's own pieces: the law's memory (``state_feedback_law``, the last
+    outputs oldest first) and the delay line (``delay_step`` of ``ControlDelay``); the plant
+    integrated by scipy with the input the firmware applies, saturated."""
+    from edubal_drake.controllers.state_feedback import state_feedback_law
+    from edubal_drake.systems.controllers import delay_step
+
+    rng = np.random.default_rng(10 + delay)
+    K = np.concatenate([[-0.1, -2.04, -90.23, -14.97], rng.uniform(-0.2, 0.2, delay)])
+    loop = S.sampled_loop(PARAMS, K=K, period=0.005, delay=delay)
+    law = state_feedback_law(K, delay, 0.005)
+    for _ in range(5):
+        x = rng.uniform(-1, 1, 4) * np.array([1.0, 5.0, 0.3, 2.0])
+        mu = rng.uniform(-30, 30, delay)
+        u = float(np.ravel(law.C @ mu + law.D @ x)[0])
+        mu_next = law.A @ mu + law.B @ x if delay else np.zeros(0)
+        line = np.concatenate([[0.0], mu])  # ControlDelay: (applied, pending oldest first)
+        applied = delay_step(line, u, 1.0)[0]
+        a = float(np.clip(applied, -loop.u_max, loop.u_max))
+        x_next = _flow(x, a).y[:, -1]
+        ours = S.one_period_map(PARAMS, loop, np.concatenate([x, mu]))[0]
+        np.testing.assert_allclose(ours[:4], x_next, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(ours[4:], mu_next, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_certificates_of_other_delays_hold_in_drakes_simulation(delay):
+    """A dLQR designed for 0 or 2 samples of delay, saturated: V decreases over one period
+    in Drake's simulation from states inside and on the boundary of its certified set."""
+    from edubal_drake.controllers import ControllerConfig
+
+    designed = design_controller(ControllerConfig(type="lqr4", rate_hz=200,
+                                                  delay_samples=delay, design="dlqr"), PARAMS)
+    loop = S.sampled_loop(PARAMS, designed)
+    assert loop.n == 4 + delay
+    cert = S.certify_sampled_roa(PARAMS, loop)
+    sim = S.SampledLoopSimulator(PARAMS, loop)
+    rng = np.random.default_rng(20 + delay)
+    for z in np.vstack([cert.sample(30, rng), cert.sample(30, rng, surface=True)]):
+        assert cert.value(sim.step(z))[0] < cert.value(z)[0]
+    assert cert.certified_tilt > math.radians(2)
+
+
+def test_interval_arithmetic_rounds_outwards():
+    from edubal_drake.analysis.roa_lmi import Interval
+
+    third = Interval(np.array([1.0])) / Interval(np.array([3.0]))
+    assert third.lo[0] < 1 / 3 < third.hi[0]  # 1/3 is not a double: both sides strict
+    square = Interval(np.array([-0.1]), np.array([0.2])).square()
+    assert -1e-300 < square.lo[0] <= 0.0 and square.hi[0] >= 0.04  # 0, one ulp out
+    total = Interval(np.array([0.1])) + Interval(np.array([0.2]))
+    assert total.lo[0] <= 0.30000000000000004 - 1e-17 and total.hi[0] >= 0.3

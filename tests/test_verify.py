@@ -200,6 +200,13 @@ def test_roa_requirement_against_the_simulated_boundary(tmp_path):
     assert not data["falsification"]["counterexample"]
     assert data["volume"]["samples"] == 32 and data["volume"]["certified_diverging"] == 0
     assert (tmp_path / "roa_roa_slice.png").exists()
+    # the sampled-data loop as the firmware samples it (200 Hz, no delay for this spec)
+    sampled = next(r for r in ok.requirements if "sampled-data" in r.name)
+    assert sampled.passed and "30/30 sampled states" in sampled.detail
+    s_data = ok.data["region_of_attraction_sampled"]
+    assert s_data["period_s"] == 0.005 and s_data["delay_samples"] == 0
+    assert 10 <= s_data["certified_tilt_deg"] < s_data["simulated_tilt_deg"]
+    assert not s_data["falsification"]["counterexample"]
     too_much = run_verification(load_spec(text=ROA_SPEC.replace("LIMIT", "40")))
     assert not too_much.passed
 

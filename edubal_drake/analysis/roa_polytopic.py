@@ -12,7 +12,7 @@ proof is different:
       c_theta = (g l m + r l m theta_d^2) sinc(theta) / D(cos theta) - A[3, 2],
       c_p = h(cos theta) - h(1),   h(c) = -r m (l c + r) / D(c),
 
-  (``roa_sampled._q_coefficients``). Over the box of (theta, theta_d) that contains the set,
+  (``roa_sampled.q_coefficients``). Over the box of (theta, theta_d) that contains the set,
   interval arithmetic with outward rounding encloses (c_theta, c_p) in a rectangle. At every
   state the field is the linear one of some (c_theta, c_p) in it, and V_dot is linear in
   (c_theta, c_p) for a fixed state, so V_dot <= -eps |z|^2 at the rectangle's four corners is
@@ -44,7 +44,16 @@ from .roa import (
     law_scale,
     wheel_speed_limit,
 )
-from .roa_sampled import _BIG, _Iv, _q_coefficients, _sym, linearization
+from .roa_lmi import (
+    MULTIPLIER_BOUND,
+    Interval,
+    largest_level,
+    linearization,
+    negative_definite,
+    q_coefficients,
+    solve,
+    symmetric,
+)
 
 __all__ = ["certify_roa_polytopic", "coefficient_corners"]
 
@@ -60,8 +69,8 @@ def coefficient_corners(params: Params, A: np.ndarray, theta_max: float, theta_d
     w = np.linspace(-theta_d_max, theta_d_max, cells[1] + 1)
     T0, W0 = np.meshgrid(t[:-1], w[:-1], indexing="ij")
     T1, W1 = np.meshgrid(t[1:], w[1:], indexing="ij")
-    c_theta, c_p = _q_coefficients(params, A, _Iv(T0.ravel(), T1.ravel()),
-                                   _Iv(W0.ravel(), W1.ravel()))
+    c_theta, c_p = q_coefficients(params, A, Interval(T0.ravel(), T1.ravel()),
+                                   Interval(W0.ravel(), W1.ravel()))
     return np.array([(ct, cp) for ct in (c_theta.lo.min(), c_theta.hi.max())
                      for cp in (c_p.lo.min(), c_p.hi.max())])
 
@@ -107,7 +116,8 @@ class _Loop:
 
 
 def _decrease(loop: _Loop, P, t, G, corner, eps):
-    """The matrix of V_dot + eps |z~|^2 + t psi (G z~ - psi) in (z~, psi) (<= 0 wanted)."""
+    """The matrix of V_dot + eps |z~|^2 + psi G z~ - t psi^2 in (z~, psi) (<= 0 wanted; G is
+    t times the sector row)."""
     M, N = loop.corner(*corner)
     n = loop.n
     top = M.T @ P + P @ M + eps * np.eye(n)
@@ -127,12 +137,6 @@ def _box(P: np.ndarray, rho: float, scale: np.ndarray) -> np.ndarray:
     return np.sqrt(rho * np.diag(np.linalg.inv(P))) * scale
 
 
-def _solve(prog):
-    from .roa import _solve as solve
-
-    return solve(prog)
-
-
 def _feasible(loop: _Loop, params: Params, P: np.ndarray, rho: float, eps: float):
     """(t, G) certifying level rho of V = z~' P z~, or None."""
     from pydrake.solvers import MathematicalProgram
@@ -143,15 +147,14 @@ def _feasible(loop: _Loop, params: Params, P: np.ndarray, rho: float, eps: float
         return None
     n = loop.n
     if loop.u_max is None:  # nothing to choose: the corners' matrices themselves
-        ok = all(np.max(np.linalg.eigvalsh(_sym(_decrease(loop, P, 0.0, None, c, eps)))) < 0
-                 for c in corners)
+        ok = all(negative_definite(_decrease(loop, P, 0.0, None, c, eps)) for c in corners)
         return (0.0, np.zeros(n)) if ok else None
     prog = MathematicalProgram()
     if loop.u_max is not None:
         t = prog.NewContinuousVariables(1, "t")[0]
         G = prog.NewContinuousVariables(n, "G")
-        prog.AddBoundingBoxConstraint(1e-6, _BIG, t)
-        prog.AddBoundingBoxConstraint(-_BIG, _BIG, G)
+        prog.AddBoundingBoxConstraint(1e-6, MULTIPLIER_BOUND, t)
+        prog.AddBoundingBoxConstraint(-MULTIPLIER_BOUND, MULTIPLIER_BOUND, G)
         with np.errstate(invalid="ignore"):
             prog.AddPositiveSemidefiniteConstraint(_inclusion(loop, P, t, G, rho))
     else:
@@ -161,17 +164,16 @@ def _feasible(loop: _Loop, params: Params, P: np.ndarray, rho: float, eps: float
         for c in corners:  # slack eps in every direction: for the check below
             prog.AddPositiveSemidefiniteConstraint(-_decrease(loop, P, t, G, c, eps)
                                                    - eps * np.eye(m))
-    res = _solve(prog)
+    res = solve(prog)
     if not res.is_success():
         return None
     tv = float(res.GetSolution(t)) if loop.u_max is not None else 0.0
     Gv = res.GetSolution(G) if loop.u_max is not None else np.zeros(n)
     # a posteriori in floating point (else the solver's tolerance did the proving)
-    if any(np.max(np.linalg.eigvalsh(_sym(_decrease(loop, P, tv, Gv, c, eps)))) >= 0
-           for c in corners):
+    if not all(negative_definite(_decrease(loop, P, tv, Gv, c, eps)) for c in corners):
         return None
     if loop.u_max is not None and np.min(np.linalg.eigvalsh(
-            _sym(_inclusion(loop, P, tv, Gv, rho)))) < 0:
+            symmetric(_inclusion(loop, P, tv, Gv, rho)))) < 0:
         return None
     return tv, Gv
 
@@ -189,7 +191,7 @@ def _shape(loop: _Loop, params: Params, P_now, rho, t_fixed, eps, box):
     P = prog.NewSymmetricContinuousVariables(n, "P")
     G = prog.NewContinuousVariables(n, "G") if loop.u_max is not None else np.zeros(n)
     if loop.u_max is not None:
-        prog.AddBoundingBoxConstraint(-_BIG, _BIG, G)
+        prog.AddBoundingBoxConstraint(-MULTIPLIER_BOUND, MULTIPLIER_BOUND, G)
     m = n + (1 if loop.u_max is not None else 0)
     with np.errstate(invalid="ignore"):
         prog.AddPositiveSemidefiniteConstraint(
@@ -205,10 +207,10 @@ def _shape(loop: _Loop, params: Params, P_now, rho, t_fixed, eps, box):
             prog.AddPositiveSemidefiniteConstraint(-_decrease(loop, P, t_fixed, G, c, eps)
                                                    - eps * np.eye(m))
     prog.AddLinearCost(P[2, 2])
-    res = _solve(prog)
+    res = solve(prog)
     if not res.is_success():
         return None
-    P = _sym(res.GetSolution(P))
+    P = symmetric(res.GetSolution(P))
     return P if np.all(np.isfinite(P)) else None
 
 
@@ -251,35 +253,11 @@ def certify_roa_polytopic(params: Params, K: np.ndarray | None, saturation: bool
     known = None
     for _ in range(iterations):
         # the level: geometric bisection, from a level known to hold when there is one
-        if known is None:
-            lo, mult, r = 0.0, None, 1.0
-            while r > 1e-10:
-                mult = _feasible(loop, params, P, r, eps)
-                solves += 1
-                if mult is not None:
-                    lo = r
-                    break
-                r /= 8
-            if mult is None:
-                break
-        else:
-            lo, mult = known
-        up = lo * 4
-        while True:
-            got = _feasible(loop, params, P, up, eps)
-            solves += 1
-            if got is None:
-                break
-            lo, mult, up = up, got, up * 4
-        for _ in range(bisection_steps):
-            mid = math.sqrt(lo * up)
-            got = _feasible(loop, params, P, mid, eps)
-            solves += 1
-            if got is None:
-                up = mid
-            else:
-                lo, mult = mid, got
-        rho = lo
+        rho, mult, k = largest_level(lambda r: _feasible(loop, params, P, r, eps), 1.0,
+                                     bisection_steps, known, lowest=1e-10)
+        solves += k
+        if mult is None:
+            break
         tilt = sc[2] * math.sqrt(rho / P[2, 2])
         history.append(tilt)
         if best is None or tilt > best[2]:

@@ -30,11 +30,13 @@ which alone is nonlinear):
 Over a box Y that contains every state reached within one period from the set (checked by a
 componentwise Gronwall bound |xi(s)| <= e^(L s) |xi(0)|, L >= the model's Jacobian over Y),
 interval arithmetic with outward rounding over a grid of sub-boxes bounds the Jacobians of
-the model and of g: |q| <= l' |xi0| and |R'| <= Gamma |xi0| (an upper sum of the integral with
-the matrix exponential's variation inside each step bounded by e^(|A| h)). With |xi0| <= C |z|,
-Cauchy-Schwarz gives quadratic bounds q^2 <= z' W_q z and R'_i^2 <= z' W_i z, the saturation
-a generalized sector condition (psi = H z - sat(H z) satisfies psi (psi - G z) <= 0 where
-|(H - G) z| <= u_max, for a free row G), and the decrease is one linear matrix inequality in
+the model and of g, so |R'| <= Gamma |xi0| (an upper sum of the integral with the matrix
+exponential's variation inside each step bounded by e^(|A| h)); q is the exact combination
+c_theta theta + c_p phi_dd (:mod:`.roa_lmi`) with the coefficients in a rectangle enclosed over
+the set's box, so the step is the linear map of one corner of it. With |xi0| <= C |z|,
+Cauchy-Schwarz gives R'_i^2 <= z' W_i z, the saturation a generalized sector condition
+(psi = H z - sat(H z) satisfies psi (psi - G z) <= 0 where |(H - G) z| <= u_max, for a free
+row G), and the decrease is one linear matrix inequality a corner in
 the multipliers (S-procedure), checked again after the solve by its eigenvalues in floating
 point. The level is the largest one (bisection) for which the bounds of its own box make the
 inequality hold; V's shape is then improved (minimum V at a unit tilt with the multipliers of
@@ -55,159 +57,34 @@ import numpy as np
 
 from ..params import Params
 from .roa import DEFAULT_SCALE, wheel_speed_limit
+from .roa_lmi import (
+    MULTIPLIER_BOUND,
+    Interval,
+    largest_level,
+    linearization,
+    negative_definite,
+    q_coefficients,
+    solve,
+    symmetric,
+    tilt_acceleration_jacobian,
+)
 
 __all__ = ["SampledLoop", "SampledRoaCertificate", "sampled_loop", "certify_sampled_roa",
-           "certify_sampled_roa_in_child", "remainder_bounds", "model_jacobian_bounds",
-           "linearization", "one_period_map", "SampledLoopSimulator",
+           "remainder_bounds", "model_jacobian_bounds", "one_period_map", "SampledLoopSimulator",
            "sampled_recoverable_tilt", "WHAT_IS_PROVED"]
 
 #: One line for reports: what a sampled-data certificate proves, and about which model.
 WHAT_IS_PROVED = ("V(z) = z'Pz decreases over every controller period from every sampled state "
                   "z = (x, the delayed commands) in {V <= rho}: the paper's continuous nonlinear "
                   "plant with the input held, the compute delay and the saturation of the "
-                  "firmware's sampling, bounded exactly (interval arithmetic); the PI loop as the "
-                  "first-order servo, the state measured exactly, no backlash")
-
-
-# ------------------------------------------------------------------ interval arithmetic
-class _Iv:
-    """Intervals [lo, hi] (numpy arrays), every operation rounded outwards by one ulp."""
-
-    __slots__ = ("lo", "hi")
-
-    def __init__(self, lo, hi=None):
-        self.lo = np.asarray(lo, dtype=float)
-        self.hi = self.lo if hi is None else np.asarray(hi, dtype=float)
-
-    @staticmethod
-    def _out(lo, hi) -> "_Iv":
-        return _Iv(np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf))
-
-    def __add__(self, o):
-        o = o if isinstance(o, _Iv) else _Iv(o)
-        return _Iv._out(self.lo + o.lo, self.hi + o.hi)
-
-    __radd__ = __add__
-
-    def __neg__(self):
-        return _Iv(-self.hi, -self.lo)
-
-    def __sub__(self, o):
-        return self + (-(o if isinstance(o, _Iv) else _Iv(o)))
-
-    def __rsub__(self, o):
-        return (-self) + o
-
-    def __mul__(self, o):
-        o = o if isinstance(o, _Iv) else _Iv(o)
-        p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
-        return _Iv._out(p.min(axis=0), p.max(axis=0))
-
-    __rmul__ = __mul__
-
-    def square(self) -> "_Iv":
-        lo2, hi2 = self.lo**2, self.hi**2
-        lo = np.where((self.lo <= 0) & (self.hi >= 0), 0.0, np.minimum(lo2, hi2))
-        return _Iv._out(lo, np.maximum(lo2, hi2))
-
-    def reciprocal(self) -> "_Iv":
-        if np.any(self.lo <= 0):
-            raise ArithmeticError("interval division by an interval that reaches 0")
-        return _Iv._out(1.0 / self.hi, 1.0 / self.lo)
-
-    def __truediv__(self, o):
-        return self * (o if isinstance(o, _Iv) else _Iv(o)).reciprocal()
-
-    def magnitude(self) -> np.ndarray:
-        """max |x| over the interval."""
-        return np.maximum(np.abs(self.lo), np.abs(self.hi))
-
-
-def _sin_cos(theta: _Iv) -> tuple[_Iv, _Iv]:
-    """Enclosures of sin and cos over theta within [-pi/2, pi/2] (sin increasing, cos concave
-    with its maximum at 0); widened by 4e-16 for the libm's rounding."""
-    lo, hi = theta.lo, theta.hi
-    if np.any(lo < -math.pi / 2) or np.any(hi > math.pi / 2):
-        raise ArithmeticError("tilt interval beyond 90 deg")
-    w = 4e-16
-    s = _Iv(np.sin(lo) - w, np.sin(hi) + w)
-    c_hi = np.where((lo <= 0) & (hi >= 0), 1.0, np.maximum(np.cos(lo), np.cos(hi))) + w
-    c_lo = np.minimum(np.cos(lo), np.cos(hi)) - w
-    return s, _Iv(c_lo, np.minimum(c_hi, 1.0))
-
-
-def _tilt_acceleration_jacobian(params: Params, phi_d: _Iv, theta: _Iv, theta_d: _Iv, a: _Iv):
-    """Enclosures of d theta_dd / d(phi, phi_d, theta, theta_d, a) over boxes (the model of
-    ``analysis.nonlinear``: theta_dd = N / D, phi_dd = (K a - phi_d) / t_em)."""
-    rp, sp = params.robot, params.servo
-    m, r, l, g = rp.m, rp.r, rp.l, rp.g
-    s, c = _sin_cos(theta)
-    phi_dd = (sp.K * a - phi_d) * (1.0 / sp.t_em)
-    lc_r = l * c + r
-    td2 = theta_d.square()
-    N = g * l * m * s + r * l * m * td2 * s - r * m * lc_r * phi_dd
-    D = m * (2 * l**2 + 2 * r * l * c + r**2)
-    inv_D = D.reciprocal()
-    dN_dtheta = g * l * m * c + r * l * m * td2 * c + r * m * l * s * phi_dd
-    dD_dtheta = (-2.0 * m * r * l) * s
-    d_theta = dN_dtheta * inv_D - N * dD_dtheta * inv_D.square()
-    d_theta_d = (2.0 * r * l * m) * theta_d * s * inv_D
-    d_phi_d = (r * m / sp.t_em) * lc_r * inv_D
-    d_a = (-r * m * sp.K / sp.t_em) * lc_r * inv_D
-    zero = _Iv(np.zeros_like(theta.lo))
-    return [zero, d_phi_d, d_theta, d_theta_d, d_a]
-
-
-def _sinc(theta: _Iv) -> _Iv:
-    """sin(theta) / theta over intervals within [-pi/2, pi/2] (even, decreasing in |theta|)."""
-    lo, hi = theta.lo, theta.hi
-    far = np.maximum(np.abs(lo), np.abs(hi))
-    near = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
-
-    def sinc(t):
-        safe = np.maximum(t, 1e-300)
-        return np.where(t > 1e-4, np.sin(safe) / safe, 1 - t * t / 6)
-
-    w = 1e-15
-    return _Iv(sinc(far) - w, np.minimum(sinc(near) + w, 1.0))
-
-
-def _q_coefficients(params: Params, A: np.ndarray, theta: _Iv, theta_d: _Iv):
-    """Enclosures of (c_theta, c_p) with q = c_theta theta + c_p phi_dd exactly, over boxes.
-
-    theta_dd = [g l m s + r l m theta_d^2 s] / D + h(c) phi_dd with h(c) = -r m (l c + r) / D:
-    c_theta = (g l m + r l m theta_d^2) sinc(theta) / D - A[3, 2] and c_p = h(c) - h(1). The
-    first is the weakening gravity and the centrifugal term, the second vanishes with
-    1 - cos(theta); no mean-value theorem, so no product of two box extremes.
-    """
-    rp = params.robot
-    m, r, l, g = rp.m, rp.r, rp.l, rp.g
-    _, c = _sin_cos(theta)
-    inv_D = (m * (2 * l**2 + 2 * r * l * c + r**2)).reciprocal()
-    c_theta = (g * l * m + (r * l * m) * theta_d.square()) * _sinc(theta) * inv_D - float(A[3, 2])
-    h1 = -r * m * (l + r) / (m * (2 * l**2 + 2 * r * l + r**2))
-    c_p = (-r * m) * (l * c + r) * inv_D - h1
-    return c_theta, c_p
-
-
-def linearization(params: Params) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of the model at the upright equilibrium, from the same derivatives the bounds
-    use (so the remainder g has zero gradient there)."""
-    sp = params.servo
-    point = _Iv(np.zeros(1))
-    row = [float(d.lo[0] + d.hi[0]) / 2 for d in
-           _tilt_acceleration_jacobian(params, point, point, point, point)]
-    A = np.zeros((4, 4))
-    A[0, 1] = 1.0
-    A[1, 1] = -1.0 / sp.t_em
-    A[2, 3] = 1.0
-    A[3, :] = row[:4]
-    B = np.array([[0.0], [sp.K / sp.t_em], [0.0], [row[4]]])
-    return A, B
+                  "firmware's sampling, its nonlinearity enclosed by interval arithmetic "
+                  "(outward rounding; the matrix exponentials and the final eigenvalue checks in "
+                  "floating point); the PI loop as the first-order servo, the state measured "
+                  "exactly, no backlash")
 
 
 def model_jacobian_bounds(params: Params, box: np.ndarray, A: np.ndarray, B: np.ndarray,
-                          cells=(24, 12, 6, 6)) -> tuple[np.ndarray, np.ndarray]:
+                          cells=(24, 12, 6, 6)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Over the box |xi_k| <= box_k, xi = (phi, phi_d, theta, theta_d, a): (Lf, dg_lo, dg_hi).
 
     Lf (5, 5) >= |d F / d xi| elementwise for F = (x_dot, 0) (the input held); dg_lo, dg_hi
@@ -225,9 +102,9 @@ def model_jacobian_bounds(params: Params, box: np.ndarray, A: np.ndarray, B: np.
                                               zip((2, 3, 1, 4), cells))
     T0, W0, P0, A0 = np.meshgrid(t0, w0, p0, a0, indexing="ij")
     T1, W1, P1, A1 = np.meshgrid(t1, w1, p1, a1, indexing="ij")
-    jac = _tilt_acceleration_jacobian(params, _Iv(P0.ravel(), P1.ravel()),
-                                      _Iv(T0.ravel(), T1.ravel()), _Iv(W0.ravel(), W1.ravel()),
-                                      _Iv(A0.ravel(), A1.ravel()))
+    jac = tilt_acceleration_jacobian(params, Interval(P0.ravel(), P1.ravel()),
+                                      Interval(T0.ravel(), T1.ravel()), Interval(W0.ravel(), W1.ravel()),
+                                      Interval(A0.ravel(), A1.ravel()))
     lin = np.concatenate([A[3], B[3]])
     row = np.array([d.magnitude().max() for d in jac])
     dg = [d - lin[k] for k, d in enumerate(jac)]
@@ -260,11 +137,6 @@ class RemainderBounds:
     reach: np.ndarray
     corners: np.ndarray
     gamma: np.ndarray
-
-    def vertices(self) -> np.ndarray:
-        """The corners of the box of delta, one row each."""
-        return self.corners
-
 
 def remainder_bounds(params: Params, start_box: np.ndarray, A: np.ndarray, B: np.ndarray,
                      period: float, steps: int = 64) -> RemainderBounds | None:
@@ -309,8 +181,8 @@ def remainder_bounds(params: Params, start_box: np.ndarray, A: np.ndarray, B: np
     w_edges = np.linspace(-b0[3], b0[3], nw + 1)
     T0, W0 = np.meshgrid(t_edges[:-1], w_edges[:-1], indexing="ij")
     T1, W1 = np.meshgrid(t_edges[1:], w_edges[1:], indexing="ij")
-    c_theta, c_p = _q_coefficients(params, A, _Iv(T0.ravel(), T1.ravel()),
-                                   _Iv(W0.ravel(), W1.ravel()))
+    c_theta, c_p = q_coefficients(params, A, Interval(T0.ravel(), T1.ravel()),
+                                   Interval(W0.ravel(), W1.ravel()))
     sp = params.servo
     corners = []
     for ct in (c_theta.lo.min(), c_theta.hi.max()):
@@ -350,7 +222,7 @@ class SampledLoop:
         return 4 + self.delay
 
     def matrices(self):
-        """(M, N_psi, b, E, H, Ad, Bd): z+ = M z + N_psi psi + [b q + R'; 0]; a = H z - psi."""
+        """(M, N_psi, b, H, Ad, Bd): z+ = M z + N_psi psi + [b q + R'; 0]; a = H z - psi."""
         from scipy.linalg import expm
 
         n, d, T = self.n, self.delay, self.period
@@ -392,11 +264,10 @@ class SampledRoaCertificate:
     certified_tilt : float
         Largest |theta_0| [rad] with (0, 0, theta_0, 0, 0...) in the set (from rest, no
         command pending).
-    continuous_tilt : float or None
-        The certificate of the continuous equivalent's model, for comparison (not computed
-        here: filled by the caller).
     reach : ndarray (5,)
         The box of (phi, phi_d, theta, theta_d, a) one period reaches from the set.
+    margin : float
+        eps of the decrease, V(z+) - V(z) <= -eps |z / scale|^2.
     tilt_history : list of float
     solves : int
     seconds : float
@@ -529,33 +400,21 @@ def _start_box(loop: SampledLoop, P: np.ndarray, rho: float, scale: np.ndarray):
     return np.concatenate([x_box, [a]])
 
 
-#: Bounds on the multipliers and the sector row: unbounded ones drift to huge values on the
-#: margins of feasibility, and Clarabel's PSD cone can then fail (a panic that aborts the
-#: process; callers that must survive it run the certificate in a child process).
-_BIG = 1e6
-
-
-def _solve(prog):
-    from .roa import _solve as solve
-
-    return solve(prog)
-
-
 def _decrease_constraints(prog, lmi: _Lmi, P, t, G, bounds: RemainderBounds, eps):
     """One decrease inequality a corner, each with its own R' multipliers; returns them."""
     W, r = lmi.quadratic_bounds(bounds)
     if not (np.all(np.isfinite(r)) and all(np.all(np.isfinite(w)) for w in W)
-            and np.all(np.isfinite(bounds.vertices()))):
+            and np.all(np.isfinite(bounds.corners))):
         raise ArithmeticError("non-finite remainder bounds")  # (Clarabel aborts on them)
     out = []
-    for delta in bounds.vertices():
+    for delta in bounds.corners:
         # a component of R' that is 0 (phi, phi_d: theta_dd does not reach them within a
         # period) gets a fixed multiplier: a free one would be unbounded
         taus = np.array([2 * eps] * len(W), dtype=object)
         free = [i for i in range(len(W)) if r[i] > 0]
         if free:
             v = prog.NewContinuousVariables(len(free), "tau")
-            prog.AddBoundingBoxConstraint(0, _BIG, v)
+            prog.AddBoundingBoxConstraint(0, MULTIPLIER_BOUND, v)
             taus[free] = v
         with np.errstate(invalid="ignore"):  # slack eps in every direction: for the check
             prog.AddPositiveSemidefiniteConstraint(
@@ -586,8 +445,8 @@ def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: f
     if loop.u_max is not None:
         t = prog.NewContinuousVariables(1, "t")[0]
         G = prog.NewContinuousVariables(n, "G")
-        prog.AddBoundingBoxConstraint(1e-6, _BIG, t)
-        prog.AddBoundingBoxConstraint(-_BIG, _BIG, G)
+        prog.AddBoundingBoxConstraint(1e-6, MULTIPLIER_BOUND, t)
+        prog.AddBoundingBoxConstraint(-MULTIPLIER_BOUND, MULTIPLIER_BOUND, G)
         with np.errstate(invalid="ignore"):
             prog.AddPositiveSemidefiniteConstraint(_inclusion(lmi, P, t, G, rho))
     else:
@@ -598,7 +457,7 @@ def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: f
         (W, r), corners = _decrease_constraints(prog, lmi, P, t, G, bounds, eps)
     except ArithmeticError:
         return None
-    res = _solve(prog)
+    res = solve(prog)
     if not res.is_success():
         return None
     tv = float(res.GetSolution(t)) if loop.u_max is not None else 0.0
@@ -608,18 +467,12 @@ def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: f
     for delta, taus in corners:
         tau_v = np.array([max(float(res.GetSolution(tau)), 0.0) if not isinstance(tau, float)
                           else tau for tau in taus])
-        if np.max(np.linalg.eigvalsh(_sym(lmi.block(lmi.phi(delta, r), P, tv, Gv, tau_v, W,
-                                                     eps)))) >= 0:
+        if not negative_definite(lmi.block(lmi.phi(delta, r), P, tv, Gv, tau_v, W, eps)):
             return None
     if loop.u_max is not None and np.min(np.linalg.eigvalsh(
-            _sym(_inclusion(lmi, P, tv, Gv, rho)))) < 0:
+            symmetric(_inclusion(lmi, P, tv, Gv, rho)))) < 0:
         return None
     return tv, Gv, bounds
-
-
-def _sym(X):
-    X = np.asarray(X, dtype=float)
-    return 0.5 * (X + X.T)
 
 
 def _initial_lyapunov(lmi: _Lmi, beta: float) -> np.ndarray:
@@ -630,54 +483,19 @@ def _initial_lyapunov(lmi: _Lmi, beta: float) -> np.ndarray:
     prog = MathematicalProgram()
     P = prog.NewSymmetricContinuousVariables(n, "P")
     t = prog.NewContinuousVariables(1, "t")[0]
-    prog.AddBoundingBoxConstraint(0, _BIG, t)
+    prog.AddBoundingBoxConstraint(0, MULTIPLIER_BOUND, t)
     M = lmi.M
     with np.errstate(invalid="ignore"):
         prog.AddPositiveSemidefiniteConstraint(P - np.eye(n))
         prog.AddPositiveSemidefiniteConstraint(t * np.eye(n) - P)
         prog.AddPositiveSemidefiniteConstraint(beta * P - M.T @ P @ M)
     prog.AddLinearCost(t)
-    res = _solve(prog)
+    res = solve(prog)
     if not res.is_success():
         raise RuntimeError("no quadratic Lyapunov function for the sampled linear loop: is "
                            "the controller stabilizing at its rate and delay?")
     P = res.GetSolution(P)
     return P / P[2, 2]
-
-
-def _largest_level(lmi, params, P, eps, hi, steps, known=None):
-    """Geometric bisection for the largest certified rho; ``known`` = (rho, multipliers)
-    certified already for this P. Returns (rho, multipliers, solves)."""
-    solves = 0
-    if known is None:
-        lo, found, r = 0.0, None, hi
-        while r > hi * 1e-8:  # a feasible start
-            got = _level_feasible(lmi, params, P, r, eps)
-            solves += 1
-            if got is not None:
-                lo, found = r, got
-                break
-            r /= 8
-        if found is None:
-            return 0.0, None, solves
-        up = lo * 8
-    else:
-        (lo, found), up = known, hi
-    while True:
-        got = _level_feasible(lmi, params, P, up, eps)
-        solves += 1
-        if got is None:
-            break
-        lo, found, up = up, got, up * 4
-    for _ in range(steps):
-        mid = math.sqrt(lo * up)
-        got = _level_feasible(lmi, params, P, mid, eps)
-        solves += 1
-        if got is None:
-            up = mid
-        else:
-            lo, found = mid, got
-    return lo, found, solves
 
 
 def _shape_in_box(lmi, params, P_now, rho, t_fixed, eps, box):
@@ -694,11 +512,13 @@ def _shape_in_box(lmi, params, P_now, rho, t_fixed, eps, box):
     P = prog.NewSymmetricContinuousVariables(n, "P")
     G = prog.NewContinuousVariables(n, "G") if loop.u_max is not None else np.zeros(n)
     if loop.u_max is not None:
-        prog.AddBoundingBoxConstraint(-_BIG, _BIG, G)
+        prog.AddBoundingBoxConstraint(-MULTIPLIER_BOUND, MULTIPLIER_BOUND, G)
     with np.errstate(invalid="ignore"):
         prog.AddPositiveSemidefiniteConstraint(P - 1e-3 * np.min(np.linalg.eigvalsh(P_now))
                                                * np.eye(n))
         # the set inside the box its bounds hold for: |x_k|, |mu_k| and |H z| <= box
+        # (keeping the delayed commands inside the applied input's bound as well: freeing
+        # them let the shapes leave the boxes of their own levels, 12.6 -> 2.2 deg)
         limits = [(np.eye(n)[k], box[k] / lmi.scale[k]) for k in range(4)]
         limits += [(np.eye(n)[k], box[4] / lmi.scale[k]) for k in range(4, n)]
         if loop.u_max is None or loop.delay == 0:
@@ -713,10 +533,10 @@ def _shape_in_box(lmi, params, P_now, rho, t_fixed, eps, box):
     except ArithmeticError:
         return None
     prog.AddLinearCost(P[2, 2])
-    res = _solve(prog)
+    res = solve(prog)
     if not res.is_success():
         return None
-    return _sym(res.GetSolution(P))
+    return symmetric(res.GetSolution(P))
 
 
 def _improve_shape(lmi, params, P_now, rho, multipliers, eps, steps: int = 4,
@@ -818,7 +638,8 @@ def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
     best = None
     hi, known = 1.0, None
     for _ in range(iterations):
-        rho, mult, k = _largest_level(lmi, params, P, eps, hi, bisection_steps, known)
+        rho, mult, k = largest_level(lambda r: _level_feasible(lmi, params, P, r, eps), hi,
+                                     bisection_steps, known, first_growth=8.0)
         solves += k
         if mult is None:
             break
@@ -999,14 +820,3 @@ def one_period_map(params: Params, loop: SampledLoop, Z: np.ndarray,
         out[:, 4:4 + d - 1] = Z[:, 5:4 + d]
         out[:, 4 + d - 1] = command
     return out
-
-
-
-def certify_sampled_roa_in_child(params: Params, loop: SampledLoop, timeout: float = 600.0,
-                                 **options) -> SampledRoaCertificate:
-    """:func:`certify_sampled_roa` in a spawned child process (:func:`.isolation.in_child`):
-    a solver abort or a run past ``timeout`` seconds becomes a RuntimeError."""
-    from .isolation import in_child
-
-    return in_child(certify_sampled_roa, params, loop, timeout=timeout,
-                    what="sampled-data certificate", **options)

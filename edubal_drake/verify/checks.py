@@ -123,13 +123,13 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
         from ..analysis.isolation import Children
 
         with step("verify: regions of attraction (continuous, sampled-data)"), \
-                Children(2) as children:
-            # both certificates in child processes (a solver abort is a failed requirement),
-            # the sampled-data row whole beside the continuous one
+                Children(1) as sampled_child:
+            # each certificate in a child process of its own (a solver abort or a timeout is
+            # a failed requirement of that row alone), the sampled-data row whole, beside
             start = time.perf_counter()
-            sampled = _start_sampled_roa(spec, params, designed, children)
-            roa_check = _roa_requirement(spec, params, designed, checks, data, children)
-            _finish_sampled_roa(sampled, checks, data, children,
+            sampled = _start_sampled_roa(spec, params, designed, sampled_child)
+            roa_check = _roa_requirement(spec, params, designed, checks, data)
+            _finish_sampled_roa(sampled, checks, data, sampled_child,
                                 req.min_certified_tilt_deg, start)
 
     if req.scenarios:
@@ -261,10 +261,10 @@ MAX_ROA_LAW_STATES = 12
 ROA_NAME = "certified tilt (region of attraction, continuous) [ideal]"
 
 
-def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict,
-                     children):
+def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
     """The certified region of attraction (polytopic LMI, in a child process) and its
     confirmation by simulation."""
+    from ..analysis.isolation import in_child
     from ..analysis.roa import check_roa, continuous_law, simulated_volume_fraction
     from ..analysis.roa_falsification import falsify_certificate
     from ..analysis.roa_polytopic import certify_roa_polytopic
@@ -281,9 +281,8 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
                                  f"the certificate takes at most {MAX_ROA_LAW_STATES} law "
                                  "states")
             law = continuous_law(designed)
-        cert = children.result(children.submit(certify_roa_polytopic, params, K,
-                                               saturation=spec.roa.saturation, law=law),
-                               what="region-of-attraction certificate")
+        cert = in_child(certify_roa_polytopic, params, K, saturation=spec.roa.saturation,
+                        law=law, what="region-of-attraction certificate")
         check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
                           seed=spec.roa.seed)
         found = falsify_certificate(params, cert, budget=spec.roa.falsification_budget,
