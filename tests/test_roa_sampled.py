@@ -51,7 +51,11 @@ def test_the_linearization_is_the_papers():
 def test_the_loop_is_the_firmwares_row_rate_and_delay():
     loop = S.sampled_loop(PARAMS, paper_lqr4())
     assert loop.period == pytest.approx(0.005) and loop.delay == 1
-    np.testing.assert_allclose(loop.K, [-0.1, -2.04, -90.23, -14.97, 0.0])  # no k5 given
+    # the command -K4 x - k5 mu into the delay line (no k5 given), the oldest one applied
+    np.testing.assert_allclose(-loop.G[-1], [-0.1, -2.04, -90.23, -14.97])
+    np.testing.assert_allclose(loop.F, [[0.0]])
+    np.testing.assert_allclose(loop.Hc, [1.0])
+    np.testing.assert_allclose(loop.Hx, 0.0)
     assert loop.u_max == pytest.approx(PARAMS.motor.gain * PARAMS.motor.voltage_limit)
 
 
@@ -226,3 +230,50 @@ def test_interval_arithmetic_rounds_outwards():
     assert -1e-300 < square.lo[0] <= 0.0 and square.hi[0] >= 0.04  # 0, one ulp out
     total = Interval(np.array([0.1])) + Interval(np.array([0.2]))
     assert total.lo[0] <= 0.30000000000000004 - 1e-17 and total.hi[0] >= 0.3
+
+
+def test_a_dynamic_law_runs_as_the_firmwares_block():
+    """The PID example (its own Drake block, 5 discrete states, as the firmware runs it, and
+    the delay line's ``delay_step``) against the sampled loop of its linear law (1 state):
+    40 periods from a small tilt, the plant integrated by scipy on the firmware's side."""
+    from edubal_drake.controllers import load_controller
+    from edubal_drake.systems.controllers import delay_step
+
+    from .conftest import step
+
+    designed = design_controller(load_controller(REPO / "examples/controllers/pid.yaml"),
+                                 PARAMS)
+    loop = S.sampled_loop(PARAMS, designed)
+    assert loop.kind == "pid" and loop.n == 4 + 1 + designed.delay_samples
+    block = designed.make_law()
+    ctx = block.CreateDefaultContext()
+    block.get_input_port(1).FixValue(ctx, np.zeros(4))  # command: hold still
+    block.get_input_port(2).FixValue(ctx, [1.0])  # enabled
+    line = np.zeros(1 + designed.delay_samples)
+    x = np.array([0.0, 0.0, math.radians(2.0), 0.0])
+    z = np.concatenate([x, np.zeros(loop.n - 4)])
+    for _ in range(40):
+        # the firmware's tick (analysis.as_run's chain): the law samples y, then the delay
+        # line takes the law's new output
+        block.get_input_port(0).FixValue(ctx, x)
+        step(block, ctx)
+        u = block.get_output_port(0).Eval(ctx)[0]
+        line = delay_step(line, u, 1.0)
+        a = float(np.clip(line[0], -loop.u_max, loop.u_max))
+        x = _flow(x, a).y[:, -1]
+        z = S.one_period_map(PARAMS, loop, z)[0]
+        np.testing.assert_allclose(z[:4], x, rtol=1e-6, atol=1e-8)
+
+
+def test_a_dynamic_laws_sampled_certificate_holds_in_drakes_simulation():
+    from edubal_drake.controllers import load_controller
+
+    designed = design_controller(load_controller(REPO / "examples/controllers/pid.yaml"),
+                                 PARAMS)
+    loop = S.sampled_loop(PARAMS, designed)
+    cert = S.certify_sampled_roa(PARAMS, loop)
+    sim = S.SampledLoopSimulator(PARAMS, loop)
+    rng = np.random.default_rng(30)
+    for z in np.vstack([cert.sample(30, rng), cert.sample(30, rng, surface=True)]):
+        assert cert.value(sim.step(z))[0] < cert.value(z)[0]
+    assert cert.certified_tilt > math.radians(2)

@@ -176,9 +176,10 @@ def solve(prog):
 
 def negative_definite(X) -> bool:
     """Whether the symmetric matrix X is negative definite beyond the rounding of its
-    eigenvalues (largest eigenvalue below -1e-10 times its largest entry)."""
+    eigenvalues (largest eigenvalue below -1e-13 times its largest entry: a few hundred
+    times the error of a symmetric eigensolver)."""
     X = symmetric(X)
-    return bool(np.max(np.linalg.eigvalsh(X)) < -1e-10 * max(1.0, float(np.max(np.abs(X)))))
+    return bool(np.max(np.linalg.eigvalsh(X)) < -1e-13 * max(1.0, float(np.max(np.abs(X)))))
 
 
 def symmetric(X):

@@ -3,12 +3,14 @@
 The loop: the paper's continuous nonlinear plant (Eqs. 3-4 with the first-order servo, Eq. 6,
 ``analysis.nonlinear``), its input held over each controller period T (zero-order hold), the
 command computed from the state sampled at t_k and applied ``delay`` periods later, saturated
-at ``u_max`` where it reaches the plant. With z_k = (x(t_k), mu_k), mu the last ``delay``
-commands oldest first (the firmware's delay line, unsaturated),
+at ``u_max`` where it reaches the plant. With z_k = (x(t_k), c_k), c the controller chain's
+state (:class:`SampledLoop`: for static state feedback the last ``delay`` commands oldest
+first, the firmware's delay line, unsaturated; for a dynamic law its states and the delay
+line),
 
-    a_k = sat(H z_k)                     applied over [t_k, t_k + T)  (H z = mu_1; -K z if delay 0)
+    a_k = sat(H z_k)                     applied over [t_k, t_k + T)
     x(t_k+1) = Phi_T(x(t_k), a_k)        the nonlinear flow with a_k held
-    mu_k+1 = (mu_2, ..., mu_delay, -K z_k)
+    c_k+1 = F c_k + G x(t_k)             the law and the delay line
 
 **What is proved.** A quadratic V(z) = z' P z and a level rho such that, for every z_k != 0
 with V(z_k) <= rho,
@@ -195,37 +197,88 @@ def remainder_bounds(params: Params, start_box: np.ndarray, A: np.ndarray, B: np
 # ------------------------------------------------------------------ the loop and its certificate
 @dataclass
 class SampledLoop:
-    """The sampled-data loop's linear part: z = (x, mu), mu the ``delay`` last commands.
+    """The sampled-data loop's linear part: z = (x, c), c the controller chain's state.
+
+    The chain (the firmware's law and its delay line) as one discrete linear map at the
+    period: c+ = F c + G x, and the input applied over the coming period (before the
+    saturation) a = Hc . c + Hx . x. Static state feedback u = -K (x, mu) with ``delay``
+    samples: c = mu, the last commands oldest first (a = mu_1; -K x without delay). A dynamic
+    law (Ac, Bc, Cc, Dc) with ``delay`` samples: c = (the law's states, the delay line's
+    pending commands oldest first), a = the oldest pending one (Cc xc + Dc x without delay).
 
     Attributes
     ----------
     A, B : continuous linearization (4, 4), (4, 1).
-    K : ndarray (4 + delay,)
-        The firmware's row: command -K z.
+    F, G, Hc, Hx : the chain (m, m), (m, 4), (m,), (4,).
     period : float
         Controller period T [s].
     delay : int
         Periods between computing a command and applying it.
     u_max : float or None
         Saturation of the applied input [rad/s].
+    commands : ndarray of bool (m,)
+        Which entries of c are commands (held within the input's bound by the shape search).
+    kind : str
+        "state feedback" or the law's type.
     """
 
     A: np.ndarray
     B: np.ndarray
-    K: np.ndarray
+    F: np.ndarray
+    G: np.ndarray
+    Hc: np.ndarray
+    Hx: np.ndarray
     period: float
     delay: int
     u_max: float | None
+    commands: np.ndarray
+    kind: str = "state feedback"
+
+    @classmethod
+    def from_row(cls, A, B, K, period, delay, u_max) -> "SampledLoop":
+        """Static state feedback u = -K (x, mu), K with 4 + delay entries."""
+        K = np.asarray(K, dtype=float).ravel()
+        d = int(delay)
+        F, G = np.zeros((d, d)), np.zeros((d, 4))
+        Hc, Hx = np.zeros(d), np.zeros(4)
+        if d:
+            for i in range(d - 1):
+                F[i, i + 1] = 1.0
+            F[d - 1], G[d - 1] = -K[4:], -K[:4]
+            Hc[0] = 1.0
+        else:
+            Hx = -K[:4]
+        return cls(A, B, F, G, Hc, Hx, float(period), d, u_max, np.ones(d, dtype=bool))
+
+    @classmethod
+    def from_law(cls, A, B, law, period, delay, u_max, kind="law") -> "SampledLoop":
+        """A discrete law (Ac, Bc, Cc, Dc) on x, u = Cc xc + Dc x, then ``delay`` samples of the
+        delay line."""
+        Ac, Bc, Cc, Dc = (np.atleast_2d(np.asarray(m, dtype=float)) for m in law)
+        k, d = Ac.shape[0], int(delay)
+        m = k + d
+        F, G = np.zeros((m, m)), np.zeros((m, 4))
+        Hc, Hx = np.zeros(m), np.zeros(4)
+        F[:k, :k], G[:k] = Ac, Bc
+        if d:
+            for i in range(d - 1):
+                F[k + i, k + i + 1] = 1.0
+            F[m - 1, :k], G[m - 1] = Cc.ravel()[:k], Dc.ravel()[:4]
+            Hc[k] = 1.0
+        else:
+            Hc[:k], Hx = Cc.ravel()[:k], Dc.ravel()[:4]
+        commands = np.concatenate([np.zeros(k, dtype=bool), np.ones(d, dtype=bool)])
+        return cls(A, B, F, G, Hc, Hx, float(period), d, u_max, commands, kind)
 
     @property
     def n(self) -> int:
-        return 4 + self.delay
+        return 4 + self.F.shape[0]
 
     def matrices(self):
         """(M, N_psi, b, H, Ad, Bd): z+ = M z + N_psi psi + [b q + R'; 0]; a = H z - psi."""
         from scipy.linalg import expm
 
-        n, d, T = self.n, self.delay, self.period
+        n, T = self.n, self.period
         big = np.zeros((5, 5))
         big[:4, :4], big[:4, 4:] = self.A, self.B
         Phi = expm(big * T)
@@ -233,22 +286,22 @@ class SampledLoop:
         big4 = np.zeros((8, 8))  # b = int_0^T e^(A s) e_4 ds
         big4[:4, :4], big4[:4, 4:] = self.A, np.eye(4)
         b = expm(big4 * T)[:4, 4:][:, 3]
-        K = np.asarray(self.K, dtype=float).ravel()
-        H = np.zeros(n)
-        if d:
-            H[4] = 1.0
-        else:
-            H = -K
+        H = np.concatenate([self.Hx, self.Hc])
         M = np.zeros((n, n))
         M[:4, :4] = Ad
         M[:4, :] += Bd @ H.reshape(1, -1)
-        for i in range(1, d):
-            M[4 + i - 1, 4 + i] = 1.0
-        if d:
-            M[n - 1, :] = -K
+        M[4:, :4], M[4:, 4:] = self.G, self.F
         N_psi = np.zeros(n)
         N_psi[:4] = -Bd[:, 0]
         return M, N_psi, b, H, Ad, Bd
+
+    def command(self, Z: np.ndarray) -> np.ndarray:
+        """The applied input before the saturation for sampled states Z (N, n)."""
+        return Z[:, :4] @ self.Hx + Z[:, 4:] @ self.Hc
+
+    def chain_step(self, Z: np.ndarray) -> np.ndarray:
+        """c+ for sampled states Z (N, n)."""
+        return Z[:, 4:] @ self.F.T + Z[:, :4] @ self.G.T
 
 
 @dataclass
@@ -308,6 +361,7 @@ class SampledRoaCertificate:
     def to_dict(self) -> dict:
         return {"certified_tilt_deg": math.degrees(self.certified_tilt), "rho": self.rho,
                 "P": self.P.tolist(), "period_s": self.loop.period, "delay_samples": self.loop.delay,
+                "controller": self.loop.kind, "controller_states": self.loop.n - 4,
                 "saturation_rad_s": self.loop.u_max, "reach_box": self.reach.tolist(),
                 "sdp_solves": self.solves, "certificate_seconds": self.seconds,
                 "tilt_history_deg": [math.degrees(t) for t in self.tilt_history],
@@ -328,7 +382,7 @@ class _Lmi:
         n = loop.n
         self._S, self._Si = np.diag(scale), np.diag(1 / scale)
         self._M, self._N_psi, self._H = M, N_psi, H
-        self._b = np.concatenate([b, np.zeros(loop.delay)])
+        self._b = np.concatenate([b, np.zeros(n - 4)])
         self.M = self._Si @ M @ self._S  # the linear loop (delta = 0, no saturation)
         self.H = H @ self._S
         self.H_abs = np.abs(H)
@@ -491,10 +545,15 @@ def _initial_lyapunov(lmi: _Lmi, beta: float) -> np.ndarray:
         prog.AddPositiveSemidefiniteConstraint(beta * P - M.T @ P @ M)
     prog.AddLinearCost(t)
     res = solve(prog)
-    if not res.is_success():
-        raise RuntimeError("no quadratic Lyapunov function for the sampled linear loop: is "
-                           "the controller stabilizing at its rate and delay?")
-    P = res.GetSolution(P)
+    if res.is_success():
+        P = res.GetSolution(P)
+    else:  # (a badly conditioned loop) the discrete Lyapunov equation M' P M - P = -I
+        from scipy.linalg import solve_discrete_lyapunov
+
+        P = symmetric(solve_discrete_lyapunov(M.T, np.eye(n)))
+        if not (np.all(np.isfinite(P)) and np.min(np.linalg.eigvalsh(P)) > 0):
+            raise RuntimeError("no quadratic Lyapunov function for the sampled linear loop: "
+                               "is the controller stabilizing at its rate and delay?")
     return P / P[2, 2]
 
 
@@ -520,7 +579,8 @@ def _shape_in_box(lmi, params, P_now, rho, t_fixed, eps, box):
         # (keeping the delayed commands inside the applied input's bound as well: freeing
         # them let the shapes leave the boxes of their own levels, 12.6 -> 2.2 deg)
         limits = [(np.eye(n)[k], box[k] / lmi.scale[k]) for k in range(4)]
-        limits += [(np.eye(n)[k], box[4] / lmi.scale[k]) for k in range(4, n)]
+        limits += [(np.eye(n)[k], box[4] / lmi.scale[k]) for k in range(4, n)
+                   if loop.commands[k - 4]]
         if loop.u_max is None or loop.delay == 0:
             limits.append((lmi.H, box[4]))
         for row, limit in limits:
@@ -575,13 +635,22 @@ def _improve_shape(lmi, params, P_now, rho, multipliers, eps, steps: int = 4,
 
 def sampled_loop(params: Params, designed=None, K=None, period: float | None = None,
                  delay: int | None = None, saturation: bool = True) -> SampledLoop:
-    """The loop of a designed static state-feedback controller (its row, rate and delay), or
-    of a given row ``K`` (4 + delay entries) at ``period``."""
+    """The loop of a designed controller (its static row, or its discrete linear law, at its
+    rate and delay), or of a given row ``K`` (4 + delay entries, or 4) at ``period``."""
+    A, B = linearization(params)
+    u_max = wheel_speed_limit(params) if saturation else None
     if designed is not None:
+        period, delay = designed.period, designed.delay_samples
         if designed.state_feedback is None:
-            raise ValueError(f"a {designed.kind} law is not static state feedback: the "
-                             "sampled-data certificate takes a row u = -K (x, mu)")
-        K, period, delay = designed.state_feedback, designed.period, designed.delay_samples
+            law = designed.linear_law().on_y()
+            if not law.dt or abs(law.dt - period) > 1e-12:
+                raise ValueError(f"a {designed.kind} law that is not discrete at its rate is "
+                                 "not checked by the sampled-data certificate")
+            if not period or period <= 0:
+                raise ValueError("the sampled-data certificate needs the controller's period")
+            return SampledLoop.from_law(A, B, (law.A, law.B, law.C, law.D), period, delay,
+                                        u_max, designed.kind)
+        K = designed.state_feedback
     K = np.asarray(K, dtype=float).ravel()
     delay = int(delay or 0)
     if K.size == 4 and delay:  # no feedback of the delayed commands
@@ -591,9 +660,26 @@ def sampled_loop(params: Params, designed=None, K=None, period: float | None = N
                          "delayed commands")
     if not period or period <= 0:
         raise ValueError("the sampled-data certificate needs the controller's period")
-    A, B = linearization(params)
-    return SampledLoop(A, B, K, float(period), delay,
-                       wheel_speed_limit(params) if saturation else None)
+    return SampledLoop.from_row(A, B, K, period, delay, u_max)
+
+
+def _chain_scale(loop: SampledLoop, sc4: np.ndarray) -> np.ndarray:
+    """Scales of the chain's states: what each settles at when the plant states sit at their
+    scales (|(I - F)^-1 G| sc4; an integrator's by |G| sc4 over its distance from 1), at
+    least 1e-3; a command as the largest input the plant scale asks for."""
+    m = loop.F.shape[0]
+    if not m:
+        return np.zeros(0)
+    u_scale = max(float(np.abs(loop.Hx) @ sc4), float(np.abs(loop.G).max(axis=0) @ sc4
+                                                        if loop.G.size else 0.0), 1e-3)
+    try:
+        gain = np.abs(np.linalg.solve(np.eye(m) - loop.F, loop.G)) @ sc4
+    except np.linalg.LinAlgError:
+        gain = np.full(m, np.inf)
+    fallback = (np.abs(loop.G) @ sc4) / np.maximum(np.abs(1 - np.diag(loop.F)), 1e-2)
+    out = np.where(np.isfinite(gain) & (gain < 1e6), gain, fallback)
+    out = np.where(loop.commands, np.maximum(out, u_scale), out)
+    return np.maximum(out, 1e-3)
 
 
 def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
@@ -620,9 +706,7 @@ def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
     """
     start = time.perf_counter()
     sc4 = np.asarray(scale, dtype=float)[:4]
-    K = np.asarray(loop.K, dtype=float)
-    u_scale = max(float(np.abs(K[:4]) @ sc4), 1e-3)
-    sc = np.concatenate([sc4, np.full(loop.delay, u_scale)])
+    sc = np.concatenate([sc4, _chain_scale(loop, sc4)])
     lmi = _Lmi(loop, sc)
     poles = np.linalg.eigvals(lmi.M)
     if np.max(np.abs(poles)) >= 1:
@@ -673,9 +757,9 @@ def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
 # ------------------------------------------------------------------ simulation (Drake)
 class SampledLoopSimulator:
     """The sampled-data loop in Drake, independent of the certificate's algebra: the paper's
-    plant (``SymbolicVectorSystem``, continuous), the controller a discrete ``LinearSystem``
-    at the period (state: the applied input, then the delayed commands; it samples the plant
-    state at each tick), a ``Saturation`` between them.
+    plant (``SymbolicVectorSystem``, continuous), the controller chain a discrete
+    ``LinearSystem`` at the period (state: the applied input, then the chain's state; it
+    samples the plant state at each tick), a ``Saturation`` between them.
 
     ``step(z)`` is the one-period map z_k -> z_k+1; ``converges(z0)`` simulates from a sampled
     state until every scaled plant state is within ``tolerance`` (converged) or the robot falls.
@@ -689,21 +773,14 @@ class SampledLoopSimulator:
 
         from .nonlinear import paper_symbolic_system
 
-        d, T = loop.delay, loop.period
-        K = np.asarray(loop.K, dtype=float)
-        # controller state c = (a, mu_1..mu_d): a+ = mu_1 (or -K x without delay),
-        # mu_i+ = mu_(i+1), mu_d+ = -K (x, mu)
-        Ac = np.zeros((1 + d, 1 + d))
-        Bc = np.zeros((1 + d, 4))
-        if d:
-            Ac[0, 1] = 1.0
-            for i in range(1, d):
-                Ac[i, i + 1] = 1.0
-            Ac[d, 1:] = -K[4:]
-            Bc[d] = -K[:4]
-        else:
-            Bc[0] = -K[:4]
-        Cc = np.zeros((1, 1 + d))
+        T, m = loop.period, loop.F.shape[0]
+        # controller state (a, c): a+ = Hc c + Hx x (the input applied over the coming
+        # period), c+ = F c + G x (the law's states and the delay line)
+        Ac = np.zeros((1 + m, 1 + m))
+        Bc = np.zeros((1 + m, 4))
+        Ac[0, 1:], Bc[0] = loop.Hc, loop.Hx
+        Ac[1:, 1:], Bc[1:] = loop.F, loop.G
+        Cc = np.zeros((1, 1 + m))
         Cc[0, 0] = 1.0
         builder = DiagramBuilder()
         plant = builder.AddSystem(paper_symbolic_system(params))
@@ -727,11 +804,10 @@ class SampledLoopSimulator:
 
     def _start(self, z):
         z = np.asarray(z, dtype=float)
-        d = self.loop.delay
         self._context.SetTime(0.0)
         self._plant_context.SetContinuousState(z[:4])
         # before the tick at t = 0: the applied slot is overwritten by it
-        self._ctrl_context.SetDiscreteState(np.concatenate([[0.0], z[4:4 + d]]))
+        self._ctrl_context.SetDiscreteState(np.concatenate([[0.0], z[4:]]))
         self._sim.Initialize()
 
     def _state(self) -> np.ndarray:
@@ -796,10 +872,7 @@ def one_period_map(params: Params, loop: SampledLoop, Z: np.ndarray,
     from .nonlinear import paper_dynamics
 
     Z = np.atleast_2d(np.asarray(Z, dtype=float))
-    K = np.asarray(loop.K, dtype=float)
-    d = loop.delay
-    command = -Z @ K
-    a = Z[:, 4] if d else command
+    a = loop.command(Z)
     if loop.u_max is not None:
         a = np.clip(a, -loop.u_max, loop.u_max)
     x = Z[:, :4].T.copy()
@@ -816,7 +889,5 @@ def one_period_map(params: Params, loop: SampledLoop, Z: np.ndarray,
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     out = np.empty_like(Z)
     out[:, :4] = x.T
-    if d:
-        out[:, 4:4 + d - 1] = Z[:, 5:4 + d]
-        out[:, 4 + d - 1] = command
+    out[:, 4:] = loop.chain_step(Z)
     return out

@@ -61,10 +61,11 @@ The region of attraction is certified twice. For the continuous-time nonlinear l
 (``analysis.roa_polytopic``: a delay-augmented gain replaced by its continuous equivalent; a
 dynamic law on the augmented state by its continuous equivalent, the inverse of its
 zero-order hold, its compute delay left out; a law without one is reported as not checked,
-and fails). And, for static state feedback, for the sampled-data loop as the firmware
+and fails). And for the sampled-data loop as the firmware
 samples it (``analysis.roa_sampled``: its rate, its compute delay, the input held, the true
-flow between samples; the PI loop as the first-order servo, the state measured exactly); a
-dynamic law gets that row as not checked, and it fails. ``min_certified_tilt_deg`` holds
+flow between samples, a dynamic law's discrete states and the delay line on the sampled
+state; the PI loop as the first-order servo, the state measured exactly); a law without a
+discrete linear model gets that row as not checked, and it fails. ``min_certified_tilt_deg`` holds
 for each when the certified tilt from rest reaches the limit, the simulated samples of the
 set converge (continuous) or decrease V over a period (sampled-data), and a falsification
 search (optimizers over the set and over trajectories from its boundary,

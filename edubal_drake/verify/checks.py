@@ -331,12 +331,11 @@ def _start_sampled_roa(spec: Spec, params: Params, designed, children):
     what :func:`_finish_sampled_roa` takes."""
     from ..analysis.roa_sampled import sampled_loop
 
-    if designed.state_feedback is None:
-        return ("not static", designed.kind)
-    try:
+    try:  # static state feedback by its row; a dynamic law by its discrete linear law
         loop = sampled_loop(params, designed, saturation=spec.roa.saturation)
     except (RuntimeError, ValueError, ArithmeticError) as err:
-        return ("error", str(err).splitlines()[0] if str(err) else err.__class__.__name__)
+        return ("error", "not checked: " + (str(err).splitlines()[0] if str(err) else
+                                            err.__class__.__name__))
     return ("running", children.submit(sampled_roa_row, params, loop, spec.roa,
                                        spec.requirements.min_certified_tilt_deg))
 
@@ -345,13 +344,6 @@ def _finish_sampled_roa(started, checks: list, data: dict, children, limit: floa
                         start: float) -> None:
     name = SAMPLED_ROA_NAME
     kind, value = started
-    if kind == "not static":
-        checks.append(Requirement(
-            name, "not checked", f">= {limit:g} deg", False,
-            f"a {value} law is not static state feedback: the sampled-data certificate "
-            "takes a row u = -K (x, delayed commands); its region of attraction is checked "
-            "only on the continuous model above", time.perf_counter() - start))
-        return
     if kind == "running":
         try:
             kind, value = children.result(value, what="sampled-data region of attraction")
@@ -410,8 +402,9 @@ def sampled_roa_row(params: Params, loop, roa, limit: float):
                  f"{found.worst_decrease:.3g} of V)")
     return "ok", (Requirement(
         name, f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
-        f"proved: {cert.statement}; at {1 / loop.period:.4g} Hz with {loop.delay} sample(s) "
-        f"of compute delay; {sat}; V decreased over one period in Drake's simulation of the "
+        f"proved: {cert.statement}; the {loop.kind} at {1 / loop.period:.4g} Hz with "
+        f"{loop.delay} sample(s) of compute delay ({loop.n - 4} controller states); {sat}; "
+        f"V decreased over one period in Drake's simulation of the "
         f"sampled loop from {sum(decreasing)}/{len(decreasing)} sampled states of the set; "
         f"simulated boundary from rest {math.degrees(simulated):.1f} deg (ratio {ratio:.2f}); "
         f"{falsified}; certificate {cert.seconds:.1f} s, {cert.solves} SDPs"), row_data)
