@@ -47,6 +47,7 @@ from edubal_drake.analysis.roa_sampled import (  # noqa: E402
     certify_sampled_roa,
     sampled_loop,
     sampled_recoverable_tilt,
+    sampled_volume_fraction,
 )
 from edubal_drake.controllers import (
     ControllerConfig,  # noqa: E402
@@ -108,8 +109,10 @@ def main(argv: list[str] | None = None) -> int:
         cert = certify_sampled_roa(params, loop)
         tilt = sampled_recoverable_tilt(params, loop)
         found = falsify_sampled_certificate(params, cert)
+        volume = sampled_volume_fraction(params, cert, samples=args.volume_samples)
         report[key]["sampled_data"] = {**cert.to_dict(), "simulated_tilt_deg": math.degrees(tilt),
                                        "ratio": cert.certified_tilt / tilt,
+                                       "volume": volume.to_dict(),
                                        "falsification": found.to_dict()}
         _outline(ax, cert.P, cert.rho, "tab:orange", f"certified, sampled at 200 Hz with a "
                  f"sample of delay, tilt {math.degrees(cert.certified_tilt):.1f} deg "
@@ -117,7 +120,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{key}, sampled-data (200 Hz, 1 sample of delay): certified tilt "
               f"{math.degrees(cert.certified_tilt):.2f} deg in {cert.seconds:.2f} s "
               f"({cert.solves} SDPs); simulated {math.degrees(tilt):.2f} deg; ratio "
-              f"{cert.certified_tilt / tilt:.2f}; falsification: "
+              f"{cert.certified_tilt / tilt:.2f}; volume {volume.fraction:.3f} of the sampled "
+              f"loop's simulated region ({volume.converging} of {volume.samples} converge, "
+              f"{volume.certified_diverging} certified ones do not); falsification: "
               f"{'COUNTEREXAMPLE' if found.counterexample else 'no counterexample'}")
         ax.legend(fontsize=7, loc="upper right")
         ax.set_title(f"paper LQR, {'|u| <= %.3g rad/s' % loop.u_max if saturation else 'no saturation'}"

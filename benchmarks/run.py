@@ -341,6 +341,7 @@ def bench_roa() -> None:
         certify_sampled_roa,
         sampled_loop,
         sampled_recoverable_tilt,
+        sampled_volume_fraction,
     )
     from edubal_drake.controllers import ControllerConfig, design_controller
     from edubal_drake.params import Params
@@ -389,11 +390,14 @@ def bench_roa() -> None:
         seconds = time.perf_counter() - start
         tilt = sampled_recoverable_tilt(params, loop)
         found = falsify_sampled_certificate(params, cert)
+        volume = sampled_volume_fraction(params, cert, samples=512)
         print(f"ROA sampled-data, 200 Hz + 1 sample of delay ({label}): {seconds:5.2f} s = "
               f"{seconds / reference:4.2f}x `edubal paper`, {cert.solves} SDPs; certified "
               f"{math.degrees(cert.certified_tilt):5.1f} deg / simulated (sampled loop) "
-              f"{math.degrees(tilt):5.1f} deg = {cert.certified_tilt / tilt:4.2f}; falsification:"
-              f" {'COUNTEREXAMPLE' if found.counterexample else 'none found'}")
+              f"{math.degrees(tilt):5.1f} deg = {cert.certified_tilt / tilt:4.2f}; volume "
+              f"{volume.fraction:.3f} of the sampled loop's simulated region ({volume.converging}"
+              f" of {volume.samples} Sobol samples converge; half: {volume.fraction_half:.3f}); "
+              f"falsification: {'COUNTEREXAMPLE' if found.counterexample else 'none found'}")
     cert, seconds = unsaturated
     start = time.perf_counter()
     tilt = _drake_roa_taylor(params, K, cert.P)

@@ -277,3 +277,14 @@ def test_a_dynamic_laws_sampled_certificate_holds_in_drakes_simulation():
     for z in np.vstack([cert.sample(30, rng), cert.sample(30, rng, surface=True)]):
         assert cert.value(sim.step(z))[0] < cert.value(z)[0]
     assert cert.certified_tilt > math.radians(2)
+
+
+def test_volume_of_the_sampled_loops_region(certified):
+    """Sobol samples of the box, each iterated with the sampled loop: none inside the certified
+    set fails to converge, some converge outside it, and the share is a fraction."""
+    loop, cert = certified
+    volume = S.sampled_volume_fraction(PARAMS, cert, samples=128, seed=6)
+    assert volume.samples == 128 and volume.certified_diverging == 0
+    assert volume.certified_converging >= 1
+    assert volume.converging > volume.certified_converging  # the simulation shows more
+    assert 0 < volume.fraction < 1

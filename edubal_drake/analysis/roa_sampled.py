@@ -73,7 +73,7 @@ from .roa_lmi import (
 
 __all__ = ["SampledLoop", "SampledRoaCertificate", "sampled_loop", "certify_sampled_roa",
            "remainder_bounds", "model_jacobian_bounds", "one_period_map", "SampledLoopSimulator",
-           "sampled_recoverable_tilt", "WHAT_IS_PROVED"]
+           "sampled_recoverable_tilt", "sampled_volume_fraction", "WHAT_IS_PROVED"]
 
 #: One line for reports: what a sampled-data certificate proves, and about which model.
 WHAT_IS_PROVED = ("V(z) = z'Pz decreases over every controller period from every sampled state "
@@ -891,3 +891,51 @@ def one_period_map(params: Params, loop: SampledLoop, Z: np.ndarray,
     out[:, :4] = x.T
     out[:, 4:] = loop.chain_step(Z)
     return out
+
+
+def sampled_volume_fraction(params: Params, certificate: SampledRoaCertificate,
+                            samples: int = 512, box=None, seed: int = 0,
+                            horizon: float = 60.0, tolerance: float = 1e-3,
+                            scale=DEFAULT_SCALE):
+    """The share of the sampled loop's simulated region of attraction in ``box`` (plant
+    states, the controller chain at rest) that ``certificate`` covers: a scrambled Sobol
+    sample (``samples``, rounded up to a power of two) iterated with the batched one-period
+    map (:func:`one_period_map`) until it has converged (phi_d, theta, theta_d within
+    ``tolerance`` of their scales and |phi| within the box: what is left is the slow linear
+    return of the wheel angle, a few degrees of tilt at most), the tilt passes 90 deg
+    (fallen) or ``horizon`` seconds pass (not converged). Returns a
+    :class:`.roa.VolumeFraction`."""
+    from scipy.stats import qmc
+
+    from .roa import VOLUME_BOX, VolumeFraction
+
+    start = time.perf_counter()
+    loop = certificate.loop
+    box = tuple(float(b) for b in (VOLUME_BOX if box is None else box))
+    m = max(2, math.ceil(math.log2(max(samples, 4))))
+    X = (2 * qmc.Sobol(4, scramble=True, seed=seed).random_base2(m) - 1) * np.array(box)
+    Z = np.hstack([X, np.zeros((len(X), loop.n - 4))])
+    sc = np.asarray(scale, dtype=float)[:4]
+    state = np.zeros(len(Z), dtype=int)  # 0 running, 1 converged, -1 fallen or not finite
+    current = Z.copy()
+    with np.errstate(all="ignore"):
+        for _ in range(int(round(horizon / loop.period))):
+            running = state == 0
+            if not running.any():
+                break
+            current[running] = one_period_map(params, loop, current[running], substeps=10)
+            x = current[:, :4]
+            fallen = running & ((np.abs(x[:, 2]) > math.pi / 2) | ~np.all(np.isfinite(x), axis=1))
+            done = running & ~fallen & (np.max(np.abs(x[:, 1:] / sc[1:]), axis=1) < tolerance) \
+                & (np.abs(x[:, 0]) <= box[0])
+            state[fallen], state[done] = -1, 1
+    converges = state == 1
+    inside = certificate.contains(Z)
+
+    def share(n: int) -> float:
+        c = converges[:n]
+        return float(np.sum(c & inside[:n]) / max(1, np.sum(c)))
+
+    return VolumeFraction(share(len(X)), share(len(X) // 2), box, len(X), int(converges.sum()),
+                          int(np.sum(converges & inside)), int(np.sum(~converges & inside)),
+                          time.perf_counter() - start)

@@ -373,6 +373,7 @@ def sampled_roa_row(params: Params, loop, roa, limit: float):
         SampledLoopSimulator,
         certify_sampled_roa,
         sampled_recoverable_tilt,
+        sampled_volume_fraction,
     )
 
     name = SAMPLED_ROA_NAME
@@ -386,14 +387,21 @@ def sampled_roa_row(params: Params, loop, roa, limit: float):
         starts = cert.sample(roa.samples, rng)
         decreasing = [bool(cert.value(sim.step(z))[0] < cert.value(z)[0]) for z in starts]
         simulated = sampled_recoverable_tilt(params, loop, steps=8)
+        volume = (sampled_volume_fraction(params, cert, roa.volume_samples, seed=roa.seed)
+                  if roa.volume_samples else None)
     except (RuntimeError, ValueError, ArithmeticError) as err:
         return "error", str(err).splitlines()[0] if str(err) else err.__class__.__name__
     tilt = math.degrees(cert.certified_tilt)
     ratio = cert.certified_tilt / simulated if simulated else 0.0
     row_data = {**cert.to_dict(), "simulated_tilt_deg": math.degrees(simulated), "ratio": ratio,
                 "samples": len(starts), "samples_decreasing_in_simulation": int(sum(decreasing)),
-                "falsification": found.to_dict()}
-    ok = tilt >= limit and all(decreasing) and not found.counterexample
+                "volume": volume.to_dict() if volume else None, "falsification": found.to_dict()}
+    ok = (tilt >= limit and all(decreasing) and not found.counterexample
+          and (volume is None or volume.certified_diverging == 0))
+    volume_text = (f"{volume.fraction:.3f} of the sampled loop's simulated region in the box "
+                   f"+-({', '.join(f'{b:.3g}' for b in volume.box)}) is certified "
+                   f"({volume.samples} Sobol samples)" if volume else
+                   "volume not measured (roa.volume_samples: 0)")
     sat = (f"input saturated at {loop.u_max:.3g} rad/s" if loop.u_max else
            "no input saturation")
     falsified = ("a falsification search FOUND a counterexample" if found.counterexample else
@@ -407,4 +415,5 @@ def sampled_roa_row(params: Params, loop, roa, limit: float):
         f"V decreased over one period in Drake's simulation of the "
         f"sampled loop from {sum(decreasing)}/{len(decreasing)} sampled states of the set; "
         f"simulated boundary from rest {math.degrees(simulated):.1f} deg (ratio {ratio:.2f}); "
-        f"{falsified}; certificate {cert.seconds:.1f} s, {cert.solves} SDPs"), row_data)
+        f"{volume_text}; {falsified}; certificate {cert.seconds:.1f} s, {cert.solves} SDPs"),
+        row_data)
