@@ -416,6 +416,33 @@ def _largest_level(problem: _Problem, P: np.ndarray, lo: float, hi: float, steps
     return lo, lam_lo, solves
 
 
+def linear_closed_loop(params: Params, K: np.ndarray | None, law: tuple | None, scale):
+    """The linearized closed loop the certificates start from: (K, law, Acl, scale, decay).
+
+    A static gain by its continuous equivalent (:func:`continuous_equivalent_gain`); a
+    dynamic law (A, B, C, D) on the augmented state (x, xc) with u = -K (x, xc), its states
+    scaled by :func:`law_scale` after the plant's 4. ``decay`` is the slowest pole's decay
+    rate [1/s]; ValueError when the linearized loop is unstable.
+    """
+    from .linearize import closed_form_model
+
+    sc = np.asarray(scale, dtype=float)[:4]
+    model = closed_form_model(params)
+    if law is None:
+        K = continuous_equivalent_gain(K)
+        Acl = model.A - model.B @ K.reshape(1, -1)
+    else:
+        A_c, B_c, C_c, D_c = (np.atleast_2d(np.asarray(m, dtype=float)) for m in law)
+        law = (A_c, B_c, C_c, D_c)
+        K = -np.concatenate([D_c.ravel(), C_c.ravel()])  # u = -K (x, xc)
+        Acl = np.block([[model.A + model.B @ D_c, model.B @ C_c], [B_c, A_c]])
+        sc = np.concatenate([sc, law_scale(law, sc)])
+    poles = np.linalg.eigvals(Acl)
+    if np.max(poles.real) >= 0:
+        raise ValueError("the linearized closed loop is unstable: no region of attraction")
+    return K, law, Acl, sc, float(np.min(-poles.real))
+
+
 def certify_roa(params: Params, K: np.ndarray | None, saturation: bool = True,
                 scale=DEFAULT_SCALE, iterations: int = 6, bisection_steps: int = 4,
                 growth: float = 1.0, alpha: float | None = None,
@@ -452,26 +479,11 @@ def certify_roa(params: Params, K: np.ndarray | None, saturation: bool = True,
     -------
     RoaCertificate
     """
-    from .linearize import closed_form_model
-
     start = time.perf_counter()
     u_max = wheel_speed_limit(params) if saturation else None
-    sc = np.asarray(scale, dtype=float)
-    model = closed_form_model(params)
-    if law is None:
-        K = continuous_equivalent_gain(K)
-        Acl = model.A - model.B @ K.reshape(1, -1)
-    else:
-        A_c, B_c, C_c, D_c = (np.atleast_2d(np.asarray(m, dtype=float)) for m in law)
-        law = (A_c, B_c, C_c, D_c)
-        K = -np.concatenate([D_c.ravel(), C_c.ravel()])  # u = -K (x, xc)
-        Acl = np.block([[model.A + model.B @ D_c, model.B @ C_c], [B_c, A_c]])
-        sc = np.concatenate([sc, law_scale(law, sc)])
-    poles = np.linalg.eigvals(Acl)
-    if np.max(poles.real) >= 0:
-        raise ValueError("the linearized closed loop is unstable: no region of attraction")
+    K, law, Acl, sc, decay = linear_closed_loop(params, K, law, scale)
     if alpha is None:
-        alpha = 0.2 * float(np.min(-poles.real))
+        alpha = 0.2 * decay
     P = _initial_lyapunov(np.diag(1 / sc) @ Acl @ np.diag(sc), alpha)
     # a law's slow states (an integrator) decrease V slowly: a larger margin keeps the
     # certificate clear of the SDP solver's tolerance
@@ -740,6 +752,17 @@ class VolumeFraction:
     certified_diverging: int
     seconds: float = 0.0
 
+    @classmethod
+    def of(cls, converges: np.ndarray, inside: np.ndarray, box, seconds: float) -> "VolumeFraction":
+        """From which samples (a Sobol sequence, in order) converged and which lie in the set."""
+        def share(n: int) -> float:
+            c = converges[:n]
+            return float(np.sum(c & inside[:n]) / max(1, np.sum(c)))
+
+        n = len(converges)
+        return cls(share(n), share(n // 2), tuple(box), n, int(converges.sum()),
+                   int(np.sum(converges & inside)), int(np.sum(~converges & inside)), seconds)
+
     @property
     def converged(self) -> bool:
         """The estimate from half the samples agrees within 0.05, with at least 10 certified
@@ -772,14 +795,7 @@ def simulated_volume_fraction(params: Params, certificate: RoaCertificate, sampl
                                                          unit="run")], dtype=bool)
     # a dynamic law starts at rest: the slice xc = 0 of the augmented set
     inside = certificate.contains(np.hstack([X, np.zeros((len(X), certificate.states - 4))]))
-
-    def share(n: int) -> float:
-        c = converges[:n]
-        return float(np.sum(c & inside[:n]) / max(1, np.sum(c)))
-
-    return VolumeFraction(share(len(X)), share(len(X) // 2), box, len(X), int(converges.sum()),
-                          int(np.sum(converges & inside)), int(np.sum(~converges & inside)),
-                          time.perf_counter() - start)
+    return VolumeFraction.of(converges, inside, box, time.perf_counter() - start)
 
 
 def plot_roa_slice(check: RoaCheck, ax) -> None:

@@ -109,6 +109,49 @@ def _ellipsoid_map(certificate):
     return lambda W: np.linalg.solve(L.T, np.atleast_2d(W).T).T
 
 
+def _in_ball(Y: np.ndarray) -> np.ndarray:
+    """Points of R^n mapped into the closed unit ball (radially, those outside it)."""
+    Y = np.atleast_2d(Y)
+    r = np.linalg.norm(Y, axis=1, keepdims=True)
+    return np.where(r > 1, Y / np.maximum(r, 1e-300), Y)
+
+
+def _on_sphere(Y: np.ndarray) -> np.ndarray:
+    """Points of R^n mapped onto the unit sphere."""
+    Y = np.atleast_2d(Y)
+    return Y / np.maximum(np.linalg.norm(Y, axis=1, keepdims=True), 1e-300)
+
+
+def _search_worst(rate, to_z, where, n: int, budget: int, seed: int, polish: int):
+    """Differential evolution and a Nelder-Mead polish (``polish`` evaluations) of
+    ``rate(Z)`` (batched) over the states ``to_z(where(y))`` of y in [-1, 1]^n (the set or
+    its boundary): the largest found, (state, evaluations). The origin is no candidate; a
+    non-finite rate counts as the largest."""
+    from scipy.optimize import differential_evolution, minimize
+
+    evaluations = 0
+
+    def objective(y):  # vectorized: y (n, S)
+        nonlocal evaluations
+        Y = np.atleast_2d(np.asarray(y).T)
+        evaluations += len(Y)
+        small = np.linalg.norm(Y, axis=1) < 1e-6  # the origin (V = 0)
+        r = rate(to_z(where(Y)))
+        return np.where(small, 1e3, np.where(np.isfinite(r), -r, -1e3))
+
+    popsize = 20
+    maxiter = max(1, budget // (2 * popsize * n) - 1)
+    de = differential_evolution(objective, [(-1.0, 1.0)] * n, popsize=popsize, maxiter=maxiter,
+                                tol=0.0, seed=np.random.default_rng(seed), vectorized=True,
+                                updating="deferred", polish=False)
+    best = de.x
+    local = minimize(lambda y: float(objective(y[:, None])[0]), best, method="Nelder-Mead",
+                     options={"maxfev": polish, "xatol": 1e-9, "fatol": 1e-12})
+    if local.fun < de.fun:
+        best = local.x
+    return to_z(where(best))[0], evaluations
+
+
 def trajectory_growth(params: Params, certificate, x0, horizon: float = 3.0) -> float:
     """max over t in [0, horizon] of V(x(t)) / V(x0) (601 instants), integrated with scipy's
     DOP853 (relative tolerance 1e-10); infinite when the robot falls past 90 deg or the
@@ -154,53 +197,25 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
     refine : int
         Trajectories of the local (Nelder-Mead) refinement of each of the two worst starts.
     """
-    from scipy.optimize import differential_evolution, minimize
+    from scipy.optimize import minimize
 
     from .roa import ClosedLoopSimulator
 
     start = time.perf_counter()
     to_x = _ellipsoid_map(certificate)
     n = certificate.states
-
-    def in_ball(y: np.ndarray) -> np.ndarray:
-        y = np.atleast_2d(y)
-        n = np.linalg.norm(y, axis=1, keepdims=True)
-        return np.where(n > 1, y / np.maximum(n, 1e-300), y)
-
-    def on_sphere(y: np.ndarray) -> np.ndarray:
-        y = np.atleast_2d(y)
-        return y / np.maximum(np.linalg.norm(y, axis=1, keepdims=True), 1e-300)
-
     evaluations = 0
 
     def search(where) -> np.ndarray:
-        """Differential evolution and a Nelder-Mead polish of V_dot / V over ``where(y)``
-        (the set or its boundary); the worst point found."""
         nonlocal evaluations
-
-        def objective(y):  # vectorized: y (4, S)
-            nonlocal evaluations
-            Y = np.atleast_2d(np.asarray(y).T)
-            evaluations += len(Y)
-            small = np.linalg.norm(Y, axis=1) < 1e-6  # the origin (V = 0): not a candidate
-            r = vdot_ratio(params, certificate, to_x(where(Y)))
-            return np.where(small, 1e3, np.where(np.isfinite(r), -r, -1e3))  # NaN: the worst
-
-        popsize = 20
-        maxiter = max(1, budget // (2 * popsize * n) - 1)
-        de = differential_evolution(objective, [(-1.0, 1.0)] * n, popsize=popsize,
-                                    maxiter=maxiter, tol=0.0, seed=np.random.default_rng(seed),
-                                    vectorized=True, updating="deferred", polish=False)
-        best = de.x
-        local = minimize(lambda y: float(objective(y[:, None])[0]), best, method="Nelder-Mead",
-                         options={"maxfev": 400, "xatol": 1e-9, "fatol": 1e-12})
-        if local.fun < de.fun:
-            best = local.x
-        return to_x(where(best))[0]
+        point, count = _search_worst(lambda X: vdot_ratio(params, certificate, X), to_x, where,
+                                     n, budget, seed, polish=400)
+        evaluations += count
+        return point
 
     # the whole set (the sup is often the linear rate near the origin) and its boundary
     # V = rho, where the nonlinearity and the saturation weigh most
-    candidates = [search(in_ball), search(on_sphere)]
+    candidates = [search(_in_ball), search(_on_sphere)]
     ratios = [float(vdot_ratio(params, certificate, x)[0]) for x in candidates]
     worst = int(np.argmax([r if np.isfinite(r) else np.inf for r in ratios]))
     worst_point, worst_ratio = candidates[worst], ratios[worst]
@@ -295,8 +310,6 @@ def falsify_sampled_certificate(params: Params, certificate, budget: int = 3000,
     one-period map (:func:`~edubal_drake.analysis.roa_sampled.one_period_map`, Runge-Kutta,
     batched); then ``trajectories`` boundary starts iterated ``periods`` periods for the growth
     of V; the worst ``confirm`` starts simulated to convergence with Drake."""
-    from scipy.optimize import differential_evolution, minimize
-
     from .roa_sampled import SampledLoopSimulator, one_period_map
 
     start = time.perf_counter()
@@ -314,37 +327,11 @@ def falsify_sampled_certificate(params: Params, certificate, budget: int = 3000,
 
     def search(where):
         nonlocal evaluations
+        point, count = _search_worst(change, to_z, where, n, budget, seed, polish=300)
+        evaluations += count
+        return point
 
-        def objective(y):
-            nonlocal evaluations
-            Y = np.atleast_2d(np.asarray(y).T)
-            evaluations += len(Y)
-            small = np.linalg.norm(Y, axis=1) < 1e-6
-            r = change(to_z(where(Y)))
-            return np.where(small, 1e3, np.where(np.isfinite(r), -r, -1e3))
-
-        popsize = 20
-        maxiter = max(1, budget // (2 * popsize * n) - 1)
-        de = differential_evolution(objective, [(-1.0, 1.0)] * n, popsize=popsize,
-                                    maxiter=maxiter, tol=0.0, seed=np.random.default_rng(seed),
-                                    vectorized=True, updating="deferred", polish=False)
-        best = de.x
-        local = minimize(lambda y: float(objective(y[:, None])[0]), best, method="Nelder-Mead",
-                         options={"maxfev": 300, "xatol": 1e-9, "fatol": 1e-12})
-        if local.fun < de.fun:
-            best = local.x
-        return to_z(where(best))[0]
-
-    def in_ball(Y):
-        Y = np.atleast_2d(Y)
-        r = np.linalg.norm(Y, axis=1, keepdims=True)
-        return np.where(r > 1, Y / np.maximum(r, 1e-300), Y)
-
-    def on_sphere(Y):
-        Y = np.atleast_2d(Y)
-        return Y / np.maximum(np.linalg.norm(Y, axis=1, keepdims=True), 1e-300)
-
-    inside, boundary = search(in_ball), search(on_sphere)
+    inside, boundary = search(_in_ball), search(_on_sphere)
     worst_inside = float(change(inside[None])[0])
     worst_boundary = float(change(boundary[None])[0])
     worst_point = inside if worst_inside >= worst_boundary else boundary

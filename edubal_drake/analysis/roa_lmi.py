@@ -21,7 +21,8 @@ from ..params import Params
 
 __all__ = ["Interval", "q_coefficients", "tilt_acceleration_jacobian", "linearization",
            "largest_level", "MULTIPLIER_BOUND",
-           "solve", "symmetric", "negative_definite"]
+           "solve", "symmetric", "negative_definite", "sector_inclusion", "sector_multipliers",
+           "sector_solution"]
 
 
 class Interval:
@@ -228,3 +229,36 @@ def largest_level(feasible, hi: float, steps: int, known=None, shrink: float = 8
         else:
             lo, found = mid, got
     return lo, found, calls
+
+
+def sector_inclusion(H, u_max: float, P, t, G, rho: float):
+    """[[t u^2 / rho, (t H - G)], [., t P]] >= 0: the set where the generalized sector
+    condition holds, |(H - G / t) z| <= u_max, contains {z' P z <= rho} (Schur complement).
+    G is t times the sector row; numpy or symbolic entries."""
+    a = t * np.asarray(H) - G
+    return np.block([[np.array([[t * u_max**2 / rho]]), a.reshape(1, -1)],
+                     [a.reshape(-1, 1), t * P]])
+
+
+def sector_multipliers(prog, H, u_max, P, rho: float):
+    """The saturation's multipliers (t, G) as bounded decision variables of ``prog`` with
+    their set inclusion; (0, zeros) and nothing added without saturation."""
+    n = len(H)
+    if u_max is None:
+        return 0.0, np.zeros(n)
+    t = prog.NewContinuousVariables(1, "t")[0]
+    G = prog.NewContinuousVariables(n, "G")
+    prog.AddBoundingBoxConstraint(1e-6, MULTIPLIER_BOUND, t)
+    prog.AddBoundingBoxConstraint(-MULTIPLIER_BOUND, MULTIPLIER_BOUND, G)
+    with np.errstate(invalid="ignore"):
+        prog.AddPositiveSemidefiniteConstraint(sector_inclusion(H, u_max, P, t, G, rho))
+    return t, G
+
+
+def sector_solution(res, t, G, H, u_max, P, rho: float):
+    """The solved (t, G), or None when their set inclusion fails in floating point."""
+    if u_max is None:
+        return 0.0, np.zeros(len(H))
+    tv, Gv = float(res.GetSolution(t)), res.GetSolution(G)
+    inclusion = symmetric(sector_inclusion(H, u_max, P, tv, Gv, rho))
+    return (tv, Gv) if np.min(np.linalg.eigvalsh(inclusion)) >= 0 else None

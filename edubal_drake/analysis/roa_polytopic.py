@@ -40,8 +40,7 @@ from ..params import Params
 from .roa import (
     DEFAULT_SCALE,
     RoaCertificate,
-    continuous_equivalent_gain,
-    law_scale,
+    linear_closed_loop,
     wheel_speed_limit,
 )
 from .roa_lmi import (
@@ -51,6 +50,9 @@ from .roa_lmi import (
     linearization,
     negative_definite,
     q_coefficients,
+    sector_inclusion,
+    sector_multipliers,
+    sector_solution,
     solve,
     symmetric,
 )
@@ -127,12 +129,6 @@ def _decrease(loop: _Loop, P, t, G, corner, eps):
     return np.block([[top, side], [side.T, np.array([[-t]])]])
 
 
-def _inclusion(loop: _Loop, P, t, G, rho):
-    a = t * loop.H - G
-    return np.block([[np.array([[t * loop.u_max**2 / rho]]), a.reshape(1, -1)],
-                     [a.reshape(-1, 1), t * P]])
-
-
 def _box(P: np.ndarray, rho: float, scale: np.ndarray) -> np.ndarray:
     return np.sqrt(rho * np.diag(np.linalg.inv(P))) * scale
 
@@ -150,32 +146,20 @@ def _feasible(loop: _Loop, params: Params, P: np.ndarray, rho: float, eps: float
         ok = all(negative_definite(_decrease(loop, P, 0.0, None, c, eps)) for c in corners)
         return (0.0, np.zeros(n)) if ok else None
     prog = MathematicalProgram()
-    if loop.u_max is not None:
-        t = prog.NewContinuousVariables(1, "t")[0]
-        G = prog.NewContinuousVariables(n, "G")
-        prog.AddBoundingBoxConstraint(1e-6, MULTIPLIER_BOUND, t)
-        prog.AddBoundingBoxConstraint(-MULTIPLIER_BOUND, MULTIPLIER_BOUND, G)
-        with np.errstate(invalid="ignore"):
-            prog.AddPositiveSemidefiniteConstraint(_inclusion(loop, P, t, G, rho))
-    else:
-        t, G = 0.0, np.zeros(n)
-    m = n + (1 if loop.u_max is not None else 0)
+    t, G = sector_multipliers(prog, loop.H, loop.u_max, P, rho)
     with np.errstate(invalid="ignore"):
         for c in corners:  # slack eps in every direction: for the check below
             prog.AddPositiveSemidefiniteConstraint(-_decrease(loop, P, t, G, c, eps)
-                                                   - eps * np.eye(m))
+                                                   - eps * np.eye(n + 1))
     res = solve(prog)
     if not res.is_success():
         return None
-    tv = float(res.GetSolution(t)) if loop.u_max is not None else 0.0
-    Gv = res.GetSolution(G) if loop.u_max is not None else np.zeros(n)
     # a posteriori in floating point (else the solver's tolerance did the proving)
-    if not all(negative_definite(_decrease(loop, P, tv, Gv, c, eps)) for c in corners):
+    solved = sector_solution(res, t, G, loop.H, loop.u_max, P, rho)
+    if solved is None or not all(negative_definite(_decrease(loop, P, *solved, c, eps))
+                                 for c in corners):
         return None
-    if loop.u_max is not None and np.min(np.linalg.eigvalsh(
-            symmetric(_inclusion(loop, P, tv, Gv, rho)))) < 0:
-        return None
-    return tv, Gv
+    return solved
 
 
 def _shape(loop: _Loop, params: Params, P_now, rho, t_fixed, eps, box):
@@ -202,7 +186,8 @@ def _shape(loop: _Loop, params: Params, P_now, rho, t_fixed, eps, box):
                 [[np.array([[(box[k] / loop.scale[k]) ** 2 / rho]]), e.reshape(1, -1)],
                  [e.reshape(-1, 1), P]]))
         if loop.u_max is not None:
-            prog.AddPositiveSemidefiniteConstraint(_inclusion(loop, P, t_fixed, G, rho))
+            prog.AddPositiveSemidefiniteConstraint(
+                sector_inclusion(loop.H, loop.u_max, P, t_fixed, G, rho))
         for c in corners:
             prog.AddPositiveSemidefiniteConstraint(-_decrease(loop, P, t_fixed, G, c, eps)
                                                    - eps * np.eye(m))
@@ -225,26 +210,12 @@ def certify_roa_polytopic(params: Params, K: np.ndarray | None, saturation: bool
     1 % end the search. Returns a :class:`.roa.RoaCertificate` (its checks, falsification and
     volume measure apply unchanged); ``solves`` counts the SDPs.
     """
-    from .linearize import closed_form_model
     from .roa import _initial_lyapunov
 
     start = time.perf_counter()
     u_max = wheel_speed_limit(params) if saturation else None
-    sc = np.asarray(scale, dtype=float)[:4]
-    model = closed_form_model(params)
-    if law is None:
-        K = continuous_equivalent_gain(K)
-        Acl = model.A - model.B @ K.reshape(1, -1)
-    else:
-        A_c, B_c, C_c, D_c = (np.atleast_2d(np.asarray(m, dtype=float)) for m in law)
-        law = (A_c, B_c, C_c, D_c)
-        K = -np.concatenate([D_c.ravel(), C_c.ravel()])
-        Acl = np.block([[model.A + model.B @ D_c, model.B @ C_c], [B_c, A_c]])
-        sc = np.concatenate([sc, law_scale(law, sc)])
-    poles = np.linalg.eigvals(Acl)
-    if np.max(poles.real) >= 0:
-        raise ValueError("the linearized closed loop is unstable: no region of attraction")
-    alpha = 0.2 * float(np.min(-poles.real))
+    K, law, Acl, sc, decay = linear_closed_loop(params, K, law, scale)
+    alpha = 0.2 * decay
     P = _initial_lyapunov(np.diag(1 / sc) @ Acl @ np.diag(sc), alpha)
     loop = _Loop(params, K, law, u_max, sc)
     # the decrease margin: a hundredth of the linear loop's decay

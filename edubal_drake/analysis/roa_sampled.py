@@ -66,6 +66,9 @@ from .roa_lmi import (
     linearization,
     negative_definite,
     q_coefficients,
+    sector_inclusion,
+    sector_multipliers,
+    sector_solution,
     solve,
     symmetric,
     tilt_acceleration_jacobian,
@@ -286,7 +289,7 @@ class SampledLoop:
         big4 = np.zeros((8, 8))  # b = int_0^T e^(A s) e_4 ds
         big4[:4, :4], big4[:4, 4:] = self.A, np.eye(4)
         b = expm(big4 * T)[:4, 4:][:, 3]
-        H = np.concatenate([self.Hx, self.Hc])
+        H = self.H
         M = np.zeros((n, n))
         M[:4, :4] = Ad
         M[:4, :] += Bd @ H.reshape(1, -1)
@@ -294,6 +297,11 @@ class SampledLoop:
         N_psi = np.zeros(n)
         N_psi[:4] = -Bd[:, 0]
         return M, N_psi, b, H, Ad, Bd
+
+    @property
+    def H(self) -> np.ndarray:
+        """The applied input (before the saturation) as a row on z: a = H z."""
+        return np.concatenate([self.Hx, self.Hc])
 
     def command(self, Z: np.ndarray) -> np.ndarray:
         """The applied input before the saturation for sampled states Z (N, n)."""
@@ -447,7 +455,7 @@ def _start_box(loop: SampledLoop, P: np.ndarray, rho: float, scale: np.ndarray):
     """Half-widths of xi0 = (x, a) over {z~' P z~ <= rho} (P scaled), physical units."""
     Pi = np.linalg.inv(P)
     x_box = np.sqrt(rho * np.diag(Pi))[:4] * scale[:4]
-    Hs = loop.matrices()[3] * scale  # H in scaled coordinates
+    Hs = loop.H * scale  # H in scaled coordinates
     a = math.sqrt(rho * float(Hs @ Pi @ Hs))
     if loop.u_max is not None:
         a = min(a, loop.u_max)
@@ -477,14 +485,6 @@ def _decrease_constraints(prog, lmi: _Lmi, P, t, G, bounds: RemainderBounds, eps
     return (W, r), out
 
 
-def _inclusion(lmi: _Lmi, P, t, G, rho):
-    """[[t u^2 / rho, (t H - G)], [., t P]] >= 0: the set where the sector condition holds
-    contains {V <= rho} (Schur complement)."""
-    a = t * lmi.H - G
-    return np.block([[np.array([[t * lmi.loop.u_max**2 / rho]]), a.reshape(1, -1)],
-                     [a.reshape(-1, 1), t * P]])
-
-
 def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: float):
     """Multipliers (t, G, bounds) certifying level rho of V = z~' P z~, or None."""
     from pydrake.solvers import MathematicalProgram
@@ -494,19 +494,10 @@ def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: f
                               loop.period)
     if bounds is None:
         return None
-    n = loop.n
-    prog = MathematicalProgram()
-    if loop.u_max is not None:
-        t = prog.NewContinuousVariables(1, "t")[0]
-        G = prog.NewContinuousVariables(n, "G")
-        prog.AddBoundingBoxConstraint(1e-6, MULTIPLIER_BOUND, t)
-        prog.AddBoundingBoxConstraint(-MULTIPLIER_BOUND, MULTIPLIER_BOUND, G)
-        with np.errstate(invalid="ignore"):
-            prog.AddPositiveSemidefiniteConstraint(_inclusion(lmi, P, t, G, rho))
-    else:
-        t, G = 0.0, np.zeros(n)
     if not np.all(np.isfinite(P)):
         return None
+    prog = MathematicalProgram()
+    t, G = sector_multipliers(prog, lmi.H, loop.u_max, P, rho)
     try:
         (W, r), corners = _decrease_constraints(prog, lmi, P, t, G, bounds, eps)
     except ArithmeticError:
@@ -514,18 +505,17 @@ def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: f
     res = solve(prog)
     if not res.is_success():
         return None
-    tv = float(res.GetSolution(t)) if loop.u_max is not None else 0.0
-    Gv = res.GetSolution(G) if loop.u_max is not None else np.zeros(n)
-    # a posteriori, in floating point: every corner's decrease matrix negative definite, the
-    # sector's set inclusion positive semidefinite (else the solver's tolerance did the proving)
+    # a posteriori, in floating point: the sector's set inclusion positive semidefinite,
+    # every corner's decrease matrix negative definite (else the solver's tolerance proved it)
+    solved = sector_solution(res, t, G, lmi.H, loop.u_max, P, rho)
+    if solved is None:
+        return None
+    tv, Gv = solved
     for delta, taus in corners:
         tau_v = np.array([max(float(res.GetSolution(tau)), 0.0) if not isinstance(tau, float)
                           else tau for tau in taus])
         if not negative_definite(lmi.block(lmi.phi(delta, r), P, tv, Gv, tau_v, W, eps)):
             return None
-    if loop.u_max is not None and np.min(np.linalg.eigvalsh(
-            symmetric(_inclusion(lmi, P, tv, Gv, rho)))) < 0:
-        return None
     return tv, Gv, bounds
 
 
@@ -587,7 +577,8 @@ def _shape_in_box(lmi, params, P_now, rho, t_fixed, eps, box):
             prog.AddPositiveSemidefiniteConstraint(np.block(
                 [[np.array([[limit**2 / rho]]), row.reshape(1, -1)], [row.reshape(-1, 1), P]]))
         if loop.u_max is not None:
-            prog.AddPositiveSemidefiniteConstraint(_inclusion(lmi, P, t_fixed, G, rho))
+            prog.AddPositiveSemidefiniteConstraint(
+                sector_inclusion(lmi.H, loop.u_max, P, t_fixed, G, rho))
     try:
         _decrease_constraints(prog, lmi, P, t_fixed, G, bounds, eps)
     except ArithmeticError:
@@ -929,13 +920,5 @@ def sampled_volume_fraction(params: Params, certificate: SampledRoaCertificate,
             done = running & ~fallen & (np.max(np.abs(x[:, 1:] / sc[1:]), axis=1) < tolerance) \
                 & (np.abs(x[:, 0]) <= box[0])
             state[fallen], state[done] = -1, 1
-    converges = state == 1
-    inside = certificate.contains(Z)
-
-    def share(n: int) -> float:
-        c = converges[:n]
-        return float(np.sum(c & inside[:n]) / max(1, np.sum(c)))
-
-    return VolumeFraction(share(len(X)), share(len(X) // 2), box, len(X), int(converges.sum()),
-                          int(np.sum(converges & inside)), int(np.sum(~converges & inside)),
-                          time.perf_counter() - start)
+    return VolumeFraction.of(state == 1, certificate.contains(Z), box,
+                             time.perf_counter() - start)
