@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify docs paper figures servo scenarios screenshot chromium ffmpeg robust controllers roa limit-cycles bench clean
+.PHONY: venv lint test test-slow verify docs paper figures servo scenarios screenshot chromium ffmpeg robust controllers roa limit-cycles bench clean firmware firmware-tools firmware-float32
 
 venv: $(STAMP)
 
@@ -26,8 +26,20 @@ ffmpeg:
 	  echo "installing ffmpeg (Debian package)"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ffmpeg >/dev/null; }
 
+# The C firmware (firmware/, docs/firmware.md): Debian's cross compiler for the Cortex-M4F
+# build and clang for the libFuzzer target, installed when missing.
+firmware-tools:
+	@command -v arm-none-eabi-gcc >/dev/null 2>&1 && command -v clang >/dev/null 2>&1 || { \
+	  echo "installing gcc-arm-none-eabi, libnewlib-arm-none-eabi and clang (Debian packages)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	    gcc-arm-none-eabi libnewlib-arm-none-eabi clang >/dev/null; }
+
+# Host builds (float and double), the cross build, the sanitizer test, a bounded fuzzing run.
+firmware: firmware-tools
+	$(MAKE) -C firmware all fuzz OUT=$(abspath $(OUT))/firmware
+
 # Wall-clock tests (the emulator over loopback) run alone after the parallel part.
-test: venv lint ffmpeg
+test: venv lint ffmpeg firmware
 	$(PY) -m pytest -n 2 -m 'not slow and not realtime'
 	$(PY) -m pytest -m 'realtime and not slow'
 
@@ -100,7 +112,11 @@ limit-cycles: venv
 servo: venv
 	MPLBACKEND=Agg $(PY) analysis/servo_step.py --out $(OUT)
 
-verify: paper figures servo scenarios screenshot robust controllers roa limit-cycles
+# What float32 costs: the C firmware in float32 beside double -> out/firmware_float32.md.
+firmware-float32: venv
+	MPLBACKEND=Agg $(PY) analysis/firmware_float32.py --out $(OUT)
+
+verify: paper figures servo scenarios screenshot robust controllers roa limit-cycles firmware-float32
 
 bench: venv
 	$(PY) benchmarks/run.py

@@ -39,6 +39,26 @@ def _load_params(path: str | None):
     return params
 
 
+def _firmware(args: argparse.Namespace, params, controller=None) -> None:
+    """Apply ``--firmware`` to ``params`` and check, before any work, that this firmware code
+    can run ``controller`` (a configuration; None: nothing to check yet)."""
+    from .params import ParamsError
+    from .verify.spec import check_firmware_code
+
+    code = getattr(args, "firmware", None)
+    if code is None:
+        return
+    params.firmware.code = code
+    if controller is None:
+        return
+    from .controllers import design_controller
+
+    try:
+        check_firmware_code(params, design_controller(controller, params), "--firmware")
+    except (ParamsError, ValueError) as err:
+        raise InputError(str(err)) from None
+
+
 def _write(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` whole or not at all (a temporary file beside it, renamed)."""
     from .files import atomic_output
@@ -145,6 +165,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     params = _load_params(args.params)
     scenario = _load_scenario(args.scenario, params)
     controller = _load_controller(args.controller)
+    _firmware(args, params, controller or scenario.default_controller())
     inputs = (args.params, args.controller,
               args.scenario if is_scenario_file(args.scenario) else None)
     for flag, path, suffixes in (("--html", args.html, (".html", ".zip")),
@@ -247,7 +268,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from .verify import load_spec, run_verification
 
     try:
-        spec = load_spec(args.spec)
+        spec = load_spec(args.spec, firmware=args.firmware)
     except ParamsError as err:
         raise InputError(str(err)) from None
     out = Path(args.out)
@@ -300,7 +321,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     if args.json:
         _writable("--json", Path(args.json), (".json",))
     try:
-        spec = load_spec(args.spec)
+        spec = load_spec(args.spec, firmware=args.firmware)
         params, uncertain = spec_params(spec), spec_uncertainty(spec)
     except ParamsError as err:
         raise InputError(str(err)) from None
@@ -702,6 +723,14 @@ class _Parser(argparse.ArgumentParser):
                   "--help)\n")
 
 
+def _firmware_flag(p) -> None:
+    from .params import FIRMWARE_CODES
+
+    p.add_argument("--firmware", choices=FIRMWARE_CODES, metavar="python|c|c-double",
+                   help="the firmware code the loop runs: python (default), c (the C firmware in "
+                        "float32, as a robot runs it), c-double (the same C source in double)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``edubal``."""
     from .shipped import docs_path
@@ -741,6 +770,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="1 to 4 logged signals beside the robot (default theta x voltage_left)")
     p.add_argument("--video-fps", type=int, default=25, metavar="N",
                    help="frames per second (default 25)")
+    _firmware_flag(p)
     p.add_argument("--video-speed", type=float, default=1.0, metavar="X",
                    help="simulated seconds per video second (default 1)")
     p.set_defaults(func=_cmd_simulate)
@@ -759,6 +789,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="report folder: NAME.md, NAME.html, figures (default out/verify)")
     p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
                    help="run the Monte Carlo sweep on a Dask cluster, e.g. tcp://host:8786")
+    _firmware_flag(p)
     p.set_defaults(func=_cmd_verify)
 
     p = sub.add_parser("montecarlo", help="a scenario of the full firmware loop on many robots "
@@ -775,6 +806,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local worker processes (default: one per core)")
     p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
                    help="run on a Dask cluster instead, e.g. tcp://host:8786")
+    _firmware_flag(p)
     p.add_argument("--json", metavar="FILE", help="write the result as JSON")
     p.set_defaults(func=_cmd_montecarlo)
 

@@ -129,6 +129,10 @@ def make_firmware(params: Params, controller, pi_gains: tuple[float, float],
     fused : bool
         Run every block in one compiled sampled block (same ports and the same numbers; for
         fast simulation, see :func:`fusable`) instead of one Drake system per block.
+
+    ``params.firmware.code`` chooses the code: ``"python"`` (these blocks, modular or fused),
+    ``"c"`` / ``"c-double"`` (the C firmware of ``firmware/``, software in the loop, one block
+    with the fused block's ports: :class:`~edubal_drake.systems.c_firmware.CFirmware`).
     """
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import MatrixGain, Multiplexer, PassThrough
@@ -136,6 +140,8 @@ def make_firmware(params: Params, controller, pi_gains: tuple[float, float],
     rp = params.robot
     blocks = _blocks(params, controller, pi_gains)
     builder = DiagramBuilder()
+    if params.firmware.code != "python":
+        return _make_fused(builder, params, controller, pi_gains, blocks, code=params.firmware.code)
     if fused:
         return _make_fused(builder, params, controller, pi_gains, blocks)
     inputs = {name: builder.AddNamedSystem(f"in_{name}", PassThrough(size))
@@ -197,18 +203,30 @@ def make_firmware(params: Params, controller, pi_gains: tuple[float, float],
     return Firmware(diagram, controller, pi_gains)
 
 
-def _make_fused(builder, params: Params, controller, pi_gains, blocks: dict) -> Firmware:
-    """The fused firmware diagram (see :func:`make_firmware`): the same ports."""
+def _make_fused(builder, params: Params, controller, pi_gains, blocks: dict,
+                code: str = "python") -> Firmware:
+    """The fused firmware diagram (see :func:`make_firmware`): the same ports; ``code`` "c" or
+    "c-double" puts the C firmware in the block's place."""
     from pydrake.systems.primitives import Demultiplexer, Multiplexer
 
     from .systems.fused_firmware import OUTPUT_SIZES, FusedFirmware
 
     reason = fusable(params, controller, blocks["controller"])
     if reason is not None:
+        if code != "python":
+            raise ValueError(f"firmware.code {code}: the C firmware cannot run this loop: "
+                             f"{reason.replace('run fused', 'are exported to C')}")
         raise ValueError(f"fused firmware: {reason}")
     rp = params.robot
-    block = builder.AddNamedSystem("fused_firmware", FusedFirmware.from_blocks(
-        blocks, yaw_gain=rp.track_width / (2 * rp.r), cells=params.battery.cells))
+    options = {"yaw_gain": rp.track_width / (2 * rp.r), "cells": params.battery.cells}
+    if code == "python":
+        block = FusedFirmware.from_blocks(blocks, **options)
+    else:
+        from .systems.c_firmware import CFirmware
+
+        block = CFirmware.from_blocks(blocks, **options,
+                                      precision="float" if code == "c" else "double")
+    block = builder.AddNamedSystem("fused_firmware", block)
     names = ("wheel_angle", "imu_accel", "imu_gyro", "battery_cell_voltage", "buttons", "command")
     sizes = firmware_input_sizes(params)
     mux = builder.AddNamedSystem("fused_inputs", Multiplexer([sizes[n] for n in names]))

@@ -26,6 +26,7 @@ from pathlib import Path
 import yaml
 
 __all__ = [
+    "FIRMWARE_CODES",
     "RobotParams",
     "ServoParams",
     "MotorParams",
@@ -61,6 +62,10 @@ def ranged_field(default, low, high, unit: str, lo_open: bool = False, hi_open: 
 
 
 _field = ranged_field
+
+#: The firmware codes a loop can run (``firmware.code``): the Python blocks, the C firmware in
+#: float32 (what the robot runs), the same C source in double precision.
+FIRMWARE_CODES = ("python", "c", "c-double")
 
 
 def _interval(f: dc.Field) -> str:
@@ -360,6 +365,10 @@ class FirmwareParams:
     kalman_accel_angle_noise : float
         Noise of the accelerometer tilt, body accelerations included [rad]
         (0.3: horizontal accelerations of 1-3 m/s^2 while driving).
+    code : str
+        Which firmware code runs: ``"python"`` (the Python blocks), ``"c"`` (the C firmware of
+        ``firmware/``, float32 as on the robot, software in the loop) or ``"c-double"`` (the
+        same C source with ``EDUBAL_REAL=double``, to measure what float32 costs).
     """
 
     pi_rate_hz: float = _field(1000.0, 10.0, 100000.0, 'Hz')
@@ -369,6 +378,7 @@ class FirmwareParams:
     kalman_gyro_noise: float = _field(0.005, 1e-09, 1000.0, 'rad/s')
     kalman_bias_walk: float = _field(0.002, 1e-09, 1000.0, 'rad/s^(3/2)')
     kalman_accel_angle_noise: float = _field(0.3, 1e-09, 1000.0, 'rad')
+    code: str = "python"
 
 
 @dc.dataclass
@@ -519,6 +529,9 @@ def _validate(params: Params) -> None:
     if params.firmware.estimator not in ("complementary", "kalman"):
         raise ParamsError(f"firmware.estimator: got {params.firmware.estimator!r}, "
                           "use 'complementary' or 'kalman'")
+    if params.firmware.code not in FIRMWARE_CODES:
+        raise ParamsError(f"firmware.code: got {params.firmware.code!r}, use one of "
+                          + ", ".join(repr(c) for c in FIRMWARE_CODES))
     sv = params.supervisor
     if not sv.theta_min_deg < rp.equilibrium_tilt_deg < sv.theta_max_deg:
         raise ParamsError("supervisor.theta_min_deg/theta_max_deg: the equilibrium tilt must lie "

@@ -11,7 +11,7 @@ import shutil
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["docs_path", "examples_path", "example_files", "copy_examples"]
+__all__ = ["docs_path", "examples_path", "example_files", "copy_examples", "firmware_source_path"]
 
 
 def _shipped(package: str, folder: str) -> Path:
@@ -26,6 +26,12 @@ def _shipped(package: str, folder: str) -> Path:
 def docs_path(name: str = "") -> Path:
     """The installed documentation folder, or the page ``name`` in it (``"scenarios.md"``)."""
     return _shipped("edubal_drake.docs", "docs") / name
+
+
+def firmware_source_path() -> Path:
+    """The installed C firmware sources (``edubal_fw.c``, ``sil/``, ``port/``; ``firmware/`` of
+    the repository)."""
+    return _shipped("edubal_drake.firmware_c", "firmware")
 
 
 def examples_path() -> Path:

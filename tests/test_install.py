@@ -23,7 +23,11 @@ SHIPPED = ("edubal_drake/hardware/c/edubal_protocol.h", "edubal_drake/urdf/eduba
            "edubal_drake/examples/scenarios/drive_push.yaml", "edubal_drake/docs/scenarios.md",
            "edubal_drake/examples/notebooks/student_controller.ipynb",
            "edubal_drake/studies/servo_step.py", "edubal_drake/studies/_study.py",
-           "edubal_drake/docs/img/video_frame.png")
+           "edubal_drake/docs/img/video_frame.png", "edubal_drake/docs/firmware.md",
+           "edubal_drake/firmware_c/edubal_fw.c", "edubal_drake/firmware_c/edubal_fw.h",
+           "edubal_drake/firmware_c/edubal_app.c", "edubal_drake/firmware_c/edubal_hal.h",
+           "edubal_drake/firmware_c/sil/edubal_sil.c",
+           "edubal_drake/firmware_c/port/f28069m/hal_f28069m.c")
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +39,7 @@ def wheel(tmp_path_factory) -> Path:
     source.mkdir()
     for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(REPO / name, source / name)
-    for folder in ("edubal_drake", "urdf", "examples", "docs", "analysis"):
+    for folder in ("edubal_drake", "urdf", "examples", "docs", "analysis", "firmware"):
         shutil.copytree(REPO / folder, source / folder,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
 

@@ -269,10 +269,13 @@ def _reduce_constants(block: _LinearBlock, tol: float = 1e-8) -> _LinearBlock:
                         {k: S[:, keep] for k, S in block.S.items()})
 
 
-def _linear_block(system, inputs: dict, outputs: dict, fixed: tuple = ()) -> _LinearBlock:
-    """Linearize ``system`` at its settled state; ``fixed`` inputs stay at their value."""
+def _linear_block(system, inputs: dict, outputs: dict, fixed: tuple = (),
+                  eps: float = 1e-6) -> _LinearBlock:
+    """Linearize ``system`` at its settled state; ``fixed`` inputs stay at their value; ``eps``
+    the central differences' step (1e-6; 2^-10 for the C firmware's float32 blocks, whose
+    rounding, 6e-8 of a value, a step of 1e-6 could not resolve)."""
     x0 = _settle(system, inputs)
-    A, Bs = linearize_block(system, inputs, x0)
+    A, Bs = linearize_block(system, inputs, x0, eps)
     Bs = {k: B for k, B in Bs.items() if k not in fixed}
     return _reduce_constants(_LinearBlock(A, Bs, {k: _output_map(f, x0) for k, f in outputs.items()}))
 
@@ -483,30 +486,34 @@ def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | Non
     imu_h = 1.0 / params.sensors.imu_rate_hz
     n_frame = samples_per_frame(params, controller.period)
     kp, ki = motor_pi_gains(params) if pi_gains is None else pi_gains
+    code = _FirmwareCode(params, controller, (kp, ki))
     pm, Phi, Gamma = _plant_frame(params, h)
     g = rp.g
     theta_eq = rp.equilibrium_tilt
     accel0 = np.array([-g * math.sin(theta_eq), 0.0, g * math.cos(theta_eq)])
 
-    odometry = _linear_block(WheelOdometry(h, fw.speed_filter_hz), {"wheel_angle": np.zeros(2)},
+    odometry = _linear_block(code.block(WheelOdometry(h, fw.speed_filter_hz), "odometry"),
+                             {"wheel_angle": np.zeros(2)},
                              {"wheel": lambda x: np.array([np.mean(x[0:2]), np.mean(x[2:4]), x[4],
-                                                           x[2], x[3], 0.0])})
+                                                           x[2], x[3], 0.0])}, eps=code.eps)
     if fw.estimator == "complementary":
         tilt_sys = ComplementaryFilter(h, fw.complementary_time_constant, theta_eq)
     else:
         L = kalman_tilt_gain(h, fw.kalman_gyro_noise, fw.kalman_bias_walk, fw.kalman_accel_angle_noise)
         tilt_sys = KalmanTiltFilter(h, L, theta_eq)
     n_tilt = tilt_sys.block_state_size - 2
-    tilt = _linear_block(tilt_sys, {"imu_accel": accel0, "imu_gyro": np.zeros(3)},
-                         {"tilt": lambda x: x[n_tilt:]})
-    chain = _controller_block(params, controller)
+    tilt = _linear_block(code.block(tilt_sys, "tilt"),
+                         {"imu_accel": accel0, "imu_gyro": np.zeros(3)},
+                         {"tilt": lambda x: x[n_tilt:]}, eps=code.eps)
+    chain = _controller_block(params, controller, code)
     pi = _common_mode(_linear_block(
-        WheelSpeedPi(kp, ki, h, params.motor.voltage_limit),
+        code.block(WheelSpeedPi(kp, ki, h, params.motor.voltage_limit), "pi"),
         {"wheel_speed_ref": np.zeros(2), "wheel_speed": np.zeros(2), "enable": np.ones(1)},
-        {"motor_voltage": lambda x: x[2:4]}, fixed=("enable",)))
+        {"motor_voltage": lambda x: x[2:4]}, fixed=("enable",), eps=code.eps))
     beta = math.exp(-2 * math.pi * params.sensors.accel_filter_hz * imu_h)
     return AsRunModel(pm, h, n_frame, Phi, Gamma, beta, odometry, tilt, chain, pi,
-                      info={"pi_gains": (kp, ki), "delay_samples": controller.delay_samples})
+                      info={"pi_gains": (kp, ki), "delay_samples": controller.delay_samples,
+                            "firmware_code": code.code})
 
 
 @dataclass
@@ -595,7 +602,35 @@ class _ControllerChain:
         return self.inputs.out(name, xi)
 
 
-def _sampled_law_block(law_system) -> _LinearBlock:
+class _FirmwareCode:
+    """Which code the as-run model linearizes (``params.firmware.code``): the Python blocks as
+    they are, or each block's sample done by the C firmware (:class:`CSampledBlock`, the
+    configuration of the whole C firmware built for ``params``)."""
+
+    def __init__(self, params: Params, controller=None, pi_gains=None):
+        self.code = params.firmware.code
+        self.eps = 2.0**-4 if self.code == "c" else 1e-6
+        self._firmware = None
+        if self.code != "python":
+            from ..firmware import make_firmware
+
+            if pi_gains is None:
+                from .design import motor_pi_gains
+
+                pi_gains = motor_pi_gains(params)
+            built = make_firmware(params, controller, pi_gains)
+            self._firmware = built.diagram.GetSubsystemByName("fused_firmware")
+
+    def block(self, python_block, name: str):
+        """``python_block``, or the C firmware's block ``name`` with its ports."""
+        if self._firmware is None:
+            return python_block
+        from ..systems.c_firmware import CSampledBlock
+
+        return CSampledBlock(python_block, name, self._firmware)
+
+
+def _sampled_law_block(law_system, eps: float = 1e-6) -> _LinearBlock:
     """A SampledBlock law linearized by its own sample function (inputs y; output u)."""
     ports = {"y": np.zeros(4)}
     fixed = []
@@ -604,10 +639,10 @@ def _sampled_law_block(law_system) -> _LinearBlock:
             ports[name] = value
             fixed.append(name)
     return _linear_block(law_system, ports, {"wheel_speed_ref": lambda s: s[0:1]},
-                         fixed=tuple(fixed))
+                         fixed=tuple(fixed), eps=eps)
 
 
-def _law_block(controller) -> _LinearBlock:
+def _law_block(controller, code: "_FirmwareCode | None" = None) -> _LinearBlock:
     """The law as a linear block (inputs y; output u of the sample's new state).
 
     A law with a declared linear model (every LTI type; tested equal to the linearized
@@ -617,6 +652,8 @@ def _law_block(controller) -> _LinearBlock:
     """
     from ..systems.sampled import SampledBlock
 
+    if code is not None and code.code != "python":  # the C firmware's own law
+        return _sampled_law_block(code.block(controller.make_law(), "law"), code.eps)
     if controller.linear is None:
         system = controller.make_law()
         if isinstance(system, SampledBlock):
@@ -641,20 +678,25 @@ def law_as_lti(law_system, period: float):
     return LinearController(block.A, block.B["y"], S @ block.A, S @ block.B["y"], period)
 
 
-def _controller_block(params: Params, controller) -> _ControllerChain:
-    """The firmware's controller chain, linearized while enabled, at rest at the equilibrium tilt."""
+def _controller_block(params: Params, controller,
+                      code: "_FirmwareCode | None" = None) -> _ControllerChain:
+    """The firmware's controller chain, linearized while enabled, at rest at the equilibrium
+    tilt; ``code``: the C firmware's blocks instead of the Python ones."""
     from ..systems.controllers import ControlDelay, ControllerInputs
 
     theta_eq = params.robot.equilibrium_tilt
+    wrap = code.block if code is not None else (lambda block, _name: block)
+    eps = code.eps if code is not None else 1e-6
     inputs = _linear_block(
-        ControllerInputs(controller.period, theta_eq, params.robot.r),
+        wrap(ControllerInputs(controller.period, theta_eq, params.robot.r), "inputs"),
         {"wheel": np.zeros(6), "tilt": np.array([theta_eq, 0.0]), "command": np.zeros(4),
          "enable": np.ones(1)},
-        {"y": lambda s: s[0:4], "estimated_state": lambda s: s[4:8]}, fixed=("command", "enable"))
-    law = _law_block(controller)
-    delay = _linear_block(ControlDelay(controller.delay_samples, controller.period),
+        {"y": lambda s: s[0:4], "estimated_state": lambda s: s[4:8]}, fixed=("command", "enable"),
+        eps=eps)
+    law = _law_block(controller, code)
+    delay = _linear_block(wrap(ControlDelay(controller.delay_samples, controller.period), "delay"),
                           {"u": np.zeros(1), "enable": np.ones(1)},
-                          {"wheel_speed_ref": lambda s: s[0:1]}, fixed=("enable",))
+                          {"wheel_speed_ref": lambda s: s[0:1]}, fixed=("enable",), eps=eps)
     return _ControllerChain(inputs, law, delay)
 
 

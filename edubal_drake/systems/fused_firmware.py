@@ -207,9 +207,10 @@ class FusedFirmware(LeafSystem):
         output.SetFromVector(firmware_outputs(x, stored, self._sizes, self._c[_SOFT], self._out))
 
     @classmethod
-    def from_blocks(cls, blocks: dict, yaw_gain: float, cells: int) -> FusedFirmware:
+    def from_blocks(cls, blocks: dict, yaw_gain: float, cells: int, **options) -> FusedFirmware:
         """The fused block of the modular blocks ``blocks`` (by their names in the firmware
-        diagram), with their constants and initial states."""
+        diagram), with their constants and initial states; ``options`` go to the constructor
+        (a subclass's own)."""
         from .estimators import KalmanTiltFilter
 
         odometry, tilt, supervisor = blocks["odometry"], blocks["tilt_estimator"], blocks["supervisor"]
@@ -232,4 +233,5 @@ class FusedFirmware(LeafSystem):
         states = {"odometry": _initial(odometry), "tilt": _initial(tilt),
                   "supervisor": supervisor.initial_state(), "inputs": _initial(inputs),
                   "law": _initial(law), "delay": _initial(delay), "pi": _initial(pi)}
-        return cls(h, states, constants, matrices, pid_constants, supervisor.constants(), cells)
+        return cls(h, states, constants, matrices, pid_constants, supervisor.constants(), cells,
+                   **options)

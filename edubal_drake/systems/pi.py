@@ -25,7 +25,8 @@ def pi_step(x, ref, speed, enable, kp, ki, h, limit):
         v = min(max(v_unsat, -limit), limit)
         winding_up = abs(v_unsat) > limit and np.sign(e) == np.sign(v_unsat)
         new[j] = z if winding_up else z + ki * h * e
-        new[2 + j] = scale * v
+        # Fail safe: a voltage that is not a number is no voltage.
+        new[2 + j] = scale * v if np.isfinite(v) else 0.0
     return new
 
 
@@ -36,7 +37,8 @@ class WheelSpeedPi(SampledBlock):
     while the output saturates in the direction of e (conditional
     integration). The voltage is multiplied by the supervisor's enable scale
     (0 = motors off, ramping to 1 in the soft start); at 0 the integrators
-    reset. A zero-latency sampled block (:mod:`edubal_drake.systems.sampled`):
+    reset; a non-finite voltage (a NaN measurement) is 0. A zero-latency
+    sampled block (:mod:`edubal_drake.systems.sampled`):
     the voltage computed from a sample's speeds is applied from that sample on
     and held for the period, as the interrupt writes the PWM duty cycle.
 

@@ -24,6 +24,16 @@ from .spec import (
 __all__ = ["run_verification"]
 
 
+#: What each firmware code means for the verdict (the report says it).
+FIRMWARE_JUDGED = {
+    "python": "the Python firmware (the blocks of edubal_drake.systems); the C firmware a robot "
+              "runs was not checked (firmware: c)",
+    "c": "the C firmware of firmware/ in float32, as a robot runs it (software in the loop: "
+         "scenarios and the as-run margins from its own code)",
+    "c-double": "the C firmware of firmware/ built in double precision (not what a robot runs)",
+}
+
+
 def run_verification(spec: Spec, out: Path | None = None, executor=None) -> VerificationResult:
     """Evaluate every requirement of ``spec``; with ``out``, write figures there.
 
@@ -38,7 +48,9 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     designed = getattr(spec, "designed", None) or _design(spec.controller, params)
     law = designed.linear_law()
     checks: list[Requirement] = []
-    data: dict = {"controller": _controller_data(designed)}
+    data: dict = {"controller": _controller_data(designed),
+                  "firmware": {"code": params.firmware.code,
+                               "judged": FIRMWARE_JUDGED[params.firmware.code]}}
 
     from ..progress import step
 

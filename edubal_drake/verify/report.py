@@ -79,6 +79,7 @@ class VerificationResult:
                  f"{sum(r.passed for r in self.requirements)} of {len(self.requirements)} "
                  "requirements hold.", "",
                  f"Controller: `{json.dumps(strict_json(dc.asdict(self.spec.controller)))}`", "",
+                 f"Firmware judged: {self._firmware_text()}", "",
                  "| requirement | value | limit | verdict | detail |", "|---|---|---|---|---|"]
         for r in self.requirements:
             lines.append(f"| {r.name} | {r.value} | {r.limit} | {'pass' if r.passed else '**FAIL**'} "
@@ -100,6 +101,10 @@ class VerificationResult:
         for title, name in self.figures.items():
             lines += ["", f"![{title}]({name})"]
         return "\n".join(lines) + "\n"
+
+    def _firmware_text(self) -> str:
+        fw = self.data.get("firmware") or {}
+        return f"{fw.get('code', 'python')}: {fw.get('judged', '')}".rstrip(": ")
 
     def to_html(self) -> str:
         rows = "".join(
@@ -127,6 +132,7 @@ class VerificationResult:
 td,th{{border:1px solid #ccc;padding:4px 8px}} tr.ok td:nth-child(4){{color:#1a7f37}}
 tr.bad td:nth-child(4){{color:#cf222e;font-weight:bold}} img{{max-width:640px}}</style></head>
 <body><h1>EduBal verification: {html.escape(self.spec.name)} - {verdict}</h1>
+<p>Firmware judged: {html.escape(self._firmware_text())}</p>
 <table><tr><th>requirement</th><th>value</th><th>limit</th><th>verdict</th><th>detail</th></tr>
 {rows}</table>{margins}{figures}</body></html>
 """

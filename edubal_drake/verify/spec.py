@@ -18,7 +18,7 @@ from ..params import Params, ParamsError, check_name
 
 __all__ = ["Spec", "Requirements", "UncertainSpec", "MonteCarloSpec", "RoaSpec",
            "ScenarioProbabilitySpec", "MarginRequirement", "MARGIN_KEYS", "MODELS",
-           "DEFAULT_SPEC", "load_spec", "margin_requirements", "spec_params",
+           "DEFAULT_SPEC", "load_spec", "margin_requirements", "spec_params", "check_firmware_code",
            "spec_uncertainty"]
 
 
@@ -87,6 +87,9 @@ class Spec:
     """
 
     name: str = "controller"
+    #: Which firmware code verify judges (``params.firmware.code``): "python", "c" (the C
+    #: firmware in float32, as a robot runs it) or "c-double"; empty: the params' own.
+    firmware: str = ""
     params: typing.Dict[str, typing.Dict[str, typing.Any]] = dc.field(default_factory=dict)
     uncertainty: typing.List[UncertainSpec] = dc.field(default_factory=list)
     monte_carlo: MonteCarloSpec = dc.field(default_factory=MonteCarloSpec)
@@ -201,8 +204,10 @@ def margin_requirements(spec: Spec) -> list:
     return out
 
 
-def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
-    """Load and validate a spec; :class:`ParamsError` names the bad key."""
+def load_spec(path: str | Path | None = None, text: str | None = None,
+              firmware: str | None = None) -> Spec:
+    """Load and validate a spec; :class:`ParamsError` names the bad key. ``firmware``
+    replaces the spec's ``firmware`` (the ``--firmware`` flag)."""
 
     from ..params import _check_against_schema, _safe_yaml, load_typed, read_yaml_file
 
@@ -229,6 +234,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         raise ParamsError(f"{source}: {err}") from None
     spec = load_typed(Spec, rest, source)
     spec.params = params_data
+    if firmware is not None:
+        spec.firmware = firmware
     spec.name = check_name(spec.name, source)
     # Not a dataclass field (the typed loader would accept it as a YAML key): the mapping
     # forms of the margin requirements, read by margin_requirements().
@@ -251,6 +258,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None) -> Spec:
         # Design it now (and linearize a user's system): a controller that cannot be designed
         # or analysed is bad input, reported before any work.
         spec.designed = _design(spec.controller, params)
+        check_firmware_code(params, spec.designed, "firmware")
         spec_uncertainty(spec)
         if len(spec.requirements.scenarios) > 20:
             raise ParamsError("requirements.scenarios: at most 20")
@@ -373,10 +381,37 @@ def _design(controller, params: Params):
 
 
 def spec_params(spec: Spec) -> Params:
-    """The robot parameters of ``spec`` (its ``params`` over the paper's)."""
-    from ..params import params_from_yaml_text
+    """The robot parameters of ``spec`` (its ``params`` over the paper's, its ``firmware``)."""
+    from ..params import FIRMWARE_CODES, params_from_yaml_text
 
-    return params_from_yaml_text(yaml.safe_dump(spec.params), source="params")
+    params = params_from_yaml_text(yaml.safe_dump(spec.params), source="params")
+    if spec.firmware:
+        if spec.firmware not in FIRMWARE_CODES:
+            raise ParamsError(f"firmware: got {spec.firmware!r}, use one of "
+                              + ", ".join(FIRMWARE_CODES))
+        params.firmware.code = spec.firmware
+    return params
+
+
+def check_firmware_code(params: Params, designed, key: str = "firmware.code") -> None:
+    """ParamsError in one line, naming ``key``, when ``params.firmware.code`` cannot run the
+    ``designed`` controller: the C firmware runs LTI and PID laws at whole multiples of the PI
+    period, and needs a C compiler the first time it is built."""
+    code = params.firmware.code
+    if code == "python":
+        return
+    from ..firmware import fusable
+    from ..systems.c_firmware import FirmwareBuildError, firmware_library
+
+    reason = fusable(params, designed)
+    if reason is not None:
+        raise ParamsError(f"{key} {code}: the C firmware cannot run this controller "
+                          f"({reason.replace('run fused', 'are exported to C')}); "
+                          + ("use --firmware python" if key.startswith("--") else f"set {key}: python"))
+    try:
+        firmware_library("float" if code == "c" else "double")
+    except FirmwareBuildError as err:
+        raise ParamsError(str(err)) from None
 
 
 def spec_uncertainty(spec: Spec):

@@ -1,0 +1,321 @@
+"""The C firmware in the loop: ``firmware/`` built for the host, loaded with ctypes, run by Drake.
+
+Software in the loop (docs/firmware.md): the robot's C firmware (``edubal_fw.c``, the
+interrupt body ``edubal_app.c``) with the emulator's HAL (``sil/edubal_sil.c``) is compiled
+by the host's C compiler into a shared library, once per source version, into a cache folder
+(``$EDUBAL_CACHE`` or ``~/.cache/edubal-drake``), and loaded with :mod:`ctypes`.
+
+:class:`CFirmware` is the :class:`~edubal_drake.systems.fused_firmware.FusedFirmware` block with
+its tick done by the C code: the same ports, the same state layout in the context, the same
+output timing, so it drops into every loop the Python firmware runs in. The C state is kept in
+the context as doubles; a float value converts to double and back exactly, so the context
+holds the firmware's float32 state to the bit.
+
+Two builds of the one source: ``"float"`` (``edubal_real`` = float, what the robot computes)
+and ``"double"`` (``-DEDUBAL_REAL=double``), which must reproduce the Python firmware to
+rounding.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .fused_firmware import (
+    _BETA_ODO,
+    _CTRL_EVERY,
+    _CTRL_PERIOD,
+    _H,
+    _IMU_EVERY,
+    _KALMAN,
+    _KI,
+    _KP,
+    _L0,
+    _L1,
+    _LAW,
+    _R,
+    _THETA_EQ,
+    _TILT_A,
+    _TILT_H,
+    _VLIMIT,
+    _YAW,
+    LAW_PID,
+    FusedFirmware,
+)
+from .sampled import SampledBlock
+
+__all__ = ["CFirmware", "CSampledBlock", "FirmwareBuildError", "FirmwareLibrary", "firmware_library",
+           "PRECISIONS", "C_FLAGS", "BLOCKS", "firmware_sources"]
+
+#: The builds of the C source: name -> the macro that selects the real type.
+PRECISIONS = {"float": (), "double": ("-DEDUBAL_REAL=double",)}
+#: The warnings and language of every build (host, cross, tests): docs/firmware.md.
+C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wdouble-promotion", "-Werror", "-pedantic",
+           "-ffp-contract=off")
+#: The blocks of ``edubal_sil_block_step`` by name.
+BLOCKS = {"odometry": 0, "tilt": 1, "inputs": 2, "law": 3, "delay": 4, "pi": 5, "supervisor": 6}
+_SOURCES = ("edubal_fw.c", "edubal_app.c", "sil/edubal_sil.c")
+_HEADERS = ("edubal_fw.h", "edubal_app.h", "edubal_hal.h")
+_ABI = 1
+
+
+class FirmwareBuildError(RuntimeError):
+    """The C firmware could not be built or loaded (the message says what to install or fix)."""
+
+
+def firmware_sources() -> Path:
+    """The folder of the C firmware's sources (installed with the package)."""
+    from ..shipped import firmware_source_path
+
+    return firmware_source_path()
+
+
+def _compiler() -> str:
+    wanted = os.environ.get("CC")
+    cc = (shutil.which(wanted) if wanted else
+          shutil.which("cc") or shutil.which("gcc") or shutil.which("clang"))
+    if not cc:
+        raise FirmwareBuildError("the C firmware needs a C compiler"
+                                 + (f" (CC={wanted} is not one)" if wanted else "")
+                                 + ": install one (Debian: apt-get install gcc) or run the "
+                                 "Python firmware (--firmware python)")
+    return cc
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("EDUBAL_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "edubal-drake")
+    return Path(root) / "firmware"
+
+
+def _build(precision: str) -> Path:
+    """The shared library of ``precision``, built into the cache unless it is there already."""
+    src = firmware_sources()
+    cc = _compiler()
+    flags = (*C_FLAGS, "-O2", "-fPIC", "-shared", *PRECISIONS[precision])
+    digest = hashlib.sha256()
+    for name in (*_SOURCES, *_HEADERS):
+        digest.update(name.encode() + b"\0" + (src / name).read_bytes())
+    digest.update(" ".join((cc, *flags)).encode())
+    target = _cache_dir() / digest.hexdigest()[:20] / f"libedubal_fw_{precision}.so"
+    if target.exists():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    # Built beside the target and renamed onto it: parallel workers never load half a file.
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
+    os.close(fd)
+    try:
+        run = subprocess.run([cc, *flags, "-o", tmp, *(str(src / s) for s in _SOURCES), "-lm"],
+                             capture_output=True, text=True)
+        if run.returncode != 0:
+            first = (run.stderr.strip().splitlines() or ["no message"])[0]
+            raise FirmwareBuildError(f"firmware.code c: the C firmware did not compile with {cc}: "
+                                     f"{first}")
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return target
+
+
+_DOUBLES = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+
+
+class FirmwareLibrary:
+    """The loaded C firmware of one precision (:data:`PRECISIONS`): configurations, ticks and
+    block samples on numpy vectors."""
+
+    def __init__(self, precision: str = "float"):
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision: {precision!r}, use one of {', '.join(PRECISIONS)}")
+        self.precision = precision
+        self.path = _build(precision)
+        lib = ctypes.CDLL(str(self.path))
+        real_bytes = 4 if precision == "float" else 8
+        if lib.edubal_sil_abi() != 100 * _ABI + real_bytes:
+            raise FirmwareBuildError(f"{self.path}: not the firmware this package expects "
+                                     "(remove the cache folder and run again)")
+        voidp, i32 = ctypes.c_void_p, ctypes.c_int32
+        lib.edubal_sil_config_set.argtypes = [voidp, ctypes.c_char_p, _DOUBLES, i32]
+        lib.edubal_sil_config_set.restype = i32
+        lib.edubal_sil_config_check.argtypes = [voidp]
+        lib.edubal_sil_state_size.argtypes = [voidp]
+        lib.edubal_sil_initial_state.argtypes = [voidp, _DOUBLES]
+        lib.edubal_sil_initial_state.restype = None
+        lib.edubal_sil_app_init.argtypes = [voidp, voidp, voidp]
+        lib.edubal_sil_app_tick.argtypes = [voidp, _DOUBLES, _DOUBLES, _DOUBLES, _DOUBLES]
+        lib.edubal_sil_app_tick.restype = None
+        lib.edubal_sil_block_step.argtypes = [voidp, i32, _DOUBLES, _DOUBLES, _DOUBLES]
+        lib.edubal_sil_block_step.restype = i32
+        self.lib = lib
+        self.config_bytes = lib.edubal_sil_config_bytes()
+        self.app_bytes = lib.edubal_sil_app_bytes()
+        self.hal_bytes = lib.edubal_sil_hal_bytes()
+
+    def config(self, values: dict) -> ctypes.Array:
+        """A configuration (``edubal_fw_config_t``) of named values (:func:`config_values`);
+        ValueError naming a field the C code does not know or refuses."""
+        cfg = ctypes.create_string_buffer(self.config_bytes)
+        for name, value in values.items():
+            v = np.ascontiguousarray(np.atleast_1d(np.asarray(value, dtype=float)).ravel())
+            result = self.lib.edubal_sil_config_set(cfg, name.encode(), v, len(v))
+            if result != 0:
+                raise ValueError(f"C firmware configuration {name}: "
+                                 + ("unknown field" if result == -1 else f"{len(v)} values do not fit"))
+        check = self.lib.edubal_sil_config_check(cfg)
+        if check != 0:
+            raise ValueError(f"C firmware configuration refused (edubal_fw_check_config {check}: "
+                             "see enum edubal_fw_config_error in firmware/edubal_fw.h)")
+        return cfg
+
+    def state_size(self, cfg) -> int:
+        return int(self.lib.edubal_sil_state_size(cfg))
+
+    def initial_state(self, cfg) -> np.ndarray:
+        """The boot state of ``cfg`` as the Python firmware lays it out."""
+        x = np.zeros(self.state_size(cfg))
+        self.lib.edubal_sil_initial_state(cfg, x)
+        return x
+
+    def block_step(self, cfg, block: str, x, u) -> np.ndarray:
+        """One sample of one block (:data:`BLOCKS`) in the Python block's layout."""
+        x = np.ascontiguousarray(x, dtype=float)
+        out = np.zeros(len(x))
+        n = self.lib.edubal_sil_block_step(cfg, BLOCKS[block], x,
+                                           np.ascontiguousarray(u, dtype=float), out)
+        if n != len(x):
+            raise ValueError(f"C firmware block {block}: state of {len(x)} values, expected {n}")
+        return out
+
+
+@functools.lru_cache(maxsize=None)
+def firmware_library(precision: str = "float") -> FirmwareLibrary:
+    """The C firmware of ``precision`` built (once per source version) and loaded (once per
+    process). FirmwareBuildError saying what to install when there is no C compiler."""
+    return FirmwareLibrary(precision)
+
+
+def config_values(constants, law: tuple, pid_constants, supervisor_constants, cells: int,
+                  delay_samples: int, start_armed: bool, spec_hash: int = 0) -> dict:
+    """The C configuration's named values from the fused firmware's constant vectors (the one
+    place that maps the Python layouts onto ``edubal_fw_config_t``)."""
+    from . import supervisor as S
+
+    c = np.asarray(constants, dtype=float)
+    A, B, C, D = law
+    n = A.shape[0]
+    values = {
+        "h": c[_H], "imu_every": c[_IMU_EVERY], "control_every": c[_CTRL_EVERY],
+        "odometry_beta": c[_BETA_ODO], "estimator": 1.0 if c[_KALMAN] != 0.0 else 0.0,
+        "tilt_h": c[_TILT_H], "tilt_blend": c[_TILT_A], "kalman_l0": c[_L0], "kalman_l1": c[_L1],
+        "control_period": c[_CTRL_PERIOD], "theta_eq": c[_THETA_EQ], "wheel_radius": c[_R],
+        "law": c[_LAW], "pi_kp": c[_KP], "pi_ki": c[_KI], "voltage_limit": c[_VLIMIT],
+        "yaw_gain": c[_YAW], "cells": float(cells), "delay_samples": float(delay_samples),
+        "spec_hash_hi": float(spec_hash >> 32 & 0xFFFFFFFF),
+        "spec_hash_lo": float(spec_hash & 0xFFFFFFFF),
+    }
+    if int(c[_LAW]) == LAW_PID:
+        p = np.asarray(pid_constants, dtype=float)
+        values.update({"law_states": 3.0, "law_inputs": 4.0})
+        for k, name in enumerate(("kp", "ki", "kd", "speed_gain", "kp_position", "wheel_radius",
+                                  "u_limit", "derivative_rate", "alpha", "period")):
+            values[f"pid.{name}"] = p[k]
+    else:
+        m = len(np.ravel(D))
+        values.update({"law_states": float(n), "law_inputs": float(m),
+                       "law_a": np.asarray(A, dtype=float).reshape(n, n).ravel(),
+                       "law_b": np.asarray(B, dtype=float).reshape(n, m).ravel(),
+                       "law_c": np.ravel(C), "law_d": np.ravel(D)})
+    s = np.asarray(supervisor_constants, dtype=float)
+    names = {S._C_H: "h", S._C_WARN: "warning_v", S._C_CUT: "cutoff_v",
+             S._C_BATT_PERSIST: "battery_persistence", S._C_R: "wheel_radius", S._C_LX: "imu_lx",
+             S._C_LZ: "imu_lz", S._C_FULL: "slip_model_full", S._C_BETA_IMU: "beta_imu",
+             S._C_BETA: "beta_slip", S._C_LEAK: "slip_leak", S._C_BUTTON: "rearm_button",
+             S._C_LO: "theta_min", S._C_HI: "theta_max", S._C_SLIP: "slip_threshold",
+             S._C_SLIP_PERSIST: "slip_persistence", S._C_SLIP_SPEED: "slip_speed_threshold",
+             S._C_THETA_EQ: "theta_eq", S._C_REARM_ANGLE: "rearm_angle",
+             S._C_REARM_RATE: "rearm_rate", S._C_REARM_TIME: "rearm_time",
+             S._C_SOFT: "soft_start_time"}
+    if len(s) != len(names):
+        raise ValueError("supervisor constants: the layout changed; update config_values")
+    for index, name in names.items():
+        values[f"supervisor.{name}"] = s[index]
+    values["supervisor.start_armed"] = 1.0 if start_armed else 0.0
+    return values
+
+
+class CFirmware(FusedFirmware):
+    """The C firmware as one sampled block (the fused firmware's ports and timing).
+
+    Parameters as :class:`~edubal_drake.systems.fused_firmware.FusedFirmware`, plus
+    ``precision`` (:data:`PRECISIONS`) and ``spec_hash`` (compiled into the configuration).
+    The initial state is the C firmware's own boot state (``edubal_fw_init``); each tick is
+    ``edubal_app_tick`` with the emulator's HAL.
+    """
+
+    def __init__(self, period: float, blocks: dict, constants: np.ndarray, law: tuple,
+                 pid_constants: np.ndarray, supervisor_constants: np.ndarray, cells: int,
+                 precision: str = "float", spec_hash: int = 0):
+        self.library = firmware_library(precision)
+        start_armed = float(np.asarray(blocks["supervisor"])[0]) != 0.0
+        self._cfg = self.library.config(config_values(
+            constants, law, pid_constants, supervisor_constants, cells,
+            len(np.asarray(blocks["delay"])) - 1, start_armed, spec_hash))
+        order = ("odometry", "tilt", "supervisor", "inputs", "law", "delay", "pi")
+        sizes = [len(np.asarray(blocks[name])) for name in order]
+        boot = self.library.initial_state(self._cfg)
+        if len(boot) != sum(sizes) + 1:
+            raise ValueError(f"C firmware state of {len(boot)} values, the Python layout has "
+                             f"{sum(sizes) + 1}")
+        parts = np.split(boot[:-1], np.cumsum(sizes)[:-1])
+        super().__init__(period, dict(zip(order, parts)), constants, law, pid_constants,
+                         supervisor_constants, cells)
+        self.precision = precision
+        self._app = ctypes.create_string_buffer(self.library.app_bytes)
+        self._hal = ctypes.create_string_buffer(self.library.hal_bytes)
+        if self.library.lib.edubal_sil_app_init(self._app, self._cfg, self._hal) != 0:
+            raise ValueError("C firmware: the robot would refuse this configuration")
+        self._voltage = np.zeros(2)
+
+    def _tick(self, context, x):
+        x_next = np.empty(len(x))
+        inputs = np.ascontiguousarray(self._inputs.Eval(context), dtype=float)
+        self.library.lib.edubal_sil_app_tick(self._app, np.ascontiguousarray(x, dtype=float),
+                                             inputs, x_next, self._voltage)
+        return x_next
+
+    def block_step(self, block: str, x, u) -> np.ndarray:
+        """One sample of one of the C firmware's blocks with this block's configuration."""
+        return self.library.block_step(self._cfg, block, x, u)
+
+
+class CSampledBlock(SampledBlock):
+    """A firmware block whose sample is the C firmware's: the ports, period and boot state of
+    the Python block ``python_block``, the sample ``edubal_sil_block_step`` of ``block``
+    (:data:`BLOCKS`) with the configuration of ``firmware`` (a :class:`CFirmware`).
+
+    The Python blocks' input ports, concatenated in their declared order, are the C block's
+    input layout; the analyses linearize these blocks by their sample function, as they do the
+    Python ones, so the as-run model is the C code's.
+    """
+
+    def __init__(self, python_block, block: str, firmware: CFirmware):
+        context = python_block.CreateDefaultContext()
+        super().__init__(python_block.period, python_block.stored_state(context))
+        self._ports = [self.DeclareVectorInputPort(port.get_name(), port.size()) for port in
+                       (python_block.get_input_port(i)
+                        for i in range(python_block.num_input_ports()))]
+        self._block = block
+        self._firmware = firmware
+
+    def _step(self, context, x):
+        u = np.concatenate([port.Eval(context) for port in self._ports])
+        return self._firmware.block_step(self._block, x, u)

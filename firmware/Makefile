@@ -1,0 +1,58 @@
+# The C firmware: host builds, the Cortex-M4F cross build, the sanitizer test and the fuzzer.
+# Called by the top-level Makefile (make firmware); OUT is where everything is written.
+OUT     ?= ../out/firmware
+CC      ?= cc
+CROSS   ?= arm-none-eabi-
+CFLAGS_STRICT := -std=c99 -Wall -Wextra -Wdouble-promotion -Werror -pedantic -ffp-contract=off
+M4F     := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
+CORE    := edubal_fw.c edubal_app.c
+HEADERS := edubal_fw.h edubal_app.h edubal_hal.h
+
+.PHONY: all host cross test fuzz clean
+
+all: host cross test
+
+# The software-in-the-loop libraries (what edubal_drake.systems.c_firmware builds on demand).
+host: $(OUT)/libedubal_fw_float.so $(OUT)/libedubal_fw_double.so
+$(OUT)/libedubal_fw_float.so: $(CORE) sil/edubal_sil.c $(HEADERS)
+	@mkdir -p $(OUT)
+	$(CC) $(CFLAGS_STRICT) -O2 -fPIC -shared -o $@ $(CORE) sil/edubal_sil.c -lm
+$(OUT)/libedubal_fw_double.so: $(CORE) sil/edubal_sil.c $(HEADERS)
+	@mkdir -p $(OUT)
+	$(CC) $(CFLAGS_STRICT) -DEDUBAL_REAL=double -O2 -fPIC -shared -o $@ $(CORE) sil/edubal_sil.c -lm
+
+# The core for a Cortex-M4F (single-precision FPU), the stand-in for the robot's C2000: it must
+# compile without a warning and call no double-precision routine (__aeabi_d*).
+cross: $(OUT)/edubal_fw_m4f.a
+$(OUT)/edubal_fw_m4f.a: $(CORE) $(HEADERS)
+	@mkdir -p $(OUT)/m4f
+	$(CROSS)gcc $(CFLAGS_STRICT) -O2 $(M4F) -ffunction-sections -c edubal_fw.c -o $(OUT)/m4f/edubal_fw.o
+	$(CROSS)gcc $(CFLAGS_STRICT) -O2 $(M4F) -ffunction-sections -c edubal_app.c -o $(OUT)/m4f/edubal_app.o
+	@! $(CROSS)nm $(OUT)/m4f/edubal_fw.o $(OUT)/m4f/edubal_app.o | grep -E '__aeabi_d|__aeabi_[fi]2d' \
+	  || { echo "the M4F build calls double-precision routines"; exit 1; }
+	$(CROSS)ar rcs $@ $(OUT)/m4f/edubal_fw.o $(OUT)/m4f/edubal_app.o
+	$(CROSS)size $(OUT)/m4f/edubal_fw.o $(OUT)/m4f/edubal_app.o
+
+# Hostile inputs under AddressSanitizer and UndefinedBehaviorSanitizer, float and double.
+test: $(OUT)/test_fw_float $(OUT)/test_fw_double
+	$(OUT)/test_fw_float
+	$(OUT)/test_fw_double
+SAN := -O1 -g -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+$(OUT)/test_fw_float: $(CORE) tests/test_fw.c $(HEADERS)
+	@mkdir -p $(OUT)
+	$(CC) $(CFLAGS_STRICT) $(SAN) -o $@ $(CORE) tests/test_fw.c -lm
+$(OUT)/test_fw_double: $(CORE) tests/test_fw.c $(HEADERS)
+	@mkdir -p $(OUT)
+	$(CC) $(CFLAGS_STRICT) -DEDUBAL_REAL=double $(SAN) -o $@ $(CORE) tests/test_fw.c -lm
+
+# Coverage-guided fuzzing with clang's libFuzzer (FUZZ_RUNS inputs, bounded).
+FUZZ_RUNS ?= 20000
+fuzz:
+	@mkdir -p $(OUT)
+	clang -std=c99 -Wall -Wextra -Werror -g -O1 -DEDUBAL_LIBFUZZER \
+	  -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+	  -o $(OUT)/fuzz_fw $(CORE) tests/test_fw.c -lm
+	$(OUT)/fuzz_fw -runs=$(FUZZ_RUNS) -seed=1 -max_len=20000
+
+clean:
+	rm -rf $(OUT)
