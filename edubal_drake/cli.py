@@ -59,6 +59,15 @@ def _firmware(args: argparse.Namespace, params, controller=None) -> None:
         raise InputError(str(err)) from None
 
 
+def _python_firmware_only(params, command: str) -> None:
+    """The link (emulator, host loop) runs the Python firmware until the C firmware's link side
+    is ported (docs/firmware.md): any other ``firmware.code`` is refused in one line."""
+    if params.firmware.code != "python":
+        raise InputError(f"firmware.code: {command} runs the Python firmware only (the C "
+                         "firmware's link side is not ported yet, docs/firmware.md); set "
+                         "firmware.code: python")
+
+
 def _write(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` whole or not at all (a temporary file beside it, renamed)."""
     from .files import atomic_output
@@ -516,6 +525,7 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     _in_range("--wait", args.wait, 0.0, 86400.0, "s", low_open=True)
     _in_range("--seed", args.seed, 0, 2**63 - 1)
     params = _load_params(args.params)
+    _python_firmware_only(params, "edubal emulate")
     if args.controller and args.loop != "robot":
         raise InputError("--controller: the robot runs no controller with --loop host (the host "
                          "does: edubal run --loop host --controller FILE)")
@@ -553,6 +563,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _in_range("--watchdog-ms", args.watchdog_ms, 1.0, 10000.0, "ms")
     _in_range("--connect-timeout", args.connect_timeout, 0.0, 600.0, "s", low_open=True)
     params = _load_params(args.params)
+    if args.loop == "host":  # the host runs the firmware
+        _python_firmware_only(params, "edubal run --loop host")
     params.supervisor.start_armed = True
     from .controllers import Lqr
 

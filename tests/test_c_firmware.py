@@ -295,3 +295,15 @@ def test_a_spec_chooses_the_firmware_and_bad_choices_are_one_line():
                   "rate_hz: 200, delay_samples: 1}\nfirmware: c\n")
     with pytest.raises(ParamsError, match="firmware c: the C firmware cannot run"):
         load_spec(text=python_law)
+
+
+def test_the_link_refuses_the_c_firmware_until_it_is_ported(tmp_path):
+    """edubal emulate (and run --loop host) run the Python firmware only, said in one line."""
+    params = tmp_path / "c.yaml"
+    params.write_text("firmware:\n  code: c\n")
+    run = subprocess.run([sys.executable, "-m", "edubal_drake", "emulate", "--params", str(params),
+                          "--duration", "0.1"], capture_output=True, text=True, cwd=tmp_path,
+                         timeout=120)
+    assert run.returncode == 2
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and "firmware.code" in lines[0] and "python" in lines[0]
