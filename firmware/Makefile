@@ -45,14 +45,18 @@ $(OUT)/test_fw_double: $(CORE) tests/test_fw.c $(HEADERS)
 	@mkdir -p $(OUT)
 	$(CC) $(CFLAGS_STRICT) -DEDUBAL_REAL=double $(SAN) -o $@ $(CORE) tests/test_fw.c -lm
 
-# Coverage-guided fuzzing with clang's libFuzzer (FUZZ_RUNS inputs, bounded).
+# Coverage-guided fuzzing with clang's libFuzzer: FUZZ_RUNS inputs of up to 4000 bytes (about
+# 45 ticks each) from the first run on, bounded; its log in OUT/fuzz.log, shown on a failure.
 FUZZ_RUNS ?= 20000
 fuzz:
 	@mkdir -p $(OUT)
 	clang -std=c99 -Wall -Wextra -Werror -g -O1 -DEDUBAL_LIBFUZZER \
 	  -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
 	  -o $(OUT)/fuzz_fw $(CORE) tests/test_fw.c -lm
-	$(OUT)/fuzz_fw -runs=$(FUZZ_RUNS) -seed=1 -max_len=20000
+	@$(OUT)/fuzz_fw -runs=$(FUZZ_RUNS) -seed=1 -max_len=4000 -len_control=0 \
+	  -artifact_prefix=$(OUT)/ > $(OUT)/fuzz.log 2>&1 \
+	  && tail -n 1 $(OUT)/fuzz.log | sed 's/^/fuzz_fw: /' \
+	  || { cat $(OUT)/fuzz.log; echo "fuzz_fw: a failing input is in $(OUT)/"; exit 1; }
 
 clean:
 	rm -rf $(OUT)
