@@ -42,8 +42,8 @@ def _load_params(path: str | None):
 def _firmware(args: argparse.Namespace, params, controller=None) -> None:
     """Apply ``--firmware`` to ``params`` and check, before any work, that this firmware code
     can run ``controller`` (a configuration; None: nothing to check yet)."""
+    from .firmware import check_firmware_code
     from .params import ParamsError
-    from .verify.spec import check_firmware_code
 
     code = getattr(args, "firmware", None)
     if code is None:

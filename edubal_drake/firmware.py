@@ -34,7 +34,7 @@ import numpy as np
 from .params import Params
 from .ports import FIRMWARE_INPUTS, firmware_input_sizes
 
-__all__ = ["Firmware", "make_firmware", "make_supervisor", "FIRMWARE_INPUTS"]
+__all__ = ["Firmware", "make_firmware", "make_supervisor", "check_firmware_code", "FIRMWARE_INPUTS"]
 
 
 @dataclass
@@ -92,11 +92,11 @@ def make_supervisor(params: Params):
 
 
 def fusable(params: Params, controller, law=None) -> str | None:
-    """Why the firmware cannot run as one fused block, or None when it can.
+    """Why the firmware cannot run as one block, or None when it can.
 
-    The fused block (:class:`~edubal_drake.systems.fused_firmware.FusedFirmware`) runs LTI and
-    PID laws with the IMU and controller periods whole multiples of the PI period. ``law``:
-    the law's system when the caller has built it already.
+    The fused block (:class:`~edubal_drake.systems.fused_firmware.FusedFirmware`) and the C
+    firmware in its place run LTI and PID laws with the IMU and controller periods whole
+    multiples of the PI period. ``law``: the law's system when the caller has built it already.
     """
     from .systems.fused_firmware import law_of
     from .systems.sampled import whole_multiple
@@ -107,8 +107,34 @@ def fusable(params: Params, controller, law=None) -> str | None:
         if not whole_multiple(period, h):
             return f"{name}: its period is not a whole number of PI periods"
     if law_of(law if law is not None else controller.make_law()) is None:
-        return "controller: only LTI and PID laws run fused"
+        return "controller: only LTI and PID laws run as one block (fused or in C)"
     return None
+
+
+def check_firmware_code(params: Params, designed, key: str = "firmware.code") -> None:
+    """ParamsError in one line, naming ``key``, when ``params.firmware.code`` cannot run the
+    ``designed`` controller: the C firmware runs LTI and PID laws at whole multiples of the PI
+    period within its capacities (``firmware/edubal_fw.h``), and needs a C compiler the first
+    time it is built. The firmware is built once here, so nothing fails later."""
+    from .params import ParamsError
+
+    code = params.firmware.code
+    if code == "python":
+        return
+    from .analysis.design import motor_pi_gains
+    from .systems.c_firmware import FirmwareBuildError
+
+    fix = "use --firmware python" if key.startswith("--") else f"set {key}: python"
+    reason = fusable(params, designed)
+    if reason is not None:
+        raise ParamsError(f"{key} {code}: the C firmware cannot run this controller ({reason}); "
+                          f"{fix}")
+    try:
+        make_firmware(params, designed, motor_pi_gains(params))
+    except FirmwareBuildError as err:
+        raise ParamsError(str(err)) from None
+    except ValueError as err:
+        raise ParamsError(f"{key} {code}: {err}; {fix}") from None
 
 
 def make_firmware(params: Params, controller, pi_gains: tuple[float, float],
@@ -213,10 +239,8 @@ def _make_fused(builder, params: Params, controller, pi_gains, blocks: dict,
 
     reason = fusable(params, controller, blocks["controller"])
     if reason is not None:
-        if code != "python":
-            raise ValueError(f"firmware.code {code}: the C firmware cannot run this loop: "
-                             f"{reason.replace('run fused', 'are exported to C')}")
-        raise ValueError(f"fused firmware: {reason}")
+        what = "fused firmware" if code == "python" else f"firmware.code {code}"
+        raise ValueError(f"{what}: {reason}")
     rp = params.robot
     options = {"yaw_gain": rp.track_width / (2 * rp.r), "cells": params.battery.cells}
     if code == "python":

@@ -163,8 +163,8 @@ enum edubal_fw_config_error {
 int32_t edubal_fw_check_config(const edubal_fw_config_t *cfg);
 /* The boot state of cfg. */
 void edubal_fw_init(edubal_fw_state_t *s, const edubal_fw_config_t *cfg);
-/* One tick: s advances, out holds the tick's outputs (the status of the state before the
- * supervisor's sample, as the Python firmware's status port shows it at the sample). */
+/* One tick: s advances; out (may be NULL) holds the tick's outputs, the status that of the
+ * supervisor after this tick's sample. */
 void edubal_fw_tick(edubal_fw_state_t *s, const edubal_fw_config_t *cfg,
                     const edubal_fw_inputs_t *in, edubal_fw_outputs_t *out);
 

@@ -10,12 +10,12 @@
   stable loop forgets an error at the rate of its slowest closed-loop mode, so over a run the
   errors add up to at most N u times a signal's peak magnitude, N the slowest mode's time constant in
   ticks (taken from the as-run model of the run's controller, an independent linear model).
-  That bound holds where the loop is smooth: with the encoder quantization made negligible
-  and no discrete decision on the way (the PI's voltage limit and conditional integration
-  never reached: checked). Where the real encoders' counts or a saturation switch decide, a
-  rounding difference can flip one decision, after which the two runs differ as two robots
-  would (siso-step: the PI's anti-windup switches at 0.07 s and the wheel-speed references
-  then differ by volts); there the verdicts must agree, and they do on every scenario.
+  That bound holds where the loop is smooth: with the encoder quantization made negligible,
+  no gearbox backlash (a hybrid contact switch) and no saturation on the way (checked). Where
+  the real encoders' counts or the backlash's contact decide, a rounding difference can flip
+  one decision, after which the two runs differ as two robots would (siso-step with the
+  default 0.5 deg backlash: the wheel-speed references then differ by up to 9 rad/s); there
+  the verdicts must agree, and they do on every scenario.
 """
 
 from __future__ import annotations
@@ -38,11 +38,13 @@ REPO = Path(__file__).resolve().parents[1]
 U32 = 2.0**-24  # float32 unit roundoff
 
 
-def _params(code: str, **sensors) -> Params:
+def _params(code: str, **changes) -> Params:
+    """The paper's robot running ``code``; ``changes``: sensor fields, or dotted keys."""
     params = Params()
     params.firmware.code = code
-    for key, value in sensors.items():
-        setattr(params.sensors, key, value)
+    for key, value in changes.items():
+        group, _, field = key.rpartition(".")
+        setattr(getattr(params, group or "sensors"), field, value)
     return params
 
 
@@ -63,21 +65,21 @@ def _differences(a, b) -> dict:
 
 
 @pytest.fixture(scope="module")
-def python_runs():
+def runs():
     return {}
 
 
-def _run(cache, name, code, controller=None, **sensors):
-    key = (name, code, str(controller), tuple(sorted(sensors.items())))
+def _run(cache, name, code, controller=None, **changes):
+    key = (name, code, str(controller), tuple(sorted(changes.items())))
     if key not in cache:
-        cache[key] = run_scenario(name, _params(code, **sensors), controller)
+        cache[key] = run_scenario(name, _params(code, **changes), controller)
     return cache[key]
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_double_build_reproduces_the_python_firmware(name, python_runs):
-    ref = _run(python_runs, name, "python")
-    run = _run(python_runs, name, "c-double")
+def test_double_build_reproduces_the_python_firmware(name, runs):
+    ref = _run(runs, name, "python")
+    run = _run(runs, name, "c-double")
     for signal, (diff, scale) in _differences(ref.result, run.result).items():
         assert diff <= 1e-9 * max(scale, 1e-3), f"{name} {signal}: {diff:.3g} of {scale:.3g}"
     assert [c.passed for c in run.checks] == [c.passed for c in ref.checks]
@@ -87,7 +89,7 @@ EXAMPLE_CONTROLLERS = sorted(p.name for p in (REPO / "examples" / "controllers")
 
 
 @pytest.mark.parametrize("filename", EXAMPLE_CONTROLLERS)
-def test_every_example_controller_runs_the_same_in_c(filename, python_runs):
+def test_every_example_controller_runs_the_same_in_c(filename, runs):
     """The push scenario with each example controller: the double build equal to the Python
     firmware; a Python law (not exportable) refused in one line naming why."""
     config = load_controller(REPO / "examples" / "controllers" / filename)
@@ -95,7 +97,7 @@ def test_every_example_controller_runs_the_same_in_c(filename, python_runs):
     from edubal_drake.firmware import fusable
 
     if fusable(Params(), designed) is not None:
-        with pytest.raises(ValueError, match="firmware.code c-double: the C firmware cannot run"):
+        with pytest.raises(ValueError, match="firmware.code c-double: .*only LTI and PID laws"):
             run_scenario("push", _params("c-double"), config)
         return
     ref = run_scenario("push", _params("python"), config)
@@ -114,14 +116,15 @@ def _slowest_mode_ticks(params: Params, designed) -> float:
     return tau * params.firmware.pi_rate_hz
 
 
-@pytest.mark.parametrize("name", ["paper-fig7"])
-def test_float_build_within_float32_rounding_of_the_python_firmware(name, python_runs):
-    fine = {"encoder_counts_per_rev": 1e13}  # quantization far below float32's resolution
-    ref = _run(python_runs, name, "python", **fine)
-    run = _run(python_runs, name, "c", **fine)
-    # The bound's premise: no saturation decision on the way (voltage within the limit).
+@pytest.mark.parametrize("name", ["paper-fig7", "push", "siso-step"])
+def test_float_build_within_float32_rounding_of_the_python_firmware(name, runs):
+    # quantization far below float32's resolution, no backlash: a smooth loop
+    fine = {"encoder_counts_per_rev": 1e13, "motor.backlash_deg": 0.0}
+    ref = _run(runs, name, "python", **fine)
+    run = _run(runs, name, "c", **fine)
+    # The bound's premise: no saturation on the way (the logged voltages below the limit).
     limit = Params().motor.voltage_limit
-    assert np.max(np.abs(ref.result.signals["motor_voltage"])) < 0.9 * limit
+    assert np.max(np.abs(ref.result.signals["motor_voltage"])) < limit
     n_ticks = _slowest_mode_ticks(_params("python", **fine), ref.controller)
     assert 100 < n_ticks < 1e5  # a real, slow but stable mode
     for signal, (diff, scale) in _differences(ref.result, run.result).items():
@@ -132,9 +135,9 @@ def test_float_build_within_float32_rounding_of_the_python_firmware(name, python
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_float_build_reaches_the_same_verdicts(name, python_runs):
-    ref = _run(python_runs, name, "python")
-    run = _run(python_runs, name, "c")
+def test_float_build_reaches_the_same_verdicts(name, runs):
+    ref = _run(runs, name, "python")
+    run = _run(runs, name, "c")
     assert [(c.name, c.passed) for c in run.checks] == [(c.name, c.passed) for c in ref.checks]
 
 
@@ -159,9 +162,24 @@ def test_boot_state_and_blocks_equal_the_python_kernels():
         params_py.firmware.code = "python"
         py_block = make_firmware(params_py, designed, motor_pi_gains(params), fused=True).diagram \
             .GetSubsystemByName("fused_firmware")
-        boot_c = c_block.CreateDefaultContext().get_discrete_state_vector().CopyToVector()
+        context = c_block.CreateDefaultContext()
+        boot_c = context.get_discrete_state_vector().CopyToVector()
         boot_py = py_block.CreateDefaultContext().get_discrete_state_vector().CopyToVector()
         np.testing.assert_array_equal(boot_c, boot_py)
+        # A whole tick through the interrupt body: what it writes to the HAL's motors is the
+        # PI voltage the state holds (the loop's motor_voltage output), for running states.
+        for _ in range(50):
+            inputs = np.r_[rng.normal(size=2), [0.0, 0.0, 9.81], rng.normal(size=3) * 0.1,
+                           [3.3, 3.3, 3.3], np.zeros(4), rng.normal(size=4) * 0.1]
+            c_block.get_input_port().FixValue(context, inputs)
+            x = boot_c.copy()
+            sup = 6 + (5 if estimator == "kalman" else 4)  # the supervisor's slice
+            x[sup], x[sup + 6] = 1.0, 10.0  # running, past the soft start
+            x[-5:-3] = rng.normal(size=2)  # the PI integrators
+            x_next = c_block._tick(context, x)
+            assert x_next[-1] == x[-1] + 1
+            np.testing.assert_array_equal(c_block._voltage, x_next[-3:-1])
+            assert np.any(x_next[-3:-1] != 0.0)
         c = py_block._c
         for _ in range(200):
             x, u = rng.normal(size=6), rng.normal(size=2)
@@ -307,3 +325,16 @@ def test_the_link_refuses_the_c_firmware_until_it_is_ported(tmp_path):
     assert run.returncode == 2
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "firmware.code" in lines[0] and "python" in lines[0]
+
+
+def test_a_law_beyond_the_c_capacity_is_refused_before_any_work():
+    """18 samples of delay in a dlqr design make an 18-state law: more than the C firmware's
+    16; the spec is refused in one line naming the capacity."""
+    from edubal_drake.params import ParamsError
+    from edubal_drake.verify import load_spec
+
+    text = ("name: s\ncontroller: {type: lqr4, rate_hz: 200, delay_samples: 18, design: dlqr}\n"
+            "firmware: c\n")
+    with pytest.raises(ParamsError, match="firmware c: .*do not fit .*EDUBAL_FW_MAX"):
+        load_spec(text=text)
+    load_spec(text=text.replace("firmware: c", "firmware: python"))  # fine in Python

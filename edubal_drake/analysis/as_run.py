@@ -272,7 +272,7 @@ def _reduce_constants(block: _LinearBlock, tol: float = 1e-8) -> _LinearBlock:
 def _linear_block(system, inputs: dict, outputs: dict, fixed: tuple = (),
                   eps: float = 1e-6) -> _LinearBlock:
     """Linearize ``system`` at its settled state; ``fixed`` inputs stay at their value; ``eps``
-    the central differences' step (1e-6; 2^-10 for the C firmware's float32 blocks, whose
+    the central differences' step (1e-6; 2^-4 for the C firmware's float32 blocks, whose
     rounding, 6e-8 of a value, a step of 1e-6 could not resolve)."""
     x0 = _settle(system, inputs)
     A, Bs = linearize_block(system, inputs, x0, eps)
@@ -486,7 +486,7 @@ def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | Non
     imu_h = 1.0 / params.sensors.imu_rate_hz
     n_frame = samples_per_frame(params, controller.period)
     kp, ki = motor_pi_gains(params) if pi_gains is None else pi_gains
-    code = _FirmwareCode(params, controller, (kp, ki))
+    code = _FirmwareCode.of(params, controller, (kp, ki))
     pm, Phi, Gamma = _plant_frame(params, h)
     g = rp.g
     theta_eq = rp.equilibrium_tilt
@@ -607,19 +607,20 @@ class _FirmwareCode:
     they are, or each block's sample done by the C firmware (:class:`CSampledBlock`, the
     configuration of the whole C firmware built for ``params``)."""
 
-    def __init__(self, params: Params, controller=None, pi_gains=None):
-        self.code = params.firmware.code
-        self.eps = 2.0**-4 if self.code == "c" else 1e-6
-        self._firmware = None
-        if self.code != "python":
-            from ..firmware import make_firmware
+    def __init__(self, code: str = "python", firmware=None):
+        self.code = code
+        self.eps = 2.0**-4 if code == "c" else 1e-6
+        self._firmware = firmware
 
-            if pi_gains is None:
-                from .design import motor_pi_gains
+    @classmethod
+    def of(cls, params: Params, controller, pi_gains) -> "_FirmwareCode":
+        """The code ``params.firmware.code`` names, its firmware built for ``params``."""
+        if params.firmware.code == "python":
+            return cls()
+        from ..firmware import make_firmware
 
-                pi_gains = motor_pi_gains(params)
-            built = make_firmware(params, controller, pi_gains)
-            self._firmware = built.diagram.GetSubsystemByName("fused_firmware")
+        built = make_firmware(params, controller, pi_gains)
+        return cls(params.firmware.code, built.diagram.GetSubsystemByName("fused_firmware"))
 
     def block(self, python_block, name: str):
         """``python_block``, or the C firmware's block ``name`` with its ports."""
@@ -628,6 +629,10 @@ class _FirmwareCode:
         from ..systems.c_firmware import CSampledBlock
 
         return CSampledBlock(python_block, name, self._firmware)
+
+
+#: The Python blocks as they are.
+_PYTHON = _FirmwareCode()
 
 
 def _sampled_law_block(law_system, eps: float = 1e-6) -> _LinearBlock:
@@ -642,7 +647,7 @@ def _sampled_law_block(law_system, eps: float = 1e-6) -> _LinearBlock:
                          fixed=tuple(fixed), eps=eps)
 
 
-def _law_block(controller, code: "_FirmwareCode | None" = None) -> _LinearBlock:
+def _law_block(controller, code: _FirmwareCode = _PYTHON) -> _LinearBlock:
     """The law as a linear block (inputs y; output u of the sample's new state).
 
     A law with a declared linear model (every LTI type; tested equal to the linearized
@@ -652,7 +657,7 @@ def _law_block(controller, code: "_FirmwareCode | None" = None) -> _LinearBlock:
     """
     from ..systems.sampled import SampledBlock
 
-    if code is not None and code.code != "python":  # the C firmware's own law
+    if code.code != "python":  # the C firmware's own law
         return _sampled_law_block(code.block(controller.make_law(), "law"), code.eps)
     if controller.linear is None:
         system = controller.make_law()
@@ -679,24 +684,23 @@ def law_as_lti(law_system, period: float):
 
 
 def _controller_block(params: Params, controller,
-                      code: "_FirmwareCode | None" = None) -> _ControllerChain:
+                      code: _FirmwareCode = _PYTHON) -> _ControllerChain:
     """The firmware's controller chain, linearized while enabled, at rest at the equilibrium
     tilt; ``code``: the C firmware's blocks instead of the Python ones."""
     from ..systems.controllers import ControlDelay, ControllerInputs
 
     theta_eq = params.robot.equilibrium_tilt
-    wrap = code.block if code is not None else (lambda block, _name: block)
-    eps = code.eps if code is not None else 1e-6
     inputs = _linear_block(
-        wrap(ControllerInputs(controller.period, theta_eq, params.robot.r), "inputs"),
+        code.block(ControllerInputs(controller.period, theta_eq, params.robot.r), "inputs"),
         {"wheel": np.zeros(6), "tilt": np.array([theta_eq, 0.0]), "command": np.zeros(4),
          "enable": np.ones(1)},
         {"y": lambda s: s[0:4], "estimated_state": lambda s: s[4:8]}, fixed=("command", "enable"),
-        eps=eps)
+        eps=code.eps)
     law = _law_block(controller, code)
-    delay = _linear_block(wrap(ControlDelay(controller.delay_samples, controller.period), "delay"),
+    delay = _linear_block(code.block(ControlDelay(controller.delay_samples, controller.period),
+                                     "delay"),
                           {"u": np.zeros(1), "enable": np.ones(1)},
-                          {"wheel_speed_ref": lambda s: s[0:1]}, fixed=("enable",), eps=eps)
+                          {"wheel_speed_ref": lambda s: s[0:1]}, fixed=("enable",), eps=code.eps)
     return _ControllerChain(inputs, law, delay)
 
 

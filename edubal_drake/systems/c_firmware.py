@@ -47,13 +47,14 @@ from .fused_firmware import (
     _TILT_H,
     _VLIMIT,
     _YAW,
+    BLOCK_ORDER,
     LAW_PID,
     FusedFirmware,
 )
 from .sampled import SampledBlock
 
 __all__ = ["CFirmware", "CSampledBlock", "FirmwareBuildError", "FirmwareLibrary", "firmware_library",
-           "PRECISIONS", "C_FLAGS", "BLOCKS", "firmware_sources"]
+           "PRECISIONS", "C_FLAGS", "BLOCKS"]
 
 #: The builds of the C source: name -> the macro that selects the real type.
 PRECISIONS = {"float": (), "double": ("-DEDUBAL_REAL=double",)}
@@ -69,13 +70,6 @@ _ABI = 1
 
 class FirmwareBuildError(RuntimeError):
     """The C firmware could not be built or loaded (the message says what to install or fix)."""
-
-
-def firmware_sources() -> Path:
-    """The folder of the C firmware's sources (installed with the package)."""
-    from ..shipped import firmware_source_path
-
-    return firmware_source_path()
 
 
 def _compiler() -> str:
@@ -98,7 +92,9 @@ def _cache_dir() -> Path:
 
 def _build(precision: str) -> Path:
     """The shared library of ``precision``, built into the cache unless it is there already."""
-    src = firmware_sources()
+    from ..shipped import firmware_source_path
+
+    src = firmware_source_path()
     cc = _compiler()
     flags = (*C_FLAGS, "-O2", "-fPIC", "-shared", *PRECISIONS[precision])
     digest = hashlib.sha256()
@@ -117,7 +113,7 @@ def _build(precision: str) -> Path:
                              capture_output=True, text=True)
         if run.returncode != 0:
             first = (run.stderr.strip().splitlines() or ["no message"])[0]
-            raise FirmwareBuildError(f"firmware.code c: the C firmware did not compile with {cc}: "
+            raise FirmwareBuildError(f"the C firmware ({precision}) did not compile with {cc}: "
                                      f"{first}")
         os.replace(tmp, target)
     finally:
@@ -168,8 +164,11 @@ class FirmwareLibrary:
             v = np.ascontiguousarray(np.atleast_1d(np.asarray(value, dtype=float)).ravel())
             result = self.lib.edubal_sil_config_set(cfg, name.encode(), v, len(v))
             if result != 0:
-                raise ValueError(f"C firmware configuration {name}: "
-                                 + ("unknown field" if result == -1 else f"{len(v)} values do not fit"))
+                raise ValueError(f"C firmware configuration {name}: " + (
+                    "unknown field" if result == -1 else
+                    f"{len(v)} values do not fit (the C firmware holds laws of at most "
+                    "16 states on 8 inputs and 16 samples of delay: EDUBAL_FW_MAX_* in "
+                    "firmware/edubal_fw.h)"))
         check = self.lib.edubal_sil_config_check(cfg)
         if check != 0:
             raise ValueError(f"C firmware configuration refused (edubal_fw_check_config {check}: "
@@ -204,7 +203,7 @@ def firmware_library(precision: str = "float") -> FirmwareLibrary:
 
 
 def config_values(constants, law: tuple, pid_constants, supervisor_constants, cells: int,
-                  delay_samples: int, start_armed: bool, spec_hash: int = 0) -> dict:
+                  delay_samples: int, start_armed: bool) -> dict:
     """The C configuration's named values from the fused firmware's constant vectors (the one
     place that maps the Python layouts onto ``edubal_fw_config_t``)."""
     from . import supervisor as S
@@ -219,8 +218,6 @@ def config_values(constants, law: tuple, pid_constants, supervisor_constants, ce
         "control_period": c[_CTRL_PERIOD], "theta_eq": c[_THETA_EQ], "wheel_radius": c[_R],
         "law": c[_LAW], "pi_kp": c[_KP], "pi_ki": c[_KI], "voltage_limit": c[_VLIMIT],
         "yaw_gain": c[_YAW], "cells": float(cells), "delay_samples": float(delay_samples),
-        "spec_hash_hi": float(spec_hash >> 32 & 0xFFFFFFFF),
-        "spec_hash_lo": float(spec_hash & 0xFFFFFFFF),
     }
     if int(c[_LAW]) == LAW_PID:
         p = np.asarray(pid_constants, dtype=float)
@@ -256,27 +253,26 @@ class CFirmware(FusedFirmware):
     """The C firmware as one sampled block (the fused firmware's ports and timing).
 
     Parameters as :class:`~edubal_drake.systems.fused_firmware.FusedFirmware`, plus
-    ``precision`` (:data:`PRECISIONS`) and ``spec_hash`` (compiled into the configuration).
+    ``precision`` (:data:`PRECISIONS`).
     The initial state is the C firmware's own boot state (``edubal_fw_init``); each tick is
     ``edubal_app_tick`` with the emulator's HAL.
     """
 
     def __init__(self, period: float, blocks: dict, constants: np.ndarray, law: tuple,
                  pid_constants: np.ndarray, supervisor_constants: np.ndarray, cells: int,
-                 precision: str = "float", spec_hash: int = 0):
+                 precision: str = "float"):
         self.library = firmware_library(precision)
         start_armed = float(np.asarray(blocks["supervisor"])[0]) != 0.0
         self._cfg = self.library.config(config_values(
             constants, law, pid_constants, supervisor_constants, cells,
-            len(np.asarray(blocks["delay"])) - 1, start_armed, spec_hash))
-        order = ("odometry", "tilt", "supervisor", "inputs", "law", "delay", "pi")
-        sizes = [len(np.asarray(blocks[name])) for name in order]
+            len(np.asarray(blocks["delay"])) - 1, start_armed))
+        sizes = [len(np.asarray(blocks[name])) for name in BLOCK_ORDER]
         boot = self.library.initial_state(self._cfg)
         if len(boot) != sum(sizes) + 1:
             raise ValueError(f"C firmware state of {len(boot)} values, the Python layout has "
                              f"{sum(sizes) + 1}")
         parts = np.split(boot[:-1], np.cumsum(sizes)[:-1])
-        super().__init__(period, dict(zip(order, parts)), constants, law, pid_constants,
+        super().__init__(period, dict(zip(BLOCK_ORDER, parts)), constants, law, pid_constants,
                          supervisor_constants, cells)
         self.precision = precision
         self._app = ctypes.create_string_buffer(self.library.app_bytes)

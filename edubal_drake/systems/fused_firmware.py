@@ -32,10 +32,12 @@ from .estimators import complementary_step, kalman_step, odometry_output, odomet
 from .pi import pi_step
 from .supervisor import enable_scale, supervisor_status, supervisor_step
 
-__all__ = ["FusedFirmware", "LAW_LTI", "LAW_PID", "OUTPUT_SIZES", "law_of"]
+__all__ = ["FusedFirmware", "LAW_LTI", "LAW_PID", "OUTPUT_SIZES", "BLOCK_ORDER", "law_of"]
 
 #: Law kinds the block runs.
 LAW_LTI, LAW_PID = 0, 1
+#: The blocks of the state, in order (a tick counter follows them).
+BLOCK_ORDER = ("odometry", "tilt", "supervisor", "inputs", "law", "delay", "pi")
 #: The ``outputs`` port, in order: name -> size.
 OUTPUT_SIZES = {"motor_voltage": 2, "status": 8, "estimated_state": 4, "tilt": 2,
                 "wheel_speed_ref": 1}
@@ -165,8 +167,7 @@ class FusedFirmware(LeafSystem):
     def __init__(self, period: float, blocks: dict, constants: np.ndarray, law: tuple,
                  pid_constants: np.ndarray, supervisor_constants: np.ndarray, cells: int):
         super().__init__()
-        order = ("odometry", "tilt", "supervisor", "inputs", "law", "delay", "pi")
-        parts = [np.asarray(blocks[name], dtype=float) for name in order]
+        parts = [np.asarray(blocks[name], dtype=float) for name in BLOCK_ORDER]
         parts.append(np.zeros(1))  # the samples taken
         self._sizes = np.array([len(p) for p in parts], dtype=np.int64)
         self._h = float(period)

@@ -18,7 +18,7 @@ from ..params import Params, ParamsError, check_name
 
 __all__ = ["Spec", "Requirements", "UncertainSpec", "MonteCarloSpec", "RoaSpec",
            "ScenarioProbabilitySpec", "MarginRequirement", "MARGIN_KEYS", "MODELS",
-           "DEFAULT_SPEC", "load_spec", "margin_requirements", "spec_params", "check_firmware_code",
+           "DEFAULT_SPEC", "load_spec", "margin_requirements", "spec_params",
            "spec_uncertainty"]
 
 
@@ -258,6 +258,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
         # Design it now (and linearize a user's system): a controller that cannot be designed
         # or analysed is bad input, reported before any work.
         spec.designed = _design(spec.controller, params)
+        from ..firmware import check_firmware_code
+
         check_firmware_code(params, spec.designed, "firmware")
         spec_uncertainty(spec)
         if len(spec.requirements.scenarios) > 20:
@@ -391,27 +393,6 @@ def spec_params(spec: Spec) -> Params:
                               + ", ".join(FIRMWARE_CODES))
         params.firmware.code = spec.firmware
     return params
-
-
-def check_firmware_code(params: Params, designed, key: str = "firmware.code") -> None:
-    """ParamsError in one line, naming ``key``, when ``params.firmware.code`` cannot run the
-    ``designed`` controller: the C firmware runs LTI and PID laws at whole multiples of the PI
-    period, and needs a C compiler the first time it is built."""
-    code = params.firmware.code
-    if code == "python":
-        return
-    from ..firmware import fusable
-    from ..systems.c_firmware import FirmwareBuildError, firmware_library
-
-    reason = fusable(params, designed)
-    if reason is not None:
-        raise ParamsError(f"{key} {code}: the C firmware cannot run this controller "
-                          f"({reason.replace('run fused', 'are exported to C')}); "
-                          + ("use --firmware python" if key.startswith("--") else f"set {key}: python"))
-    try:
-        firmware_library("float" if code == "c" else "double")
-    except FirmwareBuildError as err:
-        raise ParamsError(str(err)) from None
 
 
 def spec_uncertainty(spec: Spec):
