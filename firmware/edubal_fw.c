@@ -35,8 +35,24 @@ int32_t edubal_fw_check_config(const edubal_fw_config_t *cfg) {
                                cfg->yaw_gain};
   uint32_t i;
   int32_t n = cfg->law_states, m = cfg->law_inputs;
+  const edubal_supervisor_config_t *sv = &cfg->supervisor;
+  const edubal_pid_config_t *p = &cfg->pid;
+  const edubal_real supervisor[] = {sv->h, sv->warning_v, sv->cutoff_v, sv->battery_persistence,
+                                    sv->wheel_radius, sv->imu_lx, sv->imu_lz, sv->beta_imu,
+                                    sv->beta_slip, sv->slip_leak, sv->theta_min, sv->theta_max,
+                                    sv->slip_threshold, sv->slip_persistence,
+                                    sv->slip_speed_threshold, sv->theta_eq, sv->rearm_angle,
+                                    sv->rearm_rate, sv->rearm_time, sv->soft_start_time};
+  const edubal_real pid[] = {p->kp, p->ki, p->kd, p->speed_gain, p->kp_position, p->wheel_radius,
+                             p->u_limit, p->alpha, p->period};
   for (i = 0; i < sizeof reals / sizeof reals[0]; ++i)
     if (!isfinite(reals[i])) return EDUBAL_CFG_NOT_FINITE;
+  /* A threshold that is not a number never trips: the supervisor's must all be numbers. */
+  for (i = 0; i < sizeof supervisor / sizeof supervisor[0]; ++i)
+    if (!isfinite(supervisor[i])) return EDUBAL_CFG_NOT_FINITE;
+  if (cfg->law == EDUBAL_LAW_PID)
+    for (i = 0; i < sizeof pid / sizeof pid[0]; ++i)
+      if (!isfinite(pid[i])) return EDUBAL_CFG_NOT_FINITE;
   if (!(cfg->h > EDUBAL_R(0.0)) || !(cfg->control_period > EDUBAL_R(0.0))) return EDUBAL_CFG_PERIOD;
   if (cfg->imu_every < 1 || cfg->control_every < 1) return EDUBAL_CFG_RATES;
   if (cfg->estimator != EDUBAL_TILT_COMPLEMENTARY && cfg->estimator != EDUBAL_TILT_KALMAN)

@@ -152,6 +152,8 @@ static int run_case(const uint8_t *data, size_t size) {
     case 9: cfg.law_states = 16; cfg.law_inputs = 8; for (i = 0; i < 16; ++i) cfg.law_a[i * 17] = EDUBAL_R(0.5); break;
     case 10: cfg.delay_samples = EDUBAL_FW_MAX_DELAY; break;
     case 11: cfg.estimator = EDUBAL_TILT_COMPLEMENTARY; break;
+    case 12: cfg.supervisor.slip_threshold = (edubal_real)NAN; break;
+    case 13: cfg.supervisor.soft_start_time = (edubal_real)INFINITY; break;
     default: break;
   }
   memset(&hal, 0, sizeof hal);
@@ -197,11 +199,33 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   return 0;
 }
 #else
+/* Fields whose breaking must make the configuration refused. */
+static int refused_configurations(void) {
+  edubal_fw_config_t c;
+  paper_config(&c);
+  CHECK(edubal_fw_check_config(&c) == EDUBAL_CFG_OK, "the paper's configuration is refused");
+  c.supervisor.slip_threshold = (edubal_real)NAN;
+  CHECK(edubal_fw_check_config(&c) == EDUBAL_CFG_NOT_FINITE, "a NaN slip threshold is taken");
+  paper_config(&c);
+  c.supervisor.theta_max = (edubal_real)INFINITY;
+  CHECK(edubal_fw_check_config(&c) == EDUBAL_CFG_NOT_FINITE, "an infinite angle limit is taken");
+  paper_config(&c);
+  c.law = EDUBAL_LAW_PID;
+  c.pid.period = EDUBAL_R(0.005);
+  c.pid.kd = (edubal_real)NAN;
+  CHECK(edubal_fw_check_config(&c) == EDUBAL_CFG_NOT_FINITE, "a NaN PID gain is taken");
+  paper_config(&c);
+  c.delay_samples = EDUBAL_FW_MAX_DELAY + 1;
+  CHECK(edubal_fw_check_config(&c) == EDUBAL_CFG_DELAY, "a delay beyond the capacity is taken");
+  return 0;
+}
+
 int main(void) {
   static uint8_t buffer[40000];
   uint32_t seed = 12345u;
   int n;
   size_t i;
+  refused_configurations();
   for (n = 0; n < 300; ++n) {
     for (i = 0; i < sizeof buffer; ++i) {
       seed = seed * 1664525u + 1013904223u;
