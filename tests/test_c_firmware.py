@@ -2,7 +2,7 @@
 
 * The double build (``-DEDUBAL_REAL=double``) runs the same operations in the same order as
   the Python kernels: it must reproduce the Python firmware's closed-loop trajectories to
-  1e-9 of each signal's range (it does to the bit here) on every paper scenario and for every
+  1e-9 of each signal's magnitude on every paper scenario and for every
   exportable example controller, block by block on random states, and give the same as-run
   margins.
 * The float build is what the robot computes. Its tolerance is derived from float32
@@ -14,7 +14,7 @@
   no gearbox backlash (a hybrid contact switch) and no saturation on the way (checked). Where
   the real encoders' counts or the backlash's contact decide, a rounding difference can flip
   one decision, after which the two runs differ as two robots would (siso-step with the
-  default 0.5 deg backlash: the wheel-speed references then differ by up to 9 rad/s); there
+  default 0.5 deg backlash: the wheel-speed references then differ by whole rad/s); there
   the verdicts must agree, and they do on every scenario.
 """
 
