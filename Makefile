@@ -29,10 +29,11 @@ ffmpeg:
 # The C firmware (firmware/, docs/firmware.md): Debian's cross compiler for the Cortex-M4F
 # build and clang for the libFuzzer target, installed when missing.
 firmware-tools:
-	@command -v arm-none-eabi-gcc >/dev/null 2>&1 && command -v clang >/dev/null 2>&1 || { \
-	  echo "installing gcc-arm-none-eabi, libnewlib-arm-none-eabi and clang (Debian packages)"; \
+	@command -v arm-none-eabi-gcc >/dev/null 2>&1 && command -v clang >/dev/null 2>&1 \
+	  && command -v qemu-system-arm >/dev/null 2>&1 || { \
+	  echo "installing gcc-arm-none-eabi, libnewlib-arm-none-eabi, clang and qemu-system-arm (Debian packages)"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
-	    gcc-arm-none-eabi libnewlib-arm-none-eabi clang >/dev/null; }
+	    gcc-arm-none-eabi libnewlib-arm-none-eabi clang qemu-system-arm >/dev/null; }
 
 # Host builds (float and double), the cross build, the sanitizer test, a bounded fuzzing run.
 firmware: firmware-tools

@@ -489,6 +489,28 @@ def bench_link(seconds: float = 3.0) -> None:
     bench_flood()
 
 
+def bench_firmware_cost() -> None:
+    """The C firmware on a Cortex-M4F in QEMU (processor in the loop, issue 21): instructions
+    a 1 kHz tick for every example controller the C firmware runs, as a share of the
+    F28069M's 90000 cycles a tick (the reference); bit-exactness against the host build; the
+    core's size. Controllers whose worst tick would not fit are named."""
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(repo / "analysis"))
+    import firmware_cost
+
+    data = firmware_cost.measure(repo / "examples" / "controllers")
+    print("firmware on a Cortex-M4F (QEMU -icount, push scenario):")
+    print(firmware_cost.markdown(data), end="")
+    bad = [name for name, row in data["controllers"].items() if not row["fits"]]
+    inexact = [name for name, row in data["controllers"].items() if row["differences"]]
+    print("  every controller fits" if not bad else f"  DO NOT FIT: {', '.join(bad)}")
+    if inexact:
+        print(f"  NOT BIT-EXACT against the host build: {', '.join(inexact)}")
+
+
 def bench_flood(quiet: float = 2.0) -> None:
     """The robot's loop and the host's telemetry gaps, quiet and during a burst of 20 000
     foreign datagrams in 0.1 s (half random, half well-formed frames of the live session)."""
@@ -553,6 +575,7 @@ def main() -> None:
     bench_roa()
     bench_link()
     bench_verify()
+    bench_firmware_cost()
     bench_scenario_monte_carlo()
 
 

@@ -5,8 +5,8 @@ CC      ?= cc
 CROSS   ?= arm-none-eabi-
 CFLAGS_STRICT := -std=c99 -Wall -Wextra -Wdouble-promotion -Werror -pedantic -ffp-contract=off
 M4F     := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
-CORE    := edubal_fw.c edubal_app.c
-HEADERS := edubal_fw.h edubal_app.h edubal_hal.h
+CORE    := edubal_fw.c edubal_math.c edubal_app.c
+HEADERS := edubal_fw.h edubal_math.h edubal_app.h edubal_hal.h
 
 .PHONY: all host cross test fuzz clean
 
@@ -23,15 +23,23 @@ $(OUT)/libedubal_fw_double.so: $(CORE) sil/edubal_sil.c $(HEADERS)
 
 # The core for a Cortex-M4F (single-precision FPU), the stand-in for the robot's C2000: it must
 # compile without a warning and call no double-precision routine (__aeabi_d*).
-cross: $(OUT)/edubal_fw_m4f.a
-$(OUT)/edubal_fw_m4f.a: $(CORE) $(HEADERS)
+cross: $(OUT)/edubal_fw_m4f.a $(OUT)/edubal_pil.elf
+M4F_OBJ := $(CORE:%.c=$(OUT)/m4f/%.o)
+$(OUT)/m4f/%.o: %.c $(HEADERS)
 	@mkdir -p $(OUT)/m4f
-	$(CROSS)gcc $(CFLAGS_STRICT) -O2 $(M4F) -ffunction-sections -c edubal_fw.c -o $(OUT)/m4f/edubal_fw.o
-	$(CROSS)gcc $(CFLAGS_STRICT) -O2 $(M4F) -ffunction-sections -c edubal_app.c -o $(OUT)/m4f/edubal_app.o
-	@! $(CROSS)nm $(OUT)/m4f/edubal_fw.o $(OUT)/m4f/edubal_app.o | grep -E '__aeabi_d|__aeabi_[fi]2d' \
+	$(CROSS)gcc $(CFLAGS_STRICT) -O2 $(M4F) -ffunction-sections -c $< -o $@
+$(OUT)/edubal_fw_m4f.a: $(M4F_OBJ)
+	@! $(CROSS)nm $(M4F_OBJ) | grep -E '__aeabi_d|__aeabi_[fi]2d' \
 	  || { echo "the M4F build calls double-precision routines"; exit 1; }
-	$(CROSS)ar rcs $@ $(OUT)/m4f/edubal_fw.o $(OUT)/m4f/edubal_app.o
-	$(CROSS)size $(OUT)/m4f/edubal_fw.o $(OUT)/m4f/edubal_app.o
+	$(CROSS)ar rcs $@ $(M4F_OBJ)
+	$(CROSS)size $(M4F_OBJ)
+
+# The processor-in-the-loop image for QEMU's mps2-an386 (pil/edubal_pil.c; what
+# edubal_drake.analysis.pil builds on demand, checked here to link).
+$(OUT)/edubal_pil.elf: $(CORE) pil/edubal_pil.c pil/startup_m4.s pil/mps2_an386.ld $(HEADERS)
+	$(CROSS)gcc $(CFLAGS_STRICT) -O2 $(M4F) -ffunction-sections -nostartfiles \
+	  -T pil/mps2_an386.ld -Wl,--gc-sections --specs=nano.specs --specs=nosys.specs \
+	  -o $@ pil/startup_m4.s $(CORE) pil/edubal_pil.c -lm
 
 # Hostile inputs under AddressSanitizer and UndefinedBehaviorSanitizer, float and double.
 test: $(OUT)/test_fw_float $(OUT)/test_fw_double

@@ -12,10 +12,14 @@
 #include <math.h>
 #include <string.h>
 
+#include "edubal_math.h"
+
+/* float: the firmware's own functions, the same bits on every target (edubal_math.h);
+ * double (the equivalence build): libm's */
 #ifdef EDUBAL_REAL_IS_FLOAT
-#define FW_ATAN2 atan2f
-#define FW_SIN sinf
-#define FW_COS cosf
+#define FW_ATAN2 edubal_atan2f
+#define FW_SIN edubal_sinf
+#define FW_COS edubal_cosf
 #define FW_ABS fabsf
 #else
 #define FW_ATAN2 atan2

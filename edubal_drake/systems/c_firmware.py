@@ -18,6 +18,7 @@ rounding.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -54,7 +55,8 @@ from .fused_firmware import (
 from .sampled import SampledBlock
 
 __all__ = ["CFirmware", "CSampledBlock", "FirmwareBuildError", "FirmwareLibrary", "firmware_library",
-           "PRECISIONS", "C_FLAGS", "BLOCKS"]
+           "PRECISIONS", "C_FLAGS", "BLOCKS", "CORE_SOURCES", "CORE_HEADERS", "cached_build",
+           "recorded_ticks"]
 
 #: The builds of the C source: name -> the macro that selects the real type.
 PRECISIONS = {"float": (), "double": ("-DEDUBAL_REAL=double",)}
@@ -63,8 +65,11 @@ C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wdouble-promotion", "-Werror", "-pe
            "-ffp-contract=off")
 #: The blocks of ``edubal_sil_block_step`` by name.
 BLOCKS = {"odometry": 0, "tilt": 1, "inputs": 2, "law": 3, "delay": 4, "pi": 5, "supervisor": 6}
-_SOURCES = ("edubal_fw.c", "edubal_app.c", "sil/edubal_sil.c")
-_HEADERS = ("edubal_fw.h", "edubal_app.h", "edubal_hal.h")
+#: The robot's firmware (what runs on the robot and in every loop here).
+CORE_SOURCES = ("edubal_fw.c", "edubal_math.c", "edubal_app.c")
+CORE_HEADERS = ("edubal_fw.h", "edubal_math.h", "edubal_app.h", "edubal_hal.h")
+_SOURCES = (*CORE_SOURCES, "sil/edubal_sil.c")
+_HEADERS = CORE_HEADERS
 _ABI = 1
 
 
@@ -90,31 +95,31 @@ def _cache_dir() -> Path:
     return Path(root) / "firmware"
 
 
-def _build(precision: str) -> Path:
-    """The shared library of ``precision``, built into the cache unless it is there already."""
-    from ..shipped import firmware_source_path
+def cached_build(compiler: str, flags: tuple, sources: tuple, inputs: tuple, name: str,
+                 what: str, libraries: tuple = ("-lm",)) -> Path:
+    """``compiler flags -o name sources libraries`` into the cache folder, unless built already.
 
-    src = firmware_source_path()
-    cc = _compiler()
-    flags = (*C_FLAGS, "-O2", "-fPIC", "-shared", *PRECISIONS[precision])
+    The folder is keyed by the content of ``inputs`` (paths of every file the build reads) and
+    the command, so a changed source builds anew; the output is written beside its place and
+    renamed onto it (parallel workers never load half a file). FirmwareBuildError with the
+    compiler's first line if it fails (``what`` names the build).
+    """
     digest = hashlib.sha256()
-    for name in (*_SOURCES, *_HEADERS):
-        digest.update(name.encode() + b"\0" + (src / name).read_bytes())
-    digest.update(" ".join((cc, *flags)).encode())
-    target = _cache_dir() / digest.hexdigest()[:20] / f"libedubal_fw_{precision}.so"
+    for path in inputs:
+        digest.update(Path(path).name.encode() + b"\0" + Path(path).read_bytes())
+    digest.update(" ".join((compiler, *flags, *libraries)).encode())
+    target = _cache_dir() / digest.hexdigest()[:20] / name
     if target.exists():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
-    # Built beside the target and renamed onto it: parallel workers never load half a file.
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
+    fd, tmp = tempfile.mkstemp(suffix=Path(name).suffix, dir=target.parent)
     os.close(fd)
     try:
-        run = subprocess.run([cc, *flags, "-o", tmp, *(str(src / s) for s in _SOURCES), "-lm"],
+        run = subprocess.run([compiler, *flags, "-o", tmp, *map(str, sources), *libraries],
                              capture_output=True, text=True)
         if run.returncode != 0:
             first = (run.stderr.strip().splitlines() or ["no message"])[0]
-            raise FirmwareBuildError(f"the C firmware ({precision}) did not compile with {cc}: "
-                                     f"{first}")
+            raise FirmwareBuildError(f"{what} did not compile with {compiler}: {first}")
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -122,6 +127,19 @@ def _build(precision: str) -> Path:
     return target
 
 
+def _build(precision: str) -> Path:
+    """The shared library of ``precision``, built into the cache unless it is there already."""
+    from ..shipped import firmware_source_path
+
+    src = firmware_source_path()
+    flags = (*C_FLAGS, "-O2", "-fPIC", "-shared", *PRECISIONS[precision])
+    return cached_build(_compiler(), flags, tuple(src / s for s in _SOURCES),
+                        tuple(src / s for s in (*_SOURCES, *_HEADERS)),
+                        f"libedubal_fw_{precision}.so", f"the C firmware ({precision})")
+
+
+#: The most values a configuration field holds (law_a: 16 x 16).
+EDUBAL_MAX_FIELD = 256
 _DOUBLES = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
 
 
@@ -142,6 +160,9 @@ class FirmwareLibrary:
         voidp, i32 = ctypes.c_void_p, ctypes.c_int32
         lib.edubal_sil_config_set.argtypes = [voidp, ctypes.c_char_p, _DOUBLES, i32]
         lib.edubal_sil_config_set.restype = i32
+        lib.edubal_sil_config_get.argtypes = [voidp, ctypes.c_char_p, _DOUBLES, i32,
+                                              ctypes.POINTER(i32)]
+        lib.edubal_sil_config_get.restype = i32
         lib.edubal_sil_config_check.argtypes = [voidp]
         lib.edubal_sil_state_size.argtypes = [voidp]
         lib.edubal_sil_initial_state.argtypes = [voidp, _DOUBLES]
@@ -174,6 +195,17 @@ class FirmwareLibrary:
             raise ValueError(f"C firmware configuration refused (edubal_fw_check_config {check}: "
                              "see enum edubal_fw_config_error in firmware/edubal_fw.h)")
         return cfg
+
+    def config_get(self, cfg, name: str) -> tuple[str, np.ndarray]:
+        """A configuration field as the firmware holds it (reals rounded to ``edubal_real``):
+        its C type ("real", "int32" or "uint32") and its values."""
+        values = np.zeros(EDUBAL_MAX_FIELD)
+        kind = ctypes.c_int32()
+        n = self.lib.edubal_sil_config_get(cfg, name.encode(), values, len(values),
+                                           ctypes.byref(kind))
+        if n < 0:
+            raise ValueError(f"C firmware configuration {name}: unknown field")
+        return ("real", "int32", "uint32")[kind.value], values[:n].copy()
 
     def state_size(self, cfg) -> int:
         return int(self.lib.edubal_sil_state_size(cfg))
@@ -249,6 +281,26 @@ def config_values(constants, law: tuple, pid_constants, supervisor_constants, ce
     return values
 
 
+_recording: list | None = None
+
+
+@contextlib.contextmanager
+def recorded_ticks():
+    """Record every tick of the C firmware taken inside the ``with`` block.
+
+    Yields a list that fills with ``(firmware, inputs)`` pairs in the order the ticks ran:
+    the :class:`CFirmware` that ticked and its input vector (wheel_angle 2, imu_accel 3,
+    imu_gyro 3, cells n, buttons 4, command 4), what processor in the loop replays
+    (:mod:`edubal_drake.analysis.pil`). One recording at a time per process.
+    """
+    global _recording
+    outer, _recording = _recording, []
+    try:
+        yield _recording
+    finally:
+        _recording = outer
+
+
 class CFirmware(FusedFirmware):
     """The C firmware as one sampled block (the fused firmware's ports and timing).
 
@@ -284,9 +336,17 @@ class CFirmware(FusedFirmware):
     def _tick(self, context, x):
         x_next = np.empty(len(x))
         inputs = np.ascontiguousarray(self._inputs.Eval(context), dtype=float)
+        if _recording is not None:
+            _recording.append((self, inputs.copy()))
         self.library.lib.edubal_sil_app_tick(self._app, np.ascontiguousarray(x, dtype=float),
                                              inputs, x_next, self._voltage)
         return x_next
+
+    @property
+    def config_bytes(self) -> bytes:
+        """This firmware's configuration, ``edubal_fw_config_t`` as the host lays it out (32-bit
+        fields only: the same bytes on a 32-bit little-endian target)."""
+        return bytes(self._cfg)
 
     def block_step(self, block: str, x, u) -> np.ndarray:
         """One sample of one of the C firmware's blocks with this block's configuration."""

@@ -18,6 +18,7 @@
 #include "../edubal_app.h"
 #include "../edubal_fw.h"
 #include "../edubal_hal.h"
+#include "../edubal_math.h"
 
 #define SIL_ABI 1
 
@@ -169,11 +170,13 @@ int32_t edubal_sil_state_size(const edubal_fw_config_t *c) {
   return 6 + tilt_size(c) + 15 + 10 + law_size(c) + 1 + c->delay_samples + 4 + 1;
 }
 
-/* Set a configuration field by name (the names of edubal_fw_config_t and
- * edubal_supervisor_config_t, "supervisor." prefixed; "pid." for the PID's). Returns 0, -1 for
- * an unknown name, -2 for a wrong count of values. */
-int32_t edubal_sil_config_set(edubal_fw_config_t *c, const char *name, const double *v, int32_t n) {
-  struct { const char *name; edubal_real *real; int32_t *integer; uint32_t *u; int32_t count; } f[] = {
+/* The configuration's fields by name (the names of edubal_fw_config_t and
+ * edubal_supervisor_config_t, "supervisor." prefixed; "pid." for the PID's): where each is, of
+ * which type and how many values. */
+typedef struct { const char *name; edubal_real *real; int32_t *integer; uint32_t *u; int32_t count; } sil_field_t;
+
+static int32_t sil_field(edubal_fw_config_t *c, const char *name, sil_field_t *out) {
+  const sil_field_t f[] = {
       {"h", &c->h, 0, 0, 1}, {"imu_every", 0, &c->imu_every, 0, 1},
       {"control_every", 0, &c->control_every, 0, 1}, {"odometry_beta", &c->odometry_beta, 0, 0, 1},
       {"estimator", 0, &c->estimator, 0, 1}, {"tilt_h", &c->tilt_h, 0, 0, 1},
@@ -221,18 +224,40 @@ int32_t edubal_sil_config_set(edubal_fw_config_t *c, const char *name, const dou
       {"spec_hash_hi", 0, 0, &c->spec_hash_hi, 1}, {"spec_hash_lo", 0, 0, &c->spec_hash_lo, 1},
   };
   uint32_t i;
-  int32_t j;
-  for (i = 0; i < sizeof f / sizeof f[0]; ++i) {
-    if (strcmp(f[i].name, name) != 0) continue;
-    if (n < 0 || n > f[i].count || (f[i].count == 1 && n != 1)) return -2;
-    for (j = 0; j < n; ++j) {
-      if (f[i].real) f[i].real[j] = (edubal_real)v[j];
-      else if (f[i].integer) f[i].integer[j] = (int32_t)v[j];
-      else f[i].u[j] = (uint32_t)v[j];
+  for (i = 0; i < sizeof f / sizeof f[0]; ++i)
+    if (strcmp(f[i].name, name) == 0) {
+      *out = f[i];
+      return 0;
     }
-    return 0;
-  }
   return -1;
+}
+
+/* Set a configuration field by name. Returns 0, -1 for an unknown name, -2 for a wrong count
+ * of values. */
+int32_t edubal_sil_config_set(edubal_fw_config_t *c, const char *name, const double *v, int32_t n) {
+  sil_field_t f;
+  int32_t j;
+  if (sil_field(c, name, &f) != 0) return -1;
+  if (n < 0 || n > f.count || (f.count == 1 && n != 1)) return -2;
+  for (j = 0; j < n; ++j) {
+    if (f.real) f.real[j] = (edubal_real)v[j];
+    else if (f.integer) f.integer[j] = (int32_t)v[j];
+    else f.u[j] = (uint32_t)v[j];
+  }
+  return 0;
+}
+
+/* A field's values as the firmware holds them (at most max): their count, or -1 for an
+ * unknown name; kind 0 real, 1 int32, 2 uint32. */
+int32_t edubal_sil_config_get(edubal_fw_config_t *c, const char *name, double *v, int32_t max,
+                              int32_t *kind) {
+  sil_field_t f;
+  int32_t j;
+  if (sil_field(c, name, &f) != 0) return -1;
+  *kind = f.real ? 0 : f.integer ? 1 : 2;
+  for (j = 0; j < f.count && j < max; ++j)
+    v[j] = f.real ? (double)f.real[j] : f.integer ? (double)f.integer[j] : (double)f.u[j];
+  return f.count;
 }
 
 int32_t edubal_sil_config_check(const edubal_fw_config_t *c) { return edubal_fw_check_config(c); }
@@ -318,4 +343,28 @@ int32_t edubal_sil_block_step(const edubal_fw_config_t *c, int32_t block, const 
              move_supervisor(&s.sup, x_next, 0); break;
   }
   return k;
+}
+
+/* One tick's record as processor in the loop writes it (pil/edubal_pil.c): the state, the
+ * outputs and the voltages the HAL was given (as edubal_real), as 32-bit words. */
+int32_t edubal_sil_record_words(void) {
+  return (int32_t)((sizeof(edubal_fw_state_t) + sizeof(edubal_fw_outputs_t)) / 4u + 2u);
+}
+void edubal_sil_app_record(const edubal_app_t *app, uint32_t *words) {
+  const edubal_sil_hal_t *hal = (const edubal_sil_hal_t *)app->hal;
+  const edubal_real voltage[2] = {(edubal_real)hal->voltage[0], (edubal_real)hal->voltage[1]};
+  unsigned char *w = (unsigned char *)words;
+  memcpy(w, &app->state, sizeof app->state);
+  memcpy(w + sizeof app->state, &app->outputs, sizeof app->outputs);
+  memcpy(w + sizeof app->state + sizeof app->outputs, voltage, sizeof voltage);
+}
+
+/* The float build's own functions on n arguments (tests of edubal_math.h against libm):
+ * op 0 sin(x), 1 cos(x), 2 atan2(x, y); arguments rounded to float first. */
+void edubal_sil_math(int32_t op, const double *x, const double *y, double *out, int32_t n) {
+  int32_t i;
+  for (i = 0; i < n; ++i) {
+    const float a = (float)x[i], b = (float)y[i];
+    out[i] = (double)(op == 0 ? edubal_sinf(a) : op == 1 ? edubal_cosf(a) : edubal_atan2f(a, b));
+  }
 }

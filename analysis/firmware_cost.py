@@ -1,0 +1,124 @@
+"""Processor in the loop: the firmware on a Cortex-M4F in QEMU, bit for bit and what a tick costs.
+
+For every example controller the C firmware can run: the push scenario simulated with the
+host's float build (software in the loop), its recorded sensor readings and commands replayed
+on the cross-built firmware in QEMU's mps2-an386 (Cortex-M4F), the two compared word for word
+on every tick, and each tick's instructions measured (QEMU -icount). Writes
+``OUT/firmware_cost.{md,json}``; ``docs/firmware.md`` carries the Markdown table (a test checks
+it is this script's output) and ``make bench`` prints it.
+
+    python analysis/firmware_cost.py --out out
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+SCENARIO = "push"
+#: Runs of each tick from the same state: resolves 40 / REPEATS instructions.
+REPEATS = 16
+#: A worst tick above this share of the F28069M's 90000 cycles a millisecond is reported as
+#: not fitting (an M4 instruction is not a C28x cycle: docs/firmware.md).
+FIT_FRACTION = 0.5
+
+
+def exportable_controllers(examples: Path) -> list[str]:
+    """The example controllers whose law the C firmware runs (LTI and PID), by file name."""
+    from edubal_drake.controllers import design_controller, load_controller
+    from edubal_drake.firmware import fusable
+    from edubal_drake.params import Params
+
+    names = []
+    for path in sorted(examples.glob("*.yaml")):
+        if fusable(Params(), design_controller(load_controller(path), Params())) is None:
+            names.append(path.name)
+    return names
+
+
+def measure(examples: Path, names=None, progress=None) -> dict:
+    """Every controller's replay: bit-exactness, instructions a tick, and the core's size."""
+    from edubal_drake.analysis import pil
+    from edubal_drake.controllers import load_controller
+    from edubal_drake.params import Params
+
+    names = exportable_controllers(examples) if names is None else list(names)
+    image = pil.pil_image()
+    text, data = pil.image_size(image)
+    rows = {}
+    for name in names:
+        config = load_controller(examples / name)
+        recording = pil.record(SCENARIO, Params(), config)
+        target = pil.run_qemu(recording, repeats=REPEATS, image=image)
+        host = pil.run_host(recording)
+        costs = pil.tick_costs(target, recording.control_every)
+        states = _law_states(recording.config)
+        rows[name] = {
+            "ticks": len(recording.inputs), "differences": pil.compare(target, host),
+            "law_states": states, "control_every": recording.control_every,
+            "controller_tick_mean": costs.controller_mean,
+            "controller_tick_max": costs.controller_max,
+            "other_tick_mean": costs.other_mean, "other_tick_max": costs.other_max,
+            "budget_fraction": costs.worst_cycles_fraction,
+            "fits": costs.worst_cycles_fraction <= FIT_FRACTION,
+        }
+        if progress:
+            progress(name)
+    return {"scenario": SCENARIO, "repeats": REPEATS,
+            "instructions_per_systick_count": costs.instructions_per_count if names else None,
+            "core_text_bytes": text, "core_data_bytes": data, "fit_fraction": FIT_FRACTION,
+            "controllers": rows}
+
+
+def _law_states(config: bytes) -> int:
+    """The law's states in a configuration (PID: 3) as the firmware reads them."""
+    import ctypes
+
+    from edubal_drake.systems.c_firmware import firmware_library
+
+    lib = firmware_library("float")
+    cfg = ctypes.create_string_buffer(config, len(config))
+    return int(lib.config_get(cfg, "law_states")[1][0])
+
+
+def markdown(data: dict) -> str:
+    """The table of docs/firmware.md."""
+    lines = ["| controller | law states | ticks bit-exact | controller tick: mean / worst [instructions] | "
+             "other ticks: mean / worst | worst / 90000 cycles |", "|---|---|---|---|---|---|"]
+    for name, row in data["controllers"].items():
+        exact = "yes" if not row["differences"] else f"NO ({len(row['differences'])}+ words)"
+        fits = "" if row["fits"] else " **does not fit**"
+        lines.append(f"| {Path(name).stem} | {row['law_states']} | {exact}, {row['ticks']} | "
+                     f"{row['controller_tick_mean']:.0f} / {row['controller_tick_max']:.0f} | "
+                     f"{row['other_tick_mean']:.0f} / {row['other_tick_max']:.0f} | "
+                     f"{100 * row['budget_fraction']:.2f} %{fits} |")
+    lines += ["", f"Core (edubal_fw.c, edubal_math.c, edubal_app.c) for the Cortex-M4F: "
+              f"{data['core_text_bytes']} bytes of code and constants, "
+              f"{data['core_data_bytes']} bytes of data."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="out", help="output folder (default out)")
+    args = parser.parse_args(argv)
+    repo = Path(__file__).resolve().parents[1]
+    from edubal_drake.shipped import examples_path
+
+    examples = examples_path() / "controllers"
+    if not examples.exists():
+        examples = repo / "examples" / "controllers"
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = measure(examples)
+    (out / "firmware_cost.md").write_text(markdown(data))
+    (out / "firmware_cost.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    print(markdown(data))
+    print(f"wrote {out / 'firmware_cost.md'} and .json")
+    bad = [n for n, row in data["controllers"].items() if row["differences"] or not row["fits"]]
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
