@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify docs paper figures servo scenarios screenshot chromium ffmpeg robust controllers roa limit-cycles bench clean firmware firmware-tools firmware-float32
+.PHONY: venv lint test test-slow verify docs paper figures servo scenarios screenshot chromium ffmpeg robust controllers roa limit-cycles bench clean firmware firmware-tools firmware-float32 firmware-export firmware-cost
 
 venv: $(STAMP)
 
@@ -117,7 +117,17 @@ servo: venv
 firmware-float32: venv
 	MPLBACKEND=Agg $(PY) analysis/firmware_float32.py --out $(OUT)
 
-verify: paper figures servo scenarios screenshot robust controllers roa limit-cycles firmware-float32
+# The chain design -> verify -> export -> run: one example exported as C, built by its own
+# Makefile (host and Cortex-M4F), replayed bit for bit in the emulator's build and in QEMU.
+firmware-export: venv firmware-tools
+	rm -rf $(OUT)/export/paper-lqr4
+	$(PY) -m edubal_drake firmware examples/specs/paper_lqr4.yaml --out $(OUT)/export/paper-lqr4
+
+# Processor in the loop: every example on the Cortex-M4F in QEMU, bit-exact, instructions a tick.
+firmware-cost: venv firmware-tools
+	$(PY) analysis/firmware_cost.py --out $(OUT)
+
+verify: paper figures servo scenarios screenshot robust controllers roa limit-cycles firmware-float32 firmware-export firmware-cost
 
 bench: venv
 	$(PY) benchmarks/run.py

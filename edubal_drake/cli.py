@@ -310,6 +310,65 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return EXIT_OK if result.passed else EXIT_FAILED
 
 
+def _export_folder(out: Path, inputs: tuple) -> None:
+    """``--out`` of ``edubal firmware``: a new or empty folder, or a previous export (its
+    export.json there), never a file or a folder holding an input; checked writable."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out: {out} is a file; give a folder")
+    for source in inputs:
+        if source and out.resolve() in Path(source).resolve().parents:
+            raise InputError(f"--out: {out} holds an input of this run ({source}); choose "
+                             "another folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / "export.json").is_file():
+        raise InputError(f"--out: {out} is not empty and holds no export (export.json); "
+                         "choose a new or empty folder")
+    _writable("--out", out / "export.json", (".json",), inputs)
+
+
+def _cmd_firmware(args: argparse.Namespace) -> int:
+    from .firmware_export import check_export, export_firmware, load_export_source
+    from .params import ParamsError
+    from .systems.c_firmware import FirmwareBuildError
+
+    out = Path(args.out)
+    _export_folder(out, (args.source, args.params))
+    if args.check:
+        _load_scenario(args.scenario)
+    try:
+        source = load_export_source(args.source, args.params)
+        exported = export_firmware(source, out)
+    except (ParamsError, FirmwareBuildError) as err:
+        raise InputError(str(err)) from None
+    print(f"exported {exported.name} (hash {exported.spec_hash}) to {out}: edubal_config.c, "
+          "edubal_config.h, Makefile, firmware/, export.json, README.md")
+    if exported.linearized:
+        print(f"  {exported.linearized}")
+    verified = source.verified_firmware
+    if source.kind == "controller":
+        print("  not a spec: nothing about this controller was verified (edubal verify SPEC)")
+    elif verified != "c":
+        print(f"  note: the spec's verdicts are about the {verified or 'python'} firmware; "
+              f"edubal verify {args.source} --firmware c judges this C code")
+    if not args.check:
+        print("  not built or checked (--no-check): make -C " + str(out))
+        return EXIT_OK
+    import shutil
+
+    qemu = shutil.which("qemu-system-arm") is not None
+    try:
+        for line in check_export(exported, args.scenario, qemu=qemu):
+            print(f"  {line}")
+    except FirmwareBuildError as err:
+        raise InputError(str(err)) from None
+    except RuntimeError as err:
+        print(f"edubal: export check failed: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    if not qemu:
+        print("  QEMU: not checked (qemu-system-arm missing; Debian: apt-get install "
+              "qemu-system-arm)")
+    return EXIT_OK
+
+
 def _cmd_montecarlo(args: argparse.Namespace) -> int:
 
     from .analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
@@ -803,6 +862,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the Monte Carlo sweep on a Dask cluster, e.g. tcp://host:8786")
     _firmware_flag(p)
     p.set_defaults(func=_cmd_verify)
+
+    p = sub.add_parser("firmware", help="export a controller as C for the robot: configuration, "
+                       "sources and build, checked in the emulator's build and QEMU")
+    p.add_argument("source", metavar="SPEC_OR_CONTROLLER",
+                   help="a spec YAML (its robot and controller) or a controller YAML")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="export folder (new, empty, or a previous export)")
+    p.add_argument("--params", metavar="FILE", help="robot parameters (controller files only)")
+    p.add_argument("--scenario", default="push", metavar="NAME_OR_FILE",
+                   help="the scenario the check replays (default push)")
+    p.add_argument("--no-check", dest="check", action="store_false",
+                   help="write the folder only: do not build it or check it")
+    p.set_defaults(func=_cmd_firmware)
 
     p = sub.add_parser("montecarlo", help="a scenario of the full firmware loop on many robots "
                        "sampled from a spec's uncertainty box")

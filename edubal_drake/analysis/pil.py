@@ -206,7 +206,7 @@ def run_qemu(recording: Recording, repeats: int = 1, image: Path | None = None,
     if not 1 <= repeats <= 256:
         raise ValueError(f"repeats: {repeats}, use 1 to 256")
     qemu = _tool("qemu-system-arm")
-    image = image or pil_image()
+    image = Path(image or pil_image()).resolve()  # QEMU runs in a scratch folder
     inputs = np.ascontiguousarray(recording.inputs, dtype="<f4")
     with tempfile.TemporaryDirectory(prefix="edubal-pil-") as tmp:
         with open(os.path.join(tmp, "pil_in.bin"), "wb") as f:
@@ -232,14 +232,17 @@ def run_qemu(recording: Recording, repeats: int = 1, image: Path | None = None,
                   copies, "qemu")
 
 
-def run_host(recording: Recording) -> PilRun:
-    """Replay ``recording`` on the host's float build (software in the loop, no simulation)."""
+def run_host(recording: Recording, library=None) -> PilRun:
+    """Replay ``recording`` on the host's float build (software in the loop, no simulation);
+    ``library``: a :class:`~edubal_drake.systems.c_firmware.FirmwareLibrary` (an exported
+    build: its compiled-in configuration runs) instead of the package's."""
     import ctypes
 
-    lib = firmware_library("float")
-    cfg = ctypes.create_string_buffer(recording.config, len(recording.config))
+    lib = library or firmware_library("float")
     if len(recording.config) != lib.config_bytes:
         raise ValueError("the recording's configuration is not this firmware's")
+    cfg = (lib.exported_config() if lib.exported else
+           ctypes.create_string_buffer(recording.config, len(recording.config)))
     app = ctypes.create_string_buffer(lib.app_bytes)
     hal = ctypes.create_string_buffer(lib.hal_bytes)
     if lib.lib.edubal_sil_app_init(app, cfg, hal) != 0:

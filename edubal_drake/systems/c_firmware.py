@@ -145,13 +145,17 @@ _DOUBLES = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
 
 class FirmwareLibrary:
     """The loaded C firmware of one precision (:data:`PRECISIONS`): configurations, ticks and
-    block samples on numpy vectors."""
+    block samples on numpy vectors.
 
-    def __init__(self, precision: str = "float"):
+    ``path``: a library built elsewhere (an exported controller's ``make host``) instead of the
+    package's sources, built into the cache.
+    """
+
+    def __init__(self, precision: str = "float", path: Path | None = None):
         if precision not in PRECISIONS:
             raise ValueError(f"precision: {precision!r}, use one of {', '.join(PRECISIONS)}")
         self.precision = precision
-        self.path = _build(precision)
+        self.path = Path(path) if path is not None else _build(precision)
         lib = ctypes.CDLL(str(self.path))
         real_bytes = 4 if precision == "float" else 8
         if lib.edubal_sil_abi() != 100 * _ABI + real_bytes:
@@ -173,6 +177,13 @@ class FirmwareLibrary:
         lib.edubal_sil_block_step.argtypes = [voidp, i32, _DOUBLES, _DOUBLES, _DOUBLES]
         lib.edubal_sil_block_step.restype = i32
         self.lib = lib
+        self.exported = hasattr(lib, "edubal_sil_exported_config")
+        if self.exported:
+            lib.edubal_sil_exported_config.argtypes = [voidp]
+            lib.edubal_sil_exported_config.restype = i32
+        lib.edubal_sil_record_words.restype = i32
+        lib.edubal_sil_app_record.argtypes = [voidp, voidp]
+        lib.edubal_sil_app_record.restype = None
         self.config_bytes = lib.edubal_sil_config_bytes()
         self.app_bytes = lib.edubal_sil_app_bytes()
         self.hal_bytes = lib.edubal_sil_hal_bytes()
@@ -194,6 +205,18 @@ class FirmwareLibrary:
         if check != 0:
             raise ValueError(f"C firmware configuration refused (edubal_fw_check_config {check}: "
                              "see enum edubal_fw_config_error in firmware/edubal_fw.h)")
+        return cfg
+
+    def exported_config(self) -> ctypes.Array:
+        """The configuration compiled into an exported build (ValueError if this library has
+        none, or the firmware refuses it)."""
+        if not self.exported:
+            raise ValueError(f"{self.path}: not an exported controller's build")
+        cfg = ctypes.create_string_buffer(self.config_bytes)
+        check = self.lib.edubal_sil_exported_config(cfg)
+        if check != 0:
+            raise ValueError(f"{self.path}: the compiled-in configuration is refused "
+                             f"(edubal_fw_check_config {check})")
         return cfg
 
     def config_get(self, cfg, name: str) -> tuple[str, np.ndarray]:
@@ -315,9 +338,11 @@ class CFirmware(FusedFirmware):
                  precision: str = "float"):
         self.library = firmware_library(precision)
         start_armed = float(np.asarray(blocks["supervisor"])[0]) != 0.0
-        self._cfg = self.library.config(config_values(
-            constants, law, pid_constants, supervisor_constants, cells,
-            len(np.asarray(blocks["delay"])) - 1, start_armed))
+        values = config_values(constants, law, pid_constants, supervisor_constants, cells,
+                               len(np.asarray(blocks["delay"])) - 1, start_armed)
+        #: The configuration's fields set from the Python firmware's constants, by name.
+        self.config_names = tuple(values)
+        self._cfg = self.library.config(values)
         sizes = [len(np.asarray(blocks[name])) for name in BLOCK_ORDER]
         boot = self.library.initial_state(self._cfg)
         if len(boot) != sum(sizes) + 1:
