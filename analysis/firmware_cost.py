@@ -93,7 +93,9 @@ def markdown(data: dict) -> str:
                      f"{row['controller_tick_mean']:.0f} / {row['controller_tick_max']:.0f} | "
                      f"{row['other_tick_mean']:.0f} / {row['other_tick_max']:.0f} | "
                      f"{100 * row['budget_fraction']:.2f} %{fits} |")
-    lines += ["", f"Core (edubal_fw.c, edubal_math.c, edubal_app.c) for the Cortex-M4F: "
+    from edubal_drake.systems.c_firmware import CORE_SOURCES
+
+    lines += ["", f"Core ({', '.join(CORE_SOURCES)}) for the Cortex-M4F: "
               f"{data['core_text_bytes']} bytes of code and constants, "
               f"{data['core_data_bytes']} bytes of data."]
     return "\n".join(lines) + "\n"

@@ -60,11 +60,11 @@ def _firmware(args: argparse.Namespace, params, controller=None) -> None:
 
 
 def _python_firmware_only(params, command: str) -> None:
-    """The link (emulator, host loop) runs the Python firmware until the C firmware's link side
-    is ported (docs/firmware.md): any other ``firmware.code`` is refused in one line."""
+    """The host's loop runs the Python firmware: the C firmware is the robot's (``edubal
+    emulate --firmware c``, loop robot); any other ``firmware.code`` is refused in one line."""
     if params.firmware.code != "python":
-        raise InputError(f"firmware.code: {command} runs the Python firmware only (the C "
-                         "firmware's link side is not ported yet, docs/firmware.md); set "
+        raise InputError(f"firmware.code: {command} runs the Python firmware on the host (the C "
+                         "firmware runs on the robot: edubal emulate --firmware c); set "
                          "firmware.code: python")
 
 
@@ -584,7 +584,15 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     _in_range("--wait", args.wait, 0.0, 86400.0, "s", low_open=True)
     _in_range("--seed", args.seed, 0, 2**63 - 1)
     params = _load_params(args.params)
-    _python_firmware_only(params, "edubal emulate")
+    if args.firmware is not None:
+        if args.firmware != "python" and args.loop != "robot":
+            raise InputError(f"--firmware {args.firmware}: the C firmware runs its loop on the "
+                             "robot (--loop robot); --loop host runs the Python firmware on "
+                             "the host")
+        _firmware(args, params, _load_controller(args.controller) if args.controller else None)
+    elif params.firmware.code != "python" and args.loop != "robot":
+        raise InputError(f"firmware.code {params.firmware.code}: --loop host runs the Python "
+                         "firmware on the host; set firmware.code: python or use --loop robot")
     if args.controller and args.loop != "robot":
         raise InputError("--controller: the robot runs no controller with --loop host (the host "
                          "does: edubal run --loop host --controller FILE)")
@@ -930,6 +938,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "paper's LQR)")
     loop_option(p)
     link_options(p)
+    _firmware_flag(p)
     p.set_defaults(func=_cmd_emulate)
 
     p = sub.add_parser("run", help="run the firmware diagram against a robot or the emulator")

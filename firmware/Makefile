@@ -5,8 +5,8 @@ CC      ?= cc
 CROSS   ?= arm-none-eabi-
 CFLAGS_STRICT := -std=c99 -Wall -Wextra -Wdouble-promotion -Werror -pedantic -ffp-contract=off
 M4F     := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
-CORE    := edubal_fw.c edubal_math.c edubal_app.c
-HEADERS := edubal_fw.h edubal_math.h edubal_app.h edubal_hal.h
+CORE    := edubal_fw.c edubal_math.c edubal_app.c edubal_link.c
+HEADERS := edubal_fw.h edubal_math.h edubal_app.h edubal_hal.h edubal_link.h edubal_protocol.h
 
 .PHONY: all host cross test fuzz clean
 

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "edubal_hal.h"
+#include "edubal_link.h"
 
 int32_t edubal_app_init(edubal_app_t *app, const edubal_fw_config_t *config, void *hal) {
   memset(app, 0, sizeof *app);
@@ -14,6 +15,8 @@ int32_t edubal_app_init(edubal_app_t *app, const edubal_fw_config_t *config, voi
   edubal_fw_init(&app->state, &app->config);
   return app->config_error;
 }
+
+void edubal_app_attach_link(edubal_app_t *app, struct edubal_link *link) { app->link = link; }
 
 void edubal_app_set_command(edubal_app_t *app, const edubal_real command[4]) {
   int32_t i;
@@ -26,9 +29,11 @@ void edubal_app_tick(edubal_app_t *app) {
   uint32_t buttons;
   int32_t i, cells = app->config.cells;
   if (cells < 1 || cells > EDUBAL_FW_MAX_CELLS) cells = 1;
+  if (app->link) edubal_link_poll(app->link, app); /* the sample boundary: the host's frames */
   edubal_hal_encoders(app->hal, in->wheel_angle);
   edubal_hal_imu(app->hal, in->accel, in->gyro);
   edubal_hal_battery(app->hal, in->cells, cells);
+  edubal_hal_motor_current(app->hal, app->motor_current);
   buttons = edubal_hal_buttons(app->hal);
   for (i = 0; i < EDUBAL_FW_BUTTONS; ++i)
     in->buttons[i] = ((buttons >> i) & 1u) ? EDUBAL_R(1.0) : EDUBAL_R(0.0);
@@ -39,11 +44,20 @@ void edubal_app_tick(edubal_app_t *app) {
       const edubal_real v = app->outputs.motor_voltage[i];
       /* Fail safe: only finite voltages within the limit reach the bridge. */
       voltage[i] = (isfinite(v) && v <= limit && v >= -limit) ? v : EDUBAL_R(0.0);
+      if (app->link != NULL) { /* the host's gate: armed, and its voltage limit */
+        const edubal_real host_limit = (edubal_real)app->link->voltage_limit;
+        voltage[i] = !app->link->armed ? EDUBAL_R(0.0)
+                     : voltage[i] > host_limit ? host_limit
+                     : voltage[i] < -host_limit ? -host_limit : voltage[i];
+      }
     }
   }
   edubal_hal_motor_voltage(app->hal, voltage);
+  app->voltage_applied[0] = voltage[0];
+  app->voltage_applied[1] = voltage[1];
   edubal_hal_indicators(app->hal,
                         (app->outputs.status[0] > EDUBAL_R(0.5) ? 1u : 0u) |
                             (app->config_error != EDUBAL_CFG_OK ? 2u : 0u),
                         app->outputs.status[6] > EDUBAL_R(0.5));
+  if (app->link) edubal_link_after_tick(app->link, app);
 }

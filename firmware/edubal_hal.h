@@ -19,6 +19,8 @@
 void edubal_hal_encoders(void *hal, edubal_real angle[2]);
 /* IMU: specific force [m/s^2] and body rates [rad/s] in the body frame. */
 void edubal_hal_imu(void *hal, edubal_real accel[3], edubal_real gyro[3]);
+/* Motor currents [A] (left, right): reported in the telemetry only. */
+void edubal_hal_motor_current(void *hal, edubal_real current[2]);
 /* Battery cell voltages [V], n cells. */
 void edubal_hal_battery(void *hal, edubal_real *cells, int32_t n);
 /* Buttons: bit i set while button i is pressed. */

@@ -315,16 +315,20 @@ def test_a_spec_chooses_the_firmware_and_bad_choices_are_one_line():
         load_spec(text=python_law)
 
 
-def test_the_link_refuses_the_c_firmware_until_it_is_ported(tmp_path):
-    """edubal emulate (and run --loop host) run the Python firmware only, said in one line."""
+def test_the_host_loop_refuses_the_c_firmware_in_one_line(tmp_path):
+    """The C firmware runs on the robot (emulate --loop robot); the host's loop (emulate --loop
+    host, run --loop host) runs the Python firmware: said in one line, exit 2."""
     params = tmp_path / "c.yaml"
     params.write_text("firmware:\n  code: c\n")
-    run = subprocess.run([sys.executable, "-m", "edubal_drake", "emulate", "--params", str(params),
-                          "--duration", "0.1"], capture_output=True, text=True, cwd=tmp_path,
-                         timeout=120)
-    assert run.returncode == 2
-    lines = run.stderr.strip().splitlines()
-    assert len(lines) == 1 and "firmware.code" in lines[0] and "python" in lines[0]
+    for args in (("emulate", "--params", str(params), "--loop", "host", "--duration", "0.1"),
+                 ("emulate", "--firmware", "c", "--loop", "host", "--duration", "0.1"),
+                 ("run", "--params", str(params), "--loop", "host", "--robot", "127.0.0.1:9",
+                  "--duration", "0.1")):
+        run = subprocess.run([sys.executable, "-m", "edubal_drake", *args], capture_output=True,
+                             text=True, cwd=tmp_path, timeout=120)
+        assert run.returncode == 2, (args, run.stderr)
+        lines = run.stderr.strip().splitlines()
+        assert len(lines) == 1 and "python" in lines[0].lower() and "host" in lines[0], lines
 
 
 def test_a_law_beyond_the_c_capacity_is_refused_before_any_work():

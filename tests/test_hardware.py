@@ -213,12 +213,13 @@ def robot_period(out: str) -> tuple[float, float]:
 
 # ---------------------------------------------------------------------------- real time
 @pytest.mark.realtime
-@pytest.mark.parametrize("loss", [0.0, 0.1])
-def test_firmware_on_the_robot_balances_and_is_tuned_live(tmp_path, busy_machine, loss):
+@pytest.mark.parametrize("loss,code", [(0.0, "python"), (0.1, "python"), (0.1, "c")])
+def test_firmware_on_the_robot_balances_and_is_tuned_live(tmp_path, busy_machine, loss, code):
     """External mode on a busy machine: the robot runs its firmware, the host sends setpoints,
-    writes a PI gain (acknowledged, in force) and logs the firmware's signals."""
+    writes a PI gain (acknowledged, in force) and logs the firmware's signals. Code c: the C
+    firmware with its own link (edubal_link.c) behind the emulated ESP8266 bridge."""
     proc, port = start_emulator("--loss", str(loss), "--csv", str(tmp_path / "truth.csv"),
-                                "--key", KEY.decode(), duration=6.0)
+                                "--key", KEY.decode(), "--firmware", code, duration=6.0)
     try:
         loop = remote_loop(port, KEY)
 
@@ -426,7 +427,8 @@ class _Rig:
     """An emulated robot ticked by hand with a fake clock, a host (HostLink) and an attacker
     (a raw socket that records everything the host sends) on loopback."""
 
-    def __init__(self, loop: str = "host", timeout_ms: float = 20.0, key: bytes | None = KEY):
+    def __init__(self, loop: str = "host", timeout_ms: float = 20.0, key: bytes | None = KEY,
+                 code: str = "python"):
         from edubal_drake.hardware.emulator import EmulatedRobot, RobotConfig
 
         self.now = [0.0]
@@ -435,6 +437,7 @@ class _Rig:
         self.config = RobotConfig(robot_id=3, key=key, loop=loop, command_timeout_ms=timeout_ms)
         params = Params()
         params.supervisor.start_armed = True
+        params.firmware.code = code  # "c": the C firmware and its own link (edubal_link.c)
         self.robot = EmulatedRobot(params, self.robot_udp, self.config, clock=self.clock)
         self.recorded: list[bytes] = []
         self.host = self.new_host(key)
@@ -632,10 +635,12 @@ def test_replay_after_a_robot_restart_neither_arms_nor_locks_out_the_host():
     assert link.armed and rig.voltage() == pytest.approx([1.0, 1.0])
 
 
-def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot():
+@pytest.mark.parametrize("code", ["python", "c"])
+def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot(code):
     """v1: the source lock never expired. Now a host with the key re-connects from any address
-    and the session (and the telemetry) moves to it; without the key, no session."""
-    rig = _Rig(loop="robot")
+    and the session (and the telemetry) moves to it; without the key, no session. The same
+    for the C firmware's own link (code c)."""
+    rig = _Rig(loop="robot", code=code)
     rig.connect()
     rig.send(P.Arm(1))
     rig.step(5)
@@ -666,32 +671,66 @@ def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot():
     assert rig.robot.link.host == third.transport.address
 
 
-def test_parameters_are_range_checked_on_the_robot_and_applied_at_a_tick():
+class _FirmwareValues:
+    """What the running firmware holds: the Python firmware's contexts or the C firmware's
+    configuration (in its app: the configuration is the app's first field)."""
+
+    def __init__(self, rig):
+        self.rig = rig
+        self.c = rig.robot._c
+        ctx = rig.robot.context
+        firmware = rig.robot.firmware.diagram
+        if self.c:
+            block = firmware.GetSubsystemByName("fused_firmware")
+            self.get = lambda name: block.library.config_get(block._app, name)[1]
+        else:
+            self.pi = firmware.GetSubsystemByName("wheel_speed_pi")
+            self.law = firmware.GetSubsystemByName("controller")
+            self.sup = firmware.GetSubsystemByName("supervisor")
+            self.ctx = ctx
+
+    def pi_gains(self):
+        if self.c:
+            return float(self.get("pi_kp")[0]), float(self.get("pi_ki")[0])
+        return tuple(self.pi.gains(self.pi.GetMyContextFromRoot(self.ctx)))
+
+    def gains(self):
+        if self.c:
+            return -self.get("law_d")[:4]
+        return self.law.gains(self.law.GetMyContextFromRoot(self.ctx))
+
+    def theta_max(self):
+        if self.c:
+            return float(self.get("supervisor.theta_max")[0])
+        c = self.sup.GetMyContextFromRoot(self.ctx).get_numeric_parameter(0).get_value()
+        from edubal_drake.systems import supervisor as S
+
+        return float(c[S._C_HI])
+
+
+@pytest.mark.parametrize("code", ["python", "c"])
+def test_parameters_are_range_checked_on_the_robot_and_applied_at_a_tick(code):
     """External mode parameter table: each write is checked on the robot, answered with the
-    value in force, and changes the running firmware's context at the next tick."""
-    rig = _Rig(loop="robot")
+    value in force, and changes the running firmware at the next tick (the Python firmware's
+    context, or the C firmware's configuration through its own link)."""
+    rig = _Rig(loop="robot", code=code)
     host = rig.connect()
-    firmware = rig.robot.firmware.diagram
-    pi = firmware.GetSubsystemByName("wheel_speed_pi")
-    law = firmware.GetSubsystemByName("controller")
-    sup = firmware.GetSubsystemByName("supervisor")
-    ctx = rig.robot.context
+    values = _FirmwareValues(rig)
 
     def request(pid, value=None):
         return host.request_parameter(pid, value, sleep=lambda _: rig.step())
 
-    kp0, ki0 = pi.gains(pi.GetMyContextFromRoot(ctx))
+    kp0, ki0 = values.pi_gains()
     assert request(32).value == pytest.approx(kp0, rel=1e-6)
     assert request(32, 0.25).result == 0
-    assert pi.gains(pi.GetMyContextFromRoot(ctx)) == pytest.approx((0.25, ki0), rel=1e-6)
-    K0 = law.gains(law.GetMyContextFromRoot(ctx))
+    assert values.pi_gains() == pytest.approx((0.25, ki0), rel=1e-6)
+    K0 = values.gains()
     assert request(18).value == pytest.approx(K0[2], rel=1e-6)  # K[2]
     assert request(18, 0.5 * K0[2]).result == 0
-    assert law.gains(law.GetMyContextFromRoot(ctx))[2] == pytest.approx(0.5 * K0[2], rel=1e-6)
+    assert values.gains()[2] == pytest.approx(0.5 * K0[2], rel=1e-6)
     limit = request(49, 25.0)  # supervisor.theta_max_deg
-    assert limit.result == 0
-    c = sup.GetMyContextFromRoot(ctx).get_numeric_parameter(0).get_value()
-    assert math.radians(25.0) in c
+    assert limit.result == 0 and limit.value == pytest.approx(25.0, rel=1e-6)
+    assert values.theta_max() == pytest.approx(math.radians(25.0), rel=1e-6)
     # refusals: out of range, below the equilibrium tilt (Params' own rule), NaN, unknown,
     # a gain index the law does not have
     assert (request(32, 1000.0).result, request(32, 1000.0).value) == (2, pytest.approx(0.25))
@@ -710,21 +749,23 @@ def test_the_host_loop_has_no_firmware_parameters():
     assert host.request_parameter(3, 6.0, sleep=lambda _: rig.step()).result == 0  # link: ok
 
 
-def test_a_host_for_the_wrong_loop_is_told_so():
+@pytest.mark.parametrize("code", ["python", "c"])
+def test_a_host_for_the_wrong_loop_is_told_so(code):
     from edubal_drake.hardware.host_link import WrongLoopMode
 
-    rig = _Rig(loop="robot")
+    rig = _Rig(loop="robot", code=code)
     host = HostLink(UdpTransport(("127.0.0.1", 0), rig.robot_udp.address), 3, KEY, P.LOOP_HOST,
                     P.MsgType.TELEMETRY, clock=rig.clock)
     with pytest.raises(WrongLoopMode, match="--loop robot"):
         rig.connect(host)
 
 
-def test_remote_firmware_gain_sliders_become_parameter_writes():
+@pytest.mark.parametrize("code", ["python", "c"])
+def test_remote_firmware_gain_sliders_become_parameter_writes(code):
     """Meshcat's gain sliders in External mode: changed gains go out as PARAM_SETs."""
     from edubal_drake.hardware.controls import MeshcatControls
 
-    rig = _Rig(loop="robot")
+    rig = _Rig(loop="robot", code=code)
     transport = UdpTransport(("127.0.0.1", 0), rig.robot_udp.address)
     remote = RemoteFirmware(transport, LinkConfig(key=KEY, robot_id=3, period=0.005),
                             clock=rig.clock)

@@ -16,7 +16,7 @@ import pytest
 
 from .conftest import REPO
 
-SHIPPED = ("edubal_drake/hardware/c/edubal_protocol.h", "edubal_drake/urdf/edubal.urdf",
+SHIPPED = ("edubal_drake/firmware_c/edubal_protocol.h", "edubal_drake/urdf/edubal.urdf",
            "edubal_drake/schemas/verify.schema.json", "edubal_drake/data/scenarios/push.yaml",
            "edubal_drake/examples/specs/pid.yaml",
            "edubal_drake/examples/controllers/filtered_rate_controller.py",

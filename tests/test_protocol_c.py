@@ -24,7 +24,7 @@ from edubal_drake.hardware.golden import (
     GOLDEN_SESSION_KEY,
 )
 
-HEADER = Path(P.__file__).parent / "c" / "edubal_protocol.h"
+HEADER = Path(__file__).resolve().parents[1] / "firmware" / "edubal_protocol.h"
 CC = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 

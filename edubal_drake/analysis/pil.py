@@ -153,9 +153,9 @@ def pil_image(exported_config: Path | None = None) -> Path:
                         "the processor-in-the-loop image")
 
 
-def image_size(image: Path) -> tuple[int, int]:
-    """(code + read-only bytes, data + bss bytes) of the firmware core in ``image``: the
-    objects of edubal_fw.c, edubal_math.c and edubal_app.c as ``arm-none-eabi-size`` counts
+def image_size(image: Path | None = None) -> tuple[int, int]:
+    """(code + read-only bytes, data + bss bytes) of the firmware core: the objects of
+    :data:`~edubal_drake.systems.c_firmware.CORE_SOURCES` as ``arm-none-eabi-size`` counts
     them (the harness and its buffers not included)."""
     from ..shipped import firmware_source_path
 

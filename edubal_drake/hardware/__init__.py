@@ -11,7 +11,8 @@
 * :mod:`.emulator`: the station and the robot's firmware behind the protocol in real time
   (``edubal emulate``).
 * :mod:`.run`: either loop against a robot (``edubal run``).
-* ``c/edubal_protocol.h``: the header-only C codec for the robot's firmware.
+* ``firmware/edubal_protocol.h`` (shipped as ``edubal_drake/firmware_c/``): the header-only C
+  codec, the robot side of the C firmware.
 """
 
 from __future__ import annotations

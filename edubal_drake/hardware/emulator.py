@@ -302,6 +302,10 @@ class EmulatedRobot:
         gate = MotorGate(self.config.voltage_limit)
         gate.set_name("motor_gate")
         self.firmware = None
+        self._c = params.firmware.code != "python"
+        if self._c and self.config.loop != "robot":
+            raise ValueError(f"firmware.code {params.firmware.code}: the C firmware runs its "
+                             "loop on the robot; --loop host runs the Python firmware on the host")
         if self.config.loop == "robot":
             from ..closed_loop import add_loop
             from ..controllers import Lqr
@@ -323,8 +327,16 @@ class EmulatedRobot:
         link_values = {1: float(self.config.command_timeout_ms),
                        2: float(self.config.telemetry_period_us),
                        3: float(self.config.voltage_limit)}
-        self.parameters = OnboardParameters(params, link_values, self.firmware)
-        self.link = RobotLink(self.config, transport, self.parameters, nonce)
+        if self._c:
+            # the C firmware's own link (firmware/edubal_link.c) behind an emulated bridge
+            from .c_link import CRobotLink
+
+            block = self.firmware.diagram.GetSubsystemByName("fused_firmware")
+            self.link = CRobotLink(self.config, transport, block, nonce)
+            self.parameters = None
+        else:
+            self.parameters = OnboardParameters(params, link_values, self.firmware)
+            self.link = RobotLink(self.config, transport, self.parameters, nonce)
         from pydrake.common import RandomGenerator
         from pydrake.systems.analysis import Simulator
 
@@ -372,14 +384,37 @@ class EmulatedRobot:
     def sim_time(self) -> float:
         return self.context.get_time()
 
+    def _link_value(self, pid: int) -> float:
+        return (self.link.link_parameters if self._c else self.parameters.link)[pid]
+
+    def _tick_c(self, start: float) -> None:
+        """One tick with the C firmware: its link runs inside its tick (the setpoint, arming,
+        the gate, telemetry are its own); the bridge moves the datagrams."""
+        now = self._clock()
+        link = self.link
+        link.before_tick(now, tuple(self._eval(self._ports["motor_current"])),
+                         min(self.timer.last_work_us(), 65535), min(self._work_max_us, 65535))
+        gate_ctx = self._gate.GetMyMutableContextFromRoot(self.context)
+        self._gate.set(gate_ctx, link.armed, self._link_value(3))
+        if not link.ever_armed:
+            self._set_initial_state()  # held by hand until the host first arms the motors
+        self._ticks += 1
+        self.simulator.AdvanceTo(self._ticks * TICK)
+        link.after_tick(now)
+        link.flush(now)
+        self._work_max_us = max(self._work_max_us, int((time.perf_counter() - start) * 1e6))
+
     def tick(self) -> None:
         """One 1 ms tick: the link at the sample boundary, then the simulation, then telemetry."""
         start = time.perf_counter()
+        if self._c:
+            self._tick_c(start)
+            return
         now = self._clock()
         link = self.link
         link.poll(now, self.context)
         gate_ctx = self._gate.GetMyMutableContextFromRoot(self.context)
-        self._gate.set(gate_ctx, link.armed, float(self.parameters.link[3]))
+        self._gate.set(gate_ctx, link.armed, float(self._link_value(3)))
         if self.firmware is None:
             self.diagram.get_input_port(0).FixValue(self.context, link.voltage)
         else:

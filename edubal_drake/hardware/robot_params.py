@@ -56,6 +56,9 @@ FIRMWARE_PARAMETERS = (
     ParamSpec(48, "supervisor.theta_min_deg", "deg", -90.0, 90.0, "angle limiter, lower"),
     ParamSpec(49, "supervisor.theta_max_deg", "deg", -90.0, 90.0, "angle limiter, upper"),
     ParamSpec(50, "supervisor.slip_threshold", "m/s^2", 0.1, 100.0, "slip monitor threshold"),
+    *(ParamSpec(60 + i, f"firmware.spec_hash[{i}]", "1", 0.0, 65535.0,
+                "read only: the exported controller's content hash, 16 bits each (C firmware)")
+      for i in range(4)),
 )
 _GAIN_NAME = re.compile(r"controller\.K\[(\d+)\]$")
 
@@ -140,6 +143,8 @@ class OnboardParameters:
         if (spec.name == "firmware.complementary_time_constant"
                 and self.params.firmware.estimator != "complementary"):
             return math.nan, 4
+        if spec.name.startswith("firmware.spec_hash"):
+            return math.nan, 4  # the Python firmware is not an exported controller
         section, key = spec.name.split(".")
         return float(getattr(getattr(self.params, section), key)), 0
 

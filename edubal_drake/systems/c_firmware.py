@@ -66,8 +66,9 @@ C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wdouble-promotion", "-Werror", "-pe
 #: The blocks of ``edubal_sil_block_step`` by name.
 BLOCKS = {"odometry": 0, "tilt": 1, "inputs": 2, "law": 3, "delay": 4, "pi": 5, "supervisor": 6}
 #: The robot's firmware (what runs on the robot and in every loop here).
-CORE_SOURCES = ("edubal_fw.c", "edubal_math.c", "edubal_app.c")
-CORE_HEADERS = ("edubal_fw.h", "edubal_math.h", "edubal_app.h", "edubal_hal.h")
+CORE_SOURCES = ("edubal_fw.c", "edubal_math.c", "edubal_app.c", "edubal_link.c")
+CORE_HEADERS = ("edubal_fw.h", "edubal_math.h", "edubal_app.h", "edubal_hal.h", "edubal_link.h",
+                "edubal_protocol.h")
 _SOURCES = (*CORE_SOURCES, "sil/edubal_sil.c")
 _HEADERS = CORE_HEADERS
 _ABI = 1
@@ -181,6 +182,22 @@ class FirmwareLibrary:
         if self.exported:
             lib.edubal_sil_exported_config.argtypes = [voidp]
             lib.edubal_sil_exported_config.restype = i32
+        u8p, u32p = ctypes.c_char_p, ctypes.POINTER(ctypes.c_uint32)
+        lib.edubal_sil_link_bytes.restype = i32
+        lib.edubal_sil_link_attach.argtypes = [voidp, voidp, i32, u8p, i32, ctypes.c_double,
+                                               ctypes.c_double, ctypes.c_double]
+        lib.edubal_sil_link_attach.restype = i32
+        lib.edubal_sil_serial_push.argtypes = [voidp, u8p, i32]
+        lib.edubal_sil_serial_push.restype = i32
+        lib.edubal_sil_serial_pull.argtypes = [voidp, voidp, i32]
+        lib.edubal_sil_serial_pull.restype = i32
+        lib.edubal_sil_link_inputs.argtypes = [voidp, ctypes.c_uint32, _DOUBLES, ctypes.c_uint32,
+                                               ctypes.c_uint32, u8p, i32]
+        lib.edubal_sil_link_inputs.restype = None
+        lib.edubal_sil_link_state.argtypes = [voidp, u32p, _DOUBLES, _DOUBLES]
+        lib.edubal_sil_link_state.restype = i32
+        lib.edubal_sil_link_poll.argtypes = [voidp]
+        lib.edubal_sil_link_poll.restype = None
         lib.edubal_sil_record_words.restype = i32
         lib.edubal_sil_app_record.argtypes = [voidp, voidp]
         lib.edubal_sil_app_record.restype = None

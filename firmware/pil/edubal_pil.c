@@ -118,6 +118,11 @@ void edubal_hal_imu(void *hal, edubal_real accel[3], edubal_real gyro[3]) {
     gyro[i] = b->values[5 + i];
   }
 }
+void edubal_hal_motor_current(void *hal, edubal_real current[2]) {
+  (void)hal;
+  current[0] = 0.0f;
+  current[1] = 0.0f;
+}
 void edubal_hal_battery(void *hal, edubal_real *cells, int32_t n) {
   const pil_hal_t *b = (const pil_hal_t *)hal;
   int32_t i;

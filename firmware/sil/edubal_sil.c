@@ -18,20 +18,58 @@
 #include "../edubal_app.h"
 #include "../edubal_fw.h"
 #include "../edubal_hal.h"
+#include "../edubal_link.h"
 #include "../edubal_math.h"
 
 #define SIL_ABI 1
 
+/* The serial line's buffers (the ESP8266 bridge's side is Python's, hardware/c_link.py). */
+#define SIL_SERIAL_BYTES 65536
+typedef struct {
+  unsigned char bytes[SIL_SERIAL_BYTES];
+  int32_t head, count, overflow;
+} sil_fifo_t;
+
+/* The randomness the host hands the robot (os.urandom), used up byte by byte. */
+#define SIL_RANDOM_BYTES 512
+
 /* The emulator's hardware: what the simulated station measured, what the firmware wrote. */
 typedef struct {
-  double angle[2], accel[3], gyro[3], cells[EDUBAL_FW_MAX_CELLS];
+  double angle[2], accel[3], gyro[3], cells[EDUBAL_FW_MAX_CELLS], current[2];
   uint32_t buttons;
   double voltage[2];
   uint32_t leds;
   int32_t buzzer;
   uint32_t time_us;
   uint32_t random_state;
+  unsigned char random[SIL_RANDOM_BYTES];
+  int32_t random_n, random_at;
+  sil_fifo_t rx, tx;
 } edubal_sil_hal_t;
+
+static int32_t fifo_push(sil_fifo_t *q, const unsigned char *b, int32_t n) {
+  int32_t i;
+  for (i = 0; i < n; ++i) {
+    if (q->count == SIL_SERIAL_BYTES) { /* the bridge's buffer is full: the rest is lost */
+      q->overflow += n - i;
+      return i;
+    }
+    q->bytes[(q->head + q->count) % SIL_SERIAL_BYTES] = b[i];
+    q->count++;
+  }
+  return n;
+}
+static int32_t fifo_pop(sil_fifo_t *q, uint32_t *out_u32, unsigned char *out_u8, int32_t max) {
+  int32_t i;
+  for (i = 0; i < max && q->count > 0; ++i) {
+    const unsigned char b = q->bytes[q->head];
+    if (out_u32) out_u32[i] = b;
+    if (out_u8) out_u8[i] = b;
+    q->head = (q->head + 1) % SIL_SERIAL_BYTES;
+    q->count--;
+  }
+  return i;
+}
 
 /* ---------------------------------------------------------------- the emulator's HAL */
 void edubal_hal_encoders(void *hal, edubal_real angle[2]) {
@@ -46,6 +84,11 @@ void edubal_hal_imu(void *hal, edubal_real accel[3], edubal_real gyro[3]) {
     accel[i] = (edubal_real)b->accel[i];
     gyro[i] = (edubal_real)b->gyro[i];
   }
+}
+void edubal_hal_motor_current(void *hal, edubal_real current[2]) {
+  const edubal_sil_hal_t *b = (const edubal_sil_hal_t *)hal;
+  current[0] = (edubal_real)b->current[0];
+  current[1] = (edubal_real)b->current[1];
 }
 void edubal_hal_battery(void *hal, edubal_real *cells, int32_t n) {
   const edubal_sil_hal_t *b = (const edubal_sil_hal_t *)hal;
@@ -65,17 +108,30 @@ void edubal_hal_indicators(void *hal, uint32_t leds, int32_t buzzer) {
 }
 uint32_t edubal_hal_time_us(void *hal) { return ((const edubal_sil_hal_t *)hal)->time_us; }
 int32_t edubal_hal_serial_read(void *hal, uint32_t *bytes, int32_t max) {
-  (void)hal; (void)bytes; (void)max;
-  return 0; /* the emulator's link is Python's (edubal_drake.hardware.emulator) */
+  return fifo_pop(&((edubal_sil_hal_t *)hal)->rx, bytes, 0, max);
 }
 int32_t edubal_hal_serial_write(void *hal, const uint32_t *bytes, int32_t n) {
-  (void)hal; (void)bytes;
+  edubal_sil_hal_t *b = (edubal_sil_hal_t *)hal;
+  unsigned char c[256];
+  int32_t done = 0, k, m;
+  while (done < n) {
+    m = n - done < 256 ? n - done : 256;
+    for (k = 0; k < m; ++k) c[k] = (unsigned char)(bytes[done + k] & 0xFFu);
+    if (fifo_push(&b->tx, c, m) < m) return done;
+    done += m;
+  }
   return n;
 }
 uint32_t edubal_hal_random(void *hal) {
-  /* xorshift32: the emulator's randomness is seeded by the host (never used for keys). */
+  /* The host's os.urandom bytes (edubal_sil_random), four a call; only when they run out
+   * xorshift32 (the host refills them every tick, so a session's nonces never come from it). */
   edubal_sil_hal_t *b = (edubal_sil_hal_t *)hal;
   uint32_t x = b->random_state ? b->random_state : 2463534242u;
+  if (b->random_n - b->random_at >= 4) {
+    const unsigned char *r = b->random + b->random_at;
+    b->random_at += 4;
+    return (uint32_t)r[0] | ((uint32_t)r[1] << 8) | ((uint32_t)r[2] << 16) | ((uint32_t)r[3] << 24);
+  }
   x ^= x << 13;
   x ^= x >> 17;
   x ^= x << 5;
@@ -367,4 +423,78 @@ void edubal_sil_math(int32_t op, const double *x, const double *y, double *out, 
     const float a = (float)x[i], b = (float)y[i];
     out[i] = (double)(op == 0 ? edubal_sinf(a) : op == 1 ? edubal_cosf(a) : edubal_atan2f(a, b));
   }
+}
+
+/* ------------------------------------------------------------------ the host link */
+int32_t edubal_sil_link_bytes(void) { return (int32_t)sizeof(edubal_link_t); }
+
+/* Initialize `link` (edubal_sil_link_bytes of memory) and attach it to the app: from the next
+ * tick on the app runs the link over the HAL's serial buffers. Returns edubal_link_init's. */
+int32_t edubal_sil_link_attach(edubal_app_t *app, edubal_link_t *link, int32_t robot_id,
+                               const unsigned char *key, int32_t key_len, double timeout_ms,
+                               double telemetry_period_us, double voltage_limit) {
+  const int32_t r = edubal_link_init(link, (uint16_t)robot_id, key_len > 0 ? key : NULL,
+                                     (size_t)(key_len > 0 ? key_len : 0), app->hal,
+                                     (float)timeout_ms, (float)telemetry_period_us,
+                                     (float)voltage_limit);
+  if (r == 0) edubal_app_attach_link(app, link);
+  return r;
+}
+
+/* The link alone, without a control tick (the emulator before the first host connects: the
+ * robot is off the clock, held by hand). */
+void edubal_sil_link_poll(edubal_app_t *app) {
+  if (app->link) edubal_link_poll(app->link, app);
+}
+
+/* The bridge's bytes to the robot (what it received over UDP); returns how many fit. */
+int32_t edubal_sil_serial_push(edubal_app_t *app, const unsigned char *bytes, int32_t n) {
+  return fifo_push(&((edubal_sil_hal_t *)app->hal)->rx, bytes, n);
+}
+/* The robot's bytes to the bridge (at most max); returns how many. */
+int32_t edubal_sil_serial_pull(edubal_app_t *app, unsigned char *out, int32_t max) {
+  return fifo_pop(&((edubal_sil_hal_t *)app->hal)->tx, 0, out, max);
+}
+/* Before a tick: the clock [us], the motor currents [A], the work of the last ticks [us] (for
+ * STATE), and fresh random bytes. */
+void edubal_sil_link_inputs(edubal_app_t *app, uint32_t time_us, const double *current,
+                            uint32_t work_us, uint32_t work_max_us, const unsigned char *random,
+                            int32_t random_n) {
+  edubal_sil_hal_t *hal = (edubal_sil_hal_t *)app->hal;
+  hal->time_us = time_us;
+  hal->current[0] = current[0];
+  hal->current[1] = current[1];
+  if (random_n > SIL_RANDOM_BYTES) random_n = SIL_RANDOM_BYTES;
+  if (random_n > 0) {
+    memcpy(hal->random, random, (size_t)random_n);
+    hal->random_n = random_n;
+    hal->random_at = 0;
+  }
+  if (app->link) {
+    app->link->loop_time_us = work_us;
+    app->link->loop_time_max_us = work_max_us;
+  }
+}
+/* The link's state: armed, ever_armed, timed_out, host_lost, accepted, sessions,
+ * param_writes, host_losses, setpoints, command_seq, has_session, peer tag, rx overflow,
+ * then the drops by reason (EDUBAL_LINK_DROP_REASONS); setpoint[4]; the link parameters
+ * (timeout ms, telemetry period us, voltage limit). Returns the count of ints written. */
+int32_t edubal_sil_link_state(const edubal_app_t *app, uint32_t *ints, double *setpoint,
+                              double *link_params) {
+  const edubal_link_t *l = app->link;
+  const edubal_sil_hal_t *hal = (const edubal_sil_hal_t *)app->hal;
+  int32_t i, k = 0;
+  if (l == NULL) return 0;
+  ints[k++] = (uint32_t)l->armed; ints[k++] = (uint32_t)l->ever_armed;
+  ints[k++] = (uint32_t)l->timed_out; ints[k++] = (uint32_t)l->host_lost;
+  ints[k++] = l->accepted; ints[k++] = l->sessions; ints[k++] = l->param_writes;
+  ints[k++] = l->host_losses; ints[k++] = l->setpoints; ints[k++] = l->command_seq;
+  ints[k++] = (uint32_t)l->robot.current.used; ints[k++] = l->robot.current.peer;
+  ints[k++] = (uint32_t)hal->rx.overflow;
+  for (i = 0; i < EDUBAL_LINK_DROP_REASONS; ++i) ints[k++] = l->dropped[i];
+  for (i = 0; i < 4; ++i) setpoint[i] = (double)l->setpoint[i];
+  link_params[0] = (double)l->command_timeout_ms;
+  link_params[1] = (double)l->telemetry_period_us;
+  link_params[2] = (double)l->voltage_limit;
+  return k;
 }

@@ -9,6 +9,9 @@
  *   - the motor voltages the HAL receives are finite and within the voltage limit;
  *   - a non-finite sensor value while running switches the motors off at that tick's
  *     supervisor sample (the next tick's voltage is 0) and latches the sensor fault;
+ *   - with the host link attached (half the cases; edubal_link.c), hostile serial bytes
+ *     (random bridge frames, often with the right magic, robot id and CRC) never arm a robot
+ *     whose link is signed, the motors never run unarmed, and every byte written is a byte;
  *   - no out-of-bounds access, no undefined behaviour (the sanitizers).
  * Without libFuzzer, main() runs a seeded corpus of random sequences.
  */
@@ -20,11 +23,15 @@
 #include "../edubal_app.h"
 #include "../edubal_fw.h"
 #include "../edubal_hal.h"
+#include "../edubal_link.h"
 
 typedef struct {
   edubal_real angle[2], accel[3], gyro[3], cells[EDUBAL_FW_MAX_CELLS];
   uint32_t buttons;
   edubal_real voltage[2];
+  uint8_t serial[8192];
+  size_t serial_n, serial_at;
+  uint32_t now_us, bad_bytes_written;
 } test_hal_t;
 
 void edubal_hal_encoders(void *hal, edubal_real angle[2]) {
@@ -34,6 +41,11 @@ void edubal_hal_imu(void *hal, edubal_real accel[3], edubal_real gyro[3]) {
   memcpy(accel, ((test_hal_t *)hal)->accel, sizeof(edubal_real) * 3);
   memcpy(gyro, ((test_hal_t *)hal)->gyro, sizeof(edubal_real) * 3);
 }
+void edubal_hal_motor_current(void *hal, edubal_real current[2]) {
+  (void)hal;
+  current[0] = EDUBAL_R(0.0);
+  current[1] = EDUBAL_R(0.0);
+}
 void edubal_hal_battery(void *hal, edubal_real *cells, int32_t n) {
   memcpy(cells, ((test_hal_t *)hal)->cells, sizeof(edubal_real) * (size_t)n);
 }
@@ -42,9 +54,19 @@ void edubal_hal_motor_voltage(void *hal, const edubal_real voltage[2]) {
   memcpy(((test_hal_t *)hal)->voltage, voltage, sizeof(edubal_real) * 2);
 }
 void edubal_hal_indicators(void *hal, uint32_t leds, int32_t buzzer) { (void)hal; (void)leds; (void)buzzer; }
-uint32_t edubal_hal_time_us(void *hal) { (void)hal; return 0u; }
-int32_t edubal_hal_serial_read(void *hal, uint32_t *b, int32_t m) { (void)hal; (void)b; (void)m; return 0; }
-int32_t edubal_hal_serial_write(void *hal, const uint32_t *b, int32_t n) { (void)hal; (void)b; return n; }
+uint32_t edubal_hal_time_us(void *hal) { return ((test_hal_t *)hal)->now_us; }
+int32_t edubal_hal_serial_read(void *hal, uint32_t *b, int32_t m) {
+  test_hal_t *h = (test_hal_t *)hal;
+  int32_t i;
+  for (i = 0; i < m && h->serial_at < h->serial_n; ++i) b[i] = h->serial[h->serial_at++];
+  return i;
+}
+int32_t edubal_hal_serial_write(void *hal, const uint32_t *b, int32_t n) {
+  test_hal_t *h = (test_hal_t *)hal;
+  int32_t i;
+  for (i = 0; i < n; ++i) h->bad_bytes_written += b[i] > 255u;
+  return n;
+}
 uint32_t edubal_hal_random(void *hal) { (void)hal; return 4u; }
 
 static int failures = 0;
@@ -129,9 +151,41 @@ static edubal_real value(const uint8_t **data, size_t *size, edubal_real typical
   }
 }
 
+/* This tick's hostile bridge frames from the input: up to 3 datagrams of random bytes, most
+ * with the protocol's magic, version, robot id 1 and a correct CRC, COBS-framed with a tag. */
+static void hostile_serial(test_hal_t *hal, const uint8_t **data, size_t *size) {
+  edubal_byte_t plain[4 + EDUBAL_MAX_FRAME], coded[EDUBAL_LINK_COBS_FRAME];
+  const uint32_t frames = take(data, size) % 4u;
+  uint32_t k, i, n;
+  size_t m;
+  hal->serial_n = hal->serial_at = 0;
+  for (k = 0; k < frames; ++k) {
+    const uint32_t shape = take(data, size);
+    n = EDUBAL_HEADER_BYTES + EDUBAL_CRC_BYTES + shape % 64u;
+    edubal_put_u32(plain, shape >> 24); /* the bridge's tag */
+    for (i = 0; i < n; ++i) plain[4 + i] = (edubal_byte_t)(*size ? (--*size, *(*data)++) : 0u);
+    if (shape & 0x100u) {
+      edubal_put_u16(plain + 4, (uint16_t)EDUBAL_MAGIC);
+      plain[6] = EDUBAL_VERSION;
+      edubal_put_u16(plain + 9, 1u);
+      edubal_put_u16(plain + 4 + 23, (uint16_t)(n - EDUBAL_HEADER_BYTES - EDUBAL_CRC_BYTES -
+                                                (plain[8] & 1u ? EDUBAL_SIGNATURE_BYTES : 0u)));
+      edubal_put_u32(plain + 4 + n - 4, edubal_crc32(plain + 4, n - 4));
+    }
+    m = edubal_cobs_encode(plain, 4 + n, coded);
+    if (hal->serial_n + m + 1 > sizeof hal->serial) break;
+    memcpy(hal->serial + hal->serial_n, coded, m);
+    hal->serial_n += m;
+    hal->serial[hal->serial_n++] = 0u;
+  }
+}
+
 static int run_case(const uint8_t *data, size_t size) {
   static edubal_app_t app;
-  test_hal_t hal;
+  static edubal_link_t link;
+  static const edubal_byte_t key[16] = {'e', 'd', 'u', 'b', 'a', 'l', '-', 't',
+                                        'e', 's', 't', '-', 'k', 'e', 'y', '1'};
+  static test_hal_t hal;
   edubal_fw_config_t cfg;
   int32_t tick, i, error;
   const uint32_t mutate = take(&data, &size);
@@ -156,9 +210,15 @@ static int run_case(const uint8_t *data, size_t size) {
     case 13: cfg.supervisor.soft_start_time = (edubal_real)INFINITY; break;
     default: break;
   }
+  const int32_t with_link = (mutate >> 16) & 1u, signed_link = (mutate >> 17) & 1u;
   memset(&hal, 0, sizeof hal);
   error = edubal_app_init(&app, &cfg, &hal);
   CHECK(error == edubal_fw_check_config(&cfg), "init returns the configuration check");
+  if (with_link) {
+    CHECK(edubal_link_init(&link, 1u, signed_link ? key : NULL, signed_link ? sizeof key : 0u,
+                           &hal, 50.0f, 1000.0f, 12.0f) == 0, "the link refused a 16-byte key");
+    edubal_app_attach_link(&app, &link);
+  }
   for (tick = 0; tick < 400 && size > 0; ++tick) {
     int32_t faulty = 0;
     edubal_real command[4];
@@ -170,6 +230,8 @@ static int run_case(const uint8_t *data, size_t size) {
     hal.buttons = take(&data, &size);
     for (i = 0; i < 4; ++i) command[i] = value(&data, &size, EDUBAL_R(1.0));
     edubal_app_set_command(&app, command);
+    hal.now_us += 1000u;
+    if (with_link) hostile_serial(&hal, &data, &size);
     for (i = 0; i < 2; ++i) faulty |= !isfinite(hal.angle[i]);
     for (i = 0; i < 3; ++i) faulty |= !isfinite(hal.accel[i]);
     faulty |= !isfinite(hal.gyro[1]); /* the pitch rate: the one axis the firmware reads */
@@ -183,6 +245,12 @@ static int run_case(const uint8_t *data, size_t size) {
       } else {
         CHECK(hal.voltage[i] == EDUBAL_R(0.0), "a refused configuration drove a motor");
       }
+    }
+    if (with_link) {
+      CHECK(!(signed_link && link.armed), "hostile bytes armed a signed robot");
+      CHECK(link.armed || (hal.voltage[0] == EDUBAL_R(0.0) && hal.voltage[1] == EDUBAL_R(0.0)),
+            "the motors ran unarmed");
+      CHECK(hal.bad_bytes_written == 0u, "the link wrote a value beyond a byte");
     }
     if (error == 0 && was_running && faulty) {
       /* The supervisor's sample of this tick saw a non-finite estimate or sensor value. */

@@ -37,6 +37,13 @@ void edubal_hal_imu(void *hal, edubal_real accel[3], edubal_real gyro[3]) {
   (void)accel; (void)gyro;
 }
 
+void edubal_hal_motor_current(void *hal, edubal_real current[2]) {
+  (void)hal;
+  /* The Motor Control Board's shunt amplifiers on two ADC channels (sampled with the PWM
+   * centre, amplifier gain and shunt from the schematics), signed by the H-bridge direction. */
+  (void)current;
+}
+
 void edubal_hal_battery(void *hal, edubal_real *cells, int32_t n) {
   (void)hal;
   /* ADC channels on the balancer cable's taps (12-bit, 3.3 V reference, the divider ratios

@@ -12,6 +12,10 @@
  * Simulink MATLAB Function block (coder.cinclude) or plain firmware C; every function is
  * static inline.
  *
+ * Bytes are edubal_byte_t, an unsigned char: 8 bits on most machines, 16 on the C2000 (which
+ * has no edubal_byte_t). Every value stored in one is masked to 8 bits and every read assumes only
+ * that, so the code is the same on both; memcpy/memcmp move whole chars, one byte each.
+ *
  * Robot side (docs/protocol.md, "Robot side"): edubal_robot_t runs the session handshake,
  * the replay window and the cheap-first acceptance rules; edubal_watchdog_t the command
  * timeout; edubal_param_t the checked parameter table. The caller supplies randomness
@@ -28,6 +32,10 @@
 #include <string.h>
 
 #define EDUBAL_API static inline
+
+/* One byte of a frame, in the low 8 bits of an unsigned char (see above). */
+typedef unsigned char edubal_byte_t;
+#define EDUBAL_BYTE(v) ((edubal_byte_t)((v) & 0xFFu))
 
 #define EDUBAL_MAGIC 0xBAEDu
 #define EDUBAL_VERSION 2u
@@ -59,37 +67,38 @@ enum edubal_error {
 };
 
 typedef struct {
-  uint8_t type, flags;
+  edubal_byte_t type, flags;
   uint16_t robot_id;
   uint32_t session, seq;
   uint64_t timestamp_us;
   uint16_t payload_len;
-  const uint8_t *payload; /* points into the decoded buffer */
+  const edubal_byte_t *payload; /* points into the decoded buffer */
 } edubal_frame_t;
 
 /* Payload sizes by message type (index = type). */
-static const uint8_t edubal_payload_size[EDUBAL_MAX_TYPE + 1] = {0, 67, 8, 16, 6, 2, 11, 8, 1, 16, 33, 92};
+static const edubal_byte_t edubal_payload_size[EDUBAL_MAX_TYPE + 1] = {0, 67, 8, 16, 6, 2, 11, 8, 1, 16, 33, 92};
 
 /* ------------------------------------------------------------------ little-endian helpers */
-EDUBAL_API void edubal_put_u16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
-EDUBAL_API void edubal_put_u32(uint8_t *p, uint32_t v) {
-  p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); p[2] = (uint8_t)(v >> 16); p[3] = (uint8_t)(v >> 24);
+EDUBAL_API void edubal_put_u16(edubal_byte_t *p, uint16_t v) { p[0] = EDUBAL_BYTE(v); p[1] = EDUBAL_BYTE(v >> 8); }
+EDUBAL_API void edubal_put_u32(edubal_byte_t *p, uint32_t v) {
+  p[0] = EDUBAL_BYTE(v); p[1] = EDUBAL_BYTE(v >> 8); p[2] = EDUBAL_BYTE(v >> 16); p[3] = EDUBAL_BYTE(v >> 24);
 }
-EDUBAL_API void edubal_put_u64(uint8_t *p, uint64_t v) {
+EDUBAL_API void edubal_put_u64(edubal_byte_t *p, uint64_t v) {
   edubal_put_u32(p, (uint32_t)v); edubal_put_u32(p + 4, (uint32_t)(v >> 32));
 }
-EDUBAL_API uint16_t edubal_get_u16(const uint8_t *p) { return (uint16_t)((uint32_t)p[0] | ((uint32_t)p[1] << 8)); }
-EDUBAL_API uint32_t edubal_get_u32(const uint8_t *p) {
+EDUBAL_API uint16_t edubal_get_u16(const edubal_byte_t *p) { return (uint16_t)((uint32_t)p[0] | ((uint32_t)p[1] << 8)); }
+EDUBAL_API uint32_t edubal_get_u32(const edubal_byte_t *p) {
   return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
 }
-EDUBAL_API uint64_t edubal_get_u64(const uint8_t *p) {
+EDUBAL_API uint64_t edubal_get_u64(const edubal_byte_t *p) {
   return (uint64_t)edubal_get_u32(p) | ((uint64_t)edubal_get_u32(p + 4) << 32);
 }
-EDUBAL_API void edubal_put_f32(uint8_t *p, float f) { uint32_t u; memcpy(&u, &f, 4); edubal_put_u32(p, u); }
-EDUBAL_API float edubal_get_f32(const uint8_t *p) { uint32_t u = edubal_get_u32(p); float f; memcpy(&f, &u, 4); return f; }
+/* float and uint32_t have the same size in chars on every target (4 here, 2 on the C2000) */
+EDUBAL_API void edubal_put_f32(edubal_byte_t *p, float f) { uint32_t u; memcpy(&u, &f, sizeof u); edubal_put_u32(p, u); }
+EDUBAL_API float edubal_get_f32(const edubal_byte_t *p) { uint32_t u = edubal_get_u32(p); float f; memcpy(&f, &u, sizeof f); return f; }
 
 /* ------------------------------------------------------------------ CRC-32 (IEEE) */
-EDUBAL_API uint32_t edubal_crc32(const uint8_t *data, size_t n) {
+EDUBAL_API uint32_t edubal_crc32(const edubal_byte_t *data, size_t n) {
   uint32_t crc = 0xFFFFFFFFu;
   size_t i;
   int b;
@@ -101,10 +110,10 @@ EDUBAL_API uint32_t edubal_crc32(const uint8_t *data, size_t n) {
 }
 
 /* ------------------------------------------------------------------ SHA-256, HMAC */
-typedef struct { uint32_t h[8]; uint8_t buf[64]; uint64_t len; size_t fill; } edubal_sha256_t;
+typedef struct { uint32_t h[8]; edubal_byte_t buf[64]; uint64_t len; size_t fill; } edubal_sha256_t;
 
 #define EDUBAL_ROR(x, n) (((x) >> (n)) | ((x) << (32 - (n))))
-EDUBAL_API void edubal_sha256_block(edubal_sha256_t *s, const uint8_t *b) {
+EDUBAL_API void edubal_sha256_block(edubal_sha256_t *s, const edubal_byte_t *b) {
   static const uint32_t k[64] = {
     0x428a2f98u, 0x71374491u, 0xb5c0fbcfu, 0xe9b5dba5u, 0x3956c25bu, 0x59f111f1u, 0x923f82a4u, 0xab1c5ed5u,
     0xd807aa98u, 0x12835b01u, 0x243185beu, 0x550c7dc3u, 0x72be5d74u, 0x80deb1feu, 0x9bdc06a7u, 0xc19bf174u,
@@ -136,7 +145,7 @@ EDUBAL_API void edubal_sha256_init(edubal_sha256_t *s) {
                                  0x510e527fu, 0x9b05688cu, 0x1f83d9abu, 0x5be0cd19u};
   memcpy(s->h, h0, sizeof h0); s->len = 0; s->fill = 0;
 }
-EDUBAL_API void edubal_sha256_update(edubal_sha256_t *s, const uint8_t *data, size_t n) {
+EDUBAL_API void edubal_sha256_update(edubal_sha256_t *s, const edubal_byte_t *data, size_t n) {
   size_t i;
   for (i = 0; i < n; ++i) {
     s->buf[s->fill++] = data[i];
@@ -144,52 +153,52 @@ EDUBAL_API void edubal_sha256_update(edubal_sha256_t *s, const uint8_t *data, si
   }
   s->len += (uint64_t)n * 8u;
 }
-EDUBAL_API void edubal_sha256_final(edubal_sha256_t *s, uint8_t out[32]) {
+EDUBAL_API void edubal_sha256_final(edubal_sha256_t *s, edubal_byte_t out[32]) {
   uint64_t len = s->len;
-  uint8_t pad = 0x80, zero = 0, lenb[8];
+  edubal_byte_t pad = 0x80, zero = 0, lenb[8];
   int i;
   edubal_sha256_update(s, &pad, 1);
   while (s->fill != 56) edubal_sha256_update(s, &zero, 1);
-  for (i = 0; i < 8; ++i) lenb[i] = (uint8_t)(len >> (56 - 8 * i));
+  for (i = 0; i < 8; ++i) lenb[i] = EDUBAL_BYTE(len >> (56 - 8 * i));
   edubal_sha256_update(s, lenb, 8);
   for (i = 0; i < 8; ++i) {
-    out[4 * i] = (uint8_t)(s->h[i] >> 24); out[4 * i + 1] = (uint8_t)(s->h[i] >> 16);
-    out[4 * i + 2] = (uint8_t)(s->h[i] >> 8); out[4 * i + 3] = (uint8_t)s->h[i];
+    out[4 * i] = EDUBAL_BYTE(s->h[i] >> 24); out[4 * i + 1] = EDUBAL_BYTE(s->h[i] >> 16);
+    out[4 * i + 2] = EDUBAL_BYTE(s->h[i] >> 8); out[4 * i + 3] = EDUBAL_BYTE(s->h[i]);
   }
 }
-EDUBAL_API void edubal_hmac_sha256(const uint8_t *key, size_t key_len, const uint8_t *data, size_t n,
-                                   uint8_t out[32]) {
-  uint8_t k[64], pad[64], inner[32];
+EDUBAL_API void edubal_hmac_sha256(const edubal_byte_t *key, size_t key_len, const edubal_byte_t *data, size_t n,
+                                   edubal_byte_t out[32]) {
+  edubal_byte_t k[64], pad[64], inner[32];
   edubal_sha256_t s;
   size_t i;
   memset(k, 0, 64);
   if (key_len > 64) { edubal_sha256_init(&s); edubal_sha256_update(&s, key, key_len); edubal_sha256_final(&s, k); }
   else if (key_len) memcpy(k, key, key_len);
-  for (i = 0; i < 64; ++i) pad[i] = k[i] ^ 0x36u;
+  for (i = 0; i < 64; ++i) pad[i] = EDUBAL_BYTE(k[i] ^ 0x36u);
   edubal_sha256_init(&s); edubal_sha256_update(&s, pad, 64); edubal_sha256_update(&s, data, n);
   edubal_sha256_final(&s, inner);
-  for (i = 0; i < 64; ++i) pad[i] = k[i] ^ 0x5cu;
+  for (i = 0; i < 64; ++i) pad[i] = EDUBAL_BYTE(k[i] ^ 0x5cu);
   edubal_sha256_init(&s); edubal_sha256_update(&s, pad, 64); edubal_sha256_update(&s, inner, 32);
   edubal_sha256_final(&s, out);
 }
 
 /* A keyed HMAC-SHA256 with its pads hashed once: a tag then costs two blocks less. */
 typedef struct { edubal_sha256_t inner, outer; } edubal_hmac_key_t;
-EDUBAL_API void edubal_hmac_key_init(edubal_hmac_key_t *h, const uint8_t *key, size_t key_len) {
-  uint8_t k[64], pad[64];
+EDUBAL_API void edubal_hmac_key_init(edubal_hmac_key_t *h, const edubal_byte_t *key, size_t key_len) {
+  edubal_byte_t k[64], pad[64];
   size_t i;
   memset(k, 0, 64);
   if (key_len > 64) { edubal_sha256_t s; edubal_sha256_init(&s); edubal_sha256_update(&s, key, key_len); edubal_sha256_final(&s, k); }
   else if (key_len) memcpy(k, key, key_len);
-  for (i = 0; i < 64; ++i) pad[i] = k[i] ^ 0x36u;
+  for (i = 0; i < 64; ++i) pad[i] = EDUBAL_BYTE(k[i] ^ 0x36u);
   edubal_sha256_init(&h->inner); edubal_sha256_update(&h->inner, pad, 64);
-  for (i = 0; i < 64; ++i) pad[i] = k[i] ^ 0x5cu;
+  for (i = 0; i < 64; ++i) pad[i] = EDUBAL_BYTE(k[i] ^ 0x5cu);
   edubal_sha256_init(&h->outer); edubal_sha256_update(&h->outer, pad, 64);
 }
-EDUBAL_API void edubal_hmac_key_tag(const edubal_hmac_key_t *h, const uint8_t *data, size_t n,
-                                    uint8_t out[32]) {
+EDUBAL_API void edubal_hmac_key_tag(const edubal_hmac_key_t *h, const edubal_byte_t *data, size_t n,
+                                    edubal_byte_t out[32]) {
   edubal_sha256_t s = h->inner;
-  uint8_t inner[32];
+  edubal_byte_t inner[32];
   edubal_sha256_update(&s, data, n); edubal_sha256_final(&s, inner);
   s = h->outer;
   edubal_sha256_update(&s, inner, 32); edubal_sha256_final(&s, out);
@@ -197,21 +206,21 @@ EDUBAL_API void edubal_hmac_key_tag(const edubal_hmac_key_t *h, const uint8_t *d
 
 /* ------------------------------------------------------------------ frames */
 /* Encode a frame into out[cap]; key NULL or key_len 0: unsigned. Returns the length or an error. */
-EDUBAL_API int edubal_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t robot_id,
+EDUBAL_API int edubal_encode(edubal_byte_t *out, size_t cap, edubal_byte_t type, uint16_t robot_id,
                              uint32_t session, uint32_t seq, uint64_t timestamp_us,
-                             const uint8_t *payload, uint16_t n, const uint8_t *key, size_t key_len) {
+                             const edubal_byte_t *payload, uint16_t n, const edubal_byte_t *key, size_t key_len) {
   int signed_ = key != NULL && key_len > 0;
   size_t total = EDUBAL_HEADER_BYTES + n + (signed_ ? EDUBAL_SIGNATURE_BYTES : 0u) + EDUBAL_CRC_BYTES;
   size_t end = EDUBAL_HEADER_BYTES + n;
   if (n > EDUBAL_MAX_PAYLOAD) return EDUBAL_ERR_PAYLOAD;
   if (cap < total) return EDUBAL_ERR_CAPACITY;
   edubal_put_u16(out, (uint16_t)EDUBAL_MAGIC);
-  out[2] = EDUBAL_VERSION; out[3] = type; out[4] = signed_ ? EDUBAL_FLAG_SIGNED : 0u;
+  out[2] = EDUBAL_VERSION; out[3] = EDUBAL_BYTE(type); out[4] = signed_ ? EDUBAL_FLAG_SIGNED : 0u;
   edubal_put_u16(out + 5, robot_id); edubal_put_u32(out + 7, session); edubal_put_u32(out + 11, seq);
   edubal_put_u64(out + 15, timestamp_us); edubal_put_u16(out + 23, n);
   if (n) memcpy(out + EDUBAL_HEADER_BYTES, payload, n);
   if (signed_) {
-    uint8_t mac[32];
+    edubal_byte_t mac[32];
     edubal_hmac_sha256(key, key_len, out, end, mac);
     memcpy(out + end, mac, EDUBAL_SIGNATURE_BYTES);
     end += EDUBAL_SIGNATURE_BYTES;
@@ -221,7 +230,7 @@ EDUBAL_API int edubal_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t ro
 }
 
 /* The structural checks (no key): length, magic, CRC, version, flags, type, payload size. */
-EDUBAL_API int edubal_check(const uint8_t *in, size_t len, edubal_frame_t *f) {
+EDUBAL_API int edubal_check(const edubal_byte_t *in, size_t len, edubal_frame_t *f) {
   size_t expected;
   int signed_;
   if (len < EDUBAL_HEADER_BYTES + EDUBAL_CRC_BYTES) return EDUBAL_ERR_LENGTH;
@@ -242,9 +251,9 @@ EDUBAL_API int edubal_check(const uint8_t *in, size_t len, edubal_frame_t *f) {
 }
 
 /* The tag of a checked frame against key (NULL/0: nothing to check). Constant time. */
-EDUBAL_API int edubal_verify(const uint8_t *in, const edubal_frame_t *f, const uint8_t *key,
+EDUBAL_API int edubal_verify(const edubal_byte_t *in, const edubal_frame_t *f, const edubal_byte_t *key,
                              size_t key_len) {
-  uint8_t mac[32];
+  edubal_byte_t mac[32];
   unsigned diff = 0;
   size_t i, end = EDUBAL_HEADER_BYTES + f->payload_len;
   if (key == NULL || key_len == 0) return EDUBAL_OK;
@@ -255,9 +264,9 @@ EDUBAL_API int edubal_verify(const uint8_t *in, const edubal_frame_t *f, const u
 }
 
 /* The tag of a checked frame against a keyed HMAC (NULL: nothing to check). Constant time. */
-EDUBAL_API int edubal_verify_key(const uint8_t *in, const edubal_frame_t *f,
+EDUBAL_API int edubal_verify_key(const edubal_byte_t *in, const edubal_frame_t *f,
                                  const edubal_hmac_key_t *h) {
-  uint8_t mac[32];
+  edubal_byte_t mac[32];
   unsigned diff = 0;
   size_t i, end = EDUBAL_HEADER_BYTES + f->payload_len;
   if (h == NULL) return EDUBAL_OK;
@@ -268,16 +277,16 @@ EDUBAL_API int edubal_verify_key(const uint8_t *in, const edubal_frame_t *f,
 }
 
 /* Decode and check a frame (same rules as the Python reference's decode_frame). */
-EDUBAL_API int edubal_decode(const uint8_t *in, size_t len, const uint8_t *key, size_t key_len,
+EDUBAL_API int edubal_decode(const edubal_byte_t *in, size_t len, const edubal_byte_t *key, size_t key_len,
                              edubal_frame_t *f) {
   int r = edubal_check(in, len, f);
   return r != EDUBAL_OK ? r : edubal_verify(in, f, key, key_len);
 }
 
 /* The session key: HMAC-SHA256(key, "edubal-v2 session" | host_nonce | robot_nonce | id LE). */
-EDUBAL_API void edubal_session_key(const uint8_t *key, size_t key_len, const uint8_t host_nonce[16],
-                                   const uint8_t robot_nonce[16], uint32_t session, uint8_t out[32]) {
-  uint8_t m[17 + 2 * EDUBAL_NONCE_BYTES + 4];
+EDUBAL_API void edubal_session_key(const edubal_byte_t *key, size_t key_len, const edubal_byte_t host_nonce[16],
+                                   const edubal_byte_t robot_nonce[16], uint32_t session, edubal_byte_t out[32]) {
+  edubal_byte_t m[17 + 2 * EDUBAL_NONCE_BYTES + 4];
   memcpy(m, "edubal-v2 session", 17);
   memcpy(m + 17, host_nonce, EDUBAL_NONCE_BYTES);
   memcpy(m + 17 + EDUBAL_NONCE_BYTES, robot_nonce, EDUBAL_NONCE_BYTES);
@@ -310,23 +319,23 @@ EDUBAL_API void edubal_window_accept(edubal_window_t *w, uint32_t seq) {
 /* ------------------------------------------------------------------ payloads */
 typedef struct {
   float wheel_angle[2], accel[3], gyro[3], cell_voltage[4], motor_current[2];
-  uint8_t buttons, status, cells;
+  edubal_byte_t buttons, status, cells;
   uint16_t loop_time_us, loop_time_max_us;
   uint32_t ack_seq;
 } edubal_telemetry_t;
 
-EDUBAL_API void edubal_pack_telemetry(const edubal_telemetry_t *t, uint8_t p[67]) {
+EDUBAL_API void edubal_pack_telemetry(const edubal_telemetry_t *t, edubal_byte_t p[67]) {
   int i;
   for (i = 0; i < 2; ++i) edubal_put_f32(p + 4 * i, t->wheel_angle[i]);
   for (i = 0; i < 3; ++i) edubal_put_f32(p + 8 + 4 * i, t->accel[i]);
   for (i = 0; i < 3; ++i) edubal_put_f32(p + 20 + 4 * i, t->gyro[i]);
   for (i = 0; i < 4; ++i) edubal_put_f32(p + 32 + 4 * i, t->cell_voltage[i]);
   for (i = 0; i < 2; ++i) edubal_put_f32(p + 48 + 4 * i, t->motor_current[i]);
-  p[56] = t->buttons; p[57] = t->status; p[58] = t->cells;
+  p[56] = EDUBAL_BYTE(t->buttons); p[57] = EDUBAL_BYTE(t->status); p[58] = EDUBAL_BYTE(t->cells);
   edubal_put_u16(p + 59, t->loop_time_us); edubal_put_u16(p + 61, t->loop_time_max_us);
   edubal_put_u32(p + 63, t->ack_seq);
 }
-EDUBAL_API void edubal_unpack_telemetry(const uint8_t p[67], edubal_telemetry_t *t) {
+EDUBAL_API void edubal_unpack_telemetry(const edubal_byte_t p[67], edubal_telemetry_t *t) {
   int i;
   for (i = 0; i < 2; ++i) t->wheel_angle[i] = edubal_get_f32(p + 4 * i);
   for (i = 0; i < 3; ++i) t->accel[i] = edubal_get_f32(p + 8 + 4 * i);
@@ -337,18 +346,18 @@ EDUBAL_API void edubal_unpack_telemetry(const uint8_t p[67], edubal_telemetry_t 
   t->loop_time_us = edubal_get_u16(p + 59); t->loop_time_max_us = edubal_get_u16(p + 61);
   t->ack_seq = edubal_get_u32(p + 63);
 }
-EDUBAL_API void edubal_pack_motor_command(const float voltage[2], uint8_t p[8]) {
+EDUBAL_API void edubal_pack_motor_command(const float voltage[2], edubal_byte_t p[8]) {
   edubal_put_f32(p, voltage[0]); edubal_put_f32(p + 4, voltage[1]);
 }
-EDUBAL_API void edubal_unpack_motor_command(const uint8_t p[8], float voltage[2]) {
+EDUBAL_API void edubal_unpack_motor_command(const edubal_byte_t p[8], float voltage[2]) {
   voltage[0] = edubal_get_f32(p); voltage[1] = edubal_get_f32(p + 4);
 }
 
 /* ------------------------------------------------------------------ COBS (serial framing) */
 /* Encode n bytes; out needs n + n/254 + 1 bytes; returns the length (append a 0 to frame it). */
-EDUBAL_API size_t edubal_cobs_encode(const uint8_t *in, size_t n, uint8_t *out) {
+EDUBAL_API size_t edubal_cobs_encode(const edubal_byte_t *in, size_t n, edubal_byte_t *out) {
   size_t code_at = 0, o = 1, i;
-  uint8_t code = 1;
+  edubal_byte_t code = 1;
   for (i = 0; i < n; ++i) {
     if (in[i] == 0) { out[code_at] = code; code_at = o++; code = 1; }
     else {
@@ -360,10 +369,10 @@ EDUBAL_API size_t edubal_cobs_encode(const uint8_t *in, size_t n, uint8_t *out) 
   return o;
 }
 /* Decode n bytes (without the terminating 0); returns the length, or -1 if invalid. */
-EDUBAL_API long edubal_cobs_decode(const uint8_t *in, size_t n, uint8_t *out) {
+EDUBAL_API long edubal_cobs_decode(const edubal_byte_t *in, size_t n, edubal_byte_t *out) {
   size_t i = 0, o = 0, j, end;
   while (i < n) {
-    uint8_t code = in[i];
+    edubal_byte_t code = in[i];
     end = i + code;
     if (code == 0 || end > n) return -1;
     for (j = i + 1; j < end; ++j) { if (in[j] == 0) return -1; out[o++] = in[j]; }
@@ -410,7 +419,7 @@ EDUBAL_API int edubal_param_set(edubal_param_t *table, size_t n, uint16_t id, fl
 }
 
 /* ------------------------------------------------------------------ robot-side sessions */
-typedef void (*edubal_random_fn)(uint8_t *out, size_t n, void *user);
+typedef void (*edubal_random_fn)(edubal_byte_t *out, size_t n, void *user);
 typedef struct {
   uint32_t id, peer; /* peer: the caller's opaque source id (address) of the host */
   edubal_hmac_key_t mac; /* the session key's HMAC state (unused without a key) */
@@ -425,13 +434,13 @@ typedef struct {
 #endif
 typedef struct {
   uint16_t robot_id;
-  uint8_t loop;
+  edubal_byte_t loop;
   int signed_;
   edubal_hmac_key_t long_mac; /* the long-term key's HMAC state */
-  const uint8_t *key; size_t key_len;
+  const edubal_byte_t *key; size_t key_len;
   edubal_session_t current, pending[EDUBAL_PENDING];
   int next_pending;
-  uint8_t seen[EDUBAL_SEEN_NONCES][EDUBAL_NONCE_BYTES];
+  edubal_byte_t seen[EDUBAL_SEEN_NONCES][EDUBAL_NONCE_BYTES];
   int n_seen, next_seen;
   /* token bucket for sessions offered, as credit in microseconds (a HELLO costs cost_us) */
   uint64_t credit_us, credit_at_us, cost_us, burst_us;
@@ -441,8 +450,8 @@ typedef struct {
 } edubal_robot_t;
 
 /* key NULL or key_len 0: an unsigned link (no authenticity; lab use on a closed network). */
-EDUBAL_API void edubal_robot_init(edubal_robot_t *r, uint16_t robot_id, const uint8_t *key,
-                                  size_t key_len, uint8_t loop, edubal_random_fn random, void *user) {
+EDUBAL_API void edubal_robot_init(edubal_robot_t *r, uint16_t robot_id, const edubal_byte_t *key,
+                                  size_t key_len, edubal_byte_t loop, edubal_random_fn random, void *user) {
   memset(r, 0, sizeof *r);
   r->robot_id = robot_id; r->loop = loop;
   r->signed_ = key != NULL && key_len > 0;
@@ -453,10 +462,10 @@ EDUBAL_API void edubal_robot_init(edubal_robot_t *r, uint16_t robot_id, const ui
   r->burst_us = 5u * r->cost_us; r->credit_us = r->burst_us; /* a burst of 5 */
 }
 
-EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const uint8_t *in, size_t len, uint32_t source,
-                                  uint64_t now_us, edubal_frame_t *f, uint8_t *reply,
+EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, size_t len, uint32_t source,
+                                  uint64_t now_us, edubal_frame_t *f, edubal_byte_t *reply,
                                   size_t reply_cap, int *reply_len) {
-  uint8_t payload[2 * EDUBAL_NONCE_BYTES + 1], id_bytes[4];
+  edubal_byte_t payload[2 * EDUBAL_NONCE_BYTES + 1], id_bytes[4];
   edubal_session_t *p;
   int e, i, taken;
   e = edubal_check(in, len, f);
@@ -490,7 +499,7 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const uint8_t *in, size_t l
       if (i != r->next_pending && r->pending[i].used && r->pending[i].id == p->id) taken = 1;
   } while (taken);
   if (r->signed_) {
-    uint8_t sk[32];
+    edubal_byte_t sk[32];
     edubal_session_key(r->key, r->key_len, payload, payload + EDUBAL_NONCE_BYTES, p->id, sk);
     edubal_hmac_key_init(&p->mac, sk, 32);
   }
@@ -510,8 +519,8 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const uint8_t *in, size_t l
  * a HELLO was answered, reply[*reply_len] (a WELCOME; reply_cap >= EDUBAL_MAX_FRAME) goes to
  * source; negative: drop for that reason. Cheap checks first: size, magic, version, robot id,
  * session id; then CRC and structure; then the replay window; the HMAC last. */
-EDUBAL_API int edubal_robot_accept(edubal_robot_t *r, const uint8_t *in, size_t len, uint32_t source,
-                                   uint64_t now_us, edubal_frame_t *f, uint8_t *reply,
+EDUBAL_API int edubal_robot_accept(edubal_robot_t *r, const edubal_byte_t *in, size_t len, uint32_t source,
+                                   uint64_t now_us, edubal_frame_t *f, edubal_byte_t *reply,
                                    size_t reply_cap, int *reply_len) {
   uint32_t sid;
   int e, i;
@@ -547,9 +556,9 @@ EDUBAL_API int edubal_robot_accept(edubal_robot_t *r, const uint8_t *in, size_t 
 }
 
 /* Encode a frame of the current session (the next sequence number). */
-EDUBAL_API int edubal_robot_encode(edubal_robot_t *r, uint8_t *out, size_t cap, uint8_t type,
-                                   uint64_t now_us, const uint8_t *payload, uint16_t n) {
-  uint8_t mac[32];
+EDUBAL_API int edubal_robot_encode(edubal_robot_t *r, edubal_byte_t *out, size_t cap, edubal_byte_t type,
+                                   uint64_t now_us, const edubal_byte_t *payload, uint16_t n) {
+  edubal_byte_t mac[32];
   int total;
   size_t end = EDUBAL_HEADER_BYTES + n;
   if (!r->current.used || r->current.seq == 0xFFFFFFFFu) return EDUBAL_ERR_SESSION;

@@ -1,0 +1,207 @@
+"""The C firmware's robot side of the link in the emulator, behind an emulated ESP8266 bridge.
+
+With ``firmware.code`` c the emulated robot runs the C firmware's link (``firmware/
+edubal_link.c``: protocol v2 by ``edubal_protocol.h``, sessions, arming, setpoints, the
+parameter table, the command watchdog, STATE telemetry) inside its 1 kHz tick, over the serial
+bytes of its HAL. This module is the bridge between that serial line and UDP, as the ESP8266
+is on a real EduBal: each datagram becomes one COBS frame ``{tag | datagram}`` on the line, the
+tag being the bridge's number for the sender's address (a table of :data:`BRIDGE_PEERS`, the
+oldest forgotten first); the robot's frames go back to the address of their tag.
+
+:class:`CRobotLink` has the attributes of :class:`~.emulator.RobotLink` that the emulator, the
+CLI and the tests read (armed, host, setpoint, counters, ...), read from the C link's state.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import struct
+
+import numpy as np
+
+from . import protocol as P
+from .impairment import ImpairedQueue
+
+__all__ = ["CRobotLink", "Bridge", "BRIDGE_PEERS", "DROP_REASONS"]
+
+#: Addresses the bridge keeps a tag for.
+BRIDGE_PEERS = 16
+#: The C link's drop reasons by index (-enum edubal_error; 0: a broken bridge frame).
+DROP_REASONS = ("bridge", "length", "magic", "crc", "version", "flags", "unsigned", "signature",
+                "type", "payload", "capacity", "robot_id", "session", "duplicate", "stale",
+                "rate", "replay", "source")
+_INTS = 13
+
+
+class Bridge:
+    """The ESP8266's table of peers: address <-> tag, at most :data:`BRIDGE_PEERS`."""
+
+    def __init__(self):
+        self._tags: dict = {}
+        self._addresses: dict = {}
+        self._next = 1
+
+    def tag(self, address) -> int:
+        if address in self._tags:
+            return self._tags[address]
+        if len(self._tags) >= BRIDGE_PEERS:
+            oldest = next(iter(self._tags))
+            del self._addresses[self._tags.pop(oldest)]
+        tag = self._next
+        self._next = self._next % 0xFFFFFFFF + 1
+        self._tags[address] = tag
+        self._addresses[tag] = address
+        return tag
+
+    def address(self, tag: int):
+        return self._addresses.get(tag)
+
+    def to_serial(self, datagram: bytes, address) -> bytes:
+        return P.cobs_encode(struct.pack("<I", self.tag(address)) + datagram) + b"\x00"
+
+
+class _Endpoint:
+    """What the emulator's summary reads of the protocol endpoint."""
+
+    def __init__(self, link):
+        self._link = link
+
+    @property
+    def sessions_confirmed(self) -> int:
+        return self._link._ints[5]
+
+    @property
+    def peer(self):
+        return self._link.host
+
+    @property
+    def counters(self):
+        return self._link.counters
+
+
+class CRobotLink:
+    """The C link of ``firmware`` (a :class:`~edubal_drake.systems.c_firmware.CFirmware`).
+
+    Parameters as :class:`~.emulator.RobotLink`: ``config`` (robot id, key, command timeout,
+    telemetry period, voltage limit, impairments, frames per tick) and the ``transport``.
+    """
+
+    def __init__(self, config, transport, firmware, nonce=None):
+        self.config = config
+        self.transport = transport
+        self.mode = P.LOOP_ROBOT
+        self._firmware = firmware
+        self._lib = firmware.library.lib
+        self._app = firmware._app
+        self._buffer = ctypes.create_string_buffer(self._lib.edubal_sil_link_bytes())
+        key = config.key or b""
+        result = self._lib.edubal_sil_link_attach(
+            self._app, self._buffer, config.robot_id, key, len(key),
+            float(config.command_timeout_ms), float(config.telemetry_period_us),
+            float(config.voltage_limit))
+        if result != 0:
+            raise ValueError(f"key: the C firmware holds keys of at most 64 bytes, got {len(key)}")
+        self._random = nonce or os.urandom
+        rng = np.random.default_rng(config.seed)
+        self.inbound = ImpairedQueue(config.impairments, rng)
+        self.outbound = ImpairedQueue(config.impairments, rng)
+        self.bridge = Bridge()
+        self._ints = (ctypes.c_uint32 * (_INTS + len(DROP_REASONS)))()
+        self._setpoint = np.zeros(4)
+        self._params = np.zeros(3)
+        self._started: float | None = None
+        self._pending: bytes = b""
+        self.endpoint = _Endpoint(self)
+        self.timeouts = 0  # the firmware on board: no motor timeout, the references go to zero
+        self._refresh()
+
+    # ------------------------------------------------------------------ the C link's state
+    def _refresh(self) -> None:
+        self._lib.edubal_sil_link_state(self._app, self._ints, self._setpoint, self._params)
+
+    armed = property(lambda self: bool(self._ints[0]))
+    ever_armed = property(lambda self: bool(self._ints[1]))
+    timed_out = property(lambda self: bool(self._ints[2]))
+    host_lost = property(lambda self: bool(self._ints[3]))
+    param_writes = property(lambda self: int(self._ints[6]))
+    host_losses = property(lambda self: int(self._ints[7]))
+    setpoints = property(lambda self: int(self._ints[8]))
+
+    @property
+    def setpoint(self) -> np.ndarray:
+        return self._setpoint.copy()
+
+    @property
+    def link_parameters(self) -> dict:
+        """{id: value} of the link parameters in force (1 timeout, 2 telemetry, 3 voltage)."""
+        return {1: float(self._params[0]), 2: float(self._params[1]), 3: float(self._params[2])}
+
+    @property
+    def host(self):
+        return self.bridge.address(self._ints[11]) if self._ints[10] else None
+
+    @property
+    def counters(self) -> P.LinkCounters:
+        dropped = {name: int(self._ints[_INTS + i]) for i, name in enumerate(DROP_REASONS)
+                   if self._ints[_INTS + i]}
+        if self._ints[12]:
+            dropped["bridge_overflow"] = int(self._ints[12])
+        return P.LinkCounters(int(self._ints[4]), dropped)
+
+    def status(self) -> int:
+        return ((P.STATUS_ARMED if self.armed else 0)
+                | (P.STATUS_COMMAND_TIMEOUT if self.timed_out else 0)
+                | (P.STATUS_HOST_LOST if self.host_lost else 0))
+
+    # ------------------------------------------------------------------ the bridge
+    def _time_us(self, now: float) -> int:
+        if self._started is None:
+            self._started = now
+        return int((now - self._started) * 1e6) & 0xFFFFFFFF
+
+    def before_tick(self, now: float, current=(0.0, 0.0), work_us: int = 0,
+                    work_max_us: int = 0) -> None:
+        """The datagrams that arrived, onto the serial line; the clock and the readings the
+        link reports, fresh randomness."""
+        for data, source in self.transport.receive(self.config.frames_per_tick):
+            self.inbound.push(data, source, now)
+        line = b"".join(self.bridge.to_serial(data, source)
+                        for data, source in self.inbound.due(now))
+        if line:
+            self._lib.edubal_sil_serial_push(self._app, line, len(line))
+        random = self._random(64)
+        self._lib.edubal_sil_link_inputs(self._app, self._time_us(now),
+                                         np.ascontiguousarray(current, dtype=float),
+                                         int(work_us), int(work_max_us), random, len(random))
+
+    def after_tick(self, now: float) -> None:
+        """The robot's serial bytes back into datagrams, each to its tag's address."""
+        out = ctypes.create_string_buffer(65536)
+        n = self._lib.edubal_sil_serial_pull(self._app, out, len(out))
+        data = self._pending + out.raw[:n]
+        *frames, self._pending = data.split(b"\x00")
+        for coded in frames:
+            if not coded:
+                continue
+            try:
+                plain = P.cobs_decode(coded)
+            except ValueError:
+                continue
+            address = self.bridge.address(struct.unpack_from("<I", plain)[0])
+            if address is not None:
+                self.outbound.push(plain[4:], address, now)
+        self._refresh()
+
+    def poll(self, now: float, root_context=None) -> int:
+        """The link alone (before the first host: no control tick); returns frames accepted."""
+        before = self._ints[4]
+        self.before_tick(now)
+        self._lib.edubal_sil_link_poll(self._app)
+        self.after_tick(now)
+        return int(self._ints[4] - before)
+
+    def flush(self, now: float) -> None:
+        for data, dest in self.outbound.due(now):
+            if dest is not None:
+                self.transport.send(data, dest)
