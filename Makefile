@@ -119,9 +119,19 @@ firmware-float32: venv
 
 # The chain design -> verify -> export -> run: one example exported as C, built by its own
 # Makefile (host and Cortex-M4F), replayed bit for bit in the emulator's build and in QEMU.
+# Then that export's own build on the emulated robot, driven by edubal run, which names it.
+EXPORT_KEY := make-verify-key-0123456789
 firmware-export: venv firmware-tools
 	rm -rf $(OUT)/export/paper-lqr4
 	$(PY) -m edubal_drake firmware examples/specs/paper_lqr4.yaml --out $(OUT)/export/paper-lqr4
+	$(PY) -m edubal_drake emulate --spec examples/specs/paper_lqr4.yaml \
+	  --exported $(OUT)/export/paper-lqr4 --bind 127.0.0.1:9759 --duration 5 --wait 60 \
+	  --key $(EXPORT_KEY) > $(OUT)/export/emulate.log 2>&1 & \
+	$(PY) -m edubal_drake run --robot 127.0.0.1:9759 --key $(EXPORT_KEY) --duration 2 \
+	  --connect-timeout 60 --spec examples/specs/paper_lqr4.yaml > $(OUT)/export/run.log; \
+	status=$$?; wait; cat $(OUT)/export/run.log $(OUT)/export/emulate.log; \
+	grep -q "runs the controller of examples/specs/paper_lqr4.yaml" $(OUT)/export/run.log \
+	  && test $$status -eq 0
 
 # Processor in the loop: every example on the Cortex-M4F in QEMU, bit-exact, instructions a tick.
 firmware-cost: venv firmware-tools

@@ -583,6 +583,10 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     _link_numbers(args)
     _in_range("--wait", args.wait, 0.0, 86400.0, "s", low_open=True)
     _in_range("--seed", args.seed, 0, 2**63 - 1)
+    if args.spec:
+        return _emulate_spec(args, imp)
+    if args.exported:
+        raise InputError("--exported: needs --spec, the spec or controller it was exported from")
     params = _load_params(args.params)
     if args.firmware is not None:
         if args.firmware != "python" and args.loop != "robot":
@@ -618,6 +622,64 @@ def _cmd_emulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _emulate_spec(args: argparse.Namespace, imp) -> int:
+    """``edubal emulate --spec FILE [--exported DIR]``: the robot runs the C firmware of a spec's
+    (or a controller file's) controller, as ``edubal firmware`` exports it, and reports its
+    hash; with ``--exported`` the export's own host build runs."""
+    import math
+
+    from .firmware_export import expected_hash, linear_for_export, load_export_source
+    from .hardware.emulator import RobotConfig, run_emulator
+    from .params import ParamsError
+    from .systems.c_firmware import FirmwareBuildError, FirmwareLibrary
+
+    if args.controller:
+        raise InputError("--controller: --spec names the controller already; give one of them")
+    if args.loop != "robot":
+        raise InputError("--spec: the exported controller runs on the robot (--loop robot)")
+    if args.firmware not in (None, "c"):
+        raise InputError(f"--firmware {args.firmware}: --spec runs the C firmware (float) as "
+                         "exported; drop --firmware")
+    library = None
+    if args.exported:
+        built = Path(args.exported) / "out" / "libedubal_fw_float.so"
+        if not (Path(args.exported) / "export.json").is_file():
+            raise InputError(f"--exported: {args.exported} is not an export folder (no "
+                             "export.json): edubal firmware SPEC --out DIR writes one")
+        if not built.is_file():
+            raise InputError(f"--exported: {built} is missing; build it: make -C "
+                             f"{args.exported} host")
+    try:
+        source = load_export_source(args.spec, args.params)
+        source.params.firmware.code = "c"
+        designed, _ = linear_for_export(source.designed, source.params)
+        from .firmware import check_firmware_code
+
+        check_firmware_code(source.params, designed, "--spec")
+        spec_hash = expected_hash(source)
+        if args.exported:
+            library = FirmwareLibrary("float", built)
+            if not library.exported:
+                raise InputError(f"--exported: {built} is not an exported controller's build")
+    except (ParamsError, FirmwareBuildError, ValueError) as err:
+        raise InputError(f"--spec: {err}") from None
+    params = source.params
+    key = _key(args)
+    transport = _open_transport(args, "127.0.0.1:9750")
+    config = RobotConfig(robot_id=args.robot_id, key=key, loop="robot",
+                         command_timeout_ms=args.command_timeout,
+                         voltage_limit=params.motor.voltage_limit, impairments=imp, seed=args.seed)
+    try:
+        with _terminate_like_interrupt():
+            run_emulator(params, transport, config, duration=args.duration or math.inf,
+                         wait_for_host=args.wait if args.wait is not None else math.inf,
+                         csv_path=args.csv, controller=designed, spec_hash=spec_hash,
+                         exported=library)
+    except ValueError as err:  # the exported build is not this controller's
+        raise InputError(f"--exported: {err}") from None
+    return EXIT_OK
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     import math
 
@@ -643,6 +705,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise InputError("--set: the firmware runs here with --loop host; its parameters are "
                          "in --params and --controller")
     writes = _parameter_writes(args.set or [])
+    if args.spec and not robot_loop:
+        raise InputError("--spec: the robot's controller is named with --loop robot (with --loop "
+                         "host the controller runs here: --controller)")
+    known = _known_hashes(args.spec or [])
     controller = _load_controller(args.controller) or Lqr(type="lqr4")
     if args.plot and not args.meshcat:
         raise InputError("--plot: needs --meshcat")
@@ -700,6 +766,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .hardware.host_link import RobotNotAnswering, WrongLoopMode
 
     def on_connect(loop):
+        if robot_loop:
+            print(f"edubal run: {_running_controller(interface.link, known)}", flush=True)
         for spec, value in writes:
             reply = interface.link.request_parameter(spec.id, value)
             if reply is None:
@@ -746,6 +814,47 @@ def _cmd_run(args: argparse.Namespace) -> int:
         write_csv(args.csv, t, signals)
         print(f"wrote {args.csv}")
     return EXIT_FAILED if watchdog or trips else EXIT_OK
+
+
+def _known_hashes(paths: list[str]) -> dict:
+    """{hash: file} of the specs (or controller files) ``edubal run --spec`` names: what an
+    export of each carries (``edubal firmware``)."""
+    from .firmware_export import expected_hash, load_export_source
+    from .params import ParamsError
+    from .systems.c_firmware import FirmwareBuildError
+
+    if len(paths) > 100:
+        raise InputError("--spec: at most 100 files")
+    known = {}
+    for path in paths:
+        try:
+            known[expected_hash(load_export_source(path))] = path
+        except (ParamsError, FirmwareBuildError, ValueError) as err:
+            raise InputError(f"--spec {path}: {err}") from None
+    return known
+
+
+def _running_controller(link, known: dict) -> str:
+    """What the robot says it runs (parameter ids 60-63: the exported controller's hash), named
+    by the specs in ``known``."""
+    words = []
+    for i in range(4):
+        reply = link.request_parameter(60 + i, None)
+        if reply is None:
+            return "WARNING: the robot did not answer which controller it runs"
+        if reply.result != 0:
+            return ("the robot's firmware reports no exported controller (the Python firmware, "
+                    "or one without the hash ids)")
+        words.append(int(reply.value))
+    digest = "".join(f"{w & 0xFFFF:04x}" for w in words)
+    if digest == "0" * 16:
+        return "the robot runs a controller that was not exported (hash 0)"
+    if digest in known:
+        return f"the robot runs the controller of {known[digest]} (hash {digest})"
+    if known:
+        return (f"WARNING: the robot runs a controller (hash {digest}) of none of the given "
+                f"specs ({', '.join(known.values())}): not what was verified")
+    return f"the robot runs the exported controller with hash {digest} (--spec FILE names it)"
 
 
 def _parameter_writes(items: list[str]) -> list:
@@ -938,6 +1047,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "paper's LQR)")
     loop_option(p)
     link_options(p)
+    p.add_argument("--spec", metavar="FILE",
+                   help="run this spec's (or controller file's) controller in the C firmware, as "
+                        "edubal firmware exports it; the robot reports its hash")
+    p.add_argument("--exported", metavar="DIR",
+                   help="with --spec: run the export's own build (DIR/out, make -C DIR host)")
     _firmware_flag(p)
     p.set_defaults(func=_cmd_emulate)
 
@@ -949,6 +1063,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="write a robot parameter before arming (--loop robot; repeatable), e.g. "
                    "pi.kp=0.5 or controller.K[2]=-40; the robot checks the range and acknowledges")
+    p.add_argument("--spec", action="append", metavar="FILE",
+                   help="a verified spec (or controller file) the robot may run (repeatable): "
+                        "run names the one whose exported hash the robot reports, or warns")
     loop_option(p)
     p.add_argument("--watchdog-ms", type=float, default=50.0, metavar="MS",
                    help="no telemetry for MS ms: motors to 0, fault (default 50)")

@@ -41,7 +41,7 @@ import numpy as np
 from .params import Params, ParamsError
 
 __all__ = ["ExportSource", "Exported", "load_export_source", "linear_for_export",
-           "export_hash", "export_firmware", "check_export", "config_c_source"]
+           "export_hash", "expected_hash", "export_firmware", "check_export", "config_c_source"]
 
 #: Relative size of a python law's departure from its linearization that still counts as
 #: linear (finite differences and rounding).
@@ -176,6 +176,14 @@ def export_hash(source_text: bytes, config: bytes) -> str:
     configuration it builds (its hash fields zero): a changed spec, or a changed build of the
     same spec, changes it. An identification, not a signature."""
     return hashlib.sha256(_HASH_TAG + source_text + b"\0" + config).hexdigest()[:16]
+
+
+def expected_hash(source: ExportSource) -> str:
+    """The hash an export of ``source`` carries (:func:`export_hash` of its file and the
+    configuration the package builds for it): what ``edubal run --spec`` compares the robot's
+    with. Builds the C firmware (a compiler is needed)."""
+    designed, _ = linear_for_export(source.designed, source.params)
+    return export_hash(source.text, bytes(_firmware_block(source.params, designed)._cfg))
 
 
 def _firmware_block(params: Params, designed):

@@ -206,3 +206,108 @@ def test_the_exported_config_reads_back_as_every_field_the_firmware_uses(tmp_pat
     for name in block.config_names:
         np.testing.assert_array_equal(lib.config_get(compiled, name)[1],
                                       lib.config_get(reference, name)[1], err_msg=name)
+
+
+# ------------------------------------------------------- the exported build on the robot
+def _robot(source, exported=None, code="c"):
+    """An emulated robot (loop robot) running ``source``'s controller, a host on loopback and
+    a fake clock: (robot, host, step)."""
+    from edubal_drake.firmware_export import expected_hash, linear_for_export
+    from edubal_drake.hardware import protocol as P
+    from edubal_drake.hardware.emulator import EmulatedRobot, RobotConfig
+    from edubal_drake.hardware.host_link import HostLink
+    from edubal_drake.hardware.transport import UdpTransport
+    from edubal_drake.params import copy_params
+
+    now = [0.0]
+    clock = lambda: now[0]  # noqa: E731
+    params = copy_params(source.params)
+    params.firmware.code = code
+    params.supervisor.start_armed = True
+    designed, _ = linear_for_export(source.designed, source.params)
+    udp = UdpTransport(("127.0.0.1", 0))
+    key = b"lab-robot-key-0123456789"
+    robot = EmulatedRobot(params, udp, RobotConfig(robot_id=3, key=key), designed, clock=clock,
+                          spec_hash=expected_hash(source) if code == "c" else None,
+                          exported=exported)
+    host = HostLink(UdpTransport(("127.0.0.1", 0), udp.address), 3, key, P.LOOP_ROBOT,
+                    P.MsgType.STATE, clock=clock)
+
+    def step(n=1):
+        for _ in range(n):
+            now[0] += 0.001
+            import time
+
+            time.sleep(0.0002)
+            robot.tick()
+
+    for _ in range(300):
+        host.hello(now[0])
+        step()
+        host.receive(now[0])
+        if host.connected:
+            step(3)
+            host.receive(now[0])
+            break
+    assert host.connected
+    host.request_parameter = _with_clock(host.request_parameter, step)
+    return robot, host, step
+
+
+def _with_clock(request, step):
+    return lambda pid, value=None: request(pid, value, sleep=lambda _: step())
+
+
+def test_the_exported_build_runs_on_the_emulated_robot_and_names_its_spec(tmp_path):
+    from edubal_drake.cli import _running_controller
+    from edubal_drake.hardware import protocol as P
+
+    spec = EXAMPLES / "specs" / "pid.yaml"
+    exported = export_firmware(load_export_source(spec), tmp_path / "pid")
+    subprocess.run(["make", "-s", "-C", str(exported.out), "host"], check=True,
+                   capture_output=True)
+    library = FirmwareLibrary("float", exported.out / "out" / "libedubal_fw_float.so")
+    robot, host, step = _robot(load_export_source(spec), library)
+    block = robot.firmware.diagram.GetSubsystemByName("fused_firmware")
+    assert block.library.path == library.path  # the export's own build ticks
+    words = [int(host.request_parameter(60 + i).value) for i in range(4)]
+    assert "".join(f"{w:04x}" for w in words) == exported.spec_hash
+    assert host.request_parameter(60, 5.0).result == 4  # read only
+    assert _running_controller(host, {exported.spec_hash: str(spec)}) == (
+        f"the robot runs the controller of {spec} (hash {exported.spec_hash})")
+    assert _running_controller(host, {"0" * 15 + "1": "other.yaml"}).startswith("WARNING")
+    # and it balances, armed, with its STATE telemetry
+    host.send(P.Arm(1), 0.0)
+    step(300)
+    states = [f.message() for f in host.receive(0.0) if f.type == P.MsgType.STATE]
+    assert states and states[-1].status & P.STATUS_ARMED and states[-1].supervisor_flags & 1
+    assert abs(states[-1].estimated_state[2]) < 0.05
+
+
+def test_the_python_robot_reports_no_exported_controller():
+    from edubal_drake.cli import _running_controller
+
+    _, host, _ = _robot(load_export_source(EXAMPLES / "controllers" / "pid.yaml"), code="python")
+    assert "no exported controller" in _running_controller(host, {})
+
+
+def test_an_export_of_another_controller_is_refused_on_the_robot(tmp_path):
+    exported = export_firmware(load_export_source(EXAMPLES / "controllers" / "pid.yaml"),
+                               tmp_path / "pid")
+    subprocess.run(["make", "-s", "-C", str(exported.out), "host"], check=True,
+                   capture_output=True)
+    library = FirmwareLibrary("float", exported.out / "out" / "libedubal_fw_float.so")
+    with pytest.raises(ValueError, match="not the one this controller builds"):
+        _robot(load_export_source(EXAMPLES / "specs" / "paper_lqr4.yaml"), library)
+    run = _edubal("emulate", "--spec", EXAMPLES / "specs" / "paper_lqr4.yaml", "--exported",
+                  exported.out, "--duration", "0.1", "--wait", "0.1")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
+    assert "--exported" in run.stderr
+    for args, words in ((("emulate", "--exported", exported.out), "needs --spec"),
+                        (("emulate", "--spec", EXAMPLES / "specs" / "pid.yaml", "--exported",
+                          tmp_path), "not an export folder"),
+                        (("run", "--robot", "127.0.0.1:9", "--spec", tmp_path / "no.yaml"),
+                         "--spec")):
+        run = _edubal(*args)
+        assert run.returncode == 2 and run.stderr.count("\n") == 1 and words in run.stderr, (
+            args, run.stderr)

@@ -274,11 +274,17 @@ class EmulatedRobot:
         Wall clock [s] (the link's timeouts).
     log_period : float
         The station's true state is logged this often [s].
+    spec_hash : str, optional
+        With the C firmware: the exported controller's hash (16 hex digits) it reports.
+    exported : FirmwareLibrary, optional
+        With the C firmware: an exported controller's own host build, run in place of the
+        package's (its compiled-in configuration must be this controller's).
     """
 
     def __init__(self, params: Params, transport, config: RobotConfig | None = None,
                  controller=None, station_options=None, clock=time.monotonic,
-                 log_period: float = 0.01, nonce=None):
+                 log_period: float = 0.01, nonce=None, spec_hash: str | None = None,
+                 exported=None):
         import dataclasses
 
         from pydrake.systems.framework import DiagramBuilder
@@ -303,6 +309,8 @@ class EmulatedRobot:
         gate.set_name("motor_gate")
         self.firmware = None
         self._c = params.firmware.code != "python"
+        if not self._c and (spec_hash is not None or exported is not None):
+            raise ValueError("spec_hash, exported: only the C firmware carries them")
         if self._c and self.config.loop != "robot":
             raise ValueError(f"firmware.code {params.firmware.code}: the C firmware runs its "
                              "loop on the robot; --loop host runs the Python firmware on the host")
@@ -332,6 +340,10 @@ class EmulatedRobot:
             from .c_link import CRobotLink
 
             block = self.firmware.diagram.GetSubsystemByName("fused_firmware")
+            if spec_hash is not None:
+                block.set_spec_hash(spec_hash)  # an exported controller: the robot names it
+            if exported is not None:
+                block.run_exported(exported)  # its own build (edubal firmware's make host)
             self.link = CRobotLink(self.config, transport, block, nonce)
             self.parameters = None
         else:
@@ -496,7 +508,8 @@ class EmulatedRobot:
 def run_emulator(params: Params, transport, config: RobotConfig | None = None,
                  duration: float = math.inf, wait_for_host: float = math.inf,
                  station_options=None, out=sys.stdout, csv_path=None,
-                 controller=None) -> EmulatedRobot:
+                 controller=None, spec_hash: str | None = None,
+                 exported=None) -> EmulatedRobot:
     """Serve the protocol with the robot in real time until ``duration`` simulated seconds.
 
     Announces ``listening on HOST:PORT`` on ``out``, waits up to
@@ -512,15 +525,22 @@ def run_emulator(params: Params, transport, config: RobotConfig | None = None,
     if config.loop == "robot":
         params.supervisor.start_armed = True  # switched on while held upright
     warm_up(params, controller)  # the compiled kernels loaded before real time
-    robot = EmulatedRobot(params, transport, config, controller, station_options)
+    robot = EmulatedRobot(params, transport, config, controller, station_options,
+                          spec_hash=spec_hash, exported=exported)
     for _ in range(10):  # this diagram's first ticks, off the clock
         robot.simulator.AdvanceTo(robot.sim_time)
     gc.collect()
     gc.freeze()  # no full collections (tens of ms) in the real-time loop
     address = transport.address
     shown = f"{address[0]}:{address[1]}" if isinstance(address, tuple) else str(address)
+    firmware = {"python": "", "c": ", C firmware", "c-double": ", C firmware (double)"}[
+        params.firmware.code]
+    if exported is not None:
+        firmware += f" exported in {exported.path.parent.parent}"
+    if spec_hash is not None:
+        firmware += f", hash {spec_hash}"
     print(f"edubal emulate: listening on {shown} (robot id {config.robot_id}, loop {config.loop}"
-          f"{', signed' if config.key else ''})", file=out, flush=True)
+          f"{', signed' if config.key else ''}{firmware})", file=out, flush=True)
     link = robot.link
     from .timing import realtime_priority
 

@@ -374,15 +374,59 @@ class CFirmware(FusedFirmware):
         if self.library.lib.edubal_sil_app_init(self._app, self._cfg, self._hal) != 0:
             raise ValueError("C firmware: the robot would refuse this configuration")
         self._voltage = np.zeros(2)
+        self._last_tick = None
 
     def _tick(self, context, x):
+        # The same tick asked for twice (its outputs before its update, the fused block's
+        # zero-latency outputs): the C tick runs once; with a link attached it has effects
+        # (frames read, telemetry sent) that must happen once a tick.
+        t = context.get_time()
+        last = self._last_tick
+        if last is not None and last[0] == t and np.array_equal(last[1], x):
+            return last[2].copy()
         x_next = np.empty(len(x))
         inputs = np.ascontiguousarray(self._inputs.Eval(context), dtype=float)
         if _recording is not None:
             _recording.append((self, inputs.copy()))
         self.library.lib.edubal_sil_app_tick(self._app, np.ascontiguousarray(x, dtype=float),
                                              inputs, x_next, self._voltage)
+        self._last_tick = (t, np.array(x, dtype=float), x_next.copy())
         return x_next
+
+    def set_spec_hash(self, spec_hash: str) -> None:
+        """Carry an exported controller's hash (16 hex digits; ``edubal firmware``) in the
+        configuration: the robot answers it on parameter ids 60-63. Before the first tick."""
+        words = (int(spec_hash[:8], 16), int(spec_hash[8:16], 16))
+        for name, word in zip(("spec_hash_hi", "spec_hash_lo"), words):
+            for cfg in (self._cfg, self._app):  # the app's configuration is its first field
+                if self.library.lib.edubal_sil_config_set(cfg, name.encode(),
+                                                          np.array([float(word)]), 1) != 0:
+                    raise ValueError(f"C firmware configuration {name}: not set")
+
+    def run_exported(self, library: FirmwareLibrary) -> None:
+        """Run an exported controller's own build (``make host`` of ``edubal firmware``) in
+        place of the package's: its compiled-in configuration must equal this block's, byte
+        for byte (hash included), or ValueError says so. One field is the bench's, not the
+        export's: ``supervisor.start_armed`` (an emulated robot is switched on held upright;
+        a real one boots off and is re-armed by its button). Before the first tick."""
+        cfg = library.exported_config()
+        armed = self.library.config_get(self._cfg, "supervisor.start_armed")[1]
+        if library.lib.edubal_sil_config_set(cfg, b"supervisor.start_armed", armed, 1) != 0:
+            raise ValueError(f"{library.path}: supervisor.start_armed not set")
+        if bytes(cfg) != bytes(self._cfg):
+            same_but_hash = bytes(cfg)[:-8] == bytes(self._cfg)[:-8]
+            raise ValueError(f"{library.path}: its compiled-in configuration is not the one "
+                             "this controller builds" + (" (another spec hash)" if same_but_hash
+                                                          else "; export it again"))
+        if not np.array_equal(library.initial_state(cfg), self.library.initial_state(self._cfg)):
+            raise ValueError(f"{library.path}: its firmware lays out or boots its state "
+                             "differently from this package's (another version): export again")
+        self.library = library
+        self._cfg = cfg
+        self._app = ctypes.create_string_buffer(library.app_bytes)
+        self._hal = ctypes.create_string_buffer(library.hal_bytes)
+        if library.lib.edubal_sil_app_init(self._app, self._cfg, self._hal) != 0:
+            raise ValueError(f"{library.path}: the robot would refuse its configuration")
 
     @property
     def config_bytes(self) -> bytes:
