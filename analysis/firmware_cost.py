@@ -3,7 +3,8 @@
 For every example controller the C firmware can run: the push scenario simulated with the
 host's float build (software in the loop), its recorded sensor readings and commands replayed
 on the cross-built firmware in QEMU's mps2-an386 (Cortex-M4F), the two compared word for word
-on every tick, and each tick's instructions measured (QEMU -icount). Writes
+on every tick, and each tick's instructions measured (QEMU -icount); then the same for the
+firmware with its signed host link, recorded from the emulated robot serving a host. Writes
 ``OUT/firmware_cost.{md,json}``; ``docs/firmware.md`` carries the Markdown table (a test checks
 it is this script's output) and ``make bench`` prints it.
 
@@ -17,11 +18,14 @@ import json
 from pathlib import Path
 
 SCENARIO = "push"
-#: Runs of each tick from the same state: resolves 40 / REPEATS instructions.
+#: Runs of each tick from the same state: instructions to 2 x 40 / REPEATS (two SysTick reads).
 REPEATS = 16
 #: A worst tick above this share of the F28069M's 90000 cycles a millisecond is reported as
 #: not fitting (an M4 instruction is not a C28x cycle: docs/firmware.md).
 FIT_FRACTION = 0.5
+#: The link session: simulated seconds, repeats of each tick.
+LINK_SECONDS = 1.0
+LINK_REPEATS = 4
 
 
 def exportable_controllers(examples: Path) -> list[str]:
@@ -68,7 +72,28 @@ def measure(examples: Path, names=None, progress=None) -> dict:
     return {"scenario": SCENARIO, "repeats": REPEATS,
             "instructions_per_systick_count": costs.instructions_per_count if names else None,
             "core_text_bytes": text, "core_data_bytes": data, "fit_fraction": FIT_FRACTION,
-            "controllers": rows}
+            "controllers": rows, "link": measure_link(image)}
+
+
+def measure_link(image=None, seconds: float = LINK_SECONDS) -> dict:
+    """The paper's LQR with the signed host link (edubal_link.c) as the emulated robot ran it:
+    bit-exactness (state, outputs and the serial bytes written) and instructions a tick."""
+    import numpy as np
+
+    from edubal_drake.analysis import pil
+    from edubal_drake.params import Params
+
+    recording = pil.record_link_session(Params(), seconds=seconds)
+    target = pil.run_qemu(recording, repeats=LINK_REPEATS, image=image)
+    host = pil.run_host(recording)
+    costs = pil.tick_costs(target, recording.control_every)
+    ticks = costs.per_tick
+    budget = pil.F28069M_CLOCK_HZ / 1000.0
+    return {"ticks": len(ticks), "differences": pil.compare(target, host),
+            "serial_bytes_written": int(sum(len(b) for b in host.tx)),
+            "median": float(np.median(ticks)), "p99": float(np.percentile(ticks, 99)),
+            "worst": float(np.max(ticks)),
+            "ticks_over_budget": int(np.sum(ticks > FIT_FRACTION * budget))}
 
 
 def _law_states(config: bytes) -> int:
@@ -98,6 +123,18 @@ def markdown(data: dict) -> str:
     lines += ["", f"Core ({', '.join(CORE_SOURCES)}) for the Cortex-M4F: "
               f"{data['core_text_bytes']} bytes of code and constants, "
               f"{data['core_data_bytes']} bytes of data."]
+    link = data.get("link")
+    if link:
+        exact = "yes" if not link["differences"] else f"NO ({len(link['differences'])}+)"
+        lines += ["", "With the signed host link (the paper's LQR; edubal_link.c in the tick: "
+                  "STATE every tick, a setpoint every 5, sessions and HMAC by "
+                  "edubal_protocol.h):", "",
+                  "| ticks | bit-exact (state, outputs, serial bytes) | median | 99th percentile "
+                  "| worst [instructions] | ticks over half of 90000 cycles |",
+                  "|---|---|---|---|---|---|",
+                  f"| {link['ticks']} | {exact}, {link['serial_bytes_written']} bytes | "
+                  f"{link['median']:.0f} | {link['p99']:.0f} | {link['worst']:.0f} | "
+                  f"{link['ticks_over_budget']} |"]
     return "\n".join(lines) + "\n"
 
 
@@ -119,7 +156,9 @@ def main(argv=None) -> int:
     print(markdown(data))
     print(f"wrote {out / 'firmware_cost.md'} and .json")
     bad = [n for n, row in data["controllers"].items() if row["differences"] or not row["fits"]]
-    return 1 if bad else 0
+    # the link's ticks over the budget are a finding about where it runs (docs/firmware.md),
+    # not a failure; a replay that differs is
+    return 1 if bad or data["link"]["differences"] else 0
 
 
 if __name__ == "__main__":

@@ -87,6 +87,16 @@ def test_every_exportable_controller_is_bit_exact_in_qemu(cost_table):
         assert row["differences"] == [], f"{name}: " + "; ".join(row["differences"])
 
 
+def test_the_firmware_with_its_signed_link_is_bit_exact_in_qemu(cost_table):
+    """A host served by the emulated robot (its link in the C firmware), replayed: the state,
+    the outputs and every serial byte written are the host build's on every tick."""
+    link = cost_table["link"]
+    assert link["ticks"] > 900 and link["differences"] == [], link["differences"]
+    assert link["serial_bytes_written"] > 100_000  # a STATE frame every tick, and the rest
+    # the handshake ticks (the session key, the WELCOME) cost more than a telemetry tick
+    assert link["worst"] > 2 * link["median"] > 0
+
+
 def test_instructions_are_counted_as_qemu_documents(cost_table):
     assert cost_table["instructions_per_systick_count"] == pytest.approx(40.0, rel=2e-4)
     for name, row in cost_table["controllers"].items():
@@ -100,7 +110,10 @@ def test_one_run_and_sixteen_runs_of_a_tick_count_the_same():
     once = pil.tick_costs(pil.run_qemu(recording, repeats=1), recording.control_every)
     sixteen = pil.tick_costs(pil.run_qemu(recording, repeats=16), recording.control_every)
     difference = np.abs(once.per_tick - sixteen.per_tick)
-    assert np.max(difference) <= once.resolution + sixteen.resolution + 1.0
+    # each estimate is two SysTick differences (the tick's, the copies'), each off by up to
+    # one count: 2 counts / repeats at most, in instructions
+    assert np.max(difference) <= 2 * (once.resolution + sixteen.resolution) + 1.0
+    assert np.median(difference) <= once.resolution
 
 
 def test_a_different_state_is_seen_in_the_comparison():

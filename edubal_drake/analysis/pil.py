@@ -18,6 +18,7 @@ instructions, not C28x cycles: see docs/firmware.md for what they suggest for th
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import struct
@@ -39,6 +40,7 @@ from ..systems.c_firmware import (
 )
 
 __all__ = ["M4F_FLAGS", "F28069M_CLOCK_HZ", "Recording", "PilRun", "TickCosts", "record",
+           "record_link_session",
            "pil_image", "run_qemu", "run_host", "compare", "tick_costs", "STATE_WORDS",
            "OUTPUT_WORDS"]
 
@@ -49,7 +51,8 @@ F28069M_CLOCK_HZ = 90e6
 #: Instructions of pil_calibrate's loop in edubal_pil.c (movw, movt, 65536 x subs + bne).
 CALIBRATION_INSTRUCTIONS = 2 * 65536 + 2
 _PIL_SOURCES = ("pil/startup_m4.s", *CORE_SOURCES, "pil/edubal_pil.c")
-_MAGIC, _VERSION = 0x4C495045, 1
+_MAGIC, _VERSION = 0x4C495045, 2
+_RANDOM_BYTES = 64
 _INSTALL = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
 
 #: edubal_fw_state_t's 32-bit words by name (firmware/edubal_fw.h), then the outputs'.
@@ -82,6 +85,11 @@ class Recording:
     inputs: np.ndarray
     control_every: int
     label: str = ""
+    #: With the host link (:func:`record_link_session`): its settings {robot_id, key,
+    #: timeout_ms, period_us, voltage_limit} and every tick's (time_us, motor current,
+    #: work_us, work_max_us, serial bytes in, random bytes).
+    link: dict | None = None
+    link_ticks: list | None = None
 
 
 @dataclass
@@ -95,6 +103,8 @@ class PilRun:
     calibration_counts: int = 0
     copy_counts: int = 0
     where: str = "host"
+    #: With a link: the serial bytes the robot wrote, a tick each.
+    tx: list | None = None
 
 
 @dataclass
@@ -106,7 +116,7 @@ class TickCosts:
     other_mean: float
     other_max: float
     instructions_per_count: float
-    resolution: float  # instructions: one SysTick count / repeats
+    resolution: float  # instructions: one SysTick count / repeats (each tick: two such reads)
     text_bytes: int = 0
     data_bytes: int = 0
     label: str = ""
@@ -194,9 +204,93 @@ def record(scenario, params, controller=None, duration: float | None = None) -> 
                      str(scenario))
 
 
+class _PipeEnd:
+    """One end of an in-memory datagram link (a deterministic recording: every datagram is
+    there at the other end's next receive)."""
+
+    def __init__(self, inbox: list, outbox: list, address, peer):
+        self._inbox, self._outbox = inbox, outbox
+        self.address, self.peer = address, peer
+
+    def send(self, data, address=None) -> None:
+        self._outbox.append((bytes(data), self.address))
+
+    def receive(self, limit: int = 0) -> list:
+        n = len(self._inbox) if limit <= 0 else min(limit, len(self._inbox))
+        taken = self._inbox[:n]
+        del self._inbox[:n]
+        return taken
+
+    def close(self) -> None:
+        pass
+
+
+def record_link_session(params, controller=None, seconds: float = 1.0,
+                        key: bytes = b"pil-session-key-0123456789", setpoint_every: int = 5,
+                        seed: int = 1) -> Recording:
+    """The C firmware with its host link, as the emulated robot runs it behind the bridge: a
+    host connects (signed), arms, sends a setpoint every ``setpoint_every`` ticks and reads a
+    parameter every 250 ticks while STATE comes at 1 kHz, for ``seconds``; every tick's sensor
+    readings and link inputs recorded. Reproducible: a fake clock (one tick a millisecond), an
+    in-memory link, seeded nonces (``seed``)."""
+    from ..hardware import protocol as P
+    from ..hardware.emulator import EmulatedRobot, RobotConfig
+    from ..hardware.host_link import HostLink
+    from ..params import copy_params
+
+    params = copy_params(params)
+    params.firmware.code = "c"
+    params.supervisor.start_armed = True
+    now = [0.0]
+    to_robot, to_host = [], []
+    robot_end = _PipeEnd(to_robot, to_host, "robot", None)
+    host_end = _PipeEnd(to_host, to_robot, "host", "robot")
+    rng = np.random.default_rng(seed)
+    config = RobotConfig(robot_id=5, key=key, loop="robot")
+    with recorded_ticks() as ticks:
+        robot = EmulatedRobot(params, robot_end, config, controller, clock=lambda: now[0],
+                              nonce=lambda n: rng.bytes(n))
+        link_ticks = robot.link.recording = []
+        host = HostLink(host_end, 5, key, P.LOOP_ROBOT, P.MsgType.STATE, clock=lambda: now[0],
+                        nonce=lambda n: rng.bytes(n))
+
+        def step():
+            now[0] += 0.001
+            robot.tick()
+            host.receive(now[0])
+
+        for _ in range(500):
+            if host.connected:
+                break
+            host.hello(now[0])
+            step()
+        if not host.connected:
+            raise RuntimeError("the host did not connect to the emulated robot")
+        host.send(P.Heartbeat(int(now[0] * 1e6)), now[0])
+        host.send(P.Arm(1), now[0])
+        for k in range(int(round(seconds * 1000))):
+            if k % setpoint_every == 0:
+                host.send(P.Setpoint(0.0, 0.0, 0.1 * math.sin(k * 1e-3), 0.0), now[0])
+            if k % 250 == 0:
+                host.send(P.ParamGet(32), now[0])
+            step()
+    block = robot.firmware.diagram.GetSubsystemByName("fused_firmware")
+    ticks = [values for fw, values in ticks if fw is block]
+    if len(ticks) != len(link_ticks):
+        raise RuntimeError(f"{len(ticks)} firmware ticks but {len(link_ticks)} link ticks")
+    settings = {"robot_id": 5, "key": key, "timeout_ms": config.command_timeout_ms,
+                "period_us": config.telemetry_period_us, "voltage_limit": config.voltage_limit}
+    return Recording(block.config_bytes, np.array(ticks).astype(np.float32),
+                     _control_every(block.config_bytes), "link session", settings, link_ticks)
+
+
 def _control_every(config: bytes) -> int:
     # edubal_fw_config_t: h (float), imu_every (int32), control_every (int32), ...
     return struct.unpack_from("<i", config, 8)[0]
+
+
+def _pad(data: bytes) -> bytes:
+    return data + b"\0" * (-len(data) % 4)
 
 
 def run_qemu(recording: Recording, repeats: int = 1, image: Path | None = None,
@@ -208,12 +302,26 @@ def run_qemu(recording: Recording, repeats: int = 1, image: Path | None = None,
     qemu = _tool("qemu-system-arm")
     image = Path(image or pil_image()).resolve()  # QEMU runs in a scratch folder
     inputs = np.ascontiguousarray(recording.inputs, dtype="<f4")
+    link = recording.link
+    key = (link or {}).get("key") or b""
     with tempfile.TemporaryDirectory(prefix="edubal-pil-") as tmp:
         with open(os.path.join(tmp, "pil_in.bin"), "wb") as f:
-            f.write(struct.pack("<6I", _MAGIC, _VERSION, len(recording.config),
-                                inputs.shape[1], inputs.shape[0], repeats))
+            mode = 0 if link is None else (2 if key else 1)
+            f.write(struct.pack("<9I3f", _MAGIC, _VERSION, len(recording.config),
+                                inputs.shape[1], inputs.shape[0], repeats, mode, len(key),
+                                (link or {}).get("robot_id", 0),
+                                (link or {}).get("timeout_ms", 0.0),
+                                (link or {}).get("period_us", 0.0),
+                                (link or {}).get("voltage_limit", 0.0)))
             f.write(recording.config)
-            f.write(inputs.tobytes())
+            f.write(_pad(key))
+            for k, values in enumerate(inputs):
+                f.write(values.tobytes())
+                if link is not None:
+                    time_us, current, work, work_max, rx, random = recording.link_ticks[k]
+                    f.write(struct.pack("<I2fIII", time_us, *current, work, work_max, len(rx)))
+                    f.write(_pad(rx))
+                    f.write(random[:_RANDOM_BYTES].ljust(_RANDOM_BYTES, b"\0"))
         run = subprocess.run(
             [qemu, "-M", "mps2-an386", "-nographic", "-monitor", "none", "-serial", "none",
              "-semihosting-config", "enable=on,target=native", "-icount", "shift=0",
@@ -224,12 +332,22 @@ def run_qemu(recording: Recording, repeats: int = 1, image: Path | None = None,
                                f"(firmware/pil/edubal_pil.c, sh_exit): {run.stderr.strip()[:200]}")
         out = Path(tmp, "pil_out.bin").read_bytes()
     calibration, copies, state_bytes, output_bytes = struct.unpack_from("<4I", out, 0)
-    n_words = (state_bytes + output_bytes) // 4 + 2 + 1
-    words = np.frombuffer(out, dtype="<u4", offset=16).reshape(-1, n_words)
-    if len(words) != len(inputs):
-        raise RuntimeError(f"the image wrote {len(words)} ticks of {len(inputs)}")
-    return PilRun(words[:, :-1].copy(), words[:, -1].astype(float), repeats, calibration,
-                  copies, "qemu")
+    n_words = (state_bytes + output_bytes) // 4 + 2
+    words, counts, tx = [], [], [] if link is not None else None
+    at = 16
+    for _ in range(len(inputs)):
+        words.append(np.frombuffer(out, dtype="<u4", count=n_words, offset=at))
+        at += 4 * n_words
+        if link is not None:
+            (n,) = struct.unpack_from("<I", out, at)
+            tx.append(out[at + 4:at + 4 + n])
+            at += 4 + n + (-n % 4)
+        counts.append(struct.unpack_from("<I", out, at)[0])
+        at += 4
+    if at != len(out):
+        raise RuntimeError(f"the image wrote {len(out)} bytes, the records take {at}")
+    return PilRun(np.array(words), np.array(counts, dtype=float), repeats, calibration, copies,
+                  "qemu", tx)
 
 
 def run_host(recording: Recording, library=None) -> PilRun:
@@ -247,16 +365,36 @@ def run_host(recording: Recording, library=None) -> PilRun:
     hal = ctypes.create_string_buffer(lib.hal_bytes)
     if lib.lib.edubal_sil_app_init(app, cfg, hal) != 0:
         raise ValueError("the recording's configuration is refused by the firmware")
+    link = recording.link
+    tx = None
+    if link is not None:
+        tx = []
+        memory = ctypes.create_string_buffer(lib.lib.edubal_sil_link_bytes())
+        key = link.get("key") or b""
+        if lib.lib.edubal_sil_link_attach(app, memory, link["robot_id"], key, len(key),
+                                          link["timeout_ms"], link["period_us"],
+                                          link["voltage_limit"]) != 0:
+            raise ValueError("the recording's link is refused by the firmware")
+        pulled = ctypes.create_string_buffer(65536)
     n = lib.lib.edubal_sil_record_words()
     words = np.zeros((len(recording.inputs), n), dtype=np.uint32)
     x = lib.initial_state(cfg)
     x_next, voltage = np.empty(len(x)), np.zeros(2)
     for k, values in enumerate(recording.inputs):
+        if link is not None:
+            time_us, current, work, work_max, rx, random = recording.link_ticks[k]
+            if rx:
+                lib.lib.edubal_sil_serial_push(app, rx, len(rx))
+            lib.lib.edubal_sil_link_inputs(app, time_us, np.array(current, dtype=float), work,
+                                           work_max, random, len(random))
         lib.lib.edubal_sil_app_tick(app, x, np.ascontiguousarray(values, dtype=float), x_next,
                                     voltage)
         x, x_next = x_next, x
         lib.lib.edubal_sil_app_record(app, words[k].ctypes.data_as(ctypes.c_void_p))
-    return PilRun(words)
+        if link is not None:
+            got = lib.lib.edubal_sil_serial_pull(app, pulled, len(pulled))
+            tx.append(pulled.raw[:got])
+    return PilRun(words, tx=tx)
 
 
 def compare(a: PilRun, b: PilRun) -> list[str]:
@@ -270,8 +408,16 @@ def compare(a: PilRun, b: PilRun) -> list[str]:
                 "edubal_drake.analysis.pil.STATE_WORDS"]
     ticks, words = np.nonzero(a.words != b.words)
     fa, fb = a.words.view(np.float32), b.words.view(np.float32)
-    return [f"tick {t}: {names[w]} {a.where} {fa[t, w]!r} {b.where} {fb[t, w]!r}"
-            for t, w in list(zip(ticks, words))[:10]]
+    lines = [f"tick {t}: {names[w]} {a.where} {fa[t, w]!r} {b.where} {fb[t, w]!r}"
+             for t, w in list(zip(ticks, words))[:10]]
+    if (a.tx is None) != (b.tx is None):
+        lines.append("one replay has the link, the other not")
+    elif a.tx is not None:
+        for t, (x, y) in enumerate(zip(a.tx, b.tx)):
+            if x != y:
+                lines.append(f"tick {t}: serial bytes written differ ({len(x)} and {len(y)})")
+                break
+    return lines[:10]
 
 
 def tick_costs(run: PilRun, control_every: int, label: str = "") -> TickCosts:

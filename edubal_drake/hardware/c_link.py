@@ -113,6 +113,9 @@ class CRobotLink:
         self._started: float | None = None
         self._pending: bytes = b""
         self.endpoint = _Endpoint(self)
+        #: A list to record every tick's link inputs into (processor in the loop replays
+        #: them): (time_us, motor current, work_us, work_max_us, serial bytes, random bytes).
+        self.recording: list | None = None
         self.timeouts = 0  # the firmware on board: no motor timeout, the references go to zero
         self._refresh()
 
@@ -171,9 +174,13 @@ class CRobotLink:
         if line:
             self._lib.edubal_sil_serial_push(self._app, line, len(line))
         random = self._random(64)
-        self._lib.edubal_sil_link_inputs(self._app, self._time_us(now),
+        time_us = self._time_us(now)
+        self._lib.edubal_sil_link_inputs(self._app, time_us,
                                          np.ascontiguousarray(current, dtype=float),
                                          int(work_us), int(work_max_us), random, len(random))
+        if self.recording is not None:
+            self.recording.append((time_us, tuple(current), int(work_us), int(work_max_us),
+                                   line, random))
 
     def after_tick(self, now: float) -> None:
         """The robot's serial bytes back into datagrams, each to its tag's address."""

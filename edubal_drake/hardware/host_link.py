@@ -57,12 +57,17 @@ class HostLink:
     clock : callable
     hello_period : float
         HELLOs are repeated at most this often while reconnecting [s].
+    nonce : callable(n) -> bytes, optional
+        The HELLO nonces' source (default ``os.urandom``; a seeded one for reproducible
+        recordings only: a repeated nonce is refused by the robot).
     """
 
     def __init__(self, transport, robot_id: int, key: bytes | None, loop: int,
-                 telemetry_type: P.MsgType, clock=time.monotonic, hello_period: float = 0.1):
+                 telemetry_type: P.MsgType, clock=time.monotonic, hello_period: float = 0.1,
+                 nonce=None):
         self.transport = transport
-        self.endpoint = P.HostEndpoint(robot_id, key, getattr(transport, "peer", None))
+        self.endpoint = P.HostEndpoint(robot_id, key, getattr(transport, "peer", None),
+                                       **({"nonce": nonce} if nonce is not None else {}))
         self.loop = loop
         self.telemetry_type = telemetry_type
         self._clock = clock

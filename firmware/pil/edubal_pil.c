@@ -6,15 +6,21 @@
  * input and output goes through ARM semihosting (QEMU -semihosting-config enable=on), on two
  * files in QEMU's working directory:
  *   pil_in.bin  - header {magic 'EPIL', version, config bytes, values per tick, ticks,
- *                 repeats}, the configuration (edubal_fw_config_t as the host laid it out:
- *                 32-bit fields only, so the layout is the same), then per tick the HAL's
- *                 readings as float32: wheel angles 2, accel 3, gyro 3, cells n, buttons 4
- *                 (1 pressed), command 4;
+ *                 repeats, link (0 none, 1 unsigned, 2 signed), key bytes, robot id, command
+ *                 timeout [ms], telemetry period [us], voltage limit [V] (floats as bits)},
+ *                 the configuration (edubal_fw_config_t as the host laid it out: 32-bit
+ *                 fields only, so the layout is the same), the key (padded to 4 bytes), then
+ *                 per tick the HAL's readings as float32: wheel angles 2, accel 3, gyro 3,
+ *                 cells n, buttons 4 (1 pressed), command 4; with a link also {time [us],
+ *                 motor current 2 (float32), work [us], work max [us], serial bytes n}, the n
+ *                 bytes (padded to 4) and 64 random bytes;
  *   pil_out.bin - a header {SysTick counts of the calibration loop, of `repeats` state
  *                 copies alone, bytes of the state, bytes of the outputs}, then per tick the
  *                 state (edubal_fw_state_t), the outputs (edubal_fw_outputs_t) and the
- *                 voltages written to the HAL (2 floats), bit for bit, then the tick's cost in
- *                 SysTick counts (uint32) of `repeats` runs of the tick.
+ *                 voltages written to the HAL (2 floats), bit for bit, with a link the count
+ *                 of serial bytes the robot wrote and the bytes (padded to 4), then the tick's
+ *                 cost in SysTick counts (uint32) of `repeats` runs of the tick (with a link,
+ *                 its state and the serial line restored before each).
  * The exit status is 0, or the step that failed (QEMU returns it: SYS_EXIT_EXTENDED): 1-11
  * input/output, 12 main returned, 13 a fault, 14 an exported configuration that is not the
  * host's.
@@ -35,6 +41,7 @@
 #include "../edubal_app.h"
 #include "../edubal_fw.h"
 #include "../edubal_hal.h"
+#include "../edubal_link.h"
 
 #ifdef EDUBAL_PIL_EXPORTED_CONFIG
 /* An exported controller (edubal firmware): its compiled-in configuration runs, and it must
@@ -43,7 +50,10 @@
 #endif
 
 #define PIL_MAGIC 0x4C495045u /* "EPIL" little endian */
-#define PIL_VERSION 1u
+#define PIL_VERSION 2u
+#define PIL_HEADER_WORDS 12
+#define PIL_RANDOM_BYTES 64
+#define PIL_MAX_RX 16384
 #define PIL_MAX_VALUES (2 + 3 + 3 + EDUBAL_FW_MAX_CELLS + EDUBAL_FW_BUTTONS + 4)
 
 /* ------------------------------------------------------------------- semihosting */
@@ -103,7 +113,19 @@ typedef struct {
   float values[PIL_MAX_VALUES];
   int32_t cells;
   edubal_real voltage[2];
+  float current[2];
+  uint32_t time_us;
+  /* the tick's serial bytes from the bridge, and what the robot wrote */
+  uint32_t rx[PIL_MAX_RX / 4];
+  uint32_t rx_n, rx_at;
+  uint32_t tx[PIL_MAX_RX / 4];
+  uint32_t tx_n;
+  /* the host's random bytes (the emulator's os.urandom), then xorshift32 as in the SIL */
+  uint32_t random[PIL_RANDOM_BYTES / 4];
+  uint32_t random_at, random_state;
 } pil_hal_t;
+
+static uint32_t byte_at(const uint32_t *words, uint32_t i) { return (words[i / 4u] >> (8u * (i % 4u))) & 0xFFu; }
 
 void edubal_hal_encoders(void *hal, edubal_real angle[2]) {
   const pil_hal_t *b = (const pil_hal_t *)hal;
@@ -119,9 +141,9 @@ void edubal_hal_imu(void *hal, edubal_real accel[3], edubal_real gyro[3]) {
   }
 }
 void edubal_hal_motor_current(void *hal, edubal_real current[2]) {
-  (void)hal;
-  current[0] = 0.0f;
-  current[1] = 0.0f;
+  const pil_hal_t *b = (const pil_hal_t *)hal;
+  current[0] = b->current[0];
+  current[1] = b->current[1];
 }
 void edubal_hal_battery(void *hal, edubal_real *cells, int32_t n) {
   const pil_hal_t *b = (const pil_hal_t *)hal;
@@ -144,21 +166,36 @@ void edubal_hal_motor_voltage(void *hal, const edubal_real voltage[2]) {
 void edubal_hal_indicators(void *hal, uint32_t leds, int32_t buzzer) {
   (void)hal; (void)leds; (void)buzzer;
 }
-uint32_t edubal_hal_time_us(void *hal) {
-  (void)hal;
-  return 0u;
-}
+uint32_t edubal_hal_time_us(void *hal) { return ((const pil_hal_t *)hal)->time_us; }
 int32_t edubal_hal_serial_read(void *hal, uint32_t *bytes, int32_t max) {
-  (void)hal; (void)bytes; (void)max;
-  return 0;
+  pil_hal_t *b = (pil_hal_t *)hal;
+  int32_t i;
+  for (i = 0; i < max && b->rx_at < b->rx_n; ++i) bytes[i] = byte_at(b->rx, b->rx_at++);
+  return i;
 }
 int32_t edubal_hal_serial_write(void *hal, const uint32_t *bytes, int32_t n) {
-  (void)hal; (void)bytes;
-  return n;
+  pil_hal_t *b = (pil_hal_t *)hal;
+  int32_t i;
+  for (i = 0; i < n && b->tx_n < PIL_MAX_RX; ++i, ++b->tx_n) {
+    if (b->tx_n % 4u == 0u) b->tx[b->tx_n / 4u] = 0u;
+    b->tx[b->tx_n / 4u] |= (bytes[i] & 0xFFu) << (8u * (b->tx_n % 4u));
+  }
+  return i;
 }
 uint32_t edubal_hal_random(void *hal) {
-  (void)hal;
-  return 0u;
+  /* the host's bytes four at a time, then xorshift32: the SIL's sequence exactly */
+  pil_hal_t *b = (pil_hal_t *)hal;
+  uint32_t x = b->random_state ? b->random_state : 2463534242u;
+  if (b->random_at + 4u <= PIL_RANDOM_BYTES) {
+    const uint32_t r = b->random[b->random_at / 4u];
+    b->random_at += 4u;
+    return r;
+  }
+  x ^= x << 13;
+  x ^= x >> 17;
+  x ^= x << 5;
+  b->random_state = x;
+  return x;
 }
 
 /* ---------------------------------------------------------------------- the run */
@@ -166,6 +203,8 @@ static edubal_app_t app;
 static edubal_fw_config_t config;
 static edubal_fw_state_t saved;
 static pil_hal_t board;
+static edubal_link_t link, saved_link;
+static edubal_byte_t key[EDUBAL_LINK_MAX_KEY];
 
 /* A loop of exactly 2 * 65536 + 2 instructions (movw, movt, then subs and bne a turn): the
  * calibration of SysTick counts to instructions (PIL_CALIBRATION_INSTRUCTIONS). */
@@ -184,9 +223,23 @@ static uint32_t pil_calibrate(void) {
   return systick_elapsed(t0, t1);
 }
 
+static void restore(int32_t with_link, uint32_t random_state) {
+  app.state = saved;
+  if (with_link) {
+    link = saved_link;
+    board.rx_at = 0u;
+    board.tx_n = 0u;
+    board.random_at = 0u;
+    board.random_state = random_state;
+  }
+  __asm__ volatile("" ::: "memory");
+}
+
 int main(void) {
-  uint32_t header[6], t0, t1, tick, k, record[4], copies;
-  int32_t in, out, values;
+  uint32_t header[PIL_HEADER_WORDS], t0, t1, tick, k, record[4], copies, words[5], i;
+  uint32_t key_words[EDUBAL_LINK_MAX_KEY / 4], random_state = 0u;
+  int32_t in, out, values, with_link;
+  float f[3];
   systick_start();
   in = sh_open("pil_in.bin", 1);
   if (in < 0) sh_exit(1);
@@ -200,20 +253,29 @@ int main(void) {
 #endif
   values = (int32_t)header[3];
   board.cells = config.cells;
+  with_link = header[6] != 0u;
   if (header[5] < 1u || config.cells < 1 || config.cells > EDUBAL_FW_MAX_CELLS ||
-      values != 2 + 3 + 3 + config.cells + EDUBAL_FW_BUTTONS + 4)
+      values != 2 + 3 + 3 + config.cells + EDUBAL_FW_BUTTONS + 4 || header[6] > 2u ||
+      header[7] > EDUBAL_LINK_MAX_KEY)
     sh_exit(6);
+  if (header[7] && sh_read(in, key_words, (header[7] + 3u) / 4u * 4u) != 0) sh_exit(5);
+  for (i = 0; i < header[7]; ++i) key[i] = EDUBAL_BYTE(byte_at(key_words, i));
+  memcpy(f, &header[9], sizeof f);
   out = sh_open("pil_out.bin", 5);
   if (out < 0) sh_exit(7);
   if (edubal_app_init(&app, &config, &board) != 0) sh_exit(8);
+  if (with_link) {
+    if (edubal_link_init(&link, (uint16_t)header[8], header[6] == 2u ? key : NULL,
+                         header[6] == 2u ? header[7] : 0u, &board, f[0], f[1], f[2]) != 0)
+      sh_exit(15);
+    edubal_app_attach_link(&app, &link);
+  }
   /* the calibration and the cost of the copies alone, first in the output */
   record[0] = pil_calibrate();
   saved = app.state;
+  saved_link = link;
   t0 = systick_now();
-  for (k = 0; k < header[5]; ++k) {
-    app.state = saved;
-    __asm__ volatile("" ::: "memory");
-  }
+  for (k = 0; k < header[5]; ++k) restore(with_link, 0u);
   t1 = systick_now();
   copies = systick_elapsed(t0, t1);
   record[1] = copies;
@@ -222,25 +284,42 @@ int main(void) {
   if (sh_write(out, record, sizeof record) != 0) sh_exit(9);
   for (tick = 0; tick < header[4]; ++tick) {
     if (sh_read(in, board.values, (uint32_t)values * 4u) != 0) sh_exit(10);
+    if (with_link) {
+      if (sh_read(in, words, sizeof words) != 0 || sh_read(in, &board.rx_n, 4u) != 0 ||
+          board.rx_n > PIL_MAX_RX)
+        sh_exit(10);
+      board.time_us = words[0];
+      memcpy(board.current, &words[1], sizeof board.current);
+      link.loop_time_us = words[3];
+      link.loop_time_max_us = words[4];
+      if ((board.rx_n && sh_read(in, board.rx, (board.rx_n + 3u) / 4u * 4u) != 0) ||
+          sh_read(in, board.random, PIL_RANDOM_BYTES) != 0)
+        sh_exit(10);
+      board.rx_at = board.tx_n = board.random_at = 0u;
+    }
     {
       float command[4];
       memcpy(command, &board.values[values - 4], sizeof command);
       edubal_app_set_command(&app, command);
     }
     saved = app.state;
+    saved_link = link;
+    random_state = board.random_state;
     t0 = systick_now();
     for (k = 0; k < header[5]; ++k) {
-      app.state = saved;
-      __asm__ volatile("" ::: "memory");
+      restore(with_link, random_state);
       edubal_app_tick(&app);
     }
     t1 = systick_now();
     record[0] = systick_elapsed(t0, t1);
     if (sh_write(out, &app.state, sizeof app.state) != 0 ||
         sh_write(out, &app.outputs, sizeof app.outputs) != 0 ||
-        sh_write(out, board.voltage, sizeof board.voltage) != 0 ||
-        sh_write(out, record, 4u) != 0)
+        sh_write(out, board.voltage, sizeof board.voltage) != 0)
       sh_exit(11);
+    if (with_link && (sh_write(out, &board.tx_n, 4u) != 0 ||
+                      (board.tx_n && sh_write(out, board.tx, (board.tx_n + 3u) / 4u * 4u) != 0)))
+      sh_exit(11);
+    if (sh_write(out, record, 4u) != 0) sh_exit(11);
   }
   sh_close(out);
   sh_close(in);
