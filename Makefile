@@ -126,12 +126,12 @@ firmware-export: venv firmware-tools
 	$(PY) -m edubal_drake firmware examples/specs/paper_lqr4.yaml --out $(OUT)/export/paper-lqr4
 	$(PY) -m edubal_drake emulate --spec examples/specs/paper_lqr4.yaml \
 	  --exported $(OUT)/export/paper-lqr4 --bind 127.0.0.1:9759 --duration 5 --wait 60 \
-	  --key $(EXPORT_KEY) > $(OUT)/export/emulate.log 2>&1 & \
+	  --key $(EXPORT_KEY) > $(OUT)/export/emulate.log 2>&1 & emulator=$$!; \
 	$(PY) -m edubal_drake run --robot 127.0.0.1:9759 --key $(EXPORT_KEY) --duration 2 \
 	  --connect-timeout 60 --spec examples/specs/paper_lqr4.yaml > $(OUT)/export/run.log; \
-	status=$$?; wait; cat $(OUT)/export/run.log $(OUT)/export/emulate.log; \
+	status=$$?; wait $$emulator; emulated=$$?; cat $(OUT)/export/run.log $(OUT)/export/emulate.log; \
 	grep -q "runs the controller of examples/specs/paper_lqr4.yaml" $(OUT)/export/run.log \
-	  && test $$status -eq 0
+	  && test $$status -eq 0 && test $$emulated -eq 0
 
 # Processor in the loop: every example on the Cortex-M4F in QEMU, bit-exact, instructions a tick.
 firmware-cost: venv firmware-tools

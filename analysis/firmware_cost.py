@@ -23,9 +23,34 @@ REPEATS = 16
 #: A worst tick above this share of the F28069M's 90000 cycles a millisecond is reported as
 #: not fitting (an M4 instruction is not a C28x cycle: docs/firmware.md).
 FIT_FRACTION = 0.5
-#: The link session: simulated seconds, repeats of each tick.
+#: The link session: simulated seconds, repeats of each tick, ticks between setpoints.
 LINK_SECONDS = 1.0
 LINK_REPEATS = 4
+LINK_SETPOINT_EVERY = 5
+#: The row of the law at the firmware's capacity.
+CAPACITY = "capacity (16 states, 8 inputs)"
+
+
+def capacity_controller():
+    """A law at the C firmware's capacity (EDUBAL_FW_MAX_LAW_STATES 16 states on 8 inputs, y
+    and the command): the paper's LQR row in D, and 16 stable, weakly coupled states that
+    barely touch the output, so the robot still balances while every product is computed."""
+    import numpy as np
+
+    from edubal_drake.analysis.design import design_lqr4
+    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.controllers import controller_from_data
+    from edubal_drake.params import Params
+
+    K = design_lqr4(linearize_servo_plant(Params())).ravel()
+    n = 16
+    rng = np.random.default_rng(16)
+    data = {"type": "state_space", "rate_hz": 200, "delay_samples": 1,
+            "A": (0.5 * np.eye(n) + 0.01 * rng.normal(size=(n, n))).tolist(),
+            "B": (0.01 * rng.normal(size=(n, 8))).tolist(),
+            "C": [(1e-3 * rng.normal(size=n)).tolist()],
+            "D": [[*(-K).tolist(), 0.0, 0.0, 0.0, 0.0]]}
+    return controller_from_data(data, "capacity")
 
 
 def exportable_controllers(examples: Path) -> list[str]:
@@ -51,8 +76,8 @@ def measure(examples: Path, names=None, progress=None) -> dict:
     image = pil.pil_image()
     text, data = pil.image_size(image)
     rows = {}
-    for name in names:
-        config = load_controller(examples / name)
+    for name in [*names, CAPACITY]:
+        config = capacity_controller() if name == CAPACITY else load_controller(examples / name)
         recording = pil.record(SCENARIO, Params(), config)
         target = pil.run_qemu(recording, repeats=REPEATS, image=image)
         host = pil.run_host(recording)
@@ -83,7 +108,8 @@ def measure_link(image=None, seconds: float = LINK_SECONDS) -> dict:
     from edubal_drake.analysis import pil
     from edubal_drake.params import Params
 
-    recording = pil.record_link_session(Params(), seconds=seconds)
+    recording = pil.record_link_session(Params(), seconds=seconds,
+                                        setpoint_every=LINK_SETPOINT_EVERY)
     target = pil.run_qemu(recording, repeats=LINK_REPEATS, image=image)
     host = pil.run_host(recording)
     costs = pil.tick_costs(target, recording.control_every)
@@ -114,7 +140,8 @@ def markdown(data: dict) -> str:
     for name, row in data["controllers"].items():
         exact = "yes" if not row["differences"] else f"NO ({len(row['differences'])}+ words)"
         fits = "" if row["fits"] else " **does not fit**"
-        lines.append(f"| {Path(name).stem} | {row['law_states']} | {exact}, {row['ticks']} | "
+        label = name if name == CAPACITY else Path(name).stem
+        lines.append(f"| {label} | {row['law_states']} | {exact}, {row['ticks']} | "
                      f"{row['controller_tick_mean']:.0f} / {row['controller_tick_max']:.0f} | "
                      f"{row['other_tick_mean']:.0f} / {row['other_tick_max']:.0f} | "
                      f"{100 * row['budget_fraction']:.2f} %{fits} |")
@@ -127,8 +154,9 @@ def markdown(data: dict) -> str:
     if link:
         exact = "yes" if not link["differences"] else f"NO ({len(link['differences'])}+)"
         lines += ["", "With the signed host link (the paper's LQR; edubal_link.c in the tick: "
-                  "STATE every tick, a setpoint every 5, sessions and HMAC by "
-                  "edubal_protocol.h):", "",
+                  f"STATE asked for every tick over a 921600-baud line, a setpoint every "
+                  f"{LINK_SETPOINT_EVERY}, sessions and HMAC by edubal_protocol.h; "
+                  f"{LINK_REPEATS} runs a tick):", "",
                   "| ticks | bit-exact (state, outputs, serial bytes) | median | 99th percentile "
                   "| worst [instructions] | ticks over half of 90000 cycles |",
                   "|---|---|---|---|---|---|",

@@ -766,8 +766,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .hardware.host_link import RobotNotAnswering, WrongLoopMode
 
     def on_connect(loop):
-        if robot_loop:
-            print(f"edubal run: {_running_controller(interface.link, known)}", flush=True)
         for spec, value in writes:
             reply = interface.link.request_parameter(spec.id, value)
             if reply is None:
@@ -781,6 +779,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                                  f"{reply.value:g}")
             print(f"edubal run: {spec.name} = {reply.value:g} {spec.unit} (acknowledged)",
                   flush=True)
+        if robot_loop:  # after this run's writes: what runs now
+            print(f"edubal run: {_running_controller(interface.link, known)}", flush=True)
 
     try:
         with _terminate_like_interrupt():
@@ -849,12 +849,17 @@ def _running_controller(link, known: dict) -> str:
     digest = "".join(f"{w & 0xFFFF:04x}" for w in words)
     if digest == "0" * 16:
         return "the robot runs a controller that was not exported (hash 0)"
+    reply = link.request_parameter(64, None)  # firmware parameter writes since boot
+    retuned = ("" if reply is None or reply.result != 0 or reply.value == 0 else
+               f"; retuned since boot by {int(reply.value)} parameter writes: not the verified "
+               "configuration")
     if digest in known:
-        return f"the robot runs the controller of {known[digest]} (hash {digest})"
+        return f"the robot runs the controller of {known[digest]} (hash {digest}){retuned}"
     if known:
         return (f"WARNING: the robot runs a controller (hash {digest}) of none of the given "
                 f"specs ({', '.join(known.values())}): not what was verified")
-    return f"the robot runs the exported controller with hash {digest} (--spec FILE names it)"
+    return (f"the robot runs the exported controller with hash {digest} (--spec FILE names "
+            f"it){retuned}")
 
 
 def _parameter_writes(items: list[str]) -> list:

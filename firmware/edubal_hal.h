@@ -33,9 +33,11 @@ void edubal_hal_indicators(void *hal, uint32_t leds, int32_t buzzer);
 /* Microseconds since boot (wraps). */
 uint32_t edubal_hal_time_us(void *hal);
 /* Serial bytes to and from the link (the ESP8266 bridge); each element holds one byte in its
- * low 8 bits. Returns the number of bytes moved; never blocks. */
+ * low 8 bits. Never blocks. read returns the number of bytes moved; write queues all n bytes
+ * in the transmit buffer, or none when they do not fit (returns n or 0); room is what fits. */
 int32_t edubal_hal_serial_read(void *hal, uint32_t *bytes, int32_t max);
 int32_t edubal_hal_serial_write(void *hal, const uint32_t *bytes, int32_t n);
+int32_t edubal_hal_serial_room(void *hal);
 /* Unpredictable random bits that never repeat across restarts (nonces, session ids). */
 uint32_t edubal_hal_random(void *hal);
 

@@ -26,6 +26,10 @@ int32_t edubal_link_init(edubal_link_t *link, uint16_t robot_id, const edubal_by
                          float telemetry_period_us, float voltage_limit) {
   memset(link, 0, sizeof *link);
   if (key_len > EDUBAL_LINK_MAX_KEY) return -1;
+  if (!(command_timeout_ms >= 5.0f && command_timeout_ms <= 1000.0f) ||
+      !(telemetry_period_us >= 1000.0f && telemetry_period_us <= 100000.0f) ||
+      !(voltage_limit >= 0.0f && voltage_limit <= 12.0f))
+    return -2; /* NaN fails every comparison */
   if (key != NULL && key_len > 0u) memcpy(link->key, key, key_len);
   link->key_len = key != NULL ? key_len : 0u;
   link->hal = hal;
@@ -44,8 +48,11 @@ uint32_t edubal_link_status(const edubal_link_t *link) {
 }
 
 /* ------------------------------------------------------------ the bridge's framing */
-/* Send one datagram to the bridge's peer `tag`: COBS of {tag | datagram}, then a 0. */
-static void bridge_send(edubal_link_t *link, uint32_t tag, const edubal_byte_t *data, int32_t n) {
+/* Send one datagram to the bridge's peer `tag`: COBS of {tag | datagram}, then a 0, whole or
+ * not at all (counted); `reserve`: bytes of the line to leave free (telemetry leaves room
+ * for a reply). */
+static void bridge_send(edubal_link_t *link, uint32_t tag, const edubal_byte_t *data, int32_t n,
+                        int32_t reserve) {
   edubal_byte_t plain[EDUBAL_LINK_BRIDGE_FRAME], coded[EDUBAL_LINK_COBS_FRAME];
   uint32_t wire[EDUBAL_LINK_COBS_FRAME];
   size_t m, i;
@@ -55,16 +62,28 @@ static void bridge_send(edubal_link_t *link, uint32_t tag, const edubal_byte_t *
   m = edubal_cobs_encode(plain, EDUBAL_LINK_TAG_BYTES + (size_t)n, coded);
   for (i = 0; i < m; ++i) wire[i] = (uint32_t)coded[i] & 0xFFu;
   wire[m] = 0u;
-  (void)edubal_hal_serial_write(link->hal, wire, (int32_t)(m + 1u));
+  if (edubal_hal_serial_room(link->hal) < (int32_t)(m + 1u) + reserve ||
+      edubal_hal_serial_write(link->hal, wire, (int32_t)(m + 1u)) != (int32_t)(m + 1u))
+    link->tx_dropped++;
 }
+
+/* Room a STATE leaves on the line for a reply (a PARAM_VALUE or HEARTBEAT frame, coded). */
+#define REPLY_RESERVE 64
 
 /* The session's next frame of `type` to its host. */
 static void link_send(edubal_link_t *link, int32_t type, const edubal_byte_t *payload,
                       uint16_t n) {
   edubal_byte_t frame[EDUBAL_MAX_FRAME];
-  const int total = edubal_robot_encode(&link->robot, frame, sizeof frame, (edubal_byte_t)type,
-                                        link->now_us, payload, n);
-  if (total > 0) bridge_send(link, link->robot.current.peer, frame, total);
+  const int32_t reserve = type == EDUBAL_STATE ? REPLY_RESERVE : 0;
+  int total;
+  if (type == EDUBAL_STATE && edubal_hal_serial_room(link->hal) <
+                                  (int32_t)(EDUBAL_LINK_COBS_FRAME + REPLY_RESERVE)) {
+    link->tx_dropped++; /* the line is busy: this STATE is skipped, its sequence number kept */
+    return;
+  }
+  total = edubal_robot_encode(&link->robot, frame, sizeof frame, (edubal_byte_t)type,
+                              link->now_us, payload, n);
+  if (total > 0) bridge_send(link, link->robot.current.peer, frame, total, reserve);
 }
 
 static void count_drop(edubal_link_t *link, int result) {
@@ -109,6 +128,10 @@ static int32_t param_get(const edubal_link_t *link, const edubal_app_t *app, uin
     *value = (float)((id - EDUBAL_P_SPEC_HASH) % 2u == 0u ? word >> 16 : word & 0xFFFFu);
     return 0;
   }
+  if (id == EDUBAL_P_RETUNED) {
+    *value = (float)(link->firmware_writes > 16777216u ? 16777216u : link->firmware_writes);
+    return 0;
+  }
   return 1;
 }
 
@@ -120,7 +143,10 @@ static int32_t param_set(edubal_link_t *link, edubal_app_t *app, uint32_t id, fl
   float low = 0.0f, high = 0.0f;
   const int32_t known = param_get(link, app, id, in_force);
   if (known != 0) return known;
-  if (id >= EDUBAL_P_SPEC_HASH && id < EDUBAL_P_SPEC_HASH + 4u) return 4;
+  if ((id >= EDUBAL_P_SPEC_HASH && id < EDUBAL_P_SPEC_HASH + 4u) || id == EDUBAL_P_RETUNED) {
+    *in_force = NAN; /* read only: as the protocol answers an unavailable id */
+    return 4;
+  }
   if (!isfinite(value)) return 3;
   switch (id) { /* the ranges of edubal_drake.hardware.robot_params */
     case EDUBAL_P_COMMAND_TIMEOUT_MS: low = 5.0f; high = 1000.0f; break;
@@ -159,6 +185,7 @@ static int32_t param_set(edubal_link_t *link, edubal_app_t *app, uint32_t id, fl
     default: c->law_d[id - EDUBAL_P_GAIN_BASE] = -(edubal_real)value; break;
   }
   link->param_writes++;
+  if (id >= EDUBAL_P_GAIN_BASE) link->firmware_writes++; /* not the exported configuration now */
   (void)param_get(link, app, id, in_force);
   return 0;
 }
@@ -248,7 +275,7 @@ static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
                           (size_t)n - EDUBAL_LINK_TAG_BYTES, tag, link->now_us, &f, reply,
                           sizeof reply, &reply_len);
   if (r == EDUBAL_HANDSHAKE) {
-    bridge_send(link, tag, reply, reply_len); /* the WELCOME */
+    bridge_send(link, tag, reply, reply_len, 0); /* the WELCOME */
     return;
   }
   if (r != EDUBAL_OK) {

@@ -12,7 +12,8 @@
  * bridge's buffer, whose overflow the bridge drops), accepts them by the protocol's rules
  * (edubal_robot_accept: sessions, replay window, HMAC), and applies ARM, SETPOINT, PARAM_GET,
  * PARAM_SET and HEARTBEAT; then the command watchdog. edubal_link_after_tick sends the STATE
- * telemetry every telemetry period. The firmware runs its loop on board (loop robot): without
+ * telemetry every telemetry period when the serial line has room for it (replies first: a
+ * STATE leaves room for a reply; a frame is written whole or not at all). The firmware runs its loop on board (loop robot): without
  * a SETPOINT for the command timeout the references go to zero and the robot keeps balancing
  * (status HOST_LOST); the motors run only while armed.
  */
@@ -26,7 +27,9 @@
 #include "edubal_protocol.h"
 
 #define EDUBAL_LINK_MAX_KEY 64
-#define EDUBAL_LINK_FRAMES_PER_TICK 64
+/* A serial line at 921600 baud carries about 92 bytes a millisecond, under one frame: 8 frames
+ * a tick drain any burst the bridge buffered and bound the HMAC work a tick takes. */
+#define EDUBAL_LINK_FRAMES_PER_TICK 8
 #define EDUBAL_LINK_TAG_BYTES 4u
 #define EDUBAL_LINK_BRIDGE_FRAME (EDUBAL_LINK_TAG_BYTES + EDUBAL_MAX_FRAME)
 #define EDUBAL_LINK_COBS_FRAME (EDUBAL_LINK_BRIDGE_FRAME + EDUBAL_LINK_BRIDGE_FRAME / 254u + 2u)
@@ -42,7 +45,8 @@ enum edubal_link_param {
   EDUBAL_P_COMMAND_TIMEOUT_MS = 1, EDUBAL_P_TELEMETRY_PERIOD_US = 2, EDUBAL_P_VOLTAGE_LIMIT = 3,
   EDUBAL_P_GAIN_BASE = 16, EDUBAL_P_GAINS = 16, EDUBAL_P_PI_KP = 32, EDUBAL_P_PI_KI = 33,
   EDUBAL_P_COMPLEMENTARY_T = 40, EDUBAL_P_THETA_MIN_DEG = 48, EDUBAL_P_THETA_MAX_DEG = 49,
-  EDUBAL_P_SLIP_THRESHOLD = 50, EDUBAL_P_SPEC_HASH = 60 /* 60..63: 16 bits each, read only */
+  EDUBAL_P_SLIP_THRESHOLD = 50, EDUBAL_P_SPEC_HASH = 60, /* 60..63: 16 bits each, read only */
+  EDUBAL_P_RETUNED = 64 /* read only: firmware parameter writes since boot */
 };
 
 typedef struct edubal_link {
@@ -67,11 +71,12 @@ typedef struct edubal_link {
   uint32_t ticks, loop_time_us, loop_time_max_us;
   /* counters */
   uint32_t accepted, dropped[EDUBAL_LINK_DROP_REASONS], sessions, param_writes, host_losses,
-      setpoints;
+      setpoints, firmware_writes, tx_dropped;
 } edubal_link_t;
 
-/* key NULL or key_len 0: an unsigned link (a closed lab network only). Returns 0, or -1 for a
- * key longer than EDUBAL_LINK_MAX_KEY. */
+/* key NULL or key_len 0: an unsigned link (a closed lab network only). Returns 0, -1 for a
+ * key longer than EDUBAL_LINK_MAX_KEY, -2 for a link parameter outside its range (the
+ * table of docs/protocol.md: timeout 5..1000 ms, telemetry 1000..100000 us, 0..12 V). */
 int32_t edubal_link_init(edubal_link_t *link, uint16_t robot_id, const edubal_byte_t *key,
                          size_t key_len, void *hal, float command_timeout_ms,
                          float telemetry_period_us, float voltage_limit);

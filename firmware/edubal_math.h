@@ -7,7 +7,7 @@
  *
  * Cephes' single-precision polynomials (S. L. Moshier, public domain): reduction by pi/4 in
  * three parts for sine and cosine, by tan(pi/8) and tan(3pi/8) for the arc tangent. Error
- * measured against double-precision libm by tests/test_c_firmware.py (docs/firmware.md).
+ * measured against double-precision libm by tests/test_pil.py (docs/firmware.md).
  * The double build (EDUBAL_REAL=double) uses libm's sin, cos and atan2 instead.
  */
 #ifndef EDUBAL_MATH_H

@@ -467,7 +467,7 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
                                   size_t reply_cap, int *reply_len) {
   edubal_byte_t payload[2 * EDUBAL_NONCE_BYTES + 1], id_bytes[4];
   edubal_session_t *p;
-  int e, i, taken;
+  int e, i, taken, tries = 0;
   e = edubal_check(in, len, f);
   if (e != EDUBAL_OK) return e;
   if (f->type != EDUBAL_HELLO) return EDUBAL_ERR_SESSION;
@@ -491,7 +491,8 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
   memcpy(payload, f->payload, EDUBAL_NONCE_BYTES);
   r->random(payload + EDUBAL_NONCE_BYTES, EDUBAL_NONCE_BYTES, r->user);
   payload[2 * EDUBAL_NONCE_BYTES] = r->loop;
-  do {
+  do { /* a fresh, unused, nonzero id; a random source that keeps repeating is refused */
+    if (++tries > 8) { p->used = 0; return EDUBAL_ERR_RATE; }
     r->random(id_bytes, 4, r->user);
     p->id = edubal_get_u32(id_bytes);
     taken = p->id == 0 || (r->current.used && r->current.id == p->id);

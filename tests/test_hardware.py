@@ -720,11 +720,17 @@ def test_parameters_are_range_checked_on_the_robot_and_applied_at_a_tick(code):
     def request(pid, value=None):
         return host.request_parameter(pid, value, sleep=lambda _: rig.step())
 
-    kp0, ki0 = values.pi_gains()
+    from edubal_drake.analysis.design import motor_pi_gains
+    from edubal_drake.controllers import Lqr, design_controller
+
+    # the firmware's gains as designed (independent of what either firmware holds)
+    kp0, ki0 = motor_pi_gains(Params())
+    assert values.pi_gains() == pytest.approx((kp0, ki0), rel=1e-6)
     assert request(32).value == pytest.approx(kp0, rel=1e-6)
     assert request(32, 0.25).result == 0
     assert values.pi_gains() == pytest.approx((0.25, ki0), rel=1e-6)
-    K0 = values.gains()
+    K0 = design_controller(Lqr(type="lqr4"), Params()).state_feedback
+    assert values.gains() == pytest.approx(K0, rel=1e-6)
     assert request(18).value == pytest.approx(K0[2], rel=1e-6)  # K[2]
     assert request(18, 0.5 * K0[2]).result == 0
     assert values.gains()[2] == pytest.approx(0.5 * K0[2], rel=1e-6)

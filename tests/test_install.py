@@ -28,7 +28,9 @@ SHIPPED = ("edubal_drake/firmware_c/edubal_protocol.h", "edubal_drake/urdf/eduba
            "edubal_drake/firmware_c/edubal_app.c", "edubal_drake/firmware_c/edubal_hal.h",
            "edubal_drake/firmware_c/sil/edubal_sil.c", "edubal_drake/firmware_c/edubal_math.c",
            "edubal_drake/firmware_c/pil/edubal_pil.c", "edubal_drake/firmware_c/pil/startup_m4.s",
-           "edubal_drake/firmware_c/pil/mps2_an386.ld",
+           "edubal_drake/firmware_c/pil/mps2_an386.ld", "edubal_drake/firmware_c/edubal_math.h",
+           "edubal_drake/firmware_c/edubal_link.c", "edubal_drake/firmware_c/edubal_link.h",
+           "edubal_drake/firmware_c/sil/edubal_sil_exported.c",
            "edubal_drake/firmware_c/port/f28069m/hal_f28069m.c")
 
 

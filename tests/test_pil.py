@@ -80,7 +80,9 @@ def cost_table():
 
 def test_every_exportable_controller_is_bit_exact_in_qemu(cost_table):
     rows = cost_table["controllers"]
-    assert set(rows) == set(firmware_cost.exportable_controllers(REPO / "examples" / "controllers"))
+    assert set(rows) == {*firmware_cost.exportable_controllers(REPO / "examples" / "controllers"),
+                         firmware_cost.CAPACITY}
+    assert rows[firmware_cost.CAPACITY]["law_states"] == 16  # the firmware's capacity
     assert len(rows) >= 8
     for name, row in rows.items():
         assert row["ticks"] > 5000, name
@@ -92,7 +94,12 @@ def test_the_firmware_with_its_signed_link_is_bit_exact_in_qemu(cost_table):
     the outputs and every serial byte written are the host build's on every tick."""
     link = cost_table["link"]
     assert link["ticks"] > 900 and link["differences"] == [], link["differences"]
-    assert link["serial_bytes_written"] > 100_000  # a STATE frame every tick, and the rest
+    # STATE asked for every tick is more than 921600 baud carries (about 92 bytes a ms): the
+    # robot fills the line and never writes more than it and its transmit ring take
+    from edubal_drake.hardware.c_link import TRANSMIT_RING
+
+    line = 921600 / 10 / 1000 * link["ticks"]
+    assert 0.9 * line < link["serial_bytes_written"] <= line + TRANSMIT_RING
     # the handshake ticks (the session key, the WELCOME) cost more than a telemetry tick
     assert link["worst"] > 2 * link["median"] > 0
 
@@ -130,7 +137,18 @@ def test_the_cost_table_in_the_docs_is_what_the_study_computes(cost_table):
     docs = (REPO / "docs" / "firmware.md").read_text()
     table = re.search(r"<!-- cost-table -->\n(.*?)<!-- /cost-table -->", docs, re.S)
     assert table, "docs/firmware.md lost its cost-table markers"
-    assert table.group(1) == firmware_cost.markdown(cost_table)
+    # The same text; the numbers as measured, to the counting's resolution: QEMU's SysTick
+    # phase at a tick's start varies by up to a count between runs (40 instructions), so an
+    # instruction figure over R repeats may move by 2 x 40 / R, a share of the 90000 cycles
+    # by that over 900.
+    number = re.compile(r"\d+(?:\.\d+)?")
+    documented, measured = table.group(1), firmware_cost.markdown(cost_table)
+    assert number.sub("#", documented) == number.sub("#", measured)
+    step = 2 * 40 / min(firmware_cost.REPEATS, firmware_cost.LINK_REPEATS)
+    for doc, now in zip(number.findall(documented), number.findall(measured)):
+        a, b = float(doc), float(now)
+        tolerance = step / 900 + 0.01 if "." in doc else step + 0.5
+        assert abs(a - b) <= tolerance, f"docs {doc}, measured {now}"
 
 
 def test_missing_cross_tools_are_one_line_naming_what_to_install(monkeypatch, tmp_path):

@@ -1,8 +1,8 @@
 """Processor in the loop: the robot's firmware cross-compiled for a Cortex-M4F, run in QEMU.
 
-The firmware core (``edubal_fw.c``, ``edubal_math.c``, ``edubal_app.c``), compiled by Debian's
-``arm-none-eabi-gcc`` for a Cortex-M4F with its single-precision FPU (the flags of
-``make cross``), is linked with ``firmware/pil/edubal_pil.c`` into a bare-metal image for
+The firmware core (``edubal_fw.c``, ``edubal_math.c``, ``edubal_app.c``, ``edubal_link.c``),
+compiled by Debian's ``arm-none-eabi-gcc`` for a Cortex-M4F with its single-precision FPU (the
+flags of ``make cross``), is linked with ``firmware/pil/edubal_pil.c`` into a bare-metal image for
 QEMU's ``mps2-an386`` board. It is fed, tick by tick, the sensor readings and commands that
 the software-in-the-loop simulation gave the host's float build (:func:`record`), and writes
 back every tick's state, outputs and motor voltages: :func:`compare` checks them bit for bit
@@ -52,7 +52,7 @@ F28069M_CLOCK_HZ = 90e6
 CALIBRATION_INSTRUCTIONS = 2 * 65536 + 2
 _PIL_SOURCES = ("pil/startup_m4.s", *CORE_SOURCES, "pil/edubal_pil.c")
 _MAGIC, _VERSION = 0x4C495045, 2
-_RANDOM_BYTES = 64
+_RANDOM_BYTES = 256
 _INSTALL = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
 
 #: edubal_fw_state_t's 32-bit words by name (firmware/edubal_fw.h), then the outputs'.
@@ -87,7 +87,7 @@ class Recording:
     label: str = ""
     #: With the host link (:func:`record_link_session`): its settings {robot_id, key,
     #: timeout_ms, period_us, voltage_limit} and every tick's (time_us, motor current,
-    #: work_us, work_max_us, serial bytes in, random bytes).
+    #: work_us, work_max_us, transmit room, serial bytes in, random bytes).
     link: dict | None = None
     link_ticks: list | None = None
 
@@ -318,13 +318,14 @@ def run_qemu(recording: Recording, repeats: int = 1, image: Path | None = None,
             for k, values in enumerate(inputs):
                 f.write(values.tobytes())
                 if link is not None:
-                    time_us, current, work, work_max, rx, random = recording.link_ticks[k]
-                    f.write(struct.pack("<I2fIII", time_us, *current, work, work_max, len(rx)))
+                    time_us, current, work, work_max, room, rx, random = recording.link_ticks[k]
+                    f.write(struct.pack("<I2fIIII", time_us, *current, work, work_max, room,
+                                        len(rx)))
                     f.write(_pad(rx))
                     f.write(random[:_RANDOM_BYTES].ljust(_RANDOM_BYTES, b"\0"))
         run = subprocess.run(
             [qemu, "-M", "mps2-an386", "-nographic", "-monitor", "none", "-serial", "none",
-             "-semihosting-config", "enable=on,target=native", "-icount", "shift=0",
+             "-semihosting-config", "enable=on,target=native", "-icount", "shift=0,sleep=off",
              "-kernel", str(image)],
             cwd=tmp, capture_output=True, text=True, timeout=timeout)
         if run.returncode != 0:
@@ -370,19 +371,23 @@ def run_host(recording: Recording, library=None) -> PilRun:
     if link is not None:
         tx = []
         memory = ctypes.create_string_buffer(lib.lib.edubal_sil_link_bytes())
+        pulled = ctypes.create_string_buffer(65536)
         key = link.get("key") or b""
         if lib.lib.edubal_sil_link_attach(app, memory, link["robot_id"], key, len(key),
                                           link["timeout_ms"], link["period_us"],
                                           link["voltage_limit"]) != 0:
             raise ValueError("the recording's link is refused by the firmware")
-        pulled = ctypes.create_string_buffer(65536)
     n = lib.lib.edubal_sil_record_words()
     words = np.zeros((len(recording.inputs), n), dtype=np.uint32)
     x = lib.initial_state(cfg)
     x_next, voltage = np.empty(len(x)), np.zeros(2)
     for k, values in enumerate(recording.inputs):
         if link is not None:
-            time_us, current, work, work_max, rx, random = recording.link_ticks[k]
+            time_us, current, work, work_max, room, rx, random = recording.link_ticks[k]
+            # the transmit ring as the recorded tick found it: emptied, then `room` bytes
+            while lib.lib.edubal_sil_serial_pull(app, pulled, len(pulled)) > 0:
+                pass
+            lib.lib.edubal_sil_serial_capacity(app, -1, int(room))
             if rx:
                 lib.lib.edubal_sil_serial_push(app, rx, len(rx))
             lib.lib.edubal_sil_link_inputs(app, time_us, np.array(current, dtype=float), work,
@@ -394,6 +399,7 @@ def run_host(recording: Recording, library=None) -> PilRun:
         if link is not None:
             got = lib.lib.edubal_sil_serial_pull(app, pulled, len(pulled))
             tx.append(pulled.raw[:got])
+            lib.lib.edubal_sil_serial_capacity(app, -1, 0)
     return PilRun(words, tx=tx)
 
 

@@ -6,7 +6,12 @@ parameter table, the command watchdog, STATE telemetry) inside its 1 kHz tick, o
 bytes of its HAL. This module is the bridge between that serial line and UDP, as the ESP8266
 is on a real EduBal: each datagram becomes one COBS frame ``{tag | datagram}`` on the line, the
 tag being the bridge's number for the sender's address (a table of :data:`BRIDGE_PEERS`, the
-oldest forgotten first); the robot's frames go back to the address of their tag.
+least recently heard forgotten first, never the robot's current host); the robot's frames go
+back to the address of their tag. The line is modelled: ``baud`` / 10 bytes a second each
+way (921600 baud: about 92 bytes a millisecond, less than one STATE frame), the bridge's
+buffer toward the robot (:data:`BRIDGE_BUFFER` bytes; a datagram that does not fit, or is
+longer than a frame, is dropped whole) and the robot's transmit ring
+(:data:`TRANSMIT_RING` bytes: the C link skips a STATE when the line is busy).
 
 :class:`CRobotLink` has the attributes of :class:`~.emulator.RobotLink` that the emulator, the
 CLI and the tests read (armed, host, setpoint, counters, ...), read from the C link's state.
@@ -27,26 +32,33 @@ __all__ = ["CRobotLink", "Bridge", "BRIDGE_PEERS", "DROP_REASONS"]
 
 #: Addresses the bridge keeps a tag for.
 BRIDGE_PEERS = 16
+#: The bridge's buffer toward the robot, and the robot's transmit ring [bytes].
+BRIDGE_BUFFER, TRANSMIT_RING = 8192, 512
+#: The longest frame of protocol v2 [bytes]: header, payload, tag, CRC.
+MAX_FRAME = P.HEADER_BYTES + P.MAX_PAYLOAD + P.SIGNATURE_BYTES + 4
 #: The C link's drop reasons by index (-enum edubal_error; 0: a broken bridge frame).
 DROP_REASONS = ("bridge", "length", "magic", "crc", "version", "flags", "unsigned", "signature",
                 "type", "payload", "capacity", "robot_id", "session", "duplicate", "stale",
                 "rate", "replay", "source")
-_INTS = 13
+_INTS = 15
 
 
 class Bridge:
-    """The ESP8266's table of peers: address <-> tag, at most :data:`BRIDGE_PEERS`."""
+    """The ESP8266's table of peers: address <-> tag, at most :data:`BRIDGE_PEERS`, the least
+    recently heard forgotten first, never the ``protect`` tag (the robot's current host)."""
 
     def __init__(self):
         self._tags: dict = {}
         self._addresses: dict = {}
         self._next = 1
 
-    def tag(self, address) -> int:
+    def tag(self, address, protect: int = 0) -> int:
         if address in self._tags:
-            return self._tags[address]
+            tag = self._tags.pop(address)  # heard again: the most recent now
+            self._tags[address] = tag
+            return tag
         if len(self._tags) >= BRIDGE_PEERS:
-            oldest = next(iter(self._tags))
+            oldest = next(a for a, t in self._tags.items() if t != protect)
             del self._addresses[self._tags.pop(oldest)]
         tag = self._next
         self._next = self._next % 0xFFFFFFFF + 1
@@ -57,8 +69,8 @@ class Bridge:
     def address(self, tag: int):
         return self._addresses.get(tag)
 
-    def to_serial(self, datagram: bytes, address) -> bytes:
-        return P.cobs_encode(struct.pack("<I", self.tag(address)) + datagram) + b"\x00"
+    def to_serial(self, datagram: bytes, address, protect: int = 0) -> bytes:
+        return P.cobs_encode(struct.pack("<I", self.tag(address, protect)) + datagram) + b"\x00"
 
 
 class _Endpoint:
@@ -87,7 +99,7 @@ class CRobotLink:
     telemetry period, voltage limit, impairments, frames per tick) and the ``transport``.
     """
 
-    def __init__(self, config, transport, firmware, nonce=None):
+    def __init__(self, config, transport, firmware, nonce=None, baud: int = 921600):
         self.config = config
         self.transport = transport
         self.mode = P.LOOP_ROBOT
@@ -112,9 +124,15 @@ class CRobotLink:
         self._params = np.zeros(3)
         self._started: float | None = None
         self._pending: bytes = b""
+        self._to_robot = bytearray()  # the bridge's buffer toward the robot
+        self._bytes_per_tick = baud / 10.0 / 1000.0  # 8N1: ten bits a byte; one tick a ms
+        self._line_credit = [0.0, 0.0]  # bytes each way the line may still move
+        self.bridge_drops = 0  # datagrams the bridge dropped (too long, or its buffer full)
+        self._lib.edubal_sil_serial_capacity(self._app, -1, TRANSMIT_RING)
         self.endpoint = _Endpoint(self)
         #: A list to record every tick's link inputs into (processor in the loop replays
-        #: them): (time_us, motor current, work_us, work_max_us, serial bytes, random bytes).
+        #: them): (time_us, motor current, work_us, work_max_us, transmit room at the tick's
+        #: start, serial bytes in, random bytes).
         self.recording: list | None = None
         self.timeouts = 0  # the firmware on board: no motor timeout, the references go to zero
         self._refresh()
@@ -148,9 +166,18 @@ class CRobotLink:
     def counters(self) -> P.LinkCounters:
         dropped = {name: int(self._ints[_INTS + i]) for i, name in enumerate(DROP_REASONS)
                    if self._ints[_INTS + i]}
-        if self._ints[12]:
-            dropped["bridge_overflow"] = int(self._ints[12])
+        if self._ints[12] or self.bridge_drops:
+            dropped["bridge_overflow"] = int(self._ints[12]) + self.bridge_drops
         return P.LinkCounters(int(self._ints[4]), dropped)
+
+    @property
+    def frames_not_sent(self) -> int:
+        """The robot's frames skipped or dropped because the serial line was busy."""
+        return int(self._ints[13])
+
+    @property
+    def firmware_writes(self) -> int:
+        return int(self._ints[14])
 
     def status(self) -> int:
         return ((P.STATUS_ARMED if self.armed else 0)
@@ -165,27 +192,46 @@ class CRobotLink:
 
     def before_tick(self, now: float, current=(0.0, 0.0), work_us: int = 0,
                     work_max_us: int = 0) -> None:
-        """The datagrams that arrived, onto the serial line; the clock and the readings the
-        link reports, fresh randomness."""
+        """The datagrams that arrived into the bridge's buffer, as much of it onto the serial
+        line as the line carries in a tick; the clock, the readings the link reports, fresh
+        randomness."""
         for data, source in self.transport.receive(self.config.frames_per_tick):
             self.inbound.push(data, source, now)
-        line = b"".join(self.bridge.to_serial(data, source)
-                        for data, source in self.inbound.due(now))
-        if line:
-            self._lib.edubal_sil_serial_push(self._app, line, len(line))
-        random = self._random(64)
+        protect = self._ints[11] if self._ints[10] else 0
+        for data, source in self.inbound.due(now):
+            coded = self.bridge.to_serial(data, source, protect)
+            if len(data) > MAX_FRAME or len(self._to_robot) + len(coded) > BRIDGE_BUFFER:
+                self.bridge_drops += 1  # whole datagrams only
+                continue
+            self._to_robot += coded
+        credit = self._line_credit[0] = min(self._line_credit[0] + self._bytes_per_tick,
+                                            2 * self._bytes_per_tick)
+        n = min(int(credit), len(self._to_robot),
+                self._lib.edubal_sil_serial_rx_room(self._app))
+        line = bytes(self._to_robot[:n])
+        if n and self._lib.edubal_sil_serial_push(self._app, line, n) == n:
+            del self._to_robot[:n]
+            self._line_credit[0] -= n
+        else:
+            line = b""
+        random = self._random(256)  # five handshakes a tick at most (the rate limit's burst)
         time_us = self._time_us(now)
+        room = self._lib.edubal_sil_serial_capacity(self._app, -1, -1)
         self._lib.edubal_sil_link_inputs(self._app, time_us,
                                          np.ascontiguousarray(current, dtype=float),
                                          int(work_us), int(work_max_us), random, len(random))
         if self.recording is not None:
             self.recording.append((time_us, tuple(current), int(work_us), int(work_max_us),
-                                   line, random))
+                                   room, line, random))
 
     def after_tick(self, now: float) -> None:
-        """The robot's serial bytes back into datagrams, each to its tag's address."""
-        out = ctypes.create_string_buffer(65536)
-        n = self._lib.edubal_sil_serial_pull(self._app, out, len(out))
+        """As many of the robot's serial bytes as the line carries in a tick, back into
+        datagrams, each to its tag's address."""
+        credit = self._line_credit[1] = min(self._line_credit[1] + self._bytes_per_tick,
+                                            2 * self._bytes_per_tick)
+        out = ctypes.create_string_buffer(max(1, int(credit)))
+        n = self._lib.edubal_sil_serial_pull(self._app, out, int(credit))
+        self._line_credit[1] -= n
         data = self._pending + out.raw[:n]
         *frames, self._pending = data.split(b"\x00")
         for coded in frames:

@@ -407,7 +407,9 @@ class EmulatedRobot:
         link.before_tick(now, tuple(self._eval(self._ports["motor_current"])),
                          min(self.timer.last_work_us(), 65535), min(self._work_max_us, 65535))
         gate_ctx = self._gate.GetMyMutableContextFromRoot(self.context)
-        self._gate.set(gate_ctx, link.armed, self._link_value(3))
+        # the firmware gates the motors itself (armed, the link's limit) within this tick:
+        # the bridge's gate only clips to the hardware's limit
+        self._gate.set(gate_ctx, True, float(self.config.voltage_limit))
         if not link.ever_armed:
             self._set_initial_state()  # held by hand until the host first arms the motors
         self._ticks += 1

@@ -59,6 +59,9 @@ FIRMWARE_PARAMETERS = (
     *(ParamSpec(60 + i, f"firmware.spec_hash[{i}]", "1", 0.0, 65535.0,
                 "read only: the exported controller's content hash, 16 bits each (C firmware)")
       for i in range(4)),
+    ParamSpec(64, "firmware.retuned", "1", 0.0, 1.6e7,
+              "read only: firmware parameter writes since boot (0: the exported configuration "
+              "runs as exported; C firmware)"),
 )
 _GAIN_NAME = re.compile(r"controller\.K\[(\d+)\]$")
 
@@ -143,7 +146,7 @@ class OnboardParameters:
         if (spec.name == "firmware.complementary_time_constant"
                 and self.params.firmware.estimator != "complementary"):
             return math.nan, 4
-        if spec.name.startswith("firmware.spec_hash"):
+        if spec.name.startswith("firmware.spec_hash") or spec.name == "firmware.retuned":
             return math.nan, 4  # the Python firmware is not an exported controller
         section, key = spec.name.split(".")
         return float(getattr(getattr(self.params, section), key)), 0

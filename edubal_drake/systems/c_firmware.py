@@ -196,6 +196,10 @@ class FirmwareLibrary:
         lib.edubal_sil_link_inputs.restype = None
         lib.edubal_sil_link_state.argtypes = [voidp, u32p, _DOUBLES, _DOUBLES]
         lib.edubal_sil_link_state.restype = i32
+        lib.edubal_sil_serial_capacity.argtypes = [voidp, i32, i32]
+        lib.edubal_sil_serial_capacity.restype = i32
+        lib.edubal_sil_serial_rx_room.argtypes = [voidp]
+        lib.edubal_sil_serial_rx_room.restype = i32
         lib.edubal_sil_link_poll.argtypes = [voidp]
         lib.edubal_sil_link_poll.restype = None
         lib.edubal_sil_record_words.restype = i32

@@ -12,8 +12,8 @@
  *                 fields only, so the layout is the same), the key (padded to 4 bytes), then
  *                 per tick the HAL's readings as float32: wheel angles 2, accel 3, gyro 3,
  *                 cells n, buttons 4 (1 pressed), command 4; with a link also {time [us],
- *                 motor current 2 (float32), work [us], work max [us], serial bytes n}, the n
- *                 bytes (padded to 4) and 64 random bytes;
+ *                 motor current 2 (float32), work [us], work max [us], transmit room [bytes],
+ *                 serial bytes n}, the n bytes (padded to 4) and 256 random bytes;
  *   pil_out.bin - a header {SysTick counts of the calibration loop, of `repeats` state
  *                 copies alone, bytes of the state, bytes of the outputs}, then per tick the
  *                 state (edubal_fw_state_t), the outputs (edubal_fw_outputs_t) and the
@@ -30,10 +30,11 @@
  * per sysclk period. A tick is run `repeats` times from the same state (the same path each
  * time) between two SysTick reads; the counts are calibrated on a loop of known length
  * (pil_calibrate) and the copies' own cost measured alone, by the host side
- * (edubal_drake/systems/c_firmware_pil.py).
+ * (edubal_drake/analysis/pil.py).
  *
- * Host glue, not robot code (like sil/edubal_sil.c): the robot's firmware is edubal_fw.c and
- * edubal_app.c, built with the same flags as `make cross`.
+ * Host glue, not robot code (like sil/edubal_sil.c): the robot's firmware is the core
+ * (edubal_fw.c, edubal_math.c, edubal_app.c, edubal_link.c), built with the flags of
+ * `make cross`.
  */
 #include <stdint.h>
 #include <string.h>
@@ -52,7 +53,7 @@
 #define PIL_MAGIC 0x4C495045u /* "EPIL" little endian */
 #define PIL_VERSION 2u
 #define PIL_HEADER_WORDS 12
-#define PIL_RANDOM_BYTES 64
+#define PIL_RANDOM_BYTES 256
 #define PIL_MAX_RX 16384
 #define PIL_MAX_VALUES (2 + 3 + 3 + EDUBAL_FW_MAX_CELLS + EDUBAL_FW_BUTTONS + 4)
 
@@ -119,10 +120,10 @@ typedef struct {
   uint32_t rx[PIL_MAX_RX / 4];
   uint32_t rx_n, rx_at;
   uint32_t tx[PIL_MAX_RX / 4];
-  uint32_t tx_n;
-  /* the host's random bytes (the emulator's os.urandom), then xorshift32 as in the SIL */
+  uint32_t tx_n, tx_room; /* tx_room: the transmit buffer's room at the tick's start */
+  /* the host's random bytes (the emulator's os.urandom), then 0 as in the SIL */
   uint32_t random[PIL_RANDOM_BYTES / 4];
-  uint32_t random_at, random_state;
+  uint32_t random_at;
 } pil_hal_t;
 
 static uint32_t byte_at(const uint32_t *words, uint32_t i) { return (words[i / 4u] >> (8u * (i % 4u))) & 0xFFu; }
@@ -173,29 +174,30 @@ int32_t edubal_hal_serial_read(void *hal, uint32_t *bytes, int32_t max) {
   for (i = 0; i < max && b->rx_at < b->rx_n; ++i) bytes[i] = byte_at(b->rx, b->rx_at++);
   return i;
 }
+int32_t edubal_hal_serial_room(void *hal) {
+  const pil_hal_t *b = (const pil_hal_t *)hal;
+  const uint32_t room = b->tx_room < PIL_MAX_RX ? b->tx_room : PIL_MAX_RX;
+  return room > b->tx_n ? (int32_t)(room - b->tx_n) : 0;
+}
 int32_t edubal_hal_serial_write(void *hal, const uint32_t *bytes, int32_t n) {
   pil_hal_t *b = (pil_hal_t *)hal;
   int32_t i;
-  for (i = 0; i < n && b->tx_n < PIL_MAX_RX; ++i, ++b->tx_n) {
+  if (n < 0 || n > edubal_hal_serial_room(hal)) return 0; /* all or nothing */
+  for (i = 0; i < n; ++i, ++b->tx_n) {
     if (b->tx_n % 4u == 0u) b->tx[b->tx_n / 4u] = 0u;
     b->tx[b->tx_n / 4u] |= (bytes[i] & 0xFFu) << (8u * (b->tx_n % 4u));
   }
   return i;
 }
 uint32_t edubal_hal_random(void *hal) {
-  /* the host's bytes four at a time, then xorshift32: the SIL's sequence exactly */
+  /* the host's bytes four at a time, then 0: the SIL's sequence exactly */
   pil_hal_t *b = (pil_hal_t *)hal;
-  uint32_t x = b->random_state ? b->random_state : 2463534242u;
   if (b->random_at + 4u <= PIL_RANDOM_BYTES) {
     const uint32_t r = b->random[b->random_at / 4u];
     b->random_at += 4u;
     return r;
   }
-  x ^= x << 13;
-  x ^= x >> 17;
-  x ^= x << 5;
-  b->random_state = x;
-  return x;
+  return 0u;
 }
 
 /* ---------------------------------------------------------------------- the run */
@@ -223,21 +225,20 @@ static uint32_t pil_calibrate(void) {
   return systick_elapsed(t0, t1);
 }
 
-static void restore(int32_t with_link, uint32_t random_state) {
+static void restore(int32_t with_link) {
   app.state = saved;
   if (with_link) {
     link = saved_link;
     board.rx_at = 0u;
     board.tx_n = 0u;
     board.random_at = 0u;
-    board.random_state = random_state;
   }
   __asm__ volatile("" ::: "memory");
 }
 
 int main(void) {
-  uint32_t header[PIL_HEADER_WORDS], t0, t1, tick, k, record[4], copies, words[5], i;
-  uint32_t key_words[EDUBAL_LINK_MAX_KEY / 4], random_state = 0u;
+  uint32_t header[PIL_HEADER_WORDS], t0, t1, tick, k, record[4], copies, words[6], i;
+  uint32_t key_words[EDUBAL_LINK_MAX_KEY / 4];
   int32_t in, out, values, with_link;
   float f[3];
   systick_start();
@@ -275,7 +276,7 @@ int main(void) {
   saved = app.state;
   saved_link = link;
   t0 = systick_now();
-  for (k = 0; k < header[5]; ++k) restore(with_link, 0u);
+  for (k = 0; k < header[5]; ++k) restore(with_link);
   t1 = systick_now();
   copies = systick_elapsed(t0, t1);
   record[1] = copies;
@@ -292,6 +293,7 @@ int main(void) {
       memcpy(board.current, &words[1], sizeof board.current);
       link.loop_time_us = words[3];
       link.loop_time_max_us = words[4];
+      board.tx_room = words[5];
       if ((board.rx_n && sh_read(in, board.rx, (board.rx_n + 3u) / 4u * 4u) != 0) ||
           sh_read(in, board.random, PIL_RANDOM_BYTES) != 0)
         sh_exit(10);
@@ -304,10 +306,9 @@ int main(void) {
     }
     saved = app.state;
     saved_link = link;
-    random_state = board.random_state;
     t0 = systick_now();
     for (k = 0; k < header[5]; ++k) {
-      restore(with_link, random_state);
+      restore(with_link);
       edubal_app_tick(&app);
     }
     t1 = systick_now();

@@ -27,11 +27,11 @@
 #define SIL_SERIAL_BYTES 65536
 typedef struct {
   unsigned char bytes[SIL_SERIAL_BYTES];
-  int32_t head, count, overflow;
+  int32_t head, count, overflow, capacity; /* capacity 0: SIL_SERIAL_BYTES */
 } sil_fifo_t;
 
 /* The randomness the host hands the robot (os.urandom), used up byte by byte. */
-#define SIL_RANDOM_BYTES 512
+#define SIL_RANDOM_BYTES 256
 
 /* The emulator's hardware: what the simulated station measured, what the firmware wrote. */
 typedef struct {
@@ -47,16 +47,19 @@ typedef struct {
   sil_fifo_t rx, tx;
 } edubal_sil_hal_t;
 
+static int32_t fifo_room(const sil_fifo_t *q) {
+  return (q->capacity > 0 && q->capacity < SIL_SERIAL_BYTES ? q->capacity : SIL_SERIAL_BYTES) -
+         q->count;
+}
+/* All n bytes or none (a whole frame, or nothing: counted as overflow). */
 static int32_t fifo_push(sil_fifo_t *q, const unsigned char *b, int32_t n) {
   int32_t i;
-  for (i = 0; i < n; ++i) {
-    if (q->count == SIL_SERIAL_BYTES) { /* the bridge's buffer is full: the rest is lost */
-      q->overflow += n - i;
-      return i;
-    }
-    q->bytes[(q->head + q->count) % SIL_SERIAL_BYTES] = b[i];
-    q->count++;
+  if (n < 0 || n > fifo_room(q)) {
+    q->overflow += n;
+    return 0;
   }
+  for (i = 0; i < n; ++i) q->bytes[(q->head + q->count + i) % SIL_SERIAL_BYTES] = b[i];
+  q->count += n;
   return n;
 }
 static int32_t fifo_pop(sil_fifo_t *q, uint32_t *out_u32, unsigned char *out_u8, int32_t max) {
@@ -112,31 +115,24 @@ int32_t edubal_hal_serial_read(void *hal, uint32_t *bytes, int32_t max) {
 }
 int32_t edubal_hal_serial_write(void *hal, const uint32_t *bytes, int32_t n) {
   edubal_sil_hal_t *b = (edubal_sil_hal_t *)hal;
-  unsigned char c[256];
-  int32_t done = 0, k, m;
-  while (done < n) {
-    m = n - done < 256 ? n - done : 256;
-    for (k = 0; k < m; ++k) c[k] = (unsigned char)(bytes[done + k] & 0xFFu);
-    if (fifo_push(&b->tx, c, m) < m) return done;
-    done += m;
-  }
-  return n;
+  unsigned char c[2 * EDUBAL_LINK_COBS_FRAME];
+  int32_t k;
+  if (n < 0 || n > (int32_t)sizeof c || n > fifo_room(&b->tx)) return 0; /* all or nothing */
+  for (k = 0; k < n; ++k) c[k] = (unsigned char)(bytes[k] & 0xFFu);
+  return fifo_push(&b->tx, c, n);
 }
+int32_t edubal_hal_serial_room(void *hal) { return fifo_room(&((edubal_sil_hal_t *)hal)->tx); }
 uint32_t edubal_hal_random(void *hal) {
-  /* The host's os.urandom bytes (edubal_sil_random), four a call; only when they run out
-   * xorshift32 (the host refills them every tick, so a session's nonces never come from it). */
+  /* The host's os.urandom bytes (edubal_sil_link_inputs), four a call. When they run out: 0,
+   * which the protocol's robot side refuses to make a session of (a zero session id is
+   * never taken), so no session rests on predictable bits. */
   edubal_sil_hal_t *b = (edubal_sil_hal_t *)hal;
-  uint32_t x = b->random_state ? b->random_state : 2463534242u;
   if (b->random_n - b->random_at >= 4) {
     const unsigned char *r = b->random + b->random_at;
     b->random_at += 4;
     return (uint32_t)r[0] | ((uint32_t)r[1] << 8) | ((uint32_t)r[2] << 16) | ((uint32_t)r[3] << 24);
   }
-  x ^= x << 13;
-  x ^= x >> 17;
-  x ^= x << 5;
-  b->random_state = x;
-  return x;
+  return 0u;
 }
 
 /* ------------------------------------------------------------------ state layout */
@@ -451,6 +447,19 @@ void edubal_sil_link_poll(edubal_app_t *app) {
 int32_t edubal_sil_serial_push(edubal_app_t *app, const unsigned char *bytes, int32_t n) {
   return fifo_push(&((edubal_sil_hal_t *)app->hal)->rx, bytes, n);
 }
+/* The serial line's buffers: rx_capacity bytes from the bridge, tx_capacity bytes to it
+ * (what a UART driver's rings hold; 0: SIL_SERIAL_BYTES); the room to the bridge now. */
+int32_t edubal_sil_serial_capacity(edubal_app_t *app, int32_t rx_capacity, int32_t tx_capacity) {
+  edubal_sil_hal_t *hal = (edubal_sil_hal_t *)app->hal;
+  if (rx_capacity >= 0) hal->rx.capacity = rx_capacity;
+  if (tx_capacity >= 0) hal->tx.capacity = tx_capacity;
+  return fifo_room(&hal->tx);
+}
+/* The room for bytes from the bridge now. */
+int32_t edubal_sil_serial_rx_room(edubal_app_t *app) {
+  return fifo_room(&((edubal_sil_hal_t *)app->hal)->rx);
+}
+
 /* The robot's bytes to the bridge (at most max); returns how many. */
 int32_t edubal_sil_serial_pull(edubal_app_t *app, unsigned char *out, int32_t max) {
   return fifo_pop(&((edubal_sil_hal_t *)app->hal)->tx, 0, out, max);
@@ -477,7 +486,7 @@ void edubal_sil_link_inputs(edubal_app_t *app, uint32_t time_us, const double *c
 }
 /* The link's state: armed, ever_armed, timed_out, host_lost, accepted, sessions,
  * param_writes, host_losses, setpoints, command_seq, has_session, peer tag, rx overflow,
- * then the drops by reason (EDUBAL_LINK_DROP_REASONS); setpoint[4]; the link parameters
+ * frames not sent (line busy), firmware parameter writes, then the drops by reason (EDUBAL_LINK_DROP_REASONS); setpoint[4]; the link parameters
  * (timeout ms, telemetry period us, voltage limit). Returns the count of ints written. */
 int32_t edubal_sil_link_state(const edubal_app_t *app, uint32_t *ints, double *setpoint,
                               double *link_params) {
@@ -491,6 +500,8 @@ int32_t edubal_sil_link_state(const edubal_app_t *app, uint32_t *ints, double *s
   ints[k++] = l->host_losses; ints[k++] = l->setpoints; ints[k++] = l->command_seq;
   ints[k++] = (uint32_t)l->robot.current.used; ints[k++] = l->robot.current.peer;
   ints[k++] = (uint32_t)hal->rx.overflow;
+  ints[k++] = l->tx_dropped;
+  ints[k++] = l->firmware_writes;
   for (i = 0; i < EDUBAL_LINK_DROP_REASONS; ++i) ints[k++] = l->dropped[i];
   for (i = 0; i < 4; ++i) setpoint[i] = (double)l->setpoint[i];
   link_params[0] = (double)l->command_timeout_ms;

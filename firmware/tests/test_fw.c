@@ -61,6 +61,7 @@ int32_t edubal_hal_serial_read(void *hal, uint32_t *b, int32_t m) {
   for (i = 0; i < m && h->serial_at < h->serial_n; ++i) b[i] = h->serial[h->serial_at++];
   return i;
 }
+int32_t edubal_hal_serial_room(void *hal) { (void)hal; return 4096; }
 int32_t edubal_hal_serial_write(void *hal, const uint32_t *b, int32_t n) {
   test_hal_t *h = (test_hal_t *)hal;
   int32_t i;
