@@ -190,13 +190,23 @@ def test_bad_out_folders_are_one_line_and_nothing_is_lost(tmp_path):
     assert run.returncode == 2 and "--params" in run.stderr
 
 
-def test_the_exported_config_reads_back_as_every_field_the_firmware_uses(tmp_path):
-    """Every field the package sets for the firmware is written (nothing left at zero by the
-    export that the package set): the compiled config equals the package's in every field."""
-    source = load_export_source(EXAMPLES / "controllers" / "lqi_state_space.yaml")
+def _exportable():
+    import sys
+
+    sys.path.insert(0, str(REPO / "analysis"))
+    import firmware_cost
+
+    return firmware_cost.exportable_controllers(EXAMPLES / "controllers")
+
+
+@pytest.mark.parametrize("filename", _exportable())
+def test_the_exported_config_reads_back_as_every_field_the_firmware_uses(filename, tmp_path):
+    """Every exportable example controller (each LTI type, PID, the observer): every field the
+    package sets for the firmware is written and compiles back to the package's value."""
+    source = load_export_source(EXAMPLES / "controllers" / filename)
     exported = export_firmware(source, tmp_path / "e")
-    subprocess.run(["make", "-s", "-C", str(exported.out), "host"], check=True,
-                   capture_output=True)
+    subprocess.run(["make", "-s", "-C", str(exported.out), "out/libedubal_fw_float.so"],
+                   check=True, capture_output=True)
     lib = FirmwareLibrary("float", exported.out / "out" / "libedubal_fw_float.so")
     compiled = lib.exported_config()
     reference = ctypes.create_string_buffer(exported.config, len(exported.config))

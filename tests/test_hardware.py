@@ -1005,3 +1005,46 @@ def test_loop_timer_keeps_the_last_ticks():
     assert summary["ticks"] == 16
     assert summary["period_ms_p50"] >= 1.0 and summary["work_ms_p99"] >= 1.0
     assert timer.line().startswith("loop period p50")
+
+
+@pytest.mark.parametrize("code", ["python", "c"])
+def test_forged_and_flipped_arm_frames_never_arm_the_robot(code):
+    """Loop robot: a genuine ARM(1) with any one bit flipped, signed with the wrong key, for
+    another robot or session, unsigned, stale or replayed: none arms the robot (the C
+    firmware's own link as the Python one), each dropped for its reason; the genuine one
+    arms it."""
+    rig = _Rig(loop="robot", code=code)
+    host = rig.connect()
+    link = rig.robot.link
+    s = host.endpoint.session
+    genuine = P.encode_frame(P.Arm(1), 3, s.id, s.seq + 1, 0, s.mac)
+    attacker = UdpTransport(("127.0.0.1", 0), rig.robot_udp.address)
+    for i in range(len(genuine)):
+        for bit in (0x01, 0x80):
+            bad = bytearray(genuine)
+            bad[i] ^= bit
+            attacker.send(bytes(bad))
+        rig.step()
+        assert not link.armed, f"byte {i} flipped armed the robot"
+    forged = [
+        P.encode_frame(P.Arm(1), 4, s.id, s.seq + 2, 0, s.mac),  # another robot
+        P.encode_frame(P.Arm(1), 3, s.id, s.seq + 3, 0),  # unsigned
+        P.encode_frame(P.Arm(1), 3, s.id, s.seq + 4, 0, KEY),  # the long-term key
+        P.encode_frame(P.Arm(1), 3, s.id ^ 0x5A5A, s.seq + 5, 0, s.mac),  # another session
+        P.encode_frame(P.Arm(1), 3, s.id, 1, 0, s.mac),  # seq 1 again (the session's first)
+    ]
+    for frame in forged:
+        attacker.send(frame)
+        rig.step()
+    assert not link.armed
+    dropped = link.counters.dropped
+    for reason in ("robot_id", "unsigned", "signature", "session", "duplicate", "crc"):
+        assert dropped.get(reason, 0) >= 1, (reason, dropped)
+    attacker.send(genuine)  # the genuine frame, from anywhere (signed: the tag proves it)
+    rig.step(2)
+    assert link.armed
+    accepted, duplicates = link.counters.accepted, link.counters.dropped.get("duplicate", 0)
+    attacker.send(genuine)  # once only
+    rig.step(2)
+    assert link.counters.accepted == accepted
+    assert link.counters.dropped.get("duplicate", 0) == duplicates + 1
