@@ -506,9 +506,14 @@ def _in_range(flag: str, value, low: float, high: float, unit: str = "",
 def _key(args) -> bytes | None:
     """The signing key: ``--key-file FILE`` (its bytes, trailing newline stripped), the
     ``EDUBAL_KEY`` environment variable, or ``--key TEXT`` (visible in the process list);
-    None when none is given. Two sources at once, or an empty key, are errors: a key that
-    silently turned signing off would leave the robot open."""
+    None when none is given. Two sources at once, an empty key or one shorter than
+    ``MIN_KEY_BYTES`` are errors (a key that silently turned signing off would leave the
+    robot open; a short one falls to an offline search of one recorded HELLO). A key file
+    that group or others can read is used with a warning."""
     import os
+    import stat
+
+    from .hardware.protocol import MIN_KEY_BYTES
 
     given = [name for name, value in (("--key", getattr(args, "key", None)),
                                       ("--key-file", getattr(args, "key_file", None)),
@@ -517,25 +522,57 @@ def _key(args) -> bytes | None:
     if len(given) > 1:
         raise InputError(f"{', '.join(given)}: give the key one way (--key-file, EDUBAL_KEY or "
                          "--key), not several")
+    make = "make one with: edubal key FILE"
+
+    def checked(key: bytes, where: str) -> bytes:
+        if not key:
+            raise InputError(f"{where}: empty; an empty key would turn signing off ({make})")
+        if len(key) < MIN_KEY_BYTES:
+            raise InputError(f"{where}: {len(key)} bytes; a key needs at least {MIN_KEY_BYTES} "
+                             f"({make})")
+        return key
+
     if getattr(args, "key_file", None) is not None:
         try:
             key = Path(args.key_file).read_bytes().rstrip(b"\r\n")
+            mode = os.stat(args.key_file).st_mode
         except OSError as err:
             raise InputError(f"--key-file: cannot read {args.key_file} ({err.strerror})") from None
-        if not key:
-            raise InputError(f"--key-file: {args.key_file} is empty; an empty key would turn "
-                             "signing off")
+        key = checked(key, f"--key-file {args.key_file}")
+        if mode & (stat.S_IRWXG | stat.S_IRWXO):
+            print(f"edubal: warning: --key-file {args.key_file} can be read by group or others; "
+                  f"chmod 600 {args.key_file}", file=sys.stderr)
         return key
     if getattr(args, "key", None) is not None:
-        if not args.key:
-            raise InputError("--key: empty; an empty key would turn signing off")
-        return args.key.encode()
+        return checked(args.key.encode(), "--key")
     env = os.environ.get("EDUBAL_KEY")
     if env is not None:
         if not env:
             raise InputError("EDUBAL_KEY: empty; unset it or give a key")
-        return env.encode()
+        return checked(env.encode(), "EDUBAL_KEY")
     return None
+
+
+def _cmd_key(args: argparse.Namespace) -> int:
+    """``edubal key FILE``: a new long-term key, 32 random bytes as 64 hex digits, in a file
+    only its owner can read (mode 0600), never over an existing file."""
+    import os
+    import secrets
+
+    path = Path(args.file)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        raise InputError(f"{path}: exists; a key file is never overwritten (choose another "
+                         "name, or remove it first)") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot create it ({err.strerror})") from None
+    with os.fdopen(fd, "w") as f:
+        f.write(secrets.token_hex(32) + "\n")
+    os.chmod(path, 0o600)
+    print(f"wrote {path}: a 256-bit key (mode 0600); give it to the robot and its hosts with "
+          f"--key-file {path}")
+    return EXIT_OK
 
 
 def _address(text: str, flag: str):
@@ -810,10 +847,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
     trips = _supervisor_trips(t, signals.get("status"))
     for line in trips:
         print(f"edubal run: SUPERVISOR {line}", flush=True)
+    unconfirmed = interface.disarm_confirmed is False
+    if unconfirmed:
+        timeout = "its command timeout (parameter 1, 50 ms by default)"
+        print("edubal run: the robot did NOT confirm the disarm (no telemetry acknowledged the "
+              "ARM(0)): it may still be armed; " + (
+                  f"with the firmware on board it keeps balancing, references at zero after "
+                  f"{timeout}, until its supervisor or a hand switches it off" if robot_loop else
+                  f"its motors stop after {timeout} without MOTOR_COMMANDs"), flush=True)
     if args.csv:
         write_csv(args.csv, t, signals)
         print(f"wrote {args.csv}")
-    return EXIT_FAILED if watchdog or trips else EXIT_OK
+    return EXIT_FAILED if watchdog or trips or unconfirmed else EXIT_OK
 
 
 def _known_hashes(paths: list[str]) -> dict:
@@ -1031,6 +1076,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--loop", choices=("robot", "host"), default="robot",
                        help="where the firmware runs: on the robot (default; the host tunes and "
                        "watches it) or on the host (motor commands over the link)")
+
+    p = sub.add_parser("key", help="write a new long-term key file (256 random bits, mode 0600)")
+    p.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
+    p.set_defaults(func=_cmd_key)
 
     p = sub.add_parser("emulate", help="run the simulated robot in real time behind the protocol")
     p.add_argument("--bind", metavar="HOST:PORT", help="UDP address (default 127.0.0.1:9750; port 0"

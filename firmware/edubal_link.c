@@ -26,6 +26,7 @@ int32_t edubal_link_init(edubal_link_t *link, uint16_t robot_id, const edubal_by
                          float telemetry_period_us, float voltage_limit) {
   memset(link, 0, sizeof *link);
   if (key_len > EDUBAL_LINK_MAX_KEY) return -1;
+  if (key != NULL && key_len > 0u && key_len < EDUBAL_MIN_KEY_BYTES) return -3;
   if (!(command_timeout_ms >= 5.0f && command_timeout_ms <= 1000.0f) ||
       !(telemetry_period_us >= 1000.0f && telemetry_period_us <= 100000.0f) ||
       !(voltage_limit >= 0.0f && voltage_limit <= 12.0f))
@@ -196,6 +197,7 @@ static void new_session(edubal_link_t *link) {
    * the firmware on board keeps balancing, references at zero */
   int32_t i;
   link->command_seq = 0u;
+  link->arm_seq = 0u;
   for (i = 0; i < 4; ++i) link->setpoint[i] = EDUBAL_R(0.0);
   if (link->armed) {
     link->last_command_us = link->now_us;
@@ -223,6 +225,8 @@ static void handle(edubal_link_t *link, edubal_app_t *app, const edubal_frame_t 
       break;
     case EDUBAL_ARM: {
       const int32_t arm = f->payload[0] != 0u;
+      if (f->seq <= link->arm_seq) break; /* older than the ARM in force (held back): ignored */
+      link->arm_seq = f->seq;
       if (arm && !link->armed) { /* arming starts one command-timeout window */
         link->last_command_us = link->now_us;
         link->commanded = 1;
@@ -355,6 +359,7 @@ void edubal_link_after_tick(edubal_link_t *link, edubal_app_t *app) {
   edubal_put_u16(p + 84, (uint16_t)(link->loop_time_us > 65535u ? 65535u : link->loop_time_us));
   edubal_put_u16(p + 86, (uint16_t)(link->loop_time_max_us > 65535u ? 65535u
                                                                     : link->loop_time_max_us));
-  edubal_put_u32(p + 88, link->command_seq);
+  /* what it acknowledges: the newest SETPOINT or ARM applied */
+  edubal_put_u32(p + 88, link->command_seq > link->arm_seq ? link->command_seq : link->arm_seq);
   link_send(link, EDUBAL_STATE, p, 92u);
 }

@@ -59,7 +59,7 @@ typedef struct edubal_link {
   int32_t rx_n, rx_overflow;
   /* what the host asked for */
   int32_t armed, ever_armed, timed_out, host_lost, commanded;
-  uint32_t command_seq;
+  uint32_t command_seq, arm_seq; /* the newest SETPOINT and ARM applied (newest wins) */
   uint64_t last_command_us;
   edubal_real setpoint[4];
   /* link parameters */
@@ -76,7 +76,8 @@ typedef struct edubal_link {
 
 /* key NULL or key_len 0: an unsigned link (a closed lab network only). Returns 0, -1 for a
  * key longer than EDUBAL_LINK_MAX_KEY, -2 for a link parameter outside its range (the
- * table of docs/protocol.md: timeout 5..1000 ms, telemetry 1000..100000 us, 0..12 V). */
+ * table of docs/protocol.md: timeout 5..1000 ms, telemetry 1000..100000 us, 0..12 V), -3 for
+ * a key shorter than EDUBAL_MIN_KEY_BYTES (a short key falls to an offline search). */
 int32_t edubal_link_init(edubal_link_t *link, uint16_t robot_id, const edubal_byte_t *key,
                          size_t key_len, void *hal, float command_timeout_ms,
                          float telemetry_period_us, float voltage_limit);

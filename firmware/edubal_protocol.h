@@ -43,6 +43,7 @@ typedef unsigned char edubal_byte_t;
 #define EDUBAL_SIGNATURE_BYTES 8u
 #define EDUBAL_CRC_BYTES 4u
 #define EDUBAL_NONCE_BYTES 16u
+#define EDUBAL_MIN_KEY_BYTES 16u /* shorter long-term keys are refused by edubal_link_init */
 #define EDUBAL_MAX_PAYLOAD 255u
 #define EDUBAL_MAX_FRAME (EDUBAL_HEADER_BYTES + EDUBAL_MAX_PAYLOAD + EDUBAL_SIGNATURE_BYTES + EDUBAL_CRC_BYTES)
 #define EDUBAL_FLAG_SIGNED 0x01u

@@ -37,7 +37,7 @@ from edubal_drake.params import Params
 
 from .conftest import REPO, run_cli
 
-KEY = b"lab-robot-3"
+KEY = b"lab-robot-3-key-0123"
 # Busy until the time is up or the test process is gone.
 BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {seconds}\n"
         "while time.monotonic() < end and os.getppid() == parent:\n"
@@ -659,7 +659,7 @@ def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot(code):
     states = [f.message() for f in second.receive(rig.now[0]) if f.type == P.MsgType.STATE]
     assert states and states[-1].command == pytest.approx((0.0, 0.0, -0.1, 0.5))
     assert rig.robot.link.armed  # the robot kept balancing through the change
-    stranger = rig.new_host(key=b"guessed key")
+    stranger = rig.new_host(key=b"guessed-key-but-wrong")
     for _ in range(50):
         stranger.hello(rig.now[0], force=True)
         rig.step()
@@ -953,10 +953,10 @@ def test_keys_come_from_one_source_and_are_never_empty(tmp_path, monkeypatch):
     monkeypatch.delenv("EDUBAL_KEY", raising=False)
     assert key() is None
     good = tmp_path / "key"
-    good.write_bytes(b"lab-robot-3\n")
-    assert key(key_file=str(good)) == b"lab-robot-3"
-    monkeypatch.setenv("EDUBAL_KEY", "from-env")
-    assert key() == b"from-env"
+    good.write_bytes(b"lab-robot-3-key-0123\n")
+    assert key(key_file=str(good)) == b"lab-robot-3-key-0123"
+    monkeypatch.setenv("EDUBAL_KEY", "from-the-environment")
+    assert key() == b"from-the-environment"
     with pytest.raises(InputError, match="not several"):
         key(key_file=str(good))  # the environment and a flag at once
     monkeypatch.delenv("EDUBAL_KEY")
@@ -1048,3 +1048,180 @@ def test_forged_and_flipped_arm_frames_never_arm_the_robot(code):
     rig.step(2)
     assert link.counters.accepted == accepted
     assert link.counters.dropped.get("duplicate", 0) == duplicates + 1
+
+
+def test_short_keys_are_refused_and_edubal_key_writes_a_good_one(tmp_path, monkeypatch):
+    """Issue 22.3: a 15-byte key (from a file, the environment, the flag; at the endpoints and
+    in the C link) is refused in one line naming how to make one; edubal key writes 64 hex
+    digits (256 random bits) only its owner can read, never over a file; a key file others can
+    read is used with a warning."""
+    import argparse
+    import stat
+
+    from edubal_drake.cli import InputError, _key
+
+    monkeypatch.delenv("EDUBAL_KEY", raising=False)
+    short = tmp_path / "short.key"
+    short.write_bytes(b"x" * 15 + b"\n")
+    os.chmod(short, 0o600)
+
+    def key(**kw):
+        return _key(argparse.Namespace(**{"key": None, "key_file": None, **kw}))
+
+    for kw in ({"key_file": str(short)}, {"key": "y" * 15}):
+        with pytest.raises(InputError, match="15 bytes.*at least 16.*edubal key") as err:
+            key(**kw)
+        assert "\n" not in str(err.value)
+    monkeypatch.setenv("EDUBAL_KEY", "z" * 15)
+    with pytest.raises(InputError, match="EDUBAL_KEY: 15 bytes"):
+        key()
+    monkeypatch.delenv("EDUBAL_KEY")
+    with pytest.raises(ValueError, match="at least 16"):
+        P.HostEndpoint(3, b"q" * 15)
+    with pytest.raises(ValueError, match="at least 16"):
+        P.RobotEndpoint(3, b"q" * 15)
+    from edubal_drake.hardware.emulator import EmulatedRobot, RobotConfig
+
+    params = Params()
+    params.firmware.code = "c"
+    with pytest.raises(ValueError, match="at least 16"):  # the C link's own refusal (-3)
+        EmulatedRobot(params, UdpTransport(("127.0.0.1", 0)), RobotConfig(key=b"q" * 15))
+    # edubal key
+    made = tmp_path / "robot.key"
+    run = run_cli("key", str(made))
+    assert run.returncode == 0, run.stderr
+    text = made.read_text()
+    assert re.fullmatch(r"[0-9a-f]{64}\n", text)
+    assert stat.S_IMODE(os.stat(made).st_mode) == 0o600
+    assert key(key_file=str(made)) == text.strip().encode()
+    assert run_cli("key", str(tmp_path / "other.key")).returncode == 0
+    assert (tmp_path / "other.key").read_text() != text  # random, not derived
+    again = run_cli("key", str(made))
+    assert again.returncode == 2 and "never overwritten" in again.stderr
+    assert made.read_text() == text
+    # readable by others: used, with a warning naming the fix
+    os.chmod(made, 0o644)
+    result = run_cli("emulate", "--key-file", str(made), "--bind", "127.0.0.1:0",
+                     "--duration", "0.01", "--wait", "0.01")
+    assert "can be read by group or others; chmod 600" in result.stderr
+
+
+class _ScriptedLink:
+    """A host's transport wired to a Python robot endpoint: what the host sends is accepted by
+    the robot at once; what the host receives is what the test releases, in its order."""
+
+    def __init__(self, robot):
+        self.robot, self.inbox, self.peer = robot, [], "robot"
+
+    def send(self, data, address=None):
+        self.robot.accept(data, "host", 0)
+        self.inbox.extend((d, "robot") for d, _ in self.robot.outbox)  # WELCOMEs
+        self.robot.outbox.clear()
+
+    def receive(self, limit=0):
+        out, self.inbox = self.inbox, []
+        return out
+
+
+def _tick(system, context):
+    values = context.get_discrete_state().Clone()
+    system._update(context, values)
+    context.SetDiscreteState(values)
+
+
+@pytest.mark.parametrize("loop", ["robot", "host"])
+def test_telemetry_is_taken_in_sequence_order_across_ticks(loop):
+    """Issue 22.4: a late, older frame (reordering, jitter) arriving a tick after a newer one
+    never overrides it, on both host paths: a stale 'armed' STATE after a 'disarmed' one
+    (RemoteFirmware), stale wheel angles after fresh ones (HardwareInterface)."""
+    mode = P.LOOP_ROBOT if loop == "robot" else P.LOOP_HOST
+    robot = P.RobotEndpoint(3, KEY, mode)
+    transport = _ScriptedLink(robot)
+    now = [1.0]
+    config = LinkConfig(key=KEY, robot_id=3, period=0.005)
+    system = (RemoteFirmware(transport, config, clock=lambda: now[0]) if loop == "robot" else
+              HardwareInterface(Params(), transport, config, clock=lambda: now[0]))
+    link = system.link
+    link.hello(now[0], force=True)
+    link.receive(now[0])  # the WELCOME; the host's first frame of the session switches the robot
+    assert link.connected and robot.session is not None
+    context = system.CreateDefaultContext()
+    system.get_input_port(0).FixValue(context, np.zeros(system.get_input_port(0).size()))
+    if loop == "robot":
+        old = robot.frame(P.RobotState(status=P.STATUS_ARMED, mode=1, supervisor_flags=1), 0)
+        new = robot.frame(P.RobotState(status=0, mode=0), 1000)
+
+        def reading():
+            return context.get_discrete_state().get_value()[system._n + 2]  # robot status
+        expected = 0
+    else:
+        old = robot.frame(P.Telemetry(wheel_angle=(1.0, 1.0), status=P.STATUS_ARMED), 0)
+        new = robot.frame(P.Telemetry(wheel_angle=(2.0, 2.0), status=P.STATUS_ARMED), 1000)
+
+        def reading():
+            return system.GetOutputPort("wheel_angle").Eval(context)[0]
+        expected = 2.0
+    transport.inbox.append((new, "robot"))
+    now[0] += 0.005
+    _tick(system, context)
+    assert reading() == expected
+    transport.inbox.append((old, "robot"))  # the older frame, a tick late
+    now[0] += 0.005
+    _tick(system, context)
+    assert reading() == expected, "a late older frame overrode a newer one"
+
+
+@pytest.mark.parametrize("code", ["python", "c"])
+def test_an_arm_older_than_the_one_in_force_is_ignored(code):
+    """Issue 22.2: an ARM(1) held back inside the reorder window and delivered after the
+    host's ARM(0) must not re-arm the robot (newest wins), on both robots."""
+    rig = _Rig(loop="robot", code=code)
+    host = rig.connect()
+    link = rig.robot.link
+    host.send(P.Arm(1), rig.now[0])
+    rig.step(3)
+    assert link.armed
+    held = host.endpoint.frame(P.Arm(1), 0)  # an ARM(1) the attacker keeps back
+    disarm = host.endpoint.frame(P.Arm(0), 0)  # the host's next frame: ARM(0)
+    attacker = UdpTransport(("127.0.0.1", 0), rig.robot_udp.address)
+    attacker.send(disarm)
+    rig.step(3)
+    assert not link.armed
+    attacker.send(held)  # delivered late, still inside the replay window
+    rig.step(3)
+    assert not link.armed, "an ARM(1) older than the ARM(0) in force re-armed the robot"
+    host.send(P.Arm(1), rig.now[0])  # a new ARM(1) arms again
+    rig.step(3)
+    assert link.armed
+
+
+@pytest.mark.parametrize("code", ["python", "c"])
+def test_a_disarm_counts_only_when_telemetry_acknowledges_the_arm0(code):
+    """Issue 22.2: someone on the path drops the host's ARM(0)s and releases a 'disarmed'
+    state frame it held back from before the arming: no confirmation (HostLink.disarm is
+    False, the robot still armed); with the ARM(0)s delivered, a frame acknowledging one
+    confirms it."""
+    rig = _Rig(loop="robot", code=code)
+    host = rig.connect()
+    link = rig.robot.link
+    transport = host.transport
+    receive, send = transport.receive, transport.send
+    held = []
+    transport.receive = lambda limit=10000: held.extend(receive(limit)) or []  # held back
+    rig.step(2)
+    host.receive(rig.now[0])
+    transport.receive = receive
+    assert held and not link.armed  # state frames of the disarmed robot, never delivered
+    host.send(P.Arm(1), rig.now[0])
+    rig.step(3)
+    host.receive(rig.now[0])
+    assert link.armed
+    transport.send = lambda frame, address=None: (  # the path drops ARM frames
+        None if frame[3] == int(P.MsgType.ARM) else send(frame, address))
+    release = [held]
+    transport.receive = lambda limit=10000: (release.pop() if release else []) + receive(limit)
+    assert host.disarm(timeout=0.1, sleep=lambda _: rig.step()) is False
+    assert link.armed  # no ARM(0) arrived
+    transport.send, transport.receive = send, receive
+    assert host.disarm(timeout=0.2, sleep=lambda _: rig.step()) is True
+    assert not link.armed

@@ -184,7 +184,7 @@ def test_a_new_host_with_the_key_takes_the_session_over_and_nobody_else_can():
     assert w.to_robot(new.frame(P.Setpoint(0, 0, 0.2, 0), 0), "laptop 2").seq == 2
     assert w.to_robot(old.frame(P.Arm(1), 0)) is None  # the old session is over
     # without the key: its HELLO is refused, and forged session frames fail the signature
-    intruder = P.HostEndpoint(7, b"guessed", robot_address="robot")
+    intruder = P.HostEndpoint(7, b"guessed-but-wrong-key", robot_address="robot")
     assert w.to_robot(intruder.hello(0), "intruder") is None
     assert w.robot.outbox == []
     forged = P.encode_frame(P.Arm(1), 7, new.session.id, 10**6, 0, b"guessed")
@@ -214,7 +214,7 @@ def test_the_handshake_budget_and_unsigned_links():
     refused by their tag and leave the budget to the real host. Without a key the offer can
     only be taken from the address that said HELLO."""
     w = Wire()
-    stranger = P.HostEndpoint(7, b"guessed", robot_address="robot")
+    stranger = P.HostEndpoint(7, b"guessed-but-wrong-key", robot_address="robot")
     for _ in range(500):
         w.robot.accept(stranger.hello(0), "stranger", w.now)
     assert w.robot.counters.dropped == {"signature": 500} and w.robot.outbox == []

@@ -113,7 +113,11 @@ class CRobotLink:
             float(config.command_timeout_ms), float(config.telemetry_period_us),
             float(config.voltage_limit))
         if result != 0:
-            raise ValueError(f"key: the C firmware holds keys of at most 64 bytes, got {len(key)}")
+            raise ValueError({-1: f"key: the C firmware holds keys of at most 64 bytes, got "
+                                  f"{len(key)}",
+                              -3: f"key: {len(key)} bytes; a key needs at least 16"}.get(
+                result, "the C firmware's link refused its parameters (command timeout "
+                        "5..1000 ms, telemetry 1000..100000 us, voltage limit 0..12 V)"))
         self._random = nonce or os.urandom
         rng = np.random.default_rng(config.seed)
         self.inbound = ImpairedQueue(config.impairments, rng)

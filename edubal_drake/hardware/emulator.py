@@ -134,6 +134,7 @@ class RobotLink:
         self.voltage = np.zeros(2)  # loop host: the newest motor command
         self.setpoint = np.zeros(4)  # loop robot: the newest setpoint
         self._command_seq = 0  # sequence number of the newest command / setpoint applied
+        self._arm_seq = 0  # of the newest ARM applied (an older one, delivered late, is not)
         self._last_command: float | None = None
         self.timeouts = 0
         self.host_losses = 0
@@ -186,6 +187,7 @@ class RobotLink:
         firmware on the host the motors stop and wait for an ARM(1) of the new session; with
         the firmware on the robot it keeps balancing, references at zero."""
         self._command_seq = 0
+        self._arm_seq = 0
         self.voltage = np.zeros(2)
         self.setpoint = np.zeros(4)
         if self.mode == P.LOOP_HOST and self.armed:
@@ -210,6 +212,9 @@ class RobotLink:
                 values = np.array([sp.theta_ref, sp.position_ref, sp.velocity_ref, sp.yaw_rate])
                 self.setpoint = np.where(np.isfinite(values), values, 0.0)
         elif kind == P.MsgType.ARM:
+            if frame.seq <= self._arm_seq:
+                return  # an older ARM than the one in force (reordered, held back): ignored
+            self._arm_seq = frame.seq
             arm = bool(frame.message().arm)
             if arm and not self.armed:
                 # Arming starts one command-timeout window; only MOTOR_COMMAND (loop host) or
@@ -246,6 +251,11 @@ class RobotLink:
             self.host_lost = True
             self.setpoint = np.zeros(4)
             self.host_losses += 1
+
+    @property
+    def ack_seq(self) -> int:
+        """What telemetry acknowledges: the newest command, setpoint or ARM applied."""
+        return max(self._command_seq, self._arm_seq)
 
     def status(self) -> int:
         return ((P.STATUS_ARMED if self.armed else 0)
@@ -462,7 +472,7 @@ class EmulatedRobot:
                                   tuple(self._eval(self._ports["imu_accel"])),
                                   tuple(self._eval(self._ports["imu_gyro"])), tuple(cells),
                                   current, buttons, link.status(), cells_n, work, work_max,
-                                  link._command_seq), now)
+                                  link.ack_seq), now)
             return
         fw = self._firmware_system
         fw_ctx = fw.GetMyContextFromRoot(self.context)
@@ -479,7 +489,7 @@ class EmulatedRobot:
             float(fw.GetOutputPort("wheel_speed_ref").Eval(fw_ctx)[0]), tuple(link.setpoint),
             int(status[STATUS_NAMES.index("mode")]), flags,
             float(status[STATUS_NAMES.index("enable_scale")]), tuple(cells), current, cells_n,
-            link.status(), work, work_max, link._command_seq), now)
+            link.status(), work, work_max, link.ack_seq), now)
 
     def run(self, duration: float = math.inf, wait_for_host: float = math.inf, out=sys.stdout,
             sleep=time.sleep) -> None:

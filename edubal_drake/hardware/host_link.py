@@ -83,6 +83,7 @@ class HostLink:
         self.commands_sent = 0
         self.param_replies: dict[int, P.ParamValue] = {}
         self.reconnects = 0
+        self._taken: tuple = (None, 0)  # (session id, sequence number) of the newest taken
 
     @property
     def connected(self) -> bool:
@@ -144,6 +145,21 @@ class HostLink:
             out.append(frame)
         return out
 
+    def newest(self, frames: list, kind: P.MsgType):
+        """The newest frame of ``kind`` among ``frames`` if it is newer than every frame of it
+        taken before in this session, else None; it is then the one taken (telemetry in
+        sequence order across ticks: a late old frame never overrides a newer one)."""
+        session = self.endpoint.session.id if self.endpoint.session is not None else None
+        taken_session, taken_seq = self._taken
+        floor = taken_seq if taken_session == session else 0
+        best = None
+        for frame in frames:
+            if frame.type == kind and frame.seq > floor and (best is None or frame.seq > best.seq):
+                best = frame
+        if best is not None:
+            self._taken = (session, best.seq)
+        return best
+
     def acknowledged(self, ack_seq: int, now: float) -> None:
         """A telemetry frame acknowledged our command ``ack_seq``: one round-trip sample."""
         sent = self._sent.pop(ack_seq, None)
@@ -195,17 +211,25 @@ class HostLink:
                                 "on, and the address, robot id and key right?")
 
     def disarm(self, timeout: float = 0.2, sleep=time.sleep) -> bool:
-        """Send ARM(0) every 20 ms until telemetry shows the robot disarmed (at most
-        ``timeout`` s): one lost frame must not leave the motors on. Returns whether it did."""
+        """Send ARM(0) every 20 ms until the robot confirms it (at most ``timeout`` s): one
+        lost frame must not leave the motors on. Confirmed only by telemetry that reports the
+        robot disarmed and acknowledges one of these ARM(0)s (its ack_seq, the newest command
+        or ARM the robot applied, at least the first ARM(0)'s sequence number): a disarmed
+        frame sent before the ARM(0) arrived, or an on-path attacker dropping them, does not
+        count. Returns whether it was confirmed."""
         deadline = self._clock() + timeout
-        last = -math.inf
+        last, first = -math.inf, None
         while self._clock() < deadline:
             now = self._clock()
             if now - last >= 0.02:
-                self.send(P.Arm(0), now)
+                seq = self.send(P.Arm(0), now)
+                first = first or seq or None
                 last = now
             for frame in self.receive(now):
-                if frame.type == self.telemetry_type and not frame.message().status & P.STATUS_ARMED:
+                if frame.type != self.telemetry_type or first is None:
+                    continue
+                msg = frame.message()
+                if not msg.status & P.STATUS_ARMED and msg.ack_seq >= first:
                     return True
             sleep(0.0005)
         return False

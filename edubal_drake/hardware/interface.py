@@ -106,10 +106,15 @@ class LinkedSystem(LeafSystem):
         if self._connect_state is not None:
             self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(self._connect_state)
 
-    def disarm(self) -> None:
-        """ARM(0), repeated until the robot reports itself disarmed (at most 0.2 s; outside
-        the simulation, e.g. when the run stops)."""
-        self.link.disarm()
+    #: Whether the last :meth:`disarm` was confirmed by the robot (None: not asked yet).
+    disarm_confirmed: bool | None = None
+
+    def disarm(self) -> bool:
+        """ARM(0), repeated until the robot confirms it (at most 0.2 s; outside the
+        simulation, e.g. when the run stops); returns, and keeps in ``disarm_confirmed``,
+        whether it did (:meth:`~.host_link.HostLink.disarm`)."""
+        self.disarm_confirmed = self.link.disarm()
+        return self.disarm_confirmed
 
     @property
     def last_telemetry_time(self) -> float | None:
@@ -222,10 +227,7 @@ class HardwareInterface(LinkedSystem):
         now = self._clock()
         x = context.get_discrete_state(self._state).get_value().copy()
         n = self._n_sensors
-        newest = None
-        for frame in link.receive(now):
-            if frame.type == P.MsgType.TELEMETRY and (newest is None or frame.seq > newest.seq):
-                newest = frame
+        newest = link.newest(link.receive(now), P.MsgType.TELEMETRY)  # in order across ticks
         if newest is not None:
             self._telemetry(newest, now, x)
         last = link.last_telemetry_time

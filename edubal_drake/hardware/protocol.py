@@ -48,7 +48,8 @@ import zlib
 from collections import deque
 from dataclasses import dataclass, field, fields
 
-__all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", "MsgType",
+__all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", "MIN_KEY_BYTES",
+           "MsgType",
            "ProtocolError", "Frame", "encode_frame", "decode_frame", "Telemetry", "MotorCommand",
            "Setpoint", "ParamSet", "ParamGet", "ParamValue", "Heartbeat", "Arm", "Hello",
            "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS", "LOOP_HOST", "LOOP_ROBOT",
@@ -60,6 +61,8 @@ VERSION = 2
 MAX_PAYLOAD = 255
 SIGNATURE_BYTES = 8
 NONCE_BYTES = 16
+#: The shortest long-term key an endpoint takes [bytes] (edubal key writes 64: 256 random bits).
+MIN_KEY_BYTES = 16
 FLAG_SIGNED = 0x01
 _HEADER = struct.Struct("<HBBBHIIQH")
 _CRC = struct.Struct("<I")
@@ -503,6 +506,10 @@ class _Endpoint:
         if key is not None and not key:
             raise ValueError("key: empty; an empty key would turn signing off (give None for an "
                              "unsigned link)")
+        if key is not None and len(key) < MIN_KEY_BYTES:
+            raise ValueError(f"key: {len(key)} bytes; a key needs at least {MIN_KEY_BYTES} "
+                             "(one recorded HELLO lets anyone test guesses offline): make one "
+                             "with edubal key FILE")
         self.robot_id = robot_id
         self.key = key
         self._long_mac = _as_mac(self.key)

@@ -131,10 +131,7 @@ class RemoteFirmware(LinkedSystem):
         now = self._clock()
         x = context.get_discrete_state(self._state).get_value().copy()
         n = self._n
-        newest = None
-        for frame in link.receive(now):
-            if frame.type == P.MsgType.STATE and (newest is None or frame.seq > newest.seq):
-                newest = frame
+        newest = link.newest(link.receive(now), P.MsgType.STATE)  # in order across ticks
         if newest is not None:
             self._state_frame(newest, x)
         last = link.last_telemetry_time
