@@ -13,8 +13,6 @@ it is this script's output) and ``make bench`` prints it.
 
 from __future__ import annotations
 
-import argparse
-import json
 from pathlib import Path
 
 SCENARIO = "push"
@@ -167,22 +165,12 @@ def markdown(data: dict) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out", help="output folder (default out)")
-    args = parser.parse_args(argv)
-    repo = Path(__file__).resolve().parents[1]
-    from edubal_drake.shipped import examples_path
+    try:  # installed: edubal_drake.studies; from the checkout: a script in analysis/
+        from ._study import run
+    except ImportError:
+        from _study import run
 
-    examples = examples_path() / "controllers"
-    if not examples.exists():
-        examples = repo / "examples" / "controllers"
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    data = measure(examples)
-    (out / "firmware_cost.md").write_text(markdown(data))
-    (out / "firmware_cost.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
-    print(markdown(data))
-    print(f"wrote {out / 'firmware_cost.md'} and .json")
+    data = run(__doc__, "firmware_cost", measure, markdown, argv)
     bad = [n for n, row in data["controllers"].items() if row["differences"] or not row["fits"]]
     # the link's ticks over the budget are a finding about where it runs (docs/firmware.md),
     # not a failure; a replay that differs is

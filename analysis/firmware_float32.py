@@ -11,8 +11,6 @@ Markdown table (a test checks it is this script's output).
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 from pathlib import Path
 
@@ -82,22 +80,12 @@ def markdown(data: dict) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out", help="output folder (default out)")
-    args = parser.parse_args(argv)
-    repo = Path(__file__).resolve().parents[1]
-    from edubal_drake.shipped import examples_path
+    try:  # installed: edubal_drake.studies; from the checkout: a script in analysis/
+        from ._study import run
+    except ImportError:
+        from _study import run
 
-    examples = examples_path() / "controllers"
-    if not examples.exists():
-        examples = repo / "examples" / "controllers"
-    data = compute(examples)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "firmware_float32.md").write_text(markdown(data))
-    (out / "firmware_float32.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
-    print(markdown(data))
-    print(f"wrote {out / 'firmware_float32.md'} and .json")
+    run(__doc__, "firmware_float32", compute, markdown, argv)
     return 0
 
 
