@@ -1,11 +1,48 @@
-"""What the runnable studies of this folder share: the example controllers' folder and writing
-a study's Markdown and JSON (``OUT/STEM.md``, ``OUT/STEM.json``)."""
+"""Shared command line of the studies in analysis/: --params FILE and --out DIR."""
 
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from pathlib import Path
+
+from edubal_drake.params import Params, ParamsError, load_params
+
+
+class StudyInputError(SystemExit):
+    """Bad input: the message has been printed as one line; exit code 2."""
+
+
+def study_setup(name: str, doc: str, argv=None, add_arguments=None, out_subdir: str = "",
+                with_params: bool = True):
+    """Parse the common arguments (plus ``add_arguments(parser)``), load the parameters and
+    create the output folder. Returns (args, params, out folder); on bad input prints one
+    line naming the problem and raises :class:`StudyInputError` (exit code 2).
+    ``with_params`` False: a study of the paper's robot only (no ``--params``)."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    if with_params:
+        parser.add_argument("--params", metavar="FILE",
+                            help="parameter YAML (default: the paper's)")
+    parser.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    if add_arguments is not None:
+        add_arguments(parser)
+    args = parser.parse_args(argv)
+    from edubal_drake import progress
+
+    progress.enable()  # bars on a terminal's stderr only
+    try:
+        params: Params = load_params(getattr(args, "params", None))
+    except ParamsError as err:
+        print(f"{name}: error: {err}", file=sys.stderr)
+        raise StudyInputError(2) from None
+    out = Path(args.out) / out_subdir
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        print(f"{name}: error: cannot create {out} ({err.strerror}); choose a writable --out",
+              file=sys.stderr)
+        raise StudyInputError(2) from None
+    return args, params, out
 
 
 def example_controllers() -> Path:
@@ -13,20 +50,16 @@ def example_controllers() -> Path:
     from edubal_drake.shipped import examples_path
 
     examples = examples_path() / "controllers"
-    return examples if examples.exists() else Path(__file__).resolve().parents[1] / "examples" / \
-        "controllers"
+    if examples.exists():
+        return examples
+    return Path(__file__).resolve().parents[1] / "examples" / "controllers"
 
 
-def run(doc: str, stem: str, compute, markdown, argv=None) -> dict:
-    """Parse ``--out``, compute the study on the example controllers, write and print it."""
-    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
-    parser.add_argument("--out", default="out", help="output folder (default out)")
-    args = parser.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    data = compute(example_controllers())
-    (out / f"{stem}.md").write_text(markdown(data))
+def write_study(out: Path, stem: str, data: dict, markdown: str) -> None:
+    """``OUT/STEM.md`` and strict ``OUT/STEM.json``, the Markdown printed."""
+    import json
+
+    (out / f"{stem}.md").write_text(markdown)
     (out / f"{stem}.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
-    print(markdown(data))
+    print(markdown)
     print(f"wrote {out / (stem + '.md')} and .json")
-    return data

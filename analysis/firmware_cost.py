@@ -166,11 +166,13 @@ def markdown(data: dict) -> str:
 
 def main(argv=None) -> int:
     try:  # installed: edubal_drake.studies; from the checkout: a script in analysis/
-        from ._study import run
+        from ._study import example_controllers, study_setup, write_study
     except ImportError:
-        from _study import run
+        from _study import example_controllers, study_setup, write_study
 
-    data = run(__doc__, "firmware_cost", measure, markdown, argv)
+    _, _, out = study_setup("firmware_cost", __doc__, argv, with_params=False)  # the paper's robot
+    data = measure(example_controllers())
+    write_study(out, "firmware_cost", data, markdown(data))
     bad = [n for n, row in data["controllers"].items() if row["differences"] or not row["fits"]]
     # the link's ticks over the budget are a finding about where it runs (docs/firmware.md),
     # not a failure; a replay that differs is

@@ -81,11 +81,13 @@ def markdown(data: dict) -> str:
 
 def main(argv=None) -> int:
     try:  # installed: edubal_drake.studies; from the checkout: a script in analysis/
-        from ._study import run
+        from ._study import example_controllers, study_setup, write_study
     except ImportError:
-        from _study import run
+        from _study import example_controllers, study_setup, write_study
 
-    run(__doc__, "firmware_float32", compute, markdown, argv)
+    _, _, out = study_setup("firmware_float32", __doc__, argv, with_params=False)  # the paper's robot
+    data = compute(example_controllers())
+    write_study(out, "firmware_float32", data, markdown(data))
     return 0
 
 
