@@ -44,14 +44,15 @@ MACHINE_STALL_EXCUSES = 0.020  # [s]; the tightest watchdog in these tests is 30
 
 class MachineStalled(Exception):
     """A real-time test failed while the whole machine was stalled (nothing at user level ran:
-    the hypervisor or the kernel); pytest-rerunfailures runs it again, at most twice. Any other
-    failure fails at once."""
+    the hypervisor or the kernel); pytest-rerunfailures runs it again, at most four times (on a
+    shared host the hypervisor's stalls come in bursts: two reruns were not always enough for
+    one clean window). Any other failure fails at once."""
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if "busy_machine" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.flaky(reruns=2, only_rerun=[MachineStalled]))
+            item.add_marker(pytest.mark.flaky(reruns=4, only_rerun=[MachineStalled]))
 
 
 @pytest.hookimpl(wrapper=True)
