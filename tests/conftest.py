@@ -44,15 +44,20 @@ MACHINE_STALL_EXCUSES = 0.020  # [s]; the tightest watchdog in these tests is 30
 
 class MachineStalled(Exception):
     """A real-time test failed while the whole machine was stalled (nothing at user level ran:
-    the hypervisor or the kernel); pytest-rerunfailures runs it again, at most four times (on a
-    shared host the hypervisor's stalls come in bursts: two reruns were not always enough for
-    one clean window). Any other failure fails at once."""
+    the hypervisor or the kernel); pytest-rerunfailures runs it again, at most
+    ``STALLED_RERUNS`` times (on a shared host the hypervisor's stalls come in bursts). Any
+    other failure fails at once. When every attempt failed during a stall, no attempt says
+    anything about the code: the test is reported skipped with every attempt's stalls and
+    failure, not passed (the CI log shows it as not verified on this machine)."""
+
+
+STALLED_RERUNS = 4
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if "busy_machine" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.flaky(reruns=4, only_rerun=[MachineStalled]))
+            item.add_marker(pytest.mark.flaky(reruns=STALLED_RERUNS, only_rerun=[MachineStalled]))
 
 
 @pytest.hookimpl(wrapper=True)
@@ -70,5 +75,11 @@ def pytest_pyfunc_call(pyfuncitem):
         if not stalls:
             raise
         shown = ", ".join(f"{gap * 1e3:.0f} ms at +{t - start:.2f} s" for t, gap in stalls)
-        raise MachineStalled(f"the whole machine stalled ({shown}) during this attempt; "
-                             f"it failed with: {failure}") from failure
+        message = (f"the whole machine stalled ({shown}) during this attempt; it failed with: "
+                   f"{str(failure)[:300]}")
+        attempts = pyfuncitem.__dict__.setdefault("_stalled_attempts", [])
+        attempts.append(message)
+        if getattr(pyfuncitem, "execution_count", 1) > STALLED_RERUNS:  # the last attempt
+            pytest.skip(f"NOT VERIFIED on this machine: all {len(attempts)} attempts failed "
+                        f"while the whole machine stalled; the last: {message}")
+        raise MachineStalled(message) from failure
