@@ -37,8 +37,9 @@ def step(system, context, n: int = 1) -> None:
 
 
 # ---------------------------------------------------------------- real time on a shared machine
-#: A real-time test that fails while the whole machine stood still this long (seen by the
-#: monitor of ``busy_machine``, which runs above the loops' priority) says nothing about the code.
+#: A real-time test that fails while the whole machine stood still this long, or while the
+#: hypervisor held one CPU this long within 0.1 s (both seen by the monitor of
+#: ``busy_machine``, which runs above the loops' priority), says nothing about the code.
 MACHINE_STALL_EXCUSES = 0.020  # [s]; the tightest watchdog in these tests is 30 ms
 
 
@@ -75,11 +76,11 @@ def pytest_pyfunc_call(pyfuncitem):
         if not stalls:
             raise
         shown = ", ".join(f"{gap * 1e3:.0f} ms at +{t - start:.2f} s" for t, gap in stalls)
-        message = (f"the whole machine stalled ({shown}) during this attempt; it failed with: "
-                   f"{str(failure)[:300]}")
+        message = (f"the whole machine stalled or the hypervisor held a CPU ({shown}) during "
+                   f"this attempt; it failed with: {str(failure)[:300]}")
         attempts = pyfuncitem.__dict__.setdefault("_stalled_attempts", [])
         attempts.append(message)
         if getattr(pyfuncitem, "execution_count", 1) > STALLED_RERUNS:  # the last attempt
             pytest.skip(f"NOT VERIFIED on this machine: all {len(attempts)} attempts failed "
-                        f"while the whole machine stalled; the last: {message}")
+                        f"while it did not run the code; the last: {message}")
         raise MachineStalled(message) from failure

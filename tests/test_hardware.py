@@ -53,6 +53,10 @@ BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {second
 # nothing at user level (a hypervisor pause that steal accounting does not show, or a long
 # non-preemptible stretch of the kernel, e.g. tearing down an exiting process), not the code
 # under test. Seen here: a few of 12-21 ms per real-time suite, often as a test's processes end.
+# (3) When one CPU lost more than 20 ms to the hypervisor within 0.1 s it appends "steal START
+# SECONDS": that CPU did not run the code under test for that long, whichever process it held
+# (on 2026-12-20 bursts of 50-70 ms were common and made the External-mode test miss 50 ms of
+# telemetry without any whole-machine stall).
 MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "log = open(sys.argv[1], 'a', buffering=1)\n"
                    "try:\n"
@@ -68,6 +72,7 @@ MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()\n"
                    "last = time.monotonic()\n"
                    "samples = [(last, steal())]\n"
+                   "k, logged = 0, 0.0\n"
                    "while not done.is_set():\n"
                    "    time.sleep(0.001)\n"
                    "    now = time.monotonic()\n"
@@ -75,6 +80,12 @@ MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "        log.write(f'stall {last:.6f} {now - last:.6f}\\n')\n"
                    "    if now - samples[-1][0] >= 0.005:\n"
                    "        samples.append((now, steal()))\n"
+                   "        while samples[k][0] < now - 0.1:\n"
+                   "            k += 1\n"
+                   "        burst = max(a - b for a, b in zip(samples[-1][1], samples[k][1]))\n"
+                   "        if burst > 20.0 and now - logged > 0.05:\n"
+                   "            log.write(f'steal {samples[k][0]:.6f} {burst / 1000:.6f}\\n')\n"
+                   "            logged = now\n"
                    "    last = now\n"
                    "samples.append((time.monotonic(), steal()))\n"
                    "worst, j = 0.0, 0\n"
@@ -93,15 +104,16 @@ class BusyMachine:
         self.monitor_log = monitor_log
 
     def stalls(self, start: float, end: float, longer_than: float) -> list[tuple[float, float]]:
-        """(start, seconds) of the whole-machine stalls longer than ``longer_than`` seconds
-        that overlap [start, end] (time.monotonic); none unless the monitor ran at a real-time
-        priority (else a gap may be the load)."""
+        """(start, seconds) of the whole-machine stalls, and of the hypervisor's steal bursts
+        on one CPU, longer than ``longer_than`` seconds that overlap [start, end]
+        (time.monotonic); none unless the monitor ran at a real-time priority (else a gap may be
+        the load)."""
         lines = self.monitor_log.read_text().splitlines() if self.monitor_log.exists() else []
         if "policy fifo" not in lines:
             return []
         found = []
         for line in lines:
-            if line.startswith("stall "):
+            if line.startswith(("stall ", "steal ")):
                 t, gap = (float(v) for v in line.split()[1:])
                 if gap > longer_than and t < end and t + gap > start:
                     found.append((t, gap))
