@@ -122,13 +122,9 @@ def measure_link(image=None, seconds: float = LINK_SECONDS) -> dict:
 
 def _law_states(config: bytes) -> int:
     """The law's states in a configuration (PID: 3) as the firmware reads them."""
-    import ctypes
+    from edubal_drake.analysis.pil import config_field
 
-    from edubal_drake.systems.c_firmware import firmware_library
-
-    lib = firmware_library("float")
-    cfg = ctypes.create_string_buffer(config, len(config))
-    return int(lib.config_get(cfg, "law_states")[1][0])
+    return int(config_field(config, "law_states")[0])
 
 
 def markdown(data: dict) -> str:

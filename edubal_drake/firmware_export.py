@@ -401,8 +401,14 @@ def check_export(exported: Exported, scenario: str = "push", duration: float | N
     from .systems.c_firmware import FirmwareLibrary
 
     targets = ["host", "cross"] + (["pil"] if qemu else [])
-    run = subprocess.run(["make", "-s", "-C", str(exported.out), *targets], capture_output=True,
-                         text=True)
+    from .systems.c_firmware import FirmwareBuildError
+
+    try:
+        run = subprocess.run(["make", "-s", "-C", str(exported.out), *targets],
+                             capture_output=True, text=True)
+    except FileNotFoundError:
+        raise FirmwareBuildError("building the export needs make: install it (Debian: apt-get "
+                                 "install make) or export with --no-check") from None
     if run.returncode != 0:
         first = (run.stderr.strip().splitlines() or ["no message"])[0]
         raise RuntimeError(f"make -C {exported.out} {' '.join(targets)} failed: {first}")

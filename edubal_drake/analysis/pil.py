@@ -40,7 +40,7 @@ from ..systems.c_firmware import (
 )
 
 __all__ = ["M4F_FLAGS", "F28069M_CLOCK_HZ", "Recording", "PilRun", "TickCosts", "record",
-           "record_link_session",
+           "record_link_session", "config_field",
            "pil_image", "run_qemu", "run_host", "compare", "tick_costs", "STATE_WORDS",
            "OUTPUT_WORDS"]
 
@@ -284,9 +284,17 @@ def record_link_session(params, controller=None, seconds: float = 1.0,
                      _control_every(block.config_bytes), "link session", settings, link_ticks)
 
 
+def config_field(config: bytes, name: str) -> np.ndarray:
+    """A field of a configuration (``edubal_fw_config_t`` bytes) as the firmware reads it."""
+    import ctypes
+
+    lib = firmware_library("float")
+    return lib.config_get(ctypes.create_string_buffer(config, len(config)), name)[1]
+
+
 def _control_every(config: bytes) -> int:
-    # edubal_fw_config_t: h (float), imu_every (int32), control_every (int32), ...
-    return struct.unpack_from("<i", config, 8)[0]
+    """Ticks per controller sample."""
+    return int(config_field(config, "control_every")[0])
 
 
 def _pad(data: bytes) -> bytes:

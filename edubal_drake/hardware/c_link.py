@@ -129,6 +129,7 @@ class CRobotLink:
         self._started: float | None = None
         self._pending: bytes = b""
         self._to_robot = bytearray()  # the bridge's buffer toward the robot
+        self._pulled = ctypes.create_string_buffer(4096)
         self._bytes_per_tick = baud / 10.0 / 1000.0  # 8N1: ten bits a byte; one tick a ms
         self._line_credit = [0.0, 0.0]  # bytes each way the line may still move
         self.bridge_drops = 0  # datagrams the bridge dropped (too long, or its buffer full)
@@ -233,8 +234,8 @@ class CRobotLink:
         datagrams, each to its tag's address."""
         credit = self._line_credit[1] = min(self._line_credit[1] + self._bytes_per_tick,
                                             2 * self._bytes_per_tick)
-        out = ctypes.create_string_buffer(max(1, int(credit)))
-        n = self._lib.edubal_sil_serial_pull(self._app, out, int(credit))
+        out = self._pulled  # allocated once: this runs every tick
+        n = self._lib.edubal_sil_serial_pull(self._app, out, min(int(credit), len(out)))
         self._line_credit[1] -= n
         data = self._pending + out.raw[:n]
         *frames, self._pending = data.split(b"\x00")
