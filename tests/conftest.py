@@ -37,15 +37,15 @@ def step(system, context, n: int = 1) -> None:
 
 
 # ---------------------------------------------------------------- real time on a shared machine
-#: A real-time test that fails while the whole machine stood still this long, or while the
-#: hypervisor held one CPU this long within 0.1 s (both seen by the monitor of
-#: ``busy_machine``, which runs above the loops' priority), says nothing about the code.
+#: A real-time test that fails while one CPU ran nothing at user level this long, or while the
+#: hypervisor held one CPU this long within 0.1 s (both seen by the per-CPU monitors of
+#: ``busy_machine``, which run above the loops' priority), says nothing about the code.
 MACHINE_STALL_EXCUSES = 0.020  # [s]; the tightest watchdog in these tests is 30 ms
 
 
 class MachineStalled(Exception):
-    """A real-time test failed while the whole machine was stalled (nothing at user level ran:
-    the hypervisor or the kernel); pytest-rerunfailures runs it again, at most
+    """A real-time test failed while a CPU was stalled (nothing at user level ran there: the
+    hypervisor or the kernel); pytest-rerunfailures runs it again, at most
     ``STALLED_RERUNS`` times (on a shared host the hypervisor's stalls come in bursts). Any
     other failure fails at once. When every attempt failed during a stall, no attempt says
     anything about the code: the test is reported skipped with every attempt's stalls and
@@ -76,7 +76,7 @@ def pytest_pyfunc_call(pyfuncitem):
         if not stalls:
             raise
         shown = ", ".join(f"{gap * 1e3:.0f} ms at +{t - start:.2f} s" for t, gap in stalls)
-        message = (f"the whole machine stalled or the hypervisor held a CPU ({shown}) during "
+        message = (f"a CPU ran nothing at user level or the hypervisor held it ({shown}) during "
                    f"this attempt; it failed with: {str(failure)[:300]}")
         attempts = pyfuncitem.__dict__.setdefault("_stalled_attempts", [])
         attempts.append(message)

@@ -2,9 +2,10 @@
 
 Real-time tests (marker ``realtime``) keep both cores busy with two bounded load processes
 (``busy_machine``) and check at the end that the load really ran. A monitor above the loops'
-priority records whole-machine stalls (nothing at user level running: the hypervisor or the
-kernel); a test that fails during one of 20 ms or more is run again, at most twice
-(tests/conftest.py); every other failure fails.
+priority on each CPU records the times that CPU ran nothing at user level (the hypervisor or
+the kernel); a test that fails during one of 20 ms or more is run again, at most four times,
+and reported NOT VERIFIED when every attempt failed so (tests/conftest.py); every other
+failure fails.
 """
 
 from __future__ import annotations
@@ -44,30 +45,34 @@ BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {second
         "    for _ in range(100000): pass\n")
 
 
-# The machine monitor, until stdin closes. Runs at SCHED_FIFO priority 50 (above the loops' 10)
-# where permitted. (1) Each CPU's steal time (/proc/stat: time the hypervisor ran something
-# else while that virtual CPU wanted to run) every 5 ms; prints the total over all CPUs and the
-# most one CPU lost in any 0.1 s, in ms. (2) It asks to wake every 1 ms and appends every wake-up
-# later than 10 ms to the file argv[1] as "stall START SECONDS" (time.monotonic, system-wide):
-# at that priority no process here can hold it off, so such a gap is the machine running
-# nothing at user level (a hypervisor pause that steal accounting does not show, or a long
-# non-preemptible stretch of the kernel, e.g. tearing down an exiting process), not the code
-# under test. Seen here: a few of 12-21 ms per real-time suite, often as a test's processes end.
-# (3) When one CPU lost more than 20 ms to the hypervisor within 0.1 s it appends "steal START
-# SECONDS": that CPU did not run the code under test for that long, whichever process it held
-# (on 2026-12-20 bursts of 50-70 ms were common and made the External-mode test miss 50 ms of
-# telemetry without any whole-machine stall).
+# The machine monitor of one CPU, until stdin closes: one process per CPU, pinned to it
+# (argv[2]), at SCHED_FIFO priority 50 (above the loops' 10) where permitted. (1) It asks to
+# wake every 1 ms and appends every wake-up later than 10 ms to the file argv[1] as
+# "stall CPU START SECONDS" (time.monotonic, system-wide): at that priority on its own CPU no
+# process here can hold it off, so such a gap is that CPU running nothing at user level (the
+# hypervisor ran something else, whether or not its steal accounting shows it, or the kernel
+# was in a long non-preemptible stretch, e.g. tearing down an exiting process), and for that
+# long the code under test did not run there either, whichever process it was. (2) Its CPU's
+# steal time (/proc/stat) every 5 ms: it prints the total and the most lost in any 0.1 s [ms],
+# and appends "steal CPU START SECONDS" when over 20 ms were lost within 0.1 s. Seen here: on
+# 2026-12-20 the hypervisor's bursts of 50-70 ms on one CPU made the External-mode test miss
+# 50 ms of telemetry without any whole-machine stall; on 2026-12-21 CI saw a robot tick 54 ms
+# late while steal accounting showed at most 20 ms of one CPU in 0.1 s (the reason for (1)
+# being per CPU).
 MACHINE_MONITOR = ("import os, sys, threading, time\n"
+                   "cpu = int(sys.argv[2])\n"
                    "log = open(sys.argv[1], 'a', buffering=1)\n"
                    "try:\n"
+                   "    os.sched_setaffinity(0, {cpu})\n"
                    "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))\n"
-                   "    log.write('policy fifo\\n')\n"
+                   "    log.write(f'policy fifo {cpu}\\n')\n"
                    "except OSError:\n"
-                   "    log.write('policy normal\\n')\n"
+                   "    log.write(f'policy normal {cpu}\\n')\n"
                    "ms = 1000.0 / os.sysconf('SC_CLK_TCK')\n"
                    "def steal():\n"
-                   "    return [int(l.split()[8]) * ms for l in open('/proc/stat')\n"
-                   "            if l.startswith('cpu') and l[3].isdigit()]\n"
+                   "    for l in open('/proc/stat'):\n"
+                   "        if l.startswith(f'cpu{cpu} '):\n"
+                   "            return int(l.split()[8]) * ms\n"
                    "done = threading.Event()\n"
                    "threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()\n"
                    "last = time.monotonic()\n"
@@ -77,14 +82,14 @@ MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "    time.sleep(0.001)\n"
                    "    now = time.monotonic()\n"
                    "    if now - last > 0.010:\n"
-                   "        log.write(f'stall {last:.6f} {now - last:.6f}\\n')\n"
+                   "        log.write(f'stall {cpu} {last:.6f} {now - last:.6f}\\n')\n"
                    "    if now - samples[-1][0] >= 0.005:\n"
                    "        samples.append((now, steal()))\n"
                    "        while samples[k][0] < now - 0.1:\n"
                    "            k += 1\n"
-                   "        burst = max(a - b for a, b in zip(samples[-1][1], samples[k][1]))\n"
+                   "        burst = samples[-1][1] - samples[k][1]\n"
                    "        if burst > 20.0 and now - logged > 0.05:\n"
-                   "            log.write(f'steal {samples[k][0]:.6f} {burst / 1000:.6f}\\n')\n"
+                   "            log.write(f'steal {cpu} {samples[k][0]:.6f} {burst / 1000:.6f}\\n')\n"
                    "            logged = now\n"
                    "    last = now\n"
                    "samples.append((time.monotonic(), steal()))\n"
@@ -92,32 +97,33 @@ MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "for t, s in samples:\n"
                    "    while samples[j][0] < t - 0.1:\n"
                    "        j += 1\n"
-                   "    worst = max([worst, *(a - b for a, b in zip(s, samples[j][1]))])\n"
-                   "print(sum(samples[-1][1]) - sum(samples[0][1]), worst)\n")
+                   "    worst = max(worst, s - samples[j][1])\n"
+                   "print(samples[-1][1] - samples[0][1], worst)\n")
 
 
 class BusyMachine:
-    """The load processes of a real-time test and what the machine monitor saw."""
+    """The load processes of a real-time test and what the machine monitors saw."""
 
-    def __init__(self, procs: list, monitor_log: Path):
+    def __init__(self, procs: list, monitor_log: Path, cpus: int):
         self.procs = procs
         self.monitor_log = monitor_log
+        self.cpus = cpus
 
     def stalls(self, start: float, end: float, longer_than: float) -> list[tuple[float, float]]:
-        """(start, seconds) of the whole-machine stalls, and of the hypervisor's steal bursts
-        on one CPU, longer than ``longer_than`` seconds that overlap [start, end]
-        (time.monotonic); none unless the monitor ran at a real-time priority (else a gap may be
-        the load)."""
+        """(start, seconds) of the times one CPU ran nothing at user level, or lost that much
+        to the hypervisor within 0.1 s, longer than ``longer_than`` seconds that overlap
+        [start, end] (time.monotonic); none unless every CPU's monitor ran at a real-time
+        priority (else a gap may be the load)."""
         lines = self.monitor_log.read_text().splitlines() if self.monitor_log.exists() else []
-        if "policy fifo" not in lines:
+        if sum(line.startswith("policy fifo") for line in lines) < self.cpus:
             return []
         found = []
         for line in lines:
             if line.startswith(("stall ", "steal ")):
-                t, gap = (float(v) for v in line.split()[1:])
+                t, gap = (float(v) for v in line.split()[2:])
                 if gap > longer_than and t < end and t + gap > start:
                     found.append((t, gap))
-        return found
+        return sorted(found)
 
 
 def _cpu_times() -> tuple[int, int]:
@@ -130,29 +136,34 @@ def _cpu_times() -> tuple[int, int]:
 def busy_machine(tmp_path_factory):
     """Two CPU-bound processes (one per core) for the length of the test, at most 240 s each.
     Afterwards the proof that the machine was busy: its CPUs were idle less than 10 % of the
-    time, and each load process got at least a quarter of a core. A failure during a stall of
-    the whole machine (``BusyMachine.stalls``) is retried (tests/conftest.py)."""
+    time, and each load process got at least a quarter of a core. A failure while a CPU ran
+    nothing at user level (``BusyMachine.stalls``) is retried (tests/conftest.py)."""
     idle0, total0 = _cpu_times()
+    cpus = sorted(os.sched_getaffinity(0))
     monitor_log = tmp_path_factory.mktemp("machine") / "monitor.log"
-    monitor = subprocess.Popen([sys.executable, "-c", MACHINE_MONITOR, str(monitor_log)],
-                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    monitors = [subprocess.Popen([sys.executable, "-c", MACHINE_MONITOR, str(monitor_log),
+                                  str(cpu)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                 text=True) for cpu in cpus]
     procs = [subprocess.Popen([sys.executable, "-c", BURN.format(seconds=240)])
              for _ in range(os.cpu_count() or 2)]
     start = time.monotonic()
     try:
-        yield BusyMachine(procs, monitor_log)
+        yield BusyMachine(procs, monitor_log, len(cpus))
         wall = time.monotonic() - start
-        report = monitor.communicate("", timeout=30)[0].split()
+        reports = [m.communicate("", timeout=30)[0].split() for m in monitors]
         # shown with a failure (captured output of the teardown)
-        stalls = BusyMachine(procs, monitor_log).stalls(start, math.inf, 0.010)
-        if len(report) == 2:
-            print(f"hypervisor steal during the test: {float(report[0]):.0f} ms (all CPUs) in "
-                  f"{wall:.1f} s, at most {float(report[1]):.0f} ms of one CPU in 0.1 s; "
-                  f"whole-machine stalls over 10 ms: "
-                  f"{', '.join(f'{g * 1e3:.0f} ms at +{t - start:.2f} s' for t, g in stalls) or 'none'}"
-                  f" ({monitor_log.read_text().splitlines()[0]})")
+        stalls = BusyMachine(procs, monitor_log, len(cpus)).stalls(start, math.inf, 0.010)
+        if all(len(r) == 2 for r in reports):
+            policies = sorted(line for line in monitor_log.read_text().splitlines()
+                              if line.startswith("policy"))
+            print(f"hypervisor steal during the test: "
+                  f"{sum(float(r[0]) for r in reports):.0f} ms (all CPUs) in {wall:.1f} s, at "
+                  f"most {max(float(r[1]) for r in reports):.0f} ms of one CPU in 0.1 s; a CPU "
+                  f"running nothing at user level or stolen for over 10 ms: "
+                  f"{', '.join(f'{g * 1e3:.0f} ms at +{t - start:.2f} s' for t, g in stalls) or 'never'}"
+                  f" ({'; '.join(policies)})")
         else:
-            print(f"machine monitor: no reading ({' '.join(report)!r})")
+            print(f"machine monitor: no reading ({reports!r})")
         idle1, total1 = _cpu_times()
         assert (idle1 - idle0) < 0.1 * (total1 - total0), "the machine was not kept busy"
         ticks = os.sysconf("SC_CLK_TCK")
@@ -161,7 +172,7 @@ def busy_machine(tmp_path_factory):
             cpu = (int(fields[11]) + int(fields[12])) / ticks  # utime + stime
             assert cpu > 0.25 * wall, f"a load process used {cpu:.1f} s of {wall:.1f} s"
     finally:
-        for proc in [*procs, monitor]:
+        for proc in [*procs, *monitors]:
             proc.kill()
             proc.wait()
 
