@@ -279,7 +279,7 @@ static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
                           (size_t)n - EDUBAL_LINK_TAG_BYTES, tag, link->now_us, &f, reply,
                           sizeof reply, &reply_len);
   if (r == EDUBAL_HANDSHAKE) {
-    bridge_send(link, tag, reply, reply_len, 0); /* the WELCOME */
+    bridge_send(link, tag, reply, reply_len, 0); /* the COOKIE or the WELCOME */
     return;
   }
   if (r != EDUBAL_OK) {

@@ -1,5 +1,5 @@
 /*
- * edubal_link.h - the robot side of the link in the firmware: protocol v2 over the serial bytes
+ * edubal_link.h - the robot side of the link in the firmware: protocol v3 over the serial bytes
  * of the ESP8266 bridge (docs/firmware.md, docs/protocol.md).
  *
  * The bridge is transparent: each UDP datagram travels the serial line as one COBS frame,
@@ -33,7 +33,7 @@
 #define EDUBAL_LINK_TAG_BYTES 4u
 #define EDUBAL_LINK_BRIDGE_FRAME (EDUBAL_LINK_TAG_BYTES + EDUBAL_MAX_FRAME)
 #define EDUBAL_LINK_COBS_FRAME (EDUBAL_LINK_BRIDGE_FRAME + EDUBAL_LINK_BRIDGE_FRAME / 254u + 2u)
-#define EDUBAL_LINK_DROP_REASONS 18 /* -1 .. -17 of enum edubal_error, and 0: bad bridge frame */
+#define EDUBAL_LINK_DROP_REASONS 19 /* -1 .. -18 of enum edubal_error, and 0: bad bridge frame */
 
 /* status bits of STATE (edubal_drake.hardware.protocol STATUS_*) */
 #define EDUBAL_STATUS_ARMED 0x01u

@@ -1,11 +1,11 @@
 /*
- * edubal_protocol.h - EduBal wire protocol v2, header-only C99 (robot side and tools).
+ * edubal_protocol.h - EduBal wire protocol v3, header-only C99 (robot side and tools).
  *
  * Normative description: docs/protocol.md. Frames are little-endian:
- *   magic u16 (0xBAED) | version u8 (2) | type u8 | flags u8 | robot_id u16 | session u32 |
+ *   magic u16 (0xBAED) | version u8 (3) | type u8 | flags u8 | robot_id u16 | session u32 |
  *   seq u32 | timestamp_us u64 | payload_len u16 | payload | [tag 8, flags bit 0] | crc32 u32
  * The tag is HMAC-SHA256(K, header + payload) truncated to 8 bytes, K the long-term key for
- * HELLO/WELCOME and the session key (edubal_session_key) for everything else; the CRC-32
+ * HELLO/COOKIE/WELCOME and the session key (edubal_session_key) for everything else; the CRC-32
  * (IEEE 802.3, reflected, init and xorout 0xFFFFFFFF) covers every byte before it.
  *
  * No allocation, no globals, no dependencies beyond <stdint.h>/<string.h>: usable from a
@@ -38,11 +38,12 @@ typedef unsigned char edubal_byte_t;
 #define EDUBAL_BYTE(v) ((edubal_byte_t)((v) & 0xFFu))
 
 #define EDUBAL_MAGIC 0xBAEDu
-#define EDUBAL_VERSION 2u
+#define EDUBAL_VERSION 3u
 #define EDUBAL_HEADER_BYTES 25u
 #define EDUBAL_SIGNATURE_BYTES 8u
 #define EDUBAL_CRC_BYTES 4u
 #define EDUBAL_NONCE_BYTES 16u
+#define EDUBAL_COOKIE_BYTES 16u /* a first HELLO carries zeros */
 #define EDUBAL_MIN_KEY_BYTES 16u /* shorter long-term keys are refused by edubal_link_init */
 #define EDUBAL_MAX_PAYLOAD 255u
 #define EDUBAL_MAX_FRAME (EDUBAL_HEADER_BYTES + EDUBAL_MAX_PAYLOAD + EDUBAL_SIGNATURE_BYTES + EDUBAL_CRC_BYTES)
@@ -53,9 +54,9 @@ typedef unsigned char edubal_byte_t;
 enum edubal_msg_type {
   EDUBAL_TELEMETRY = 1, EDUBAL_MOTOR_COMMAND = 2, EDUBAL_SETPOINT = 3, EDUBAL_PARAM_SET = 4,
   EDUBAL_PARAM_GET = 5, EDUBAL_PARAM_VALUE = 6, EDUBAL_HEARTBEAT = 7, EDUBAL_ARM = 8,
-  EDUBAL_HELLO = 9, EDUBAL_WELCOME = 10, EDUBAL_STATE = 11
+  EDUBAL_HELLO = 9, EDUBAL_WELCOME = 10, EDUBAL_STATE = 11, EDUBAL_COOKIE = 12
 };
-#define EDUBAL_MAX_TYPE 11
+#define EDUBAL_MAX_TYPE 12
 
 /* Results (negative: the frame must be dropped, counted by reason). */
 enum edubal_error {
@@ -64,7 +65,7 @@ enum edubal_error {
   EDUBAL_ERR_SIGNATURE = -7, EDUBAL_ERR_TYPE = -8, EDUBAL_ERR_PAYLOAD = -9,
   EDUBAL_ERR_CAPACITY = -10, EDUBAL_ERR_ROBOT_ID = -11, EDUBAL_ERR_SESSION = -12,
   EDUBAL_ERR_DUPLICATE = -13, EDUBAL_ERR_STALE = -14, EDUBAL_ERR_RATE = -15,
-  EDUBAL_ERR_REPLAY = -16, EDUBAL_ERR_SOURCE = -17
+  EDUBAL_ERR_REPLAY = -16, EDUBAL_ERR_SOURCE = -17, EDUBAL_ERR_COOKIE = -18
 };
 
 typedef struct {
@@ -77,7 +78,7 @@ typedef struct {
 } edubal_frame_t;
 
 /* Payload sizes by message type (index = type). */
-static const edubal_byte_t edubal_payload_size[EDUBAL_MAX_TYPE + 1] = {0, 67, 8, 16, 6, 2, 11, 8, 1, 16, 33, 92};
+static const edubal_byte_t edubal_payload_size[EDUBAL_MAX_TYPE + 1] = {0, 67, 8, 16, 6, 2, 11, 8, 1, 32, 33, 92, 32};
 
 /* ------------------------------------------------------------------ little-endian helpers */
 EDUBAL_API void edubal_put_u16(edubal_byte_t *p, uint16_t v) { p[0] = EDUBAL_BYTE(v); p[1] = EDUBAL_BYTE(v >> 8); }
@@ -433,6 +434,35 @@ typedef struct {
 #ifndef EDUBAL_SEEN_NONCES
 #define EDUBAL_SEEN_NONCES 64 /* host nonces remembered; docs/protocol.md asks for >= 32 */
 #endif
+/* Cookie answers (HELLOs without a valid cookie): a second and at once for each of the
+ * EDUBAL_COOKIE_SOURCES source ids heard last, and a second and at once in all. */
+#define EDUBAL_COOKIE_SOURCES 8
+#define EDUBAL_COOKIE_RATE 10u
+#define EDUBAL_COOKIE_BURST 3u
+#define EDUBAL_COOKIES_RATE 100u
+#define EDUBAL_COOKIES_BURST 20u
+#define EDUBAL_COOKIE_EPOCH_SHIFT 20 /* microseconds >> 20: 1.05 s; this or the previous epoch */
+
+/* A token bucket as credit in microseconds: an event costs cost_us, at most burst_us saved. */
+typedef struct { uint64_t credit_us, at_us, cost_us, burst_us; int started; } edubal_bucket_t;
+
+EDUBAL_API void edubal_bucket_init(edubal_bucket_t *b, uint32_t rate, uint32_t burst) {
+  b->cost_us = 1000000u / rate; b->burst_us = (uint64_t)burst * b->cost_us;
+  b->credit_us = b->burst_us; b->at_us = 0; b->started = 0;
+}
+/* Nonzero when one event may happen at now_us (the credit brought up to it; a clock that went
+ * back adds nothing). */
+EDUBAL_API int edubal_bucket_ready(edubal_bucket_t *b, uint64_t now_us) {
+  if (b->started) {
+    uint64_t elapsed = now_us > b->at_us ? now_us - b->at_us : 0u;
+    b->credit_us = elapsed >= b->burst_us - b->credit_us ? b->burst_us : b->credit_us + elapsed;
+  }
+  b->started = 1; b->at_us = now_us;
+  return b->credit_us >= b->cost_us;
+}
+EDUBAL_API void edubal_bucket_take(edubal_bucket_t *b) { b->credit_us -= b->cost_us; }
+
+typedef struct { uint32_t source; uint64_t heard_us; edubal_bucket_t bucket; int used; } edubal_cookie_source_t;
 typedef struct {
   uint16_t robot_id;
   edubal_byte_t loop;
@@ -443,9 +473,11 @@ typedef struct {
   int next_pending;
   edubal_byte_t seen[EDUBAL_SEEN_NONCES][EDUBAL_NONCE_BYTES];
   int n_seen, next_seen;
-  /* token bucket for sessions offered, as credit in microseconds (a HELLO costs cost_us) */
-  uint64_t credit_us, credit_at_us, cost_us, burst_us;
-  int credit_started;
+  edubal_bucket_t offers; /* sessions offered */
+  edubal_bucket_t cookies; /* cookie answers in all */
+  edubal_cookie_source_t cookie_sources[EDUBAL_COOKIE_SOURCES];
+  edubal_hmac_key_t cookie_mac; /* keyed with a secret drawn at the first HELLO after boot */
+  int cookie_ready;
   int switched; /* set by edubal_robot_accept when a new session became the current one */
   edubal_random_fn random; void *user;
 } edubal_robot_t;
@@ -459,31 +491,102 @@ EDUBAL_API void edubal_robot_init(edubal_robot_t *r, uint16_t robot_id, const ed
   r->key = r->signed_ ? key : NULL; r->key_len = r->signed_ ? key_len : 0;
   if (r->signed_) edubal_hmac_key_init(&r->long_mac, key, key_len);
   r->random = random; r->user = user;
-  r->cost_us = 1000000u / 20u; /* 20 sessions offered a second */
-  r->burst_us = 5u * r->cost_us; r->credit_us = r->burst_us; /* a burst of 5 */
+  edubal_bucket_init(&r->offers, 20u, 5u); /* 20 sessions offered a second, a burst of 5 */
+  edubal_bucket_init(&r->cookies, EDUBAL_COOKIES_RATE, EDUBAL_COOKIES_BURST);
+}
+
+/* The cookie for (source, host nonce, epoch): HMAC-SHA256(secret, "edubal-v3 cookie" |
+ * source u32 | host_nonce | epoch u32), its first 16 bytes. The secret is drawn once a boot. */
+EDUBAL_API void edubal_robot_cookie(edubal_robot_t *r, uint32_t source, const edubal_byte_t *host_nonce,
+                                    uint32_t epoch, edubal_byte_t out[EDUBAL_COOKIE_BYTES]) {
+  static const char label[] = "edubal-v3 cookie";
+  edubal_byte_t m[16 + 4 + EDUBAL_NONCE_BYTES + 4], mac[32];
+  size_t i;
+  if (!r->cookie_ready) {
+    edubal_byte_t secret[32];
+    r->random(secret, sizeof secret, r->user);
+    edubal_hmac_key_init(&r->cookie_mac, secret, sizeof secret);
+    r->cookie_ready = 1;
+  }
+  for (i = 0; i < 16u; ++i) m[i] = EDUBAL_BYTE(label[i]);
+  edubal_put_u32(m + 16, source);
+  memcpy(m + 20, host_nonce, EDUBAL_NONCE_BYTES);
+  edubal_put_u32(m + 20 + EDUBAL_NONCE_BYTES, epoch);
+  edubal_hmac_key_tag(&r->cookie_mac, m, sizeof m, mac);
+  memcpy(out, mac, EDUBAL_COOKIE_BYTES);
+}
+
+/* Constant-time comparison of n bytes (nonzero when equal). */
+EDUBAL_API int edubal_equal(const edubal_byte_t *a, const edubal_byte_t *b, size_t n) {
+  unsigned d = 0u;
+  size_t i;
+  for (i = 0; i < n; ++i) d |= (unsigned)(EDUBAL_BYTE(a[i]) ^ EDUBAL_BYTE(b[i]));
+  return d == 0u;
+}
+
+/* A HELLO without a valid cookie: a COOKIE back to its source, nothing remembered but that
+ * source's budget (checked before any HMAC, so a flood from one source is cheap). */
+EDUBAL_API int edubal_robot_answer_cookie(edubal_robot_t *r, const edubal_byte_t *in, uint32_t source,
+                                          uint64_t now_us, edubal_frame_t *f, edubal_byte_t *reply,
+                                          size_t reply_cap, int *reply_len) {
+  edubal_cookie_source_t *c = NULL;
+  edubal_byte_t payload[EDUBAL_NONCE_BYTES + EDUBAL_COOKIE_BYTES];
+  int e, i, oldest = 0;
+  for (i = 0; i < EDUBAL_COOKIE_SOURCES; ++i)
+    if (r->cookie_sources[i].used && r->cookie_sources[i].source == source) c = &r->cookie_sources[i];
+  if ((c != NULL && !edubal_bucket_ready(&c->bucket, now_us)) || !edubal_bucket_ready(&r->cookies, now_us))
+    return EDUBAL_ERR_RATE;
+  e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
+  if (e != EDUBAL_OK) return e;
+  if (c == NULL) { /* a new source: a free entry, else the least recently heard one */
+    for (i = 0; i < EDUBAL_COOKIE_SOURCES; ++i) {
+      if (!r->cookie_sources[i].used) { oldest = i; break; }
+      if (r->cookie_sources[i].heard_us < r->cookie_sources[oldest].heard_us) oldest = i;
+    }
+    c = &r->cookie_sources[oldest];
+    c->source = source; c->used = 1;
+    edubal_bucket_init(&c->bucket, EDUBAL_COOKIE_RATE, EDUBAL_COOKIE_BURST);
+    (void)edubal_bucket_ready(&c->bucket, now_us);
+  }
+  c->heard_us = now_us;
+  edubal_bucket_take(&c->bucket);
+  edubal_bucket_take(&r->cookies);
+  memcpy(payload, f->payload, EDUBAL_NONCE_BYTES);
+  edubal_robot_cookie(r, source, f->payload, (uint32_t)(now_us >> EDUBAL_COOKIE_EPOCH_SHIFT),
+                      payload + EDUBAL_NONCE_BYTES);
+  e = edubal_encode(reply, reply_cap, EDUBAL_COOKIE, r->robot_id, 0u, 0u, now_us, payload,
+                    (uint16_t)sizeof payload, r->key, r->key_len);
+  if (e < 0) return e;
+  *reply_len = e;
+  return EDUBAL_HANDSHAKE;
 }
 
 EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, size_t len, uint32_t source,
                                   uint64_t now_us, edubal_frame_t *f, edubal_byte_t *reply,
                                   size_t reply_cap, int *reply_len) {
-  edubal_byte_t payload[2 * EDUBAL_NONCE_BYTES + 1], id_bytes[4];
+  static const edubal_byte_t no_cookie[EDUBAL_COOKIE_BYTES] = {0};
+  edubal_byte_t payload[2 * EDUBAL_NONCE_BYTES + 1], id_bytes[4], cookie[EDUBAL_COOKIE_BYTES];
   edubal_session_t *p;
   int e, i, taken, tries = 0;
+  uint32_t epoch = (uint32_t)(now_us >> EDUBAL_COOKIE_EPOCH_SHIFT);
   e = edubal_check(in, len, f);
   if (e != EDUBAL_OK) return e;
   if (f->type != EDUBAL_HELLO) return EDUBAL_ERR_SESSION;
   if (reply_cap < EDUBAL_MAX_FRAME) return EDUBAL_ERR_CAPACITY;
+  if (memcmp(f->payload + EDUBAL_NONCE_BYTES, no_cookie, EDUBAL_COOKIE_BYTES) == 0)
+    return edubal_robot_answer_cookie(r, in, source, now_us, f, reply, reply_cap, reply_len);
+  /* a cookie of this epoch or the previous one for this source and nonce, or nothing */
+  edubal_robot_cookie(r, source, f->payload, epoch, cookie);
+  if (!edubal_equal(cookie, f->payload + EDUBAL_NONCE_BYTES, EDUBAL_COOKIE_BYTES)) {
+    edubal_robot_cookie(r, source, f->payload, epoch - 1u, cookie);
+    if (!edubal_equal(cookie, f->payload + EDUBAL_NONCE_BYTES, EDUBAL_COOKIE_BYTES)) return EDUBAL_ERR_COOKIE;
+  }
   e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
   if (e != EDUBAL_OK) return e;
   for (i = 0; i < r->n_seen; ++i)
     if (memcmp(r->seen[i], f->payload, EDUBAL_NONCE_BYTES) == 0) return EDUBAL_ERR_REPLAY;
-  if (r->credit_started) {
-    uint64_t elapsed = now_us > r->credit_at_us ? now_us - r->credit_at_us : 0u;
-    r->credit_us = elapsed >= r->burst_us - r->credit_us ? r->burst_us : r->credit_us + elapsed;
-  }
-  r->credit_started = 1; r->credit_at_us = now_us;
-  if (r->credit_us < r->cost_us) return EDUBAL_ERR_RATE;
-  r->credit_us -= r->cost_us;
+  if (!edubal_bucket_ready(&r->offers, now_us)) return EDUBAL_ERR_RATE;
+  edubal_bucket_take(&r->offers);
   memcpy(r->seen[r->next_seen], f->payload, EDUBAL_NONCE_BYTES);
   r->next_seen = (r->next_seen + 1) % EDUBAL_SEEN_NONCES;
   if (r->n_seen < EDUBAL_SEEN_NONCES) r->n_seen++;
@@ -518,7 +621,7 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
 /* Handle one datagram from source (an opaque id of its address). EDUBAL_OK: f is an accepted
  * frame of the current session (r->switched: it made a new session current; forget the old
  * session's commands: in loop host disarm until an ARM(1) of the new one); EDUBAL_HANDSHAKE:
- * a HELLO was answered, reply[*reply_len] (a WELCOME; reply_cap >= EDUBAL_MAX_FRAME) goes to
+ * a HELLO was answered, reply[*reply_len] (a COOKIE or a WELCOME; reply_cap >= EDUBAL_MAX_FRAME) goes to
  * source; negative: drop for that reason. Cheap checks first: size, magic, version, robot id,
  * session id; then CRC and structure; then the replay window; the HMAC last. */
 EDUBAL_API int edubal_robot_accept(edubal_robot_t *r, const edubal_byte_t *in, size_t len, uint32_t source,

@@ -646,7 +646,7 @@ def test_replay_after_a_robot_restart_neither_arms_nor_locks_out_the_host():
     link = rig.robot.link
     assert not link.armed and link.host is None
     assert rig.voltage() == pytest.approx([0.0, 0.0])
-    # the recorded HELLO got a WELCOME (to the attacker), which nobody can complete
+    # the recorded first HELLO got a COOKIE (to the attacker), which only a key holder can use
     assert len([d for d, _ in attacker.receive()]) <= 1
     # the real host notices the silence and opens a new session
     host = rig.new_host()
@@ -692,6 +692,55 @@ def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot(code):
     third = rig.new_host()  # a host with the key still connects at once
     rig.connect(third)
     assert rig.robot.link.host == third.transport.address
+
+
+@pytest.mark.parametrize("code", ["python", "c"])
+def test_recorded_hellos_at_20k_a_second_leave_the_robot_reachable(code):
+    """Issue 22.1: every HELLO a host sent while the robot was off (valid tags, nonces the
+    robot never saw) and everything the host sent to connect, replayed at 20 000 datagrams a
+    second (20 a millisecond) from one address. v2 charged its session budget to each and a
+    new host needed 10 s to connect. Now: the connected host's telemetry never pauses, a
+    re-connecting host (a new laptop, another address) has its session within 1 s, and the
+    attacker never gets one. Code c: the C firmware's link behind the emulated bridge."""
+    rig = _Rig(loop="robot", code=code)
+    first = rig.connect()
+    earlier = P.HostEndpoint(3, KEY)  # a host's attempts while the robot was off
+    recorded = list(rig.recorded) + [earlier.hello(1000 * i) for i in range(300)]
+    attacker = UdpTransport(("127.0.0.1", 0), rig.robot_udp.address)
+    second, connected_at, last_state, gap = None, None, rig.now[0], 0.0
+    start = rig.now[0]
+    k = 0
+    while rig.now[0] < start + 2.0:
+        for _ in range(20):  # 20 000 a second
+            attacker.send(recorded[k % len(recorded)])
+            k += 1
+        if second is None and rig.now[0] >= start + 0.5:
+            second = rig.new_host()  # the laptop restarted: a new address, fresh nonces
+            asked_at = rig.now[0]
+        if second is not None and not second.connected:
+            second.hello(rig.now[0])
+        elif second is not None and connected_at is None:
+            connected_at = rig.now[0]
+        if second is None or not second.connected:
+            first.send(P.Heartbeat(int(rig.now[0] * 1e6)), rig.now[0])
+        rig.step()
+        if second is not None:
+            second.receive(rig.now[0])
+        if any(f.type == P.MsgType.STATE for f in first.receive(rig.now[0])):
+            gap, last_state = max(gap, rig.now[0] - last_state), rig.now[0]
+        if connected_at is not None:
+            break
+    assert k >= 20 * 500  # the attack ran
+    assert gap < 0.05  # the connected host was never cut off while it had the session
+    assert connected_at is not None and connected_at - asked_at < 1.0, (
+        f"the new host waited {rig.now[0] - asked_at:.2f} s")
+    for _ in range(5):  # the new session's first frame on its way (the C robot's serial line)
+        rig.step()
+        second.receive(rig.now[0])
+    assert rig.robot.link.host == second.transport.address
+    assert rig.robot.link.endpoint.sessions_confirmed == 2  # the two hosts, nobody else
+    dropped = rig.robot.link.counters.dropped
+    assert "rate" in dropped or "cookie" in dropped  # the recorded HELLOs were refused
 
 
 class _FirmwareValues:
@@ -1138,7 +1187,7 @@ class _ScriptedLink:
 
     def send(self, data, address=None):
         self.robot.accept(data, "host", 0)
-        self.inbox.extend((d, "robot") for d, _ in self.robot.outbox)  # WELCOMEs
+        self.inbox.extend((d, "robot") for d, _ in self.robot.outbox)  # COOKIEs, WELCOMEs
         self.robot.outbox.clear()
 
     def receive(self, limit=0):
@@ -1166,6 +1215,7 @@ def test_telemetry_is_taken_in_sequence_order_across_ticks(loop):
               HardwareInterface(Params(), transport, config, clock=lambda: now[0]))
     link = system.link
     link.hello(now[0], force=True)
+    link.receive(now[0])  # the COOKIE: the second HELLO goes out
     link.receive(now[0])  # the WELCOME; the host's first frame of the session switches the robot
     assert link.connected and robot.session is not None
     context = system.CreateDefaultContext()

@@ -6,6 +6,7 @@ import hashlib
 import hmac
 import struct
 import zlib
+from collections import deque
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -43,7 +44,7 @@ def test_golden_vectors_rebuilt_by_hand_from_the_documented_layout():
     assert sk == GOLDEN_SESSION_KEY
 
     def frame(msg_type, session, seq, stamp, payload, key):
-        body = (b"\xed\xba" + bytes([2, msg_type, 1]) + struct.pack("<H", 7)
+        body = (b"\xed\xba" + bytes([3, msg_type, 1]) + struct.pack("<H", 7)
                 + struct.pack("<I", session) + struct.pack("<I", seq) + struct.pack("<Q", stamp)
                 + struct.pack("<H", len(payload)) + payload)
         body += hmac.new(key, body, hashlib.sha256).digest()[:8]
@@ -52,7 +53,12 @@ def test_golden_vectors_rebuilt_by_hand_from_the_documented_layout():
     by_name = {g.name: g for g in GOLDEN}
     assert frame(2, GOLDEN_SESSION, 43, 1235567, struct.pack("<ff", 1.5, -2.25), sk) == \
         by_name["motor_command_signed"].frame
-    assert frame(9, 0, 0, 1234000, GOLDEN_HOST_NONCE, GOLDEN_KEY) == by_name["hello"].frame
+    no_cookie, cookie = bytes(16), bytes(range(0xC0, 0xD0))
+    assert frame(9, 0, 0, 1234000, GOLDEN_HOST_NONCE + no_cookie, GOLDEN_KEY) == \
+        by_name["hello"].frame
+    assert frame(12, 0, 0, 1400, GOLDEN_HOST_NONCE + cookie, GOLDEN_KEY) == by_name["cookie"].frame
+    assert frame(9, 0, 0, 1235000, GOLDEN_HOST_NONCE + cookie, GOLDEN_KEY) == \
+        by_name["hello_cookie"].frame
     assert frame(10, GOLDEN_SESSION, 0, 1500, GOLDEN_HOST_NONCE + GOLDEN_ROBOT_NONCE + b"\x01",
                  GOLDEN_KEY) == by_name["welcome"].frame
 
@@ -121,11 +127,23 @@ class Wire:
         self.now += 1000
         return self.host.accept(data, "robot", self.now)
 
-    def connect(self, host=None, source="laptop"):
+    def handshake(self, host=None, source="laptop"):
+        """HELLO, the robot's COOKIE, the second HELLO: the robot's WELCOME (not yet taken)."""
         host = host or self.host
         assert self.to_robot(host.hello(self.now), source) is None
+        cookie, dest = self.robot.outbox.pop()
+        assert dest == source and P.decode_frame(cookie).type == P.MsgType.COOKIE
+        assert host.accept(cookie, "robot", self.now) is None
+        (second,) = host.outbox
+        host.outbox.clear()
+        assert self.to_robot(second, source) is None
         welcome, dest = self.robot.outbox.pop()
-        assert dest == source
+        assert dest == source and P.decode_frame(welcome).type == P.MsgType.WELCOME
+        return welcome
+
+    def connect(self, host=None, source="laptop"):
+        host = host or self.host
+        welcome = self.handshake(host, source)
         assert host.accept(welcome, "robot", self.now).type == P.MsgType.WELCOME
         first = self.to_robot(host.frame(P.Heartbeat(1), self.now), source)
         assert first is not None and self.robot.session.id == host.session.id
@@ -147,7 +165,7 @@ def test_handshake_then_every_replay_is_rejected():
     w.now += 3600 * 10**6
     for data in w.recorded[1:]:
         assert w.to_robot(data) is None
-    assert w.robot.counters.accepted == 5  # HELLO, the first frame, ARM, two setpoints/arms
+    assert w.robot.counters.accepted == 5  # the second HELLO, the first frame, ARM, 2 more
 
 
 def test_replay_after_a_robot_restart_and_a_replayed_hello():
@@ -156,20 +174,30 @@ def test_replay_after_a_robot_restart_and_a_replayed_hello():
     w.to_robot(w.host.frame(P.Arm(1), 0))
     w.to_robot(w.host.frame(P.MotorCommand((3.0, 3.0)), 0))
     recorded = list(w.recorded)
-    # the robot restarts: a new endpoint with fresh nonces; the attacker replays everything
-    w.robot = P.RobotEndpoint(7, GOLDEN_KEY, P.LOOP_ROBOT)
-    for data in recorded:
-        assert w.robot.accept(data, "attacker", w.now) is None
-    assert w.robot.session is None  # nothing confirmed: the WELCOME for the HELLO is useless
-    welcomes = list(w.robot.outbox)
-    assert len(welcomes) == 1 and welcomes[0][1] == "attacker"
-    assert w.robot.counters.dropped == {"session": len(recorded) - 1}
-    # the real host reconnects and gets the session; the replayed HELLO again: no new WELCOME
+    # the robot restarts: a new endpoint with fresh nonces and a new cookie secret; the
+    # attacker replays everything, from its own address and from the host's
+    for source in ("attacker", "laptop"):
+        w.robot = P.RobotEndpoint(7, GOLDEN_KEY, P.LOOP_ROBOT)
+        for data in recorded:
+            assert w.robot.accept(data, source, w.now) is None
+        assert w.robot.session is None and w.robot._pending == deque()  # nothing offered
+        # the first HELLO gets a COOKIE (stateless: nothing remembered), the second's cookie
+        # is the old robot's
+        assert [(P.decode_frame(f).type, d) for f, d in w.robot.outbox] == \
+            [(P.MsgType.COOKIE, source)]
+        assert w.robot.counters.dropped == {"cookie": 1, "session": len(recorded) - 2}
+    # the real host reconnects and gets the session; the replayed HELLOs again: no WELCOME
     w.robot.outbox.clear()
     host = w.connect(P.HostEndpoint(7, GOLDEN_KEY, robot_address="robot"))
-    assert w.robot.accept(recorded[0], "attacker", w.now) is None
-    assert w.robot.outbox == [] and w.robot.counters.dropped["replay"] == 1
+    recorded_now = w.recorded[-2]  # the new second HELLO, replayed at once from its address
+    for data in (*recorded[:2], recorded_now):
+        assert w.robot.accept(data, "laptop", w.now) is None
+    assert all(P.decode_frame(f).type == P.MsgType.COOKIE for f, _ in w.robot.outbox)
+    assert w.robot.counters.dropped["replay"] == 1 and w.robot.counters.dropped["cookie"] == 2
     assert w.robot.peer == "laptop" and w.robot.session.id == host.session.id
+    # two seconds on, the replayed second HELLO's cookie has expired
+    assert w.robot.accept(recorded_now, "laptop", w.now + 2_200_000) is None
+    assert w.robot.counters.dropped["cookie"] == 3
 
 
 def test_a_new_host_with_the_key_takes_the_session_over_and_nobody_else_can():
@@ -198,9 +226,9 @@ def test_welcome_must_answer_a_recent_hello_and_opens_one_session():
     answer an earlier one); older ones, a second WELCOME and a replayed one are refused."""
     w = Wire()
     welcomes = []
-    for _ in range(4):
-        w.to_robot(w.host.hello(0))
-        welcomes.append(w.robot.outbox.pop()[0])
+    for _ in range(4):  # a HELLO every 100 ms, as HostLink repeats them
+        w.now += 100_000
+        welcomes.append(w.handshake())
     assert w.to_host(welcomes[0]) is None  # four HELLOs ago
     assert w.host.counters.dropped == {"handshake": 1}
     assert w.to_host(welcomes[1]) is not None and w.host.sessions_opened == 1
@@ -210,24 +238,34 @@ def test_welcome_must_answer_a_recent_hello_and_opens_one_session():
 
 
 def test_the_handshake_budget_and_unsigned_links():
-    """Valid HELLOs with fresh nonces: 5 at once, then 20 a second. Forged HELLOs (no key) are
-    refused by their tag and leave the budget to the real host. Without a key the offer can
-    only be taken from the address that said HELLO."""
+    """Second HELLOs with valid cookies and fresh nonces: 5 sessions offered at once, then 20
+    a second. Forged HELLOs (no key) are refused by their tag and leave the budget to the real
+    host. Without a key the offer can only be taken from the address that said HELLO."""
     w = Wire()
     stranger = P.HostEndpoint(7, b"guessed-but-wrong-key", robot_address="robot")
     for _ in range(500):
         w.robot.accept(stranger.hello(0), "stranger", w.now)
     assert w.robot.counters.dropped == {"signature": 500} and w.robot.outbox == []
+    # 60 key holders at 60 addresses within 60 ms, each HELLO answered with a COOKIE, then
+    # each second HELLO within another 60 ms
+    hosts = [P.HostEndpoint(7, GOLDEN_KEY, robot_address="robot") for _ in range(60)]
+    cookies = []
+    for i, host in enumerate(hosts):
+        w.robot.accept(host.hello(0), f"laptop {i}", 1000 * i)
+        cookies.append(w.robot.outbox.pop()[0] if w.robot.outbox else None)
+    # cookie answers: 20 at once, then 100 a second in all (one per 10 ms)
+    assert sum(c is not None for c in cookies) == 20 + 5
+    assert w.robot.counters.dropped["rate"] == 60 - 25
     offered = 0
-    for i in range(60):  # 60 valid HELLOs in 60 ms
-        w.robot.accept(w.host.hello(0), "laptop", w.now + 1000 * i)
-        offered = len(w.robot.outbox)
+    for i, (host, cookie) in enumerate(zip(hosts, cookies)):
+        if cookie is not None:
+            host.accept(cookie, "robot", 0)
+            w.robot.accept(host.outbox.pop(), f"laptop {i}", 60_000 + 1000 * i)
+            offered += bool(w.robot.outbox and w.robot.outbox.pop())
     assert offered == 5 + 1  # the burst, and one more 50 ms later
-    assert w.robot.counters.dropped["rate"] == 54
     # no key: the source address is the only lock, also for taking an offer
     u = Wire(key=None)
-    u.to_robot(u.host.hello(0), "laptop")
-    welcome, _ = u.robot.outbox.pop()
+    welcome = u.handshake()
     u.host.accept(welcome, "robot", 0)
     assert u.to_robot(u.host.frame(P.Arm(1), 0), "elsewhere") is None
     assert u.robot.session is None and u.robot.counters.dropped == {"source": 1}
@@ -268,7 +306,7 @@ def test_cheap_rejection_comes_first():
     assert calls == {"crc": 0, "hmac": 0}
     assert w.robot.counters.dropped["robot_id"] == 1000
     assert w.robot.counters.dropped["session"] == 1000
-    assert w.robot.counters.accepted == 2  # the HELLO and the first frame
+    assert w.robot.counters.accepted == 2  # the second HELLO and the first frame
 
 
 def test_an_empty_key_is_an_error_not_an_unsigned_link():
@@ -335,3 +373,20 @@ def test_fuzz_forged_crc(frame, pos, xor):
     forged = bytes(body) + struct.pack("<I", zlib.crc32(bytes(body)))
     with pytest.raises(P.ProtocolError):
         P.decode_frame(forged, GOLDEN_KEY)
+
+
+def test_the_docs_list_the_golden_vectors():
+    """docs/protocol.md's vectors are golden.py's, byte for byte (regenerated by
+    ``python -m edubal_drake.hardware.golden docs/protocol.md``)."""
+    import re
+    from pathlib import Path
+
+    from edubal_drake.hardware import golden
+
+    docs = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
+    block = re.search(r"<!-- golden-vectors -->\n(.*?)<!-- /golden-vectors -->", docs, re.S)
+    assert block, "docs/protocol.md lost its golden-vectors markers"
+    assert block.group(1).strip() == golden.markdown().strip()
+    for g in GOLDEN:  # and every listed frame decodes to its vector
+        listed = re.search(rf"\*\*{g.name}\*\*:.*?```\n(.*?)```", block.group(1), re.S)
+        assert bytes.fromhex(listed.group(1).replace("\n", "")) == g.frame

@@ -98,6 +98,15 @@ static void counter_rng(uint8_t *out, size_t n, void *user) {
   static uint32_t c = 1; size_t i; (void)user;
   for (i = 0; i < n; ++i) { c = c * 1103515245u + 12345u; out[i] = (uint8_t)(c >> 16); }
 }
+/* The host's second HELLO: the nonce and cookie of the robot's COOKIE frame (0: not one). */
+static int second_hello(const uint8_t *cookie, int n, const uint8_t *key, size_t key_len,
+                        uint64_t stamp, uint8_t out[EDUBAL_MAX_FRAME]) {
+  edubal_frame_t c;
+  if (n <= 0 || edubal_decode(cookie, (size_t)n, key, key_len, &c) != EDUBAL_OK) return 0;
+  if (c.type != EDUBAL_COOKIE || c.session != 0u) return 0;
+  return edubal_encode(out, EDUBAL_MAX_FRAME, EDUBAL_HELLO, c.robot_id, 0, 0, stamp, c.payload,
+                       32, key, key_len);
+}
 static const vec_t *find(const char *name) {
   size_t i;
   for (i = 0; i < N_VECTORS; ++i) if (strcmp(VECTORS[i].name, name) == 0) return &VECTORS[i];
@@ -162,14 +171,22 @@ int main(void) {
       if (ok) edubal_window_accept(&w, WINDOW_SEQ[i]);
     }
   }
-  { /* the robot side of the handshake: the golden HELLO gives the golden WELCOME */
-    edubal_robot_t r; script_t sc; int n; uint8_t reply[EDUBAL_MAX_FRAME];
+  { /* the robot side of the handshake: the golden HELLO gives a COOKIE, the second HELLO
+     * with it the golden WELCOME */
+    edubal_robot_t r; script_t sc; int n, m; uint8_t reply[EDUBAL_MAX_FRAME], hello2[EDUBAL_MAX_FRAME];
     const vec_t *hello = find("hello"), *welcome = find("welcome"), *arm = find("arm");
-    const vec_t *setpoint = find("setpoint");
+    const vec_t *setpoint = find("setpoint"), *stale = find("hello_cookie");
     memcpy(sc.bytes, ROBOT_NONCE, 16); edubal_put_u32(sc.bytes + 16, SESSION); sc.at = 0;
     edubal_robot_init(&r, 7, KEY, KEY_LEN, EDUBAL_LOOP_ROBOT, scripted, &sc);
     CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SESSION);
-    CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 1, 1500, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 1, 1400, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    m = second_hello(reply, n, KEY, KEY_LEN, 1234000, hello2);
+    CHECK(m > 0 && memcmp(reply + EDUBAL_HEADER_BYTES, HOST_NONCE, 16) == 0);
+    CHECK(!r.current.used && !r.pending[0].used && r.n_seen == 0);  /* nothing offered, nothing kept */
+    CHECK(edubal_robot_accept(&r, stale->frame, stale->len, 1, 1450, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
+    CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 2, 1450, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
+    sc.at = 0;  /* the robot nonce and session id of the golden WELCOME next */
+    CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 1, 1500, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
     CHECK(n == (int)welcome->len && memcmp(reply, welcome->frame, welcome->len) == 0);
     CHECK(!r.current.used);
     CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 2000, &f, reply, sizeof reply, &n) == EDUBAL_OK);
@@ -178,7 +195,8 @@ int main(void) {
     CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 2000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_DUPLICATE);
     CHECK(edubal_robot_accept(&r, setpoint->frame, setpoint->len, 2, 2000, &f, reply, sizeof reply, &n) == EDUBAL_OK);
     CHECK(r.switched == 0);
-    CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 3, 3000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_REPLAY);
+    CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 1, 3000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_REPLAY);
+    CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 1, 2200000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
     n = edubal_robot_encode(&r, out, sizeof out, EDUBAL_HEARTBEAT, 4242u, (const uint8_t *)"\x01\x02\x03\x04\x05\x06\x07\x08", 8);
     CHECK(n > 0);
     printf("ROBOT_FRAME ");
@@ -186,32 +204,53 @@ int main(void) {
     printf("\n");
   }
   { /* unsigned: an offer can only be taken from the address that said HELLO */
-    edubal_robot_t u; script_t sc; int n; uint8_t reply[EDUBAL_MAX_FRAME];
-    const vec_t *hello = find("hello"), *cmd = find("motor_command");
+    edubal_robot_t u; script_t sc; int n, m; uint8_t reply[EDUBAL_MAX_FRAME], hello[EDUBAL_MAX_FRAME];
+    const vec_t *cmd = find("motor_command");
     memcpy(sc.bytes, ROBOT_NONCE, 16); edubal_put_u32(sc.bytes + 16, SESSION); sc.at = 0;
     edubal_robot_init(&u, 7, NULL, 0, EDUBAL_LOOP_HOST, scripted, &sc);
-    CHECK(edubal_robot_accept(&u, hello->frame, hello->len, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    memcpy(hello, HOST_NONCE, 16); memset(hello + 16, 0, 16);
+    n = edubal_encode(reply, sizeof reply, EDUBAL_HELLO, 7, 0, 0, 0, hello, 32, NULL, 0);
+    CHECK(edubal_robot_accept(&u, reply, (size_t)n, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    m = second_hello(reply, n, NULL, 0, 0, hello);
+    CHECK(m > 0);
+    sc.at = 0;  /* the golden session id next */
+    CHECK(edubal_robot_accept(&u, hello, (size_t)m, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
     CHECK(edubal_robot_accept(&u, cmd->frame, cmd->len, 2, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SOURCE);
     CHECK(edubal_robot_accept(&u, cmd->frame, cmd->len, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_OK && u.switched);
   }
-  { /* the HELLO budget: 5 at once, then one per 50 ms; forged HELLOs do not use it */
-    edubal_robot_t b; int n, k, offered = 0; uint8_t reply[EDUBAL_MAX_FRAME], hello[EDUBAL_MAX_FRAME];
-    uint8_t nonce[16];
+  { /* the budgets. Cookie answers: 3 at once for one source, 20 at once in all. Sessions
+     * offered (second HELLOs with a valid cookie): 5 at once, then one per 50 ms. Forged
+     * HELLOs use neither. */
+    edubal_robot_t b; int n, k, offered = 0, cookies = 0; uint8_t reply[EDUBAL_MAX_FRAME];
+    uint8_t hello[EDUBAL_MAX_FRAME], second[20][EDUBAL_MAX_FRAME], payload[32];
+    int second_len[20];
     edubal_robot_init(&b, 7, KEY, KEY_LEN, EDUBAL_LOOP_ROBOT, counter_rng, NULL);
+    memset(payload, 0, 32);
     for (k = 0; k < 100; ++k) {  /* forged: a wrong key */
-      memset(nonce, k, 16);
-      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, nonce, 16, (const uint8_t *)"x", 1);
+      memset(payload, k, 16);
+      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, payload, 32, (const uint8_t *)"x", 1);
       CHECK(edubal_robot_accept(&b, hello, (size_t)n, 9, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SIGNATURE);
     }
-    for (k = 0; k < 20; ++k) {  /* 20 valid HELLOs in 10 ms: the burst of 5 */
-      memset(nonce, 100 + k, 16);
-      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, nonce, 16, KEY, KEY_LEN);
-      offered += edubal_robot_accept(&b, hello, (size_t)n, 1, 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
+    for (k = 0; k < 10; ++k) {  /* one source, 10 HELLOs in 5 ms: 3 cookies */
+      memset(payload, 50 + k, 16);
+      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, payload, 32, KEY, KEY_LEN);
+      cookies += edubal_robot_accept(&b, hello, (size_t)n, 1, 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
     }
-    CHECK(offered == 5);
-    memset(nonce, 200, 16);  /* 50 ms later: one more */
-    n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, nonce, 16, KEY, KEY_LEN);
-    CHECK(edubal_robot_accept(&b, hello, (size_t)n, 1, 9500u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    CHECK(cookies == 3);
+    for (k = 0; k < 20; ++k) {  /* 20 other sources: 17 cookies left of the 20 at once */
+      memset(payload, 100 + k, 16);
+      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, payload, 32, KEY, KEY_LEN);
+      n = edubal_robot_accept(&b, hello, (size_t)n, 100u + (uint32_t)k, 5000, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE ? n : 0;
+      second_len[k] = second_hello(reply, n, KEY, KEY_LEN, 0, second[k]);
+      cookies += second_len[k] > 0;
+    }
+    CHECK(cookies == 20);
+    for (k = 0; k < 17; ++k)  /* their second HELLOs within 10 ms: the burst of 5 offers */
+      offered += edubal_robot_accept(&b, second[k], (size_t)second_len[k], 100u + (uint32_t)k,
+                                     6000u + 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
+    CHECK(offered == 5 && second_len[17] == 0);
+    /* 50 ms later: one more (its cookie still valid) */
+    CHECK(edubal_robot_accept(&b, second[5], (size_t)second_len[5], 105u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
   }
   { /* parameters: range, NaN, unknown ids, availability */
     edubal_param_t table[2] = {{32, 0.0f, 100.0f, 0.5f, 1}, {16, -1e6f, 1e6f, 0.0f, 0}};
@@ -256,9 +295,14 @@ int main(void) {
   size_t i, hello = 0;
   memcpy(sc.bytes, ROBOT_NONCE, 16); edubal_put_u32(sc.bytes + 16, SESSION); sc.at = 0;
   edubal_robot_init(&r, 7, KEY, KEY_LEN, EDUBAL_LOOP_ROBOT, scripted, &sc);
-  for (i = 0; i < N_VECTORS; ++i) if (VECTORS[i].type == EDUBAL_HELLO) hello = i;
-  if (edubal_robot_accept(&r, VECTORS[hello].frame, VECTORS[hello].len, 1, 1500, &f, reply,
-                          sizeof reply, &n) != EDUBAL_HANDSHAKE) { printf("no handshake\n"); return 1; }
+  for (i = 0; i < N_VECTORS; ++i) if (strcmp(VECTORS[i].name, "hello") == 0) hello = i;
+  if (edubal_robot_accept(&r, VECTORS[hello].frame, VECTORS[hello].len, 1, 1400, &f, reply,
+                          sizeof reply, &n) != EDUBAL_HANDSHAKE) { printf("no cookie\n"); return 1; }
+  { edubal_frame_t c; uint8_t second[EDUBAL_MAX_FRAME];
+    if (edubal_decode(reply, (size_t)n, KEY, KEY_LEN, &c) != EDUBAL_OK || c.type != EDUBAL_COOKIE) { printf("no cookie\n"); return 1; }
+    n = edubal_encode(second, sizeof second, EDUBAL_HELLO, 7, 0, 0, 1234000, c.payload, 32, KEY, KEY_LEN);
+    sc.at = 0;
+    if (edubal_robot_accept(&r, second, (size_t)n, 1, 1500, &f, reply, sizeof reply, &n) != EDUBAL_HANDSHAKE) { printf("no handshake\n"); return 1; } }
   r.random = rng;
   for (iter = 0; iter < 400000; ++iter) {
     const vec_t *v = &VECTORS[rnd() % N_VECTORS];
@@ -267,7 +311,7 @@ int main(void) {
     if (iter % 5 == 0) {  /* arbitrary bytes of any length */
       len = rnd() % sizeof buf;
       rng(buf, len, NULL);
-      if (len > 2 && rnd() % 2) { buf[0] = 0xED; buf[1] = 0xBA; buf[2] = 2; }
+      if (len > 2 && rnd() % 2) { buf[0] = 0xED; buf[1] = 0xBA; buf[2] = EDUBAL_VERSION; }
     } else {
       memcpy(buf, v->frame, len);
       for (k = 0; k < edits; ++k) buf[rnd() % len] ^= (uint8_t)(1 + rnd() % 255);
@@ -278,7 +322,8 @@ int main(void) {
       mutated = len != v->len || memcmp(buf, v->frame, len) != 0;
     }
     e = edubal_decode(buf, len, KEY, KEY_LEN, &f);
-    if (e == EDUBAL_OK && mutated && (f.type != EDUBAL_HELLO && f.type != EDUBAL_WELCOME)) {
+    if (e == EDUBAL_OK && mutated && (f.type != EDUBAL_HELLO && f.type != EDUBAL_WELCOME &&
+                                      f.type != EDUBAL_COOKIE)) {
       printf("decoded a forged frame\n"); return 1;
     }
     e = edubal_robot_accept(&r, buf, len, 1, 2000 + (uint64_t)iter * 1000u, &f, reply, sizeof reply, &n);

@@ -1,7 +1,7 @@
 """The C firmware's robot side of the link in the emulator, behind an emulated ESP8266 bridge.
 
 With ``firmware.code`` c the emulated robot runs the C firmware's link (``firmware/
-edubal_link.c``: protocol v2 by ``edubal_protocol.h``, sessions, arming, setpoints, the
+edubal_link.c``: protocol v3 by ``edubal_protocol.h``, sessions, arming, setpoints, the
 parameter table, the command watchdog, STATE telemetry) inside its 1 kHz tick, over the serial
 bytes of its HAL. This module is the bridge between that serial line and UDP, as the ESP8266
 is on a real EduBal: each datagram becomes one COBS frame ``{tag | datagram}`` on the line, the
@@ -9,9 +9,12 @@ tag being the bridge's number for the sender's address (a table of :data:`BRIDGE
 least recently heard forgotten first, never the robot's current host); the robot's frames go
 back to the address of their tag. The line is modelled: ``baud`` / 10 bytes a second each
 way (921600 baud: about 92 bytes a millisecond, less than one STATE frame), the bridge's
-buffer toward the robot (:data:`BRIDGE_BUFFER` bytes; a datagram that does not fit, or is
-longer than a frame, is dropped whole) and the robot's transmit ring
-(:data:`TRANSMIT_RING` bytes: the C link skips a STATE when the line is busy).
+buffer toward the robot (:data:`BRIDGE_BUFFER` bytes, at most :data:`PEER_BUFFER` of them
+for one tag; a datagram that does not fit, or is longer than a frame, is dropped whole) and
+the robot's transmit ring (:data:`TRANSMIT_RING` bytes: the C link skips a STATE when the line
+is busy). The bridge queues each tag's datagrams apart and moves whole frames onto the line
+from the tags in turn (round robin), so a flood from one address fills only its own queue:
+the current host's frames and a new host's HELLOs wait behind at most one frame of it.
 
 :class:`CRobotLink` has the attributes of :class:`~.emulator.RobotLink` that the emulator, the
 CLI and the tests read (armed, host, setpoint, counters, ...), read from the C link's state.
@@ -22,24 +25,27 @@ from __future__ import annotations
 import ctypes
 import os
 import struct
+from collections import deque
 
 import numpy as np
 
 from . import protocol as P
 from .impairment import ImpairedQueue
 
-__all__ = ["CRobotLink", "Bridge", "BRIDGE_PEERS", "DROP_REASONS"]
+__all__ = ["CRobotLink", "Bridge", "BRIDGE_PEERS", "BRIDGE_BUFFER", "PEER_BUFFER",
+           "DROP_REASONS"]
 
 #: Addresses the bridge keeps a tag for.
 BRIDGE_PEERS = 16
-#: The bridge's buffer toward the robot, and the robot's transmit ring [bytes].
-BRIDGE_BUFFER, TRANSMIT_RING = 8192, 512
-#: The longest frame of protocol v2 [bytes]: header, payload, tag, CRC.
+#: The bridge's buffer toward the robot, the most of it one tag's datagrams may hold, and the
+#: robot's transmit ring [bytes].
+BRIDGE_BUFFER, PEER_BUFFER, TRANSMIT_RING = 8192, 2048, 512
+#: The longest frame of the protocol [bytes]: header, payload, tag, CRC.
 MAX_FRAME = P.HEADER_BYTES + P.MAX_PAYLOAD + P.SIGNATURE_BYTES + 4
 #: The C link's drop reasons by index (-enum edubal_error; 0: a broken bridge frame).
 DROP_REASONS = ("bridge", "length", "magic", "crc", "version", "flags", "unsigned", "signature",
                 "type", "payload", "capacity", "robot_id", "session", "duplicate", "stale",
-                "rate", "replay", "source")
+                "rate", "replay", "source", "cookie")
 _INTS = 15
 
 
@@ -69,8 +75,10 @@ class Bridge:
     def address(self, tag: int):
         return self._addresses.get(tag)
 
-    def to_serial(self, datagram: bytes, address, protect: int = 0) -> bytes:
-        return P.cobs_encode(struct.pack("<I", self.tag(address, protect)) + datagram) + b"\x00"
+    def to_serial(self, datagram: bytes, address, protect: int = 0) -> tuple[int, bytes]:
+        """(tag, the datagram as one COBS frame ``{tag | datagram}`` with its 0)."""
+        tag = self.tag(address, protect)
+        return tag, P.cobs_encode(struct.pack("<I", tag) + datagram) + b"\x00"
 
 
 class _Endpoint:
@@ -128,7 +136,9 @@ class CRobotLink:
         self._params = np.zeros(3)
         self._started: float | None = None
         self._pending: bytes = b""
-        self._to_robot = bytearray()  # the bridge's buffer toward the robot
+        self._queues: dict[int, deque] = {}  # the bridge's buffer toward the robot, by tag
+        self._queued: dict[int, int] = {}  # bytes in each tag's queue
+        self._to_robot = bytearray()  # the frames moving onto the line now
         self._pulled = ctypes.create_string_buffer(4096)
         self._bytes_per_tick = baud / 10.0 / 1000.0  # 8N1: ten bits a byte; one tick a ms
         self._line_credit = [0.0, 0.0]  # bytes each way the line may still move
@@ -204,13 +214,26 @@ class CRobotLink:
             self.inbound.push(data, source, now)
         protect = self._ints[11] if self._ints[10] else 0
         for data, source in self.inbound.due(now):
-            coded = self.bridge.to_serial(data, source, protect)
-            if len(data) > MAX_FRAME or len(self._to_robot) + len(coded) > BRIDGE_BUFFER:
+            tag, coded = self.bridge.to_serial(data, source, protect)
+            held = self._queued.get(tag, 0)
+            if (len(data) > MAX_FRAME or held + len(coded) > PEER_BUFFER
+                    or sum(self._queued.values()) + len(coded) > BRIDGE_BUFFER):
                 self.bridge_drops += 1  # whole datagrams only
                 continue
-            self._to_robot += coded
+            self._queues.setdefault(tag, deque()).append(coded)
+            self._queued[tag] = held + len(coded)
         credit = self._line_credit[0] = min(self._line_credit[0] + self._bytes_per_tick,
                                             2 * self._bytes_per_tick)
+        while len(self._to_robot) < credit and self._queues:  # whole frames, tags in turn
+            tag = next(iter(self._queues))
+            queue = self._queues.pop(tag)
+            coded = queue.popleft()
+            self._queued[tag] -= len(coded)
+            if queue:
+                self._queues[tag] = queue  # to the back of the turn
+            else:
+                del self._queued[tag]
+            self._to_robot += coded
         n = min(int(credit), len(self._to_robot),
                 self._lib.edubal_sil_serial_rx_room(self._app))
         line = bytes(self._to_robot[:n])

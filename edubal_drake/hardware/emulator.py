@@ -175,7 +175,7 @@ class RobotLink:
                 self._new_session(now)
             accepted += 1
             self._handle(frame, now, root_context)
-        for data, dest in self.endpoint.outbox:  # WELCOMEs
+        for data, dest in self.endpoint.outbox:  # COOKIEs and WELCOMEs
             self.outbound.push(data, dest, now)
         self.endpoint.outbox.clear()
         self._check_timeout(now)

@@ -1,7 +1,7 @@
 """The host's end of the link, shared by both host systems: session, sending, link statistics.
 
-:class:`HostLink` opens a session (HELLO, WELCOME, then the first frame of
-the session, docs/protocol.md), re-opens one when the robot has been silent
+:class:`HostLink` opens a session (HELLO, COOKIE, HELLO with the cookie, WELCOME,
+then the first frame of the session, docs/protocol.md), re-opens one when the robot has been silent
 (a robot restart ends its session: its old frames and ours are then dropped
 as another session's), signs and sends frames, and keeps the statistics the
 ``link_stats`` outputs report: frames accepted and dropped, loss from the
@@ -120,6 +120,9 @@ class HostLink:
         out = []
         for data, source in self.transport.receive():
             frame = self.endpoint.accept(data, source, int(now * 1e6))
+            for hello in self.endpoint.outbox:  # the robot's cookie: the second HELLO
+                self.transport.send(hello)
+            self.endpoint.outbox.clear()
             if frame is None:
                 continue
             if frame.type == P.MsgType.WELCOME:

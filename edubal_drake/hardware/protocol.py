@@ -1,10 +1,10 @@
-"""The EduBal wire protocol, version 2 (normative description: docs/protocol.md).
+"""The EduBal wire protocol, version 3 (normative description: docs/protocol.md).
 
 A frame (little-endian)::
 
     offset size field
     0      2    magic 0xBAED (bytes ED BA)
-    2      1    version (2)
+    2      1    version (3)
     3      1    message type (MsgType)
     4      1    flags (bit 0: signed)
     5      2    robot id
@@ -16,7 +16,7 @@ A frame (little-endian)::
     25+n   8    tag, if signed: HMAC-SHA256(K, bytes 0 .. 25+n-1), first 8 bytes
     ...    4    CRC-32 (IEEE 802.3, as zlib.crc32) of every byte before it
 
-K is the robot's long-term key for HELLO and WELCOME and the session key
+K is the robot's long-term key for HELLO, COOKIE and WELCOME and the session key
 (:func:`session_key`, from both sides' nonces) for every other frame, so a
 frame recorded in one session is never valid in another. Within a session,
 :class:`ReplayWindow` accepts each sequence number once (a 64-frame reorder
@@ -24,13 +24,22 @@ window).
 
 The session handshake (:class:`HostEndpoint`, :class:`RobotEndpoint`)::
 
-    host  -> robot  HELLO(host_nonce)                      session 0, long-term key
+    host  -> robot  HELLO(host_nonce, 0)                    session 0, long-term key
+    robot -> host   COOKIE(host_nonce, cookie)              session 0, long-term key
+    host  -> robot  HELLO(host_nonce, cookie)               session 0, long-term key
     robot -> host   WELCOME(host_nonce, robot_nonce, loop)  new session id, long-term key
     host  -> robot  any frame of the new session            session key: the robot switches
 
-A robot keeps its current session until a frame of a new one proves the
-host has the key: a replayed HELLO costs nothing but a WELCOME nobody can
-answer.
+The COOKIE is stateless (DTLS's HelloVerifyRequest, RFC 6347 4.2.1): a MAC
+of the source address, the host nonce and the robot's clock (about 1 s
+epochs, the current or the previous one accepted) under a secret the robot
+draws at boot. The robot remembers nothing and charges nothing for it
+(cookie replies are rate-limited per source address); only a HELLO with a
+valid cookie, i.e. sent by a key holder at that address within the last one
+to two seconds, is charged to the session budget and remembered. A recorded
+HELLO is useless: its cookie is expired (or zero), and a recorded HELLO with
+a live cookie is in the nonce memory. A robot keeps its current session
+until a frame of a new one proves the host has the key.
 
 Cheap checks come first (length, magic, version, robot id, session id,
 payload size, CRC) and the HMAC last, so a flood of foreign datagrams costs
@@ -45,22 +54,24 @@ import hmac
 import os
 import struct
 import zlib
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field, fields
 
 __all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", "MIN_KEY_BYTES",
            "MsgType",
            "ProtocolError", "Frame", "encode_frame", "decode_frame", "Telemetry", "MotorCommand",
            "Setpoint", "ParamSet", "ParamGet", "ParamValue", "Heartbeat", "Arm", "Hello",
-           "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS", "LOOP_HOST", "LOOP_ROBOT",
+           "Cookie", "COOKIE_BYTES", "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS", "LOOP_HOST", "LOOP_ROBOT",
            "ReplayWindow", "session_key", "HostEndpoint", "RobotEndpoint", "LinkCounters",
            "cobs_encode", "cobs_decode", "payload_class"]
 
 MAGIC = 0xBAED
-VERSION = 2
+VERSION = 3
 MAX_PAYLOAD = 255
 SIGNATURE_BYTES = 8
 NONCE_BYTES = 16
+#: A COOKIE's cookie [bytes]; a first HELLO carries zeros.
+COOKIE_BYTES = 16
 #: The shortest long-term key an endpoint takes [bytes] (edubal key writes 64: 256 random bits).
 MIN_KEY_BYTES = 16
 FLAG_SIGNED = 0x01
@@ -85,6 +96,7 @@ class MsgType(enum.IntEnum):
     HELLO = 9
     WELCOME = 10
     STATE = 11
+    COOKIE = 12
 
 
 class ProtocolError(ValueError):
@@ -278,11 +290,24 @@ class Arm(_Payload):
 
 @dataclass
 class Hello(_Payload):
-    """Host -> robot: open a session with a fresh ``host_nonce`` (16 random bytes)."""
+    """Host -> robot: open a session with a fresh ``host_nonce`` (16 random bytes) and the
+    robot's ``cookie`` for it (zeros in the first HELLO, then the COOKIE's) (32 bytes)."""
 
     host_nonce: bytes = bytes(NONCE_BYTES)
-    FORMAT = struct.Struct(f"<{NONCE_BYTES}s")
+    cookie: bytes = bytes(COOKIE_BYTES)
+    FORMAT = struct.Struct(f"<{NONCE_BYTES}s{COOKIE_BYTES}s")
     TYPE = MsgType.HELLO
+
+
+@dataclass
+class Cookie(_Payload):
+    """Robot -> host: the answer to a HELLO without a valid cookie: its nonce echoed and the
+    cookie to send back in a second HELLO with that nonce (32 bytes)."""
+
+    host_nonce: bytes = bytes(NONCE_BYTES)
+    cookie: bytes = bytes(COOKIE_BYTES)
+    FORMAT = struct.Struct(f"<{NONCE_BYTES}s{COOKIE_BYTES}s")
+    TYPE = MsgType.COOKIE
 
 
 @dataclass
@@ -299,7 +324,8 @@ class Welcome(_Payload):
 
 
 _PAYLOADS = {cls.TYPE: cls for cls in (Telemetry, MotorCommand, Setpoint, ParamSet, ParamGet,
-                                        ParamValue, Heartbeat, Arm, Hello, Welcome, RobotState)}
+                                        ParamValue, Heartbeat, Arm, Hello, Welcome, RobotState,
+                                        Cookie)}
 _SIZES = {int(t): cls.FORMAT.size for t, cls in _PAYLOADS.items()}
 
 #: The robot's link parameters in every loop mode (id: (name, unit, low, high)); an on-board
@@ -333,15 +359,17 @@ class Frame:
 
 
 class _Mac:
-    """HMAC-SHA256 truncated to :data:`SIGNATURE_BYTES`, keyed once (the pads precomputed)."""
+    """HMAC-SHA256 truncated to ``size`` bytes (:data:`SIGNATURE_BYTES`), keyed once (the pads
+    precomputed)."""
 
-    def __init__(self, key: bytes):
+    def __init__(self, key: bytes, size: int = SIGNATURE_BYTES):
         self._base = hmac.new(key, digestmod=hashlib.sha256)
+        self._size = size
 
     def tag(self, data: bytes) -> bytes:
         h = self._base.copy()
         h.update(data)
-        return h.digest()[:SIGNATURE_BYTES]
+        return h.digest()[:self._size]
 
     def verify(self, data: bytes, tag: bytes) -> bool:
         return hmac.compare_digest(self.tag(data), tag)
@@ -364,7 +392,7 @@ def encode_frame(message, robot_id: int, session: int, seq: int, timestamp_us: i
                  key=None) -> bytes:
     """Encode a payload dataclass (or ``(MsgType, bytes)``) as a frame, signed when ``key``.
 
-    ``key``: the long-term key for HELLO and WELCOME, the session key otherwise.
+    ``key``: the long-term key for HELLO, COOKIE and WELCOME, the session key otherwise.
     """
     if isinstance(message, tuple):
         msg_type, payload = message
@@ -497,6 +525,32 @@ def _session_mac(key: bytes | None, host_nonce: bytes, robot_nonce: bytes, sid: 
     return _Mac(session_key(key, host_nonce, robot_nonce, sid)) if key else None
 
 
+class _TokenBucket:
+    """``rate`` events a second, ``burst`` at once; the credit is kept in microseconds."""
+
+    def __init__(self, rate: float, burst: int):
+        self.cost = 1e6 / float(rate)
+        self.cap = float(burst) * self.cost
+        self.credit, self._at = self.cap, None
+
+    def ready(self, now_us: int) -> bool:
+        """Whether one event may happen now (the credit brought up to ``now_us`` first)."""
+        if self._at is not None:
+            elapsed = max(0.0, float(now_us - self._at))  # a clock that went back: 0
+            self.credit = min(self.cap, self.credit + elapsed)
+        self._at = now_us
+        return self.credit >= self.cost
+
+    def take(self) -> None:
+        self.credit -= self.cost
+
+
+#: The robot's clock in cookie epochs: microseconds >> 20 (1.05 s); a cookie of the current or
+#: the previous epoch is valid, so it lives 1.05 to 2.1 s.
+COOKIE_EPOCH_SHIFT = 20
+_NO_COOKIE = bytes(COOKIE_BYTES)
+
+
 class _Endpoint:
     """What both ends share: the robot id, the key, counters, sending within a session."""
 
@@ -590,19 +644,26 @@ class HostEndpoint(_Endpoint):
         self._nonce = nonce
         #: Nonces of the last HELLOs (a WELCOME may come back after the next HELLO left).
         self._host_nonces: deque[bytes] = deque(maxlen=3)
+        self._cookied: set[bytes] = set()  # of those, the ones a COOKIE was answered for
         self.loop: int | None = None
         self.sessions_opened = 0
+        #: Frames to send: the second HELLO of a handshake, with the robot's cookie.
+        self.outbox: list[bytes] = []
 
     @property
     def connected(self) -> bool:
         return self.session is not None
 
     def hello(self, now_us: int) -> bytes:
-        """A HELLO with a fresh nonce (WELCOMEs to the last three HELLOs are accepted, once).
+        """A first HELLO (no cookie) with a fresh nonce; the robot answers with a COOKIE,
+        :meth:`accept` then puts the second HELLO in :attr:`outbox`. COOKIEs and WELCOMEs to
+        the last three HELLOs are accepted, once each.
 
         The current session, if any, stays usable until a WELCOME replaces it.
         """
         nonce = self._nonce(NONCE_BYTES)
+        if len(self._host_nonces) == self._host_nonces.maxlen:
+            self._cookied.discard(self._host_nonces[0])
         self._host_nonces.append(nonce)
         return encode_frame(Hello(nonce), self.robot_id, 0, 0, now_us, self._long_mac)
 
@@ -624,11 +685,30 @@ class HostEndpoint(_Endpoint):
         msg_type, signed, robot_id, session, seq, stamp, n = fields_
         if msg_type == MsgType.WELCOME:
             return self._welcome(data, fields_, now_us)
+        if msg_type == MsgType.COOKIE:
+            return self._cookie(data, fields_, now_us)
         s = self.session
         if s is None or session != s.id:
             self.counters.drop("session")
             return None
         return self._session_frame(data, s, fields_)
+
+    def _cookie(self, data: bytes, fields_: tuple, now_us: int) -> None:
+        """A COOKIE to an outstanding HELLO, not answered yet: the second HELLO, same nonce,
+        with the cookie, into :attr:`outbox` (a replayed or late COOKIE: nothing)."""
+        n = fields_[6]
+        cookie = Cookie.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n]))
+        nonce = cookie.host_nonce
+        if fields_[3] != 0 or nonce not in self._host_nonces or nonce in self._cookied:
+            self.counters.drop("handshake")
+            return None
+        if not self._authentic(data, fields_, self._long_mac):
+            return None
+        self._cookied.add(nonce)
+        self.outbox.append(encode_frame(Hello(nonce, cookie.cookie), self.robot_id, 0, 0,
+                                        now_us, self._long_mac))
+        self.counters.accepted += 1
+        return None
 
     def _welcome(self, data: bytes, fields_: tuple, now_us: int) -> Frame | None:
         msg_type, signed, robot_id, session, seq, stamp, n = fields_
@@ -640,6 +720,7 @@ class HostEndpoint(_Endpoint):
         if not self._authentic(data, fields_, self._long_mac):
             return None
         self._host_nonces.clear()  # one session per handshake
+        self._cookied.clear()
         self.session = _Session(session, _session_mac(self.key, welcome.host_nonce,
                                                       welcome.robot_nonce, session),
                                 peer=self.robot_address, created_us=now_us)
@@ -663,8 +744,14 @@ class RobotEndpoint(_Endpoint):
         ``nonce(n) -> n random bytes`` (``os.urandom``; the robot's hardware RNG).
     hello_rate : float
         Sessions offered per second at most (a token bucket, burst ``hello_burst``), charged
-        only by valid HELLOs with a fresh nonce: a key holder cannot flood the robot with
-        handshakes, and nobody without the key can use the budget up.
+        only by HELLOs with a valid cookie, a valid tag and a fresh nonce: a key holder cannot
+        flood the robot with handshakes, and nobody without the key can use the budget up
+        (a recorded HELLO's cookie is zero or expired).
+
+    A HELLO without a valid cookie costs the robot no memory: it is answered with a COOKIE
+    (:data:`COOKIE_RATE` a second for each source address, :data:`COOKIE_BURST` at once, of the
+    :data:`COOKIE_SOURCES` addresses heard last; :data:`COOKIES_RATE` a second in all), so
+    recorded HELLOs replayed from one address leave every other address its own answers.
 
     Attributes
     ----------
@@ -675,6 +762,10 @@ class RobotEndpoint(_Endpoint):
 
     PENDING = 4  # sessions offered and not yet confirmed
     NONCES = 256  # host nonces remembered (a replayed HELLO gets no WELCOME)
+    #: Cookie answers: a second and at once per source address, addresses with their own
+    #: budget (the least recently heard forgotten first), a second and at once in all.
+    COOKIE_RATE, COOKIE_BURST, COOKIE_SOURCES = 10.0, 3, 8
+    COOKIES_RATE, COOKIES_BURST = 100.0, 20
 
     def __init__(self, robot_id: int, key: bytes | None = None, loop: int = LOOP_HOST,
                  nonce=os.urandom, hello_rate: float = 20.0, hello_burst: int = 5):
@@ -684,15 +775,17 @@ class RobotEndpoint(_Endpoint):
         self._pending: deque[_Session] = deque(maxlen=self.PENDING)
         self._seen_nonces: deque[bytes] = deque(maxlen=self.NONCES)
         self._seen_set: set[bytes] = set()
-        self._hello_burst = float(hello_burst)
-        # token bucket as credit in microseconds: one HELLO costs 1e6 / rate
-        self._cost_us = 1e6 / float(hello_rate)
-        self._credit_us, self._credit_at = float(hello_burst) * self._cost_us, None
+        self._offers = _TokenBucket(hello_rate, hello_burst)
+        self._cookies = _TokenBucket(self.COOKIES_RATE, self.COOKIES_BURST)
+        self._cookie_sources: OrderedDict = OrderedDict()  # source -> _TokenBucket
+        # the cookie secret, drawn at boot: a restart makes every earlier cookie invalid
+        self._cookie_mac = _Mac(nonce(32), COOKIE_BYTES)
         self.switched = False
         self._session_bytes: tuple[bytes, ...] = ()
-        #: Frames to send as (bytes, destination): WELCOMEs.
+        #: Frames to send as (bytes, destination): COOKIEs and WELCOMEs.
         self.outbox: list[tuple[bytes, object]] = []
         self.sessions_confirmed = 0
+        self.cookies_sent = 0
 
     @property
     def peer(self):
@@ -706,7 +799,7 @@ class RobotEndpoint(_Endpoint):
     def accept(self, data: bytes, source=None, now_us: int = 0) -> Frame | None:
         """The frame if it passes every rule, else None (the drop is counted).
 
-        A HELLO is answered (a WELCOME in :attr:`outbox`) and not returned. The first valid
+        A HELLO is answered (a COOKIE or a WELCOME in :attr:`outbox`) and not returned. The first valid
         frame of an offered session makes it the current one, with its source as the peer.
         """
         self.switched = False
@@ -756,20 +849,24 @@ class RobotEndpoint(_Endpoint):
         if msg_type != MsgType.HELLO:
             self.counters.drop("session")
             return None
+        hello = Hello.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n]))
+        host_nonce = hello.host_nonce
+        if hello.cookie == _NO_COOKIE:
+            return self._answer_with_cookie(data, fields_, host_nonce, source, now_us)
+        epoch = now_us >> COOKIE_EPOCH_SHIFT
+        if not any(hmac.compare_digest(hello.cookie, self._cookie_for(source, host_nonce, e))
+                   for e in (epoch, epoch - 1)):
+            self.counters.drop("cookie")  # expired (a recorded HELLO), or another address's
+            return None
         if not self._authentic(data, fields_, self._long_mac):
             return None
-        host_nonce = Hello.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n])).host_nonce
         if host_nonce in self._seen_set:
             self.counters.drop("replay")
             return None
-        if self._credit_at is not None:
-            elapsed = max(0.0, float(now_us - self._credit_at))  # a clock that went back: 0
-            self._credit_us = min(self._hello_burst * self._cost_us, self._credit_us + elapsed)
-        self._credit_at = now_us
-        if self._credit_us < self._cost_us:
+        if not self._offers.ready(now_us):
             self.counters.drop("rate")
             return None
-        self._credit_us -= self._cost_us
+        self._offers.take()
         if len(self._seen_nonces) == self._seen_nonces.maxlen:
             self._seen_set.discard(self._seen_nonces[0])
         self._seen_nonces.append(host_nonce)
@@ -785,6 +882,34 @@ class RobotEndpoint(_Endpoint):
         self.outbox.append((encode_frame(Welcome(host_nonce, robot_nonce, self.loop),
                                          self.robot_id, sid, 0, now_us, self._long_mac), source))
         self.counters.accepted += 1
+        return None
+
+    def _cookie_for(self, source, host_nonce: bytes, epoch: int) -> bytes:
+        return self._cookie_mac.tag(b"edubal-v3 cookie" + repr(source).encode() + host_nonce
+                                    + struct.pack("<I", epoch & 0xFFFFFFFF))
+
+    def _answer_with_cookie(self, data: bytes, fields_: tuple, host_nonce: bytes, source,
+                            now_us: int) -> None:
+        """A COOKIE for a HELLO without one (nothing remembered but the source's budget)."""
+        bucket = self._cookie_sources.get(source)
+        if (bucket is not None and not bucket.ready(now_us)) or not self._cookies.ready(now_us):
+            self.counters.drop("rate")  # before the HMAC: a flood from one address is cheap
+            return None
+        if not self._authentic(data, fields_, self._long_mac):
+            return None
+        if bucket is None:
+            if len(self._cookie_sources) >= self.COOKIE_SOURCES:
+                self._cookie_sources.popitem(last=False)
+            bucket = self._cookie_sources[source] = _TokenBucket(self.COOKIE_RATE,
+                                                                 self.COOKIE_BURST)
+            bucket.ready(now_us)
+        self._cookie_sources.move_to_end(source)
+        bucket.take()
+        self._cookies.take()
+        cookie = self._cookie_for(source, host_nonce, now_us >> COOKIE_EPOCH_SHIFT)
+        self.outbox.append((encode_frame(Cookie(host_nonce, cookie), self.robot_id, 0, 0, now_us,
+                                         self._long_mac), source))
+        self.cookies_sent += 1  # answered, not accepted: nothing of it is kept
         return None
 
 
