@@ -451,13 +451,15 @@ class _Rig:
     (a raw socket that records everything the host sends) on loopback."""
 
     def __init__(self, loop: str = "host", timeout_ms: float = 20.0, key: bytes | None = KEY,
-                 code: str = "python"):
+                 code: str = "python", impairments=None):
         from edubal_drake.hardware.emulator import EmulatedRobot, RobotConfig
+        from edubal_drake.hardware.impairment import Impairments
 
         self.now = [0.0]
         self.clock = lambda: self.now[0]
         self.robot_udp = UdpTransport(("127.0.0.1", 0))
-        self.config = RobotConfig(robot_id=3, key=key, loop=loop, command_timeout_ms=timeout_ms)
+        self.config = RobotConfig(robot_id=3, key=key, loop=loop, command_timeout_ms=timeout_ms,
+                                  impairments=impairments or Impairments())
         params = Params()
         params.supervisor.start_armed = True
         params.firmware.code = code  # "c": the C firmware and its own link (edubal_link.c)
@@ -486,7 +488,7 @@ class _Rig:
 
     def connect(self, host=None):
         host = host or self.host
-        for _ in range(200):
+        for _ in range(1000):
             host.hello(self.now[0])
             self.step()
             frames = host.receive(self.now[0])
@@ -1242,6 +1244,39 @@ def test_telemetry_is_taken_in_sequence_order_across_ticks(loop):
     now[0] += 0.005
     _tick(system, context)
     assert reading() == expected, "a late older frame overrode a newer one"
+
+
+def test_under_the_emulators_jitter_and_reordering_the_host_never_sees_a_false_disarm():
+    """Issue 22.4 end to end: External mode (RemoteFirmware, what ``edubal run`` runs) against
+    the emulated robot with 20 ms + up to 40 ms of delay and 5 % reordering each way. STATE
+    frames overtake each other all the time, and the 'disarmed' ones sent before the ARM(1)
+    took effect arrive after 'armed' ones; the host reads the robot's state in sequence order,
+    so it never reports that the robot disarmed itself (v2 host: ``edubal run`` exited 1 in 1
+    of 6 runs), and the robot really stayed armed throughout."""
+    from edubal_drake.hardware.impairment import Impairments
+
+    rig = _Rig(loop="robot", impairments=Impairments(delay_ms=20.0, jitter_ms=40.0,
+                                                     reorder=0.05))
+    transport = UdpTransport(("127.0.0.1", 0), rig.robot_udp.address)
+    remote = RemoteFirmware(transport, LinkConfig(key=KEY, robot_id=3, period=0.005,
+                                                  watchdog_periods=40), clock=rig.clock)
+    rig.connect(remote.link)
+    context = remote.CreateDefaultContext()
+    remote.get_input_port(0).FixValue(context, np.zeros(remote.get_input_port(0).size()))
+    armed_at, armed_ticks = None, 0
+    for k in range(3000):  # 3 s; the host's update every 5 ms
+        if k % 5 == 0:
+            _tick(remote, context)
+        rig.step()
+        if rig.robot.link.armed:
+            armed_at = rig.now[0] if armed_at is None else armed_at
+            armed_ticks += 1
+        else:
+            assert armed_at is None, "the robot disarmed"
+    assert armed_at is not None and armed_ticks > 2500
+    reordered = rig.robot.link.outbound.stats["reordered"]
+    assert reordered > 10  # the robot's frames really came out of order
+    assert remote.robot_disarms == [], f"false disarms at {remote.robot_disarms}"
 
 
 @pytest.mark.parametrize("code", ["python", "c"])
