@@ -41,6 +41,7 @@ _LAZY = {
     "as_run_model": "edubal_drake.analysis.as_run",
     "ideal_model": "edubal_drake.analysis.as_run",
     "analyse_margins": "edubal_drake.analysis.margins",
+    "lti_margins": "edubal_drake.analysis.margins",
     "Uncertain": "edubal_drake.analysis.robustness",
     "monte_carlo": "edubal_drake.analysis.robustness",
     "worst_case": "edubal_drake.analysis.robustness",

@@ -135,11 +135,14 @@ def test_sampling_costs_margin(continuous):
 
 
 def test_disk_margin_with_skew_one_is_the_inverse_sensitivity_peak():
-    """sigma = 1: alpha = 1 / max_w |S(j w)|, S = 1 / (1 + L), computed here independently."""
+    """sigma = 1: alpha = 1 / sup_w |S(j w)|, S = 1 / (1 + L), computed here independently on
+    a grid and at infinity (L strictly proper: S -> 1; here |S| approaches 1 from below, so
+    the supremum is that limit, not the grid's maximum)."""
     report = analyse_margins(MODEL, K4, skew=1.0)
     omega = frequency_grid(MODEL.A, 0.0)
     L = np.array([(K4 @ np.linalg.solve(1j * w * np.eye(4) - MODEL.A, MODEL.B))[0, 0] for w in omega])
-    assert report.loops[0].disk_margin == pytest.approx(1 / np.max(np.abs(1 / (1 + L))), rel=1e-9)
+    peak = max(np.max(np.abs(1 / (1 + L))), 1.0)
+    assert report.loops[0].disk_margin == pytest.approx(1 / peak, rel=1e-9)
 
 
 @pytest.mark.parametrize("config", [ControllerConfig(type="lqr4", delay_samples=1),
@@ -168,3 +171,129 @@ def test_delay_margin_in_seconds_agrees_with_the_delay_line(config):
             assert m.delay_margin_s < (m.delay_margin_samples + 1) * T + 1e-12, point
             checked += 1
     assert checked >= 6
+
+
+# ------------------------------------------------------------------ peers' published cases
+# Through the public API (edubal_drake.lti_margins: any python-control LTI loop, negative
+# feedback). Sources: [SPG] P. Seiler, A. Packard, P. Gahinet, "An Introduction to Disk
+# Margins", IEEE Control Systems Magazine 40(5), 2020; [PC] python-control 0.10,
+# control/tests/margin_test.py (test_siso_disk_margin, test_mimo_disk_margin); [ROC]
+# RobustAndOptimalControl.jl, test/test_diskmargin.jl; [MW] MathWorks, diskmargin
+# documentation, "Disk Margins of SISO Loop".
+def test_published_siso_disk_margin():
+    """L = 25 / (s^3 + 10 s^2 + 10 s + 10) [SPG, PC, ROC, MW]: alpha 0.46 at 1.94 rad/s, disk
+    gain margin [0.63, 1.59] (4.05 dB), disk phase margin 25.8 deg; with skew 1 it is the
+    distance of the Nyquist curve from -1 (python-control's stability_margins)."""
+    from edubal_drake import lti_margins
+
+    L = control.tf(25, [1, 10, 10, 10])
+    loop = lti_margins(L).loops[0]
+    assert loop.disk_margin == pytest.approx(0.46, abs=0.005)
+    assert loop.disk_margin_frequency == pytest.approx(1.94, abs=0.02)
+    assert loop.disk_gain_margin_lower == pytest.approx(0.63, abs=0.005)
+    assert loop.disk_gain_margin_upper == pytest.approx(1.59, abs=0.005)
+    assert 20 * math.log10(loop.disk_gain_margin_upper) == pytest.approx(4.05, abs=0.01)
+    assert loop.disk_phase_margin_deg == pytest.approx(25.8, abs=0.05)
+    sm = control.stability_margins(L)[2]
+    assert lti_margins(L, skew=1.0).loops[0].disk_margin == pytest.approx(sm, rel=1e-4)
+
+
+SATELLITE = control.ss([[0, 10], [-10, 0]], np.eye(2), [[1, 10], [-10, 1]], 0)
+
+
+def test_spinning_satellite_loop_at_a_time_and_multiloop():
+    """The spinning satellite with K = I [SPG, ROC]: each channel alone has alpha 2 (the
+    limit at infinite frequency: an unbounded upper gain margin, 90 deg), all channels at
+    once only 0.0998, at 0.05 rad/s (below the 0.1 rad/s where a grid from the poles
+    starts); the same as python-control's mu-based disk_margins on a dense grid."""
+    from edubal_drake import lti_margins
+
+    L = control.ss([], [], [], np.eye(2)) * SATELLITE
+    report = lti_margins(L)
+    for loop in report.loops:
+        assert loop.disk_margin == pytest.approx(2.0, abs=1e-9)
+        assert loop.disk_margin_frequency == math.inf
+        assert loop.disk_gain_margin_upper > 1e10 and loop.disk_gain_margin_lower == 0.0
+        assert loop.disk_phase_margin_deg == pytest.approx(90.0, abs=1e-6)
+    assert report.multiloop_disk_margin == pytest.approx(0.0998, abs=0.002)
+    omega = np.concatenate([[0.0], np.geomspace(1e-4, 1e2, 4001)])
+    peer = control.disk_margins(L, omega, skew=0.0, returnall=True)[0]
+    assert report.multiloop_disk_margin == pytest.approx(peer.min(), rel=1e-4)
+    assert report.multiloop_disk_margin <= peer.min() * (1 + 1e-9)  # never above the peer's
+    assert report.multiloop_disk_margin_frequency == pytest.approx(
+        omega[np.argmin(peer)], rel=0.01)
+
+
+@pytest.mark.parametrize("at", ["input", "output"])
+def test_satellite_multiloop_minimum_at_frequency_zero(at):
+    """The satellite with K = [[1, -2], [0, 1]] [PC]: 0.3754 at the plant input and output
+    (python-control's test, to 0.1). The worst case is at frequency 0, which the grid now
+    holds: python-control's value there, to 1e-6."""
+    from edubal_drake import lti_margins
+
+    K = control.ss([], [], [], [[1, -2], [0, 1]])
+    L = K * SATELLITE if at == "input" else SATELLITE * K
+    report = lti_margins(L)
+    assert report.multiloop_disk_margin == pytest.approx(0.3754, abs=0.1)
+    at_zero = control.disk_margins(L, np.array([0.0, 1e-3, 1e-2]), skew=0.0,
+                                   returnall=True)[0][0]
+    assert report.multiloop_disk_margin == pytest.approx(at_zero, rel=1e-6)
+    assert report.multiloop_disk_margin_frequency == 0.0
+    assert report.to_dict()["multiloop_disk_margin_frequency"] == 0.0
+
+
+@pytest.mark.parametrize("k", [0.2, 0.5, 0.9])
+def test_the_disk_margin_at_infinite_frequency_and_the_clamped_lower_gain(k):
+    """Closed form: L = k / (s + 1), 0 < k < 1 has Re L > 0, so alpha(omega) = 2 |1 + L| /
+    |1 - L| > 2 at every finite frequency and tends to 2 as omega -> inf: the disk margin is
+    exactly 2, at infinity (a grid that stops anywhere reports more). The disk then reaches 0:
+    the lower gain margin is 0 (not negative), the upper one unbounded, the phase 90 deg."""
+    from edubal_drake import lti_margins
+
+    loop = lti_margins(control.tf(k, [1, 1])).loops[0]
+    assert loop.disk_margin == 2.0 and loop.disk_margin_frequency == math.inf
+    assert loop.disk_gain_margin_lower == 0.0 and loop.disk_gain_margin_upper == math.inf
+    assert loop.disk_phase_margin_deg == pytest.approx(90.0)
+    assert loop.to_dict()["disk_margin_frequency"] is None  # JSON: the limit at infinity
+
+
+@pytest.mark.parametrize("a", [0.3, 0.5, 0.8])
+def test_a_sampled_loops_worst_case_at_the_nyquist_frequency(a):
+    """Closed form: L(z) = a / z (0 < a < 1, dt = 10 ms): |1 + a e^-jw| / |1 - a e^-jw| is
+    smallest at the Nyquist frequency, alpha = 2 (1 - a) / (1 + a) exactly there."""
+    from edubal_drake import lti_margins
+
+    loop = lti_margins(control.tf([a], [1, 0], 0.01)).loops[0]
+    assert loop.disk_margin == pytest.approx(2 * (1 - a) / (1 + a), rel=1e-12)
+    assert loop.disk_margin_frequency == pytest.approx(math.pi / 0.01, rel=1e-12)
+
+
+@pytest.mark.parametrize("skew", [-1.0, -0.5, 0.0, 0.5])
+def test_disk_gain_margins_are_never_negative(skew):
+    """Random stable loops at every skew: the disk's lower gain margin is in [0, 1] and the
+    disk margin never above the peer's (python-control, SISO, on a dense grid with 0)."""
+    from edubal_drake import lti_margins
+
+    rng = np.random.default_rng(4)
+    omega = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 20001)])
+    checked = 0
+    for _ in range(40):
+        L = control.tf([rng.uniform(0.05, 3.0)], np.poly(-rng.uniform(0.2, 5.0, 3)))
+        loop = lti_margins(L, skew=skew).loops[0]
+        if not loop.stable:
+            continue
+        checked += 1
+        assert 0.0 <= loop.disk_gain_margin_lower <= 1.0
+        peer = control.disk_margins(L, omega, skew=skew)[0]
+        assert loop.disk_margin <= peer * (1 + 1e-9) + 1e-12
+        assert loop.disk_margin == pytest.approx(peer, rel=1e-3)
+    assert checked >= 20
+
+
+def test_lti_margins_bad_input():
+    from edubal_drake import lti_margins
+
+    with pytest.raises(ValueError, match="square"):
+        lti_margins(control.ss(np.eye(2), np.ones((2, 1)), np.eye(2), np.zeros((2, 1))))
+    with pytest.raises(ValueError, match="sample time"):
+        lti_margins(control.tf([0.5], [1, 0], True))

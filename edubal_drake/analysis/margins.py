@@ -31,8 +31,14 @@ Every margin is defined by a *constant scalar perturbation* ``c`` at the cut,
 * ``disk_margin`` (alpha, skew sigma): the largest disk of complex gains
   c = (1 + (1 - sigma) delta / 2) / (1 - (1 + sigma) delta / 2), |delta| <= alpha,
   that keeps the loop stable, from the characteristic loci on a frequency
-  grid (refined locally); for a SISO loop it is python-control's
-  ``disk_margins``. The disk-based gain and phase margins follow from alpha.
+  grid (refined locally) that includes both ends of the axis exactly:
+  frequency 0 (or its limit, at a pole there) and infinity (L = -D) for a
+  continuous loop, the Nyquist frequency for a sampled one, so the reported
+  alpha is never above the infimum over the axis; for a SISO loop it is
+  python-control's ``disk_margins``. ``disk_margin_frequency`` is where the
+  minimum is (``inf``: the limit at infinity). The disk-based gain and phase
+  margins follow from alpha (the lower gain clamped at 0 once the disk
+  reaches it, alpha >= 2 / (1 - sigma)).
 
 Everything is gated by nominal stability: an unstable closed loop has
 ``stable = False`` and all margins zero, instead of numbers that look
@@ -53,6 +59,7 @@ INF = math.inf
 
 __all__ = ["LoopMargins", "MarginReport", "loop_margins", "broken_loop_margins", "analyse_margins",
            "analyse_model_margins", "analyse_controller_margins", "multiloop_disk_margin",
+           "multiloop_disk_margin_at", "lti_margins",
            "ideal_loops", "analyse_as_run_margins", "frequency_grid", "closed_loop_stable",
            "loop_response", "SENSOR_LOOPS", "IDEAL_POINTS", "state_feedback_ideal_model"]
 
@@ -77,6 +84,7 @@ class LoopMargins:
     disk_gain_margin_upper: float
     disk_phase_margin_deg: float
     sample_period: float = 0.0
+    disk_margin_frequency: float = math.nan
 
     @property
     def gain_margin_lower_db(self) -> float:
@@ -90,7 +98,8 @@ class LoopMargins:
             else INF
 
     def to_dict(self) -> dict:
-        """Strict-JSON mapping (unbounded margins are None)."""
+        """Strict-JSON mapping (unbounded margins are None; a ``disk_margin_frequency`` of None
+        is the limit at infinite frequency of a continuous loop)."""
         d = asdict(self)
         d["gain_margin_lower_db"] = self.gain_margin_lower_db
         d["gain_margin_upper_db"] = self.gain_margin_upper_db
@@ -114,6 +123,9 @@ class MarginReport:
     loops : list of LoopMargins
     multiloop_disk_margin : float or None
         Disk margin with the four signals the controller reads perturbed at once.
+    multiloop_disk_margin_frequency : float
+        The frequency of its worst case [rad/s] (``inf``: the limit at infinity; ``nan``:
+        not computed).
     """
 
     sampled: bool
@@ -125,6 +137,7 @@ class MarginReport:
     multiloop_disk_phase_margin_deg: float | None
     skew: float
     model: str = "ideal"
+    multiloop_disk_margin_frequency: float = math.nan
 
     def loop(self, name: str) -> LoopMargins:
         """The margins at the loop-breaking point ``name``."""
@@ -145,6 +158,7 @@ class MarginReport:
             "delay_samples": self.delay_samples, "skew": self.skew,
             "loops": [loop.to_dict() for loop in self.loops],
             "multiloop_disk_margin": self.multiloop_disk_margin,
+            "multiloop_disk_margin_frequency": self.multiloop_disk_margin_frequency,
             "multiloop_disk_gain_margin": self.multiloop_disk_gain_margin,
             "multiloop_disk_phase_margin_deg": self.multiloop_disk_phase_margin_deg})
 
@@ -317,48 +331,89 @@ def loop_response(loop, omega: np.ndarray) -> np.ndarray:
 
 
 def _disk_alphas(L_eigs: np.ndarray, skew: float) -> np.ndarray:
-    """Smallest disk size |delta| of the destabilizing gains c = -1/lambda, per row of loci."""
+    """Smallest disk size |delta| of the destabilizing gains c = -1/lambda, per row of loci:
+    |1 + lambda| / |(1 + sigma) / 2 - (1 - sigma) lambda / 2| (the SISO 1 / |S + (sigma - 1) / 2|),
+    exact at lambda = 0 (a strictly proper loop at infinite frequency: 2 / (1 + sigma)) and at
+    an infinite lambda (a pole on the axis: the limit 2 / (1 - sigma))."""
+    lam = np.asarray(L_eigs)
+    finite = np.isfinite(lam)
+    safe = np.where(finite, lam, 0.0)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        c = -1.0 / L_eigs
-        delta = (c - 1.0) / (0.5 * (1 - skew) + 0.5 * (1 + skew) * c)
-        a = np.abs(delta)
-    a = np.where(np.isfinite(a), a, INF)
+        a = np.abs(1.0 + safe) / np.abs(0.5 * (1 + skew) - 0.5 * (1 - skew) * safe)
+    limit = 2.0 / (1.0 - skew) if skew < 1 else INF
+    a = np.where(finite, a, limit)
+    a = np.where(np.isnan(a), INF, a)
     return a.min(axis=-1)
 
 
+def _has_pole_at_zero_frequency(response: "_Response", dt: float) -> bool:
+    """Whether the loop has a pole at s = 0 (z = 1), where its response is infinite."""
+    at = 1.0 if dt else 0.0
+    return bool(np.any(np.abs(response.poles - at) < 1e-10))
+
+
 def _loop_grid(loop, response: _Response, points: int) -> np.ndarray:
-    """The frequency grid placed once from the loop's poles (plus the Nyquist band's ends)."""
+    """The frequency grid placed once from the loop's poles, from 0 (exactly, unless a pole
+    sits there: then from just above it) to the Nyquist frequency (sampled) or far beyond
+    the poles (continuous; infinity itself is :func:`_disk_at_infinity`'s)."""
     omega = frequency_grid(np.diag(response.poles), loop.dt, points=points, cluster=60)
-    # Starting just above 0 (an integrator's pole at z = 1 or s = 0 makes G infinite there).
+    start = [1e-9] if _has_pole_at_zero_frequency(response, loop.dt) else [0.0, 1e-9]
     if loop.dt:
         top = math.pi / loop.dt
-        return np.unique(np.concatenate([[1e-9], omega, np.linspace(0.0, top, 800)[1:]]))
-    return np.unique(np.concatenate([[1e-9], omega]))
+        return np.unique(np.concatenate([start, omega, np.linspace(0.0, top, 800)[1:]]))
+    top = omega[-1] if omega.size else 1.0
+    return np.unique(np.concatenate([start, omega, np.geomspace(top, 1e6 * top, 120)]))
+
+
+def _disk_at_infinity(loop, skew: float) -> float:
+    """alpha at infinite frequency of a continuous loop (L = -D there); inf for a sampled one
+    (its band ends at the Nyquist frequency, which the grid holds)."""
+    if loop.dt:
+        return INF
+    return float(_disk_alphas(np.linalg.eigvals(-loop.D)[None], skew)[0])
 
 
 def _disk_margin(loop, skew: float, response: _Response | None = None,
-                 omega: np.ndarray | None = None, G: np.ndarray | None = None) -> float:
+                 omega: np.ndarray | None = None, G: np.ndarray | None = None
+                 ) -> tuple[float, float]:
+    """(alpha, the frequency of the minimum [rad/s], inf for the limit at infinity)."""
     from scipy.optimize import minimize_scalar
 
     response = response or _Response(loop)
     if omega is None:
         omega = _loop_grid(loop, response, 1500)
         G = response(omega)
-    loci = (-G[:, 0, :1] if G.shape[1] == 1 else np.linalg.eigvals(-G))   # (N, m)
+    with np.errstate(invalid="ignore"):
+        loci = (-G[:, 0, :1] if G.shape[1] == 1 else _eigvals_or_inf(-G))   # (N, m)
     values = _disk_alphas(loci, skew)
 
     def alpha(w):
         return float(_disk_alphas(np.linalg.eigvals(-response.at(w))[None], skew)[0])
 
-    best = float(values.min())
+    k = int(np.argmin(values))
+    best, where = float(values[k]), float(omega[k])
     for i in np.argsort(values)[:3]:
         lo = omega[max(i - 1, 0)]
         hi = omega[min(i + 1, len(omega) - 1)]
         if hi > lo:
             res = minimize_scalar(alpha, bounds=(lo, hi), method="bounded",
                                   options={"xatol": 1e-10 * max(hi, 1.0)})
-            best = min(best, float(res.fun))
-    return best
+            if float(res.fun) < best:
+                best, where = float(res.fun), float(res.x)
+    at_infinity = _disk_at_infinity(loop, skew)
+    if at_infinity <= best:
+        best, where = at_infinity, INF
+    return best, where
+
+
+def _eigvals_or_inf(G: np.ndarray) -> np.ndarray:
+    """Eigenvalues of each matrix of a stack; a matrix with a non-finite entry (a pole on the
+    axis) gets infinite ones."""
+    bad = ~np.all(np.isfinite(G), axis=(-2, -1))
+    out = np.full(G.shape[:-1], INF, dtype=complex)
+    if (~bad).any():
+        out[~bad] = np.linalg.eigvals(G[~bad])
+    return out
 
 
 def _siso_crossings(f, omega: np.ndarray, values: np.ndarray) -> list:
@@ -481,9 +536,11 @@ def _delay_search(loop, max_delay_samples: int) -> int:
 def _disk_gain_interval(dm: float, skew: float) -> tuple[float, float]:
     """Disk-based gain margin interval.
 
-    [(2 - (1 - s) a) / (2 + (1 + s) a), (2 + (1 - s) a) / (2 - (1 + s) a)].
+    [(2 - (1 - s) a) / (2 + (1 + s) a), (2 + (1 - s) a) / (2 - (1 + s) a)], the lower end
+    clamped at 0 (the disk reaches the origin at a = 2 / (1 - s): every gain reduction down to
+    0 is in it) and the upper end inf once the disk is unbounded (a >= 2 / (1 + s)).
     """
-    lower = (2 - (1 - skew) * dm) / (2 + (1 + skew) * dm)
+    lower = max(0.0, (2 - (1 - skew) * dm) / (2 + (1 + skew) * dm)) if math.isfinite(dm) else 0.0
     den = 2 - (1 + skew) * dm
     upper = (2 + (1 - skew) * dm) / den if den > 0 else INF
     return lower, upper
@@ -511,21 +568,21 @@ def broken_loop_margins(loop, skew: float = 0.0, max_delay_samples: int = 60) ->
         lower, upper, pm, w_pm, delay_s, delay_samples, response, omega, G = fast
         if loop.dt and loop.samples != 1 and delay_samples is not None:
             delay_s = delay_samples * sample_period
-        dm = _disk_margin(loop, skew, response, omega, G)
+        dm, w_dm = _disk_margin(loop, skew, response, omega, G)
     else:
         response = _Response(loop)
         omega = _loop_grid(loop, response, 1500)
         G = response(omega)
         lower, upper, pm, w_pm, delay_s, delay_samples = _scanned_margins(
             loop, max_delay_samples, sample_period, _loci_candidates(response, G))
-        dm = _disk_margin(loop, skew, response, omega, G)
+        dm, w_dm = _disk_margin(loop, skew, response, omega, G)
     dlo, dhi = _disk_gain_interval(dm, skew)
     return LoopMargins(
         loop=loop.name, stable=True, gain_margin_lower=lower, gain_margin_upper=upper,
         phase_margin_deg=pm, phase_crossover_frequency=w_pm, delay_margin_s=delay_s,
         delay_margin_samples=delay_samples, disk_margin=dm, disk_gain_margin_lower=dlo,
         disk_gain_margin_upper=dhi, disk_phase_margin_deg=_disk_phase_margin(dm, skew),
-        sample_period=sample_period)
+        sample_period=sample_period, disk_margin_frequency=w_dm)
 
 
 def _scanned_margins(loop, max_delay_samples: int, sample_period: float, candidates):
@@ -650,24 +707,42 @@ def _scaled_norms(Ms: np.ndarray, logd: np.ndarray) -> np.ndarray:
 
 
 def multiloop_disk_margin(loop, skew: float = 0.0, points: int = 300) -> float:
-    """Multi-loop disk margin of a loop broken at several channels at once (a diagonal perturbation).
+    """Multi-loop disk margin of a loop broken at several channels at once (a diagonal
+    perturbation); :func:`multiloop_disk_margin_at` also says at which frequency."""
+    return multiloop_disk_margin_at(loop, skew, points)[0]
+
+
+def multiloop_disk_margin_at(loop, skew: float = 0.0, points: int = 300
+                             ) -> tuple[float, float]:
+    """(multi-loop disk margin, the frequency of its worst case [rad/s]) of a loop broken at
+    several channels at once (a diagonal perturbation).
 
     1 / max_w mu(S + (skew - 1)/2 I), S = (I + L)^-1, L = -(C (zI - A)^-1 B + D): each
     channel perturbed by its own complex disk, so the relevant norm is the
     structured singular value mu. Its standard upper bound min_D sigma_max(D M D^-1)
     over positive diagonal D is used (Perron-Frobenius scaling at every frequency,
     L-BFGS over log D where it matters), which keeps the result a lower bound on the
-    margin; 0 when the nominal loop is unstable.
+    margin; 0 when the nominal loop is unstable. The grid holds both ends of the axis:
+    frequency 0 (or just above a pole there) and infinity (continuous: G = D) or the
+    Nyquist frequency (sampled).
     """
     from scipy.optimize import minimize
 
     if not _stable(loop):
-        return 0.0
+        return 0.0, math.nan
     m = loop.D.shape[0]
     response = _Response(loop)
     omega = frequency_grid(np.diag(response.poles), loop.dt, points=points, cluster=60)
+    start = [1e-9] if _has_pole_at_zero_frequency(response, loop.dt) else [0.0, 1e-9]
+    tail = ([] if loop.dt or not omega.size
+            else list(np.geomspace(omega[-1], 1e6 * omega[-1], 40)[1:]))
+    omega = np.unique(np.concatenate([start, omega, tail]))
     eye = np.eye(m)
-    Ms = np.linalg.inv(eye[None] - response(omega)) + 0.5 * (skew - 1) * eye[None]
+    G = response(omega)
+    if not loop.dt:  # infinity: G = D, kept last with frequency inf
+        omega = np.concatenate([omega, [INF]])
+        G = np.concatenate([G, loop.D[None].astype(complex)])
+    Ms = np.linalg.inv(eye[None] - G) + 0.5 * (skew - 1) * eye[None]
     sigma = np.linalg.norm(Ms, 2, axis=(1, 2))
     # Any positive diagonal D gives an upper bound sigma_max(D M D^-1) of mu, so the margin
     # stays a lower bound whatever D is: the Perron-Frobenius scaling of |M| at every
@@ -689,24 +764,31 @@ def multiloop_disk_margin(loop, skew: float = 0.0, points: int = 300) -> float:
     extra = []
     for i in np.argsort(-bounds)[:3]:
         lo, hi = omega[max(i - 1, 0)], omega[min(i + 1, len(omega) - 1)]
-        if hi > lo:
+        if hi > lo and math.isfinite(hi):
             res = minimize_scalar(lambda w: -pf_bound(w), bounds=(lo, hi), method="bounded",
                                   options={"xatol": 1e-9 * max(hi, 1.0)})
             extra.append(res.x)
     if extra:
         more = [scaled_M(w) for w in extra]
         Ms = np.concatenate([Ms, np.array([M for M, _ in more])])
+        omega = np.concatenate([omega, extra])
         logd_pf = np.concatenate([logd_pf, np.array([d for _, d in more])])
         bounds = np.minimum(np.linalg.norm(Ms, 2, axis=(1, 2)), _scaled_norms(Ms, logd_pf))
-    worst = 0.0
+    worst, where = 0.0, math.nan
     for k in np.argsort(-bounds):
         if bounds[k] <= worst:
             break
         M = Ms[k]
-        res = minimize(lambda x: _scaled_norm(M, np.concatenate([[0.0], x])), logd_pf[k][1:] -
-                       logd_pf[k][0], method="L-BFGS-B", bounds=[(-20, 20)] * (m - 1))
-        worst = max(worst, min(res.fun, bounds[k]))
-    return 1.0 / worst if worst > 0 else INF
+        if m > 1:
+            res = minimize(lambda x: _scaled_norm(M, np.concatenate([[0.0], x])),
+                           logd_pf[k][1:] - logd_pf[k][0], method="L-BFGS-B",
+                           bounds=[(-20, 20)] * (m - 1))
+            value = min(res.fun, bounds[k])
+        else:
+            value = bounds[k]
+        if value > worst:
+            worst, where = value, float(omega[k])
+    return (1.0 / worst, where) if worst > 0 else (INF, math.nan)
 
 
 def _disk_phase_margin(alpha: float, skew: float) -> float:
@@ -738,11 +820,68 @@ def analyse_model_margins(model, skew: float = 0.0, points=None, name: str = "id
     from .as_run import MULTILOOP_CUT
 
     results = [broken_loop_margins(model.broken(point), skew) for point in (points or model.points)]
-    dm = multiloop_disk_margin(model.broken(MULTILOOP_CUT), skew) if results[0].stable else 0.0
+    dm, w_dm = (multiloop_disk_margin_at(model.broken(MULTILOOP_CUT), skew) if results[0].stable
+                else (0.0, math.nan))
     multi = (dm, _disk_gain_interval(dm, skew), _disk_phase_margin(dm, skew)) if dm else \
         (0.0, (1.0, 1.0), 0.0)
     return MarginReport(period is not None, period, delay_samples, results, multi[0], multi[1],
-                        multi[2], skew, model=name)
+                        multi[2], skew, model=name, multiloop_disk_margin_frequency=w_dm)
+
+
+def lti_margins(L, skew: float = 0.0, max_delay_samples: int = 60) -> MarginReport:
+    """Margins of the negative-feedback loop ``u = -L u`` of any square python-control LTI
+    loop transfer function ``L`` (``StateSpace`` or ``TransferFunction``, continuous or
+    with its sample time), as MATLAB's ``diskmargin(L)`` and ``allmargin`` report them.
+
+    Returns a :class:`MarginReport` (model ``"lti"``) whose ``loops`` are the channels broken
+    one at a time with the others closed ("channel 1", ...; "L" for a SISO loop) and whose
+    multi-loop disk margin perturbs every channel at once (for a SISO loop it is the loop's).
+    """
+    import control
+
+    from .as_run import BrokenLoop
+
+    sys = control.ss(L)
+    if sys.ninputs != sys.noutputs:
+        raise ValueError(f"L: {sys.noutputs} outputs and {sys.ninputs} inputs; a loop transfer "
+                         "function is square (outputs fed back to the inputs)")
+    if sys.dt is True:
+        raise ValueError("L: a discrete system without its sample time (dt=True); give dt")
+    dt = float(sys.dt or 0.0)
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.all(np.isfinite(C))
+            and np.all(np.isfinite(D))):
+        raise ValueError("L: non-finite entries in its state-space matrices")
+    m = D.shape[0]
+    # Cut at the inputs: w = u downstream, s = -y = -(C x + D w) upstream, closed by w = s.
+    full = BrokenLoop("all channels", A, B, -C, -D, dt, 1, dt)
+    names = ["L"] if m == 1 else [f"channel {i + 1}" for i in range(m)]
+    loops = [broken_loop_margins(_one_channel(full, i, name), skew, max_delay_samples)
+             for i, name in enumerate(names)]
+    if m == 1:
+        dm, w_dm = loops[0].disk_margin, loops[0].disk_margin_frequency
+    else:
+        dm, w_dm = multiloop_disk_margin_at(full, skew) if _stable(full) else (0.0, math.nan)
+    multi = (dm, _disk_gain_interval(dm, skew), _disk_phase_margin(dm, skew)) if dm else \
+        (0.0, (1.0, 1.0), 0.0)
+    return MarginReport(bool(dt), dt or None, 0, loops, multi[0], multi[1], multi[2], skew,
+                        model="lti", multiloop_disk_margin_frequency=w_dm)
+
+
+def _one_channel(loop, i: int, name: str):
+    """Channel ``i`` of a loop broken at all channels, the others closed (w_o = s_o)."""
+    from .as_run import BrokenLoop
+
+    m = loop.D.shape[0]
+    if m == 1:
+        return BrokenLoop(name, loop.A, loop.B, loop.C, loop.D, loop.dt, 1, loop.dt)
+    o = [j for j in range(m) if j != i]
+    N = np.linalg.inv(np.eye(m - 1) - loop.D[np.ix_(o, o)])
+    Bi, Bo = loop.B[:, [i]], loop.B[:, o]
+    Ci, Co = loop.C[[i], :], loop.C[o, :]
+    Dii, Dio, Doi = loop.D[np.ix_([i], [i])], loop.D[np.ix_([i], o)], loop.D[np.ix_(o, [i])]
+    return BrokenLoop(name, loop.A + Bo @ N @ Co, Bi + Bo @ N @ Doi, Ci + Dio @ N @ Co,
+                      Dii + Dio @ N @ Doi, loop.dt, 1, loop.dt)
 
 
 def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = None,
