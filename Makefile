@@ -50,6 +50,7 @@ test-slow: venv
 
 # The API reference from the numpydoc docstrings (pdoc): out/api/index.html.
 docs: venv
+	$(PY) tools/docs_numbers.py --check
 	$(PY) tools/api_docs.py --out $(OUT)/api
 
 paper: venv

@@ -51,3 +51,15 @@ def test_controllers_page_yaml_files_are_valid():
     for lang, info, body in _blocks(REPO / "docs" / "controllers.md"):
         if lang == "yaml":
             assert isinstance(yaml.safe_load(body), dict), info
+
+
+def test_the_docs_margin_numbers_are_what_the_code_computes():
+    """docs/verification.md's margin table and the numbers around it are the output of
+    tools/docs_numbers.py (make docs checks them too)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("docs_numbers", REPO / "tools" /
+                                                  "docs_numbers.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(["--check"]) == 0, "stale numbers: run python tools/docs_numbers.py"

@@ -1,8 +1,10 @@
 # The paper's full-state LQR (Sec. 3.2) as the firmware runs it: discrete LQR at 200 Hz with a
 # one-sample compute delay, checked over +-10 % parameter uncertainty. The margin numbers apply
 # to every loop-breaking point of the as-run model (motors, sensors, estimators, 1 kHz PI
-# loops): this spec FAILS there (about 19 deg of phase margin at the wheel-speed sensor), the
-# finding of docs/verification.md. paper_lqr4_ideal.yaml holds the paper's own model to them.
+# loops): this spec FAILS there (upper gain and delay margins, and the phase margin at the
+# wheel-speed sensor falls just short of 30 deg: the table in docs/verification.md, generated
+# by tools/docs_numbers.py), the finding of docs/verification.md. paper_lqr4_ideal.yaml holds
+# the paper's own model to them.
 name: paper-lqr4
 controller: {type: lqr4, rate_hz: 200, delay_samples: 1, design: dlqr}
 uncertainty:

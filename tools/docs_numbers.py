@@ -1,0 +1,160 @@
+"""The result numbers of docs/verification.md's margin section, computed (``make docs`` runs it).
+
+Each block between ``<!-- NAME -->`` and ``<!-- /NAME -->`` in a docs file is the output of
+one function here; ``python tools/docs_numbers.py`` rewrites them, ``--check`` exits 1 when a
+block differs from what the code computes now (tests/test_docs.py does the same).
+
+    python tools/docs_numbers.py [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SPEC = REPO / "examples" / "specs" / "paper_lqr4.yaml"
+
+#: The table's rows: (model, loop-breaking point, the name shown).
+ROWS = (("ideal", "plant input", "plant input (u)"),
+        ("ideal", "sensor phi_dot", "sensor phi_dot"),
+        ("ideal", "sensor theta", "sensor theta"),
+        ("ideal", "sensor theta_dot", "sensor theta_dot"),
+        ("as_run", "plant input", "plant input (voltage)"),
+        ("as_run", "controller output", "controller output (u)"),
+        ("as_run", "sensor phi_dot", "sensor phi_dot"),
+        ("as_run", "sensor theta", "sensor theta"),
+        ("as_run", "sensor theta_dot", "sensor theta_dot"))
+
+
+def _g(x: float, digits: int = 3) -> str:
+    """``digits`` significant digits, trailing zeros kept (5.00, 95.4, 206)."""
+    if not math.isfinite(x):
+        return "unbounded"
+    text = f"{x:#.{digits}g}"
+    return text[:-1] if text.endswith(".") else text
+
+
+def _w(w: float) -> str:
+    """A frequency [rad/s] as a table shows it."""
+    if not math.isfinite(w):
+        return "infinity"
+    return f"{w:.0f}" if w >= 10 else _g(w, 2)
+
+
+def _reports(settling_band: float | None = None) -> dict:
+    from edubal_drake.analysis.as_run import as_run_model, ideal_model
+    from edubal_drake.analysis.margins import analyse_as_run_margins, analyse_model_margins
+    from edubal_drake.verify import load_spec
+    from edubal_drake.verify.checks import spec_params
+
+    spec = load_spec(SPEC)
+    params = spec_params(spec)
+    designed = spec.designed
+    if settling_band is not None:
+        from edubal_drake.controllers import design_controller
+        from edubal_drake.params import replace
+
+        params = replace(params, **{"pi_design.settling_band": settling_band})
+        designed = design_controller(spec.controller, params)
+    ideal = ideal_model(params, designed)
+    return {"ideal": analyse_model_margins(ideal, 0.0, ideal.points, "ideal", designed.period,
+                                           designed.delay_samples),
+            "as_run": analyse_as_run_margins(as_run_model(params, designed), designed)}
+
+
+def margins_table() -> str:
+    """The paper LQR-4 (paper_lqr4.yaml) at every point of both models, and what it means."""
+    r = _reports()
+    lines = ["| point | model | GM lower | GM upper | PM [deg] at [rad/s] | delay margin | "
+             "disk at [rad/s] |", "|---|---|---|---|---|---|---|"]
+    for model, point, shown in ROWS:
+        m = r[model].loop(point)
+        lines.append(
+            f"| {shown} | {model.replace('_', '-')} | {m.gain_margin_lower:.3f} | "
+            f"{_g(m.gain_margin_upper)} | {_g(m.phase_margin_deg)} at "
+            f"{m.phase_crossover_frequency:.0f} | {_g(m.delay_margin_s * 1e3)} ms | "
+            f"{m.disk_margin:.3f} at {_w(m.disk_margin_frequency)} |")
+    ideal, run = r["ideal"], r["as_run"]
+    phi_i, phi_r = ideal.loop("sensor phi"), run.loop("sensor phi")
+    lines += ["", f"(`sensor phi`: no gain reduction destabilizes; upper {_g(phi_i.gain_margin_upper)}"
+              f" ideal, {_g(phi_r.gain_margin_upper)} as run.) All four controller inputs "
+              f"perturbed at once: a multi-loop disk margin of "
+              f"{ideal.multiloop_disk_margin:.3f} ideal (at "
+              f"{_w(ideal.multiloop_disk_margin_frequency)} rad/s), "
+              f"{run.multiloop_disk_margin:.3f} as run (at "
+              f"{_w(run.multiloop_disk_margin_frequency)} rad/s). As it runs, the loop "
+              f"tolerates {_g(run.loop('plant input').gain_margin_upper)}x of gain at the "
+              f"wheel-speed reference where the ideal model promises "
+              f"{_g(ideal.loop('plant input').gain_margin_upper)}x, a pitch-rate gain increase "
+              f"of {_g(run.loop('sensor theta_dot').gain_margin_upper)}x (ideal "
+              f"{_g(ideal.loop('sensor theta_dot').gain_margin_upper)}x) and "
+              f"{_g(run.loop('sensor theta_dot').delay_margin_s * 1e3)} ms of extra delay on "
+              f"the gyro path (ideal {_g(ideal.loop('sensor theta_dot').delay_margin_s * 1e3)}"
+              f" ms); the wheel-speed sensor path takes "
+              f"{_g(run.loop('sensor phi_dot').delay_margin_s * 1e3)} ms (ideal "
+              f"{_g(ideal.loop('sensor phi_dot').delay_margin_s * 1e3)} ms)."]
+    return "\n".join(lines) + "\n"
+
+
+def two_percent_pi() -> str:
+    """The as-run margins with the 2 % reading of the PI specification."""
+    from edubal_drake.analysis.design import design_motor_pi
+    from edubal_drake.params import Params
+
+    params = Params()
+    params.pi_design.settling_band = 0.02
+    kp = design_motor_pi(params.motor, params.pi_design).kp
+    run = _reports(settling_band=0.02)["as_run"]
+    return (f"with the 2 % reading of the PI specification (dominant pole at "
+            f"{_g(-math.log(0.02) / params.pi_design.settling_time, 2)} 1/s, `Kp = "
+            f"{kp:.2f}`, the repository's design before) the as-run upper gain margins "
+            f"fall to {run.loop('plant input').gain_margin_upper:.2f} at the voltage and "
+            f"{run.loop('sensor theta_dot').gain_margin_upper:.2f} at the pitch rate, and the "
+            f"phase margins to {run.loop('plant input').phase_margin_deg:.0f} deg at the "
+            f"voltage and {run.loop('sensor phi_dot').phase_margin_deg:.0f} deg at the "
+            f"wheel-speed sensor.\n")
+
+
+#: docs file -> the blocks in it and the function of each.
+BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
+                                   "two-percent-pi": two_percent_pi}}
+
+
+def render(path: str, text: str) -> str:
+    """``text`` (the file at ``path``) with every block rewritten."""
+    for name, make in BLOCKS[path].items():
+        pattern = re.compile(rf"<!-- {name} -->\n.*?<!-- /{name} -->", re.S)
+        if not pattern.search(text):
+            raise SystemExit(f"{path}: no <!-- {name} --> block")
+        body = make()
+        text = pattern.sub(lambda _: f"<!-- {name} -->\n{body}<!-- /{name} -->", text)
+    return text
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true",
+                        help="exit 1 when a block differs from the code's numbers")
+    args = parser.parse_args(argv)
+    stale = []
+    for path in BLOCKS:
+        file = REPO / path
+        old = file.read_text()
+        new = render(path, old)
+        if new != old:
+            stale.append(path)
+            if not args.check:
+                file.write_text(new)
+    if args.check and stale:
+        print(f"docs_numbers: stale numbers in {', '.join(stale)}; run python "
+              "tools/docs_numbers.py", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
