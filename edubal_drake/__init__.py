@@ -48,6 +48,7 @@ _LAZY = {
     "certify_roa": "edubal_drake.analysis.roa",
     "check_roa": "edubal_drake.analysis.roa",
     "certify_roa_polytopic": "edubal_drake.analysis.roa_polytopic",
+    "certify_roa_box": "edubal_drake.analysis.roa_polytopic",
     "sampled_loop": "edubal_drake.analysis.roa_sampled",
     "certify_sampled_roa": "edubal_drake.analysis.roa_sampled",
     "stability_map": "edubal_drake.analysis.robustness",

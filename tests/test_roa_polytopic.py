@@ -19,7 +19,11 @@ from edubal_drake.analysis import roa
 from edubal_drake.analysis.nonlinear import paper_dynamics
 from edubal_drake.analysis.roa_falsification import falsify_certificate
 from edubal_drake.analysis.roa_lmi import Interval, linearization, q_coefficients
-from edubal_drake.analysis.roa_polytopic import certify_roa_polytopic, coefficient_corners
+from edubal_drake.analysis.roa_polytopic import (
+    certify_roa_box,
+    certify_roa_polytopic,
+    coefficient_corners,
+)
 from edubal_drake.controllers import ControllerConfig, design_controller
 from edubal_drake.params import Params
 
@@ -29,9 +33,15 @@ P = Params()
 K = design_controller(ControllerConfig(type="lqr4", design="continuous"), P).state_feedback
 
 
-@pytest.fixture(scope="module", params=[True, False], ids=["saturated", "unsaturated"])
+METHODS = {"alternation": certify_roa_polytopic, "box optimum": certify_roa_box}
+
+
+@pytest.fixture(scope="module", params=[(m, s) for m in METHODS for s in (True, False)],
+                ids=[f"{m}-{'saturated' if s else 'unsaturated'}" for m in METHODS
+                     for s in (True, False)])
 def certificate(request):
-    return certify_roa_polytopic(P, K, saturation=request.param)
+    method, saturation = request.param
+    return METHODS[method](P, K, saturation=saturation)
 
 
 def test_the_tilt_acceleration_is_its_linearization_plus_q_exactly():
@@ -75,7 +85,12 @@ def test_v_decreases_on_dense_samples_of_the_true_dynamics(certificate):
     boundary = inside / np.sqrt(c.value(inside) / c.rho)[:, None]
     for X in (inside, boundary):
         X = X[np.linalg.norm(X, axis=1) > 1e-6]
-        assert np.all(true_vdot(c, X) < 0)
+        vdot = true_vdot(c, X)
+        assert np.all(vdot < 0)
+        # and by the margin the certificate states: V_dot <= -eps |z / scale|^2
+        assert c.margin > 0
+        scaled = X / np.asarray(roa.DEFAULT_SCALE)
+        assert np.all(vdot <= -c.margin * np.einsum("ni,ni->n", scaled, scaled) * (1 - 1e-9))
     if c.u_max is not None:
         assert c.largest_input > c.u_max  # the set reaches into saturation (both regions)
 
@@ -110,7 +125,8 @@ def test_the_sos_certificate_of_the_same_loop_lies_below_the_simulation_too():
     assert sos.certified_tilt < lmi.certified_tilt < simulated
 
 
-def test_a_dynamic_law_on_the_augmented_state():
+@pytest.mark.parametrize("method", list(METHODS))
+def test_a_dynamic_law_on_the_augmented_state(method):
     """A PID law (two states) by its continuous equivalent: the certificate's V decreases on
     dense samples of the augmented true field, and the samples converge in simulation."""
     from edubal_drake.controllers import load_controller
@@ -119,7 +135,7 @@ def test_a_dynamic_law_on_the_augmented_state():
 
     designed = design_controller(load_controller(REPO / "examples/controllers/pid.yaml"), P)
     law = roa.continuous_law(designed)
-    c = certify_roa_polytopic(P, None, saturation=True, law=law)
+    c = METHODS[method](P, None, saturation=True, law=law)
     assert c.states == 4 + law[0].shape[0]
     rng = np.random.default_rng(4)
     Z = c.sample(50000, rng)
@@ -129,3 +145,35 @@ def test_a_dynamic_law_on_the_augmented_state():
     sim = roa.ClosedLoopSimulator(P, None, c.u_max, law=c.law)
     assert all(sim.converges(z) for z in c.sample(10, rng))
     assert c.certified_tilt > math.radians(5)
+
+
+def test_the_box_optimum_is_a_property_of_the_loop_not_of_a_search_path():
+    """Issue 23.2: the gain row changed by 1e-9 (relative) either way, or rounded to 8
+    decimals, moves the certified tilt by under 1 % (the alternation moved by up to 8 %:
+    25.8 deg nominal, 23.8 deg at 1 + 1e-9 for the 200 Hz dLQR the paper spec runs)."""
+    from edubal_drake.verify import load_spec
+    from edubal_drake.verify.checks import spec_params
+
+    from .conftest import REPO
+
+    spec = load_spec(REPO / "examples/specs/paper_lqr4.yaml")
+    params, gain = spec_params(spec), np.asarray(spec.designed.state_feedback, dtype=float)
+    tilts = [certify_roa_box(params, k).certified_tilt
+             for k in (gain, gain * (1 + 1e-9), gain * (1 - 1e-9), np.round(gain, 8))]
+    assert max(tilts) - min(tilts) < 0.01 * min(tilts), np.degrees(tilts)
+
+
+@pytest.mark.parametrize("controller", ["paper_lqr4.yaml", "lqr_weights.yaml", "pid.yaml"])
+def test_the_box_optimum_is_not_below_the_alternation(controller):
+    """The certified tilt of the box optimum against the alternation it replaces in verify,
+    on example controllers (a static row, another row, a law with two states)."""
+    from edubal_drake.controllers import load_controller
+
+    from .conftest import REPO
+
+    designed = design_controller(load_controller(REPO / "examples/controllers" / controller), P)
+    gain = designed.state_feedback
+    law = roa.continuous_law(designed) if gain is None else None
+    old = certify_roa_polytopic(P, gain, law=law)
+    new = certify_roa_box(P, gain, law=law)
+    assert new.certified_tilt >= old.certified_tilt

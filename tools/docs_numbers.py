@@ -1,4 +1,4 @@
-"""The result numbers of docs/verification.md's margin section, computed (``make docs`` runs it).
+"""Result numbers of docs/verification.md, computed (``make docs`` checks them).
 
 Each block between ``<!-- NAME -->`` and ``<!-- /NAME -->`` in a docs file is the output of
 one function here; ``python tools/docs_numbers.py`` rewrites them, ``--check`` exits 1 when a
@@ -119,9 +119,44 @@ def two_percent_pi() -> str:
             f"wheel-speed sensor.\n")
 
 
+def roa_box() -> str:
+    """The continuous certificate of the paper's continuous LQR: the box optimum (what
+    verify runs) beside the alternation, against the simulated recoverable tilt."""
+    import numpy as np
+
+    from edubal_drake.analysis.roa import ClosedLoopSimulator
+    from edubal_drake.analysis.roa_polytopic import certify_roa_box, certify_roa_polytopic
+    from edubal_drake.controllers import ControllerConfig, design_controller
+    from edubal_drake.params import Params
+
+    params = Params()
+    K = design_controller(ControllerConfig(type="lqr4", design="continuous"),
+                          params).state_feedback
+    lines = ["| | box optimum (verify) | alternation | simulated tilt | ratio | SDPs | "
+             "under a 1e-9 change of K |", "|---|---|---|---|---|---|---|"]
+    for saturation in (True, False):
+        box = certify_roa_box(params, K, saturation=saturation)
+        old = certify_roa_polytopic(params, K, saturation=saturation)
+        moved = [certify_roa_box(params, np.asarray(K) * (1 + d), saturation=saturation)
+                 for d in (1e-9, -1e-9)]
+        alt = [certify_roa_polytopic(params, np.asarray(K) * (1 + d), saturation=saturation)
+               for d in (1e-9, -1e-9)]
+        sim = ClosedLoopSimulator(params, box.K, box.u_max).boundary_along(
+            [0, 0, 1, 0], limit=math.pi / 2 - 1e-3)
+        spread = max(abs(c.certified_tilt - box.certified_tilt) for c in moved)
+        spread_old = max(abs(c.certified_tilt - old.certified_tilt) for c in alt)
+        what = f"saturated at {box.u_max:.3g} rad/s" if saturation else "no saturation"
+        lines.append(f"| {what} | {math.degrees(box.certified_tilt):.1f} deg | "
+                     f"{math.degrees(old.certified_tilt):.1f} deg | {math.degrees(sim):.1f} deg | "
+                     f"{box.certified_tilt / sim:.2f} | {box.solves} | box "
+                     f"{math.degrees(spread):.2g} deg, alternation "
+                     f"{math.degrees(spread_old):.2g} deg |")
+    return "\n".join(lines) + "\n"
+
+
 #: docs file -> the blocks in it and the function of each.
 BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
-                                   "two-percent-pi": two_percent_pi}}
+                                   "two-percent-pi": two_percent_pi, "roa-box": roa_box}}
 
 
 def render(path: str, text: str) -> str:

@@ -125,6 +125,9 @@ class RoaCertificate:
     seconds: float = 0.0
     #: A dynamic law's continuous-time matrices (A, B, C, D) on x, or None for a static gain.
     law: tuple | None = None
+    #: The decrease margin eps proved: V_dot <= -eps |z / scale|^2 on the set (scaled
+    #: coordinates, as the sampled certificate's ``margin``); nan where not recorded.
+    margin: float = math.nan
 
     @property
     def states(self) -> int:

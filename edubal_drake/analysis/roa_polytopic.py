@@ -57,7 +57,7 @@ from .roa_lmi import (
     symmetric,
 )
 
-__all__ = ["certify_roa_polytopic", "coefficient_corners"]
+__all__ = ["certify_roa_polytopic", "certify_roa_box", "coefficient_corners"]
 
 
 def coefficient_corners(params: Params, A: np.ndarray, theta_max: float, theta_d_max: float,
@@ -263,4 +263,127 @@ def certify_roa_polytopic(params: Params, K: np.ndarray | None, saturation: bool
     P_phys = np.diag(1 / sc) @ P @ np.diag(1 / sc)
     return RoaCertificate(P=P_phys, rho=rho, K=K, u_max=u_max,
                           certified_tilt=math.sqrt(rho / P_phys[2, 2]), tilt_history=history,
-                          solves=solves, seconds=time.perf_counter() - start, law=law)
+                          solves=solves, seconds=time.perf_counter() - start, law=law,
+                          margin=eps)
+
+
+# ------------------------------------------------------------------ the optimum per box
+def _box_optimum(loop: _Loop, params: Params, box, rate: float, slack: float = 1e-7):
+    """The largest certified tilt whose set lies in ``box`` = (theta_max, theta_d_max)
+    [rad, rad/s]: for a fixed box the rectangle of (c_theta, c_p) is fixed, and in W = P^-1
+    (level 1), Z = g W (the sector row g) and s = 1 / t every condition is linear
+    (the congruence diag(W, s) of the decrease matrix; Tarbouriech et al., Stability and
+    Stabilization of Linear Systems with Saturating Actuators, 2011, ch. 3): one SDP,
+    minimizing e_theta' W^-1 e_theta. Returns (tilt [rad], P, rho, t, G, margin) checked
+    in floating point (P, t, G in the form of :func:`_decrease`, margin its eps), or None."""
+    from pydrake.solvers import MathematicalProgram
+
+    corners = coefficient_corners(params, loop.A_lin, box[0], box[1])
+    if corners is None:
+        return None
+    n, sc, sat = loop.n, loop.scale, loop.u_max is not None
+    prog = MathematicalProgram()
+    W = prog.NewSymmetricContinuousVariables(n, "W")
+    sigma = prog.NewContinuousVariables(1, "sigma")[0]
+    e = np.eye(n)
+    with np.errstate(invalid="ignore"):  # numpy flags object (symbolic) arithmetic spuriously
+        prog.AddPositiveSemidefiniteConstraint(W - 1e-9 * e)
+        for k, b in ((2, box[0]), (3, box[1])):  # the set {z~' W^-1 z~ <= 1} inside the box
+            prog.AddLinearConstraint(W[k, k] <= (b / sc[k]) ** 2)
+        prog.AddPositiveSemidefiniteConstraint(np.block(
+            [[np.array([[sigma]]), e[2].reshape(1, -1)], [e[2].reshape(-1, 1), W]]))
+        if sat:
+            Z = prog.NewContinuousVariables(n, "Z")
+            s = prog.NewContinuousVariables(1, "s")[0]
+            prog.AddBoundingBoxConstraint(1.0 / MULTIPLIER_BOUND, MULTIPLIER_BOUND, s)
+            prog.AddBoundingBoxConstraint(-MULTIPLIER_BOUND, MULTIPLIER_BOUND, Z)
+            a = loop.H @ W - Z
+            prog.AddPositiveSemidefiniteConstraint(np.block(
+                [[np.array([[loop.u_max ** 2]]), a.reshape(1, -1)], [a.reshape(-1, 1), W]]))
+        for c in corners:
+            M, N = loop.corner(*c)
+            top = W @ M.T + M @ W + rate * W
+            if sat:
+                side = (N * s + 0.5 * Z).reshape(-1, 1)
+                mat = np.block([[top, side], [side.T, np.array([[-s]])]])
+            else:
+                mat = top
+            prog.AddPositiveSemidefiniteConstraint(-mat - slack * np.eye(mat.shape[0]))
+    prog.AddLinearCost(sigma)
+    res = solve(prog)
+    if not res.is_success():
+        return None
+    Wv = symmetric(res.GetSolution(W))
+    if not np.all(np.isfinite(Wv)) or np.min(np.linalg.eigvalsh(Wv)) <= 0:
+        return None
+    P = symmetric(np.linalg.inv(Wv))
+    # the level: 1, or less where rounding put the set a hair outside the box
+    extent = np.sqrt(np.diag(Wv)[2:4]) * sc[2:4]
+    rho = min(1.0, float(np.min((np.asarray(box) / extent) ** 2))) * (1 - 1e-9)
+    if sat:
+        t = 1.0 / float(res.GetSolution(s))
+        G = t * (res.GetSolution(Z) @ P)  # t times the sector row g = Z W^-1
+        inclusion = symmetric(sector_inclusion(loop.H, loop.u_max, P, t, G, rho))
+        if np.min(np.linalg.eigvalsh(inclusion)) < 0:
+            return None
+    else:
+        t, G = 0.0, np.zeros(n)
+    # the decrease margin of the check: V_dot <= -rate V >= -rate lambda_min(P) |z~|^2, half
+    margin = 0.5 * rate * float(np.min(np.linalg.eigvalsh(P)))
+    if not all(negative_definite(_decrease(loop, P, t, G, c, margin)) for c in corners):
+        return None
+    return sc[2] * math.sqrt(rho / P[2, 2]), P, rho, t, G, margin
+
+
+def certify_roa_box(params: Params, K: np.ndarray | None, saturation: bool = True,
+                    scale=DEFAULT_SCALE, law: tuple | None = None, rate: float | None = None,
+                    grid: tuple = (12, 5), refine: int = 40) -> RoaCertificate:
+    """Certify a region of attraction of the continuous nonlinear loop as the optimum over
+    boxes of a convex program: for each box of (theta, theta_d) the largest certified tilt
+    is one SDP (:func:`_box_optimum`); the box is searched on a fixed grid (``grid``: tilts up
+    to 88 deg x ratios theta_d / theta) and refined by Nelder-Mead (``refine`` evaluations,
+    fixed tolerances). The result is the loop's, not a search path's: the SDP's optimum moves
+    continuously with the loop, and nothing depends on which feasibility test a bisection met
+    first (:func:`certify_roa_polytopic`'s alternation moves by 8 % under a 1e-9 change of the
+    gains).
+
+    ``rate``: V_dot <= -rate V on the set [1/s], default a fiftieth of the linear loop's
+    slowest decay. The claim and its checks are :func:`certify_roa_polytopic`'s.
+    """
+    from scipy.optimize import minimize
+
+    start = time.perf_counter()
+    u_max = wheel_speed_limit(params) if saturation else None
+    K, law, Acl, sc, decay = linear_closed_loop(params, K, law, scale)
+    rate = 0.02 * decay if rate is None else float(rate)
+    loop = _Loop(params, K, law, u_max, sc)
+    solves, best, history = 0, None, []
+
+    def evaluate(theta_max: float, ratio: float):
+        nonlocal solves, best
+        theta_max = min(theta_max, math.radians(88.0))
+        got = _box_optimum(loop, params, (theta_max, ratio * theta_max), rate)
+        solves += 1
+        if got is not None and (best is None or got[0] > best[0]):
+            best = got
+            history.append(got[0])
+        return got[0] if got is not None else 0.0
+
+    tilts = np.radians(np.linspace(88.0 / grid[0], 88.0, grid[0]))
+    ratios = np.geomspace(0.5, 20.0, grid[1])
+    values = np.array([[evaluate(th, r) for r in ratios] for th in tilts])
+    if best is not None and refine > 0:
+        i, j = np.unravel_index(np.argmax(values), values.shape)
+        x0 = np.array([math.log(tilts[i]), math.log(ratios[j])])
+        simplex = np.array([x0, x0 + [0.15, 0.0], x0 + [0.0, 0.3]])
+        minimize(lambda x: -evaluate(math.exp(x[0]), math.exp(x[1])), x0, method="Nelder-Mead",
+                 options={"initial_simplex": simplex, "maxfev": refine, "xatol": 1e-3,
+                          "fatol": 1e-5})
+    if best is None:
+        raise RuntimeError("no certified level: the LMI is infeasible even near the origin")
+    tilt, P, rho, _, _, margin = best
+    P_phys = np.diag(1 / sc) @ P @ np.diag(1 / sc)
+    return RoaCertificate(P=P_phys, rho=rho, K=K, u_max=u_max,
+                          certified_tilt=math.sqrt(rho / P_phys[2, 2]), tilt_history=history,
+                          solves=solves, seconds=time.perf_counter() - start, law=law,
+                          margin=margin)

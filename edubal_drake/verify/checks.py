@@ -274,12 +274,12 @@ ROA_NAME = "certified tilt (region of attraction, continuous) [ideal]"
 
 
 def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
-    """The certified region of attraction (polytopic LMI, in a child process) and its
-    confirmation by simulation."""
+    """The certified region of attraction (the polytopic LMI's optimum over boxes, in a child
+    process) and its confirmation by simulation."""
     from ..analysis.isolation import in_child
     from ..analysis.roa import check_roa, continuous_law, simulated_volume_fraction
     from ..analysis.roa_falsification import falsify_certificate
-    from ..analysis.roa_polytopic import certify_roa_polytopic
+    from ..analysis.roa_polytopic import certify_roa_box
 
     limit = spec.requirements.min_certified_tilt_deg
     start = time.perf_counter()
@@ -293,7 +293,7 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
                                  f"the certificate takes at most {MAX_ROA_LAW_STATES} law "
                                  "states")
             law = continuous_law(designed)
-        cert = in_child(certify_roa_polytopic, params, K, saturation=spec.roa.saturation,
+        cert = in_child(certify_roa_box, params, K, saturation=spec.roa.saturation,
                         law=law, what="region-of-attraction certificate")
         check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
                           seed=spec.roa.seed)
@@ -329,7 +329,8 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
         ROA_NAME, f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
         f"the paper's continuous nonlinear model, not the as-run loop; proved by a polytopic "
         f"LMI (the tilt acceleration's nonlinearity enclosed exactly by interval arithmetic, "
-        f"analysis/roa_polytopic.py); {sat}; "
+        f"the set the optimum of a convex program over boxes, analysis/roa_polytopic.py; "
+        f"V_dot <= -{cert.margin:.3g} |z/scale|^2 on it); {sat}; "
         f"{int(check.converged.sum())}/{len(check.converged)} sampled states of the set "
         f"converge in simulation; simulated boundary from rest {math.degrees(check.simulated_tilt):.1f}"
         f" deg (ratio {check.ratio:.2f}); {volume_text}; {falsified}; certificate "
