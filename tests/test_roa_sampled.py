@@ -160,6 +160,23 @@ def test_the_certified_tilt_is_below_what_simulation_recovers(certified):
     assert all(sim.converges(z) for z in cert.sample(15, rng, surface=True))
 
 
+@pytest.mark.parametrize("saturation", [True, False], ids=["saturated", "unsaturated"])
+def test_the_recoverable_tilt_is_that_of_runs_to_convergence(saturation):
+    """Issue 23.2: the sampled loop's recoverable tilt is where runs simulated all the way
+    (900 s, no linear-tail shortcut) stop converging: 1 % below it they converge, 1 % above
+    they do not. The old 60 s horizon called the run 1 % below it not converged (the wheel
+    angle's slow return had not settled): 35.2 deg where the loop recovers 36.5."""
+    loop = S.sampled_loop(PARAMS, paper_lqr4(), saturation=saturation)
+    tilt = S.sampled_recoverable_tilt(PARAMS, loop, steps=12)
+    brute = S.SampledLoopSimulator(PARAMS, loop, horizon=900.0, linear_tilt=0.0)
+    z = np.zeros(loop.n)
+    z[2] = 0.99 * tilt
+    assert brute.converges(z)
+    if tilt < 0.99 * (math.pi / 2 - 1e-3):  # a boundary below the fall limit
+        z[2] = 1.01 * tilt
+        assert not brute.converges(z)
+
+
 def test_falsification_finds_nothing_in_the_set_and_finds_an_inflated_one(certified):
     loop, cert = certified
     found = falsify_sampled_certificate(PARAMS, cert, budget=1500, trajectories=60, seed=5)

@@ -154,9 +154,36 @@ def roa_box() -> str:
     return "\n".join(lines) + "\n"
 
 
+def roa_sampled() -> str:
+    """The sampled-data certificate of the paper spec's loop (200 Hz, one sample of delay)
+    against the sampled loop's recoverable tilt (runs to convergence)."""
+    from edubal_drake.analysis.roa_sampled import (
+        certify_sampled_roa,
+        sampled_loop,
+        sampled_recoverable_tilt,
+    )
+    from edubal_drake.verify import load_spec
+    from edubal_drake.verify.checks import spec_params
+
+    spec = load_spec(SPEC)
+    params = spec_params(spec)
+    lines = ["| sampled-data, 200 Hz, 1 sample of delay | certified tilt | recoverable tilt "
+             "(sampled loop, runs to convergence) | ratio | SDPs |", "|---|---|---|---|---|"]
+    for saturation in (True, False):
+        loop = sampled_loop(params, spec.designed, saturation=saturation)
+        cert = certify_sampled_roa(params, loop)
+        sim = sampled_recoverable_tilt(params, loop, steps=12)
+        what = f"saturated at {loop.u_max:.3g} rad/s" if saturation else "no saturation"
+        lines.append(f"| {what} | {math.degrees(cert.certified_tilt):.1f} deg | "
+                     f"{math.degrees(sim):.1f} deg | {cert.certified_tilt / sim:.2f} | "
+                     f"{cert.solves} |")
+    return "\n".join(lines) + "\n"
+
+
 #: docs file -> the blocks in it and the function of each.
 BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
-                                   "two-percent-pi": two_percent_pi, "roa-box": roa_box}}
+                                   "two-percent-pi": two_percent_pi, "roa-box": roa_box,
+                                   "roa-sampled": roa_sampled}}
 
 
 def render(path: str, text: str) -> str:

@@ -753,11 +753,16 @@ class SampledLoopSimulator:
     samples the plant state at each tick), a ``Saturation`` between them.
 
     ``step(z)`` is the one-period map z_k -> z_k+1; ``converges(z0)`` simulates from a sampled
-    state until every scaled plant state is within ``tolerance`` (converged) or the robot falls.
+    state until the robot falls, every scaled plant state is within ``tolerance``, or what is
+    left is the linear loop's: from the sampled state now, the linearized loop (unsaturated)
+    keeps the tilt under ``linear_tilt`` and the input under half the saturation all the way
+    to the equilibrium (the wheel angle's slow return, tens of seconds at the paper's gains,
+    is then not simulated out); ``horizon`` bounds the rest.
     """
 
-    def __init__(self, params: Params, loop: SampledLoop, horizon: float = 60.0,
-                 tolerance: float = 1e-2, fall_angle: float = math.pi / 2, scale=DEFAULT_SCALE):
+    def __init__(self, params: Params, loop: SampledLoop, horizon: float = 600.0,
+                 tolerance: float = 1e-2, fall_angle: float = math.pi / 2, scale=DEFAULT_SCALE,
+                 linear_tilt: float = math.radians(2.0)):
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
         from pydrake.systems.primitives import LinearSystem, Saturation
@@ -792,6 +797,32 @@ class SampledLoopSimulator:
         self.loop, self.horizon, self.tolerance = loop, horizon, tolerance
         self.fall_angle = fall_angle
         self._scale = np.asarray(scale, dtype=float)[:4]
+        self.linear_tilt = linear_tilt
+        self._M = loop.matrices()[0]
+        rate = float(np.max(np.abs(np.linalg.eigvals(self._M))))
+        # periods until the linear loop is down to 1e-6 of where it starts (at most 10^6)
+        self._tail = int(min(1e6, math.ceil(math.log(1e-6) / math.log(rate)))) if rate < 1 else 0
+
+    def _linear_tail_is_safe(self, z: np.ndarray) -> bool:
+        """Whether the linearized sampled loop from z keeps |theta| <= linear_tilt and the
+        applied input within half the saturation until it has decayed by 1e-6."""
+        if not self._tail:
+            return False
+        H = self.loop.H
+        u_limit = 0.5 * self.loop.u_max if self.loop.u_max is not None else math.inf
+        Mk, zk = self._M, np.asarray(z, dtype=float)
+        block = 64
+        powers = [np.eye(len(zk))]
+        for _ in range(block - 1):
+            powers.append(Mk @ powers[-1])
+        powers = np.array(powers)
+        jump = Mk @ powers[-1]
+        for _ in range(0, self._tail, block):
+            Z = powers @ zk
+            if np.max(np.abs(Z[:, 2])) > self.linear_tilt or np.max(np.abs(Z @ H)) > u_limit:
+                return False
+            zk = jump @ zk
+        return True
 
     def _start(self, z):
         z = np.asarray(z, dtype=float)
@@ -827,6 +858,8 @@ class SampledLoopSimulator:
             if abs(x[2]) > self.fall_angle or not np.all(np.isfinite(x)):
                 return False
             if np.max(np.abs(x / self._scale)) < self.tolerance:
+                return True
+            if abs(x[2]) < self.linear_tilt and self._linear_tail_is_safe(self._state()):
                 return True
         return False
 

@@ -399,7 +399,7 @@ def sampled_roa_row(params: Params, loop, roa, limit: float):
         rng = np.random.default_rng(roa.seed)
         starts = cert.sample(roa.samples, rng)
         decreasing = [bool(cert.value(sim.step(z))[0] < cert.value(z)[0]) for z in starts]
-        simulated = sampled_recoverable_tilt(params, loop, steps=8)
+        simulated = sampled_recoverable_tilt(params, loop, steps=12)
         volume = (sampled_volume_fraction(params, cert, roa.volume_samples, seed=roa.seed)
                   if roa.volume_samples else None)
     except (RuntimeError, ValueError, ArithmeticError) as err:
