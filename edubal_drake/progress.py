@@ -45,14 +45,29 @@ def bar(iterable: Iterable, total: int | None = None, desc: str = "", unit: str 
 
 
 @contextmanager
-def step(description: str):
-    """A one-line spinner-free status for a step without a count (shown when enabled)."""
+def step(description: str, tick: float = 0.5):
+    """A one-line status for a step without a count (shown when enabled): its description
+    and the elapsed time, redrawn every ``tick`` seconds while the step runs."""
     if not _state["enabled"]:
         yield
         return
+    import threading
+
     from tqdm import tqdm
 
     with tqdm(total=1, desc=description, leave=False, file=sys.stderr,
               bar_format="{desc} ... {elapsed}") as status:
-        yield
+        done = threading.Event()
+
+        def redraw():
+            while not done.wait(tick):
+                status.refresh()
+
+        ticker = threading.Thread(target=redraw, daemon=True)
+        ticker.start()
+        try:
+            yield
+        finally:
+            done.set()
+            ticker.join()
         status.update(1)

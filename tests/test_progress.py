@@ -54,3 +54,21 @@ def test_cli_shows_a_bar_only_on_request_when_stderr_is_a_pipe():
     shown = _montecarlo("1")
     assert shown.returncode == 0
     assert "Monte Carlo (push)" in shown.stderr
+
+
+def test_a_step_without_a_count_shows_its_elapsed_time_ticking(capsys):
+    """Issue 23.4: a status line for work without a count (the region-of-attraction rows) is
+    redrawn while the work runs, so its elapsed time counts up (before: 00:00 until the end)."""
+    import time
+
+    previous = progress.enabled()
+    try:
+        progress.enable(True)
+        with progress.step("long step", tick=0.1):
+            time.sleep(1.3)
+        err = capsys.readouterr().err
+    finally:
+        progress.enable(previous)
+    shown = [line for line in err.replace("\r", "\n").splitlines() if "long step" in line]
+    assert any("00:01" in line for line in shown), shown  # drawn during the step, not only after
+    assert len(shown) >= 5
