@@ -61,7 +61,8 @@ __all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", 
            "MsgType",
            "ProtocolError", "Frame", "encode_frame", "decode_frame", "Telemetry", "MotorCommand",
            "Setpoint", "ParamSet", "ParamGet", "ParamValue", "Heartbeat", "Arm", "Hello",
-           "Cookie", "COOKIE_BYTES", "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS", "LOOP_HOST", "LOOP_ROBOT",
+           "Cookie", "COOKIE_BYTES", "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS",
+           "LOOP_HOST", "LOOP_ROBOT",
            "ReplayWindow", "session_key", "HostEndpoint", "RobotEndpoint", "LinkCounters",
            "cobs_encode", "cobs_decode", "payload_class"]
 
