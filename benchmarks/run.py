@@ -523,11 +523,12 @@ def bench_flood(quiet: float = 2.0) -> None:
     from edubal_drake.hardware.transport import UdpTransport
 
     emu = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--bind", "127.0.0.1:0",
-                            "--duration", str(2 * quiet + 2), "--wait", "30", "--key", "bench"],
+                            "--duration", str(2 * quiet + 2), "--wait", "30",
+                            "--key", "bench-key-0123456789"],
                            stdout=subprocess.PIPE, text=True)
     port = int(re.search(r":(\d+) ", emu.stdout.readline()).group(1))
     link = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port))
-    host = HostLink(link, 1, b"bench", P.LOOP_ROBOT, P.MsgType.STATE)
+    host = HostLink(link, 1, b"bench-key-0123456789", P.LOOP_ROBOT, P.MsgType.STATE)
     host.connect(30.0)
     flood = ("import random, socket, struct, sys, time, zlib\n"
              "rng = random.Random(1); s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n"
@@ -535,7 +536,8 @@ def bench_flood(quiet: float = 2.0) -> None:
              "for i in range(20000):\n"
              "    if i % 2: d = rng.randbytes(rng.randint(1, 120))\n"
              "    else:\n"
-             "        b = struct.pack('<HBBBHIIQH', 0xBAED, 2, 8, 1, 1, session, 10**6 + i, 0, 1)"
+             f"        b = struct.pack('<HBBBHIIQH', 0xBAED, {P.VERSION}, 8, 1, 1, session, "
+             "10**6 + i, 0, 1)"
              " + b'\\x01' + rng.randbytes(8)\n"
              "        d = b + struct.pack('<I', zlib.crc32(b))\n"
              "    s.sendto(d, ('127.0.0.1', int(sys.argv[1])))\n"

@@ -388,14 +388,14 @@ def test_reordering_jitter_is_not_loss_and_the_robot_stays_up(tmp_path, busy_mac
 
 FLOOD = """
 import random, socket, struct, sys, time, zlib
-port, session = int(sys.argv[1]), int(sys.argv[2])
+port, session, version = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 rng = random.Random(7)
 frames = []
 for i in range(20000):
     if i % 2:
         frames.append(rng.randbytes(rng.randint(1, 120)))
     else:  # a well-formed ARM(1) of the live session, CRC recomputed, the tag guessed
-        body = (struct.pack("<HBBBHIIQH", 0xBAED, 2, 8, 1, 1, session, 10**6 + i, 0, 1)
+        body = (struct.pack("<HBBBHIIQH", 0xBAED, version, 8, 1, 1, session, 10**6 + i, 0, 1)
                 + b"\\x01" + rng.randbytes(8))
         frames.append(body + struct.pack("<I", zlib.crc32(body)))
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -424,8 +424,8 @@ def test_a_flood_of_datagrams_leaves_the_robot_loop_and_the_link_alone(tmp_path,
             if not attacker and context.get_time() >= 2.0:
                 session = loop.interface.link.endpoint.session.id  # sniffed from the air
                 attacker.append(subprocess.Popen([sys.executable, "-c", FLOOD, str(port),
-                                                  str(session)], stdout=subprocess.PIPE,
-                                                 text=True))
+                                                  str(session), str(P.VERSION)],
+                                                 stdout=subprocess.PIPE, text=True))
 
         t, signals = run_hardware_loop(loop, 4.0, on_step=flood, step=0.05)
     finally:
