@@ -37,8 +37,9 @@ def step(system, context, n: int = 1) -> None:
 
 
 # ---------------------------------------------------------------- real time on a shared machine
-#: A real-time test that fails while one CPU ran nothing at user level this long, or while the
-#: hypervisor held one CPU this long within 0.1 s (both seen by the per-CPU monitors of
+#: A real-time test that fails while one CPU ran nothing at user level this long, while the
+#: hypervisor held one CPU this long within 0.1 s, or while a CPU ran at under half speed
+#: (all seen by the per-CPU monitors of
 #: ``busy_machine``, which run above the loops' priority), says nothing about the code.
 MACHINE_STALL_EXCUSES = 0.020  # [s]; the tightest watchdog in these tests is 30 ms
 
@@ -76,7 +77,8 @@ def pytest_pyfunc_call(pyfuncitem):
         if not stalls:
             raise
         shown = ", ".join(f"{gap * 1e3:.0f} ms at +{t - start:.2f} s" for t, gap in stalls)
-        message = (f"a CPU ran nothing at user level or the hypervisor held it ({shown}) during "
+        message = (f"a CPU ran nothing at user level, the hypervisor held it, or it ran at under "
+                   f"half speed ({shown}) during "
                    f"this attempt; it failed with: {str(failure)[:300]}")
         attempts = pyfuncitem.__dict__.setdefault("_stalled_attempts", [])
         attempts.append(message)

@@ -58,7 +58,12 @@ BURN = ("import os, time\nparent, end = os.getppid(), time.monotonic() + {second
 # 2026-12-20 the hypervisor's bursts of 50-70 ms on one CPU made the External-mode test miss
 # 50 ms of telemetry without any whole-machine stall; on 2026-12-21 CI saw a robot tick 54 ms
 # late while steal accounting showed at most 20 ms of one CPU in 0.1 s (the reason for (1)
-# being per CPU).
+# being per CPU). (3) Its CPU's speed: every 0.1 s it times a fixed loop (about 0.1 ms; at its
+# priority nothing here preempts it) and appends "slow CPU START SECONDS" when three probes in
+# a row took over twice the fastest one of the test: the hypervisor ran that CPU at under half
+# speed (a busy neighbour, throttling) without taking it away, and the code under test ran as
+# slowly. Seen on 2026-12-21: the robot's median work per tick at 1.0-1.2 ms in some runs and
+# 0.5-0.7 ms in others of the same code, with no stall or steal at all.
 MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "cpu = int(sys.argv[2])\n"
                    "log = open(sys.argv[1], 'a', buffering=1)\n"
@@ -78,6 +83,7 @@ MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "last = time.monotonic()\n"
                    "samples = [(last, steal())]\n"
                    "k, logged = 0, 0.0\n"
+                   "probes, fastest, slow_since, slow_count, probe_at = 0, 1e9, 0.0, 0, last\n"
                    "while not done.is_set():\n"
                    "    time.sleep(0.001)\n"
                    "    now = time.monotonic()\n"
@@ -91,6 +97,19 @@ MACHINE_MONITOR = ("import os, sys, threading, time\n"
                    "        if burst > 20.0 and now - logged > 0.05:\n"
                    "            log.write(f'steal {cpu} {samples[k][0]:.6f} {burst / 1000:.6f}\\n')\n"
                    "            logged = now\n"
+                   "    if now - probe_at >= 0.1:\n"
+                   "        probe_at, t0 = now, time.perf_counter()\n"
+                   "        for _ in range(3000): pass\n"
+                   "        took = time.perf_counter() - t0\n"
+                   "        probes += 1\n"
+                   "        fastest = min(fastest, took)\n"
+                   "        if probes > 10 and took > 2.0 * fastest:\n"
+                   "            slow_since = slow_since if slow_count else now - 0.1\n"
+                   "            slow_count += 1\n"
+                   "            if slow_count == 3:\n"
+                   "                log.write(f'slow {cpu} {slow_since:.6f} {now - slow_since:.6f}\\n')\n"
+                   "        else:\n"
+                   "            slow_count = 0\n"
                    "    last = now\n"
                    "samples.append((time.monotonic(), steal()))\n"
                    "worst, j = 0.0, 0\n"
@@ -110,16 +129,16 @@ class BusyMachine:
         self.cpus = cpus
 
     def stalls(self, start: float, end: float, longer_than: float) -> list[tuple[float, float]]:
-        """(start, seconds) of the times one CPU ran nothing at user level, or lost that much
-        to the hypervisor within 0.1 s, longer than ``longer_than`` seconds that overlap
-        [start, end] (time.monotonic); none unless every CPU's monitor ran at a real-time
-        priority (else a gap may be the load)."""
+        """(start, seconds) of the times one CPU ran nothing at user level, lost that much to
+        the hypervisor within 0.1 s, or ran at under half speed, longer than ``longer_than``
+        seconds, that overlap [start, end] (time.monotonic); none unless every CPU's monitor
+        ran at a real-time priority (else a gap may be the load)."""
         lines = self.monitor_log.read_text().splitlines() if self.monitor_log.exists() else []
         if sum(line.startswith("policy fifo") for line in lines) < self.cpus:
             return []
         found = []
         for line in lines:
-            if line.startswith(("stall ", "steal ")):
+            if line.startswith(("stall ", "steal ", "slow ")):
                 t, gap = (float(v) for v in line.split()[2:])
                 if gap > longer_than and t < end and t + gap > start:
                     found.append((t, gap))
@@ -159,7 +178,7 @@ def busy_machine(tmp_path_factory):
             print(f"hypervisor steal during the test: "
                   f"{sum(float(r[0]) for r in reports):.0f} ms (all CPUs) in {wall:.1f} s, at "
                   f"most {max(float(r[1]) for r in reports):.0f} ms of one CPU in 0.1 s; a CPU "
-                  f"running nothing at user level or stolen for over 10 ms: "
+                  f"running nothing at user level, stolen or at under half speed for over 10 ms: "
                   f"{', '.join(f'{g * 1e3:.0f} ms at +{t - start:.2f} s' for t, g in stalls) or 'never'}"
                   f" ({'; '.join(policies)})")
         else:
