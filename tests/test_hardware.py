@@ -286,9 +286,13 @@ def test_firmware_on_the_robot_balances_and_is_tuned_live(tmp_path, busy_machine
     stats = dict(zip(LINK_STATS_NAMES, signals["link_stats"][-1]))
     assert stats["telemetry_loss"] == pytest.approx(loss, abs=0.03)
     assert "parameter writes" in out
-    # the loop timing of both ends is in the log (edubal run --csv): robot work, host period
+    # the loop timing of both ends is in the log (edubal run --csv): robot work, host period.
+    # The robot's work is logged, not judged here: it is the emulator's own simulation of the
+    # robot's physics, whose speed is this machine's (0.5-1.2 ms median on 2026-12-21, run to
+    # run, same code); whether the 1 ms loop keeps time is the period check below.
     status = dict(zip(LINK_STATUS_NAMES, signals["link_status"].T))
-    assert 0.0 < np.median(status["robot_work_ms"]) < 1.0
+    work = status["robot_work_ms"][1:]  # before the first STATE: 0
+    assert np.all(np.isfinite(work)) and np.median(work) > 0.0
     assert np.median(status["host_period_ms"]) == pytest.approx(5.0, abs=0.5)
     p50, p99 = robot_period(out)
     assert 0.9 < p50 < 1.1 and p99 < 3.0  # the robot's 1 ms loop, on a busy machine
