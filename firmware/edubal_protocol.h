@@ -575,6 +575,8 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
   if (reply_cap < EDUBAL_MAX_FRAME) return EDUBAL_ERR_CAPACITY;
   if (memcmp(f->payload + EDUBAL_NONCE_BYTES, no_cookie, EDUBAL_COOKIE_BYTES) == 0)
     return edubal_robot_answer_cookie(r, in, source, now_us, f, reply, reply_cap, reply_len);
+  for (i = 0; i < r->n_seen; ++i) /* a known nonce: comparisons, before any HMAC */
+    if (memcmp(r->seen[i], f->payload, EDUBAL_NONCE_BYTES) == 0) return EDUBAL_ERR_REPLAY;
   /* a cookie of this epoch or the previous one for this source and nonce, or nothing */
   edubal_robot_cookie(r, source, f->payload, epoch, cookie);
   if (!edubal_equal(cookie, f->payload + EDUBAL_NONCE_BYTES, EDUBAL_COOKIE_BYTES)) {
@@ -583,8 +585,6 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
   }
   e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
   if (e != EDUBAL_OK) return e;
-  for (i = 0; i < r->n_seen; ++i)
-    if (memcmp(r->seen[i], f->payload, EDUBAL_NONCE_BYTES) == 0) return EDUBAL_ERR_REPLAY;
   if (!edubal_bucket_ready(&r->offers, now_us)) return EDUBAL_ERR_RATE;
   edubal_bucket_take(&r->offers);
   memcpy(r->seen[r->next_seen], f->payload, EDUBAL_NONCE_BYTES);

@@ -195,8 +195,15 @@ def test_replay_after_a_robot_restart_and_a_replayed_hello():
     assert all(P.decode_frame(f).type == P.MsgType.COOKIE for f, _ in w.robot.outbox)
     assert w.robot.counters.dropped["replay"] == 1 and w.robot.counters.dropped["cookie"] == 2
     assert w.robot.peer == "laptop" and w.robot.session.id == host.session.id
-    # two seconds on, the replayed second HELLO's cookie has expired
+    # two seconds on the replayed second HELLO is still refused (its nonce is remembered)
     assert w.robot.accept(recorded_now, "laptop", w.now + 2_200_000) is None
+    assert w.robot.counters.dropped["replay"] == 2
+    # and a cookie expires: a second HELLO 2.2 s after its COOKIE (never seen) is refused
+    late = P.HostEndpoint(7, GOLDEN_KEY, robot_address="robot")
+    t0 = w.now + 3_000_000
+    w.robot.accept(late.hello(t0), "laptop 3", t0)
+    late.accept(w.robot.outbox.pop()[0], "robot", t0)
+    assert w.robot.accept(late.outbox.pop(), "laptop 3", t0 + 2_200_000) is None
     assert w.robot.counters.dropped["cookie"] == 3
 
 

@@ -196,12 +196,21 @@ int main(void) {
     CHECK(edubal_robot_accept(&r, setpoint->frame, setpoint->len, 2, 2000, &f, reply, sizeof reply, &n) == EDUBAL_OK);
     CHECK(r.switched == 0);
     CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 1, 3000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_REPLAY);
-    CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 1, 2200000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
+    CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 1, 2200000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_REPLAY);
     n = edubal_robot_encode(&r, out, sizeof out, EDUBAL_HEARTBEAT, 4242u, (const uint8_t *)"\x01\x02\x03\x04\x05\x06\x07\x08", 8);
     CHECK(n > 0);
     printf("ROBOT_FRAME ");
     for (i = 0; i < (size_t)n; ++i) printf("%02x", out[i]);
     printf("\n");
+    { /* a cookie expires: a second HELLO 2.2 s after its COOKIE (a nonce never seen) */
+      uint8_t fresh[32], first[EDUBAL_MAX_FRAME], late[EDUBAL_MAX_FRAME]; int k, q;
+      memset(fresh, 0x77, 16); memset(fresh + 16, 0, 16);
+      k = edubal_encode(first, sizeof first, EDUBAL_HELLO, 7, 0, 0, 0, fresh, 32, KEY, KEY_LEN);
+      CHECK(edubal_robot_accept(&r, first, (size_t)k, 1, 3000000, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+      q = second_hello(reply, n, KEY, KEY_LEN, 0, late);
+      CHECK(q > 0);
+      CHECK(edubal_robot_accept(&r, late, (size_t)q, 1, 5200000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
+    }
   }
   { /* unsigned: an offer can only be taken from the address that said HELLO */
     edubal_robot_t u; script_t sc; int n, m; uint8_t reply[EDUBAL_MAX_FRAME], hello[EDUBAL_MAX_FRAME];

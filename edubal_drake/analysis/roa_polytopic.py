@@ -317,8 +317,9 @@ def _box_optimum(loop: _Loop, params: Params, box, rate: float, slack: float = 1
     if not np.all(np.isfinite(Wv)) or np.min(np.linalg.eigvalsh(Wv)) <= 0:
         return None
     P = symmetric(np.linalg.inv(Wv))
-    # the level: 1, or less where rounding put the set a hair outside the box
-    extent = np.sqrt(np.diag(Wv)[2:4]) * sc[2:4]
+    # the level: 1, or less where rounding put the set a hair outside the box; the extent of
+    # the P certified (its own inverse), not the solver's W
+    extent = np.sqrt(np.diag(np.linalg.inv(P))[2:4]) * sc[2:4]
     rho = min(1.0, float(np.min((np.asarray(box) / extent) ** 2))) * (1 - 1e-9)
     if sat:
         t = 1.0 / float(res.GetSolution(s))

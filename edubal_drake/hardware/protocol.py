@@ -854,15 +854,15 @@ class RobotEndpoint(_Endpoint):
         host_nonce = hello.host_nonce
         if hello.cookie == _NO_COOKIE:
             return self._answer_with_cookie(data, fields_, host_nonce, source, now_us)
+        if host_nonce in self._seen_set:  # a comparison: before any HMAC
+            self.counters.drop("replay")
+            return None
         epoch = now_us >> COOKIE_EPOCH_SHIFT
         if not any(hmac.compare_digest(hello.cookie, self._cookie_for(source, host_nonce, e))
                    for e in (epoch, epoch - 1)):
             self.counters.drop("cookie")  # expired (a recorded HELLO), or another address's
             return None
         if not self._authentic(data, fields_, self._long_mac):
-            return None
-        if host_nonce in self._seen_set:
-            self.counters.drop("replay")
             return None
         if not self._offers.ready(now_us):
             self.counters.drop("rate")
