@@ -46,8 +46,9 @@ def _w(w: float) -> str:
 
 
 def _reports(settling_band: float | None = None) -> dict:
-    from edubal_drake.analysis.as_run import as_run_model, ideal_model
-    from edubal_drake.analysis.margins import analyse_as_run_margins, analyse_model_margins
+    """The margins of both models, as verify computes them (at the 2 % PI reading when
+    ``settling_band`` is given)."""
+    from edubal_drake.analysis.margins import analyse_controller_margins
     from edubal_drake.verify import load_spec
     from edubal_drake.verify.checks import spec_params
 
@@ -60,10 +61,7 @@ def _reports(settling_band: float | None = None) -> dict:
 
         params = replace(params, **{"pi_design.settling_band": settling_band})
         designed = design_controller(spec.controller, params)
-    ideal = ideal_model(params, designed)
-    return {"ideal": analyse_model_margins(ideal, 0.0, ideal.points, "ideal", designed.period,
-                                           designed.delay_samples),
-            "as_run": analyse_as_run_margins(as_run_model(params, designed), designed)}
+    return analyse_controller_margins(params, designed)
 
 
 def margins_table() -> str:

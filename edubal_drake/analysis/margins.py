@@ -352,17 +352,24 @@ def _has_pole_at_zero_frequency(response: "_Response", dt: float) -> bool:
     return bool(np.any(np.abs(response.poles - at) < 1e-10))
 
 
-def _loop_grid(loop, response: _Response, points: int) -> np.ndarray:
-    """The frequency grid placed once from the loop's poles, from 0 (exactly, unless a pole
-    sits there: then from just above it) to the Nyquist frequency (sampled) or far beyond
-    the poles (continuous; infinity itself is :func:`_disk_at_infinity`'s)."""
-    omega = frequency_grid(np.diag(response.poles), loop.dt, points=points, cluster=60)
-    start = [1e-9] if _has_pole_at_zero_frequency(response, loop.dt) else [0.0, 1e-9]
-    if loop.dt:
-        top = math.pi / loop.dt
-        return np.unique(np.concatenate([start, omega, np.linspace(0.0, top, 800)[1:]]))
+def _with_axis_ends(omega: np.ndarray, response: _Response, dt: float,
+                    tail_points: int) -> np.ndarray:
+    """``omega`` from 0 (exactly, unless a pole sits there: then from just above it) and, for
+    a continuous loop, on to 1e6 times its top in ``tail_points`` log steps (infinity itself
+    is the callers'); a sampled grid already ends at the Nyquist frequency."""
+    start = [1e-9] if _has_pole_at_zero_frequency(response, dt) else [0.0, 1e-9]
     top = omega[-1] if omega.size else 1.0
-    return np.unique(np.concatenate([start, omega, np.geomspace(top, 1e6 * top, 120)]))
+    tail = [] if dt else np.geomspace(top, 1e6 * top, tail_points)
+    return np.unique(np.concatenate([start, omega, tail]))
+
+
+def _loop_grid(loop, response: _Response, points: int) -> np.ndarray:
+    """The frequency grid placed once from the loop's poles, over the whole axis
+    (:func:`_with_axis_ends`; a sampled loop's band also evenly, to its Nyquist frequency)."""
+    omega = frequency_grid(np.diag(response.poles), loop.dt, points=points, cluster=60)
+    if loop.dt:
+        omega = np.concatenate([omega, np.linspace(0.0, math.pi / loop.dt, 800)[1:]])
+    return _with_axis_ends(omega, response, loop.dt, 120)
 
 
 def _disk_at_infinity(loop, skew: float) -> float:
@@ -732,11 +739,8 @@ def multiloop_disk_margin_at(loop, skew: float = 0.0, points: int = 300
         return 0.0, math.nan
     m = loop.D.shape[0]
     response = _Response(loop)
-    omega = frequency_grid(np.diag(response.poles), loop.dt, points=points, cluster=60)
-    start = [1e-9] if _has_pole_at_zero_frequency(response, loop.dt) else [0.0, 1e-9]
-    tail = ([] if loop.dt or not omega.size
-            else list(np.geomspace(omega[-1], 1e6 * omega[-1], 40)[1:]))
-    omega = np.unique(np.concatenate([start, omega, tail]))
+    omega = _with_axis_ends(frequency_grid(np.diag(response.poles), loop.dt, points=points,
+                                           cluster=60), response, loop.dt, 40)
     eye = np.eye(m)
     G = response(omega)
     if not loop.dt:  # infinity: G = D, kept last with frequency inf

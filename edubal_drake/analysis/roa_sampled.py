@@ -798,10 +798,15 @@ class SampledLoopSimulator:
         self.fall_angle = fall_angle
         self._scale = np.asarray(scale, dtype=float)[:4]
         self.linear_tilt = linear_tilt
-        self._M = loop.matrices()[0]
-        rate = float(np.max(np.abs(np.linalg.eigvals(self._M))))
-        # periods until the linear loop is down to 1e-6 of where it starts (at most 10^6)
+        M = loop.matrices()[0]
+        rate = float(np.max(np.abs(np.linalg.eigvals(M))))
+        # periods until the linear loop is down to 1e-6 of where it starts (at most 10^6),
+        # looked at 64 periods at a time: M^0..M^63 and the jump M^64, once
         self._tail = int(min(1e6, math.ceil(math.log(1e-6) / math.log(rate)))) if rate < 1 else 0
+        powers = [np.eye(M.shape[0])]
+        for _ in range(63):
+            powers.append(M @ powers[-1])
+        self._powers, self._jump = np.array(powers), M @ powers[-1]
 
     def _linear_tail_is_safe(self, z: np.ndarray) -> bool:
         """Whether the linearized sampled loop from z keeps |theta| <= linear_tilt and the
@@ -810,18 +815,12 @@ class SampledLoopSimulator:
             return False
         H = self.loop.H
         u_limit = 0.5 * self.loop.u_max if self.loop.u_max is not None else math.inf
-        Mk, zk = self._M, np.asarray(z, dtype=float)
-        block = 64
-        powers = [np.eye(len(zk))]
-        for _ in range(block - 1):
-            powers.append(Mk @ powers[-1])
-        powers = np.array(powers)
-        jump = Mk @ powers[-1]
-        for _ in range(0, self._tail, block):
-            Z = powers @ zk
+        zk = np.asarray(z, dtype=float)
+        for _ in range(0, self._tail, len(self._powers)):
+            Z = self._powers @ zk
             if np.max(np.abs(Z[:, 2])) > self.linear_tilt or np.max(np.abs(Z @ H)) > u_limit:
                 return False
-            zk = jump @ zk
+            zk = self._jump @ zk
         return True
 
     def _start(self, z):

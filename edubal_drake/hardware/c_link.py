@@ -138,6 +138,7 @@ class CRobotLink:
         self._pending: bytes = b""
         self._queues: dict[int, deque] = {}  # the bridge's buffer toward the robot, by tag
         self._queued: dict[int, int] = {}  # bytes in each tag's queue
+        self._queued_total = 0  # and in all of them
         self._to_robot = bytearray()  # the frames moving onto the line now
         self._pulled = ctypes.create_string_buffer(4096)
         self._bytes_per_tick = baud / 10.0 / 1000.0  # 8N1: ten bits a byte; one tick a ms
@@ -217,11 +218,12 @@ class CRobotLink:
             tag, coded = self.bridge.to_serial(data, source, protect)
             held = self._queued.get(tag, 0)
             if (len(data) > MAX_FRAME or held + len(coded) > PEER_BUFFER
-                    or sum(self._queued.values()) + len(coded) > BRIDGE_BUFFER):
+                    or self._queued_total + len(coded) > BRIDGE_BUFFER):
                 self.bridge_drops += 1  # whole datagrams only
                 continue
             self._queues.setdefault(tag, deque()).append(coded)
             self._queued[tag] = held + len(coded)
+            self._queued_total += len(coded)
         credit = self._line_credit[0] = min(self._line_credit[0] + self._bytes_per_tick,
                                             2 * self._bytes_per_tick)
         while len(self._to_robot) < credit and self._queues:  # whole frames, tags in turn
@@ -229,6 +231,7 @@ class CRobotLink:
             queue = self._queues.pop(tag)
             coded = queue.popleft()
             self._queued[tag] -= len(coded)
+            self._queued_total -= len(coded)
             if queue:
                 self._queues[tag] = queue  # to the back of the turn
             else:
