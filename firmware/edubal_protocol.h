@@ -478,6 +478,7 @@ typedef struct {
   edubal_cookie_source_t cookie_sources[EDUBAL_COOKIE_SOURCES];
   edubal_hmac_key_t cookie_mac; /* keyed with a secret drawn at the first HELLO after boot */
   int cookie_ready;
+  uint64_t hello_stamp; /* signed links: the latest authentic HELLO's stamp; older ones are dropped */
   int switched; /* set by edubal_robot_accept when a new session became the current one */
   edubal_random_fn random; void *user;
 } edubal_robot_t;
@@ -495,13 +496,14 @@ EDUBAL_API void edubal_robot_init(edubal_robot_t *r, uint16_t robot_id, const ed
   edubal_bucket_init(&r->cookies, EDUBAL_COOKIES_RATE, EDUBAL_COOKIES_BURST);
 }
 
-/* The cookie for (source, host nonce, epoch): HMAC-SHA256(secret, "edubal-v3 cookie" |
- * source u32 | host_nonce | epoch u32), its first 16 bytes. The secret is drawn once a boot. */
+/* The cookie for (host nonce, epoch): HMAC-SHA256(secret, "edubal-v3 cookie" | host_nonce |
+ * epoch u32), its first 16 bytes; on an unsigned link (source, host nonce, epoch): the source
+ * u32 after the label. The secret is drawn once a boot. */
 EDUBAL_API void edubal_robot_cookie(edubal_robot_t *r, uint32_t source, const edubal_byte_t *host_nonce,
                                     uint32_t epoch, edubal_byte_t out[EDUBAL_COOKIE_BYTES]) {
   static const char label[] = "edubal-v3 cookie";
   edubal_byte_t m[16 + 4 + EDUBAL_NONCE_BYTES + 4], mac[32];
-  size_t i;
+  size_t i, at = 16u;
   if (!r->cookie_ready) {
     edubal_byte_t secret[32];
     r->random(secret, sizeof secret, r->user);
@@ -509,10 +511,10 @@ EDUBAL_API void edubal_robot_cookie(edubal_robot_t *r, uint32_t source, const ed
     r->cookie_ready = 1;
   }
   for (i = 0; i < 16u; ++i) m[i] = EDUBAL_BYTE(label[i]);
-  edubal_put_u32(m + 16, source);
-  memcpy(m + 20, host_nonce, EDUBAL_NONCE_BYTES);
-  edubal_put_u32(m + 20 + EDUBAL_NONCE_BYTES, epoch);
-  edubal_hmac_key_tag(&r->cookie_mac, m, sizeof m, mac);
+  if (!r->signed_) { edubal_put_u32(m + at, source); at += 4u; }
+  memcpy(m + at, host_nonce, EDUBAL_NONCE_BYTES);
+  edubal_put_u32(m + at + EDUBAL_NONCE_BYTES, epoch);
+  edubal_hmac_key_tag(&r->cookie_mac, m, at + EDUBAL_NONCE_BYTES + 4u, mac);
   memcpy(out, mac, EDUBAL_COOKIE_BYTES);
 }
 
@@ -524,8 +526,8 @@ EDUBAL_API int edubal_equal(const edubal_byte_t *a, const edubal_byte_t *b, size
   return d == 0u;
 }
 
-/* A HELLO without a valid cookie: a COOKIE back to its source, nothing remembered but that
- * source's budget (checked before any HMAC, so a flood from one source is cheap). */
+/* A HELLO without a cookie: after its tag, a COOKIE back to its source, nothing remembered but
+ * the budgets (used by key holders only) and the HELLO mark. */
 EDUBAL_API int edubal_robot_answer_cookie(edubal_robot_t *r, const edubal_byte_t *in, uint32_t source,
                                           uint64_t now_us, edubal_frame_t *f, edubal_byte_t *reply,
                                           size_t reply_cap, int *reply_len) {
@@ -534,10 +536,11 @@ EDUBAL_API int edubal_robot_answer_cookie(edubal_robot_t *r, const edubal_byte_t
   int e, i, oldest = 0;
   for (i = 0; i < EDUBAL_COOKIE_SOURCES; ++i)
     if (r->cookie_sources[i].used && r->cookie_sources[i].source == source) c = &r->cookie_sources[i];
-  if ((c != NULL && !edubal_bucket_ready(&c->bucket, now_us)) || !edubal_bucket_ready(&r->cookies, now_us))
-    return EDUBAL_ERR_RATE;
   e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
   if (e != EDUBAL_OK) return e;
+  if (r->signed_ && f->timestamp_us > r->hello_stamp) r->hello_stamp = f->timestamp_us;
+  if ((c != NULL && !edubal_bucket_ready(&c->bucket, now_us)) || !edubal_bucket_ready(&r->cookies, now_us))
+    return EDUBAL_ERR_RATE;
   if (c == NULL) { /* a new source: a free entry, else the least recently heard one */
     for (i = 0; i < EDUBAL_COOKIE_SOURCES; ++i) {
       if (!r->cookie_sources[i].used) { oldest = i; break; }
@@ -567,17 +570,19 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
   static const edubal_byte_t no_cookie[EDUBAL_COOKIE_BYTES] = {0};
   edubal_byte_t payload[2 * EDUBAL_NONCE_BYTES + 1], id_bytes[4], cookie[EDUBAL_COOKIE_BYTES];
   edubal_session_t *p;
-  int e, i, taken, tries = 0;
+  int e, i, taken, second, tries = 0;
   uint32_t epoch = (uint32_t)(now_us >> EDUBAL_COOKIE_EPOCH_SHIFT);
   e = edubal_check(in, len, f);
   if (e != EDUBAL_OK) return e;
   if (f->type != EDUBAL_HELLO) return EDUBAL_ERR_SESSION;
   if (reply_cap < EDUBAL_MAX_FRAME) return EDUBAL_ERR_CAPACITY;
-  if (memcmp(f->payload + EDUBAL_NONCE_BYTES, no_cookie, EDUBAL_COOKIE_BYTES) == 0)
-    return edubal_robot_answer_cookie(r, in, source, now_us, f, reply, reply_cap, reply_len);
-  for (i = 0; i < r->n_seen; ++i) /* a known nonce: comparisons, before any HMAC */
+  second = memcmp(f->payload + EDUBAL_NONCE_BYTES, no_cookie, EDUBAL_COOKIE_BYTES) != 0;
+  for (i = 0; second && i < r->n_seen; ++i) /* a known nonce: comparisons, before any HMAC */
     if (memcmp(r->seen[i], f->payload, EDUBAL_NONCE_BYTES) == 0) return EDUBAL_ERR_REPLAY;
-  /* a cookie of this epoch or the previous one for this source and nonce, or nothing */
+  /* signed: not later than an authentic HELLO heard (a recording, from any address) */
+  if (r->signed_ && f->timestamp_us <= r->hello_stamp) return EDUBAL_ERR_STALE;
+  if (!second) return edubal_robot_answer_cookie(r, in, source, now_us, f, reply, reply_cap, reply_len);
+  /* a cookie of this epoch or the previous one for this nonce (and source, unsigned), or nothing */
   edubal_robot_cookie(r, source, f->payload, epoch, cookie);
   if (!edubal_equal(cookie, f->payload + EDUBAL_NONCE_BYTES, EDUBAL_COOKIE_BYTES)) {
     edubal_robot_cookie(r, source, f->payload, epoch - 1u, cookie);
@@ -585,6 +590,7 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
   }
   e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
   if (e != EDUBAL_OK) return e;
+  if (r->signed_) r->hello_stamp = f->timestamp_us;
   if (!edubal_bucket_ready(&r->offers, now_us)) return EDUBAL_ERR_RATE;
   edubal_bucket_take(&r->offers);
   memcpy(r->seen[r->next_seen], f->payload, EDUBAL_NONCE_BYTES);

@@ -719,25 +719,40 @@ def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot(code):
     assert rig.robot.link.host == third.transport.address
 
 
+@pytest.mark.parametrize("spoof", ["attacker", "host", "many"])
 @pytest.mark.parametrize("code", ["python", "c"])
-def test_recorded_hellos_at_20k_a_second_leave_the_robot_reachable(code):
+def test_recorded_hellos_at_20k_a_second_leave_the_robot_reachable(code, spoof):
     """Issue 22.1: every HELLO a host sent while the robot was off (valid tags, nonces the
     robot never saw) and everything the host sent to connect, replayed at 20 000 datagrams a
-    second (20 a millisecond) from one address. v2 charged its session budget to each and a
-    new host needed 10 s to connect. Now: the connected host's telemetry never pauses, a
-    re-connecting host (a new laptop, another address) has its session within 1 s, and the
-    attacker never gets one. Code c: the C firmware's link behind the emulated bridge."""
+    second (20 a millisecond). v2 charged its session budget to each and a new host needed
+    10 s to connect; the first v3 answered them with COOKIEs, rate-limited per address and in
+    all, which recordings sent from the host's own address or from many forged ones used up
+    (session 11's review: 0 of 30 cookies). Sent from the attacker's address, from the host's
+    (``host``) and from 500 forged ones (``many``): the connected host's telemetry never
+    pauses, a re-connecting host (a new laptop, another address) has its session within 1 s,
+    and the attacker never gets one. Code c: the C firmware's link behind the emulated
+    bridge."""
+    earlier = P.HostEndpoint(3, KEY)  # a host's attempts while the robot was off
+    before = [earlier.hello(0) for _ in range(300)]
     rig = _Rig(loop="robot", code=code)
     first = rig.connect()
-    earlier = P.HostEndpoint(3, KEY)  # a host's attempts while the robot was off
-    recorded = list(rig.recorded) + [earlier.hello(1000 * i) for i in range(300)]
+    recorded = list(rig.recorded) + before
     attacker = UdpTransport(("127.0.0.1", 0), rig.robot_udp.address)
+    link = rig.robot.link
+
+    def send(data, i):
+        if spoof == "attacker":
+            attacker.send(data)
+        else:  # forged source addresses: straight onto the robot's network input
+            port = first.transport.address[1] if spoof == "host" else 40000 + i % 500
+            link.inbound.push(data, ("127.0.0.1", port), rig.now[0])
+
     second, connected_at, last_state, gap = None, None, rig.now[0], 0.0
     start = rig.now[0]
     k = 0
     while rig.now[0] < start + 2.0:
         for _ in range(20):  # 20 000 a second
-            attacker.send(recorded[k % len(recorded)])
+            send(recorded[k % len(recorded)], k)
             k += 1
         if second is None and rig.now[0] >= start + 0.5:
             second = rig.new_host()  # the laptop restarted: a new address, fresh nonces
@@ -746,7 +761,10 @@ def test_recorded_hellos_at_20k_a_second_leave_the_robot_reachable(code):
             second.hello(rig.now[0])
         elif second is not None and connected_at is None:
             connected_at = rig.now[0]
-        if second is None or not second.connected:
+        if (second is None or not second.connected) and round(rig.now[0] * 1000) % 10 == 0:
+            # the connected host's own traffic at 100 Hz (as a setpoint stream): at 1 kHz it
+            # alone would take 65 % of the C robot's serial line, and the robot's echoes of
+            # its backlog, released at once, would crowd the telemetry out
             first.send(P.Heartbeat(int(rig.now[0] * 1e6)), rig.now[0])
         rig.step()
         if second is not None:
@@ -762,10 +780,32 @@ def test_recorded_hellos_at_20k_a_second_leave_the_robot_reachable(code):
     for _ in range(5):  # the new session's first frame on its way (the C robot's serial line)
         rig.step()
         second.receive(rig.now[0])
-    assert rig.robot.link.host == second.transport.address
-    assert rig.robot.link.endpoint.sessions_confirmed == 2  # the two hosts, nobody else
-    dropped = rig.robot.link.counters.dropped
-    assert "rate" in dropped or "cookie" in dropped  # the recorded HELLOs were refused
+    assert link.host == second.transport.address
+    assert link.endpoint.sessions_confirmed == 2  # the two hosts, nobody else
+    dropped = link.counters.dropped
+    # the recorded HELLOs were refused as older than the hosts' (the C robot's bridge drops
+    # most as repeats before they reach the line)
+    assert dropped.get("stale", 0) + dropped.get("bridge_repeat", 0) > 300
+
+
+def test_the_bridge_drops_a_datagram_it_took_in_lately_and_nothing_else():
+    """The C robot's bridge drops repeats before they take a tag or the line: every frame the
+    protocol makes is new to it (whole frames end in their own CRC, so a CRC of the datagram
+    would call them all equal), one flipped bit makes a new datagram, and it forgets after
+    RECENT_FRAMES others."""
+    from edubal_drake.hardware.c_link import RECENT_FRAMES, Bridge
+
+    bridge = Bridge()
+    host = P.HostEndpoint(3, KEY)
+    frames = [host.hello(0) for _ in range(500)]
+    assert not any(bridge.repeated(f) for f in frames)
+    assert all(bridge.repeated(f) for f in frames)
+    flipped = bytearray(frames[0])
+    flipped[30] ^= 1
+    assert not bridge.repeated(bytes(flipped))
+    for i in range(RECENT_FRAMES):
+        bridge.repeated(i.to_bytes(4, "little"))
+    assert not bridge.repeated(frames[0])
 
 
 class _FirmwareValues:
@@ -1140,11 +1180,15 @@ def test_forged_and_flipped_arm_frames_never_arm_the_robot(code):
     attacker.send(genuine)  # the genuine frame, from anywhere (signed: the tag proves it)
     rig.step(2)
     assert link.armed
-    accepted, duplicates = link.counters.accepted, link.counters.dropped.get("duplicate", 0)
+    def repeats():  # the robot's window, or before it the C robot's bridge, drops a repeat
+        return link.counters.dropped.get("duplicate", 0) + link.counters.dropped.get(
+            "bridge_repeat", 0)
+
+    accepted, duplicates = link.counters.accepted, repeats()
     attacker.send(genuine)  # once only
     rig.step(2)
     assert link.counters.accepted == accepted
-    assert link.counters.dropped.get("duplicate", 0) == duplicates + 1
+    assert repeats() == duplicates + 1
 
 
 def test_short_keys_are_refused_and_edubal_key_writes_a_good_one(tmp_path, monkeypatch):

@@ -180,11 +180,12 @@ int main(void) {
     edubal_robot_init(&r, 7, KEY, KEY_LEN, EDUBAL_LOOP_ROBOT, scripted, &sc);
     CHECK(edubal_robot_accept(&r, arm->frame, arm->len, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SESSION);
     CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 1, 1400, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
-    m = second_hello(reply, n, KEY, KEY_LEN, 1234000, hello2);
+    m = second_hello(reply, n, KEY, KEY_LEN, 1235000, hello2);
     CHECK(m > 0 && memcmp(reply + EDUBAL_HEADER_BYTES, HOST_NONCE, 16) == 0);
     CHECK(!r.current.used && !r.pending[0].used && r.n_seen == 0);  /* nothing offered, nothing kept */
     CHECK(edubal_robot_accept(&r, stale->frame, stale->len, 1, 1450, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
-    CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 2, 1450, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
+    /* the golden HELLO again, from anywhere: older than the one heard (a recording) */
+    CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 3, 1450, &f, reply, sizeof reply, &n) == EDUBAL_ERR_STALE);
     sc.at = 0;  /* the robot nonce and session id of the golden WELCOME next */
     CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 1, 1500, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
     CHECK(n == (int)welcome->len && memcmp(reply, welcome->frame, welcome->len) == 0);
@@ -205,9 +206,9 @@ int main(void) {
     { /* a cookie expires: a second HELLO 2.2 s after its COOKIE (a nonce never seen) */
       uint8_t fresh[32], first[EDUBAL_MAX_FRAME], late[EDUBAL_MAX_FRAME]; int k, q;
       memset(fresh, 0x77, 16); memset(fresh + 16, 0, 16);
-      k = edubal_encode(first, sizeof first, EDUBAL_HELLO, 7, 0, 0, 0, fresh, 32, KEY, KEY_LEN);
+      k = edubal_encode(first, sizeof first, EDUBAL_HELLO, 7, 0, 0, 2000000, fresh, 32, KEY, KEY_LEN);
       CHECK(edubal_robot_accept(&r, first, (size_t)k, 1, 3000000, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
-      q = second_hello(reply, n, KEY, KEY_LEN, 0, late);
+      q = second_hello(reply, n, KEY, KEY_LEN, 2000001, late);
       CHECK(q > 0);
       CHECK(edubal_robot_accept(&r, late, (size_t)q, 1, 5200000, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
     }
@@ -222,6 +223,8 @@ int main(void) {
     CHECK(edubal_robot_accept(&u, reply, (size_t)n, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
     m = second_hello(reply, n, NULL, 0, 0, hello);
     CHECK(m > 0);
+    /* its cookie is bound to the address too: from another one, refused */
+    CHECK(edubal_robot_accept(&u, hello, (size_t)m, 2, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
     sc.at = 0;  /* the golden session id next */
     CHECK(edubal_robot_accept(&u, hello, (size_t)m, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
     CHECK(edubal_robot_accept(&u, cmd->frame, cmd->len, 2, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SOURCE);
@@ -237,20 +240,21 @@ int main(void) {
     memset(payload, 0, 32);
     for (k = 0; k < 100; ++k) {  /* forged: a wrong key */
       memset(payload, k, 16);
-      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, payload, 32, (const uint8_t *)"x", 1);
+      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0xFFFFFFFFFFFFFFFFull - (uint64_t)k,
+                        payload, 32, (const uint8_t *)"x", 1);
       CHECK(edubal_robot_accept(&b, hello, (size_t)n, 9, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SIGNATURE);
     }
     for (k = 0; k < 10; ++k) {  /* one source, 10 HELLOs in 5 ms: 3 cookies */
       memset(payload, 50 + k, 16);
-      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, payload, 32, KEY, KEY_LEN);
+      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 1000u + (uint64_t)k, payload, 32, KEY, KEY_LEN);
       cookies += edubal_robot_accept(&b, hello, (size_t)n, 1, 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
     }
     CHECK(cookies == 3);
     for (k = 0; k < 20; ++k) {  /* 20 other sources: 17 cookies left of the 20 at once */
       memset(payload, 100 + k, 16);
-      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 0, payload, 32, KEY, KEY_LEN);
+      n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 2000u + (uint64_t)k, payload, 32, KEY, KEY_LEN);
       n = edubal_robot_accept(&b, hello, (size_t)n, 100u + (uint32_t)k, 5000, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE ? n : 0;
-      second_len[k] = second_hello(reply, n, KEY, KEY_LEN, 0, second[k]);
+      second_len[k] = second_hello(reply, n, KEY, KEY_LEN, 3000u + (uint64_t)k, second[k]);
       cookies += second_len[k] > 0;
     }
     CHECK(cookies == 20);
@@ -258,8 +262,12 @@ int main(void) {
       offered += edubal_robot_accept(&b, second[k], (size_t)second_len[k], 100u + (uint32_t)k,
                                      6000u + 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
     CHECK(offered == 5 && second_len[17] == 0);
-    /* 50 ms later: one more (its cookie still valid) */
-    CHECK(edubal_robot_accept(&b, second[5], (size_t)second_len[5], 105u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    /* 50 ms later: one more (its cookie still valid), sent again (the refused one is older
+     * than the HELLOs heard since), from another address (the cookie names none) */
+    CHECK(edubal_robot_accept(&b, second[5], (size_t)second_len[5], 105u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_ERR_STALE);
+    CHECK(edubal_decode(second[5], (size_t)second_len[5], KEY, KEY_LEN, &f) == EDUBAL_OK);
+    n = edubal_encode(second[5], EDUBAL_MAX_FRAME, EDUBAL_HELLO, 7, 0, 0, 4000u, f.payload, 32, KEY, KEY_LEN);
+    CHECK(edubal_robot_accept(&b, second[5], (size_t)n, 999u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
   }
   { /* parameters: range, NaN, unknown ids, availability */
     edubal_param_t table[2] = {{32, 0.0f, 100.0f, 0.5f, 1}, {16, -1e6f, 1e6f, 0.0f, 0}};
@@ -309,7 +317,7 @@ int main(void) {
                           sizeof reply, &n) != EDUBAL_HANDSHAKE) { printf("no cookie\n"); return 1; }
   { edubal_frame_t c; uint8_t second[EDUBAL_MAX_FRAME];
     if (edubal_decode(reply, (size_t)n, KEY, KEY_LEN, &c) != EDUBAL_OK || c.type != EDUBAL_COOKIE) { printf("no cookie\n"); return 1; }
-    n = edubal_encode(second, sizeof second, EDUBAL_HELLO, 7, 0, 0, 1234000, c.payload, 32, KEY, KEY_LEN);
+    n = edubal_encode(second, sizeof second, EDUBAL_HELLO, 7, 0, 0, 1235000, c.payload, 32, KEY, KEY_LEN);
     sc.at = 0;
     if (edubal_robot_accept(&r, second, (size_t)n, 1, 1500, &f, reply, sizeof reply, &n) != EDUBAL_HANDSHAKE) { printf("no handshake\n"); return 1; } }
   r.random = rng;

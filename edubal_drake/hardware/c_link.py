@@ -14,7 +14,14 @@ for one tag; a datagram that does not fit, or is longer than a frame, is dropped
 the robot's transmit ring (:data:`TRANSMIT_RING` bytes: the C link skips a STATE when the line
 is busy). The bridge queues each tag's datagrams apart and moves whole frames onto the line
 from the tags in turn (round robin), so a flood from one address fills only its own queue:
-the current host's frames and a new host's HELLOs wait behind at most one frame of it.
+the current host's frames and a new host's HELLOs wait behind at most one frame of it. A
+datagram equal to one of the last :data:`RECENT_FRAMES` it took in (the same 64-bit hash of
+the whole datagram: not a CRC, whose value over a frame ending in its own CRC is a constant) is
+dropped before it gets a tag: replayed recordings, from however
+many addresses, neither renumber the table nor take the line (protocol frames are never equal:
+each has its own sequence number, stamp or nonce). What it cannot do is tell a flood of
+distinct datagrams from many forged addresses from real traffic: beyond the line's ~1200
+frames a second, those share it out with everyone else, address by address.
 
 :class:`CRobotLink` has the attributes of :class:`~.emulator.RobotLink` that the emulator, the
 CLI and the tests read (armed, host, setpoint, counters, ...), read from the C link's state.
@@ -23,6 +30,7 @@ CLI and the tests read (armed, host, setpoint, counters, ...), read from the C l
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import os
 import struct
 from collections import deque
@@ -33,13 +41,15 @@ from . import protocol as P
 from .impairment import ImpairedQueue
 
 __all__ = ["CRobotLink", "Bridge", "BRIDGE_PEERS", "BRIDGE_BUFFER", "PEER_BUFFER",
-           "DROP_REASONS"]
+           "RECENT_FRAMES", "DROP_REASONS"]
 
 #: Addresses the bridge keeps a tag for.
 BRIDGE_PEERS = 16
 #: The bridge's buffer toward the robot, the most of it one tag's datagrams may hold, and the
 #: robot's transmit ring [bytes].
 BRIDGE_BUFFER, PEER_BUFFER, TRANSMIT_RING = 8192, 2048, 512
+#: Datagrams the bridge remembers (by a 64-bit hash) to drop repeats.
+RECENT_FRAMES = 2048
 #: The longest frame of the protocol [bytes]: header, payload, tag, CRC.
 MAX_FRAME = P.HEADER_BYTES + P.MAX_PAYLOAD + P.SIGNATURE_BYTES + 4
 #: The C link's drop reasons by index (-enum edubal_error; 0: a broken bridge frame).
@@ -51,12 +61,28 @@ _INTS = 15
 
 class Bridge:
     """The ESP8266's table of peers: address <-> tag, at most :data:`BRIDGE_PEERS`, the least
-    recently heard forgotten first, never the ``protect`` tag (the robot's current host)."""
+    recently heard forgotten first, never the ``protect`` tag (the robot's current host); and
+    the identities of the last :data:`RECENT_FRAMES` datagrams it took in."""
 
     def __init__(self):
         self._tags: dict = {}
         self._addresses: dict = {}
         self._next = 1
+        self._recent: deque = deque()
+        self._recent_set: set = set()
+
+    def repeated(self, datagram: bytes) -> bool:
+        """Whether ``datagram`` equals one of the last taken in (by a 64-bit hash of all of
+        it: BLAKE2b here, any 64-bit hash such as FNV-1a on the ESP8266); if not, it is
+        remembered."""
+        identity = hashlib.blake2b(datagram, digest_size=8).digest()
+        if identity in self._recent_set:
+            return True
+        if len(self._recent) >= RECENT_FRAMES:
+            self._recent_set.discard(self._recent.popleft())
+        self._recent.append(identity)
+        self._recent_set.add(identity)
+        return False
 
     def tag(self, address, protect: int = 0) -> int:
         if address in self._tags:
@@ -144,6 +170,7 @@ class CRobotLink:
         self._bytes_per_tick = baud / 10.0 / 1000.0  # 8N1: ten bits a byte; one tick a ms
         self._line_credit = [0.0, 0.0]  # bytes each way the line may still move
         self.bridge_drops = 0  # datagrams the bridge dropped (too long, or its buffer full)
+        self.bridge_repeats = 0  # datagrams it dropped as repeats of one it took in
         self._lib.edubal_sil_serial_capacity(self._app, -1, TRANSMIT_RING)
         self.endpoint = _Endpoint(self)
         #: A list to record every tick's link inputs into (processor in the loop replays
@@ -184,6 +211,8 @@ class CRobotLink:
                    if self._ints[_INTS + i]}
         if self._ints[12] or self.bridge_drops:
             dropped["bridge_overflow"] = int(self._ints[12]) + self.bridge_drops
+        if self.bridge_repeats:
+            dropped["bridge_repeat"] = self.bridge_repeats
         return P.LinkCounters(int(self._ints[4]), dropped)
 
     @property
@@ -215,6 +244,9 @@ class CRobotLink:
             self.inbound.push(data, source, now)
         protect = self._ints[11] if self._ints[10] else 0
         for data, source in self.inbound.due(now):
+            if self.bridge.repeated(data):
+                self.bridge_repeats += 1
+                continue
             tag, coded = self.bridge.to_serial(data, source, protect)
             held = self._queued.get(tag, 0)
             if (len(data) > MAX_FRAME or held + len(coded) > PEER_BUFFER

@@ -31,14 +31,15 @@ The session handshake (:class:`HostEndpoint`, :class:`RobotEndpoint`)::
     host  -> robot  any frame of the new session            session key: the robot switches
 
 The COOKIE is stateless (DTLS's HelloVerifyRequest, RFC 6347 4.2.1): a MAC
-of the source address, the host nonce and the robot's clock (about 1 s
-epochs, the current or the previous one accepted) under a secret the robot
-draws at boot. The robot remembers nothing and charges nothing for it
-(cookie replies are rate-limited per source address); only a HELLO with a
-valid cookie, i.e. sent by a key holder at that address within the last one
-to two seconds, is charged to the session budget and remembered. A recorded
-HELLO is useless: its cookie is expired (or zero), and a recorded HELLO with
-a live cookie is in the nonce memory. A robot keeps its current session
+of the host nonce and the robot's clock (about 1 s epochs, the current or the
+previous one accepted; on an unsigned link the source address too) under a
+secret the robot draws at boot. The robot remembers nothing and charges
+nothing for it; only a HELLO with a valid cookie, i.e. sent by a key holder
+within the last one to two seconds, is charged to the session budget and
+remembered. On a signed link every HELLO must also be stamped later than the
+latest authentic HELLO the robot heard (hosts stamp them with their wall
+clock), a comparison before any HMAC: a recorded HELLO costs the robot
+nothing, from whatever address it is sent. A robot keeps its current session
 until a frame of a new one proves the host has the key.
 
 Cheap checks come first (length, magic, version, robot id, session id,
@@ -53,6 +54,7 @@ import hashlib
 import hmac
 import os
 import struct
+import time
 import zlib
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field, fields
@@ -552,6 +554,12 @@ COOKIE_EPOCH_SHIFT = 20
 _NO_COOKIE = bytes(COOKIE_BYTES)
 
 
+def wall_clock_us() -> int:
+    """UTC in microseconds: the stamp of a host's HELLOs (later than any earlier HELLO of any
+    host whose clock is right, across restarts of host and robot)."""
+    return time.time_ns() // 1000
+
+
 class _Endpoint:
     """What both ends share: the robot id, the key, counters, sending within a session."""
 
@@ -636,13 +644,19 @@ class HostEndpoint(_Endpoint):
         Frames from any other source are dropped (``source``).
     nonce : callable
         ``nonce(n) -> n random bytes`` (``os.urandom``).
+    hello_clock : callable
+        ``hello_clock() -> microseconds``, the stamp of HELLOs (:func:`wall_clock_us`: every
+        HELLO of every host is stamped later than the ones before it, which a robot on a
+        signed link requires; made strictly increasing here).
     """
 
     def __init__(self, robot_id: int, key: bytes | None = None, robot_address=None,
-                 nonce=os.urandom):
+                 nonce=os.urandom, hello_clock=None):
         super().__init__(robot_id, key)
         self.robot_address = robot_address
         self._nonce = nonce
+        self._hello_clock = hello_clock or wall_clock_us
+        self._last_hello_stamp = 0
         #: Nonces of the last HELLOs (a WELCOME may come back after the next HELLO left).
         self._host_nonces: deque[bytes] = deque(maxlen=3)
         self._cookied: set[bytes] = set()  # of those, the ones a COOKIE was answered for
@@ -666,7 +680,13 @@ class HostEndpoint(_Endpoint):
         if len(self._host_nonces) == self._host_nonces.maxlen:
             self._cookied.discard(self._host_nonces[0])
         self._host_nonces.append(nonce)
-        return encode_frame(Hello(nonce), self.robot_id, 0, 0, now_us, self._long_mac)
+        return encode_frame(Hello(nonce), self.robot_id, 0, 0, self._hello_stamp(),
+                            self._long_mac)
+
+    def _hello_stamp(self) -> int:
+        """The next HELLO's stamp: the HELLO clock, later than the last one [us]."""
+        self._last_hello_stamp = max(int(self._hello_clock()), self._last_hello_stamp + 1)
+        return self._last_hello_stamp
 
     def accept(self, data: bytes, source=None, now_us: int = 0) -> Frame | None:
         """The frame if it passes every rule, else None (the drop is counted).
@@ -707,7 +727,7 @@ class HostEndpoint(_Endpoint):
             return None
         self._cookied.add(nonce)
         self.outbox.append(encode_frame(Hello(nonce, cookie.cookie), self.robot_id, 0, 0,
-                                        now_us, self._long_mac))
+                                        self._hello_stamp(), self._long_mac))
         self.counters.accepted += 1
         return None
 
@@ -745,14 +765,19 @@ class RobotEndpoint(_Endpoint):
         ``nonce(n) -> n random bytes`` (``os.urandom``; the robot's hardware RNG).
     hello_rate : float
         Sessions offered per second at most (a token bucket, burst ``hello_burst``), charged
-        only by HELLOs with a valid cookie, a valid tag and a fresh nonce: a key holder cannot
-        flood the robot with handshakes, and nobody without the key can use the budget up
-        (a recorded HELLO's cookie is zero or expired).
+        only by HELLOs with a valid cookie, a valid tag and a fresh nonce.
 
-    A HELLO without a valid cookie costs the robot no memory: it is answered with a COOKIE
+    On a signed link every HELLO must be stamped later than the latest authentic HELLO the
+    robot has heard since it started (a comparison before any HMAC: ``stale``): a recorded
+    HELLO, from whatever address, costs the robot nothing once a newer one was heard, and
+    nothing an attacker sends moves that mark (it moves only after the tag checked out).
+    A first HELLO (no cookie) is answered with a COOKIE, which costs the robot no memory
     (:data:`COOKIE_RATE` a second for each source address, :data:`COOKIE_BURST` at once, of the
-    :data:`COOKIE_SOURCES` addresses heard last; :data:`COOKIES_RATE` a second in all), so
-    recorded HELLOs replayed from one address leave every other address its own answers.
+    :data:`COOKIE_SOURCES` addresses heard last; :data:`COOKIES_RATE` a second in all: after the
+    tag, so only key holders use these budgets). On a signed link the cookie is bound to the
+    nonce and the robot's clock, not to the address (the second HELLO's tag proves who sent
+    it): a COOKIE that reaches the host by another way, or an address the bridge renumbered,
+    still opens the session. On an unsigned link it is bound to the address as well.
 
     Attributes
     ----------
@@ -781,6 +806,7 @@ class RobotEndpoint(_Endpoint):
         self._cookie_sources: OrderedDict = OrderedDict()  # source -> _TokenBucket
         # the cookie secret, drawn at boot: a restart makes every earlier cookie invalid
         self._cookie_mac = _Mac(nonce(32), COOKIE_BYTES)
+        self._hello_stamp = 0  # the latest authentic HELLO's stamp (signed links)
         self.switched = False
         self._session_bytes: tuple[bytes, ...] = ()
         #: Frames to send as (bytes, destination): COOKIEs and WELCOMEs.
@@ -852,18 +878,23 @@ class RobotEndpoint(_Endpoint):
             return None
         hello = Hello.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n]))
         host_nonce = hello.host_nonce
-        if hello.cookie == _NO_COOKIE:
-            return self._answer_with_cookie(data, fields_, host_nonce, source, now_us)
-        if host_nonce in self._seen_set:  # a comparison: before any HMAC
+        second = hello.cookie != _NO_COOKIE
+        if second and host_nonce in self._seen_set:  # comparisons: before any HMAC
             self.counters.drop("replay")
             return None
+        if self._long_mac is not None and stamp <= self._hello_stamp:
+            self.counters.drop("stale")  # older than an authentic HELLO heard: a recording
+            return None
+        if not second:
+            return self._answer_with_cookie(data, fields_, host_nonce, source, now_us)
         epoch = now_us >> COOKIE_EPOCH_SHIFT
         if not any(hmac.compare_digest(hello.cookie, self._cookie_for(source, host_nonce, e))
                    for e in (epoch, epoch - 1)):
-            self.counters.drop("cookie")  # expired (a recorded HELLO), or another address's
+            self.counters.drop("cookie")  # expired, a restarted robot's (or another address's)
             return None
         if not self._authentic(data, fields_, self._long_mac):
             return None
+        self._hello_stamp = max(self._hello_stamp, stamp)
         if not self._offers.ready(now_us):
             self.counters.drop("rate")
             return None
@@ -886,17 +917,19 @@ class RobotEndpoint(_Endpoint):
         return None
 
     def _cookie_for(self, source, host_nonce: bytes, epoch: int) -> bytes:
-        return self._cookie_mac.tag(b"edubal-v3 cookie" + repr(source).encode() + host_nonce
+        where = b"" if self._long_mac is not None else repr(source).encode()
+        return self._cookie_mac.tag(b"edubal-v3 cookie" + where + host_nonce
                                     + struct.pack("<I", epoch & 0xFFFFFFFF))
 
     def _answer_with_cookie(self, data: bytes, fields_: tuple, host_nonce: bytes, source,
                             now_us: int) -> None:
-        """A COOKIE for a HELLO without one (nothing remembered but the source's budget)."""
+        """A COOKIE for an authentic HELLO without one (nothing remembered but the budgets)."""
+        if not self._authentic(data, fields_, self._long_mac):
+            return None
+        self._hello_stamp = max(self._hello_stamp, fields_[5])
         bucket = self._cookie_sources.get(source)
         if (bucket is not None and not bucket.ready(now_us)) or not self._cookies.ready(now_us):
-            self.counters.drop("rate")  # before the HMAC: a flood from one address is cheap
-            return None
-        if not self._authentic(data, fields_, self._long_mac):
+            self.counters.drop("rate")
             return None
         if bucket is None:
             if len(self._cookie_sources) >= self.COOKIE_SOURCES:
