@@ -39,6 +39,7 @@ int32_t edubal_link_init(edubal_link_t *link, uint16_t robot_id, const edubal_by
   link->command_timeout_ms = command_timeout_ms;
   link->telemetry_period_us = telemetry_period_us;
   link->voltage_limit = voltage_limit;
+  edubal_bucket_init(&link->cookies_out, EDUBAL_LINK_COOKIES_RATE, EDUBAL_LINK_COOKIES_BURST);
   return 0;
 }
 
@@ -279,7 +280,16 @@ static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
                           (size_t)n - EDUBAL_LINK_TAG_BYTES, tag, link->now_us, &f, reply,
                           sizeof reply, &reply_len);
   if (r == EDUBAL_HANDSHAKE) {
-    bridge_send(link, tag, reply, reply_len, 0); /* the COOKIE or the WELCOME */
+    /* a COOKIE (the robot answers every HELLO with a valid tag, recordings too) within its
+     * share of the line, leaving room for a reply as a STATE does; the WELCOME as it comes */
+    if (reply[3] == EDUBAL_COOKIE) {
+      if (!edubal_bucket_ready(&link->cookies_out, link->now_us)) {
+        link->tx_dropped++;
+        return;
+      }
+      edubal_bucket_take(&link->cookies_out);
+    }
+    bridge_send(link, tag, reply, reply_len, reply[3] == EDUBAL_COOKIE ? REPLY_RESERVE : 0);
     return;
   }
   if (r != EDUBAL_OK) {

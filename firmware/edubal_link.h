@@ -72,7 +72,13 @@ typedef struct edubal_link {
   /* counters */
   uint32_t accepted, dropped[EDUBAL_LINK_DROP_REASONS], sessions, param_writes, host_losses,
       setpoints, firmware_writes, tx_dropped;
+  /* COOKIEs onto the line: EDUBAL_LINK_COOKIES_RATE a second at most (the robot answers every
+   * HELLO with a valid tag, recordings too: these keep the telemetry's share of the line) */
+  edubal_bucket_t cookies_out;
 } edubal_link_t;
+
+#define EDUBAL_LINK_COOKIES_RATE 300u /* 25 % of the 921600-baud line */
+#define EDUBAL_LINK_COOKIES_BURST 8u
 
 /* key NULL or key_len 0: an unsigned link (a closed lab network only). Returns 0, -1 for a
  * key longer than EDUBAL_LINK_MAX_KEY, -2 for a link parameter outside its range (the

@@ -434,13 +434,8 @@ typedef struct {
 #ifndef EDUBAL_SEEN_NONCES
 #define EDUBAL_SEEN_NONCES 64 /* host nonces remembered; docs/protocol.md asks for >= 32 */
 #endif
-/* Cookie answers (HELLOs without a valid cookie): a second and at once for each of the
- * EDUBAL_COOKIE_SOURCES source ids heard last, and a second and at once in all. */
-#define EDUBAL_COOKIE_SOURCES 8
-#define EDUBAL_COOKIE_RATE 10u
-#define EDUBAL_COOKIE_BURST 3u
-#define EDUBAL_COOKIES_RATE 100u
-#define EDUBAL_COOKIES_BURST 20u
+/* Cookie answers have no budget (none a recording could use up): each costs two HMACs, and
+ * the caller bounds the frames it reads a tick. */
 #define EDUBAL_COOKIE_EPOCH_SHIFT 20 /* microseconds >> 20: 1.05 s; this or the previous epoch */
 
 /* A token bucket as credit in microseconds: an event costs cost_us, at most burst_us saved. */
@@ -462,7 +457,6 @@ EDUBAL_API int edubal_bucket_ready(edubal_bucket_t *b, uint64_t now_us) {
 }
 EDUBAL_API void edubal_bucket_take(edubal_bucket_t *b) { b->credit_us -= b->cost_us; }
 
-typedef struct { uint32_t source; uint64_t heard_us; edubal_bucket_t bucket; int used; } edubal_cookie_source_t;
 typedef struct {
   uint16_t robot_id;
   edubal_byte_t loop;
@@ -474,11 +468,10 @@ typedef struct {
   edubal_byte_t seen[EDUBAL_SEEN_NONCES][EDUBAL_NONCE_BYTES];
   int n_seen, next_seen;
   edubal_bucket_t offers; /* sessions offered */
-  edubal_bucket_t cookies; /* cookie answers in all */
-  edubal_cookie_source_t cookie_sources[EDUBAL_COOKIE_SOURCES];
   edubal_hmac_key_t cookie_mac; /* keyed with a secret drawn at the first HELLO after boot */
   int cookie_ready;
-  uint64_t hello_stamp; /* signed links: the latest authentic HELLO's stamp; older ones are dropped */
+  /* signed links: the cookies of the last two epochs asked for (computed once each) */
+  uint32_t cookie_epoch[2]; edubal_byte_t cookie_value[2][EDUBAL_COOKIE_BYTES]; int cookie_cached[2];
   int switched; /* set by edubal_robot_accept when a new session became the current one */
   edubal_random_fn random; void *user;
 } edubal_robot_t;
@@ -493,17 +486,22 @@ EDUBAL_API void edubal_robot_init(edubal_robot_t *r, uint16_t robot_id, const ed
   if (r->signed_) edubal_hmac_key_init(&r->long_mac, key, key_len);
   r->random = random; r->user = user;
   edubal_bucket_init(&r->offers, 20u, 5u); /* 20 sessions offered a second, a burst of 5 */
-  edubal_bucket_init(&r->cookies, EDUBAL_COOKIES_RATE, EDUBAL_COOKIES_BURST);
 }
 
-/* The cookie for (host nonce, epoch): HMAC-SHA256(secret, "edubal-v3 cookie" | host_nonce |
- * epoch u32), its first 16 bytes; on an unsigned link (source, host nonce, epoch): the source
- * u32 after the label. The secret is drawn once a boot. */
+/* The cookie of an epoch: HMAC-SHA256(secret, "edubal-v3 cookie" | epoch u32), its first 16
+ * bytes, computed once an epoch; on an unsigned link of (source, host nonce, epoch):
+ * HMAC-SHA256(secret, "edubal-v3 cookie" | source u32 | host_nonce | epoch u32). The secret is
+ * drawn once a boot. */
 EDUBAL_API void edubal_robot_cookie(edubal_robot_t *r, uint32_t source, const edubal_byte_t *host_nonce,
                                     uint32_t epoch, edubal_byte_t out[EDUBAL_COOKIE_BYTES]) {
   static const char label[] = "edubal-v3 cookie";
   edubal_byte_t m[16 + 4 + EDUBAL_NONCE_BYTES + 4], mac[32];
   size_t i, at = 16u;
+  int slot = (int)(epoch & 1u);
+  if (r->signed_ && r->cookie_cached[slot] && r->cookie_epoch[slot] == epoch) {
+    memcpy(out, r->cookie_value[slot], EDUBAL_COOKIE_BYTES);
+    return;
+  }
   if (!r->cookie_ready) {
     edubal_byte_t secret[32];
     r->random(secret, sizeof secret, r->user);
@@ -511,11 +509,18 @@ EDUBAL_API void edubal_robot_cookie(edubal_robot_t *r, uint32_t source, const ed
     r->cookie_ready = 1;
   }
   for (i = 0; i < 16u; ++i) m[i] = EDUBAL_BYTE(label[i]);
-  if (!r->signed_) { edubal_put_u32(m + at, source); at += 4u; }
-  memcpy(m + at, host_nonce, EDUBAL_NONCE_BYTES);
-  edubal_put_u32(m + at + EDUBAL_NONCE_BYTES, epoch);
-  edubal_hmac_key_tag(&r->cookie_mac, m, at + EDUBAL_NONCE_BYTES + 4u, mac);
+  if (!r->signed_) {
+    edubal_put_u32(m + at, source);
+    memcpy(m + at + 4u, host_nonce, EDUBAL_NONCE_BYTES);
+    at += 4u + EDUBAL_NONCE_BYTES;
+  }
+  edubal_put_u32(m + at, epoch);
+  edubal_hmac_key_tag(&r->cookie_mac, m, at + 4u, mac);
   memcpy(out, mac, EDUBAL_COOKIE_BYTES);
+  if (r->signed_) {
+    memcpy(r->cookie_value[slot], mac, EDUBAL_COOKIE_BYTES);
+    r->cookie_epoch[slot] = epoch; r->cookie_cached[slot] = 1;
+  }
 }
 
 /* Constant-time comparison of n bytes (nonzero when equal). */
@@ -526,34 +531,14 @@ EDUBAL_API int edubal_equal(const edubal_byte_t *a, const edubal_byte_t *b, size
   return d == 0u;
 }
 
-/* A HELLO without a cookie: after its tag, a COOKIE back to its source, nothing remembered but
- * the budgets (used by key holders only) and the HELLO mark. */
+/* A HELLO without a cookie: after its tag, a COOKIE back to its source; nothing remembered,
+ * nothing charged. */
 EDUBAL_API int edubal_robot_answer_cookie(edubal_robot_t *r, const edubal_byte_t *in, uint32_t source,
                                           uint64_t now_us, edubal_frame_t *f, edubal_byte_t *reply,
                                           size_t reply_cap, int *reply_len) {
-  edubal_cookie_source_t *c = NULL;
   edubal_byte_t payload[EDUBAL_NONCE_BYTES + EDUBAL_COOKIE_BYTES];
-  int e, i, oldest = 0;
-  for (i = 0; i < EDUBAL_COOKIE_SOURCES; ++i)
-    if (r->cookie_sources[i].used && r->cookie_sources[i].source == source) c = &r->cookie_sources[i];
-  e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
+  int e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
   if (e != EDUBAL_OK) return e;
-  if (r->signed_ && f->timestamp_us > r->hello_stamp) r->hello_stamp = f->timestamp_us;
-  if ((c != NULL && !edubal_bucket_ready(&c->bucket, now_us)) || !edubal_bucket_ready(&r->cookies, now_us))
-    return EDUBAL_ERR_RATE;
-  if (c == NULL) { /* a new source: a free entry, else the least recently heard one */
-    for (i = 0; i < EDUBAL_COOKIE_SOURCES; ++i) {
-      if (!r->cookie_sources[i].used) { oldest = i; break; }
-      if (r->cookie_sources[i].heard_us < r->cookie_sources[oldest].heard_us) oldest = i;
-    }
-    c = &r->cookie_sources[oldest];
-    c->source = source; c->used = 1;
-    edubal_bucket_init(&c->bucket, EDUBAL_COOKIE_RATE, EDUBAL_COOKIE_BURST);
-    (void)edubal_bucket_ready(&c->bucket, now_us);
-  }
-  c->heard_us = now_us;
-  edubal_bucket_take(&c->bucket);
-  edubal_bucket_take(&r->cookies);
   memcpy(payload, f->payload, EDUBAL_NONCE_BYTES);
   edubal_robot_cookie(r, source, f->payload, (uint32_t)(now_us >> EDUBAL_COOKIE_EPOCH_SHIFT),
                       payload + EDUBAL_NONCE_BYTES);
@@ -570,18 +555,16 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
   static const edubal_byte_t no_cookie[EDUBAL_COOKIE_BYTES] = {0};
   edubal_byte_t payload[2 * EDUBAL_NONCE_BYTES + 1], id_bytes[4], cookie[EDUBAL_COOKIE_BYTES];
   edubal_session_t *p;
-  int e, i, taken, second, tries = 0;
+  int e, i, taken, tries = 0;
   uint32_t epoch = (uint32_t)(now_us >> EDUBAL_COOKIE_EPOCH_SHIFT);
   e = edubal_check(in, len, f);
   if (e != EDUBAL_OK) return e;
   if (f->type != EDUBAL_HELLO) return EDUBAL_ERR_SESSION;
   if (reply_cap < EDUBAL_MAX_FRAME) return EDUBAL_ERR_CAPACITY;
-  second = memcmp(f->payload + EDUBAL_NONCE_BYTES, no_cookie, EDUBAL_COOKIE_BYTES) != 0;
-  for (i = 0; second && i < r->n_seen; ++i) /* a known nonce: comparisons, before any HMAC */
+  if (memcmp(f->payload + EDUBAL_NONCE_BYTES, no_cookie, EDUBAL_COOKIE_BYTES) == 0)
+    return edubal_robot_answer_cookie(r, in, source, now_us, f, reply, reply_cap, reply_len);
+  for (i = 0; i < r->n_seen; ++i) /* a known nonce: comparisons, before any HMAC */
     if (memcmp(r->seen[i], f->payload, EDUBAL_NONCE_BYTES) == 0) return EDUBAL_ERR_REPLAY;
-  /* signed: not later than an authentic HELLO heard (a recording, from any address) */
-  if (r->signed_ && f->timestamp_us <= r->hello_stamp) return EDUBAL_ERR_STALE;
-  if (!second) return edubal_robot_answer_cookie(r, in, source, now_us, f, reply, reply_cap, reply_len);
   /* a cookie of this epoch or the previous one for this nonce (and source, unsigned), or nothing */
   edubal_robot_cookie(r, source, f->payload, epoch, cookie);
   if (!edubal_equal(cookie, f->payload + EDUBAL_NONCE_BYTES, EDUBAL_COOKIE_BYTES)) {
@@ -590,7 +573,6 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
   }
   e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
   if (e != EDUBAL_OK) return e;
-  if (r->signed_) r->hello_stamp = f->timestamp_us;
   if (!edubal_bucket_ready(&r->offers, now_us)) return EDUBAL_ERR_RATE;
   edubal_bucket_take(&r->offers);
   memcpy(r->seen[r->next_seen], f->payload, EDUBAL_NONCE_BYTES);

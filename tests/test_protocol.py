@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import hmac
 import struct
-import time
 import zlib
 from collections import deque
 
@@ -193,10 +192,8 @@ def test_replay_after_a_robot_restart_and_a_replayed_hello():
     recorded_now = w.recorded[-2]  # the new second HELLO, replayed at once from its address
     for data in (*recorded[:2], recorded_now):
         assert w.robot.accept(data, "laptop", w.now) is None
-    # the old HELLOs are older than the real host's: not even a COOKIE; the new one's nonce
-    # is remembered
-    assert w.robot.outbox == []
-    assert w.robot.counters.dropped["replay"] == 1 and w.robot.counters.dropped["stale"] == 2
+    assert all(P.decode_frame(f).type == P.MsgType.COOKIE for f, _ in w.robot.outbox)
+    assert w.robot.counters.dropped["replay"] == 1 and w.robot.counters.dropped["cookie"] == 2
     assert w.robot.peer == "laptop" and w.robot.session.id == host.session.id
     # two seconds on the replayed second HELLO is still refused (its nonce is remembered)
     assert w.robot.accept(recorded_now, "laptop", w.now + 2_200_000) is None
@@ -207,19 +204,22 @@ def test_replay_after_a_robot_restart_and_a_replayed_hello():
     w.robot.accept(late.hello(t0), "laptop 3", t0)
     late.accept(w.robot.outbox.pop()[0], "robot", t0)
     assert w.robot.accept(late.outbox.pop(), "laptop 3", t0 + 2_200_000) is None
-    assert w.robot.counters.dropped["cookie"] == 2
+    assert w.robot.counters.dropped["cookie"] == 3
 
 
-def test_recorded_hellos_from_any_address_cost_a_comparison_and_no_budget():
-    """Issue 22.1 with spoofed sources (session 11's review): recorded HELLOs sent from the
-    host's own address used up its cookie answers, from many addresses the robot's total;
-    a real host then got no COOKIE. Now a HELLO older than the latest authentic one is dropped
-    (``stale``) before any HMAC, whatever its address, and the budgets stay the key holders'."""
+def test_recorded_hellos_from_any_address_use_no_budget_and_no_memory():
+    """Issue 22.1 with forged source addresses (session 11's review): recorded HELLOs sent
+    from the host's own address used up its cookie answers, from many addresses the robot's
+    total; a real host then got no COOKIE. Now there is no budget for COOKIEs: every recorded
+    first HELLO is answered (to the address it claims) for two HMACs and nothing kept, a
+    recorded second HELLO costs comparisons, the session budget and the nonce memory stay the
+    key holders', and a host at the attacked address connects at once."""
     w = Wire()
     earlier = P.HostEndpoint(7, GOLDEN_KEY, robot_address="robot")
     before = [earlier.hello(0) for _ in range(300)]  # sent while the robot was off
     w.connect()
     recorded = before + list(w.recorded)
+    seen, credit = list(w.robot._seen_nonces), w.robot._offers.credit
     calls = {"hmac": 0}
     tag = P._Mac.tag
 
@@ -234,42 +234,16 @@ def test_recorded_hellos_from_any_address_cost_a_comparison_and_no_budget():
             w.robot.accept(recorded[i % len(recorded)], source, w.now + 50 * i)
     finally:
         P._Mac.tag = tag
-    assert calls["hmac"] == 0 and w.robot.outbox == [] and w.robot.cookies_sent == 1
-    assert w.robot.counters.dropped["stale"] >= 19_000
-    # a new host (a restarted laptop) at the attacked address gets its COOKIE at once
+    firsts = sum(recorded[i % len(recorded)] in before or recorded[i % len(recorded)]
+                 == recorded[len(before)] for i in range(20_000))
+    assert w.robot.cookies_sent == 1 + firsts  # each answered, none refused for a budget
+    assert calls["hmac"] <= 2 * firsts + 2  # and the epoch's cookie, once
+    assert list(w.robot._seen_nonces) == seen and w.robot._pending == deque()
+    assert w.robot._offers.credit == credit and "rate" not in w.robot.counters.dropped
+    w.robot.outbox.clear()
     w.now += 50 * 20_000
     host = w.connect(P.HostEndpoint(7, GOLDEN_KEY, robot_address="robot"))
-    assert w.robot.session.id == host.session.id and w.robot.cookies_sent == 2
-
-
-def test_what_an_attacker_sends_never_moves_the_robot_s_hello_mark():
-    """Only an authentic HELLO moves the mark: a forged one stamped 2^64 - 1, unsigned ones
-    and wrong keys are refused by their tag and the real host still connects; on an unsigned
-    link (nothing is authentic) there is no mark at all."""
-    w = Wire()
-    forged = P.encode_frame(P.Hello(bytes(16)), 7, 0, 0, 2**64 - 1, b"guessed-but-wrong-key")
-    unsigned = P.encode_frame(P.Hello(bytes(16)), 7, 0, 0, 2**64 - 1, None)
-    for data in (forged, unsigned):
-        assert w.to_robot(data, "intruder") is None
-    assert w.robot.counters.dropped == {"signature": 1, "unsigned": 1}
-    w.connect()
-    u = Wire(key=None)
-    old = P.HostEndpoint(7, None, robot_address="robot", hello_clock=lambda: 5)
-    u.connect(old)
-    u.connect(P.HostEndpoint(7, None, robot_address="robot", hello_clock=lambda: 1))
-    assert u.robot.sessions_confirmed == 2
-
-
-def test_a_host_stamps_its_hellos_later_than_the_last_whatever_its_clock_does():
-    clock = iter([100, 50, 50, 10**6, 3])
-    host = P.HostEndpoint(7, GOLDEN_KEY, hello_clock=lambda: next(clock))
-    stamps = [P.decode_frame(host.hello(0)).timestamp_us for _ in range(5)]
-    assert stamps == [100, 101, 102, 10**6, 10**6 + 1]
-    # by default UTC, so a host started later stamps later than one started before it
-    first, second = P.HostEndpoint(7, GOLDEN_KEY), P.HostEndpoint(7, GOLDEN_KEY)
-    a = P.decode_frame(first.hello(0)).timestamp_us
-    b = P.decode_frame(second.hello(0)).timestamp_us
-    assert abs(a - time.time() * 1e6) < 5e6 and b >= a
+    assert w.robot.session.id == host.session.id
 
 
 def test_a_cookie_that_reached_the_host_another_way_still_opens_the_session():
@@ -283,8 +257,7 @@ def test_a_cookie_that_reached_the_host_another_way_still_opens_the_session():
         hello = w.host.hello(w.now)
         assert w.robot.accept(hello, "attacker", w.now) is None
         assert w.robot.accept(hello, "laptop", w.now + 10) is None  # the original, late
-        # signed: the late original is older than the copy (``stale``); unsigned: answered too
-        assert len(w.robot.outbox) == (1 if key else 2)
+        assert len(w.robot.outbox) == 2  # both answered
         cookie, dest = w.robot.outbox[0]
         w.robot.outbox.clear()
         assert dest == "attacker"
@@ -338,8 +311,9 @@ def test_welcome_must_answer_a_recent_hello_and_opens_one_session():
 
 def test_the_handshake_budget_and_unsigned_links():
     """Second HELLOs with valid cookies and fresh nonces: 5 sessions offered at once, then 20
-    a second. Forged HELLOs (no key) are refused by their tag and leave the budget to the real
-    host. Without a key the offer can only be taken from the address that said HELLO."""
+    a second; every first HELLO with a valid tag gets its COOKIE. Forged HELLOs (no key) are
+    refused by their tag and leave the budget to the real host. Without a key the offer can
+    only be taken from the address that said HELLO."""
     w = Wire()
     stranger = P.HostEndpoint(7, b"guessed-but-wrong-key", robot_address="robot")
     for _ in range(500):
@@ -352,9 +326,8 @@ def test_the_handshake_budget_and_unsigned_links():
     for i, host in enumerate(hosts):
         w.robot.accept(host.hello(0), f"laptop {i}", 1000 * i)
         cookies.append(w.robot.outbox.pop()[0] if w.robot.outbox else None)
-    # cookie answers: 20 at once, then 100 a second in all (one per 10 ms)
-    assert sum(c is not None for c in cookies) == 20 + 5
-    assert w.robot.counters.dropped["rate"] == 60 - 25
+    # every one answered: cookie answers have no budget (nothing a recording could use up)
+    assert all(c is not None for c in cookies) and "rate" not in w.robot.counters.dropped
     offered = 0
     for i, (host, cookie) in enumerate(zip(hosts, cookies)):
         if cookie is not None:

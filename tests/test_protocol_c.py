@@ -184,8 +184,9 @@ int main(void) {
     CHECK(m > 0 && memcmp(reply + EDUBAL_HEADER_BYTES, HOST_NONCE, 16) == 0);
     CHECK(!r.current.used && !r.pending[0].used && r.n_seen == 0);  /* nothing offered, nothing kept */
     CHECK(edubal_robot_accept(&r, stale->frame, stale->len, 1, 1450, &f, reply, sizeof reply, &n) == EDUBAL_ERR_COOKIE);
-    /* the golden HELLO again, from anywhere: older than the one heard (a recording) */
-    CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 3, 1450, &f, reply, sizeof reply, &n) == EDUBAL_ERR_STALE);
+    /* the golden HELLO again, from anywhere (a recording): answered again, nothing kept */
+    CHECK(edubal_robot_accept(&r, hello->frame, hello->len, 3, 1450, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    CHECK(!r.pending[0].used && r.n_seen == 0);
     sc.at = 0;  /* the robot nonce and session id of the golden WELCOME next */
     CHECK(edubal_robot_accept(&r, hello2, (size_t)m, 1, 1500, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
     CHECK(n == (int)welcome->len && memcmp(reply, welcome->frame, welcome->len) == 0);
@@ -230,9 +231,9 @@ int main(void) {
     CHECK(edubal_robot_accept(&u, cmd->frame, cmd->len, 2, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SOURCE);
     CHECK(edubal_robot_accept(&u, cmd->frame, cmd->len, 1, 0, &f, reply, sizeof reply, &n) == EDUBAL_OK && u.switched);
   }
-  { /* the budgets. Cookie answers: 3 at once for one source, 20 at once in all. Sessions
+  { /* the budgets. Cookie answers: none (every HELLO with a valid tag is answered). Sessions
      * offered (second HELLOs with a valid cookie): 5 at once, then one per 50 ms. Forged
-     * HELLOs use neither. */
+     * HELLOs get nothing. */
     edubal_robot_t b; int n, k, offered = 0, cookies = 0; uint8_t reply[EDUBAL_MAX_FRAME];
     uint8_t hello[EDUBAL_MAX_FRAME], second[20][EDUBAL_MAX_FRAME], payload[32];
     int second_len[20];
@@ -244,30 +245,27 @@ int main(void) {
                         payload, 32, (const uint8_t *)"x", 1);
       CHECK(edubal_robot_accept(&b, hello, (size_t)n, 9, 0, &f, reply, sizeof reply, &n) == EDUBAL_ERR_SIGNATURE);
     }
-    for (k = 0; k < 10; ++k) {  /* one source, 10 HELLOs in 5 ms: 3 cookies */
+    for (k = 0; k < 10; ++k) {  /* one source, 10 HELLOs in 5 ms: 10 cookies */
       memset(payload, 50 + k, 16);
       n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 1000u + (uint64_t)k, payload, 32, KEY, KEY_LEN);
       cookies += edubal_robot_accept(&b, hello, (size_t)n, 1, 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
     }
-    CHECK(cookies == 3);
-    for (k = 0; k < 20; ++k) {  /* 20 other sources: 17 cookies left of the 20 at once */
+    CHECK(cookies == 10);
+    for (k = 0; k < 20; ++k) {  /* 20 other sources at once: 20 cookies */
       memset(payload, 100 + k, 16);
       n = edubal_encode(hello, sizeof hello, EDUBAL_HELLO, 7, 0, 0, 2000u + (uint64_t)k, payload, 32, KEY, KEY_LEN);
       n = edubal_robot_accept(&b, hello, (size_t)n, 100u + (uint32_t)k, 5000, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE ? n : 0;
       second_len[k] = second_hello(reply, n, KEY, KEY_LEN, 3000u + (uint64_t)k, second[k]);
       cookies += second_len[k] > 0;
     }
-    CHECK(cookies == 20);
+    CHECK(cookies == 30);
     for (k = 0; k < 17; ++k)  /* their second HELLOs within 10 ms: the burst of 5 offers */
       offered += edubal_robot_accept(&b, second[k], (size_t)second_len[k], 100u + (uint32_t)k,
                                      6000u + 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
-    CHECK(offered == 5 && second_len[17] == 0);
-    /* 50 ms later: one more (its cookie still valid), sent again (the refused one is older
-     * than the HELLOs heard since), from another address (the cookie names none) */
-    CHECK(edubal_robot_accept(&b, second[5], (size_t)second_len[5], 105u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_ERR_STALE);
-    CHECK(edubal_decode(second[5], (size_t)second_len[5], KEY, KEY_LEN, &f) == EDUBAL_OK);
-    n = edubal_encode(second[5], EDUBAL_MAX_FRAME, EDUBAL_HELLO, 7, 0, 0, 4000u, f.payload, 32, KEY, KEY_LEN);
-    CHECK(edubal_robot_accept(&b, second[5], (size_t)n, 999u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    CHECK(offered == 5 && second_len[17] > 0);
+    /* 50 ms later: one more (its cookie still valid), from another address (on a signed link
+     * the cookie names none) */
+    CHECK(edubal_robot_accept(&b, second[5], (size_t)second_len[5], 999u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
   }
   { /* parameters: range, NaN, unknown ids, availability */
     edubal_param_t table[2] = {{32, 0.0f, 100.0f, 0.5f, 1}, {16, -1e6f, 1e6f, 0.0f, 0}};

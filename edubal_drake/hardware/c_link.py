@@ -6,22 +6,27 @@ parameter table, the command watchdog, STATE telemetry) inside its 1 kHz tick, o
 bytes of its HAL. This module is the bridge between that serial line and UDP, as the ESP8266
 is on a real EduBal: each datagram becomes one COBS frame ``{tag | datagram}`` on the line, the
 tag being the bridge's number for the sender's address (a table of :data:`BRIDGE_PEERS`, the
-least recently heard forgotten first, never the robot's current host); the robot's frames go
-back to the address of their tag. The line is modelled: ``baud`` / 10 bytes a second each
+least recently heard forgotten first, never the robot's current host nor a tag with datagrams
+waiting or one just forwarded, whose answer is on its way); the robot's frames go back to the
+address of their tag. The line is modelled: ``baud`` / 10 bytes a second each
 way (921600 baud: about 92 bytes a millisecond, less than one STATE frame), the bridge's
 buffer toward the robot (:data:`BRIDGE_BUFFER` bytes, at most :data:`PEER_BUFFER` of them
 for one tag; a datagram that does not fit, or is longer than a frame, is dropped whole) and
 the robot's transmit ring (:data:`TRANSMIT_RING` bytes: the C link skips a STATE when the line
-is busy). The bridge queues each tag's datagrams apart and moves whole frames onto the line
-from the tags in turn (round robin), so a flood from one address fills only its own queue:
-the current host's frames and a new host's HELLOs wait behind at most one frame of it. A
+is busy). The bridge queues each tag's datagrams apart and moves whole frames onto the line:
+the current host's first (its queue has its own room besides the shared buffer), then the
+other tags in turn (round robin), so a flood from one address fills only its own queue and
+from many addresses never the current host's; a new host's HELLOs wait behind at most one
+frame of each other address. A
 datagram equal to one of the last :data:`RECENT_FRAMES` it took in (the same 64-bit hash of
 the whole datagram: not a CRC, whose value over a frame ending in its own CRC is a constant) is
 dropped before it gets a tag: replayed recordings, from however
 many addresses, neither renumber the table nor take the line (protocol frames are never equal:
 each has its own sequence number, stamp or nonce). What it cannot do is tell a flood of
-distinct datagrams from many forged addresses from real traffic: beyond the line's ~1200
-frames a second, those share it out with everyone else, address by address.
+distinct datagrams (more recordings than it remembers, or forgeries) from many forged
+addresses from real traffic: beyond the line's ~1200 frames a second they keep its tags busy
+and share the line out, so a new host waits for the flood's end; the current host is served
+throughout.
 
 :class:`CRobotLink` has the attributes of :class:`~.emulator.RobotLink` that the emulator, the
 CLI and the tests read (armed, host, setpoint, counters, ...), read from the C link's state.
@@ -31,6 +36,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import struct
 from collections import deque
@@ -43,8 +49,9 @@ from .impairment import ImpairedQueue
 __all__ = ["CRobotLink", "Bridge", "BRIDGE_PEERS", "BRIDGE_BUFFER", "PEER_BUFFER",
            "RECENT_FRAMES", "DROP_REASONS"]
 
-#: Addresses the bridge keeps a tag for.
-BRIDGE_PEERS = 16
+#: Addresses the bridge keeps a tag for, and how long a tag whose datagram went onto the line
+#: is kept for the robot's answer [s].
+BRIDGE_PEERS, REPLY_WINDOW = 64, 0.05
 #: The bridge's buffer toward the robot, the most of it one tag's datagrams may hold, and the
 #: robot's transmit ring [bytes].
 BRIDGE_BUFFER, PEER_BUFFER, TRANSMIT_RING = 8192, 2048, 512
@@ -61,15 +68,23 @@ _INTS = 15
 
 class Bridge:
     """The ESP8266's table of peers: address <-> tag, at most :data:`BRIDGE_PEERS`, the least
-    recently heard forgotten first, never the ``protect`` tag (the robot's current host); and
-    the identities of the last :data:`RECENT_FRAMES` datagrams it took in."""
+    recently heard forgotten first, never the ``protect`` tag (the robot's current host), a
+    tag with datagrams waiting (``busy``) or one whose datagram went onto the line within
+    :data:`REPLY_WINDOW` (its answer would be lost): with all of them so, a new address's
+    datagram is dropped. And the identities of the last :data:`RECENT_FRAMES` datagrams it took
+    in."""
 
     def __init__(self):
         self._tags: dict = {}
         self._addresses: dict = {}
+        self._forwarded: dict = {}  # tag -> when its last datagram went onto the line
         self._next = 1
+        self._full_at: float | None = None  # when the table was last found all busy
         self._recent: deque = deque()
         self._recent_set: set = set()
+
+    def forwarded(self, tag: int, now: float) -> None:
+        self._forwarded[tag] = now
 
     def repeated(self, datagram: bytes) -> bool:
         """Whether ``datagram`` equals one of the last taken in (by a 64-bit hash of all of
@@ -84,14 +99,27 @@ class Bridge:
         self._recent_set.add(identity)
         return False
 
-    def tag(self, address, protect: int = 0) -> int:
+    def tag(self, address, protect: int = 0, now: float = 0.0, busy=()) -> int | None:
+        """The address's tag (a new one if it has none), or None: the table is full of tags
+        that may not be forgotten now."""
         if address in self._tags:
             tag = self._tags.pop(address)  # heard again: the most recent now
             self._tags[address] = tag
             return tag
         if len(self._tags) >= BRIDGE_PEERS:
-            oldest = next(a for a, t in self._tags.items() if t != protect)
-            del self._addresses[self._tags.pop(oldest)]
+            if self._full_at == now:
+                return None  # found all busy in this tick already
+            for _ in range(len(self._tags)):
+                oldest, t = next(iter(self._tags.items()))
+                if (t != protect and t not in busy
+                        and now - self._forwarded.get(t, -math.inf) > REPLY_WINDOW):
+                    del self._addresses[self._tags.pop(oldest)]
+                    self._forwarded.pop(t, None)
+                    break
+                self._tags[oldest] = self._tags.pop(oldest)  # busy: looked at again last
+            else:
+                self._full_at = now
+                return None
         tag = self._next
         self._next = self._next % 0xFFFFFFFF + 1
         self._tags[address] = tag
@@ -101,9 +129,13 @@ class Bridge:
     def address(self, tag: int):
         return self._addresses.get(tag)
 
-    def to_serial(self, datagram: bytes, address, protect: int = 0) -> tuple[int, bytes]:
-        """(tag, the datagram as one COBS frame ``{tag | datagram}`` with its 0)."""
-        tag = self.tag(address, protect)
+    def to_serial(self, datagram: bytes, address, protect: int = 0, now: float = 0.0,
+                  busy=()) -> tuple[int | None, bytes]:
+        """(tag, the datagram as one COBS frame ``{tag | datagram}`` with its 0), or (None,
+        b"") when the address gets no tag now."""
+        tag = self.tag(address, protect, now, busy)
+        if tag is None:
+            return None, b""
         return tag, P.cobs_encode(struct.pack("<I", tag) + datagram) + b"\x00"
 
 
@@ -247,27 +279,33 @@ class CRobotLink:
             if self.bridge.repeated(data):
                 self.bridge_repeats += 1
                 continue
-            tag, coded = self.bridge.to_serial(data, source, protect)
+            tag, coded = self.bridge.to_serial(data, source, protect, now, self._queued)
+            if tag is None:
+                self.bridge_drops += 1  # no tag free for a new address
+                continue
             held = self._queued.get(tag, 0)
+            shared = tag != protect  # the current host's queue has its own room
             if (len(data) > MAX_FRAME or held + len(coded) > PEER_BUFFER
-                    or self._queued_total + len(coded) > BRIDGE_BUFFER):
+                    or (shared and self._queued_total + len(coded) > BRIDGE_BUFFER)):
                 self.bridge_drops += 1  # whole datagrams only
                 continue
             self._queues.setdefault(tag, deque()).append(coded)
             self._queued[tag] = held + len(coded)
-            self._queued_total += len(coded)
+            self._queued_total += len(coded) if shared else 0
         credit = self._line_credit[0] = min(self._line_credit[0] + self._bytes_per_tick,
                                             2 * self._bytes_per_tick)
-        while len(self._to_robot) < credit and self._queues:  # whole frames, tags in turn
-            tag = next(iter(self._queues))
+        while len(self._to_robot) < credit and self._queues:
+            # whole frames: the current host's first, then the other tags in turn
+            tag = protect if protect in self._queues else next(iter(self._queues))
             queue = self._queues.pop(tag)
             coded = queue.popleft()
             self._queued[tag] -= len(coded)
-            self._queued_total -= len(coded)
+            self._queued_total -= len(coded) if tag != protect else 0
             if queue:
                 self._queues[tag] = queue  # to the back of the turn
             else:
                 del self._queued[tag]
+            self.bridge.forwarded(tag, now)
             self._to_robot += coded
         n = min(int(credit), len(self._to_robot),
                 self._lib.edubal_sil_serial_rx_room(self._app))

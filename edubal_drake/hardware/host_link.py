@@ -211,9 +211,7 @@ class HostLink:
         else:
             why = "nothing came back"
         raise RobotNotAnswering(f"no telemetry from the robot within {timeout:g} s ({why}): is it "
-                                "on, the address, robot id and key right, and this computer's "
-                                "clock not behind another host's (synchronize it, or restart "
-                                "the robot)?")
+                                "on, and the address, robot id and key right?")
 
     def disarm(self, timeout: float = 0.2, sleep=time.sleep) -> bool:
         """Send ARM(0) every 20 ms until the robot confirms it (at most ``timeout`` s): one

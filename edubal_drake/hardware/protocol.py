@@ -31,16 +31,14 @@ The session handshake (:class:`HostEndpoint`, :class:`RobotEndpoint`)::
     host  -> robot  any frame of the new session            session key: the robot switches
 
 The COOKIE is stateless (DTLS's HelloVerifyRequest, RFC 6347 4.2.1): a MAC
-of the host nonce and the robot's clock (about 1 s epochs, the current or the
-previous one accepted; on an unsigned link the source address too) under a
-secret the robot draws at boot. The robot remembers nothing and charges
-nothing for it; only a HELLO with a valid cookie, i.e. sent by a key holder
-within the last one to two seconds, is charged to the session budget and
-remembered. On a signed link every HELLO must also be stamped later than the
-latest authentic HELLO the robot heard (hosts stamp them with their wall
-clock), a comparison before any HMAC: a recorded HELLO costs the robot
-nothing, from whatever address it is sent. A robot keeps its current session
-until a frame of a new one proves the host has the key.
+of the robot's clock (about 1 s epochs, the current or the previous one
+accepted; on an unsigned link of the source address and host nonce too) under
+a secret the robot draws at boot. The robot remembers nothing for it and
+answers every authentic first HELLO (no budget a recording could use up: its
+cost is two HMACs, bounded by the robot's read budget a tick); only a HELLO
+with a valid cookie, i.e. sent by a key holder within the last one to two
+seconds, is charged to the session budget and remembered. A robot keeps its
+current session until a frame of a new one proves the host has the key.
 
 Cheap checks come first (length, magic, version, robot id, session id,
 payload size, CRC) and the HMAC last, so a flood of foreign datagrams costs
@@ -54,9 +52,8 @@ import hashlib
 import hmac
 import os
 import struct
-import time
 import zlib
-from collections import OrderedDict, deque
+from collections import deque
 from dataclasses import dataclass, field, fields
 
 __all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", "MIN_KEY_BYTES",
@@ -554,12 +551,6 @@ COOKIE_EPOCH_SHIFT = 20
 _NO_COOKIE = bytes(COOKIE_BYTES)
 
 
-def wall_clock_us() -> int:
-    """UTC in microseconds: the stamp of a host's HELLOs (later than any earlier HELLO of any
-    host whose clock is right, across restarts of host and robot)."""
-    return time.time_ns() // 1000
-
-
 class _Endpoint:
     """What both ends share: the robot id, the key, counters, sending within a session."""
 
@@ -644,19 +635,13 @@ class HostEndpoint(_Endpoint):
         Frames from any other source are dropped (``source``).
     nonce : callable
         ``nonce(n) -> n random bytes`` (``os.urandom``).
-    hello_clock : callable
-        ``hello_clock() -> microseconds``, the stamp of HELLOs (:func:`wall_clock_us`: every
-        HELLO of every host is stamped later than the ones before it, which a robot on a
-        signed link requires; made strictly increasing here).
     """
 
     def __init__(self, robot_id: int, key: bytes | None = None, robot_address=None,
-                 nonce=os.urandom, hello_clock=None):
+                 nonce=os.urandom):
         super().__init__(robot_id, key)
         self.robot_address = robot_address
         self._nonce = nonce
-        self._hello_clock = hello_clock or wall_clock_us
-        self._last_hello_stamp = 0
         #: Nonces of the last HELLOs (a WELCOME may come back after the next HELLO left).
         self._host_nonces: deque[bytes] = deque(maxlen=3)
         self._cookied: set[bytes] = set()  # of those, the ones a COOKIE was answered for
@@ -680,13 +665,7 @@ class HostEndpoint(_Endpoint):
         if len(self._host_nonces) == self._host_nonces.maxlen:
             self._cookied.discard(self._host_nonces[0])
         self._host_nonces.append(nonce)
-        return encode_frame(Hello(nonce), self.robot_id, 0, 0, self._hello_stamp(),
-                            self._long_mac)
-
-    def _hello_stamp(self) -> int:
-        """The next HELLO's stamp: the HELLO clock, later than the last one [us]."""
-        self._last_hello_stamp = max(int(self._hello_clock()), self._last_hello_stamp + 1)
-        return self._last_hello_stamp
+        return encode_frame(Hello(nonce), self.robot_id, 0, 0, now_us, self._long_mac)
 
     def accept(self, data: bytes, source=None, now_us: int = 0) -> Frame | None:
         """The frame if it passes every rule, else None (the drop is counted).
@@ -727,7 +706,7 @@ class HostEndpoint(_Endpoint):
             return None
         self._cookied.add(nonce)
         self.outbox.append(encode_frame(Hello(nonce, cookie.cookie), self.robot_id, 0, 0,
-                                        self._hello_stamp(), self._long_mac))
+                                        now_us, self._long_mac))
         self.counters.accepted += 1
         return None
 
@@ -767,17 +746,14 @@ class RobotEndpoint(_Endpoint):
         Sessions offered per second at most (a token bucket, burst ``hello_burst``), charged
         only by HELLOs with a valid cookie, a valid tag and a fresh nonce.
 
-    On a signed link every HELLO must be stamped later than the latest authentic HELLO the
-    robot has heard since it started (a comparison before any HMAC: ``stale``): a recorded
-    HELLO, from whatever address, costs the robot nothing once a newer one was heard, and
-    nothing an attacker sends moves that mark (it moves only after the tag checked out).
-    A first HELLO (no cookie) is answered with a COOKIE, which costs the robot no memory
-    (:data:`COOKIE_RATE` a second for each source address, :data:`COOKIE_BURST` at once, of the
-    :data:`COOKIE_SOURCES` addresses heard last; :data:`COOKIES_RATE` a second in all: after the
-    tag, so only key holders use these budgets). On a signed link the cookie is bound to the
-    nonce and the robot's clock, not to the address (the second HELLO's tag proves who sent
-    it): a COOKIE that reaches the host by another way, or an address the bridge renumbered,
-    still opens the session. On an unsigned link it is bound to the address as well.
+    A first HELLO (no cookie) with a valid tag is answered with a COOKIE and nothing is
+    remembered of it. There is no budget for these answers, so none that recorded HELLOs could
+    use up, from whatever address they come: each costs two HMACs (its tag, the COOKIE's),
+    bounded by the caller's read budget a tick (the emulator 64 datagrams, the C link 8 and
+    its serial line). On a signed link the cookie is a MAC of the robot's clock alone (one a
+    1.05 s epoch, computed once): the second HELLO's tag proves who sent it, so a COOKIE that
+    reached the host another way, or under an address the bridge renumbered, still opens the
+    session. On an unsigned link it names the address and nonce as well.
 
     Attributes
     ----------
@@ -788,10 +764,6 @@ class RobotEndpoint(_Endpoint):
 
     PENDING = 4  # sessions offered and not yet confirmed
     NONCES = 256  # host nonces remembered (a replayed HELLO gets no WELCOME)
-    #: Cookie answers: a second and at once per source address, addresses with their own
-    #: budget (the least recently heard forgotten first), a second and at once in all.
-    COOKIE_RATE, COOKIE_BURST, COOKIE_SOURCES = 10.0, 3, 8
-    COOKIES_RATE, COOKIES_BURST = 100.0, 20
 
     def __init__(self, robot_id: int, key: bytes | None = None, loop: int = LOOP_HOST,
                  nonce=os.urandom, hello_rate: float = 20.0, hello_burst: int = 5):
@@ -802,11 +774,9 @@ class RobotEndpoint(_Endpoint):
         self._seen_nonces: deque[bytes] = deque(maxlen=self.NONCES)
         self._seen_set: set[bytes] = set()
         self._offers = _TokenBucket(hello_rate, hello_burst)
-        self._cookies = _TokenBucket(self.COOKIES_RATE, self.COOKIES_BURST)
-        self._cookie_sources: OrderedDict = OrderedDict()  # source -> _TokenBucket
         # the cookie secret, drawn at boot: a restart makes every earlier cookie invalid
         self._cookie_mac = _Mac(nonce(32), COOKIE_BYTES)
-        self._hello_stamp = 0  # the latest authentic HELLO's stamp (signed links)
+        self._epoch_cookies: dict[int, bytes] = {}  # signed links: epoch -> cookie
         self.switched = False
         self._session_bytes: tuple[bytes, ...] = ()
         #: Frames to send as (bytes, destination): COOKIEs and WELCOMEs.
@@ -878,15 +848,11 @@ class RobotEndpoint(_Endpoint):
             return None
         hello = Hello.unpack(bytes(data[HEADER_BYTES:HEADER_BYTES + n]))
         host_nonce = hello.host_nonce
-        second = hello.cookie != _NO_COOKIE
-        if second and host_nonce in self._seen_set:  # comparisons: before any HMAC
+        if hello.cookie == _NO_COOKIE:
+            return self._answer_with_cookie(data, fields_, host_nonce, source, now_us)
+        if host_nonce in self._seen_set:  # a comparison: before any HMAC
             self.counters.drop("replay")
             return None
-        if self._long_mac is not None and stamp <= self._hello_stamp:
-            self.counters.drop("stale")  # older than an authentic HELLO heard: a recording
-            return None
-        if not second:
-            return self._answer_with_cookie(data, fields_, host_nonce, source, now_us)
         epoch = now_us >> COOKIE_EPOCH_SHIFT
         if not any(hmac.compare_digest(hello.cookie, self._cookie_for(source, host_nonce, e))
                    for e in (epoch, epoch - 1)):
@@ -894,7 +860,6 @@ class RobotEndpoint(_Endpoint):
             return None
         if not self._authentic(data, fields_, self._long_mac):
             return None
-        self._hello_stamp = max(self._hello_stamp, stamp)
         if not self._offers.ready(now_us):
             self.counters.drop("rate")
             return None
@@ -917,29 +882,23 @@ class RobotEndpoint(_Endpoint):
         return None
 
     def _cookie_for(self, source, host_nonce: bytes, epoch: int) -> bytes:
-        where = b"" if self._long_mac is not None else repr(source).encode()
-        return self._cookie_mac.tag(b"edubal-v3 cookie" + where + host_nonce
-                                    + struct.pack("<I", epoch & 0xFFFFFFFF))
+        epoch_bytes = struct.pack("<I", epoch & 0xFFFFFFFF)
+        if self._long_mac is None:  # unsigned: the address and nonce are all there is
+            return self._cookie_mac.tag(b"edubal-v3 cookie" + repr(source).encode()
+                                        + host_nonce + epoch_bytes)
+        cookie = self._epoch_cookies.get(epoch)
+        if cookie is None:  # once an epoch (the current and the previous one kept)
+            cookie = self._cookie_mac.tag(b"edubal-v3 cookie" + epoch_bytes)
+            self._epoch_cookies = {e: c for e, c in self._epoch_cookies.items()
+                                   if e >= epoch - 1}
+            self._epoch_cookies[epoch] = cookie
+        return cookie
 
     def _answer_with_cookie(self, data: bytes, fields_: tuple, host_nonce: bytes, source,
                             now_us: int) -> None:
-        """A COOKIE for an authentic HELLO without one (nothing remembered but the budgets)."""
+        """A COOKIE for an authentic HELLO without one (nothing remembered, nothing charged)."""
         if not self._authentic(data, fields_, self._long_mac):
             return None
-        self._hello_stamp = max(self._hello_stamp, fields_[5])
-        bucket = self._cookie_sources.get(source)
-        if (bucket is not None and not bucket.ready(now_us)) or not self._cookies.ready(now_us):
-            self.counters.drop("rate")
-            return None
-        if bucket is None:
-            if len(self._cookie_sources) >= self.COOKIE_SOURCES:
-                self._cookie_sources.popitem(last=False)
-            bucket = self._cookie_sources[source] = _TokenBucket(self.COOKIE_RATE,
-                                                                 self.COOKIE_BURST)
-            bucket.ready(now_us)
-        self._cookie_sources.move_to_end(source)
-        bucket.take()
-        self._cookies.take()
         cookie = self._cookie_for(source, host_nonce, now_us >> COOKIE_EPOCH_SHIFT)
         self.outbox.append((encode_frame(Cookie(host_nonce, cookie), self.robot_id, 0, 0, now_us,
                                          self._long_mac), source))
