@@ -305,3 +305,20 @@ def test_volume_of_the_sampled_loops_region(certified):
     assert volume.certified_converging >= 1
     assert volume.converging > volume.certified_converging  # the simulation shows more
     assert 0 < volume.fraction < 1
+
+
+def test_the_volume_measures_verdicts_are_drakes_runs_to_convergence(certified):
+    """The volume's batched numpy runs stop early once what is left is the linear loop's (a
+    tail checked, not simulated); each sample's verdict is that of Drake's simulation of the
+    sampled loop run until it falls or every scaled plant state is within 1e-3 (up to
+    600 s, without the tail criterion): issue 23.4, the same result in a tenth of the time."""
+    loop, cert = certified
+    volume = S.sampled_volume_fraction(PARAMS, cert, samples=16, seed=3)
+    from scipy.stats import qmc
+
+    from edubal_drake.analysis.roa import VOLUME_BOX
+
+    X = (2 * qmc.Sobol(4, scramble=True, seed=3).random_base2(4) - 1) * np.array(VOLUME_BOX)
+    sim = S.SampledLoopSimulator(PARAMS, loop, tolerance=1e-3, linear_tilt=0.0)
+    converged = [sim.converges(np.concatenate([x, np.zeros(loop.n - 4)])) for x in X]
+    assert volume.converging == sum(converged) and 0 < sum(converged) < 16

@@ -522,6 +522,47 @@ def certify_roa(params: Params, K: np.ndarray | None, saturation: bool = True,
                           solves=solves, seconds=time.perf_counter() - start, law=law)
 
 
+class LinearTail:
+    """Whether what is left of a run is the linear loop's: from states Z, the linearized loop
+    z+ = M z (one sample: a sampled loop's period, or a continuous loop's transition over a
+    short step), unsaturated, keeps |theta| = |z_2| <= ``linear_tilt`` and the input H z
+    within half the saturation ``u_max`` until it has decayed by 1e-6. A run that gets there
+    need not be simulated out (the wheel angle's slow return takes tens of seconds at the
+    paper's gains): within 2 degrees of tilt and half the input the nonlinear loop is the
+    linear one, as a run's end within a small neighbourhood assumes too."""
+
+    def __init__(self, M: np.ndarray, H: np.ndarray, u_max: float | None,
+                 linear_tilt: float = math.radians(2.0)):
+        self.H = np.asarray(H, dtype=float).ravel()
+        self.u_limit = 0.5 * u_max if u_max is not None else math.inf
+        self.linear_tilt = linear_tilt
+        rate = float(np.max(np.abs(np.linalg.eigvals(M))))
+        # samples until the linear loop is down to 1e-6 of where it starts (at most 2 x 10^5):
+        # the tilt and input rows of M^k for all of them, once (a run's check is one product)
+        self.samples = int(min(2e5, math.ceil(math.log(1e-6) / math.log(rate)))) if rate < 1 \
+            else 0
+        n = M.shape[0]
+        rows = np.empty((max(self.samples, 1), 2, n))
+        rows[0] = np.vstack([np.eye(n)[2], self.H])
+        for k in range(1, self.samples):
+            rows[k] = rows[k - 1] @ M
+        self._rows = rows
+
+    def safe(self, Z: np.ndarray) -> np.ndarray:
+        """For each row of Z (N, n): whether the linear tail from it is safe (bool, (N,))."""
+        Z = np.atleast_2d(np.asarray(Z, dtype=float))
+        if not self.samples or not len(Z):
+            return np.zeros(len(Z), dtype=bool)
+        ok = np.ones(len(Z), dtype=bool)
+        for k in range(0, self.samples, 512):  # in blocks: most runs that fail, fail early
+            Y = np.abs(self._rows[k:k + 512] @ Z[ok].T)  # (512, 2, N left)
+            ok[ok] = (Y[:, 0].max(axis=0) <= self.linear_tilt) & (Y[:, 1].max(axis=0)
+                                                                 <= self.u_limit)
+            if not ok.any():
+                break
+        return ok
+
+
 class ClosedLoopSimulator:
     """The nonlinear closed loop in Drake: the paper model (SymbolicVectorSystem), u = sat(-K x).
 
@@ -530,15 +571,23 @@ class ClosedLoopSimulator:
     state within ``tolerance``) within ``horizon`` seconds without falling
     over (|theta| < ``fall_angle``). The simulation stops when it gets there:
     the neighbourhood is small enough for the linearization's exponential
-    stability to hold it (the closed loop is asymptotically stable there).
+    stability to hold it (the closed loop is asymptotically stable there);
+    or, looked at every half second, when what is left is the linear loop's
+    (:class:`LinearTail`, sampled every 10 ms; ``linear_tilt`` 0 turns it
+    off). Fall and convergence are looked at every ``check_period`` seconds
+    of simulated time (a monitor called at every integrator step took two
+    thirds of the run time; a robot past 90 degrees does not come back within
+    a tenth of a second).
     """
 
     def __init__(self, params: Params, K: np.ndarray | None, u_max: float | None,
                  horizon: float = 200.0, tolerance: float = 1e-2, fall_angle: float = math.pi / 2,
-                 scale=DEFAULT_SCALE, law: tuple | None = None):
+                 scale=DEFAULT_SCALE, law: tuple | None = None, check_period: float = 0.1,
+                 linear_tilt: float = math.radians(2.0)):
         from pydrake.systems.analysis import Simulator
         from pydrake.systems.framework import DiagramBuilder
         from pydrake.systems.primitives import LinearSystem, MatrixGain, Saturation
+        from scipy.linalg import expm
 
         from .nonlinear import paper_symbolic_system
 
@@ -563,39 +612,39 @@ class ClosedLoopSimulator:
         self._plant = plant
         self._scale = np.asarray(scale, dtype=float)
         self.horizon, self.tolerance, self.fall_angle = horizon, tolerance, fall_angle
+        self.check_period = check_period
         self._simulator.get_mutable_integrator().set_target_accuracy(1e-6)
-        self._simulator.set_monitor(self._monitor)
-        self._outcome = None
-
-    def _monitor(self, context):
-        from pydrake.systems.framework import EventStatus
-
-        x = context.get_continuous_state_vector().CopyToVector()
-        if abs(x[2]) > self.fall_angle or not np.all(np.isfinite(x)):
-            self._outcome = False
-            return EventStatus.ReachedTermination(self._diagram, "fell")
-        if np.max(np.abs(x / self._scale)) < self.tolerance:
-            self._outcome = True
-            return EventStatus.ReachedTermination(self._diagram, "converged")
-        return EventStatus.Succeeded()
+        K_lin, _, Acl, _, _ = linear_closed_loop(params, K, law, DEFAULT_SCALE)
+        self._tail = LinearTail(expm(Acl * 0.01), -K_lin, u_max, linear_tilt)
+        self.linear_tilt = linear_tilt
 
     def converges(self, x0) -> bool:
         """Whether the closed loop from x0 = (phi, phi_d, theta, theta_d) (a dynamic law at rest)
         or from a whole augmented state reaches the equilibrium."""
-        self._outcome = None
         self._context.SetTime(0.0)
         x0 = np.asarray(x0, dtype=float)
         n = self._context.num_continuous_states()
         self._context.SetContinuousState(np.concatenate([x0, np.zeros(n - len(x0))]))
         self._simulator.Initialize()
-        try:
-            self._simulator.AdvanceTo(self.horizon)
-        except RuntimeError:
-            return False
-        if self._outcome is not None:
-            return self._outcome
-        x = self._context.get_continuous_state_vector().CopyToVector()
-        return bool(np.max(np.abs(x / self._scale)) < self.tolerance)
+        state = self._context.get_continuous_state_vector()
+        t, tail_at = 0.0, 0.0
+        while True:
+            x = state.CopyToVector()
+            if abs(x[2]) > self.fall_angle or not np.all(np.isfinite(x)):
+                return False
+            if np.max(np.abs(x / self._scale)) < self.tolerance:
+                return True
+            if t >= tail_at and abs(x[2]) < self.linear_tilt:
+                if self._tail.safe(x)[0]:
+                    return True
+                tail_at = t + 0.5
+            if t >= self.horizon:
+                return False
+            t = min(t + self.check_period, self.horizon)
+            try:
+                self._simulator.AdvanceTo(t)
+            except RuntimeError:
+                return False
 
     def boundary_along(self, direction, limit: float, steps: int = 12) -> float:
         """Largest a in [0, limit] (bisection) with converges(a * direction), assuming one crossing."""

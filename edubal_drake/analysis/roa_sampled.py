@@ -58,7 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import Params
-from .roa import DEFAULT_SCALE, wheel_speed_limit
+from .roa import DEFAULT_SCALE, LinearTail, wheel_speed_limit
 from .roa_lmi import (
     MULTIPLIER_BOUND,
     Interval,
@@ -798,30 +798,7 @@ class SampledLoopSimulator:
         self.fall_angle = fall_angle
         self._scale = np.asarray(scale, dtype=float)[:4]
         self.linear_tilt = linear_tilt
-        M = loop.matrices()[0]
-        rate = float(np.max(np.abs(np.linalg.eigvals(M))))
-        # periods until the linear loop is down to 1e-6 of where it starts (at most 10^6),
-        # looked at 64 periods at a time: M^0..M^63 and the jump M^64, once
-        self._tail = int(min(1e6, math.ceil(math.log(1e-6) / math.log(rate)))) if rate < 1 else 0
-        powers = [np.eye(M.shape[0])]
-        for _ in range(63):
-            powers.append(M @ powers[-1])
-        self._powers, self._jump = np.array(powers), M @ powers[-1]
-
-    def _linear_tail_is_safe(self, z: np.ndarray) -> bool:
-        """Whether the linearized sampled loop from z keeps |theta| <= linear_tilt and the
-        applied input within half the saturation until it has decayed by 1e-6."""
-        if not self._tail:
-            return False
-        H = self.loop.H
-        u_limit = 0.5 * self.loop.u_max if self.loop.u_max is not None else math.inf
-        zk = np.asarray(z, dtype=float)
-        for _ in range(0, self._tail, len(self._powers)):
-            Z = self._powers @ zk
-            if np.max(np.abs(Z[:, 2])) > self.linear_tilt or np.max(np.abs(Z @ H)) > u_limit:
-                return False
-            zk = self._jump @ zk
-        return True
+        self._tail = LinearTail(loop.matrices()[0], loop.H, loop.u_max, linear_tilt)
 
     def _start(self, z):
         z = np.asarray(z, dtype=float)
@@ -858,7 +835,7 @@ class SampledLoopSimulator:
                 return False
             if np.max(np.abs(x / self._scale)) < self.tolerance:
                 return True
-            if abs(x[2]) < self.linear_tilt and self._linear_tail_is_safe(self._state()):
+            if abs(x[2]) < self.linear_tilt and self._tail.safe(self._state())[0]:
                 return True
         return False
 
@@ -924,8 +901,8 @@ def sampled_volume_fraction(params: Params, certificate: SampledRoaCertificate,
     states, the controller chain at rest) that ``certificate`` covers: a scrambled Sobol
     sample (``samples``, rounded up to a power of two) iterated with the batched one-period
     map (:func:`one_period_map`) until it has converged (phi_d, theta, theta_d within
-    ``tolerance`` of their scales and |phi| within the box: what is left is the slow linear
-    return of the wheel angle, a few degrees of tilt at most), the tilt passes 90 deg
+    ``tolerance`` of their scales and |phi| within the box, or, looked at every 50 periods,
+    what is left is the linear loop's: :class:`LinearTail`), the tilt passes 90 deg
     (fallen) or ``horizon`` seconds pass (not converged). Returns a
     :class:`.roa.VolumeFraction`."""
     from scipy.stats import qmc
@@ -941,8 +918,9 @@ def sampled_volume_fraction(params: Params, certificate: SampledRoaCertificate,
     sc = np.asarray(scale, dtype=float)[:4]
     state = np.zeros(len(Z), dtype=int)  # 0 running, 1 converged, -1 fallen or not finite
     current = Z.copy()
+    tail = LinearTail(loop.matrices()[0], loop.H, loop.u_max)
     with np.errstate(all="ignore"):
-        for _ in range(int(round(horizon / loop.period))):
+        for k in range(int(round(horizon / loop.period))):
             running = state == 0
             if not running.any():
                 break
@@ -952,5 +930,8 @@ def sampled_volume_fraction(params: Params, certificate: SampledRoaCertificate,
             done = running & ~fallen & (np.max(np.abs(x[:, 1:] / sc[1:]), axis=1) < tolerance) \
                 & (np.abs(x[:, 0]) <= box[0])
             state[fallen], state[done] = -1, 1
+            if k % 50 == 49:
+                left = np.flatnonzero(state == 0)
+                state[left[tail.safe(current[left])]] = 1
     return VolumeFraction.of(state == 1, certificate.contains(Z), box,
                              time.perf_counter() - start)
