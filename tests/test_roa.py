@@ -222,3 +222,19 @@ def test_a_dynamic_law_is_certified_on_the_augmented_state(dynamic_certificate):
     assert check.all_samples_converged and c.certified_tilt < check.simulated_tilt
     found = falsify_certificate(P, c, budget=1500, trajectories=20, seed=2)
     assert not found.counterexample, found.to_dict()
+
+
+def test_a_runs_verdict_does_not_depend_on_where_it_stops():
+    """Issue 23.4: the closed-loop simulator looks at fall and convergence every 0.1 s and ends
+    a run once what is left is the linear loop's (LinearTail). Its verdicts on states in and
+    beyond the region of attraction are those of runs looked at every 5 ms, without the tail,
+    to the 1e-2 neighbourhood (the slow wheel-angle return simulated out)."""
+    from edubal_drake.analysis.roa import ClosedLoopSimulator, wheel_speed_limit
+
+    fast = ClosedLoopSimulator(P, K, wheel_speed_limit(P))
+    slow = ClosedLoopSimulator(P, K, wheel_speed_limit(P), check_period=0.005, linear_tilt=0.0)
+    rng = np.random.default_rng(8)
+    X = rng.uniform(-1, 1, (24, 4)) * np.array([1.0, 10.0, 0.8, 3.0])
+    verdicts = [fast.converges(x) for x in X]
+    assert verdicts == [slow.converges(x) for x in X]
+    assert 0 < sum(verdicts) < len(X)  # both kinds of state
