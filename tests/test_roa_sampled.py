@@ -127,11 +127,12 @@ def test_q_is_a_combination_of_the_corners_and_the_remainder_is_bounded():
     assert worst_r > 1e-3  # the bound is not vacuous: R' reaches a visible part of it
 
 
-def test_one_period_map_agrees_with_drakes_simulation(certified):
+@pytest.mark.parametrize("substeps", [40, 10])  # 10: the falsifier's and the volume's
+def test_one_period_map_agrees_with_drakes_simulation(certified, substeps):
     loop, cert = certified
     sim = S.SampledLoopSimulator(PARAMS, loop)
     Z = cert.sample(10, np.random.default_rng(2))
-    ours = S.one_period_map(PARAMS, loop, Z)
+    ours = S.one_period_map(PARAMS, loop, Z, substeps=substeps)
     drake = np.array([sim.step(z) for z in Z])
     np.testing.assert_allclose(ours, drake, rtol=1e-8, atol=1e-9)
 

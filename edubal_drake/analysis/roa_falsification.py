@@ -308,7 +308,8 @@ def falsify_sampled_certificate(params: Params, certificate, budget: int = 3000,
     (:class:`~edubal_drake.analysis.roa_sampled.SampledRoaCertificate`): differential
     evolution of (V(z+) - V(z)) / V(z) over the set and over its boundary, z+ the true
     one-period map (:func:`~edubal_drake.analysis.roa_sampled.one_period_map`, Runge-Kutta,
-    batched); then ``trajectories`` boundary starts iterated ``periods`` periods for the growth
+    batched, 10 steps a period: it agrees with Drake's error-controlled run to 1e-8, tested);
+    then ``trajectories`` boundary starts iterated ``periods`` periods for the growth
     of V; the worst ``confirm`` starts simulated to convergence with Drake."""
     from .roa_sampled import SampledLoopSimulator, one_period_map
 
@@ -321,7 +322,7 @@ def falsify_sampled_certificate(params: Params, certificate, budget: int = 3000,
 
     def change(Z):
         V = np.einsum("ni,ij,nj->n", Z, P, Z)
-        Z1 = one_period_map(params, loop, Z)
+        Z1 = one_period_map(params, loop, Z, substeps=10)
         V1 = np.einsum("ni,ij,nj->n", Z1, P, Z1)
         return (V1 - V) / np.maximum(V, 1e-300)
 
@@ -344,7 +345,7 @@ def falsify_sampled_certificate(params: Params, certificate, budget: int = 3000,
     Z, growth = Z0.copy(), np.ones(trajectories)
     with np.errstate(all="ignore"):
         for _ in range(periods):
-            Z = one_period_map(params, loop, Z)
+            Z = one_period_map(params, loop, Z, substeps=10)
             V = np.einsum("ni,ij,nj->n", Z, P, Z)
             growth = np.maximum(growth, np.where(np.isfinite(V), V / V0, np.inf))
     evaluations += trajectories * periods
