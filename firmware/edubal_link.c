@@ -40,6 +40,7 @@ int32_t edubal_link_init(edubal_link_t *link, uint16_t robot_id, const edubal_by
   link->telemetry_period_us = telemetry_period_us;
   link->voltage_limit = voltage_limit;
   edubal_bucket_init(&link->cookies_out, EDUBAL_LINK_COOKIES_RATE, EDUBAL_LINK_COOKIES_BURST);
+  edubal_bucket_init(&link->cookies_new, EDUBAL_LINK_NEW_COOKIES_RATE, 2u);
   return 0;
 }
 
@@ -258,6 +259,16 @@ static void handle(edubal_link_t *link, edubal_app_t *app, const edubal_frame_t 
   }
 }
 
+/* The COOKIE budget a first HELLO from `tag` draws on: the shared one if one of the last
+ * COOKIEs went to it, else the one kept for new tags (while it has credit). */
+static edubal_bucket_t *cookie_bucket(edubal_link_t *link, uint32_t tag) {
+  int32_t i;
+  for (i = 0; i < EDUBAL_LINK_ANSWERED; ++i)
+    if (link->answered[i] == tag && tag != 0u) return &link->cookies_out;
+  return edubal_bucket_ready(&link->cookies_new, link->now_us) ? &link->cookies_new
+                                                                : &link->cookies_out;
+}
+
 /* One bridge frame (COBS bytes without the 0): decode, accept, handle. */
 static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
   edubal_byte_t plain[EDUBAL_LINK_COBS_FRAME], reply[EDUBAL_MAX_FRAME];
@@ -265,6 +276,7 @@ static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
   int reply_len = 0, r;
   long n;
   uint32_t tag;
+  edubal_bucket_t *bucket;
   if (link->rx_overflow || link->rx_n == 0) {
     count_drop(link, 0);
     return;
@@ -276,6 +288,22 @@ static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
     return;
   }
   tag = edubal_get_u32(plain);
+  bucket = cookie_bucket(link, tag);
+  if (n >= (long)(EDUBAL_LINK_TAG_BYTES + EDUBAL_HEADER_BYTES + 2u * EDUBAL_NONCE_BYTES) &&
+      plain[EDUBAL_LINK_TAG_BYTES + 3] == EDUBAL_HELLO &&
+      edubal_get_u32(plain + EDUBAL_LINK_TAG_BYTES + 7) == 0u &&
+      !edubal_bucket_ready(bucket, link->now_us)) {
+    /* a first HELLO while its COOKIEs' share of the line is used up: before any HMAC */
+    const edubal_byte_t *cookie = plain + EDUBAL_LINK_TAG_BYTES + EDUBAL_HEADER_BYTES +
+                                  EDUBAL_NONCE_BYTES;
+    uint32_t any = 0u;
+    size_t k;
+    for (k = 0; k < EDUBAL_COOKIE_BYTES; ++k) any |= EDUBAL_BYTE(cookie[k]);
+    if (any == 0u) {
+      count_drop(link, EDUBAL_ERR_RATE);
+      return;
+    }
+  }
   r = edubal_robot_accept(&link->robot, plain + EDUBAL_LINK_TAG_BYTES,
                           (size_t)n - EDUBAL_LINK_TAG_BYTES, tag, link->now_us, &f, reply,
                           sizeof reply, &reply_len);
@@ -283,11 +311,13 @@ static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
     /* a COOKIE (the robot answers every HELLO with a valid tag, recordings too) within its
      * share of the line, leaving room for a reply as a STATE does; the WELCOME as it comes */
     if (reply[3] == EDUBAL_COOKIE) {
-      if (!edubal_bucket_ready(&link->cookies_out, link->now_us)) {
+      if (!edubal_bucket_ready(bucket, link->now_us)) {
         link->tx_dropped++;
         return;
       }
-      edubal_bucket_take(&link->cookies_out);
+      edubal_bucket_take(bucket);
+      link->answered[link->answered_next] = tag;
+      link->answered_next = (link->answered_next + 1) % EDUBAL_LINK_ANSWERED;
     }
     bridge_send(link, tag, reply, reply_len, reply[3] == EDUBAL_COOKIE ? REPLY_RESERVE : 0);
     return;

@@ -49,6 +49,8 @@ enum edubal_link_param {
   EDUBAL_P_RETUNED = 64 /* read only: firmware parameter writes since boot */
 };
 
+#define EDUBAL_LINK_ANSWERED 8 /* the tags the last COOKIEs went to */
+
 typedef struct edubal_link {
   edubal_robot_t robot;
   edubal_byte_t key[EDUBAL_LINK_MAX_KEY];
@@ -73,12 +75,18 @@ typedef struct edubal_link {
   uint32_t accepted, dropped[EDUBAL_LINK_DROP_REASONS], sessions, param_writes, host_losses,
       setpoints, firmware_writes, tx_dropped;
   /* COOKIEs onto the line: EDUBAL_LINK_COOKIES_RATE a second at most (the robot answers every
-   * HELLO with a valid tag, recordings too: these keep the telemetry's share of the line) */
-  edubal_bucket_t cookies_out;
+   * HELLO with a valid tag, recordings too: these keep the telemetry's share of the line), of
+   * them EDUBAL_LINK_NEW_COOKIES_RATE kept for tags none of the last EDUBAL_LINK_ANSWERED
+   * COOKIEs went to (a flood from a few addresses does not use up a new host's) */
+  edubal_bucket_t cookies_out, cookies_new;
+  uint32_t answered[EDUBAL_LINK_ANSWERED];
+  int32_t answered_next;
 } edubal_link_t;
 
-#define EDUBAL_LINK_COOKIES_RATE 300u /* 25 % of the 921600-baud line */
+#define EDUBAL_LINK_COOKIES_RATE 250u /* with the new tags' 50: 25 % of the 921600-baud line */
+#define EDUBAL_LINK_NEW_COOKIES_RATE 50u
 #define EDUBAL_LINK_COOKIES_BURST 8u
+
 
 /* key NULL or key_len 0: an unsigned link (a closed lab network only). Returns 0, -1 for a
  * key longer than EDUBAL_LINK_MAX_KEY, -2 for a link parameter outside its range (the

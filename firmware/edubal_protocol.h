@@ -573,11 +573,12 @@ EDUBAL_API int edubal_robot_hello(edubal_robot_t *r, const edubal_byte_t *in, si
   }
   e = edubal_verify_key(in, f, r->signed_ ? &r->long_mac : NULL);
   if (e != EDUBAL_OK) return e;
-  if (!edubal_bucket_ready(&r->offers, now_us)) return EDUBAL_ERR_RATE;
-  edubal_bucket_take(&r->offers);
+  /* remembered once its tag checks out, offered or not: a copy is a replay either way */
   memcpy(r->seen[r->next_seen], f->payload, EDUBAL_NONCE_BYTES);
   r->next_seen = (r->next_seen + 1) % EDUBAL_SEEN_NONCES;
   if (r->n_seen < EDUBAL_SEEN_NONCES) r->n_seen++;
+  if (!edubal_bucket_ready(&r->offers, now_us)) return EDUBAL_ERR_RATE;
+  edubal_bucket_take(&r->offers);
   p = &r->pending[r->next_pending];
   memset(p, 0, sizeof *p);
   memcpy(payload, f->payload, EDUBAL_NONCE_BYTES);

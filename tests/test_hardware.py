@@ -719,25 +719,25 @@ def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot(code):
     assert rig.robot.link.host == third.transport.address
 
 
-@pytest.mark.parametrize("spoof", ["attacker", "host", "many", "many-beyond"])
+@pytest.mark.parametrize("spoof", ["attacker", "host", "few-beyond", "many", "many-beyond"])
 @pytest.mark.parametrize("code", ["python", "c"])
 def test_recorded_hellos_at_20k_a_second_leave_the_robot_reachable(code, spoof):
-    """Issue 22.1: every HELLO a host sent while the robot was off (valid tags, nonces the
-    robot never saw) and everything the host sent to connect, replayed at 20 000 datagrams a
-    second (20 a millisecond). v2 charged its session budget to each and a new host needed
-    10 s to connect; the first v3 answered them with COOKIEs, rate-limited per address and in
-    all, which recordings sent from the host's own address or from many forged ones used up
-    (session 11's review: 0 of 30 cookies). Sent from the attacker's address, from the host's
-    (``host``) and from 500 forged ones (``many``; ``many-beyond``: 3000, more than the C
-    robot's bridge remembers): the connected host's telemetry never pauses and its own frames
-    keep reaching the robot, a re-connecting host (a new laptop, another address) has its
-    session within 1 s, and the attacker never gets one. Code c: the C firmware's link behind
-    the emulated bridge and its serial line; with ``many-beyond`` every datagram is new to the
-    bridge and its 64 tags stay busy with forged addresses, so a new address gets none while
-    the flood lasts (docs/protocol.md: the serial line's limit): the new host connects within
-    1 s of its end, 1.5 s in, and the connected host is served throughout."""
+    """Issue 22.1: every HELLO a host sent while the robot was off (valid tags, nonces the robot never
+    saw) and everything the host sent to connect, replayed at 20 000 datagrams a second (20 a
+    millisecond). v2 charged its session budget to each and a new host needed 10 s to connect;
+    the first v3 answered them with COOKIEs, rate-limited per address and in all, which
+    recordings sent from the host's own address or from many forged ones used up (session 11's
+    review: 0 of 30 cookies). Sent from the attacker's address, from the host's (``host``), from
+    8 forged ones and from 500 (``few-beyond``, ``many``; ``-beyond``: 3000 recordings, more
+    than the C robot's bridge remembers): the connected host's telemetry never pauses and its
+    own frames keep reaching the robot, a re-connecting host (a new laptop, another address) has
+    its session within 1 s, and the attacker never gets one. Code c: the C firmware's link
+    behind the emulated bridge and its serial line; with ``many-beyond`` every datagram is new
+    to the bridge and its 64 tags stay busy with forged addresses, so a new address gets none
+    while the flood lasts (docs/protocol.md: the serial line's limit): the new host connects
+    within 1 s of its end, 1.5 s in, and the connected host is served throughout."""
     earlier = P.HostEndpoint(3, KEY)  # a host's attempts while the robot was off
-    before = [earlier.hello(0) for _ in range(3000 if spoof == "many-beyond" else 300)]
+    before = [earlier.hello(0) for _ in range(3000 if spoof.endswith("beyond") else 300)]
     flood_ends = 1.5 if (code, spoof) == ("c", "many-beyond") else math.inf
     rig = _Rig(loop="robot", code=code)
     first = rig.connect()
@@ -749,7 +749,8 @@ def test_recorded_hellos_at_20k_a_second_leave_the_robot_reachable(code, spoof):
         if spoof == "attacker":
             attacker.send(data)
         else:  # forged source addresses: straight onto the robot's network input
-            port = first.transport.address[1] if spoof == "host" else 40000 + i % 500
+            port = first.transport.address[1] if spoof == "host" else \
+                40000 + i % (8 if spoof == "few-beyond" else 500)
             if rig.now[0] >= start + flood_ends:
                 return
             link.inbound.push(data, ("127.0.0.1", port), rig.now[0])
@@ -790,7 +791,9 @@ def test_recorded_hellos_at_20k_a_second_leave_the_robot_reachable(code, spoof):
     waited = rig.now[0] - max(asked_at, start + min(flood_ends, 3.0))
     assert connected_at is not None and connected_at - max(
         asked_at, start + min(flood_ends, 3.0)) < 1.0, f"the new host waited {waited:.2f} s"
-    for _ in range(5):  # the new session's first frame on its way (the C robot's serial line)
+    for _ in range(100):  # the new session's first frame on its way (the C robot's line,
+        if link.host == second.transport.address:  # shared with the flood's addresses)
+            break
         rig.step()
         second.receive(rig.now[0])
     assert link.host == second.transport.address

@@ -328,13 +328,21 @@ def test_the_handshake_budget_and_unsigned_links():
         cookies.append(w.robot.outbox.pop()[0] if w.robot.outbox else None)
     # every one answered: cookie answers have no budget (nothing a recording could use up)
     assert all(c is not None for c in cookies) and "rate" not in w.robot.counters.dropped
-    offered = 0
+    offered, refused = 0, []
     for i, (host, cookie) in enumerate(zip(hosts, cookies)):
         if cookie is not None:
             host.accept(cookie, "robot", 0)
-            w.robot.accept(host.outbox.pop(), f"laptop {i}", 60_000 + 1000 * i)
-            offered += bool(w.robot.outbox and w.robot.outbox.pop())
+            second = host.outbox.pop()
+            w.robot.accept(second, f"laptop {i}", 60_000 + 1000 * i)
+            answered = bool(w.robot.outbox and w.robot.outbox.pop())
+            offered += answered
+            refused += [] if answered else [second]
     assert offered == 5 + 1  # the burst, and one more 50 ms later
+    # a refused second HELLO sent again later (by anyone): its nonce was remembered with its
+    # tag, so it is a replay, not an offer that could push out a real host's
+    replays = w.robot.counters.dropped.get("replay", 0)
+    assert w.robot.accept(refused[0], "attacker", 200_000) is None and w.robot.outbox == []
+    assert w.robot.counters.dropped["replay"] == replays + 1
     # no key: the source address is the only lock, also for taking an offer
     u = Wire(key=None)
     welcome = u.handshake()

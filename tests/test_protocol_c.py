@@ -263,9 +263,10 @@ int main(void) {
       offered += edubal_robot_accept(&b, second[k], (size_t)second_len[k], 100u + (uint32_t)k,
                                      6000u + 500u * (uint64_t)k, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE;
     CHECK(offered == 5 && second_len[17] > 0);
-    /* 50 ms later: one more (its cookie still valid), from another address (on a signed link
-     * the cookie names none) */
-    CHECK(edubal_robot_accept(&b, second[5], (size_t)second_len[5], 999u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
+    /* a refused one sent again: its nonce was remembered with its tag (a replay); 50 ms
+     * later one more (its cookie still valid), from another address (the cookie names none) */
+    CHECK(edubal_robot_accept(&b, second[5], (size_t)second_len[5], 105u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_ERR_REPLAY);
+    CHECK(edubal_robot_accept(&b, second[17], (size_t)second_len[17], 999u, 14000u + 50000u, &f, reply, sizeof reply, &n) == EDUBAL_HANDSHAKE);
   }
   { /* parameters: range, NaN, unknown ids, availability */
     edubal_param_t table[2] = {{32, 0.0f, 100.0f, 0.5f, 1}, {16, -1e6f, 1e6f, 0.0f, 0}};

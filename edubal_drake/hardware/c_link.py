@@ -14,10 +14,11 @@ buffer toward the robot (:data:`BRIDGE_BUFFER` bytes, at most :data:`PEER_BUFFER
 for one tag; a datagram that does not fit, or is longer than a frame, is dropped whole) and
 the robot's transmit ring (:data:`TRANSMIT_RING` bytes: the C link skips a STATE when the line
 is busy). The bridge queues each tag's datagrams apart and moves whole frames onto the line:
-the current host's first (its queue has its own room besides the shared buffer), then the
-other tags in turn (round robin), so a flood from one address fills only its own queue and
-from many addresses never the current host's; a new host's HELLOs wait behind at most one
-frame of each other address. A
+every other frame the current host's while it has any (its queue has its own room besides the
+shared buffer), the rest from the other tags in turn (round robin); when the shared buffer is
+full, the newest frames of the tag holding the most make way, so a flood from a few
+addresses fills only its own queues; a new host's HELLOs wait behind at most one frame of each
+other address. A
 datagram equal to one of the last :data:`RECENT_FRAMES` it took in (the same 64-bit hash of
 the whole datagram: not a CRC, whose value over a frame ending in its own CRC is a constant) is
 dropped before it gets a tag: replayed recordings, from however
@@ -196,7 +197,8 @@ class CRobotLink:
         self._pending: bytes = b""
         self._queues: dict[int, deque] = {}  # the bridge's buffer toward the robot, by tag
         self._queued: dict[int, int] = {}  # bytes in each tag's queue
-        self._queued_total = 0  # and in all of them
+        self._queued_total = 0  # and in the shared buffer (all but the current host's room)
+        self._host_next = True  # the current host's turn on the line comes next
         self._to_robot = bytearray()  # the frames moving onto the line now
         self._pulled = ctypes.create_string_buffer(4096)
         self._bytes_per_tick = baud / 10.0 / 1000.0  # 8N1: ten bits a byte; one tick a ms
@@ -285,22 +287,25 @@ class CRobotLink:
                 continue
             held = self._queued.get(tag, 0)
             shared = tag != protect  # the current host's queue has its own room
-            if (len(data) > MAX_FRAME or held + len(coded) > PEER_BUFFER
-                    or (shared and self._queued_total + len(coded) > BRIDGE_BUFFER)):
+            if len(data) > MAX_FRAME or held + len(coded) > PEER_BUFFER or (
+                    shared and not self._make_room(held + len(coded), len(coded), protect)):
                 self.bridge_drops += 1  # whole datagrams only
                 continue
-            self._queues.setdefault(tag, deque()).append(coded)
+            self._queues.setdefault(tag, deque()).append((coded, shared))
             self._queued[tag] = held + len(coded)
             self._queued_total += len(coded) if shared else 0
         credit = self._line_credit[0] = min(self._line_credit[0] + self._bytes_per_tick,
                                             2 * self._bytes_per_tick)
         while len(self._to_robot) < credit and self._queues:
-            # whole frames: the current host's first, then the other tags in turn
-            tag = protect if protect in self._queues else next(iter(self._queues))
+            # whole frames, the tags in turn; the current host's every other frame at least
+            other = next((t for t in self._queues if t != protect), None)
+            host_turn = protect in self._queues and (self._host_next or other is None)
+            tag = protect if host_turn else other
+            self._host_next = not host_turn
             queue = self._queues.pop(tag)
-            coded = queue.popleft()
+            coded, counted = queue.popleft()
             self._queued[tag] -= len(coded)
-            self._queued_total -= len(coded) if tag != protect else 0
+            self._queued_total -= len(coded) if counted else 0
             if queue:
                 self._queues[tag] = queue  # to the back of the turn
             else:
@@ -324,6 +329,25 @@ class CRobotLink:
         if self.recording is not None:
             self.recording.append((time_us, tuple(current), int(work_us), int(work_max_us),
                                    room, line, random))
+
+    def _make_room(self, would_hold: int, size: int, protect: int) -> bool:
+        """Room in the shared buffer for ``size`` bytes of a tag that would then hold
+        ``would_hold``: when it is full, the newest frames of the tag holding the most go
+        first if it holds more than that (so a few floods cannot fill it against every other
+        address); False when there is none."""
+        while self._queued_total + size > BRIDGE_BUFFER:
+            longest = max((t for t in self._queued if t != protect),
+                          key=self._queued.__getitem__, default=None)
+            if longest is None or self._queued[longest] <= would_hold:
+                return False
+            queue = self._queues[longest]
+            coded, counted = queue.pop()
+            self._queued[longest] -= len(coded)
+            self._queued_total -= len(coded) if counted else 0
+            self.bridge_drops += 1
+            if not queue:
+                del self._queues[longest], self._queued[longest]
+        return True
 
     def after_tick(self, now: float) -> None:
         """As many of the robot's serial bytes as the line carries in a tick, back into

@@ -860,14 +860,15 @@ class RobotEndpoint(_Endpoint):
             return None
         if not self._authentic(data, fields_, self._long_mac):
             return None
-        if not self._offers.ready(now_us):
-            self.counters.drop("rate")
-            return None
-        self._offers.take()
+        # remembered once its tag checks out, offered or not: a copy is a replay either way
         if len(self._seen_nonces) == self._seen_nonces.maxlen:
             self._seen_set.discard(self._seen_nonces[0])
         self._seen_nonces.append(host_nonce)
         self._seen_set.add(host_nonce)
+        if not self._offers.ready(now_us):
+            self.counters.drop("rate")
+            return None
+        self._offers.take()
         robot_nonce = self._nonce(NONCE_BYTES)
         sid = 0
         taken = {p.id for p in self._pending} | ({self.session.id} if self.session else set())
