@@ -263,11 +263,13 @@ def bench_scenario_monte_carlo(runs: int = 1000, scenario: str = "siso-step") ->
 
 
 def bench_verify() -> None:
-    """Wall time of `edubal verify` on the paper spec (issue 11's target: 15 s)."""
+    """Wall time of `edubal verify` on the default spec against `edubal paper` in the same run
+    (issue 23.4's target: 5x)."""
     import subprocess
     import sys
     import tempfile
 
+    paper = _edubal_paper_seconds()
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         # The default spec holds the paper's LQR to its margins as it runs: it fails (exit 1).
@@ -276,8 +278,10 @@ def bench_verify() -> None:
         if result.returncode not in (0, 1):
             raise RuntimeError(f"edubal verify failed: {result.stderr.decode()[-500:]}")
         seconds = time.perf_counter() - start
-        print(f"edubal verify (default spec, both models): {seconds:6.1f} s wall (target 15 s): "
-              f"{'met' if seconds <= 15 else 'NOT met'}")
+        ratio = seconds / paper
+        print(f"edubal verify (default spec, both models): {seconds:6.1f} s wall, "
+              f"{ratio:.1f}x edubal paper ({paper:.2f} s; target 5x): "
+              f"{'met' if ratio <= 5 else 'NOT met'}")
 
 
 def _drake_roa_taylor(params, K, P):

@@ -1155,8 +1155,27 @@ def _terminate_like_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+#: Linear algebra threads for the CLI and its child processes unless the environment says
+#: otherwise: its matrices are small (4 to 40 states), so BLAS threads only contend with each
+#: other and with the child processes (the default spec's verify: 25 s with OpenBLAS's
+#: threads on 2 cores, 18 s without).
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _single_threaded_blas() -> None:
+    """Before numpy loads (the CLI imports it lazily): the :data:`BLAS_THREADS` a variable
+    the user did not set; children inherit them."""
+    import os
+
+    if "numpy" in sys.modules:
+        return  # too late for this process (a caller that imported numpy first)
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``edubal`` console script; returns the exit code."""
+    _single_threaded_blas()
     from . import progress
 
     args = build_parser().parse_args(argv)
