@@ -259,6 +259,19 @@ static void handle(edubal_link_t *link, edubal_app_t *app, const edubal_frame_t 
   }
 }
 
+/* Whether a bridge datagram (after its tag) is a first HELLO: session 0, type HELLO, a zero
+ * cookie (what the robot answers with a COOKIE). */
+static int first_hello(const edubal_byte_t *in, long n) {
+  uint32_t any = 0u;
+  size_t k;
+  if (n < (long)(EDUBAL_HEADER_BYTES + EDUBAL_NONCE_BYTES + EDUBAL_COOKIE_BYTES) ||
+      in[3] != EDUBAL_HELLO || edubal_get_u32(in + 7) != 0u)
+    return 0;
+  for (k = 0; k < EDUBAL_COOKIE_BYTES; ++k)
+    any |= EDUBAL_BYTE(in[EDUBAL_HEADER_BYTES + EDUBAL_NONCE_BYTES + k]);
+  return any == 0u;
+}
+
 /* The COOKIE budget a first HELLO from `tag` draws on: the shared one if one of the last
  * COOKIEs went to it, else the one kept for new tags (while it has credit). */
 static edubal_bucket_t *cookie_bucket(edubal_link_t *link, uint32_t tag) {
@@ -288,18 +301,11 @@ static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
     return;
   }
   tag = edubal_get_u32(plain);
-  bucket = cookie_bucket(link, tag);
-  if (n >= (long)(EDUBAL_LINK_TAG_BYTES + EDUBAL_HEADER_BYTES + 2u * EDUBAL_NONCE_BYTES) &&
-      plain[EDUBAL_LINK_TAG_BYTES + 3] == EDUBAL_HELLO &&
-      edubal_get_u32(plain + EDUBAL_LINK_TAG_BYTES + 7) == 0u &&
-      !edubal_bucket_ready(bucket, link->now_us)) {
-    /* a first HELLO while its COOKIEs' share of the line is used up: before any HMAC */
-    const edubal_byte_t *cookie = plain + EDUBAL_LINK_TAG_BYTES + EDUBAL_HEADER_BYTES +
-                                  EDUBAL_NONCE_BYTES;
-    uint32_t any = 0u;
-    size_t k;
-    for (k = 0; k < EDUBAL_COOKIE_BYTES; ++k) any |= EDUBAL_BYTE(cookie[k]);
-    if (any == 0u) {
+  bucket = NULL;
+  if (first_hello(plain + EDUBAL_LINK_TAG_BYTES, n - (long)EDUBAL_LINK_TAG_BYTES)) {
+    bucket = cookie_bucket(link, tag);
+    if (!edubal_bucket_ready(bucket, link->now_us)) {
+      /* its COOKIEs' share of the line is used up: dropped before any HMAC */
       count_drop(link, EDUBAL_ERR_RATE);
       return;
     }
@@ -311,11 +317,8 @@ static void bridge_frame(edubal_link_t *link, edubal_app_t *app) {
     /* a COOKIE (the robot answers every HELLO with a valid tag, recordings too) within its
      * share of the line, leaving room for a reply as a STATE does; the WELCOME as it comes */
     if (reply[3] == EDUBAL_COOKIE) {
-      if (!edubal_bucket_ready(bucket, link->now_us)) {
-        link->tx_dropped++;
-        return;
-      }
-      edubal_bucket_take(bucket);
+      if (bucket == NULL) return; /* (a COOKIE answers a first HELLO only) */
+      edubal_bucket_take(bucket); /* ready: checked above, at this same time */
       link->answered[link->answered_next] = tag;
       link->answered_next = (link->answered_next + 1) % EDUBAL_LINK_ANSWERED;
     }

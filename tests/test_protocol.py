@@ -234,8 +234,8 @@ def test_recorded_hellos_from_any_address_use_no_budget_and_no_memory():
             w.robot.accept(recorded[i % len(recorded)], source, w.now + 50 * i)
     finally:
         P._Mac.tag = tag
-    firsts = sum(recorded[i % len(recorded)] in before or recorded[i % len(recorded)]
-                 == recorded[len(before)] for i in range(20_000))
+    first_hellos = {*before, recorded[len(before)]}  # (the host's own first HELLO too)
+    firsts = sum(recorded[i % len(recorded)] in first_hellos for i in range(20_000))
     assert w.robot.cookies_sent == 1 + firsts  # each answered, none refused for a budget
     assert calls["hmac"] <= 2 * firsts + 2  # and the epoch's cookie, once
     assert list(w.robot._seen_nonces) == seen and w.robot._pending == deque()

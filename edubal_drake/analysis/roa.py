@@ -616,7 +616,6 @@ class ClosedLoopSimulator:
         self._simulator.get_mutable_integrator().set_target_accuracy(1e-6)
         K_lin, _, Acl, _, _ = linear_closed_loop(params, K, law, DEFAULT_SCALE)
         self._tail = LinearTail(expm(Acl * 0.01), -K_lin, u_max, linear_tilt)
-        self.linear_tilt = linear_tilt
 
     def converges(self, x0) -> bool:
         """Whether the closed loop from x0 = (phi, phi_d, theta, theta_d) (a dynamic law at rest)
@@ -634,7 +633,7 @@ class ClosedLoopSimulator:
                 return False
             if np.max(np.abs(x / self._scale)) < self.tolerance:
                 return True
-            if t >= tail_at and abs(x[2]) < self.linear_tilt:
+            if t >= tail_at and abs(x[2]) < self._tail.linear_tilt:
                 if self._tail.safe(x)[0]:
                     return True
                 tail_at = t + 0.5

@@ -797,7 +797,6 @@ class SampledLoopSimulator:
         self.loop, self.horizon, self.tolerance = loop, horizon, tolerance
         self.fall_angle = fall_angle
         self._scale = np.asarray(scale, dtype=float)[:4]
-        self.linear_tilt = linear_tilt
         self._tail = LinearTail(loop.matrices()[0], loop.H, loop.u_max, linear_tilt)
 
     def _start(self, z):
@@ -835,7 +834,7 @@ class SampledLoopSimulator:
                 return False
             if np.max(np.abs(x / self._scale)) < self.tolerance:
                 return True
-            if abs(x[2]) < self.linear_tilt and self._tail.safe(self._state())[0]:
+            if abs(x[2]) < self._tail.linear_tilt and self._tail.safe(self._state())[0]:
                 return True
         return False
 

@@ -16,18 +16,16 @@ the robot's transmit ring (:data:`TRANSMIT_RING` bytes: the C link skips a STATE
 is busy). The bridge queues each tag's datagrams apart and moves whole frames onto the line:
 every other frame the current host's while it has any (its queue has its own room besides the
 shared buffer), the rest from the other tags in turn (round robin); when the shared buffer is
-full, the newest frames of the tag holding the most make way, so a flood from a few
-addresses fills only its own queues; a new host's HELLOs wait behind at most one frame of each
-other address. A
-datagram equal to one of the last :data:`RECENT_FRAMES` it took in (the same 64-bit hash of
-the whole datagram: not a CRC, whose value over a frame ending in its own CRC is a constant) is
-dropped before it gets a tag: replayed recordings, from however
-many addresses, neither renumber the table nor take the line (protocol frames are never equal:
-each has its own sequence number, stamp or nonce). What it cannot do is tell a flood of
-distinct datagrams (more recordings than it remembers, or forgeries) from many forged
-addresses from real traffic: beyond the line's ~1200 frames a second they keep its tags busy
-and share the line out, so a new host waits for the flood's end; the current host is served
-throughout.
+full, the newest frames of the tag holding the most make way, so a flood from a few addresses
+fills only its own queues; a new host's HELLOs wait behind at most one frame of each other
+address. A datagram equal to one of the last :data:`RECENT_FRAMES` it took in (the same 64-bit
+hash of the whole datagram: not a CRC, whose value over a frame ending in its own CRC is a
+constant) is dropped before it gets a tag: replayed recordings, from however many addresses,
+neither renumber the table nor take the line (protocol frames are never equal: each has its own
+sequence number, stamp or nonce). What it cannot do is tell a flood of distinct datagrams (more
+recordings than it remembers, or forgeries) from many forged addresses from real traffic:
+beyond the line's ~1200 frames a second they keep its tags busy and share the line out, so a
+new host waits for the flood's end; the current host keeps every other frame.
 
 :class:`CRobotLink` has the attributes of :class:`~.emulator.RobotLink` that the emulator, the
 CLI and the tests read (armed, host, setpoint, counters, ...), read from the C link's state.

@@ -5,7 +5,6 @@ region of attraction, scenarios and their success probability).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from pathlib import Path
@@ -41,140 +40,145 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     ``executor`` (any ``concurrent.futures.Executor``, e.g. a Dask client's)
     runs the Monte Carlo chunks.
     """
+    params = spec_params(spec)
+    designed = getattr(spec, "designed", None) or _design(spec.controller, params)
+    if spec.requirements.min_certified_tilt_deg is None:
+        return _evaluate(spec, params, designed, out, executor, None, None)
+    from ..analysis.isolation import Children
+
+    # the sampled-data region of attraction (the longest row) in a child process of its own
+    # from the start, beside everything else (a solver abort or a timeout is a failed
+    # requirement of that row alone)
+    with Children(1) as sampled_child:
+        sampled = _start_sampled_roa(spec, params, designed, sampled_child)
+        return _evaluate(spec, params, designed, out, executor, sampled, sampled_child)
+
+
+def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, sampled,
+              sampled_child) -> VerificationResult:
+    """:func:`run_verification`'s requirements, the sampled-data row ``sampled`` already
+    started in ``sampled_child`` (both None without a region-of-attraction requirement)."""
     from ..analysis.as_run import as_run_model, ideal_model
     from ..analysis.margins import analyse_as_run_margins, analyse_model_margins
     from ..analysis.robustness import monte_carlo, worst_case
-    params = spec_params(spec)
+    from ..progress import step
+
     req = spec.requirements
-    designed = getattr(spec, "designed", None) or _design(spec.controller, params)
     law = designed.linear_law()
     checks: list[Requirement] = []
     data: dict = {"controller": _controller_data(designed),
                   "firmware": {"code": params.firmware.code,
                                "judged": FIRMWARE_JUDGED[params.firmware.code]}}
 
-    from ..progress import step
+    start = time.perf_counter()
+    with step("verify: margins of both models"):
+        as_run = as_run_model(params, designed)
+        ideal = ideal_model(params, designed)
+        reports = {
+            "ideal": analyse_model_margins(ideal, req.disk_skew, ideal.points, "ideal",
+                                           designed.period, designed.delay_samples),
+            "as_run": analyse_as_run_margins(as_run, designed, skew=req.disk_skew),
+        }
+    t_margins = time.perf_counter() - start
+    data["margins"] = {name: report.to_dict() for name, report in reports.items()}
+    stable = {}
+    for name in ("as_run", "ideal"):
+        stable[name] = reports[name].loops[0].stable
+        checks.append(Requirement(
+            f"nominal closed loop stable [{name}]", "stable" if stable[name] else "UNSTABLE",
+            "stable", stable[name], f"{_MODEL_TEXT[name]}; its margins are gated by it",
+            t_margins / 2))
 
-    # the sampled-data region of attraction (the longest row) in a child process of its own
-    # from the start, beside everything else (a solver abort or a timeout is a failed
-    # requirement of that row alone)
-    with contextlib.ExitStack() as stack:
-        sampled = sampled_child = None
-        if req.min_certified_tilt_deg is not None:
-            from ..analysis.isolation import Children
+    for mr in margin_requirements(spec):
+        label, unit, value_of = MARGIN_KEYS[mr.key]
+        for name in mr.models:
+            report = reports[name]
+            for point in (mr.points or [lp.loop for lp in report.loops]):
+                loop = report.loop(point)
+                value = value_of(loop, designed.period)
+                ok = stable[name] and loop.stable and value >= mr.minimum
+                checks.append(Requirement(
+                    f"{label} [{name}, {point}]", _fmt(value, unit), f">= {mr.minimum:g}{unit}",
+                    bool(ok), f"{name} model, loop broken at {point}"
+                    + ("" if stable[name] else "; the nominal loop is unstable")))
+    if req.multiloop_disk_margin is not None:
+        for name in MODELS:
+            dm = reports[name].multiloop_disk_margin
+            checks.append(Requirement(
+                f"multi-loop disk margin [{name}, all four controller inputs]", _fmt(dm),
+                f">= {req.multiloop_disk_margin:g}",
+                bool(stable[name] and dm >= req.multiloop_disk_margin),
+                f"{name} model; D-scaled bound, phi, phi_dot, theta, theta_dot perturbed at once"))
 
-            sampled_child = stack.enter_context(Children(1))
-            sampled = _start_sampled_roa(spec, params, designed, sampled_child)
-
+    uncertain = spec_uncertainty(spec)
+    rate = 1.0 / designed.period
+    if req.stable_over_box and req.stable_over_box_model in ("ideal", "both"):
         start = time.perf_counter()
-        with step("verify: margins of both models"):
-            as_run = as_run_model(params, designed)
-            ideal = ideal_model(params, designed)
-            reports = {
-                "ideal": analyse_model_margins(ideal, req.disk_skew, ideal.points, "ideal",
-                                               designed.period, designed.delay_samples),
-                "as_run": analyse_as_run_margins(as_run, designed, skew=req.disk_skew),
-            }
-        t_margins = time.perf_counter() - start
-        data["margins"] = {name: report.to_dict() for name, report in reports.items()}
-        stable = {}
-        for name in ("as_run", "ideal"):
-            stable[name] = reports[name].loops[0].stable
+        with step("verify: worst case over the box"):
+            wc = worst_case(params, uncertain, law, rate,
+                            designed.delay_samples, seed=spec.monte_carlo.seed)
+        data["worst_case"] = {"values": wc.values, "measure": wc.measure,
+                              "evaluations": wc.evaluations}
+        checks.append(Requirement(
+            "stable over the uncertainty box (worst case) [ideal]",
+            f"spectral radius - 1 = {wc.measure:.4g}", "< 0", not wc.destabilizing,
+            "ideal model (worst-case search); worst point: "
+            + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
+            time.perf_counter() - start))
+    if req.stable_over_box and req.stable_over_box_model in ("as_run", "both"):
+        checks.append(_as_run_box_requirement(params, uncertain, as_run, spec, data))
+    mc = None
+    if req.min_stability_probability is not None or (uncertain and out is not None):
+        start = time.perf_counter()
+        mc = monte_carlo(params, uncertain, law,
+                         spec.monte_carlo.samples, spec.monte_carlo.seed, rate, designed.delay_samples,
+                         executor=executor, margin_samples=200 if out is not None else 0)
+        lo, hi = mc.confidence_interval()
+        data["monte_carlo"] = {"samples": mc.n, "seed": mc.seed,
+                               "stability_probability": mc.stability_probability,
+                               "confidence_interval_95": [lo, hi]}
+        if req.min_stability_probability is not None:
             checks.append(Requirement(
-                f"nominal closed loop stable [{name}]", "stable" if stable[name] else "UNSTABLE",
-                "stable", stable[name], f"{_MODEL_TEXT[name]}; its margins are gated by it",
-                t_margins / 2))
-
-        for mr in margin_requirements(spec):
-            label, unit, value_of = MARGIN_KEYS[mr.key]
-            for name in mr.models:
-                report = reports[name]
-                for point in (mr.points or [lp.loop for lp in report.loops]):
-                    loop = report.loop(point)
-                    value = value_of(loop, designed.period)
-                    ok = stable[name] and loop.stable and value >= mr.minimum
-                    checks.append(Requirement(
-                        f"{label} [{name}, {point}]", _fmt(value, unit), f">= {mr.minimum:g}{unit}",
-                        bool(ok), f"{name} model, loop broken at {point}"
-                        + ("" if stable[name] else "; the nominal loop is unstable")))
-        if req.multiloop_disk_margin is not None:
-            for name in MODELS:
-                dm = reports[name].multiloop_disk_margin
-                checks.append(Requirement(
-                    f"multi-loop disk margin [{name}, all four controller inputs]", _fmt(dm),
-                    f">= {req.multiloop_disk_margin:g}",
-                    bool(stable[name] and dm >= req.multiloop_disk_margin),
-                    f"{name} model; D-scaled bound, phi, phi_dot, theta, theta_dot perturbed at once"))
-
-        uncertain = spec_uncertainty(spec)
-        rate = 1.0 / designed.period
-        if req.stable_over_box and req.stable_over_box_model in ("ideal", "both"):
-            start = time.perf_counter()
-            with step("verify: worst case over the box"):
-                wc = worst_case(params, uncertain, law, rate,
-                                designed.delay_samples, seed=spec.monte_carlo.seed)
-            data["worst_case"] = {"values": wc.values, "measure": wc.measure,
-                                  "evaluations": wc.evaluations}
-            checks.append(Requirement(
-                "stable over the uncertainty box (worst case) [ideal]",
-                f"spectral radius - 1 = {wc.measure:.4g}", "< 0", not wc.destabilizing,
-                "ideal model (worst-case search); worst point: "
-                + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
+                "stability probability (Monte Carlo) [ideal]", f"{mc.stability_probability:.5f}",
+                f">= {req.min_stability_probability:g}",
+                mc.stability_probability >= req.min_stability_probability,
+                f"ideal model; {mc.n} samples, seed {mc.seed}, 95 % interval [{lo:.5f}, {hi:.5f}]",
                 time.perf_counter() - start))
-        if req.stable_over_box and req.stable_over_box_model in ("as_run", "both"):
-            checks.append(_as_run_box_requirement(params, uncertain, as_run, spec, data))
-        mc = None
-        if req.min_stability_probability is not None or (uncertain and out is not None):
+            checks.append(_as_run_probability(params, uncertain, as_run, spec, data))
+
+    roa_check = None
+    if req.min_certified_tilt_deg is not None:
+        with step("verify: regions of attraction (continuous, sampled-data)"):
             start = time.perf_counter()
-            mc = monte_carlo(params, uncertain, law,
-                             spec.monte_carlo.samples, spec.monte_carlo.seed, rate, designed.delay_samples,
-                             executor=executor, margin_samples=200 if out is not None else 0)
-            lo, hi = mc.confidence_interval()
-            data["monte_carlo"] = {"samples": mc.n, "seed": mc.seed,
-                                   "stability_probability": mc.stability_probability,
-                                   "confidence_interval_95": [lo, hi]}
-            if req.min_stability_probability is not None:
-                checks.append(Requirement(
-                    "stability probability (Monte Carlo) [ideal]", f"{mc.stability_probability:.5f}",
-                    f">= {req.min_stability_probability:g}",
-                    mc.stability_probability >= req.min_stability_probability,
-                    f"ideal model; {mc.n} samples, seed {mc.seed}, 95 % interval [{lo:.5f}, {hi:.5f}]",
-                    time.perf_counter() - start))
-                checks.append(_as_run_probability(params, uncertain, as_run, spec, data))
+            roa_check = _roa_requirement(spec, params, designed, checks, data)
+            _finish_sampled_roa(sampled, checks, data, sampled_child,
+                                req.min_certified_tilt_deg, start)
 
-        roa_check = None
-        if req.min_certified_tilt_deg is not None:
-            with step("verify: regions of attraction (continuous, sampled-data)"):
-                start = time.perf_counter()
-                roa_check = _roa_requirement(spec, params, designed, checks, data)
-                _finish_sampled_roa(sampled, checks, data, sampled_child,
-                                    req.min_certified_tilt_deg, start)
+    if req.scenarios:
+        from ..scenarios import get_scenario, run_scenario
 
-        if req.scenarios:
-            from ..scenarios import get_scenario, run_scenario
+        loaded = getattr(spec, "loaded_scenarios", None)  # set by load_spec
+        for scenario in loaded or [get_scenario(name) for name in req.scenarios]:
+            start = time.perf_counter()
+            with step(f"verify: scenario {scenario.name}"):
+                run = run_scenario(scenario, params, designed)
+            failed = [c for c in run.checks if not c.passed]
+            checks.append(Requirement(
+                f"scenario {scenario.name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
+                "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
+                time.perf_counter() - start))
 
-            loaded = getattr(spec, "loaded_scenarios", None)  # set by load_spec
-            for scenario in loaded or [get_scenario(name) for name in req.scenarios]:
-                start = time.perf_counter()
-                with step(f"verify: scenario {scenario.name}"):
-                    run = run_scenario(scenario, params, designed)
-                failed = [c for c in run.checks if not c.passed]
-                checks.append(Requirement(
-                    f"scenario {scenario.name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
-                    "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
-                    time.perf_counter() - start))
+    if req.scenario_success_probability is not None:
+        checks.append(_scenario_probability(spec, params, executor, data))
 
-        if req.scenario_success_probability is not None:
-            checks.append(_scenario_probability(spec, params, executor, data))
-
-        result = VerificationResult(spec, checks, data)
-        if out is not None:
-            nyquist = {"ideal model": ideal.broken("controller output"),
-                       "as-run model": as_run.broken("controller output")}
-            with step("verify: figures"):
-                result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
-                result.figure_dir = out
-        return result
+    result = VerificationResult(spec, checks, data)
+    if out is not None:
+        nyquist = {"ideal model": ideal.broken("controller output"),
+                   "as-run model": as_run.broken("controller output")}
+        with step("verify: figures"):
+            result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
+            result.figure_dir = out
+    return result
 
 
 def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "Requirement":
