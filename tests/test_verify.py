@@ -112,7 +112,7 @@ def test_reports_are_well_formed(tmp_path):
     md = result.to_markdown()
     assert "| requirement |" in md and "ideal and as-run" in md
     html = result.to_html()
-    assert "<table>" in html and "as-run: PM [deg]" in html
+    assert "<table" in html and "id='matrix-as_run'" in html and "phase margin" in html
     for name in result.figures.values():
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
 

@@ -10,7 +10,17 @@ import time
 from pathlib import Path
 
 from ..params import Params
-from .report import _MODEL_TEXT, Requirement, VerificationResult, _figures, _fmt
+from .report import (
+    _MODEL_TEXT,
+    MODEL_PHRASE,
+    Requirement,
+    VerificationResult,
+    _figures,
+    _fmt,
+    delay_text,
+    point_phrase,
+    samples_text,
+)
 from .spec import (
     MARGIN_KEYS,
     MODELS,
@@ -87,20 +97,38 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
         checks.append(Requirement(
             f"nominal closed loop stable [{name}]", "stable" if stable[name] else "UNSTABLE",
             "stable", stable[name], f"{_MODEL_TEXT[name]}; its margins are gated by it",
-            t_margins / 2))
+            t_margins / 2, section="stability", model=name, key="stable",
+            sentence=f"{MODEL_PHRASE[name]}, the nominal closed loop is unstable: no margin "
+                     "of this model can hold."))
 
     for mr in margin_requirements(spec):
         label, unit, value_of = MARGIN_KEYS[mr.key]
+        short = label.split(" (")[0]
         for name in mr.models:
             report = reports[name]
             for point in (mr.points or [lp.loop for lp in report.loops]):
                 loop = report.loop(point)
                 value = value_of(loop, designed.period)
                 ok = stable[name] and loop.stable and value >= mr.minimum
+                if mr.key == "delay_margin_samples":
+                    value_text = said = delay_text(loop.delay_margin_s, designed.period)
+                    limit_text = samples_text(mr.minimum, designed.period)
+                else:
+                    value_text, said = _fmt(value, unit), _fmt(value, unit, digits=3)
+                    limit_text = f"{mr.minimum:g}{unit}"
+                where = f"{MODEL_PHRASE[name]}, the {short} at {point_phrase(name, point)}"
+                if not stable[name]:
+                    sentence = f"{where} does not exist: the nominal loop is unstable."
+                elif not loop.stable:
+                    sentence = f"{where} does not exist: the loop broken there is unstable."
+                else:
+                    sentence = f"{where} is {said}, below the required {limit_text}."
                 checks.append(Requirement(
-                    f"{label} [{name}, {point}]", _fmt(value, unit), f">= {mr.minimum:g}{unit}",
+                    f"{label} [{name}, {point}]", value_text, f">= {limit_text}",
                     bool(ok), f"{name} model, loop broken at {point}"
-                    + ("" if stable[name] else "; the nominal loop is unstable")))
+                    + ("" if stable[name] else "; the nominal loop is unstable"),
+                    section="margins", model=name, point=point, key=mr.key,
+                    sentence=sentence))
     if req.multiloop_disk_margin is not None:
         for name in MODELS:
             dm = reports[name].multiloop_disk_margin
@@ -108,7 +136,14 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
                 f"multi-loop disk margin [{name}, all four controller inputs]", _fmt(dm),
                 f">= {req.multiloop_disk_margin:g}",
                 bool(stable[name] and dm >= req.multiloop_disk_margin),
-                f"{name} model; D-scaled bound, phi, phi_dot, theta, theta_dot perturbed at once"))
+                f"{name} model; D-scaled bound, phi, phi_dot, theta, theta_dot perturbed at once",
+                section="margins", model=name, point="sensors",
+                key="multiloop_disk_margin",
+                sentence=f"{MODEL_PHRASE[name]}, the multi-loop disk margin (all four sensors "
+                         f"perturbed at once) is {_fmt(dm, digits=3)}, below the required "
+                         f"{req.multiloop_disk_margin:g}."
+                if stable[name] else f"{MODEL_PHRASE[name]}, the multi-loop disk margin does "
+                "not exist: the nominal loop is unstable."))
 
     uncertain = spec_uncertainty(spec)
     rate = 1.0 / designed.period
@@ -124,7 +159,9 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
             f"spectral radius - 1 = {wc.measure:.4g}", "< 0", not wc.destabilizing,
             "ideal model (worst-case search); worst point: "
             + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
-            time.perf_counter() - start))
+            time.perf_counter() - start, section="robustness", model="ideal", key="stable_over_box",
+            sentence="On the ideal model, the loop is unstable at a point of the uncertainty box "
+                     f"({_point_text(wc.values)}; spectral radius - 1 = {wc.measure:.3g})."))
     if req.stable_over_box and req.stable_over_box_model in ("as_run", "both"):
         checks.append(_as_run_box_requirement(params, uncertain, as_run, spec, data))
     mc = None
@@ -143,7 +180,12 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
                 f">= {req.min_stability_probability:g}",
                 mc.stability_probability >= req.min_stability_probability,
                 f"ideal model; {mc.n} samples, seed {mc.seed}, 95 % interval [{lo:.5f}, {hi:.5f}]",
-                time.perf_counter() - start))
+                time.perf_counter() - start, section="robustness", model="ideal",
+                key="min_stability_probability",
+                sentence=f"On the ideal model, the loop is stable on "
+                         f"{round(mc.stability_probability * mc.n)} of {mc.n} sampled robots "
+                         f"({mc.stability_probability:.4g}), below the required "
+                         f"{req.min_stability_probability:g}."))
             checks.append(_as_run_probability(params, uncertain, as_run, spec, data))
 
     roa_check = None
@@ -166,7 +208,10 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
             checks.append(Requirement(
                 f"scenario {scenario.name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
                 "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
-                time.perf_counter() - start))
+                time.perf_counter() - start, section="scenarios", model="as_run", key="scenarios",
+                sentence=f"In scenario {scenario.name} (the firmware on the nonlinear robot), "
+                         f"{len(failed)} of {len(run.checks)} checks fail: "
+                         + "; ".join(f"{c.name} ({c.detail})" for c in failed) + "."))
 
     if req.scenario_success_probability is not None:
         checks.append(_scenario_probability(spec, params, executor, data))
@@ -207,7 +252,11 @@ def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "
         f">= {sp.min:g} (interval's lower end)", lo >= sp.min,
         f"nonlinear simulations of the firmware as built for the nominal robot on {mc.n} robots "
         f"(seed {mc.seed}; varied: {varied}{ignored}); {int((~mc.passed).sum())} runs failed",
-        time.perf_counter() - start)
+        time.perf_counter() - start, section="scenarios", model="as_run",
+        key="scenario_success_probability",
+        sentence=f"Scenario {mc.scenario} succeeds on {mc.success_probability:.3g} of {mc.n} "
+                 f"sampled robots (95 % interval from {lo:.3g}), below the required {sp.min:g}; "
+                 f"{int((~mc.passed).sum())} runs failed.")
 
 
 def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requirement":
@@ -227,11 +276,16 @@ def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requireme
         note += f"; {', '.join(left)} not varied (not parameters of the as-run plant)"
     if check.values:
         note += "; worst point: " + ", ".join(f"{k} = {v:.5g}" for k, v in check.values.items())
+    sentence = ("As run, nothing of the uncertainty box is a parameter of the as-run plant: "
+                "stability over the box was not checked there." if not box else
+                f"As run, the firmware is unstable on a robot of the box "
+                f"({_point_text(check.values)}; spectral radius - 1 = {check.measure:.3g}).")
     return Requirement("stable over the uncertainty box (sampled) [as_run]",
                        f"spectral radius - 1 = {check.measure:.4g}", "< 0",
                        bool(box) and not check.destabilizing,
                        note if box else note + "; nothing of the as-run plant varied: not checked",
-                       time.perf_counter() - start)
+                       time.perf_counter() - start, section="robustness", model="as_run",
+                       key="stable_over_box", sentence=sentence)
 
 
 def _as_run_probability(params, uncertain, as_run, spec, data) -> "Requirement":
@@ -249,7 +303,10 @@ def _as_run_probability(params, uncertain, as_run, spec, data) -> "Requirement":
             f"none of {', '.join(left)} is a parameter of the as-run plant"
         return Requirement(name, "not checked", f">= {limit:g}", False,
                            f"as-run model not checked: {why} (a requirement that is not checked "
-                           "fails)", 0.0)
+                           "fails)", 0.0, section="robustness", model="as_run",
+                           key="min_stability_probability",
+                           sentence=f"As run, the stability probability was not checked ({why}); "
+                                    "a requirement that is not checked fails.")
     mc = as_run_monte_carlo(params, uncertain, as_run, n, spec.monte_carlo.seed)
     lo, hi = mc.confidence_interval()
     data["as_run_monte_carlo"] = {"samples": n, "seed": mc.seed, "keys": keys, "not_varied": left,
@@ -260,7 +317,11 @@ def _as_run_probability(params, uncertain, as_run, spec, data) -> "Requirement":
     if left:
         note += f"; {', '.join(left)} not varied (not parameters of the as-run plant)"
     return Requirement(name, f"{mc.stability_probability:.5f}", f">= {limit:g}",
-                       mc.stability_probability >= limit, note, time.perf_counter() - start)
+                       mc.stability_probability >= limit, note, time.perf_counter() - start,
+                       section="robustness", model="as_run", key="min_stability_probability",
+                       sentence=f"As run, the firmware's loop is stable on "
+                                f"{round(mc.stability_probability * n)} of {n} sampled robots "
+                                f"({mc.stability_probability:.4g}), below the required {limit:g}.")
 
 
 def _controller_data(designed) -> dict:
@@ -314,9 +375,12 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
         volume = simulated_volume_fraction(params, cert, spec.roa.volume_samples,
                                            seed=spec.roa.seed) if spec.roa.volume_samples else None
     except (RuntimeError, ValueError, ArithmeticError) as err:  # LinAlgError is a ValueError
-        checks.append(Requirement(ROA_NAME, "none",
-                                  f">= {limit:g} deg", False, str(err).splitlines()[0] if str(err)
-                                  else err.__class__.__name__, time.perf_counter() - start))
+        reason = str(err).splitlines()[0] if str(err) else err.__class__.__name__
+        checks.append(Requirement(ROA_NAME, "none", f">= {limit:g} deg", False, reason,
+                                  time.perf_counter() - start, section="region of attraction",
+                                  model="ideal", key="min_certified_tilt_deg",
+                                  sentence="The continuous loop's region of attraction was "
+                                           f"not certified: {reason}."))
         return None
     data["region_of_attraction"] = {**check.to_dict(), "falsification": found.to_dict(),
                                     "volume": volume.to_dict() if volume else None}
@@ -345,7 +409,11 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
         f"converge in simulation; simulated boundary from rest {math.degrees(check.simulated_tilt):.1f}"
         f" deg (ratio {check.ratio:.2f}); {volume_text}; {falsified}; certificate "
         f"{cert.seconds:.1f} s, {cert.solves} SDPs",
-        time.perf_counter() - start))
+        time.perf_counter() - start, section="region of attraction", model="ideal",
+        key="min_certified_tilt_deg",
+        sentence=roa_sentence("continuous nonlinear loop (the paper's model)", tilt, limit,
+                              int((~check.converged).sum()), len(check.converged),
+                              found.counterexample, volume.certified_diverging if volume else 0)))
     return check
 
 
@@ -374,7 +442,10 @@ def _finish_sampled_roa(started, checks: list, data: dict, children, limit: floa
             kind, value = "error", str(err)
     if kind == "error":
         checks.append(Requirement(name, "none", f">= {limit:g} deg", False, value,
-                                  time.perf_counter() - start))
+                                  time.perf_counter() - start, section="region of attraction",
+                                  key="min_certified_tilt_deg",
+                                  sentence="The sampled-data loop's region of attraction was not "
+                                           f"certified: {value}."))
         return
     requirement, row_data = value  # its seconds: the child's own, from its start
     checks.append(requirement)
@@ -439,4 +510,29 @@ def sampled_roa_row(params: Params, loop, roa, limit: float):
         f"sampled loop from {sum(decreasing)}/{len(decreasing)} sampled states of the set; "
         f"simulated boundary from rest {math.degrees(simulated):.1f} deg (ratio {ratio:.2f}); "
         f"{volume_text}; {falsified}; certificate {cert.seconds:.1f} s, {cert.solves} SDPs",
-        time.perf_counter() - started), row_data)
+        time.perf_counter() - started, section="region of attraction", key="min_certified_tilt_deg",
+        sentence=roa_sentence("sampled-data loop (as the firmware samples it)", tilt, limit,
+                              len(decreasing) - sum(decreasing), len(decreasing),
+                              found.counterexample, volume.certified_diverging if volume else 0,
+                              converge="decrease V over a period")), row_data)
+
+
+def roa_sentence(loop: str, tilt: float, limit: float, failing: int, samples: int,
+                 counterexample, diverging: int, converge: str = "converge") -> str:
+    """Why a region-of-attraction row fails, in one sentence."""
+    reasons = []
+    if tilt < limit:
+        reasons.append(f"its certified tilt is {tilt:.3g} deg, below the required {limit:g} deg")
+    if failing:
+        reasons.append(f"{failing} of {samples} sampled states of the certified set do not "
+                       f"{converge} in simulation")
+    if counterexample:
+        reasons.append("a falsification search found a state of the set that is not attracted")
+    if diverging:
+        reasons.append(f"{diverging} certified volume samples diverge in simulation")
+    return f"The {loop} fails: " + "; ".join(reasons or ["see its detail"]) + "."
+
+
+def _point_text(values: dict) -> str:
+    """A parameter point in words: ``robot.l = 0.0921, servo.K = 0.9``."""
+    return ", ".join(f"{k} = {v:.4g}" for k, v in values.items()) or "the nominal point"

@@ -20,9 +20,18 @@ from .spec import MODELS, Spec
 __all__ = ["Requirement", "VerificationResult"]
 
 
+#: The report's sections, in its order; every requirement belongs to one.
+SECTIONS = ("stability", "margins", "robustness", "region of attraction", "scenarios")
+
+
 @dc.dataclass
 class Requirement:
-    """One checked requirement."""
+    """One checked requirement.
+
+    ``section`` is one of :data:`SECTIONS`; ``model`` (``as_run``, ``ideal`` or empty) and
+    ``point`` (a loop-breaking point or empty) say where it was checked; ``sentence`` says
+    in words why a failed requirement fails (see :meth:`why`).
+    """
 
     name: str
     value: str
@@ -30,6 +39,16 @@ class Requirement:
     passed: bool
     detail: str = ""
     seconds: float = 0.0
+    section: str = "margins"
+    model: str = ""
+    point: str = ""
+    sentence: str = ""
+    #: The spec's requirement key it checks (``gain_margin_upper_db``, ``stable``, ...).
+    key: str = ""
+
+    def why(self) -> str:
+        """One sentence: why this requirement fails (naming its model and loop point)."""
+        return self.sentence or f"{self.name} is {self.value}, required {self.limit}."
 
 
 @dc.dataclass
@@ -54,50 +73,157 @@ class VerificationResult:
                             "requirements": [dc.asdict(r) for r in self.requirements],
                             "data": self.data})
 
-    def margin_table(self) -> list[list[str]]:
-        """Rows (point, then GM lower/upper [dB], PM [deg], delay [s], disk for ideal and as-run)."""
-        margins = self.data.get("margins", {})
-        by_model = {m: {lp["loop"]: lp for lp in margins.get(m, {}).get("loops", [])} for m in MODELS}
-        points = list(dict.fromkeys([*by_model["as_run"], *by_model["ideal"]]))
+    def failures(self) -> list:
+        """The failed requirements, in the report's order of sections."""
+        return sorted((r for r in self.requirements if not r.passed),
+                      key=lambda r: SECTIONS.index(r.section) if r.section in SECTIONS else 99)
 
-        def cells(loop):
-            if loop is None:
-                return ["-"] * 5
-            if not loop["stable"]:
-                return ["unstable"] + [""] * 4
-            return [_num(loop["gain_margin_lower_db"], "{:.2f}", "-inf"),
-                    _num(loop["gain_margin_upper_db"], "{:.2f}"),
-                    _num(loop["phase_margin_deg"], "{:.1f}"), _num(loop["delay_margin_s"], "{:.4f}"),
-                    _num(loop["disk_margin"], "{:.3f}")]
+    def failure_sentences(self) -> list:
+        """Why the spec fails: one sentence per failed requirement of the spec, naming the
+        model and the loop points (a margin requirement failing at several points of one
+        model is one sentence; a model whose nominal loop is unstable is one sentence for all
+        its margins)."""
+        failures = self.failures()
+        unstable = {r.model for r in failures if r.key == "stable"}
+        groups: dict = {}
+        for r in failures:
+            if r.section == "margins" and r.model in unstable:
+                continue  # said by its model's nominal-stability sentence
+            group = (r.key, r.model) if r.section == "margins" and r.key else (id(r),)
+            groups.setdefault(group, []).append(r)
+        out = []
+        for rows in groups.values():
+            first = rows[0]
+            if first.key == "stable":
+                count = sum(1 for r in self.requirements
+                            if r.section == "margins" and r.model == first.model)
+                out.append(f"{MODEL_PHRASE[first.model]}, the nominal closed loop is unstable"
+                           + (f": none of its {count} margin checks can hold." if count else "."))
+            elif len(rows) == 1:
+                out.append(first.why())
+            else:
+                label = first.name.split(" [")[0].split(" (")[0]
+                limit = first.limit.removeprefix(">= ")
+                where = "; ".join(f"{point_phrase(r.model, r.point)} {r.value}" for r in rows)
+                out.append(f"{MODEL_PHRASE.get(first.model, first.model)}, the {label} is below "
+                           f"the required {limit} at {len(rows)} points: {where}.")
+        return out
 
-        return [[p, *cells(by_model["ideal"].get(p)), *cells(by_model["as_run"].get(p))]
-                for p in points]
+    def failing_brief(self) -> list:
+        """The failed requirements in a few words each, as a class summary lists them
+        (``upper gain margin, as_run: motor voltage, sensor theta``)."""
+        out: dict = {}
+        unstable = {r.model for r in self.requirements if r.key == "stable" and not r.passed}
+        for r in self.failures():
+            if r.section == "margins" and r.model in unstable:
+                continue
+            if r.key == "stable":
+                out[("stable", r.model)] = [f"unstable nominal loop, {r.model}"]
+                continue
+            label = r.name.split(" [")[0].split(" (")[0] if r.section == "margins" else r.name
+            words = out.setdefault((label, r.model), [label + (f", {r.model}" if r.model and
+                                                               r.section == "margins" else "")])
+            if r.point and r.point != "sensors":
+                words.append(r.point)
+        return [w[0] + (": " + ", ".join(w[1:]) if len(w) > 1 else "") for w in out.values()]
+
+    def margin_matrix(self, model: str) -> list:
+        """The margins matrix of ``model`` (``as_run`` or ``ideal``): rows ``(point, cells)``
+        over the loop-breaking points, a cell ``(text, state)`` per column of
+        :data:`MATRIX_COLUMNS` (lower and upper gain margin, phase, delay, disk), ``state``
+        ``"ok"`` or ``"bad"`` against the spec's limit there, ``"free"`` where the spec sets
+        none; an unstable broken loop is ``"unstable"`` in every column."""
+        from .spec import margin_requirements
+
+        loops = self.data.get("margins", {}).get(model, {}).get("loops", [])
+        period = float(self.data.get("controller", {}).get("period") or 1.0)
+        limits: dict = {}
+        for mr in margin_requirements(self.spec):
+            if model in mr.models:
+                for point in mr.points or [lp["loop"] for lp in loops]:
+                    key = (mr.key, point)
+                    limits[key] = max(limits.get(key, -math.inf), mr.minimum)
+        rows = []
+        for lp in loops:
+            cells = []
+            for key, _title in MATRIX_COLUMNS:
+                limit = limits.get((key, lp["loop"]))
+                if not lp["stable"]:
+                    cells.append(("unstable", "unstable" if limit is None else "bad"))
+                    continue
+                measure, text = _matrix_value(lp, key, period)
+                state = "free" if limit is None else ("ok" if measure >= limit else "bad")
+                cells.append((text, state))
+            rows.append((lp["loop"], cells))
+        return rows
+
+    def _limit_text(self, model: str) -> list:
+        """Per column of the matrix, the spec's limits on ``model`` in words."""
+        from .spec import margin_requirements
+
+        period = float(self.data.get("controller", {}).get("period") or 1.0)
+        out = []
+        for key, _title in MATRIX_COLUMNS:
+            found = [mr for mr in margin_requirements(self.spec)
+                     if mr.key == key and model in mr.models]
+            words = []
+            for mr in found:
+                value = (samples_text(mr.minimum, period) if key == "delay_margin_samples"
+                         else f"{mr.minimum:g}{_UNITS[key]}")
+                where = "every point" if mr.points is None else ", ".join(mr.points)
+                words.append(f">= {value} at {where}")
+            out.append("; ".join(words) or "no limit")
+        return out
+
+    def _sections(self) -> list:
+        """(section, its requirements) for the sections after the margins, in order."""
+        return [(name, [r for r in self.requirements if r.section == name])
+                for name in SECTIONS[2:]]
+
+    def _controller_text(self) -> str:
+        c = self.data.get("controller") or {}
+        if not c:
+            return ""
+        delay = c.get("delay_samples", 0)
+        return (f"{c.get('type', '?')} at {1 / c['period']:.4g} Hz, compute delay {delay} "
+                f"controller sample{'' if delay == 1 else 's'}, {c.get('states', 0)} "
+                f"state{'' if c.get('states', 0) == 1 else 's'} of its own")
 
     def to_markdown(self) -> str:
-        lines = [f"# Verification: {self.spec.name}", "",
-                 f"**{'PASS' if self.passed else 'FAIL'}**: "
-                 f"{sum(r.passed for r in self.requirements)} of {len(self.requirements)} "
-                 "requirements hold.", "",
-                 f"Controller: `{json.dumps(strict_json(dc.asdict(self.spec.controller)))}`", "",
-                 f"Firmware judged: {self._firmware_text()}", "",
-                 "| requirement | value | limit | verdict | detail |", "|---|---|---|---|---|"]
-        for r in self.requirements:
-            lines.append(f"| {r.name} | {r.value} | {r.limit} | {'pass' if r.passed else '**FAIL**'} "
-                         f"| {r.detail} |")
-        margins = self.data.get("margins", {})
-        if margins:
-            lines += ["", "## Margins at every loop-breaking point, ideal and as-run", "",
-                      f"Ideal: {_MODEL_TEXT['ideal']}. As-run: {_MODEL_TEXT['as_run']}. "
-                      "Unbounded margins: inf; `-` not a point of that model.", "",
-                      "| point | " + " | ".join(f"{m}: {c}" for m in ("ideal", "as-run") for c in
-                                                _MARGIN_COLUMNS) + " |",
-                      "|---" * (1 + 2 * len(_MARGIN_COLUMNS)) + "|"]
-            lines += ["| " + " | ".join(row) + " |" for row in self.margin_table()]
-            for m in MODELS:
-                dm = margins.get(m, {}).get("multiloop_disk_margin")
+        """The report as Markdown: verdict, why it fails, margins matrices, robustness, region
+        of attraction, scenarios, figures."""
+        held = sum(r.passed for r in self.requirements)
+        lines = [f"# Verification: {self.spec.name}: {'PASS' if self.passed else 'FAIL'}", "",
+                 f"**{'PASS' if self.passed else 'FAIL'}**: {held} of {len(self.requirements)} "
+                 "requirements hold.", ""]
+        failures = self.failures()
+        if failures:
+            lines += ["## Why it fails", ""] + [f"- {t}" for t in self.failure_sentences()] + [""]
+        lines += [f"Controller: {self._controller_text()} "
+                  f"(`{json.dumps(strict_json(dc.asdict(self.spec.controller)))}`).", "",
+                  f"Firmware judged: {self._firmware_text()}.", ""]
+        if self.data.get("margins"):
+            lines += ["## Margins at every loop-breaking point", "",
+                      "Cells: the margin; ok / **FAIL** against the spec's limit there (none: no "
+                      "limit set). Unbounded margins say so.", ""]
+            for model in MODELS:
+                lines += [f"### {_MODEL_TITLE[model]}", "", _MODEL_TEXT[model] + ".", "",
+                          "| point | " + " | ".join(t for _, t in MATRIX_COLUMNS) + " |",
+                          "|---" * (1 + len(MATRIX_COLUMNS)) + "|"]
+                for point, cells in self.margin_matrix(model):
+                    lines.append(f"| {point} | " + " | ".join(
+                        _md_cell(text, state) for text, state in cells) + " |")
+                lines += ["| *limit* | " + " | ".join(self._limit_text(model)) + " |"]
+                dm = self.data["margins"].get(model, {}).get("multiloop_disk_margin")
                 if dm is not None:
-                    lines.append(f"\nMulti-loop disk margin, {m} model (D-scaled bound, all four "
-                                 f"controller inputs at once): {dm:.3f}")
+                    lines += ["", f"Multi-loop disk margin (D-scaled bound, all four sensors at "
+                                  f"once): {dm:.3g}."]
+                lines.append("")
+            lines += _md_table([r for r in self.requirements
+                                if r.section in ("stability", "margins")], "All margin checks")
+        for name, rows in self._sections():
+            if rows:
+                lines += [f"## {name[0].upper()}{name[1:]}", ""] + _md_table(rows)
         for title, name in self.figures.items():
             lines += ["", f"![{title}]({name})"]
         return "\n".join(lines) + "\n"
@@ -107,34 +233,61 @@ class VerificationResult:
         return f"{fw.get('code', 'python')}: {fw.get('judged', '')}".rstrip(": ")
 
     def to_html(self) -> str:
-        rows = "".join(
-            f"<tr class='{'ok' if r.passed else 'bad'}'><td>{html.escape(r.name)}</td>"
-            f"<td>{html.escape(r.value)}</td><td>{html.escape(r.limit)}</td>"
-            f"<td>{'pass' if r.passed else 'FAIL'}</td><td>{html.escape(r.detail)}</td></tr>"
-            for r in self.requirements)
-        figures = "".join(f"<figure><img src='{self._image_source(n)}' alt='{html.escape(t)}'>"
-                          f"<figcaption>{html.escape(t)} (also <a href='{html.escape(n)}'>PNG"
-                          f"</a>, <a href='{html.escape(_svg_name(n))}'>SVG</a>)</figcaption>"
-                          f"</figure>" for t, n in self.figures.items())
+        """The report as one standalone HTML page (figures inside), in the Markdown's order."""
+        esc = html.escape
         verdict = "PASS" if self.passed else "FAIL"
-        header = "".join(f"<th>{m}: {html.escape(c)}</th>" for m in ("ideal", "as-run")
-                         for c in _MARGIN_COLUMNS)
-        margin_rows = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
-                              for row in self.margin_table())
-        legend = "".join(f"<li><b>{m}</b>: {html.escape(_MODEL_TEXT[m])}</li>" for m in MODELS)
-        margins = (f"<h2>Margins at every loop-breaking point</h2><ul>{legend}</ul>"
-                   f"<p>Unbounded margins: inf; -: not a point of that model.</p>"
-                   f"<table><tr><th>point</th>{header}</tr>{margin_rows}</table>"
-                   ) if self.data.get("margins") else ""
-        return f"""<!doctype html><html><head><meta charset="utf-8">
-<title>EduBal verification: {html.escape(self.spec.name)}</title>
-<style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:4px 8px}} tr.ok td:nth-child(4){{color:#1a7f37}}
-tr.bad td:nth-child(4){{color:#cf222e;font-weight:bold}} img{{max-width:640px}}</style></head>
-<body><h1>EduBal verification: {html.escape(self.spec.name)} - {verdict}</h1>
-<p>Firmware judged: {html.escape(self._firmware_text())}</p>
-<table><tr><th>requirement</th><th>value</th><th>limit</th><th>verdict</th><th>detail</th></tr>
-{rows}</table>{margins}{figures}</body></html>
+        held = sum(r.passed for r in self.requirements)
+        failures = self.failures()
+        parts = [f"<header><h1>EduBal verification: {esc(self.spec.name)} "
+                 f"<span class='verdict {verdict.lower()}'>{verdict}</span></h1>"
+                 f"<p class='lead'>{held} of {len(self.requirements)} requirements hold.</p>"
+                 "</header>"]
+        if failures:
+            parts.append("<section id='why'><h2>Why it fails</h2><ul class='why'>"
+                         + "".join(f"<li>{esc(t)}</li>" for t in self.failure_sentences())
+                         + "</ul></section>")
+        parts.append(f"<p>Controller: {esc(self._controller_text())}. Firmware judged: "
+                     f"{esc(self._firmware_text())}.</p>")
+        if self.data.get("margins"):
+            blocks = []
+            for model in MODELS:
+                head = "".join(f"<th>{esc(t)}</th>" for _, t in MATRIX_COLUMNS)
+                body = "".join(
+                    f"<tr><th scope='row'>{esc(point)}</th>"
+                    + "".join(f"<td class='{state}'>{esc(text)}{_MARK.get(state, '')}</td>"
+                              for text, state in cells) + "</tr>"
+                    for point, cells in self.margin_matrix(model))
+                limits = "".join(f"<td class='limit'>{esc(t)}</td>"
+                                 for t in self._limit_text(model))
+                dm = self.data["margins"].get(model, {}).get("multiloop_disk_margin")
+                multi = ("" if dm is None else f"<p>Multi-loop disk margin (D-scaled bound, all "
+                         f"four sensors at once): {dm:.3g}.</p>")
+                blocks.append(f"<h3>{esc(_MODEL_TITLE[model])}</h3><p class='model'>"
+                              f"{esc(_MODEL_TEXT[model])}.</p><table class='matrix' "
+                              f"id='matrix-{model}'><tr><th>point</th>{head}</tr>{body}"
+                              f"<tr><th scope='row'>limit</th>{limits}</tr></table>{multi}")
+            checks = [r for r in self.requirements if r.section in ("stability", "margins")]
+            parts.append("<section id='margins'><h2>Margins at every loop-breaking point</h2>"
+                         "<p class='legend'><span class='ok'>meets its limit</span> "
+                         "<span class='bad'>below its limit</span> <span class='free'>no "
+                         "limit set</span>; unbounded margins say so.</p>" + "".join(blocks)
+                         + f"<details><summary>All {len(checks)} margin checks</summary>"
+                         + _html_table(checks) + "</details></section>")
+        for name, rows in self._sections():
+            if rows:
+                parts.append(f"<section id='{name.replace(' ', '-')}'><h2>{esc(name[0].upper())}"
+                             f"{esc(name[1:])}</h2>{_html_table(rows)}</section>")
+        if self.figures:
+            parts.append("<section id='figures'><h2>Figures</h2>" + "".join(
+                f"<figure><img src='{self._image_source(n)}' alt='{esc(t)}'>"
+                f"<figcaption>{esc(t)} (also <a href='{esc(n)}'>PNG</a>, "
+                f"<a href='{esc(_svg_name(n))}'>SVG</a>)</figcaption></figure>"
+                for t, n in self.figures.items()) + "</section>")
+        return f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>EduBal verification: {esc(self.spec.name)}: {verdict}</title>
+<style>{REPORT_CSS}</style></head>
+<body>{"".join(parts)}</body></html>
 """
 
     def _image_source(self, name: str) -> str:
@@ -163,7 +316,118 @@ tr.bad td:nth-child(4){{color:#cf222e;font-weight:bold}} img{{max-width:640px}}<
         return ET.tostring(suites, encoding="unicode", xml_declaration=True)
 
 
-_MARGIN_COLUMNS = ("GM lower [dB]", "GM upper [dB]", "PM [deg]", "delay [s]", "disk")
+#: The columns of a margins matrix: (requirement key, title).
+MATRIX_COLUMNS = (("gain_margin_lower_db", "lower gain margin"),
+                  ("gain_margin_upper_db", "upper gain margin"),
+                  ("phase_margin_deg", "phase margin"),
+                  ("delay_margin_samples", "delay margin"),
+                  ("disk_margin", "disk margin"))
+_UNITS = {"gain_margin_lower_db": " dB", "gain_margin_upper_db": " dB",
+          "phase_margin_deg": " deg", "delay_margin_samples": "", "disk_margin": ""}
+_MODEL_TITLE = {"as_run": "As run (the firmware on the station)",
+                "ideal": "Ideal (the paper's model)"}
+_MARK = {"ok": " \u2713", "bad": " \u2717"}
+
+#: The report's style: one column that reflows from phones to wide screens.
+REPORT_CSS = (
+    "body{font-family:system-ui,sans-serif;margin:0 auto;padding:1em;max-width:1100px;"
+    "line-height:1.4;color:#1f2328} h1{font-size:1.5em} h2{margin-top:1.6em;"
+    "border-bottom:1px solid #d0d7de} .verdict{padding:0 .4em;border-radius:4px;color:#fff}"
+    ".verdict.pass{background:#1a7f37} .verdict.fail{background:#cf222e}"
+    "ul.why li{margin:.3em 0} table{border-collapse:collapse;width:100%;margin:.5em 0}"
+    "td,th{border:1px solid #d0d7de;padding:4px 6px;text-align:left;vertical-align:top;"
+    "overflow-wrap:break-word} th{background:#f6f8fa} td.verdict{white-space:nowrap}"
+    "td.ok{background:#dafbe1}"
+    "td.bad,td.unstable{background:#ffebe9;font-weight:bold;color:#a40e26}"
+    "td.free{color:#57606a} td.limit{font-size:.85em;color:#57606a}"
+    "tr.bad td.verdict{color:#cf222e;font-weight:bold} tr.ok td.verdict{color:#1a7f37}"
+    "td.detail{font-size:.85em;color:#57606a} .legend span{padding:0 .4em;border-radius:3px}"
+    ".legend .ok{background:#dafbe1} .legend .bad{background:#ffebe9} .legend .free{"
+    "color:#57606a} img{max-width:100%;height:auto} figure{margin:1em 0}"
+    "p.model{font-size:.9em;color:#57606a}")
+
+
+def _matrix_value(loop: dict, key: str, period: float) -> tuple:
+    """A matrix cell's measure (compared with the spec's limit as the requirement is) and text."""
+    if key == "delay_margin_samples":
+        seconds = loop.get("delay_margin_s")
+        return (math.inf if seconds is None else seconds / period), delay_text(seconds, period)
+    raw = loop.get(key)
+    if key == "gain_margin_lower_db":  # the gain reduction tolerated
+        if raw is None:
+            return math.inf, "unbounded (down to 0)"
+        return -raw, f"{raw + 0.0:.3g} dB"
+    if raw is None:
+        return math.inf, "unbounded"
+    return raw, f"{raw + 0.0:.3g}{_UNITS[key]}"
+
+
+def _md_cell(text: str, state: str) -> str:
+    return {"ok": f"{text} ok", "bad": f"**{text} FAIL**", "unstable": "unstable"}.get(state, text)
+
+
+def _md_table(rows: list, title: str = "") -> list:
+    out = ([f"### {title}", ""] if title else []) + [
+        "| requirement | value | limit | verdict | detail |", "|---|---|---|---|---|"]
+    out += [f"| {r.name} | {r.value} | {r.limit} | {'pass' if r.passed else '**FAIL**'} | "
+            f"{r.detail} |" for r in rows]
+    return out + [""]
+
+
+def _html_table(rows: list) -> str:
+    esc = html.escape
+    return ("<table><tr><th>requirement</th><th>value</th><th>limit</th><th>verdict</th>"
+            "<th>detail</th></tr>" + "".join(
+                f"<tr class='{'ok' if r.passed else 'bad'}'><td>{esc(r.name)}</td>"
+                f"<td>{esc(r.value)}</td><td>{esc(r.limit)}</td><td class='verdict'>"
+                f"{'pass' if r.passed else 'FAIL'}</td><td class='detail'>{esc(r.detail)}</td>"
+                "</tr>" for r in rows) + "</table>")
+
+#: How a sentence of the report names a model.
+MODEL_PHRASE = {"as_run": "As run", "ideal": "On the ideal model"}
+
+#: How a sentence of the report names a loop-breaking point, by model.
+_POINT_PHRASE = {
+    "controller output": "the controller output (the wheel-speed reference)",
+    "sensor phi": "the wheel-angle sensor (phi)",
+    "sensor phi_dot": "the wheel-speed sensor (phi_dot)",
+    "sensor theta": "the tilt sensor (theta)",
+    "sensor theta_dot": "the tilt-rate sensor (theta_dot)",
+}
+
+
+def point_phrase(model: str, point: str) -> str:
+    """A loop-breaking point in words: ``plant input`` is the motor voltage as run, the
+    wheel-speed reference after the compute delay on the ideal model."""
+    if point == "plant input":
+        return ("the motor voltage" if model == "as_run" else
+                "the plant input (the wheel-speed reference after the compute delay)")
+    if point == "controller output" and model == "ideal":
+        return "the controller output (the wheel-speed reference before the compute delay)"
+    return _POINT_PHRASE.get(point, f"the {point}")
+
+
+def seconds_text(seconds: float) -> str:
+    """A duration to three significant digits in ms below a second, else in s."""
+    if seconds is None or not math.isfinite(seconds):
+        return "unbounded"
+    if abs(seconds) < 1.0:
+        return f"{seconds * 1e3 + 0.0:.3g} ms"
+    return f"{seconds + 0.0:.3g} s"
+
+
+def delay_text(seconds: float, period: float) -> str:
+    """A delay margin as it reads: ``5 ms (1 controller sample)``; ``unbounded``."""
+    if seconds is None or not math.isfinite(seconds):
+        return "unbounded"
+    samples = f"{seconds / period + 0.0:.3g}"
+    return f"{seconds_text(seconds)} ({samples} controller sample{'' if samples == '1' else 's'})"
+
+
+def samples_text(samples: float, period: float) -> str:
+    """A delay given in controller samples, with its duration: ``1 controller sample (5 ms)``."""
+    n = f"{samples:g}"
+    return f"{n} controller sample{'' if n == '1' else 's'} ({seconds_text(samples * period)})"
 
 
 def _num(x, pattern: str, none: str = "inf") -> str:
@@ -171,12 +435,12 @@ def _num(x, pattern: str, none: str = "inf") -> str:
     return none if x is None else pattern.format(x)
 
 
-def _fmt(x: float, unit: str = "") -> str:
+def _fmt(x: float, unit: str = "", digits: int = 4) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
     if isinstance(x, float) and math.isinf(x):
         return "inf"
-    return f"{x + 0.0:.4g}{unit}"  # + 0.0 turns -0 into 0
+    return f"{x + 0.0:.{digits}g}{unit}"  # + 0.0 turns -0 into 0
 
 
 _MODEL_TEXT = {
