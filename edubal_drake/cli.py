@@ -272,16 +272,93 @@ def _cmd_examples(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _batch_mode(args: argparse.Namespace) -> bool:
+    """Several specs, a folder or a summary asked for: the batch of :func:`_cmd_verify_batch`."""
+    specs = args.spec or []
+    return (len(specs) > 1 or args.summary is not None or args.workers is not None
+            or any(Path(s).is_dir() for s in specs))
+
+
+def _cmd_verify_batch(args: argparse.Namespace) -> int:
+    """``edubal verify SPEC|DIR ...``: every spec verified, one report folder each, a class
+    summary (HTML, CSV, JSON) and one JUnit file of a suite per spec."""
+    import os
+
+    from .params import ParamsError
+    from .verify.batch import find_specs, run_batch
+
+    if args.json:
+        raise InputError("--json: with several specs the JSON is the summary's, "
+                         "SUMMARY/summary.json (--summary DIR)")
+    workers = args.workers if args.workers is not None else min(os.cpu_count() or 1, 2)
+    if not 1 <= workers <= 256:
+        raise InputError(f"--workers: got {workers}; use 1 .. 256 processes")
+    if args.timeout is not None and not 1 <= args.timeout <= 86400:
+        raise InputError(f"--timeout: got {args.timeout:g}; use 1 .. 86400 s")
+    out = Path(args.out)
+    summary = Path(args.summary) if args.summary is not None else out
+    if args.base is not None:
+        from .verify.spec import load_base
+
+        try:
+            load_base(args.base)
+        except ParamsError as err:
+            raise InputError(f"--base: {err}") from None
+    try:
+        entries = find_specs(args.spec, skip=(out, summary))
+    except ParamsError as err:
+        raise InputError(str(err)) from None
+    inputs = tuple(str(e.path) for e in entries) + ((args.base,) if args.base else ())
+    for folder in (out, summary):
+        if folder.exists() and not folder.is_dir():
+            raise InputError(f"{'--out' if folder == out else '--summary'}: {folder} is a file; "
+                             "give a folder")
+    for name, suffix in (("summary.html", ".html"), ("summary.csv", ".csv"),
+                         ("summary.json", ".json")):
+        _writable("--summary", summary / name, (suffix,), inputs)
+    junit = Path(args.junit) if args.junit else summary / "junit.xml"
+    _writable("--junit", junit, (".xml",), inputs)
+    _writable("--out", out / ".edubal-write-check", (), inputs)
+    client = _dask_client(args.dask) if args.dask else None
+    print(f"verify: {len(entries)} specs on "
+          + (f"Dask ({args.dask})" if client else f"{workers} worker process"
+             + ("es" if workers > 1 else "")), flush=True)
+    try:
+        result = run_batch(entries, out, workers=workers,
+                           executor=client.get_executor() if client else None,
+                           firmware=args.firmware, base=args.base,
+                           timeout=args.timeout if args.timeout is not None else 3600.0)
+    finally:
+        if client is not None:
+            client.close()
+    width = max(len(o.key) for o in result.outcomes)
+    for o in result.outcomes:
+        print(f"  [{o.status.upper():>9}] {o.key:<{width}}  {o.message}")
+    _write(summary / "summary.html", result.to_html(summary))
+    _write(summary / "summary.csv", result.to_csv())
+    _write(summary / "summary.json", json.dumps(result.to_json(), indent=2, allow_nan=False) + "\n")
+    _write(junit, result.to_junit())
+    counts = ", ".join(f"{n} {s}" for s, n in result.counts.items() if n)
+    print(f"wrote {summary / 'summary.html'}, .csv, .json and {junit}; reports in {out}")
+    print(f"{len(result.outcomes)} specs: {counts} (exit {result.exit_code})")
+    return result.exit_code
+
+
 def _cmd_verify(args: argparse.Namespace) -> int:
     from .params import ParamsError
     from .verify import load_spec, run_verification
 
+    if _batch_mode(args):
+        return _cmd_verify_batch(args)
+    spec_path = args.spec[0] if args.spec else None
+    if args.timeout is not None:
+        raise InputError("--timeout: only with several specs (a batch)")
     try:
-        spec = load_spec(args.spec, firmware=args.firmware)
+        spec = load_spec(spec_path, firmware=args.firmware, base=args.base)
     except ParamsError as err:
         raise InputError(str(err)) from None
     out = Path(args.out)
-    inputs = (args.spec,)
+    inputs = (spec_path, args.base)
     for flag, path, suffix in (("--json", args.json, ".json"), ("--junit", args.junit, ".xml")):
         if path:
             _writable(flag, Path(path), (suffix,), inputs)
@@ -1018,15 +1095,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="DIR", help="a new or empty folder (nothing is overwritten)")
     p.set_defaults(func=_cmd_examples)
 
-    p = sub.add_parser("verify", help="check a controller against its requirements (CI)")
-    p.add_argument("spec", nargs="?", metavar="SPEC",
-                   help="spec YAML (default: the paper's LQR 4-state with standard requirements)")
+    p = sub.add_parser("verify", help="check a controller against its requirements (CI); "
+                       "several specs or folders: a batch with a class summary")
+    p.add_argument("spec", nargs="*", metavar="SPEC",
+                   help="spec YAML (default: the paper's LQR 4-state with standard requirements);"
+                        " several, or folders (searched for specs): a batch")
     p.add_argument("--json", metavar="FILE", help="JSON result (default OUT/NAME.json)")
-    p.add_argument("--junit", metavar="FILE", help="JUnit XML (default OUT/NAME.junit.xml)")
+    p.add_argument("--junit", metavar="FILE", help="JUnit XML (default OUT/NAME.junit.xml; a "
+                   "batch: SUMMARY/junit.xml, one test suite per spec)")
     p.add_argument("--out", default="out/verify", metavar="DIR",
-                   help="report folder: NAME.md, NAME.html, figures (default out/verify)")
+                   help="report folder: NAME.md, NAME.html, figures (default out/verify; a "
+                        "batch: OUT/KEY/ for each spec, KEY its path without .yaml)")
+    p.add_argument("--base", metavar="FILE",
+                   help="a base file (a course's requirements) that every spec is judged with: "
+                        "its keys win over the spec's (the spec's own base: is replaced)")
+    p.add_argument("--summary", metavar="DIR",
+                   help="a batch's class summary: summary.html, .csv, .json (default OUT)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="a batch's worker processes (default: the cores, at most 2)")
+    p.add_argument("--timeout", type=float, metavar="S",
+                   help="a batch: seconds a spec may take in a process of its own, after a "
+                        "worker died (default 3600)")
     p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
-                   help="run the Monte Carlo sweep on a Dask cluster, e.g. tcp://host:8786")
+                   help="a Dask cluster, e.g. tcp://host:8786: the Monte Carlo sweep (one spec) "
+                        "or the specs (a batch)")
     _firmware_flag(p)
     p.set_defaults(func=_cmd_verify)
 

@@ -9,7 +9,7 @@ import numpy as np
 __all__ = ["strict_json", "schema", "SCHEMAS"]
 
 #: The JSON Schemas shipped with the package (draft 2020-12), by output name.
-SCHEMAS = ("paper", "linearize", "verify", "montecarlo")
+SCHEMAS = ("paper", "linearize", "verify", "verify_summary", "montecarlo")
 
 
 def strict_json(obj):

@@ -18,8 +18,8 @@ from ..params import Params, ParamsError, check_name
 
 __all__ = ["Spec", "Requirements", "UncertainSpec", "MonteCarloSpec", "RoaSpec",
            "ScenarioProbabilitySpec", "MarginRequirement", "MARGIN_KEYS", "MODELS",
-           "DEFAULT_SPEC", "load_spec", "margin_requirements", "spec_params",
-           "spec_uncertainty"]
+           "DEFAULT_SPEC", "BASE_KEYS", "load_spec", "load_base", "margin_requirements",
+           "spec_params", "spec_uncertainty"]
 
 
 @dc.dataclass
@@ -204,10 +204,79 @@ def margin_requirements(spec: Spec) -> list:
     return out
 
 
+#: What a base file (``base:``, ``--base``) may set: everything of a spec but its name and
+#: controller.
+BASE_KEYS = ("firmware", "params", "uncertainty", "monte_carlo", "roa", "requirements")
+#: Sections merged key by key with a base (the others are taken whole from one side).
+_MERGED = {"params": 2, "monte_carlo": 1, "roa": 1, "requirements": 1}
+
+
+def _merge(lower: object, upper: object, depth: int) -> object:
+    """``upper`` over ``lower``, mappings merged ``depth`` levels deep."""
+    if depth <= 0 or not isinstance(lower, dict) or not isinstance(upper, dict):
+        return upper
+    out = dict(lower)
+    for key, value in upper.items():
+        out[key] = _merge(lower.get(key), value, depth - 1) if key in lower else value
+    return out
+
+
+def load_base(path: str | Path) -> dict:
+    """A base file's mapping (a course's shared requirements), its scenario files made
+    relative to its own folder; ParamsError naming the key."""
+    from ..params import _safe_yaml, read_yaml_file
+    from ..scenarios import is_scenario_file
+
+    data = _safe_yaml(read_yaml_file(path, "base file", "check the path"), str(path))
+    if not isinstance(data, dict):
+        raise ParamsError(f"{path}: expected a mapping at the top level")
+    for key in data:
+        if key not in BASE_KEYS:
+            raise ParamsError(f"{path}: {key}: not a key of a base file; a base sets "
+                              + ", ".join(BASE_KEYS) + " (name and controller are the spec's)")
+    folder = Path(path).resolve().parent
+    req = data.get("requirements")
+    if isinstance(req, dict):
+        req = dict(req)
+        if isinstance(req.get("scenarios"), list):
+            req["scenarios"] = [str(folder / n) if isinstance(n, str) and is_scenario_file(n)
+                                and not Path(n).is_absolute() else n for n in req["scenarios"]]
+        sp = req.get("scenario_success_probability")
+        if isinstance(sp, dict) and isinstance(sp.get("scenario"), str) \
+                and is_scenario_file(sp["scenario"]) and not Path(sp["scenario"]).is_absolute():
+            req["scenario_success_probability"] = {**sp, "scenario": str(folder / sp["scenario"])}
+        data["requirements"] = req
+    return data
+
+
+def _with_base(data: dict, base: dict, forced: bool) -> tuple:
+    """The spec's mapping with ``base`` merged in: the spec's own keys over the base's, or
+    with ``forced`` (the ``--base`` flag) the base's over the spec's. Also: the base's
+    requirement keys the spec sets to something else."""
+    own = {k: v for k, v in data.items() if k != "base"}
+    lower, upper = (own, base) if forced else (base, own)
+    merged = dict(lower)
+    for key, value in upper.items():
+        merged[key] = _merge(lower.get(key), value, _MERGED.get(key, 0)) if key in lower \
+            else value
+    mine = own.get("requirements") if isinstance(own.get("requirements"), dict) else {}
+    theirs = base.get("requirements") if isinstance(base.get("requirements"), dict) else {}
+    differ = sorted(k for k in mine if k in theirs and mine[k] != theirs[k])
+    return merged, differ
+
+
 def load_spec(path: str | Path | None = None, text: str | None = None,
-              firmware: str | None = None) -> Spec:
+              firmware: str | None = None, base: str | Path | None = None) -> Spec:
     """Load and validate a spec; :class:`ParamsError` names the bad key. ``firmware``
-    replaces the spec's ``firmware`` (the ``--firmware`` flag)."""
+    replaces the spec's ``firmware`` (the ``--firmware`` flag).
+
+    A spec's ``base: FILE`` (relative to the spec's folder) names a base file: a mapping of
+    :data:`BASE_KEYS` (a course's shared uncertainty and requirements) under the spec's own
+    keys (sections merged key by key). ``base`` (the ``--base`` flag) replaces the spec's
+    own ``base:`` and wins over the spec: its keys over the spec's, so that a spec can add
+    requirements but not loosen the base's. ``spec.base_overrides`` lists the base's
+    requirement keys the spec set to another value (ignored when ``base`` is given).
+    """
 
     from ..params import _check_against_schema, _safe_yaml, load_typed, read_yaml_file
 
@@ -217,6 +286,26 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
     data = _safe_yaml(text, source)
     if not isinstance(data, dict):
         raise ParamsError(f"{source}: expected a mapping at the top level")
+    overrides: list = []
+    base_path = None
+    if base is not None:
+        base_path = Path(base)
+    elif data.get("base") is not None:
+        if not isinstance(data["base"], str) or not data["base"].strip():
+            raise ParamsError(f"{source}: base: expected a file name (a base YAML beside the "
+                              "spec, e.g. ../course.yaml)")
+        folder = Path(path).resolve().parent if path is not None else Path.cwd()
+        base_path = folder / data["base"]
+    if base_path is not None:
+        try:
+            base_data = load_base(base_path)
+        except ParamsError as err:
+            raise ParamsError(f"{source}: base: {err}") from None
+        data, overrides = _with_base(data, base_data, forced=base is not None)
+        if base is not None:
+            overrides = []
+    elif "base" in data:
+        data = {k: v for k, v in data.items() if k != "base"}
     params_data = data.get("params", {}) or {}
     controller_data = data.get("controller", {}) or {}
     rest = {k: v for k, v in data.items() if k not in ("params", "controller")}
@@ -240,6 +329,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
     # Not a dataclass field (the typed loader would accept it as a YAML key): the mapping
     # forms of the margin requirements, read by margin_requirements().
     spec.margin_mappings = mappings
+    spec.base_file = None if base_path is None else str(base_path)
+    spec.base_overrides = overrides
     try:
         from ..analysis.as_run import samples_per_frame
         from ..controllers import controller_from_data

@@ -1,0 +1,505 @@
+"""``edubal verify`` of many specs at once (a course's hand-ins): find them, verify each on a
+process pool or on Dask, and summarise the class.
+
+Every spec is verified as ``edubal verify SPEC`` would verify it alone; its report files go to
+``OUT/KEY/`` where ``KEY`` is the spec's path relative to the batch's root (the common folder
+of the inputs), without its suffix. A spec that is bad input, or whose verification fails
+with an error, is a row of the summary saying so; it never stops the others.
+
+The summary (:class:`BatchResult`) is the same whatever the worker count: rows in the order
+of their keys, no field but ``seconds`` depending on the run.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses as dc
+import html
+import io
+import math
+import os
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Iterable, Sequence
+
+from ..params import ParamsError
+
+__all__ = ["SpecEntry", "SpecOutcome", "BatchResult", "find_specs", "is_spec_file",
+           "verify_entry", "run_batch", "STATUSES", "MAX_SPECS"]
+
+#: A row's verdict: every requirement holds, one fails, the spec is bad input, or its
+#: verification stopped with an error (a bug to report, or a process that died).
+STATUSES = ("pass", "fail", "bad input", "error")
+
+#: The most specs one batch takes.
+MAX_SPECS = 5000
+
+#: File names a folder's spec may have whatever it holds (so a malformed one is reported).
+SPEC_NAMES = ("spec.yaml", "spec.yml")
+
+
+@dc.dataclass(frozen=True)
+class SpecEntry:
+    """A spec of a batch: its unique ``key`` (its path relative to the batch's root, no
+    suffix, ``/``-separated) and its ``path``."""
+
+    key: str
+    path: Path
+
+
+def is_spec_file(path: Path) -> bool:
+    """Whether a YAML file of a folder is a spec: a mapping with a ``controller`` or a
+    ``base`` key, a file named ``spec.yaml`` or ``*.spec.yaml``, or a file that is not YAML
+    at all (so that a malformed hand-in is reported, not skipped). Controller, scenario and
+    base files are the other YAML files."""
+    import yaml
+
+    name = path.name.lower()
+    if name in SPEC_NAMES or name.endswith((".spec.yaml", ".spec.yml")):
+        return True
+    try:
+        with open(path, "rb") as f:
+            data = yaml.safe_load(f.read(1_000_001))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return True
+    return isinstance(data, dict) and ("controller" in data or "base" in data)
+
+
+def find_specs(inputs: Sequence[str | Path], skip: Iterable[Path] = ()) -> list:
+    """The specs of ``inputs`` (spec files and folders searched recursively, hidden folders
+    and ``skip`` folders left out), each once, sorted by key; ParamsError naming the input
+    when one does not exist, a folder holds no spec, or there are more than
+    :data:`MAX_SPECS`."""
+    if not inputs:
+        raise ParamsError("SPEC: give spec files or folders")
+    skipped = [Path(os.path.abspath(p)) for p in skip]
+    found: dict = {}
+    for raw in inputs:
+        path = Path(os.path.abspath(raw))
+        if path.is_file():
+            found.setdefault(path, None)
+        elif path.is_dir():
+            specs = []
+            for candidate in sorted(path.rglob("*")):
+                relative = candidate.relative_to(path).parts
+                if (candidate.suffix.lower() not in (".yaml", ".yml") or not candidate.is_file()
+                        or any(part.startswith(".") for part in relative)
+                        or any(s == candidate or s in candidate.parents for s in skipped)):
+                    continue
+                if is_spec_file(candidate):
+                    specs.append(candidate)
+                if len(found) + len(specs) > MAX_SPECS:
+                    raise ParamsError(f"SPEC: more than {MAX_SPECS} specs; split the batch")
+            if not specs:
+                raise ParamsError(f"{raw}: no spec in this folder (a spec is a YAML file with a "
+                                  "controller: or base: key, or named spec.yaml)")
+            for spec in specs:
+                found.setdefault(spec, None)
+        else:
+            raise ParamsError(f"{raw}: no such spec file or folder; check the path")
+    if len(found) > MAX_SPECS:
+        raise ParamsError(f"SPEC: more than {MAX_SPECS} specs; split the batch")
+    paths = list(found)
+    root = Path(os.path.commonpath([p.parent for p in paths]))
+    entries = [SpecEntry(p.relative_to(root).with_suffix("").as_posix(), p) for p in paths]
+    return sorted(entries, key=lambda e: e.key)
+
+
+@dc.dataclass
+class SpecOutcome:
+    """One row of the class summary (see :data:`SUMMARY_FIELDS` for its columns)."""
+
+    key: str
+    path: str
+    status: str
+    name: str = ""
+    controller: str = ""
+    message: str = ""
+    failing: list = dc.field(default_factory=list)
+    requirements: int = 0
+    failed: int = 0
+    as_run_stable: bool | None = None
+    gain_margin_lower_db: float | None = None
+    gain_margin_upper_db: float | None = None
+    phase_margin_deg: float | None = None
+    delay_margin_s: float | None = None
+    disk_margin: float | None = None
+    certified_tilt_deg: float | None = None
+    certified_tilt_sampled_deg: float | None = None
+    box_spectral_radius_minus_1: float | None = None
+    stability_probability: float | None = None
+    base_overrides: list = dc.field(default_factory=list)
+    seconds: float = 0.0
+    report: str = ""
+    #: Report files (name -> bytes), carried from the worker to the writer; not summarised.
+    files: dict = dc.field(default_factory=dict, repr=False)
+    #: The spec's JUnit test suite (XML text); not summarised.
+    junit: str = dc.field(default="", repr=False)
+
+    def summary(self) -> dict:
+        """The row as plain data (no files, no JUnit)."""
+        row = dc.asdict(self)
+        row.pop("files")
+        row.pop("junit")
+        return row
+
+
+#: The columns of the summary, in order (CSV header, JSON keys).
+SUMMARY_FIELDS = tuple(f.name for f in dc.fields(SpecOutcome) if f.name not in ("files", "junit"))
+
+
+#: The summary's margin columns (the smallest as-run margins).
+_MARGIN_FIELDS = ("gain_margin_lower_db", "gain_margin_upper_db", "phase_margin_deg",
+                  "delay_margin_s", "disk_margin")
+
+
+def _shown_path(path: Path) -> str:
+    """A spec's path as the summary shows it: relative to the working folder when inside it."""
+    relative = os.path.relpath(path)
+    return path.as_posix() if relative.startswith("..") else Path(relative).as_posix()
+
+
+def _as_run_minima(result) -> dict:
+    """The smallest as-run margins over its loop-breaking points (None: unbounded)."""
+    loops = result.data.get("margins", {}).get("as_run", {}).get("loops", [])
+    out = {}
+    for key, worst in (("gain_margin_lower_db", max), ("gain_margin_upper_db", min),
+                       ("phase_margin_deg", min), ("delay_margin_s", min), ("disk_margin", min)):
+        values = [lp.get(key) for lp in loops if lp.get("stable")]
+        finite = [v for v in values if v is not None]
+        out[key] = worst(finite) if finite else None
+    return out
+
+
+def _outcome(entry: SpecEntry, spec, result, seconds: float, files: dict) -> SpecOutcome:
+    data = result.data
+    roa = data.get("region_of_attraction") or {}
+    sampled = data.get("region_of_attraction_sampled") or {}
+    box = [v["measure"] for k in ("worst_case", "as_run_box") if (v := data.get(k))]
+    loops = data.get("margins", {}).get("as_run", {}).get("loops", [])
+    probability = [v["stability_probability"] for k in ("monte_carlo", "as_run_monte_carlo")
+                   if (v := data.get(k)) and spec.requirements.min_stability_probability is not None]
+    return SpecOutcome(
+        key=entry.key, path=_shown_path(entry.path), status="pass" if result.passed else "fail",
+        name=spec.name, controller=data.get("controller", {}).get("type", ""),
+        message="every requirement holds" if result.passed else
+        result.failure_sentences()[0], failing=result.failing_brief(),
+        requirements=len(result.requirements),
+        failed=sum(not r.passed for r in result.requirements),
+        as_run_stable=bool(loops[0]["stable"]) if loops else None, **_as_run_minima(result),
+        certified_tilt_deg=roa.get("certified_tilt_deg"),
+        certified_tilt_sampled_deg=sampled.get("certified_tilt_deg"),
+        box_spectral_radius_minus_1=max(box) if box else None,
+        stability_probability=min(probability) if probability else None,
+        base_overrides=list(getattr(spec, "base_overrides", [])), seconds=seconds,
+        files=files, junit=result.to_junit())
+
+
+def verify_entry(entry: SpecEntry, firmware: str | None = None,
+                 base: str | None = None) -> SpecOutcome:
+    """Verify one spec of a batch as ``edubal verify SPEC`` does (run in a worker process):
+    its outcome with its report files (Markdown, HTML, JSON, JUnit, figures) as bytes."""
+    import json
+
+    from . import load_spec, run_verification
+
+    start = time.perf_counter()
+    try:
+        spec = load_spec(entry.path, firmware=firmware, base=base)
+    except ParamsError as err:
+        shown = _shown_path(entry.path)
+        return SpecOutcome(entry.key, shown, "bad input",
+                           message=str(err).replace(str(entry.path), shown),
+                           seconds=time.perf_counter() - start)
+    try:
+        with tempfile.TemporaryDirectory(prefix="edubal-verify-") as folder:
+            result = run_verification(spec, Path(folder))
+            texts = {f"{spec.name}.md": result.to_markdown(), f"{spec.name}.html": result.to_html(),
+                     f"{spec.name}.json": json.dumps(result.to_json(), indent=2,
+                                                     allow_nan=False) + "\n",
+                     f"{spec.name}.junit.xml": result.to_junit()}
+            files = {name: text.encode() for name, text in texts.items()}
+            for figure in sorted(Path(folder).iterdir()):
+                files.setdefault(figure.name, figure.read_bytes())
+    except Exception as err:  # noqa: BLE001 - a row of the summary, not the batch's end
+        return SpecOutcome(entry.key, _shown_path(entry.path), "error", name=spec.name,
+                           message=f"verification stopped: {err.__class__.__name__}: "
+                           + (str(err).splitlines()[0] if str(err) else "")
+                           + " (please report it with the spec)",
+                           seconds=time.perf_counter() - start)
+    return _outcome(entry, spec, result, time.perf_counter() - start, files)
+
+
+def _died(entry: SpecEntry, why: str) -> SpecOutcome:
+    return SpecOutcome(entry.key, _shown_path(entry.path), "error",
+                       message=f"verification stopped: {why} (please report it with the spec)")
+
+
+def _isolated(entry: SpecEntry, firmware, base, timeout: float) -> SpecOutcome:
+    """One spec in a process of its own: a process that dies, or runs past ``timeout``, is
+    that spec's error alone."""
+    from ..analysis.isolation import Children
+
+    with Children(1) as child:
+        try:
+            return child.result(child.submit(verify_entry, entry, firmware, base), timeout,
+                                "the verification")
+        except RuntimeError as err:
+            return _died(entry, str(err))
+
+
+def _pool_outcomes(entries: list, workers: int, firmware, base, timeout: float, done):
+    """The specs on a pool of ``workers`` spawned processes; after a process died, the
+    specs without an outcome each in a process of its own (so the culprit is known)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    outcomes: dict = {}
+    with ProcessPoolExecutor(max_workers=workers,
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(verify_entry, e, firmware, base): e for e in entries}
+        try:
+            for future in as_completed(futures):
+                outcomes[futures[future].key] = future.result()
+                done(outcomes[futures[future].key])
+        except BrokenProcessPool:
+            for future, entry in futures.items():
+                if entry.key not in outcomes and future.done() and not future.exception():
+                    outcomes[entry.key] = future.result()
+                    done(outcomes[entry.key])
+    left = [e for e in entries if e.key not in outcomes]
+    with ThreadPoolExecutor(max_workers=workers) as threads:
+        for outcome in threads.map(lambda e: _isolated(e, firmware, base, timeout), left):
+            outcomes[outcome.key] = outcome
+            done(outcome)
+    return outcomes
+
+
+def _dask_outcomes(entries: list, executor, firmware, base, done) -> dict:
+    """The specs on a Dask cluster (any ``concurrent.futures`` executor); a worker that
+    dies is that spec's error."""
+    from concurrent.futures import as_completed
+
+    futures = {executor.submit(verify_entry, e, firmware, base): e for e in entries}
+    outcomes = {}
+    for future in as_completed(futures):
+        entry = futures[future]
+        try:
+            outcomes[entry.key] = future.result()
+        except Exception as err:  # noqa: BLE001 - a worker lost is that spec's error
+            outcomes[entry.key] = _died(entry, f"{err.__class__.__name__}: {err}")
+        done(outcomes[entry.key])
+    return outcomes
+
+
+@dc.dataclass
+class BatchResult:
+    """The outcomes of a batch, in the order of their keys."""
+
+    outcomes: list
+    seconds: float = 0.0
+    workers: int = 1
+    #: The folder of the specs' reports (an outcome's ``report`` is relative to it).
+    out: Path = Path(".")
+
+    @property
+    def counts(self) -> dict:
+        return {s: sum(o.status == s for o in self.outcomes) for s in STATUSES}
+
+    @property
+    def exit_code(self) -> int:
+        """2 if any spec is bad input, else 1 if any fails or stopped with an error, else 0."""
+        counts = self.counts
+        if counts["bad input"]:
+            return 2
+        return 1 if counts["fail"] or counts["error"] else 0
+
+    def to_json(self) -> dict:
+        """The summary as strict JSON data (``verify_summary`` schema)."""
+        from ..jsonout import strict_json
+
+        return strict_json({"specs": len(self.outcomes), "counts": self.counts,
+                            "exit_code": self.exit_code, "fields": list(SUMMARY_FIELDS),
+                            "rows": [o.summary() for o in self.outcomes]})
+
+    def to_csv(self) -> str:
+        """The summary as CSV (one row a spec; lists joined by ``; ``; empty: none)."""
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(SUMMARY_FIELDS)
+        for o in self.outcomes:
+            row = []
+            for name in SUMMARY_FIELDS:
+                value = getattr(o, name)
+                if isinstance(value, list):
+                    value = "; ".join(value)
+                elif isinstance(value, float):
+                    value = "" if not math.isfinite(value) else f"{value:.6g}"
+                elif value is None:
+                    value = ""
+                row.append(value)
+            writer.writerow(row)
+        return buffer.getvalue()
+
+    def to_junit(self) -> str:
+        """JUnit XML: one test suite per spec (a bad or stopped spec: one errored case)."""
+        suites = ET.Element("testsuites", name="edubal-verify", tests="0", failures="0",
+                            errors="0")
+        tests = failures = errors = 0
+        for o in self.outcomes:
+            if o.junit:
+                suite = ET.fromstring(o.junit).find("testsuite")
+                suite.set("name", f"edubal-verify.{o.key}")
+                for case in suite.findall("testcase"):
+                    case.set("classname", f"edubal.verify.{o.key}")
+            else:
+                suite = ET.Element("testsuite", name=f"edubal-verify.{o.key}", tests="1",
+                                   failures="0", errors="1", time=f"{o.seconds:.3f}")
+                case = ET.SubElement(suite, "testcase", classname=f"edubal.verify.{o.key}",
+                                     name="the spec loads" if o.status == "bad input"
+                                     else "the verification runs", time=f"{o.seconds:.3f}")
+                error = ET.SubElement(case, "error", message=o.message, type=o.status)
+                error.text = o.message
+            suites.append(suite)
+            tests += int(suite.get("tests", "0"))
+            failures += int(suite.get("failures", "0"))
+            errors += int(suite.get("errors", "0"))
+        suites.set("tests", str(tests))
+        suites.set("failures", str(failures))
+        suites.set("errors", str(errors))
+        return ET.tostring(suites, encoding="unicode", xml_declaration=True)
+
+    def to_html(self, folder: Path | None = None) -> str:
+        """The class summary page: counts, then a sortable table of the specs; its links
+        to the reports relative to ``folder``, where the page is written (default: out)."""
+        from .report import REPORT_CSS
+
+        esc = html.escape
+        counts = ", ".join(f"{n} {s}" for s, n in self.counts.items() if n)
+        columns = (("spec", "key"), ("verdict", "status"), ("controller", "controller"),
+                   ("why", "failing"), ("lower GM [dB]", "gain_margin_lower_db"),
+                   ("upper GM [dB]", "gain_margin_upper_db"), ("PM [deg]", "phase_margin_deg"),
+                   ("delay margin [ms]", "delay_margin_s"), ("disk margin", "disk_margin"),
+                   ("certified tilt [deg]", "certified_tilt_deg"),
+                   ("sampled-data tilt [deg]", "certified_tilt_sampled_deg"),
+                   ("box: worst spectral radius - 1", "box_spectral_radius_minus_1"),
+                   ("P(stable)", "stability_probability"), ("time [s]", "seconds"))
+        head = "".join(f"<th data-col='{i}' tabindex='0'>{esc(t)}</th>"
+                       for i, (t, _) in enumerate(columns))
+        rows = []
+        for o in self.outcomes:
+            cells = []
+            for _title, name in columns:
+                value = getattr(o, name)
+                sort = ""
+                if name == "key":
+                    link = Path(os.path.relpath(Path(os.path.abspath(self.out)) / o.report,
+                                                os.path.abspath(folder or self.out))).as_posix()
+                    text = (f"<a href='{esc(link)}'>{esc(o.key)}</a>" if o.report
+                            else esc(o.key))
+                    sort = o.key
+                elif name == "status":
+                    text, sort = esc(o.status.upper()), str(STATUSES.index(o.status))
+                elif name == "failing":
+                    text = esc("; ".join(o.failing) if o.failing else
+                               ("" if o.status == "pass" else o.message))
+                    if o.base_overrides:
+                        text += esc(f" (overrides the base's {', '.join(o.base_overrides)})")
+                elif isinstance(value, float) or value is None:
+                    if name == "delay_margin_s" and value is not None:
+                        value = value * 1e3
+                    margin = name in _MARGIN_FIELDS
+                    if value is None:
+                        text = ("unbounded" if margin and o.as_run_stable else "unstable"
+                                if margin and o.as_run_stable is False else "-")
+                        sort = ""
+                    else:
+                        text = f"{value:.1f}" if name == "seconds" else f"{value:.3g}"
+                        sort = repr(float(value))
+                else:
+                    text = esc(str(value))
+                sort_attr = f" data-sort='{esc(sort)}'" if sort else ""
+                cells.append(f"<td{sort_attr}>{text}</td>")
+            rows.append(f"<tr class='{o.status.replace(' ', '-')}'>" + "".join(cells) + "</tr>")
+        style = (REPORT_CSS + "body{max-width:none} tr.pass td:nth-child(2){color:#1a7f37;"
+                 "font-weight:bold} tr.fail td:nth-child(2),tr.bad-input td:nth-child(2),"
+                 "tr.error td:nth-child(2){color:#cf222e;font-weight:bold} th[data-col]{"
+                 "cursor:pointer} th[aria-sort=ascending]::after{content:' \\25B2'}"
+                 "th[aria-sort=descending]::after{content:' \\25BC'} td{font-size:.9em}"
+                 ".scroll{overflow-x:auto}")
+        script = """
+document.querySelectorAll('th[data-col]').forEach(th => {
+  const sort = () => {
+    const table = th.closest('table'), col = +th.dataset.col;
+    const asc = th.getAttribute('aria-sort') !== 'ascending';
+    table.querySelectorAll('th').forEach(h => h.removeAttribute('aria-sort'));
+    th.setAttribute('aria-sort', asc ? 'ascending' : 'descending');
+    const rows = Array.from(table.tBodies[0].rows).slice(1);
+    const key = r => { const c = r.cells[col]; const s = c.dataset.sort;
+      return s === undefined ? c.textContent : (isNaN(+s) ? s : +s); };
+    rows.sort((a, b) => { const x = key(a), y = key(b);
+      const missing = (x === '') - (y === '');
+      if (missing) return missing;
+      return (x < y ? -1 : x > y ? 1 : 0) * (asc ? 1 : -1); });
+    rows.forEach(r => table.tBodies[0].appendChild(r));
+  };
+  th.addEventListener('click', sort);
+  th.addEventListener('keydown', e => { if (e.key === 'Enter') sort(); });
+});"""
+        return f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>EduBal verification: class summary ({len(self.outcomes)} specs)</title>
+<style>{style}</style></head>
+<body><h1>EduBal verification: class summary</h1>
+<p class='lead'>{len(self.outcomes)} specs: {esc(counts)}. Exit code {self.exit_code}.
+Margins: the smallest over the as-run model's loop-breaking points (the firmware as it runs);
+click a column to sort.</p>
+<div class='scroll'><table id='summary'><tr>{head}</tr>{''.join(rows)}</table></div>
+<script>{script}</script></body></html>
+"""
+
+
+def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executor=None,
+              firmware: str | None = None, base: str | None = None,
+              timeout: float = 3600.0) -> BatchResult:
+    """Verify ``entries`` (on ``workers`` processes, or on ``executor``, e.g. a Dask
+    client's) and write each spec's reports to ``out/KEY/``; a progress bar over the specs
+    on a terminal. ``timeout``: seconds a spec may take once it runs in a process of its
+    own (after a worker died)."""
+    from ..files import atomic_output
+    from ..progress import enabled
+
+    start = time.perf_counter()
+    entries = list(entries)
+    bar = None
+    if enabled():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(entries), desc="verify", unit="spec")
+
+    def done(outcome: SpecOutcome) -> None:
+        folder = out / outcome.key
+        for name, content in sorted(outcome.files.items()):
+            with atomic_output(folder / name, "wb") as f:
+                f.write(content)
+        html_name = f"{outcome.name}.html"
+        if html_name in outcome.files:
+            outcome.report = (Path(outcome.key) / html_name).as_posix()
+        outcome.files = {}
+        if bar is not None:
+            bar.set_postfix_str(f"{outcome.key}: {outcome.status}", refresh=False)
+            bar.update(1)
+
+    try:
+        if executor is not None:
+            outcomes = _dask_outcomes(entries, executor, firmware, base, done)
+        else:
+            outcomes = _pool_outcomes(entries, max(1, workers), firmware, base, timeout, done)
+    finally:
+        if bar is not None:
+            bar.close()
+    return BatchResult([outcomes[e.key] for e in entries], time.perf_counter() - start,
+                       max(1, workers), Path(out))

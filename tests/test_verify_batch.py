@@ -1,0 +1,325 @@
+"""edubal verify of many specs: finding them, base files, the class summary, exit codes, JUnit,
+determinism over worker counts, a worker that dies; the report's order and its sentences."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from edubal_drake.params import ParamsError
+from edubal_drake.verify import load_spec, run_verification
+from edubal_drake.verify.batch import find_specs, run_batch
+
+from .conftest import REPO, run_cli
+
+#: A course's shared requirements (margins only, so a batch takes seconds).
+COURSE = """
+uncertainty:
+  - {key: robot.l, low: 0.08, high: 0.09}
+monte_carlo: {samples: 300, seed: 1, as_run_samples: 4}
+requirements:
+  gain_margin_lower_db: {min: 2, model: both}
+  phase_margin_deg: {min: 20, model: ideal}
+  stable_over_box: true
+  stable_over_box_model: ideal
+"""
+
+PAPER = "controller: {type: lqr4, rate_hz: 200, delay_samples: 1}\n"
+#: A PID without derivative action: nothing damps the fall (unstable on both models).
+NO_DERIVATIVE = ("controller: {type: pid, kp: 120.0, ki: 5.0, kd: 0.0, speed_gain: 2.5, "
+                 "kp_position: 0.4, rate_hz: 200, delay_samples: 1}\n")
+
+
+def _course(tmp_path: Path) -> Path:
+    """A course folder: the base file, a passing, a failing and a malformed hand-in, and a
+    controller file and a scenario file that are not specs."""
+    root = tmp_path / "course"
+    (root / "students" / "alice").mkdir(parents=True)
+    (root / "students" / "bob").mkdir()
+    (root / "students" / "carol").mkdir()
+    (root / "course.yaml").write_text(COURSE)
+    (root / "students" / "alice" / "spec.yaml").write_text(
+        "name: alice\nbase: ../../course.yaml\n" + PAPER)
+    (root / "students" / "bob" / "bob.yaml").write_text(
+        "name: bob\nbase: ../../course.yaml\n" + NO_DERIVATIVE)
+    (root / "students" / "bob" / "gains.yaml").write_text("type: lqr4\nrate_hz: 200\n")
+    (root / "students" / "carol" / "spec.yaml").write_text("name: carol\ncontroller: {type: [\n")
+    shutil.copy(REPO / "examples" / "scenarios" / "drive_push.yaml",
+                root / "students" / "carol" / "push.yaml")
+    hidden = root / "students" / ".git"
+    hidden.mkdir()
+    (hidden / "x.yaml").write_text("name: hidden\n" + PAPER)
+    return root
+
+
+def test_a_folder_s_specs_are_found_and_keyed_by_their_path(tmp_path):
+    root = _course(tmp_path)
+    entries = find_specs([root / "students"])
+    assert [e.key for e in entries] == ["alice/spec", "bob/bob", "carol/spec"]
+    # a file given twice (by itself and in its folder) is one spec; keys from the common root
+    again = find_specs([root / "students" / "bob" / "bob.yaml", root / "students"])
+    assert [e.key for e in again] == ["alice/spec", "bob/bob", "carol/spec"]
+    with pytest.raises(ParamsError, match="no such spec file or folder"):
+        find_specs([root / "nobody"])
+    (root / "empty").mkdir()
+    (root / "empty" / "notes.yaml").write_text("requirements: {phase_margin_deg: 3}\n")
+    with pytest.raises(ParamsError, match="no spec in this folder"):
+        find_specs([root / "empty"])
+
+
+def test_a_base_file_is_under_the_spec_and_over_it_when_forced(tmp_path):
+    root = _course(tmp_path)
+    spec_file = root / "students" / "alice" / "spec.yaml"
+    spec_file.write_text("name: alice\nbase: ../../course.yaml\n" + PAPER
+                         + "requirements:\n  phase_margin_deg: {min: 5, model: ideal}\n"
+                         "  disk_margin: 0.2\n")
+    spec = load_spec(spec_file)
+    assert spec.margin_mappings["phase_margin_deg"]["min"] == 5  # the spec's own value
+    assert spec.requirements.disk_margin == 0.2 and spec.requirements.stable_over_box
+    assert [u.key for u in spec.uncertainty] == ["robot.l"] and spec.monte_carlo.samples == 300
+    assert spec.base_overrides == ["phase_margin_deg"]
+    forced = load_spec(spec_file, base=root / "course.yaml")
+    assert forced.margin_mappings["phase_margin_deg"]["min"] == 20  # the course's value wins
+    assert forced.requirements.disk_margin == 0.2  # a requirement the spec adds stays
+    (root / "bad_base.yaml").write_text("name: x\n")
+    spec_file.write_text("name: alice\nbase: ../../bad_base.yaml\n" + PAPER)
+    with pytest.raises(ParamsError, match=r"base: .*name: not a key of a base file"):
+        load_spec(spec_file)
+    # a scenario file the base names is found beside the base, not beside the spec
+    shutil.copy(REPO / "examples" / "scenarios" / "drive_push.yaml", root / "push.yaml")
+    (root / "with_scenario.yaml").write_text("requirements: {scenarios: [push.yaml]}\n")
+    spec_file.write_text("name: alice\nbase: ../../with_scenario.yaml\n" + PAPER)
+    assert load_spec(spec_file).loaded_scenarios[0].name
+
+
+def _strict(text: str):
+    def refuse(token):
+        raise ValueError(token)
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_a_class_batch_reports_each_spec_and_summarises_the_class(tmp_path):
+    import jsonschema
+
+    from edubal_drake.jsonout import schema
+
+    root = _course(tmp_path)
+    out = tmp_path / "out"
+    result = run_cli("verify", str(root / "students"), "--out", str(out), "--workers", "2",
+                     "--summary", str(tmp_path / "summary"))
+    assert result.returncode == 2, result.stdout + result.stderr  # carol's spec is bad input
+    assert "Traceback" not in result.stderr
+    summary = _strict((tmp_path / "summary" / "summary.json").read_text())
+    jsonschema.Draft202012Validator(schema("verify_summary")).validate(summary)
+    rows = {r["key"]: r for r in summary["rows"]}
+    assert [r["key"] for r in summary["rows"]] == ["alice/spec", "bob/bob", "carol/spec"]
+    assert rows["alice/spec"]["status"] == "pass", rows["alice/spec"]
+    assert rows["bob/bob"]["status"] == "fail"
+    assert rows["bob/bob"]["as_run_stable"] is False
+    assert "unstable nominal loop, as_run" in rows["bob/bob"]["failing"]
+    assert rows["carol/spec"]["status"] == "bad input"
+    assert rows["carol/spec"]["message"].startswith(str(root / "students" / "carol" / "spec.yaml")
+                                                    + ": malformed YAML")
+    assert summary["counts"] == {"pass": 1, "fail": 1, "bad input": 1, "error": 0}
+    assert summary["exit_code"] == 2
+    # each spec's report, as edubal verify SPEC writes it, under OUT/KEY; the summary's links
+    alice = _strict((out / "alice" / "spec" / "alice.json").read_text())
+    assert alice["passed"] is True
+    single = run_verification(load_spec(root / "students" / "alice" / "spec.yaml"))
+    assert [r["name"] for r in alice["requirements"]] == [r.name for r in single.requirements]
+    page = (tmp_path / "summary" / "summary.html").read_text()
+    for link in ("../out/alice/spec/alice.html", "../out/bob/bob/bob.html"):
+        assert f"href='{link}'" in page and (tmp_path / "summary" / link).is_file()
+    # the smallest as-run margins agree with the spec's own report
+    loops = alice["data"]["margins"]["as_run"]["loops"]
+    assert rows["alice/spec"]["phase_margin_deg"] == min(lp["phase_margin_deg"] for lp in loops)
+    # CSV: the same rows and columns
+    table = list(csv.DictReader(io.StringIO((tmp_path / "summary" / "summary.csv").read_text())))
+    assert [r["key"] for r in table] == list(rows) and list(table[0]) == summary["fields"]
+    assert table[1]["status"] == "fail" and float(table[0]["phase_margin_deg"]) == pytest.approx(
+        rows["alice/spec"]["phase_margin_deg"], rel=1e-5)
+    # JUnit: one test suite per spec; the bad spec an errored case
+    suites = ET.parse(tmp_path / "summary" / "junit.xml").getroot().findall("testsuite")
+    assert [s.get("name") for s in suites] == ["edubal-verify.alice/spec", "edubal-verify.bob/bob",
+                                               "edubal-verify.carol/spec"]
+    assert suites[0].get("failures") == "0" and int(suites[1].get("failures")) > 0
+    assert suites[2].find("testcase/error").get("type") == "bad input"
+
+
+def _comparable(result) -> list:
+    rows = result.to_json()["rows"]
+    for row in rows:
+        row.pop("seconds")
+    return rows
+
+
+def test_the_summary_does_not_depend_on_the_worker_count(tmp_path):
+    root = _course(tmp_path)
+    entries = find_specs([root / "students"])
+    one = run_batch(entries, tmp_path / "one", workers=1)
+    two = run_batch(entries, tmp_path / "two", workers=2)
+    assert _comparable(one) == _comparable(two)
+    assert (tmp_path / "one" / "alice" / "spec" / "alice.md").read_text() == \
+        (tmp_path / "two" / "alice" / "spec" / "alice.md").read_text()
+    assert one.to_csv().count("\n") == 4
+
+
+def test_a_spec_whose_process_dies_is_its_row_alone(tmp_path):
+    root = _course(tmp_path)
+    dies = root / "students" / "dave"
+    dies.mkdir()
+    (dies / "dies.py").write_text("import os\n\nclass Dies:\n    def __init__(self, period, "
+                                  "options):\n        os._exit(3)\n")
+    (dies / "spec.yaml").write_text("name: dave\nbase: ../../course.yaml\ncontroller: {type: "
+                                    "python, class: dies.py:Dies, rate_hz: 200, "
+                                    "delay_samples: 1}\n")
+    result = run_batch(find_specs([root / "students"]), tmp_path / "out", workers=2)
+    status = {o.key: o.status for o in result.outcomes}
+    assert status == {"alice/spec": "pass", "bob/bob": "fail", "carol/spec": "bad input",
+                      "dave/spec": "error"}
+    assert "process" in result.outcomes[-1].message
+    assert result.exit_code == 2
+
+
+def test_batch_exit_codes_and_bad_flags(tmp_path):
+    root = _course(tmp_path)
+    students = root / "students"
+    shutil.rmtree(students / "carol")
+    out = tmp_path / "out"
+    failing = run_cli("verify", str(students), "--out", str(out), "--workers", "1")
+    assert failing.returncode == 1, failing.stdout + failing.stderr
+    assert (out / "summary.html").is_file()  # the summary defaults to OUT
+    passing = run_cli("verify", str(students / "alice" / "spec.yaml"), "--summary",
+                      str(tmp_path / "s"))
+    assert passing.returncode == 0, passing.stdout + passing.stderr
+    for args, flag in ((["--workers", "0"], "--workers"), (["--json", "x.json"], "--json"),
+                       (["--base", str(root / "nobody.yaml")], "--base"),
+                       (["--summary", str(root / "course.yaml")], "--summary")):
+        bad = run_cli("verify", str(students), str(students / "bob" / "bob.yaml"), *args)
+        assert bad.returncode == 2 and bad.stderr.count("\n") == 1, bad.stderr
+        assert flag in bad.stderr and "Traceback" not in bad.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    bad = run_cli("verify", str(empty), "--out", str(out))
+    assert bad.returncode == 2 and "no spec in this folder" in bad.stderr
+
+
+# ------------------------------------------------------------------------- the report itself
+def test_the_report_says_first_why_it_fails_at_which_point_of_which_model(tmp_path):
+    """The upper gain margin of the ideal loop at the plant input, found by the bisection of
+    test_verify (an independent closed loop), required 0.5 dB above: the report's first
+    sentence names the model, the point and the true value."""
+    from .test_verify import _ideal_upper_gain_margin
+
+    true_db = 20 * math.log10(_ideal_upper_gain_margin())
+    limit = round(true_db + 0.5, 4)
+    text = (f"name: tight\n{PAPER}requirements:\n  gain_margin_upper_db: {{min: "
+            f"{limit}, at: [plant_input], model: ideal}}\n  phase_margin_deg: 20\n")
+    result = run_verification(load_spec(text=text), out=tmp_path)
+    assert not result.passed
+    sentences = result.failure_sentences()
+    assert sentences[0] == (f"On the ideal model, the upper gain margin at the plant input (the "
+                            f"wheel-speed reference after the compute delay) is {true_db:.3g} "
+                            f"dB, below the required {limit:g} dB.")
+    page = result.to_html()
+    order = [page.index(m) for m in ("class='verdict fail'", "<section id='why'>", sentences[0],
+                                     "<section id='margins'>", "id='matrix-as_run'",
+                                     "id='matrix-ideal'", "<section id='figures'>")]
+    assert order == sorted(order)
+    md = result.to_markdown()
+    assert md.index("## Why it fails") < md.index(sentences[0]) < md.index("## Margins")
+    # the matrix cells agree with the requirement checks of the same point and model
+    checked = {(r.model, r.point, r.key): r.passed for r in result.requirements
+               if r.section == "margins" and r.point != "sensors"}
+    columns = ["gain_margin_lower_db", "gain_margin_upper_db", "phase_margin_deg",
+               "delay_margin_samples", "disk_margin"]
+    seen = 0
+    for model in ("as_run", "ideal"):
+        for point, cells in result.margin_matrix(model):
+            for key, (_text, state) in zip(columns, cells):
+                if (model, point, key) in checked:
+                    seen += 1
+                    assert (state == "ok") is checked[(model, point, key)], (model, point, key)
+                else:
+                    assert state == "free"
+    assert seen == len(checked) == 7
+
+
+def test_delay_margins_read_in_time_and_samples():
+    from edubal_drake.verify.report import delay_text, samples_text
+
+    assert delay_text(0.005, 0.005) == "5 ms (1 controller sample)"
+    assert delay_text(0.0043, 0.005) == "4.3 ms (0.86 controller samples)"
+    assert delay_text(1.5, 0.005) == "1.5 s (300 controller samples)"
+    assert delay_text(math.inf, 0.005) == "unbounded"
+    assert samples_text(2, 0.005) == "2 controller samples (10 ms)"
+
+
+def _chromium() -> str:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        if shutil.which(name):
+            return shutil.which(name)
+    pytest.skip("no Chromium (make chromium installs it)")
+
+
+#: Injected into a page: whether anything is cut off (wider than the window, or text wider
+#: than its box) or two cells of a table overlap; written into the DOM for --dump-dom.
+PROBE = """<script>window.addEventListener('load', () => {
+  const problems = [];
+  const width = document.documentElement.clientWidth;
+  if (document.documentElement.scrollWidth > width + 1) problems.push('page ' +
+      document.documentElement.scrollWidth + ' px wide in ' + width);
+  for (const el of document.querySelectorAll('td, th, li, p, h1, h2, h3, figcaption, img')) {
+    const box = el.getBoundingClientRect();
+    if (box.right > width + 1 && !el.closest('.scroll')) problems.push('cut: ' +
+        el.tagName + ' ' + el.textContent.slice(0, 40));
+    if (el.scrollWidth > el.clientWidth + 1 && el.tagName !== 'IMG')
+      problems.push('overflows its box: ' + el.textContent.slice(0, 40));
+  }
+  for (const row of document.querySelectorAll('tr')) {
+    const cells = Array.from(row.cells).map(c => c.getBoundingClientRect());
+    for (let i = 1; i < cells.length; i++)
+      if (cells[i].left < cells[i - 1].right - 1) problems.push('overlap in a row: ' +
+          row.textContent.slice(0, 40));
+  }
+  const pre = document.createElement('pre');
+  pre.id = 'layout-probe';
+  pre.textContent = JSON.stringify(problems);
+  document.body.appendChild(pre);
+});</script></body>"""
+
+
+def _layout_problems(page: Path, width: int, shot: Path) -> list:
+    probe = page.with_name(page.stem + f".probe{width}.html")
+    probe.write_text(page.read_text().replace("</body>", PROBE, 1))
+    chromium = _chromium()
+    common = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+              f"--window-size={width},900"]
+    dom = subprocess.run(common + ["--virtual-time-budget=3000", "--dump-dom",
+                                   probe.as_uri()], capture_output=True, text=True, timeout=120)
+    subprocess.run(common + [f"--screenshot={shot}", page.as_uri()], capture_output=True,
+                   timeout=120)
+    assert shot.is_file() and shot.stat().st_size > 5000
+    start = dom.stdout.index("<pre id=\"layout-probe\">") + len("<pre id=\"layout-probe\">")
+    return json.loads(dom.stdout[start:dom.stdout.index("</pre>", start)].replace("&quot;", '"'))
+
+
+def test_report_and_summary_lay_out_at_1280_and_800_px(tmp_path):
+    root = _course(tmp_path)
+    result = run_batch(find_specs([root / "students"]), tmp_path / "out", workers=2)
+    (tmp_path / "out" / "summary.html").write_text(result.to_html())
+    pages = [tmp_path / "out" / "summary.html", tmp_path / "out" / "bob" / "bob" / "bob.html",
+             tmp_path / "out" / "alice" / "spec" / "alice.html"]
+    for page in pages:
+        for width in (1280, 800):
+            problems = _layout_problems(page, width, tmp_path / f"{page.stem}-{width}.png")
+            assert problems == [], (page.name, width, problems)
