@@ -40,7 +40,7 @@ firmware: firmware-tools
 	$(MAKE) -C firmware all fuzz OUT=$(abspath $(OUT))/firmware
 
 # Wall-clock tests (the emulator over loopback) run alone after the parallel part.
-test: venv lint ffmpeg firmware
+test: venv lint ffmpeg chromium firmware
 	$(PY) -m pytest -n 2 -m 'not slow and not realtime'
 	$(PY) -m pytest -m 'realtime and not slow'
 

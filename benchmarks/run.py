@@ -284,6 +284,42 @@ def bench_verify() -> None:
               f"{'met' if ratio <= 5 else 'NOT met'}")
 
 
+def bench_batch(workers: int = 2) -> None:
+    """A course's batch (examples/course: 15 specs) on ``workers`` processes against the same
+    specs verified one by one, each by its own `edubal verify SPEC` (issue 25's target: 1.7x
+    on 2 cores)."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    course = Path(__file__).resolve().parents[1] / "examples" / "course"
+    specs = sorted((course / "students").glob("*/spec.yaml"))
+    env = {**os.environ, "EDUBAL_PROGRESS": "0", "MPLBACKEND": "Agg"}
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        for spec in specs:
+            result = subprocess.run([sys.executable, "-m", "edubal_drake", "verify", str(spec),
+                                     "--base", "course.yaml", "--out", f"{out}/one"],
+                                    cwd=course, env=env, capture_output=True)
+            if result.returncode not in (0, 1, 2):
+                raise RuntimeError(f"edubal verify {spec}: {result.stderr.decode()[-500:]}")
+        single = time.perf_counter() - start
+        start = time.perf_counter()
+        result = subprocess.run([sys.executable, "-m", "edubal_drake", "verify", "students",
+                                 "--base", "course.yaml", "--out", f"{out}/batch",
+                                 "--workers", str(workers)], cwd=course, env=env,
+                                capture_output=True)
+        if result.returncode not in (0, 1, 2):
+            raise RuntimeError(f"edubal verify students: {result.stderr.decode()[-500:]}")
+        batch = time.perf_counter() - start
+    ratio = single / batch
+    print(f"edubal verify of a course ({len(specs)} specs): one by one {single:6.1f} s, batch on "
+          f"{workers} workers {batch:6.1f} s: {ratio:.2f}x (target 1.7x): "
+          f"{'met' if ratio >= 1.7 else 'NOT met'}")
+
+
 def _drake_roa_taylor(params, K, P):
     """Drake's RegionOfAttraction on the Taylor-3 closed loop (no saturation), same quadratic V."""
     import math
@@ -581,6 +617,7 @@ def main() -> None:
     bench_roa()
     bench_link()
     bench_verify()
+    bench_batch()
     bench_firmware_cost()
     bench_scenario_monte_carlo()
 

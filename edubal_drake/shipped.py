@@ -42,7 +42,8 @@ def examples_path() -> Path:
 
 def example_files() -> dict[str, Path]:
     """What ``edubal examples`` copies: relative target path -> installed file. The examples'
-    specs, controllers, scenarios and the tutorial notebook, and the built-in scenarios under
+    specs, controllers, scenarios and the tutorial notebook, the course (``course/``: its
+    requirements, student folders and CI files), and the built-in scenarios under
     ``scenarios/built_in``."""
     from .scenarios import SCENARIO_DIR
 
@@ -51,6 +52,10 @@ def example_files() -> dict[str, Path]:
              for folder in ("specs", "controllers", "scenarios", "notebooks")
              for p in sorted((root / folder).glob("*"))
              if p.is_file() and p.suffix in (".yaml", ".py", ".ipynb")}
+    # the course: its requirements, student folders, README and CI files
+    files.update({str(p.relative_to(root)): p for p in sorted((root / "course").rglob("*"))
+                  if p.is_file() and p.suffix in (".yaml", ".yml", ".py", ".md")
+                  and "__pycache__" not in p.parts})
     files.update({f"scenarios/built_in/{p.name}": p for p in sorted(SCENARIO_DIR.glob("*.yaml"))})
     return files
 

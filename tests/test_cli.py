@@ -133,7 +133,8 @@ def test_examples_copies_every_shipped_example_and_never_overwrites(tmp_path):
     # what the repository holds, listed here independently of example_files()
     expected = {str(p.relative_to(REPO / "examples")): p
                 for p in (REPO / "examples").rglob("*")
-                if p.is_file() and p.suffix in (".yaml", ".py", ".ipynb")
+                if p.is_file() and (p.suffix in (".yaml", ".py", ".ipynb") or (
+                    "course" in p.parts and p.suffix in (".yml", ".md")))
                 and p.name != "__init__.py" and "__pycache__" not in p.parts}
     expected.update({f"scenarios/built_in/{p.name}": p
                      for p in (REPO / "edubal_drake" / "data" / "scenarios").glob("*.yaml")})

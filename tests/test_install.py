@@ -83,8 +83,10 @@ def test_wheel_ships_its_data_and_works_from_elsewhere(wheel, tmp_path):
     assert out[1].startswith(str(target)) and out[1].endswith("edubal.urdf"), out
     assert out[2] == "2" and out[3] == "True"
     examples = sorted(p for p in (REPO / "examples").rglob("*")
-                      if p.suffix in (".yaml", ".py", ".ipynb") and p.name != "__init__.py"
-                      and ".ipynb_checkpoints" not in p.parts)
+                      if (p.suffix in (".yaml", ".py", ".ipynb")
+                          or ("course" in p.parts and p.suffix in (".yml", ".md")))
+                      and p.name != "__init__.py" and ".ipynb_checkpoints" not in p.parts
+                      and "__pycache__" not in p.parts)
     builtin = sorted((REPO / "edubal_drake" / "data" / "scenarios").glob("*.yaml"))
     assert int(out[4]) == len(examples) + len(builtin)
     # the installed package's own CLI, outside the repository

@@ -89,6 +89,7 @@ def test_a_base_file_is_under_the_spec_and_over_it_when_forced(tmp_path):
     forced = load_spec(spec_file, base=root / "course.yaml")
     assert forced.margin_mappings["phase_margin_deg"]["min"] == 20  # the course's value wins
     assert forced.requirements.disk_margin == 0.2  # a requirement the spec adds stays
+    assert forced.base_overrides == ["phase_margin_deg"]  # said, and overruled
     (root / "bad_base.yaml").write_text("name: x\n")
     spec_file.write_text("name: alice\nbase: ../../bad_base.yaml\n" + PAPER)
     with pytest.raises(ParamsError, match=r"base: .*name: not a key of a base file"):

@@ -73,10 +73,18 @@ search (optimizers over the set and over trajectories from its boundary,
 the share of the simulated region of attraction in a box that the continuous certificate
 covers (``volume_samples`` Sobol samples, 128 unless set; 0: not measured).
 
-The package: :mod:`.spec` (schema, loading, value checks), :mod:`.checks` (the requirements
-evaluated) and :mod:`.report` (the result and its Markdown, HTML, JSON, JUnit and figures).
+A spec may name a base file (``base: ../course.yaml``): a course's shared ``uncertainty``,
+``requirements`` and the other keys but ``name`` and ``controller``, under the spec's own keys
+(``load_spec(..., base=FILE)``, the ``--base`` flag: over them). Several specs or folders are a
+batch (:mod:`.batch`): each verified as alone, on a process pool or Dask, with a class summary
+(HTML, CSV, JSON) and one JUnit suite per spec (docs/course.md).
+
+The package: :mod:`.spec` (schema, loading, base files, value checks), :mod:`.checks` (the
+requirements evaluated), :mod:`.report` (the result and its Markdown, HTML, JSON, JUnit and
+figures) and :mod:`.batch` (many specs, the class summary).
 """
 
+from .batch import BatchResult, SpecOutcome, find_specs, run_batch
 from .checks import run_verification
 from .report import Requirement, VerificationResult
 from .spec import (
@@ -86,12 +94,14 @@ from .spec import (
     POINTS,
     MarginRequirement,
     Spec,
+    load_base,
     load_spec,
     margin_requirements,
     spec_params,
     spec_uncertainty,
 )
 
-__all__ = ["Spec", "load_spec", "spec_params", "spec_uncertainty", "run_verification",
+__all__ = ["Spec", "load_spec", "load_base", "spec_params", "spec_uncertainty", "run_verification",
+           "find_specs", "run_batch", "BatchResult", "SpecOutcome",
            "VerificationResult", "Requirement", "DEFAULT_SPEC", "MARGIN_KEYS", "MODELS",
            "MarginRequirement", "margin_requirements", "POINTS"]

@@ -304,6 +304,8 @@ class BatchResult:
     workers: int = 1
     #: The folder of the specs' reports (an outcome's ``report`` is relative to it).
     out: Path = Path(".")
+    #: The base file every spec was judged with (``--base``; empty: each spec's own).
+    base: str = ""
 
     @property
     def counts(self) -> dict:
@@ -321,7 +323,7 @@ class BatchResult:
         """The summary as strict JSON data (``verify_summary`` schema)."""
         from ..jsonout import strict_json
 
-        return strict_json({"specs": len(self.outcomes), "counts": self.counts,
+        return strict_json({"specs": len(self.outcomes), "base": self.base, "counts": self.counts,
                             "exit_code": self.exit_code, "fields": list(SUMMARY_FIELDS),
                             "rows": [o.summary() for o in self.outcomes]})
 
@@ -372,6 +374,10 @@ class BatchResult:
         suites.set("errors", str(errors))
         return ET.tostring(suites, encoding="unicode", xml_declaration=True)
 
+    def _base_text(self) -> str:
+        return (f"Judged with --base {self.base}: its requirements win over the specs'. "
+                if self.base else "")
+
     def to_html(self, folder: Path | None = None) -> str:
         """The class summary page: counts, then a sortable table of the specs; its links
         to the reports relative to ``folder``, where the page is written (default: out)."""
@@ -407,7 +413,8 @@ class BatchResult:
                     text = esc("; ".join(o.failing) if o.failing else
                                ("" if o.status == "pass" else o.message))
                     if o.base_overrides:
-                        text += esc(f" (overrides the base's {', '.join(o.base_overrides)})")
+                        text += esc(f" (the spec sets the base's {', '.join(o.base_overrides)}"
+                                    + (": overruled)" if self.base else ")"))
                 elif isinstance(value, float) or value is None:
                     if name == "delay_margin_s" and value is not None:
                         value = value * 1e3
@@ -455,8 +462,8 @@ document.querySelectorAll('th[data-col]').forEach(th => {
 <style>{style}</style></head>
 <body><h1>EduBal verification: class summary</h1>
 <p class='lead'>{len(self.outcomes)} specs: {esc(counts)}. Exit code {self.exit_code}.
-Margins: the smallest over the as-run model's loop-breaking points (the firmware as it runs);
-click a column to sort.</p>
+{esc(self._base_text())}Margins: the smallest over the as-run model's loop-breaking points (the
+firmware as it runs); click a column to sort.</p>
 <div class='scroll'><table id='summary'><tr>{head}</tr>{''.join(rows)}</table></div>
 <script>{script}</script></body></html>
 """
@@ -502,4 +509,4 @@ def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executo
         if bar is not None:
             bar.close()
     return BatchResult([outcomes[e.key] for e in entries], time.perf_counter() - start,
-                       max(1, workers), Path(out))
+                       max(1, workers), Path(out), str(base or ""))

@@ -275,7 +275,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
     keys (sections merged key by key). ``base`` (the ``--base`` flag) replaces the spec's
     own ``base:`` and wins over the spec: its keys over the spec's, so that a spec can add
     requirements but not loosen the base's. ``spec.base_overrides`` lists the base's
-    requirement keys the spec set to another value (ignored when ``base`` is given).
+    requirement keys the spec sets to another value (the spec's values with a ``base:`` of
+    its own, overruled with ``base``).
     """
 
     from ..params import _check_against_schema, _safe_yaml, load_typed, read_yaml_file
@@ -302,8 +303,6 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
         except ParamsError as err:
             raise ParamsError(f"{source}: base: {err}") from None
         data, overrides = _with_base(data, base_data, forced=base is not None)
-        if base is not None:
-            overrides = []
     elif "base" in data:
         data = {k: v for k, v in data.items() if k != "base"}
     params_data = data.get("params", {}) or {}
