@@ -1114,8 +1114,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, metavar="N",
                    help="a batch's worker processes (default: the cores, at most 2)")
     p.add_argument("--timeout", type=float, metavar="S",
-                   help="a batch: seconds a spec may take in a process of its own, after a "
-                        "worker died (default 3600)")
+                   help="a batch: seconds a spec may take, past them it is an error row "
+                        "(default 3600)")
     p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
                    help="a Dask cluster, e.g. tcp://host:8786: the Monte Carlo sweep (one spec) "
                         "or the specs (a batch)")

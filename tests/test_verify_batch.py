@@ -9,6 +9,7 @@ import json
 import math
 import shutil
 import subprocess
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -324,3 +325,40 @@ def test_report_and_summary_lay_out_at_1280_and_800_px(tmp_path):
         for width in (1280, 800):
             problems = _layout_problems(page, width, tmp_path / f"{page.stem}-{width}.png")
             assert problems == [], (page.name, width, problems)
+
+
+def test_a_spec_that_never_ends_is_stopped_at_its_timeout(tmp_path):
+    root = _course(tmp_path)
+    shutil.rmtree(root / "students" / "carol")
+    hangs = root / "students" / "eve"
+    hangs.mkdir()
+    (hangs / "hangs.py").write_text("class Hangs:\n    def __init__(self, period, options):\n"
+                                    "        while True:\n            pass\n")
+    (hangs / "spec.yaml").write_text("name: eve\nbase: ../../course.yaml\ncontroller: {type: "
+                                     "python, class: hangs.py:Hangs, rate_hz: 200, "
+                                     "delay_samples: 1}\n")
+    start = time.perf_counter()
+    result = run_batch(find_specs([root / "students"]), tmp_path / "out", workers=2, timeout=20)
+    assert time.perf_counter() - start < 90
+    status = {o.key: o.status for o in result.outcomes}
+    assert status == {"alice/spec": "pass", "bob/bob": "fail", "eve/spec": "error"}
+    assert "took over 20 s" in result.outcomes[-1].message
+    assert result.exit_code == 1
+
+
+def test_the_summary_escapes_what_a_student_named():
+    """Folder names and messages are a student's text: escaped in the HTML, never a formula in
+    a spreadsheet opening the CSV."""
+    from edubal_drake.verify.batch import BatchResult, SpecOutcome
+
+    evil = "=HYPERLINK(\"http://x\")<script>alert(1)</script>"
+    result = BatchResult([SpecOutcome(evil, "students/x/spec.yaml", "bad input",
+                                      message="@SUM(A1) <b>bad</b>"),
+                          SpecOutcome("ok", "ok.yaml", "fail", message="-1+2",
+                                      gain_margin_lower_db=-4.2)])
+    page = result.to_html()
+    assert "<script>alert" not in page and "<b>bad" not in page
+    rows = list(csv.reader(io.StringIO(result.to_csv())))
+    assert rows[1][0].startswith("'=") and rows[1][rows[0].index("message")].startswith("'@")
+    assert rows[2][rows[0].index("message")] == "'-1+2"
+    assert rows[2][rows[0].index("gain_margin_lower_db")] == "-4.2"  # a number stays one

@@ -150,6 +150,9 @@ class SpecOutcome:
 SUMMARY_FIELDS = tuple(f.name for f in dc.fields(SpecOutcome) if f.name not in ("files", "junit"))
 
 
+#: How a CSV cell a spreadsheet takes for a formula starts.
+_FORMULA = ("=", "+", "-", "@", "\t", "\r")
+
 #: The summary's margin columns (the smallest as-run margins).
 _MARGIN_FIELDS = ("gain_margin_lower_db", "gain_margin_upper_db", "phase_margin_deg",
                   "delay_margin_s", "disk_margin")
@@ -197,15 +200,49 @@ def _outcome(entry: SpecEntry, spec, result, seconds: float, files: dict) -> Spe
         files=files, junit=result.to_junit())
 
 
-def verify_entry(entry: SpecEntry, firmware: str | None = None,
-                 base: str | None = None) -> SpecOutcome:
+class _SpecTimeout(BaseException):
+    """A spec past its time limit (a BaseException: a student's ``except Exception`` does not
+    swallow it)."""
+
+
+def _on_alarm(signum, frame):
+    raise _SpecTimeout()
+
+
+def verify_entry(entry: SpecEntry, firmware: str | None = None, base: str | None = None,
+                 timeout: float | None = None) -> SpecOutcome:
     """Verify one spec of a batch as ``edubal verify SPEC`` does (run in a worker process):
-    its outcome with its report files (Markdown, HTML, JSON, JUnit, figures) as bytes."""
+    its outcome with its report files (Markdown, HTML, JSON, JUnit, figures) as bytes.
+
+    ``timeout``: seconds the spec may take, from loading it to its reports (an ``error``
+    row past it); enforced by a timer signal in a process's main thread, where Python code
+    runs (a solver stuck in compiled code is stopped by :func:`run_batch` instead)."""
+    import signal
+    import threading
+
+    timed = (timeout is not None and hasattr(signal, "setitimer")
+             and threading.current_thread() is threading.main_thread())
+    if timed:
+        previous = signal.signal(signal.SIGALRM, _on_alarm)
+        signal.setitimer(signal.ITIMER_REAL, timeout)
+    start = time.perf_counter()
+    try:
+        return _verify_entry(entry, firmware, base, start)
+    except _SpecTimeout:
+        return SpecOutcome(entry.key, _shown_path(entry.path), "error",
+                           message=f"verification stopped: it took over {timeout:g} s "
+                           "(--timeout)", seconds=time.perf_counter() - start)
+    finally:
+        if timed:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+
+
+def _verify_entry(entry: SpecEntry, firmware, base, start: float) -> SpecOutcome:
     import json
 
     from . import load_spec, run_verification
 
-    start = time.perf_counter()
     try:
         spec = load_spec(entry.path, firmware=firmware, base=base)
     except ParamsError as err:
@@ -244,32 +281,45 @@ def _isolated(entry: SpecEntry, firmware, base, timeout: float) -> SpecOutcome:
 
     with Children(1) as child:
         try:
-            return child.result(child.submit(verify_entry, entry, firmware, base), timeout,
-                                "the verification")
+            return child.result(child.submit(verify_entry, entry, firmware, base, timeout),
+                                timeout + 60.0, "the verification")
         except RuntimeError as err:
             return _died(entry, str(err))
 
 
 def _pool_outcomes(entries: list, workers: int, firmware, base, timeout: float, done):
-    """The specs on a pool of ``workers`` spawned processes; after a process died, the
-    specs without an outcome each in a process of its own (so the culprit is known)."""
+    """The specs on a pool of ``workers`` spawned processes, each within ``timeout``. After
+    a process died, or when no spec finished for ``timeout`` + 60 s (a worker stuck below
+    Python), the pool is stopped and the specs without an outcome run each in a process of
+    its own (so that the culprit is known, and stopped at its timeout)."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
     outcomes: dict = {}
-    with ProcessPoolExecutor(max_workers=workers,
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(verify_entry, e, firmware, base): e for e in entries}
-        try:
-            for future in as_completed(futures):
-                outcomes[futures[future].key] = future.result()
-                done(outcomes[futures[future].key])
-        except BrokenProcessPool:
-            for future, entry in futures.items():
-                if entry.key not in outcomes and future.done() and not future.exception():
-                    outcomes[entry.key] = future.result()
-                    done(outcomes[entry.key])
+    pool = ProcessPoolExecutor(max_workers=workers,
+                               mp_context=multiprocessing.get_context("spawn"))
+    stopped = False
+    try:
+        futures = {pool.submit(verify_entry, e, firmware, base, timeout): e for e in entries}
+        pending = set(futures)
+        while pending and not stopped:
+            finished, pending = wait(pending, timeout=timeout + 60.0,
+                                     return_when=FIRST_COMPLETED)
+            stopped = not finished
+            for future in finished:
+                try:
+                    outcome = future.result()
+                except BrokenProcessPool:
+                    stopped = True
+                    continue
+                outcomes[outcome.key] = outcome
+                done(outcome)
+    finally:
+        if stopped:
+            for process in list((getattr(pool, "_processes", None) or {}).values()):
+                process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
     left = [e for e in entries if e.key not in outcomes]
     with ThreadPoolExecutor(max_workers=workers) as threads:
         for outcome in threads.map(lambda e: _isolated(e, firmware, base, timeout), left):
@@ -278,20 +328,32 @@ def _pool_outcomes(entries: list, workers: int, firmware, base, timeout: float, 
     return outcomes
 
 
-def _dask_outcomes(entries: list, executor, firmware, base, done) -> dict:
-    """The specs on a Dask cluster (any ``concurrent.futures`` executor); a worker that
-    dies is that spec's error."""
-    from concurrent.futures import as_completed
+def _dask_outcomes(entries: list, executor, firmware, base, timeout, done) -> dict:
+    """The specs on a Dask cluster (any ``concurrent.futures`` executor). A worker lost is
+    that spec's error; when no spec finished for ``timeout`` + 60 s, the ones left are
+    errors (Dask runs them in threads, where no timer signal reaches them)."""
+    from concurrent.futures import FIRST_COMPLETED, wait
 
-    futures = {executor.submit(verify_entry, e, firmware, base): e for e in entries}
+    futures = {executor.submit(verify_entry, e, firmware, base, timeout): e for e in entries}
     outcomes = {}
-    for future in as_completed(futures):
-        entry = futures[future]
-        try:
-            outcomes[entry.key] = future.result()
-        except Exception as err:  # noqa: BLE001 - a worker lost is that spec's error
-            outcomes[entry.key] = _died(entry, f"{err.__class__.__name__}: {err}")
-        done(outcomes[entry.key])
+    pending = set(futures)
+    while pending:
+        finished, pending = wait(pending, timeout=timeout + 60.0, return_when=FIRST_COMPLETED)
+        if not finished:
+            for future in pending:
+                future.cancel()
+                entry = futures[future]
+                outcomes[entry.key] = _died(entry, f"no result from the cluster within "
+                                                   f"{timeout + 60.0:g} s")
+                done(outcomes[entry.key])
+            break
+        for future in finished:
+            entry = futures[future]
+            try:
+                outcomes[entry.key] = future.result()
+            except Exception as err:  # noqa: BLE001 - a worker lost is that spec's error
+                outcomes[entry.key] = _died(entry, f"{err.__class__.__name__}: {err}")
+            done(outcomes[entry.key])
     return outcomes
 
 
@@ -328,7 +390,8 @@ class BatchResult:
                             "rows": [o.summary() for o in self.outcomes]})
 
     def to_csv(self) -> str:
-        """The summary as CSV (one row a spec; lists joined by ``; ``; empty: none)."""
+        """The summary as CSV (one row a spec; lists joined by ``; ``; empty: none; a text
+        cell that a spreadsheet would take for a formula starts with ``'``)."""
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
         writer.writerow(SUMMARY_FIELDS)
@@ -338,6 +401,8 @@ class BatchResult:
                 value = getattr(o, name)
                 if isinstance(value, list):
                     value = "; ".join(value)
+                if isinstance(value, str) and value.startswith(_FORMULA):
+                    value = "'" + value  # a spreadsheet shows it, never runs it (CSV injection)
                 elif isinstance(value, float):
                     value = "" if not math.isfinite(value) else f"{value:.6g}"
                 elif value is None:
@@ -474,8 +539,7 @@ def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executo
               timeout: float = 3600.0) -> BatchResult:
     """Verify ``entries`` (on ``workers`` processes, or on ``executor``, e.g. a Dask
     client's) and write each spec's reports to ``out/KEY/``; a progress bar over the specs
-    on a terminal. ``timeout``: seconds a spec may take once it runs in a process of its
-    own (after a worker died)."""
+    on a terminal. ``timeout``: seconds a spec may take (past it, it is an ``error`` row)."""
     from ..files import atomic_output
     from ..progress import enabled
 
@@ -502,7 +566,7 @@ def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executo
 
     try:
         if executor is not None:
-            outcomes = _dask_outcomes(entries, executor, firmware, base, done)
+            outcomes = _dask_outcomes(entries, executor, firmware, base, timeout, done)
         else:
             outcomes = _pool_outcomes(entries, max(1, workers), firmware, base, timeout, done)
     finally:
