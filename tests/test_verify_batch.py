@@ -362,3 +362,27 @@ def test_the_summary_escapes_what_a_student_named():
     assert rows[1][0].startswith("'=") and rows[1][rows[0].index("message")].startswith("'@")
     assert rows[2][rows[0].index("message")] == "'-1+2"
     assert rows[2][rows[0].index("gain_margin_lower_db")] == "-4.2"  # a number stays one
+
+
+@pytest.mark.slow
+def test_a_batch_on_dask_gives_the_pool_s_summary(tmp_path):
+    """A Dask cluster's workers are daemonic processes, which may not start children: the
+    region-of-attraction rows (child processes elsewhere) run in the worker itself, and the
+    summary is the pool's."""
+    distributed = pytest.importorskip("distributed")
+    root = _course(tmp_path)
+    shutil.rmtree(root / "students" / "bob")
+    (root / "students" / "dora").mkdir()
+    (root / "students" / "dora" / "spec.yaml").write_text(
+        "name: dora\n" + PAPER + "requirements: {min_certified_tilt_deg: 5}\n"
+        "roa: {samples: 10, rays: 4, volume_samples: 0, falsification_budget: 200, "
+        "falsification_trajectories: 2}\n")
+    entries = find_specs([root / "students"])
+    pool = run_batch(entries, tmp_path / "pool", workers=1)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        dask = run_batch(entries, tmp_path / "dask", executor=client.get_executor())
+    assert [o.status for o in dask.outcomes] == ["pass", "bad input", "pass"]
+    assert dask.outcomes[2].certified_tilt_deg > 5
+    assert _comparable(dask) == _comparable(pool)

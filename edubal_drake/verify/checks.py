@@ -234,7 +234,9 @@ def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "
     start = time.perf_counter()
     uncertain = spec_uncertainty(spec)
     scenario = getattr(spec, "probability_scenario", None) or sp.scenario  # set by load_spec
-    if executor is None and sp.samples > 4:
+    from ..analysis.isolation import can_have_children
+
+    if executor is None and sp.samples > 4 and can_have_children():
         with process_pool() as pool:
             mc = scenario_monte_carlo(params, spec.controller, scenario, uncertain, sp.samples,
                                       sp.seed, executor=pool, duration=sp.duration)
