@@ -305,9 +305,15 @@ def _cmd_verify_batch(args: argparse.Namespace) -> int:
         except ParamsError as err:
             raise InputError(f"--base: {err}") from None
     try:
-        entries = find_specs(args.spec, skip=(out, summary))
+        entries = find_specs(args.spec, base=args.base)
     except ParamsError as err:
         raise InputError(str(err)) from None
+    for flag, folder in (("--out", out), ("--summary", summary)):
+        inside = [e for e in entries if Path(os.path.abspath(folder)) in
+                  Path(os.path.abspath(e.path)).parents]
+        if inside:
+            raise InputError(f"{flag}: {folder} holds a spec of this batch ({inside[0].path}); "
+                             "choose a folder outside the hand-ins")
     inputs = tuple(str(e.path) for e in entries) + ((args.base,) if args.base else ())
     for folder in (out, summary):
         if folder.exists() and not folder.is_dir():

@@ -63,7 +63,7 @@ def test_the_course_has_every_controller_type_and_its_specs_load():
         if entry.key == "kim/spec":  # loosened in her own file; the course's value judges her
             assert own.margin_mappings["phase_margin_deg"]["min"] == 5
             assert judged.margin_mappings["phase_margin_deg"]["min"] == 18
-            assert judged.base_overrides == ["phase_margin_deg"]
+            assert judged.base_overrides == ["requirements.phase_margin_deg"]
     assert types == set(CONTROLLER_TYPES)
 
 
@@ -108,7 +108,7 @@ def test_the_ci_commands_verify_the_course_as_its_readme_says(tmp_path):
     quoted = (REPO / "docs" / "course.md").read_text().split('e.g. "')[1].split("...")[0]
     assert lea["message"].startswith(" ".join(quoted.split())), (quoted, lea["message"])
     kim = next(r for r in summary["rows"] if r["key"] == "kim/spec")
-    assert kim["base_overrides"] == ["phase_margin_deg"]
+    assert kim["base_overrides"] == ["requirements.phase_margin_deg"]
     page = (course / "out" / "summary" / "summary.html").read_text()
     assert "overruled" in page and summary["base"] == "course.yaml"
     for row in summary["rows"]:

@@ -71,9 +71,35 @@ def test_a_folder_s_specs_are_found_and_keyed_by_their_path(tmp_path):
     with pytest.raises(ParamsError, match="no such spec file or folder"):
         find_specs([root / "nobody"])
     (root / "empty").mkdir()
-    (root / "empty" / "notes.yaml").write_text("requirements: {phase_margin_deg: 3}\n")
+    (root / "empty" / "gains.yaml").write_text("type: lqr4\nrate_hz: 200\n")
     with pytest.raises(ParamsError, match="no spec in this folder"):
         find_specs([root / "empty"])
+
+
+def test_nothing_a_student_hands_in_is_skipped_or_mixed_up(tmp_path):
+    """Whatever YAML a student leaves is a row (a misspelled key, a list, an empty file, a
+    twin key, a link out of the folder): only controller, scenario and base files are not."""
+    root = _course(tmp_path)
+    students = root / "students"
+    (students / "dan").mkdir()
+    (students / "dan" / "dan.yaml").write_text("name: dan\ncontroler: {type: lqr4}\n")
+    (students / "dan" / "list.yaml").write_text("- 1\n- 2\n")
+    (students / "dan" / "empty.yml").write_text("")
+    (students / "alice" / "spec.yml").write_text("name: alice2\n" + PAPER)
+    (students / "alice" / "leak.yaml").symlink_to(tmp_path / "secret.yaml")
+    (tmp_path / "secret.yaml").write_text("api_token: 123\n")
+    entries = find_specs([students])
+    keys = [e.key for e in entries]
+    assert keys == ["alice/leak", "alice/spec", "alice/spec~2", "bob/bob", "carol/spec",
+                    "dan/dan", "dan/empty", "dan/list"]
+    result = run_batch([e for e in entries if e.key != "bob/bob"], tmp_path / "out", workers=2)
+    rows = {o.key: o for o in result.outcomes}
+    assert all(rows[k].status == "bad input" for k in keys if k not in ("alice/spec", "bob/bob"))
+    assert rows["alice/spec"].status == "pass" and rows["alice/spec"].name == "alice"
+    assert "also the key of" in rows["alice/spec~2"].message
+    assert "outside" in rows["alice/leak"].message and "api_token" not in rows["alice/leak"].message
+    assert "controler" in rows["dan/dan"].message
+    assert "controller: missing" in rows["dan/empty"].message
 
 
 def test_a_base_file_is_under_the_spec_and_over_it_when_forced(tmp_path):
@@ -86,11 +112,23 @@ def test_a_base_file_is_under_the_spec_and_over_it_when_forced(tmp_path):
     assert spec.margin_mappings["phase_margin_deg"]["min"] == 5  # the spec's own value
     assert spec.requirements.disk_margin == 0.2 and spec.requirements.stable_over_box
     assert [u.key for u in spec.uncertainty] == ["robot.l"] and spec.monte_carlo.samples == 300
-    assert spec.base_overrides == ["phase_margin_deg"]
+    assert spec.base_overrides == ["requirements.phase_margin_deg"]
     forced = load_spec(spec_file, base=root / "course.yaml")
     assert forced.margin_mappings["phase_margin_deg"]["min"] == 20  # the course's value wins
-    assert forced.requirements.disk_margin == 0.2  # a requirement the spec adds stays
-    assert forced.base_overrides == ["phase_margin_deg"]  # said, and overruled
+    assert forced.requirements.disk_margin is None  # with --base only the course judges
+    assert forced.base_overrides == ["requirements.disk_margin",
+                                     "requirements.phase_margin_deg"]  # said, and ignored
+    # nothing else a student sets changes what --base judges: the robot, the firmware, the
+    # models a requirement applies to, the region-of-attraction effort
+    spec_file.write_text("name: alice\n" + PAPER + "firmware: c-double\nparams: {robot: {g: "
+                         "2.0}}\nroa: {samples: 1}\nrequirements: {stable_over_box_model: "
+                         "as_run, disk_skew: 1}\n")
+    forced = load_spec(spec_file, base=root / "course.yaml")
+    assert (forced.firmware, forced.params, forced.roa.samples) == ("", {}, 100)
+    assert forced.requirements.stable_over_box_model == "ideal"  # the course's
+    assert forced.requirements.disk_skew == 0.0
+    assert forced.base_overrides == ["firmware", "params.robot.g", "requirements.disk_skew",
+                                     "requirements.stable_over_box_model", "roa.samples"]
     (root / "bad_base.yaml").write_text("name: x\n")
     spec_file.write_text("name: alice\nbase: ../../bad_base.yaml\n" + PAPER)
     with pytest.raises(ParamsError, match=r"base: .*name: not a key of a base file"):
@@ -213,6 +251,9 @@ def test_batch_exit_codes_and_bad_flags(tmp_path):
     empty.mkdir()
     bad = run_cli("verify", str(empty), "--out", str(out))
     assert bad.returncode == 2 and "no spec in this folder" in bad.stderr
+    for flag, folder in (("--out", students), ("--summary", students / "alice")):
+        bad = run_cli("verify", str(students), flag, str(folder))
+        assert bad.returncode == 2 and f"{flag}: {folder} holds a spec" in bad.stderr, bad.stderr
 
 
 # ------------------------------------------------------------------------- the report itself

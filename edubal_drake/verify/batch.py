@@ -36,74 +36,133 @@ STATUSES = ("pass", "fail", "bad input", "error")
 #: The most specs one batch takes.
 MAX_SPECS = 5000
 
-#: File names a folder's spec may have whatever it holds (so a malformed one is reported).
-SPEC_NAMES = ("spec.yaml", "spec.yml")
-
-
 @dc.dataclass(frozen=True)
 class SpecEntry:
     """A spec of a batch: its unique ``key`` (its path relative to the batch's root, no
-    suffix, ``/``-separated) and its ``path``."""
+    suffix, ``/``-separated), its ``path``, and what is wrong with it before it is read
+    (``problem``: a row of bad input; empty: nothing)."""
 
     key: str
     path: Path
+    problem: str = ""
 
 
-def is_spec_file(path: Path) -> bool:
-    """Whether a YAML file of a folder is a spec: a mapping with a ``controller`` or a
-    ``base`` key, a file named ``spec.yaml`` or ``*.spec.yaml``, or a file that is not YAML
-    at all (so that a malformed hand-in is reported, not skipped). Controller, scenario and
-    base files are the other YAML files."""
+#: Keys only a scenario file has, keys only a spec (or a base file) has.
+_SCENARIO_KEYS = {"description", "duration", "plant", "armed", "initial", "ground",
+                  "disturbances", "sensor_faults", "commands", "criteria"}
+_SPEC_KEYS = {"base", "firmware", "uncertainty", "monte_carlo", "roa", "requirements"}
+
+
+def _yaml_of(path: Path):
+    """The parsed file, or None when it is not YAML (or not readable)."""
     import yaml
 
-    name = path.name.lower()
-    if name in SPEC_NAMES or name.endswith((".spec.yaml", ".spec.yml")):
-        return True
     try:
         with open(path, "rb") as f:
-            data = yaml.safe_load(f.read(1_000_001))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+            return yaml.safe_load(f.read(1_000_001))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError):
+        return None
+
+
+def is_spec_file(path: Path, bases: Iterable[Path] = ()) -> bool:
+    """Whether a YAML file of a folder is a spec: every one is, but a controller file (a
+    mapping with ``type`` and no spec key), a scenario file (scenario keys and no spec key)
+    and a base file (one of ``bases``: named by a spec's ``base:`` or by ``--base``). So a
+    malformed hand-in, a misspelled key or a stray file is a row of bad input, never
+    skipped."""
+    if any(Path(os.path.abspath(b)) == Path(os.path.abspath(path)) for b in bases):
+        return False
+    data = _yaml_of(path)
+    if not isinstance(data, dict):
         return True
-    return isinstance(data, dict) and ("controller" in data or "base" in data)
+    keys = set(data)
+    if keys & _SPEC_KEYS or "controller" in keys and not keys & _SCENARIO_KEYS:
+        return True
+    if "type" in keys and "controller" not in keys:
+        return False  # a controller file
+    return not keys & _SCENARIO_KEYS
 
 
-def find_specs(inputs: Sequence[str | Path], skip: Iterable[Path] = ()) -> list:
-    """The specs of ``inputs`` (spec files and folders searched recursively, hidden folders
-    and ``skip`` folders left out), each once, sorted by key; ParamsError naming the input
-    when one does not exist, a folder holds no spec, or there are more than
-    :data:`MAX_SPECS`."""
+def _printable(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return text.isprintable()
+
+
+def find_specs(inputs: Sequence[str | Path], base: str | Path | None = None) -> list:
+    """The specs of ``inputs`` (spec files, and folders searched recursively, folders
+    starting with ``.`` left out), each once, sorted by key; keys are relative to the
+    inputs' common folder. ParamsError naming the input when one does not exist, a folder
+    holds no spec, or there are more than :data:`MAX_SPECS`. A spec whose key is not
+    printable text, or is another's (``a.yaml`` and ``a.yml``), or that is a link to a file
+    outside its folder, is an entry with a ``problem``."""
     if not inputs:
         raise ParamsError("SPEC: give spec files or folders")
-    skipped = [Path(os.path.abspath(p)) for p in skip]
-    found: dict = {}
+    roots, candidates = [], {}
     for raw in inputs:
         path = Path(os.path.abspath(raw))
         if path.is_file():
-            found.setdefault(path, None)
+            roots.append(path.parent)
+            candidates.setdefault(path, path.parent)
         elif path.is_dir():
-            specs = []
+            roots.append(path)
+            count = 0
             for candidate in sorted(path.rglob("*")):
                 relative = candidate.relative_to(path).parts
-                if (candidate.suffix.lower() not in (".yaml", ".yml") or not candidate.is_file()
-                        or any(part.startswith(".") for part in relative)
-                        or any(s == candidate or s in candidate.parents for s in skipped)):
-                    continue
-                if is_spec_file(candidate):
-                    specs.append(candidate)
-                if len(found) + len(specs) > MAX_SPECS:
-                    raise ParamsError(f"SPEC: more than {MAX_SPECS} specs; split the batch")
-            if not specs:
-                raise ParamsError(f"{raw}: no spec in this folder (a spec is a YAML file with a "
-                                  "controller: or base: key, or named spec.yaml)")
-            for spec in specs:
-                found.setdefault(spec, None)
+                if (candidate.suffix.lower() in (".yaml", ".yml") and candidate.is_file()
+                        and not any(part.startswith(".") for part in relative)):
+                    candidates.setdefault(candidate, path)
+                    count += 1
+                    if len(candidates) > 4 * MAX_SPECS:
+                        raise ParamsError(f"{raw}: more than {4 * MAX_SPECS} YAML files; "
+                                          "split the batch")
+            if not count:
+                raise ParamsError(f"{raw}: no spec in this folder (no YAML file)")
         else:
             raise ParamsError(f"{raw}: no such spec file or folder; check the path")
-    if len(found) > MAX_SPECS:
+    # the base files the specs name, and --base: not specs
+    bases = [Path(base)] if base is not None else []
+    for candidate in candidates:
+        data = _yaml_of(candidate)
+        if isinstance(data, dict) and isinstance(data.get("base"), str):
+            bases.append(candidate.parent / data["base"])
+    specs = {p: folder for p, folder in candidates.items()
+             if p in [Path(os.path.abspath(r)) for r in inputs] or is_spec_file(p, bases)}
+    for raw in inputs:
+        path = Path(os.path.abspath(raw))
+        if path.is_dir() and not any(folder == path for folder in specs.values()):
+            raise ParamsError(f"{raw}: no spec in this folder (its YAML files are controller, "
+                              "scenario or base files)")
+    if len(specs) > MAX_SPECS:
         raise ParamsError(f"SPEC: more than {MAX_SPECS} specs; split the batch")
-    paths = list(found)
-    root = Path(os.path.commonpath([p.parent for p in paths]))
-    entries = [SpecEntry(p.relative_to(root).with_suffix("").as_posix(), p) for p in paths]
+    root = Path(os.path.commonpath(roots))
+    entries, seen = [], {}
+    for path, folder in sorted(specs.items()):
+        key = path.relative_to(root).with_suffix("").as_posix()
+        problem = ""
+        if not _printable(key):
+            key = key.encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
+            key = "".join(c if c.isprintable() else "?" for c in key)
+            problem = ("its path holds characters that are not printable text; rename it "
+                       "(letters, digits, '-', '_', '.')")
+        elif key.casefold() in seen:
+            problem = (f"its key {key} is also the key of {seen[key.casefold()]}; rename one "
+                       "(keys are paths without .yaml, letter case ignored)")
+        elif not Path(os.path.realpath(path)).is_relative_to(os.path.realpath(folder)):
+            problem = (f"a link to a file outside {folder.name}/ (not read); copy the spec "
+                       "into the folder instead")
+        seen.setdefault(key.casefold(), _shown_path(path))
+        entries.append(SpecEntry(key, path, problem))
+    taken: set = set()
+    for i, entry in enumerate(entries):  # keys unique even for the problem rows: a~2, a~3
+        key, n = entry.key, 1
+        while key in taken:
+            n += 1
+            key = f"{entry.key}~{n}"
+        taken.add(key)
+        entries[i] = dc.replace(entry, key=key)
     return sorted(entries, key=lambda e: e.key)
 
 
@@ -243,8 +302,11 @@ def _verify_entry(entry: SpecEntry, firmware, base, start: float) -> SpecOutcome
 
     from . import load_spec, run_verification
 
+    if entry.problem:
+        return SpecOutcome(entry.key, _shown_path(entry.path), "bad input",
+                           message=f"{_shown_path(entry.path)}: {entry.problem}")
     try:
-        spec = load_spec(entry.path, firmware=firmware, base=base)
+        spec = load_spec(entry.path, firmware=firmware, base=base, require_controller=True)
     except ParamsError as err:
         shown = _shown_path(entry.path)
         return SpecOutcome(entry.key, shown, "bad input",
@@ -267,6 +329,12 @@ def _verify_entry(entry: SpecEntry, firmware, base, start: float) -> SpecOutcome
                            + " (please report it with the spec)",
                            seconds=time.perf_counter() - start)
     return _outcome(entry, spec, result, time.perf_counter() - start, files)
+
+
+def _xml_text(text: str) -> str:
+    """``text`` with the characters XML 1.0 cannot hold (control characters) as ``?``."""
+    return "".join(c if c in "\t\n\r" or (" " <= c <= "\ud7ff") or ("\ue000" <= c <= "\ufffd")
+                   or c > "\uffff" else "?" for c in text)
 
 
 def _died(entry: SpecEntry, why: str) -> SpecOutcome:
@@ -297,7 +365,9 @@ def _pool_outcomes(entries: list, workers: int, firmware, base, timeout: float, 
     from concurrent.futures.process import BrokenProcessPool
 
     outcomes: dict = {}
-    pool = ProcessPoolExecutor(max_workers=workers,
+    # a fresh process for every spec: a student's Python (a LeafSystem's module) cannot
+    # change how the next spec in that process is judged
+    pool = ProcessPoolExecutor(max_workers=workers, max_tasks_per_child=1,
                                mp_context=multiprocessing.get_context("spawn"))
     stopped = False
     try:
@@ -423,13 +493,14 @@ class BatchResult:
                 for case in suite.findall("testcase"):
                     case.set("classname", f"edubal.verify.{o.key}")
             else:
-                suite = ET.Element("testsuite", name=f"edubal-verify.{o.key}", tests="1",
+                suite = ET.Element("testsuite", name=_xml_text(f"edubal-verify.{o.key}"), tests="1",
                                    failures="0", errors="1", time=f"{o.seconds:.3f}")
-                case = ET.SubElement(suite, "testcase", classname=f"edubal.verify.{o.key}",
+                case = ET.SubElement(suite, "testcase", classname=_xml_text(f"edubal.verify.{o.key}"),
                                      name="the spec loads" if o.status == "bad input"
                                      else "the verification runs", time=f"{o.seconds:.3f}")
-                error = ET.SubElement(case, "error", message=o.message, type=o.status)
-                error.text = o.message
+                error = ET.SubElement(case, "error", message=_xml_text(o.message),
+                                      type=o.status)
+                error.text = _xml_text(o.message)
             suites.append(suite)
             tests += int(suite.get("tests", "0"))
             failures += int(suite.get("failures", "0"))
@@ -469,6 +540,8 @@ class BatchResult:
                 if name == "key":
                     link = Path(os.path.relpath(Path(os.path.abspath(self.out)) / o.report,
                                                 os.path.abspath(folder or self.out))).as_posix()
+                    if not link.startswith("../"):
+                        link = "./" + link  # never read as a scheme (javascript:...)
                     text = (f"<a href='{esc(link)}'>{esc(o.key)}</a>" if o.report
                             else esc(o.key))
                     sort = o.key
@@ -553,9 +626,14 @@ def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executo
 
     def done(outcome: SpecOutcome) -> None:
         folder = out / outcome.key
-        for name, content in sorted(outcome.files.items()):
-            with atomic_output(folder / name, "wb") as f:
-                f.write(content)
+        try:
+            for name, content in sorted(outcome.files.items()):
+                with atomic_output(folder / name, "wb") as f:
+                    f.write(content)
+        except OSError as err:  # e.g. a file where its folder would be: that row's error
+            outcome.status, outcome.junit, outcome.files = "error", "", {}
+            outcome.message = (f"its reports could not be written to {folder} "
+                               f"({err.strerror or err}); rename the spec or its folder")
         html_name = f"{outcome.name}.html"
         if html_name in outcome.files:
             outcome.report = (Path(outcome.key) / html_name).as_posix()

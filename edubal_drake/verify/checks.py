@@ -183,9 +183,8 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
                 time.perf_counter() - start, section="robustness", model="ideal",
                 key="min_stability_probability",
                 sentence=f"On the ideal model, the loop is stable on "
-                         f"{round(mc.stability_probability * mc.n)} of {mc.n} sampled robots "
-                         f"({mc.stability_probability:.4g}), below the required "
-                         f"{req.min_stability_probability:g}."))
+                         f"{round(mc.stability_probability * mc.n)} of {mc.n} sampled robots, "
+                         f"a probability below the required {req.min_stability_probability:g}."))
             checks.append(_as_run_probability(params, uncertain, as_run, spec, data))
 
     roa_check = None
@@ -322,8 +321,8 @@ def _as_run_probability(params, uncertain, as_run, spec, data) -> "Requirement":
                        mc.stability_probability >= limit, note, time.perf_counter() - start,
                        section="robustness", model="as_run", key="min_stability_probability",
                        sentence=f"As run, the firmware's loop is stable on "
-                                f"{round(mc.stability_probability * n)} of {n} sampled robots "
-                                f"({mc.stability_probability:.4g}), below the required {limit:g}.")
+                                f"{round(mc.stability_probability * n)} of {n} sampled robots, "
+                                f"a probability below the required {limit:g}.")
 
 
 def _controller_data(designed) -> dict:

@@ -195,7 +195,7 @@ class VerificationResult:
         held = sum(r.passed for r in self.requirements)
         lines = [f"# Verification: {self.spec.name}: {'PASS' if self.passed else 'FAIL'}", "",
                  f"**{'PASS' if self.passed else 'FAIL'}**: {held} of {len(self.requirements)} "
-                 "requirements hold.", ""]
+                 "checks hold (a requirement is checked at each of its points and models).", ""]
         failures = self.failures()
         if failures:
             lines += ["## Why it fails", ""] + [f"- {t}" for t in self.failure_sentences()] + [""]
@@ -240,7 +240,8 @@ class VerificationResult:
         failures = self.failures()
         parts = [f"<header><h1>EduBal verification: {esc(self.spec.name)} "
                  f"<span class='verdict {verdict.lower()}'>{verdict}</span></h1>"
-                 f"<p class='lead'>{held} of {len(self.requirements)} requirements hold.</p>"
+                 f"<p class='lead'>{held} of {len(self.requirements)} checks hold (a "
+                 "requirement is checked at each of its points and models).</p>"
                  "</header>"]
         if failures:
             parts.append("<section id='why'><h2>Why it fails</h2><ul class='why'>"

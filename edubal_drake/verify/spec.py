@@ -249,34 +249,60 @@ def load_base(path: str | Path) -> dict:
     return data
 
 
+def _dotted(data: dict) -> dict:
+    """A spec's keys as dotted paths to their values (sections merged key by key split as
+    deep as they merge): ``requirements.phase_margin_deg``, ``params.robot.g``."""
+    out = {}
+
+    def walk(prefix: str, value, depth: int) -> None:
+        if depth > 0 and isinstance(value, dict) and value:
+            for key, inner in value.items():
+                walk(f"{prefix}.{key}", inner, depth - 1)
+        else:
+            out[prefix] = value
+
+    for key, value in data.items():
+        walk(key, value, _MERGED.get(key, 0))
+    return out
+
+
 def _with_base(data: dict, base: dict, forced: bool) -> tuple:
-    """The spec's mapping with ``base`` merged in: the spec's own keys over the base's, or
-    with ``forced`` (the ``--base`` flag) the base's over the spec's. Also: the base's
-    requirement keys the spec sets to something else."""
+    """The spec's mapping with ``base``: the spec's own keys over the base's; with
+    ``forced`` (the ``--base`` flag) only the spec's name and controller, everything else
+    the base's (or the defaults). Also the dotted keys of the spec that are not what is
+    judged: with ``forced`` every key it sets to something else, without it those the base
+    sets to something else."""
     own = {k: v for k, v in data.items() if k != "base"}
-    lower, upper = (own, base) if forced else (base, own)
-    merged = dict(lower)
-    for key, value in upper.items():
-        merged[key] = _merge(lower.get(key), value, _MERGED.get(key, 0)) if key in lower \
+    settings = _dotted({k: v for k, v in own.items() if k not in ("name", "controller")})
+    theirs = _dotted(base)
+    missing = object()
+    if forced:
+        merged = {**{k: own[k] for k in ("name", "controller") if k in own}, **base}
+        differ = sorted(k for k, v in settings.items() if theirs.get(k, missing) != v)
+        return merged, differ
+    merged = dict(base)
+    for key, value in own.items():
+        merged[key] = _merge(base.get(key), value, _MERGED.get(key, 0)) if key in base \
             else value
-    mine = own.get("requirements") if isinstance(own.get("requirements"), dict) else {}
-    theirs = base.get("requirements") if isinstance(base.get("requirements"), dict) else {}
-    differ = sorted(k for k in mine if k in theirs and mine[k] != theirs[k])
+    differ = sorted(k for k, v in settings.items() if k in theirs and theirs[k] != v)
     return merged, differ
 
 
 def load_spec(path: str | Path | None = None, text: str | None = None,
-              firmware: str | None = None, base: str | Path | None = None) -> Spec:
+              firmware: str | None = None, base: str | Path | None = None,
+              require_controller: bool = False) -> Spec:
     """Load and validate a spec; :class:`ParamsError` names the bad key. ``firmware``
-    replaces the spec's ``firmware`` (the ``--firmware`` flag).
+    replaces the spec's ``firmware`` (the ``--firmware`` flag). Without a ``controller``
+    the spec judges the paper's LQR, unless ``require_controller`` (a batch: a hand-in
+    names its controller).
 
     A spec's ``base: FILE`` (relative to the spec's folder) names a base file: a mapping of
     :data:`BASE_KEYS` (a course's shared uncertainty and requirements) under the spec's own
     keys (sections merged key by key). ``base`` (the ``--base`` flag) replaces the spec's
-    own ``base:`` and wins over the spec: its keys over the spec's, so that a spec can add
-    requirements but not loosen the base's. ``spec.base_overrides`` lists the base's
-    requirement keys the spec sets to another value (the spec's values with a ``base:`` of
-    its own, overruled with ``base``).
+    own ``base:`` and everything but the spec's name and controller: a student cannot
+    loosen, or change, what the course judges. ``spec.base_overrides`` lists the dotted keys
+    (``requirements.phase_margin_deg``) the spec sets to another value than the base's:
+    used with its own ``base:``, ignored with ``base``.
     """
 
     from ..params import _check_against_schema, _safe_yaml, load_typed, read_yaml_file
@@ -287,6 +313,13 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
     data = _safe_yaml(text, source)
     if not isinstance(data, dict):
         raise ParamsError(f"{source}: expected a mapping at the top level")
+    known = ("name", "controller", "base", *BASE_KEYS)
+    for key in data:
+        if key not in known:
+            raise ParamsError(f"{source}: {key}: unknown key; a spec has " + ", ".join(known))
+    if require_controller and "controller" not in data:
+        raise ParamsError(f"{source}: controller: missing; a spec names its controller, e.g. "
+                          "controller: {type: lqr4, rate_hz: 200, delay_samples: 1}")
     overrides: list = []
     base_path = None
     if base is not None:

@@ -1,6 +1,9 @@
 # The course's requirements, shared by every student spec (each names it: base: ../../course.yaml).
-# A student's spec may add requirements; the TA verifies with --base course.yaml, so that the
-# course's values win over anything a spec sets (docs/course.md).
+# Alone, a student's spec may add to them; the TA verifies with --base course.yaml, which takes
+# only each spec's name and controller and judges everything else by this file (docs/course.md).
+# The Python firmware is judged, so every controller type (gus's LeafSystem too) can be handed
+# in; a course whose students run their controllers on real EduBals adds `firmware: c` (the C
+# firmware in float32, as the robot runs it), which takes only linear and PID laws.
 uncertainty:                       # the lab's robots differ: length, mass, servo time constant
   - {key: robot.l, low: 0.080, high: 0.095}
   - {key: robot.m, low: 0.90, high: 1.00}
