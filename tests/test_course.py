@@ -110,7 +110,8 @@ def test_the_ci_commands_verify_the_course_as_its_readme_says(tmp_path):
     kim = next(r for r in summary["rows"] if r["key"] == "kim/spec")
     assert kim["base_overrides"] == ["requirements.phase_margin_deg"]
     page = (course / "out" / "summary" / "summary.html").read_text()
-    assert "overruled" in page and summary["base"] == "course.yaml"
+    assert "(ignored, the base's: requirements.phase_margin_deg)" in page
+    assert summary["base"] == "course.yaml"
     for row in summary["rows"]:
         if row["status"] in ("pass", "fail"):
             assert (course / "out" / "verify" / row["report"]).is_file()

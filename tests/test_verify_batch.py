@@ -323,7 +323,7 @@ PROBE = """<script>window.addEventListener('load', () => {
       document.documentElement.scrollWidth + ' px wide in ' + width);
   for (const el of document.querySelectorAll('td, th, li, p, h1, h2, h3, figcaption, img')) {
     const box = el.getBoundingClientRect();
-    if (box.right > width + 1 && !el.closest('.scroll')) problems.push('cut: ' +
+    if (box.right > width + 1) problems.push('cut: ' +
         el.tagName + ' ' + el.textContent.slice(0, 40));
     if (el.scrollWidth > el.clientWidth + 1 && el.tagName !== 'IMG')
       problems.push('overflows its box: ' + el.textContent.slice(0, 40));
@@ -331,7 +331,8 @@ PROBE = """<script>window.addEventListener('load', () => {
   for (const row of document.querySelectorAll('tr')) {
     const cells = Array.from(row.cells).map(c => c.getBoundingClientRect());
     for (let i = 1; i < cells.length; i++)
-      if (cells[i].left < cells[i - 1].right - 1) problems.push('overlap in a row: ' +
+      if (cells[i].left < cells[i - 1].right - 1 && cells[i].top < cells[i - 1].bottom - 1
+          && cells[i - 1].top < cells[i].bottom - 1) problems.push('overlap in a row: ' +
           row.textContent.slice(0, 40));
   }
   const pre = document.createElement('pre');

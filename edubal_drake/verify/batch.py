@@ -511,8 +511,8 @@ class BatchResult:
         return ET.tostring(suites, encoding="unicode", xml_declaration=True)
 
     def _base_text(self) -> str:
-        return (f"Judged with --base {self.base}: its requirements win over the specs'. "
-                if self.base else "")
+        return (f"Judged with --base {self.base}: each spec gives its name and controller, the "
+                "base everything else. " if self.base else "")
 
     def to_html(self, folder: Path | None = None) -> str:
         """The class summary page: counts, then a sortable table of the specs; its links
@@ -524,17 +524,17 @@ class BatchResult:
         columns = (("spec", "key"), ("verdict", "status"), ("controller", "controller"),
                    ("why", "failing"), ("lower GM [dB]", "gain_margin_lower_db"),
                    ("upper GM [dB]", "gain_margin_upper_db"), ("PM [deg]", "phase_margin_deg"),
-                   ("delay margin [ms]", "delay_margin_s"), ("disk margin", "disk_margin"),
-                   ("certified tilt [deg]", "certified_tilt_deg"),
-                   ("sampled-data tilt [deg]", "certified_tilt_sampled_deg"),
-                   ("box: worst spectral radius - 1", "box_spectral_radius_minus_1"),
+                   ("delay [ms]", "delay_margin_s"), ("disk", "disk_margin"),
+                   ("tilt [deg]", "certified_tilt_deg"),
+                   ("tilt, sampled [deg]", "certified_tilt_sampled_deg"),
+                   ("box: rho - 1", "box_spectral_radius_minus_1"),
                    ("P(stable)", "stability_probability"), ("time [s]", "seconds"))
         head = "".join(f"<th data-col='{i}' tabindex='0'>{esc(t)}</th>"
                        for i, (t, _) in enumerate(columns))
         rows = []
         for o in self.outcomes:
             cells = []
-            for _title, name in columns:
+            for title, name in columns:
                 value = getattr(o, name)
                 sort = ""
                 if name == "key":
@@ -548,11 +548,13 @@ class BatchResult:
                 elif name == "status":
                     text, sort = esc(o.status.upper()), str(STATUSES.index(o.status))
                 elif name == "failing":
-                    text = esc("; ".join(o.failing) if o.failing else
+                    shown = o.failing[:3] + ([f"and {len(o.failing) - 3} more"]
+                                             if len(o.failing) > 3 else [])
+                    text = esc("; ".join(shown) if o.failing else
                                ("" if o.status == "pass" else o.message))
                     if o.base_overrides:
-                        text += esc(f" (the spec sets the base's {', '.join(o.base_overrides)}"
-                                    + (": overruled)" if self.base else ")"))
+                        text += esc((" (ignored, the base's: " if self.base else
+                                     " (over the base's: ") + ", ".join(o.base_overrides) + ")")
                 elif isinstance(value, float) or value is None:
                     if name == "delay_margin_s" and value is not None:
                         value = value * 1e3
@@ -567,14 +569,21 @@ class BatchResult:
                 else:
                     text = esc(str(value))
                 sort_attr = f" data-sort='{esc(sort)}'" if sort else ""
-                cells.append(f"<td{sort_attr}>{text}</td>")
+                cells.append(f"<td data-label='{esc(title)}'{sort_attr}>{text}</td>")
             rows.append(f"<tr class='{o.status.replace(' ', '-')}'>" + "".join(cells) + "</tr>")
         style = (REPORT_CSS + "body{max-width:none} tr.pass td:nth-child(2){color:#1a7f37;"
                  "font-weight:bold} tr.fail td:nth-child(2),tr.bad-input td:nth-child(2),"
                  "tr.error td:nth-child(2){color:#cf222e;font-weight:bold} th[data-col]{"
                  "cursor:pointer} th[aria-sort=ascending]::after{content:' \\25B2'}"
-                 "th[aria-sort=descending]::after{content:' \\25BC'} td{font-size:.9em}"
-                 ".scroll{overflow-x:auto}")
+                 "th[aria-sort=descending]::after{content:' \\25BC'} #summary td,#summary th{"
+                 "font-size:.85em} #summary td:nth-child(3){overflow-wrap:anywhere}"
+                 "@media (max-width:1100px){#summary tr:first-child{display:none}"
+                 "#summary,#summary tbody,#summary tr,#summary td{display:block}"
+                 "#summary td:empty{display:none} "
+                 "#summary tr{border:1px solid #d0d7de;border-radius:4px;margin:0 0 .6em;"
+                 "padding:.3em} #summary td{border:none;padding:1px 4px}"
+                 "#summary td::before{content:attr(data-label) ': ';font-weight:bold;"
+                 "color:#57606a}}")
         script = """
 document.querySelectorAll('th[data-col]').forEach(th => {
   const sort = () => {
@@ -600,9 +609,11 @@ document.querySelectorAll('th[data-col]').forEach(th => {
 <style>{style}</style></head>
 <body><h1>EduBal verification: class summary</h1>
 <p class='lead'>{len(self.outcomes)} specs: {esc(counts)}. Exit code {self.exit_code}.
-{esc(self._base_text())}Margins: the smallest over the as-run model's loop-breaking points (the
-firmware as it runs); click a column to sort.</p>
-<div class='scroll'><table id='summary'><tr>{head}</tr>{''.join(rows)}</table></div>
+{esc(self._base_text())}Margins (GM gain, PM phase, delay, disk): the smallest over the as-run
+model's loop-breaking points, the judged firmware on the station. Tilt: the certified region of
+attraction (continuous, sampled-data). Box: the worst spectral radius minus 1 found over the
+uncertainty box (below 0: stable). Click a column to sort.</p>
+<table id='summary'><tr>{head}</tr>{''.join(rows)}</table>
 <script>{script}</script></body></html>
 """
 
