@@ -4,6 +4,7 @@ what they find."""
 
 from __future__ import annotations
 
+import html
 import json
 import os
 import shlex
@@ -110,7 +111,7 @@ def test_the_ci_commands_verify_the_course_as_its_readme_says(tmp_path):
     kim = next(r for r in summary["rows"] if r["key"] == "kim/spec")
     assert kim["base_overrides"] == ["requirements.phase_margin_deg"]
     page = (course / "out" / "summary" / "summary.html").read_text()
-    assert "(ignored, the base's: requirements.phase_margin_deg)" in page
+    assert html.escape("(ignored, the base's: requirements.phase_margin_deg)") in page
     assert summary["base"] == "course.yaml"
     for row in summary["rows"]:
         if row["status"] in ("pass", "fail"):

@@ -576,7 +576,7 @@ class BatchResult:
                  "tr.error td:nth-child(2){color:#cf222e;font-weight:bold} th[data-col]{"
                  "cursor:pointer} th[aria-sort=ascending]::after{content:' \\25B2'}"
                  "th[aria-sort=descending]::after{content:' \\25BC'} #summary td,#summary th{"
-                 "font-size:.85em} #summary td:nth-child(3){overflow-wrap:anywhere}"
+                 "font-size:.85em} #summary td:nth-child(-n+4){overflow-wrap:anywhere}"
                  "@media (max-width:1100px){#summary tr:first-child{display:none}"
                  "#summary,#summary tbody,#summary tr,#summary td{display:block}"
                  "#summary td:empty{display:none} "
