@@ -388,6 +388,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     _write(Path(args.json) if args.json else out / f"{spec.name}.json",
            json.dumps(result.to_json(), indent=2, allow_nan=False) + "\n")
     _write(Path(args.junit) if args.junit else out / f"{spec.name}.junit.xml", result.to_junit())
+    if not result.passed:
+        print("why it fails:")
+        for sentence in result.failure_sentences():
+            print(f"  - {sentence}")
     print(f"wrote {stem}.md, .html, .json and the JUnit XML")
     print("PASS" if result.passed else "FAIL")
     return EXIT_OK if result.passed else EXIT_FAILED

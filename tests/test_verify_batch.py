@@ -428,3 +428,15 @@ def test_a_batch_on_dask_gives_the_pool_s_summary(tmp_path):
     assert [o.status for o in dask.outcomes] == ["pass", "bad input", "pass"]
     assert dask.outcomes[2].certified_tilt_deg > 5
     assert _comparable(dask) == _comparable(pool)
+
+
+def test_a_single_spec_prints_why_it_fails(tmp_path):
+    root = _course(tmp_path)
+    result = run_cli("verify", str(root / "students" / "bob" / "bob.yaml"), "--out",
+                     str(tmp_path / "out"))
+    assert result.returncode == 1
+    lines = result.stdout.splitlines()
+    why = lines.index("why it fails:")
+    assert lines[why + 1] == ("  - As run, the nominal closed loop is unstable: none of its 6 "
+                              "margin checks can hold.")
+    assert lines[-1] == "FAIL"

@@ -104,7 +104,8 @@ class VerificationResult:
             else:
                 label = first.name.split(" [")[0].split(" (")[0]
                 limit = first.limit.removeprefix(">= ")
-                where = "; ".join(f"{point_phrase(r.model, r.point)} {r.value}" for r in rows)
+                where = "; ".join(f"{point_phrase(r.model, r.point)} {_three_digits(r.value)}"
+                                  for r in rows)
                 out.append(f"{MODEL_PHRASE.get(first.model, first.model)}, the {label} is below "
                            f"the required {limit} at {len(rows)} points: {where}.")
         return out
@@ -361,6 +362,14 @@ def _matrix_value(loop: dict, key: str, period: float) -> tuple:
     if raw is None:
         return math.inf, "unbounded"
     return raw, f"{raw + 0.0:.3g}{_UNITS[key]}"
+
+
+def _three_digits(text: str) -> str:
+    """The decimal numbers of a value's text to three significant digits (15.02 deg ->
+    15 deg)."""
+    import re
+
+    return re.sub(r"-?\d+\.\d+", lambda m: f"{float(m.group()) + 0.0:.3g}", text)
 
 
 def _md_cell(text: str, state: str) -> str:
