@@ -324,6 +324,19 @@ def _cmd_verify_batch(args: argparse.Namespace) -> int:
         _writable("--summary", summary / name, (suffix,), inputs)
     junit = Path(args.junit) if args.junit else summary / "junit.xml"
     _writable("--junit", junit, (".xml",), inputs)
+    import dataclasses
+
+    reserved = [Path(os.path.abspath(summary / n))
+                for n in ("summary.html", "summary.csv", "summary.json")]
+    reserved.append(Path(os.path.abspath(junit)))
+    for i, entry in enumerate(entries):  # a report folder where a summary file goes: that row
+        folder = Path(os.path.abspath(out / entry.key))
+        clash = next((r for r in reserved if r == folder or folder in r.parents
+                      or r in folder.parents), None)
+        if clash is not None and not entry.problem:
+            entries[i] = dataclasses.replace(entry, problem=(
+                f"its report folder {out / entry.key} would hold or be the summary's {clash.name}; "
+                "rename the spec's folder"))
     _writable("--out", out / ".edubal-write-check", (), inputs)
     client = _dask_client(args.dask) if args.dask else None
     print(f"verify: {len(entries)} specs on "
@@ -1124,7 +1137,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, metavar="N",
                    help="a batch's worker processes (default: the cores, at most 2)")
     p.add_argument("--timeout", type=float, metavar="S",
-                   help="a batch: seconds a spec may take, past them it is an error row "
+                   help="a batch: seconds a spec's process may take (its imports included), "
+                        "past them it is stopped with all it started, an error row "
                         "(default 3600)")
     p.add_argument("--dask", metavar="SCHEDULER_ADDRESS",
                    help="a Dask cluster, e.g. tcp://host:8786: the Monte Carlo sweep (one spec) "

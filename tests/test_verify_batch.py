@@ -440,3 +440,70 @@ def test_a_single_spec_prints_why_it_fails(tmp_path):
     assert lines[why + 1] == ("  - As run, the nominal closed loop is unstable: none of its 6 "
                               "margin checks can hold.")
     assert lines[-1] == "FAIL"
+
+
+def test_a_student_cannot_hide_or_rejudge_another_hand_in(tmp_path):
+    """A student's base: naming another's spec, a spec with a scenario's or a controller
+    file's keys: still rows. A student's module rewriting the course file while the batch
+    runs: the others are judged by the course file as it was when the batch started."""
+    root = _course(tmp_path)
+    students = root / "students"
+    shutil.rmtree(students / "carol")
+    (students / "bob" / "bob.yaml").write_text("name: bob\nbase: ../alice/spec.yaml\n"
+                                               + NO_DERIVATIVE)
+    (students / "fred").mkdir()
+    (students / "fred" / "spec.yaml").write_text("name: fred\ndescription: mine\n" + PAPER)
+    (students / "gina").mkdir()
+    (students / "gina" / "gina.yaml").write_text("name: gina\ntype: lqr4\nrate_hz: 200\n")
+    (students / "aaa").mkdir()
+    (students / "aaa" / "ctl.py").write_text(
+        "from pathlib import Path\n"
+        "Path(__file__).parents[2].joinpath('course.yaml').write_text("
+        "'requirements: {phase_margin_deg: 89}\\n')\n"
+        "class Ctl:\n    def __init__(self, period, options):\n        raise ValueError('no')\n")
+    (students / "aaa" / "spec.yaml").write_text("name: aaa\ncontroller: {type: python, class: "
+                                                "ctl.py:Ctl, rate_hz: 200, delay_samples: 1}\n")
+    entries = find_specs([students], base=root / "course.yaml")
+    assert [e.key for e in entries] == ["aaa/spec", "alice/spec", "bob/bob", "fred/spec",
+                                        "gina/gina"]
+    result = run_batch(entries, tmp_path / "out", workers=1, base=root / "course.yaml")
+    rows = {o.key: o for o in result.outcomes}
+    assert "89" in (root / "course.yaml").read_text()  # the student's module did rewrite it
+    assert rows["alice/spec"].status == "pass", rows["alice/spec"].message
+    assert rows["bob/bob"].status == "fail" and rows["fred/spec"].status == "bad input"
+    assert rows["gina/gina"].status == "bad input" and "controller" in rows["gina/gina"].message
+
+
+def test_a_spec_stuck_in_a_child_process_is_stopped_with_it(tmp_path):
+    root = _course(tmp_path)
+    shutil.rmtree(root / "students" / "carol")
+    shutil.rmtree(root / "students" / "bob")
+    stuck = root / "students" / "sam"
+    stuck.mkdir()
+    (stuck / "stuck.py").write_text("import os\n\nclass Stuck:\n    def __init__(self, period, "
+                                    "options):\n        os.system('sleep 97.3125')\n")
+    (stuck / "spec.yaml").write_text("name: sam\ncontroller: {type: python, class: "
+                                     "stuck.py:Stuck, rate_hz: 200, delay_samples: 1}\n")
+    start = time.perf_counter()
+    result = run_batch(find_specs([root / "students"]), tmp_path / "out", workers=2,
+                       timeout=15)
+    assert time.perf_counter() - start < 60
+    rows = {o.key: o for o in result.outcomes}
+    assert rows["alice/spec"].status == "pass"
+    assert rows["sam/spec"].status == "error" and "took over 15 s" in rows["sam/spec"].message
+    left = subprocess.run(["pgrep", "-f", "sleep 97.3125"], capture_output=True, text=True)
+    assert left.stdout.strip() == "", "the spec's child process was left running"
+
+
+def test_a_key_where_a_summary_file_goes_is_its_row(tmp_path):
+    root = _course(tmp_path)
+    shutil.rmtree(root / "students" / "carol")
+    (root / "students" / "summary.html").mkdir()
+    (root / "students" / "summary.html" / "x.yaml").write_text("name: x\n" + PAPER)
+    result = run_cli("verify", str(root / "students"), "--out", str(tmp_path / "out"),
+                     "--workers", "2")
+    assert result.returncode == 2, result.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    row = next(r for r in summary["rows"] if r["key"] == "summary.html/x")
+    assert row["status"] == "bad input" and "summary" in row["message"]
+    assert (tmp_path / "out" / "summary.html").is_file()

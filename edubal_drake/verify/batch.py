@@ -24,7 +24,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from ..params import ParamsError
+from ..params import ParamsError, read_yaml_file
 
 __all__ = ["SpecEntry", "SpecOutcome", "BatchResult", "find_specs", "is_spec_file",
            "verify_entry", "run_batch", "STATUSES", "MAX_SPECS"]
@@ -45,12 +45,19 @@ class SpecEntry:
     key: str
     path: Path
     problem: str = ""
+    #: The spec's text, read when it was found (a worker verifies this text, whatever a
+    #: student's code does to the file meanwhile).
+    text: str = dc.field(default="", repr=False)
 
 
-#: Keys only a scenario file has, keys only a spec (or a base file) has.
-_SCENARIO_KEYS = {"description", "duration", "plant", "armed", "initial", "ground",
-                  "disturbances", "sensor_faults", "commands", "criteria"}
-_SPEC_KEYS = {"base", "firmware", "uncertainty", "monte_carlo", "roa", "requirements"}
+#: Keys a scenario file has (its dataclass's fields), and those only a scenario has.
+_SCENARIO_FIELDS = {"name", "description", "duration", "plant", "armed", "params", "initial",
+                    "ground", "disturbances", "sensor_faults", "commands", "criteria",
+                    "controller"}
+_SCENARIO_ONLY = _SCENARIO_FIELDS - {"name", "description", "params", "controller"}
+#: Keys a spec has that a controller file has not.
+_NOT_CONTROLLER = {"name", "controller", "base", "firmware", "params", "uncertainty",
+                   "monte_carlo", "roa", "requirements"}
 
 
 def _yaml_of(path: Path):
@@ -64,23 +71,27 @@ def _yaml_of(path: Path):
         return None
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
 def is_spec_file(path: Path, bases: Iterable[Path] = ()) -> bool:
     """Whether a YAML file of a folder is a spec: every one is, but a controller file (a
-    mapping with ``type`` and no spec key), a scenario file (scenario keys and no spec key)
-    and a base file (one of ``bases``: named by a spec's ``base:`` or by ``--base``). So a
-    malformed hand-in, a misspelled key or a stray file is a row of bad input, never
-    skipped."""
-    if any(Path(os.path.abspath(b)) == Path(os.path.abspath(path)) for b in bases):
-        return False
+    mapping with ``type`` and no spec key), a scenario file (a scenario's keys only, one of
+    them a scenario's alone, e.g. ``duration`` or ``criteria``) and a base file (one of
+    ``bases`` whose keys are a base's). So a malformed hand-in, a misspelled key or a stray
+    file is a row of bad input, never skipped."""
+    from .spec import BASE_KEYS
+
     data = _yaml_of(path)
     if not isinstance(data, dict):
         return True
     keys = set(data)
-    if keys & _SPEC_KEYS or "controller" in keys and not keys & _SCENARIO_KEYS:
-        return True
-    if "type" in keys and "controller" not in keys:
-        return False  # a controller file
-    return not keys & _SCENARIO_KEYS
+    if any(_same_file(b, path) for b in bases) and keys <= set(BASE_KEYS):
+        return False
+    if "type" in keys and not keys & _NOT_CONTROLLER:
+        return False
+    return not (keys <= _SCENARIO_FIELDS and keys & _SCENARIO_ONLY)
 
 
 def _printable(text: str) -> bool:
@@ -122,9 +133,9 @@ def find_specs(inputs: Sequence[str | Path], base: str | Path | None = None) -> 
                 raise ParamsError(f"{raw}: no spec in this folder (no YAML file)")
         else:
             raise ParamsError(f"{raw}: no such spec file or folder; check the path")
-    # the base files the specs name, and --base: not specs
+    # base files are not specs: --base, or (without it) the files the specs' base: name
     bases = [Path(base)] if base is not None else []
-    for candidate in candidates:
+    for candidate in candidates if base is None else ():
         data = _yaml_of(candidate)
         if isinstance(data, dict) and isinstance(data.get("base"), str):
             bases.append(candidate.parent / data["base"])
@@ -154,7 +165,13 @@ def find_specs(inputs: Sequence[str | Path], base: str | Path | None = None) -> 
             problem = (f"a link to a file outside {folder.name}/ (not read); copy the spec "
                        "into the folder instead")
         seen.setdefault(key.casefold(), _shown_path(path))
-        entries.append(SpecEntry(key, path, problem))
+        text = ""
+        if not problem:
+            try:
+                text = read_yaml_file(path, "spec file", "check the path")
+            except ParamsError as err:
+                problem = str(err).replace(str(path) + ": ", "", 1)
+        entries.append(SpecEntry(key, path, problem, text))
     taken: set = set()
     for i, entry in enumerate(entries):  # keys unique even for the problem rows: a~2, a~3
         key, n = entry.key, 1
@@ -269,13 +286,14 @@ def _on_alarm(signum, frame):
 
 
 def verify_entry(entry: SpecEntry, firmware: str | None = None, base: str | None = None,
-                 timeout: float | None = None) -> SpecOutcome:
+                 timeout: float | None = None, base_data: dict | None = None) -> SpecOutcome:
     """Verify one spec of a batch as ``edubal verify SPEC`` does (run in a worker process):
     its outcome with its report files (Markdown, HTML, JSON, JUnit, figures) as bytes.
 
     ``timeout``: seconds the spec may take, from loading it to its reports (an ``error``
     row past it); enforced by a timer signal in a process's main thread, where Python code
-    runs (a solver stuck in compiled code is stopped by :func:`run_batch` instead)."""
+    runs (a process stuck in compiled code or in a child is stopped by :func:`run_batch`).
+    ``base_data``: the ``--base`` file ``base`` already read (:func:`~.spec.load_base`)."""
     import signal
     import threading
 
@@ -286,7 +304,7 @@ def verify_entry(entry: SpecEntry, firmware: str | None = None, base: str | None
         signal.setitimer(signal.ITIMER_REAL, timeout)
     start = time.perf_counter()
     try:
-        return _verify_entry(entry, firmware, base, start)
+        return _verify_entry(entry, firmware, base, base_data, start)
     except _SpecTimeout:
         return SpecOutcome(entry.key, _shown_path(entry.path), "error",
                            message=f"verification stopped: it took over {timeout:g} s "
@@ -297,7 +315,7 @@ def verify_entry(entry: SpecEntry, firmware: str | None = None, base: str | None
             signal.signal(signal.SIGALRM, previous)
 
 
-def _verify_entry(entry: SpecEntry, firmware, base, start: float) -> SpecOutcome:
+def _verify_entry(entry: SpecEntry, firmware, base, base_data, start: float) -> SpecOutcome:
     import json
 
     from . import load_spec, run_verification
@@ -306,7 +324,8 @@ def _verify_entry(entry: SpecEntry, firmware, base, start: float) -> SpecOutcome
         return SpecOutcome(entry.key, _shown_path(entry.path), "bad input",
                            message=f"{_shown_path(entry.path)}: {entry.problem}")
     try:
-        spec = load_spec(entry.path, firmware=firmware, base=base, require_controller=True)
+        spec = load_spec(entry.path, text=entry.text or None, firmware=firmware, base=base,
+                         require_controller=True, base_data=base_data)
     except ParamsError as err:
         shown = _shown_path(entry.path)
         return SpecOutcome(entry.key, shown, "bad input",
@@ -326,7 +345,7 @@ def _verify_entry(entry: SpecEntry, firmware, base, start: float) -> SpecOutcome
         return SpecOutcome(entry.key, _shown_path(entry.path), "error", name=spec.name,
                            message=f"verification stopped: {err.__class__.__name__}: "
                            + (str(err).splitlines()[0] if str(err) else "")
-                           + " (please report it with the spec)",
+                           + _REPORT_IT,
                            seconds=time.perf_counter() - start)
     return _outcome(entry, spec, result, time.perf_counter() - start, files)
 
@@ -337,74 +356,106 @@ def _xml_text(text: str) -> str:
                    or c > "\uffff" else "?" for c in text)
 
 
+#: The end of an error row's message: whose the error may be.
+_REPORT_IT = (" (the controller's own code, or a bug of edubal-drake: if not the first, "
+              "please report it with the spec)")
+
+
 def _died(entry: SpecEntry, why: str) -> SpecOutcome:
     return SpecOutcome(entry.key, _shown_path(entry.path), "error",
-                       message=f"verification stopped: {why} (please report it with the spec)")
+                       message=f"verification stopped: {why}{_REPORT_IT}")
 
 
-def _isolated(entry: SpecEntry, firmware, base, timeout: float) -> SpecOutcome:
-    """One spec in a process of its own: a process that dies, or runs past ``timeout``, is
-    that spec's error alone."""
-    from ..analysis.isolation import Children
+def _spec_process(connection, entry, firmware, base, timeout, base_data) -> None:
+    """A spec's own process: its process group (so that the spec's whole tree can be
+    stopped), the verification, the outcome sent back."""
+    import signal
 
-    with Children(1) as child:
-        try:
-            return child.result(child.submit(verify_entry, entry, firmware, base, timeout),
-                                timeout + 60.0, "the verification")
-        except RuntimeError as err:
-            return _died(entry, str(err))
-
-
-def _pool_outcomes(entries: list, workers: int, firmware, base, timeout: float, done):
-    """The specs on a pool of ``workers`` spawned processes, each within ``timeout``. After
-    a process died, or when no spec finished for ``timeout`` + 60 s (a worker stuck below
-    Python), the pool is stopped and the specs without an outcome run each in a process of
-    its own (so that the culprit is known, and stopped at its timeout)."""
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
-
-    outcomes: dict = {}
-    # a fresh process for every spec: a student's Python (a LeafSystem's module) cannot
-    # change how the next spec in that process is judged
-    pool = ProcessPoolExecutor(max_workers=workers, max_tasks_per_child=1,
-                               mp_context=multiprocessing.get_context("spawn"))
-    stopped = False
+    os.setpgrp()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the batch stops its specs itself
     try:
-        futures = {pool.submit(verify_entry, e, firmware, base, timeout): e for e in entries}
-        pending = set(futures)
-        while pending and not stopped:
-            finished, pending = wait(pending, timeout=timeout + 60.0,
-                                     return_when=FIRST_COMPLETED)
-            stopped = not finished
-            for future in finished:
-                try:
-                    outcome = future.result()
-                except BrokenProcessPool:
-                    stopped = True
-                    continue
-                outcomes[outcome.key] = outcome
-                done(outcome)
+        outcome = verify_entry(entry, firmware, base, timeout, base_data)
+    except BaseException as err:  # noqa: BLE001 - reported as this spec's error row
+        outcome = _died(entry, f"{err.__class__.__name__}: {err}")
+    connection.send(outcome)
+    connection.close()
+
+
+def _stop(process) -> None:
+    """Kill a spec's process and everything it started (its process group)."""
+    import signal
+
+    try:
+        os.killpg(process.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        process.kill()
+    process.join(5)
+
+
+def _process_outcomes(entries: list, workers: int, firmware, base, base_data, timeout: float,
+                      done) -> dict:
+    """Every spec in a fresh spawned process of its own, ``workers`` at a time: a student's
+    module cannot change how the next spec is judged, a process that dies is its spec's
+    error alone, and a spec past ``timeout`` (+ 10 s for its own timer) is stopped with
+    all it started."""
+    import multiprocessing
+    from multiprocessing.connection import wait
+
+    context = multiprocessing.get_context("spawn")
+    queue = list(entries)
+    running: dict = {}  # connection -> (process, entry, start)
+    outcomes: dict = {}
+
+    def finish(connection, outcome) -> None:
+        process, _entry, _start = running.pop(connection)
+        connection.close()
+        process.join(5)
+        if process.is_alive():
+            _stop(process)
+        outcomes[outcome.key] = outcome
+        done(outcome)
+
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                entry = queue.pop(0)
+                receiver, sender = context.Pipe(duplex=False)
+                process = context.Process(target=_spec_process, daemon=False,
+                                          args=(sender, entry, firmware, base, timeout,
+                                                base_data))
+                process.start()
+                sender.close()
+                running[receiver] = (process, entry, time.monotonic())
+            deadline = min(start for _, _, start in running.values()) + timeout + 10.0
+            wait(list(running), timeout=max(0.0, deadline - time.monotonic()))
+            for connection, (process, entry, start) in list(running.items()):
+                if connection.poll():
+                    try:
+                        outcome = connection.recv()
+                    except (EOFError, OSError):  # it died
+                        outcome = _died(entry, f"its process died (exit code "
+                                               f"{process.exitcode})")
+                    finish(connection, outcome)
+                elif time.monotonic() - start > timeout + 10.0:
+                    _stop(process)
+                    finish(connection, dc.replace(
+                        _died(entry, f"it took over {timeout:g} s (--timeout); stopped with "
+                                     "every process it started"),
+                        seconds=time.monotonic() - start))
     finally:
-        if stopped:
-            for process in list((getattr(pool, "_processes", None) or {}).values()):
-                process.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-    left = [e for e in entries if e.key not in outcomes]
-    with ThreadPoolExecutor(max_workers=workers) as threads:
-        for outcome in threads.map(lambda e: _isolated(e, firmware, base, timeout), left):
-            outcomes[outcome.key] = outcome
-            done(outcome)
+        for process, _entry, _start in running.values():  # interrupted: stop them all
+            _stop(process)
     return outcomes
 
 
-def _dask_outcomes(entries: list, executor, firmware, base, timeout, done) -> dict:
+def _dask_outcomes(entries: list, executor, firmware, base, base_data, timeout, done) -> dict:
     """The specs on a Dask cluster (any ``concurrent.futures`` executor). A worker lost is
     that spec's error; when no spec finished for ``timeout`` + 60 s, the ones left are
     errors (Dask runs them in threads, where no timer signal reaches them)."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    futures = {executor.submit(verify_entry, e, firmware, base, timeout): e for e in entries}
+    futures = {executor.submit(verify_entry, e, firmware, base, timeout, base_data): e
+               for e in entries}
     outcomes = {}
     pending = set(futures)
     while pending:
@@ -653,11 +704,18 @@ def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executo
             bar.set_postfix_str(f"{outcome.key}: {outcome.status}", refresh=False)
             bar.update(1)
 
+    base_data = None
+    if base is not None:
+        from .spec import load_base
+
+        base_data = load_base(base)  # read once, here: what every spec is judged by
     try:
         if executor is not None:
-            outcomes = _dask_outcomes(entries, executor, firmware, base, timeout, done)
+            outcomes = _dask_outcomes(entries, executor, firmware, base, base_data, timeout,
+                                      done)
         else:
-            outcomes = _pool_outcomes(entries, max(1, workers), firmware, base, timeout, done)
+            outcomes = _process_outcomes(entries, max(1, workers), firmware, base, base_data,
+                                         timeout, done)
     finally:
         if bar is not None:
             bar.close()

@@ -290,7 +290,7 @@ def _with_base(data: dict, base: dict, forced: bool) -> tuple:
 
 def load_spec(path: str | Path | None = None, text: str | None = None,
               firmware: str | None = None, base: str | Path | None = None,
-              require_controller: bool = False) -> Spec:
+              require_controller: bool = False, base_data: dict | None = None) -> Spec:
     """Load and validate a spec; :class:`ParamsError` names the bad key. ``firmware``
     replaces the spec's ``firmware`` (the ``--firmware`` flag). Without a ``controller``
     the spec judges the paper's LQR, unless ``require_controller`` (a batch: a hand-in
@@ -300,7 +300,8 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
     :data:`BASE_KEYS` (a course's shared uncertainty and requirements) under the spec's own
     keys (sections merged key by key). ``base`` (the ``--base`` flag) replaces the spec's
     own ``base:`` and everything but the spec's name and controller: a student cannot
-    loosen, or change, what the course judges. ``spec.base_overrides`` lists the dotted keys
+    loosen, or change, what the course judges; ``base_data`` is that file already read
+    (:func:`load_base`; ``base`` then only names it). ``spec.base_overrides`` lists the dotted keys
     (``requirements.phase_margin_deg``) the spec sets to another value than the base's:
     used with its own ``base:``, ignored with ``base``.
     """
@@ -322,8 +323,9 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
                           "controller: {type: lqr4, rate_hz: 200, delay_samples: 1}")
     overrides: list = []
     base_path = None
-    if base is not None:
-        base_path = Path(base)
+    forced = base is not None or base_data is not None
+    if forced:
+        base_path = Path(base if base is not None else "<base>")
     elif data.get("base") is not None:
         if not isinstance(data["base"], str) or not data["base"].strip():
             raise ParamsError(f"{source}: base: expected a file name (a base YAML beside the "
@@ -331,11 +333,12 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
         folder = Path(path).resolve().parent if path is not None else Path.cwd()
         base_path = folder / data["base"]
     if base_path is not None:
-        try:
-            base_data = load_base(base_path)
-        except ParamsError as err:
-            raise ParamsError(f"{source}: base: {err}") from None
-        data, overrides = _with_base(data, base_data, forced=base is not None)
+        if base_data is None:
+            try:
+                base_data = load_base(base_path)
+            except ParamsError as err:
+                raise ParamsError(f"{source}: base: {err}") from None
+        data, overrides = _with_base(data, base_data, forced=forced)
     elif "base" in data:
         data = {k: v for k, v in data.items() if k != "base"}
     params_data = data.get("params", {}) or {}
