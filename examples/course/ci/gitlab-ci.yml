@@ -6,8 +6,11 @@ verify:
   image: python:3.11
   variables:
     MPLBACKEND: Agg
+    # edubal-drake is not on the package index: where the course gets it, e.g. a wheel kept
+    # in the course repository or "edubal-drake @ git+https://<its repository>"
+    EDUBAL_PACKAGE: wheels/edubal_drake-0.1.0-py3-none-any.whl
   script:
-    - pip install edubal-drake
+    - pip install "$EDUBAL_PACKAGE"
     - edubal verify students --base course.yaml --out out/verify --summary out/summary
   artifacts:
     when: always
