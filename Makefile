@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out
 
-.PHONY: venv lint test test-slow verify docs paper figures servo scenarios screenshot chromium ffmpeg robust controllers roa limit-cycles bench clean firmware firmware-tools firmware-float32 firmware-export firmware-cost
+.PHONY: venv lint test test-slow verify docs paper figures servo scenarios screenshot chromium ffmpeg robust controllers course roa limit-cycles bench clean firmware firmware-tools firmware-float32 firmware-export firmware-cost
 
 venv: $(STAMP)
 
@@ -89,6 +89,14 @@ robust: venv
 # pass on both models; its *_broken.yaml variant must fail (exit 1, not 2: bad input or a crash).
 CONTROLLER_SPECS := lqr_weights state_feedback lqi_state_space lead_transfer_function pid \
                     lqg_observer python_filtered_rate
+# The example course (examples/course): every hand-in verified as a TA's CI does, the class
+# summary in out/course/summary; exit 2 expected (max's spec is malformed), nothing else.
+course: venv
+	@mkdir -p $(OUT)
+	cd examples/course && MPLBACKEND=Agg EDUBAL_PROGRESS=0 $(abspath $(VENV))/bin/edubal verify students \
+	  --base course.yaml --out $(abspath $(OUT))/course/verify --summary $(abspath $(OUT))/course/summary; \
+	  rc=$$?; test $$rc -eq 2 || { echo "course: expected exit 2 (one bad spec), got $$rc"; exit 1; }
+
 controllers: venv
 	@mkdir -p $(OUT)
 	@for s in $(CONTROLLER_SPECS); do \
@@ -141,7 +149,7 @@ firmware-export: venv firmware-tools
 firmware-cost: venv firmware-tools
 	$(PY) analysis/firmware_cost.py --out $(OUT)
 
-verify: paper figures servo scenarios screenshot robust controllers roa limit-cycles firmware-float32 firmware-export firmware-cost
+verify: paper figures servo scenarios screenshot robust controllers course roa limit-cycles firmware-float32 firmware-export firmware-cost
 
 bench: venv
 	$(PY) benchmarks/run.py
