@@ -1130,12 +1130,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="report folder: NAME.md, NAME.html, figures (default out/verify; a "
                         "batch: OUT/KEY/ for each spec, KEY its path without .yaml)")
     p.add_argument("--base", metavar="FILE",
-                   help="a base file (a course's requirements) that every spec is judged with: "
-                        "its keys win over the spec's (the spec's own base: is replaced)")
+                   help="a base file (a course's requirements) that every spec is judged by: "
+                        "a spec gives only its name and controller, the file everything else "
+                        "(the spec's own base: is ignored)")
     p.add_argument("--summary", metavar="DIR",
                    help="a batch's class summary: summary.html, .csv, .json (default OUT)")
     p.add_argument("--workers", type=int, metavar="N",
-                   help="a batch's worker processes (default: the cores, at most 2)")
+                   help="a batch: specs at a time, each in a process of its own (default: the "
+                        "cores, at most 2)")
     p.add_argument("--timeout", type=float, metavar="S",
                    help="a batch: seconds a spec's process may take (its imports included), "
                         "past them it is stopped with all it started, an error row "

@@ -615,7 +615,8 @@ class BatchResult:
                                 if margin and o.as_run_stable is False else "-")
                         sort = ""
                     else:
-                        text = f"{value:.1f}" if name == "seconds" else f"{value:.3g}"
+                        text = (f"{value:.1f}" if name == "seconds" else f"{value:.4f}"
+                                if name == "stability_probability" else f"{value:.3g}")
                         sort = repr(float(value))
                 else:
                     text = esc(str(value))
