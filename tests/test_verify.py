@@ -274,3 +274,28 @@ def test_every_point_of_both_models_can_be_required():
     result = run_verification(spec)
     names = [r.name for r in result.requirements if r.name.startswith("phase margin")]
     assert len(names) == sum(len(v) for v in POINTS.values())
+
+
+def test_a_law_with_too_many_states_gets_the_continuous_row_not_checked():
+    """The continuous certificate takes at most MAX_ROA_LAW_STATES law states: a 13-state law
+    is said not checked before any solve (its child is never started)."""
+    import yaml
+
+    from edubal_drake.verify.checks import MAX_ROA_LAW_STATES, _start_continuous_certificate
+    from edubal_drake.verify.spec import spec_params
+
+    n = MAX_ROA_LAW_STATES + 1
+    text = yaml.safe_dump({"name": "many", "controller": {
+        "type": "state_space", "rate_hz": 200.0, "delay_samples": 1,
+        "A": (0.1 * np.eye(n)).tolist(), "B": np.zeros((n, 4)).tolist(),
+        "C": np.zeros((1, n)).tolist(), "D": [[0.9, 2.6, 104.0, 17.3]]}})
+    spec = load_spec(text=text)
+
+    class NoChildren:
+        def submit(self, *args, **kwargs):
+            raise AssertionError("no certificate is started for this law")
+
+    kind, reason, law = _start_continuous_certificate(spec, spec_params(spec), spec.designed,
+                                                      NoChildren())
+    assert kind == "error" and law is None
+    assert f"{n} states is not checked" in reason

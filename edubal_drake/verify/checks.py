@@ -59,13 +59,19 @@ def run_verification(spec: Spec, out: Path | None = None, executor=None) -> Veri
     # the sampled-data region of attraction (the longest row) in a child process of its own
     # from the start, beside everything else (a solver abort or a timeout is a failed
     # requirement of that row alone)
-    with Children(1) as sampled_child:
+    # ... and the continuous certificate's convex program in a second child of its own (an
+    # abort there is that row's alone), also from the start: both overlap the margins,
+    # robustness and scenarios computed here meanwhile
+    with Children(1) as sampled_child, Children(1) as continuous_child:
         sampled = _start_sampled_roa(spec, params, designed, sampled_child)
-        return _evaluate(spec, params, designed, out, executor, sampled, sampled_child)
+        continuous = (_start_continuous_certificate(spec, params, designed, continuous_child),
+                      continuous_child)
+        return _evaluate(spec, params, designed, out, executor, sampled, sampled_child,
+                         continuous)
 
 
 def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, sampled,
-              sampled_child) -> VerificationResult:
+              sampled_child, continuous=None) -> VerificationResult:
     """:func:`run_verification`'s requirements, the sampled-data row ``sampled`` already
     started in ``sampled_child`` (both None without a region-of-attraction requirement)."""
     from ..analysis.as_run import as_run_model, ideal_model
@@ -191,7 +197,9 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
     if req.min_certified_tilt_deg is not None:
         with step("verify: regions of attraction (continuous, sampled-data)"):
             start = time.perf_counter()
-            roa_check = _roa_requirement(spec, params, designed, checks, data)
+            started, children = continuous or (None, None)
+            roa_check = _roa_requirement(spec, params, designed, checks, data, started,
+                                         children)
             _finish_sampled_roa(sampled, checks, data, sampled_child,
                                 req.min_certified_tilt_deg, start)
 
@@ -345,16 +353,12 @@ MAX_ROA_LAW_STATES = 12
 ROA_NAME = "certified tilt (region of attraction, continuous) [ideal]"
 
 
-def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict):
-    """The certified region of attraction (the polytopic LMI's optimum over boxes, in a child
-    process) and its confirmation by simulation."""
-    from ..analysis.isolation import in_child
-    from ..analysis.roa import check_roa, continuous_law, simulated_volume_fraction
-    from ..analysis.roa_falsification import falsify_certificate
+def _start_continuous_certificate(spec: Spec, params: Params, designed, children):
+    """Start the continuous certificate's convex program in a child process: ("running",
+    future, law) or ("error", reason, None), what :func:`_roa_requirement` takes."""
+    from ..analysis.roa import continuous_law
     from ..analysis.roa_polytopic import certify_roa_box
 
-    limit = spec.requirements.min_certified_tilt_deg
-    start = time.perf_counter()
     K = designed.state_feedback
     law = None
     try:
@@ -365,8 +369,36 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
                                  f"the certificate takes at most {MAX_ROA_LAW_STATES} law "
                                  "states")
             law = continuous_law(designed)
-        cert = in_child(certify_roa_box, params, K, saturation=spec.roa.saturation,
-                        law=law, what="region-of-attraction certificate")
+    except (RuntimeError, ValueError, ArithmeticError) as err:
+        return "error", str(err).splitlines()[0] if str(err) else err.__class__.__name__, None
+    return "running", children.submit(certify_roa_box, params, K,
+                                      saturation=spec.roa.saturation, law=law), law
+
+
+def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: dict,
+                     started=None, children=None):
+    """The certified region of attraction (the polytopic LMI's optimum over boxes, in a child
+    process, ``started`` by :func:`_start_continuous_certificate` in ``children``, or here)
+    and its confirmation by simulation."""
+    from ..analysis.isolation import Children
+    from ..analysis.roa import check_roa, simulated_volume_fraction
+    from ..analysis.roa_falsification import falsify_certificate
+
+    limit = spec.requirements.min_certified_tilt_deg
+    start = time.perf_counter()
+    try:
+        if started is None:
+            with Children(1) as own:
+                kind, value, law = _start_continuous_certificate(spec, params, designed, own)
+                if kind == "running":
+                    value = own.result(value, what="region-of-attraction certificate")
+        else:
+            kind, value, law = started
+            if kind == "running":
+                value = children.result(value, what="region-of-attraction certificate")
+        if kind == "error":
+            raise ValueError(value)
+        cert = value
         check = check_roa(params, cert, samples=spec.roa.samples, rays=spec.roa.rays,
                           seed=spec.roa.seed)
         found = falsify_certificate(params, cert, budget=spec.roa.falsification_budget,
