@@ -179,9 +179,15 @@ def test_a_class_batch_reports_each_spec_and_summarises_the_class(tmp_path):
     page = (tmp_path / "summary" / "summary.html").read_text()
     for link in ("../out/alice/spec/alice.html", "../out/bob/bob/bob.html"):
         assert f"href='{link}'" in page and (tmp_path / "summary" / link).is_file()
-    # the smallest as-run margins agree with the spec's own report
+    # the smallest as-run margins agree with the spec's own report (the lower gain margin as
+    # the reduction tolerated, positive, as the spec's gain_margin_lower_db reads)
     loops = alice["data"]["margins"]["as_run"]["loops"]
     assert rows["alice/spec"]["phase_margin_deg"] == min(lp["phase_margin_deg"] for lp in loops)
+    assert rows["alice/spec"]["gain_reduction_db"] == min(
+        -lp["gain_margin_lower_db"] for lp in loops if lp["gain_margin_lower_db"] is not None)
+    checked = [float(r["value"].split()[0]) for r in alice["requirements"]
+               if r["key"] == "gain_margin_lower_db" and r["model"] == "as_run"]
+    assert rows["alice/spec"]["gain_reduction_db"] == pytest.approx(min(checked), abs=6e-4)
     # CSV: the same rows and columns
     table = list(csv.DictReader(io.StringIO((tmp_path / "summary" / "summary.csv").read_text())))
     assert [r["key"] for r in table] == list(rows) and list(table[0]) == summary["fields"]
@@ -283,15 +289,21 @@ def test_the_report_says_first_why_it_fails_at_which_point_of_which_model(tmp_pa
     # the matrix cells agree with the requirement checks of the same point and model
     checked = {(r.model, r.point, r.key): r.passed for r in result.requirements
                if r.section == "margins" and r.point != "sensors"}
+    values = {(r.model, r.point, r.key): r.value for r in result.requirements
+              if r.section == "margins" and r.point != "sensors"}
     columns = ["gain_margin_lower_db", "gain_margin_upper_db", "phase_margin_deg",
                "delay_margin_samples", "disk_margin"]
     seen = 0
     for model in ("as_run", "ideal"):
         for point, cells in result.margin_matrix(model):
-            for key, (_text, state) in zip(columns, cells):
+            for key, (text, state) in zip(columns, cells):
                 if (model, point, key) in checked:
                     seen += 1
                     assert (state == "ok") is checked[(model, point, key)], (model, point, key)
+                    value = values[(model, point, key)]  # the check's own value, same sign
+                    if text[0].isdigit() or text[0] == "-":
+                        assert float(text.split()[0]) == pytest.approx(
+                            float(value.split()[0]), rel=5e-3), (text, value)
                 else:
                     assert state == "free"
     assert seen == len(checked) == 7
@@ -397,13 +409,13 @@ def test_the_summary_escapes_what_a_student_named():
     result = BatchResult([SpecOutcome(evil, "students/x/spec.yaml", "bad input",
                                       message="@SUM(A1) <b>bad</b>"),
                           SpecOutcome("ok", "ok.yaml", "fail", message="-1+2",
-                                      gain_margin_lower_db=-4.2)])
+                                      box_spectral_radius_minus_1=-0.02)])
     page = result.to_html()
     assert "<script>alert" not in page and "<b>bad" not in page
     rows = list(csv.reader(io.StringIO(result.to_csv())))
     assert rows[1][0].startswith("'=") and rows[1][rows[0].index("message")].startswith("'@")
     assert rows[2][rows[0].index("message")] == "'-1+2"
-    assert rows[2][rows[0].index("gain_margin_lower_db")] == "-4.2"  # a number stays one
+    assert rows[2][rows[0].index("box_spectral_radius_minus_1")] == "-0.02"  # a number stays
 
 
 @pytest.mark.slow
@@ -507,3 +519,55 @@ def test_a_key_where_a_summary_file_goes_is_its_row(tmp_path):
     row = next(r for r in summary["rows"] if r["key"] == "summary.html/x")
     assert row["status"] == "bad input" and "summary" in row["message"]
     assert (tmp_path / "out" / "summary.html").is_file()
+
+
+def test_odd_hand_ins_are_rows_and_scenarios_named_by_specs_are_not(tmp_path):
+    """A base path with a NUL byte, a scenario-like spec with a controller that nobody
+    names as a scenario: rows; a scenario file with a controller that a spec names: not a
+    spec. A folder given inside another given folder finds its specs."""
+    root = _course(tmp_path)
+    students = root / "students"
+    shutil.rmtree(students / "carol")
+    (students / "nul").mkdir()
+    (students / "nul" / "spec.yaml").write_text('name: nul\nbase: "a\\0b"\n' + PAPER)
+    (students / "sc").mkdir()
+    (students / "sc" / "spec.yaml").write_text("name: sc\nduration: 3\n" + PAPER)
+    shutil.copy(REPO / "edubal_drake" / "data" / "scenarios" / "paper-fig7.yaml",
+                students / "alice" / "fig7.yaml")
+    assert "controller" in yaml_keys(students / "alice" / "fig7.yaml")
+    (students / "alice" / "spec.yaml").write_text(
+        "name: alice\nbase: ../../course.yaml\n" + PAPER + "requirements: {scenarios: "
+        "[fig7.yaml]}\n")
+    keys = [e.key for e in find_specs([students, students / "alice"])]
+    assert keys == ["alice/spec", "bob/bob", "nul/spec", "sc/spec"]
+    result = run_batch([e for e in find_specs([students]) if e.key in ("nul/spec", "sc/spec")],
+                       tmp_path / "out", workers=2)
+    assert [(o.status, "base" in o.message or "duration" in o.message)
+            for o in result.outcomes] == [("bad input", True), ("bad input", True)]
+
+
+def yaml_keys(path: Path) -> set:
+    import yaml
+
+    return set(yaml.safe_load(path.read_text()))
+
+
+def test_what_a_spec_s_process_sends_is_taken_only_as_its_outcome(tmp_path):
+    from edubal_drake.verify.batch import SpecEntry, SpecOutcome, _checked
+
+    entry = SpecEntry("a/spec", tmp_path / "spec.yaml")
+    (tmp_path / "a.html").write_text("report")
+    for sent in ({"key": "a/spec"}, SpecOutcome("b/spec", "x", "pass")):
+        taken = _checked(sent, entry, tmp_path)
+        assert taken.key == "a/spec" and taken.status == "error" and taken.files == {}
+    taken = _checked(SpecOutcome("a/spec", "x", "pass"), entry, tmp_path)
+    assert taken.files == {"a.html": b"report"}
+
+
+def test_a_null_section_does_not_wipe_the_base(tmp_path):
+    root = _course(tmp_path)
+    spec_file = root / "students" / "alice" / "spec.yaml"
+    spec_file.write_text("name: alice\nbase: ../../course.yaml\n" + PAPER
+                         + "requirements:\nuncertainty:\n")
+    spec = load_spec(spec_file)
+    assert spec.requirements.stable_over_box and [u.key for u in spec.uncertainty] == ["robot.l"]

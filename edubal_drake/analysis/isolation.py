@@ -8,7 +8,7 @@ and turns an abort, or a run past its timeout, into a RuntimeError.
 
 from __future__ import annotations
 
-__all__ = ["Children", "in_child", "can_have_children"]
+__all__ = ["Children", "can_have_children"]
 
 
 def can_have_children() -> bool:
@@ -78,8 +78,3 @@ class Children:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
-
-def in_child(function, *args, timeout: float = 600.0, what: str = "the computation", **kwargs):
-    """``function(*args, **kwargs)`` in one spawned child process (:class:`Children`)."""
-    with Children(1) as children:
-        return children.result(children.submit(function, *args, **kwargs), timeout, what)

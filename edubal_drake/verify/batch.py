@@ -21,6 +21,7 @@ import os
 import tempfile
 import time
 import xml.etree.ElementTree as ET
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -46,8 +47,8 @@ class SpecEntry:
     path: Path
     problem: str = ""
     #: The spec's text, read when it was found (a worker verifies this text, whatever a
-    #: student's code does to the file meanwhile).
-    text: str = dc.field(default="", repr=False)
+    #: student's code does to the file meanwhile); None: not read (a ``problem`` row).
+    text: str | None = dc.field(default=None, repr=False)
 
 
 #: Keys a scenario file has (its dataclass's fields), and those only a scenario has.
@@ -65,22 +66,42 @@ def _yaml_of(path: Path):
     import yaml
 
     try:
+        if not Path(path).is_file():  # a folder, a FIFO, a device: never opened
+            return None
         with open(path, "rb") as f:
             return yaml.safe_load(f.read(1_000_001))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError):
+    except (OSError, ValueError, UnicodeDecodeError, yaml.YAMLError, RecursionError):
         return None
 
 
 def _same_file(a: Path, b: Path) -> bool:
-    return os.path.realpath(a) == os.path.realpath(b)
+    """Whether two paths are one file (False for a path that is not one: a NUL byte)."""
+    try:
+        return os.path.realpath(a) == os.path.realpath(b)
+    except (ValueError, OSError):
+        return False
 
 
-def is_spec_file(path: Path, bases: Iterable[Path] = ()) -> bool:
+def _scenario_files(data, folder: Path) -> list:
+    """The scenario files a spec's or a base's requirements name, resolved from ``folder``."""
+    req = data.get("requirements") if isinstance(data, dict) else None
+    if not isinstance(req, dict):
+        return []
+    names = list(req.get("scenarios") or []) if isinstance(req.get("scenarios"), list) else []
+    probability = req.get("scenario_success_probability")
+    if isinstance(probability, dict):
+        names.append(probability.get("scenario"))
+    return [folder / n for n in names
+            if isinstance(n, str) and n.lower().endswith((".yaml", ".yml")) and "\0" not in n]
+
+
+def is_spec_file(path: Path, bases: Iterable[Path] = (), scenarios: Iterable[Path] = ()) -> bool:
     """Whether a YAML file of a folder is a spec: every one is, but a controller file (a
     mapping with ``type`` and no spec key), a scenario file (a scenario's keys only, one of
-    them a scenario's alone, e.g. ``duration`` or ``criteria``) and a base file (one of
-    ``bases`` whose keys are a base's). So a malformed hand-in, a misspelled key or a stray
-    file is a row of bad input, never skipped."""
+    them a scenario's alone, e.g. ``duration`` or ``criteria``; one with a ``controller``
+    only when it is one of ``scenarios``, named by a spec or a base) and a base file (one
+    of ``bases`` whose keys are a base's). So a malformed hand-in, a misspelled key or a
+    stray file is a row of bad input, never skipped."""
     from .spec import BASE_KEYS
 
     data = _yaml_of(path)
@@ -91,7 +112,10 @@ def is_spec_file(path: Path, bases: Iterable[Path] = ()) -> bool:
         return False
     if "type" in keys and not keys & _NOT_CONTROLLER:
         return False
-    return not (keys <= _SCENARIO_FIELDS and keys & _SCENARIO_ONLY)
+    scenario = keys <= _SCENARIO_FIELDS and bool(keys & _SCENARIO_ONLY)
+    if scenario and "controller" in keys:  # a spec, unless a spec or a base names it
+        return not any(_same_file(s, path) for s in scenarios)
+    return not scenario
 
 
 def _printable(text: str) -> bool:
@@ -102,13 +126,31 @@ def _printable(text: str) -> bool:
     return text.isprintable()
 
 
-def find_specs(inputs: Sequence[str | Path], base: str | Path | None = None) -> list:
-    """The specs of ``inputs`` (spec files, and folders searched recursively, folders
-    starting with ``.`` left out), each once, sorted by key; keys are relative to the
-    inputs' common folder. ParamsError naming the input when one does not exist, a folder
-    holds no spec, or there are more than :data:`MAX_SPECS`. A spec whose key is not
-    printable text, or is another's (``a.yaml`` and ``a.yml``), or that is a link to a file
-    outside its folder, is an entry with a ``problem``."""
+def find_specs(inputs: Sequence[str | Path], base: str | Path | None = None) -> list[SpecEntry]:
+    """The specs of a batch.
+
+    Parameters
+    ----------
+    inputs
+        Spec files, and folders searched recursively (folders starting with ``.`` left
+        out); which YAML files are specs: :func:`is_spec_file`.
+    base
+        The ``--base`` file (not a spec; without it, the files the specs' ``base:`` name).
+
+    Returns
+    -------
+    list of SpecEntry
+        Each spec once, sorted by key (its path relative to the inputs' common folder,
+        without the suffix), its text read. A spec whose key is not printable text, or is
+        another's (``a.yaml`` and ``a.yml``), or that is a link to a file outside its
+        folder, is an entry with a ``problem``.
+
+    Raises
+    ------
+    ParamsError
+        Naming the input when one does not exist, a folder holds no spec, or there are more
+        than :data:`MAX_SPECS`.
+    """
     if not inputs:
         raise ParamsError("SPEC: give spec files or folders")
     roots, candidates = [], {}
@@ -135,15 +177,21 @@ def find_specs(inputs: Sequence[str | Path], base: str | Path | None = None) -> 
             raise ParamsError(f"{raw}: no such spec file or folder; check the path")
     # base files are not specs: --base, or (without it) the files the specs' base: name
     bases = [Path(base)] if base is not None else []
-    for candidate in candidates if base is None else ():
+    scenarios = _scenario_files(_yaml_of(Path(base)), Path(base).parent) if base else []
+    for candidate in candidates:
         data = _yaml_of(candidate)
-        if isinstance(data, dict) and isinstance(data.get("base"), str):
+        scenarios += _scenario_files(data, candidate.parent)
+        if base is None and isinstance(data, dict) and isinstance(data.get("base"), str) \
+                and "\0" not in data["base"]:
             bases.append(candidate.parent / data["base"])
+            scenarios += _scenario_files(_yaml_of(candidate.parent / data["base"]),
+                                         (candidate.parent / data["base"]).parent)
+    given = [Path(os.path.abspath(r)) for r in inputs]
     specs = {p: folder for p, folder in candidates.items()
-             if p in [Path(os.path.abspath(r)) for r in inputs] or is_spec_file(p, bases)}
+             if p in given or is_spec_file(p, bases, scenarios)}
     for raw in inputs:
         path = Path(os.path.abspath(raw))
-        if path.is_dir() and not any(folder == path for folder in specs.values()):
+        if path.is_dir() and not any(path in spec.parents for spec in specs):
             raise ParamsError(f"{raw}: no spec in this folder (its YAML files are controller, "
                               "scenario or base files)")
     if len(specs) > MAX_SPECS:
@@ -165,7 +213,7 @@ def find_specs(inputs: Sequence[str | Path], base: str | Path | None = None) -> 
             problem = (f"a link to a file outside {folder.name}/ (not read); copy the spec "
                        "into the folder instead")
         seen.setdefault(key.casefold(), _shown_path(path))
-        text = ""
+        text = None
         if not problem:
             try:
                 text = read_yaml_file(path, "spec file", "check the path")
@@ -197,7 +245,7 @@ class SpecOutcome:
     requirements: int = 0
     failed: int = 0
     as_run_stable: bool | None = None
-    gain_margin_lower_db: float | None = None
+    gain_reduction_db: float | None = None
     gain_margin_upper_db: float | None = None
     phase_margin_deg: float | None = None
     delay_margin_s: float | None = None
@@ -230,7 +278,7 @@ SUMMARY_FIELDS = tuple(f.name for f in dc.fields(SpecOutcome) if f.name not in (
 _FORMULA = ("=", "+", "-", "@", "\t", "\r")
 
 #: The summary's margin columns (the smallest as-run margins).
-_MARGIN_FIELDS = ("gain_margin_lower_db", "gain_margin_upper_db", "phase_margin_deg",
+_MARGIN_FIELDS = ("gain_reduction_db", "gain_margin_upper_db", "phase_margin_deg",
                   "delay_margin_s", "disk_margin")
 
 
@@ -241,14 +289,19 @@ def _shown_path(path: Path) -> str:
 
 
 def _as_run_minima(result) -> dict:
-    """The smallest as-run margins over its loop-breaking points (None: unbounded)."""
-    loops = result.data.get("margins", {}).get("as_run", {}).get("loops", [])
+    """The smallest as-run margins over its loop-breaking points (None: unbounded); the
+    lower gain margin as the gain reduction tolerated (a positive number of dB, as the
+    spec's ``gain_margin_lower_db`` reads)."""
+    loops = [lp for lp in result.data.get("margins", {}).get("as_run", {}).get("loops", [])
+             if lp.get("stable")]
     out = {}
-    for key, worst in (("gain_margin_lower_db", max), ("gain_margin_upper_db", min),
-                       ("phase_margin_deg", min), ("delay_margin_s", min), ("disk_margin", min)):
-        values = [lp.get(key) for lp in loops if lp.get("stable")]
-        finite = [v for v in values if v is not None]
-        out[key] = worst(finite) if finite else None
+    for field, key, sign in (("gain_reduction_db", "gain_margin_lower_db", -1.0),
+                             ("gain_margin_upper_db", "gain_margin_upper_db", 1.0),
+                             ("phase_margin_deg", "phase_margin_deg", 1.0),
+                             ("delay_margin_s", "delay_margin_s", 1.0),
+                             ("disk_margin", "disk_margin", 1.0)):
+        finite = [sign * lp[key] for lp in loops if lp.get(key) is not None]
+        out[field] = min(finite) if finite else None
     return out
 
 
@@ -324,7 +377,7 @@ def _verify_entry(entry: SpecEntry, firmware, base, base_data, start: float) -> 
         return SpecOutcome(entry.key, _shown_path(entry.path), "bad input",
                            message=f"{_shown_path(entry.path)}: {entry.problem}")
     try:
-        spec = load_spec(entry.path, text=entry.text or None, firmware=firmware, base=base,
+        spec = load_spec(entry.path, text=entry.text, firmware=firmware, base=base,
                          require_controller=True, base_data=base_data)
     except ParamsError as err:
         shown = _shown_path(entry.path)
@@ -366,15 +419,19 @@ def _died(entry: SpecEntry, why: str) -> SpecOutcome:
                        message=f"verification stopped: {why}{_REPORT_IT}")
 
 
-def _spec_process(connection, entry, firmware, base, timeout, base_data) -> None:
+def _spec_process(connection, entry, firmware, base, timeout, base_data, staging) -> None:
     """A spec's own process: its process group (so that the spec's whole tree can be
-    stopped), the verification, the outcome sent back."""
+    stopped), the verification, its report files written to ``staging``, the outcome
+    (without the files) sent back."""
     import signal
 
     os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the batch stops its specs itself
     try:
         outcome = verify_entry(entry, firmware, base, timeout, base_data)
+        for name, content in outcome.files.items():
+            Path(staging, name).write_bytes(content)
+        outcome.files = {}
     except BaseException as err:  # noqa: BLE001 - reported as this spec's error row
         outcome = _died(entry, f"{err.__class__.__name__}: {err}")
     connection.send(outcome)
@@ -382,14 +439,28 @@ def _spec_process(connection, entry, firmware, base, timeout, base_data) -> None
 
 
 def _stop(process) -> None:
-    """Kill a spec's process and everything it started (its process group)."""
+    """Kill a spec's process and everything it started (its process group), then reap it."""
     import signal
 
     try:
         os.killpg(process.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
-        process.kill()
+        if process.is_alive():
+            process.kill()
     process.join(5)
+
+
+def _checked(outcome, entry: SpecEntry, staging: Path):
+    """What a spec's process sent, taken only when it is that spec's outcome; its report
+    files from ``staging`` (plain file names only)."""
+    if not isinstance(outcome, SpecOutcome) or outcome.key != entry.key:
+        return _died(entry, "its process sent something else than its outcome")
+    files = {}
+    for path in sorted(staging.iterdir()) if outcome.status in ("pass", "fail") else ():
+        if path.is_file() and not path.is_symlink() and not path.name.startswith("."):
+            files[path.name] = path.read_bytes()
+    outcome.files = files
+    return outcome
 
 
 def _process_outcomes(entries: list, workers: int, firmware, base, base_data, timeout: float,
@@ -397,55 +468,77 @@ def _process_outcomes(entries: list, workers: int, firmware, base, base_data, ti
     """Every spec in a fresh spawned process of its own, ``workers`` at a time: a student's
     module cannot change how the next spec is judged, a process that dies is its spec's
     error alone, and a spec past ``timeout`` (+ 10 s for its own timer) is stopped with
-    all it started."""
+    all it started. A process group is killed when its spec ends, whatever is left in it."""
     import multiprocessing
     from multiprocessing.connection import wait
 
     context = multiprocessing.get_context("spawn")
     queue = list(entries)
-    running: dict = {}  # connection -> (process, entry, start)
+    running: dict = {}  # connection -> (process, entry, start, staging)
     outcomes: dict = {}
 
     def finish(connection, outcome) -> None:
-        process, _entry, _start = running.pop(connection)
+        process, entry, _start, staging = running.pop(connection)
         connection.close()
-        process.join(5)
-        if process.is_alive():
-            _stop(process)
-        outcomes[outcome.key] = outcome
+        _stop(process)
+        staging.cleanup()
+        outcomes[entry.key] = outcome
         done(outcome)
 
     try:
         while queue or running:
             while queue and len(running) < workers:
                 entry = queue.pop(0)
-                receiver, sender = context.Pipe(duplex=False)
-                process = context.Process(target=_spec_process, daemon=False,
-                                          args=(sender, entry, firmware, base, timeout,
-                                                base_data))
-                process.start()
-                sender.close()
-                running[receiver] = (process, entry, time.monotonic())
-            deadline = min(start for _, _, start in running.values()) + timeout + 10.0
-            wait(list(running), timeout=max(0.0, deadline - time.monotonic()))
-            for connection, (process, entry, start) in list(running.items()):
+                staging = tempfile.TemporaryDirectory(prefix="edubal-spec-")
+                try:
+                    receiver, sender = context.Pipe(duplex=False)
+                    process = context.Process(target=_spec_process, daemon=False,
+                                              args=(sender, entry, firmware, base, timeout,
+                                                    base_data, staging.name))
+                    process.start()
+                    sender.close()
+                except OSError as err:  # no process to be had: that spec's error
+                    staging.cleanup()
+                    outcomes[entry.key] = _died(entry, f"its process could not start ({err})")
+                    done(outcomes[entry.key])
+                    continue
+                running[receiver] = (process, entry, time.monotonic(), staging)
+            if not running:
+                continue
+            deadline = min(start for _, _, start, _ in running.values()) + timeout + 10.0
+            wait(list(running) + [process.sentinel for process, *_ in running.values()],
+                 timeout=max(0.0, deadline - time.monotonic()))
+            for connection, (process, entry, start, staging) in list(running.items()):
                 if connection.poll():
                     try:
-                        outcome = connection.recv()
+                        outcome = _checked(connection.recv(), entry, Path(staging.name))
                     except (EOFError, OSError):  # it died
-                        outcome = _died(entry, f"its process died (exit code "
-                                               f"{process.exitcode})")
+                        process.join(5)
+                        outcome = _died(entry, f"its process died ({_exit_text(process)})")
+                    except Exception as err:  # noqa: BLE001 - what it sent does not unpickle
+                        outcome = _died(entry, f"its process sent what cannot be read ({err})")
                     finish(connection, outcome)
+                elif not process.is_alive():  # gone without a word (the pipe held elsewhere)
+                    process.join(5)
+                    finish(connection, _died(entry, f"its process died ({_exit_text(process)})"))
                 elif time.monotonic() - start > timeout + 10.0:
-                    _stop(process)
                     finish(connection, dc.replace(
                         _died(entry, f"it took over {timeout:g} s (--timeout); stopped with "
                                      "every process it started"),
                         seconds=time.monotonic() - start))
     finally:
-        for process, _entry, _start in running.values():  # interrupted: stop them all
+        for process, _entry, _start, staging in running.values():  # interrupted: stop them
             _stop(process)
+            staging.cleanup()
     return outcomes
+
+
+def _exit_text(process) -> str:
+    """How a process ended: ``exit code 3``, ``signal 9``."""
+    code = process.exitcode
+    if code is None:
+        return "still running"
+    return f"signal {-code}" if code < 0 else f"exit code {code}"
 
 
 def _dask_outcomes(entries: list, executor, firmware, base, base_data, timeout, done) -> dict:
@@ -471,7 +564,10 @@ def _dask_outcomes(entries: list, executor, firmware, base, base_data, timeout, 
         for future in finished:
             entry = futures[future]
             try:
-                outcomes[entry.key] = future.result()
+                outcome = future.result()
+                if not isinstance(outcome, SpecOutcome) or outcome.key != entry.key:
+                    outcome = _died(entry, "its task returned something else than its outcome")
+                outcomes[entry.key] = outcome
             except Exception as err:  # noqa: BLE001 - a worker lost is that spec's error
                 outcomes[entry.key] = _died(entry, f"{err.__class__.__name__}: {err}")
             done(outcomes[entry.key])
@@ -484,6 +580,7 @@ class BatchResult:
 
     outcomes: list
     seconds: float = 0.0
+    #: Local worker processes (0: the specs ran on an executor, e.g. Dask).
     workers: int = 1
     #: The folder of the specs' reports (an outcome's ``report`` is relative to it).
     out: Path = Path(".")
@@ -492,6 +589,7 @@ class BatchResult:
 
     @property
     def counts(self) -> dict:
+        """The number of specs of each of :data:`STATUSES`."""
         return {s: sum(o.status == s for o in self.outcomes) for s in STATUSES}
 
     @property
@@ -573,7 +671,7 @@ class BatchResult:
         esc = html.escape
         counts = ", ".join(f"{n} {s}" for s, n in self.counts.items() if n)
         columns = (("spec", "key"), ("verdict", "status"), ("controller", "controller"),
-                   ("why", "failing"), ("lower GM [dB]", "gain_margin_lower_db"),
+                   ("why", "failing"), ("gain reduction [dB]", "gain_reduction_db"),
                    ("upper GM [dB]", "gain_margin_upper_db"), ("PM [deg]", "phase_margin_deg"),
                    ("delay [ms]", "delay_margin_s"), ("disk", "disk_margin"),
                    ("tilt [deg]", "certified_tilt_deg"),
@@ -670,12 +768,35 @@ uncertainty box (below 0: stable). Click a column to sort.</p>
 """
 
 
-def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executor=None,
-              firmware: str | None = None, base: str | None = None,
+def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1,
+              executor: Executor | None = None,
+              firmware: str | None = None, base: str | Path | None = None,
               timeout: float = 3600.0) -> BatchResult:
-    """Verify ``entries`` (on ``workers`` processes, or on ``executor``, e.g. a Dask
-    client's) and write each spec's reports to ``out/KEY/``; a progress bar over the specs
-    on a terminal. ``timeout``: seconds a spec may take (past it, it is an ``error`` row)."""
+    """Verify a batch's specs and write each one's reports to ``out/KEY/``; a progress bar
+    over the specs on a terminal.
+
+    Parameters
+    ----------
+    entries
+        The specs (:func:`find_specs`).
+    out
+        The reports' folder.
+    workers
+        Specs at a time, each in a fresh process of its own.
+    executor
+        Instead of local processes, any ``concurrent.futures`` executor (a Dask client's).
+    firmware
+        The ``--firmware`` flag (over every spec's, the base's included).
+    base
+        The ``--base`` file, read once here: each spec gives only its name and controller.
+    timeout
+        Seconds a spec may take; past it, it is an ``error`` row (0 < timeout < 1e6).
+
+    Returns
+    -------
+    BatchResult
+        The outcomes in the order of the entries' keys.
+    """
     from ..files import atomic_output
     from ..progress import enabled
 
@@ -691,12 +812,15 @@ def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executo
         folder = out / outcome.key
         try:
             for name, content in sorted(outcome.files.items()):
+                if Path(name).name != name or name.startswith("."):
+                    raise OSError(f"not a report file name: {name!r}")
                 with atomic_output(folder / name, "wb") as f:
                     f.write(content)
-        except OSError as err:  # e.g. a file where its folder would be: that row's error
+        except (OSError, TypeError, ValueError) as err:  # a file where its folder would be
             outcome.status, outcome.junit, outcome.files = "error", "", {}
             outcome.message = (f"its reports could not be written to {folder} "
-                               f"({err.strerror or err}); rename the spec or its folder")
+                               f"({getattr(err, 'strerror', None) or err}); rename the spec "
+                               "or its folder")
         html_name = f"{outcome.name}.html"
         if html_name in outcome.files:
             outcome.report = (Path(outcome.key) / html_name).as_posix()
@@ -705,6 +829,8 @@ def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executo
             bar.set_postfix_str(f"{outcome.key}: {outcome.status}", refresh=False)
             bar.update(1)
 
+    if not 0 < timeout < 1e6:
+        raise ValueError(f"timeout: got {timeout}; use (0, 1e6) s")
     base_data = None
     if base is not None:
         from .spec import load_base
@@ -721,4 +847,5 @@ def run_batch(entries: Sequence[SpecEntry], out: Path, workers: int = 1, executo
         if bar is not None:
             bar.close()
     return BatchResult([outcomes[e.key] for e in entries], time.perf_counter() - start,
-                       max(1, workers), Path(out), str(base or ""))
+                       0 if executor is not None else max(1, workers), Path(out),
+                       str(base or ""))

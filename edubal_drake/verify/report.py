@@ -112,7 +112,8 @@ class VerificationResult:
 
     def failing_brief(self) -> list:
         """The failed requirements in a few words each, as a class summary lists them
-        (``upper gain margin, as_run: motor voltage, sensor theta``)."""
+        (``upper gain margin, as_run: plant input, sensor theta``: the points as a spec's
+        ``at:`` names them)."""
         out: dict = {}
         unstable = {r.model for r in self.requirements if r.key == "stable" and not r.passed}
         for r in self.failures():
@@ -133,7 +134,9 @@ class VerificationResult:
         over the loop-breaking points, a cell ``(text, state)`` per column of
         :data:`MATRIX_COLUMNS` (lower and upper gain margin, phase, delay, disk), ``state``
         ``"ok"`` or ``"bad"`` against the spec's limit there, ``"free"`` where the spec sets
-        none; an unstable broken loop is ``"unstable"`` in every column."""
+        none; the cells of an unstable broken loop read ``unstable``, their state ``"bad"``
+        where the spec sets a limit, else ``"unstable"``. The lower gain margin is the gain
+        reduction tolerated, a positive number of dB as the spec's limit reads."""
         from .spec import margin_requirements
 
         loops = self.data.get("margins", {}).get(model, {}).get("loops", [])
@@ -319,7 +322,7 @@ class VerificationResult:
 
 
 #: The columns of a margins matrix: (requirement key, title).
-MATRIX_COLUMNS = (("gain_margin_lower_db", "lower gain margin"),
+MATRIX_COLUMNS = (("gain_margin_lower_db", "lower gain margin (reduction)"),
                   ("gain_margin_upper_db", "upper gain margin"),
                   ("phase_margin_deg", "phase margin"),
                   ("delay_margin_samples", "delay margin"),
@@ -355,10 +358,10 @@ def _matrix_value(loop: dict, key: str, period: float) -> tuple:
         seconds = loop.get("delay_margin_s")
         return (math.inf if seconds is None else seconds / period), delay_text(seconds, period)
     raw = loop.get(key)
-    if key == "gain_margin_lower_db":  # the gain reduction tolerated
+    if key == "gain_margin_lower_db":  # the gain reduction tolerated, as the limit reads
         if raw is None:
             return math.inf, "unbounded (down to 0)"
-        return -raw, f"{raw + 0.0:.3g} dB"
+        return -raw, f"{-raw + 0.0:.3g} dB"
     if raw is None:
         return math.inf, "unbounded"
     return raw, f"{raw + 0.0:.3g}{_UNITS[key]}"
@@ -439,10 +442,6 @@ def samples_text(samples: float, period: float) -> str:
     n = f"{samples:g}"
     return f"{n} controller sample{'' if n == '1' else 's'} ({seconds_text(samples * period)})"
 
-
-def _num(x, pattern: str, none: str = "inf") -> str:
-    """A table cell: ``none`` for an unbounded (null) margin."""
-    return none if x is None else pattern.format(x)
 
 
 def _fmt(x: float, unit: str = "", digits: int = 4) -> str:

@@ -272,7 +272,7 @@ def _with_base(data: dict, base: dict, forced: bool) -> tuple:
     the base's (or the defaults). Also the dotted keys of the spec that are not what is
     judged: with ``forced`` every key it sets to something else, without it those the base
     sets to something else."""
-    own = {k: v for k, v in data.items() if k != "base"}
+    own = {k: v for k, v in data.items() if k != "base" and v is not None}  # null: unset
     settings = _dotted({k: v for k, v in own.items() if k not in ("name", "controller")})
     theirs = _dotted(base)
     missing = object()
@@ -327,7 +327,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
     if forced:
         base_path = Path(base if base is not None else "<base>")
     elif data.get("base") is not None:
-        if not isinstance(data["base"], str) or not data["base"].strip():
+        if not isinstance(data["base"], str) or not data["base"].strip() or "\0" in data["base"]:
             raise ParamsError(f"{source}: base: expected a file name (a base YAML beside the "
                               "spec, e.g. ../course.yaml)")
         folder = Path(path).resolve().parent if path is not None else Path.cwd()
