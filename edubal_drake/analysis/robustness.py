@@ -35,6 +35,7 @@ import numpy as np
 from ..params import Params, copy_params
 
 __all__ = ["Uncertain", "UNCERTAIN_KEYS", "AS_RUN_KEYS", "stability_measure", "monte_carlo",
+           "paper_plant_entries",
            "worst_case", "stability_map", "MonteCarloResult", "WorstCaseResult",
            "as_run_stability_measure", "as_run_box_check", "as_run_monte_carlo"]
 
@@ -113,22 +114,28 @@ def _columns(params: Params, values: dict[str, np.ndarray], n: int, rate_hz, del
             else np.full(n, _nominal(params, k, rate_hz, delay)) for k in UNCERTAIN_KEYS}
 
 
-def _batched_model(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's closed-form A (N, 4, 4), B (N, 4, 1) (Sec. 2.3; B[3] with the servo gain K)."""
-    m, r, l, g = cols["robot.m"], cols["robot.r"], cols["robot.l"], cols["robot.g"]
-    K, t = cols["servo.K"], cols["servo.t_em"]
-    n = len(m)
+def paper_plant_entries(m, r, l, g, K, t) -> dict:
+    """The nonzero entries of the paper's A and B (Sec. 2.3; B[3] with the servo gain K).
+
+    Plain arithmetic on its arguments, so it evaluates on floats, arrays and
+    :class:`~edubal_drake.analysis.robust.interval.Interval` alike (the certified bounds of
+    :mod:`edubal_drake.analysis.robust` use this one formula).
+    """
     eta = 2 * m * l + m * r + 2 * m * l**2 / r
     coupling = (l * m + r * m) / (t * eta)
+    return {"A01": 1.0, "A11": -1.0 / t, "A23": 1.0, "A31": coupling,
+            "A32": g * l * m / (r * eta), "B10": K / t, "B30": -(coupling * K)}
+
+
+def _batched_model(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's closed-form A (N, 4, 4), B (N, 4, 1) (:func:`paper_plant_entries`)."""
+    e = paper_plant_entries(cols["robot.m"], cols["robot.r"], cols["robot.l"], cols["robot.g"],
+                            cols["servo.K"], cols["servo.t_em"])
+    n = len(cols["robot.m"])
     A = np.zeros((n, 4, 4))
-    A[:, 0, 1] = 1.0
-    A[:, 1, 1] = -1.0 / t
-    A[:, 2, 3] = 1.0
-    A[:, 3, 1] = coupling
-    A[:, 3, 2] = g * l * m / (r * eta)
     B = np.zeros((n, 4, 1))
-    B[:, 1, 0] = K / t
-    B[:, 3, 0] = -coupling * K
+    for name, value in e.items():
+        (A if name[0] == "A" else B)[:, int(name[1]), int(name[2])] = value
     return A, B
 
 
