@@ -129,7 +129,7 @@ def test_bad_controller_fails_with_exit_1(tmp_path):
               if case.find("failure") is not None}
     assert "nominal closed loop stable [ideal]" in failed
     assert "phase margin [as_run, sensor phi_dot]" in failed
-    assert "stable over the uncertainty box (worst case) [ideal]" in failed
+    assert "stable over the uncertainty box (worst-case search, sampled) [ideal]" in failed
     assert "scenario paper-fig7" in failed
 
 

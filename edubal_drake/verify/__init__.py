@@ -21,7 +21,9 @@ their uncertainty, and the requirements::
       multiloop_disk_margin: 0.1     # both models, all four controller inputs at once
       disk_skew: 0.0                 # 0 balanced, 1 sensitivity S, -1 complementary T
       stable_over_box: true          # worst-case search over the uncertainty box (ideal), and
-      stable_over_box_model: both    # the firmware on sampled plants of the box (as_run)
+      stable_over_box_model: both    # the firmware on sampled plants of the box (as_run): sampled
+      robust_stability_margin: {min: 1, model: ideal, seconds: 30, max_boxes: 20000,
+                                tolerance: 0.05}   # proved: the box scaled by min is stable
       min_stability_probability: 0.99
       min_certified_tilt_deg: 10     # region of attraction (continuous, sampled-data), simulated
       scenarios: [paper-fig7, my_scenario.yaml]   # built-in names or scenario files

@@ -161,15 +161,22 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
         data["worst_case"] = {"values": wc.values, "measure": wc.measure,
                               "evaluations": wc.evaluations}
         checks.append(Requirement(
-            "stable over the uncertainty box (worst case) [ideal]",
+            "stable over the uncertainty box (worst-case search, sampled) [ideal]",
             f"spectral radius - 1 = {wc.measure:.4g}", "< 0", not wc.destabilizing,
-            "ideal model (worst-case search); worst point: "
+            "ideal model (worst-case search over sampled points and local optimization, not a "
+            "proof: see robust_stability_margin); worst point: "
             + ", ".join(f"{k} = {v:.5g}" for k, v in wc.values.items()),
             time.perf_counter() - start, section="robustness", model="ideal", key="stable_over_box",
             sentence="On the ideal model, the loop is unstable at a point of the uncertainty box "
                      f"({_point_text(wc.values)}; spectral radius - 1 = {wc.measure:.3g})."))
     if req.stable_over_box and req.stable_over_box_model in ("as_run", "both"):
         checks.append(_as_run_box_requirement(params, uncertain, as_run, spec, data))
+    if req.robust_stability_margin is not None:
+        rm = req.robust_stability_margin
+        for name in (MODELS if rm.model == "both" else (rm.model,)):
+            with step(f"verify: robust stability margin [{name}]"):
+                checks.append(_robust_margin_requirement(name, params, uncertain, designed,
+                                                         as_run, rm, data))
     mc = None
     if req.min_stability_probability is not None or (uncertain and out is not None):
         start = time.perf_counter()
@@ -266,6 +273,59 @@ def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "
         sentence=f"Scenario {mc.scenario} succeeds on {mc.success_probability:.3g} of {mc.n} "
                  f"sampled robots (95 % interval from {lo:.3g}), below the required {sp.min:g}; "
                  f"{int((~mc.passed).sum())} runs failed.")
+
+
+def _robust_margin_requirement(model: str, params, uncertain, designed, as_run, rm,
+                               data) -> "Requirement":
+    """The certified robust stability margin of one model over the spec's box: passes when the
+    box scaled by ``rm.min`` is proved stable (the certificate's lower bound)."""
+    from ..analysis.robust import robust_stability_margin
+    from ..analysis.robust.families import IDEAL_KEYS, AsRunFamily, IdealFamily
+    from ..analysis.robustness import AS_RUN_KEYS
+
+    start = time.perf_counter()
+    allowed = IDEAL_KEYS if model == "ideal" else AS_RUN_KEYS
+    box = [u for u in uncertain if u.key in allowed]
+    left = [u.key for u in uncertain if u.key not in allowed]
+    label = f"robust stability margin (certified) [{model}]"
+    if not box:
+        return Requirement(label, "not checked", f">= {rm.min:g}", False,
+                           f"{model} model: nothing of the box is a parameter it varies",
+                           time.perf_counter() - start, section="robustness", model=model,
+                           key="robust_stability_margin",
+                           sentence=f"{MODEL_PHRASE[model]}, the robust stability margin was not "
+                                    "checked: no key of the uncertainty box is one of its "
+                                    f"parameters ({', '.join(allowed)}).")
+    family = IdealFamily(params, box, designed) if model == "ideal" else \
+        AsRunFamily(params, box, as_run)
+    result = robust_stability_margin(family, tolerance=rm.tolerance, max_boxes=rm.max_boxes,
+                                     seconds=rm.seconds)
+    entry = result.to_dict()
+    entry["not_varied"] = left
+    data.setdefault("robust_stability_margin", {})[model] = entry
+    upper = "inf" if not math.isfinite(result.upper) else f"{result.upper:.4g}"
+    value = f"k in [{result.lower:.4g}, {upper}]"
+    note = (f"{model} model; {result.statement()} Effort: {rm.seconds:g} s, {rm.max_boxes} "
+            f"sub-boxes at most, gap {result.gap:.3g}" if math.isfinite(result.gap) else
+            f"{model} model; {result.statement()}")
+    if left:
+        note += f"; not varied (not parameters of this model's certificate): {', '.join(left)}"
+    if result.upper < rm.min:
+        d = result.destabilizing
+        sentence = (f"{MODEL_PHRASE[model]}, the loop is unstable at {result.upper:.3g} box "
+                    f"half-widths ({_point_text(d.values)}; a mode at "
+                    f"{d.mode['frequency_rad_s']:.3g} rad/s), inside the required "
+                    f"{rm.min:g}.")
+    else:
+        reached = (f"the certificate reached {result.lower:.3g} box half-widths" if result.lower
+                   else "the certificate proved no scaled box")
+        found = (f"an unstable point at {upper} half-widths" if math.isfinite(result.upper) else
+                 f"no unstable point up to {result.searched_to:.3g} half-widths")
+        sentence = (f"{MODEL_PHRASE[model]}, stability over the box scaled by {rm.min:g} is not "
+                    f"proved: {reached} in {rm.seconds:g} s ({found}).")
+    return Requirement(label, value, f">= {rm.min:g} (proved)", result.lower >= rm.min, note,
+                       time.perf_counter() - start, section="robustness", model=model,
+                       key="robust_stability_margin", sentence=sentence)
 
 
 def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requirement":

@@ -61,6 +61,20 @@ class ScenarioProbabilitySpec:
 
 
 @dc.dataclass
+class RobustMarginSpec:
+    """``requirements.robust_stability_margin``: the certified robust stability margin."""
+
+    #: The box scaled by ``min`` about its centre must be proved stable (1: the box itself).
+    min: float = 1.0
+    #: ideal, as_run or both.
+    model: str = "both"
+    #: Effort per model: wall time [s], sub-boxes, and the bounds' relative gap to stop at.
+    seconds: float = 30.0
+    max_boxes: int = 20000
+    tolerance: float = 0.05
+
+
+@dc.dataclass
 class Requirements:
     disk_skew: float = 0.0
     gain_margin_upper_db: typing.Optional[float] = None
@@ -75,6 +89,7 @@ class Requirements:
     min_certified_tilt_deg: typing.Optional[float] = None
     scenarios: typing.List[str] = dc.field(default_factory=list)
     scenario_success_probability: typing.Optional[ScenarioProbabilitySpec] = None
+    robust_stability_margin: typing.Optional[RobustMarginSpec] = None
 
 
 @dc.dataclass
@@ -421,6 +436,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
             raise ParamsError("requirements.min_stability_probability: needs an uncertainty list")
         if spec.requirements.stable_over_box and not spec.uncertainty:
             raise ParamsError("requirements.stable_over_box: needs an uncertainty list")
+        _check_robust_margin(spec)
         _check_scenario_probability(spec)
         sp = spec.requirements.scenario_success_probability
         spec.probability_scenario = None if sp is None else _spec_scenario(
@@ -462,6 +478,26 @@ def _check_requirement_numbers(spec: Spec) -> None:
         raise ParamsError(f"requirements.multiloop_disk_margin: got {m}; use [0, 2]")
     if not math.isfinite(req.disk_skew):
         raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
+
+
+def _check_robust_margin(spec: Spec) -> None:
+    """``requirements.robust_stability_margin``: every number in range (ParamsError naming it)."""
+    import math
+
+    rm = spec.requirements.robust_stability_margin
+    if rm is None:
+        return
+    key = "requirements.robust_stability_margin"
+    if not spec.uncertainty:
+        raise ParamsError(f"{key}: needs an uncertainty list (the box it scales)")
+    for name, value, low, high in (("min", rm.min, 1e-6, 64.0), ("seconds", rm.seconds, 0.1, 3600.0),
+                                   ("tolerance", rm.tolerance, 1e-4, 0.9)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
+            raise ParamsError(f"{key}.{name}: got {value}; use {low:g} .. {high:g}")
+    if not 1 <= rm.max_boxes <= 10**6:
+        raise ParamsError(f"{key}.max_boxes: got {rm.max_boxes}; use 1 .. 1000000")
+    if rm.model not in (*MODELS, "both"):
+        raise ParamsError(f"{key}.model: got {rm.model!r}; use as_run, ideal or both")
 
 
 def _spec_scenario(name: str, base_dir: Path, params: Params, key: str):

@@ -300,14 +300,15 @@ def destabilizing_point(family: ParametricFamily, k_max: float | None = None, se
                 hi = mid
             else:
                 lo = mid
-        if best is None or hi < best[0]:
-            best = (hi, centre + hi * D[j] * family.half_width)
+        candidate = centre + hi * D[j] * family.half_width
+        measure_at = float(stability_measure(family, candidate[None])[0])
+        if measure_at >= 0 and (best is None or hi < best[0]):   # checked again, alone
+            best = (hi, candidate, measure_at)
     if best is None:
         return None
     point = best[1]
     return DestabilizingPoint(dict(zip(family.keys, map(float, point))), _scale_of(family, point),
-                              float(stability_measure(family, point[None])[0]),
-                              critical_mode(family, point))
+                              best[2], critical_mode(family, point))
 
 
 # ---------------------------------------------------------------------------- lower bound
@@ -527,8 +528,9 @@ def certify_box(family: ParametricFamily, scale: float, max_boxes: int = 4000,
 
 def _certify_box(family, scale, max_boxes, batch, deadline, sdp_states, progress):
     n = len(family.centre)
-    queue = [(family.centre - scale * family.half_width, family.centre + scale * family.half_width,
-              None)]
+    # The scaled box, rounded outwards so that it holds every point within ``scale`` half widths.
+    queue = [(np.nextafter(family.centre - scale * family.half_width, -np.inf),
+              np.nextafter(family.centre + scale * family.half_width, np.inf), None)]
     done = examined = 0
     splits = np.zeros(n, dtype=int)
     while queue:
@@ -550,13 +552,17 @@ def _certify_box(family, scale, max_boxes, batch, deadline, sdp_states, progress
         idx = np.flatnonzero(finite)
         with np.errstate(invalid="ignore", over="ignore"):
             Fc, J = family.centred(lo[idx], hi[idx]) if len(idx) else (None, None)
+        # |p - c| <= offsets on all of [lo, hi], c = fl((lo + hi) / 2) the centre ``centred``
+        # evaluates at (the float half width may fall short of a face by an ulp).
+        c = 0.5 * (lo[idx] + hi[idx])
+        offsets = np.nextafter(np.maximum(hi[idx] - c, c - lo[idx]), np.inf)
         for basis in (_balanced_basis, _basis):
             rest = np.array([j for j, i in enumerate(idx) if not ok[i]], dtype=int)
             if not len(rest):
                 break
             W = np.array([basis(mats[idx[j]]) for j in rest])
             with np.errstate(invalid="ignore", over="ignore"):
-                model = _affine_model(Fc[rest], J[:, rest], 0.5 * (hi[idx[rest]] - lo[idx[rest]]), W)
+                model = _affine_model(Fc[rest], J[:, rest], offsets[rest], W)
 
             def attempt(candidates: dict):
                 sub = np.array([j for j in candidates if not ok[idx[rest[j]]]], dtype=int)
@@ -627,9 +633,9 @@ class RobustStabilityMargin:
         if self.lower > 0:
             c = self.certificate
             parts.append(f"Proved: every parameter point within {self.lower:.4g} box half-widths "
-                         f"of the nominal point gives a {kind} stable loop ({c.boxes} sub-boxes, "
-                         "each with one quadratic Lyapunov function valid on an outward-rounded "
-                         "interval enclosure of its closed-loop matrices).")
+                         f"of the box's centre gives a {kind} stable loop ({c.boxes} sub-boxes, "
+                         "each with one quadratic Lyapunov function shown to decrease at the "
+                         "vertices of an outward-rounded mean-value enclosure of its loops).")
         else:
             parts.append("Nothing proved: no scaled box could be certified.")
         if self.destabilizing is not None:
@@ -707,7 +713,8 @@ def robust_stability_margin(family: ParametricFamily, tolerance: float = 0.05,
             best, lo = cert, k
         else:
             hi = k
-            if cert.unstable_centre is not None and _scale_of(family, cert.unstable_centre) < upper:
+            if cert.unstable_centre is not None and _scale_of(family, cert.unstable_centre) < upper \
+                    and stability_measure(family, cert.unstable_centre[None])[0] >= 0:
                 point = cert.unstable_centre
                 upper = _scale_of(family, point)
                 found = DestabilizingPoint(dict(zip(family.keys, map(float, point))), upper,

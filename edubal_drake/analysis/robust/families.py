@@ -167,7 +167,7 @@ class IdealFamily:
         for name, value in e.items():
             rows[int(name[1])][int(name[2]) if name[0] == "A" else 4] = value
         if self.discrete:
-            h = 1.0 / rate
+            h = Interval.of(rate).reciprocal() if isinstance(rate, float) else 1.0 / rate
             rows = [[x * h for x in row] for row in rows]
         return rows
 
@@ -426,15 +426,15 @@ def _lifted_frame(model, chain, plant: dict) -> IntervalMatrix:
     S = int(sum(sizes))
     offsets = np.cumsum([0] + sizes)
     I = np.eye(S)
-    sel = [I[offsets[i]:offsets[i + 1]] for i in range(len(sizes))]
+    # Selections as (point) interval matrices: every product with the firmware's constant
+    # matrices below is then rounded outwards too.
+    sel = [IntervalMatrix(I[offsets[i]:offsets[i + 1]]) for i in range(len(sizes))]
     xp, dl, zo, zt, zc, zp, vp = sel
-    N = plant["Phi"].value.shape[0] if isinstance(plant["Phi"], DualIntervalMatrix) else \
-        plant["Phi"].shape[0]
     o, t, p = model.odometry, model.tilt, model.pi
     Xc, Wc, Tc, Sc = chain
 
     def sample(first: bool) -> IntervalMatrix:
-        enc = np.vstack([xp[0], xp[0]])
+        enc = stack_rows([xp[0:1], xp[0:1]])
         gyro = plant["gyro_C"] @ xp
         zo_n = o.A @ zo + o.B["wheel_angle"] @ enc
         wheel = o.S["wheel"] @ zo_n
@@ -443,14 +443,14 @@ def _lifted_frame(model, chain, plant: dict) -> IntervalMatrix:
         if first:
             zc_n = (Tc @ tilt) + (Xc @ zc + Wc @ wheel)
         else:
-            zc_n = IntervalMatrix(np.broadcast_to(zc, (N, *zc.shape)))
+            zc_n = zc
         u = Sc @ zc_n
-        speed = 0.5 * (wheel[3:4] + wheel[4:5])
+        speed = (wheel[..., 3:4, :] + wheel[..., 4:5, :]).scale(0.5)
         zp_n = (p.B["wheel_speed_ref"] @ u) + (p.A @ zp + p.B["wheel_speed"] @ speed)
         v = p.S["motor_voltage"] @ zp_n
         f = (plant["accel_C"] @ xp) + (plant["accel_D"] @ vp)
         beta = model.beta
-        dl_n = f.scale(1 - beta) + beta * dl
+        dl_n = f.scale(1 - beta) + dl.scale(beta)
         xp_n = (plant["Phi"] @ xp) + (plant["Gamma"] @ v)
         return stack_rows([xp_n, dl_n, zo_n, zt_n, zc_n, zp_n, v])
 

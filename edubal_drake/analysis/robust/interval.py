@@ -139,14 +139,15 @@ class IntervalMath:
     def _wrap(f, x):
         if isinstance(x, Interval):
             m = x.mid
-            w = np.maximum(x.hi - m, m - x.lo)
+            w = _up(np.maximum(x.hi - m, m - x.lo))
             v = f(m)
-            return Interval(np.maximum(np.nextafter(v - w, -np.inf) - 4 * _TINY, -1.0),
-                            np.minimum(np.nextafter(v + w, np.inf) + 4 * _TINY, 1.0))
+            ulp4 = 4 * np.spacing(np.abs(v)) + 4 * _TINY  # sin/cos within 4 ulps (SVML builds)
+            return Interval(np.maximum(np.nextafter(v - w - ulp4, -np.inf), -1.0),
+                            np.minimum(np.nextafter(v + w + ulp4, np.inf), 1.0))
         v = f(x)
-        lo = np.nextafter(np.nextafter(v, -np.inf), -np.inf)
-        hi = np.nextafter(np.nextafter(v, np.inf), np.inf)
-        return Interval(max(lo, -1.0), min(hi, 1.0))
+        ulp4 = 4 * np.spacing(np.abs(v)) + 4 * _TINY
+        return Interval(np.maximum(np.nextafter(v - ulp4, -np.inf), -1.0),
+                        np.minimum(np.nextafter(v + ulp4, np.inf), 1.0))
 
     @classmethod
     def sin(cls, x):
@@ -240,8 +241,10 @@ def block(rows: list[list]) -> IntervalMatrix:
 
 
 def _inf_norm_bound(M: IntervalMatrix) -> np.ndarray:
-    """Upper bound of ||M||_inf over the interval matrix, per batch entry."""
-    return _up(M.magnitude().sum(axis=-1).max(axis=-1))
+    """Upper bound of ||M||_inf over the interval matrix, per batch entry (a sum of n terms:
+    inflated by gamma_n)."""
+    n = M.shape[-1]
+    return _up(M.magnitude().sum(axis=-1).max(axis=-1) * (1.0 + _gamma(n)))
 
 
 def expm(M: IntervalMatrix, terms: int = 18) -> IntervalMatrix:
@@ -254,6 +257,8 @@ def expm(M: IntervalMatrix, terms: int = 18) -> IntervalMatrix:
     result is squared ``s`` times.
     """
     a = float(np.max(_inf_norm_bound(M)))
+    if not math.isfinite(a):   # an unbounded enclosure: nothing can be proved
+        return IntervalMatrix(np.full(M.shape, np.nan), np.full(M.shape, np.inf))
     s = max(0, math.ceil(math.log2(a / 0.5))) if a > 0.5 else 0
     scaled = IntervalMatrix(np.ldexp(M.mid, -s), np.ldexp(M.rad, -s))
     a = _up(a * 2.0**-s)
@@ -261,9 +266,13 @@ def expm(M: IntervalMatrix, terms: int = 18) -> IntervalMatrix:
     eye = np.broadcast_to(np.eye(n), M.shape)
     T = IntervalMatrix(eye)
     for k in range(terms, 0, -1):   # Horner: I + A/1 (I + A/2 (... (I + A/terms)))
-        T = IntervalMatrix(eye) + (scaled @ T).scale(1.0 / k)
+        AT = scaled @ T
+        # fl(1/k) differs from 1/k by at most u/k relative: widen by u/k |A T| for it.
+        term = AT.scale(1.0 / k)
+        term = IntervalMatrix(term.mid, _up(term.rad + UNIT_ROUNDOFF / k * AT.magnitude()) + _TINY)
+        T = IntervalMatrix(eye) + term
     remainder = _up(a ** (terms + 1) / math.factorial(terms + 1) / (1.0 - a / (terms + 2)))
-    T = IntervalMatrix(T.mid, T.rad + remainder)
+    T = IntervalMatrix(T.mid, _up(T.rad + remainder))
     for _ in range(s):
         T = T @ T
     return T
@@ -287,18 +296,24 @@ def certainly_positive_definite(M: IntervalMatrix) -> np.ndarray:
     d0 = np.diagonal(mid, axis1=-2, axis2=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         k = np.where(d0 > 0, np.round(0.5 * np.log2(np.where(d0 > 0, d0, 1.0))), 0.0)
-    D = np.ldexp(1.0, -k.astype(int))
-    mid = mid * D[..., :, None] * D[..., None, :]
-    rad = rad * D[..., :, None] * D[..., None, :] + _TINY  # + rounding of subnormals
+    k = k.astype(int)
+    factor = np.ldexp(1.0, -(k[..., :, None] + k[..., None, :]))   # one exact power of two
+    mid = mid * factor
+    rad = rad * factor + 2 * _TINY   # + the rounding of subnormal products (half a TINY each)
+    mid = 0.5 * (mid + np.swapaxes(mid, -1, -2))   # symmetric again after any underflow
+    rad = _up(rad + UNIT_ROUNDOFF * np.abs(mid)) + _TINY
     n = mid.shape[-1]
     c = _up(rad.sum(axis=-1).max(axis=-1))
     diag = np.abs(np.diagonal(mid, axis1=-2, axis2=-1))
     d = _up(2 * _gamma(n + 2) * (diag.sum(axis=-1) + n * c) + 2 * UNIT_ROUNDOFF * diag.max(axis=-1)
-            + 4 * n * _TINY)
+            + 4 * UNIT_ROUNDOFF * c + 4 * n * n * _TINY)
     shifted = mid - (c + d)[..., None, None] * np.eye(n)
     flat = shifted.reshape(-1, n, n)
     out = np.zeros(len(flat), dtype=bool)
     dflat = np.broadcast_to(d, mid.shape[:-2]).reshape(-1)
+    c_flat = np.broadcast_to(c + d, mid.shape[:-2]).reshape(-1)
+    if np.any(rad < 0):
+        raise ValueError("certainly_positive_definite: a negative radius")
     for i, S in enumerate(flat):
         if not np.all(np.isfinite(S)):
             continue
@@ -306,8 +321,11 @@ def certainly_positive_definite(M: IntervalMatrix) -> np.ndarray:
             G = np.linalg.cholesky(S)
         except np.linalg.LinAlgError:
             continue
-        error = _up(_gamma(n + 1) * float(np.sum(G * G))
-                    + UNIT_ROUNDOFF * float(np.max(np.abs(np.diagonal(S)))) + 4 * n * _TINY)
+        # gamma_(n+1) ||G||_F^2 (the sum inflated by gamma_n^2), the rounding of the diagonal
+        # shift fl(mid - fl(c + d)) (u |S_ii| + u (c + d)), and Rump's underflow term.
+        error = _up(_gamma(n + 1) * float(np.sum(G * G)) * (1 + _gamma(n * n))
+                    + UNIT_ROUNDOFF * (float(np.max(np.abs(np.diagonal(S)))) + 2 * float(c_flat[i]))
+                    + 4 * n * n * _TINY)
         out[i] = error < dflat[i]
     return out.reshape(mid.shape[:-2])
 
