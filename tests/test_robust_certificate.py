@@ -309,3 +309,59 @@ def test_destabilizing_points_are_unstable_in_the_projects_other_models(paper_lq
     inside = {k: np.array([c + 0.98 * (found.values[k] - c)]) for k, c in zip(ar.keys, ar.centre)}
     assert as_run_stability_measure(params, inside, model)[0] < 0
     assert found.mode["frequency_rad_s"] >= 0 and found.mode["growth_rate_per_s"] >= -1e-6
+
+
+@pytest.mark.slow
+def test_the_as_run_destabilizing_robot_oscillates_as_predicted_in_the_full_diagram():
+    """The as-run upper bound's robot, 10 % beyond and inside it along its ray: the full
+    nonlinear diagram (station and firmware, the firmware built for the nominal robot, voltage
+    limit lifted: a small-signal test) oscillates at the critical mode's frequency, growing
+    outside and decaying inside at the rates of the family's eigenvalue, to 10 % (measured:
+    265.6 rad/s against 263.9, -4.59 and 4.64 1/s against -4.61 and 4.68)."""
+    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.robust.families import AsRunFamily
+    from edubal_drake.closed_loop import build_closed_loop, simulate
+    from edubal_drake.controllers import design_controller
+    from edubal_drake.params import copy_params
+    from edubal_drake.station import StationOptions
+    from edubal_drake.verify.spec import load_spec, spec_params, spec_uncertainty
+
+    spec = load_spec("examples/specs/paper_lqr4.yaml")
+    quiet = {"motor.backlash_deg": 0.0, "sensors.accel_noise_std": 0.0,
+             "sensors.gyro_noise_std": 0.0, "sensors.gyro_bias": [0.0, 0.0, 0.0],
+             "sensors.encoder_counts_per_rev": 1e12, "supervisor.start_armed": True,
+             "supervisor.soft_start_time": 0.0, "motor.voltage_limit": 1e4}
+    params = copy_params(spec_params(spec), quiet).validate()
+    designed = design_controller(spec.controller, params)
+    fam = AsRunFamily(params, [u for u in spec_uncertainty(spec) if u.key.startswith("robot.")],
+                      as_run_model(params, designed))
+    found = destabilizing_point(fam, random_directions=8)
+    omega = found.mode["frequency_rad_s"]
+    assert omega > 50   # a fast mode of the 1 kHz pipeline, not the slow balance
+    point = np.array([found.values[k] for k in fam.keys])
+    for scale in (0.9, 1.1):
+        q = fam.centre + scale * (point - fam.centre)
+        eig = np.linalg.eigvals(fam.matrices(q[None])[0])
+        angle = omega * fam.period
+        lam = eig[np.argmin(np.abs(np.abs(np.angle(eig)) - angle))]
+        predicted = math.log(abs(lam)) / fam.period
+        robot = copy_params(params, dict(zip(fam.keys, map(float, q))))
+        options = StationOptions(plant="rolling", time_step=0.5e-3,
+                                 initial_theta=robot.robot.equilibrium_tilt + math.radians(0.5))
+        loop = build_closed_loop(robot, designed, options, None, log_period=0.001,
+                                 firmware_params=params)
+        run = simulate(loop, 1.3)
+        theta = run.get("theta") - robot.robot.equilibrium_tilt
+        fast = theta - np.convolve(theta, np.ones(25) / 25, mode="same")   # slow motion out
+        t = run.time
+        window = (t > 0.3) & (t < 1.2)
+        spectrum = np.abs(np.fft.rfft(fast[window] * np.hanning(window.sum())))
+        freqs = 2 * math.pi * np.fft.rfftfreq(window.sum(), d=float(t[1] - t[0]))
+        assert freqs[np.argmax(spectrum)] == pytest.approx(omega, rel=0.05), scale
+        early = np.sqrt(np.mean(fast[(t > 0.3) & (t < 0.6)] ** 2))
+        late = np.sqrt(np.mean(fast[(t > 0.9) & (t < 1.2)] ** 2))
+        rate = math.log(late / early) / 0.6
+        assert np.sign(rate) == np.sign(predicted) == (1 if scale > 1 else -1), (scale, rate)
+        print(f"scale {scale}: frequency {freqs[np.argmax(spectrum)]:.1f} (mode {omega:.1f}) rad/s, "
+              f"growth {rate:.2f} (eigenvalue {predicted:.2f}) 1/s")
+        assert rate == pytest.approx(predicted, rel=0.1), (scale, rate, predicted)
