@@ -11,18 +11,19 @@ quantity MATLAB's ``robstab`` reports for real parameters.
   whose loop is unstable, found on rays from the centre (to every corner, along every axis,
   random directions), each ray's first crossing located by bisection, and its critical mode
   (frequency, growth rate). The point is checked again in floating point.
-* **Lower bound** (:func:`certify_box`): branch and bound. A sub-box is certified when one
-  quadratic Lyapunov function ``V = x^T P x`` decreases for *every* matrix of an interval
-  enclosure of the family over the sub-box (:meth:`ParametricFamily.enclosure`,
-  outward-rounded interval arithmetic): ``P > 0`` and ``P - F^T P F > 0`` for all ``F``
-  (discrete), ``-(A^T P + P A) > 0`` for all ``A`` (continuous), proved by
-  :func:`~.interval.certainly_positive_definite` on the congruent forms ``W^T (.) W``.
-  ``P = X^T X`` with ``X = W^-1`` and ``W`` the real eigenbasis of the sub-box centre's
-  matrix, so that ``V`` is the Euclidean norm in modal coordinates: its decrease margin is
-  ``1 - |lambda|^2`` for each mode, the tightest a quadratic function gives (the Bauer-Fike
-  bound's norm). Sub-boxes that
-  fail are halved along their widest side; the search gives up after ``max_boxes``.
-  :func:`robust_stability_margin` searches ``k`` between the two.
+* **Lower bound** (:func:`certify_box`): branch and bound. On each sub-box the family is
+  written in its mean-value form ``F(p) = F(c) + sum_i d_i J_i(xi)`` (:meth:`centred`: the
+  centre's matrix and interval enclosures of the partial derivatives over the sub-box), split
+  into an affine part and a second-order interval remainder. The sub-box is certified when one
+  quadratic Lyapunov function ``V = x^T X^T P X x`` decreases at every vertex of the affine
+  part with the remainder subtracted (:func:`_vertex_test`: ``Z^T P Z - A^T P A`` is concave
+  in the offsets, so the vertices suffice), proved by
+  :func:`~.interval.certainly_positive_definite`. ``P`` is the one the parent tried, the
+  Lyapunov equation's solution at the centre or a small vertex SDP's, in balanced or
+  balanced-Schur coordinates ``W`` (``X = W^-1`` in floating point; the congruence with ``W``
+  keeps definiteness). Sub-boxes that fail are halved along their widest side; the search
+  gives up after ``max_boxes`` or at a deadline. :func:`robust_stability_margin` searches
+  ``k`` between the two bounds.
 
 What is proved and what is floating point: the enclosures and the definiteness tests are
 rigorous for the family as defined (its matrices' constant entries are floats taken as
@@ -62,6 +63,10 @@ class ParametricFamily(Protocol):
 
     def enclosure(self, lo: np.ndarray, hi: np.ndarray) -> IntervalMatrix:
         """Interval matrices (N, s, s) holding the family's matrix at every point of each box."""
+
+    def centred(self, lo: np.ndarray, hi: np.ndarray) -> tuple:
+        """(the matrix at each box centre fl((lo + hi) / 2), (N, s, s); enclosures of its K
+        partial derivatives over each box, (K, N, s, s)): the mean-value form."""
 
 
 @dataclass
