@@ -35,7 +35,8 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 __all__ = ["SampledBlock", "whole_multiple"]
 
@@ -72,6 +73,14 @@ class SampledBlock(LeafSystem):
         # them (discrete updates come after them), so the block samples the plant state the
         # plant's step at the same instant starts from.
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, self._offset, self._on_sample)
+        # The sample at an untaken instant, computed once for every output port and the update
+        # that read it (``_step`` is pure): a cache entry on all of the context's sources.
+        self._fresh = self.DeclareCacheEntry(
+            description="the block state after the sample at the context's time",
+            value_producer=ValueProducer(
+                allocate=lambda: AbstractValue.Make(BasicVector(self._nx)),
+                calc=self._calc_fresh),
+            prerequisites_of_calc={self.all_sources_ticket()})
 
     @property
     def period(self) -> float:
@@ -102,20 +111,25 @@ class SampledBlock(LeafSystem):
             return None
         return int(k)
 
+    def _calc_fresh(self, context, value) -> None:
+        stored = context.get_discrete_state(self._block_state).get_value()
+        value.get_mutable_value().SetFromVector(self.sample(context, stored[:-1]))
+
     def current_state(self, context) -> np.ndarray:
         """The block state as seen at the context's time: fresh at an untaken sample, else stored."""
         stored = context.get_discrete_state(self._block_state).get_value()
         k = self._sample_index(context.get_time())
         if k is not None and k != int(stored[-1]):
-            return self.sample(context, stored[:-1])
+            return self._fresh.Eval(context).get_value().copy()
         return stored[:-1].copy()
 
     def _sampled(self, context) -> np.ndarray:
         """The stored vector after a sample at the context's time (state and sample index)."""
         stored = context.get_discrete_state(self._block_state).get_value()
         k = self._sample_index(context.get_time())
-        index = stored[-1] + 1 if k is None else k
-        return np.append(self.sample(context, stored[:-1]), index)
+        if k is None:
+            return np.append(self.sample(context, stored[:-1]), stored[-1] + 1)
+        return np.append(self._fresh.Eval(context).get_value(), k)
 
     def _on_sample(self, context, state):
         state.get_mutable_discrete_state().get_mutable_vector(self._block_state).SetFromVector(
