@@ -50,6 +50,8 @@ def test_needs_an_uncertainty_box(tmp_path):
 
 def test_a_proved_box_passes_and_dense_sampling_agrees(tmp_path):
     from edubal_drake.analysis.robustness import stability_measure
+    from edubal_drake.controllers import design_controller
+    from edubal_drake.verify.spec import spec_params
 
     spec = load_spec(_spec(tmp_path))
     result = run_verification(spec)
@@ -63,9 +65,6 @@ def test_a_proved_box_passes_and_dense_sampling_agrees(tmp_path):
     centre = np.array([0.0857, 0.933])
     half = np.array([0.0002, 0.003])
     pts = centre + entry["lower"] * half * rng.uniform(-1, 1, (20000, 2))
-    from edubal_drake.controllers import design_controller
-    from edubal_drake.verify.spec import spec_params
-
     params = spec_params(spec)
     designed = design_controller(spec.controller, params)
     law = designed.linear_law()

@@ -73,7 +73,7 @@ def _max_scale(keys, centre, half_width) -> float:
     return 0.999 * k
 
 
-def _columns(params: Params, keys, values: dict, rate_hz):
+def _columns(params: Params, values: dict, rate_hz):
     """Every key's value (float, array or Interval): the box's where varied, else nominal."""
     out = {}
     for key in IDEAL_KEYS:
@@ -120,7 +120,7 @@ class IdealFamily:
     def _plant(self, values: dict):
         from ..robustness import paper_plant_entries
 
-        c = _columns(self.params, self.keys, values, self.rate_hz)
+        c = _columns(self.params, values, self.rate_hz)
         e = paper_plant_entries(c["robot.m"], c["robot.r"], c["robot.l"], c["robot.g"],
                                 c["servo.K"], c["servo.t_em"])
         return e, c["controller.rate_hz"]
