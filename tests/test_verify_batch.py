@@ -490,6 +490,9 @@ def test_a_spec_stuck_in_a_child_process_is_stopped_with_it(tmp_path):
     root = _course(tmp_path)
     shutil.rmtree(root / "students" / "carol")
     shutil.rmtree(root / "students" / "bob")
+    # alice's own light spec (the course's Monte Carlo took 15 s on a loaded CI machine)
+    (root / "students" / "alice" / "spec.yaml").write_text(
+        "name: alice\n" + PAPER + "requirements: {phase_margin_deg: {min: 20, model: ideal}}\n")
     stuck = root / "students" / "sam"
     stuck.mkdir()
     (stuck / "stuck.py").write_text("import os\n\nclass Stuck:\n    def __init__(self, period, "
@@ -501,7 +504,7 @@ def test_a_spec_stuck_in_a_child_process_is_stopped_with_it(tmp_path):
                        timeout=15)
     assert time.perf_counter() - start < 60
     rows = {o.key: o for o in result.outcomes}
-    assert rows["alice/spec"].status == "pass"
+    assert rows["alice/spec"].status == "pass", rows["alice/spec"].message
     assert rows["sam/spec"].status == "error" and "took over 15 s" in rows["sam/spec"].message
     left = subprocess.run(["pgrep", "-f", "sleep 97.3125"], capture_output=True, text=True)
     assert left.stdout.strip() == "", "the spec's child process was left running"
