@@ -289,3 +289,46 @@ def test_generated_plant_jacobians_match_drake_linearize(seed):
     for name in ("A", "B", "accel_C", "accel_D", "gyro_C"):
         np.testing.assert_allclose(getattr(fast, name), getattr(drake, name), rtol=1e-9,
                                    atol=1e-9, err_msg=name)
+
+
+def _tuned_run(fused: bool, writes: dict, duration: float = 2.0):
+    """The closed loop (complementary filter, a drive command) with the parameter table's
+    ``writes`` {id: value} applied before it starts, the way the robot applies them."""
+    from pydrake.common import RandomGenerator
+    from pydrake.systems.analysis import Simulator
+
+    from edubal_drake.hardware.robot_params import OnboardParameters
+
+    params = _quiet(Params())
+    params.supervisor.start_armed = True
+    params.firmware.estimator = "complementary"
+    options = StationOptions(initial_theta=params.robot.equilibrium_tilt + math.radians(3))
+    loop = build_closed_loop(params, Lqr(type="lqr4"), options,
+                             [(0.0, [0, 0, 0, 0]), (0.5, [0, 0, 0.3, 0.5])], fused=fused)
+    assert ("firmware" in loop.fused) == fused
+    context = loop.diagram.CreateDefaultContext()
+    loop.diagram.SetRandomContext(context, RandomGenerator(params.sensors.noise_seed))
+    loop.station.set_initial_state(context)
+    table = OnboardParameters(params, {1: 100.0, 2: 1000.0, 3: 12.0}, loop.firmware)
+    for pid, value in writes.items():
+        assert table.set(pid, value, context)[1] == 0, pid
+    simulator = Simulator(loop.diagram, context)
+    loop.station.configure_simulator(simulator)
+    simulator.AdvanceTo(duration)
+    return loop.log.read(context)[1]
+
+
+def test_live_writes_change_the_fused_firmware_as_they_change_the_modular_one():
+    """PI gains, a gain of K, the supervisor's limit and the filter's time constant written
+    through the robot's parameter table: the fused block (which the emulator runs) gives the
+    modular firmware's trajectories bit for bit, and they are not the untuned ones."""
+    from edubal_drake.controllers import design_controller
+
+    K = design_controller(Lqr(type="lqr4"), Params()).state_feedback
+    writes = {32: 0.2, 33: 2.0, 18: 0.8 * K[2], 49: 20.0, 40: 0.3}
+    modular, fused = _tuned_run(False, writes), _tuned_run(True, writes)
+    untuned = _tuned_run(True, {})
+    for name in modular:
+        assert np.max(np.abs(modular[name] - fused[name])) <= TOLERANCE, name
+    assert np.max(np.abs(fused["motor_voltage"] - untuned["motor_voltage"])) > 0.05
+    assert np.max(np.abs(fused["true_state"] - untuned["true_state"])) > 1e-4

@@ -20,6 +20,8 @@ import math
 import re
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..params import Params, ParamsError, replace
 from . import protocol as P
 
@@ -96,6 +98,72 @@ def parameter_names() -> list[str]:
             + [s.name for s in FIRMWARE_PARAMETERS])
 
 
+class _ModularTuning:
+    """Live tuning of the modular firmware: one Drake system per block."""
+
+    def __init__(self, diagram):
+        self._law, self._pi, self._tilt, self._sup = (
+            diagram.GetSubsystemByName(name)
+            for name in ("controller", "wheel_speed_pi", "tilt_estimator", "supervisor"))
+
+    def gain_count(self) -> int:
+        law = self._law
+        return len(law.nominal_gains) if getattr(law, "tunable", False) else 0
+
+    def gains(self, root):
+        return self._law.gains(self._law.GetMyContextFromRoot(root))
+
+    def set_gains(self, root, K) -> None:
+        self._law.set_gains(self._law.GetMyMutableContextFromRoot(root), K)
+
+    def pi_gains(self, root) -> tuple[float, float]:
+        return self._pi.gains(self._pi.GetMyContextFromRoot(root))
+
+    def set_pi_gains(self, root, kp: float, ki: float) -> None:
+        self._pi.set_gains(self._pi.GetMyMutableContextFromRoot(root), kp, ki)
+
+    def set_supervisor_constants(self, root, constants) -> None:
+        self._sup.set_constants(self._sup.GetMyMutableContextFromRoot(root), constants)
+
+    def set_time_constant(self, root, time_constant: float) -> None:
+        self._tilt.set_time_constant(self._tilt.GetMyMutableContextFromRoot(root),
+                                     time_constant)
+
+
+class _FusedTuning:
+    """Live tuning of the fused firmware: one block, the same numbers in its parameters."""
+
+    def __init__(self, block):
+        self._block = block
+
+    def _ctx(self, root):
+        return self._block.GetMyContextFromRoot(root)
+
+    def _mutable(self, root):
+        return self._block.GetMyMutableContextFromRoot(root)
+
+    def gain_count(self) -> int:
+        return len(self._block.nominal_gains) if self._block.tunable else 0
+
+    def gains(self, root):
+        return self._block.gains(self._ctx(root))
+
+    def set_gains(self, root, K) -> None:
+        self._block.set_gains(self._mutable(root), K)
+
+    def pi_gains(self, root) -> tuple[float, float]:
+        return self._block.pi_gains(self._ctx(root))
+
+    def set_pi_gains(self, root, kp: float, ki: float) -> None:
+        self._block.set_pi_gains(self._mutable(root), kp, ki)
+
+    def set_supervisor_constants(self, root, constants) -> None:
+        self._block.set_supervisor_constants(self._mutable(root), constants)
+
+    def set_time_constant(self, root, time_constant: float) -> None:
+        self._block.set_time_constant(self._mutable(root), time_constant)
+
+
 class OnboardParameters:
     """The parameters of one robot: the link's and, with a ``firmware``, the firmware's.
 
@@ -106,22 +174,22 @@ class OnboardParameters:
     link_values : dict
         {id: value} of the link parameters; writes update it in place.
     firmware : Firmware, optional
-        The on-board firmware (:func:`edubal_drake.firmware.make_firmware`, modular).
+        The on-board Python firmware (:func:`edubal_drake.firmware.make_firmware`), modular or
+        fused: the same table, the same writes.
     """
 
     def __init__(self, params: Params, link_values: dict, firmware=None):
         self.params = params
         self.link = link_values
         self.firmware = firmware
-        self._systems = {}
+        self._tuning = None
         if firmware is not None:
             d = firmware.diagram
-            self._systems = {name: d.GetSubsystemByName(name) for name in
-                             ("controller", "wheel_speed_pi", "tilt_estimator", "supervisor")}
+            self._tuning = (_FusedTuning(d.GetSubsystemByName("fused_firmware"))
+                            if d.HasSubsystemNamed("fused_firmware") else _ModularTuning(d))
 
     def _gain_count(self) -> int:
-        law = self._systems.get("controller")
-        return len(law.nominal_gains) if law is not None and getattr(law, "tunable", False) else 0
+        return self._tuning.gain_count() if self._tuning is not None else 0
 
     def get(self, pid: int, root_context) -> tuple[float, int]:
         """(value, result code) of parameter ``pid``."""
@@ -133,16 +201,14 @@ class OnboardParameters:
             return float(self.link[pid]), 0
         if self.firmware is None:
             return math.nan, 4
-        s = self._systems
+        tuning = self._tuning
         if spec.name.startswith("controller.K["):
             i = pid - GAIN_BASE_ID
             if i >= self._gain_count():
                 return math.nan, 4
-            law = s["controller"]
-            return float(law.gains(law.GetMyContextFromRoot(root_context))[i]), 0
+            return float(tuning.gains(root_context)[i]), 0
         if spec.name.startswith("pi."):
-            pi = s["wheel_speed_pi"]
-            return pi.gains(pi.GetMyContextFromRoot(root_context))[spec.name == "pi.ki"], 0
+            return tuning.pi_gains(root_context)[spec.name == "pi.ki"], 0
         if (spec.name == "firmware.complementary_time_constant"
                 and self.params.firmware.estimator != "complementary"):
             return math.nan, 4
@@ -166,19 +232,15 @@ class OnboardParameters:
         if pid in self.link:
             self.link[pid] = float(value)
             return float(value), 0
-        s = self._systems
+        tuning = self._tuning
         if spec.name.startswith("controller.K["):
-            law = s["controller"]
-            ctx = law.GetMyMutableContextFromRoot(root_context)
-            K = law.gains(ctx)
+            K = np.array(tuning.gains(root_context), dtype=float)
             K[pid - GAIN_BASE_ID] = value
-            law.set_gains(ctx, K)
+            tuning.set_gains(root_context, K)
         elif spec.name.startswith("pi."):
-            pi = s["wheel_speed_pi"]
-            ctx = pi.GetMyMutableContextFromRoot(root_context)
-            kp, ki = pi.gains(ctx)
-            pi.set_gains(ctx, value if spec.name == "pi.kp" else kp,
-                         value if spec.name == "pi.ki" else ki)
+            kp, ki = tuning.pi_gains(root_context)
+            tuning.set_pi_gains(root_context, value if spec.name == "pi.kp" else kp,
+                                value if spec.name == "pi.ki" else ki)
         else:
             try:
                 new = replace(self.params, **{spec.name: float(value)})
@@ -187,11 +249,8 @@ class OnboardParameters:
             if spec.name.startswith("supervisor."):
                 from ..firmware import make_supervisor
 
-                sup = s["supervisor"]
-                sup.set_constants(sup.GetMyMutableContextFromRoot(root_context),
-                                  make_supervisor(new).constants())
+                tuning.set_supervisor_constants(root_context, make_supervisor(new).constants())
             else:
-                tilt = s["tilt_estimator"]
-                tilt.set_time_constant(tilt.GetMyMutableContextFromRoot(root_context), value)
+                tuning.set_time_constant(root_context, value)
             self.params = new
         return self.get(pid, root_context)[0], 0

@@ -397,6 +397,11 @@ class CFirmware(FusedFirmware):
         self._last_tick = (t, np.array(x, dtype=float), x_next.copy())
         return x_next
 
+    def _write(self, context, which: int, values) -> None:
+        # The C firmware's numbers are its configuration, written by its own parameter table
+        # (edubal_link.c, through the link): the Python block's context parameters are unused.
+        raise TypeError("the C firmware is tuned through its own link (PARAM_SET), not here")
+
     def set_spec_hash(self, spec_hash: str) -> None:
         """Carry an exported controller's hash (16 hex digits; ``edubal firmware``) in the
         configuration: the robot answers it on parameter ids 60-63. Before the first tick."""

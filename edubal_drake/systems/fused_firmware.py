@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from .controllers import delay_step, inputs_step, lti_step, pid_step
 from .estimators import complementary_step, kalman_step, odometry_output, odometry_step
@@ -160,8 +161,11 @@ class FusedFirmware(LeafSystem):
         Battery cells (size of that input).
 
     Input port: ``inputs`` [16 + cells]. Output port: ``outputs`` [17] (:data:`OUTPUT_SIZES`).
-    The law's matrices are fixed when it is built: live gain tuning (``LtiController.set_gains``)
-    needs the modular firmware, which the hardware loop runs.
+    What the robot tunes live is a numeric parameter of the context, as in the modular blocks:
+    the kernel constants (PI gains, the complementary filter's blend), the law's ``D`` (the whole
+    law of a static state feedback), the PID constants and the supervisor's constants
+    (:meth:`gains`, :meth:`set_gains`, :meth:`pi_gains`, :meth:`set_pi_gains`,
+    :meth:`set_time_constant`, :meth:`set_supervisor_constants`); ``A``, ``B``, ``C`` are fixed.
     """
 
     def __init__(self, period: float, blocks: dict, constants: np.ndarray, law: tuple,
@@ -181,9 +185,20 @@ class FusedFirmware(LeafSystem):
         self._cells = int(cells)
         self._inputs = self.DeclareVectorInputPort("inputs", 16 + self._cells)
         self._state = self.DeclareDiscreteState(BasicVector(np.concatenate(parts)))
+        # The tunable numbers, in the context (as built by default): constants, D, PID, supervisor.
+        self._tuned = tuple(self.DeclareNumericParameter(BasicVector(np.array(v, dtype=float)))
+                            for v in (self._c, self._law[3], self._pid, self._sup))
         # An unrestricted update, like the modular blocks' (SampledBlock): it samples the
         # state the station's step at the same instant starts from.
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._h, 0.0, self._update)
+        # The tick at an untaken sample instant, computed once for the outputs and the update
+        # that read it (as SampledBlock's): a cache entry on all of the context's sources.
+        n = int(np.sum(self._sizes))
+        self._fresh = self.DeclareCacheEntry(
+            description="the firmware state after the tick at the context's time",
+            value_producer=ValueProducer(allocate=lambda: AbstractValue.Make(BasicVector(n)),
+                                         calc=self._calc_fresh),
+            prerequisites_of_calc={self.all_sources_ticket()})
         self._out = np.zeros(sum(OUTPUT_SIZES.values()))
         self.DeclareVectorOutputPort("outputs", len(self._out), self._calc)
 
@@ -193,19 +208,91 @@ class FusedFirmware(LeafSystem):
         return self._h
 
     def _tick(self, context, x):
-        A, B, C, D = self._law
-        return firmware_tick(x, self._inputs.Eval(context), self._cells, self._c, self._sizes,
-                             A, B, C, D, self._pid, self._sup)
+        A, B, C, _ = self._law
+        c, D, pid, sup = (context.get_numeric_parameter(i).get_value() for i in self._tuned)
+        return firmware_tick(x, self._inputs.Eval(context), self._cells, c, self._sizes,
+                             A, B, C, D, pid, sup)
+
+    def _calc_fresh(self, context, value) -> None:
+        x = context.get_discrete_state(self._state).get_value()
+        value.get_mutable_value().SetFromVector(self._tick(context, x))
+
+    def _ticked(self, context, stored) -> np.ndarray:
+        """The state after this instant's tick: from the cache at an untaken instant."""
+        if untaken(stored, context.get_time(), self._h):
+            return self._fresh.Eval(context).get_value()
+        return self._tick(context, stored)
 
     def _update(self, context, state):
         x = context.get_discrete_state(self._state).get_value()
         state.get_mutable_discrete_state().get_mutable_vector(self._state).SetFromVector(
-            self._tick(context, x))
+            self._ticked(context, x))
 
     def _calc(self, context, output):
         stored = context.get_discrete_state(self._state).get_value()
-        x = self._tick(context, stored) if untaken(stored, context.get_time(), self._h) else stored
-        output.SetFromVector(firmware_outputs(x, stored, self._sizes, self._c[_SOFT], self._out))
+        x = self._fresh.Eval(context).get_value() if untaken(stored, context.get_time(),
+                                                              self._h) else stored
+        soft = context.get_numeric_parameter(self._tuned[0]).GetAtIndex(_SOFT)
+        output.SetFromVector(firmware_outputs(x, stored, self._sizes, soft, self._out))
+
+    # -- live tuning: what the robot's parameter table writes (hardware.robot_params) --------
+    @property
+    def tunable(self) -> bool:
+        """True for a static LTI row on y (no state): only then is ``D = -K`` the whole law."""
+        return (int(self._c[_LAW]) == LAW_LTI and self._law[0].shape[0] == 0
+                and self._law[3].size == 4)
+
+    @property
+    def nominal_gains(self) -> np.ndarray:
+        """K = -D of the law as built."""
+        return -self._law[3].copy()
+
+    @property
+    def complementary(self) -> bool:
+        """True when the tilt filter is the complementary filter (its time constant tunes)."""
+        return self._c[_KALMAN] == 0.0
+
+    def _write(self, context, which: int, values: np.ndarray) -> None:
+        context.get_mutable_numeric_parameter(self._tuned[which]).SetFromVector(values)
+
+    def gains(self, context) -> np.ndarray:
+        """K = -D as set in ``context`` (this system's own)."""
+        return -context.get_numeric_parameter(self._tuned[1]).get_value().copy()
+
+    def set_gains(self, context, K) -> None:
+        """Replace K = -D in ``context`` (this system's own)."""
+        K = np.asarray(K, dtype=float).ravel()
+        if K.shape != self._law[3].shape or not np.all(np.isfinite(K)):
+            raise ValueError(f"controller gains: expected {self._law[3].size} finite values")
+        self._write(context, 1, -K)
+
+    def pi_gains(self, context) -> tuple[float, float]:
+        """The wheel-speed PI's (kp, ki) as set in ``context``."""
+        c = context.get_numeric_parameter(self._tuned[0]).get_value()
+        return float(c[_KP]), float(c[_KI])
+
+    def set_pi_gains(self, context, kp: float, ki: float) -> None:
+        """Replace the PI's (kp, ki) in ``context``."""
+        c = context.get_numeric_parameter(self._tuned[0]).get_value().copy()
+        c[_KP], c[_KI] = kp, ki
+        self._write(context, 0, c)
+
+    def set_time_constant(self, context, time_constant: float) -> None:
+        """Replace the complementary filter's cross-over time constant T [s] in ``context``
+        (its blend T / (T + h), h the filter's period, as the modular filter)."""
+        if not self.complementary:
+            raise ValueError("tilt time constant: only the complementary filter has one")
+        c = context.get_numeric_parameter(self._tuned[0]).get_value().copy()
+        c[_TILT_A] = time_constant / (time_constant + c[_TILT_H])
+        self._write(context, 0, c)
+
+    def set_supervisor_constants(self, context, constants) -> None:
+        """Replace the supervisor's kernel constants in ``context`` with those of another
+        supervisor of the same layout (``SafetySupervisor.constants()``)."""
+        constants = np.asarray(constants, dtype=float)
+        if constants.shape != self._sup.shape:
+            raise ValueError(f"supervisor constants: expected {self._sup.size} values")
+        self._write(context, 3, constants)
 
     @classmethod
     def from_blocks(cls, blocks: dict, yaw_gain: float, cells: int, **options) -> FusedFirmware:
