@@ -295,7 +295,7 @@ def test_firmware_on_the_robot_balances_and_is_tuned_live(tmp_path, busy_machine
     assert np.all(np.isfinite(work)) and np.median(work) > 0.0
     assert np.median(status["host_period_ms"]) == pytest.approx(5.0, abs=0.5)
     p50, p99 = robot_period(out)
-    assert 0.9 < p50 < 1.1 and p99 < 3.0  # the robot's 1 ms loop, on a busy machine
+    assert 0.9 < p50 < 1.1 and p99 < 3.0, out[-300:]  # the robot's 1 ms loop, on a busy machine
 
 
 @pytest.mark.realtime
@@ -474,7 +474,7 @@ class _Rig:
     (a raw socket that records everything the host sends) on loopback."""
 
     def __init__(self, loop: str = "host", timeout_ms: float = 20.0, key: bytes | None = KEY,
-                 code: str = "python", impairments=None):
+                 code: str = "python", impairments=None, modular: bool = False):
         from edubal_drake.hardware.emulator import EmulatedRobot, RobotConfig
         from edubal_drake.hardware.impairment import Impairments
 
@@ -486,7 +486,8 @@ class _Rig:
         params = Params()
         params.supervisor.start_armed = True
         params.firmware.code = code  # "c": the C firmware and its own link (edubal_link.c)
-        self.robot = EmulatedRobot(params, self.robot_udp, self.config, clock=self.clock)
+        self.robot = EmulatedRobot(params, self.robot_udp, self.config, clock=self.clock,
+                                   modular=modular)
         self.recorded: list[bytes] = []
         self.host = self.new_host(key)
 
@@ -823,10 +824,14 @@ def test_the_bridge_drops_a_datagram_it_took_in_lately_and_nothing_else():
 
 
 class _FirmwareValues:
-    """What the running firmware holds: the Python firmware's contexts or the C firmware's
-    configuration (in its app: the configuration is the app's first field)."""
+    """What the running firmware holds: the Python firmware's contexts (modular: its blocks'
+    parameters; fused: the block's parameter vectors, read by their layout here) or the C
+    firmware's configuration (in its app: the configuration is the app's first field)."""
 
     def __init__(self, rig):
+        from edubal_drake.systems import fused_firmware as F
+        from edubal_drake.systems import supervisor as S
+
         self.rig = rig
         self.c = rig.robot._c
         ctx = rig.robot.context
@@ -834,6 +839,18 @@ class _FirmwareValues:
         if self.c:
             block = firmware.GetSubsystemByName("fused_firmware")
             self.get = lambda name: block.library.config_get(block._app, name)[1]
+        elif rig.robot.fused_firmware:
+            block = firmware.GetSubsystemByName("fused_firmware")
+
+            def value(i):
+                return block.GetMyContextFromRoot(ctx).get_numeric_parameter(i).get_value()
+
+            table = {"pi_kp": lambda: value(0)[F._KP:F._KP + 1],
+                     "pi_ki": lambda: value(0)[F._KI:F._KI + 1],
+                     "law_d": lambda: value(1),
+                     "supervisor.theta_max": lambda: value(3)[S._C_HI:S._C_HI + 1]}
+            self.c = True  # read by name, as the C configuration
+            self.get = lambda name: table[name]()
         else:
             self.pi = firmware.GetSubsystemByName("wheel_speed_pi")
             self.law = firmware.GetSubsystemByName("controller")
@@ -859,12 +876,14 @@ class _FirmwareValues:
         return float(c[S._C_HI])
 
 
-@pytest.mark.parametrize("code", ["python", "c"])
+@pytest.mark.parametrize("code", ["python", "python-modular", "c"])
 def test_parameters_are_range_checked_on_the_robot_and_applied_at_a_tick(code):
     """External mode parameter table: each write is checked on the robot, answered with the
     value in force, and changes the running firmware at the next tick (the Python firmware's
-    context, or the C firmware's configuration through its own link)."""
-    rig = _Rig(loop="robot", code=code)
+    context, fused as the emulator runs it or modular, or the C firmware's configuration
+    through its own link)."""
+    rig = _Rig(loop="robot", code=code.split("-")[0], modular=code.endswith("modular"))
+    assert rig.robot.fused_firmware != code.endswith("modular")
     host = rig.connect()
     values = _FirmwareValues(rig)
 

@@ -289,12 +289,17 @@ class EmulatedRobot:
     exported : FirmwareLibrary, optional
         With the C firmware: an exported controller's own host build, run in place of the
         package's (its compiled-in configuration must be this controller's).
+    modular : bool
+        With the Python firmware: run it one Drake system per block (the reference) even when
+        it can run fused (:func:`edubal_drake.firmware.fusable`: the same kernels and numbers
+        in one block, a tick several times cheaper, which is what keeps the 1 ms loop on time
+        on a busy machine). Either way the parameter table writes the same numbers.
     """
 
     def __init__(self, params: Params, transport, config: RobotConfig | None = None,
                  controller=None, station_options=None, clock=time.monotonic,
                  log_period: float = 0.01, nonce=None, spec_hash: str | None = None,
-                 exported=None):
+                 exported=None, modular: bool = False):
         import dataclasses
 
         from pydrake.systems.framework import DiagramBuilder
@@ -324,13 +329,20 @@ class EmulatedRobot:
         if self._c and self.config.loop != "robot":
             raise ValueError(f"firmware.code {params.firmware.code}: the C firmware runs its "
                              "loop on the robot; --loop host runs the Python firmware on the host")
+        #: With the firmware on board: whether it runs as the fused block.
+        self.fused_firmware = False
         if self.config.loop == "robot":
             from ..closed_loop import add_loop
-            from ..controllers import Lqr
+            from ..controllers import Lqr, design_controller
+            from ..firmware import fusable as firmware_fusable
 
+            designed = design_controller(controller or Lqr(type="lqr4"), params)
+            self.fused_firmware = self._c or (not modular
+                                              and firmware_fusable(params, designed) is None)
             st, fw, self.firmware, cmd = add_loop(
-                builder, params, controller or Lqr(type="lqr4"), self._gated_station(gate),
-                ConstantVectorSource(np.zeros(4)), station_name="robot_hardware")
+                builder, params, designed, self._gated_station(gate),
+                ConstantVectorSource(np.zeros(4)), station_name="robot_hardware",
+                fused=self.fused_firmware)
             self._command_source = cmd
             self._firmware_system = fw
             self._station_system = st
@@ -547,6 +559,8 @@ def run_emulator(params: Params, transport, config: RobotConfig | None = None,
     shown = f"{address[0]}:{address[1]}" if isinstance(address, tuple) else str(address)
     firmware = {"python": "", "c": ", C firmware", "c-double": ", C firmware (double)"}[
         params.firmware.code]
+    if config.loop == "robot" and params.firmware.code == "python":
+        firmware = f", Python firmware ({'fused' if robot.fused_firmware else 'modular'})"
     if exported is not None:
         firmware += f" exported in {exported.path.parent.parent}"
     if spec_hash is not None:

@@ -108,6 +108,7 @@ class LoopTimer:
         return {"period_ms_p50": float(p50), "period_ms_p99": float(p99),
                 "period_ms_p99_9": float(p999), "period_ms_max": float(periods.max()),
                 "late_ticks": int(np.sum(periods > late * 1e3)),
+                "work_ms_p50": float(np.percentile(self._work[:n] * 1e3, 50)),
                 "work_ms_p99": float(np.percentile(self._work[:n] * 1e3, 99)),
                 "ticks": int(len(periods))}
 
@@ -119,4 +120,4 @@ class LoopTimer:
         return (f"loop period p50 {s['period_ms_p50']:.3f} ms, p99 {s['period_ms_p99']:.3f}, "
                 f"p99.9 {s['period_ms_p99_9']:.3f}, max {s['period_ms_max']:.2f}; "
                 f"{s['late_ticks']} ticks over {late * 1e3:g} ms of the last {s['ticks']}; "
-                f"work p99 {s['work_ms_p99']:.3f} ms")
+                f"work p50 {s['work_ms_p50']:.3f} ms, p99 {s['work_ms_p99']:.3f}")
