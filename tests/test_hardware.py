@@ -431,6 +431,61 @@ print(time.monotonic() - start)
 """
 
 
+RECORDED_HELLOS = """
+import socket, sys, time
+port, path, seconds = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
+frames = [bytes.fromhex(line) for line in open(path).read().split()]
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+start, i = time.monotonic(), 0
+while time.monotonic() < start + seconds:
+    for _ in range(200):  # 200 every 10 ms: 20 000 a second
+        sock.sendto(frames[i % len(frames)], ("127.0.0.1", port))
+        i += 1
+    time.sleep(max(0.0, start + 0.01 * i / 200 - time.monotonic()))
+print(i, time.monotonic() - start)
+"""
+
+
+@pytest.mark.realtime
+def test_recorded_hellos_at_20k_a_second_leave_the_robot_loop_on_time(tmp_path, busy_machine):
+    """Issue 22: 300 HELLOs a host sent while the robot was off (valid tags, nonces never seen)
+    replayed at 20 000 a second for 2 s by another process while the host runs External mode
+    on a busy machine. Each would cost a COOKIE (about 15 us); the robot answers at most
+    ``cookies_per_tick`` a tick, so its 1 ms loop keeps time, the host's telemetry never goes
+    stale, the robot balances and nobody else gets a session."""
+    from edubal_drake.hardware.emulator import RobotConfig
+
+    earlier = P.HostEndpoint(RobotConfig().robot_id, KEY)
+    recorded = tmp_path / "hellos.txt"
+    recorded.write_text("\n".join(earlier.hello(0).hex() for _ in range(300)))
+    proc, port = start_emulator("--key", KEY.decode(), "--csv", str(tmp_path / "truth.csv"),
+                                duration=6.0)
+    attacker = []
+    try:
+        loop = remote_loop(port, KEY)
+
+        def flood(context):
+            if not attacker and context.get_time() >= 1.5:
+                attacker.append(subprocess.Popen([sys.executable, "-c", RECORDED_HELLOS,
+                                                  str(port), str(recorded), "2.0"],
+                                                 stdout=subprocess.PIPE, text=True))
+
+        t, signals = run_hardware_loop(loop, 4.0, on_step=flood, step=0.05)
+    finally:
+        out, _ = proc.communicate(timeout=60)
+        sent = attacker[0].communicate(timeout=60)[0].split() if attacker else ["0", "inf"]
+    assert int(sent[0]) >= 30000 and float(sent[1]) < 2.5  # the replay ran at about 20k/s
+    names, truth = read_true_state(tmp_path / "truth.csv")
+    held = truth[truth[:, 0] <= 3.8]
+    assert_balanced(held[:, names.index("theta")], signals, out)
+    assert np.all(signals["link_status"][:, 0] < 0.5), out[-400:]  # never stale (50 ms)
+    p50, p99 = robot_period(out)
+    assert 0.9 < p50 < 1.1 and p99 < 3.0, out[-400:]
+    dropped = re.search(r"dropped \{(.*?)\}; sessions", out).group(1)
+    assert "hello_budget" in dropped, out[-400:]  # the replay was seen, beyond the budget
+    assert "sessions 1;" in out
+
+
 @pytest.mark.realtime
 def test_a_flood_of_datagrams_leaves_the_robot_loop_and_the_link_alone(tmp_path, busy_machine):
     """20 000 datagrams in 0.1 s from a process without the key (half random bytes, half
@@ -474,7 +529,7 @@ class _Rig:
     (a raw socket that records everything the host sends) on loopback."""
 
     def __init__(self, loop: str = "host", timeout_ms: float = 20.0, key: bytes | None = KEY,
-                 code: str = "python", impairments=None, modular: bool = False):
+                 code: str = "python", impairments=None, modular: bool = False, nonce=None):
         from edubal_drake.hardware.emulator import EmulatedRobot, RobotConfig
         from edubal_drake.hardware.impairment import Impairments
 
@@ -487,7 +542,7 @@ class _Rig:
         params.supervisor.start_armed = True
         params.firmware.code = code  # "c": the C firmware and its own link (edubal_link.c)
         self.robot = EmulatedRobot(params, self.robot_udp, self.config, clock=self.clock,
-                                   modular=modular)
+                                   modular=modular, nonce=nonce)
         self.recorded: list[bytes] = []
         self.host = self.new_host(key)
 
@@ -718,6 +773,52 @@ def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot(code):
     third = rig.new_host()  # a host with the key still connects at once
     rig.connect(third)
     assert rig.robot.link.host == third.transport.address
+
+
+def test_recorded_hellos_beyond_the_tick_budget_go_unanswered_and_a_host_still_gets_in():
+    """Issue 22 (the Python robot's tick under recorded HELLOs, session 12's review): each
+    first HELLO with a valid tag is answered with a COOKIE (two HMACs, an encoding and a send,
+    about 15 us here), and 64 a tick (the read budget) took the emulator's tick past 1 ms.
+    Now at most ``cookies_per_tick`` are answered a tick, chosen at random: a host whose HELLO
+    arrives behind the tick's 64 recordings every time (a first-come budget would never answer
+    it) still gets its session: three hosts one after another, each within 1 s at 100 HELLOs
+    a second (each answered with a chance of 8 in 65: none of them in 1 s, 2e-6; the robot's
+    random source seeded, so the same choices every run)."""
+    import random
+
+    earlier = P.HostEndpoint(3, KEY)
+    recorded = [earlier.hello(0) for _ in range(300)]
+    seeded = random.Random(5)
+    rig = _Rig(loop="robot", nonce=seeded.randbytes)
+    link = rig.robot.link
+    budget = rig.config.cookies_per_tick
+    assert budget < 64
+    cookies = []
+    original = link.transport.send
+
+    def counting(data, dest):
+        cookies[-1] += P.decode_frame(data).type == P.MsgType.COOKIE
+        original(data, dest)
+
+    link.transport.send = counting
+    k, waits = 0, []
+    for _ in range(3):
+        host, start = rig.new_host(), rig.now[0]
+        while not host.connected and rig.now[0] < start + 1.0:
+            for _ in range(64):  # pushed ahead of what the socket brings this tick
+                link.inbound.push(recorded[k % len(recorded)], ("127.0.0.1", 40000 + k % 500),
+                                  rig.now[0])
+                k += 1
+            if len(cookies) % 10 == 0:
+                host.hello(rig.now[0], force=True)
+            cookies.append(0)
+            rig.step()
+            host.receive(rig.now[0])
+        waits.append(rig.now[0] - start)
+        assert host.connected, f"no session in 1 s; COOKIEs a tick: {max(cookies)}; {waits}"
+    assert max(cookies) <= budget  # never more answers than the budget
+    assert sum(cookies) >= 0.9 * budget * len(cookies)  # and the budget was used
+    assert link.counters.dropped["hello_budget"] >= (64 - budget) * len(cookies) * 0.9, waits
 
 
 @pytest.mark.parametrize("spoof", ["attacker", "host", "few-beyond", "many", "many-beyond"])

@@ -207,6 +207,21 @@ def test_replay_after_a_robot_restart_and_a_replayed_hello():
     assert w.robot.counters.dropped["cookie"] == 3
 
 
+def test_first_hellos_are_told_by_their_bytes_alone():
+    """What the emulator budgets (``is_first_hello``): a host's first HELLO, signed or not, and
+    not its second HELLO (the robot's cookie in it), a frame of a session, a truncated HELLO."""
+    w = Wire()
+    first = P.HostEndpoint(7, GOLDEN_KEY).hello(0)
+    assert P.is_first_hello(first) and P.is_first_hello(P.HostEndpoint(7).hello(0))
+    assert not P.is_first_hello(first[:P.HEADER_BYTES + P.NONCE_BYTES + 4])
+    w.connect()
+    seconds = [f for f in w.recorded if P.decode_frame(f).type == P.MsgType.HELLO
+               and P.decode_frame(f).message().cookie != bytes(P.COOKIE_BYTES)]
+    assert seconds and not any(P.is_first_hello(f) for f in seconds)
+    session = [f for f in w.recorded if P.decode_frame(f).session != 0]
+    assert session and not any(P.is_first_hello(f) for f in session)
+
+
 def test_recorded_hellos_from_any_address_use_no_budget_and_no_memory():
     """Issue 22.1 with forged source addresses (session 11's review): recorded HELLOs sent
     from the host's own address used up its cookie answers, from many addresses the robot's

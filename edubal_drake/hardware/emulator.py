@@ -28,6 +28,7 @@ modes.
 from __future__ import annotations
 
 import math
+import random
 import sys
 import time
 from dataclasses import dataclass, field
@@ -70,6 +71,12 @@ class RobotConfig:
     frames_per_tick : int
         Datagrams read from the transport per tick at most; the rest waits in the socket
         (and the kernel drops what does not fit): a flood cannot stretch the loop.
+    cookies_per_tick : int
+        First HELLOs answered per tick at most (each: its tag, a COOKIE signed, encoded and
+        sent, about 15 us here): of more in one tick, this many chosen at random (the link's
+        own random source), the others dropped unread (``hello_budget``), so recorded HELLOs
+        cannot stretch the loop either, and a host's HELLO among them is answered with a
+        chance of ``cookies_per_tick`` / (HELLOs that tick) at each of its tries.
     """
 
     robot_id: int = 1
@@ -81,6 +88,7 @@ class RobotConfig:
     impairments: Impairments = field(default_factory=Impairments)
     seed: int = 0
     frames_per_tick: int = 64
+    cookies_per_tick: int = 8
 
 
 class MotorGate(LeafSystem):
@@ -121,8 +129,10 @@ class RobotLink:
         self.config = config
         self.transport = transport
         self.mode = LOOP_MODES[config.loop]
-        self.endpoint = P.RobotEndpoint(config.robot_id, config.key, self.mode,
-                                        nonce=nonce or os.urandom)
+        nonce = nonce or os.urandom
+        self.endpoint = P.RobotEndpoint(config.robot_id, config.key, self.mode, nonce=nonce)
+        # which first HELLOs of a crowded tick are answered: not predictable from outside
+        self._hello_choice = random.Random(nonce(16))
         self.parameters = parameters
         rng = np.random.default_rng(config.seed)
         self.inbound = ImpairedQueue(config.impairments, rng)
@@ -167,7 +177,16 @@ class RobotLink:
         accepted = 0
         for data, source in self.transport.receive(self.config.frames_per_tick):
             self.inbound.push(data, source, now)
-        for data, source in self.inbound.due(now):
+        due = self.inbound.due(now)
+        hellos = [i for i, (data, _) in enumerate(due) if P.is_first_hello(data)]
+        unanswered = ()
+        if len(hellos) > self.config.cookies_per_tick:
+            unanswered = set(hellos) - set(self._hello_choice.sample(
+                hellos, self.config.cookies_per_tick))
+        for i, (data, source) in enumerate(due):
+            if i in unanswered:
+                self.endpoint.counters.drop("hello_budget")
+                continue
             frame = self.endpoint.accept(data, source, self._timestamp(now))
             if frame is None:
                 continue

@@ -63,7 +63,7 @@ __all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", 
            "Cookie", "COOKIE_BYTES", "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS",
            "LOOP_HOST", "LOOP_ROBOT",
            "ReplayWindow", "session_key", "HostEndpoint", "RobotEndpoint", "LinkCounters",
-           "cobs_encode", "cobs_decode", "payload_class"]
+           "cobs_encode", "cobs_decode", "payload_class", "is_first_hello"]
 
 MAGIC = 0xBAED
 VERSION = 3
@@ -731,6 +731,15 @@ class HostEndpoint(_Endpoint):
                      bytes(data[HEADER_BYTES:HEADER_BYTES + n]), signed)
 
 
+def is_first_hello(data: bytes) -> bool:
+    """Whether a datagram is laid out as a first HELLO (session id 0, the cookie all zeros):
+    the frame a robot answers with a COOKIE after checking its tag. Byte comparisons only, so
+    a robot can budget these answers before doing any of that work."""
+    start = HEADER_BYTES + NONCE_BYTES
+    return (len(data) >= start + COOKIE_BYTES and data[7:11] == b"\x00\x00\x00\x00"
+            and data[start:start + COOKIE_BYTES] == _NO_COOKIE)
+
+
 class RobotEndpoint(_Endpoint):
     """The robot's end of the link: answers HELLOs, runs one session, switches on proof.
 
@@ -747,11 +756,13 @@ class RobotEndpoint(_Endpoint):
         only by HELLOs with a valid cookie, a valid tag and a fresh nonce.
 
     A first HELLO (no cookie) with a valid tag is answered with a COOKIE and nothing is
-    remembered of it. There is no budget for these answers, so none that recorded HELLOs could
-    use up, from whatever address they come: each costs two HMACs (its tag, the COOKIE's),
-    bounded by the caller's read budget a tick (the emulator 64 datagrams, the C link 8 and
-    its serial line). On a signed link the cookie is a MAC of the robot's clock alone (one a
-    1.05 s epoch, computed once): the second HELLO's tag proves who sent it, so a COOKIE that
+    remembered of it. There is no budget for these answers here, so none that recorded HELLOs
+    could use up, from whatever address they come: each costs two HMACs (its tag, the
+    COOKIE's), bounded by the caller a tick (the emulator answers at most
+    ``RobotConfig.cookies_per_tick`` first HELLOs a tick, chosen at random, see
+    :func:`is_first_hello`; the C link reads 8 datagrams a tick over its serial line). On a
+    signed link the cookie is a MAC of the robot's clock alone (one a 1.05 s epoch, computed
+    once): the second HELLO's tag proves who sent it, so a COOKIE that
     reached the host another way, or under an address the bridge renumbered, still opens the
     session. On an unsigned link it names the address and nonce as well.
 
