@@ -527,6 +527,7 @@ def bench_link(seconds: float = 3.0) -> None:
           f"added {added:6.3f} ms (target < 1 ms), {np.median(proto) / np.median(raw):5.1f}x raw")
     print(f"telemetry: {rate:7.1f} frames/s sustained over {seconds:g} s (target 1000)")
     bench_flood()
+    bench_recorded_hellos()
 
 
 def bench_firmware_cost() -> None:
@@ -603,6 +604,71 @@ def bench_flood(quiet: float = 2.0) -> None:
     print(f"flood (20 000 datagrams in 0.1 s): longest telemetry gap at the host quiet "
           f"{gaps['quiet'] * 1e3:.1f} ms, with the flood {gaps['flood'] * 1e3:.1f} ms; robot "
           f"{period.group(1) if period else '?'}")
+
+
+def bench_recorded_hellos(flood_seconds: float = 3.0, reconnects: int = 5) -> None:
+    """Issue 22's target: a host connects within 1 s while recorded HELLOs (valid tags, never
+    seen) arrive at 20 000 a second. A new host's connect time (HELLO to its first STATE),
+    quiet (the reference) and during the replay, while another host holds the session and
+    sends setpoints; the robot's loop period and the connected host's longest telemetry gap."""
+    import re
+    import subprocess
+    import sys
+
+    from edubal_drake.hardware import protocol as P
+    from edubal_drake.hardware.host_link import HostLink
+    from edubal_drake.hardware.transport import UdpTransport
+
+    key = b"bench-key-0123456789"
+    recorded = " ".join(P.HostEndpoint(1, key).hello(0).hex() for _ in range(300))
+    emu = subprocess.Popen([sys.executable, "-m", "edubal_drake", "emulate", "--bind", "127.0.0.1:0",
+                            "--duration", str(4 * flood_seconds + 10), "--wait", "30",
+                            "--key", key.decode()], stdout=subprocess.PIPE,
+                           stderr=subprocess.DEVNULL, text=True)
+    port = int(re.search(r":(\d+) ", emu.stdout.readline()).group(1))
+
+    def new_host():
+        return HostLink(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port)), 1, key,
+                        P.LOOP_ROBOT, P.MsgType.STATE)
+
+    def connect_time(host) -> float:
+        start = time.monotonic()
+        host.connect(10.0)
+        return time.monotonic() - start
+
+    quiet = [connect_time(new_host()) for _ in range(reconnects)]
+    holder = new_host()
+    holder.connect(10.0)
+    replay = ("import socket, sys, time\n"
+              "frames = [bytes.fromhex(h) for h in sys.argv[2].split()]\n"
+              "s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); t0 = time.monotonic(); i = 0\n"
+              "while time.monotonic() < t0 + float(sys.argv[3]):\n"
+              "    for _ in range(200): s.sendto(frames[i % 300], ('127.0.0.1', int(sys.argv[1]))); i += 1\n"
+              "    time.sleep(max(0, t0 + 0.01 * i / 200 - time.monotonic()))\n"
+              "print(i / (time.monotonic() - t0))\n")
+    attacker = subprocess.Popen([sys.executable, "-c", replay, str(port), recorded,
+                                 str(flood_seconds)], stdout=subprocess.PIPE, text=True)
+    time.sleep(0.3)
+    flooded, gap, last = [], 0.0, time.monotonic()
+    while attacker.poll() is None and len(flooded) < reconnects:
+        host = new_host()  # takes the session over from the holder: then it holds it
+        flooded.append(connect_time(host))
+        holder, last = host, time.monotonic()
+        for _ in range(100):  # 0.1 s of External mode for the holder between connects
+            now = time.monotonic()
+            if any(f.type == P.MsgType.STATE for f in holder.receive(now)):
+                gap, last = max(gap, now - last), now
+            holder.send(P.Setpoint(), now)
+            time.sleep(0.001)
+    rate = float(attacker.communicate(timeout=60)[0] or "nan")
+    emu.terminate()  # SIGTERM: the emulator prints its summary
+    out = emu.communicate(timeout=60)[0]
+    period = re.search(r"loop period (.*?); work", out)
+    print(f"recorded HELLOs at {rate:,.0f}/s: a new host's connect time median "
+          f"{np.median(flooded) * 1e3:.0f} ms, max {np.max(flooded) * 1e3:.0f} ms over "
+          f"{len(flooded)} (target < 1 s), quiet {np.median(quiet) * 1e3:.0f} ms "
+          f"({np.median(flooded) / np.median(quiet):.1f}x); the holder's longest telemetry gap "
+          f"{gap * 1e3:.0f} ms; robot {period.group(1) if period else '?'}")
 
 
 def main() -> None:
