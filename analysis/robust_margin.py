@@ -3,7 +3,8 @@
 For the ideal and the as-run model: the certified lower bound, the attained upper bound
 (the destabilizing robot and its critical mode) and the gap, with the effort spent
 (:mod:`edubal_drake.analysis.robust`); writes ``robust_margin.json`` into ``--out`` and
-prints a Markdown table (docs/robustness.md quotes it).
+prints a Markdown table (docs/robustness.md quotes its lower bounds; its upper bounds are
+computed there by tools/docs_numbers.py).
 
 Usage::
 

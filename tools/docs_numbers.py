@@ -1,4 +1,5 @@
-"""Result numbers of docs/verification.md, computed (``make docs`` checks them).
+"""Result numbers of docs/verification.md and docs/robustness.md, computed (``make docs``
+checks them).
 
 Each block between ``<!-- NAME -->`` and ``<!-- /NAME -->`` in a docs file is the output of
 one function here; ``python tools/docs_numbers.py`` rewrites them, ``--check`` exits 1 when a
@@ -178,10 +179,44 @@ def roa_sampled() -> str:
     return "\n".join(lines) + "\n"
 
 
+def robust_upper() -> str:
+    """The robust stability margin's upper bound of the paper spec's loop over its box, both
+    models: the destabilizing robot nearest the centre and its critical mode (deterministic:
+    seeded rays, fixed bisections; the lower bounds depend on the effort and are not here)."""
+    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.robust.certificate import destabilizing_point
+    from edubal_drake.analysis.robust.families import IDEAL_KEYS, AsRunFamily, IdealFamily
+    from edubal_drake.analysis.robustness import AS_RUN_KEYS
+    from edubal_drake.verify import load_spec
+    from edubal_drake.verify.checks import spec_params
+    from edubal_drake.verify.spec import spec_uncertainty
+
+    spec = load_spec(SPEC)
+    params = spec_params(spec)
+    box = spec_uncertainty(spec)
+    families = {"ideal": IdealFamily(params, [u for u in box if u.key in IDEAL_KEYS],
+                                     spec.designed),
+                "as_run": AsRunFamily(params, [u for u in box if u.key in AS_RUN_KEYS],
+                                      as_run_model(params, spec.designed))}
+    lines = ["| model | keys | upper bound (box scales) | destabilizing robot | critical mode |",
+             "|---|---|---|---|---|"]
+    for name, family in families.items():
+        d = destabilizing_point(family)
+        if d is None:
+            lines.append(f"| {name} | {', '.join(family.keys)} | none found | - | - |")
+            continue
+        robot = ", ".join(f"{k} = {_g(v)}" for k, v in d.values.items())
+        w = d.mode["frequency_rad_s"]
+        lines.append(f"| {name} | {', '.join(family.keys)} | {_g(d.scale)} | {robot} | "
+                     f"{_w(w)} rad/s ({_g(w / (2 * math.pi), 2)} Hz) |")
+    return "\n".join(lines) + "\n"
+
+
 #: docs file -> the blocks in it and the function of each.
 BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
                                    "two-percent-pi": two_percent_pi, "roa-box": roa_box,
-                                   "roa-sampled": roa_sampled}}
+                                   "roa-sampled": roa_sampled},
+          "docs/robustness.md": {"robust-upper": robust_upper}}
 
 
 def render(path: str, text: str) -> str:
