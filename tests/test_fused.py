@@ -291,9 +291,10 @@ def test_generated_plant_jacobians_match_drake_linearize(seed):
                                    atol=1e-9, err_msg=name)
 
 
-def _tuned_run(fused: bool, writes: dict, duration: float = 2.0):
-    """The closed loop (complementary filter, a drive command) with the parameter table's
-    ``writes`` {id: value} applied before it starts, the way the robot applies them."""
+def _tuned_run(fused: bool, writes: dict, duration: float = 2.0, at: float = 0.5):
+    """The closed loop (complementary filter, a drive command from 0.5 s) with the parameter
+    table's ``writes`` {id: value} applied between two samples at ``at`` seconds, the way the
+    robot applies them while it runs."""
     from pydrake.common import RandomGenerator
     from pydrake.systems.analysis import Simulator
 
@@ -310,25 +311,32 @@ def _tuned_run(fused: bool, writes: dict, duration: float = 2.0):
     loop.diagram.SetRandomContext(context, RandomGenerator(params.sensors.noise_seed))
     loop.station.set_initial_state(context)
     table = OnboardParameters(params, {1: 100.0, 2: 1000.0, 3: 12.0}, loop.firmware)
-    for pid, value in writes.items():
-        assert table.set(pid, value, context)[1] == 0, pid
     simulator = Simulator(loop.diagram, context)
     loop.station.configure_simulator(simulator)
+    simulator.AdvanceTo(at)
+    for pid, value in writes.items():
+        assert table.set(pid, value, context)[1] == 0, pid
     simulator.AdvanceTo(duration)
     return loop.log.read(context)[1]
 
 
 def test_live_writes_change_the_fused_firmware_as_they_change_the_modular_one():
-    """PI gains, a gain of K, the supervisor's limit and the filter's time constant written
-    through the robot's parameter table: the fused block (which the emulator runs) gives the
-    modular firmware's trajectories bit for bit, and they are not the untuned ones."""
+    """PI gains, a gain of K and the filter's time constant written through the robot's
+    parameter table while the loop runs (together they make it fall), and the supervisor's
+    angle limits narrowed around the equilibrium tilt: the fused block (which the emulator
+    runs) gives the modular firmware's trajectories bit for bit, and they are not the untuned
+    ones; the narrowed limits trip the supervisor (the untuned loop's never does)."""
     from edubal_drake.controllers import design_controller
 
     K = design_controller(Lqr(type="lqr4"), Params()).state_feedback
-    writes = {32: 0.2, 33: 2.0, 18: 0.8 * K[2], 49: 20.0, 40: 0.3}
-    modular, fused = _tuned_run(False, writes), _tuned_run(True, writes)
     untuned = _tuned_run(True, {})
-    for name in modular:
-        assert np.max(np.abs(modular[name] - fused[name])) <= TOLERANCE, name
-    assert np.max(np.abs(fused["motor_voltage"] - untuned["motor_voltage"])) > 0.05
-    assert np.max(np.abs(fused["true_state"] - untuned["true_state"])) > 1e-4
+    tunings = {"gains": {32: 0.2, 33: 2.0, 18: 0.8 * K[2], 40: 0.3}}
+    eq = math.degrees(Params().robot.equilibrium_tilt)
+    tunings["limits"] = {48: eq - 0.2, 49: eq + 0.2}
+    for what, writes in tunings.items():
+        modular, fused = _tuned_run(False, writes), _tuned_run(True, writes)
+        for name in modular:
+            assert np.max(np.abs(modular[name] - fused[name])) <= TOLERANCE, (what, name)
+        assert np.max(np.abs(fused["true_state"] - untuned["true_state"])) > 1e-4, what
+    # the narrowed limits trip the supervisor (enabled is the status' first entry), in both
+    assert np.all(untuned["status"][:, 0] > 0.5) and not np.all(fused["status"][:, 0] > 0.5)

@@ -775,29 +775,39 @@ def test_a_new_host_takes_over_after_a_crash_and_a_stranger_cannot(code):
     assert rig.robot.link.host == third.transport.address
 
 
-def test_recorded_hellos_beyond_the_tick_budget_go_unanswered_and_a_host_still_gets_in():
+@pytest.mark.parametrize("crowd", ["recordings", "forgeries", "junk"])
+def test_first_hellos_beyond_the_tick_budget_go_unanswered_and_a_host_still_gets_in(crowd):
     """Issue 22 (the Python robot's tick under recorded HELLOs, session 12's review): each
     first HELLO with a valid tag is answered with a COOKIE (two HMACs, an encoding and a send,
     about 15 us here), and 64 a tick (the read budget) took the emulator's tick past 1 ms.
-    Now at most ``cookies_per_tick`` are answered a tick, chosen at random: a host whose HELLO
-    arrives behind the tick's 64 recordings every time (a first-come budget would never answer
-    it) still gets its session: three hosts one after another, each within 1 s at 100 HELLOs
-    a second (each answered with a chance of 8 in 65: none of them in 1 s, 2e-6; the robot's
-    random source seeded, so the same choices every run)."""
+    Now a tick's first HELLOs are taken in random order, at most ``hello_checks_per_tick``
+    tag-checked and ``cookies_per_tick`` answered. 64 a tick pushed ahead of the host's HELLO
+    (a first-come budget would never answer it): recordings of a host with the key (valid
+    tags: they take the answers), forgeries (another key: they take only tag checks), junk of
+    a HELLO's length (zeros: dropped for their magic, not budgeted). Three hosts one after
+    another each get their session within 1 s at 100 HELLOs a second (against recordings 8 in
+    65 a try: none of them in 1 s, 2e-6); never more COOKIEs a tick than the budget, never one
+    for a forgery; the robot's random source seeded, so the same choices every run."""
     import random
 
-    earlier = P.HostEndpoint(3, KEY)
-    recorded = [earlier.hello(0) for _ in range(300)]
+    crowd_of = {"recordings": P.HostEndpoint(3, KEY),
+                "forgeries": P.HostEndpoint(3, b"another key, 16 bytes or more")}
+    if crowd == "junk":
+        hellos = [bytes(len(P.HostEndpoint(3, KEY).hello(0)))] * 300
+    else:
+        hellos = [crowd_of[crowd].hello(0) for _ in range(300)]
     seeded = random.Random(5)
     rig = _Rig(loop="robot", nonce=seeded.randbytes)
     link = rig.robot.link
     budget = rig.config.cookies_per_tick
-    assert budget < 64
-    cookies = []
+    assert budget < rig.config.hello_checks_per_tick < 64
+    cookies, to_crowd = [], [0]
     original = link.transport.send
 
     def counting(data, dest):
-        cookies[-1] += P.decode_frame(data).type == P.MsgType.COOKIE
+        if P.decode_frame(data).type == P.MsgType.COOKIE:
+            cookies[-1] += 1
+            to_crowd[0] += dest[0] == "127.0.0.2"
         original(data, dest)
 
     link.transport.send = counting
@@ -806,7 +816,7 @@ def test_recorded_hellos_beyond_the_tick_budget_go_unanswered_and_a_host_still_g
         host, start = rig.new_host(), rig.now[0]
         while not host.connected and rig.now[0] < start + 1.0:
             for _ in range(64):  # pushed ahead of what the socket brings this tick
-                link.inbound.push(recorded[k % len(recorded)], ("127.0.0.1", 40000 + k % 500),
+                link.inbound.push(hellos[k % len(hellos)], ("127.0.0.2", 40000 + k % 500),
                                   rig.now[0])
                 k += 1
             if len(cookies) % 10 == 0:
@@ -816,9 +826,19 @@ def test_recorded_hellos_beyond_the_tick_budget_go_unanswered_and_a_host_still_g
             host.receive(rig.now[0])
         waits.append(rig.now[0] - start)
         assert host.connected, f"no session in 1 s; COOKIEs a tick: {max(cookies)}; {waits}"
+    dropped = link.counters.dropped
     assert max(cookies) <= budget  # never more answers than the budget
-    assert sum(cookies) >= 0.9 * budget * len(cookies)  # and the budget was used
-    assert link.counters.dropped["hello_budget"] >= (64 - budget) * len(cookies) * 0.9, waits
+    if crowd == "recordings":
+        assert sum(cookies) >= 0.9 * budget * len(cookies)  # and the budget was used
+        assert dropped["hello_budget"] >= (64 - rig.config.hello_checks_per_tick) * len(cookies)
+    else:
+        assert to_crowd[0] == 0  # no answer for a forgery or junk
+    if crowd == "forgeries":
+        assert rig.config.hello_checks_per_tick * len(cookies) >= dropped["signature"] \
+            >= 0.9 * rig.config.hello_checks_per_tick * len(cookies)
+    if crowd == "junk":
+        assert "hello_budget" not in dropped and dropped["magic"] == 64 * len(cookies)
+        assert max(waits) < 0.013  # its first HELLO (sent within 10 ticks) answered at once
 
 
 @pytest.mark.parametrize("spoof", ["attacker", "host", "few-beyond", "many", "many-beyond"])

@@ -208,18 +208,25 @@ def test_replay_after_a_robot_restart_and_a_replayed_hello():
 
 
 def test_first_hellos_are_told_by_their_bytes_alone():
-    """What the emulator budgets (``is_first_hello``): a host's first HELLO, signed or not, and
-    not its second HELLO (the robot's cookie in it), a frame of a session, a truncated HELLO."""
+    """What the emulator budgets (``RobotEndpoint.is_first_hello``): a host's first HELLO to
+    this robot, signed (or a forgery: the layout needs no key), and not its second HELLO (the
+    robot's cookie in it), a frame of a session, a truncated HELLO, zeros of a HELLO's
+    length, a HELLO to another robot or of another version."""
     w = Wire()
+    robot = w.robot
     first = P.HostEndpoint(7, GOLDEN_KEY).hello(0)
-    assert P.is_first_hello(first) and P.is_first_hello(P.HostEndpoint(7).hello(0))
-    assert not P.is_first_hello(first[:P.HEADER_BYTES + P.NONCE_BYTES + 4])
+    assert robot.is_first_hello(first)
+    assert robot.is_first_hello(P.HostEndpoint(7, b"not the key but 16+ bytes").hello(0))
+    assert not robot.is_first_hello(P.HostEndpoint(8, GOLDEN_KEY).hello(0))  # another robot
+    assert not robot.is_first_hello(first[:P.HEADER_BYTES + P.NONCE_BYTES + 4])
+    assert not robot.is_first_hello(bytes(len(first)))
+    assert not robot.is_first_hello(first[:2] + bytes([P.VERSION - 1]) + first[3:])
     w.connect()
     seconds = [f for f in w.recorded if P.decode_frame(f).type == P.MsgType.HELLO
                and P.decode_frame(f).message().cookie != bytes(P.COOKIE_BYTES)]
-    assert seconds and not any(P.is_first_hello(f) for f in seconds)
+    assert seconds and not any(robot.is_first_hello(f) for f in seconds)
     session = [f for f in w.recorded if P.decode_frame(f).session != 0]
-    assert session and not any(P.is_first_hello(f) for f in session)
+    assert session and not any(robot.is_first_hello(f) for f in session)
 
 
 def test_recorded_hellos_from_any_address_use_no_budget_and_no_memory():

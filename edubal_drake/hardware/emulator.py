@@ -71,12 +71,16 @@ class RobotConfig:
     frames_per_tick : int
         Datagrams read from the transport per tick at most; the rest waits in the socket
         (and the kernel drops what does not fit): a flood cannot stretch the loop.
-    cookies_per_tick : int
-        First HELLOs answered per tick at most (each: its tag, a COOKIE signed, encoded and
-        sent, about 15 us here): of more in one tick, this many chosen at random (the link's
-        own random source), the others dropped unread (``hello_budget``), so recorded HELLOs
-        cannot stretch the loop either, and a host's HELLO among them is answered with a
-        chance of ``cookies_per_tick`` / (HELLOs that tick) at each of its tries.
+    cookies_per_tick, hello_checks_per_tick : int
+        First HELLOs (:meth:`~.protocol.RobotEndpoint.is_first_hello`) are taken after the
+        tick's other frames, in random order (the operating system's random numbers): at most
+        ``hello_checks_per_tick`` get their tag checked (one HMAC each) and at most
+        ``cookies_per_tick`` of those whose tag checks out are answered (a COOKIE signed,
+        encoded and sent: about 15 us here); the rest are dropped unread (``hello_budget``).
+        So neither recorded HELLOs nor forged ones stretch the loop, and forgeries take no
+        answer: a host's HELLO among n first HELLOs of a tick is answered at each of its tries
+        with a chance of ``cookies_per_tick`` / n when the others are recordings (valid
+        tags), of ``hello_checks_per_tick`` / n when they are forgeries.
     """
 
     robot_id: int = 1
@@ -89,6 +93,7 @@ class RobotConfig:
     seed: int = 0
     frames_per_tick: int = 64
     cookies_per_tick: int = 8
+    hello_checks_per_tick: int = 24
 
 
 class MotorGate(LeafSystem):
@@ -131,8 +136,10 @@ class RobotLink:
         self.mode = LOOP_MODES[config.loop]
         nonce = nonce or os.urandom
         self.endpoint = P.RobotEndpoint(config.robot_id, config.key, self.mode, nonce=nonce)
-        # which first HELLOs of a crowded tick are answered: not predictable from outside
-        self._hello_choice = random.Random(nonce(16))
+        # the order first HELLOs of a crowded tick are taken in: not predictable from outside
+        # (a seeded generator only when the caller gives its own nonce source, as tests do)
+        self._hello_order = (random.SystemRandom() if nonce is os.urandom
+                             else random.Random(nonce(16)))
         self.parameters = parameters
         rng = np.random.default_rng(config.seed)
         self.inbound = ImpairedQueue(config.impairments, rng)
@@ -177,28 +184,40 @@ class RobotLink:
         accepted = 0
         for data, source in self.transport.receive(self.config.frames_per_tick):
             self.inbound.push(data, source, now)
-        due = self.inbound.due(now)
-        hellos = [i for i, (data, _) in enumerate(due) if P.is_first_hello(data)]
-        unanswered = ()
-        if len(hellos) > self.config.cookies_per_tick:
-            unanswered = set(hellos) - set(self._hello_choice.sample(
-                hellos, self.config.cookies_per_tick))
-        for i, (data, source) in enumerate(due):
-            if i in unanswered:
-                self.endpoint.counters.drop("hello_budget")
-                continue
-            frame = self.endpoint.accept(data, source, self._timestamp(now))
+        endpoint = self.endpoint
+        hellos, others = [], []
+        for item in self.inbound.due(now):
+            (hellos if endpoint.is_first_hello(item[0]) else others).append(item)
+        for data, source in others:
+            frame = endpoint.accept(data, source, self._timestamp(now))
             if frame is None:
                 continue
             if self.endpoint.switched:
                 self._new_session(now)
             accepted += 1
             self._handle(frame, now, root_context)
+        self._answer_first_hellos(hellos, now)
         for data, dest in self.endpoint.outbox:  # COOKIEs and WELCOMEs
             self.outbound.push(data, dest, now)
         self.endpoint.outbox.clear()
         self._check_timeout(now)
         return accepted
+
+    def _answer_first_hellos(self, hellos: list, now: float) -> None:
+        """The tick's first HELLOs in random order within the budgets (see RobotConfig): a
+        first HELLO changes no state (the cookie is stateless), so taking them after the
+        tick's other frames changes nothing else."""
+        endpoint = self.endpoint
+        if len(hellos) > 1:
+            self._hello_order.shuffle(hellos)
+        answered, checks = endpoint.cookies_sent, 0
+        for data, source in hellos:
+            if (checks >= self.config.hello_checks_per_tick
+                    or endpoint.cookies_sent - answered >= self.config.cookies_per_tick):
+                endpoint.counters.drop("hello_budget")
+                continue
+            checks += 1
+            endpoint.accept(data, source, self._timestamp(now))
 
     def _new_session(self, now: float) -> None:
         """Another session (another host, or the same after a restart): its sequence numbers

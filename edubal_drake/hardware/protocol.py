@@ -63,7 +63,7 @@ __all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", 
            "Cookie", "COOKIE_BYTES", "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS",
            "LOOP_HOST", "LOOP_ROBOT",
            "ReplayWindow", "session_key", "HostEndpoint", "RobotEndpoint", "LinkCounters",
-           "cobs_encode", "cobs_decode", "payload_class", "is_first_hello"]
+           "cobs_encode", "cobs_decode", "payload_class"]
 
 MAGIC = 0xBAED
 VERSION = 3
@@ -549,6 +549,7 @@ class _TokenBucket:
 #: the previous epoch is valid, so it lives 1.05 to 2.1 s.
 COOKIE_EPOCH_SHIFT = 20
 _NO_COOKIE = bytes(COOKIE_BYTES)
+_HELLO_LENGTH = struct.pack("<H", Hello.FORMAT.size)  # the header's payload length field
 
 
 class _Endpoint:
@@ -731,15 +732,6 @@ class HostEndpoint(_Endpoint):
                      bytes(data[HEADER_BYTES:HEADER_BYTES + n]), signed)
 
 
-def is_first_hello(data: bytes) -> bool:
-    """Whether a datagram is laid out as a first HELLO (session id 0, the cookie all zeros):
-    the frame a robot answers with a COOKIE after checking its tag. Byte comparisons only, so
-    a robot can budget these answers before doing any of that work."""
-    start = HEADER_BYTES + NONCE_BYTES
-    return (len(data) >= start + COOKIE_BYTES and data[7:11] == b"\x00\x00\x00\x00"
-            and data[start:start + COOKIE_BYTES] == _NO_COOKIE)
-
-
 class RobotEndpoint(_Endpoint):
     """The robot's end of the link: answers HELLOs, runs one session, switches on proof.
 
@@ -758,9 +750,10 @@ class RobotEndpoint(_Endpoint):
     A first HELLO (no cookie) with a valid tag is answered with a COOKIE and nothing is
     remembered of it. There is no budget for these answers here, so none that recorded HELLOs
     could use up, from whatever address they come: each costs two HMACs (its tag, the
-    COOKIE's), bounded by the caller a tick (the emulator answers at most
-    ``RobotConfig.cookies_per_tick`` first HELLOs a tick, chosen at random, see
-    :func:`is_first_hello`; the C link reads 8 datagrams a tick over its serial line). On a
+    COOKIE's), bounded by the caller a tick (the emulator tag-checks at most
+    ``RobotConfig.hello_checks_per_tick`` first HELLOs a tick and answers at most
+    ``cookies_per_tick``, in random order, see :meth:`is_first_hello`; the C link reads 8
+    datagrams a tick over its serial line). On a
     signed link the cookie is a MAC of the robot's clock alone (one a 1.05 s epoch, computed
     once): the second HELLO's tag proves who sent it, so a COOKIE that
     reached the host another way, or under an address the bridge renumbered, still opens the
@@ -799,6 +792,19 @@ class RobotEndpoint(_Endpoint):
     def peer(self):
         """The address of the current session's host (None before the first session)."""
         return self.session.peer if self.session else None
+
+    def is_first_hello(self, data: bytes) -> bool:
+        """Whether a datagram is laid out as a first HELLO to this robot (length, magic and
+        version, robot id, type HELLO, session id 0, a HELLO's payload length, the cookie all
+        zeros): what :meth:`accept` would tag-check and answer with a COOKIE. Byte
+        comparisons only, so a caller can budget that work before doing any of it; anyone can
+        lay bytes out so (no key needed): only the tag check in :meth:`accept` tells a key
+        holder's HELLO (or a recording of one) from a forgery."""
+        start = HEADER_BYTES + NONCE_BYTES
+        return (self._prefilter(data) is None and data[3] == MsgType.HELLO
+                and data[7:11] == b"\x00\x00\x00\x00"
+                and data[HEADER_BYTES - 2:HEADER_BYTES] == _HELLO_LENGTH
+                and data[start:start + COOKIE_BYTES] == _NO_COOKIE)
 
     def _refresh_ids(self) -> None:
         ids = [s.id for s in self._pending] + ([self.session.id] if self.session else [])

@@ -232,6 +232,8 @@ class FusedFirmware(LeafSystem):
         stored = context.get_discrete_state(self._state).get_value()
         x = self._fresh.Eval(context).get_value() if untaken(stored, context.get_time(),
                                                               self._h) else stored
+        # (the soft start is also in the supervisor's constants; no table entry writes it, and
+        # the modular firmware reads its own, so the kernel constants' copy is the one used)
         soft = context.get_numeric_parameter(self._tuned[0]).GetAtIndex(_SOFT)
         output.SetFromVector(firmware_outputs(x, stored, self._sizes, soft, self._out))
 
