@@ -349,7 +349,10 @@ def spy_on_commands(loop) -> tuple[list, list]:
 @pytest.mark.realtime
 def test_cut_link_trips_the_host_watchdog_within_its_time(busy_machine):
     """Host loop; the emulator stops at 3 s (a cut link): within the watchdog time (30 ms) the
-    host's commands are zero, an ARM(0) goes out and ``status`` reports the fault; it latches."""
+    host's commands are zero, an ARM(0) goes out and ``status`` reports the fault; it latches.
+    The emulator's 3 s count from the session; the host's clock starts after its connection
+    and its simulator's start-up (0.1-0.25 s on a busy machine: CI saw the trip at 2.80 s of
+    the host's time), so the trip is placed by the telemetry's age, not by the host's clock."""
     proc, port = start_emulator("--loop", "host", duration=3.0)
     try:
         loop = host_loop(port, watchdog_periods=30)
@@ -359,8 +362,11 @@ def test_cut_link_trips_the_host_watchdog_within_its_time(busy_machine):
         out, _ = proc.communicate(timeout=60)
     status = signals["link_status"]
     tripped = np.nonzero(status[:, 0] > 0.5)[0]
-    assert tripped.size and 2.9 < t[tripped[0]] < 3.3, \
-        f"tripped at {t[tripped[0]] if tripped.size else None} s | {out} | host {loop.interface.timer.line()}"
+    why = (f"tripped at {t[tripped[0]] if tripped.size else None} s | {out} | host "
+           f"{loop.interface.timer.line()}")
+    # tripped near the end, and because the telemetry stopped: its age then over 30 ms
+    assert tripped.size and 2.5 < t[tripped[0]] < 3.3, why
+    assert status[tripped[0], 1] >= 0.030 - 0.002, why
     assert np.all(status[tripped[0]:, 0] > 0.5)  # latched
     assert loop.interface.watchdog_trips == 1
     last_telemetry = loop.interface.last_telemetry_time
