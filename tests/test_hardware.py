@@ -452,6 +452,29 @@ print(i, time.monotonic() - start)
 """
 
 
+def _external_mode_under_attack(tmp_path, at: float, attack):
+    """The emulator (signed, 6 s, its true state in tmp_path/truth.csv) in External mode with
+    this host for 4 s; at ``at`` s of the host's clock another process starts:
+    ``python -c *attack(port, loop)``. Returns (time, signals, the emulator's output, what
+    the attacker printed, or None if it never started)."""
+    proc, port = start_emulator("--key", KEY.decode(), "--csv", str(tmp_path / "truth.csv"),
+                                duration=6.0)
+    attacker = []
+    try:
+        loop = remote_loop(port, KEY)
+
+        def start_attack(context):
+            if not attacker and context.get_time() >= at:
+                attacker.append(subprocess.Popen([sys.executable, "-c", *attack(port, loop)],
+                                                 stdout=subprocess.PIPE, text=True))
+
+        t, signals = run_hardware_loop(loop, 4.0, on_step=start_attack, step=0.05)
+    finally:
+        out, _ = proc.communicate(timeout=60)
+        said = attacker[0].communicate(timeout=60)[0] if attacker else None
+    return t, signals, out, said
+
+
 @pytest.mark.realtime
 def test_recorded_hellos_at_20k_a_second_leave_the_robot_loop_on_time(tmp_path, busy_machine):
     """Issue 22: 300 HELLOs a host sent while the robot was off (valid tags, nonces never seen)
@@ -464,22 +487,9 @@ def test_recorded_hellos_at_20k_a_second_leave_the_robot_loop_on_time(tmp_path, 
     earlier = P.HostEndpoint(RobotConfig().robot_id, KEY)
     recorded = tmp_path / "hellos.txt"
     recorded.write_text("\n".join(earlier.hello(0).hex() for _ in range(300)))
-    proc, port = start_emulator("--key", KEY.decode(), "--csv", str(tmp_path / "truth.csv"),
-                                duration=6.0)
-    attacker = []
-    try:
-        loop = remote_loop(port, KEY)
-
-        def flood(context):
-            if not attacker and context.get_time() >= 1.5:
-                attacker.append(subprocess.Popen([sys.executable, "-c", RECORDED_HELLOS,
-                                                  str(port), str(recorded), "2.0"],
-                                                 stdout=subprocess.PIPE, text=True))
-
-        t, signals = run_hardware_loop(loop, 4.0, on_step=flood, step=0.05)
-    finally:
-        out, _ = proc.communicate(timeout=60)
-        sent = attacker[0].communicate(timeout=60)[0].split() if attacker else ["0", "inf"]
+    t, signals, out, said = _external_mode_under_attack(
+        tmp_path, 1.5, lambda port, loop: [RECORDED_HELLOS, str(port), str(recorded), "2.0"])
+    sent = said.split() if said is not None else ["0", "inf"]
     assert int(sent[0]) >= 30000 and float(sent[1]) < 2.5  # the replay ran at about 20k/s
     names, truth = read_true_state(tmp_path / "truth.csv")
     held = truth[truth[:, 0] <= 3.8]
@@ -498,23 +508,10 @@ def test_a_flood_of_datagrams_leaves_the_robot_loop_and_the_link_alone(tmp_path,
     well-formed frames of the live session with a recomputed CRC and a guessed tag) while the
     host runs External mode: the robot keeps its 1 ms loop, the host's telemetry never goes
     stale (v1: gaps of 52-242 ms and a tripped watchdog), the robot balances."""
-    proc, port = start_emulator("--key", KEY.decode(), "--csv", str(tmp_path / "truth.csv"),
-                                duration=6.0)
-    attacker = []
-    try:
-        loop = remote_loop(port, KEY)
-
-        def flood(context):
-            if not attacker and context.get_time() >= 2.0:
-                session = loop.interface.link.endpoint.session.id  # sniffed from the air
-                attacker.append(subprocess.Popen([sys.executable, "-c", FLOOD, str(port),
-                                                  str(session), str(P.VERSION)],
-                                                 stdout=subprocess.PIPE, text=True))
-
-        t, signals = run_hardware_loop(loop, 4.0, on_step=flood, step=0.05)
-    finally:
-        out, _ = proc.communicate(timeout=60)
-        flood_seconds = float(attacker[0].communicate(timeout=60)[0]) if attacker else math.inf
+    t, signals, out, said = _external_mode_under_attack(
+        tmp_path, 2.0, lambda port, loop: [  # the session id sniffed from the air
+            FLOOD, str(port), str(loop.interface.link.endpoint.session.id), str(P.VERSION)])
+    flood_seconds = float(said) if said is not None else math.inf
     assert flood_seconds < 0.25
     names, truth = read_true_state(tmp_path / "truth.csv")
     held = truth[truth[:, 0] <= 3.8]  # the host stops at 4 s and disarms
@@ -960,10 +957,11 @@ class _FirmwareValues:
         from edubal_drake.systems import supervisor as S
 
         self.rig = rig
-        self.c = rig.robot._c
+        #: values read by name: the C configuration, or the fused block's parameter vectors
+        self.by_name = rig.robot.fused_firmware
         ctx = rig.robot.context
         firmware = rig.robot.firmware.diagram
-        if self.c:
+        if rig.robot._c:
             block = firmware.GetSubsystemByName("fused_firmware")
             self.get = lambda name: block.library.config_get(block._app, name)[1]
         elif rig.robot.fused_firmware:
@@ -976,7 +974,6 @@ class _FirmwareValues:
                      "pi_ki": lambda: value(0)[F._KI:F._KI + 1],
                      "law_d": lambda: value(1),
                      "supervisor.theta_max": lambda: value(3)[S._C_HI:S._C_HI + 1]}
-            self.c = True  # read by name, as the C configuration
             self.get = lambda name: table[name]()
         else:
             self.pi = firmware.GetSubsystemByName("wheel_speed_pi")
@@ -985,17 +982,17 @@ class _FirmwareValues:
             self.ctx = ctx
 
     def pi_gains(self):
-        if self.c:
+        if self.by_name:
             return float(self.get("pi_kp")[0]), float(self.get("pi_ki")[0])
         return tuple(self.pi.gains(self.pi.GetMyContextFromRoot(self.ctx)))
 
     def gains(self):
-        if self.c:
+        if self.by_name:
             return -self.get("law_d")[:4]
         return self.law.gains(self.law.GetMyContextFromRoot(self.ctx))
 
     def theta_max(self):
-        if self.c:
+        if self.by_name:
             return float(self.get("supervisor.theta_max")[0])
         c = self.sup.GetMyContextFromRoot(self.ctx).get_numeric_parameter(0).get_value()
         from edubal_drake.systems import supervisor as S
