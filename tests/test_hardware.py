@@ -947,6 +947,102 @@ def test_the_bridge_drops_a_datagram_it_took_in_lately_and_nothing_else():
     assert not bridge.repeated(frames[0])
 
 
+def test_a_flood_of_the_current_hosts_own_recordings_leaves_it_served_on_the_c_robot():
+    """Issue 22 (session 12's review, open until session 16): more distinct datagrams than the
+    bridge remembers (2048), sent from the C robot's current host's own address, filled that
+    host's queue on the bridge, so its own frames waited or were dropped while the flood
+    lasted. The bridge now reads, from the robot's own frames, its current session, the
+    sessions it offered and the newest sequence number it acknowledged, and drops before
+    any tag or the line what the robot would refuse for that alone. Here: an earlier host's
+    session and the current host's own, 1500 setpoints each (3000 recordings, every one new
+    to the bridge's memory when it comes round again), replayed at 20 000 a second from the
+    current host's address for 2 s: its telemetry never pauses 50 ms, every heartbeat it
+    sends is answered, and the recordings are dropped as stale, not as overflow."""
+    rig = _Rig(loop="robot", code="c")
+    link = rig.robot.link
+    earlier = rig.connect(rig.new_host())
+    for i in range(1500):
+        earlier.send(P.Setpoint(0.0, 0.0, 0.0, 0.0), rig.now[0])
+        rig.step()
+        earlier.receive(rig.now[0])
+    host = rig.connect()  # the current host takes over: the earlier session is refused now
+    assert link.host == host.transport.address
+    for i in range(1500):
+        host.send(P.Setpoint(0.0, 0.0, 0.0, 0.0), rig.now[0])
+        rig.step()
+        host.receive(rig.now[0])
+    recorded = [f for f in rig.recorded if P.decode_frame(f).session != 0]
+    assert len(recorded) >= 3000 > 2048  # more than the bridge remembers
+    before = dict(link.counters.dropped)
+    start, last_state, gap, beats, echoes, k = rig.now[0], rig.now[0], 0.0, 0, 0, 0
+    while rig.now[0] < start + 2.0:
+        for _ in range(20):  # 20 000 a second, from the host's own address
+            link.inbound.push(recorded[k % len(recorded)], host.transport.address, rig.now[0])
+            k += 1
+        if round(rig.now[0] * 1000) % 10 == 0:
+            host.send(P.Heartbeat(int(rig.now[0] * 1e6)), rig.now[0])
+            beats += 1
+        rig.step()
+        frames = host.receive(rig.now[0])
+        echoes += sum(f.type == P.MsgType.HEARTBEAT for f in frames)
+        if any(f.type == P.MsgType.STATE for f in frames):
+            gap, last_state = max(gap, rig.now[0] - last_state), rig.now[0]
+    dropped = {key: n - before.get(key, 0) for key, n in link.counters.dropped.items()}
+    assert k >= 39000
+    assert gap < 0.05, (gap, dropped)
+    assert echoes >= beats - 3, (echoes, beats, dropped)
+    assert link.host == host.transport.address
+    # nearly all the flood refused for its session or its age (the newest 64 of the host's
+    # own pass as fresh to the bridge; the robot drops them as duplicates)
+    assert dropped.get("bridge_stale", 0) >= 0.95 * k, dropped
+    assert dropped.get("bridge_overflow", 0) < 0.01 * k, dropped
+
+
+def test_the_bridge_refuses_only_what_the_robot_would():
+    """The bridge's session rule against the robot's own acceptance (the C link behind it):
+    before it has heard the robot it passes every well-formed datagram; then a frame of an
+    offered session, of the current one within the replay window and a first HELLO pass, and
+    a frame of another session or 64 sequence numbers behind the acknowledged one does not
+    (edubal_window_check: an offset of 64 is stale); malformed datagrams never pass. When an
+    offer becomes the session the offers before it go (the robot drops its pending offers
+    then); later ones are kept, 16 deep, beyond the robot's 4: an offer the robot may still
+    hold is never refused (the flood test above runs the real exchange)."""
+    from edubal_drake.hardware.c_link import REPLAY_WINDOW, Bridge
+
+    bridge = Bridge()
+    host = P.HostEndpoint(3, KEY)
+    hello = host.hello(0)
+
+    def frame(session, seq):
+        return P.encode_frame(P.Heartbeat(0), 3, session, seq, 0, KEY)
+
+    assert bridge.refused(frame(7, 1)) is None  # nothing heard yet: the robot decides
+    assert bridge.refused(b"\x00" * 40) == "malformed"
+    assert bridge.refused(hello[:10]) == "malformed"
+    bridge.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 3, 7, 0, 0, KEY))
+    assert bridge.refused(frame(7, 1)) is None  # offered
+    state = P.RobotState(ack_seq=500)
+    bridge.learn(P.encode_frame(state, 3, 7, 1, 0, KEY))  # 7 is current, 500 acknowledged
+    assert bridge.refused(frame(7, 500 - REPLAY_WINDOW + 1)) is None
+    assert bridge.refused(frame(7, 501)) is None
+    assert bridge.refused(frame(7, 500 - REPLAY_WINDOW)) == "stale"
+    assert bridge.refused(frame(7, 0)) == "stale"
+    assert bridge.refused(frame(8, 1000)) == "stale"  # never offered
+    assert bridge.refused(hello) is None  # a first HELLO: no session yet
+    assert bridge.refused(P.encode_frame(P.Heartbeat(0), 4, 7, 900, 0, KEY)) == "malformed"
+    bridge.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 3, 9, 0, 0, KEY))
+    assert bridge.refused(frame(9, 1)) is None  # a new offer while 7 runs
+    bridge.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 3, 10, 0, 0, KEY))
+    bridge.learn(P.encode_frame(P.RobotState(ack_seq=3), 3, 9, 1, 0, KEY))  # 9 confirmed
+    assert bridge.refused(frame(7, 5000)) == "stale"  # the session before
+    assert bridge.refused(frame(9, 2)) is None
+    assert bridge.refused(frame(10, 1)) is None  # offered after 9's WELCOME: may be pending
+    for session in range(100, 120):  # ... until 16 newer offers pushed it out
+        bridge.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 3, session, 0, 0, KEY))
+    assert bridge.refused(frame(10, 1)) == "stale"
+    assert bridge.refused(frame(119, 1)) is None
+
+
 class _FirmwareValues:
     """What the running firmware holds: the Python firmware's contexts (modular: its blocks'
     parameters; fused: the block's parameter vectors, read by their layout here) or the C
@@ -1305,8 +1401,8 @@ def test_loop_timer_keeps_the_last_ticks():
 def test_forged_and_flipped_arm_frames_never_arm_the_robot(code):
     """Loop robot: a genuine ARM(1) with any one bit flipped, signed with the wrong key, for
     another robot or session, unsigned, stale or replayed: none arms the robot (the C
-    firmware's own link as the Python one), each dropped for its reason; the genuine one
-    arms it."""
+    firmware's own link as the Python one), each dropped for its reason (by the C robot's
+    bridge for another robot or session); the genuine one arms it."""
     rig = _Rig(loop="robot", code=code)
     host = rig.connect()
     link = rig.robot.link
@@ -1332,8 +1428,11 @@ def test_forged_and_flipped_arm_frames_never_arm_the_robot(code):
         rig.step()
     assert not link.armed
     dropped = link.counters.dropped
+    # (the C robot's bridge drops another robot's frames and another session's before the
+    # robot: it knows the robot's id and session from the robot's own frames)
+    first = {"robot_id": "bridge_malformed", "session": "bridge_stale"} if code == "c" else {}
     for reason in ("robot_id", "unsigned", "signature", "session", "duplicate", "crc"):
-        assert dropped.get(reason, 0) >= 1, (reason, dropped)
+        assert dropped.get(first.get(reason, reason), 0) >= 1, (reason, dropped)
     attacker.send(genuine)  # the genuine frame, from anywhere (signed: the tag proves it)
     rig.step(2)
     assert link.armed

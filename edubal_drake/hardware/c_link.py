@@ -22,10 +22,19 @@ address. A datagram equal to one of the last :data:`RECENT_FRAMES` it took in (t
 hash of the whole datagram: not a CRC, whose value over a frame ending in its own CRC is a
 constant) is dropped before it gets a tag: replayed recordings, from however many addresses,
 neither renumber the table nor take the line (protocol frames are never equal: each has its own
-sequence number, stamp or nonce). What it cannot do is tell a flood of distinct datagrams (more
-recordings than it remembers, or forgeries) from many forged addresses from real traffic:
-beyond the line's ~1200 frames a second they keep its tags busy and share the line out, so a
-new host waits for the flood's end; the current host keeps every other frame.
+sequence number, stamp or nonce). Before that, it drops what the robot would refuse for its
+layout, its session or its age alone, from what the robot's own frames say in the clear
+(:meth:`Bridge.learn`): a datagram too short or too long for a frame or with another magic,
+version or robot id; one of a session that is neither the robot's current one nor one it
+offered lately (a WELCOME's); one of the current session :data:`REPLAY_WINDOW` or more
+sequence numbers behind what the robot's telemetry acknowledges. So recordings of older
+sessions, and of the current one beyond the robot's replay window, however many and from
+whichever address (the current host's own included), take neither a tag nor the line. What
+it cannot do is tell fresh-looking datagrams (first HELLOs, which hold no session yet, and
+forgeries of the current session's newest sequence numbers) from real traffic: a flood of
+distinct ones from many forged addresses, beyond the line's ~1200 frames a second, keeps its
+tags busy and shares the line out, so a new host waits for the flood's end; the current host
+keeps every other frame.
 
 :class:`CRobotLink` has the attributes of :class:`~.emulator.RobotLink` that the emulator, the
 CLI and the tests read (armed, host, setpoint, counters, ...), read from the C link's state.
@@ -46,7 +55,7 @@ from . import protocol as P
 from .impairment import ImpairedQueue
 
 __all__ = ["CRobotLink", "Bridge", "BRIDGE_PEERS", "BRIDGE_BUFFER", "PEER_BUFFER",
-           "RECENT_FRAMES", "DROP_REASONS"]
+           "RECENT_FRAMES", "REPLAY_WINDOW", "OFFERS_REMEMBERED", "DROP_REASONS"]
 
 #: Addresses the bridge keeps a tag for, and how long a tag whose datagram went onto the line
 #: is kept for the robot's answer [s].
@@ -56,8 +65,18 @@ BRIDGE_PEERS, REPLY_WINDOW = 64, 0.05
 BRIDGE_BUFFER, PEER_BUFFER, TRANSMIT_RING = 8192, 2048, 512
 #: Datagrams the bridge remembers (by a 64-bit hash) to drop repeats.
 RECENT_FRAMES = 2048
+#: Sequence numbers behind the newest the robot's replay window still takes
+#: (``edubal_window_check`` in edubal_protocol.h: an offset of 64 or more is stale).
+REPLAY_WINDOW = 64
+#: Session ids of the robot's last WELCOMEs the bridge remembers (the robot holds
+#: ``EDUBAL_PENDING``, 4, offers at a time).
+OFFERS_REMEMBERED = 16
+#: The header's fields the bridge reads (edubal_protocol.h): magic, version, type, flags,
+#: robot id, session, seq.
+_HEAD = struct.Struct("<HBBBHII")
 #: The longest frame of the protocol [bytes]: header, payload, tag, CRC.
 MAX_FRAME = P.HEADER_BYTES + P.MAX_PAYLOAD + P.SIGNATURE_BYTES + 4
+HEADER_BYTES = P.HEADER_BYTES
 #: The C link's drop reasons by index (-enum edubal_error; 0: a broken bridge frame).
 DROP_REASONS = ("bridge", "length", "magic", "crc", "version", "flags", "unsigned", "signature",
                 "type", "payload", "capacity", "robot_id", "session", "duplicate", "stale",
@@ -81,6 +100,58 @@ class Bridge:
         self._full_at: float | None = None  # when the table was last found all busy
         self._recent: deque = deque()
         self._recent_set: set = set()
+        # what the robot's own frames said: its id, its current session and the newest
+        # sequence number of it acknowledged, the sessions it offered lately
+        self._robot_id: int | None = None
+        self._session: int | None = None
+        self._acknowledged = 0
+        self._offers: deque = deque(maxlen=OFFERS_REMEMBERED)
+
+    def learn(self, frame: bytes) -> None:
+        """Read one of the robot's own frames (in the clear; the bridge holds no key): a WELCOME
+        offers its session; any other frame of a session says it is the robot's current one
+        (and the offers before its WELCOME are gone: the robot drops its pending offers when
+        one is confirmed); a STATE or TELEMETRY frame's last field is the newest host sequence
+        number of it the robot applied (``ack_seq``)."""
+        try:
+            f = P.decode_frame(frame)
+        except P.ProtocolError:
+            return
+        self._robot_id = f.robot_id
+        if f.type == P.MsgType.WELCOME:
+            self._offers.append(f.session)
+            return
+        if f.session == 0:
+            return  # a COOKIE: no session yet
+        if f.session != self._session:
+            self._session, self._acknowledged = f.session, 0
+            # the robot forgets its other offers when one becomes its session: those made
+            # before this one's WELCOME are gone for sure (later ones may be newer than it)
+            if f.session in self._offers:
+                while self._offers.popleft() != f.session:
+                    pass
+        if f.type in (P.MsgType.STATE, P.MsgType.TELEMETRY) and len(f.payload) >= 4:
+            (ack,) = struct.unpack_from("<I", f.payload, len(f.payload) - 4)
+            self._acknowledged = max(self._acknowledged, ack)
+
+    def refused(self, datagram: bytes) -> str | None:
+        """Why the robot would refuse ``datagram`` whatever its tag says, or None: ``malformed``
+        (its length, magic, version or robot id), ``stale`` (a session the robot neither
+        runs nor offered lately, or one :data:`REPLAY_WINDOW` or more sequence numbers behind
+        what the robot acknowledged in its current session). Before the bridge has heard the
+        robot's current session (it just started) every session passes; a first HELLO
+        (session 0) always does."""
+        if not HEADER_BYTES + 4 <= len(datagram) <= MAX_FRAME:
+            return "malformed"
+        magic, version, _, _, robot_id, session, seq = _HEAD.unpack_from(datagram)
+        if magic != P.MAGIC or version != P.VERSION or (
+                self._robot_id is not None and robot_id != self._robot_id):
+            return "malformed"
+        if session == 0 or self._session is None:
+            return None
+        if session == self._session:
+            return "stale" if seq == 0 or self._acknowledged - seq >= REPLAY_WINDOW else None
+        return None if session in self._offers else "stale"
 
     def forwarded(self, tag: int, now: float) -> None:
         self._forwarded[tag] = now
@@ -203,6 +274,7 @@ class CRobotLink:
         self._line_credit = [0.0, 0.0]  # bytes each way the line may still move
         self.bridge_drops = 0  # datagrams the bridge dropped (too long, or its buffer full)
         self.bridge_repeats = 0  # datagrams it dropped as repeats of one it took in
+        self.bridge_refused = {"malformed": 0, "stale": 0}  # what the robot would refuse
         self._lib.edubal_sil_serial_capacity(self._app, -1, TRANSMIT_RING)
         self.endpoint = _Endpoint(self)
         #: A list to record every tick's link inputs into (processor in the loop replays
@@ -245,6 +317,9 @@ class CRobotLink:
             dropped["bridge_overflow"] = int(self._ints[12]) + self.bridge_drops
         if self.bridge_repeats:
             dropped["bridge_repeat"] = self.bridge_repeats
+        for reason, count in self.bridge_refused.items():
+            if count:
+                dropped["bridge_" + reason] = count
         return P.LinkCounters(int(self._ints[4]), dropped)
 
     @property
@@ -276,6 +351,10 @@ class CRobotLink:
             self.inbound.push(data, source, now)
         protect = self._ints[11] if self._ints[10] else 0
         for data, source in self.inbound.due(now):
+            reason = self.bridge.refused(data)
+            if reason is not None:
+                self.bridge_refused[reason] += 1
+                continue
             if self.bridge.repeated(data):
                 self.bridge_repeats += 1
                 continue
@@ -365,6 +444,7 @@ class CRobotLink:
             except ValueError:
                 continue
             address = self.bridge.address(struct.unpack_from("<I", plain)[0])
+            self.bridge.learn(plain[4:])
             if address is not None:
                 self.outbound.push(plain[4:], address, now)
         self._refresh()
