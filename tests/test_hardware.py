@@ -957,7 +957,9 @@ def test_a_flood_of_the_current_hosts_own_recordings_leaves_it_served_on_the_c_r
     session and the current host's own, 1500 setpoints each (3000 recordings, every one new
     to the bridge's memory when it comes round again), replayed at 20 000 a second from the
     current host's address for 2 s: its telemetry never pauses 50 ms, every heartbeat it
-    sends is answered, and the recordings are dropped as stale, not as overflow."""
+    sends is answered (the last few may still be on their way when the run stops; before
+    this change none of 200 was), and the recordings are dropped as stale, not as
+    overflow."""
     rig = _Rig(loop="robot", code="c")
     link = rig.robot.link
     earlier = rig.connect(rig.new_host())
@@ -999,15 +1001,15 @@ def test_a_flood_of_the_current_hosts_own_recordings_leaves_it_served_on_the_c_r
 
 
 def test_the_bridge_refuses_only_what_the_robot_would():
-    """The bridge's session rule against the robot's own acceptance (the C link behind it):
-    before it has heard the robot it passes every well-formed datagram; then a frame of an
+    """The bridge's rules case by case (the C link's against them: the next test): before
+    it has heard the robot it passes every well-formed datagram; then a frame of an
     offered session, of the current one within the replay window and a first HELLO pass, and
     a frame of another session or 64 sequence numbers behind the acknowledged one does not
     (edubal_window_check: an offset of 64 is stale); malformed datagrams never pass. When an
     offer becomes the session the offers before it go (the robot drops its pending offers
     then); later ones are kept, 16 deep, beyond the robot's 4: an offer the robot may still
     hold is never refused (the flood test above runs the real exchange)."""
-    from edubal_drake.hardware.c_link import REPLAY_WINDOW, Bridge
+    from edubal_drake.hardware.c_link import REPLAY_WINDOW, ROBOT_OFFERS, Bridge
 
     bridge = Bridge()
     host = P.HostEndpoint(3, KEY)
@@ -1041,6 +1043,86 @@ def test_the_bridge_refuses_only_what_the_robot_would():
         bridge.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 3, session, 0, 0, KEY))
     assert bridge.refused(frame(10, 1)) == "stale"
     assert bridge.refused(frame(119, 1)) is None
+    # a bridge restarted while the robot runs session 7 with an offer it made before: it
+    # passes unknown sessions until it has seen a confirmation or ROBOT_OFFERS WELCOMEs
+    restarted = Bridge()
+    restarted.learn(P.encode_frame(P.RobotState(ack_seq=500), 3, 7, 1, 0, KEY))
+    assert restarted.refused(frame(8, 1)) is None  # may be the robot's earlier offer
+    for session in range(200, 200 + ROBOT_OFFERS):
+        restarted.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 3, session, 0, 0, KEY))
+    assert restarted.refused(frame(8, 1)) == "stale"
+    # a robot given another id: its HELLOs pass, its answers teach the bridge the new id
+    assert restarted.refused(P.HostEndpoint(5, KEY).hello(0)) is None
+    restarted.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 5, 300, 0, 0, KEY))
+    assert restarted.refused(P.encode_frame(P.Heartbeat(0), 5, 300, 1, 0, KEY)) is None
+    assert ROBOT_OFFERS == int(re.search(r"#define EDUBAL_PENDING (\d+)", (
+        Path(__file__).parents[1] / "firmware" / "edubal_protocol.h").read_text()).group(1))
+
+
+def test_what_the_bridge_refuses_the_c_robot_drops_for_that_reason():
+    """The bridge against the robot behind it (its filters off, so every datagram reaches
+    the C link): through hosts connecting, taking over and sending, a handshake left open (its
+    offer pending), a host's confirming frame, recordings of everything sent, frames of
+    another robot, truncated and foreign datagrams and forgeries of old sequence numbers,
+    each datagram the bridge would refuse is one the robot drops, for the bridge's reason
+    (length, magic, version, robot id; session, stale), and none the robot accepts is
+    refused."""
+    rig = _Rig(loop="robot", code="c")
+    link = rig.robot.link
+    link.bridge_filters = False
+    # ("bridge": the C link's own verdict on a serial frame too short to hold a frame)
+    reasons = {"malformed": {"bridge", "length", "magic", "version", "robot_id"},
+               "stale": {"session", "stale"}}
+    checked = {"malformed": 0, "stale": 0, None: 0}
+
+    def judge(datagram, source):
+        verdict = link.bridge.refused(datagram)
+        accepted, dropped = link.counters.accepted, dict(link.counters.dropped)
+        link.inbound.push(datagram, source, rig.now[0])
+        rig.step()
+        new = {k for k, n in link.counters.dropped.items() if n > dropped.get(k, 0)}
+        if verdict is not None:
+            assert link.counters.accepted == accepted, (verdict, P.decode_frame(datagram))
+            assert new and new <= reasons[verdict], (verdict, new)
+        checked[verdict] += 1
+
+    def exchange(host, n):
+        for _ in range(n):
+            host.send(P.Setpoint(0.0, 0.0, 0.0, 0.0), rig.now[0])
+            rig.step()
+            host.receive(rig.now[0])
+
+    a = rig.connect(rig.new_host())
+    exchange(a, 150)
+    b = rig.connect()
+    exchange(b, 150)
+    # a third host's handshake, left open: its WELCOME sent, the offer pending
+    c = rig.new_host()
+    c.send = lambda message, now: None  # (HostLink confirms a WELCOME at once: not here)
+    for _ in range(50):
+        c.hello(rig.now[0])
+        rig.step()
+        c.receive(rig.now[0])
+        if c.endpoint.session is not None:
+            break
+    assert c.endpoint.session is not None
+    pending = c.endpoint.session
+    confirm = P.encode_frame(P.Heartbeat(1), 3, pending.id, pending.seq + 1, 0, pending.mac)
+    s = b.endpoint.session
+    candidates = list(rig.recorded) + [
+        P.encode_frame(P.Heartbeat(0), 4, s.id, s.seq + 1, 0, s.mac),  # another robot's
+        P.encode_frame(P.Heartbeat(0), 3, s.id, 1, 0, s.mac)[:20],  # truncated
+        bytes(60),  # foreign
+        P.encode_frame(P.Heartbeat(0), 3, s.id, 2, 0, s.mac),  # old, forged anew
+        P.encode_frame(P.Heartbeat(0), 3, s.id ^ 0x5A5A, 9, 0, s.mac),  # no such session
+    ]
+    for datagram in candidates:
+        judge(datagram, b.transport.address)
+    judge(confirm, c.transport.address)  # the open handshake's first frame: accepted
+    assert link.host == c.transport.address
+    for datagram in list(rig.recorded)[-400:]:  # and everything again, the session changed
+        judge(datagram, c.transport.address)
+    assert checked["stale"] >= 300 and checked["malformed"] >= 3 and checked[None] >= 5, checked
 
 
 class _FirmwareValues:

@@ -55,7 +55,7 @@ from . import protocol as P
 from .impairment import ImpairedQueue
 
 __all__ = ["CRobotLink", "Bridge", "BRIDGE_PEERS", "BRIDGE_BUFFER", "PEER_BUFFER",
-           "RECENT_FRAMES", "REPLAY_WINDOW", "OFFERS_REMEMBERED", "DROP_REASONS"]
+           "RECENT_FRAMES", "REPLAY_WINDOW", "OFFERS_REMEMBERED", "ROBOT_OFFERS", "DROP_REASONS"]
 
 #: Addresses the bridge keeps a tag for, and how long a tag whose datagram went onto the line
 #: is kept for the robot's answer [s].
@@ -71,6 +71,8 @@ REPLAY_WINDOW = 64
 #: Session ids of the robot's last WELCOMEs the bridge remembers (the robot holds
 #: ``EDUBAL_PENDING``, 4, offers at a time).
 OFFERS_REMEMBERED = 16
+#: The offers the robot holds at a time (``EDUBAL_PENDING`` in edubal_protocol.h).
+ROBOT_OFFERS = 4
 #: The header's fields the bridge reads (edubal_protocol.h): magic, version, type, flags,
 #: robot id, session, seq.
 _HEAD = struct.Struct("<HBBBHII")
@@ -106,6 +108,12 @@ class Bridge:
         self._session: int | None = None
         self._acknowledged = 0
         self._offers: deque = deque(maxlen=OFFERS_REMEMBERED)
+        # whether every offer the robot may still hold was made since the bridge started: it
+        # holds its last ROBOT_OFFERS and forgets them all when one is confirmed, so after a
+        # confirmation seen here, or ROBOT_OFFERS WELCOMEs, an unknown session is none of its
+        # (before that, after a bridge restart, an offer made earlier may still be pending)
+        self._offers_known = False
+        self._welcomes = 0
 
     def learn(self, frame: bytes) -> None:
         """Read one of the robot's own frames (in the clear; the bridge holds no key): a WELCOME
@@ -120,6 +128,8 @@ class Bridge:
         self._robot_id = f.robot_id
         if f.type == P.MsgType.WELCOME:
             self._offers.append(f.session)
+            self._welcomes += 1
+            self._offers_known = self._offers_known or self._welcomes >= ROBOT_OFFERS
             return
         if f.session == 0:
             return  # a COOKIE: no session yet
@@ -130,28 +140,32 @@ class Bridge:
             if f.session in self._offers:
                 while self._offers.popleft() != f.session:
                     pass
+                self._offers_known = True
         if f.type in (P.MsgType.STATE, P.MsgType.TELEMETRY) and len(f.payload) >= 4:
             (ack,) = struct.unpack_from("<I", f.payload, len(f.payload) - 4)
             self._acknowledged = max(self._acknowledged, ack)
 
     def refused(self, datagram: bytes) -> str | None:
         """Why the robot would refuse ``datagram`` whatever its tag says, or None: ``malformed``
-        (its length, magic, version or robot id), ``stale`` (a session the robot neither
-        runs nor offered lately, or one :data:`REPLAY_WINDOW` or more sequence numbers behind
-        what the robot acknowledged in its current session). Before the bridge has heard the
-        robot's current session (it just started) every session passes; a first HELLO
-        (session 0) always does."""
+        (its length, magic or version; or another robot's id, for a frame of a session),
+        ``stale`` (a session the robot neither runs nor offered lately, or one
+        :data:`REPLAY_WINDOW` or more sequence numbers behind the newest SETPOINT or ARM it
+        acknowledged in its current session). A first HELLO (session 0) always passes, for any
+        robot id (a robot given another id teaches the bridge by its answers); before the
+        bridge has heard the robot's current session every session passes, and until it knows
+        the robot's offers (:meth:`learn`) an unknown session does."""
         if not HEADER_BYTES + 4 <= len(datagram) <= MAX_FRAME:
             return "malformed"
         magic, version, _, _, robot_id, session, seq = _HEAD.unpack_from(datagram)
-        if magic != P.MAGIC or version != P.VERSION or (
-                self._robot_id is not None and robot_id != self._robot_id):
+        if magic != P.MAGIC or version != P.VERSION:
             return "malformed"
         if session == 0 or self._session is None:
             return None
+        if robot_id != self._robot_id:
+            return "malformed"
         if session == self._session:
             return "stale" if seq == 0 or self._acknowledged - seq >= REPLAY_WINDOW else None
-        return None if session in self._offers else "stale"
+        return None if session in self._offers or not self._offers_known else "stale"
 
     def forwarded(self, tag: int, now: float) -> None:
         self._forwarded[tag] = now
@@ -275,6 +289,10 @@ class CRobotLink:
         self.bridge_drops = 0  # datagrams the bridge dropped (too long, or its buffer full)
         self.bridge_repeats = 0  # datagrams it dropped as repeats of one it took in
         self.bridge_refused = {"malformed": 0, "stale": 0}  # what the robot would refuse
+        #: Whether the bridge drops repeats and what the robot would refuse
+        #: (:meth:`Bridge.repeated`, :meth:`Bridge.refused`); off only to hold its verdicts
+        #: against the robot's own (tests).
+        self.bridge_filters = True
         self._lib.edubal_sil_serial_capacity(self._app, -1, TRANSMIT_RING)
         self.endpoint = _Endpoint(self)
         #: A list to record every tick's link inputs into (processor in the loop replays
@@ -351,11 +369,11 @@ class CRobotLink:
             self.inbound.push(data, source, now)
         protect = self._ints[11] if self._ints[10] else 0
         for data, source in self.inbound.due(now):
-            reason = self.bridge.refused(data)
+            reason = self.bridge.refused(data) if self.bridge_filters else None
             if reason is not None:
                 self.bridge_refused[reason] += 1
                 continue
-            if self.bridge.repeated(data):
+            if self.bridge_filters and self.bridge.repeated(data):
                 self.bridge_repeats += 1
                 continue
             tag, coded = self.bridge.to_serial(data, source, protect, now, self._queued)
