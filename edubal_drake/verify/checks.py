@@ -17,6 +17,7 @@ from .report import (
     VerificationResult,
     _figures,
     _fmt,
+    _roa_figure,
     delay_text,
     point_phrase,
     samples_text,
@@ -200,6 +201,37 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
                          f"a probability below the required {req.min_stability_probability:g}."))
             checks.append(_as_run_probability(params, uncertain, as_run, spec, data))
 
+    # The scenarios and the figures that do not need the regions of attraction are done
+    # while the region-of-attraction rows run in their child processes (their rows stay
+    # after those in the report).
+    later: list[Requirement] = []
+    if req.scenarios:
+        from ..scenarios import get_scenario, run_scenario
+
+        loaded = getattr(spec, "loaded_scenarios", None)  # set by load_spec
+        for scenario in loaded or [get_scenario(name) for name in req.scenarios]:
+            start = time.perf_counter()
+            with step(f"verify: scenario {scenario.name}"):
+                run = run_scenario(scenario, params, designed)
+            failed = [c for c in run.checks if not c.passed]
+            later.append(Requirement(
+                f"scenario {scenario.name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
+                "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
+                time.perf_counter() - start, section="scenarios", model="as_run", key="scenarios",
+                sentence=f"In scenario {scenario.name} (the firmware on the nonlinear robot), "
+                         f"{len(failed)} of {len(run.checks)} checks fail: "
+                         + "; ".join(f"{c.name} ({c.detail})" for c in failed) + "."))
+
+    if req.scenario_success_probability is not None:
+        later.append(_scenario_probability(spec, params, executor, data))
+
+    figures: dict = {}
+    if out is not None:
+        nyquist = {"ideal model": ideal.broken("controller output"),
+                   "as-run model": as_run.broken("controller output")}
+        with step("verify: figures"):
+            figures = _figures(spec.name, nyquist, law, designed, mc, params, out)
+
     roa_check = None
     if req.min_certified_tilt_deg is not None:
         with step("verify: regions of attraction (continuous, sampled-data)"):
@@ -210,33 +242,13 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
             _finish_sampled_roa(sampled, checks, data, sampled_child,
                                 req.min_certified_tilt_deg, start)
 
-    if req.scenarios:
-        from ..scenarios import get_scenario, run_scenario
-
-        loaded = getattr(spec, "loaded_scenarios", None)  # set by load_spec
-        for scenario in loaded or [get_scenario(name) for name in req.scenarios]:
-            start = time.perf_counter()
-            with step(f"verify: scenario {scenario.name}"):
-                run = run_scenario(scenario, params, designed)
-            failed = [c for c in run.checks if not c.passed]
-            checks.append(Requirement(
-                f"scenario {scenario.name}", f"{len(run.checks) - len(failed)}/{len(run.checks)} checks",
-                "all", run.passed, "; ".join(f"{c.name}: {c.detail}" for c in (failed or run.checks)),
-                time.perf_counter() - start, section="scenarios", model="as_run", key="scenarios",
-                sentence=f"In scenario {scenario.name} (the firmware on the nonlinear robot), "
-                         f"{len(failed)} of {len(run.checks)} checks fail: "
-                         + "; ".join(f"{c.name} ({c.detail})" for c in failed) + "."))
-
-    if req.scenario_success_probability is not None:
-        checks.append(_scenario_probability(spec, params, executor, data))
-
+    checks.extend(later)
     result = VerificationResult(spec, checks, data)
     if out is not None:
-        nyquist = {"ideal model": ideal.broken("controller output"),
-                   "as-run model": as_run.broken("controller output")}
-        with step("verify: figures"):
-            result.figures = _figures(result, nyquist, law, designed, mc, params, out, roa_check)
-            result.figure_dir = out
+        if roa_check is not None:
+            figures.update(_roa_figure(spec.name, out, roa_check))
+        result.figures = figures
+        result.figure_dir = out
     return result
 
 

@@ -475,8 +475,8 @@ def _save(fig, out: Path, png: str) -> None:
             fig.savefig(tmp, dpi=110, format=fmt)
 
 
-def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_check=None) -> dict:
-    """Nyquist, Monte Carlo margin histograms, stability map, region-of-attraction slice."""
+def _figures(name: str, nyquist: dict, law, designed, mc, params, out: Path) -> dict:
+    """Nyquist, Monte Carlo margin histograms, stability map (the spec ``name``'s files)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -487,7 +487,6 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
 
     out.mkdir(parents=True, exist_ok=True)
     figures = {}
-    name = result.spec.name
     fig, ax = plt.subplots(figsize=(6, 4.5))
     near = [np.array([-1.0 + 0j])]
     for (label, loop), color in zip(nyquist.items(), ("C0", "C1")):
@@ -567,17 +566,24 @@ def _figures(result, nyquist: dict, law, designed, mc, params, out: Path, roa_ch
     _save(fig, out, f"{name}_stability_map.png")
     plt.close(fig)
     figures["Stability over l and t_EM"] = f"{name}_stability_map.png"
-
-    if roa_check is not None:
-        from ..analysis.roa import plot_roa_slice
-
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-        plot_roa_slice(roa_check, ax)
-        ax.set_title(f"{name}: region of attraction, slice phi = phi_d = 0", fontsize=9)
-        fig.tight_layout()
-        _save(fig, out, f"{name}_roa_slice.png")
-        plt.close(fig)
-        figures["Region of attraction: certified set, simulated boundary, samples"] = \
-            f"{name}_roa_slice.png"
     return figures
+
+
+def _roa_figure(name: str, out: Path, roa_check) -> dict:
+    """The region-of-attraction slice (the spec ``name``'s file)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..analysis.roa import plot_roa_slice
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    plot_roa_slice(roa_check, ax)
+    ax.set_title(f"{name}: region of attraction, slice phi = phi_d = 0", fontsize=9)
+    fig.tight_layout()
+    _save(fig, out, f"{name}_roa_slice.png")
+    plt.close(fig)
+    return {"Region of attraction: certified set, simulated boundary, samples":
+            f"{name}_roa_slice.png"}
 
