@@ -1,5 +1,5 @@
-"""Result numbers of docs/verification.md and docs/robustness.md, computed (``make docs``
-checks them).
+"""Result numbers of docs/verification.md, docs/robustness.md and README.md, computed
+(``make docs`` checks them).
 
 Each block between ``<!-- NAME -->`` and ``<!-- /NAME -->`` in a docs file is the output of
 one function here; ``python tools/docs_numbers.py`` rewrites them, ``--check`` exits 1 when a
@@ -86,8 +86,9 @@ def margins_table() -> str:
               f"{_w(ideal.multiloop_disk_margin_frequency)} rad/s), "
               f"{run.multiloop_disk_margin:.3f} as run (at "
               f"{_w(run.multiloop_disk_margin_frequency)} rad/s). As it runs, the loop "
-              f"tolerates {_g(run.loop('plant input').gain_margin_upper)}x of gain at the "
-              f"wheel-speed reference where the ideal model promises "
+              f"tolerates {_g(run.loop('controller output').gain_margin_upper)}x of gain at the "
+              f"wheel-speed reference ({_g(run.loop('plant input').gain_margin_upper)}x at the "
+              f"motor voltage) where the ideal model promises "
               f"{_g(ideal.loop('plant input').gain_margin_upper)}x, a pitch-rate gain increase "
               f"of {_g(run.loop('sensor theta_dot').gain_margin_upper)}x (ideal "
               f"{_g(ideal.loop('sensor theta_dot').gain_margin_upper)}x) and "
@@ -96,6 +97,67 @@ def margins_table() -> str:
               f" ms); the wheel-speed sensor path takes "
               f"{_g(run.loop('sensor phi_dot').delay_margin_s * 1e3)} ms (ideal "
               f"{_g(ideal.loop('sensor phi_dot').delay_margin_s * 1e3)} ms)."]
+    return "\n".join(lines) + "\n"
+
+
+def readme_summary() -> str:
+    """README's sentence on what the paper LQR keeps as it runs."""
+    r = _reports()
+    ideal, run = r["ideal"], r["as_run"]
+    return (f"As the firmware runs it, the paper's LQR keeps far less margin than its model "
+            f"promises:\n{_g(run.loop('controller output').gain_margin_upper, 2)}x of gain "
+            f"at the wheel-speed reference instead of "
+            f"{_g(ideal.loop('plant input').gain_margin_upper, 2)}x, "
+            f"{_g(run.loop('sensor theta_dot').delay_margin_s * 1e3, 2)} ms of extra delay "
+            f"on the\npitch-rate path instead of "
+            f"{_g(ideal.loop('sensor theta_dot').delay_margin_s * 1e3, 2)} ms, "
+            f"{_g(run.loop('sensor phi_dot').phase_margin_deg)} deg of phase margin at the "
+            f"wheel-speed sensor\n([docs/verification.md](docs/verification.md)).\n")
+
+
+def _digits4(text: str) -> str:
+    """A computed value as README shows it: as computed up to 4 significant digits, else
+    rounded to 4 (trailing zeros kept: -90.20)."""
+    x = float(text)
+    if len(text.lstrip("-").replace(".", "").lstrip("0")) <= 4:
+        return text
+    out = f"{x:#.4g}"
+    return out[:-1] if out.endswith(".") else out
+
+
+def readme_reproduce() -> str:
+    """README's reproduction table (the rows of `edubal paper`, grouped)."""
+    from edubal_drake.analysis.reproduce import reproduce
+
+    rows = {row.quantity.split(" (")[0]: row for row in reproduce().rows}
+    order = ("match", "within parameter rounding")
+
+    def verdict(keys):
+        found = {rows[k].verdict for k in keys}
+        return " / ".join([v for v in order if v in found]
+                          + sorted(found.difference(order)))
+
+    def vector(prefix, n, column):
+        keys = [f"{prefix}[{i}]" for i in range(n)]
+        cells = [getattr(rows[k], column) for k in keys]
+        return "(" + ", ".join(c if column == "paper" else _digits4(c) for c in cells) + ")"
+
+    g = ["G(s) numerator s^2", "G(s) numerator s^0", "G(s) denominator s^3",
+         "G(s) denominator s^2", "G(s) denominator s^1"]
+
+    def transfer(column):
+        n2, n0, d3, d2, d1 = (getattr(rows[k], column) if column == "paper"
+                              else _digits4(getattr(rows[k], column)) for k in g)
+        return f"({n2} s^2 + {n0}) / (s^4 + {d3} s^3 + {d2} s^2 + {d1} s)"
+
+    tilt = rows["equilibrium tilt [deg]"]
+    lines = ["| quantity | paper | computed (Drake) | verdict |", "|---|---|---|---|"]
+    for name, prefix, n in (("K_LQR,4x4", "K_LQR,4x4", 4), ("K_LQR,3x3", "K_LQR,3x3", 3)):
+        lines.append(f"| {name} | {vector(prefix, n, 'paper')} | {vector(prefix, n, 'computed')}"
+                     f" | {verdict([f'{prefix}[{i}]' for i in range(n)])} |")
+    lines.append(f"| G(s) | {transfer('paper')} | {transfer('computed')} | {verdict(g)} |")
+    lines.append(f"| equilibrium tilt | {tilt.paper} deg | {_digits4(tilt.computed)} deg (from "
+                 f"the URDF's COM) | {tilt.verdict} |")
     return "\n".join(lines) + "\n"
 
 
@@ -216,7 +278,8 @@ def robust_upper() -> str:
 BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
                                    "two-percent-pi": two_percent_pi, "roa-box": roa_box,
                                    "roa-sampled": roa_sampled},
-          "docs/robustness.md": {"robust-upper": robust_upper}}
+          "docs/robustness.md": {"robust-upper": robust_upper},
+          "README.md": {"readme-reproduce": readme_reproduce, "readme-summary": readme_summary}}
 
 
 def render(path: str, text: str) -> str:
