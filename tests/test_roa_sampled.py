@@ -250,6 +250,28 @@ def test_interval_arithmetic_rounds_outwards():
     assert total.lo[0] <= 0.30000000000000004 - 1e-17 and total.hi[0] >= 0.3
 
 
+def test_outward_rounding_is_numpys_nextafter_to_the_bit():
+    """The interval arithmetic's one-ulp steps (by the floats' integer view, for speed)
+    against numpy's nextafter: random magnitudes over the whole exponent range, both signs,
+    both zeros, subnormals, the largest float, infinities and NaN, and 0-d arrays."""
+    from edubal_drake.analysis.roa_lmi import next_down, next_up
+
+    rng = np.random.default_rng(7)
+    tiny, big = 5e-324, np.finfo(float).max
+    values = np.concatenate([
+        rng.standard_normal(5000) * 10.0 ** rng.integers(-320, 300, 5000),
+        [0.0, -0.0, tiny, -tiny, 2.2250738585072014e-308, -2.2250738585072014e-308, big,
+         -big, 1.0, -1.0]])
+    with np.errstate(over="ignore"):
+        for ours, direction in ((next_down, -np.inf), (next_up, np.inf)):
+            expected = np.nextafter(values, direction)
+            assert np.array_equal(ours(values).view(np.int64), expected.view(np.int64))
+            odd = np.array([np.inf, -np.inf, np.nan, 1.0])
+            assert np.array_equal(ours(odd), np.nextafter(odd, direction), equal_nan=True)
+            assert ours(np.float64(-0.0)) == np.nextafter(-0.0, direction)
+    assert next_down(0.0) < 0.0 < next_up(0.0) and next_down(-0.0) < 0.0 < next_up(-0.0)
+
+
 def test_a_dynamic_law_runs_as_the_firmwares_block():
     """The PID example (its own Drake block, 5 discrete states, as the firmware runs it, and
     the delay line's ``delay_step``) against the sampled loop of its linear law (1 state):

@@ -25,6 +25,34 @@ __all__ = ["Interval", "q_coefficients", "tilt_acceleration_jacobian", "lineariz
            "sector_solution"]
 
 
+_INT64_MIN = np.iinfo(np.int64).min
+
+
+def next_down(x) -> np.ndarray:
+    """``np.nextafter(x, -inf)``, bit for bit, by the float's integer view (a quarter of
+    nextafter's time: this is the interval arithmetic's hot path); non-finite x by nextafter."""
+    x = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        return np.nextafter(x, -np.inf)
+    b = np.atleast_1d(x).view(np.int64)
+    d = b - 1  # a positive float's magnitude one ulp down
+    d += (b < 0) * 2  # a negative one's one ulp up (its sign bit makes its view negative)
+    d[b == 0] = _INT64_MIN + 1  # +0: the smallest negative subnormal (-0 is b < 0: the same)
+    return d.view(np.float64).reshape(x.shape)
+
+
+def next_up(x) -> np.ndarray:
+    """``np.nextafter(x, inf)``, bit for bit (see :func:`next_down`)."""
+    x = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        return np.nextafter(x, np.inf)
+    b = np.atleast_1d(x).view(np.int64)
+    u = b + 1
+    u -= (b < 0) * 2
+    u[b == _INT64_MIN] = 1  # -0: the smallest positive subnormal
+    return u.view(np.float64).reshape(x.shape)
+
+
 class Interval:
     """Intervals [lo, hi] (numpy arrays), every operation rounded outwards by one ulp."""
 
@@ -36,7 +64,7 @@ class Interval:
 
     @staticmethod
     def _out(lo, hi) -> "Interval":
-        return Interval(np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf))
+        return Interval(next_down(lo), next_up(hi))
 
     def __add__(self, o):
         o = o if isinstance(o, Interval) else Interval(o)
@@ -55,8 +83,9 @@ class Interval:
 
     def __mul__(self, o):
         o = o if isinstance(o, Interval) else Interval(o)
-        p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
-        return Interval._out(p.min(axis=0), p.max(axis=0))
+        p1, p2, p3, p4 = self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi
+        return Interval._out(np.minimum(np.minimum(p1, p2), np.minimum(p3, p4)),
+                             np.maximum(np.maximum(p1, p2), np.maximum(p3, p4)))
 
     __rmul__ = __mul__
 
