@@ -1146,7 +1146,7 @@ class _FirmwareValues:
             block = firmware.GetSubsystemByName("fused_firmware")
 
             def value(i):
-                return block.GetMyContextFromRoot(ctx).get_numeric_parameter(i).get_value()
+                return block.tuned(block.GetMyContextFromRoot(ctx))[i]
 
             table = {"pi_kp": lambda: value(0)[F._KP:F._KP + 1],
                      "pi_ki": lambda: value(0)[F._KI:F._KI + 1],

@@ -185,9 +185,13 @@ class FusedFirmware(LeafSystem):
         self._cells = int(cells)
         self._inputs = self.DeclareVectorInputPort("inputs", 16 + self._cells)
         self._state = self.DeclareDiscreteState(BasicVector(np.concatenate(parts)))
-        # The tunable numbers, in the context (as built by default): constants, D, PID, supervisor.
-        self._tuned = tuple(self.DeclareNumericParameter(BasicVector(np.array(v, dtype=float)))
-                            for v in (self._c, self._law[3], self._pid, self._sup))
+        # The tunable numbers, in the context (as built by default): one parameter vector of
+        # the constants, D, PID, supervisor (one read a tick), and each one's slice of it.
+        parts = (self._c, self._law[3], self._pid, self._sup)
+        ends = np.cumsum([0] + [len(v) for v in parts])
+        self._slices = tuple(slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:]))
+        self._tunables = self.DeclareNumericParameter(BasicVector(np.concatenate(
+            [np.asarray(v, dtype=float) for v in parts]) if ends[-1] else np.zeros(0)))
         # An unrestricted update, like the modular blocks' (SampledBlock): it samples the
         # state the station's step at the same instant starts from.
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._h, 0.0, self._update)
@@ -207,9 +211,15 @@ class FusedFirmware(LeafSystem):
         """The tick [s]."""
         return self._h
 
+    def tuned(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The tunable numbers as set in ``context`` (read-only views): the kernel constants,
+        the law's D, the PID constants, the supervisor's constants."""
+        v = context.get_numeric_parameter(self._tunables).get_value()
+        return tuple(v[s] for s in self._slices)
+
     def _tick(self, context, x):
         A, B, C, _ = self._law
-        c, D, pid, sup = (context.get_numeric_parameter(i).get_value() for i in self._tuned)
+        c, D, pid, sup = self.tuned(context)
         return firmware_tick(x, self._inputs.Eval(context), self._cells, c, self._sizes,
                              A, B, C, D, pid, sup)
 
@@ -234,7 +244,7 @@ class FusedFirmware(LeafSystem):
                                                               self._h) else stored
         # (the soft start is also in the supervisor's constants; no table entry writes it, and
         # the modular firmware reads its own, so the kernel constants' copy is the one used)
-        soft = context.get_numeric_parameter(self._tuned[0]).GetAtIndex(_SOFT)
+        soft = context.get_numeric_parameter(self._tunables).GetAtIndex(_SOFT)  # (constants first)
         output.SetFromVector(firmware_outputs(x, stored, self._sizes, soft, self._out))
 
     # -- live tuning: what the robot's parameter table writes (hardware.robot_params) --------
@@ -255,11 +265,13 @@ class FusedFirmware(LeafSystem):
         return self._c[_KALMAN] == 0.0
 
     def _write(self, context, which: int, values: np.ndarray) -> None:
-        context.get_mutable_numeric_parameter(self._tuned[which]).SetFromVector(values)
+        vector = context.get_numeric_parameter(self._tunables).get_value().copy()
+        vector[self._slices[which]] = values
+        context.get_mutable_numeric_parameter(self._tunables).SetFromVector(vector)
 
     def gains(self, context) -> np.ndarray:
         """K = -D as set in ``context`` (this system's own)."""
-        return -context.get_numeric_parameter(self._tuned[1]).get_value().copy()
+        return -self.tuned(context)[1].copy()
 
     def set_gains(self, context, K) -> None:
         """Replace K = -D in ``context`` (this system's own)."""
@@ -270,12 +282,12 @@ class FusedFirmware(LeafSystem):
 
     def pi_gains(self, context) -> tuple[float, float]:
         """The wheel-speed PI's (kp, ki) as set in ``context``."""
-        c = context.get_numeric_parameter(self._tuned[0]).get_value()
+        c = self.tuned(context)[0]
         return float(c[_KP]), float(c[_KI])
 
     def set_pi_gains(self, context, kp: float, ki: float) -> None:
         """Replace the PI's (kp, ki) in ``context``."""
-        c = context.get_numeric_parameter(self._tuned[0]).get_value().copy()
+        c = self.tuned(context)[0].copy()
         c[_KP], c[_KI] = kp, ki
         self._write(context, 0, c)
 
@@ -284,7 +296,7 @@ class FusedFirmware(LeafSystem):
         (its blend T / (T + h), h the filter's period, as the modular filter)."""
         if not self.complementary:
             raise ValueError("tilt time constant: only the complementary filter has one")
-        c = context.get_numeric_parameter(self._tuned[0]).get_value().copy()
+        c = self.tuned(context)[0].copy()
         c[_TILT_A] = time_constant / (time_constant + c[_TILT_H])
         self._write(context, 0, c)
 
