@@ -161,6 +161,21 @@ def readme_reproduce() -> str:
     return "\n".join(lines) + "\n"
 
 
+def critical_gain() -> str:
+    """docs/modeling.md: the P loop's critical gain, ours (python-control's gain margin of our
+    G(s)) against the Routh-Hurwitz closed form on the paper's printed G(s)."""
+    from edubal_drake import paper
+    from edubal_drake.analysis.reproduce import compute, routh_critical_gain_quartic
+    from edubal_drake.params import Params
+
+    v = {key: paper.printed(key).value for key in ("G_num[s^2]", "G_num[s^0]", "G_den[s^3]",
+                                                   "G_den[s^2]", "G_den[s^1]")}
+    printed = routh_critical_gain_quartic((v["G_num[s^2]"], v["G_num[s^0]"]),
+                                          (v["G_den[s^3]"], v["G_den[s^2]"], v["G_den[s^1]"]))
+    # (indented as the list item it stands in, its closing marker too)
+    return f"   {compute(Params()).critical_gain:.4f} against {printed:.4f}.\n   "
+
+
 def two_percent_pi() -> str:
     """The as-run margins with the 2 % reading of the PI specification."""
     from edubal_drake.analysis.design import design_motor_pi
@@ -279,7 +294,8 @@ BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
                                    "two-percent-pi": two_percent_pi, "roa-box": roa_box,
                                    "roa-sampled": roa_sampled},
           "docs/robustness.md": {"robust-upper": robust_upper},
-          "README.md": {"readme-reproduce": readme_reproduce, "readme-summary": readme_summary}}
+          "README.md": {"readme-reproduce": readme_reproduce, "readme-summary": readme_summary},
+          "docs/modeling.md": {"critical-gain": critical_gain}}
 
 
 def render(path: str, text: str) -> str:
