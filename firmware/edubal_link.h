@@ -2,7 +2,8 @@
  * edubal_link.h - the robot side of the link in the firmware: protocol v3 over the serial bytes
  * of the ESP8266 bridge (docs/firmware.md, docs/protocol.md).
  *
- * The bridge is transparent: each UDP datagram travels the serial line as one COBS frame,
+ * The bridge checks no tags (it holds no key; it drops only repeats and what this side would
+ * refuse for its layout, session or age alone): each UDP datagram travels the serial line as one COBS frame,
  * 0-terminated, of {tag u32 LE | datagram}; the tag is the bridge's number for the datagram's
  * source address (replies carry the destination's tag). The robot never sees an address; the
  * protocol's source checks use the tag.

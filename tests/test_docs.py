@@ -54,8 +54,10 @@ def test_controllers_page_yaml_files_are_valid():
 
 
 def test_the_docs_margin_numbers_are_what_the_code_computes():
-    """docs/verification.md's margin table and the numbers around it are the output of
-    tools/docs_numbers.py (make docs checks them too)."""
+    """The generated blocks of docs/verification.md (the margin table and the numbers around
+    it, the regions of attraction), docs/robustness.md, docs/modeling.md and README.md (the
+    reproduction table, the as-run summary) are the output of tools/docs_numbers.py (make docs
+    checks them too)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("docs_numbers", REPO / "tools" /

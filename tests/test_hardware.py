@@ -1039,10 +1039,12 @@ def test_the_bridge_refuses_only_what_the_robot_would():
     assert bridge.refused(frame(7, 5000)) == "stale"  # the session before
     assert bridge.refused(frame(9, 2)) is None
     assert bridge.refused(frame(10, 1)) is None  # offered after 9's WELCOME: may be pending
-    for session in range(100, 120):  # ... until 16 newer offers pushed it out
+    for session in range(100, 115):  # 15 newer offers: 10 is still one of the last 16
         bridge.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 3, session, 0, 0, KEY))
-    assert bridge.refused(frame(10, 1)) == "stale"
-    assert bridge.refused(frame(119, 1)) is None
+    assert bridge.refused(frame(10, 1)) is None
+    bridge.learn(P.encode_frame(P.Welcome(bytes(16), bytes(16), 1), 3, 115, 0, 0, KEY))
+    assert bridge.refused(frame(10, 1)) == "stale"  # the 17th pushed it out
+    assert bridge.refused(frame(115, 1)) is None
     # a bridge restarted while the robot runs session 7 with an offer it made before: it
     # passes unknown sessions until it has seen a confirmation or ROBOT_OFFERS WELCOMEs
     restarted = Bridge()
@@ -1127,8 +1129,9 @@ def test_what_the_bridge_refuses_the_c_robot_drops_for_that_reason():
 
 class _FirmwareValues:
     """What the running firmware holds: the Python firmware's contexts (modular: its blocks'
-    parameters; fused: the block's parameter vectors, read by their layout here) or the C
-    firmware's configuration (in its app: the configuration is the app's first field)."""
+    parameters; fused: the block's tunable parts by FusedFirmware.tuned, read by their layout
+    here) or the C firmware's configuration (in its app: the configuration is the app's first
+    field)."""
 
     def __init__(self, rig):
         from edubal_drake.systems import fused_firmware as F
@@ -1505,11 +1508,13 @@ def test_forged_and_flipped_arm_frames_never_arm_the_robot(code):
         P.encode_frame(P.Arm(1), 3, s.id ^ 0x5A5A, s.seq + 5, 0, s.mac),  # another session
         P.encode_frame(P.Arm(1), 3, s.id, 1, 0, s.mac),  # seq 1 again (the session's first)
     ]
+    flipped = dict(link.counters.dropped)  # (the flips' drops: crc above all)
     for frame in forged:
         attacker.send(frame)
         rig.step()
     assert not link.armed
-    dropped = link.counters.dropped
+    dropped = {k: n - flipped.get(k, 0) for k, n in link.counters.dropped.items()}
+    dropped["crc"] = flipped.get("crc", 0)
     # (the C robot's bridge drops another robot's frames and another session's before the
     # robot: it knows the robot's id and session from the robot's own frames)
     first = {"robot_id": "bridge_malformed", "session": "bridge_stale"} if code == "c" else {}

@@ -1,5 +1,5 @@
-"""Result numbers of docs/verification.md, docs/robustness.md and README.md, computed
-(``make docs`` checks them).
+"""Result numbers of docs/verification.md, docs/robustness.md, docs/modeling.md and
+README.md, computed (``make docs`` checks them).
 
 Each block between ``<!-- NAME -->`` and ``<!-- /NAME -->`` in a docs file is the output of
 one function here; ``python tools/docs_numbers.py`` rewrites them, ``--check`` exits 1 when a
@@ -100,6 +100,12 @@ def margins_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def _ms(seconds: float) -> str:
+    """A delay as README's prose says it: two significant digits, whole milliseconds above 10."""
+    ms = seconds * 1e3
+    return f"{ms:.0f}" if math.isfinite(ms) and ms >= 10 else _g(ms, 2)
+
+
 def readme_summary() -> str:
     """README's sentence on what the paper LQR keeps as it runs."""
     r = _reports()
@@ -108,11 +114,11 @@ def readme_summary() -> str:
             f"promises:\n{_g(run.loop('controller output').gain_margin_upper, 2)}x of gain "
             f"at the wheel-speed reference instead of "
             f"{_g(ideal.loop('plant input').gain_margin_upper, 2)}x, "
-            f"{_g(run.loop('sensor theta_dot').delay_margin_s * 1e3, 2)} ms of extra delay "
-            f"on the\npitch-rate path instead of "
-            f"{_g(ideal.loop('sensor theta_dot').delay_margin_s * 1e3, 2)} ms, "
-            f"{_g(run.loop('sensor phi_dot').phase_margin_deg)} deg of phase margin at the "
-            f"wheel-speed sensor\n([docs/verification.md](docs/verification.md)).\n")
+            f"{_ms(run.loop('sensor theta_dot').delay_margin_s)} ms of extra delay on the\n"
+            f"pitch-rate path instead of {_ms(ideal.loop('sensor theta_dot').delay_margin_s)} ms, "
+            f"{_ms(run.loop('sensor phi_dot').delay_margin_s)} ms at the wheel-speed sensor "
+            f"instead of\n{_ms(ideal.loop('sensor phi_dot').delay_margin_s)} ms "
+            f"([docs/verification.md](docs/verification.md)).\n")
 
 
 def _digits4(text: str) -> str:
@@ -164,16 +170,12 @@ def readme_reproduce() -> str:
 def critical_gain() -> str:
     """docs/modeling.md: the P loop's critical gain, ours (python-control's gain margin of our
     G(s)) against the Routh-Hurwitz closed form on the paper's printed G(s)."""
-    from edubal_drake import paper
-    from edubal_drake.analysis.reproduce import compute, routh_critical_gain_quartic
+    from edubal_drake.analysis.reproduce import compute, printed_critical_gain
     from edubal_drake.params import Params
 
-    v = {key: paper.printed(key).value for key in ("G_num[s^2]", "G_num[s^0]", "G_den[s^3]",
-                                                   "G_den[s^2]", "G_den[s^1]")}
-    printed = routh_critical_gain_quartic((v["G_num[s^2]"], v["G_num[s^0]"]),
-                                          (v["G_den[s^3]"], v["G_den[s^2]"], v["G_den[s^1]"]))
     # (indented as the list item it stands in, its closing marker too)
-    return f"   {compute(Params()).critical_gain:.4f} against {printed:.4f}.\n   "
+    return (f"   Ours is {compute(Params()).critical_gain:.4f}, the printed G(s)'s "
+            f"{printed_critical_gain():.4f}.\n   ")
 
 
 def two_percent_pi() -> str:

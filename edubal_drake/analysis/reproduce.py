@@ -213,6 +213,15 @@ class Reproduction:
         return "\n".join(out)
 
 
+def printed_critical_gain() -> float:
+    """The P loop's critical gain of the paper's printed G(s), by the Routh-Hurwitz closed
+    form (:func:`routh_critical_gain_quartic`)."""
+    return routh_critical_gain_quartic(
+        (paper.printed("G_num[s^2]").value, paper.printed("G_num[s^0]").value),
+        (paper.printed("G_den[s^3]").value, paper.printed("G_den[s^2]").value,
+         paper.printed("G_den[s^1]").value))
+
+
 def _rounding_corners(params: Params) -> list[Params]:
     """Parameter sets at the corners of the printed parameters' rounding box."""
     spans = []
@@ -299,10 +308,7 @@ def reproduce(params: Params | None = None, rounding_check: bool = True) -> Repr
     rows.append(Row(f"P position loop Kp = {paper.KP_NYQUIST} stable (Fig. 5)", "stable",
                     f"max Re {_fmt(max(comp.closed_loop_poles_kp.real))}", None,
                     "holds" if kp_stable else "FAILS"))
-    routh = routh_critical_gain_quartic(
-        (paper.printed("G_num[s^2]").value, paper.printed("G_num[s^0]").value),
-        (paper.printed("G_den[s^3]").value, paper.printed("G_den[s^2]").value,
-         paper.printed("G_den[s^1]").value))
+    routh = printed_critical_gain()
     rel = abs(comp.critical_gain - routh) / routh
     rows.append(Row("critical gain of the P loop (Sec. 3.1)", f"{routh:.4g} (Routh on printed G)",
                     _fmt(comp.critical_gain), rel, "match" if rel < 2e-3 else "MISMATCH"))

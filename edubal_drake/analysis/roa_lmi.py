@@ -29,8 +29,9 @@ _INT64_MIN = np.iinfo(np.int64).min
 
 
 def next_down(x) -> np.ndarray:
-    """``np.nextafter(x, -inf)``, bit for bit, by the float's integer view (a quarter of
-    nextafter's time: this is the interval arithmetic's hot path); non-finite x by nextafter."""
+    """``np.nextafter(x, -inf)`` of x as float64, bit for bit, by the float's integer view (a
+    quarter of nextafter's time: this is the interval arithmetic's hot path); non-finite x by
+    nextafter; an array (0-d for a scalar)."""
     x = np.asarray(x, dtype=float)
     if not np.all(np.isfinite(x)):
         return np.nextafter(x, -np.inf)

@@ -265,8 +265,13 @@ class FusedFirmware(LeafSystem):
         return self._c[_KALMAN] == 0.0
 
     def _write(self, context, which: int, values: np.ndarray) -> None:
+        part = self._slices[which]
+        values = np.asarray(values, dtype=float).ravel()
+        if values.size != part.stop - part.start:
+            raise ValueError(f"tunable part {which}: {values.size} values for "
+                             f"{part.stop - part.start}")
         vector = context.get_numeric_parameter(self._tunables).get_value().copy()
-        vector[self._slices[which]] = values
+        vector[part] = values
         context.get_mutable_numeric_parameter(self._tunables).SetFromVector(vector)
 
     def gains(self, context) -> np.ndarray:
