@@ -65,20 +65,16 @@ BRIDGE_PEERS, REPLY_WINDOW = 64, 0.05
 BRIDGE_BUFFER, PEER_BUFFER, TRANSMIT_RING = 8192, 2048, 512
 #: Datagrams the bridge remembers (by a 64-bit hash) to drop repeats.
 RECENT_FRAMES = 2048
-#: Sequence numbers behind the newest the robot's replay window still takes
-#: (``edubal_window_check`` in edubal_protocol.h: an offset of 64 or more is stale).
-REPLAY_WINDOW = 64
+#: Sequence numbers behind the newest the robot's replay window still takes (the protocol's
+#: window, ``edubal_window_check`` in edubal_protocol.h: an offset of 64 or more is stale).
+REPLAY_WINDOW = P.ReplayWindow().size
 #: Session ids of the robot's last WELCOMEs the bridge remembers (the robot holds
 #: ``EDUBAL_PENDING``, 4, offers at a time).
 OFFERS_REMEMBERED = 16
 #: The offers the robot holds at a time (``EDUBAL_PENDING`` in edubal_protocol.h).
 ROBOT_OFFERS = 4
-#: The header's fields the bridge reads (edubal_protocol.h): magic, version, type, flags,
-#: robot id, session, seq.
-_HEAD = struct.Struct("<HBBBHII")
 #: The longest frame of the protocol [bytes]: header, payload, tag, CRC.
 MAX_FRAME = P.HEADER_BYTES + P.MAX_PAYLOAD + P.SIGNATURE_BYTES + 4
-HEADER_BYTES = P.HEADER_BYTES
 #: The C link's drop reasons by index (-enum edubal_error; 0: a broken bridge frame).
 DROP_REASONS = ("bridge", "length", "magic", "crc", "version", "flags", "unsigned", "signature",
                 "type", "payload", "capacity", "robot_id", "session", "duplicate", "stale",
@@ -154,14 +150,12 @@ class Bridge:
         robot id (a robot given another id teaches the bridge by its answers); before the
         bridge has heard the robot's current session every session passes, and until it knows
         the robot's offers (:meth:`learn`) an unknown session does."""
-        if not HEADER_BYTES + 4 <= len(datagram) <= MAX_FRAME:
+        if P.layout_error(datagram) is not None:
             return "malformed"
-        magic, version, _, _, robot_id, session, seq = _HEAD.unpack_from(datagram)
-        if magic != P.MAGIC or version != P.VERSION:
-            return "malformed"
+        session, seq = P.header_session_seq(datagram)
         if session == 0 or self._session is None:
             return None
-        if robot_id != self._robot_id:
+        if P.layout_error(datagram, self._robot_id) is not None:
             return "malformed"
         if session == self._session:
             return "stale" if seq == 0 or self._acknowledged - seq >= REPLAY_WINDOW else None

@@ -63,7 +63,7 @@ __all__ = ["MAGIC", "VERSION", "MAX_PAYLOAD", "SIGNATURE_BYTES", "NONCE_BYTES", 
            "Cookie", "COOKIE_BYTES", "Welcome", "RobotState", "LINK_PARAMS", "PARAM_RESULTS",
            "LOOP_HOST", "LOOP_ROBOT",
            "ReplayWindow", "session_key", "HostEndpoint", "RobotEndpoint", "LinkCounters",
-           "cobs_encode", "cobs_decode", "payload_class"]
+           "cobs_encode", "cobs_decode", "payload_class", "layout_error", "header_session_seq"]
 
 MAGIC = 0xBAED
 VERSION = 3
@@ -446,6 +446,30 @@ def _verify(data: bytes, signed: bool, n: int, mac: _Mac | None) -> None:
         raise ProtocolError("signature", "bad signature")
 
 
+def layout_error(data: bytes, robot_id: int | None = None) -> str | None:
+    """The cheapest rejections, before any parsing: the reason a datagram cannot be a frame
+    of this protocol (``length``, ``magic``, ``version``) or, with ``robot_id``, for that
+    robot (``robot_id``); None when it may be. Byte comparisons only."""
+    return _layout_error(data, None if robot_id is None else struct.pack("<H", robot_id))
+
+
+def _layout_error(data: bytes, id_bytes: bytes | None) -> str | None:
+    n = len(data)
+    if n < HEADER_BYTES + _CRC.size or n > HEADER_BYTES + MAX_PAYLOAD + SIGNATURE_BYTES + 4:
+        return "length"
+    if data[0:3] != _PREFIX:
+        return "magic" if data[0:2] != _PREFIX[:2] else "version"
+    if id_bytes is not None and data[5:7] != id_bytes:
+        return "robot_id"
+    return None
+
+
+def header_session_seq(data: bytes) -> tuple[int, int]:
+    """(session id, sequence number) from a frame's header, unchecked (the caller checked
+    its layout: :func:`layout_error`)."""
+    return struct.unpack_from("<II", data, 7)
+
+
 def decode_frame(data: bytes, key=None) -> Frame:
     """Decode and check one frame; raise :class:`ProtocolError` (with a drop reason).
 
@@ -574,14 +598,7 @@ class _Endpoint:
 
     def _prefilter(self, data: bytes) -> str | None:
         """The cheapest rejections, before any parsing: size, magic and version, robot id."""
-        n = len(data)
-        if n < HEADER_BYTES + _CRC.size or n > HEADER_BYTES + MAX_PAYLOAD + SIGNATURE_BYTES + 4:
-            return "length"
-        if data[0:3] != _PREFIX:
-            return "magic" if data[0:2] != _PREFIX[:2] else "version"
-        if data[5:7] != self._id_bytes:
-            return "robot_id"
-        return None
+        return _layout_error(data, self._id_bytes)
 
     def _structure(self, data: bytes) -> tuple | None:
         """The header fields after the structural checks, or None (the drop counted)."""
