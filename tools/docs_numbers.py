@@ -11,6 +11,7 @@ block differs from what the code computes now (tests/test_docs.py does the same)
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import re
 import sys
@@ -46,6 +47,7 @@ def _w(w: float) -> str:
     return f"{w:.0f}" if w >= 10 else _g(w, 2)
 
 
+@functools.lru_cache(maxsize=None)  # (several blocks read the same margins)
 def _reports(settling_band: float | None = None) -> dict:
     """The margins of both models, as verify computes them (at the 2 % PI reading when
     ``settling_band`` is given)."""
@@ -131,11 +133,17 @@ def _digits4(text: str) -> str:
     return out[:-1] if out.endswith(".") else out
 
 
-def readme_reproduce() -> str:
-    """README's reproduction table (the rows of `edubal paper`, grouped)."""
+@functools.lru_cache(maxsize=None)
+def _reproduction():
+    """`edubal paper`'s reproduction (several blocks read it)."""
     from edubal_drake.analysis.reproduce import reproduce
 
-    rows = {row.quantity.split(" (")[0]: row for row in reproduce().rows}
+    return reproduce()
+
+
+def readme_reproduce() -> str:
+    """README's reproduction table (the rows of `edubal paper`, grouped)."""
+    rows = {row.quantity.split(" (")[0]: row for row in _reproduction().rows}
     order = ("match", "within parameter rounding")
 
     def verdict(keys):
@@ -170,11 +178,10 @@ def readme_reproduce() -> str:
 def critical_gain() -> str:
     """docs/modeling.md: the P loop's critical gain, ours (python-control's gain margin of our
     G(s)) against the Routh-Hurwitz closed form on the paper's printed G(s)."""
-    from edubal_drake.analysis.reproduce import compute, printed_critical_gain
-    from edubal_drake.params import Params
+    from edubal_drake.analysis.reproduce import printed_critical_gain
 
     # (indented as the list item it stands in, its closing marker too)
-    return (f"   Ours is {compute(Params()).critical_gain:.4f}, the printed G(s)'s "
+    return (f"   Ours is {_reproduction().computation.critical_gain:.4f}, the printed G(s)'s "
             f"{printed_critical_gain():.4f}.\n   ")
 
 
