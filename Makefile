@@ -87,7 +87,7 @@ robust: venv
 
 # One controller of every type (examples/specs/*.yaml from examples/controllers/): each must
 # pass on both models; its *_broken.yaml variant must fail (exit 1, not 2: bad input or a crash).
-CONTROLLER_SPECS := lqr_weights state_feedback lqi_state_space lead_transfer_function pid \
+CONTROLLER_SPECS := lqr_weights state_feedback lqi_state_space lead_transfer_function pid hinf_mixsyn \
                     lqg_observer python_filtered_rate
 # The example course (examples/course): every hand-in verified as a TA's CI does, the class
 # summary in out/course/summary; exit 2 expected (max's spec is malformed), nothing else.

@@ -47,7 +47,7 @@ def _unit_points(dt: float) -> list[complex]:
 def test_every_type_has_an_example_that_loads():
     kinds = {load_controller(path).type for path in EXAMPLE_FILES}
     for kind in ("lqr", "state_feedback", "state_space", "transfer_function", "pid", "observer",
-                 "python"):
+                 "hinf", "python"):
         assert kind in kinds and kind in CONTROLLER_TYPES
 
 

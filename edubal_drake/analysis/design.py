@@ -27,6 +27,7 @@ __all__ = [
     "design_lqr4",
     "design_lqr3",
     "siso_plant",
+    "siso_plant_ss",
     "tf_coefficients",
     "reduced_model",
     "motor_pi_for",
@@ -80,14 +81,18 @@ def siso_plant(model: LinearModel, K3: np.ndarray):
     """
     import control
 
-    K3 = np.asarray(K3).reshape(1, 3)
-    K_full = np.hstack([np.zeros((1, 1)), K3])
-    A_cl = model.A - model.B @ K_full
-    B_cl = model.B * K3[0, 1]
-    C_p = model.C[:1]
-    sys = control.ss(A_cl, B_cl, C_p, np.zeros((1, 1)))
-    G = control.minreal(control.ss2tf(sys), tol=1e-9, verbose=False)
+    G = control.minreal(control.ss2tf(siso_plant_ss(model, K3)), tol=1e-9, verbose=False)
     return control.tf(*tf_coefficients(G))
+
+
+def siso_plant_ss(model: LinearModel, K3: np.ndarray):
+    """G(s) of :func:`siso_plant` as a python-control ``StateSpace`` on the model's states
+    (phi, phi_dot, theta, theta_dot): the inner LQR closed, input theta_ref, output p."""
+    import control
+
+    K3 = np.asarray(K3, dtype=float).reshape(1, 3)
+    A_cl = model.A - model.B @ np.hstack([np.zeros((1, 1)), K3])
+    return control.ss(A_cl, model.B * K3[0, 1], model.C[:1], np.zeros((1, 1)))
 
 
 def tf_coefficients(G, rel_tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:

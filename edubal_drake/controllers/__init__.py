@@ -5,7 +5,7 @@ design itself on the paper's linear model (``synthesize(params)`` ->
 :class:`DesignedController`: the law's Drake system for the firmware and
 its linear model for the analyses). Types: ``lqr`` (``lqr4``, ``lqr3_siso``),
 ``state_feedback``, ``state_space``, ``transfer_function``, ``pid``,
-``observer``, ``python``. Adding a type is one new module imported below.
+``observer``, ``hinf``, ``python``. Adding a type is one new module imported below.
 
 >>> from edubal_drake.controllers import load_controller
 >>> config = load_controller(text="controller: {type: pid, kp: 90, kd: 15}")
@@ -19,7 +19,7 @@ from typing import Optional, Union
 import numpy as np
 
 from ..params import ParamsError
-from . import lqr, observer, pid, python_law, state_feedback, state_space, transfer_function  # noqa: F401
+from . import hinf, lqr, observer, pid, python_law, state_feedback, state_space, transfer_function  # noqa: F401
 from .base import (
     CONTROLLER_TYPES,
     MAX_DELAY_SAMPLES,
@@ -28,6 +28,7 @@ from .base import (
     LinearController,
     controller_from_data,
 )
+from .hinf import Hinf
 from .lqr import Lqr
 from .observer import Observer
 from .pid import Pid
@@ -37,7 +38,7 @@ from .state_space import StateSpace
 from .transfer_function import TransferFunction
 
 __all__ = ["CONTROLLER_TYPES", "ControllerBase", "DesignedController", "LinearController", "Lqr",
-           "StateFeedback", "StateSpace", "TransferFunction", "Pid", "Observer", "PythonController",
+           "StateFeedback", "StateSpace", "TransferFunction", "Pid", "Observer", "Hinf", "PythonController",
            "load_controller", "controller_from_data", "design_controller", "from_control",
            "dump_controller",
            "MAX_DELAY_SAMPLES", "ControllerConfig"]

@@ -189,9 +189,14 @@ class VerificationResult:
         if not c:
             return ""
         delay = c.get("delay_samples", 0)
-        return (f"{c.get('type', '?')} at {1 / c['period']:.4g} Hz, compute delay {delay} "
+        text = (f"{c.get('type', '?')} at {1 / c['period']:.4g} Hz, compute delay {delay} "
                 f"controller sample{'' if delay == 1 else 's'}, {c.get('states', 0)} "
                 f"state{'' if c.get('states', 0) == 1 else 's'} of its own")
+        gamma = (c.get("info") or {}).get("gamma")
+        if isinstance(gamma, float):
+            text += (f"; H-infinity gamma {gamma:.4g} (the weights are "
+                     f"{'met' if gamma <= 1 else 'not met'} on the synthesis model)")
+        return text
 
     def to_markdown(self) -> str:
         """The report as Markdown: verdict, why it fails, margins matrices, robustness, region
