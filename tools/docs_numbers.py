@@ -1,5 +1,5 @@
-"""Result numbers of docs/verification.md, docs/robustness.md, docs/modeling.md and
-README.md, computed (``make docs`` checks them).
+"""Result numbers of docs/verification.md, docs/robustness.md, docs/modeling.md,
+docs/controllers.md and README.md, computed (``make docs`` checks them).
 
 Each block between ``<!-- NAME -->`` and ``<!-- /NAME -->`` in a docs file is the output of
 one function here; ``python tools/docs_numbers.py`` rewrites them, ``--check`` exits 1 when a
@@ -19,6 +19,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SPEC = REPO / "examples" / "specs" / "paper_lqr4.yaml"
+HINF = REPO / "examples" / "controllers" / "hinf_mixsyn.yaml"
 
 #: The table's rows: (model, loop-breaking point, the name shown).
 ROWS = (("ideal", "plant input", "plant input (u)"),
@@ -266,13 +267,15 @@ def roa_sampled() -> str:
 
 
 def robust_upper() -> str:
-    """The robust stability margin's upper bound of the paper spec's loop over its box, both
-    models: the destabilizing robot nearest the centre and its critical mode (deterministic:
-    seeded rays, fixed bisections; the lower bounds depend on the effort and are not here)."""
+    """The robust stability margin's upper bound over the paper spec's box, both models, for
+    the paper LQR and the H-infinity example (examples/controllers/hinf_mixsyn.yaml): the
+    destabilizing robot nearest the centre and its critical mode (deterministic: seeded rays,
+    fixed bisections; the lower bounds depend on the effort and are not here)."""
     from edubal_drake.analysis.as_run import as_run_model
     from edubal_drake.analysis.robust.certificate import destabilizing_point
     from edubal_drake.analysis.robust.families import IDEAL_KEYS, AsRunFamily, IdealFamily
     from edubal_drake.analysis.robustness import AS_RUN_KEYS
+    from edubal_drake.controllers import design_controller, load_controller
     from edubal_drake.verify import load_spec
     from edubal_drake.verify.checks import spec_params
     from edubal_drake.verify.spec import spec_uncertainty
@@ -280,22 +283,39 @@ def robust_upper() -> str:
     spec = load_spec(SPEC)
     params = spec_params(spec)
     box = spec_uncertainty(spec)
-    families = {"ideal": IdealFamily(params, [u for u in box if u.key in IDEAL_KEYS],
-                                     spec.designed),
-                "as_run": AsRunFamily(params, [u for u in box if u.key in AS_RUN_KEYS],
-                                      as_run_model(params, spec.designed))}
-    lines = ["| model | keys | upper bound (box scales) | destabilizing robot | critical mode |",
-             "|---|---|---|---|---|"]
-    for name, family in families.items():
-        d = destabilizing_point(family)
-        if d is None:
-            lines.append(f"| {name} | {', '.join(family.keys)} | none found | - | - |")
-            continue
-        robot = ", ".join(f"{k} = {_g(v)}" for k, v in d.values.items())
-        w = d.mode["frequency_rad_s"]
-        lines.append(f"| {name} | {', '.join(family.keys)} | {_g(d.scale)} | {robot} | "
-                     f"{_w(w)} rad/s ({_g(w / (2 * math.pi), 2)} Hz) |")
+    lines = ["| controller | model | keys | upper bound (box scales) | destabilizing robot | "
+             "critical mode |", "|---|---|---|---|---|---|"]
+    for title, designed in (("paper LQR", spec.designed),
+                            ("H-infinity example", design_controller(load_controller(HINF), params))):
+        families = {"ideal": IdealFamily(params, [u for u in box if u.key in IDEAL_KEYS], designed),
+                    "as_run": AsRunFamily(params, [u for u in box if u.key in AS_RUN_KEYS],
+                                          as_run_model(params, designed))}
+        for name, family in families.items():
+            d = destabilizing_point(family)
+            if d is None:
+                lines.append(f"| {title} | {name} | {', '.join(family.keys)} | none found | - | - |")
+                continue
+            robot = ", ".join(f"{k} = {_g(v)}" for k, v in d.values.items())
+            w = d.mode["frequency_rad_s"]
+            lines.append(f"| {title} | {name} | {', '.join(family.keys)} | {_g(d.scale)} | {robot} | "
+                         f"{_w(w)} rad/s ({_g(w / (2 * math.pi), 2)} Hz) |")
     return "\n".join(lines) + "\n"
+
+
+def hinf_example() -> str:
+    """What the H-infinity example's design reaches, and the classic problem's cancellation."""
+    from edubal_drake.controllers import Hinf, load_controller
+    from edubal_drake.params import Params
+
+    config = load_controller(HINF)
+    design = config.outer_design(Params())
+    classic = Hinf(Wd=None, pole_shift=1e-3).outer_design(Params())
+    return (f"The example reaches gamma = {_g(design['gamma'])} (its weights are met); its outer "
+            f"law has {design['outer'].nstates} states after {design['residualized_modes']} far "
+            f"mode was residualized, and the slowest mode of its continuous loop decays at "
+            f"{_g(design['slowest_decay_rate'])} 1/s. The classic problem (`Wd: null`, "
+            f"`pole_shift: 0.001`) reaches gamma = {_g(classic['gamma'])} but leaves a mode "
+            f"decaying at {_g(classic['slowest_decay_rate'], 2)} 1/s.\n")
 
 
 #: docs file -> the blocks in it and the function of each.
@@ -304,7 +324,8 @@ BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
                                    "roa-sampled": roa_sampled},
           "docs/robustness.md": {"robust-upper": robust_upper},
           "README.md": {"readme-reproduce": readme_reproduce, "readme-summary": readme_summary},
-          "docs/modeling.md": {"critical-gain": critical_gain}}
+          "docs/modeling.md": {"critical-gain": critical_gain},
+          "docs/controllers.md": {"hinf-example": hinf_example}}
 
 
 def render(path: str, text: str) -> str:
