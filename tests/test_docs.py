@@ -65,3 +65,27 @@ def test_the_docs_margin_numbers_are_what_the_code_computes():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert module.main(["--check"]) == 0, "stale numbers: run python tools/docs_numbers.py"
+
+
+def test_protocol_pages_hello_wait_is_the_emulators_budget():
+    """docs/protocol.md's wait behind 64 recorded HELLOs a tick: the host's HELLO is one of 65
+    first HELLOs, answered with chance cookies_per_tick / 65 at each of its HELLOs (every
+    hello_period), so the answered one is geometric: its mean and the shares within 10 and 20."""
+    import inspect
+
+    from edubal_drake.hardware.emulator import RobotConfig
+    from edubal_drake.hardware.host_link import HostLink
+
+    text = " ".join((REPO / "docs" / "protocol.md").read_text().split())
+    found = re.search(r"at 64 a tick, (\d+) in 65, so the host's answered HELLO is on average its "
+                      r"([\d.]+)th \(([\d.]+) s of HELLOs; (\d+) % within its first 10, 1 s, (\d+) % "
+                      r"within 20, 2 s", text)
+    assert found, "docs/protocol.md lost its HELLO-wait sentence"
+    config = RobotConfig()
+    period = inspect.signature(HostLink).parameters["hello_period"].default
+    p = config.cookies_per_tick / 65
+    assert int(found.group(1)) == config.cookies_per_tick
+    assert float(found.group(2)) == pytest.approx(1 / p, abs=0.05)
+    assert float(found.group(3)) == pytest.approx(period / p, abs=0.005)
+    assert int(found.group(4)) == round(100 * (1 - (1 - p) ** round(1.0 / period)))
+    assert int(found.group(5)) == round(100 * (1 - (1 - p) ** round(2.0 / period)))

@@ -186,6 +186,48 @@ def critical_gain() -> str:
             f"{printed_critical_gain():.4f}.\n   ")
 
 
+def pi_design() -> str:
+    """docs/modeling.md: the PI speed loop's pole placement (beside it the time constant a 2 %
+    reading of "settled" would give)."""
+    from edubal_drake.analysis.design import motor_pi_for
+    from edubal_drake.params import Params
+
+    params = Params()
+    pi, spec = motor_pi_for(params), params.pi_design
+    # (indented as the list item it stands in, its closing marker too)
+    return (f"   a 2 % band would give {spec.settling_time / -math.log(0.02):.3f} s. The second "
+            f"pole follows from\n   `sqrt(p1 p2) = {spec.natural_frequency_max:g} rad/s` "
+            f"(`{pi.poles[1]:.0f} 1/s`): `Kp = {pi.kp:.3f} V s/rad`, `Ki = {pi.ki:.2f} V/rad`,\n"
+            f"   zero at `{pi.zero:.1f} 1/s`, static gain {pi.dc_gain:.0f}.\n   ")
+
+
+def servo_table() -> str:
+    """docs/modeling.md: 63 % of a 5 rad/s wheel-speed step, the firmware's PI in Drake, the
+    continuous PI on G_EM and the paper's first-order servo (analysis/servo_step.py's runs)."""
+    from edubal_drake.analysis.servo_response import (
+        continuous_pi_step,
+        first_order_step,
+        rise_time,
+        wheel_servo_step,
+    )
+    from edubal_drake.params import Params
+
+    params = Params()
+    run = wheel_servo_step(params, step=5.0)
+    rows = ((f"the firmware's PI at {params.firmware.pi_rate_hz / 1000:g} kHz with the "
+             f"{params.firmware.speed_filter_hz:g} Hz speed filter, free wheel (Drake)", run.speed),
+            ("the same PI on `G_EM`, continuous (python-control)",
+             continuous_pi_step(params, run.t, step=5.0)),
+            ("the paper's first-order servo", first_order_step(params, run.t, step=5.0)))
+    lines = ["   | servo | 63 % of a 5 rad/s step |", "   |---|---|"]
+    for i, (name, speed) in enumerate(rows):
+        ms = f"{rise_time(run.t, speed, 5.0) * 1e3:.0f} ms"
+        if i == 2:
+            ms += f" (`t_EM` = {params.servo.t_em * 1e3:.1f} ms)"
+        lines.append(f"   | {name} | {ms} |")
+    return "\n".join(lines) + "\n   "
+
+
 def two_percent_pi() -> str:
     """The as-run margins with the 2 % reading of the PI specification."""
     from edubal_drake.analysis.design import design_motor_pi
@@ -324,7 +366,8 @@ BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
                                    "roa-sampled": roa_sampled},
           "docs/robustness.md": {"robust-upper": robust_upper},
           "README.md": {"readme-reproduce": readme_reproduce, "readme-summary": readme_summary},
-          "docs/modeling.md": {"critical-gain": critical_gain},
+          "docs/modeling.md": {"critical-gain": critical_gain, "pi-design": pi_design,
+                               "servo-table": servo_table},
           "docs/controllers.md": {"hinf-example": hinf_example}}
 
 
