@@ -1,15 +1,11 @@
 """The rolling plant as compiled functions of (state, inputs, parameters), for fast simulation.
 
-The equations are those of :func:`edubal_drake.plant.make_rolling_dynamics`,
-derived from the same symbolic ``MultibodyPlant`` (``rolling`` URDF variant),
-but with every number that differs between robots kept as a *symbol*: each
-body's mass, centre of mass and unit inertia, the actuator's rotor inertia and
-gear ratio, the joint damping, the wheel radius, gravity and the IMU position.
-:func:`generate_source` prints those expressions as plain Python functions;
-the module ``edubal_drake.systems._rolling_equations`` is that output, compiled by
-numba once for every robot (a test regenerates it and compares).
-:func:`rolling_parameters` reads the symbols' values for one robot from its
-own numeric plant, so the URDF stays the one description of the robot.
+The equations are :func:`edubal_drake.rolling.parametric_expressions`: those of
+:func:`edubal_drake.rolling.make_rolling_dynamics` with every number that differs between
+robots kept as a *symbol*. :func:`generate_source` prints those expressions as plain Python
+functions; the module ``edubal_drake.systems._rolling_equations`` is that output, compiled by
+numba once for every robot (a test regenerates it and compares), and evaluated with the
+parameter vector :func:`edubal_drake.rolling.rolling_parameters` of one robot.
 
 Regenerate after a change of the rolling variant's structure with::
 
@@ -18,75 +14,11 @@ Regenerate after a change of the rolling variant's structure with::
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
-from .params import Params
+from .rolling import parametric_expressions
 
-__all__ = ["PARAMETER_NAMES", "rolling_parameters", "parametric_expressions", "generate_source",
-           "kernels"]
-
-_BODIES = ("body", "wheels", "axle")
-_PER_BODY = ("mass", "com_x", "com_y", "com_z", "Gxx", "Gyy", "Gzz", "Gxy", "Gxz", "Gyz")
-_JOINTS = ("x", "psi", "phi")
-#: Names of the entries of the parameter vector (see :func:`rolling_parameters`).
-PARAMETER_NAMES = (
-    *[f"{b}_{k}" for b in _BODIES for k in _PER_BODY],
-    "rotor_inertia", "gear_ratio", *[f"damping_{j}" for j in _JOINTS], "r", "g",
-    "imu_x", "imu_y", "imu_z",
-)
-
-
-def rolling_parameters(params: Params, plant=None) -> np.ndarray:
-    """The parameter vector (:data:`PARAMETER_NAMES`) of ``params``' rolling plant (``plant``:
-    that plant when the caller has built it already)."""
-    from .plant import _rolling_plant
-
-    plant = plant or _rolling_plant(params)
-    values = []
-    for name in _BODIES:
-        M = plant.GetBodyByName(name).default_spatial_inertia()
-        G = M.get_unit_inertia()
-        values += [M.get_mass(), *M.get_com(), *G.get_moments(), *G.get_products()]
-    actuator = plant.GetJointActuatorByName("motors")
-    values += [actuator.default_rotor_inertia(), actuator.default_gear_ratio()]
-    values += [plant.GetJointByName(j).default_damping() for j in _JOINTS]
-    values += [params.robot.r, params.robot.g, *params.sensors.imu_position]
-    return np.array(values, dtype=float)
-
-
-@functools.cache
-def parametric_expressions():
-    """(state, inputs, acceleration vars, parameter vars, xidd, specific force, outputs): the
-    rolling equations with the parameters of :data:`PARAMETER_NAMES` as symbols (one
-    derivation per process; the same for every robot)."""
-    from pydrake.multibody.tree import SpatialInertia_, UnitInertia_
-    from pydrake.symbolic import Expression, MakeVectorVariable
-
-    from .plant import _derive_rolling, _rolling_map, _rolling_plant, _unit_gravity
-
-    p = MakeVectorVariable(len(PARAMETER_NAMES), "p")
-    sym = dict(zip(PARAMETER_NAMES, p))
-    plant = _unit_gravity(_rolling_plant(Params())).ToSymbolic()
-    context = plant.CreateDefaultContext()
-    for name in _BODIES:
-        v = [Expression(sym[f"{name}_{k}"]) for k in _PER_BODY]
-        inertia = SpatialInertia_[Expression](v[0], np.array(v[1:4]), UnitInertia_[Expression](*v[4:]))
-        plant.GetBodyByName(name).SetSpatialInertiaInBodyFrame(context, inertia)
-    actuator = plant.GetJointActuatorByName("motors")
-    actuator.SetRotorInertia(context, Expression(sym["rotor_inertia"]))
-    actuator.SetGearRatio(context, Expression(sym["gear_ratio"]))
-    T, idx = _rolling_map(plant, Expression(sym["r"]))
-    damping = np.zeros(plant.num_velocities(), dtype=object)
-    for j in _JOINTS:
-        damping[plant.GetJointByName(j).velocity_start()] = Expression(sym[f"damping_{j}"])
-    imu = np.array([Expression(sym[k]) for k in ("imu_x", "imu_y", "imu_z")])
-    with np.errstate(all="ignore"):
-        state, u, a, xidd, accel, outputs = _derive_rolling(plant, context, T, idx, damping,
-                                                            Expression(sym["g"]), imu)
-    return state, u, a, p, xidd, accel, outputs
-
+__all__ = ["generate_source", "kernels"]
 
 _BINARY = {"truediv": "/", "pow": "**"}
 _FUNCTIONS = {"sin": "math.sin", "cos": "math.cos", "tan": "math.tan", "asin": "math.asin",

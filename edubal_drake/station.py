@@ -55,7 +55,7 @@ class StationOptions:
     plant : {"rolling", "contact"}
         ``"rolling"``: planar, rolling without slip, continuous in time: the
         dynamics derived from the URDF's plant with the rolling constraint
-        eliminated exactly (:func:`edubal_drake.plant.make_rolling_dynamics`),
+        eliminated exactly (:func:`edubal_drake.rolling.make_rolling_dynamics`),
         integrated by third-order Runge-Kutta in fixed steps of ``time_step``.
         ``"contact"``: 3-D floating robot, wheels in friction contact with the
         ground (needed for pick-up and slip), Drake's discrete SAP plant.
@@ -360,7 +360,7 @@ class _SampledRollingDisturbance:
     """The disturbance callable on the rolling plant, sampled at ``period`` and held.
 
     Output (force_x, force_z, torque_y, point_x, point_z): the inputs 1..5 of
-    :class:`~edubal_drake.plant.RollingDynamics`, from ``disturbance(t, X_WB, V_WB)``
+    :class:`~edubal_drake.rolling.RollingDynamics`, from ``disturbance(t, X_WB, V_WB)``
     with the body's pose and velocity of :func:`rolling_body_motion`. ``unrestricted``:
     sample in an unrestricted update (before the discrete updates of the same instant).
     """
@@ -395,7 +395,7 @@ def _add_rolling(builder, params: Params, options: StationOptions) -> dict:
     """The continuous rolling plant and its sensor signals (see :func:`make_station`)."""
     from pydrake.systems.primitives import Adder, ConstantVectorSource, MatrixGain, Multiplexer
 
-    from .plant import ROLLING_OUTPUTS, make_rolling_dynamics
+    from .rolling import ROLLING_OUTPUTS, make_rolling_dynamics
 
     dyn = make_rolling_dynamics(params)
     plant_sys = builder.AddNamedSystem("rolling_dynamics", dyn.system)
@@ -576,8 +576,7 @@ def _make_fused_station(params: Params, options: StationOptions) -> Station:
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
 
-    from .plant import _rolling_plant
-    from .rolling_kernel import rolling_parameters
+    from .rolling import rolling_parameters, rolling_plant
     from .systems.battery import battery_constants
     from .systems.fused_station import FusedRollingStation
     from .systems.motor import gearmotor_constants
@@ -589,7 +588,7 @@ def _make_fused_station(params: Params, options: StationOptions) -> Station:
     h = options.time_step
     imu_period = 1.0 / s.imu_rate_hz
     builder = DiagramBuilder()
-    plant = _rolling_plant(params)
+    plant = rolling_plant(params)
     fused = builder.AddNamedSystem("fused_station", FusedRollingStation(
         rolling_parameters(params, plant),
         gearmotor_constants(params.motor, params.robot.wheel_inertia, h),

@@ -84,7 +84,7 @@ def test_fused_loop_reproduces_the_modular_loop_with_sensor_noise(name):
 def test_rolling_body_motion_is_the_plants_kinematics():
     """The body's pose and velocity the disturbance callable gets, against the rolling plant's
     own forward kinematics at random states."""
-    from edubal_drake.plant import make_rolling_dynamics
+    from edubal_drake.rolling import make_rolling_dynamics
     from edubal_drake.station import rolling_body_motion
 
     params = Params()
@@ -212,8 +212,8 @@ def test_rolling_kernel_matches_the_symbolic_plant_of_other_robots(seed):
     robot with other mass, COM, radius, gravity, IMU place and motor."""
     from pydrake.symbolic import Evaluate
 
-    from edubal_drake.plant import make_rolling_dynamics
-    from edubal_drake.rolling_kernel import kernels, rolling_parameters
+    from edubal_drake.rolling import make_rolling_dynamics, rolling_parameters
+    from edubal_drake.rolling_kernel import kernels
 
     rng = np.random.default_rng(seed)
     params = _other_robot(rng)

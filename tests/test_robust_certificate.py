@@ -252,7 +252,7 @@ def test_as_run_family_is_the_as_run_model_on_each_robot(paper_lqr4):
     from edubal_drake.analysis.as_run import as_run_model
     from edubal_drake.analysis.robust.families import AsRunFamily, rolling_parameter_enclosure
     from edubal_drake.params import copy_params
-    from edubal_drake.rolling_kernel import rolling_parameters
+    from edubal_drake.rolling import rolling_parameters
 
     params, designed, uncertain = paper_lqr4
     model = as_run_model(params, designed)

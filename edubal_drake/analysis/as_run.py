@@ -126,7 +126,7 @@ def rolling_plant_model(params: Params, method: str = "kernels") -> RollingPlant
     ``method="kernels"`` (default, about 2 ms): the symbolic Jacobians of the plant's parametric
     equations (:mod:`edubal_drake.rolling_kernel`, derived from the same ``MultibodyPlant`` as
     the simulated system) evaluated for this robot. ``method="drake"``: Drake's ``Linearize``
-    of the simulated system (:func:`edubal_drake.plant.make_rolling_dynamics`) and the symbolic
+    of the simulated system (:func:`edubal_drake.rolling.make_rolling_dynamics`) and the symbolic
     accelerometer Jacobian of the numeric plant (tests compare the two).
     """
     from ..systems.motor import motor_constants
@@ -137,7 +137,7 @@ def rolling_plant_model(params: Params, method: str = "kernels") -> RollingPlant
     if method == "drake":
         from pydrake.systems.primitives import Linearize
 
-        from ..plant import ROLLING_OUTPUTS, make_rolling_dynamics
+        from ..rolling import ROLLING_OUTPUTS, make_rolling_dynamics
 
         dyn = make_rolling_dynamics(params)
         system = dyn.system
@@ -151,7 +151,8 @@ def rolling_plant_model(params: Params, method: str = "kernels") -> RollingPlant
                                  J[:, 4], np.asarray(lin.C())[gyro], c.k / c.R)
     if method != "kernels":
         raise ValueError(f"method: {method!r}; use 'kernels' or 'drake'")
-    from ..rolling_kernel import kernels, rolling_parameters
+    from ..rolling import rolling_parameters
+    from ..rolling_kernel import kernels
 
     k, p = kernels(), rolling_parameters(params)
     Ja = k.acceleration_jacobian(s0, u0, p, np.zeros(20)).reshape(2, 10)

@@ -4,7 +4,7 @@
 Drake system per physical part (the *modular* station, the reference). This
 system computes the same parts, in the same order within each tick, with
 compiled kernels: the rolling plant's equations generated from its
-``MultibodyPlant`` (:mod:`edubal_drake.rolling_kernel`) and the kernels of
+``MultibodyPlant`` (:mod:`edubal_drake.rolling`, :mod:`edubal_drake.rolling_kernel`) and the kernels of
 :mod:`~edubal_drake.systems.motor`, :mod:`~edubal_drake.systems.sensors` and
 :mod:`~edubal_drake.systems.battery` that the modular systems run. One Python
 call per tick instead of a dozen; the station diagram around it keeps the

@@ -215,18 +215,18 @@ def _interval_kernel(name: str, trig=IntervalMath):
 
 
 def rolling_parameter_enclosure(params: Params, values: dict, trig=IntervalMath) -> tuple:
-    """The rolling plant's parameter vector (:data:`~edubal_drake.rolling_kernel.PARAMETER_NAMES`)
+    """The rolling plant's parameter vector (:data:`~edubal_drake.rolling.PARAMETER_NAMES`)
     with the entries that depend on the box's keys as Intervals (``values``: key -> Interval).
 
     The entries are the URDF's (:func:`~edubal_drake.plant.render_urdf`) as Drake reads
     them: the body's unit inertia about its origin, ``I_cm / m + |c|^2 E - c c^T``, the
     wheels' cylinder, the motor joint's back-EMF damping ``2 (J_wheel + N^2 J_rotor) / tau``.
-    Tests compare them with :func:`~edubal_drake.rolling_kernel.rolling_parameters`.
+    Tests compare them with :func:`~edubal_drake.rolling.rolling_parameters`.
     ``values`` may hold floats or arrays instead (with ``trig=math``); returns
     (parameter vector, torque per volt of one motor).
     """
     from ...params import ROLL_TO_PITCH_INERTIA, YAW_TO_PITCH_INERTIA
-    from ...rolling_kernel import PARAMETER_NAMES, rolling_parameters
+    from ...rolling import PARAMETER_NAMES, rolling_parameters
 
     nominal = rolling_parameters(params)
     p = [float(v) for v in nominal]
