@@ -35,9 +35,9 @@ def capacity_controller():
     barely touch the output, so the robot still balances while every product is computed."""
     import numpy as np
 
-    from edubal_drake.analysis.design import design_lqr4
-    from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.controllers import controller_from_data
+    from edubal_drake.design import design_lqr4
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import Params
 
     K = design_lqr4(linearize_servo_plant(Params())).ravel()
@@ -66,8 +66,8 @@ def exportable_controllers(examples: Path) -> list[str]:
 
 def measure(examples: Path, names=None, progress=None) -> dict:
     """Every controller's replay: bit-exactness, instructions a tick, and the core's size."""
-    from edubal_drake.analysis import pil
     from edubal_drake.controllers import load_controller
+    from edubal_drake.hardware import pil
     from edubal_drake.params import Params
 
     names = exportable_controllers(examples) if names is None else list(names)
@@ -103,7 +103,7 @@ def measure_link(image=None, seconds: float = LINK_SECONDS) -> dict:
     bit-exactness (state, outputs and the serial bytes written) and instructions a tick."""
     import numpy as np
 
-    from edubal_drake.analysis import pil
+    from edubal_drake.hardware import pil
     from edubal_drake.params import Params
 
     recording = pil.record_link_session(Params(), seconds=seconds,
@@ -122,7 +122,7 @@ def measure_link(image=None, seconds: float = LINK_SECONDS) -> dict:
 
 def _law_states(config: bytes) -> int:
     """The law's states in a configuration (PID: 3) as the firmware reads them."""
-    from edubal_drake.analysis.pil import config_field
+    from edubal_drake.hardware.pil import config_field
 
     return int(config_field(config, "law_states")[0])
 

@@ -23,8 +23,8 @@ CODES = ("c-double", "c")
 
 
 def _margins(code: str, config) -> dict:
-    from edubal_drake.analysis.as_run import as_run_model
     from edubal_drake.analysis.margins import analyse_as_run_margins
+    from edubal_drake.analysis.models.as_run import as_run_model
     from edubal_drake.controllers import design_controller
     from edubal_drake.params import Params
 

@@ -24,8 +24,8 @@ if __package__:  # python -m edubal_drake.studies.NAME (an installed package)
 else:  # python analysis/NAME.py
     from _study import study_setup  # noqa: E402
 
-from edubal_drake.analysis.design import critical_gain, design_lqr3, siso_plant  # noqa: E402
-from edubal_drake.analysis.linearize import linearize_servo_plant  # noqa: E402
+from edubal_drake.design import critical_gain, design_lqr3, siso_plant  # noqa: E402
+from edubal_drake.linearize import linearize_servo_plant  # noqa: E402
 from edubal_drake.paper import KP_NYQUIST  # noqa: E402
 
 

@@ -2,12 +2,12 @@
 
 For the paper's continuous LQR (Sec. 3.2) on the nonlinear model, certify the region of
 attraction with the input saturated at the no-load wheel speed and without saturation, by the
-polytopic LMI (``roa_polytopic``, the one ``edubal verify`` uses) and by sums of squares
+polytopic LMI (``analysis.roa.polytopic``, the one ``edubal verify`` uses) and by sums of squares
 (``roa``, an independent proof of the same claim); confirm each with Drake simulations of
 samples of the certified set, estimate the true boundary along rays, measure the share of the
 simulated region of attraction each covers (Sobol samples of a box), search for
-counterexamples (``roa_falsification``). Then the same gains as the firmware runs them (200 Hz,
-one sample of compute delay, the input held): the sampled-data certificate (``roa_sampled``)
+counterexamples (``analysis.roa.falsification``). Then the same gains as the firmware runs them (200 Hz,
+one sample of compute delay, the input held): the sampled-data certificate (``analysis.roa.sampled``)
 against the sampled loop's simulated boundary. Writes ``roa_slices.{png,svg}`` (the
 (theta, theta_d) slices) and ``roa.json`` into ``--out``.
 
@@ -32,18 +32,18 @@ if __package__:  # python -m edubal_drake.studies.NAME (an installed package)
 else:  # python analysis/NAME.py
     from _study import study_setup  # noqa: E402
 
-from edubal_drake.analysis.roa import (  # noqa: E402
+from edubal_drake.analysis.roa.continuous import (  # noqa: E402
     certify_roa,
     check_roa,
     plot_roa_slice,
     simulated_volume_fraction,
 )
-from edubal_drake.analysis.roa_falsification import (  # noqa: E402
+from edubal_drake.analysis.roa.falsification import (  # noqa: E402
     falsify_certificate,
     falsify_sampled_certificate,
 )
-from edubal_drake.analysis.roa_polytopic import certify_roa_polytopic  # noqa: E402
-from edubal_drake.analysis.roa_sampled import (  # noqa: E402
+from edubal_drake.analysis.roa.polytopic import certify_roa_polytopic  # noqa: E402
+from edubal_drake.analysis.roa.sampled import (  # noqa: E402
     certify_sampled_roa,
     sampled_loop,
     sampled_recoverable_tilt,

@@ -32,10 +32,10 @@ def _arguments(parser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args, _, out = study_setup("robust_margin", __doc__, argv, _arguments, with_params=False)
-    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.models.as_run import as_run_model
     from edubal_drake.analysis.robust import robust_stability_margin
     from edubal_drake.analysis.robust.families import IDEAL_KEYS, AsRunFamily, IdealFamily
-    from edubal_drake.analysis.robustness import AS_RUN_KEYS
+    from edubal_drake.analysis.robust.sampled import AS_RUN_KEYS
     from edubal_drake.controllers import design_controller
     from edubal_drake.params import ParamsError
     from edubal_drake.verify.spec import load_spec, spec_params, spec_uncertainty

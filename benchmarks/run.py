@@ -24,7 +24,7 @@ def _best_of(fn, repeat: int = 5, number: int = 1) -> float:
 
 def bench_linearization() -> None:
     """Drake Linearize of the servo + plant diagram vs the closed-form A, B (numpy)."""
-    from edubal_drake.analysis.linearize import closed_form_model, linearize_servo_plant
+    from edubal_drake.linearize import closed_form_model, linearize_servo_plant
     from edubal_drake.params import Params
 
     params = Params()
@@ -36,8 +36,8 @@ def bench_linearization() -> None:
 
 def bench_reproduction() -> None:
     """The whole paper reproduction (with rounding corners) vs one linearization."""
-    from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.analysis.reproduce import reproduce
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import Params
 
     t_lin = _best_of(lambda: linearize_servo_plant(Params()), repeat=3)
@@ -56,10 +56,10 @@ def bench_full_loop(duration: float = 10.0) -> None:
     """
     import math
 
-    from edubal_drake.analysis.design import design_lqr4
-    from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.closed_loop import build_closed_loop, simulate
     from edubal_drake.controllers import ControllerConfig
+    from edubal_drake.design import design_lqr4
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import Params
     from edubal_drake.station import StationOptions
 
@@ -88,7 +88,7 @@ def bench_full_loop(duration: float = 10.0) -> None:
 
 def _numpy_reduced_loop(params, K, x0, duration, h=1e-3, control_period=5e-3):
     """Plain numpy: RK4 at h on the paper's nonlinear model, u = -K x held for control_period."""
-    from edubal_drake.analysis.nonlinear import paper_dynamics
+    from edubal_drake.analysis.models.nonlinear import paper_dynamics
 
     n = int(round(duration / h))
     every = int(round(control_period / h))
@@ -116,7 +116,7 @@ def _reduced_loop(params, K, x0, log_period=None):
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput, MatrixGain, ZeroOrderHold
 
-    from edubal_drake.analysis.nonlinear import paper_symbolic_system
+    from edubal_drake.analysis.models.nonlinear import paper_symbolic_system
 
     builder = DiagramBuilder()
     plant = builder.AddSystem(paper_symbolic_system(params))
@@ -134,8 +134,8 @@ def _reduced_loop(params, K, x0, log_period=None):
 def bench_reduced_loop(duration: float = 10.0) -> None:
     """Drake (SymbolicVectorSystem + ZeroOrderHold + MatrixGain, all C++) against numpy RK4."""
 
-    from edubal_drake.analysis.design import design_lqr4
-    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.design import design_lqr4
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import Params
 
     params = Params()
@@ -160,10 +160,10 @@ def bench_reduced_loop(duration: float = 10.0) -> None:
 
 def bench_robustness() -> None:
     """Batched linear stability checks per second (continuous and 200 Hz with a 1-sample delay)."""
-    from edubal_drake.analysis.design import design_lqr4
-    from edubal_drake.analysis.linearize import linearize_servo_plant
-    from edubal_drake.analysis.robustness import Uncertain, monte_carlo
+    from edubal_drake.analysis.robust.sampled import Uncertain, monte_carlo
     from edubal_drake.controllers import ControllerConfig, design_controller
+    from edubal_drake.design import design_lqr4
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import Params
 
     params = Params()
@@ -183,8 +183,8 @@ def bench_robustness() -> None:
 def bench_nonlinear_monte_carlo(samples: int = 40, duration: float = 5.0) -> None:
     """Nonlinear simulations (paper model, sampled LQR, C++ systems) per minute."""
 
-    from edubal_drake.analysis.design import design_lqr4
-    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.design import design_lqr4
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import Params, replace
 
     nominal = Params()
@@ -209,8 +209,8 @@ def bench_margins() -> None:
     (target: 0.2 s per model)."""
     import control
 
-    from edubal_drake.analysis.as_run import as_run_model, ideal_model
     from edubal_drake.analysis.margins import IDEAL_POINTS, analyse_model_margins
+    from edubal_drake.analysis.models.as_run import as_run_model, ideal_model
     from edubal_drake.controllers import ControllerConfig, design_controller
     from edubal_drake.params import Params
 
@@ -235,11 +235,11 @@ def bench_scenario_monte_carlo(runs: int = 1000, scenario: str = "siso-step") ->
     numpy RK4 reduced loop for the same simulated time, on one core."""
     import os
 
-    from edubal_drake.analysis.design import design_lqr4
-    from edubal_drake.analysis.linearize import linearize_servo_plant
-    from edubal_drake.analysis.robustness import Uncertain
-    from edubal_drake.analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
+    from edubal_drake.analysis.robust.sampled import Uncertain
+    from edubal_drake.analysis.robust.scenario_monte_carlo import process_pool, scenario_monte_carlo
     from edubal_drake.controllers import Lqr
+    from edubal_drake.design import design_lqr4
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import Params
     from edubal_drake.scenarios import get_scenario
 
@@ -328,7 +328,7 @@ def _drake_roa_taylor(params, K, P):
     from pydrake.systems.analysis import RegionOfAttraction, RegionOfAttractionOptions
     from pydrake.systems.primitives import SymbolicVectorSystem
 
-    from edubal_drake.analysis.nonlinear import paper_dynamics
+    from edubal_drake.analysis.models.nonlinear import paper_dynamics
 
     x = [Variable(n) for n in ("phi", "phi_d", "theta", "theta_d")]
     u = -sum(K[i] * x[i] for i in range(4))
@@ -367,17 +367,17 @@ def bench_roa() -> None:
     and Drake's RegionOfAttraction on the Taylor-3 polynomial loop (no saturation, same V)."""
     import math
 
-    from edubal_drake.analysis.roa import (
+    from edubal_drake.analysis.roa.continuous import (
         ClosedLoopSimulator,
         certify_roa,
         simulated_volume_fraction,
     )
-    from edubal_drake.analysis.roa_falsification import (
+    from edubal_drake.analysis.roa.falsification import (
         falsify_certificate,
         falsify_sampled_certificate,
     )
-    from edubal_drake.analysis.roa_polytopic import certify_roa_polytopic
-    from edubal_drake.analysis.roa_sampled import (
+    from edubal_drake.analysis.roa.polytopic import certify_roa_polytopic
+    from edubal_drake.analysis.roa.sampled import (
         certify_sampled_roa,
         sampled_loop,
         sampled_recoverable_tilt,

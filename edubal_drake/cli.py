@@ -25,7 +25,7 @@ class InputError(Exception):
 def _load_params(path: str | None):
     """Load and validate parameters, including what only a design shows: the wheel-speed PI
     placement must exist for this motor and specification."""
-    from .analysis.design import motor_pi_gains
+    from .design import motor_pi_gains
     from .params import ParamsError, load_params
 
     try:
@@ -119,8 +119,8 @@ def _paper_markdown(result, params_path: str | None) -> str:
 def _cmd_linearize(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .analysis.linearize import linearize_servo_plant
     from .jsonout import strict_json
+    from .linearize import linearize_servo_plant
 
     model = linearize_servo_plant(_load_params(args.params))
     data = {"state": list(model.state), "outputs": list(model.outputs),
@@ -471,7 +471,7 @@ def _cmd_firmware(args: argparse.Namespace) -> int:
 
 def _cmd_montecarlo(args: argparse.Namespace) -> int:
 
-    from .analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
+    from .analysis.robust.scenario_monte_carlo import process_pool, scenario_monte_carlo
     from .params import ParamsError
     from .verify import load_spec, spec_params, spec_uncertainty
 
@@ -494,7 +494,7 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     except ParamsError as err:
         raise InputError(str(err)) from None
     _load_scenario(scenario, params)
-    from .analysis.scenario_monte_carlo import check_box_against_scenario
+    from .analysis.robust.scenario_monte_carlo import check_box_against_scenario
 
     try:
         check_box_against_scenario(scenario, uncertain)

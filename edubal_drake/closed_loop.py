@@ -234,8 +234,8 @@ def add_loop(builder, params: Params, controller, station_system, command_source
     sensor port name -> a system already in ``builder`` (input ``u``, output ``y``) that the
     port passes through on its way to the firmware (injected sensor faults).
     """
-    from .analysis.design import motor_pi_gains
     from .controllers import design_controller
+    from .design import motor_pi_gains
     from .firmware import FIRMWARE_INPUTS, make_firmware
 
     designed = design_controller(controller, params)

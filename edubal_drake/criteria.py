@@ -430,7 +430,7 @@ class MatchesLinearModel(_Criterion):
                               "remove the scenario's commands")
 
     def evaluate(self, run) -> list:
-        from .analysis.as_run import ideal_model
+        from .analysis.models.as_run import ideal_model
 
         phi, t = run.result.get("phi_left"), run.result.time
         x0 = np.array([math.radians(run.scenario.initial.wheel_angle_deg), 0.0,
@@ -470,7 +470,7 @@ class NonminimumPhaseUndershoot(_Criterion):
                               f"{step[0]:g} s zero")
 
     def evaluate(self, run) -> list:
-        from .analysis.as_run import ideal_model
+        from .analysis.models.as_run import ideal_model
 
         at, command = _position_step(run.scenario)
         t = run.result.time

@@ -121,7 +121,7 @@ def check_firmware_code(params: Params, designed, key: str = "firmware.code") ->
     code = params.firmware.code
     if code == "python":
         return
-    from .analysis.design import motor_pi_gains
+    from .design import motor_pi_gains
     from .systems.c_firmware import FirmwareBuildError
 
     fix = "use --firmware python" if key.startswith("--") else f"set {key}: python"
@@ -151,7 +151,7 @@ def make_firmware(params: Params, controller, pi_gains: tuple[float, float],
         (subsystem ``controller``) and :class:`~edubal_drake.systems.controllers.ControlDelay`.
     pi_gains : (kp, ki)
         Wheel-speed PI gains [V s/rad, V/rad] (see
-        :func:`edubal_drake.analysis.design.design_motor_pi`).
+        :func:`edubal_drake.design.design_motor_pi`).
     fused : bool
         Run every block in one compiled sampled block (same ports and the same numbers; for
         fast simulation, see :func:`fusable`) instead of one Drake system per block.

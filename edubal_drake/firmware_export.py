@@ -119,13 +119,13 @@ def linear_for_export(designed, params: Params, samples: int = 300, seed: int = 
     if designed.kind != "python":
         reason = fusable(params, designed, law)
         raise ParamsError(f"controller: the C firmware cannot run it ({reason})")
-    from .analysis.controller_linearization import (
+    from .controllers.base import DesignedController
+    from .controllers.linearization import (
         _discrete_state,
         _set_discrete_state,
         fix_law_inputs,
         linearize_law,
     )
-    from .controllers.base import DesignedController
     from .systems.controllers import LtiController
 
     lin, method = linearize_law(law, designed.period)
@@ -188,7 +188,7 @@ def expected_hash(source: ExportSource) -> str:
 
 def _firmware_block(params: Params, designed):
     """The C float firmware the package runs for ``designed`` (what verify judges)."""
-    from .analysis.design import motor_pi_gains
+    from .design import motor_pi_gains
     from .firmware import make_firmware
     from .params import copy_params
 
@@ -348,7 +348,7 @@ def export_firmware(source: ExportSource, out: Path, copy_sources: bool = True) 
         "edubal_config.h": _header(source.name, spec_hash, source),
         "edubal_config.c": config_c_source(library, cfg, names, header),
     }
-    from .analysis.pil import M4F_FLAGS
+    from .hardware.pil import M4F_FLAGS
     from .systems.c_firmware import C_FLAGS, CORE_SOURCES
 
     files["Makefile"] = _MAKEFILE.format(name=source.name, flags=" ".join(C_FLAGS),
@@ -397,7 +397,7 @@ def check_export(exported: Exported, scenario: str = "push", duration: float | N
     it: the compiled-in configuration equals the package's, byte for byte; a recorded
     ``scenario`` replays to the bit on the exported host build and, with ``qemu``, in QEMU.
     Returns the lines to print; RuntimeError naming the first failure."""
-    from .analysis import pil
+    from .hardware import pil
     from .systems.c_firmware import FirmwareLibrary
 
     targets = ["host", "cross"] + (["pil"] if qemu else [])

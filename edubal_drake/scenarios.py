@@ -73,14 +73,13 @@ from .params import (
     parameter_range,
     ranged_field,
 )
+from .shipped import SCENARIO_DIR  # (where the built-in scenario files are)
 from .systems.sensor_faults import SensorFault, fault_port
 
 __all__ = ["Check", "Scenario", "ScenarioRun", "SCENARIOS", "get_scenario", "run_scenario",
            "load_scenario", "scenario_from_yaml_text", "Initial", "Ground", "Bump",
            "CommandStep", "limit_cycle", "SCENARIO_DIR"]
 
-#: Where the built-in scenario files are (inside the package).
-SCENARIO_DIR = Path(__file__).parent / "data" / "scenarios"
 #: The built-in scenarios, in the order of the paper.
 BUILT_IN = ("paper-fig7", "siso-step", "push", "fall", "pickup", "slippery", "uneven",
             "low-battery", "backlash", "gyro-dropout")

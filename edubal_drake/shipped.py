@@ -11,7 +11,11 @@ import shutil
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["docs_path", "examples_path", "example_files", "copy_examples", "firmware_source_path"]
+#: Where the built-in scenario files are (inside the package).
+SCENARIO_DIR = Path(__file__).parent / "data" / "scenarios"
+
+__all__ = ["SCENARIO_DIR", "docs_path", "examples_path", "example_files", "copy_examples",
+           "firmware_source_path"]
 
 
 def _shipped(package: str, folder: str) -> Path:
@@ -45,8 +49,6 @@ def example_files() -> dict[str, Path]:
     specs, controllers, scenarios and the tutorial notebook, the course (``course/``: its
     requirements, student folders and CI files), and the built-in scenarios under
     ``scenarios/built_in``."""
-    from .scenarios import SCENARIO_DIR
-
     root = examples_path()
     files = {str(p.relative_to(root)): p
              for folder in ("specs", "controllers", "scenarios", "notebooks")

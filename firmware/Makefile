@@ -35,7 +35,7 @@ $(OUT)/edubal_fw_m4f.a: $(M4F_OBJ)
 	$(CROSS)size $(M4F_OBJ)
 
 # The processor-in-the-loop image for QEMU's mps2-an386 (pil/edubal_pil.c; what
-# edubal_drake.analysis.pil builds on demand, checked here to link).
+# edubal_drake.hardware.pil builds on demand, checked here to link).
 $(OUT)/edubal_pil.elf: $(CORE) pil/edubal_pil.c pil/startup_m4.s pil/mps2_an386.ld $(HEADERS)
 	$(CROSS)gcc $(CFLAGS_STRICT) -O2 $(M4F) -ffunction-sections -nostartfiles \
 	  -T pil/mps2_an386.ld -Wl,--gc-sections --specs=nano.specs --specs=nosys.specs \

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.as_run import as_run_model
-from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.margins import analyse_as_run_margins, broken_loop_margins
+from edubal_drake.analysis.models.as_run import as_run_model
 from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.linearize import linearize_servo_plant
 from edubal_drake.params import Params, copy_params
 
 #: Off at the equilibrium, so off for the small-signal comparison.
@@ -147,7 +147,7 @@ def test_margin_engine_matches_python_control_on_a_siso_loop(period):
 def test_delay_margin_in_samples_by_explicit_delay():
     """d extra samples at the ideal plant input: stable for the reported count, unstable for one
     more, checked on the closed loop with the delay line written out by hand."""
-    from edubal_drake.analysis.design import delay_augment, zoh_discretize
+    from edubal_drake.design import delay_augment, zoh_discretize
 
     params = Params()
     model = linearize_servo_plant(params)
@@ -192,8 +192,8 @@ def test_ideal_model_is_the_limit_of_the_lifted_frame(config):
     """The as-run frame with the PI loop, motors and filters made ideal (the paper's servo,
     exact states) gives the ideal model's margins at every point: the lifting, the cuts and the
     controller block's linearization against the ZOH-sampled paper model."""
-    from edubal_drake.analysis.as_run import ideal_limit_model
     from edubal_drake.analysis.margins import ideal_loops
+    from edubal_drake.analysis.models.as_run import ideal_limit_model
 
     params = Params()
     model = linearize_servo_plant(params)
@@ -241,7 +241,7 @@ def test_lower_gain_margin_confirmed_by_simulation():
 def test_firmware_on_another_plant_is_the_as_run_model_of_that_plant():
     """with_plant (the firmware as built, the plant rebuilt) against the whole as-run builder run
     on the other robot with the nominal firmware (its PI gains and controller)."""
-    from edubal_drake.analysis.design import motor_pi_for
+    from edubal_drake.design import motor_pi_for
 
     params = Params()
     designed = design_controller(ControllerConfig(type="lqr4", delay_samples=1), params)
@@ -259,7 +259,7 @@ def test_as_run_stability_edge_over_the_body_length_by_simulation():
     """The firmware as built on longer bodies: the as-run model's edge in robot.l for the
     paper's LQR (about 0.34 m), against the full diagram. 10 % inside and outside it the
     oscillation (about 2 Hz) decays and grows at the rates of the model's eigenvalue, to 30 %."""
-    from edubal_drake.analysis.robustness import as_run_stability_measure
+    from edubal_drake.analysis.robust.sampled import as_run_stability_measure
 
     params = _quiet_params(**{"motor.voltage_limit": 1e4})
     designed = design_controller(PAPER_LQR, params)

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.as_run import as_run_model
 from edubal_drake.analysis.margins import analyse_as_run_margins
+from edubal_drake.analysis.models.as_run import as_run_model
 from edubal_drake.controllers import Lqr, design_controller, load_controller
 from edubal_drake.params import Params, copy_params
 from edubal_drake.scenarios import SCENARIOS, run_scenario
@@ -144,7 +144,7 @@ def test_float_build_reaches_the_same_verdicts(name, runs):
 def test_boot_state_and_blocks_equal_the_python_kernels():
     """The C firmware's boot state is the Python firmware's; each C block's sample equals its
     Python kernel on random states and inputs (double build, to rounding)."""
-    from edubal_drake.analysis.design import motor_pi_gains
+    from edubal_drake.design import motor_pi_gains
     from edubal_drake.firmware import make_firmware
     from edubal_drake.systems import controllers as K
     from edubal_drake.systems import estimators as E

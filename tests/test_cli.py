@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.linearize import closed_form_model
+from edubal_drake.linearize import closed_form_model
 from edubal_drake.params import Params
 
 from .conftest import REPO, run_cli

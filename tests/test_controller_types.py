@@ -8,9 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.as_run import ideal_limit_model, ideal_model, law_as_lti
-from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.margins import broken_loop_margins
+from edubal_drake.analysis.models.as_run import ideal_limit_model, ideal_model, law_as_lti
 from edubal_drake.controllers import (
     CONTROLLER_TYPES,
     MAX_DELAY_SAMPLES,
@@ -21,6 +20,7 @@ from edubal_drake.controllers import (
     from_control,
     load_controller,
 )
+from edubal_drake.linearize import linearize_servo_plant
 from edubal_drake.params import Params, ParamsError
 
 from .conftest import REPO
@@ -104,7 +104,7 @@ def test_state_space_with_only_d_is_state_feedback_exactly():
 def test_pid_is_the_papers_siso_structure():
     """Pid.from_lqr3 (kp, kd, speed gain from K3, P position loop) and the lqr3_siso design's
     equivalent 4-state row: two derivations of the same static law."""
-    from edubal_drake.analysis.design import design_lqr3
+    from edubal_drake.design import design_lqr3
 
     K3 = design_lqr3(MODEL).ravel()
     pid = Pid.from_lqr3(K3, 0.58).validate()
@@ -173,7 +173,7 @@ def test_transfer_function_law_against_python_control():
 def test_lqg_obeys_the_separation_principle():
     """Closed-loop poles of the LQG on the ideal model = the LQR poles of the (delay- and
     integrator-) augmented model plus the estimator's error poles eig((I - L Cm) Ad)."""
-    from edubal_drake.analysis.design import delay_augment, zoh_discretize
+    from edubal_drake.design import delay_augment, zoh_discretize
 
     config = load_controller(EXAMPLES / "lqg_observer.yaml")
     designed = design_controller(config, PARAMS)
@@ -202,8 +202,8 @@ def test_kalman_gain_against_python_control_dlqe():
     """The current-estimator gain L_c: python-control's dlqe gives the predictor gain Ad L_c."""
     import control
 
-    from edubal_drake.analysis.design import zoh_discretize
     from edubal_drake.controllers.observer import kalman_current_gain
+    from edubal_drake.design import zoh_discretize
 
     Ad, _ = zoh_discretize(MODEL.A, MODEL.B, 0.005)
     Cm = np.zeros((2, 4))
@@ -219,7 +219,7 @@ def test_python_leafsystem_linearization_two_ways():
     from pydrake.systems.framework import BasicVector_, LeafSystem_
     from pydrake.systems.scalar_conversion import TemplateSystem
 
-    from edubal_drake.analysis.controller_linearization import linearize_law
+    from edubal_drake.controllers.linearization import linearize_law
 
     config = load_controller(EXAMPLES / "python_filtered_rate.yaml")
     designed = design_controller(config, PARAMS)
@@ -305,7 +305,7 @@ def test_any_delay_is_applied_exactly(delay):
 
 def test_long_delay_in_both_models():
     """delay_samples = 20 builds in both models, and each extra sample of delay costs phase."""
-    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.models.as_run import as_run_model
 
     pm, as_run = [], []
     for d in (0, 1, 20):
@@ -352,8 +352,8 @@ def test_multiloop_disk_margin_against_python_control_and_slycot():
     python-control's disk_margins, which uses slycot's structured singular value."""
     import control
 
-    from edubal_drake.analysis.as_run import MULTILOOP_CUT
     from edubal_drake.analysis.margins import frequency_grid, multiloop_disk_margin
+    from edubal_drake.analysis.models.as_run import MULTILOOP_CUT
 
     designed = design_controller(load_controller(EXAMPLES / "pid.yaml"), PARAMS)
     loop = ideal_model(PARAMS, designed).broken(MULTILOOP_CUT)

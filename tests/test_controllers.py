@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.design import delay_augment, design_lqr4, zoh_discretize
-from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.design import delay_augment, design_lqr4, zoh_discretize
+from edubal_drake.linearize import linearize_servo_plant
 from edubal_drake.params import Params, ParamsError
 from edubal_drake.systems.controllers import ControlDelay, ControllerInputs, LtiController
 from edubal_drake.systems.pi import WheelSpeedPi
@@ -117,7 +117,7 @@ def test_equivalent_state_feedback_of_the_siso_loop():
     the SISO transfer function G(s) closed by Kp, and the equivalent 4-state gain."""
     import control
 
-    from edubal_drake.analysis.design import design_lqr3, siso_plant
+    from edubal_drake.design import design_lqr3, siso_plant
 
     K3 = design_lqr3(MODEL).ravel()
     config = ControllerConfig(type="lqr3_siso", K=K3.tolist(), kp_position=0.58)

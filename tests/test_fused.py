@@ -282,7 +282,7 @@ def test_fused_station_noise_has_the_configured_spread():
 def test_generated_plant_jacobians_match_drake_linearize(seed):
     """The as-run model's plant from the generated symbolic Jacobians against Drake's
     Linearize (automatic differentiation) of the simulated rolling system, other robots."""
-    from edubal_drake.analysis.as_run import rolling_plant_model
+    from edubal_drake.analysis.models.as_run import rolling_plant_model
 
     params = _other_robot(np.random.default_rng(seed + 10))
     fast, drake = rolling_plant_model(params), rolling_plant_model(params, method="drake")

@@ -1195,8 +1195,8 @@ def test_parameters_are_range_checked_on_the_robot_and_applied_at_a_tick(code):
     def request(pid, value=None):
         return host.request_parameter(pid, value, sleep=lambda _: rig.step())
 
-    from edubal_drake.analysis.design import motor_pi_gains
     from edubal_drake.controllers import Lqr, design_controller
+    from edubal_drake.design import motor_pi_gains
 
     # the firmware's gains as designed (independent of what either firmware holds)
     kp0, ki0 = motor_pi_gains(Params())

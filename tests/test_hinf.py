@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.controllers import Hinf, design_controller, dump_controller, load_controller
 from edubal_drake.controllers.hinf import residualize_fast_modes
 from edubal_drake.controllers.transfer_function import TfTerm
+from edubal_drake.linearize import linearize_servo_plant
 from edubal_drake.params import Params, ParamsError
 
 from .conftest import REPO

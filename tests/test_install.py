@@ -65,6 +65,10 @@ def test_wheel_ships_its_data_and_works_from_elsewhere(wheel, tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     for shipped in SHIPPED:
         assert shipped in names, shipped
+    # every module of the package's source tree (subpackages too) is in the wheel
+    sources = {str(p.relative_to(REPO)) for p in (REPO / "edubal_drake").rglob("*.py")
+               if "__pycache__" not in p.parts}
+    assert sources - set(names) == set()
     assert any(".dist-info/" in n and n.endswith("LICENSE") for n in names)
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",

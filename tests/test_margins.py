@@ -8,8 +8,6 @@ import control
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.design import delay_augment, design_lqr4, zoh_discretize
-from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.margins import (
     analyse_margins,
     closed_loop_stable,
@@ -17,6 +15,8 @@ from edubal_drake.analysis.margins import (
     loop_margins,
 )
 from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.design import delay_augment, design_lqr4, zoh_discretize
+from edubal_drake.linearize import linearize_servo_plant
 from edubal_drake.params import Params
 
 MODEL = linearize_servo_plant(Params())
@@ -151,8 +151,8 @@ def test_delay_margin_in_seconds_agrees_with_the_delay_line(config):
     """At every single-rate cut of both models the delay margin in seconds (the lag phi / omega
     at the unit-gain crossings of the frequency response) lies between the whole samples the
     delay line tolerates and one more (closed-loop eigenvalues of the delay line, exact)."""
-    from edubal_drake.analysis.as_run import as_run_model, ideal_model
     from edubal_drake.analysis.margins import IDEAL_POINTS, broken_loop_margins
+    from edubal_drake.analysis.models.as_run import as_run_model, ideal_model
 
     params = Params()
     controller = design_controller(config, params)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.linearize import closed_form_model, eta, linearize_servo_plant
+from edubal_drake.linearize import closed_form_model, eta, linearize_servo_plant
 from edubal_drake.params import Params, replace
 from edubal_drake.plant import add_planar_plant, find_equilibrium_tilt, render_urdf
 
@@ -105,7 +105,7 @@ def test_paper_eigenvalues_closed_form():
 def test_paper_nonlinear_equations_equal_drake_multibody(changes):
     """The paper's Eqs. 3-4 + servo, written out, against the Drake diagram (plant + servo)
     at random states far from upright (seeded)."""
-    from edubal_drake.analysis.nonlinear import paper_dynamics
+    from edubal_drake.analysis.models.nonlinear import paper_dynamics
     from edubal_drake.servo_plant import make_servo_plant
 
     params = replace(Params(), **changes)

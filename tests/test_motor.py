@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.identify import identify_first_order
+from edubal_drake.identify import identify_first_order
 from edubal_drake.params import Params, replace
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edubal_drake.analysis import pil
+from edubal_drake.hardware import pil
 from edubal_drake.params import Params
 from edubal_drake.systems.c_firmware import FirmwareBuildError, firmware_library
 

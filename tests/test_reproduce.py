@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from edubal_drake import paper
-from edubal_drake.analysis.design import design_motor_pi
 from edubal_drake.analysis.reproduce import reproduce, routh_critical_gain_quartic
+from edubal_drake.design import design_motor_pi
 from edubal_drake.params import Params, replace
 
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from edubal_drake.analysis import roa
-from edubal_drake.analysis.nonlinear import paper_dynamics
+from edubal_drake.analysis.models.nonlinear import paper_dynamics
+from edubal_drake.analysis.roa import continuous as roa
 from edubal_drake.controllers import ControllerConfig, design_controller
 from edubal_drake.params import Params
 
@@ -44,7 +44,7 @@ def test_sector_box_bounds_the_true_functions():
 
 def test_corner_polynomials_enclose_the_true_field():
     """At random states, D z_dot of the true model lies between the box corners' values."""
-    from edubal_drake.analysis.nonlinear import paper_dynamics_rational
+    from edubal_drake.analysis.models.nonlinear import paper_dynamics_rational
 
     problem = roa._Problem(P, K, None, roa.DEFAULT_SCALE)
     sc = problem.scale
@@ -134,7 +134,7 @@ def test_delay_augmented_gain_and_unstable_loop():
 def test_the_falsifier_finds_no_counterexample_to_the_certificate(certificate):
     """An optimizer over the certified set (V_dot / V of the true model) and over trajectories
     from its boundary (growth of V, then Drake's simulation to convergence) comes up empty."""
-    from edubal_drake.analysis.roa_falsification import falsify_certificate
+    from edubal_drake.analysis.roa.falsification import falsify_certificate
 
     found = falsify_certificate(P, certificate, budget=2000, trajectories=30, seed=1)
     assert not found.counterexample, found.to_dict()
@@ -147,7 +147,7 @@ def test_the_falsifier_has_teeth_on_an_inflated_set(certificate):
     where simulation shows the saturated loop falls): the search must find where V grows."""
     import dataclasses
 
-    from edubal_drake.analysis.roa_falsification import falsify_certificate
+    from edubal_drake.analysis.roa.falsification import falsify_certificate
 
     inflated = dataclasses.replace(certificate, rho=8 * certificate.rho)
     found = falsify_certificate(P, inflated, budget=2000, trajectories=30, seed=1)
@@ -207,7 +207,7 @@ def test_a_dynamic_law_is_certified_on_the_augmented_state(dynamic_certificate):
     model and the law, written here independently), samples converge in Drake, the falsifier
     finds nothing, and the set lies inside what the loop recovers from. (The certified tilt is
     about 7 deg, the search for a law is sensitive to its states' scale; docs/verification.md)."""
-    from edubal_drake.analysis.roa_falsification import falsify_certificate
+    from edubal_drake.analysis.roa.falsification import falsify_certificate
 
     c = dynamic_certificate
     assert c.states == 5 and c.law is not None and c.certified_tilt > 0
@@ -229,7 +229,7 @@ def test_a_runs_verdict_does_not_depend_on_where_it_stops():
     a run once what is left is the linear loop's (LinearTail). Its verdicts on states in and
     beyond the region of attraction are those of runs looked at every 5 ms, without the tail,
     to the 1e-2 neighbourhood (the slow wheel-angle return simulated out)."""
-    from edubal_drake.analysis.roa import ClosedLoopSimulator, wheel_speed_limit
+    from edubal_drake.analysis.roa.continuous import ClosedLoopSimulator, wheel_speed_limit
 
     fast = ClosedLoopSimulator(P, K, wheel_speed_limit(P))
     slow = ClosedLoopSimulator(P, K, wheel_speed_limit(P), check_period=0.005, linear_tilt=0.0)

@@ -15,11 +15,11 @@ import math
 import numpy as np
 import pytest
 
-from edubal_drake.analysis import roa
-from edubal_drake.analysis.nonlinear import paper_dynamics
-from edubal_drake.analysis.roa_falsification import falsify_certificate
-from edubal_drake.analysis.roa_lmi import Interval, linearization, q_coefficients
-from edubal_drake.analysis.roa_polytopic import (
+from edubal_drake.analysis.models.nonlinear import paper_dynamics
+from edubal_drake.analysis.roa import continuous as roa
+from edubal_drake.analysis.roa.falsification import falsify_certificate
+from edubal_drake.analysis.roa.lmi import Interval, linearization, q_coefficients
+from edubal_drake.analysis.roa.polytopic import (
     certify_roa_box,
     certify_roa_polytopic,
     coefficient_corners,

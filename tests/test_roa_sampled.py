@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from edubal_drake.analysis import roa_sampled as S
-from edubal_drake.analysis.linearize import closed_form_model
-from edubal_drake.analysis.nonlinear import paper_dynamics
-from edubal_drake.analysis.roa_falsification import falsify_sampled_certificate
+from edubal_drake.analysis.models.nonlinear import paper_dynamics
+from edubal_drake.analysis.roa import sampled as S
+from edubal_drake.analysis.roa.falsification import falsify_sampled_certificate
 from edubal_drake.controllers import design_controller, load_controller
+from edubal_drake.linearize import closed_form_model
 from edubal_drake.params import Params
 
 from .conftest import REPO
@@ -240,7 +240,7 @@ def test_certificates_of_other_delays_hold_in_drakes_simulation(delay):
 
 
 def test_interval_arithmetic_rounds_outwards():
-    from edubal_drake.analysis.roa_lmi import Interval
+    from edubal_drake.analysis.roa.lmi import Interval
 
     third = Interval(np.array([1.0])) / Interval(np.array([3.0]))
     assert third.lo[0] < 1 / 3 < third.hi[0]  # 1/3 is not a double: both sides strict
@@ -254,7 +254,7 @@ def test_outward_rounding_is_numpys_nextafter_to_the_bit():
     """The interval arithmetic's one-ulp steps (by the floats' integer view, for speed)
     against numpy's nextafter: random magnitudes over the whole exponent range, both signs,
     both zeros, subnormals, the largest float, infinities and NaN, and 0-d arrays."""
-    from edubal_drake.analysis.roa_lmi import next_down, next_up
+    from edubal_drake.analysis.roa.lmi import next_down, next_up
 
     rng = np.random.default_rng(7)
     tiny, big = 5e-324, np.finfo(float).max
@@ -293,7 +293,7 @@ def test_a_dynamic_law_runs_as_the_firmwares_block():
     x = np.array([0.0, 0.0, math.radians(2.0), 0.0])
     z = np.concatenate([x, np.zeros(loop.n - 4)])
     for _ in range(40):
-        # the firmware's tick (analysis.as_run's chain): the law samples y, then the delay
+        # the firmware's tick (analysis.models.as_run's chain): the law samples y, then the delay
         # line takes the law's new output
         block.get_input_port(0).FixValue(ctx, x)
         step(block, ctx)
@@ -339,7 +339,7 @@ def test_the_volume_measures_verdicts_are_drakes_runs_to_convergence(certified):
     volume = S.sampled_volume_fraction(PARAMS, cert, samples=16, seed=3)
     from scipy.stats import qmc
 
-    from edubal_drake.analysis.roa import VOLUME_BOX
+    from edubal_drake.analysis.roa.continuous import VOLUME_BOX
 
     X = (2 * qmc.Sobol(4, scramble=True, seed=3).random_base2(4) - 1) * np.array(VOLUME_BOX)
     sim = S.SampledLoopSimulator(PARAMS, loop, tolerance=1e-3, linear_tilt=0.0)

@@ -218,9 +218,9 @@ def paper_lqr4():
 def test_ideal_family_is_the_ideal_model_drake_linearizes(paper_lqr4):
     """The family's loop at a point equals the ideal model built on Drake's linearization of
     that robot (IdealModel of linearize_servo_plant), and its enclosures hold sampled loops."""
-    from edubal_drake.analysis.as_run import IdealModel
-    from edubal_drake.analysis.linearize import linearize_servo_plant
+    from edubal_drake.analysis.models.as_run import IdealModel
     from edubal_drake.analysis.robust.families import IdealFamily
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import copy_params
 
     params, designed, uncertain = paper_lqr4
@@ -249,7 +249,7 @@ def test_as_run_family_is_the_as_run_model_on_each_robot(paper_lqr4):
     interval arithmetic) equals AsRunModel.with_plant (numba kernels, scipy expm, the frame
     code the margins use) on sampled robots; the enclosures hold them; the interval rolling
     parameters hold Drake's reading of each robot's URDF."""
-    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.models.as_run import as_run_model
     from edubal_drake.analysis.robust.families import AsRunFamily, rolling_parameter_enclosure
     from edubal_drake.params import copy_params
     from edubal_drake.rolling import rolling_parameters
@@ -257,7 +257,7 @@ def test_as_run_family_is_the_as_run_model_on_each_robot(paper_lqr4):
     params, designed, uncertain = paper_lqr4
     model = as_run_model(params, designed)
     box = [u for u in uncertain if u.key.startswith("robot.")]
-    from edubal_drake.analysis.robustness import Uncertain
+    from edubal_drake.analysis.robust.sampled import Uncertain
 
     box += [Uncertain("robot.r", 0.038, 0.042), Uncertain("robot.g", 9.7, 9.9)]
     fam = AsRunFamily(params, box, model)
@@ -283,9 +283,9 @@ def test_destabilizing_points_are_unstable_in_the_projects_other_models(paper_lq
     """The upper bounds' points: the ideal one is unstable by robustness.stability_measure
     (the Monte Carlo's batched model) and stable just inside; the as-run one by
     as_run_stability_measure (the firmware as built on that robot's plant)."""
-    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.models.as_run import as_run_model
     from edubal_drake.analysis.robust.families import AsRunFamily, IdealFamily
-    from edubal_drake.analysis.robustness import as_run_stability_measure, stability_measure
+    from edubal_drake.analysis.robust.sampled import as_run_stability_measure, stability_measure
 
     params, designed, uncertain = paper_lqr4
     law = designed.linear_law()
@@ -318,7 +318,7 @@ def test_the_as_run_destabilizing_robot_oscillates_as_predicted_in_the_full_diag
     limit lifted: a small-signal test) oscillates at the critical mode's frequency, growing
     outside and decaying inside at the rates of the family's eigenvalue, to 10 % (measured:
     265.6 rad/s against 263.9, -4.59 and 4.64 1/s against -4.61 and 4.68)."""
-    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.models.as_run import as_run_model
     from edubal_drake.analysis.robust.families import AsRunFamily
     from edubal_drake.closed_loop import build_closed_loop, simulate
     from edubal_drake.controllers import design_controller

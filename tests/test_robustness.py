@@ -7,10 +7,8 @@ import concurrent.futures
 import numpy as np
 import pytest
 
-from edubal_drake.analysis.design import design_lqr4
-from edubal_drake.analysis.linearize import linearize_servo_plant
 from edubal_drake.analysis.margins import analyse_margins
-from edubal_drake.analysis.robustness import (
+from edubal_drake.analysis.robust.sampled import (
     Uncertain,
     monte_carlo,
     stability_map,
@@ -18,6 +16,8 @@ from edubal_drake.analysis.robustness import (
     worst_case,
 )
 from edubal_drake.controllers import ControllerConfig, design_controller
+from edubal_drake.design import design_lqr4
+from edubal_drake.linearize import linearize_servo_plant
 from edubal_drake.params import Params, replace
 
 P = Params()
@@ -38,7 +38,7 @@ def test_batched_measure_equals_drake_linearization():
 
 
 def test_sampled_measure_with_delay_equals_the_firmware_design_model():
-    from edubal_drake.analysis.design import delay_augment, zoh_discretize
+    from edubal_drake.design import delay_augment, zoh_discretize
 
     gains = design_controller(ControllerConfig(delay_samples=1), Params())
     Ad, Bd = delay_augment(*zoh_discretize(MODEL.A, MODEL.B, gains.period))
@@ -111,7 +111,7 @@ def test_dynamic_law_measure_against_the_ideal_model(name):
     """For a dynamic law with its delay: the batched closed form against the spectral radius of
     the ideal model's frame map (built by probing the loop sample by sample, with Drake's
     linearization of the perturbed parameters)."""
-    from edubal_drake.analysis.as_run import ideal_model
+    from edubal_drake.analysis.models.as_run import ideal_model
     from edubal_drake.controllers import load_controller
 
     from .conftest import REPO

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from edubal_drake.analysis.robustness import Uncertain
-from edubal_drake.analysis.scenario_monte_carlo import (
+from edubal_drake.analysis.robust.sampled import Uncertain
+from edubal_drake.analysis.robust.scenario_monte_carlo import (
     process_pool,
     sample_values,
     scenario_monte_carlo,

@@ -166,8 +166,8 @@ def test_the_margin_edge_does_not_depend_on_the_integration_step():
     """The balancing loop at 1.05x its upper gain margin at the voltage (the as-run model's):
     the growth rate of its fast oscillation is the same at 1 ms and 0.25 ms integration steps
     (within 2 %), and positive. (With the former SAP coupler plant it went from -2.0 to +2.4 1/s.)"""
-    from edubal_drake.analysis.as_run import as_run_model
     from edubal_drake.analysis.margins import broken_loop_margins
+    from edubal_drake.analysis.models.as_run import as_run_model
     from edubal_drake.controllers import design_controller
 
     from .test_as_run import PAPER_LQR, _oscillation_growth, _quiet_params, _simulate_tilt

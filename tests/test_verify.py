@@ -35,9 +35,9 @@ def _ideal_upper_gain_margin() -> float:
     eigenvalues of the closed loop written out here: the discrete LQR with one sample of compute
     delay remembers its last output m (applied now, and fed back by the gain's fifth entry);
     the plant receives k m: x+ = Ad x + k Bd m, m+ = -K_x x - k_5 m."""
-    from edubal_drake.analysis.design import zoh_discretize
-    from edubal_drake.analysis.linearize import linearize_servo_plant
     from edubal_drake.controllers import ControllerConfig, design_controller
+    from edubal_drake.design import zoh_discretize
+    from edubal_drake.linearize import linearize_servo_plant
     from edubal_drake.params import Params
 
     model = linearize_servo_plant(Params())

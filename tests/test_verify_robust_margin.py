@@ -49,7 +49,7 @@ def test_needs_an_uncertainty_box(tmp_path):
 
 
 def test_a_proved_box_passes_and_dense_sampling_agrees(tmp_path):
-    from edubal_drake.analysis.robustness import stability_measure
+    from edubal_drake.analysis.robust.sampled import stability_measure
     from edubal_drake.controllers import design_controller
     from edubal_drake.verify.spec import spec_params
 

@@ -189,7 +189,7 @@ def critical_gain() -> str:
 def pi_design() -> str:
     """docs/modeling.md: the PI speed loop's pole placement (beside it the time constant a 2 %
     reading of "settled" would give)."""
-    from edubal_drake.analysis.design import motor_pi_for
+    from edubal_drake.design import motor_pi_for
     from edubal_drake.params import Params
 
     params = Params()
@@ -230,7 +230,7 @@ def servo_table() -> str:
 
 def two_percent_pi() -> str:
     """The as-run margins with the 2 % reading of the PI specification."""
-    from edubal_drake.analysis.design import design_motor_pi
+    from edubal_drake.design import design_motor_pi
     from edubal_drake.params import Params
 
     params = Params()
@@ -252,8 +252,8 @@ def roa_box() -> str:
     verify runs) beside the alternation, against the simulated recoverable tilt."""
     import numpy as np
 
-    from edubal_drake.analysis.roa import ClosedLoopSimulator
-    from edubal_drake.analysis.roa_polytopic import certify_roa_box, certify_roa_polytopic
+    from edubal_drake.analysis.roa.continuous import ClosedLoopSimulator
+    from edubal_drake.analysis.roa.polytopic import certify_roa_box, certify_roa_polytopic
     from edubal_drake.controllers import ControllerConfig, design_controller
     from edubal_drake.params import Params
 
@@ -285,7 +285,7 @@ def roa_box() -> str:
 def roa_sampled() -> str:
     """The sampled-data certificate of the paper spec's loop (200 Hz, one sample of delay)
     against the sampled loop's recoverable tilt (runs to convergence)."""
-    from edubal_drake.analysis.roa_sampled import (
+    from edubal_drake.analysis.roa.sampled import (
         certify_sampled_roa,
         sampled_loop,
         sampled_recoverable_tilt,
@@ -313,10 +313,10 @@ def robust_upper() -> str:
     the paper LQR and the H-infinity example (examples/controllers/hinf_mixsyn.yaml): the
     destabilizing robot nearest the centre and its critical mode (deterministic: seeded rays,
     fixed bisections; the lower bounds depend on the effort and are not here)."""
-    from edubal_drake.analysis.as_run import as_run_model
+    from edubal_drake.analysis.models.as_run import as_run_model
     from edubal_drake.analysis.robust.certificate import destabilizing_point
     from edubal_drake.analysis.robust.families import IDEAL_KEYS, AsRunFamily, IdealFamily
-    from edubal_drake.analysis.robustness import AS_RUN_KEYS
+    from edubal_drake.analysis.robust.sampled import AS_RUN_KEYS
     from edubal_drake.controllers import design_controller, load_controller
     from edubal_drake.verify import load_spec
     from edubal_drake.verify.checks import spec_params

@@ -97,7 +97,7 @@ The ideal loop with the controller's law and delay, on 2,000 robots drawn unifor
 of the COM height `l` and the servo time constant `t_em`; the 95 % interval is Wilson's.
 """)
 code("""
-from edubal_drake.analysis.robustness import Uncertain, monte_carlo
+from edubal_drake.analysis.robust.sampled import Uncertain, monte_carlo
 
 box = [Uncertain("robot.l", 0.075, 0.095), Uncertain("servo.t_em", 0.085, 0.115)]
 mc = monte_carlo(params, box, controller, n=2000, seed=0)

@@ -90,9 +90,9 @@ def gear_loop(params: Params, contact_frequency_hz: float = 300.0,
     resonance is at ``contact_frequency_hz`` (an assumption: the station's
     gap model re-engages inelastically, i.e. infinitely stiff).
     """
+    from ..design import motor_pi_for
     from ..plant import add_planar_plant
     from ..systems.motor import motor_constants
-    from .design import motor_pi_for
 
     rp = params.robot
     wheel_inertia = rp.wheel_inertia
@@ -134,7 +134,7 @@ def sampled_loop_matrix(loop: GearLoop, stiffness: float) -> np.ndarray:
     within the sample (zero-latency sampled blocks): the voltage computed
     from the sample drives the plant over the following period.
     """
-    from .design import zoh_discretize
+    from ..design import zoh_discretize
 
     A, B = _plant_matrices(loop, stiffness)
     Ad, Bd = zoh_discretize(A, B, loop.period)

@@ -1,6 +1,6 @@
 """Stability margins at every loop-breaking point, of any linear loop broken at one signal.
 
-A loop is broken at a signal (:class:`~edubal_drake.analysis.as_run.BrokenLoop`):
+A loop is broken at a signal (:class:`~edubal_drake.analysis.models.as_run.BrokenLoop`):
 ``x+ = A x + B w, s = C x + D w`` (or ``x_dot = ...`` when continuous), where
 ``s`` is the signal computed upstream of the cut and ``w`` the value used
 downstream; the loop closes with ``w = s``. The loop transfer function in the
@@ -53,7 +53,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..jsonout import strict_json
-from .linearize import LinearModel
+from ..linearize import LinearModel
 
 INF = math.inf
 
@@ -114,7 +114,7 @@ class MarginReport:
     ----------
     model : str
         ``"ideal"`` (the paper's linear model, sampled at the controller rate
-        with its compute delay) or ``"as_run"`` (:mod:`~edubal_drake.analysis.as_run`).
+        with its compute delay) or ``"as_run"`` (:mod:`~edubal_drake.analysis.models.as_run`).
     sampled : bool
     period : float or None
         Controller period [s].
@@ -654,13 +654,13 @@ IDEAL_POINTS = ("plant input", *SENSOR_LOOPS)
 
 def state_feedback_ideal_model(model: LinearModel, K: np.ndarray, period: float | None = None,
                                delay_samples: int = 0):
-    """The ideal model (:class:`~edubal_drake.analysis.as_run.IdealModel`) of a state-feedback row.
+    """The ideal model (:class:`~edubal_drake.analysis.models.as_run.IdealModel`) of a state-feedback row.
 
     K: 4 gains (u = -K x), or 4 + delay_samples with the delayed inputs (a
     delay-augmented discrete design, the law's memory of its own outputs).
     """
     from ..controllers.state_feedback import state_feedback_law
-    from .as_run import IdealModel
+    from .models.as_run import IdealModel
 
     K = np.asarray(K, dtype=float).ravel()
     if period is None and (len(K) != 4 or delay_samples):
@@ -678,7 +678,7 @@ def ideal_loops(model: LinearModel, K: np.ndarray, period: float | None = None,
 
 def loop_margins(name: str, A, B, K, dt: float, skew: float = 0.0) -> LoopMargins:
     """Margins of the loop L = K (sI - A)^-1 B (or discrete with dt), gated by nominal stability."""
-    from .as_run import BrokenLoop
+    from .models.as_run import BrokenLoop
 
     # L = K (zI - A)^-1 B  <=>  s = -K x, x+ = A x + B w.
     loop = BrokenLoop(name, np.atleast_2d(A), np.atleast_2d(B), -np.asarray(K).reshape(1, -1),
@@ -817,11 +817,11 @@ def analyse_model_margins(model, skew: float = 0.0, points=None, name: str = "id
     """Margins of a linear loop model at every loop-breaking point, plus the multi-loop disk margin.
 
     ``model`` is any model with ``broken(point)`` and ``points``
-    (:class:`~edubal_drake.analysis.as_run.IdealModel`,
-    :class:`~edubal_drake.analysis.as_run.AsRunModel`); the multi-loop disk
+    (:class:`~edubal_drake.analysis.models.as_run.IdealModel`,
+    :class:`~edubal_drake.analysis.models.as_run.AsRunModel`); the multi-loop disk
     margin perturbs the four signals the controller reads at once.
     """
-    from .as_run import MULTILOOP_CUT
+    from .models.as_run import MULTILOOP_CUT
 
     results = [broken_loop_margins(model.broken(point), skew) for point in (points or model.points)]
     dm, w_dm = (multiloop_disk_margin_at(model.broken(MULTILOOP_CUT), skew) if results[0].stable
@@ -843,7 +843,7 @@ def lti_margins(L, skew: float = 0.0, max_delay_samples: int = 60) -> MarginRepo
     """
     import control
 
-    from .as_run import BrokenLoop
+    from .models.as_run import BrokenLoop
 
     sys = control.ss(L)
     if sys.ninputs != sys.noutputs:
@@ -874,7 +874,7 @@ def lti_margins(L, skew: float = 0.0, max_delay_samples: int = 60) -> MarginRepo
 
 def _one_channel(loop, i: int, name: str):
     """Channel ``i`` of a loop broken at all channels, the others closed (w_o = s_o)."""
-    from .as_run import BrokenLoop
+    from .models.as_run import BrokenLoop
 
     m = loop.D.shape[0]
     if m == 1:
@@ -895,7 +895,7 @@ def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = No
     Parameters
     ----------
     model : LinearModel
-        The paper's linear model (from :func:`~edubal_drake.analysis.linearize.linearize_servo_plant`).
+        The paper's linear model (from :func:`~edubal_drake.linearize.linearize_servo_plant`).
     K : array
         State-feedback gain, u = -K x (4 entries; 4 + delay for a delay-augmented discrete design).
     period : float, optional
@@ -911,7 +911,7 @@ def analyse_margins(model: LinearModel, K: np.ndarray, period: float | None = No
 
 def analyse_controller_margins(params, controller, skew: float = 0.0) -> dict:
     """Margins of a designed controller on both models: ``{"ideal": report, "as_run": report}``."""
-    from .as_run import as_run_model, ideal_model
+    from .models.as_run import as_run_model, ideal_model
 
     return {
         "ideal": analyse_model_margins(ideal_model(params, controller), skew, IDEAL_POINTS, "ideal",
@@ -921,6 +921,7 @@ def analyse_controller_margins(params, controller, skew: float = 0.0) -> dict:
 
 
 def analyse_as_run_margins(as_run, controller, skew: float = 0.0, points=None) -> MarginReport:
-    """Margins of the as-run model (:class:`~edubal_drake.analysis.as_run.AsRunModel`) at its points."""
+    """Margins of the as-run model (:class:`~edubal_drake.analysis.models.as_run.AsRunModel`)
+    at its points."""
     return analyse_model_margins(as_run, skew, points, "as_run", controller.period,
                                  controller.delay_samples)

@@ -30,8 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import paper
-from ..params import Params, parameter_range, replace
-from .design import (
+from ..design import (
     MotorPiDesign,
     critical_gain,
     design_lqr3,
@@ -40,7 +39,8 @@ from .design import (
     siso_plant,
     tf_coefficients,
 )
-from .linearize import LinearModel, linearize_servo_plant
+from ..linearize import LinearModel, linearize_servo_plant
+from ..params import Params, parameter_range, replace
 
 __all__ = ["PaperComputation", "Row", "Reproduction", "compute", "reproduce",
            "routh_critical_gain_quartic"]
@@ -128,7 +128,7 @@ def routh_critical_gain_quartic(num: tuple[float, float, float],
     The closed loop s^4 + a3 s^3 + (a2 + k b2) s^2 + a1 s + k b0 is stable iff
     its coefficients are positive and a3 (a2 + k b2) a1 > a1^2 + a3^2 k b0,
     which is linear in k; the boundary is the critical gain. This is the
-    closed-form check of :func:`~edubal_drake.analysis.design.critical_gain`.
+    closed-form check of :func:`~edubal_drake.design.critical_gain`.
     """
     b2, b0 = num[0], num[-1]
     a3, a2, a1 = den[0], den[1], den[2]

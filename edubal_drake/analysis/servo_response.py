@@ -51,10 +51,10 @@ def wheel_servo_step(params: Params, step: float = 5.0, duration: float = 0.6,
         ZeroOrderHold,
     )
 
+    from ..design import motor_pi_for
     from ..systems.estimators import WheelOdometry
     from ..systems.motor import Gearmotors
     from ..systems.pi import WheelSpeedPi
-    from .design import motor_pi_for
 
     p = params
     J = p.robot.wheel_inertia + p.motor.reflected_inertia
@@ -99,7 +99,7 @@ def continuous_pi_step(params: Params, t: np.ndarray, step: float = 5.0) -> np.n
     """The PI on G_EM in continuous time (python-control), no sampling, no speed filter."""
     import control
 
-    from .design import motor_pi_for
+    from ..design import motor_pi_for
 
     pi = motor_pi_for(params)
     C = control.tf([pi.kp, pi.ki], [1, 0])

@@ -218,7 +218,7 @@ class Hinf(ControllerBase):
 
     def inner_weights(self):
         """(Q, R) of the inner LQR: the given ones or the paper's."""
-        from ..analysis.design import LQR3_WEIGHTS
+        from ..design import LQR3_WEIGHTS
 
         Q = as_matrix(self.Q, 3, 3, "controller.Q") if self.Q != [] else LQR3_WEIGHTS[0]
         R = as_matrix(self.R, 1, 1, "controller.R") if self.R != [] else LQR3_WEIGHTS[1]
@@ -242,8 +242,8 @@ class Hinf(ControllerBase):
         ``outer`` (K, continuous, fast modes residualized), ``gamma``, ``residualized_modes``
         and ``slowest_decay_rate`` (of the continuous loop on the unshifted G) [1/s].
         """
-        from ..analysis.design import reduced_model, siso_plant_ss
-        from ..analysis.linearize import linearize_servo_plant
+        from ..design import reduced_model, siso_plant_ss
+        from ..linearize import linearize_servo_plant
         from .lqr import lqr_gain
 
         model = linearize_servo_plant(params)

@@ -34,7 +34,7 @@ def lqr_gain(A, B, Q, R, N=None, period: float | None = None, delay_samples: int
     """
     from pydrake.systems.controllers import DiscreteTimeLinearQuadraticRegulator, LinearQuadraticRegulator
 
-    from ..analysis.design import delay_augment, zoh_discretize
+    from ..design import delay_augment, zoh_discretize
 
     n = A.shape[0]
     N = np.zeros((n, 1)) if N is None else N
@@ -124,7 +124,7 @@ class Lqr(ControllerBase):
 
     def weights(self):
         """(Q, R, N) as arrays: the given ones or the paper's."""
-        from ..analysis.design import LQR3_WEIGHTS, LQR4_WEIGHTS
+        from ..design import LQR3_WEIGHTS, LQR4_WEIGHTS
 
         n = self.n_states
         Q0, R0 = LQR4_WEIGHTS if n == 4 else LQR3_WEIGHTS
@@ -134,8 +134,8 @@ class Lqr(ControllerBase):
         return Q, R, N
 
     def synthesize(self, params: Params) -> DesignedController:
-        from ..analysis.design import reduced_model
-        from ..analysis.linearize import linearize_servo_plant
+        from ..design import reduced_model
+        from ..linearize import linearize_servo_plant
 
         n = self.n_states
         model = linearize_servo_plant(params)

@@ -168,8 +168,8 @@ class Observer(ControllerBase):
             raise ParamsError("controller.measurement_noise: must be positive definite")
 
     def synthesize(self, params: Params) -> DesignedController:
-        from ..analysis.design import LQR4_WEIGHTS, zoh_discretize
-        from ..analysis.linearize import linearize_servo_plant
+        from ..design import LQR4_WEIGHTS, zoh_discretize
+        from ..linearize import linearize_servo_plant
         from .lqr import lqr_gain
 
         model = linearize_servo_plant(params)

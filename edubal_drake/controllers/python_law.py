@@ -17,7 +17,7 @@ update, the usual x[k], y[k] -> u[k]). The analyses use the system's
 linearization at rest (``y = 0``): Drake's ``Linearize`` when the system
 converts to AutoDiff (e.g. a ``TemplateSystem``), otherwise central finite
 differences of its discrete update and output
-(:func:`edubal_drake.analysis.controller_linearization.linearize_law`).
+(:func:`edubal_drake.controllers.linearization.linearize_law`).
 """
 
 import dataclasses as dc

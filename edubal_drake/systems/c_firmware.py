@@ -335,7 +335,7 @@ def recorded_ticks():
     Yields a list that fills with ``(firmware, inputs)`` pairs in the order the ticks ran:
     the :class:`CFirmware` that ticked and its input vector (wheel_angle 2, imu_accel 3,
     imu_gyro 3, cells n, buttons 4, command 4), what processor in the loop replays
-    (:mod:`edubal_drake.analysis.pil`). One recording at a time per process.
+    (:mod:`edubal_drake.hardware.pil`). One recording at a time per process.
     """
     global _recording
     outer, _recording = _recording, []

@@ -34,7 +34,7 @@ their uncertainty, and the requirements::
 Margins are computed on two models (``analysis.margins``): ``ideal``, the
 paper's linear model sampled at the controller rate with its compute delay,
 and ``as_run``, the lifted linear model of the firmware as it runs on the
-station (``analysis.as_run``: motors, sensors, estimators, 1 kHz PI loops,
+station (``analysis.models.as_run``: motors, sensors, estimators, 1 kHz PI loops,
 the controller and its delay). A margin requirement is a number (it applies
 to every loop-breaking point of the as-run model) or a mapping ``{min, at,
 model}`` (``at``: a list of points, default all; ``model``: ``as_run``,
@@ -53,25 +53,25 @@ and JUnit XML. Exit codes of the CLI: 0 all pass, 1 any fails, 2 bad input.
 scenario files (``*.yaml``, relative to the spec's folder; :mod:`edubal_drake.scenarios`).
 ``scenario_success_probability`` runs the full nonlinear firmware loop of a
 scenario on ``samples`` robots drawn from the uncertainty box (its physical
-keys, robot.m/l/r/g; :mod:`~edubal_drake.analysis.scenario_monte_carlo`),
+keys, robot.m/l/r/g; :mod:`~edubal_drake.analysis.robust.scenario_monte_carlo`),
 the firmware built once for the nominal robot; it holds when the lower end of
 the 95 % Wilson interval of the success rate reaches ``min`` (so 0.99 needs
 about 400 clean runs). The runs go to a process pool, or to Dask with
 ``--dask``.
 
 The region of attraction is certified twice. For the continuous-time nonlinear loop
-(``analysis.roa_polytopic``: a delay-augmented gain replaced by its continuous equivalent; a
+(``analysis.roa.polytopic``: a delay-augmented gain replaced by its continuous equivalent; a
 dynamic law on the augmented state by its continuous equivalent, the inverse of its
 zero-order hold, its compute delay left out; a law without one is reported as not checked,
 and fails). And for the sampled-data loop as the firmware
-samples it (``analysis.roa_sampled``: its rate, its compute delay, the input held, the true
+samples it (``analysis.roa.sampled``: its rate, its compute delay, the input held, the true
 flow between samples, a dynamic law's discrete states and the delay line on the sampled
 state; the PI loop as the first-order servo, the state measured exactly); a law without a
 discrete linear model gets that row as not checked, and it fails. ``min_certified_tilt_deg`` holds
 for each when the certified tilt from rest reaches the limit, the simulated samples of the
 set converge (continuous) or decrease V over a period (sampled-data), and a falsification
 search (optimizers over the set and over trajectories from its boundary,
-:mod:`~edubal_drake.analysis.roa_falsification`) finds no counterexample; the report gives
+:mod:`~edubal_drake.analysis.roa.falsification`) finds no counterexample; the report gives
 the share of the simulated region of attraction in a box that the continuous certificate
 covers (``volume_samples`` Sobol samples, 128 unless set; 0: not measured).
 

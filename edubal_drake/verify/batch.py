@@ -371,7 +371,8 @@ def verify_entry(entry: SpecEntry, firmware: str | None = None, base: str | None
 def _verify_entry(entry: SpecEntry, firmware, base, base_data, start: float) -> SpecOutcome:
     import json
 
-    from . import load_spec, run_verification
+    from .checks import run_verification
+    from .spec import load_spec
 
     if entry.problem:
         return SpecOutcome(entry.key, _shown_path(entry.path), "bad input",

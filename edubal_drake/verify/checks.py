@@ -75,9 +75,9 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
               sampled_child, continuous=None) -> VerificationResult:
     """:func:`run_verification`'s requirements, the sampled-data row ``sampled`` already
     started in ``sampled_child`` (both None without a region-of-attraction requirement)."""
-    from ..analysis.as_run import as_run_model, ideal_model
     from ..analysis.margins import analyse_as_run_margins, analyse_model_margins
-    from ..analysis.robustness import monte_carlo, worst_case
+    from ..analysis.models.as_run import as_run_model, ideal_model
+    from ..analysis.robust.sampled import monte_carlo, worst_case
     from ..progress import step
 
     req = spec.requirements
@@ -254,7 +254,7 @@ def _evaluate(spec: Spec, params: Params, designed, out: Path | None, executor, 
 
 def _scenario_probability(spec: Spec, params: Params, executor, data: dict) -> "Requirement":
     """The full firmware loop of a scenario over the uncertainty box (Wilson interval)."""
-    from ..analysis.scenario_monte_carlo import process_pool, scenario_monte_carlo
+    from ..analysis.robust.scenario_monte_carlo import process_pool, scenario_monte_carlo
 
     sp = spec.requirements.scenario_success_probability
     start = time.perf_counter()
@@ -293,7 +293,7 @@ def _robust_margin_requirement(model: str, params, uncertain, designed, as_run, 
     box scaled by ``rm.min`` is proved stable (the certificate's lower bound)."""
     from ..analysis.robust import robust_stability_margin
     from ..analysis.robust.families import IDEAL_KEYS, AsRunFamily, IdealFamily
-    from ..analysis.robustness import AS_RUN_KEYS
+    from ..analysis.robust.sampled import AS_RUN_KEYS
 
     start = time.perf_counter()
     allowed = IDEAL_KEYS if model == "ideal" else AS_RUN_KEYS
@@ -342,7 +342,7 @@ def _robust_margin_requirement(model: str, params, uncertain, designed, as_run, 
 
 def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requirement":
     """The firmware as built, on the plants at the corners, centre and random points of the box."""
-    from ..analysis.robustness import AS_RUN_KEYS, as_run_box_check
+    from ..analysis.robust.sampled import AS_RUN_KEYS, as_run_box_check
 
     start = time.perf_counter()
     box = [u.key for u in uncertain if u.key in AS_RUN_KEYS]
@@ -371,7 +371,7 @@ def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requireme
 
 def _as_run_probability(params, uncertain, as_run, spec, data) -> "Requirement":
     """The firmware as built on Monte Carlo samples of the plant (keys of the as-run plant)."""
-    from ..analysis.robustness import AS_RUN_KEYS, as_run_monte_carlo
+    from ..analysis.robust.sampled import AS_RUN_KEYS, as_run_monte_carlo
 
     start = time.perf_counter()
     limit = spec.requirements.min_stability_probability
@@ -428,8 +428,8 @@ ROA_NAME = "certified tilt (region of attraction, continuous) [ideal]"
 def _start_continuous_certificate(spec: Spec, params: Params, designed, children):
     """Start the continuous certificate's convex program in a child process: ("running",
     future, law) or ("error", reason, None), what :func:`_roa_requirement` takes."""
-    from ..analysis.roa import continuous_law
-    from ..analysis.roa_polytopic import certify_roa_box
+    from ..analysis.roa.continuous import continuous_law
+    from ..analysis.roa.polytopic import certify_roa_box
 
     K = designed.state_feedback
     law = None
@@ -453,8 +453,8 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
     process, ``started`` by :func:`_start_continuous_certificate` in ``children``, or here)
     and its confirmation by simulation."""
     from ..analysis.isolation import Children
-    from ..analysis.roa import check_roa, simulated_volume_fraction
-    from ..analysis.roa_falsification import falsify_certificate
+    from ..analysis.roa.continuous import check_roa, simulated_volume_fraction
+    from ..analysis.roa.falsification import falsify_certificate
 
     limit = spec.requirements.min_certified_tilt_deg
     start = time.perf_counter()
@@ -508,7 +508,7 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
         ROA_NAME, f"{tilt:.2f} deg", f">= {limit:g} deg", ok,
         f"the paper's continuous nonlinear model, not the as-run loop; proved by a polytopic "
         f"LMI (the tilt acceleration's nonlinearity enclosed exactly by interval arithmetic, "
-        f"the set the optimum of a convex program over boxes, analysis/roa_polytopic.py; "
+        f"the set the optimum of a convex program over boxes, analysis/roa/polytopic.py; "
         f"V_dot <= -{cert.margin:.3g} |z/scale|^2 on it); {sat}; "
         f"{int(check.converged.sum())}/{len(check.converged)} sampled states of the set "
         f"converge in simulation; simulated boundary from rest {math.degrees(check.simulated_tilt):.1f}"
@@ -525,7 +525,7 @@ def _roa_requirement(spec: Spec, params: Params, designed, checks: list, data: d
 def _start_sampled_roa(spec: Spec, params: Params, designed, children):
     """Start the sampled-data row in a child process (beside the continuous one); returns
     what :func:`_finish_sampled_roa` takes."""
-    from ..analysis.roa_sampled import sampled_loop
+    from ..analysis.roa.sampled import sampled_loop
 
     try:  # static state feedback by its row; a dynamic law by its discrete linear law
         loop = sampled_loop(params, designed, saturation=spec.roa.saturation)
@@ -566,8 +566,8 @@ def sampled_roa_row(params: Params, loop, roa, limit: float):
     (Requirement, data)) or ("error", reason)."""
     import numpy as np
 
-    from ..analysis.roa_falsification import falsify_sampled_certificate
-    from ..analysis.roa_sampled import (
+    from ..analysis.roa.falsification import falsify_sampled_certificate
+    from ..analysis.roa.sampled import (
         SampledLoopSimulator,
         certify_sampled_roa,
         sampled_recoverable_tilt,

@@ -488,7 +488,7 @@ def _figures(name: str, nyquist: dict, law, designed, mc, params, out: Path) -> 
     import matplotlib.pyplot as plt
 
     from ..analysis.margins import frequency_grid, loop_response
-    from ..analysis.robustness import Uncertain, stability_map
+    from ..analysis.robust.sampled import Uncertain, stability_map
 
     out.mkdir(parents=True, exist_ok=True)
     figures = {}
@@ -581,7 +581,7 @@ def _roa_figure(name: str, out: Path, roa_check) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..analysis.roa import plot_roa_slice
+    from ..analysis.roa.continuous import plot_roa_slice
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     plot_roa_slice(roa_check, ax)

@@ -382,14 +382,14 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
     spec.base_file = None if base_path is None else str(base_path)
     spec.base_overrides = overrides
     try:
-        from ..analysis.as_run import samples_per_frame
+        from ..analysis.models.as_run import samples_per_frame
         from ..controllers import controller_from_data
 
         margin_requirements(spec)
         base_dir = Path(path).resolve().parent if path is not None else Path.cwd()
         spec.controller = controller_from_data(controller_data, "controller", base_dir)
         params = spec_params(spec)
-        from ..analysis.design import motor_pi_gains
+        from ..design import motor_pi_gains
 
         try:
             motor_pi_gains(params)
@@ -442,7 +442,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
         spec.probability_scenario = None if sp is None else _spec_scenario(
             sp.scenario, base_dir, params, "requirements.scenario_success_probability.scenario")
         if sp is not None:
-            from ..analysis.scenario_monte_carlo import check_box_against_scenario
+            from ..analysis.robust.scenario_monte_carlo import check_box_against_scenario
 
             check_box_against_scenario(spec.probability_scenario, spec_uncertainty(spec))
         if spec.requirements.stable_over_box_model not in (*MODELS, "both"):
@@ -558,8 +558,8 @@ def spec_params(spec: Spec) -> Params:
 
 
 def spec_uncertainty(spec: Spec):
-    """The uncertain parameters of ``spec`` as :class:`~edubal_drake.analysis.robustness.Uncertain`."""
-    from ..analysis.robustness import Uncertain
+    """The uncertain parameters of ``spec`` as :class:`~edubal_drake.analysis.robust.sampled.Uncertain`."""
+    from ..analysis.robust.sampled import Uncertain
 
     out = []
     for i, u in enumerate(spec.uncertainty):

@@ -1,6 +1,6 @@
 # Your own Drake LeafSystem (type python): the class in filtered_rate_controller.py (path
 # relative to this file), built as FilteredRateController(period, options). The gains are the
-# continuous LQR of Q = diag(200, 20, 100, 1), R = 300 (edubal_drake.analysis.design.lqr).
+# continuous LQR of Q = diag(200, 20, 100, 1), R = 300 (edubal_drake.design.lqr).
 controller:
   type: python
   class: filtered_rate_controller.py:FilteredRateController

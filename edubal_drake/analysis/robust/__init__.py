@@ -1,5 +1,7 @@
-"""Robustness over parameter boxes: certified bounds (:mod:`.certificate`) on interval
-arithmetic (:mod:`.interval`)."""
+"""Robustness over parameter boxes: sampled (:mod:`.sampled`: Monte Carlo, worst-case search,
+stability maps; :mod:`.scenario_monte_carlo`: the full firmware loop) and certified bounds
+(:mod:`.certificate` over the model families of :mod:`.families`, on the interval arithmetic
+of :mod:`.interval`)."""
 
 from .certificate import (
                           AffineFamily,

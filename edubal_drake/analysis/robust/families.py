@@ -3,17 +3,17 @@
 Both families evaluate the project's own model formulas on intervals, so the certificate
 of :mod:`.certificate` is about the loop each model describes:
 
-* :class:`IdealFamily`: the paper's plant (:func:`~edubal_drake.analysis.robustness.
+* :class:`IdealFamily`: the paper's plant (:func:`~edubal_drake.analysis.robust.sampled.
   paper_plant_entries`, the closed form the Monte Carlo and worst-case search use), sampled
   by zero-order hold at the controller's period (interval ``expm``, the period itself may be
   uncertain) with the law and its compute delay; continuous laws give a continuous family.
   Keys: ``robot.m, robot.l, robot.r, robot.g, servo.K, servo.t_em, controller.rate_hz``.
 * :class:`AsRunFamily`: the firmware as built (every block linearized by its own sample
-  function, :mod:`~edubal_drake.analysis.as_run`) on the rolling plant of each parameter
+  function, :mod:`~edubal_drake.analysis.models.as_run`) on the rolling plant of each parameter
   point: the generated rolling equations (:mod:`edubal_drake.systems._rolling_equations`,
   derived from the URDF's ``MultibodyPlant``) evaluated on intervals, the plant sampled
   exactly over the PI period (interval ``expm``) and the lifted frame composed in interval
-  arithmetic. Keys: :data:`~edubal_drake.analysis.robustness.AS_RUN_KEYS`.
+  arithmetic. Keys: :data:`~edubal_drake.analysis.robust.sampled.AS_RUN_KEYS`.
 
 The firmware blocks' matrices and the law's are floating-point numbers taken as exact.
 """
@@ -94,16 +94,16 @@ class IdealFamily:
     ----------
     params : Params
         The nominal robot.
-    uncertain : list of :class:`~edubal_drake.analysis.robustness.Uncertain`
+    uncertain : list of :class:`~edubal_drake.analysis.robust.sampled.Uncertain`
         The box (keys of :data:`IDEAL_KEYS`).
     controller : DesignedController, LinearController or gain row
-        As :func:`~edubal_drake.analysis.robustness.stability_measure` takes it.
+        As :func:`~edubal_drake.analysis.robust.sampled.stability_measure` takes it.
     rate_hz, delay_samples : optional
         Controller rate (None: the law's; continuous when it has none) and compute delay.
     """
 
     def __init__(self, params: Params, uncertain, controller, rate_hz=None, delay_samples=None):
-        from ..robustness import _as_law
+        from .sampled import _as_law
 
         self.params = params
         self.law, self.rate_hz, self.delay = _as_law(controller, rate_hz, delay_samples)
@@ -118,7 +118,7 @@ class IdealFamily:
         self.max_scale = _max_scale(self.keys, self.centre, self.half_width)
 
     def _plant(self, values: dict):
-        from ..robustness import paper_plant_entries
+        from .sampled import paper_plant_entries
 
         c = _columns(self.params, values, self.rate_hz)
         e = paper_plant_entries(c["robot.m"], c["robot.r"], c["robot.l"], c["robot.g"],
@@ -270,15 +270,15 @@ class AsRunFamily:
     params : Params
         The nominal robot (the firmware's design point).
     uncertain : list of Uncertain
-        The box (keys of :data:`~edubal_drake.analysis.robustness.AS_RUN_KEYS`).
+        The box (keys of :data:`~edubal_drake.analysis.robust.sampled.AS_RUN_KEYS`).
     as_run : AsRunModel
-        The lifted as-run model (:func:`~edubal_drake.analysis.as_run.as_run_model`).
+        The lifted as-run model (:func:`~edubal_drake.analysis.models.as_run.as_run_model`).
     """
 
     discrete = True
 
     def __init__(self, params: Params, uncertain, as_run):
-        from ..robustness import AS_RUN_KEYS
+        from .sampled import AS_RUN_KEYS
 
         self.params, self.model = params, as_run
         self.keys, self.centre, self.half_width = _box(uncertain, AS_RUN_KEYS, "as-run")
@@ -421,7 +421,7 @@ def _probe_chain(chain):
 
 def _lifted_frame(model, chain, plant: dict) -> IntervalMatrix:
     """The as-run frame map F (N, S, S) from interval plant data: the composition of the
-    frame's fast samples (:meth:`~edubal_drake.analysis.as_run.AsRunModel.frame`)."""
+    frame's fast samples (:meth:`~edubal_drake.analysis.models.as_run.AsRunModel.frame`)."""
     sizes = model._sizes()
     S = int(sum(sizes))
     offsets = np.cumsum([0] + sizes)

@@ -12,7 +12,7 @@ proof is different:
       c_theta = (g l m + r l m theta_d^2) sinc(theta) / D(cos theta) - A[3, 2],
       c_p = h(cos theta) - h(1),   h(c) = -r m (l c + r) / D(c),
 
-  (``roa_sampled.q_coefficients``). Over the box of (theta, theta_d) that contains the set,
+  (``sampled.q_coefficients``). Over the box of (theta, theta_d) that contains the set,
   interval arithmetic with outward rounding encloses (c_theta, c_p) in a rectangle. At every
   state the field is the linear one of some (c_theta, c_p) in it, and V_dot is linear in
   (c_theta, c_p) for a fixed state, so V_dot <= -eps |z|^2 at the rectangle's four corners is
@@ -36,14 +36,14 @@ import time
 
 import numpy as np
 
-from ..params import Params
-from .roa import (
+from ...params import Params
+from .continuous import (
     DEFAULT_SCALE,
     RoaCertificate,
     linear_closed_loop,
     wheel_speed_limit,
 )
-from .roa_lmi import (
+from .lmi import (
     MULTIPLIER_BOUND,
     Interval,
     largest_level,
@@ -210,7 +210,7 @@ def certify_roa_polytopic(params: Params, K: np.ndarray | None, saturation: bool
     1 % end the search. Returns a :class:`.roa.RoaCertificate` (its checks, falsification and
     volume measure apply unchanged); ``solves`` counts the SDPs.
     """
-    from .roa import _initial_lyapunov
+    from .continuous import _initial_lyapunov
 
     start = time.perf_counter()
     u_max = wheel_speed_limit(params) if saturation else None

@@ -1,6 +1,6 @@
 """Falsifying a region-of-attraction certificate: optimizers hunting for a counterexample.
 
-A certificate (:class:`~edubal_drake.analysis.roa.RoaCertificate`) claims that V(x) = x' P x
+A certificate (:class:`~edubal_drake.analysis.roa.continuous.RoaCertificate`) claims that V(x) = x' P x
 decreases along every trajectory of the nonlinear closed loop u = sat(-K x) that starts in
 {V <= rho}, so that every such trajectory stays in the set and converges. Sampling checks
 that claim where the samples fall; a falsifier *searches* for where it fails:
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import Params
+from ...params import Params
 
 __all__ = ["Falsification", "falsify_certificate", "vdot_ratio", "trajectory_growth",
            "SampledFalsification", "falsify_sampled_certificate"]
@@ -95,7 +95,7 @@ class Falsification:
 def vdot_ratio(params: Params, certificate, X: np.ndarray) -> np.ndarray:
     """V_dot(z) / V(z) [1/s] at states X (N, n) of the true model with the saturation (and a
     dynamic law's states)."""
-    from .roa import closed_loop_field
+    from .continuous import closed_loop_field
 
     X = np.atleast_2d(X)
     f = closed_loop_field(params, certificate, X)
@@ -158,7 +158,7 @@ def trajectory_growth(params: Params, certificate, x0, horizon: float = 3.0) -> 
     integration fails."""
     from scipy.integrate import solve_ivp
 
-    from .roa import closed_loop_field
+    from .continuous import closed_loop_field
 
     x0 = np.asarray(x0, dtype=float)
     P = certificate.P
@@ -199,7 +199,7 @@ def falsify_certificate(params: Params, certificate, budget: int = 4000,
     """
     from scipy.optimize import minimize
 
-    from .roa import ClosedLoopSimulator
+    from .continuous import ClosedLoopSimulator
 
     start = time.perf_counter()
     to_x = _ellipsoid_map(certificate)
@@ -305,13 +305,13 @@ def falsify_sampled_certificate(params: Params, certificate, budget: int = 3000,
                                 trajectories: int = 200, periods: int = 400, confirm: int = 3,
                                 seed: int = 0) -> SampledFalsification:
     """Search for a counterexample to a sampled-data certificate
-    (:class:`~edubal_drake.analysis.roa_sampled.SampledRoaCertificate`): differential
+    (:class:`~edubal_drake.analysis.roa.sampled.SampledRoaCertificate`): differential
     evolution of (V(z+) - V(z)) / V(z) over the set and over its boundary, z+ the true
-    one-period map (:func:`~edubal_drake.analysis.roa_sampled.one_period_map`, Runge-Kutta,
+    one-period map (:func:`~edubal_drake.analysis.roa.sampled.one_period_map`, Runge-Kutta,
     batched, 10 steps a period: it agrees with Drake's error-controlled run to 1e-8, tested);
     then ``trajectories`` boundary starts iterated ``periods`` periods for the growth
     of V; the worst ``confirm`` starts simulated to convergence with Drake."""
-    from .roa_sampled import SampledLoopSimulator, one_period_map
+    from .sampled import SampledLoopSimulator, one_period_map
 
     start = time.perf_counter()
     loop = certificate.loop

@@ -1,7 +1,7 @@
 """Region of attraction of the sampled-data loop, as the firmware runs it: a one-sample certificate.
 
 The loop: the paper's continuous nonlinear plant (Eqs. 3-4 with the first-order servo, Eq. 6,
-``analysis.nonlinear``), its input held over each controller period T (zero-order hold), the
+``analysis.models.nonlinear``), its input held over each controller period T (zero-order hold), the
 command computed from the state sampled at t_k and applied ``delay`` periods later, saturated
 at ``u_max`` where it reaches the plant. With z_k = (x(t_k), c_k), c the controller chain's
 state (:class:`SampledLoop`: for static state feedback the last ``delay`` commands oldest
@@ -57,9 +57,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import Params
-from .roa import DEFAULT_SCALE, LinearTail, wheel_speed_limit
-from .roa_lmi import (
+from ...params import Params
+from .continuous import DEFAULT_SCALE, LinearTail, wheel_speed_limit
+from .lmi import (
     MULTIPLIER_BOUND,
     Interval,
     largest_level,
@@ -767,7 +767,7 @@ class SampledLoopSimulator:
         from pydrake.systems.framework import DiagramBuilder
         from pydrake.systems.primitives import LinearSystem, Saturation
 
-        from .nonlinear import paper_symbolic_system
+        from ..models.nonlinear import paper_symbolic_system
 
         T, m = loop.period, loop.F.shape[0]
         # controller state (a, c): a+ = Hc c + Hx x (the input applied over the coming
@@ -868,7 +868,7 @@ def one_period_map(params: Params, loop: SampledLoop, Z: np.ndarray,
     period by classical Runge-Kutta (``substeps`` steps, numpy, batched) with the saturated
     input held; the delay line shifted. Independent of the certificate's algebra and of
     Drake's integrator (:class:`SampledLoopSimulator`)."""
-    from .nonlinear import paper_dynamics
+    from ..models.nonlinear import paper_dynamics
 
     Z = np.atleast_2d(np.asarray(Z, dtype=float))
     a = loop.command(Z)
@@ -906,7 +906,7 @@ def sampled_volume_fraction(params: Params, certificate: SampledRoaCertificate,
     :class:`.roa.VolumeFraction`."""
     from scipy.stats import qmc
 
-    from .roa import VOLUME_BOX, VolumeFraction
+    from .continuous import VOLUME_BOX, VolumeFraction
 
     start = time.perf_counter()
     loop = certificate.loop

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import MotorParams, Params, PiDesignSpec
 from .identify import identify_first_order
 from .linearize import LinearModel
+from .params import MotorParams, Params, PiDesignSpec
 
 __all__ = [
     "LQR4_WEIGHTS",

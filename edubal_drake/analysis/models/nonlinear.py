@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..params import Params
+from ...params import Params
 
 __all__ = ["paper_dynamics", "paper_dynamics_rational", "paper_symbolic_system"]
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import Params
+from .params import Params
 
 __all__ = ["LinearModel", "STATE_NAMES", "closed_form_model", "linearize_servo_plant"]
 
@@ -100,7 +100,7 @@ def linearize_servo_plant(params: Params) -> LinearModel:
     """
     from pydrake.systems.primitives import Linearize
 
-    from ..servo_plant import make_servo_plant
+    from .servo_plant import make_servo_plant
 
     sp = make_servo_plant(params)
     context = sp.equilibrium_context()

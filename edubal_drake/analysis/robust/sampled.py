@@ -32,7 +32,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..params import Params, copy_params
+from ...params import Params, copy_params
 
 __all__ = ["Uncertain", "UNCERTAIN_KEYS", "AS_RUN_KEYS", "stability_measure", "monte_carlo",
            "paper_plant_entries",
@@ -76,7 +76,7 @@ class Uncertain:
         if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low <= self.high):
             raise ValueError(f"uncertainty.{self.key}: need finite low <= high, got "
                              f"[{self.low}, {self.high}]")
-        from ..params import parameter_range
+        from ...params import parameter_range
 
         limits = {"controller.delay_samples": (0.0, 20.0), "controller.rate_hz": (1.0, 1e4)}
         lo, hi = limits.get(self.key) or parameter_range(self.key) or (0.0, math.inf)
@@ -141,8 +141,8 @@ def _batched_model(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]
 
 def _as_law(controller, rate_hz, delay):
     """(law on y, rate_hz, delay) from a K row, a LinearController or a DesignedController."""
-    from ..controllers.base import DesignedController, LinearController
-    from ..controllers.state_feedback import state_feedback_law
+    from ...controllers.base import DesignedController, LinearController
+    from ...controllers.state_feedback import state_feedback_law
 
     if isinstance(controller, DesignedController):
         law = controller.linear_law()
@@ -290,7 +290,7 @@ def monte_carlo(params: Params, uncertain: list[Uncertain], K, n: int = 10000,
     starts = list(range(0, n, chunk_size))
     jobs = [(params, {k: v[s:s + chunk_size] for k, v in samples.items()}, K, rate_hz, delay_samples)
             for s in starts]
-    from ..progress import bar
+    from ...progress import bar
 
     results = []
     mapper = executor.map if executor is not None else map
@@ -308,13 +308,13 @@ def monte_carlo(params: Params, uncertain: list[Uncertain], K, n: int = 10000,
 
 def _margin_samples(params, samples, K, rate_hz, delay, count):
     """Plant-input margins (gain, phase, disk) of the first ``count`` samples (ideal model)."""
-    from .as_run import IdealModel
-    from .linearize import closed_form_model
-    from .margins import broken_loop_margins
+    from ...linearize import closed_form_model
+    from ..margins import broken_loop_margins
+    from ..models.as_run import IdealModel
 
     out = {"gain_margin_lower_db": [], "gain_margin_upper_db": [], "phase_margin_deg": [],
            "disk_margin": []}
-    from ..progress import bar
+    from ...progress import bar
 
     n = len(next(iter(samples.values())))
     for i in bar(range(min(count, n)), desc="margins of samples", unit="sample"):
@@ -420,16 +420,16 @@ def as_run_stability_measure(params: Params, values: dict[str, np.ndarray], as_r
     """Per sample: spectral radius - 1 of the as-run closed loop with the plant of that sample.
 
     The firmware (blocks, PI gains, controller) stays as built in ``as_run``
-    (:class:`~edubal_drake.analysis.as_run.AsRunModel`); only the rolling plant is rebuilt
+    (:class:`~edubal_drake.analysis.models.as_run.AsRunModel`); only the rolling plant is rebuilt
     (the symbolic Jacobians of the URDF dynamics evaluated with the sample's parameters,
-    :func:`~edubal_drake.analysis.as_run.rolling_plant_model`). Only :data:`AS_RUN_KEYS`
+    :func:`~edubal_drake.analysis.models.as_run.rolling_plant_model`). Only :data:`AS_RUN_KEYS`
     enter; ValueError for any other key.
     """
     other = sorted(set(values) - set(AS_RUN_KEYS))
     if other:
         raise ValueError(f"uncertainty.{other[0]}: not a parameter of the as-run plant; use "
                          f"{', '.join(AS_RUN_KEYS)}")
-    from ..progress import bar
+    from ...progress import bar
 
     n = len(next(iter(values.values()))) if values else 1
     out = np.empty(n)

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import Params, copy_params
-from .robustness import AS_RUN_KEYS, Uncertain
+from ...params import Params, copy_params
+from .sampled import AS_RUN_KEYS, Uncertain
 
 __all__ = ["FULL_LOOP_KEYS", "ScenarioMonteCarloResult", "wilson_interval", "sample_values",
            "scenario_monte_carlo", "process_pool", "check_box_against_scenario"]
@@ -112,7 +112,7 @@ _DESIGNED: dict = {}
 
 def _designed(controller, params: Params):
     """The controller designed on the nominal robot, once per process (workers reuse it)."""
-    from ..controllers import DesignedController, design_controller
+    from ...controllers import DesignedController, design_controller
 
     if isinstance(controller, DesignedController):
         return controller
@@ -127,7 +127,7 @@ def _run(job) -> tuple[bool, tuple, float]:
     """One sample (a top-level function, so process pools and Dask can ship it). A sample that
     cannot be built or simulated (say, a sampled robot outside the physical ranges) counts as
     failed, with the reason as its failed check."""
-    from ..scenarios import get_scenario, run_scenario
+    from ...scenarios import get_scenario, run_scenario
 
     scenario, params, controller, overrides, noise_seed, duration = job
     nominal = get_scenario(scenario).configured(params)  # designed as run_scenario would
@@ -147,7 +147,7 @@ def _run(job) -> tuple[bool, tuple, float]:
 def check_box_against_scenario(scenario, uncertain: list[Uncertain]) -> None:
     """ParamsError when the box varies, in the full loop (:data:`FULL_LOOP_KEYS`), a parameter
     the scenario fixes (its ``params``): every sample would run with the scenario's value."""
-    from ..params import ParamsError
+    from ...params import ParamsError
 
     fixed = sorted({u.key for u in uncertain} & set(scenario.params) & set(FULL_LOOP_KEYS))
     if fixed:
@@ -179,9 +179,9 @@ def scenario_monte_carlo(params: Params, controller, scenario, uncertain: list[U
     duration : float, optional
         Simulated time of each run [s] (default: the scenario's).
     """
-    from ..controllers import DesignedController
-    from ..progress import bar
-    from ..scenarios import get_scenario
+    from ...controllers import DesignedController
+    from ...progress import bar
+    from ...scenarios import get_scenario
 
     scenario = get_scenario(scenario)  # a bad name or file fails before any run
     scenario.configured(params)

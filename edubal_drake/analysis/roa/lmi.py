@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ..params import Params
+from ...params import Params
 
 __all__ = ["Interval", "q_coefficients", "tilt_acceleration_jacobian", "linearization",
            "largest_level", "MULTIPLIER_BOUND",
@@ -124,7 +124,7 @@ def _sin_cos(theta: Interval) -> tuple[Interval, Interval]:
 def tilt_acceleration_jacobian(params: Params, phi_d: Interval, theta: Interval,
                                theta_d: Interval, a: Interval):
     """Enclosures of d theta_dd / d(phi, phi_d, theta, theta_d, a) over boxes (the model of
-    ``analysis.nonlinear``: theta_dd = N / D, phi_dd = (K a - phi_d) / t_em)."""
+    ``analysis.models.nonlinear``: theta_dd = N / D, phi_dd = (K a - phi_d) / t_em)."""
     rp, sp = params.robot, params.servo
     m, r, l, g = rp.m, rp.r, rp.l, rp.g
     s, c = _sin_cos(theta)
@@ -200,7 +200,7 @@ MULTIPLIER_BOUND = 1e6
 
 def solve(prog):
     """Clarabel through Drake (its INFO lines muted)."""
-    from .roa import _solve
+    from .continuous import _solve
 
     return _solve(prog)
 

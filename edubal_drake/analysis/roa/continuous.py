@@ -1,6 +1,6 @@
 """Region of attraction of the balancing loop: a sums-of-squares certificate, checked by simulation.
 
-The closed loop is the paper's nonlinear model (``analysis.nonlinear``: Eqs.
+The closed loop is the paper's nonlinear model (``analysis.models.nonlinear``: Eqs.
 3-4 with the first-order servo, Eq. 6) under state feedback
 u = sat(-K x), x = (phi, phi_d, theta, theta_d), u the wheel-speed
 reference, optionally saturated at the no-load wheel speed
@@ -59,8 +59,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import Params
-from .nonlinear import paper_dynamics, paper_dynamics_rational
+from ...params import Params
+from ..models.nonlinear import paper_dynamics, paper_dynamics_rational
 
 __all__ = ["DEFAULT_SCALE", "RoaCertificate", "RoaCheck", "certify_roa", "check_roa",
            "wheel_speed_limit", "continuous_equivalent_gain", "ClosedLoopSimulator",
@@ -427,7 +427,7 @@ def linear_closed_loop(params: Params, K: np.ndarray | None, law: tuple | None, 
     scaled by :func:`law_scale` after the plant's 4. ``decay`` is the slowest pole's decay
     rate [1/s]; ValueError when the linearized loop is unstable.
     """
-    from .linearize import closed_form_model
+    from ...linearize import closed_form_model
 
     sc = np.asarray(scale, dtype=float)[:4]
     model = closed_form_model(params)
@@ -589,7 +589,7 @@ class ClosedLoopSimulator:
         from pydrake.systems.primitives import LinearSystem, MatrixGain, Saturation
         from scipy.linalg import expm
 
-        from .nonlinear import paper_symbolic_system
+        from ..models.nonlinear import paper_symbolic_system
 
         builder = DiagramBuilder()
         plant = builder.AddSystem(paper_symbolic_system(params))  # first: its states come first
@@ -726,7 +726,7 @@ def check_roa(params: Params, certificate: RoaCertificate, samples: int = 200, r
     sim = ClosedLoopSimulator(params, certificate.K, certificate.u_max, scale=scale,
                               law=certificate.law)
     rng = np.random.default_rng(seed)
-    from ..progress import bar
+    from ...progress import bar
 
     X0 = certificate.sample(samples, rng)
     converged = np.array([sim.converges(x0) for x0 in bar(X0, desc="ROA: simulating samples",
@@ -835,7 +835,7 @@ def simulated_volume_fraction(params: Params, certificate: RoaCertificate, sampl
     :class:`ClosedLoopSimulator`."""
     from scipy.stats import qmc
 
-    from ..progress import bar
+    from ...progress import bar
 
     start = time.perf_counter()
     m = max(2, math.ceil(math.log2(max(samples, 4))))

@@ -233,10 +233,10 @@ def record_link_session(params, controller=None, seconds: float = 1.0,
     parameter every 250 ticks while STATE comes at 1 kHz, for ``seconds``; every tick's sensor
     readings and link inputs recorded. Reproducible: a fake clock (one tick a millisecond), an
     in-memory link, seeded nonces (``seed``)."""
-    from ..hardware import protocol as P
-    from ..hardware.emulator import EmulatedRobot, RobotConfig
-    from ..hardware.host_link import HostLink
     from ..params import copy_params
+    from . import protocol as P
+    from .emulator import EmulatedRobot, RobotConfig
+    from .host_link import HostLink
 
     params = copy_params(params)
     params.firmware.code = "c"
@@ -419,7 +419,7 @@ def compare(a: PilRun, b: PilRun) -> list[str]:
         return [f"records of shape {a.words.shape} and {b.words.shape}"]
     if a.words.shape[1] != len(names):
         return [f"records of {a.words.shape[1]} words, the layout has {len(names)}: update "
-                "edubal_drake.analysis.pil.STATE_WORDS"]
+                "edubal_drake.hardware.pil.STATE_WORDS"]
     ticks, words = np.nonzero(a.words != b.words)
     fa, fb = a.words.view(np.float32), b.words.view(np.float32)
     lines = [f"tick {t}: {names[w]} {a.where} {fa[t, w]!r} {b.where} {fb[t, w]!r}"

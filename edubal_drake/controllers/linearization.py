@@ -10,7 +10,7 @@
    (``EvalUniquePeriodicDiscreteUpdate``) and of the output port; exact up to
    rounding for a linear law, the Jacobian at rest for a nonlinear one;
 3. a :class:`~edubal_drake.systems.sampled.SampledBlock` by its own sample
-   function (:func:`~edubal_drake.analysis.as_run.linearize_block`).
+   function (:func:`law_as_lti`, :mod:`edubal_drake.systems.linear_block`).
 
 The rest state must be an equilibrium (``xc+ = xc``); otherwise ValueError.
 """
@@ -19,7 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["linearize_law", "fix_law_inputs"]
+from ..systems.linear_block import LinearBlock, linear_block
+from .linear import LinearController
+
+__all__ = ["linearize_law", "fix_law_inputs", "law_as_lti", "sampled_law_block"]
 
 
 def fix_law_inputs(system, context, y=None) -> None:
@@ -93,12 +96,9 @@ def linearize_law(system, period: float, eps: float = 1e-6):
     """
     from pydrake.systems.primitives import Linearize
 
-    from ..controllers.base import LinearController
     from ..systems.sampled import SampledBlock
 
     if isinstance(system, SampledBlock):
-        from .as_run import law_as_lti
-
         return law_as_lti(system, period), "sample function"
     context = system.CreateDefaultContext()
     fix_law_inputs(system, context)
@@ -114,3 +114,22 @@ def linearize_law(system, period: float, eps: float = 1e-6):
     return LinearController(np.asarray(lin.A()).reshape(n, n), np.asarray(lin.B()).reshape(n, 4),
                             np.asarray(lin.C()).reshape(1, n), np.asarray(lin.D()).reshape(1, 4),
                             period), "drake"
+
+
+def sampled_law_block(law_system, eps: float = 1e-6) -> LinearBlock:
+    """A SampledBlock law linearized by its own sample function (inputs y; output u)."""
+    ports = {"y": np.zeros(4)}
+    fixed = []
+    for name, value in (("command", np.zeros(4)), ("enable", np.ones(1))):
+        if law_system.HasInputPort(name):
+            ports[name] = value
+            fixed.append(name)
+    return linear_block(law_system, ports, {"wheel_speed_ref": lambda s: s[0:1]},
+                         fixed=tuple(fixed), eps=eps)
+
+
+def law_as_lti(law_system, period: float):
+    """A SampledBlock law linearized by its sample function, as a LinearController."""
+    block = sampled_law_block(law_system)
+    S = block.S["wheel_speed_ref"]
+    return LinearController(block.A, block.B["y"], S @ block.A, S @ block.B["y"], period)

@@ -41,7 +41,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..params import Params
+from ...controllers.linearization import law_as_lti, sampled_law_block
+from ...params import Params
+from ...systems.linear_block import LinearBlock, linear_block, linearize_block
 
 __all__ = ["BREAK_POINTS", "BrokenLoop", "AsRunModel", "RollingPlantModel", "rolling_plant_model",
            "linearize_block", "as_run_model", "IdealLimitModel", "ideal_limit_model",
@@ -129,7 +131,7 @@ def rolling_plant_model(params: Params, method: str = "kernels") -> RollingPlant
     of the simulated system (:func:`edubal_drake.rolling.make_rolling_dynamics`) and the symbolic
     accelerometer Jacobian of the numeric plant (tests compare the two).
     """
-    from ..systems.motor import motor_constants
+    from ...systems.motor import motor_constants
 
     c = motor_constants(params.motor, params.robot.wheel_inertia)
     s0 = np.array([0.0, params.robot.equilibrium_tilt, 0.0, 0.0])
@@ -137,7 +139,7 @@ def rolling_plant_model(params: Params, method: str = "kernels") -> RollingPlant
     if method == "drake":
         from pydrake.systems.primitives import Linearize
 
-        from ..rolling import ROLLING_OUTPUTS, make_rolling_dynamics
+        from ...rolling import ROLLING_OUTPUTS, make_rolling_dynamics
 
         dyn = make_rolling_dynamics(params)
         system = dyn.system
@@ -151,8 +153,8 @@ def rolling_plant_model(params: Params, method: str = "kernels") -> RollingPlant
                                  J[:, 4], np.asarray(lin.C())[gyro], c.k / c.R)
     if method != "kernels":
         raise ValueError(f"method: {method!r}; use 'kernels' or 'drake'")
-    from ..rolling import rolling_parameters
-    from ..rolling_kernel import kernels
+    from ...rolling import rolling_parameters
+    from ...rolling_kernel import kernels
 
     k, p = kernels(), rolling_parameters(params)
     Ja = k.acceleration_jacobian(s0, u0, p, np.zeros(20)).reshape(2, 10)
@@ -170,118 +172,7 @@ def rolling_plant_model(params: Params, method: str = "kernels") -> RollingPlant
     return RollingPlantModel(A, B, J[:, :4], J[:, 4], gyro_C, c.k / c.R)
 
 
-def linearize_block(block, inputs: dict, state: np.ndarray, eps: float = 1e-6):
-    """Jacobians of a :class:`~edubal_drake.systems.sampled.SampledBlock`'s sample function.
-
-    ``x_next = step(x, u)`` at the operating point (``state``, ``inputs``, a
-    mapping port name -> value) by central differences of the block's own
-    sample function (:meth:`SampledBlock.sample`). Returns ``(A, {port: B_port})``.
-    """
-    context = block.CreateDefaultContext()
-    for name, value in inputs.items():
-        block.GetInputPort(name).FixValue(context, np.asarray(value, dtype=float))
-    x0 = np.asarray(state, dtype=float)
-    n = len(x0)
-
-    def step(x):
-        return block.sample(context, x)
-
-    A = np.zeros((n, n))
-    for i in range(n):
-        d = np.zeros(n)
-        d[i] = eps
-        A[:, i] = (step(x0 + d) - step(x0 - d)) / (2 * eps)
-    Bs = {}
-    for name, value in inputs.items():
-        u0 = np.asarray(value, dtype=float)
-        Bp = np.zeros((n, len(u0)))
-        for j in range(len(u0)):
-            d = np.zeros(len(u0))
-            d[j] = eps
-            block.GetInputPort(name).FixValue(context, u0 + d)
-            plus = step(x0)
-            block.GetInputPort(name).FixValue(context, u0 - d)
-            minus = step(x0)
-            Bp[:, j] = (plus - minus) / (2 * eps)
-        block.GetInputPort(name).FixValue(context, u0)
-        Bs[name] = Bp
-    return A, Bs
-
-
-def _settle(block, inputs: dict, samples: int = 50) -> np.ndarray:
-    """The block's state after ``samples`` samples at constant ``inputs`` (its operating point)."""
-    context = block.CreateDefaultContext()
-    for name, value in inputs.items():
-        block.GetInputPort(name).FixValue(context, np.asarray(value, dtype=float))
-    for _ in range(samples):
-        block.take_sample(context)
-    return block.stored_state(context)
-
-
-def _output_map(select, x0: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-    """Jacobian of an output selection ``select(x)`` (linear in practice)."""
-    y0 = np.asarray(select(x0))
-    S = np.zeros((len(y0), len(x0)))
-    for i in range(len(x0)):
-        d = np.zeros(len(x0))
-        d[i] = eps
-        S[:, i] = (np.asarray(select(x0 + d)) - np.asarray(select(x0 - d))) / (2 * eps)
-    return S
-
-
-@dataclass
-class _LinearBlock:
-    """x+ = A x + sum B_p u_p; outputs y = S x+ (the sample's new state)."""
-
-    A: np.ndarray
-    B: dict
-    S: dict
-
-    def step(self, x, **u):
-        x_new = self.A @ x
-        for name, value in u.items():
-            x_new = x_new + self.B[name] @ value
-        return x_new
-
-    def out(self, name, x_new):
-        return self.S[name] @ x_new
-
-    @property
-    def size(self) -> int:
-        return len(self.A)
-
-
-def _reduce_constants(block: _LinearBlock, tol: float = 1e-8) -> _LinearBlock:
-    """Drop states that never move (x_i+ = x_i, no input): references such as a position origin.
-
-    The blocks are linearized by central differences (step 1e-6), whose rounding is about
-    1e-10 on an entry of 1: ``tol`` separates that from a real coupling.
-    """
-    n = len(block.A)
-    keep = []
-    for i in range(n):
-        row = block.A[i].copy()
-        row[i] -= 1.0
-        moves = np.any(np.abs(row) > tol) or any(np.any(np.abs(B[i]) > tol)
-                                                  for B in block.B.values())
-        keep.append(moves)
-    keep = np.array(keep)
-    return _LinearBlock(block.A[np.ix_(keep, keep)], {k: B[keep] for k, B in block.B.items()},
-                        {k: S[:, keep] for k, S in block.S.items()})
-
-
-def _linear_block(system, inputs: dict, outputs: dict, fixed: tuple = (),
-                  eps: float = 1e-6) -> _LinearBlock:
-    """Linearize ``system`` at its settled state; ``fixed`` inputs stay at their value; ``eps``
-    the central differences' step (1e-6; 2^-4 for the C firmware's float32 blocks, whose
-    rounding, 6e-8 of a value, a step of 1e-6 could not resolve)."""
-    x0 = _settle(system, inputs)
-    A, Bs = linearize_block(system, inputs, x0, eps)
-    Bs = {k: B for k, B in Bs.items() if k not in fixed}
-    return _reduce_constants(_LinearBlock(A, Bs, {k: _output_map(f, x0) for k, f in outputs.items()}))
-
-
-def _common_mode(pi: _LinearBlock) -> _LinearBlock:
+def _common_mode(pi: LinearBlock) -> LinearBlock:
     """The two wheels' PI loops with equal inputs, as one loop: the mean of each state pair.
 
     The rolling plant has one wheel coordinate, so both PI loops see the same
@@ -292,7 +183,7 @@ def _common_mode(pi: _LinearBlock) -> _LinearBlock:
     T = np.kron(np.eye(n), [[0.5, 0.5]])    # pairs (left, right) -> mean
     E = np.kron(np.eye(n), [[1.0], [1.0]])  # mean -> both
     both = np.array([[1.0], [1.0]])
-    return _LinearBlock(T @ pi.A @ E, {k: T @ B @ both for k, B in pi.B.items()},
+    return LinearBlock(T @ pi.A @ E, {k: T @ B @ both for k, B in pi.B.items()},
                         {k: np.full((1, 2), 0.5) @ S @ E for k, S in pi.S.items()})
 
 
@@ -362,10 +253,10 @@ class AsRunModel(_LiftedLoop):
     Phi: np.ndarray
     Gamma: np.ndarray
     beta: float
-    odometry: _LinearBlock
-    tilt: _LinearBlock
-    controller: _LinearBlock
-    pi: _LinearBlock
+    odometry: LinearBlock
+    tilt: LinearBlock
+    controller: LinearBlock
+    pi: LinearBlock
     info: dict = field(default_factory=dict)
 
     @property
@@ -475,12 +366,12 @@ def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | Non
     controller : DesignedController
         The controller the firmware runs (:func:`~edubal_drake.controllers.design_controller`).
     pi_gains : (kp, ki), optional
-        The wheel-speed PI gains (default: :func:`~edubal_drake.analysis.design.motor_pi_gains`).
+        The wheel-speed PI gains (default: :func:`~edubal_drake.design.motor_pi_gains`).
     """
 
-    from ..systems.estimators import ComplementaryFilter, KalmanTiltFilter, WheelOdometry, kalman_tilt_gain
-    from ..systems.pi import WheelSpeedPi
-    from .design import motor_pi_gains
+    from ...design import motor_pi_gains
+    from ...systems.estimators import ComplementaryFilter, KalmanTiltFilter, WheelOdometry, kalman_tilt_gain
+    from ...systems.pi import WheelSpeedPi
 
     fw, rp = params.firmware, params.robot
     h = 1.0 / fw.pi_rate_hz
@@ -493,7 +384,7 @@ def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | Non
     theta_eq = rp.equilibrium_tilt
     accel0 = np.array([-g * math.sin(theta_eq), 0.0, g * math.cos(theta_eq)])
 
-    odometry = _linear_block(code.block(WheelOdometry(h, fw.speed_filter_hz), "odometry"),
+    odometry = linear_block(code.block(WheelOdometry(h, fw.speed_filter_hz), "odometry"),
                              {"wheel_angle": np.zeros(2)},
                              {"wheel": lambda x: np.array([np.mean(x[0:2]), np.mean(x[2:4]), x[4],
                                                            x[2], x[3], 0.0])}, eps=code.eps)
@@ -503,11 +394,11 @@ def as_run_model(params: Params, controller, pi_gains: tuple[float, float] | Non
         L = kalman_tilt_gain(h, fw.kalman_gyro_noise, fw.kalman_bias_walk, fw.kalman_accel_angle_noise)
         tilt_sys = KalmanTiltFilter(h, L, theta_eq)
     n_tilt = tilt_sys.block_state_size - 2
-    tilt = _linear_block(code.block(tilt_sys, "tilt"),
+    tilt = linear_block(code.block(tilt_sys, "tilt"),
                          {"imu_accel": accel0, "imu_gyro": np.zeros(3)},
                          {"tilt": lambda x: x[n_tilt:]}, eps=code.eps)
     chain = _controller_block(params, controller, code)
-    pi = _common_mode(_linear_block(
+    pi = _common_mode(linear_block(
         code.block(WheelSpeedPi(kp, ki, h, params.motor.voltage_limit), "pi"),
         {"wheel_speed_ref": np.zeros(2), "wheel_speed": np.zeros(2), "enable": np.ones(1)},
         {"motor_voltage": lambda x: x[2:4]}, fixed=("enable",), eps=code.eps))
@@ -532,7 +423,7 @@ class IdealLimitModel(_LiftedLoop):
     samples_per_frame: int
     Phi: np.ndarray
     Gamma: np.ndarray
-    controller: _LinearBlock
+    controller: LinearBlock
     points: tuple = ("controller output", *_SENSOR_INDEX)
 
     @property
@@ -564,7 +455,7 @@ def ideal_limit_model(params: Params, controller) -> IdealLimitModel:
     """:class:`IdealLimitModel` of ``params`` and the ``controller`` (same frame as as-run)."""
     from scipy.linalg import expm
 
-    from .linearize import linearize_servo_plant
+    from ...linearize import linearize_servo_plant
 
     h = 1.0 / params.firmware.pi_rate_hz
     n_frame = int(round(controller.period / h))
@@ -578,7 +469,7 @@ def ideal_limit_model(params: Params, controller) -> IdealLimitModel:
 class _ControllerChain:
     """The firmware's controller chain linearized: inputs -> law -> delay (step/out like a block)."""
 
-    def __init__(self, inputs: _LinearBlock, law: _LinearBlock, delay: _LinearBlock):
+    def __init__(self, inputs: LinearBlock, law: LinearBlock, delay: LinearBlock):
         self.inputs, self.law, self.delay = inputs, law, delay
 
     @property
@@ -618,7 +509,7 @@ class _FirmwareCode:
         """The code ``params.firmware.code`` names, its firmware built for ``params``."""
         if params.firmware.code == "python":
             return cls()
-        from ..firmware import make_firmware
+        from ...firmware import make_firmware
 
         built = make_firmware(params, controller, pi_gains)
         return cls(params.firmware.code, built.diagram.GetSubsystemByName("fused_firmware"))
@@ -627,7 +518,7 @@ class _FirmwareCode:
         """``python_block``, or the C firmware's block ``name`` with its ports."""
         if self._firmware is None:
             return python_block
-        from ..systems.c_firmware import CSampledBlock
+        from ...systems.c_firmware import CSampledBlock
 
         return CSampledBlock(python_block, name, self._firmware)
 
@@ -636,34 +527,22 @@ class _FirmwareCode:
 _PYTHON = _FirmwareCode()
 
 
-def _sampled_law_block(law_system, eps: float = 1e-6) -> _LinearBlock:
-    """A SampledBlock law linearized by its own sample function (inputs y; output u)."""
-    ports = {"y": np.zeros(4)}
-    fixed = []
-    for name, value in (("command", np.zeros(4)), ("enable", np.ones(1))):
-        if law_system.HasInputPort(name):
-            ports[name] = value
-            fixed.append(name)
-    return _linear_block(law_system, ports, {"wheel_speed_ref": lambda s: s[0:1]},
-                         fixed=tuple(fixed), eps=eps)
-
-
-def _law_block(controller, code: _FirmwareCode = _PYTHON) -> _LinearBlock:
+def _law_block(controller, code: _FirmwareCode = _PYTHON) -> LinearBlock:
     """The law as a linear block (inputs y; output u of the sample's new state).
 
     A law with a declared linear model (every LTI type; tested equal to the linearized
     sample function of the block the firmware runs) enters with it, exactly as the ideal model
     has it; a SampledBlock without one by its sample function; a user's system by
-    :func:`~edubal_drake.analysis.controller_linearization.linearize_law`.
+    :func:`~edubal_drake.controllers.linearization.linearize_law`.
     """
-    from ..systems.sampled import SampledBlock
+    from ...systems.sampled import SampledBlock
 
     if code.code != "python":  # the C firmware's own law
-        return _sampled_law_block(code.block(controller.make_law(), "law"), code.eps)
+        return sampled_law_block(code.block(controller.make_law(), "law"), code.eps)
     if controller.linear is None:
         system = controller.make_law()
         if isinstance(system, SampledBlock):
-            return _sampled_law_block(system)
+            return sampled_law_block(system)
     law = controller.linear_law().on_y()
     n = law.states
     # z = (xc, u): z+ = [[A, 0], [C, 0]] z + [[B], [D]] y; u = [0 1] z+.
@@ -672,33 +551,24 @@ def _law_block(controller, code: _FirmwareCode = _PYTHON) -> _LinearBlock:
     B = np.vstack([law.B, law.D])
     S = np.zeros((1, n + 1))
     S[0, n] = 1.0
-    return _LinearBlock(A, {"y": B}, {"wheel_speed_ref": S})
-
-
-def law_as_lti(law_system, period: float):
-    """A SampledBlock law linearized by its sample function, as a LinearController."""
-    from ..controllers.base import LinearController
-
-    block = _sampled_law_block(law_system)
-    S = block.S["wheel_speed_ref"]
-    return LinearController(block.A, block.B["y"], S @ block.A, S @ block.B["y"], period)
+    return LinearBlock(A, {"y": B}, {"wheel_speed_ref": S})
 
 
 def _controller_block(params: Params, controller,
                       code: _FirmwareCode = _PYTHON) -> _ControllerChain:
     """The firmware's controller chain, linearized while enabled, at rest at the equilibrium
     tilt; ``code``: the C firmware's blocks instead of the Python ones."""
-    from ..systems.controllers import ControlDelay, ControllerInputs
+    from ...systems.controllers import ControlDelay, ControllerInputs
 
     theta_eq = params.robot.equilibrium_tilt
-    inputs = _linear_block(
+    inputs = linear_block(
         code.block(ControllerInputs(controller.period, theta_eq, params.robot.r), "inputs"),
         {"wheel": np.zeros(6), "tilt": np.array([theta_eq, 0.0]), "command": np.zeros(4),
          "enable": np.ones(1)},
         {"y": lambda s: s[0:4], "estimated_state": lambda s: s[4:8]}, fixed=("command", "enable"),
         eps=code.eps)
     law = _law_block(controller, code)
-    delay = _linear_block(code.block(ControlDelay(controller.delay_samples, controller.period),
+    delay = linear_block(code.block(ControlDelay(controller.delay_samples, controller.period),
                                      "delay"),
                           {"u": np.zeros(1), "enable": np.ones(1)},
                           {"wheel_speed_ref": lambda s: s[0:1]}, fixed=("enable",), eps=code.eps)
@@ -810,7 +680,7 @@ def ideal_model(params_or_model, controller) -> IdealModel:
 
     ``params_or_model``: Params (linearized with Drake) or a LinearModel.
     """
-    from .linearize import LinearModel, linearize_servo_plant
+    from ...linearize import LinearModel, linearize_servo_plant
 
     if isinstance(params_or_model, LinearModel):
         model, r = params_or_model, 0.04
