@@ -181,7 +181,8 @@ def test_published_robstab_example_two_masses_and_a_spring():
     assert np.linalg.eigvals(fam.matrices(inside[None])[0]).real.max() < 0
 
 
-def test_the_lower_bound_never_exceeds_the_upper_bound_on_random_families():
+@pytest.mark.parametrize("method", ["both", "zero exclusion", "lyapunov"])
+def test_the_lower_bound_never_exceeds_the_upper_bound_on_random_families(method):
     rng = np.random.default_rng(5)
     for trial in range(4):
         discrete = bool(trial % 2)
@@ -191,7 +192,7 @@ def test_the_lower_bound_never_exceeds_the_upper_bound_on_random_families():
         M0 = M0 / (1.5 * np.abs(lam).max()) if discrete else M0 - (lam.real.max() + 1.0) * np.eye(n)
         Ms = [0.2 * rng.normal(size=(n, n)) for _ in range(2)]
         fam = AffineFamily(M0, Ms, [0.0, 0.0], [1.0, 1.0], discrete=discrete)
-        result = robust_stability_margin(fam, seconds=8, k_max=20)
+        result = robust_stability_margin(fam, seconds=8, k_max=20, method=method)
         assert result.lower <= result.upper
         if result.lower > 0:
             pts = result.lower * rng.uniform(-1, 1, (5000, 2))

@@ -22,8 +22,15 @@ quantity MATLAB's ``robstab`` reports for real parameters.
   Lyapunov equation's solution at the centre or a small vertex SDP's, in balanced or
   balanced-Schur coordinates ``W`` (``X = W^-1`` in floating point; the congruence with ``W``
   keeps definiteness). Sub-boxes that fail are halved along their widest side; the search
-  gives up after ``max_boxes`` or at a deadline. :func:`robust_stability_margin` searches
-  ``k`` between the two bounds.
+  gives up after ``max_boxes`` or at a deadline.
+* **Lower bound by zero exclusion** (:mod:`.zero_exclusion`): no point of the box has an
+  eigenvalue on the stability boundary and the centre is stable, proved by interval Gaussian
+  elimination of ``z I - F`` in the centre loop's modal coordinates over cells of the box and
+  of the boundary. It needs no Lyapunov decrease margin, which slow, nearly defective modes
+  (EduBal's wheel-position mode) make tiny; it loses on loops that are defective at the
+  centre (Jordan blocks), where the Lyapunov test is the better one.
+  :func:`robust_stability_margin` searches ``k`` between the two bounds, each attempt trying
+  zero exclusion and then the Lyapunov test (``method="both"``, the default) or one of them.
 
 What is proved and what is floating point: the enclosures and the definiteness tests are
 rigorous for the family as defined (its matrices' constant entries are floats taken as
@@ -319,7 +326,8 @@ def destabilizing_point(family: ParametricFamily, k_max: float | None = None, se
 # ---------------------------------------------------------------------------- lower bound
 @dataclass
 class BoxCertificate:
-    """Outcome of :func:`certify_box` for the box scaled by ``scale``."""
+    """Outcome of :func:`certify_box` (or :func:`.zero_exclusion.certify_box_zero_exclusion`)
+    for the box scaled by ``scale``."""
 
     scale: float
     certified: bool
@@ -327,6 +335,7 @@ class BoxCertificate:
     examined: int               # sub-boxes examined
     unstable_centre: np.ndarray | None = None  # a sub-box centre found unstable
     splits: np.ndarray | None = None           # splits per parameter
+    method: str = "lyapunov"    # "lyapunov" or "zero exclusion"
 
 
 def _lyapunov_matrix(F: np.ndarray, discrete: bool) -> np.ndarray | None:
@@ -637,10 +646,15 @@ class RobustStabilityMargin:
         parts = []
         if self.lower > 0:
             c = self.certificate
+            how = ("each with one quadratic Lyapunov function shown to decrease at the vertices "
+                   "of an outward-rounded mean-value enclosure of its loops"
+                   if c.method == "lyapunov" else
+                   "on each no eigenvalue on the stability boundary, by interval Gaussian "
+                   "elimination of an outward-rounded mean-value enclosure in modal coordinates, "
+                   "and the centre proved stable by a Lyapunov function")
             parts.append(f"Proved: every parameter point within {self.lower:.4g} box half-widths "
                          f"of the box's centre gives a {kind} stable loop ({c.boxes} sub-boxes, "
-                         "each with one quadratic Lyapunov function shown to decrease at the "
-                         "vertices of an outward-rounded mean-value enclosure of its loops).")
+                         f"{how}).")
         else:
             parts.append("Nothing proved: no scaled box could be certified.")
         if self.destabilizing is not None:
@@ -662,6 +676,7 @@ class RobustStabilityMargin:
                 "destabilizing": None if d is None else
                 {"values": d.values, "scale": d.scale, "measure": d.measure, "mode": d.mode},
                 "sub_boxes": None if self.certificate is None else self.certificate.boxes,
+                "method": None if self.certificate is None else self.certificate.method,
                 "sensitivity": self.sensitivity, "seconds": self.seconds,
                 "statement": self.statement()}
 
@@ -678,17 +693,46 @@ def _sensitivity(family: ParametricFamily) -> dict:
     return {family.keys[i]: float(grad[i]) for i in order}
 
 
+#: The lower bound's methods: zero exclusion, then the Lyapunov test, or one of them.
+METHODS = ("both", "zero exclusion", "lyapunov")
+
+
+def _certify(family, k: float, method: str, budget: int, seconds: float, progress):
+    """One attempt at the box scaled by ``k`` with at most ``budget`` sub-boxes and
+    ``seconds``: (certificate, sub-boxes examined)."""
+    from .zero_exclusion import certify_box_zero_exclusion
+
+    end = time.perf_counter() + seconds
+    examined = 0
+    cert = None
+    if method in ("both", "zero exclusion"):
+        share = budget // 2 if method == "both" else budget
+        cert = certify_box_zero_exclusion(family, k, max(1, share), progress=progress,
+                                          deadline=time.perf_counter()
+                                          + (seconds / 2 if method == "both" else seconds))
+        cert.method = "zero exclusion"
+        examined += cert.examined
+        if cert.certified or cert.unstable_centre is not None or method != "both":
+            return cert, examined
+    lyapunov = certify_box(family, k, max(1, budget - examined), deadline=end, progress=progress)
+    return lyapunov, examined + lyapunov.examined
+
+
 def robust_stability_margin(family: ParametricFamily, tolerance: float = 0.05,
                             max_boxes: int = 20000, seconds: float = 120.0, seed: int = 0,
                             k_max: float | None = None,
-                            progress: Callable | None = None) -> RobustStabilityMargin:
+                            progress: Callable | None = None,
+                            method: str = "both") -> RobustStabilityMargin:
     """Bounds ``lower <= k* <= upper`` on the robust stability margin of ``family``.
 
     The upper bound comes first (:func:`destabilizing_point`); then boxes are certified at
     ``upper / (1 + tolerance)`` and, failing that, by bisection towards 0, until the bounds
     are within ``tolerance`` (relative gap), ``max_boxes`` sub-boxes in all or ``seconds``
-    of wall time are spent (the effort knobs).
+    of wall time are spent (the effort knobs). ``method``: how each box is proved
+    (:data:`METHODS`).
     """
+    if method not in METHODS:
+        raise ValueError(f"method: got {method!r}, use one of {', '.join(METHODS)}")
     start = time.perf_counter()
     deadline = start + seconds
     k_max = min(family.max_scale, 64.0) if k_max is None else k_max
@@ -710,10 +754,10 @@ def robust_stability_margin(family: ParametricFamily, tolerance: float = 0.05,
             if not math.isfinite(upper) and lo * (1 + tolerance) >= k_max:
                 break
         left = deadline - time.perf_counter()
-        cert = certify_box(family, k, max(1, budget // 3), deadline=time.perf_counter() + left / 3,
-                           progress=progress)
-        budget -= cert.examined
-        attempts.append({"scale": k, "certified": cert.certified, "sub_boxes": cert.examined})
+        cert, examined = _certify(family, k, method, max(1, budget // 3), left / 3, progress)
+        budget -= examined
+        attempts.append({"scale": k, "certified": cert.certified, "sub_boxes": examined,
+                         "method": cert.method})
         if cert.certified:
             best, lo = cert, k
         else:
