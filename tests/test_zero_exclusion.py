@@ -90,11 +90,18 @@ def ideal_family():
 
 def test_edubals_ideal_box_is_proved_where_the_lyapunov_test_is_not(ideal_family):
     """The paper LQR's ideal loop over half its box (l, m, t_em, K): zero exclusion proves it;
-    one quadratic Lyapunov function a sub-box does not within the same effort (its slow wheel
-    mode leaves a decrease margin of about 4e-4); 1e5 robots of the box sample stable."""
+    one quadratic Lyapunov function a sub-box does not in the same time (its slow wheel mode
+    leaves a decrease margin of about 4e-4); 1e5 robots of the box sample stable."""
+    import time
+
+    start = time.perf_counter()
     cert = certify_box_zero_exclusion(ideal_family, 0.5, max_boxes=6000)
+    spent = time.perf_counter() - start
     assert cert.certified
-    assert not certify_box(ideal_family, 0.5, max_boxes=cert.examined).certified
+    # the same wall time (a bound on the effort, not a timing assertion: the Lyapunov test
+    # would need orders of magnitude more)
+    assert not certify_box(ideal_family, 0.5, max_boxes=10**6,
+                           deadline=time.perf_counter() + spent).certified
     rng = np.random.default_rng(8)
     pts = ideal_family.centre + 0.5 * ideal_family.half_width * rng.uniform(-1, 1, (100_000, 4))
     radius = np.abs(np.linalg.eigvals(ideal_family.matrices(pts))).max()
