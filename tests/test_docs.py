@@ -78,14 +78,15 @@ def test_protocol_pages_hello_wait_is_the_emulators_budget():
 
     text = " ".join((REPO / "docs" / "protocol.md").read_text().split())
     found = re.search(r"at 64 a tick, (\d+) in 65, so the host's answered HELLO is on average its "
-                      r"([\d.]+)th \(([\d.]+) s of HELLOs; (\d+) % within its first 10, 1 s, (\d+) % "
-                      r"within 20, 2 s", text)
+                      r"([\d.]+)st \(65 / \d+\), ([\d.]+) s after its first at 10 a second; (\d+) % "
+                      r"are answered within its first 10 HELLOs \(0.9 s\), (\d+) % within 20", text)
     assert found, "docs/protocol.md lost its HELLO-wait sentence"
     config = RobotConfig()
     period = inspect.signature(HostLink).parameters["hello_period"].default
     p = config.cookies_per_tick / 65
     assert int(found.group(1)) == config.cookies_per_tick
     assert float(found.group(2)) == pytest.approx(1 / p, abs=0.05)
-    assert float(found.group(3)) == pytest.approx(period / p, abs=0.005)
-    assert int(found.group(4)) == round(100 * (1 - (1 - p) ** round(1.0 / period)))
-    assert int(found.group(5)) == round(100 * (1 - (1 - p) ** round(2.0 / period)))
+    assert float(found.group(3)) == pytest.approx(period * (1 / p - 1), abs=0.005)
+    assert round(1.0 / period) == 10
+    assert int(found.group(4)) == round(100 * (1 - (1 - p) ** 10))
+    assert int(found.group(5)) == round(100 * (1 - (1 - p) ** 20))

@@ -131,6 +131,22 @@ def test_the_sampled_law_is_the_continuous_cascade(example_design):
         assert np.allclose(sampled, cascade, rtol=max(1e-4, (w * h) ** 2), atol=1e-9)
 
 
+def test_a_static_outer_law_is_the_papers_siso_row():
+    """The cascade with K(s) = 0.58 (the paper's P gain) is the paper's SISO controller as the
+    lqr type builds it (lqr3_siso, continuous design): the same gain row."""
+    import control
+
+    config = Hinf(rate_hz=200)
+    law = config._law(control.ss([], [], [], [[0.58]]), config.outer_design(PARAMS)["inner_gains"],
+                      PARAMS.robot.r)
+    from edubal_drake.controllers import Lqr
+
+    paper = design_controller(Lqr(type="lqr3_siso", kp_position=0.58, design="continuous",
+                                  rate_hz=200), PARAMS).state_feedback
+    assert law.states == 0
+    assert -law.D[0] == pytest.approx(paper, rel=1e-12)
+
+
 def test_residualizing_keeps_the_response_below_the_removed_modes():
     """A 3-state law with one far mode (-1e6) against its residualization: the same DC gain, the
     same response to 1e-5 at 100 rad/s, one mode fewer."""

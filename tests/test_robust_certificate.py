@@ -281,7 +281,7 @@ def test_as_run_family_is_the_as_run_model_on_each_robot(paper_lqr4):
 
 
 def test_destabilizing_points_are_unstable_in_the_projects_other_models(paper_lqr4):
-    """The upper bounds' points: the ideal one is unstable by robustness.stability_measure
+    """The upper bounds' points: the ideal one is unstable by robust.sampled.stability_measure
     (the Monte Carlo's batched model) and stable just inside; the as-run one by
     as_run_stability_measure (the firmware as built on that robot's plant)."""
     from edubal_drake.analysis.models.as_run import as_run_model

@@ -352,9 +352,12 @@ def hinf_example() -> str:
     config = load_controller(HINF)
     design = config.outer_design(Params())
     classic = Hinf(Wd=None, pole_shift=1e-3).outer_design(Params())
-    return (f"The example reaches gamma = {_g(design['gamma'])} (its weights are met); its outer "
-            f"law has {design['outer'].nstates} states after {design['residualized_modes']} far "
-            f"mode was residualized, and the slowest mode of its continuous loop decays at "
+    met = "its weights are met" if design["gamma"] <= 1 else "its weights are not met"
+    removed = design["residualized_modes"]
+    return (f"The example reaches gamma = {_g(design['gamma'])} ({met}); its outer "
+            f"law has {design['outer'].nstates} states after {removed} far "
+            f"mode{' was' if removed == 1 else 's were'} residualized, and the slowest mode of its "
+            f"continuous loop decays at "
             f"{_g(design['slowest_decay_rate'])} 1/s. The classic problem (`Wd: null`, "
             f"`pole_shift: 0.001`) reaches gamma = {_g(classic['gamma'])} but leaves a mode "
             f"decaying at {_g(classic['slowest_decay_rate'], 2)} 1/s.\n")

@@ -68,7 +68,7 @@ def _default_wd() -> TfTerm:
 
 
 def _default_w3() -> TfTerm:
-    # |T| <= 2 at low frequency, falling below 1 above about 2.5 rad/s (the RHP zero is at 6.8).
+    # |T| <= 2 at low frequency, 1/|W3| below 1 above about 4.3 rad/s (the RHP zero is at 6.8).
     return TfTerm(num=[0.2, 0.5], den=[0.002, 1.0])
 
 
@@ -231,7 +231,7 @@ class Hinf(ControllerBase):
         self.weights()
         Q, R = self.inner_weights()
         if np.any(np.linalg.eigvalsh(0.5 * (Q + Q.T)) < -1e-12):
-            raise ParamsError("controller.Q: must be symmetric positive semidefinite")
+            raise ParamsError("controller.Q: its symmetric part must be positive semidefinite")
         if np.any(np.linalg.eigvalsh(R) <= 0):
             raise ParamsError("controller.R: must be positive definite")
 

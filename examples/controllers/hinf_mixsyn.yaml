@@ -7,7 +7,7 @@ controller:
   type: hinf
   W1: {num: [0.5, 0.3], den: [1.0, 0.03]}    # on S:   |S| <= 2, position bandwidth ~0.3 rad/s
   W2: {num: [0.1], den: [1.0]}               # on K S: at most 10 rad of tilt command per metre
-  W3: {num: [0.2, 0.5], den: [0.002, 1.0]}   # on T:   |T| <= 2, rolling off above ~2.5 rad/s
+  W3: {num: [0.2, 0.5], den: [0.002, 1.0]}   # on T:   |T| <= 2, below 1 above ~4.3 rad/s
   Wd: {num: [0.1], den: [1.0]}               # input disturbance on the tilt command (no cancellation)
   rate_hz: 200
   delay_samples: 1

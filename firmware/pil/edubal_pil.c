@@ -30,7 +30,7 @@
  * per sysclk period. A tick is run `repeats` times from the same state (the same path each
  * time) between two SysTick reads; the counts are calibrated on a loop of known length
  * (pil_calibrate) and the copies' own cost measured alone, by the host side
- * (edubal_drake/analysis/pil.py).
+ * (edubal_drake/hardware/pil.py).
  *
  * Host glue, not robot code (like sil/edubal_sil.c): the robot's firmware is the core
  * (edubal_fw.c, edubal_math.c, edubal_app.c, edubal_link.c), built with the flags of

@@ -1,5 +1,5 @@
-"""Shared pieces of the LMI region-of-attraction certificates (:mod:`.roa_polytopic`,
-:mod:`.roa_sampled`): interval arithmetic, the exact decomposition of the tilt acceleration,
+"""Shared pieces of the LMI region-of-attraction certificates (:mod:`.polytopic`,
+:mod:`.sampled`): interval arithmetic, the exact decomposition of the tilt acceleration,
 the level bisection and the solver's settings.
 
 The tilt acceleration of the paper's model is its linearization plus one scalar, exactly:

@@ -1,6 +1,6 @@
 """Region of attraction of the continuous loop by a polytopic LMI: exact, small and fast.
 
-The same claim as the sums-of-squares certificate (:mod:`.roa`): a quadratic
+The same claim as the sums-of-squares certificate (:mod:`.continuous`): a quadratic
 V(z) = z' P z and a level rho with V_dot(z) <= -eps |z / scale|^2 on {V <= rho} for the
 paper's nonlinear model under u = sat(-K z) (and a dynamic law's states, continuous). The
 proof is different:
@@ -205,9 +205,9 @@ def certify_roa_polytopic(params: Params, K: np.ndarray | None, saturation: bool
                           patience: int = 4) -> RoaCertificate:
     """Certify a region of attraction of the continuous nonlinear loop (module docstring).
 
-    Parameters are those of :func:`.roa.certify_roa`; ``largest_box`` bounds how much the box
+    Parameters are those of :func:`.continuous.certify_roa`; ``largest_box`` bounds how much the box
     may grow in one shape improvement, ``patience`` how many alternations without a gain of
-    1 % end the search. Returns a :class:`.roa.RoaCertificate` (its checks, falsification and
+    1 % end the search. Returns a :class:`.continuous.RoaCertificate` (its checks, falsification and
     volume measure apply unchanged); ``solves`` counts the SDPs.
     """
     from .continuous import _initial_lyapunov

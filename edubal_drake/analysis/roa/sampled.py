@@ -34,7 +34,7 @@ componentwise Gronwall bound |xi(s)| <= e^(L s) |xi(0)|, L >= the model's Jacobi
 interval arithmetic with outward rounding over a grid of sub-boxes bounds the Jacobians of
 the model and of g, so |R'| <= Gamma |xi0| (an upper sum of the integral with the matrix
 exponential's variation inside each step bounded by e^(|A| h)); q is the exact combination
-c_theta theta + c_p phi_dd (:mod:`.roa_lmi`) with the coefficients in a rectangle enclosed over
+c_theta theta + c_p phi_dd (:mod:`.lmi`) with the coefficients in a rectangle enclosed over
 the set's box, so the step is the linear map of one corner of it. With |xi0| <= C |z|,
 Cauchy-Schwarz gives R'_i^2 <= z' W_i z, the saturation a generalized sector condition
 (psi = H z - sat(H z) satisfies psi (psi - G z) <= 0 where |(H - G) z| <= u_max, for a free
@@ -903,7 +903,7 @@ def sampled_volume_fraction(params: Params, certificate: SampledRoaCertificate,
     ``tolerance`` of their scales and |phi| within the box, or, looked at every 50 periods,
     what is left is the linear loop's: :class:`LinearTail`), the tilt passes 90 deg
     (fallen) or ``horizon`` seconds pass (not converged). Returns a
-    :class:`.roa.VolumeFraction`."""
+    :class:`.continuous.VolumeFraction`."""
     from scipy.stats import qmc
 
     from .continuous import VOLUME_BOX, VolumeFraction

@@ -48,7 +48,10 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from .box import BoxCertificate
+from .box import measure as _measure
 from .interval import IntervalMatrix, certainly_positive_definite
+from .interval import times_symmetric as _times_delta
 
 __all__ = ["ParametricFamily", "AffineFamily", "FormulaFamily", "stability_measure", "critical_mode",
            "destabilizing_point", "certify_box", "robust_stability_margin",
@@ -222,16 +225,6 @@ def _interval_rows(rows, N: int) -> IntervalMatrix:
 
 
 # ---------------------------------------------------------------------------- measures
-def _measure(mats: np.ndarray, discrete: bool) -> np.ndarray:
-    """Spectral radius - 1 or spectral abscissa per matrix; NaN where a matrix is not finite."""
-    out = np.full(len(mats), np.nan)
-    finite = np.all(np.isfinite(mats), axis=(-1, -2))
-    if finite.any():
-        eig = np.linalg.eigvals(mats[finite])
-        out[finite] = np.abs(eig).max(axis=-1) - 1.0 if discrete else eig.real.max(axis=-1)
-    return out
-
-
 def stability_measure(family: ParametricFamily, points: np.ndarray) -> np.ndarray:
     """Per point: spectral radius - 1 (discrete) or spectral abscissa (continuous); < 0 stable.
 
@@ -324,20 +317,6 @@ def destabilizing_point(family: ParametricFamily, k_max: float | None = None, se
 
 
 # ---------------------------------------------------------------------------- lower bound
-@dataclass
-class BoxCertificate:
-    """Outcome of :func:`certify_box` (or :func:`.zero_exclusion.certify_box_zero_exclusion`)
-    for the box scaled by ``scale``."""
-
-    scale: float
-    certified: bool
-    boxes: int                  # sub-boxes certified
-    examined: int               # sub-boxes examined
-    unstable_centre: np.ndarray | None = None  # a sub-box centre found unstable
-    splits: np.ndarray | None = None           # splits per parameter
-    method: str = "lyapunov"    # "lyapunov" or "zero exclusion"
-
-
 def _lyapunov_matrix(F: np.ndarray, discrete: bool) -> np.ndarray | None:
     """P of the Lyapunov equation with Q = I, exactly symmetric, scaled to max |P_ij| = 1."""
     from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
@@ -394,13 +373,7 @@ def _scale_batch(M: IntervalMatrix, c: np.ndarray) -> IntervalMatrix:
     """``c_k M_k`` for a float per batch entry (rounded outwards)."""
     mid = c[:, None, None] * M.mid
     return IntervalMatrix(mid, (np.abs(c)[:, None, None] * M.rad + 2.0**-53 * np.abs(mid))
-                          * (1 + 4e-16) + 2.0**-1074)
-
-
-def _times_delta(M: IntervalMatrix, r: np.ndarray) -> IntervalMatrix:
-    """``[d] M`` for d in [-r, r] (per batch entry): midpoint 0, radius r |M| (rounded up)."""
-    return IntervalMatrix(np.zeros_like(M.mid),
-                          r[:, None, None] * M.magnitude() * (1 + 4e-16) + 2.0**-1074)
+                          * (1 + 8 * 2.0**-53) + 2.0**-1074)
 
 
 @dataclass
@@ -710,7 +683,6 @@ def _certify(family, k: float, method: str, budget: int, seconds: float, progres
         cert = certify_box_zero_exclusion(family, k, max(1, share), progress=progress,
                                           deadline=time.perf_counter()
                                           + (seconds / 2 if method == "both" else seconds))
-        cert.method = "zero exclusion"
         examined += cert.examined
         if cert.certified or cert.unstable_centre is not None or method != "both":
             return cert, examined

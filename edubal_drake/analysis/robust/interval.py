@@ -29,7 +29,8 @@ import math
 
 import numpy as np
 
-__all__ = ["Interval", "IntervalMatrix", "expm", "certainly_positive_definite", "UNIT_ROUNDOFF"]
+__all__ = ["Interval", "IntervalMatrix", "expm", "certainly_positive_definite", "UNIT_ROUNDOFF",
+           "times_symmetric"]
 
 #: Unit roundoff of IEEE double precision.
 UNIT_ROUNDOFF = 2.0**-53
@@ -229,6 +230,12 @@ class IntervalMatrix:
 
     def __rmatmul__(self, o):
         return IntervalMatrix.of(o) @ self
+
+
+def times_symmetric(M: IntervalMatrix, r: np.ndarray) -> IntervalMatrix:
+    """``[d] M`` for d in [-r, r] (per batch entry): midpoint 0, radius r |M| (rounded up)."""
+    return IntervalMatrix(np.zeros_like(M.mid),
+                          r[:, None, None] * M.magnitude() * (1 + 8 * UNIT_ROUNDOFF) + _TINY)
 
 
 def block(rows: list[list]) -> IntervalMatrix:

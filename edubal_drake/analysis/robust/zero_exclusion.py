@@ -13,11 +13,12 @@ or ``z = i w``, ``w`` in [0, R] with R a bound on every eigenvalue's modulus) ar
 cells. On a parameter cell the family is enclosed by its mean-value form
 ``A(c) + sum_i dA/dp_i(cell) [-r_i, r_i]`` (:meth:`ParametricFamily.centred`), taken to the
 modal coordinates of the box centre's loop, ``X A T`` (T its real eigenvector basis, the slow
-modes last, X ~ T^-1; ``X (z I - A) T`` is singular exactly when ``z I - A`` is, as long as
-``X T`` is provably near I). There the loop is nearly diagonal, each mode's own sensitivity
-sits on the diagonal (the structured first-order term, with its sign across the parameters),
-and the couplings between modes enter only through products. Gaussian elimination of
-``z X T - X A T`` in complex disk arithmetic over the boundary cell then proves the matrix
+modes last, X ~ T^-1 in floating point: when ``X (z I - A) T`` is nonsingular, so is
+``z I - A``, whatever X and T; that ``X T`` is near I only guards the conditioning). There
+the loop is nearly diagonal, each mode's own sensitivity sits on the diagonal (the
+structured first-order term, with its sign across the parameters), and the couplings
+between modes enter only through products. Gaussian elimination of ``z X T - X A T`` in
+complex disk arithmetic over the boundary cell then proves the matrix
 nonsingular for every member when no pivot disk holds 0 (every actual pivot lies in its disk).
 A boundary cell that fails is halved; one that fails even at its centre point halves the
 parameter cell instead. Unlike one common quadratic Lyapunov function
@@ -39,7 +40,8 @@ from typing import Callable
 
 import numpy as np
 
-from .interval import IntervalMatrix
+from .box import BoxCertificate, measure
+from .interval import IntervalMatrix, _inf_norm_bound, certainly_positive_definite, times_symmetric
 
 __all__ = ["certify_box_zero_exclusion", "modal_basis", "nonsingular_on_cells"]
 
@@ -102,10 +104,13 @@ def _disk_product(ca, ra, cb, rb):
 
 
 def _disk_reciprocal(c, r):
-    """1 / <c, r> for disks not holding 0: the disk <conj(c) / d, r / d>, d = |c|^2 - r^2."""
-    d = (c.real * c.real + c.imag * c.imag) * (1 - 8 * _U) - r * r * _GROW
-    inv = np.conj(c) / d
-    return inv, (r / d) * _GROW + 8 * _U * np.abs(inv) + _TINY
+    """1 / <c, r> for disks not holding 0: within <1 / c, r / (|c| (|c| - r))>, since
+    |1/w - 1/c| = |c - w| / (|w| |c|); the centre's rounding (a complex division, a few ulps)
+    and the radius's are added."""
+    inv = 1.0 / c
+    m = np.abs(c) * (1 - 4 * _U)                   # |c| rounded down
+    denominator = m * (m - r * _GROW) * (1 - 4 * _U)
+    return inv, (r / denominator) * _GROW + 16 * _U * np.abs(inv) + _TINY
 
 
 def nonsingular_on_cells(XT: IntervalMatrix, A: IntervalMatrix, z_centre: np.ndarray,
@@ -163,23 +168,22 @@ def certify_box_zero_exclusion(family, scale: float, max_boxes: int = 4000, batc
     (the module docstring). Returns a :class:`~.certificate.BoxCertificate` (``boxes``:
     parameter cells proved, ``examined``: parameter cells looked at); stops at an unstable
     cell centre, after ``max_boxes`` parameter cells or at ``deadline``."""
-    from .certificate import BoxCertificate, _measure, _times_delta, certify_box
-
     n = len(family.centre)
     splits = np.zeros(n, dtype=int)
     lo0 = np.nextafter(family.centre - scale * family.half_width, -np.inf)
     hi0 = np.nextafter(family.centre + scale * family.half_width, np.inf)
-    # one stable point (the centre), proved by a Lyapunov function on a tiny box about it
-    anchor = certify_box(family, 1e-9, max_boxes=64)
-    if not anchor.certified:
-        return BoxCertificate(scale, False, 0, anchor.examined, anchor.unstable_centre, splits)
+    method = "zero exclusion"
     discrete = family.discrete
+    if not _centre_is_stable(family):
+        centre = family.centre.copy()
+        unstable = centre if measure(family.matrices(centre[None]), discrete)[0] >= 0 else None
+        return BoxCertificate(scale, False, 0, 1, unstable, splits, method)
     centre_matrix = family.matrices(0.5 * (lo0 + hi0)[None])[0]
     T, X = modal_basis(centre_matrix, discrete)
     Xi, Ti = IntervalMatrix(X), IntervalMatrix(T)
     XT = Xi @ Ti
     if np.max(np.abs(XT.mid - np.eye(len(T))) + XT.rad) > 0.5:
-        return BoxCertificate(scale, False, 0, 1, None, splits)   # basis too ill-conditioned
+        return BoxCertificate(scale, False, 0, 1, None, splits, method)   # basis unusable
     if discrete:
         span = math.pi
     else:  # every eigenvalue of every member within the infinity norm of the box's enclosure
@@ -188,30 +192,31 @@ def certify_box_zero_exclusion(family, scale: float, max_boxes: int = 4000, batc
         r = np.nextafter(np.maximum(hi0 - c, c - lo0), np.inf)
         A = Fc[0:1]
         for i in range(n):
-            A = A + _times_delta(J[i, 0:1], r[i:i + 1])
-        span = float(np.max(A.magnitude().sum(axis=-1))) * _GROW + 1e-12
+            A = A + times_symmetric(J[i, 0:1], r[i:i + 1])
+        span = float(np.max(_inf_norm_bound(A)))
     edges = np.linspace(0.0, span, boundary_cells + 1)
     queue = [(lo0, hi0, (edges[:-1], edges[1:]))]
-    done = examined = 0
+    done, examined = 0, 1
     while queue:
         if examined >= max_boxes or (deadline is not None and time.perf_counter() > deadline):
-            return BoxCertificate(scale, False, done, examined, None, splits)
+            return BoxCertificate(scale, False, done, examined, None, splits, method)
         take, queue = queue[:batch], queue[batch:]
         lo = np.array([t[0] for t in take])
         hi = np.array([t[1] for t in take])
         examined += len(take)
         centres = 0.5 * (lo + hi)
         with np.errstate(invalid="ignore"):
-            measure = _measure(family.matrices(centres), discrete)
-        if np.any(measure >= 0):
-            return BoxCertificate(scale, False, done, examined, centres[np.argmax(measure)], splits)
+            radius = measure(family.matrices(centres), discrete)
+        if np.any(radius >= 0):
+            return BoxCertificate(scale, False, done, examined, centres[np.argmax(radius)], splits,
+                                  method)
         with np.errstate(invalid="ignore", over="ignore"):
             Fc, J = family.centred(lo, hi)
             r = np.nextafter(np.maximum(hi - centres, centres - lo), np.inf)   # (N, n)
             modal = Xi @ Fc @ Ti
             parts = [Xi @ J[i] @ Ti for i in range(n)]
             for i in range(n):
-                modal = modal + _times_delta(parts[i], r[:, i])
+                modal = modal + times_symmetric(parts[i], r[:, i])
         for j, item in enumerate(take):
             failing = _refine(discrete, XT, modal[j], item[2], max_boundary_cells)
             if failing is None:
@@ -227,7 +232,37 @@ def certify_box_zero_exclusion(family, scale: float, max_boxes: int = 4000, batc
             queue += [(lo[j], left_hi, failing), (right_lo, hi[j], failing)]
         if progress is not None:
             progress(done, done + len(queue))
-    return BoxCertificate(scale, True, done, examined, None, splits)
+    return BoxCertificate(scale, True, done, examined, None, splits, method)
+
+
+def _centre_is_stable(family) -> bool:
+    """The box centre's loop proved stable: a quadratic Lyapunov function (the Lyapunov
+    equation's solution in floating point) with P > 0 and P - F' P F > 0 (Schur) or
+    -(F' P + P F) > 0 (Hurwitz) proved in interval arithmetic for the centre's enclosure."""
+    import warnings
+
+    from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
+
+    c = family.centre[None]
+    F, _ = family.centred(c, c)
+    A = F.mid[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            if family.discrete:
+                P = solve_discrete_lyapunov(A.T, np.eye(len(A)))
+            else:
+                P = solve_continuous_lyapunov(A.T, -np.eye(len(A)))
+        except (ValueError, np.linalg.LinAlgError):
+            return False
+    if not np.all(np.isfinite(P)):
+        return False
+    P = IntervalMatrix(0.5 * (P + P.T))
+    if family.discrete:
+        decrease = P - F.T @ P @ F
+    else:
+        decrease = -(F.T @ P + P @ F)
+    return bool(certainly_positive_definite(P[None])[0] and certainly_positive_definite(decrease)[0])
 
 
 def _refine(discrete: bool, XT: IntervalMatrix, A: IntervalMatrix, cells, max_cells: int):
@@ -238,7 +273,8 @@ def _refine(discrete: bool, XT: IntervalMatrix, A: IntervalMatrix, cells, max_ce
     stuck_a, stuck_b, total = [], [], 0
     while len(a):
         total += len(a)
-        centre, half = 0.5 * (a + b), np.nextafter(0.5 * (b - a), np.inf)
+        centre = 0.5 * (a + b)
+        half = np.nextafter(np.maximum(b - centre, centre - a), np.inf)   # about the rounded centre
         zc, zr = _contour(discrete, centre, half)
         ok = nonsingular_on_cells(XT, A, zc, zr)
         if ok.all():
