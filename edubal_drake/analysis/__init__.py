@@ -9,7 +9,7 @@
 ``robust/``
     Robustness over parameter boxes: ``sampled`` (Monte Carlo, worst-case search, stability
     maps), ``scenario_monte_carlo`` (the full firmware loop over the box, process pool or
-    Dask), ``certificate``, ``families`` and ``interval`` (proved bounds).
+    Dask), ``certificate``, ``zero_exclusion``, ``families`` and ``interval`` (proved bounds).
 ``roa/``
     Regions of attraction: ``continuous`` (SOS), ``polytopic`` (the LMI verify runs),
     ``sampled`` (sampled-data), ``lmi`` (their shared machinery), ``falsification``.

@@ -1,7 +1,7 @@
 """Robustness over parameter boxes: sampled (:mod:`.sampled`: Monte Carlo, worst-case search,
 stability maps; :mod:`.scenario_monte_carlo`: the full firmware loop) and certified bounds
-(:mod:`.certificate` over the model families of :mod:`.families`, on the interval arithmetic
-of :mod:`.interval`)."""
+(:mod:`.certificate` with the Lyapunov test and :mod:`.zero_exclusion`, over the model
+families of :mod:`.families`, on the interval arithmetic of :mod:`.interval`)."""
 
 from .certificate import (
                           AffineFamily,
@@ -16,7 +16,8 @@ from .certificate import (
                           robust_stability_margin,
                           stability_measure,
 )
+from .zero_exclusion import certify_box_zero_exclusion
 
 __all__ = ["AffineFamily", "FormulaFamily", "BoxCertificate", "DestabilizingPoint", "ParametricFamily",
            "RobustStabilityMargin", "certify_box", "critical_mode", "destabilizing_point",
-           "robust_stability_margin", "stability_measure"]
+           "robust_stability_margin", "stability_measure", "certify_box_zero_exclusion"]
