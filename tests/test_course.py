@@ -117,4 +117,4 @@ def test_the_ci_commands_verify_the_course_as_its_readme_says(tmp_path):
         if row["status"] in ("pass", "fail"):
             assert (course / "out" / "verify" / row["report"]).is_file()
     junit = (course / "out" / "summary" / "junit.xml").read_text()
-    assert junit.count("<testsuite ") == len(summary["rows"]) == 15
+    assert junit.count("<testsuite ") == len(summary["rows"]) == len(_readme_table())  # every hand-in
