@@ -5,6 +5,9 @@ the sampled law must reproduce."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -166,7 +169,7 @@ def test_the_example_loads_dumps_and_reports_gamma(example_design):
     assert load_controller(text=dump_controller(config)) == config
     info = design_controller(config, PARAMS).info
     assert info["gamma"] == pytest.approx(design["gamma"])
-    assert "hinfsyn" in info["synthesis"]
+    assert "SB10AD" in info["synthesis"]
 
 
 @pytest.mark.parametrize("text, key", [
@@ -219,3 +222,40 @@ def test_verify_reports_gamma_and_judges_the_loop_as_run():
     assert result.data["controller"]["info"]["gamma"] == pytest.approx(gamma)
     assert {r.model for r in result.requirements if r.name.startswith("phase margin")} == \
         {"ideal", "as_run"}
+
+
+def test_the_bounded_synthesis_gives_pythoncontrols_hinfsyn_gamma(example_design):
+    """Bisection alone ends where python-control's hinfsyn (bisection and scan) ends on the
+    example's generalized plant: the same gamma and a law with the same response."""
+    import control
+
+    from edubal_drake.controllers.hinf import bounded_hinfsyn, generalized_plant
+
+    config, design = example_design
+    P = generalized_plant(design["plant"], *config.weights())
+    K_ref, _cl, gamma_ref, _rcond = control.hinfsyn(P, 1, 1)
+    K, gamma = bounded_hinfsyn(P, 1, 1)
+    assert gamma == pytest.approx(gamma_ref, rel=1e-9)
+    for w in (0.01, 0.3, 3.0, 30.0):
+        assert _response(K, 1j * w)[0, 0] == pytest.approx(_response(K_ref, 1j * w)[0, 0], rel=1e-6)
+
+
+@pytest.mark.parametrize("weight, message", [
+    # Each of these kept `edubal verify` in SB10AD's gamma scan for over 120 s (session 17).
+    ("W1: {num: [1e6, 1], den: [1, 1e-6]}", "controller.W1.den: a pole at"),
+    ("W3: {num: [1, 0, 0], den: [1, 1e-6, 1]}", "controller.W3.den: a pole at"),
+    ("W2: {num: [1e-6], den: [1]}", "controller: the H-infinity synthesis failed"),
+    ("Wd: {num: [1e6], den: [1]}", "controller: the synthesized position loop is unstable"),
+    # A huge weight on S with its pole in range: gamma ~5e9, and the law SB10AD returns does
+    # not stabilize its own generalized plant.
+    ("W1: {num: [1e6, 1], den: [1, 1e-4]}", "numerically unreliable"),
+])
+def test_extreme_weights_end_in_one_line_before_any_work(tmp_path, weight, message):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(f"controller:\n  type: hinf\n  {weight}\nrequirements:\n  phase_margin_deg: 10\n")
+    out = tmp_path / "report"
+    done = subprocess.run([sys.executable, "-m", "edubal_drake", "verify", str(spec), "--out", str(out)],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert message in done.stderr and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert not out.exists()

@@ -4,8 +4,9 @@ The structure is the paper's SISO one (Sec. 3.1, Fig. 3): the inner 3-state LQR
 u = -K3 (phi_dot, theta - theta_cmd, theta_dot) closed on the linear model is the
 SISO plant G(s) = P(s) / theta_ref(s) of the paper's transfer function (p = r (phi + theta)
 the position), and the outer law theta_cmd = K(s) (p_ref - p) replaces the paper's
-P gain. K is synthesized by python-control's ``hinfsyn`` (SLICOT SB10AD through slycot, a
-continuous-time design) on the mixed-sensitivity problem with an input disturbance:
+P gain. K is synthesized by SLICOT's SB10AD through slycot, as python-control's ``hinfsyn``
+calls it but by bisection alone (bounded work, :func:`bounded_hinfsyn`; a continuous-time
+design), on the mixed-sensitivity problem with an input disturbance:
 
     e = r - y,   y = G (theta_cmd + Wd d),   z = (W1 e, W2 theta_cmd, W3 y),
 
@@ -45,11 +46,21 @@ from .base import (
 from .state_space import check_law, discretize, lti_design
 from .transfer_function import TfTerm
 
-__all__ = ["Hinf", "generalized_plant", "mixed_sensitivity_law", "residualize_fast_modes",
+__all__ = ["Hinf", "bounded_hinfsyn", "generalized_plant", "mixed_sensitivity_law", "residualize_fast_modes",
            "weight_system"]
 
 #: Largest degree of a weight's denominator.
 MAX_WEIGHT_DEGREE = 10
+#: The range of a weight's pole magnitudes [rad/s]: slower than 1e-5 rad/s (a day's time
+#: constant) is an integrator to SB10AD's rank tests, faster than 1e6 rad/s is beyond any
+#: rate the law runs at.
+WEIGHT_POLE_RANGE = (1e-5, 1e6)
+#: The least damping ratio of a weight's complex poles: 1e-3 is a 54 dB resonance, more than
+#: a shaping filter needs; nearer the axis the Hamiltonians' imaginary-axis test is ill-posed.
+MIN_WEIGHT_DAMPING = 1e-3
+#: How far the measured norm of the synthesized closed loop may exceed the gamma SB10AD
+#: reports before its law is refused as numerically unreliable (relative).
+SYNTHESIS_GAMMA_TOLERANCE = 1e-3
 
 
 def _default_w1() -> TfTerm:
@@ -100,6 +111,14 @@ def weight_system(term: TfTerm, where: str, biproper: bool = False):
     if poles.size and np.max(poles.real) >= 0.0:
         raise ParamsError(f"{where}.den: the weight must be stable (poles in the open left half "
                           f"plane), got a pole at {complex(poles[np.argmax(poles.real)]):.4g}")
+    low, high = WEIGHT_POLE_RANGE
+    for pole in poles:
+        if not low <= abs(pole) <= high:
+            raise ParamsError(f"{where}.den: a pole at {complex(pole):.4g} rad/s; poles must have "
+                              f"magnitudes {low:g} .. {high:g} rad/s")
+        if -pole.real < MIN_WEIGHT_DAMPING * abs(pole):
+            raise ParamsError(f"{where}.den: a pole at {complex(pole):.4g} rad/s has damping ratio "
+                              f"{-pole.real / abs(pole):.2g}; use at least {MIN_WEIGHT_DAMPING:g}")
     return control.ss(control.tf(num, den))
 
 
@@ -141,8 +160,58 @@ def mixed_sensitivity_law(plant, W1, W2, W3, Wd, pole_shift: float = 0.0):
 
     shifted = control.ss(plant.A - pole_shift * np.eye(plant.nstates), plant.B, plant.C, plant.D)
     P = generalized_plant(shifted, W1, W2, W3, Wd)
-    K, _closed, gamma, _rcond = control.hinfsyn(P, 1, 1)
-    return K, float(gamma)
+    return bounded_hinfsyn(P, 1, 1)
+
+
+def bounded_hinfsyn(P, nmeas: int, ncon: int):
+    """(K, gamma): python-control ``hinfsyn``'s SB10AD call with bounded work.
+
+    ``hinfsyn`` asks SB10AD for bisection followed by scanning (JOB = 3) from gamma = 1e100:
+    where the bisection ends early (weights far from attainable) the scan steps gamma down
+    from 1e100 towards 0 in small steps and does not end in any useful time. Bisection alone
+    (JOB = 1, the same start and tolerance) takes at most a few hundred Riccati solves and
+    gives ``hinfsyn``'s gamma wherever that ends. The closed loop of ``P`` and the returned
+    law is formed and its H-infinity norm measured (python-control's ``norm``, SLICOT AB13DD):
+    a law that does not stabilize it, or whose largest singular value on a frequency grid
+    (:func:`_sampled_hinf_norm`) exceeds gamma by more than ``SYNTHESIS_GAMMA_TOLERANCE``,
+    is refused (ValueError): its numbers are rounding noise. (python-control's ``norm``,
+    SLICOT AB13DD, is not used: on the example's loop, with a controller pole at 7.5e7
+    rad/s, it gives 0.716 where 2e5 frequencies give 0.7122 = gamma.)
+    """
+    import control
+    from slycot import sb10ad
+
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (P.A, P.B, P.C, P.D))
+    out = sb10ad(A.shape[0], B.shape[1], C.shape[0], ncon, nmeas, 1e100, A, B, C, D, job=1)
+    gamma, K = float(out[0]), control.ss(*out[1:5])
+    # SB10AD's own closed loop is not taken on trust: form it and sample its norm.
+    closed = control.ss(A, B, C, D).lft(K, nu=ncon, ny=nmeas)
+    growth = float(np.max(np.linalg.eigvals(closed.A).real)) if closed.nstates else -np.inf
+    norm = _sampled_hinf_norm(closed) if growth < 0.0 else np.inf
+    if not norm <= gamma * (1.0 + SYNTHESIS_GAMMA_TOLERANCE):
+        raise ValueError(f"numerically unreliable at gamma {gamma:.3g}: the law it returned gives "
+                         + (f"a closed-loop norm of {norm:.3g}" if growth < 0.0 else
+                            f"an unstable closed loop (growth {growth:.3g} 1/s)"))
+    return K, gamma
+
+
+def _sampled_hinf_norm(system, points: int = 2000) -> float:
+    """The largest singular value of a stable continuous ``system``'s frequency response on
+    ``points`` log-spaced frequencies from 1e-3 of its slowest to 1e3 of its fastest mode's
+    magnitude, and at 0 and infinity (a lower bound of the H-infinity norm, close where the
+    peak is not sharp)."""
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (system.A, system.B, system.C, system.D))
+    peak = float(np.linalg.norm(D, 2)) if D.size else 0.0
+    if not A.size:
+        return peak
+    magnitudes = np.abs(np.linalg.eigvals(A))
+    low = max(float(np.min(magnitudes)), 1e-9) * 1e-3
+    high = max(float(np.max(magnitudes)), 1.0) * 1e3
+    s = np.concatenate([[0.0], 1j * np.logspace(np.log10(low), np.log10(high), points)])
+    eye = np.eye(A.shape[0])
+    resolvent_B = np.linalg.solve(s[:, None, None] * eye - A, np.broadcast_to(B, (s.size,) + B.shape))
+    response = C @ resolvent_B + D
+    return max(peak, float(np.max(np.linalg.svd(response, compute_uv=False))))
 
 
 def residualize_fast_modes(system, limit: float):
@@ -267,9 +336,12 @@ class Hinf(ControllerBase):
         loop = np.block([[Ap - Bp @ Dk @ Cp, Bp @ Ck], [-Bk @ Cp, Ak]])
         growth = float(np.max(np.linalg.eigvals(loop).real))
         if growth >= 0.0:
+            hint = ("raise controller.pole_shift, give Wd or soften W1" if self.Wd is None else
+                    f"soften the weights (gamma {gamma:.3g}; its modes faster than the Nyquist "
+                    f"frequency were replaced by their static gain)" if removed else
+                    "soften the weights W1, Wd")
             raise ParamsError(f"controller: the synthesized position loop is unstable on the "
-                              f"unshifted plant (growth rate {growth:.3g} 1/s); raise "
-                              "controller.pole_shift, give Wd or soften W1")
+                              f"unshifted plant (growth rate {growth:.3g} 1/s); {hint}")
         return {"plant": plant, "inner_gains": K3, "outer": outer, "gamma": gamma,
                 "residualized_modes": removed, "slowest_decay_rate": -growth}
 
@@ -281,8 +353,8 @@ class Hinf(ControllerBase):
                 "outer_states": int(design["outer"].nstates),
                 "residualized_modes": design["residualized_modes"],
                 "slowest_decay_rate_per_s": design["slowest_decay_rate"],
-                "synthesis": "continuous H-infinity mixed sensitivity (python-control hinfsyn, "
-                             f"SLICOT SB10AD) on G(s{f' + {self.pole_shift:g}' if self.pole_shift else ''})"
+                "synthesis": "continuous H-infinity mixed sensitivity (SLICOT SB10AD by bisection, "
+                             f"through slycot) on G(s{f' + {self.pole_shift:g}' if self.pole_shift else ''})"
                              f" with {'an input disturbance' if self.Wd is not None else 'no disturbance'}"
                              f" channel; the outer law discretized by {self.discretization} at "
                              f"{self.rate_hz:g} Hz"}
