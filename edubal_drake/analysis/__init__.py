@@ -34,6 +34,7 @@ _EXPORTS = {
     "as_run_monte_carlo": "robust.sampled", "as_run_box_check": "robust.sampled",
     "scenario_monte_carlo": "robust.scenario_monte_carlo",
     "robust_stability_margin": "robust.certificate", "RobustStabilityMargin": "robust.certificate",
+    "worst_case_disk_margin": "robust.worst_case", "WorstCaseDiskMargin": "robust.worst_case",
     "certify_roa": "roa.continuous", "certify_roa_box": "roa.polytopic",
     "certify_sampled_roa": "roa.sampled", "reproduce": "reproduce",
 }

@@ -195,6 +195,30 @@ class IdealFamily:
         points = np.atleast_2d(points)
         return _point_matrices(self, points)
 
+    def plant_input(self, lo: np.ndarray, hi: np.ndarray) -> tuple[IntervalMatrix, np.ndarray]:
+        """The loop broken at the plant input as a rank-one term of the closed loop: (b, c)
+        with the loop whose plant input is multiplied by f equal to F + (f - 1) b c'.
+
+        With a compute delay, f scales the law's output entering the delay line (the same
+        SISO loop: a scalar commutes with the delay): b is the line's last slot, c the law's
+        output row [Dc, Cc, 0], both exact. Without one, b = [Gamma; 0] (continuous: [B; 0])
+        is enclosed over each box (shape (N, s, 1)) and c = [Dc, Cc].
+        """
+        lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
+        law, d, N = self.law, self.delay, len(lo)
+        nc = law.states
+        Dc, Cc = np.asarray(law.D, float)[:, :4], np.asarray(law.C, float).reshape(1, nc)
+        if self.discrete and d > 0:
+            s = 4 + nc + d
+            b = np.zeros((N, s, 1))
+            b[:, s - 1, 0] = 1.0
+            return IntervalMatrix(b), np.concatenate([Dc[0], Cc[0], np.zeros(d)])
+        rows = self._rows({k: Interval(lo[:, i], hi[:, i]) for i, k in enumerate(self.keys)})
+        M = _matrix(rows, N)
+        column = (expm(M) if self.discrete else M)[..., :4, 4:]
+        b = block([[column]] + ([[IntervalMatrix(np.zeros((N, nc, 1)))]] if nc else []))
+        return b, np.concatenate([Dc[0], Cc[0]])
+
 
 def _point_matrices(family, points: np.ndarray) -> np.ndarray:
     """Floating-point matrices at points: the midpoints of the enclosures of degenerate boxes."""

@@ -43,7 +43,8 @@ import numpy as np
 from .box import BoxCertificate, measure
 from .interval import IntervalMatrix, _inf_norm_bound, certainly_positive_definite, times_symmetric
 
-__all__ = ["certify_box_zero_exclusion", "modal_basis", "nonsingular_on_cells"]
+__all__ = ["certify_box_zero_exclusion", "centre_is_stable", "matrix_norm_bound", "modal_basis",
+           "modal_enclosure", "nonsingular_on_cells"]
 
 _U = 2.0**-53
 _GROW = 1.0 + 32 * _U     # a radius computed with a few roundings, rounded up
@@ -174,7 +175,7 @@ def certify_box_zero_exclusion(family, scale: float, max_boxes: int = 4000, batc
     hi0 = np.nextafter(family.centre + scale * family.half_width, np.inf)
     method = "zero exclusion"
     discrete = family.discrete
-    if not _centre_is_stable(family):
+    if not centre_is_stable(family):
         centre = family.centre.copy()
         unstable = centre if measure(family.matrices(centre[None]), discrete)[0] >= 0 else None
         return BoxCertificate(scale, False, 0, 1, unstable, splits, method)
@@ -184,16 +185,7 @@ def certify_box_zero_exclusion(family, scale: float, max_boxes: int = 4000, batc
     XT = Xi @ Ti
     if np.max(np.abs(XT.mid - np.eye(len(T))) + XT.rad) > 0.5:
         return BoxCertificate(scale, False, 0, 1, None, splits, method)   # basis unusable
-    if discrete:
-        span = math.pi
-    else:  # every eigenvalue of every member within the infinity norm of the box's enclosure
-        Fc, J = family.centred(lo0[None], hi0[None])
-        c = 0.5 * (lo0 + hi0)
-        r = np.nextafter(np.maximum(hi0 - c, c - lo0), np.inf)
-        A = Fc[0:1]
-        for i in range(n):
-            A = A + times_symmetric(J[i, 0:1], r[i:i + 1])
-        span = float(np.max(_inf_norm_bound(A)))
+    span = math.pi if discrete else matrix_norm_bound(family, lo0, hi0)
     edges = np.linspace(0.0, span, boundary_cells + 1)
     queue = [(lo0, hi0, (edges[:-1], edges[1:]))]
     done, examined = 0, 1
@@ -210,13 +202,7 @@ def certify_box_zero_exclusion(family, scale: float, max_boxes: int = 4000, batc
         if np.any(radius >= 0):
             return BoxCertificate(scale, False, done, examined, centres[np.argmax(radius)], splits,
                                   method)
-        with np.errstate(invalid="ignore", over="ignore"):
-            Fc, J = family.centred(lo, hi)
-            r = np.nextafter(np.maximum(hi - centres, centres - lo), np.inf)   # (N, n)
-            modal = Xi @ Fc @ Ti
-            parts = [Xi @ J[i] @ Ti for i in range(n)]
-            for i in range(n):
-                modal = modal + times_symmetric(parts[i], r[:, i])
+        modal, parts, r = modal_enclosure(family, Xi, Ti, lo, hi)
         for j, item in enumerate(take):
             failing = _refine(discrete, XT, modal[j], item[2], max_boundary_cells)
             if failing is None:
@@ -235,7 +221,34 @@ def certify_box_zero_exclusion(family, scale: float, max_boxes: int = 4000, batc
     return BoxCertificate(scale, True, done, examined, None, splits, method)
 
 
-def _centre_is_stable(family) -> bool:
+def matrix_norm_bound(family, lo: np.ndarray, hi: np.ndarray) -> float:
+    """An upper bound of ||F||_inf over every member of the box [lo, hi] (mean-value form), so
+    of every eigenvalue's modulus: the continuous contour's extent."""
+    Fc, J = family.centred(lo[None], hi[None])
+    c = 0.5 * (lo + hi)
+    r = np.nextafter(np.maximum(hi - c, c - lo), np.inf)
+    A = Fc[0:1]
+    for i in range(len(c)):
+        A = A + times_symmetric(J[i, 0:1], r[i:i + 1])
+    return float(np.max(_inf_norm_bound(A)))
+
+
+def modal_enclosure(family, Xi: IntervalMatrix, Ti: IntervalMatrix, lo: np.ndarray, hi: np.ndarray):
+    """(modal, parts, r): enclosures of X F T over each box [lo_j, hi_j] by the mean-value form
+    (the centre's X F T plus each parameter's X dF/dp_i T over the box times [-r_i, r_i]),
+    the parts X dF/dp_i T, and the half widths r (N, n), rounded up."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        Fc, J = family.centred(lo, hi)
+        centres = 0.5 * (lo + hi)
+        r = np.nextafter(np.maximum(hi - centres, centres - lo), np.inf)   # (N, n)
+        modal = Xi @ Fc @ Ti
+        parts = [Xi @ J[i] @ Ti for i in range(len(family.centre))]
+        for i in range(len(parts)):
+            modal = modal + times_symmetric(parts[i], r[:, i])
+    return modal, parts, r
+
+
+def centre_is_stable(family) -> bool:
     """The box centre's loop proved stable: a quadratic Lyapunov function (the Lyapunov
     equation's solution in floating point) with P > 0 and P - F' P F > 0 (Schur) or
     -(F' P + P F) > 0 (Hurwitz) proved in interval arithmetic for the centre's enclosure."""
