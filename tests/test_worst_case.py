@@ -186,3 +186,71 @@ def test_bad_arguments_are_named(paper_law):
         worst_case_disk_margin(family, scale=0.0)
     with pytest.raises(ValueError, match="skew"):
         worst_case_disk_margin(family, skew=2.0)
+
+
+SPEC = """name: wc-disk
+controller: {type: lqr4, rate_hz: 200, delay_samples: 1, design: dlqr}
+uncertainty:
+  - {key: robot.l, low: 0.075, high: 0.095}
+  - {key: robot.m, low: 0.85, high: 1.05}
+  - {key: servo.t_em, low: 0.085, high: 0.115}
+  - {key: servo.K, low: 0.9, high: 1.1}
+requirements:
+  worst_case_disk_margin: {WC}
+"""
+
+
+@pytest.mark.parametrize("wc, passes", [("{min: 0.4, scale: 0.05, seconds: 8}", True),
+                                        ("{min: 0.7, scale: 0.05, seconds: 4}", False)])
+def test_verify_judges_the_certified_lower_bound(wc, passes):
+    """0.4 is proved on the 5 % box; 0.7 is above the nominal margin (0.632, the margins
+    module), so the attained bound fails it and the sentence names the worst robot."""
+    from edubal_drake.verify import load_spec, run_verification
+
+    result = run_verification(load_spec(text=SPEC.replace("{WC}", wc)))
+    (req,) = [r for r in result.requirements if r.key == "worst_case_disk_margin"]
+    entry = result.data["worst_case_disk_margin"]["ideal"]
+    assert req.passed is passes and req.model == "ideal"
+    assert entry["lower"] <= entry["upper"]
+    if passes:
+        assert entry["lower"] >= 0.4
+    else:
+        assert entry["upper"] < 0.7 and "falls to" in req.sentence
+
+
+@pytest.mark.parametrize("wc, field", [
+    ("{min: 0.3, model: as_run}", "requirements.worst_case_disk_margin.model"),
+    ("{min: 0.3, at: 'sensor:theta'}", "requirements.worst_case_disk_margin.at"),
+    ("{min: -1}", "requirements.worst_case_disk_margin.min"),
+    ("{min: 0.3, seconds: 1e9}", "requirements.worst_case_disk_margin.seconds"),
+    ("{min: 0.3, max_boxes: 0}", "requirements.worst_case_disk_margin.max_boxes"),
+])
+def test_bad_worst_case_fields_are_named(wc, field):
+    from edubal_drake.params import ParamsError
+    from edubal_drake.verify import load_spec
+
+    with pytest.raises(ParamsError) as err:
+        load_spec(text=SPEC.replace("{WC}", wc))
+    assert field in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("how", ["script", "module"])
+def test_the_study_writes_its_table_figure_and_json(tmp_path, how):
+    import json
+    import subprocess
+    import sys
+
+    from .conftest import REPO
+
+    run = [str(REPO / "analysis" / "worst_case_disk.py")] if how == "script" else \
+        ["-m", "edubal_drake.studies.worst_case_disk"]
+    bad = subprocess.run([sys.executable, *run, "--scales", "0.1,x", "--out", str(tmp_path)],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--scales" in bad.stderr
+    done = subprocess.run([sys.executable, *run, "--scales", "0.01", "--seconds", "3", "--out",
+                           str(tmp_path)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    data = json.loads((tmp_path / "worst_case_disk.json").read_text())
+    (entry,) = data["results"]
+    assert 0 < entry["lower"] <= entry["upper"] and "| 0.01 |" in done.stdout
+    assert (tmp_path / "worst_case_disk.png").stat().st_size > 10_000

@@ -24,6 +24,8 @@ their uncertainty, and the requirements::
       stable_over_box_model: both    # the firmware on sampled plants of the box (as_run): sampled
       robust_stability_margin: {min: 1, model: ideal, seconds: 30, max_boxes: 20000,
                                 tolerance: 0.05}   # proved: the box scaled by min is stable
+      worst_case_disk_margin: {min: 0.3, scale: 1, seconds: 30}  # proved over the box (ideal,
+                                     # plant input): every robot's disk margin >= min
       min_stability_probability: 0.99
       min_certified_tilt_deg: 10     # region of attraction (continuous, sampled-data), simulated
       scenarios: [paper-fig7, my_scenario.yaml]   # built-in names or scenario files

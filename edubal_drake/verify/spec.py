@@ -75,6 +75,25 @@ class RobustMarginSpec:
 
 
 @dc.dataclass
+class WorstCaseDiskSpec:
+    """``requirements.worst_case_disk_margin``: the worst disk margin over the uncertainty box,
+    passing when its certified lower bound reaches ``min``."""
+
+    #: The least disk margin (skew ``requirements.disk_skew``) every robot of the box must have.
+    min: float = 0.3
+    #: The loop-breaking point: plant_input (the SISO loop of the wheel voltage command).
+    at: str = "plant_input"
+    #: The model: ideal (the as-run loop's parameter dependence is not yet bounded).
+    model: str = "ideal"
+    #: The box scaled by ``scale`` about its centre (1: the box itself).
+    scale: float = 1.0
+    #: Effort: wall time [s], sub-boxes, and the bounds' relative gap to stop at.
+    seconds: float = 30.0
+    max_boxes: int = 20000
+    tolerance: float = 0.05
+
+
+@dc.dataclass
 class Requirements:
     disk_skew: float = 0.0
     gain_margin_upper_db: typing.Optional[float] = None
@@ -90,6 +109,7 @@ class Requirements:
     scenarios: typing.List[str] = dc.field(default_factory=list)
     scenario_success_probability: typing.Optional[ScenarioProbabilitySpec] = None
     robust_stability_margin: typing.Optional[RobustMarginSpec] = None
+    worst_case_disk_margin: typing.Optional[WorstCaseDiskSpec] = None
 
 
 @dc.dataclass
@@ -437,6 +457,7 @@ def load_spec(path: str | Path | None = None, text: str | None = None,
         if spec.requirements.stable_over_box and not spec.uncertainty:
             raise ParamsError("requirements.stable_over_box: needs an uncertainty list")
         _check_robust_margin(spec)
+        _check_worst_case_disk(spec)
         _check_scenario_probability(spec)
         sp = spec.requirements.scenario_success_probability
         spec.probability_scenario = None if sp is None else _spec_scenario(
@@ -498,6 +519,32 @@ def _check_robust_margin(spec: Spec) -> None:
         raise ParamsError(f"{key}.max_boxes: got {rm.max_boxes}; use 1 .. 1000000")
     if rm.model not in (*MODELS, "both"):
         raise ParamsError(f"{key}.model: got {rm.model!r}; use as_run, ideal or both")
+
+
+def _check_worst_case_disk(spec: Spec) -> None:
+    """``requirements.worst_case_disk_margin``: every field in range (ParamsError naming it)."""
+    import math
+
+    wc = spec.requirements.worst_case_disk_margin
+    if wc is None:
+        return
+    key = "requirements.worst_case_disk_margin"
+    if not spec.uncertainty:
+        raise ParamsError(f"{key}: needs an uncertainty list (the box it bounds the margin over)")
+    for name, value, low, high in (("min", wc.min, 1e-6, 10.0), ("scale", wc.scale, 1e-6, 64.0),
+                                   ("seconds", wc.seconds, 0.1, 3600.0),
+                                   ("tolerance", wc.tolerance, 1e-4, 0.9)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
+            raise ParamsError(f"{key}.{name}: got {value}; use {low:g} .. {high:g}")
+    if not 1 <= wc.max_boxes <= 10**6:
+        raise ParamsError(f"{key}.max_boxes: got {wc.max_boxes}; use 1 .. 1000000")
+    if wc.at != "plant_input":
+        raise ParamsError(f"{key}.at: got {wc.at!r}; use plant_input (the only point bounded over "
+                          "a box; disk_margin checks every point at the nominal robot)")
+    if wc.model != "ideal":
+        raise ParamsError(f"{key}.model: got {wc.model!r}; use ideal (the as-run loop's worst case "
+                          "is not bounded yet; robust_stability_margin and stable_over_box check "
+                          "the as-run loop over the box)")
 
 
 def _spec_scenario(name: str, base_dir: Path, params: Params, key: str):

@@ -62,20 +62,13 @@ __all__ = ["WorstCaseDiskMargin", "disk_gain_phase", "disk_margins_at", "worst_c
 
 
 def disk_gain_phase(alpha: float, skew: float = 0.0) -> tuple[float, float, float]:
-    """(lower gain factor, upper gain factor, phase margin [rad]) of the disk D(alpha, skew):
-    the real points ``(1 - (1 - skew) alpha / 2) / (1 + (1 + skew) alpha / 2)`` and the same
-    with -alpha (infinite beyond the disk's pole), and the largest phase of its unit-modulus
-    points (pi when the disk holds all of them)."""
-    lo = (1 - (1 - skew) * alpha / 2) / (1 + (1 + skew) * alpha / 2)
-    den = 1 - (1 + skew) * alpha / 2
-    hi = (1 + (1 - skew) * alpha / 2) / den if den > 0 else math.inf
-    # unit-modulus points f = e^{i phi} of the disk: |f - c| <= R with c, R the disk's centre
-    # and radius on the real axis
-    if not math.isfinite(hi):
-        return max(lo, 0.0), hi, math.pi
-    c, R = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    cos_phi = (1 + c * c - R * R) / (2 * c)
-    return max(lo, 0.0), hi, math.acos(max(-1.0, min(1.0, cos_phi)))
+    """(lower gain factor, upper gain factor, phase margin [rad]) of the disk D(alpha, skew),
+    as the margins module computes them for a nominal loop (its real-axis points, clamped at 0
+    and infinite beyond the disk's pole, and the phase of its unit-modulus points)."""
+    from ..margins import _disk_gain_interval, _disk_phase_margin
+
+    lo, hi = _disk_gain_interval(alpha, skew)
+    return lo, hi, math.radians(_disk_phase_margin(alpha, skew))
 
 
 # ---------------------------------------------------------------------------- floating point
