@@ -23,6 +23,8 @@ from edubal_drake.controllers import Lqr, design_controller
 from edubal_drake.linearize import closed_form_model
 from edubal_drake.params import Params, copy_params
 
+from .conftest import REPO
+
 PARAMS = Params()
 BOX = [Uncertain("robot.l", 0.075, 0.095), Uncertain("robot.m", 0.85, 1.05),
        Uncertain("servo.t_em", 0.085, 0.115), Uncertain("servo.K", 0.9, 1.1)]
@@ -33,23 +35,53 @@ def paper_law():
     return design_controller(Lqr(type="lqr4", rate_hz=200, delay_samples=1, design="dlqr"), PARAMS)
 
 
-def _margins_module_loop(designed, values: dict):
-    """The plant-input loop of the robot ``values`` through the margins module: the paper's
-    closed-form model and the law as IdealModel builds them (not the family's matrices)."""
+def _margins_module_loop(designed, values: dict, point: str = "plant input"):
+    """The loop of the robot ``values`` broken at ``point`` through the margins module: the
+    paper's closed-form model and the law as IdealModel builds them (not the family's)."""
     law, rate, delay = _as_law(designed, None, None)
     model = closed_form_model(copy_params(PARAMS, values))
-    return IdealModel(model.A, model.B, law, delay).broken("plant input")
+    return IdealModel(model.A, model.B, law, delay).broken(point)
+
+
+POINTS = ("plant input", "sensor phi", "sensor phi_dot", "sensor theta", "sensor theta_dot")
 
 
 @pytest.mark.parametrize("skew", [0.0, 0.5, -0.5])
-def test_the_disk_margin_at_a_point_is_the_margins_modules(paper_law, skew):
+@pytest.mark.parametrize("point", POINTS)
+def test_the_disk_margin_at_a_point_is_the_margins_modules(paper_law, skew, point):
     family = IdealFamily(PARAMS, BOX, paper_law)
     points = np.array([family.centre, family.centre - family.half_width,
                        family.centre + np.array([1, -1, 1, -1]) * family.half_width])
-    ours = disk_margins_at(family, points, skew)
-    for point, alpha in zip(points, ours):
-        loop = _margins_module_loop(paper_law, dict(zip(family.keys, point)))
+    ours = disk_margins_at(family, points, skew, point=point)
+    for values, alpha in zip(points, ours):
+        loop = _margins_module_loop(paper_law, dict(zip(family.keys, values)), point)
         assert alpha == pytest.approx(broken_loop_margins(loop, skew).disk_margin, rel=1e-4)
+
+
+@pytest.mark.parametrize("point", POINTS)
+def test_without_a_delay_and_with_law_states_the_points_are_the_margins_modules(point):
+    """A dynamic law (LQG: observer states) without a compute delay: b depends on the robot."""
+    from edubal_drake.controllers import load_controller
+
+    text = (REPO / "examples" / "controllers" / "lqg_observer.yaml").read_text()
+    designed = design_controller(load_controller(text=text.replace("delay_samples: 1",
+                                                                   "delay_samples: 0")), PARAMS)
+    assert designed.delay_samples == 0 and designed.linear_law().states > 0
+    family = IdealFamily(PARAMS, BOX, designed)
+    values = family.centre + np.array([0.7, -0.3, 0.5, -1.0]) * family.half_width
+    ours = disk_margins_at(family, values[None], point=point)[0]
+    loop = _margins_module_loop(designed, dict(zip(family.keys, values)), point)
+    assert ours == pytest.approx(broken_loop_margins(loop).disk_margin, rel=1e-4)
+
+
+def test_a_sensor_point_is_bounded_on_a_small_box(paper_law):
+    family = IdealFamily(PARAMS, BOX, paper_law)
+    result = worst_case_disk_margin(family, scale=0.02, seconds=10, point="sensor theta")
+    assert 0 < result.lower <= result.upper and result.at == "sensor theta"
+    loop = _margins_module_loop(paper_law, result.point, "sensor theta")
+    assert broken_loop_margins(loop).disk_margin == pytest.approx(result.upper, rel=1e-4)
+    samples = family.centre + 0.02 * family.half_width * np.random.default_rng(5).uniform(-1, 1, (100, 4))
+    assert disk_margins_at(family, samples, point="sensor theta").min() >= result.lower
 
 
 @pytest.mark.parametrize("alpha", [0.2, 0.6, 1.2, 1.9])
@@ -201,7 +233,9 @@ requirements:
 
 
 @pytest.mark.parametrize("wc, passes", [("{min: 0.4, scale: 0.05, seconds: 8}", True),
-                                        ("{min: 0.7, scale: 0.05, seconds: 4}", False)])
+                                        ("{min: 0.7, scale: 0.05, seconds: 4}", False),
+                                        ("{min: 0.3, at: 'sensor:theta', scale: 0.02, seconds: 8}",
+                                         True)])
 def test_verify_judges_the_certified_lower_bound(wc, passes):
     """0.4 is proved on the 5 % box; 0.7 is above the nominal margin (0.632, the margins
     module), so the attained bound fails it and the sentence names the worst robot."""
@@ -220,7 +254,8 @@ def test_verify_judges_the_certified_lower_bound(wc, passes):
 
 @pytest.mark.parametrize("wc, field", [
     ("{min: 0.3, model: as_run}", "requirements.worst_case_disk_margin.model"),
-    ("{min: 0.3, at: 'sensor:theta'}", "requirements.worst_case_disk_margin.at"),
+    ("{min: 0.3, at: 'controller output'}", "requirements.worst_case_disk_margin.at"),
+    ("{min: 0.3, at: '../x'}", "requirements.worst_case_disk_margin.at"),
     ("{min: -1}", "requirements.worst_case_disk_margin.min"),
     ("{min: 0.3, seconds: 1e9}", "requirements.worst_case_disk_margin.seconds"),
     ("{min: 0.3, max_boxes: 0}", "requirements.worst_case_disk_margin.max_boxes"),

@@ -347,7 +347,7 @@ def _robust_margin_requirement(model: str, params, uncertain, designed, as_run, 
 
 def _worst_case_disk_requirement(params, uncertain, designed, wc, skew: float, seed: int,
                                  data) -> "Requirement":
-    """The worst plant-input disk margin of the ideal loop over the spec's box scaled by
+    """The worst disk margin of the ideal loop at ``wc.at`` over the spec's box scaled by
     ``wc.scale``: passes when its certified lower bound reaches ``wc.min``."""
     from ..analysis.robust import worst_case_disk_margin
     from ..analysis.robust.families import IDEAL_KEYS, IdealFamily
@@ -355,41 +355,44 @@ def _worst_case_disk_requirement(params, uncertain, designed, wc, skew: float, s
     start = time.perf_counter()
     box = [u for u in uncertain if u.key in IDEAL_KEYS]
     left = [u.key for u in uncertain if u.key not in IDEAL_KEYS]
-    label = "worst-case disk margin (certified) [ideal, plant input]"
+    from .spec import _point_name
+
+    at = _point_name(wc.at)
+    label = f"worst-case disk margin (certified) [ideal, {at}]"
     if not box:
         return Requirement(label, "not checked", f">= {wc.min:g}", False,
                            "ideal model: nothing of the box is a parameter it varies",
                            time.perf_counter() - start, section="robustness", model="ideal",
-                           point="plant input", key="worst_case_disk_margin",
+                           point=at, key="worst_case_disk_margin",
                            sentence="On the ideal model, the worst-case disk margin was not "
                                     "checked: no key of the uncertainty box is one of its "
                                     f"parameters ({', '.join(IDEAL_KEYS)}).")
     family = IdealFamily(params, box, designed)
     scale = min(wc.scale, family.max_scale)
     result = worst_case_disk_margin(family, scale=scale, skew=skew, tolerance=wc.tolerance,
-                                    seconds=wc.seconds, max_boxes=wc.max_boxes, seed=seed)
+                                    seconds=wc.seconds, max_boxes=wc.max_boxes, seed=seed, point=at)
     entry = result.to_dict()
     entry["not_varied"] = left
     data.setdefault("worst_case_disk_margin", {})["ideal"] = entry
     value = f"alpha in [{result.lower:.4g}, {result.upper:.4g}]"
-    note = (f"ideal model, plant input, skew {skew:g}, box scaled by {scale:g}; "
+    note = (f"ideal model, loop broken at {at}, skew {skew:g}, box scaled by {scale:g}; "
             f"{result.statement()} Effort: {wc.seconds:g} s, {wc.max_boxes} sub-boxes at most, "
             f"gap {result.gap:.3g}")
     if left:
         note += f"; not varied (not parameters of the ideal model): {', '.join(left)}"
     if result.upper < wc.min:
-        sentence = (f"On the ideal model, the plant-input disk margin falls to {result.upper:.3g} "
+        sentence = (f"On the ideal model, the disk margin at the {at} falls to {result.upper:.3g} "
                     f"at {_point_text(result.point)} (peak at {result.frequency_rad_s:.3g} rad/s), "
                     f"below the required {wc.min:g}.")
     else:
         reached = (f"the proof reached {result.lower:.3g}" if result.lower else
                    "nothing was proved")
-        sentence = (f"On the ideal model, a plant-input disk margin of {wc.min:g} over the box is "
+        sentence = (f"On the ideal model, a disk margin of {wc.min:g} at the {at} over the box is "
                     f"not proved: {reached} in {wc.seconds:g} s (the least found is "
                     f"{result.upper:.3g}).")
     return Requirement(label, value, f">= {wc.min:g} (proved)", result.lower >= wc.min, note,
                        time.perf_counter() - start, section="robustness", model="ideal",
-                       point="plant input", key="worst_case_disk_margin", sentence=sentence)
+                       point=at, key="worst_case_disk_margin", sentence=sentence)
 
 
 def _as_run_box_requirement(params, uncertain, as_run, spec, data) -> "Requirement":

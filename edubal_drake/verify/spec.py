@@ -81,7 +81,7 @@ class WorstCaseDiskSpec:
 
     #: The least disk margin (skew ``requirements.disk_skew``) every robot of the box must have.
     min: float = 0.3
-    #: The loop-breaking point: plant_input (the SISO loop of the wheel voltage command).
+    #: The loop-breaking point of the ideal model: plant_input or sensor:NAME.
     at: str = "plant_input"
     #: The model: ideal (the as-run loop's parameter dependence is not yet bounded).
     model: str = "ideal"
@@ -538,9 +538,11 @@ def _check_worst_case_disk(spec: Spec) -> None:
             raise ParamsError(f"{key}.{name}: got {value}; use {low:g} .. {high:g}")
     if not 1 <= wc.max_boxes <= 10**6:
         raise ParamsError(f"{key}.max_boxes: got {wc.max_boxes}; use 1 .. 1000000")
-    if wc.at != "plant_input":
-        raise ParamsError(f"{key}.at: got {wc.at!r}; use plant_input (the only point bounded over "
-                          "a box; disk_margin checks every point at the nominal robot)")
+    from ..analysis.margins import IDEAL_POINTS
+
+    if not isinstance(wc.at, str) or _point_name(wc.at) not in IDEAL_POINTS:
+        raise ParamsError(f"{key}.at: got {wc.at!r}; use one point of the ideal model: plant_input, "
+                          "sensor:phi, sensor:phi_dot, sensor:theta or sensor:theta_dot")
     if wc.model != "ideal":
         raise ParamsError(f"{key}.model: got {wc.model!r}; use ideal (the as-run loop's worst case "
                           "is not bounded yet; robust_stability_margin and stable_over_box check "

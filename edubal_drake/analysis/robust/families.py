@@ -195,29 +195,52 @@ class IdealFamily:
         points = np.atleast_2d(points)
         return _point_matrices(self, points)
 
-    def plant_input(self, lo: np.ndarray, hi: np.ndarray) -> tuple[IntervalMatrix, np.ndarray]:
-        """The loop broken at the plant input as a rank-one term of the closed loop: (b, c)
-        with the loop whose plant input is multiplied by f equal to F + (f - 1) b c'.
+    def loop_point(self, lo: np.ndarray, hi: np.ndarray, point: str = "plant input"
+                   ) -> tuple[IntervalMatrix, np.ndarray]:
+        """The loop broken at ``point`` as a rank-one term of the closed loop: (b, c) with the
+        loop whose signal at ``point`` is multiplied by f equal to F + (f - 1) b c'.
 
-        With a compute delay, f scales the law's output entering the delay line (the same
-        SISO loop: a scalar commutes with the delay): b is the line's last slot, c the law's
-        output row [Dc, Cc, 0], both exact. Without one, b = [Gamma; 0] (continuous: [B; 0])
-        is enclosed over each box (shape (N, s, 1)) and c = [Dc, Cc].
+        ``plant input``: with a compute delay, f scales the law's output entering the delay
+        line (the same SISO loop: a scalar commutes with the delay), so b is the line's last
+        slot and c the law's output row [Dc, Cc, 0]; without one b = [Gamma; 0] (continuous:
+        [B; 0]) and c = [Dc, Cc]. ``sensor NAME`` (phi, phi_dot, theta, theta_dot): f scales
+        the law's input of that state, so c picks the state and b is the law's column for it
+        (its state's Bc_i and, into the delay line, Dc_i; without a delay Gamma Dc_i). b is
+        enclosed over each box (shape (N, s, 1)) where it depends on the parameters.
         """
         lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
         law, d, N = self.law, self.delay, len(lo)
         nc = law.states
         Dc, Cc = np.asarray(law.D, float)[:, :4], np.asarray(law.C, float).reshape(1, nc)
-        if self.discrete and d > 0:
-            s = 4 + nc + d
-            b = np.zeros((N, s, 1))
-            b[:, s - 1, 0] = 1.0
-            return IntervalMatrix(b), np.concatenate([Dc[0], Cc[0], np.zeros(d)])
+        Bc = np.asarray(law.B, float)[:, :4].reshape(nc, 4)
+        sensors = ("sensor phi", "sensor phi_dot", "sensor theta", "sensor theta_dot")
+        if point != "plant input" and point not in sensors:
+            raise ValueError(f"point: got {point!r}; use plant input or {', '.join(sensors)}")
+        delayed = self.discrete and d > 0
+        s = 4 + nc + (d if delayed else 0)
+        if point == "plant input":
+            c = np.concatenate([Dc[0], Cc[0], np.zeros(d if delayed else 0)])
+            gain = 1.0
+        else:
+            i = sensors.index(point)
+            c = np.eye(s)[i]
+            gain = float(Dc[0, i])
+        b = np.zeros((N, s, 1))
+        if point != "plant input" and nc:
+            b[:, 4:4 + nc, 0] = Bc[:, sensors.index(point)]
+        if delayed:
+            b[:, s - 1, 0] = gain
+            return IntervalMatrix(b), c
         rows = self._rows({k: Interval(lo[:, i], hi[:, i]) for i, k in enumerate(self.keys)})
         M = _matrix(rows, N)
         column = (expm(M) if self.discrete else M)[..., :4, 4:]
-        b = block([[column]] + ([[IntervalMatrix(np.zeros((N, nc, 1)))]] if nc else []))
-        return b, np.concatenate([Dc[0], Cc[0]])
+        head = column.scale(gain) if gain != 1.0 else column
+        b = block([[head]] + ([[IntervalMatrix(b[:, 4:])]] if nc else []))
+        return b, c
+
+    def plant_input(self, lo: np.ndarray, hi: np.ndarray) -> tuple[IntervalMatrix, np.ndarray]:
+        """:meth:`loop_point` at the plant input."""
+        return self.loop_point(lo, hi, "plant input")
 
 
 def _point_matrices(family, points: np.ndarray) -> np.ndarray:

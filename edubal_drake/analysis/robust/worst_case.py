@@ -116,15 +116,15 @@ def _peak(F, b, c, discrete: bool, skew: float, points: int = 1024, refine: bool
 
 
 def disk_margins_at(family, points: np.ndarray, skew: float = 0.0, grid: int = 1024,
-                    refine: bool = True) -> np.ndarray:
-    """The plant-input disk margin (skew ``skew``) of ``family``'s loop at each point, in
+                    refine: bool = True, point: str = "plant input") -> np.ndarray:
+    """The disk margin (skew ``skew``) of ``family``'s loop broken at ``point`` at each point, in
     floating point (0 where the loop is unstable): the peak on ``grid`` boundary points,
     ``refine``d by a scalar search (a coarse grid can only overestimate the margin)."""
     from .box import measure
 
     points = np.atleast_2d(points)
     F = family.matrices(points)
-    b, c = family.plant_input(points, points)
+    b, c = family.loop_point(points, points, point)
     stable = measure(F, family.discrete) < 0
     out = np.zeros(len(points))
     for j in np.flatnonzero(stable):
@@ -247,7 +247,7 @@ class _CellLoops:
 # ---------------------------------------------------------------------------- the result
 @dataclass
 class WorstCaseDiskMargin:
-    """Bounds ``lower <= alpha_wc <= upper`` on the worst plant-input disk margin over the box
+    """Bounds ``lower <= alpha_wc <= upper`` on the worst disk margin at ``at`` over the box
     scaled by ``scale`` (like MATLAB's ``wcdiskmargin``)."""
 
     keys: tuple
@@ -265,6 +265,7 @@ class WorstCaseDiskMargin:
     attempts: list = field(default_factory=list)
     sensitivity: dict = field(default_factory=dict)   # d alpha / d(p / half width) at the centre
     nominal: float = math.nan         # the disk margin at the box centre
+    at: str = "plant input"           # where the loop is broken
 
     @property
     def gap(self) -> float:
@@ -278,8 +279,8 @@ class WorstCaseDiskMargin:
                 "phase_margin_deg": math.degrees(phase)}
 
     def statement(self) -> str:
-        proved = (f"proved: every robot of the box scaled by {self.scale:g} has a plant-input "
-                  f"disk margin (skew {self.skew:g}) of at least {self.lower:.4g}, and its loop is "
+        proved = (f"proved: every robot of the box scaled by {self.scale:g} has a disk margin at "
+                  f"the {self.at} (skew {self.skew:g}) of at least {self.lower:.4g}, and its loop is "
                   "stable (zero exclusion in complex disk arithmetic with outward rounding)"
                   if self.lower > 0 else "nothing proved")
         point = ", ".join(f"{k} = {v:.6g}" for k, v in self.point.items())
@@ -291,7 +292,7 @@ class WorstCaseDiskMargin:
         def finite(x):
             return x if isinstance(x, (int, float)) and math.isfinite(x) else None
 
-        return {"keys": list(self.keys), "scale": self.scale, "skew": self.skew,
+        return {"keys": list(self.keys), "at": self.at, "scale": self.scale, "skew": self.skew,
                 "lower": self.lower, "upper": finite(self.upper), "gap": finite(self.gap),
                 "worst_point": self.point, "frequency_rad_s": finite(self.frequency_rad_s),
                 "destabilizing_factor": {"gain": finite(self.destabilizing_gain),
@@ -311,7 +312,8 @@ def _scaled_box(family, scale: float):
     return lo, hi
 
 
-def _upper_bound(family, scale: float, skew: float, seed: int, samples: int, local_starts: int):
+def _upper_bound(family, scale: float, skew: float, seed: int, samples: int, local_starts: int,
+                 point: str):
     """(alpha, point, evaluations): the least disk margin found at points of the scaled box."""
     import itertools
 
@@ -322,7 +324,7 @@ def _upper_bound(family, scale: float, skew: float, seed: int, samples: int, loc
     corners = np.array(list(itertools.product(*zip(lo, hi)))) if n <= 10 else np.zeros((0, n))
     rng = np.random.default_rng(seed)
     points = np.vstack([family.centre[None], corners, lo + (hi - lo) * rng.random((samples, n))])
-    alphas = disk_margins_at(family, points, skew)
+    alphas = disk_margins_at(family, points, skew, point=point)
     evaluations = len(points)
     order = np.argsort(alphas)
     best_x, best = points[order[0]].copy(), float(alphas[order[0]])
@@ -332,7 +334,8 @@ def _upper_bound(family, scale: float, skew: float, seed: int, samples: int, loc
             break
 
         def objective(u):
-            return float(disk_margins_at(family, (lo + span * np.clip(u, 0, 1))[None], skew)[0])
+            return float(disk_margins_at(family, (lo + span * np.clip(u, 0, 1))[None], skew,
+                                         point=point)[0])
 
         res = minimize(objective, (start - lo) / span, method="Nelder-Mead",
                        options={"xatol": 1e-4, "fatol": 1e-6 * max(best, 1e-9), "maxfev": 60 * n})
@@ -343,7 +346,7 @@ def _upper_bound(family, scale: float, skew: float, seed: int, samples: int, loc
 
 
 def _attempt(family, scale: float, skew: float, target: float, basis, max_boxes: int,
-             deadline: float, boundary_cells: int = 64, max_boundary_cells: int = 512):
+             deadline: float, point: str, boundary_cells: int = 64, max_boundary_cells: int = 512):
     """Try to prove a disk margin of ``target`` over the scaled box: (proved, sub-boxes,
     a cell centre whose floating-point margin is below the target or None)."""
     n = len(family.centre)
@@ -356,7 +359,7 @@ def _attempt(family, scale: float, skew: float, target: float, basis, max_boxes:
         span, tail_ok = math.pi, True
     else:
         norm = matrix_norm_bound(family, lo0, hi0)
-        b_box, c = family.plant_input(lo0[None], hi0[None])
+        b_box, c = family.loop_point(lo0[None], hi0[None], point)
         cb = float(np.sum(np.abs(c))) * float(np.max(b_box.magnitude())) * (1 + 8 * _U)
         span = norm + max(norm, 100.0 * cb, 1.0)
         tail = cb / ((span - norm) * (1 - 8 * _U))
@@ -374,13 +377,13 @@ def _attempt(family, scale: float, skew: float, target: float, basis, max_boxes:
         hi = np.array([t[1] for t in take])
         examined += len(take)
         centres = 0.5 * (lo + hi)
-        below = disk_margins_at(family, centres, skew, grid=256, refine=False) < target
+        below = disk_margins_at(family, centres, skew, grid=256, refine=False, point=point) < target
         if below.any():
             return False, examined, centres[int(np.argmax(below))]
         modal, parts, r = modal_enclosure(family, Xi, Ti, lo, hi)
         modal0, _, _ = modal_enclosure(family, Xi, Ti, centres, centres)
-        b, _ = family.plant_input(lo, hi)
-        b0, _ = family.plant_input(centres, centres)
+        b, _ = family.loop_point(lo, hi, point)
+        b0, _ = family.loop_point(centres, centres, point)
         loops = _CellLoops(XT, modal, Xi @ b, modal0, Xi @ b0, parts, r, rows,
                            bool(np.all(b.rad == 0)))
         failing = _refine(discrete, loops, [item[2] for item in take], h, limit, max_boundary_cells)
@@ -429,29 +432,33 @@ def _refine(discrete: bool, loops: _CellLoops, cells: list, h: float, limit: flo
 
 def worst_case_disk_margin(family, scale: float = 1.0, skew: float = 0.0, tolerance: float = 0.05,
                            seconds: float = 60.0, max_boxes: int = 20000, seed: int = 0,
-                           samples: int = 64, local_starts: int = 2) -> WorstCaseDiskMargin:
-    """Bounds on the worst plant-input disk margin of ``family``'s loop over its box scaled by
-    ``scale`` (the module docstring): the upper bound first, then proofs of targets between 0
+                           samples: int = 64, local_starts: int = 2,
+                           point: str = "plant input") -> WorstCaseDiskMargin:
+    """Bounds on the worst disk margin of ``family``'s loop broken at ``point`` (``plant
+    input`` or ``sensor NAME``, :meth:`~.families.IdealFamily.loop_point`) over its box scaled
+    by ``scale`` (the module docstring): the upper bound first, then proofs of targets between 0
     and it (the first at ``upper / (1 + tolerance)``, then by bisection) until the gap is within
     ``tolerance``, ``max_boxes`` sub-boxes in all or ``seconds`` are spent."""
-    if not hasattr(family, "plant_input"):
+    if not hasattr(family, "loop_point"):
         raise ValueError("model: the worst-case disk margin is implemented for the ideal model "
-                         "(its loop broken at the plant input)")
+                         "(its loop as a rank-one term at each point)")
+    family.loop_point(family.centre[None], family.centre[None], point)   # names a bad point
     if not -1.0 <= skew <= 1.0:
         raise ValueError(f"skew: got {skew}, use -1 .. 1")
     if not 0.0 < scale <= family.max_scale:
         raise ValueError(f"scale: got {scale}, use 0 .. {family.max_scale:.4g} (the parameters' ranges)")
     start = time.perf_counter()
     deadline = start + seconds
-    upper, point, evaluations = _upper_bound(family, scale, skew, seed, samples, local_starts)
-    nominal = float(disk_margins_at(family, family.centre[None], skew)[0])
+    upper, worst, evaluations = _upper_bound(family, scale, skew, seed, samples, local_starts,
+                                             point)
+    nominal = float(disk_margins_at(family, family.centre[None], skew, point=point)[0])
     attempts, lower, sub_boxes = [], 0.0, 0
     if upper > 0 and centre_is_stable(family):
         F0 = family.matrices(family.centre[None])[0]
         T, X = modal_basis(F0, family.discrete)
         Xi, Ti = IntervalMatrix(X), IntervalMatrix(T)
         XT = Xi @ Ti
-        _, c = family.plant_input(family.centre[None], family.centre[None])
+        _, c = family.loop_point(family.centre[None], family.centre[None], point)
         rows = IntervalMatrix(c[None, :]) @ Ti
         if np.max(np.abs(XT.mid - np.eye(len(T))) + XT.rad) <= 0.5:
             lo_t, hi_t = 0.0, upper
@@ -460,7 +467,7 @@ def worst_case_disk_margin(family, scale: float = 1.0, skew: float = 0.0, tolera
                 left = deadline - time.perf_counter()
                 proved, examined, below = _attempt(family, scale, skew, target, (Xi, Ti, XT, rows),
                                                    max(1, (max_boxes - sub_boxes) // 3),
-                                                   time.perf_counter() + left / 3)
+                                                   time.perf_counter() + left / 3, point)
                 sub_boxes += examined
                 attempts.append({"target": target, "proved": proved, "sub_boxes": examined})
                 if proved:
@@ -468,17 +475,17 @@ def worst_case_disk_margin(family, scale: float = 1.0, skew: float = 0.0, tolera
                 else:
                     hi_t = target
                     if below is not None:
-                        alpha = float(disk_margins_at(family, below[None], skew)[0])
+                        alpha = float(disk_margins_at(family, below[None], skew, point=point)[0])
                         if alpha < upper:
-                            upper, point = alpha, below
+                            upper, worst = alpha, below
                             hi_t = min(hi_t, upper)
                 if upper <= 0 or (hi_t - lo_t) <= tolerance * upper:
                     break
                 target = 0.5 * (lo_t + hi_t) if lo_t > 0 else hi_t / 4.0
     alpha, t_peak, g = math.inf, math.nan, complex(math.nan)
     if upper > 0:
-        F = family.matrices(point[None])[0]
-        b, c = family.plant_input(point[None], point[None])
+        F = family.matrices(worst[None])[0]
+        b, c = family.loop_point(worst[None], worst[None], point)
         alpha, t_peak, g = _peak(F, b.mid[0, :, 0], c, family.discrete, skew)
     f = 1.0 + 1.0 / g if g != 0 else complex(math.inf)
     frequency = t_peak * family.rate_hz if family.discrete and math.isfinite(t_peak) else t_peak
@@ -488,10 +495,12 @@ def worst_case_disk_margin(family, scale: float = 1.0, skew: float = 0.0, tolera
         for i, key in enumerate(family.keys):
             e = np.zeros(len(family.keys))
             e[i] = h * family.half_width[i]
-            plus, minus = disk_margins_at(family, np.array([family.centre + e, family.centre - e]), skew)
+            plus, minus = disk_margins_at(family, np.array([family.centre + e, family.centre - e]), skew,
+                                          point=point)
             sens[key] = float((plus - minus) / (2 * h))
         sens = dict(sorted(sens.items(), key=lambda kv: -abs(kv[1])))
     return WorstCaseDiskMargin(tuple(family.keys), scale, skew, lower, upper,
-                               {k: float(v) for k, v in zip(family.keys, point)}, frequency,
+                               {k: float(v) for k, v in zip(family.keys, worst)}, frequency,
                                abs(f), math.degrees(np.angle(f)), family.discrete,
-                               time.perf_counter() - start, sub_boxes, attempts, sens, nominal)
+                               time.perf_counter() - start, sub_boxes, attempts, sens, nominal,
+                               point)
