@@ -284,6 +284,42 @@ def bench_verify() -> None:
               f"{'met' if ratio <= 5 else 'NOT met'}")
 
 
+def bench_robust_bounds() -> None:
+    """Issue 24.3's target: on the paper spec's 4-parameter box, the robust stability margin's
+    bounds (both models) and the worst plant-input disk margin's (ideal) within 5 % of each
+    other in at most 10x `edubal paper` (the budget each is given here)."""
+    from edubal_drake.analysis.models.as_run import as_run_model
+    from edubal_drake.analysis.robust import robust_stability_margin, worst_case_disk_margin
+    from edubal_drake.analysis.robust.families import IDEAL_KEYS, AsRunFamily, IdealFamily
+    from edubal_drake.analysis.robust.sampled import AS_RUN_KEYS
+    from edubal_drake.controllers import design_controller
+    from edubal_drake.shipped import examples_path
+    from edubal_drake.verify.spec import load_spec, spec_params, spec_uncertainty
+
+    paper = _edubal_paper_seconds()
+    budget = 10 * paper
+    spec = load_spec(examples_path() / "specs" / "paper_lqr4.yaml")
+    params = spec_params(spec)
+    designed = design_controller(spec.controller, params)
+    box = spec_uncertainty(spec)
+    ideal = IdealFamily(params, [u for u in box if u.key in IDEAL_KEYS], designed)
+    as_run = AsRunFamily(params, [u for u in box if u.key in AS_RUN_KEYS],
+                         as_run_model(params, designed))
+    rows = []
+    for label, run in (
+            ("robust stability margin, ideal", lambda: robust_stability_margin(ideal, seconds=budget)),
+            ("robust stability margin, as run", lambda: robust_stability_margin(as_run, seconds=budget)),
+            ("worst-case disk margin, ideal", lambda: worst_case_disk_margin(ideal, seconds=budget))):
+        start = time.perf_counter()
+        r = run()
+        seconds = time.perf_counter() - start
+        gap = (r.upper - r.lower) / r.upper if r.upper > 0 else float("inf")
+        rows.append(gap <= 0.05 and seconds <= budget * 1.05)
+        print(f"{label}: [{r.lower:.3g}, {r.upper:.3g}], gap {gap:.0%} in {seconds:5.1f} s = "
+              f"{seconds / paper:.1f}x edubal paper (target: gap <= 5 % within 10x): "
+              f"{'met' if rows[-1] else 'NOT met'}")
+
+
 def bench_batch(workers: int = 2) -> None:
     """A course's batch (examples/course: 15 specs) on ``workers`` processes against the same
     specs verified one by one, each by its own `edubal verify SPEC` (issue 25's target: 1.7x
@@ -683,6 +719,7 @@ def main() -> None:
     bench_roa()
     bench_link()
     bench_verify()
+    bench_robust_bounds()
     bench_batch()
     bench_firmware_cost()
     bench_scenario_monte_carlo()
