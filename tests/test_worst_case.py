@@ -76,7 +76,8 @@ def test_without_a_delay_and_with_law_states_the_points_are_the_margins_modules(
 
 def test_a_sensor_point_is_bounded_on_a_small_box(paper_law):
     family = IdealFamily(PARAMS, BOX, paper_law)
-    result = worst_case_disk_margin(family, scale=0.02, seconds=10, point="sensor theta")
+    result = worst_case_disk_margin(family, scale=0.02, seconds=600, max_boxes=1500,
+                                    point="sensor theta")
     assert 0 < result.lower <= result.upper and result.at == "sensor theta"
     loop = _margins_module_loop(paper_law, result.point, "sensor theta")
     assert broken_loop_margins(loop).disk_margin == pytest.approx(result.upper, rel=1e-4)
@@ -124,9 +125,10 @@ class _DelayedScalarLoop:
         dF[:, 0, 0] = 1.0
         return IntervalMatrix(self.matrices(0.5 * (lo + np.atleast_2d(hi)))), [IntervalMatrix(dF)]
 
-    def plant_input(self, lo, hi):
+    def loop_point(self, lo, hi, point="plant input"):
         from edubal_drake.analysis.robust.interval import IntervalMatrix
 
+        assert point == "plant input"
         b = np.zeros((len(np.atleast_2d(lo)), 2, 1))
         b[:, 1, 0] = 1.0
         return IntervalMatrix(b), np.array([-self.k, 0.0])
@@ -136,7 +138,7 @@ def test_a_family_outside_edubal_is_bounded_around_its_sensitivity_peak():
     """The worst disk margin of the scalar loop, min over a of 1 / max |S - 1/2| with
     S = z (z - a) / (z (z - a) + k) on dense grids of a and z, lies between the bounds."""
     family = _DelayedScalarLoop()
-    result = worst_case_disk_margin(family, seconds=10, tolerance=0.02)
+    result = worst_case_disk_margin(family, seconds=600, max_boxes=2000, tolerance=0.02)
     z = np.exp(1j * np.linspace(0, np.pi, 20001))
     worst = min(1 / np.max(np.abs(z * (z - a) / (z * (z - a) + family.k) - 0.5))
                 for a in np.linspace(0.9, 1.0, 201))
@@ -148,7 +150,8 @@ def test_a_family_outside_edubal_is_bounded_around_its_sensitivity_peak():
 @pytest.fixture(scope="module")
 def small_box_result(paper_law):
     family = IdealFamily(PARAMS, BOX, paper_law)
-    return family, worst_case_disk_margin(family, scale=0.05, seconds=20, tolerance=0.05)
+    return family, worst_case_disk_margin(family, scale=0.05, seconds=600, max_boxes=3000,
+                                          tolerance=0.05)
 
 
 def test_a_small_box_is_bounded_and_the_bounds_hold_for_dense_samples(small_box_result):
@@ -194,7 +197,7 @@ def test_the_lower_bound_never_exceeds_the_upper_on_random_boxes_and_laws(seed):
     box = [Uncertain(u.key, c * (1 - w), c * (1 + w)) for u, w in zip(BOX, widths)
            for c in [0.5 * (u.low + u.high)]]
     family = IdealFamily(PARAMS, box, designed)
-    result = worst_case_disk_margin(family, seconds=4, seed=seed)
+    result = worst_case_disk_margin(family, seconds=600, max_boxes=300, seed=seed)
     assert 0 <= result.lower <= result.upper
     samples = family.centre + family.half_width * rng.uniform(-1, 1, (60, 4))
     assert disk_margins_at(family, samples).min() >= result.lower
@@ -206,7 +209,7 @@ def test_a_continuous_law_is_bounded_over_the_whole_axis():
 
     box = [Uncertain("robot.m", 0.94, 0.96)]
     family = IdealFamily(PARAMS, box, design_lqr4(closed_form_model(PARAMS)).ravel())
-    result = worst_case_disk_margin(family, seconds=10)
+    result = worst_case_disk_margin(family, seconds=600, max_boxes=1000)
     assert not result.discrete and 0 < result.lower <= result.upper
     samples = family.centre + family.half_width * np.linspace(-1, 1, 41)[:, None]
     assert disk_margins_at(family, samples).min() >= result.lower
@@ -232,12 +235,14 @@ requirements:
 """
 
 
-@pytest.mark.parametrize("wc, passes", [("{min: 0.4, scale: 0.05, seconds: 8}", True),
-                                        ("{min: 0.7, scale: 0.05, seconds: 4}", False),
-                                        ("{min: 0.3, at: 'sensor:theta', scale: 0.02, seconds: 8}",
+@pytest.mark.parametrize("wc, passes", [("{min: 0.4, scale: 0.01, seconds: 600, max_boxes: 600}", True),
+                                        ("{min: 0.7, scale: 0.05, seconds: 600, max_boxes: 300}", False),
+                                        ("{min: 0.3, at: 'sensor:theta', scale: 0.02, seconds: 600, "
+                                         "max_boxes: 1500}",
                                          True)])
 def test_verify_judges_the_certified_lower_bound(wc, passes):
-    """0.4 is proved on the 5 % box; 0.7 is above the nominal margin (0.632, the margins
+    """(The effort is bounded by sub-boxes, not seconds, so the result does not depend on the
+    machine.) 0.4 is proved on the box scaled by 0.01; 0.7 is above the nominal margin (0.632, the margins
     module), so the attained bound fails it and the sentence names the worst robot."""
     from edubal_drake.verify import load_spec, run_verification
 
@@ -259,6 +264,8 @@ def test_verify_judges_the_certified_lower_bound(wc, passes):
     ("{min: -1}", "requirements.worst_case_disk_margin.min"),
     ("{min: 0.3, seconds: 1e9}", "requirements.worst_case_disk_margin.seconds"),
     ("{min: 0.3, max_boxes: 0}", "requirements.worst_case_disk_margin.max_boxes"),
+    # robot.m's box 0.85 .. 1.05 scaled by 60 would reach negative masses
+    ("{min: 0.3, scale: 60}", "requirements.worst_case_disk_margin.scale"),
 ])
 def test_bad_worst_case_fields_are_named(wc, field):
     from edubal_drake.params import ParamsError
@@ -269,8 +276,32 @@ def test_bad_worst_case_fields_are_named(wc, field):
     assert field in str(err.value) and "\n" not in str(err.value)
 
 
+def test_a_disk_within_ulps_of_a_singular_point_is_never_passed():
+    """z I - [[0, -1], [-1, 0]] = [[z, 1], [1, z]] is singular at z = 1; a z disk about 1 whose
+    radius is a few ulps short of 1 holds z = 1 (found by review: the reciprocal of a pivot
+    accepted within ulps of 0 had a negative radius, and both tests then passed it)."""
+    from edubal_drake.analysis.robust.interval import IntervalMatrix
+    from edubal_drake.analysis.robust.worst_case import _solve
+    from edubal_drake.analysis.robust.zero_exclusion import nonsingular_on_cells
+
+    XT = IntervalMatrix(np.eye(2))
+    A = IntervalMatrix(np.array([[0.0, -1.0], [-1.0, 0.0]]))
+    u = 2.0**-53
+    radii = np.array([1 - k * u for k in range(0, 200)])
+    centres = np.ones(len(radii), dtype=complex)
+    assert not nonsingular_on_cells(XT, A, centres, radii).any()
+    ok, _yc, yr = _solve(XT, A, IntervalMatrix(np.array([[1.0], [0.0]])), centres, radii)
+    assert not np.any(ok & np.all(np.isfinite(yr) & (yr >= 0), axis=1))
+    # 1 / z on the disk: no finite bound is claimed where the disk nearly reaches 0
+    ok1, _c, r1 = _solve(IntervalMatrix(np.eye(1)), IntervalMatrix(np.zeros((1, 1))),
+                         IntervalMatrix(np.ones((1, 1))), centres, radii)
+    assert np.all(~ok1 | (r1[:, 0] >= 0))
+    assert np.all(~ok1 | (r1[:, 0] >= 1.0 / (1 - radii) - 1.0 - 1e-6))
+
+
 @pytest.mark.parametrize("how", ["script", "module"])
 def test_the_study_writes_its_table_figure_and_json(tmp_path, how):
+    """(0.001 of the box is proved by one sub-box in a few seconds: 120 s is never binding.)"""
     import json
     import subprocess
     import sys
@@ -282,10 +313,10 @@ def test_the_study_writes_its_table_figure_and_json(tmp_path, how):
     bad = subprocess.run([sys.executable, *run, "--scales", "0.1,x", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--scales" in bad.stderr
-    done = subprocess.run([sys.executable, *run, "--scales", "0.01", "--seconds", "3", "--out",
+    done = subprocess.run([sys.executable, *run, "--scales", "0.001", "--seconds", "120", "--out",
                            str(tmp_path)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     data = json.loads((tmp_path / "worst_case_disk.json").read_text())
     (entry,) = data["results"]
-    assert 0 < entry["lower"] <= entry["upper"] and "| 0.01 |" in done.stdout
+    assert 0 < entry["lower"] <= entry["upper"] and "| 0.001 |" in done.stdout
     assert (tmp_path / "worst_case_disk.png").stat().st_size > 10_000

@@ -44,7 +44,7 @@ from .base import (
     register,
 )
 from .state_space import check_law, discretize, lti_design
-from .transfer_function import TfTerm
+from .transfer_function import TfTerm, check_polynomial
 
 __all__ = ["Hinf", "bounded_hinfsyn", "generalized_plant", "mixed_sensitivity_law", "residualize_fast_modes",
            "weight_system"]
@@ -91,10 +91,8 @@ def weight_system(term: TfTerm, where: str, biproper: bool = False):
     """
     import control
 
-    num = np.trim_zeros(np.asarray(term.num, dtype=float), "f")
-    den = np.trim_zeros(np.asarray(term.den, dtype=float), "f")
-    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
-        raise ParamsError(f"{where}: every coefficient must be a finite number")
+    num = check_polynomial(term.num, f"{where}.num")
+    den = check_polynomial(term.den, f"{where}.den")
     if den.size == 0:
         raise ParamsError(f"{where}.den: needs a nonzero coefficient")
     if num.size == 0:
@@ -323,7 +321,7 @@ class Hinf(ControllerBase):
         try:
             outer, gamma = mixed_sensitivity_law(plant, W1, W2, W3, Wd, self.pole_shift)
         except (ValueError, ArithmeticError) as err:   # slycot.exceptions derive from ValueError
-            first = str(err).strip().splitlines()[0] if str(err).strip() else err.__class__.__name__
+            first = " ".join(str(err).split())[:200] or err.__class__.__name__
             hint = ("with Wd left out the plant's integrator needs controller.pole_shift > 0 "
                     "(e.g. 1e-3)" if self.Wd is None and not self.pole_shift else
                     "check the weights W1, W2, W3, Wd")

@@ -21,6 +21,33 @@ __all__ = ["TransferFunction", "TfTerm"]
 _SIGNALS = ("phi", "phi_dot", "theta", "theta_dot")
 
 
+#: The magnitudes a transfer function's nonzero coefficient may have, and the widest ratio of
+#: two within one polynomial: beyond them the conversion to state space (SLICOT TD04AD)
+#: overflows, loses every digit or does not end.
+COEFFICIENT_RANGE = (1e-60, 1e60)
+MAX_COEFFICIENT_RATIO = 1e24
+
+
+def check_polynomial(coefficients, where: str) -> np.ndarray:
+    """The coefficients (descending powers) with leading zeros removed, as floats; ParamsError
+    naming ``where`` unless every one is finite and every nonzero one within
+    :data:`COEFFICIENT_RANGE` and :data:`MAX_COEFFICIENT_RATIO` of the others."""
+    c = np.trim_zeros(np.asarray(coefficients, dtype=float), "f")
+    if not np.all(np.isfinite(c)):
+        raise ParamsError(f"{where}: every coefficient must be a finite number")
+    nonzero = np.abs(c[c != 0])
+    if nonzero.size:
+        low, high = COEFFICIENT_RANGE
+        if nonzero.min() < low or nonzero.max() > high:
+            raise ParamsError(f"{where}: a coefficient of magnitude "
+                              f"{(nonzero.min() if nonzero.min() < low else nonzero.max()):.3g}; "
+                              f"nonzero coefficients must be {low:g} .. {high:g} (rescale num and den)")
+        if nonzero.max() / nonzero.min() > MAX_COEFFICIENT_RATIO:
+            raise ParamsError(f"{where}: coefficients spanning {nonzero.max() / nonzero.min():.2g}; "
+                              f"at most {MAX_COEFFICIENT_RATIO:g} within one polynomial")
+    return c
+
+
 @dc.dataclass
 class TfTerm:
     """One term num(s) / den(s) (or of z), coefficients in descending powers."""
@@ -61,8 +88,8 @@ class TransferFunction(ControllerBase):
                 continue
             term = self.terms[name]
             where = f"controller.terms.{name}"
-            num = np.trim_zeros(np.asarray(term.num, dtype=float), "f")
-            den = np.trim_zeros(np.asarray(term.den, dtype=float), "f")
+            num = check_polynomial(term.num, f"{where}.num")
+            den = check_polynomial(term.den, f"{where}.den")
             if den.size == 0:
                 raise ParamsError(f"{where}.den: needs a nonzero coefficient")
             if num.size > den.size:

@@ -368,7 +368,7 @@ def _worst_case_disk_requirement(params, uncertain, designed, wc, skew: float, s
                                     "checked: no key of the uncertainty box is one of its "
                                     f"parameters ({', '.join(IDEAL_KEYS)}).")
     family = IdealFamily(params, box, designed)
-    scale = min(wc.scale, family.max_scale)
+    scale = wc.scale   # at most family.max_scale: checked when the spec was read
     result = worst_case_disk_margin(family, scale=scale, skew=skew, tolerance=wc.tolerance,
                                     seconds=wc.seconds, max_boxes=wc.max_boxes, seed=seed, point=at)
     entry = result.to_dict()

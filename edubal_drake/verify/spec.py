@@ -547,6 +547,17 @@ def _check_worst_case_disk(spec: Spec) -> None:
         raise ParamsError(f"{key}.model: got {wc.model!r}; use ideal (the as-run loop's worst case "
                           "is not bounded yet; robust_stability_margin and stable_over_box check "
                           "the as-run loop over the box)")
+    from ..analysis.robust.families import IDEAL_KEYS, _max_scale
+
+    box = [u for u in spec_uncertainty(spec) if u.key in IDEAL_KEYS and u.high > u.low]
+    if box:
+        import numpy as np
+
+        lows, highs = np.array([u.low for u in box]), np.array([u.high for u in box])
+        largest = _max_scale([u.key for u in box], 0.5 * (lows + highs), 0.5 * (highs - lows))
+        if wc.scale > largest:
+            raise ParamsError(f"{key}.scale: got {wc.scale:g}; the box scaled by it leaves the "
+                              f"parameters' ranges, use at most {largest:.4g}")
 
 
 def _spec_scenario(name: str, base_dir: Path, params: Params, key: str):

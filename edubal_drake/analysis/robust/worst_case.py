@@ -137,7 +137,9 @@ def _sum_disks(c: np.ndarray, r: np.ndarray, axis: int):
     """Sum of disks along ``axis``, the floating-point sum's rounding added."""
     total = c.sum(axis=axis)
     m = c.shape[axis]
-    return total, (r.sum(axis=axis) + (m + 2) * 4 * _U * np.abs(c).sum(axis=axis)) * _GROW
+    # the radii's own sum rounds by up to (m - 1) u of it: inflated by 2 (m + 2) u
+    return total, ((r.sum(axis=axis) + (m + 2) * 4 * _U * np.abs(c).sum(axis=axis))
+                   * (1 + 2 * (m + 2) * _U) * _GROW)
 
 
 def _solve(XT: IntervalMatrix, A: IntervalMatrix, rhs: IntervalMatrix, z_centre: np.ndarray,
@@ -170,6 +172,7 @@ def _solve(XT: IntervalMatrix, A: IntervalMatrix, rhs: IntervalMatrix, z_centre:
         pc = np.where(good, pc, 1.0)
         pr = np.where(good, pr, 0.0)
         inv_c[:, k], inv_r[:, k] = _disk_reciprocal(pc, pr)
+        ok &= np.isfinite(inv_r[:, k])
         if k == s - 1:
             break
         lc, lr = _disk_product(c[:, k + 1:, k], r[:, k + 1:, k], inv_c[:, k, None], inv_r[:, k, None])
@@ -360,7 +363,7 @@ def _attempt(family, scale: float, skew: float, target: float, basis, max_boxes:
     else:
         norm = matrix_norm_bound(family, lo0, hi0)
         b_box, c = family.loop_point(lo0[None], hi0[None], point)
-        cb = float(np.sum(np.abs(c))) * float(np.max(b_box.magnitude())) * (1 + 8 * _U)
+        cb = float(np.sum(np.abs(c))) * float(np.max(b_box.magnitude())) * (1 + 2 * (len(c) + 4) * _U)
         span = norm + max(norm, 100.0 * cb, 1.0)
         tail = cb / ((span - norm) * (1 - 8 * _U))
         tail_ok = (h + tail) * (1 + 8 * _U) < limit
@@ -453,7 +456,7 @@ def worst_case_disk_margin(family, scale: float = 1.0, skew: float = 0.0, tolera
                                              point)
     nominal = float(disk_margins_at(family, family.centre[None], skew, point=point)[0])
     attempts, lower, sub_boxes = [], 0.0, 0
-    if upper > 0 and centre_is_stable(family):
+    if 0 < upper < math.inf and centre_is_stable(family):
         F0 = family.matrices(family.centre[None])[0]
         T, X = modal_basis(F0, family.discrete)
         Xi, Ti = IntervalMatrix(X), IntervalMatrix(T)

@@ -107,11 +107,16 @@ def _disk_product(ca, ra, cb, rb):
 def _disk_reciprocal(c, r):
     """1 / <c, r> for disks not holding 0: within <1 / c, r / (|c| (|c| - r))>, since
     |1/w - 1/c| = |c - w| / (|w| |c|); the centre's rounding (a complex division, a few ulps)
-    and the radius's are added."""
+    and the radius's are added. Where |c| - r, rounded down, is not positive the radius is
+    infinite (an accepted pivot within ulps of 0 would otherwise give a negative one)."""
     inv = 1.0 / c
     m = np.abs(c) * (1 - 4 * _U)                   # |c| rounded down
-    denominator = m * (m - r * _GROW) * (1 - 4 * _U)
-    return inv, (r / denominator) * _GROW + 16 * _U * np.abs(inv) + _TINY
+    gap = m - r * _GROW                            # |c| - r, rounded down
+    denominator = m * gap * (1 - 4 * _U)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        radius = (r / denominator) * _GROW + 16 * _U * np.abs(inv) + _TINY
+    # a disk within a few ulps of 0 (or holding it): no finite bound
+    return inv, np.where(gap > 0, radius, np.inf)
 
 
 def nonsingular_on_cells(XT: IntervalMatrix, A: IntervalMatrix, z_centre: np.ndarray,
@@ -142,6 +147,7 @@ def _eliminate(XT: IntervalMatrix, A: IntervalMatrix, z_centre, z_radius) -> np.
         pc = np.where(good, pc, 1.0)
         pr = np.where(good, pr, 0.0)
         ic, ir = _disk_reciprocal(pc, pr)
+        ok &= np.isfinite(ir)
         # l_i = G_ik / p, G_ij -= l_i G_kj for i, j > k
         lc, lr = _disk_product(c[:, k + 1:, k], r[:, k + 1:, k], ic[:, None], ir[:, None])
         uc, ur = _disk_product(lc[:, :, None], lr[:, :, None], c[:, None, k, k + 1:],
