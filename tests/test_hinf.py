@@ -259,3 +259,24 @@ def test_extreme_weights_end_in_one_line_before_any_work(tmp_path, weight, messa
     assert done.returncode == 2, done.stderr
     assert message in done.stderr and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize("text, message", [
+    # Drake's Riccati solvers stopped the process on these (exit 1, no field named)
+    ("{type: lqr4, Q: [0, 0, 0, 0], R: 1, design: dlqr, delay_samples: 1}", "not detectable"),
+    ("{type: lqr4, rate_hz: 1, delay_samples: 5}", "not stabilizable"),
+    # transfer-function coefficients that made SLICOT's TD04AD hang or overflow
+    ("{type: transfer_function, terms: {theta: {num: [1e10], den: [1e-300, 1]}}}",
+     "controller.terms.theta.den: a coefficient of magnitude 1e-300"),
+    ("{type: transfer_function, terms: {theta: {num: [1e300, 1], den: [1, 1]}}}",
+     "controller.terms.theta.num: a coefficient of magnitude 1e+300"),
+    ("{type: hinf, W1: {num: [1e10], den: [1e-300, 1e-300]}}", "controller.W1.den"),
+])
+def test_degenerate_designs_end_in_one_line(tmp_path, text, message):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(f"controller: {text}\nrequirements:\n  phase_margin_deg: 10\n")
+    done = subprocess.run([sys.executable, "-m", "edubal_drake", "verify", str(spec), "--out",
+                           str(tmp_path / "out")], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert message in done.stderr and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr

@@ -25,6 +25,28 @@ from .state_feedback import static_design
 __all__ = ["Lqr", "lqr_gain"]
 
 
+def _check_riccati_problem(A, B, Q, discrete: bool) -> None:
+    """ValueError unless (A, B) is stabilizable and (A, Q^1/2) detectable (the PBH tests at
+    every eigenvalue on or outside the stability boundary): otherwise the Riccati equation
+    has no stabilizing solution (and Drake's solver stops the process)."""
+    n = A.shape[0]
+    w, V = np.linalg.eigh(0.5 * (Q + Q.T))
+    root = (V * np.sqrt(np.clip(w, 0.0, None))).T
+    scale = max(1.0, float(np.max(np.abs(A))))
+    for lam in np.linalg.eigvals(A):
+        unstable = abs(lam) >= 1.0 - 1e-9 if discrete else lam.real >= -1e-9
+        if not unstable:
+            continue
+        shifted = A - lam * np.eye(n)
+        if np.linalg.matrix_rank(np.hstack([shifted, B]), tol=1e-9 * scale) < n:
+            raise ValueError(f"the mode at {complex(lam):.4g} cannot be stabilized (the plant with "
+                             "this rate and delay is not stabilizable)")
+        if np.linalg.matrix_rank(np.vstack([shifted, root]), tol=1e-9 * scale) < n:
+            kind = "unstable" if (abs(lam) > 1 + 1e-6 if discrete else lam.real > 1e-6) else "marginal"
+            raise ValueError(f"Q leaves the {kind} mode at {complex(lam):.4g} unweighted (not "
+                             "detectable); give the states of that mode positive weights")
+
+
 def lqr_gain(A, B, Q, R, N=None, period: float | None = None, delay_samples: int = 0,
              integral_weight: float = 0.0) -> np.ndarray:
     """LQR row (u = -K z): continuous (``period`` None) or discrete on the ZOH model with delay.
@@ -39,7 +61,11 @@ def lqr_gain(A, B, Q, R, N=None, period: float | None = None, delay_samples: int
     n = A.shape[0]
     N = np.zeros((n, 1)) if N is None else N
     if period is None:
-        K, _ = LinearQuadraticRegulator(A, B, Q, R, N)
+        _check_riccati_problem(np.asarray(A, float), np.asarray(B, float), np.asarray(Q, float), False)
+        try:
+            K, _ = LinearQuadraticRegulator(A, B, Q, R, N)
+        except (RuntimeError, SystemExit) as err:   # Drake's failed conditions
+            raise ValueError(" ".join(str(err).split())[-200:]) from None
         return np.asarray(K).ravel()
     Ad, Bd = zoh_discretize(A, B, period)
     for _ in range(delay_samples):
@@ -55,7 +81,11 @@ def lqr_gain(A, B, Q, R, N=None, period: float | None = None, delay_samples: int
         Qa[m - 1, m - 1] = integral_weight
     Na = np.zeros((m, 1))
     Na[:n] = N
-    K, _ = DiscreteTimeLinearQuadraticRegulator(Ad, Bd, Qa, R, Na)
+    _check_riccati_problem(Ad, Bd, Qa, True)
+    try:
+        K, _ = DiscreteTimeLinearQuadraticRegulator(Ad, Bd, Qa, R, Na)
+    except (RuntimeError, SystemExit) as err:   # Drake's failed conditions
+        raise ValueError(" ".join(str(err).split())[-200:]) from None
     return np.asarray(K).ravel()
 
 
