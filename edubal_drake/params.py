@@ -546,6 +546,19 @@ def _validate(params: Params) -> None:
 
 # --------------------------------------------------------------------------
 # YAML in and out.
+def _exponent_hint(value: object) -> str:
+    """For a string YAML 1.1 left as text although it is a number in exponent form (``1e-8``):
+    how to write it so it reads as one."""
+    import re
+
+    if isinstance(value, str) and re.fullmatch(r"\s*[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+\s*", value):
+        mantissa, _, exponent = value.strip().lower().partition("e")
+        fixed = (mantissa if "." in mantissa else mantissa + ".0") + "e" + (
+            exponent if exponent[0] in "+-" else "+" + exponent)
+        return f" (YAML reads an exponent without a dot and sign as text: write {fixed})"
+    return ""
+
+
 def _check_against_schema(data: object, schema: type, path: str) -> None:
     """Walk ``data`` against dataclass ``schema``; raise ParamsError naming the key."""
     where = path or "top level"
@@ -569,7 +582,8 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
                 raise ParamsError(f"{key_path}: missing value, expected a number")
         elif base is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParamsError(f"{key_path}: expected a number, got {value!r}")
+                raise ParamsError(f"{key_path}: expected a number, got {value!r}"
+                                  + _exponent_hint(value))
             if isinstance(value, int) and abs(value) > 10**300:  # not even a float
                 raise ParamsError(f"{key_path}: got a {len(str(abs(value)))}-digit number; "
                                   "that is no plausible value")
@@ -581,7 +595,9 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
                 raise ParamsError(f"{key_path}: expected a string, got {value!r}")
         elif base is int:
             if isinstance(value, bool) or not isinstance(value, int):
-                raise ParamsError(f"{key_path}: expected a whole number, got {value!r}")
+                raise ParamsError(f"{key_path}: expected a whole number, got {value!r}"
+                                  + (f" (write {int(float(value))})" if _exponent_hint(value)
+                                     and float(value).is_integer() else ""))
             if not -(2**63) <= value <= 2**63 - 1:  # beyond what the typed loader can hold
                 shown = value if abs(value) < 10**30 else f"a {len(str(abs(value)))}-digit number"
                 f = fields[key]

@@ -23,6 +23,7 @@ FILES = {
     "p_cells.yaml": "battery: {cells: 9}\n",
     "p_seed.yaml": "sensors: {noise_seed: 100000000000000000000}\n",
     "p_type.yaml": "robot: {m: heavy}\n",
+    "p_exp.yaml": "robot: {Iyy: 1e-8}\n",
     "p_rate.yaml": "sensors: {imu_rate_hz: 1.0e+308}\n",
     "c_rate.yaml": "controller: {type: lqr4, rate_hz: 1.0e+308}\n",
     "s_prob.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.m, low: 0.9, high: 1}"
@@ -30,6 +31,8 @@ FILES = {
     "s_pnan.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.m, low: 0.9, high: 1}"
                                                "\nrequirements: {min_stability_probability: .nan}"),
     "s_disk.yaml": SPEC.format(name="s", extra="requirements: {disk_margin: -1}"),
+    "s_dup.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.m, low: 0.9, high: 1}"
+                                              "\n  - {key: robot.m, low: 0.8, high: 1}"),
     "s_multi.yaml": SPEC.format(name="s", extra="requirements: {multiloop_disk_margin: .inf}"),
     "s_nan.yaml": SPEC.format(name="s", extra="requirements: {phase_margin_deg: .nan}"),
     "s_unc.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.m, low: -1, high: 1}"),
@@ -151,6 +154,10 @@ CASES = [
     # numbers that pass a naive check: huge integers, in-range values that cannot work together,
     # work that is bounded per flag but not in total
     (("paper", "--params", "p_bigint.yaml"), "robot.m"),
+    # YAML 1.1 reads 1e-8 as text: the line says how to write it
+    (("paper", "--params", "p_exp.yaml"), "robot.Iyy: expected a number, got '1e-8' (YAML reads an "
+     "exponent without a dot and sign as text: write 1.0e-8)"),
+    (("verify", "s_dup.yaml"), "uncertainty[1].key: robot.m is already uncertainty[0]"),
     (("paper", "--params", "p_pi.yaml"), "pi_design"),
     (("paper", "--params", "p_imu.yaml"), "sensors.imu_position"),
     (("paper", "--params", "p_list.yaml"), "robot.m"),

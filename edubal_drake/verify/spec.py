@@ -621,8 +621,12 @@ def spec_uncertainty(spec: Spec):
     """The uncertain parameters of ``spec`` as :class:`~edubal_drake.analysis.robust.sampled.Uncertain`."""
     from ..analysis.robust.sampled import Uncertain
 
-    out = []
+    out, seen = [], {}
     for i, u in enumerate(spec.uncertainty):
+        if u.key in seen:
+            raise ParamsError(f"uncertainty[{i}].key: {u.key} is already uncertainty[{seen[u.key]}]; "
+                              "give each parameter once")
+        seen[u.key] = i
         try:
             out.append(Uncertain(u.key, u.low, u.high, u.distribution, u.std))
         except ValueError as err:
