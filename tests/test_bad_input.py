@@ -15,6 +15,42 @@ controller: {{type: lqr4}}
 {extra}
 """
 
+LAWS = """import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+
+class Big(LeafSystem):
+    def __init__(self, period, options):
+        super().__init__()
+        self._y = self.DeclareVectorInputPort("y", 4)
+        self._x = self.DeclareDiscreteState(1000)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, lambda c, s: None)
+        self.DeclareVectorOutputPort("wheel_speed_ref", BasicVector(1), self._output)
+
+    def _output(self, context, output):
+        output.SetAtIndex(0, float(np.array([0.1, 2.04, 90.23, 14.97]) @ self._y.Eval(context)))
+
+
+class Raises(LeafSystem):
+    def __init__(self, period, options):
+        super().__init__()
+        self._y = self.DeclareVectorInputPort("y", 4)
+        self.DeclareVectorOutputPort("wheel_speed_ref", BasicVector(1), self._output)
+
+    def _output(self, context, output):
+        output.SetAtIndex(0, {}["nokey"])
+
+
+class Nan(LeafSystem):
+    def __init__(self, period, options):
+        super().__init__()
+        self._y = self.DeclareVectorInputPort("y", 4)
+        self.DeclareVectorOutputPort("wheel_speed_ref", BasicVector(1), self._output)
+
+    def _output(self, context, output):
+        output.SetAtIndex(0, float("nan") * float(self._y.Eval(context)[0]))
+"""
+
 FILES = {
     "p_range.yaml": "robot: {m: 1.0e-300}\n",
     "p_range.csv": "robot: {m: 0.9}\n",
@@ -24,6 +60,11 @@ FILES = {
     "p_seed.yaml": "sensors: {noise_seed: 100000000000000000000}\n",
     "p_type.yaml": "robot: {m: heavy}\n",
     "p_exp.yaml": "robot: {Iyy: 1e-8}\n",
+    # a user's LeafSystem with too many states, one that raises, one whose law is not finite
+    "laws.py": LAWS,
+    "s_big.yaml": "name: s\ncontroller: {type: python, class: laws.py:Big}\n",
+    "s_raises.yaml": "name: s\ncontroller: {type: python, class: laws.py:Raises}\n",
+    "s_nanlaw.yaml": "name: s\ncontroller: {type: python, class: laws.py:Nan}\n",
     "p_rate.yaml": "sensors: {imu_rate_hz: 1.0e+308}\n",
     "c_rate.yaml": "controller: {type: lqr4, rate_hz: 1.0e+308}\n",
     "s_prob.yaml": SPEC.format(name="s", extra="uncertainty:\n  - {key: robot.m, low: 0.9, high: 1}"
@@ -158,6 +199,9 @@ CASES = [
     (("paper", "--params", "p_exp.yaml"), "robot.Iyy: expected a number, got '1e-8' (YAML reads an "
      "exponent without a dot and sign as text: write 1.0e-8)"),
     (("verify", "s_dup.yaml"), "uncertainty[1].key: robot.m is already uncertainty[0]"),
+    (("verify", "s_big.yaml"), "controller.class: laws.py:Big has 1000 states; at most 40"),
+    (("verify", "s_raises.yaml"), "cannot linearize the law (KeyError: 'nokey')"),
+    (("verify", "s_nanlaw.yaml"), "controller (its linearization).D: every entry must be finite"),
     (("paper", "--params", "p_pi.yaml"), "pi_design"),
     (("paper", "--params", "p_imu.yaml"), "sensors.imu_position"),
     (("paper", "--params", "p_list.yaml"), "robot.m"),

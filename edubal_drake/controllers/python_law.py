@@ -116,6 +116,16 @@ class PythonController(ControllerBase):
             raise ParamsError(f"controller.class: {self.law_class}({self.period:g}, options) failed: "
                               f"{err.__class__.__name__}: {err}") from None
         check_law_ports(system)
+        from .base import MAX_CONTROLLER_STATES
+
+        try:
+            states = system.CreateDefaultContext().num_total_states()
+        except Exception as err:  # the user's system
+            raise ParamsError(f"controller.class: {self.law_class}: its context cannot be made "
+                              f"({err.__class__.__name__}: {err})") from None
+        if states > MAX_CONTROLLER_STATES:
+            raise ParamsError(f"controller.class: {self.law_class} has {states} states; at most "
+                              f"{MAX_CONTROLLER_STATES}")
         return system
 
     def synthesize(self, params: Params) -> DesignedController:

@@ -11,7 +11,6 @@ import math
 import typing
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from ..params import Params, ParamsError, check_name
@@ -594,13 +593,17 @@ def _check_scenario_probability(spec: Spec) -> None:
 def _design(controller, params: Params):
     """The controller designed on ``params``, its linear law found (ParamsError if it cannot be)."""
     from ..controllers import design_controller
+    from ..controllers.state_space import check_law
 
     designed = design_controller(controller, params)
     try:
-        designed.linear_law()
-    except (ValueError, RuntimeError, ArithmeticError, np.linalg.LinAlgError) as err:
+        law = designed.linear_law()
+    except ParamsError:
+        raise
+    except Exception as err:  # noqa: BLE001 - a user's LeafSystem may raise anything
         raise ParamsError(f"controller: cannot linearize the law ({err.__class__.__name__}: "
-                          f"{str(err).splitlines()[0] if str(err) else ''})") from None
+                          f"{' '.join(str(err).split())[:200]})") from None
+    check_law(law, "controller (its linearization)")
     return designed
 
 
