@@ -62,6 +62,9 @@ FILES = {
     "p_exp.yaml": "robot: {Iyy: 1e-8}\n",
     # a user's LeafSystem with too many states, one that raises, one whose law is not finite
     "laws.py": LAWS,
+    "s_rate1.yaml": "name: s\ncontroller: {type: lqr4, rate_hz: 1}\n",
+    "s_pi100k.yaml": "name: s\ncontroller: {type: lqr4}\nparams: {firmware: {pi_rate_hz: 100000}, "
+                     "sensors: {imu_rate_hz: 100000}}\n",
     "s_big.yaml": "name: s\ncontroller: {type: python, class: laws.py:Big}\n",
     "s_raises.yaml": "name: s\ncontroller: {type: python, class: laws.py:Raises}\n",
     "s_nanlaw.yaml": "name: s\ncontroller: {type: python, class: laws.py:Nan}\n",
@@ -199,6 +202,9 @@ CASES = [
     (("paper", "--params", "p_exp.yaml"), "robot.Iyy: expected a number, got '1e-8' (YAML reads an "
      "exponent without a dot and sign as text: write 1.0e-8)"),
     (("verify", "s_dup.yaml"), "uncertainty[1].key: robot.m is already uncertainty[0]"),
+    # the lifted as-run model's size grows with the PI samples a controller sample
+    (("verify", "s_rate1.yaml"), "controller.rate_hz: the as-run model would lift 1000 PI samples"),
+    (("verify", "s_pi100k.yaml"), "controller.rate_hz: the as-run model would lift 500 PI samples"),
     (("verify", "s_big.yaml"), "controller.class: laws.py:Big has 1000 states; at most 40"),
     (("verify", "s_raises.yaml"), "cannot linearize the law (KeyError: 'nokey')"),
     (("verify", "s_nanlaw.yaml"), "controller (its linearization).D: every entry must be finite"),

@@ -264,7 +264,6 @@ def test_extreme_weights_end_in_one_line_before_any_work(tmp_path, weight, messa
 @pytest.mark.parametrize("text, message", [
     # Drake's Riccati solvers stopped the process on these (exit 1, no field named)
     ("{type: lqr4, Q: [0, 0, 0, 0], R: 1, design: dlqr, delay_samples: 1}", "not detectable"),
-    ("{type: lqr4, rate_hz: 1, delay_samples: 5}", "not stabilizable"),
     # transfer-function coefficients that made SLICOT's TD04AD hang or overflow
     ("{type: transfer_function, terms: {theta: {num: [1e10], den: [1e-300, 1]}}}",
      "controller.terms.theta.den: a coefficient of magnitude 1e-300"),
@@ -280,3 +279,11 @@ def test_degenerate_designs_end_in_one_line(tmp_path, text, message):
                           cwd=tmp_path)
     assert done.returncode == 2, done.stderr
     assert message in done.stderr and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+
+
+def test_an_unstabilizable_sampled_plant_is_named_not_left_to_drake():
+    """At 1 Hz the unstable mode grows by about e^6 a sample: with 5 samples of delay the
+    augmented model is not stabilizable in floating point; Drake's solver stopped the process."""
+    with pytest.raises(ParamsError, match="not stabilizable"):
+        design_controller(load_controller(text="controller: {type: lqr4, rate_hz: 1, delay_samples: 5}"),
+                          PARAMS)

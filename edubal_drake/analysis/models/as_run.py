@@ -328,6 +328,11 @@ class AsRunModel(_LiftedLoop):
         X_next = np.concatenate([xp, dl, zo, zt, zc, zp, v])
         return X_next, np.array(S)
 
+#: The most PI samples a controller sample the lifted model takes: its frame and every cut at
+#: the plant input grow with them (the paper's loop has 5; 100 is a 10 Hz law on a 1 kHz PI).
+MAX_SAMPLES_PER_FRAME = 100
+
+
 def samples_per_frame(params: Params, controller_period: float) -> int:
     """PI samples per controller sample; ValueError naming the key when the rates do not nest.
 
@@ -343,6 +348,11 @@ def samples_per_frame(params: Params, controller_period: float) -> int:
         raise ValueError(f"controller.rate_hz: the controller period must be a whole number of PI "
                          f"periods ({h * 1e3:g} ms) for the as-run model; use e.g. "
                          f"{params.firmware.pi_rate_hz / max(1, round(n)):g} Hz")
+    if round(n) > MAX_SAMPLES_PER_FRAME:
+        raise ValueError(f"controller.rate_hz: the as-run model would lift {round(n)} PI samples a "
+                         f"controller sample (at most {MAX_SAMPLES_PER_FRAME}); use at least "
+                         f"{params.firmware.pi_rate_hz / MAX_SAMPLES_PER_FRAME:g} Hz, or a slower "
+                         "firmware.pi_rate_hz")
     return int(round(n))
 
 
