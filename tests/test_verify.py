@@ -299,3 +299,16 @@ def test_a_law_with_too_many_states_gets_the_continuous_row_not_checked():
                                                       NoChildren())
     assert kind == "error" and law is None
     assert f"{n} states is not checked" in reason
+
+
+def test_a_loop_too_large_for_the_region_of_attraction_is_not_checked_quickly():
+    """20 samples of delay make a 44-state sampled loop (4 + 20 law memory + 20 delay): both
+    rows say it is not checked instead of running their programs (which ran past 90 s)."""
+    from edubal_drake.verify import load_spec, run_verification
+
+    spec = load_spec(text="name: d20\ncontroller: {type: lqr4, rate_hz: 200, delay_samples: 20, "
+                          "design: dlqr}\nrequirements: {min_certified_tilt_deg: 1}\n")
+    result = run_verification(spec)
+    rows = [r for r in result.requirements if r.key == "min_certified_tilt_deg"]
+    assert len(rows) == 2 and not any(r.passed for r in rows)
+    assert all("is not checked: the certificates take at most 16" in (r.detail + r.sentence) for r in rows)

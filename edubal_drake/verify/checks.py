@@ -476,6 +476,21 @@ def _controller_data(designed) -> dict:
 #: have 4 + states + 1 rows; the falsification search's cost grows with the states too).
 MAX_ROA_LAW_STATES = 12
 
+#: The most states of the sampled-data loop (plant, law, delay line) the certificates take.
+MAX_ROA_LOOP_STATES = 4 + MAX_ROA_LAW_STATES
+
+
+def _check_roa_size(designed) -> None:
+    """ValueError (the row is then "not checked") for a loop too large for the certificates'
+    semidefinite programs: the plant's 4 states, the law's and the compute delay's."""
+    states = designed.linear_law().states
+    n = 4 + states + designed.delay_samples
+    if n > MAX_ROA_LOOP_STATES:
+        raise ValueError(f"a loop of {n} states (4 of the plant, {states} of the law, "
+                         f"{designed.delay_samples} of delay) is not checked: the certificates "
+                         f"take at most {MAX_ROA_LOOP_STATES}")
+
+
 #: The continuous certificate's row.
 ROA_NAME = "certified tilt (region of attraction, continuous) [ideal]"
 
@@ -489,6 +504,7 @@ def _start_continuous_certificate(spec: Spec, params: Params, designed, children
     K = designed.state_feedback
     law = None
     try:
+        _check_roa_size(designed)
         if K is None:  # a dynamic law: on the augmented state, by its continuous equivalent
             states = designed.linear_law().states
             if states > MAX_ROA_LAW_STATES:
@@ -583,6 +599,7 @@ def _start_sampled_roa(spec: Spec, params: Params, designed, children):
     from ..analysis.roa.sampled import sampled_loop
 
     try:  # static state feedback by its row; a dynamic law by its discrete linear law
+        _check_roa_size(designed)
         loop = sampled_loop(params, designed, saturation=spec.roa.saturation)
     except (RuntimeError, ValueError, ArithmeticError) as err:
         return ("error", "not checked: " + (str(err).splitlines()[0] if str(err) else
