@@ -49,6 +49,9 @@ from .transfer_function import TfTerm, check_polynomial
 __all__ = ["Hinf", "bounded_hinfsyn", "generalized_plant", "mixed_sensitivity_law", "residualize_fast_modes",
            "weight_system"]
 
+#: The magnitudes a weight's nonzero coefficient may have: SB10AD's bisection from gamma = 1e100
+#: takes a minute on a weight of 1e-20 (4 s on 1e-12), and a shaping weight needs no more.
+WEIGHT_COEFFICIENT_RANGE = (1e-12, 1e12)
 #: Largest degree of a weight's denominator.
 MAX_WEIGHT_DEGREE = 10
 #: The range of a weight's pole magnitudes [rad/s]: slower than 1e-5 rad/s (a day's time
@@ -91,8 +94,8 @@ def weight_system(term: TfTerm, where: str, biproper: bool = False):
     """
     import control
 
-    num = check_polynomial(term.num, f"{where}.num")
-    den = check_polynomial(term.den, f"{where}.den")
+    num = check_polynomial(term.num, f"{where}.num", WEIGHT_COEFFICIENT_RANGE)
+    den = check_polynomial(term.den, f"{where}.den", WEIGHT_COEFFICIENT_RANGE)
     if den.size == 0:
         raise ParamsError(f"{where}.den: needs a nonzero coefficient")
     if num.size == 0:

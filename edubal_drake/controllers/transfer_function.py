@@ -28,16 +28,16 @@ COEFFICIENT_RANGE = (1e-60, 1e60)
 MAX_COEFFICIENT_RATIO = 1e24
 
 
-def check_polynomial(coefficients, where: str) -> np.ndarray:
+def check_polynomial(coefficients, where: str, limits: tuple = COEFFICIENT_RANGE) -> np.ndarray:
     """The coefficients (descending powers) with leading zeros removed, as floats; ParamsError
-    naming ``where`` unless every one is finite and every nonzero one within
-    :data:`COEFFICIENT_RANGE` and :data:`MAX_COEFFICIENT_RATIO` of the others."""
+    naming ``where`` unless every one is finite and every nonzero one within ``limits``
+    (default :data:`COEFFICIENT_RANGE`) and :data:`MAX_COEFFICIENT_RATIO` of the others."""
     c = np.trim_zeros(np.asarray(coefficients, dtype=float), "f")
     if not np.all(np.isfinite(c)):
         raise ParamsError(f"{where}: every coefficient must be a finite number")
     nonzero = np.abs(c[c != 0])
     if nonzero.size:
-        low, high = COEFFICIENT_RANGE
+        low, high = limits
         if nonzero.min() < low or nonzero.max() > high:
             raise ParamsError(f"{where}: a coefficient of magnitude "
                               f"{(nonzero.min() if nonzero.min() < low else nonzero.max()):.3g}; "
