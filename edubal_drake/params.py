@@ -579,7 +579,9 @@ def _check_against_schema(data: object, schema: type, path: str) -> None:
             _check_against_schema(value, base, key_path)
         elif value is None:
             if not optional:
-                raise ParamsError(f"{key_path}: missing value, expected a number")
+                expected = {bool: "true or false", str: "a string", int: "a whole number"}.get(
+                    base, "a list" if typing.get_origin(base) in (list, typing.List) else "a number")
+                raise ParamsError(f"{key_path}: missing value, expected {expected}")
         elif base is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ParamsError(f"{key_path}: expected a number, got {value!r}"
