@@ -63,3 +63,24 @@ def write_study(out: Path, stem: str, data: dict, markdown: str) -> None:
     (out / f"{stem}.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
     print(markdown)
     print(f"wrote {out / (stem + '.md')} and .json")
+
+
+def study_spec(name: str, path: str | None, seconds: float):
+    """(spec path, spec, params, designed controller, uncertainty box) of a robustness study:
+    ``path`` or the shipped paper spec; ``seconds`` (its effort) checked too. Bad input: one
+    line, :class:`StudyInputError`."""
+    from edubal_drake.controllers import design_controller
+    from edubal_drake.shipped import examples_path
+    from edubal_drake.verify.spec import load_spec, spec_params, spec_uncertainty
+
+    if not 0.1 <= seconds <= 3600:
+        print(f"{name}: error: --seconds: got {seconds}; use 0.1 .. 3600", file=sys.stderr)
+        raise StudyInputError(2)
+    path = path or str(examples_path() / "specs" / "paper_lqr4.yaml")
+    try:
+        spec = load_spec(path)
+        params = spec_params(spec)
+        return path, spec, params, design_controller(spec.controller, params), spec_uncertainty(spec)
+    except (ParamsError, OSError) as err:
+        print(f"{name}: error: {err}", file=sys.stderr)
+        raise StudyInputError(2) from None

@@ -17,9 +17,9 @@ import json
 import sys
 
 if __package__:  # python -m edubal_drake.studies.NAME (an installed package)
-    from ._study import study_setup  # noqa: E402
+    from ._study import study_setup, study_spec  # noqa: E402
 else:  # python analysis/NAME.py
-    from _study import study_setup  # noqa: E402
+    from _study import study_setup, study_spec  # noqa: E402
 
 
 def _arguments(parser) -> None:
@@ -36,25 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     from edubal_drake.analysis.robust import robust_stability_margin
     from edubal_drake.analysis.robust.families import IDEAL_KEYS, AsRunFamily, IdealFamily
     from edubal_drake.analysis.robust.sampled import AS_RUN_KEYS
-    from edubal_drake.controllers import design_controller
-    from edubal_drake.params import ParamsError
-    from edubal_drake.verify.spec import load_spec, spec_params, spec_uncertainty
 
-    if not 0.1 <= args.seconds <= 3600:
-        print(f"robust_margin: error: --seconds: got {args.seconds}; use 0.1 .. 3600",
-              file=sys.stderr)
-        return 2
-    from edubal_drake.shipped import examples_path
-
-    args.spec = args.spec or str(examples_path() / "specs" / "paper_lqr4.yaml")
-    try:
-        spec = load_spec(args.spec)
-    except (ParamsError, OSError) as err:
-        print(f"robust_margin: error: {err}", file=sys.stderr)
-        return 2
-    params = spec_params(spec)
-    designed = design_controller(spec.controller, params)
-    box = spec_uncertainty(spec)
+    args.spec, spec, params, designed, box = study_spec("robust_margin", args.spec, args.seconds)
     families = {"ideal": IdealFamily(params, [u for u in box if u.key in IDEAL_KEYS], designed),
                 "as_run": AsRunFamily(params, [u for u in box if u.key in AS_RUN_KEYS],
                                       as_run_model(params, designed))}

@@ -18,9 +18,9 @@ import json
 import sys
 
 if __package__:  # python -m edubal_drake.studies.NAME (an installed package)
-    from ._study import study_setup  # noqa: E402
+    from ._study import study_setup, study_spec  # noqa: E402
 else:  # python analysis/NAME.py
-    from _study import study_setup  # noqa: E402
+    from _study import study_setup, study_spec  # noqa: E402
 
 
 def _arguments(parser) -> None:
@@ -73,15 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     args, _, out = study_setup("worst_case_disk", __doc__, argv, _arguments, with_params=False)
     from edubal_drake.analysis.robust import worst_case_disk_margin
     from edubal_drake.analysis.robust.families import IDEAL_KEYS, IdealFamily
-    from edubal_drake.controllers import design_controller
-    from edubal_drake.params import ParamsError
-    from edubal_drake.shipped import examples_path
-    from edubal_drake.verify.spec import load_spec, spec_params, spec_uncertainty
 
-    if not 0.1 <= args.seconds <= 3600:
-        print(f"worst_case_disk: error: --seconds: got {args.seconds}; use 0.1 .. 3600",
-              file=sys.stderr)
-        return 2
     try:
         scales = [float(x) for x in args.scales.split(",")]
     except ValueError:
@@ -90,19 +82,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"worst_case_disk: error: --scales: got {args.scales!r}; use up to 10 numbers "
               "1e-6 .. 64, e.g. 0.05,0.25,1", file=sys.stderr)
         return 2
-    args.spec = args.spec or str(examples_path() / "specs" / "paper_lqr4.yaml")
-    try:
-        spec = load_spec(args.spec)
-    except (ParamsError, OSError) as err:
-        print(f"worst_case_disk: error: {err}", file=sys.stderr)
-        return 2
-    params = spec_params(spec)
-    box = [u for u in spec_uncertainty(spec) if u.key in IDEAL_KEYS]
+    args.spec, spec, params, designed, box = study_spec("worst_case_disk", args.spec, args.seconds)
+    box = [u for u in box if u.key in IDEAL_KEYS]
     if not box:
         print(f"worst_case_disk: error: {args.spec}: uncertainty: no key of the ideal model "
               f"({', '.join(IDEAL_KEYS)})", file=sys.stderr)
         return 2
-    family = IdealFamily(params, box, design_controller(spec.controller, params))
+    family = IdealFamily(params, box, designed)
     skew = spec.requirements.disk_skew
     results = []
     print("| box scale | certified lower | attained upper | gap | worst robot | peak | sub-boxes | s |")

@@ -500,9 +500,21 @@ def _check_requirement_numbers(spec: Spec) -> None:
         raise ParamsError("requirements.disk_skew: use a skew in [-1, 1]")
 
 
+def _check_box_effort(key: str, entry, numbers: tuple) -> None:
+    """A proof-over-a-box requirement's ``numbers`` (name, low, high) and its effort (seconds,
+    tolerance, max_boxes) in range; ParamsError naming ``key.field``."""
+    import math
+
+    for name, low, high in (*numbers, ("seconds", 0.1, 3600.0), ("tolerance", 1e-4, 0.9)):
+        value = getattr(entry, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
+            raise ParamsError(f"{key}.{name}: got {value}; use {low:g} .. {high:g}")
+    if not 1 <= entry.max_boxes <= 10**6:
+        raise ParamsError(f"{key}.max_boxes: got {entry.max_boxes}; use 1 .. 1000000")
+
+
 def _check_robust_margin(spec: Spec) -> None:
     """``requirements.robust_stability_margin``: every number in range (ParamsError naming it)."""
-    import math
 
     rm = spec.requirements.robust_stability_margin
     if rm is None:
@@ -510,19 +522,13 @@ def _check_robust_margin(spec: Spec) -> None:
     key = "requirements.robust_stability_margin"
     if not spec.uncertainty:
         raise ParamsError(f"{key}: needs an uncertainty list (the box it scales)")
-    for name, value, low, high in (("min", rm.min, 1e-6, 64.0), ("seconds", rm.seconds, 0.1, 3600.0),
-                                   ("tolerance", rm.tolerance, 1e-4, 0.9)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
-            raise ParamsError(f"{key}.{name}: got {value}; use {low:g} .. {high:g}")
-    if not 1 <= rm.max_boxes <= 10**6:
-        raise ParamsError(f"{key}.max_boxes: got {rm.max_boxes}; use 1 .. 1000000")
+    _check_box_effort(key, rm, (("min", 1e-6, 64.0),))
     if rm.model not in (*MODELS, "both"):
         raise ParamsError(f"{key}.model: got {rm.model!r}; use as_run, ideal or both")
 
 
 def _check_worst_case_disk(spec: Spec) -> None:
     """``requirements.worst_case_disk_margin``: every field in range (ParamsError naming it)."""
-    import math
 
     wc = spec.requirements.worst_case_disk_margin
     if wc is None:
@@ -530,13 +536,7 @@ def _check_worst_case_disk(spec: Spec) -> None:
     key = "requirements.worst_case_disk_margin"
     if not spec.uncertainty:
         raise ParamsError(f"{key}: needs an uncertainty list (the box it bounds the margin over)")
-    for name, value, low, high in (("min", wc.min, 1e-6, 10.0), ("scale", wc.scale, 1e-6, 64.0),
-                                   ("seconds", wc.seconds, 0.1, 3600.0),
-                                   ("tolerance", wc.tolerance, 1e-4, 0.9)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
-            raise ParamsError(f"{key}.{name}: got {value}; use {low:g} .. {high:g}")
-    if not 1 <= wc.max_boxes <= 10**6:
-        raise ParamsError(f"{key}.max_boxes: got {wc.max_boxes}; use 1 .. 1000000")
+    _check_box_effort(key, wc, (("min", 1e-6, 10.0), ("scale", 1e-6, 64.0)))
     from ..analysis.margins import IDEAL_POINTS
 
     if not isinstance(wc.at, str) or _point_name(wc.at) not in IDEAL_POINTS:
