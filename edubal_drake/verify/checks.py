@@ -380,7 +380,10 @@ def _worst_case_disk_requirement(params, uncertain, designed, wc, skew: float, s
             f"gap {result.gap:.3g}")
     if left:
         note += f"; not varied (not parameters of the ideal model): {', '.join(left)}"
-    if result.upper < wc.min:
+    if not result.upper > 0:
+        sentence = (f"On the ideal model, the loop is unstable at {_point_text(result.point)} in the "
+                    "box: it has no disk margin there.")
+    elif result.upper < wc.min:
         sentence = (f"On the ideal model, the disk margin at the {at} falls to {result.upper:.3g} "
                     f"at {_point_text(result.point)} (peak at {result.frequency_rad_s:.3g} rad/s), "
                     f"below the required {wc.min:g}.")

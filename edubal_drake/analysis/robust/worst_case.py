@@ -287,6 +287,10 @@ class WorstCaseDiskMargin:
                   "stable (zero exclusion in complex disk arithmetic with outward rounding)"
                   if self.lower > 0 else "nothing proved")
         point = ", ".join(f"{k} = {v:.6g}" for k, v in self.point.items())
+        if not self.upper > 0:
+            return f"{proved}; the loop is unstable at {point} (no disk margin there)."
+        if not math.isfinite(self.upper):
+            return f"{proved}; no finite disk margin found (the loop is not sensitive at this point)."
         return (f"{proved}; attained: {self.upper:.4g} at {point} (peak at "
                 f"{self.frequency_rad_s:.4g} rad/s; the factor {self.destabilizing_gain:.4g} at "
                 f"{self.destabilizing_phase_deg:.4g} deg destabilizes it).")
