@@ -320,3 +320,16 @@ def test_the_study_writes_its_table_figure_and_json(tmp_path, how):
     (entry,) = data["results"]
     assert 0 < entry["lower"] <= entry["upper"] and "| 0.001 |" in done.stdout
     assert (tmp_path / "worst_case_disk.png").stat().st_size > 10_000
+
+
+def test_a_box_holding_an_unstable_robot_has_no_margin_and_says_so(paper_law):
+    """The paper LQR's ideal loop is unstable at 4.72 box half-widths (docs/robustness.md's
+    upper bound of the stability margin): at 5 there is a robot without a disk margin."""
+    family = IdealFamily(PARAMS, BOX, paper_law)
+    result = worst_case_disk_margin(family, scale=min(5.0, family.max_scale), seconds=600,
+                                    max_boxes=50)
+    assert result.upper == 0 and result.lower == 0
+    assert "unstable" in result.statement() and "nan" not in result.statement()
+    loop = _margins_module_loop(paper_law, result.point)
+    assert np.max(np.abs(np.linalg.eigvals(loop.A + loop.B @ np.linalg.solve(
+        np.eye(loop.D.shape[0]) - loop.D, loop.C)))) > 1.0
