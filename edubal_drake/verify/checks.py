@@ -483,15 +483,17 @@ MAX_ROA_LAW_STATES = 12
 MAX_ROA_LOOP_STATES = 4 + MAX_ROA_LAW_STATES
 
 
-def _check_roa_size(designed) -> None:
+def _check_roa_size(designed, with_delay: bool = True) -> None:
     """ValueError (the row is then "not checked") for a loop too large for the certificates'
-    semidefinite programs: the plant's 4 states, the law's and the compute delay's."""
+    semidefinite programs: the plant's 4 states, the law's and (the sampled-data loop's) the
+    compute delay's."""
     states = designed.linear_law().states
-    n = 4 + states + designed.delay_samples
+    delay = designed.delay_samples if with_delay else 0
+    n = 4 + states + delay
     if n > MAX_ROA_LOOP_STATES:
-        raise ValueError(f"a loop of {n} states (4 of the plant, {states} of the law, "
-                         f"{designed.delay_samples} of delay) is not checked: the certificates "
-                         f"take at most {MAX_ROA_LOOP_STATES}")
+        raise ValueError(f"a loop of {n} states (4 of the plant, {states} of the law"
+                         + (f", {delay} of delay" if with_delay else "")
+                         + f") is not checked: the certificates take at most {MAX_ROA_LOOP_STATES}")
 
 
 #: The continuous certificate's row.
@@ -507,7 +509,6 @@ def _start_continuous_certificate(spec: Spec, params: Params, designed, children
     K = designed.state_feedback
     law = None
     try:
-        _check_roa_size(designed)
         if K is None:  # a dynamic law: on the augmented state, by its continuous equivalent
             states = designed.linear_law().states
             if states > MAX_ROA_LAW_STATES:
@@ -515,6 +516,7 @@ def _start_continuous_certificate(spec: Spec, params: Params, designed, children
                                  f"the certificate takes at most {MAX_ROA_LAW_STATES} law "
                                  "states")
             law = continuous_law(designed)
+        _check_roa_size(designed, with_delay=False)   # a delay-augmented row's memory counts
     except (RuntimeError, ValueError, ArithmeticError) as err:
         return "error", str(err).splitlines()[0] if str(err) else err.__class__.__name__, None
     return "running", children.submit(certify_roa_box, params, K,

@@ -494,7 +494,8 @@ def worst_case_disk_margin(family, scale: float = 1.0, skew: float = 0.0, tolera
         F = family.matrices(worst[None])[0]
         b, c = family.loop_point(worst[None], worst[None], point)
         alpha, t_peak, g = _peak(F, b.mid[0, :, 0], c, family.discrete, skew)
-    f = 1.0 + 1.0 / g if g != 0 else complex(math.inf)
+    found = np.isfinite(g) and g != 0
+    f = 1.0 + 1.0 / g if found else complex(math.nan, math.nan)
     frequency = t_peak * family.rate_hz if family.discrete and math.isfinite(t_peak) else t_peak
     h = 1e-4
     sens = {}
@@ -508,6 +509,7 @@ def worst_case_disk_margin(family, scale: float = 1.0, skew: float = 0.0, tolera
         sens = dict(sorted(sens.items(), key=lambda kv: -abs(kv[1])))
     return WorstCaseDiskMargin(tuple(family.keys), scale, skew, lower, upper,
                                {k: float(v) for k, v in zip(family.keys, worst)}, frequency,
-                               abs(f), math.degrees(np.angle(f)), family.discrete,
+                               abs(f) if found else math.nan,
+                               math.degrees(np.angle(f)) if found else math.nan, family.discrete,
                                time.perf_counter() - start, sub_boxes, attempts, sens, nominal,
                                point)
