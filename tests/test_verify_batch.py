@@ -391,12 +391,14 @@ def test_a_spec_that_never_ends_is_stopped_at_its_timeout(tmp_path):
     (hangs / "spec.yaml").write_text("name: eve\nbase: ../../course.yaml\ncontroller: {type: "
                                      "python, class: hangs.py:Hangs, rate_hz: 200, "
                                      "delay_samples: 1}\n")
+    # alice's verify takes about 10 s alone; the unit phase runs beside another test process
+    # on 2 cores, where 20 s was once not enough for her (session 18): 60 s, still stopped
     start = time.perf_counter()
-    result = run_batch(find_specs([root / "students"]), tmp_path / "out", workers=2, timeout=20)
-    assert time.perf_counter() - start < 90
+    result = run_batch(find_specs([root / "students"]), tmp_path / "out", workers=2, timeout=60)
+    assert time.perf_counter() - start < 180
     status = {o.key: o.status for o in result.outcomes}
     assert status == {"alice/spec": "pass", "bob/bob": "fail", "eve/spec": "error"}
-    assert "took over 20 s" in result.outcomes[-1].message
+    assert "took over 60 s" in result.outcomes[-1].message
     assert result.exit_code == 1
 
 
