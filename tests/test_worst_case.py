@@ -333,3 +333,15 @@ def test_a_box_holding_an_unstable_robot_has_no_margin_and_says_so(paper_law):
     loop = _margins_module_loop(paper_law, result.point)
     assert np.max(np.abs(np.linalg.eigvals(loop.A + loop.B @ np.linalg.solve(
         np.eye(loop.D.shape[0]) - loop.D, loop.C)))) > 1.0
+
+
+def test_the_docs_numbers_of_the_paper_box_are_the_codes(paper_law):
+    """docs/robustness.md's nominal disk margin and the margins of the whole box's worst robot
+    (its upper bound, which does not depend on the effort: seeded points, a fixed search)."""
+    text = (REPO / "docs" / "robustness.md").read_text()
+    family = IdealFamily(PARAMS, BOX, paper_law)
+    nominal = disk_margins_at(family, family.centre[None])[0]
+    assert f"The nominal robot's disk margin is {nominal:.3f}" in text
+    upper = worst_case_disk_margin(family, seconds=600, max_boxes=1).upper
+    lo, hi, phase = disk_gain_phase(upper)
+    assert f"keeps {upper:.3f}: gains within\n[{lo:.3f}, {hi:.2f}] and {math.degrees(phase):.1f} deg" in text

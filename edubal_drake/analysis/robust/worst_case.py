@@ -321,7 +321,7 @@ def _scaled_box(family, scale: float):
 
 def _upper_bound(family, scale: float, skew: float, seed: int, samples: int, local_starts: int,
                  point: str):
-    """(alpha, point, evaluations): the least disk margin found at points of the scaled box."""
+    """(alpha, point): the least disk margin found at points of the scaled box."""
     import itertools
 
     from scipy.optimize import minimize
@@ -332,7 +332,6 @@ def _upper_bound(family, scale: float, skew: float, seed: int, samples: int, loc
     rng = np.random.default_rng(seed)
     points = np.vstack([family.centre[None], corners, lo + (hi - lo) * rng.random((samples, n))])
     alphas = disk_margins_at(family, points, skew, point=point)
-    evaluations = len(points)
     order = np.argsort(alphas)
     best_x, best = points[order[0]].copy(), float(alphas[order[0]])
     span = np.where(hi > lo, hi - lo, 1.0)
@@ -346,10 +345,9 @@ def _upper_bound(family, scale: float, skew: float, seed: int, samples: int, loc
 
         res = minimize(objective, (start - lo) / span, method="Nelder-Mead",
                        options={"xatol": 1e-4, "fatol": 1e-6 * max(best, 1e-9), "maxfev": 60 * n})
-        evaluations += res.nfev
         if res.fun < best:
             best, best_x = float(res.fun), lo + span * np.clip(res.x, 0, 1)
-    return best, best_x, evaluations
+    return best, best_x
 
 
 def _attempt(family, scale: float, skew: float, target: float, basis, max_boxes: int,
@@ -456,8 +454,7 @@ def worst_case_disk_margin(family, scale: float = 1.0, skew: float = 0.0, tolera
         raise ValueError(f"scale: got {scale}, use 0 .. {family.max_scale:.4g} (the parameters' ranges)")
     start = time.perf_counter()
     deadline = start + seconds
-    upper, worst, evaluations = _upper_bound(family, scale, skew, seed, samples, local_starts,
-                                             point)
+    upper, worst = _upper_bound(family, scale, skew, seed, samples, local_starts, point)
     nominal = float(disk_margins_at(family, family.centre[None], skew, point=point)[0])
     attempts, lower, sub_boxes = [], 0.0, 0
     if 0 < upper < math.inf and centre_is_stable(family):
