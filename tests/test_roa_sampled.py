@@ -178,6 +178,35 @@ def test_the_recoverable_tilt_is_that_of_runs_to_convergence(saturation):
         assert not brute.converges(z)
 
 
+def test_the_certificate_is_a_property_of_the_loop_not_of_a_search_path():
+    """Issue 23.2: the gain row changed by 1e-9 (relative) either way, or rounded to 8
+    decimals, moves the certified tilt by under 1 % (the alternation it replaced moved from
+    17.3 deg to 9.1 and 13.8 deg at 1 +- 1e-9 and 13.0 deg rounded, measured 2026-12-22)."""
+    designed = paper_lqr4()
+    gain = np.asarray(designed.state_feedback, dtype=float)
+    tilts = [S.certify_sampled_roa(PARAMS, S.sampled_loop(
+                 PARAMS, K=k, period=designed.period, delay=designed.delay_samples)).certified_tilt
+             for k in (gain, gain * (1 + 1e-9), gain * (1 - 1e-9), np.round(gain, 8))]
+    assert max(tilts) - min(tilts) < 0.01 * min(tilts), np.degrees(tilts)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["paper_lqr4.yaml", "lqr_weights.yaml", "pid.yaml",
+                                        "lead_transfer_function.yaml"])
+@pytest.mark.parametrize("saturation", [True, False], ids=["saturated", "unsaturated"])
+def test_the_box_optimum_is_not_below_the_alternation(controller, saturation):
+    """The certified tilt of the box optimum against the alternation it replaced in verify,
+    on example controllers (the paper's row with a delay; another row, where the alternation
+    came closest, 32.1 against 33.5 deg unsaturated; a PID law and a lead transfer function
+    with states of their own), saturated and not."""
+    designed = design_controller(load_controller(REPO / "examples/controllers" / controller),
+                                 PARAMS)
+    loop = S.sampled_loop(PARAMS, designed, saturation=saturation)
+    new = S.certify_sampled_roa(PARAMS, loop)
+    old = S.certify_sampled_roa_alternation(PARAMS, loop)
+    assert new.certified_tilt >= old.certified_tilt, (new.certified_tilt, old.certified_tilt)
+
+
 def test_falsification_finds_nothing_in_the_set_and_finds_an_inflated_one(certified):
     loop, cert = certified
     found = falsify_sampled_certificate(PARAMS, cert, budget=1500, trajectories=60, seed=5)

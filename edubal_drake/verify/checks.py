@@ -691,7 +691,8 @@ def sampled_roa_row(params: Params, loop, roa, limit: float):
         f"V decreased over one period in Drake's simulation of the "
         f"sampled loop from {sum(decreasing)}/{len(decreasing)} sampled states of the set; "
         f"simulated boundary from rest {math.degrees(simulated):.1f} deg (ratio {ratio:.2f}); "
-        f"{volume_text}; {falsified}; certificate {cert.seconds:.1f} s, {cert.solves} SDPs",
+        f"{volume_text}; {falsified}; the set found by {cert.method}, certificate "
+        f"{cert.seconds:.1f} s, {cert.solves} SDPs",
         time.perf_counter() - started, section="region of attraction", key="min_certified_tilt_deg",
         sentence=roa_sentence("sampled-data loop (as the firmware samples it)", tilt, limit,
                               len(decreasing) - sum(decreasing), len(decreasing),

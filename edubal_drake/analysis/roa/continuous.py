@@ -297,7 +297,7 @@ class _Problem:
         return out
 
 
-def _solve(prog):
+def _solve(prog, options=None):
     """Clarabel; its INFO lines on infeasible levels (expected in a bisection) are muted."""
     import logging
 
@@ -307,7 +307,7 @@ def _solve(prog):
     level = log.level
     log.setLevel(max(level, logging.WARNING))
     try:
-        return ClarabelSolver().Solve(prog)
+        return ClarabelSolver().Solve(prog, None, options)
     finally:
         log.setLevel(level)
 
@@ -715,6 +715,7 @@ class RoaCheck:
                 "samples": int(len(self.samples)),
                 "samples_converged": int(np.sum(self.converged)),
                 "certificate_seconds": c.seconds, "sdp_solves": c.solves,
+                "decrease_margin": c.margin if math.isfinite(c.margin) else None,
                 "simulation_seconds": self.seconds,
                 "tilt_history_deg": [math.degrees(t) for t in c.tilt_history]}
 

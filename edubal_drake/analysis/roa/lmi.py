@@ -198,11 +198,29 @@ def linearization(params: Params) -> tuple[np.ndarray, np.ndarray]:
 MULTIPLIER_BOUND = 1e6
 
 
-def solve(prog):
-    """Clarabel through Drake (its INFO lines muted)."""
+def solve(prog, checked_afterwards: bool = False):
+    """Clarabel through Drake (its INFO lines muted).
+
+    ``checked_afterwards``: for programs whose answer is a search heuristic checked in
+    floating point afterwards (the sampled-data box programs), looser settings: duality gaps
+    of 1e-6 (absolute and relative) instead of 1e-8; when its step stalls, an "almost
+    solved" answer within gaps of 1e-2 and a feasibility of 1e-5 (Drake reports it as
+    solved); no chordal decomposition. On the sampled-data certificate of the paper LQR they
+    halved the time and moved the certified tilt by 2e-4 (relative).
+    """
     from .continuous import _solve
 
-    return _solve(prog)
+    if not checked_afterwards:
+        return _solve(prog)
+    from pydrake.solvers import ClarabelSolver, SolverOptions
+
+    options = SolverOptions()
+    settings = {"tol_gap_abs": 1e-6, "tol_gap_rel": 1e-6, "reduced_tol_gap_abs": 1e-2,
+                "reduced_tol_gap_rel": 1e-2, "reduced_tol_feas": 1e-5,
+                "chordal_decomposition_enable": False}
+    for key, value in settings.items():
+        options.SetOption(ClarabelSolver.id(), key, value)
+    return _solve(prog, options)
 
 
 def negative_definite(X) -> bool:

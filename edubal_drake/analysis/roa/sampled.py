@@ -40,9 +40,14 @@ Cauchy-Schwarz gives R'_i^2 <= z' W_i z, the saturation a generalized sector con
 (psi = H z - sat(H z) satisfies psi (psi - G z) <= 0 where |(H - G) z| <= u_max, for a free
 row G), and the decrease is one linear matrix inequality a corner in
 the multipliers (S-procedure), checked again after the solve by its eigenvalues in floating
-point. The level is the largest one (bisection) for which the bounds of its own box make the
-inequality hold; V's shape is then improved (minimum V at a unit tilt with the multipliers of
-the saturation fixed, the set kept in the box its bounds were computed for), and again.
+point.
+
+**Which set.** For a fixed box of xi0 the bounds are fixed, and in W = P^-1 every condition
+is linear (:class:`_BoxProgram`): one SDP gives the largest certified tilt of a set inside
+that box. The boxes are searched on a fixed grid and refined by Nelder-Mead
+(:func:`certify_sampled_roa`), so the result moves continuously with the loop; the search it
+replaced (:func:`certify_sampled_roa_alternation`: the level by bisection, then V's shape,
+alternately) followed a path that a 1e-9 change of the gains could send elsewhere.
 
 Left out (stated with every result): the 1 kHz PI loop (the first-order servo stands for it),
 the estimators and sensors (the state is measured exactly), the PI's own voltage limit (the
@@ -75,6 +80,7 @@ from .lmi import (
 )
 
 __all__ = ["SampledLoop", "SampledRoaCertificate", "sampled_loop", "certify_sampled_roa",
+           "certify_sampled_roa_alternation",
            "remainder_bounds", "model_jacobian_bounds", "one_period_map", "SampledLoopSimulator",
            "sampled_recoverable_tilt", "sampled_volume_fraction", "WHAT_IS_PROVED"]
 
@@ -334,6 +340,9 @@ class SampledRoaCertificate:
     seconds : float
     statement : str
         What is proved (:data:`WHAT_IS_PROVED`).
+    method : str
+        How the set was found (the box search, or the alternation where no box program was
+        solved).
     """
 
     P: np.ndarray
@@ -346,6 +355,7 @@ class SampledRoaCertificate:
     solves: int = 0
     seconds: float = 0.0
     statement: str = WHAT_IS_PROVED
+    method: str = "the optimum over boxes of the sampled state"
 
     @property
     def states(self) -> int:
@@ -372,6 +382,7 @@ class SampledRoaCertificate:
                 "controller": self.loop.kind, "controller_states": self.loop.n - 4,
                 "saturation_rad_s": self.loop.u_max, "reach_box": self.reach.tolist(),
                 "sdp_solves": self.solves, "certificate_seconds": self.seconds,
+                "decrease_margin": self.margin, "method": self.method,
                 "tilt_history_deg": [math.degrees(t) for t in self.tilt_history],
                 "statement": self.statement}
 
@@ -673,10 +684,361 @@ def _chain_scale(loop: SampledLoop, sc4: np.ndarray) -> np.ndarray:
     return np.maximum(out, 1e-3)
 
 
+#: Loops with more states are certified by the alternation (a 15-state observer law's box
+#: search took 250 s, the alternation 16 s).
+BOX_SEARCH_MAX_STATES = 8
+
+#: How many times the box search quarters its smallest tilt when no box is certified,
+#: before it falls back to the alternation.
+SMALLER_TILTS = 2
+
+#: The box search's first wheel-speed half-width, as a share of the speed K a its input
+#: box drives the wheel to (Nelder-Mead then varies it).
+WHEEL_SPEED_SHARE = 1.0
+
+#: The largest extent of a box program's set along the wheel angle and the controller's
+#: states, in their scales.
+SHAPE_LIMIT = 100.0
+
+
+def _sampled_lmi(loop: SampledLoop, scale) -> tuple[_Lmi, np.ndarray]:
+    """The decrease inequality in the scaled coordinates of ``scale`` (plant states; the
+    controller chain's from :func:`_chain_scale`), and the linear loop's poles."""
+    sc4 = np.asarray(scale, dtype=float)[:4]
+    lmi = _Lmi(loop, np.concatenate([sc4, _chain_scale(loop, sc4)]))
+    poles = np.linalg.eigvals(lmi.M)
+    if np.max(np.abs(poles)) >= 1:
+        raise ValueError("the sampled linear loop is unstable (a pole on or outside the unit "
+                         "circle): no region of attraction")
+    return lmi, poles
+
+
+def _affine_lmi(prog, x, build, size: int):
+    """build(v) >= 0 for a symmetric matrix affine in the decision vector v: its coefficient
+    matrices (build at 0 and at each unit vector) as one linear matrix inequality, which
+    Drake gives Clarabel as a cone of its own (no slack matrix and equality rows)."""
+    F0 = build(np.zeros(size))
+    F = [F0] + [build(e) - F0 for e in np.eye(size)]
+    prog.AddLinearMatrixInequalityConstraint(F, x)
+
+
+class _BoxProgram:
+    """The largest certified tilt whose set lies in a box of the sampled state, one SDP.
+
+    For a fixed box of xi0 = (phi, phi_d, theta, theta_d, a) the remainder bounds, the corners
+    of q's coefficients and the quadratic bounds W_j of R' are fixed. In W = P^-1 (level 1),
+    Z = g W (the sector row g), s = 1/t and sigma_j = 1/tau_j (a corner's multiplier of
+    R'_j), the congruence diag(W, s, sigma) of the decrease matrix and a Schur complement
+    for tau_j W W_j W make every condition linear: the set inside the box, the sector's set
+    inclusion, and at each corner
+
+        [[X, Psi', D'], [Psi, -W, 0], [D, 0, -diag(sigma)]] <= 0,
+        X = [[-(1 - nu) W, Z'/2, 0], [Z/2, -s, 0], [0, 0, -diag(sigma)]],
+        Psi = [M_delta W, N_delta s, E_j r_j sigma_j],  D = [sqrt(W_j) W sigma-rows].
+
+    minimizing e_theta' W^-1 e_theta (a Schur complement). nu is the decrease rate, V+ <=
+    (1 - nu) V. The solve is a search heuristic: its P = W^-1 is then checked in P-form in
+    floating point (:meth:`certify`), so Clarabel's stalled ("almost solved") answers are
+    accepted here.
+    """
+
+    def __init__(self, lmi: _Lmi, params: Params, nu: float, slack: float = 1e-7):
+        from scipy.linalg import solve_discrete_lyapunov
+
+        self.lmi, self.params, self.nu, self.slack = lmi, params, nu, slack
+        n = lmi.loop.n
+        self.iu = np.triu_indices(n)
+        self.sat = lmi.loop.u_max is not None
+        # the programs' coordinates y = T^-1 z~, in which the linear loop's own Lyapunov
+        # function (M' P0 M - P0 = -I) is |y|^2: balanced, so the solver's matrices are of
+        # one size (with the diagonal scale alone every solve of the 10-state H-infinity
+        # example's loop failed, and the paper loop's at some boxes)
+        P0 = symmetric(solve_discrete_lyapunov(lmi.M.T, np.eye(n)))
+        try:
+            self.T = np.linalg.inv(np.linalg.cholesky(P0).T)
+        except np.linalg.LinAlgError:
+            self.T = np.eye(n)
+        if not np.all(np.isfinite(self.T)):
+            self.T = np.eye(n)
+        self.Ti = np.linalg.inv(self.T)
+
+    def _parts(self, v, n_free: int, corners: int):
+        n, k = self.lmi.loop.n, len(self.iu[0])
+        W = np.zeros((n, n))
+        W[self.iu] = v[:k]
+        W = W + W.T - np.diag(np.diag(W))
+        Z, s = (v[k:k + n], v[k + n]) if self.sat else (np.zeros(n), 0.0)
+        k += n + 1 if self.sat else 0
+        sigma = v[k:k + corners * n_free].reshape(corners, n_free)
+        return W, Z, s, sigma, v[k + corners * n_free]
+
+    def solve(self, box: np.ndarray):
+        """(P, t, G, taus per corner, bounds) for the box's optimum (P scaled, in z~; the box
+        in physical units: half-widths of (phi, phi_d, theta, theta_d, a)), or None."""
+        from pydrake.solvers import MathematicalProgram
+
+        lmi, loop = self.lmi, self.lmi.loop
+        n, sc, sat, T, Ti = loop.n, lmi.scale, self.sat, self.T, self.Ti
+        bounds = remainder_bounds(self.params, box, loop.A, loop.B, loop.period)
+        if bounds is None:
+            return None
+        Wj, r = lmi.quadratic_bounds(bounds)
+        if not (np.all(np.isfinite(r)) and all(np.all(np.isfinite(w)) for w in Wj)
+                and np.all(np.isfinite(bounds.corners))):
+            return None
+        free = [j for j in range(4) if r[j] > 0]
+        roots = []  # z~' W_j z~ = |D_j y|^2
+        for j in free:
+            d = np.sqrt(np.diag(Wj[j]))
+            roots.append((np.diag(d) @ T)[d > 0])
+        corners = len(bounds.corners)
+        size = len(self.iu[0]) + (n + 1 if sat else 0) + corners * len(free) + 1
+        prog = MathematicalProgram()
+        x = prog.NewContinuousVariables(size, "x")
+        lo, hi = np.full(size, -np.inf), np.full(size, np.inf)
+        k = len(self.iu[0])
+        if sat:
+            lo[k:k + n], hi[k:k + n] = -MULTIPLIER_BOUND, MULTIPLIER_BOUND
+            lo[k + n], hi[k + n] = 1.0 / MULTIPLIER_BOUND, MULTIPLIER_BOUND
+            k += n + 1
+        lo[k:size - 1], hi[k:size - 1] = 1.0 / MULTIPLIER_BOUND, MULTIPLIER_BOUND
+        prog.AddBoundingBoxConstraint(lo, hi, x)
+        parts = lambda v: self._parts(v, len(free), corners)  # noqa: E731
+        e = np.eye(n)
+        H = lmi.H @ T
+        # the set inside the box: |phi_d|, |theta|, |theta_d| and the applied input's |H z|
+        limits = [(e[k] @ T, box[k] / sc[k]) for k in (1, 2, 3)]
+        if not sat or box[4] < loop.u_max:
+            limits.append((H, box[4]))
+        # the wheel angle and the controller's states: within 100x their scales (else W may
+        # grow without bound along them, and the solver with it)
+        limits += [(e[k] @ T, SHAPE_LIMIT) for k in [0] + list(range(4, n))]
+        for row, limit in limits:
+            coefficients = np.array([row @ parts(u)[0] @ row for u in np.eye(size)])
+            prog.AddLinearConstraint(coefficients.reshape(1, -1), [-np.inf], [limit**2], x)
+        _affine_lmi(prog, x, lambda v: parts(v)[0] - 1e-9 * e, size)
+        tilt = Ti[:, 2]  # e_theta' W~^-1 e_theta in y: (T^-1 e_theta)' W^-1 (T^-1 e_theta)
+        _affine_lmi(prog, x, lambda v: np.block(
+            [[np.array([[parts(v)[4]]]), tilt[None, :]], [tilt[:, None], parts(v)[0]]]), size)
+        if sat:
+            def sector(v):
+                W, Z = parts(v)[:2]
+                a = H @ W - Z
+                return np.block([[np.array([[loop.u_max**2]]), a[None, :]], [a[:, None], W]])
+            _affine_lmi(prog, x, sector, size)
+        columns = lmi.first_bound + np.array(free, dtype=int)
+        for c, delta in enumerate(bounds.corners):
+            Phi = lmi.phi(delta, r)
+            Phi = Ti @ np.hstack([Phi[:, :n] @ T, Phi[:, n:]])  # y+ from (y, psi, R~)
+
+            def decrease(v, Phi=Phi, c=c):
+                W, Z, s, sigma, _ = parts(v)
+                sg = sigma[c]
+                blocks = [Phi[:, :n] @ W] + ([(Phi[:, n] * s)[:, None]] if sat else [])
+                Psi = np.hstack(blocks + [Phi[:, columns] * sg[None, :]])
+                m = Psi.shape[1]
+                X = np.zeros((m, m))
+                X[:n, :n] = -(1 - self.nu) * W
+                if sat:
+                    X[n, :n] = X[:n, n] = 0.5 * Z
+                    X[n, n] = -s
+                X[m - len(free):, m - len(free):] = -np.diag(sg)
+                D = np.vstack([np.zeros((0, m))] + [np.hstack(
+                    [R @ W, np.zeros((len(R), m - n))]) for R in roots])
+                tails = np.concatenate([[sg[j]] * len(R) for j, R in enumerate(roots)]
+                                       + [np.zeros(0)])
+                q = len(tails)
+                big = np.block([[X, Psi.T, D.T], [Psi, -W, np.zeros((n, q))],
+                                [D, np.zeros((q, n)), -np.diag(tails)]])
+                return -big - self.slack * np.eye(big.shape[0])
+            _affine_lmi(prog, x, decrease, size)
+        prog.AddLinearCost(np.eye(size)[-1], 0.0, x)
+        res = solve(prog, checked_afterwards=True)
+        if not res.is_success():
+            return None
+        W, Z, s, sigma, _ = parts(res.GetSolution(x))
+        W = symmetric(T @ W @ T.T)  # back in z~: W~ = T W T', Z~ = Z T'
+        Z = Z @ T.T
+        if not np.all(np.isfinite(W)) or np.min(np.linalg.eigvalsh(W)) <= 0:
+            return None
+        P = symmetric(np.linalg.inv(W))
+        t = 1.0 / s if sat else 0.0
+        G = t * (Z @ P) if sat else np.zeros(n)  # t times the sector row g = Z W^-1
+        taus = []
+        for c in range(corners):
+            tau = np.full(4, 0.0)
+            tau[free] = 1.0 / sigma[c]
+            taus.append(tau)
+        return P, t, G, taus, bounds
+
+    def certify(self, box: np.ndarray):
+        """(tilt [rad], P, rho, t, G, bounds, eps, SDPs) for the box's optimum, checked in
+        P-form in floating point; else (None, SDPs)."""
+        got = self.solve(box)
+        if got is None:
+            return None, 1
+        lmi, loop = self.lmi, self.lmi.loop
+        P, t, G, taus, bounds = got
+        # the level: 1, or less where rounding put the set a hair outside the box (the
+        # extent of the P certified, its own inverse, not the solver's W)
+        own = _start_box(loop, P, 1.0, lmi.scale)
+        checked = [1, 2, 3] + ([4] if (not self.sat or box[4] < loop.u_max) else [])
+        rho = min(1.0, float(np.min((box[checked] / own[checked]) ** 2))) * (1 - 1e-9)
+        eps = 0.5 * self.nu * float(np.min(np.linalg.eigvalsh(P)))
+        Wj, r = lmi.quadratic_bounds(bounds)
+        ok = True
+        if self.sat:
+            inclusion = symmetric(sector_inclusion(lmi.H, loop.u_max, P, t, G, rho))
+            ok = np.min(np.linalg.eigvalsh(inclusion)) >= 0
+        for delta, tau in zip(bounds.corners, taus):
+            if not ok:
+                break
+            tau = np.where(r > 0, tau, 2 * eps)  # a component of R' that is 0: any tau > 0
+            ok = negative_definite(lmi.block(lmi.phi(delta, r), P, t, G, tau, Wj, eps))
+        solves = 1
+        if not ok:  # the solver's multipliers a hair off: solve them for this P, its own box
+            again = _level_feasible(lmi, self.params, P, rho, eps)
+            solves += 1
+            if again is None:
+                return None, solves
+            t, G, bounds = again
+        tilt = lmi.scale[2] * math.sqrt(rho / P[2, 2])
+        return (tilt, P, rho, t, G, bounds, eps), solves
+
+
+def _input_reference(loop: SampledLoop, theta: float, theta_d: float) -> float:
+    """The command the linear law asks for at a tilt and tilt rate (its largest entry of the
+    direct rows; the chain's rows for a delay line), the unit of the input's box."""
+    b4 = np.array([0.0, 0.0, theta, theta_d])
+    rows = [float(np.abs(loop.Hx) @ b4)]
+    if loop.G.size:
+        rows.append(float(np.abs(loop.G).max(axis=0) @ b4))
+    return max(max(rows), 1e-6)
+
+
+def _by_alternation(params, loop, scale, start: float, solves: int, why: str):
+    """:func:`certify_sampled_roa_alternation`'s certificate, its method saying why."""
+    cert = certify_sampled_roa_alternation(params, loop, scale)
+    cert.solves += solves
+    cert.seconds = time.perf_counter() - start
+    cert.method = f"the alternation of a level bisection and a shape improvement ({why})"
+    return cert
+
+
 def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
-                        iterations: int = 8, bisection_steps: int = 6,
-                        patience: int = 2) -> SampledRoaCertificate:
-    """Certify a region of attraction of the sampled-data loop (see the module docstring).
+                        grid: tuple = (6, 3), refine: int = 20,
+                        rate: float | None = None) -> SampledRoaCertificate:
+    """Certify a region of attraction of the sampled-data loop (see the module docstring) as
+    the optimum over boxes of a convex program.
+
+    For each box of the sampled state xi0 = (phi, phi_d, theta, theta_d, a) the largest
+    certified tilt is one SDP (:class:`_BoxProgram`) whose answer is checked in P-form in
+    floating point. The boxes: tilt theta_m, tilt rate ratio * theta_m, input
+    a = f a_ref(theta_m, ratio theta_m) (the linear law's command there; at most the
+    saturation), wheel speed g K a (K a the speed a held input drives the wheel to, K the
+    servo's gain). They are searched on a fixed grid (``grid``: tilts from 8 to 70 deg x ratios
+    2 to 16 1/s, f = g = 1; where the smallest is not certified, tilts of 2 deg and 0.5 deg at
+    the same ratios; where none of these is, or for loops of more than
+    :data:`BOX_SEARCH_MAX_STATES` states, :func:`certify_sampled_roa_alternation`, and the
+    certificate's ``method`` says so) and refined by Nelder-Mead over (theta_m, ratio, f, g)
+    (``refine`` evaluations, fixed tolerances). The result is the loop's, not a search
+    path's: each box's optimum moves continuously with the loop
+    (:func:`certify_sampled_roa_alternation`'s moved by up to half under a 1e-9 change of
+    the gains). The programs are solved in the coordinates in which the linear loop's own
+    Lyapunov function is |y|^2.
+
+    Parameters
+    ----------
+    params : Params
+    loop : SampledLoop
+        From :func:`sampled_loop`.
+    scale : sequence of 4 float
+        Scale of the plant states in the programs; the controller chain's states are scaled
+        as what they settle at (:func:`_chain_scale`).
+    grid : (int, int)
+        Tilts x ratios of the first search.
+    refine : int
+        Nelder-Mead's evaluations (0: the grid alone).
+    rate : float, optional
+        nu of the programs, V+ <= (1 - nu) V; default a fiftieth of the linear loop's own
+        decrease per period, 1 - max |pole|^2. The certificate's margin eps (its decrease
+        below -eps |z / scale|^2) is half of nu lambda_min(P).
+
+    Returns
+    -------
+    SampledRoaCertificate
+    """
+    from scipy.optimize import minimize
+
+    start = time.perf_counter()
+    lmi, poles = _sampled_lmi(loop, scale)
+    if loop.n > BOX_SEARCH_MAX_STATES:
+        return _by_alternation(params, loop, scale, start, 0,
+                               f"{loop.n} states: the box programs' SDPs grow as n^2 variables")
+    nu = 0.02 * (1 - float(np.max(np.abs(poles))) ** 2) if rate is None else float(rate)
+    program = _BoxProgram(lmi, params, nu)
+    servo_gain = abs(params.servo.K)
+    solves, best, history = 0, None, []
+
+    def evaluate(theta_m: float, ratio: float, f: float, g: float = WHEEL_SPEED_SHARE) -> float:
+        nonlocal solves, best
+        theta_m = min(theta_m, math.radians(85.0))
+        a = f * _input_reference(loop, theta_m, ratio * theta_m)
+        if loop.u_max is not None:
+            a = min(a, loop.u_max)
+        box = np.array([1.0, g * servo_gain * a, theta_m, ratio * theta_m, a])
+        got, k = program.certify(box)
+        solves += k
+        if got is not None and (best is None or got[0] > best[0]):
+            best = got
+            history.append(got[0])
+        return got[0] if got is not None else 0.0
+
+    tilts = np.radians(np.geomspace(8.0, 70.0, grid[0]))
+    ratios = np.geomspace(2.0, 16.0, grid[1])
+    values = np.array([[evaluate(tilts[0], q, 1.0) for q in ratios]])
+    if best is not None:
+        values = np.vstack([values] + [[evaluate(th, q, 1.0) for q in ratios]
+                                       for th in tilts[1:]])
+    for _ in range(SMALLER_TILTS):  # a loop whose set is smaller: tilts a quarter as large
+        if best is not None:
+            break
+        tilts = tilts[:1] / 4
+        values = np.array([[evaluate(tilts[0], q, 1.0) for q in ratios]])
+    if best is None:  # no box program solved (a loop its solver fails on): the alternation
+        return _by_alternation(params, loop, scale, start, solves,
+                               "no box program was solved for this loop")
+    if refine > 0:
+        i, j = np.unravel_index(np.argmax(values), values.shape)
+        x0 = np.array([math.log(tilts[i]), math.log(ratios[j]), 0.0, math.log(WHEEL_SPEED_SHARE)])
+        simplex = np.array([x0, x0 + [0.15, 0, 0, 0], x0 + [0, 0.3, 0, 0], x0 + [0, 0, -0.4, 0],
+                            x0 + [0, 0, 0, -0.5]])
+        minimize(lambda v: -evaluate(*np.exp(v)), x0, method="Nelder-Mead",
+                 options={"initial_simplex": simplex, "maxfev": refine, "xatol": 1e-3,
+                          "fatol": 1e-5})
+    _, P, rho, _, _, bounds, eps = best
+    # the reach box with the set's own wheel angle (the box programs' bounds do not depend on
+    # it, so their boxes give it no width of its own; the other entries are unchanged)
+    reach = remainder_bounds(params, _start_box(loop, P, rho, lmi.scale), loop.A, loop.B,
+                             loop.period)
+    reach = bounds.reach if reach is None else np.maximum(reach.reach, bounds.reach)
+    Si = np.diag(1 / lmi.scale)
+    P_phys = Si @ P @ Si
+    return SampledRoaCertificate(P=P_phys, rho=rho, loop=loop,
+                                 certified_tilt=math.sqrt(rho / P_phys[2, 2]),
+                                 reach=reach, margin=eps, tilt_history=history,
+                                 solves=solves, seconds=time.perf_counter() - start)
+
+
+def certify_sampled_roa_alternation(params: Params, loop: SampledLoop,
+                                    scale=DEFAULT_SCALE, iterations: int = 8, bisection_steps: int = 6,
+                                    patience: int = 2) -> SampledRoaCertificate:
+    """The sampled-data certificate by the alternation of a level bisection and a shape
+    improvement (the method :func:`certify_sampled_roa` replaced; kept as its reference).
+
+    Its result follows the search's path: the paper LQR's 17.3 deg moves to 9-14 deg when its
+    gains change by 1e-9 (relative), since the bisection meets solver failures at different
+    levels and the alternation then takes another course.
 
     Parameters
     ----------
