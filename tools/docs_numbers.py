@@ -187,18 +187,52 @@ def critical_gain() -> str:
 
 
 def pi_design() -> str:
-    """docs/modeling.md: the PI speed loop's pole placement (beside it the time constant a 2 %
-    reading of "settled" would give)."""
+    """docs/modeling.md: the PI speed loop's pole placement (the dominant pole against the
+    paper's `t_EM`, beside it the time constant a 2 % reading of "settled" would give)."""
     from edubal_drake.design import motor_pi_for
     from edubal_drake.params import Params
 
     params = Params()
-    pi, spec = motor_pi_for(params), params.pi_design
+    pi, spec, t_em = motor_pi_for(params), params.pi_design, params.servo.t_em
+    off = abs(pi.dominant_time_constant - t_em) / t_em
     # (indented as the list item it stands in, its closing marker too)
-    return (f"   a 2 % band would give {spec.settling_time / -math.log(0.02):.3f} s. The second "
+    constants = -math.log(spec.settling_band)
+    words = {3: "three", 4: "four", 5: "five", 6: "six"}
+    return (f"   We read \"settled\" as {words.get(round(constants), f'{constants:.3g}')} time "
+            f"constants\n   (band `e^-{constants:.3g}`, `pi_design.settling_band`): the dominant "
+            f"pole is then\n"
+            f"   `{-constants:.3g} / {spec.settling_time:g} = {pi.poles[0]:.3g} "
+            f"1/s`, i.e. the paper's `t_EM` to {off * 100:.1f} % (`1/{t_em:g} = {1 / t_em:.2f}`);\n"
+            f"   a 2 % band would give {spec.settling_time / -math.log(0.02):.3f} s. The second "
             f"pole follows from\n   `sqrt(p1 p2) = {spec.natural_frequency_max:g} rad/s` "
             f"(`{pi.poles[1]:.0f} 1/s`): `Kp = {pi.kp:.3f} V s/rad`, `Ki = {pi.ki:.2f} V/rad`,\n"
             f"   zero at `{pi.zero:.1f} 1/s`, static gain {pi.dc_gain:.0f}.\n   ")
+
+
+@functools.lru_cache(maxsize=None)
+def _servo_step():
+    """The firmware's PI answering a 5 rad/s wheel-speed step in Drake (two blocks read it)."""
+    from edubal_drake.analysis.servo_response import wheel_servo_step
+    from edubal_drake.params import Params
+
+    return wheel_servo_step(Params(), step=5.0)
+
+
+def readme_servo() -> str:
+    """README's sentence on the paper's servo: its `t_EM` the dominant pole of its own PI
+    design, and how much faster than `t_EM` that PI loop answers a speed step."""
+    from edubal_drake.analysis.servo_response import rise_time
+    from edubal_drake.design import motor_pi_for
+    from edubal_drake.params import Params
+
+    params = Params()
+    t_em, pi, run = params.servo.t_em, motor_pi_for(params), _servo_step()
+    rise = rise_time(run.t, run.speed, 5.0)
+    return (f"The paper's servo time constant `t_EM = {t_em:g} s` is the dominant pole of its "
+            f"own PI design (to\n{abs(pi.dominant_time_constant - t_em) / t_em * 100:.1f} %), but that "
+            f"PI loop answers a speed step {t_em / rise:.0f} times faster than `t_EM` says "
+            f"(63 % in\n{rise * 1e3:.0f} ms against {t_em * 1e3:.1f} ms): the robot runs the PI "
+            f"loop, the first-order servo is the paper's\napproximation of it\n")
 
 
 def servo_table() -> str:
@@ -208,12 +242,11 @@ def servo_table() -> str:
         continuous_pi_step,
         first_order_step,
         rise_time,
-        wheel_servo_step,
     )
     from edubal_drake.params import Params
 
     params = Params()
-    run = wheel_servo_step(params, step=5.0)
+    run = _servo_step()
     rows = ((f"the firmware's PI at {params.firmware.pi_rate_hz / 1000:g} kHz with the "
              f"{params.firmware.speed_filter_hz:g} Hz speed filter, free wheel (Drake)", run.speed),
             ("the same PI on `G_EM`, continuous (python-control)",
@@ -247,11 +280,104 @@ def two_percent_pi() -> str:
             f"wheel-speed sensor.\n")
 
 
-def roa_box() -> str:
-    """The continuous certificate of the paper's continuous LQR: the box optimum (what
-    verify runs) beside the alternation, against the simulated recoverable tilt."""
+#: The loop gains at the voltage at which the full diagram's growth rates of docs/verification.md
+#: were measured (the simulation's side is a measurement there, this is the model's side).
+MEASURED_VOLTAGE_GAINS = (1.40, 1.52)
+
+
+def _closed_loop(loop, c: float):
+    """The frame map of a broken loop closed with the gain ``c`` at its cut (``w = c s``,
+    ``BrokenLoop``'s convention)."""
     import numpy as np
 
+    m = loop.D.shape[0]
+    return loop.A + c * loop.B @ np.linalg.solve(np.eye(m) - c * loop.D, loop.C)
+
+
+def _mode(loop, c: float, near_hz: float | None = None) -> tuple[float, float]:
+    """(growth rate [1/s], frequency [Hz]) of the loop's least damped oscillating mode with the
+    gain ``c`` at the cut; only modes within 20 % of ``near_hz`` when given."""
+    import numpy as np
+
+    eig = np.linalg.eigvals(_closed_loop(loop, c))
+    hz = np.abs(np.angle(eig)) / (2 * math.pi * loop.dt)
+    keep = np.abs(np.angle(eig)) > 1e-4
+    if near_hz is not None:
+        keep &= np.abs(hz - near_hz) < 0.2 * near_hz
+    i = np.flatnonzero(keep)[np.argmax(np.abs(eig[keep]))]
+    return math.log(abs(eig[i])) / loop.dt, float(hz[i])
+
+
+def as_run_validation() -> str:
+    """docs/verification.md: the as-run model's side of its validation by simulation (the
+    paper's continuous LQR with a sample of delay, as tests/test_as_run.py simulates it): the
+    upper gain edges and their critical mode, that mode's rate at the gains the simulation was
+    measured at, the lower edge's slow mode and its rate at 0.95x and 1.05x of the edge. (The
+    linear model is the same with the noise, backlash and voltage limit the simulation turns
+    off.)"""
+    from edubal_drake.analysis.margins import broken_loop_margins
+    from edubal_drake.analysis.models.as_run import as_run_model
+    from edubal_drake.controllers import ControllerConfig, design_controller
+    from edubal_drake.params import Params
+
+    params = Params()
+    config = ControllerConfig(type="lqr4", design="continuous", delay_samples=1)
+    model = as_run_model(params, design_controller(config, params))
+    output, voltage = model.broken("controller output"), model.broken("plant input")
+    m_out, m_volt = broken_loop_margins(output), broken_loop_margins(voltage)
+    _, f_out = _mode(output, m_out.gain_margin_upper)
+    _, f_volt = _mode(voltage, m_volt.gain_margin_upper)
+    rates = [_mode(voltage, c, f_volt)[0] for c in MEASURED_VOLTAGE_GAINS]
+    low = m_out.gain_margin_lower
+    _, f_slow = _mode(output, low)
+    slow = [_mode(output, s * low)[0] for s in (0.95, 1.05)]
+    # (indented as the list item it stands in, its closing marker too)
+    return (f"  For the paper's continuous gains the model's upper edges are "
+            f"{m_out.gain_margin_upper:.2f} at the controller output and "
+            f"{m_volt.gain_margin_upper:.2f} at the voltage, the critical mode at "
+            f"{f_out:.0f} Hz and {f_volt:.0f} Hz; at {MEASURED_VOLTAGE_GAINS[0]:.2f}x and "
+            f"{MEASURED_VOLTAGE_GAINS[1]:.2f}x of the nominal gain at the voltage that mode's "
+            f"rate is {rates[0]:+.1f} and {rates[1]:+.1f} 1/s in the model. The lower gain "
+            f"margin at the controller output ({low:.3f}) is a slow mode "
+            f"({2 * math.pi * f_slow:.1f} rad/s): the model's rate is {slow[0]:+.3f} 1/s at "
+            f"0.95x of it, {slow[1]:+.3f} 1/s at 1.05x.\n  ")
+
+
+def plant_side_memory() -> str:
+    """docs/verification.md: the paper's discrete LQR (paper_lqr4.yaml) cut at its input with
+    the delay memory on the plant side (the delay-augmented design model) against the cut
+    after the memory (the ideal model's plant input, what the margins table shows)."""
+    import numpy as np
+
+    from edubal_drake.analysis.margins import loop_margins
+    from edubal_drake.design import delay_augment, zoh_discretize
+    from edubal_drake.linearize import linearize_servo_plant
+    from edubal_drake.verify import load_spec
+    from edubal_drake.verify.checks import spec_params
+
+    spec = load_spec(SPEC)
+    designed = spec.designed
+    model = linearize_servo_plant(spec_params(spec))
+    A, B = zoh_discretize(np.asarray(model.A), np.asarray(model.B), designed.period)
+    for _ in range(designed.delay_samples):
+        A, B = delay_augment(A, B)
+    augmented = loop_margins("plant input", A, B, designed.state_feedback, designed.period)
+    after = _reports()["ideal"].loop("plant input")
+    return (f"With the memory on the plant side, as in the augmented design model, the paper's "
+            f"discrete LQR would show an upper gain margin of {augmented.gain_margin_upper:.0f}x "
+            f"instead of {after.gain_margin_upper:.0f}x.\n")
+
+
+#: Where the simulated boundary along theta stops: the robot has fallen.
+FALL_LIMIT = math.pi / 2 - 1e-3
+#: Issue 14's targets of the certified / simulated tilt (benchmarks/run.py's bench_roa).
+ROA_TARGETS = {True: 0.6, False: 0.5}
+
+
+@functools.lru_cache(maxsize=None)
+def _roa_continuous(saturation: bool):
+    """The paper's continuous LQR (parameters, K), its box optimum and alternation and the
+    simulated tilt along theta (roa-box and roa-bench read them)."""
     from edubal_drake.analysis.roa.continuous import ClosedLoopSimulator
     from edubal_drake.analysis.roa.polytopic import certify_roa_box, certify_roa_polytopic
     from edubal_drake.controllers import ControllerConfig, design_controller
@@ -260,17 +386,68 @@ def roa_box() -> str:
     params = Params()
     K = design_controller(ControllerConfig(type="lqr4", design="continuous"),
                           params).state_feedback
+    box = certify_roa_box(params, K, saturation=saturation)
+    old = certify_roa_polytopic(params, K, saturation=saturation)
+    sim = ClosedLoopSimulator(params, box.K, box.u_max).boundary_along(
+        [0, 0, 1, 0], limit=FALL_LIMIT)
+    return params, K, box, old, sim
+
+
+def roa_bench() -> str:
+    """docs/verification.md: the deterministic columns of the continuous certificate's bench
+    (the alternation, what `make bench` and `make roa` run): certified against simulated tilt,
+    the share of the simulated region of attraction it covers (512 Sobol samples), its SDPs."""
+    from edubal_drake.analysis.roa.continuous import simulated_volume_fraction
+
+    lines = ["| polytopic alternation | certified tilt | simulated tilt | ratio (target) | "
+             "volume share | converging samples | SDPs |", "|---|---|---|---|---|---|---|"]
+    for saturation in (True, False):
+        params, _, _, old, sim = _roa_continuous(saturation)
+        volume = simulated_volume_fraction(params, old, samples=512)
+        what = f"saturated at {old.u_max:.3g} rad/s" if saturation else "no saturation"
+        fell = (f" (the {math.degrees(FALL_LIMIT):.0f} deg fall limit)"
+                if sim >= FALL_LIMIT - 1e-6 else "")
+        lines.append(f"| {what} | {math.degrees(old.certified_tilt):.1f} deg | "
+                     f"{math.degrees(sim):.1f} deg{fell} | {old.certified_tilt / sim:.2f} "
+                     f"({ROA_TARGETS[saturation]:g}) | {volume.fraction:.2f} | {volume.converging} of "
+                     f"{volume.samples} | {old.solves} |")
+    return "\n".join(lines) + "\n"
+
+
+def backlash_table() -> str:
+    """docs/verification.md: the gear loop's limit cycles predicted by harmonic balance, motor-
+    and load-side encoder (the simulation beside it is a measurement there)."""
+    from edubal_drake.analysis.backlash import gear_loop, predict_limit_cycles
+    from edubal_drake.params import Params
+
+    lines = ["| encoder | predicted (harmonic balance) |", "|---|---|"]
+    for encoder, what in (("motor", "motor side (the station's)"),
+                          ("load", "load side (non-collocated variant)")):
+        loop = gear_loop(Params(), encoder=encoder)
+        cycles = predict_limit_cycles(loop)
+        text = "; ".join(f"{c.frequency_hz:.1f} Hz, twist amplitude {c.twist_amplitude * 1e3:.2f} "
+                         f"mrad (half gap {loop.half_gap * 1e3:.2f}), "
+                         f"{'stable' if c.stable else 'unstable'}" for c in cycles)
+        text = text or "no cycle: the equivalent loop is stable for every contact gain"
+        lines.append(f"| {what} | {text} |")
+    return "\n".join(lines) + "\n"
+
+
+def roa_box() -> str:
+    """The continuous certificate of the paper's continuous LQR: the box optimum (what
+    verify runs) beside the alternation, against the simulated recoverable tilt."""
+    import numpy as np
+
+    from edubal_drake.analysis.roa.polytopic import certify_roa_box, certify_roa_polytopic
+
     lines = ["| | box optimum (verify) | alternation | simulated tilt | ratio | SDPs | "
              "under a 1e-9 change of K |", "|---|---|---|---|---|---|---|"]
     for saturation in (True, False):
-        box = certify_roa_box(params, K, saturation=saturation)
-        old = certify_roa_polytopic(params, K, saturation=saturation)
+        params, K, box, old, sim = _roa_continuous(saturation)
         moved = [certify_roa_box(params, np.asarray(K) * (1 + d), saturation=saturation)
                  for d in (1e-9, -1e-9)]
         alt = [certify_roa_polytopic(params, np.asarray(K) * (1 + d), saturation=saturation)
                for d in (1e-9, -1e-9)]
-        sim = ClosedLoopSimulator(params, box.K, box.u_max).boundary_along(
-            [0, 0, 1, 0], limit=math.pi / 2 - 1e-3)
         spread = max(abs(c.certified_tilt - box.certified_tilt) for c in moved)
         spread_old = max(abs(c.certified_tilt - old.certified_tilt) for c in alt)
         what = f"saturated at {box.u_max:.3g} rad/s" if saturation else "no saturation"
@@ -364,11 +541,15 @@ def hinf_example() -> str:
 
 
 #: docs file -> the blocks in it and the function of each.
-BLOCKS = {"docs/verification.md": {"margins-table": margins_table,
+BLOCKS = {"docs/verification.md": {"as-run-validation": as_run_validation,
+                                   "plant-side-memory": plant_side_memory,
+                                   "margins-table": margins_table,
                                    "two-percent-pi": two_percent_pi, "roa-box": roa_box,
-                                   "roa-sampled": roa_sampled},
+                                   "roa-bench": roa_bench, "roa-sampled": roa_sampled,
+                                   "backlash-table": backlash_table},
           "docs/robustness.md": {"robust-upper": robust_upper},
-          "README.md": {"readme-reproduce": readme_reproduce, "readme-summary": readme_summary},
+          "README.md": {"readme-reproduce": readme_reproduce, "readme-servo": readme_servo,
+                        "readme-summary": readme_summary},
           "docs/modeling.md": {"critical-gain": critical_gain, "pi-design": pi_design,
                                "servo-table": servo_table},
           "docs/controllers.md": {"hinf-example": hinf_example}}
@@ -383,6 +564,21 @@ def render(path: str, text: str) -> str:
         body = make()
         text = pattern.sub(lambda _: f"<!-- {name} -->\n{body}<!-- /{name} -->", text)
     return text
+
+
+def stale_blocks(names=None) -> list[str]:
+    """The blocks (all, or those named) whose text in their docs file differs from what the
+    code computes now, as "path: name"."""
+    stale = []
+    for path, blocks in BLOCKS.items():
+        text = (REPO / path).read_text()
+        for name, make in blocks.items():
+            if names is not None and name not in names:
+                continue
+            found = re.search(rf"<!-- {name} -->\n(.*?)<!-- /{name} -->", text, re.S)
+            if found is None or found.group(1) != make():
+                stale.append(f"{path}: {name}")
+    return stale
 
 
 def main(argv=None) -> int:
