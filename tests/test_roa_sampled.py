@@ -190,6 +190,43 @@ def test_the_certificate_is_a_property_of_the_loop_not_of_a_search_path():
     assert max(tilts) - min(tilts) < 0.01 * min(tilts), np.degrees(tilts)
 
 
+@pytest.mark.parametrize("saturation", [True, False], ids=["saturated", "unsaturated"])
+def test_a_box_programs_set_lies_in_the_box_its_bounds_hold_for(saturation):
+    """The set a box program's answer certifies lies inside the box its remainder bounds were
+    computed for, checked on 4000 points of its boundary (not by its extents): for the
+    solver's W, for W stretched along the applied input H z by half its extent (a smaller
+    level, or refused) and fifteenfold (past the saturation: refused), with the input's box
+    below the saturation."""
+    loop = S.sampled_loop(PARAMS, paper_lqr4(), saturation=saturation)
+    lmi, poles = S._sampled_lmi(loop, S.DEFAULT_SCALE)
+    program = S._BoxProgram(lmi, PARAMS, 0.02 * (1 - np.max(np.abs(poles)) ** 2))
+    theta = math.radians(30)
+    a = 0.8 * loop.u_max if saturation else 100.0
+    box = np.array([1.0, a * PARAMS.servo.K, theta, 6 * theta, a])
+    solved = program.solve(box)
+    assert solved is not None
+    W = np.linalg.inv(solved[0])
+    w = W @ lmi.H
+    rng = np.random.default_rng(8)
+    levels = []
+    for stretch in (0.0, 0.5, 15.0):
+        candidate = np.linalg.inv(W + stretch * np.outer(w, w) / float(lmi.H @ w))
+        program.solve = lambda _box, c=candidate: (c, *solved[1:])
+        got, _ = program.certify(box)
+        levels.append(None if got is None else got[2])
+        if got is None:
+            continue
+        tilt, P_ok, rho = got[:3]
+        Si = np.diag(1 / lmi.scale)
+        cert = S.SampledRoaCertificate(P=Si @ P_ok @ Si, rho=rho, loop=loop,
+                                       certified_tilt=tilt, reach=np.zeros(5), margin=0.0)
+        Z = cert.sample(4000, rng, surface=True)
+        assert np.all(np.abs(Z[:, 1:4]) <= box[1:4] * (1 + 1e-9))
+        assert np.all(np.abs(Z @ loop.H) <= box[4] * (1 + 1e-9)), np.max(np.abs(Z @ loop.H))
+    assert levels[0] is not None and (levels[1] is None or levels[1] < levels[0])
+    assert levels[2] is None
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["paper_lqr4.yaml", "lqr_weights.yaml", "pid.yaml",
                                         "lead_transfer_function.yaml"])

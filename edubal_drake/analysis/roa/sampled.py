@@ -44,10 +44,13 @@ point.
 
 **Which set.** For a fixed box of xi0 the bounds are fixed, and in W = P^-1 every condition
 is linear (:class:`_BoxProgram`): one SDP gives the largest certified tilt of a set inside
-that box. The boxes are searched on a fixed grid and refined by Nelder-Mead
-(:func:`certify_sampled_roa`), so the result moves continuously with the loop; the search it
-replaced (:func:`certify_sampled_roa_alternation`: the level by bisection, then V's shape,
-alternately) followed a path that a 1e-9 change of the gains could send elsewhere.
+that box (then checked in P-form, the level shrunk where rounding put the set outside). The
+boxes are searched on a fixed grid and refined by Nelder-Mead with fixed tolerances
+(:func:`certify_sampled_roa`): each box's optimum moves continuously with the loop, and small
+changes of the loop move the result by little (under 1 % for 1e-9 changes of the paper
+LQR's gains, tested); the search it replaced (:func:`certify_sampled_roa_alternation`: the
+level by bisection, then V's shape, alternately) followed a path that a 1e-9 change of the
+gains could send elsewhere.
 
 Left out (stated with every result): the 1 kHz PI loop (the first-order servo stands for it),
 the estimators and sensors (the state is measured exactly), the PI's own voltage limit (the
@@ -86,7 +89,8 @@ __all__ = ["SampledLoop", "SampledRoaCertificate", "sampled_loop", "certify_samp
 
 #: One line for reports: what a sampled-data certificate proves, and about which model.
 WHAT_IS_PROVED = ("V(z) = z'Pz decreases over every controller period from every sampled state "
-                  "z = (x, the delayed commands) in {V <= rho}: the paper's continuous nonlinear "
+                  "z = (x, the controller's states and delayed commands) in {V <= rho}: the "
+                  "paper's continuous nonlinear "
                   "plant with the input held, the compute delay and the saturation of the "
                   "firmware's sampling, its nonlinearity enclosed by interval arithmetic "
                   "(outward rounding; the matrix exponentials and the final eigenvalue checks in "
@@ -467,10 +471,23 @@ def _start_box(loop: SampledLoop, P: np.ndarray, rho: float, scale: np.ndarray):
     Pi = np.linalg.inv(P)
     x_box = np.sqrt(rho * np.diag(Pi))[:4] * scale[:4]
     Hs = loop.H * scale  # H in scaled coordinates
-    a = math.sqrt(rho * float(Hs @ Pi @ Hs))
+    with np.errstate(invalid="ignore"):  # (nan where rounding left Pi indefinite)
+        a = float(np.sqrt(rho * float(Hs @ Pi @ Hs)))
     if loop.u_max is not None:
-        a = min(a, loop.u_max)
+        a = min(a, loop.u_max) if math.isfinite(a) else a
     return np.concatenate([x_box, [a]])
+
+
+def _set_extents(loop: SampledLoop, P: np.ndarray, scale: np.ndarray) -> np.ndarray | None:
+    """Half-widths of (phi, phi_d, theta, theta_d, H z) over {z~' P z~ <= 1} (P scaled),
+    physical units, the input's not clipped at the saturation; None unless all are finite
+    and positive (an inverse that rounding left indefinite)."""
+    Pi = np.linalg.inv(P)
+    Hs = loop.H * scale
+    squares = np.concatenate([np.diag(Pi)[:4] * scale[:4] ** 2, [float(Hs @ Pi @ Hs)]])
+    if not (np.all(np.isfinite(squares)) and np.all(squares > 0)):
+        return None
+    return np.sqrt(squares)
 
 
 def _decrease_constraints(prog, lmi: _Lmi, P, t, G, bounds: RemainderBounds, eps):
@@ -501,8 +518,11 @@ def _level_feasible(lmi: _Lmi, params: Params, P: np.ndarray, rho: float, eps: f
     from pydrake.solvers import MathematicalProgram
 
     loop = lmi.loop
-    bounds = remainder_bounds(params, _start_box(loop, P, rho, lmi.scale), loop.A, loop.B,
-                              loop.period)
+    with np.errstate(invalid="ignore"):
+        start = _start_box(loop, P, rho, lmi.scale)
+    if not np.all(np.isfinite(start)):
+        return None
+    bounds = remainder_bounds(params, start, loop.A, loop.B, loop.period)
     if bounds is None:
         return None
     if not np.all(np.isfinite(P)):
@@ -880,16 +900,20 @@ class _BoxProgram:
         lmi, loop = self.lmi, self.lmi.loop
         P, t, G, taus, bounds = got
         # the level: 1, or less where rounding put the set a hair outside the box (the
-        # extent of the P certified, its own inverse, not the solver's W)
-        own = _start_box(loop, P, 1.0, lmi.scale)
+        # extent of the P certified, its own inverse, not the solver's W; the input's |H z|
+        # unclipped, as the box bounds it when it is below the saturation)
+        own = _set_extents(loop, P, lmi.scale)
+        if own is None:
+            return None, 1
         checked = [1, 2, 3] + ([4] if (not self.sat or box[4] < loop.u_max) else [])
         rho = min(1.0, float(np.min((box[checked] / own[checked]) ** 2))) * (1 - 1e-9)
         eps = 0.5 * self.nu * float(np.min(np.linalg.eigvalsh(P)))
         Wj, r = lmi.quadratic_bounds(bounds)
         ok = True
-        if self.sat:
+        if self.sat:  # positive semidefinite beyond the eigensolver's rounding
             inclusion = symmetric(sector_inclusion(lmi.H, loop.u_max, P, t, G, rho))
-            ok = np.min(np.linalg.eigvalsh(inclusion)) >= 0
+            ok = bool(np.min(np.linalg.eigvalsh(inclusion))
+                      >= 1e-13 * max(1.0, float(np.max(np.abs(inclusion)))))
         for delta, tau in zip(bounds.corners, taus):
             if not ok:
                 break
@@ -942,9 +966,10 @@ def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
     :data:`BOX_SEARCH_MAX_STATES` states, :func:`certify_sampled_roa_alternation`, and the
     certificate's ``method`` says so) and refined by Nelder-Mead over (theta_m, ratio, f, g)
     (``refine`` evaluations, fixed tolerances). The result is the loop's, not a search
-    path's: each box's optimum moves continuously with the loop
-    (:func:`certify_sampled_roa_alternation`'s moved by up to half under a 1e-9 change of
-    the gains). The programs are solved in the coordinates in which the linear loop's own
+    path's: each box's optimum moves continuously with the loop, and the search over them
+    is fixed (a grid argmax or a Nelder-Mead comparison can still flip between near-equal
+    boxes; :func:`certify_sampled_roa_alternation`'s result moved by up to half under a
+    1e-9 change of the gains). The programs are solved in the coordinates in which the linear loop's own
     Lyapunov function is |y|^2.
 
     Parameters
@@ -976,6 +1001,8 @@ def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
         return _by_alternation(params, loop, scale, start, 0,
                                f"{loop.n} states: the box programs' SDPs grow as n^2 variables")
     nu = 0.02 * (1 - float(np.max(np.abs(poles))) ** 2) if rate is None else float(rate)
+    if not 0 < nu < 1:
+        raise ValueError(f"rate {nu!r}: the decrease per period must lie in (0, 1)")
     program = _BoxProgram(lmi, params, nu)
     servo_gain = abs(params.servo.K)
     solves, best, history = 0, None, []
@@ -1017,11 +1044,13 @@ def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
                  options={"initial_simplex": simplex, "maxfev": refine, "xatol": 1e-3,
                           "fatol": 1e-5})
     _, P, rho, _, _, bounds, eps = best
-    # the reach box with the set's own wheel angle (the box programs' bounds do not depend on
-    # it, so their boxes give it no width of its own; the other entries are unchanged)
-    reach = remainder_bounds(params, _start_box(loop, P, rho, lmi.scale), loop.A, loop.B,
-                             loop.period)
-    reach = bounds.reach if reach is None else np.maximum(reach.reach, bounds.reach)
+    # the reach box with the set's own wheel angle (the box programs' remainder bounds and
+    # the other components' reach do not depend on it, so their boxes give it a nominal width)
+    own = _start_box(loop, P, rho, lmi.scale)
+    again = remainder_bounds(params, own, loop.A, loop.B, loop.period)
+    reach = bounds.reach.copy() if again is None else np.maximum(again.reach, bounds.reach)
+    # |phi(s)| <= |phi(0)| + s max |phi_d| within the period, in any case
+    reach[0] = max(reach[0], own[0] + loop.period * reach[1])
     Si = np.diag(1 / lmi.scale)
     P_phys = Si @ P @ Si
     return SampledRoaCertificate(P=P_phys, rho=rho, loop=loop,
