@@ -136,10 +136,11 @@ class RobotLink:
         self.mode = LOOP_MODES[config.loop]
         nonce = nonce or os.urandom
         self.endpoint = P.RobotEndpoint(config.robot_id, config.key, self.mode, nonce=nonce)
-        # the order first HELLOs of a crowded tick are taken in: not predictable from outside
-        # (a seeded generator only when the caller gives its own nonce source, as tests do)
-        self._hello_order = (random.SystemRandom() if nonce is os.urandom
-                             else random.Random(nonce(16)))
+        # the order first HELLOs of a crowded tick are taken in: not predictable from outside,
+        # the operating system's random bytes, one call a tick (a seeded generator only when
+        # the caller gives its own nonce source, as tests do)
+        self._hello_bytes = (os.urandom if nonce is os.urandom
+                             else random.Random(nonce(16)).randbytes)
         self.parameters = parameters
         rng = np.random.default_rng(config.seed)
         self.inbound = ImpairedQueue(config.impairments, rng)
@@ -208,16 +209,23 @@ class RobotLink:
         first HELLO changes no state (the cookie is stateless), so taking them after the
         tick's other frames changes nothing else."""
         endpoint = self.endpoint
-        if len(hellos) > 1:
-            self._hello_order.shuffle(hellos)
-        answered, checks = endpoint.cookies_sent, 0
-        for data, source in hellos:
-            if (checks >= self.config.hello_checks_per_tick
-                    or endpoint.cookies_sent - answered >= self.config.cookies_per_tick):
-                endpoint.counters.drop("hello_budget")
-                continue
-            checks += 1
+        n = len(hellos)
+        checks = min(n, self.config.hello_checks_per_tick)
+        if n > 1 and checks:
+            # the first ``checks`` places a uniformly random ordered choice (Fisher-Yates
+            # stopped there; 32-bit draws, a bias of n / 2^32 at most): the only ones read
+            draws = self._hello_bytes(4 * checks)
+            for i in range(checks):
+                j = i + int.from_bytes(draws[4 * i:4 * i + 4], "little") % (n - i)
+                hellos[i], hellos[j] = hellos[j], hellos[i]
+        answered, taken = endpoint.cookies_sent, 0
+        for data, source in hellos[:checks]:
+            if endpoint.cookies_sent - answered >= self.config.cookies_per_tick:
+                break
+            taken += 1
             endpoint.accept(data, source, self._timestamp(now))
+        if n > taken:
+            endpoint.counters.drop("hello_budget", n - taken)
 
     def _new_session(self, now: float) -> None:
         """Another session (another host, or the same after a restart): its sequence numbers

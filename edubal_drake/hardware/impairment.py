@@ -63,8 +63,17 @@ class ImpairedQueue:
         self._count = 0
         self._start: float | None = None
         self.stats = {"lost": 0, "corrupted": 0, "duplicated": 0, "reordered": 0}
+        # no impairment at all: frames pass in order, due at once (a flood's datagrams then
+        # cost a list append each, not a heap push and pop)
+        self._passing = (not any((impairments.loss, impairments.corrupt, impairments.duplicate,
+                                  impairments.reorder, impairments.delay_ms,
+                                  impairments.jitter_ms)))
+        self._ready: list = []
 
     def push(self, frame: bytes, dest, now: float) -> None:
+        if self._passing:
+            self._ready.append((frame, dest))
+            return
         imp, rng = self.imp, self.rng
         if self._start is None:
             self._start = now
@@ -94,6 +103,9 @@ class ImpairedQueue:
             heapq.heappush(self._heap, (now + delay * 1e-3, self._count, data, dest))
 
     def due(self, now: float) -> list:
+        if self._passing:
+            out, self._ready = self._ready, []
+            return out
         out = []
         while self._heap and self._heap[0][0] <= now:
             _, _, data, dest = heapq.heappop(self._heap)

@@ -527,8 +527,8 @@ class LinkCounters:
     accepted: int = 0
     dropped: dict = field(default_factory=dict)
 
-    def drop(self, reason: str) -> None:
-        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+    def drop(self, reason: str, count: int = 1) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + count
 
     @property
     def dropped_total(self) -> int:
