@@ -969,8 +969,8 @@ def certify_sampled_roa(params: Params, loop: SampledLoop, scale=DEFAULT_SCALE,
     path's: each box's optimum moves continuously with the loop, and the search over them
     is fixed (a grid argmax or a Nelder-Mead comparison can still flip between near-equal
     boxes; :func:`certify_sampled_roa_alternation`'s result moved by up to half under a
-    1e-9 change of the gains). The programs are solved in the coordinates in which the linear loop's own
-    Lyapunov function is |y|^2.
+    1e-9 change of the gains). The programs are solved in the coordinates in which the
+    linear loop's own Lyapunov function is |y|^2.
 
     Parameters
     ----------
