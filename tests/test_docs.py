@@ -201,3 +201,16 @@ def test_controllers_page_right_half_plane_zero_is_the_plants():
     assert found, "docs/controllers.md lost its right-half-plane zero"
     zeros = np.asarray(reproduce().computation.G_zeros)
     assert float(found.group(1)) == round(float(zeros.real.max()), 1)
+
+
+def test_verification_pages_sampled_box_search_is_the_codes():
+    """docs/verification.md's sampled-data box search: its grid and the largest loop it takes
+    are :func:`certify_sampled_roa`'s defaults and ``BOX_SEARCH_MAX_STATES``."""
+    import inspect
+
+    from edubal_drake.analysis.roa import sampled
+
+    text = _prose("docs/verification.md")
+    tilts, ratios = inspect.signature(sampled.certify_sampled_roa).parameters["grid"].default
+    assert f"fixed grid ({tilts} tilts from 8 to 70 deg x {ratios} ratios)" in text
+    assert f"Loops of more than {sampled.BOX_SEARCH_MAX_STATES} states" in text

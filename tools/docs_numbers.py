@@ -285,21 +285,14 @@ def two_percent_pi() -> str:
 MEASURED_VOLTAGE_GAINS = (1.40, 1.52)
 
 
-def _closed_loop(loop, c: float):
-    """The frame map of a broken loop closed with the gain ``c`` at its cut (``w = c s``,
-    ``BrokenLoop``'s convention)."""
-    import numpy as np
-
-    m = loop.D.shape[0]
-    return loop.A + c * loop.B @ np.linalg.solve(np.eye(m) - c * loop.D, loop.C)
-
-
 def _mode(loop, c: float, near_hz: float | None = None) -> tuple[float, float]:
     """(growth rate [1/s], frequency [Hz]) of the loop's least damped oscillating mode with the
     gain ``c`` at the cut; only modes within 20 % of ``near_hz`` when given."""
     import numpy as np
 
-    eig = np.linalg.eigvals(_closed_loop(loop, c))
+    from edubal_drake.analysis.margins import _closed  # the margins' own closed loop
+
+    eig = np.linalg.eigvals(_closed(loop, c))
     hz = np.abs(np.angle(eig)) / (2 * math.pi * loop.dt)
     keep = np.abs(np.angle(eig)) > 1e-4
     if near_hz is not None:

@@ -65,9 +65,7 @@ class ImpairedQueue:
         self.stats = {"lost": 0, "corrupted": 0, "duplicated": 0, "reordered": 0}
         # no impairment at all: frames pass in order, due at once (a flood's datagrams then
         # cost a list append each, not a heap push and pop)
-        self._passing = (not any((impairments.loss, impairments.corrupt, impairments.duplicate,
-                                  impairments.reorder, impairments.delay_ms,
-                                  impairments.jitter_ms)))
+        self._passing = not impairments.active
         self._ready: list = []
 
     def push(self, frame: bytes, dest, now: float) -> None:

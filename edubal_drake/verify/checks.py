@@ -516,7 +516,7 @@ def _start_continuous_certificate(spec: Spec, params: Params, designed, children
                                  f"the certificate takes at most {MAX_ROA_LAW_STATES} law "
                                  "states")
             law = continuous_law(designed)
-        _check_roa_size(designed, with_delay=False)   # a delay-augmented row's memory counts
+        _check_roa_size(designed, with_delay=False)  # a delay-augmented row's memory counts
     except (RuntimeError, ValueError, ArithmeticError) as err:
         return "error", str(err).splitlines()[0] if str(err) else err.__class__.__name__, None
     return "running", children.submit(certify_roa_box, params, K,

@@ -515,7 +515,6 @@ def _check_box_effort(key: str, entry, numbers: tuple) -> None:
 
 def _check_robust_margin(spec: Spec) -> None:
     """``requirements.robust_stability_margin``: every number in range (ParamsError naming it)."""
-
     rm = spec.requirements.robust_stability_margin
     if rm is None:
         return
@@ -529,7 +528,6 @@ def _check_robust_margin(spec: Spec) -> None:
 
 def _check_worst_case_disk(spec: Spec) -> None:
     """``requirements.worst_case_disk_margin``: every field in range (ParamsError naming it)."""
-
     wc = spec.requirements.worst_case_disk_margin
     if wc is None:
         return

@@ -793,8 +793,9 @@ class _BoxProgram:
         return W, Z, s, sigma, v[k + corners * n_free]
 
     def solve(self, box: np.ndarray):
-        """(P, t, G, taus per corner, bounds) for the box's optimum (P scaled, in z~; the box
-        in physical units: half-widths of (phi, phi_d, theta, theta_d, a)), or None."""
+        """(P, t, G, taus per corner, bounds, (W_j, r)) for the box's optimum (P scaled, in
+        z~; the box in physical units: half-widths of (phi, phi_d, theta, theta_d, a); W_j, r
+        :meth:`_Lmi.quadratic_bounds` of the bounds), or None."""
         from pydrake.solvers import MathematicalProgram
 
         lmi, loop = self.lmi, self.lmi.loop
@@ -838,8 +839,10 @@ class _BoxProgram:
             prog.AddLinearConstraint(coefficients.reshape(1, -1), [-np.inf], [limit**2], x)
         _affine_lmi(prog, x, lambda v: parts(v)[0] - 1e-9 * e, size)
         tilt = Ti[:, 2]  # e_theta' W~^-1 e_theta in y: (T^-1 e_theta)' W^-1 (T^-1 e_theta)
-        _affine_lmi(prog, x, lambda v: np.block(
-            [[np.array([[parts(v)[4]]]), tilt[None, :]], [tilt[:, None], parts(v)[0]]]), size)
+        def objective(v):
+            W, *_, bound = parts(v)
+            return np.block([[np.array([[bound]]), tilt[None, :]], [tilt[:, None], W]])
+        _affine_lmi(prog, x, objective, size)
         if sat:
             def sector(v):
                 W, Z = parts(v)[:2]
@@ -889,16 +892,16 @@ class _BoxProgram:
             tau = np.full(4, 0.0)
             tau[free] = 1.0 / sigma[c]
             taus.append(tau)
-        return P, t, G, taus, bounds
+        return P, t, G, taus, bounds, (Wj, r)
 
     def certify(self, box: np.ndarray):
-        """(tilt [rad], P, rho, t, G, bounds, eps, SDPs) for the box's optimum, checked in
+        """((tilt [rad], P, rho, t, G, bounds, eps), SDPs) for the box's optimum, checked in
         P-form in floating point; else (None, SDPs)."""
         got = self.solve(box)
         if got is None:
             return None, 1
         lmi, loop = self.lmi, self.lmi.loop
-        P, t, G, taus, bounds = got
+        P, t, G, taus, bounds, (Wj, r) = got
         # the level: 1, or less where rounding put the set a hair outside the box (the
         # extent of the P certified, its own inverse, not the solver's W; the input's |H z|
         # unclipped, as the box bounds it when it is below the saturation)
@@ -908,7 +911,6 @@ class _BoxProgram:
         checked = [1, 2, 3] + ([4] if (not self.sat or box[4] < loop.u_max) else [])
         rho = min(1.0, float(np.min((box[checked] / own[checked]) ** 2))) * (1 - 1e-9)
         eps = 0.5 * self.nu * float(np.min(np.linalg.eigvalsh(P)))
-        Wj, r = lmi.quadratic_bounds(bounds)
         ok = True
         if self.sat:  # positive semidefinite beyond the eigensolver's rounding
             inclusion = symmetric(sector_inclusion(lmi.H, loop.u_max, P, t, G, rho))
@@ -1087,13 +1089,8 @@ def certify_sampled_roa_alternation(params: Params, loop: SampledLoop,
     SampledRoaCertificate
     """
     start = time.perf_counter()
-    sc4 = np.asarray(scale, dtype=float)[:4]
-    sc = np.concatenate([sc4, _chain_scale(loop, sc4)])
-    lmi = _Lmi(loop, sc)
-    poles = np.linalg.eigvals(lmi.M)
-    if np.max(np.abs(poles)) >= 1:
-        raise ValueError("the sampled linear loop is unstable (a pole on or outside the unit "
-                         "circle): no region of attraction")
+    lmi, poles = _sampled_lmi(loop, scale)
+    sc = lmi.scale
     beta = max(float(np.max(np.abs(poles))) ** 2, 1e-6) ** 0.2  # a slower decay than the loop's
     beta = min(max(beta, float(np.max(np.abs(poles))) ** 2 * 1.0001), 1 - 1e-9)
     P = _initial_lyapunov(lmi, beta)
